@@ -1,0 +1,2 @@
+"""locsec: location secrecy by trajectory control."""
+__version__ = "0.1.0"

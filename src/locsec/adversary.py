@@ -1,0 +1,223 @@
+"""The adversary's bootstrap particle filter over the agent state ``(p, v)`` (Section IV).
+
+One filter object holds the settings; its methods are pure functions of a :class:`FilterState`
+batched over Monte Carlo runs: particles ``(R, N, 4)`` and log-weights ``(R, N)``. The agent's
+emulation of the adversary (footnote 3) is the same filter run on the same measurements.
+
+Settings the letter leaves open, with their defaults (see the README for which reproduce it):
+
+- ``n_particles``: 1000.
+- prior: Gaussian around the agent's true start, std ``(1, 1, 0.1, 0.1)`` on ``(p_x, p_y, v_x, v_y)``.
+- ``input_knowledge``: what the adversary knows of the agent's input ``u_t``:
+  ``"applied"`` (the input actually applied, nominal plus secrecy change; the letter's
+  favourable-to-the-adversary stance), ``"nominal"`` (the nominal schedule only) or ``"none"``
+  (a constant-velocity model whose velocity noise is inflated by ``unknown_input_std``).
+- ``resampling``: systematic, when the effective sample size falls below ``ess_threshold * N``.
+- ``roughening``: ``0.2`` (Gordon et al.'s jitter ``K E N^{-1/4}`` after each resampling).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import logsumexp
+
+from locsec.dynamics import DoubleIntegrator, psd_sqrt
+from locsec.errors import ValidationError, require_finite
+from locsec.network import Network
+from locsec.resampling import RESAMPLERS
+
+__all__ = ["FilterState", "InputKnowledge", "ParticleFilter", "effective_sample_size"]
+
+InputKnowledge = Literal["applied", "nominal", "none"]
+FloatArray = NDArray[np.float64]
+
+
+class FilterState(NamedTuple):
+    """Weighted particle set of all runs.
+
+    Attributes
+    ----------
+    particles : ndarray, shape (R, N, 4)
+    log_weights : ndarray, shape (R, N)
+        Normalised: ``logsumexp(log_weights, axis=1) == 0``.
+    """
+
+    particles: FloatArray
+    log_weights: FloatArray
+
+
+@dataclass(frozen=True)
+class ParticleFilter:
+    """Bootstrap particle filter of the adversary, batched over runs.
+
+    Parameters
+    ----------
+    dynamics : DoubleIntegrator
+        The motion model, eq. (2), with its disturbance covariance ``Q``.
+    network : Network
+        The range measurement model, eq. (1).
+    n_particles : int
+        Particles per run ``N``.
+    prior_mean : array_like, shape (4,)
+        Mean of the Gaussian prior over ``(p_x, p_y, v_x, v_y)``.
+    prior_std : array_like, shape (4,)
+        Standard deviations of the prior (independent components; zero is allowed).
+    input_knowledge : {"applied", "nominal", "none"}
+        What the adversary knows of the agent's input (see the module docstring).
+    unknown_input_std : float
+        Extra velocity noise standard deviation for ``input_knowledge="none"``.
+    resampling : {"systematic", "multinomial", "residual"}
+    ess_threshold : float
+        Resample a run when its effective sample size is below ``ess_threshold * N``
+        (``1.0``: every step; ``0.0``: never).
+    roughening : float
+        Roughening constant ``K`` (0 turns it off).
+    """
+
+    dynamics: DoubleIntegrator
+    network: Network
+    n_particles: int = 1000
+    prior_mean: FloatArray = field(default_factory=lambda: np.zeros(4))
+    prior_std: FloatArray = field(default_factory=lambda: np.array([1.0, 1.0, 0.1, 0.1]))
+    input_knowledge: InputKnowledge = "applied"
+    unknown_input_std: float = 0.5
+    resampling: str = "systematic"
+    ess_threshold: float = 0.5
+    roughening: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_particles, int | np.integer) or self.n_particles < 1:
+            raise ValidationError("particles", self.n_particles, "must be a positive integer")
+        mean = np.array(self.prior_mean, dtype=float).reshape(-1)
+        std = np.array(self.prior_std, dtype=float).reshape(-1)
+        if mean.shape != (4,):
+            raise ValidationError("prior_mean", mean, "must have 4 entries (px, py, vx, vy)")
+        if std.shape != (4,):
+            raise ValidationError("prior_std", std, "must have 4 entries (px, py, vx, vy)")
+        require_finite("prior_mean", mean)
+        require_finite("prior_std", std)
+        if np.any(std < 0):
+            raise ValidationError("prior_std", std, "must be non-negative")
+        if self.input_knowledge not in ("applied", "nominal", "none"):
+            raise ValidationError(
+                "input_knowledge", self.input_knowledge, "must be 'applied', 'nominal' or 'none'"
+            )
+        if self.resampling not in RESAMPLERS:
+            raise ValidationError(
+                "resampling", self.resampling, f"must be one of {sorted(RESAMPLERS)}"
+            )
+        for name in ("unknown_input_std", "ess_threshold", "roughening"):
+            value = getattr(self, name)
+            require_finite(name, value)
+            if value < 0:
+                raise ValidationError(name, value, "must be non-negative")
+        if self.ess_threshold > 1:
+            raise ValidationError("ess_threshold", self.ess_threshold, "must be in [0, 1]")
+        q = np.array(self.dynamics.q)
+        if self.input_knowledge == "none":
+            q[2:, 2:] += self.unknown_input_std**2 * np.eye(2)
+        object.__setattr__(self, "prior_mean", mean)
+        object.__setattr__(self, "prior_std", std)
+        object.__setattr__(self, "n_particles", int(self.n_particles))
+        object.__setattr__(self, "_noise_factor", psd_sqrt(q, "Q"))
+
+    # -- the four steps --------------------------------------------------------------------
+    def init(self, rng: np.random.Generator, runs: int) -> FilterState:
+        """Draw ``N`` particles per run from the prior, with equal weights."""
+        z = rng.standard_normal((runs, self.n_particles, 4))
+        particles = self.prior_mean + z * self.prior_std
+        log_w = np.full((runs, self.n_particles), -np.log(self.n_particles))
+        return FilterState(particles, log_w)
+
+    def filter_input(self, applied: ArrayLike, nominal: ArrayLike) -> FloatArray:
+        """The input the adversary's motion model uses, by ``input_knowledge``."""
+        if self.input_knowledge == "applied":
+            return np.asarray(applied, dtype=float)
+        if self.input_knowledge == "nominal":
+            return np.asarray(nominal, dtype=float)
+        return np.zeros_like(np.asarray(applied, dtype=float))
+
+    def predict(self, state: FilterState, u: ArrayLike, rng: np.random.Generator) -> FilterState:
+        """Propagate every particle through eq. (2) with input ``u`` of shape ``(R, 2)``."""
+        x = state.particles
+        u = np.asarray(u, dtype=float)
+        noise = rng.standard_normal(x.shape) @ self._noise_factor.T  # type: ignore[attr-defined]
+        out = np.empty_like(x)
+        out[..., :2] = x[..., :2] + self.dynamics.dt * x[..., 2:] + noise[..., :2]
+        out[..., 2:] = x[..., 2:] + u[:, None, :] + noise[..., 2:]
+        return FilterState(out, state.log_weights)
+
+    def reweight(self, state: FilterState, log_likelihood: ArrayLike) -> FilterState:
+        """Bayes update with any per-particle log-likelihood ``(R, N)``, normalised in log space.
+
+        Works when every likelihood underflows (all log-likelihoods very negative): only their
+        differences matter. A run whose log-likelihoods are all ``-inf`` or NaN keeps its
+        previous weights instead of turning into NaN.
+        """
+        log_w = state.log_weights + np.asarray(log_likelihood, dtype=float)
+        bad = ~np.isfinite(log_w).any(axis=1) | np.isnan(log_w).any(axis=1)
+        if np.any(bad):
+            log_w[bad] = state.log_weights[bad]
+        log_w = log_w - logsumexp(log_w, axis=1, keepdims=True)
+        return FilterState(state.particles, log_w)
+
+    def update(self, state: FilterState, ranges: ArrayLike) -> FilterState:
+        """Bayes update with range measurements ``(R, S)``, eq. (1)."""
+        r = np.asarray(ranges, dtype=float)
+        loglik = self.network.log_likelihood(r[:, None, :], state.particles[..., :2])
+        return self.reweight(state, loglik)
+
+    def resample(
+        self, state: FilterState, rng: np.random.Generator, force: bool = False
+    ) -> FilterState:
+        """Resample runs whose ESS is below the threshold (all runs if ``force``), then roughen.
+
+        One uniform draw per run is taken whether or not the run resamples, so that policies
+        compared on common random numbers see the same filter randomness.
+        """
+        runs, n = state.log_weights.shape
+        weights = np.exp(state.log_weights)
+        idx = RESAMPLERS[self.resampling](weights, rng)
+        jitter = rng.standard_normal(state.particles.shape)
+        todo = np.ones(runs, bool) if force else effective_sample_size(weights) < self.ess_threshold * n
+        if not np.any(todo):
+            return state
+        chosen = np.take_along_axis(state.particles[todo], idx[todo][..., None], axis=1)
+        if self.roughening > 0:
+            spread = chosen.max(axis=1, keepdims=True) - chosen.min(axis=1, keepdims=True)
+            chosen += self.roughening * spread * n ** (-1.0 / 4.0) * jitter[todo]
+        particles = state.particles.copy()
+        particles[todo] = chosen
+        log_w = state.log_weights.copy()
+        log_w[todo] = -np.log(n)
+        return FilterState(particles, log_w)
+
+    def step(
+        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: np.random.Generator
+    ) -> FilterState:
+        """Predict with input ``u``, update with ``ranges``, resample if needed."""
+        state = self.predict(state, u, rng)
+        state = self.update(state, ranges)
+        return self.resample(state, rng)
+
+    @staticmethod
+    def estimate(state: FilterState) -> FloatArray:
+        """MMSE estimate ``sum_n w_n x_n`` of each run, shape ``(R, 4)`` (Section IV)."""
+        return np.einsum("rn,rnk->rk", np.exp(state.log_weights), state.particles)
+
+    @staticmethod
+    def covariance(state: FilterState) -> FloatArray:
+        """Weighted posterior covariance of each run, shape ``(R, 4, 4)``."""
+        w = np.exp(state.log_weights)
+        centred = state.particles - ParticleFilter.estimate(state)[:, None, :]
+        return np.einsum("rn,rni,rnj->rij", w, centred, centred)
+
+
+def effective_sample_size(weights: ArrayLike) -> FloatArray:
+    """``1 / sum_n w_n^2`` of normalised weights ``(R, N)``, shape ``(R,)``."""
+    w = np.asarray(weights, dtype=float)
+    return 1.0 / np.einsum("rn,rn->r", w, w)

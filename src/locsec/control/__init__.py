@@ -1,0 +1,15 @@
+"""Secrecy controllers behind one interface (:class:`~locsec.control.base.Controller`)."""
+
+from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.control.baselines import NominalController, RandomController
+from locsec.control.taylor import TaylorController, taylor_delta
+
+__all__ = [
+    "ControllerSettings",
+    "Decision",
+    "NominalController",
+    "Plant",
+    "RandomController",
+    "TaylorController",
+    "taylor_delta",
+]

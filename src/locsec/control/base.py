@@ -1,0 +1,130 @@
+"""The small interface every secrecy controller implements.
+
+At step ``t`` the agent has a certainty-equivalent state ``x_ce`` (its emulation of the adversary's
+estimate ``(p~_t, v~_t)``, or its own estimate) and the nominal input ``pi_t``; the controller returns
+the change ``delta_t`` of eq. (4), so that ``u_t = pi_t + delta_t``. ``delta_t`` first moves the
+position at ``t + 2``:
+
+.. math:: p_{t+2} = p_t + 2\\Delta_s v_t + \\Delta_s (\\pi_t + \\delta_t),
+
+the prediction the letter writes as ``p~_{t-1} + 2 v~_{t-1} + pi_{t-1}`` (Section III, dt = 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from locsec.dynamics import DoubleIntegrator
+from locsec.errors import ValidationError, require_finite
+from locsec.network import Network
+from locsec.policies import NominalPolicy
+
+__all__ = [
+    "CertaintyEquivalent",
+    "Controller",
+    "ControllerSettings",
+    "Decision",
+    "Plant",
+]
+
+FloatArray = NDArray[np.float64]
+CertaintyEquivalent = Literal["adversary", "own"]
+
+
+@dataclass(frozen=True)
+class Plant:
+    """What a controller knows of the world: the network, the dynamics, the nominal policy.
+
+    Parameters
+    ----------
+    network : Network
+    dynamics : DoubleIntegrator
+    policy : NominalPolicy
+    steps : int
+        Number of control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``).
+    """
+
+    network: Network
+    dynamics: DoubleIntegrator
+    policy: NominalPolicy
+    steps: int
+
+
+class Decision(NamedTuple):
+    """What :meth:`Controller.decide` returns.
+
+    Attributes
+    ----------
+    delta : ndarray, shape (R, 2)
+        Change of the nominal input, eq. (4).
+    memory : object
+        Carried to the next decision (e.g. a warm start); None when unused.
+    converged : ndarray of bool, shape (R,)
+        False where an iterative solver stopped at its iteration limit (its best feasible point is
+        returned all the same).
+    """
+
+    delta: FloatArray
+    memory: Any = None
+    converged: NDArray[np.bool_] | None = None
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Settings shared by the secrecy controllers.
+
+    Parameters
+    ----------
+    alpha : float
+        Secrecy parameter ``alpha >= 0`` of P1 (5) / P2 (13).
+    d_max : float
+        Box bound ``D`` on each component of ``delta`` (``inf``: none, the letter's choice).
+    certainty_equivalent : {"adversary", "own"}
+        The state the prediction starts from: the agent's emulation of the adversary's particle
+        filter estimate (the letter) or the agent's own state estimate.
+    """
+
+    alpha: float = 1.0
+    d_max: float = np.inf
+    certainty_equivalent: CertaintyEquivalent = "adversary"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.alpha, bool) or not np.isfinite(self.alpha) or self.alpha < 0:
+            raise ValidationError("alpha", self.alpha, "must be a finite number >= 0")
+        if np.isnan(self.d_max) or self.d_max < 0:
+            raise ValidationError("d_max", self.d_max, "must be >= 0 (inf for none)")
+        if self.certainty_equivalent not in ("adversary", "own"):
+            raise ValidationError(
+                "certainty_equivalent",
+                self.certainty_equivalent,
+                "must be 'adversary' or 'own'",
+            )
+        require_finite("alpha", self.alpha)
+
+
+class Controller(Protocol):
+    """A secrecy controller: ``delta_t`` from the certainty-equivalent state, batched over runs."""
+
+    name: str
+    settings: ControllerSettings
+
+    def decide(
+        self,
+        plant: Plant,
+        t: int,
+        x_ce: FloatArray,
+        nominal: FloatArray,
+        rng: np.random.Generator,
+        memory: Any = None,
+        belief: Any = None,
+    ) -> Decision:
+        """Change ``delta_t`` of shape ``(R, 2)`` for certainty-equivalent states ``(R, 4)``.
+
+        ``belief`` is the emulated filter's :class:`~locsec.adversary.FilterState` (used only by
+        controllers that average over it).
+        """
+        ...

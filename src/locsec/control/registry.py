@@ -1,0 +1,30 @@
+"""Controllers by name, as scenario files and the CLI select them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from locsec.control.base import Controller, ControllerSettings
+from locsec.control.baselines import NominalController, RandomController
+from locsec.control.taylor import TaylorController
+from locsec.errors import ValidationError
+
+__all__ = ["CONTROLLERS", "make_controller"]
+
+#: name -> factory(settings, **options)
+CONTROLLERS: dict[str, Callable[..., Controller]] = {
+    "nominal": lambda settings, **kw: NominalController(settings, **kw),
+    "random": lambda settings, **kw: RandomController(settings=settings, **kw),
+    "taylor": lambda settings, **kw: TaylorController(settings, **kw),
+}
+
+
+def make_controller(name: str, settings: ControllerSettings, **options: Any) -> Controller:
+    """Build the controller called ``name`` with shared ``settings`` and its own ``options``."""
+    if name not in CONTROLLERS:
+        raise ValidationError("name", name, f"unknown controller; choose one of {sorted(CONTROLLERS)}")
+    try:
+        return CONTROLLERS[name](settings, **options)
+    except TypeError as exc:
+        raise ValidationError("options", options, f"not options of {name!r} ({exc})") from None

@@ -1,0 +1,81 @@
+"""The letter's secrecy controller: problem P2 (13), the first-order (Taylor) one-step step.
+
+P2 minimises ``||delta||^2 + alpha z . delta`` over the box ``|delta_x|, |delta_y| <= D`` with
+``z = grad det J(p_pred)`` (eqs. (11)-(12)). The problem is separable with identity Hessian, so its
+exact solution is ``delta = clip(-alpha z / 2, -D, D)``; no QP solver is needed on the hot path
+(the tests check the closed form against one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.fisher import grad_det_fim
+
+__all__ = ["TaylorController", "taylor_delta"]
+
+FloatArray = NDArray[np.float64]
+
+
+def taylor_delta(
+    predicted_position: ArrayLike,
+    nodes: ArrayLike,
+    alpha: float,
+    d_max: float = np.inf,
+    rii: ArrayLike = 1.0,
+) -> FloatArray:
+    """Solution of P2 (13): ``clip(-alpha * grad det J(p_pred) / 2, -D, D)``.
+
+    Parameters
+    ----------
+    predicted_position : array_like, shape (..., 2)
+        Certainty-equivalent prediction ``p~_{t-1} + 2 v~_{t-1} + pi_{t-1}``.
+    nodes : array_like, shape (S, 2)
+    alpha : float
+        Secrecy parameter (``>= 0``).
+    d_max : float
+        Box bound ``D`` (``inf``: unconstrained, as in the letter's Section IV).
+    rii : float or array_like, shape (S,)
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        Always finite: the gradient is finite at every position (see :mod:`locsec.fisher`).
+    """
+    z = grad_det_fim(predicted_position, nodes, rii)
+    return np.clip(-0.5 * alpha * z, -d_max, d_max)
+
+
+@dataclass(frozen=True)
+class TaylorController:
+    """P2 (13) as a controller: the letter's certainty-equivalent Taylor step.
+
+    The prediction is ``p_pred = p + 2 dt v + dt pi`` from the certainty-equivalent state; since
+    ``delta`` moves ``p_{t+2}`` by ``dt * delta`` the linear term is ``alpha dt z . delta``
+    (identical to the letter's for dt = 1).
+    """
+
+    settings: ControllerSettings = field(default_factory=ControllerSettings)
+    name: str = "taylor"
+
+    def decide(
+        self,
+        plant: Plant,
+        t: int,
+        x_ce: FloatArray,
+        nominal: FloatArray,
+        rng: np.random.Generator,
+        memory: Any = None,
+        belief: Any = None,
+    ) -> Decision:
+        p_pred = plant.dynamics.predict_position(x_ce, nominal, steps=2)
+        s = self.settings
+        delta = taylor_delta(
+            p_pred, plant.network.nodes, s.alpha * plant.dynamics.dt, s.d_max, plant.network.rii
+        )
+        return Decision(delta)

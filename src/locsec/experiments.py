@@ -1,0 +1,287 @@
+"""Experiments: the letter's Figs. 2 and 3 (``reproduce``), one scenario (``run``), convergence.
+
+Every policy of an experiment runs on common random numbers: the same seed, so the same
+disturbances, measurement noise and filter randomness for each (see :mod:`locsec.simulate`).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from locsec import __version__, metrics
+from locsec.errors import ValidationError
+from locsec.io import write_csv, write_json
+from locsec.scenario import Scenario, letter_scenario
+from locsec.simulate import Rollout, rollout
+
+__all__ = [
+    "FIG2_ALPHAS",
+    "FIG3_ALPHAS",
+    "Experiment",
+    "particle_convergence",
+    "reproduce",
+    "run_experiment",
+    "write_experiment",
+]
+
+FIG2_ALPHAS = (1.0, 4.5)
+FIG3_ALPHAS = (1.0, 2.0, 3.0, 4.0, 5.0)
+FIG2_COLUMNS = ("policy", "alpha", "t", "mean_x", "mean_y", "mean_det_j", "rmse")
+FIG3_COLUMNS = ("alpha", "psi", "chi")
+
+Progress = Callable[[int], None]
+
+
+@dataclass
+class Experiment:
+    """Rollouts of the nominal, random and secrecy policies of one scenario.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The resolved scenario (runs, seed and particle count as actually used).
+    nominal, random : Rollout
+    secrecy : dict[float, Rollout]
+        The scenario's controller by alpha.
+    fig2_alphas, fig3_alphas : tuple of float
+    wall_seconds : float
+    """
+
+    scenario: Scenario
+    nominal: Rollout
+    random: Rollout
+    secrecy: dict[float, Rollout]
+    fig2_alphas: tuple[float, ...]
+    fig3_alphas: tuple[float, ...]
+    wall_seconds: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    # -- tables ----------------------------------------------------------------------------
+    def fig2_rows(self) -> list[tuple[Any, ...]]:
+        """Rows of ``fig2.csv``: mean trajectory, mean det J and adversary RMSE per step."""
+        labelled = [("nominal", None, self.nominal), ("random", None, self.random)]
+        name = self.scenario.controller.name
+        labelled += [(name, a, self.secrecy[a]) for a in self.fig2_alphas]
+        rows = []
+        for label, alpha, result in labelled:
+            xy = metrics.mean_trajectory(result)
+            det = metrics.mean_det_j(result)
+            rmse = metrics.adversary_rmse(result)
+            for t in range(det.size):
+                rows.append((label, alpha, t, xy[t, 0], xy[t, 1], det[t], rmse[t]))
+        return rows
+
+    def fig3_rows(self) -> list[tuple[float, float, float]]:
+        """Rows of ``fig3.csv``: psi and chi for each alpha."""
+        return [
+            (a, metrics.psi(self.nominal, self.secrecy[a]), metrics.chi(self.nominal, self.secrecy[a]))
+            for a in self.fig3_alphas
+        ]
+
+    def findings(self) -> dict[str, Any]:
+        """The letter's qualitative claims, measured (for ``summary.json`` and the README)."""
+        nominal = metrics.mean_det_j(self.nominal)
+        steps = nominal.size - 1
+        out: dict[str, Any] = {"nominal_mean_det_j": nominal}
+
+        def compare(result: Rollout) -> dict[str, Any]:
+            det = metrics.mean_det_j(result)
+            sem = np.hypot(metrics.sem_det_j(result), metrics.sem_det_j(self.nominal))
+            diff = det - nominal
+            return {
+                "mean_det_j": det,
+                "sem_det_j": metrics.sem_det_j(result),
+                "steps_below_nominal": int(np.sum(diff[1:] < 0)),
+                "steps_above_nominal": int(np.sum(diff[1:] > 0)),
+                "steps_significantly_below": int(np.sum(diff[1:] < -2 * sem[1:])),
+                "steps_significantly_above": int(np.sum(diff[1:] > 2 * sem[1:])),
+                "steps": steps,
+                **metrics.summary(result, self.nominal),
+            }
+
+        out["random"] = compare(self.random)
+        for a, result in self.secrecy.items():
+            out[f"{self.scenario.controller.name}_alpha_{a:g}"] = compare(result)
+        if self.fig3_alphas:
+            psi = [r[1] for r in self.fig3_rows()]
+            chi = [r[2] for r in self.fig3_rows()]
+            out["fig3"] = {
+                "alpha": list(self.fig3_alphas),
+                "psi": psi,
+                "chi": chi,
+                "psi_increasing": bool(np.all(np.diff(psi) > 0)),
+                "chi_increasing": bool(np.all(np.diff(chi) > 0)),
+            }
+        out["nominal"] = metrics.summary(self.nominal)
+        return out
+
+
+def run_experiment(
+    scenario: Scenario,
+    fig2_alphas: Sequence[float] | None = None,
+    fig3_alphas: Sequence[float] = (),
+    runs: int | None = None,
+    seed: int | None = None,
+    particles: int | None = None,
+    progress: Progress | None = None,
+) -> Experiment:
+    """Roll out nominal, random and the scenario's controller at each alpha, on common numbers.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    fig2_alphas : sequence of float, optional
+        Alphas whose time series are reported (default: the scenario's alpha).
+    fig3_alphas : sequence of float
+        Alphas of the psi/chi trade-off (none: no Fig. 3).
+    runs, seed, particles : int, optional
+        Override the scenario's Monte Carlo runs, seed and particle count.
+    progress : callable, optional
+        Called with the number of runs finished (see :func:`experiment_size` for the total).
+    """
+    updates: dict[str, Any] = {}
+    if runs is not None:
+        updates["monte_carlo.runs"] = runs
+    if seed is not None:
+        updates["monte_carlo.seed"] = seed
+    if particles is not None:
+        updates["adversary.particles"] = particles
+    if updates:
+        scenario = scenario.with_updates(updates)
+    fig2 = tuple(float(a) for a in (fig2_alphas or (scenario.controller.alpha,)))
+    fig3 = tuple(float(a) for a in fig3_alphas)
+    for k, a in enumerate((*fig2, *fig3)):
+        if not np.isfinite(a) or a < 0:
+            raise ValidationError(f"alphas[{k}]", a, "must be a finite number >= 0")
+    tic = time.perf_counter()
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant)
+    start = scenario.build_start()
+    mc = scenario.monte_carlo
+
+    def roll(controller: Any) -> Rollout:
+        return rollout(plant, controller, adversary, start, mc.runs, mc.seed,
+                       mc.self_localization_std, progress=progress)
+
+    nominal = roll(scenario.build_nominal())
+    random = roll(scenario.build_random())
+    secrecy = {a: roll(scenario.build_controller(alpha=a)) for a in dict.fromkeys((*fig2, *fig3))}
+    return Experiment(scenario, nominal, random, secrecy, fig2, fig3,
+                      wall_seconds=time.perf_counter() - tic)
+
+
+def experiment_size(scenario: Scenario, fig2_alphas: Sequence[float] | None,
+                    fig3_alphas: Sequence[float], runs: int | None = None) -> int:
+    """Total runs an experiment rolls out (for a progress bar)."""
+    alphas = set(fig2_alphas or (scenario.controller.alpha,)) | set(fig3_alphas)
+    return (2 + len(alphas)) * (runs or scenario.monte_carlo.runs)
+
+
+def reproduce(
+    runs: int = 100,
+    seed: int = 0,
+    particles: int | None = None,
+    progress: Progress | None = None,
+) -> Experiment:
+    """The letter's case study: Fig. 2 (alpha 1 and 4.5) and Fig. 3 (alpha 1..5)."""
+    return run_experiment(letter_scenario(), FIG2_ALPHAS, FIG3_ALPHAS, runs, seed, particles,
+                          progress)
+
+
+def write_experiment(exp: Experiment, out_dir: str | Path, figures: bool = True) -> list[Path]:
+    """Write ``fig2.csv``, ``fig3.csv`` (if any), ``summary.json`` and the figures into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [write_csv(out / "fig2.csv", FIG2_COLUMNS, exp.fig2_rows())]
+    if exp.fig3_alphas:
+        written.append(write_csv(out / "fig3.csv", FIG3_COLUMNS, exp.fig3_rows()))
+    summary = {
+        "locsec_version": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scenario": exp.scenario.model_dump(),
+        "seed": exp.scenario.monte_carlo.seed,
+        "runs": exp.scenario.monte_carlo.runs,
+        "particles": exp.scenario.adversary.particles,
+        "fig2_alphas": list(exp.fig2_alphas),
+        "fig3_alphas": list(exp.fig3_alphas),
+        "wall_seconds": exp.wall_seconds,
+        "findings": exp.findings(),
+        **exp.extra,
+    }
+    written.append(write_json(out / "summary.json", summary))
+    if figures:
+        written += _write_figures(exp, out)
+    return written
+
+
+def _write_figures(exp: Experiment, out: Path) -> list[Path]:
+    from locsec import plotting  # matplotlib only when figures are wanted
+
+    name = exp.scenario.controller.name
+    labelled = {"nominal": exp.nominal, "random": exp.random}
+    labelled |= {f"{name} α={a:g}": exp.secrecy[a] for a in exp.fig2_alphas}
+    nodes = exp.scenario.build_network().nodes
+    paths = plotting.save(
+        plotting.trajectory_figure(
+            {k: metrics.mean_trajectory(r) for k, r in labelled.items()}, nodes
+        ),
+        out, "fig2a",
+    )
+    paths += plotting.save(
+        plotting.det_j_figure(
+            {k: metrics.mean_det_j(r) for k, r in labelled.items()},
+            {k: metrics.sem_det_j(r) for k, r in labelled.items()},
+        ),
+        out, "fig2b",
+    )
+    if exp.fig3_alphas:
+        rows = exp.fig3_rows()
+        paths += plotting.save(
+            plotting.secrecy_tradeoff_figure([r[0] for r in rows], [r[1] for r in rows],
+                                             [r[2] for r in rows]),
+            out, "fig3",
+        )
+    return paths
+
+
+def particle_convergence(
+    particle_counts: Sequence[int] = (250, 500, 1000, 2000, 4000),
+    runs: int = 100,
+    seed: int = 0,
+    alpha: float = 4.5,
+) -> list[dict[str, Any]]:
+    """How far the Fig. 2(b) means move when the adversary's particle count doubles.
+
+    For each ``N`` in ``particle_counts`` (each the double of the previous), reports the largest
+    change of the taylor controller's mean det J (at ``alpha``) and of the adversary RMSE from
+    the previous ``N``, against the Monte Carlo standard error of the means.
+    """
+    scenario = letter_scenario().with_updates({"monte_carlo.runs": runs, "monte_carlo.seed": seed})
+    plant = scenario.build_plant()
+    start = scenario.build_start()
+    controller = scenario.build_controller(alpha=alpha)
+    out: list[dict[str, Any]] = []
+    previous = None
+    for n in particle_counts:
+        adversary = scenario.build_adversary(plant, particles=n)
+        result = rollout(plant, controller, adversary, start, runs, seed)
+        det = metrics.mean_det_j(result)
+        row: dict[str, Any] = {"particles": n, "mean_det_j": det,
+                               "rmse": metrics.adversary_rmse(result)}
+        if previous is not None:
+            row["max_change_det_j"] = float(np.max(np.abs(det - previous[0])))
+            row["max_sem_det_j"] = float(np.max(metrics.sem_det_j(result)))
+            row["max_change_over_sem"] = float(
+                np.max(np.abs(det - previous[0])[1:] / metrics.sem_det_j(result)[1:])
+            )
+        previous = (det,)
+        out.append(row)
+    return out

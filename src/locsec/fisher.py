@@ -1,0 +1,208 @@
+"""Fisher information of a 2-D position from range measurements (Section II-A).
+
+For range measurements with Gaussian noise of variance ``sigma_j**2`` the Fisher information
+matrix (FIM) of the agent position ``p`` is
+
+.. math:: J(p) = \\sum_j \\lambda_j u_j u_j^T, \\qquad u_j = (q_j - p) / \\lVert q_j - p \\rVert,
+
+with range information intensity (RII) ``lambda_j = 1 / sigma_j**2``. Writing ``phi_j`` for the
+angle of ``u_j``, ``Lambda = sum_j lambda_j``, ``C = sum_j lambda_j cos 2 phi_j`` and
+``S = sum_j lambda_j sin 2 phi_j``, the matrix is ``[[Lambda + C, S], [S, Lambda - C]] / 2`` and
+
+.. math:: \\det J = (\\Lambda^2 - C^2 - S^2) / 4
+              = \\sum_{i<j} \\lambda_i \\lambda_j \\sin^2(\\phi_j - \\phi_i),
+
+the right-hand side being eq. (3) of the letter (with equal RIIs ``lambda``). Every function here
+is O(S) per position, except :func:`det_fim_pairwise`, the O(S^2) cross-check.
+
+All functions are pure and batched: ``p`` has shape ``(..., 2)``, ``nodes`` ``(S, 2)``, and
+``rii`` is a scalar or ``(S,)``. A node that coincides exactly with the agent carries no bearing
+and contributes nothing (its unit vector is undefined); a node at any positive distance counts in
+full, so the results stay finite everywhere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "a_criterion",
+    "d_criterion",
+    "det_fim",
+    "det_fim_bound",
+    "det_fim_pairwise",
+    "e_criterion",
+    "fim",
+    "grad_det_fim",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def _geometry(
+    p: ArrayLike, nodes: ArrayLike, rii: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Offsets ``q_j - p`` split in x and y, squared distances and broadcast RIIs.
+
+    Returns ``dx, dy, d2, lam``, each of shape ``(..., S)``; ``lam`` is zero where the agent sits
+    exactly on a node so that such a node drops out of every sum.
+    """
+    p = np.asarray(p, dtype=float)
+    nodes = np.asarray(nodes, dtype=float)
+    if p.shape[-1:] != (2,):
+        raise ValueError(f"p must have shape (..., 2), got {p.shape}")
+    if nodes.ndim != 2 or nodes.shape[1] != 2:
+        raise ValueError(f"nodes must have shape (S, 2), got {nodes.shape}")
+    dx = nodes[:, 0] - p[..., 0, None]
+    dy = nodes[:, 1] - p[..., 1, None]
+    d2 = dx * dx + dy * dy
+    lam = np.broadcast_to(np.asarray(rii, dtype=float), d2.shape)
+    on_node = d2 == 0.0
+    if np.any(on_node):
+        lam = np.where(on_node, 0.0, lam)
+        d2 = np.where(on_node, 1.0, d2)
+    return dx, dy, d2, lam
+
+
+def _double_angle_sums(
+    p: ArrayLike, nodes: ArrayLike, rii: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray, tuple[FloatArray, ...]]:
+    """``Lambda, C, S`` (see the module docstring) and the per-node terms the gradient reuses."""
+    dx, dy, d2, lam = _geometry(p, nodes, rii)
+    cos2 = (dx * dx - dy * dy) / d2
+    sin2 = 2.0 * dx * dy / d2
+    total = lam.sum(axis=-1)
+    c_sum = (lam * cos2).sum(axis=-1)
+    s_sum = (lam * sin2).sum(axis=-1)
+    return total, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2)
+
+
+def fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """Fisher information matrix ``J(p)`` of the position from range measurements.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Agent positions.
+    nodes : array_like, shape (S, 2)
+        Sensing-node positions ``q_j``.
+    rii : float or array_like, shape (S,)
+        Range information intensities ``lambda_j`` (``1 / sigma_j**2`` for Gaussian noise).
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+        ``J(p) = sum_j lambda_j u_j u_j^T`` (Section II-A), symmetric positive semidefinite.
+    """
+    total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
+    out = np.empty((*total.shape, 2, 2))
+    out[..., 0, 0] = 0.5 * (total + c_sum)
+    out[..., 1, 1] = 0.5 * (total - c_sum)
+    out[..., 0, 1] = out[..., 1, 0] = 0.5 * s_sum
+    return out
+
+
+def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """Determinant of the FIM, ``det J(p)``, in O(S) (the value of eq. (3)).
+
+    Computed as ``(Lambda**2 - C**2 - S**2) / 4`` and clipped to its exact range
+    ``[0, Lambda**2 / 4]`` so that rounding never reports a negative information.
+
+    Parameters
+    ----------
+    p, nodes, rii
+        As in :func:`fim`.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
+    bound = 0.25 * total * total
+    return np.clip(bound - 0.25 * (c_sum * c_sum + s_sum * s_sum), 0.0, bound)
+
+
+def det_fim_bound(rii: ArrayLike, n_nodes: int | None = None) -> float:
+    """Upper bound ``(sum_j lambda_j)**2 / 4`` of ``det J`` over all positions."""
+    lam = np.asarray(rii, dtype=float)
+    if lam.ndim == 0:
+        if n_nodes is None:
+            raise ValueError("n_nodes is needed when rii is a scalar")
+        total = float(lam) * n_nodes
+    else:
+        total = float(lam.sum())
+    return 0.25 * total * total
+
+
+def det_fim_pairwise(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """Eq. (3): ``sum_{i<j} lambda_i lambda_j sin^2(phi_j - phi_i)``, in O(S^2).
+
+    Kept as an independent cross-check of :func:`det_fim`; the angles come from ``arctan2``.
+    """
+    dx, dy, _, lam = _geometry(p, nodes, rii)
+    phi = np.arctan2(dy, dx)
+    diff = phi[..., None, :] - phi[..., :, None]
+    weight = lam[..., None, :] * lam[..., :, None]
+    pair_terms = weight * np.sin(diff) ** 2
+    # Each unordered pair appears twice in the full (S, S) sum; the diagonal is zero.
+    return 0.5 * pair_terms.sum(axis=(-2, -1))
+
+
+def grad_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """Gradient of ``det J`` with respect to the agent position, in O(S).
+
+    Eqs. (11)-(12) of the letter are this gradient evaluated at the predicted position
+    ``p~_{t-1} + 2 v~_{t-1} + pi_{t-1}``: ``z = grad_det_fim(p_pred)``. With
+    ``grad phi_j = (dy_j, -dx_j) / d_j**2`` (``(dx_j, dy_j) = q_j - p``),
+
+    .. math:: \\nabla \\det J = \\sum_j \\lambda_j (C \\sin 2\\phi_j - S \\cos 2\\phi_j)
+              \\nabla \\phi_j.
+
+    Parameters
+    ----------
+    p, nodes, rii
+        As in :func:`fim`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    _, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii)
+    coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
+    out = np.empty((*c_sum.shape, 2))
+    out[..., 0] = (coef * dy).sum(axis=-1)
+    out[..., 1] = -(coef * dx).sum(axis=-1)
+    return out
+
+
+def _eigenvalues(j: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Smallest and largest eigenvalues of symmetric 2x2 matrices, in closed form."""
+    half_trace = 0.5 * (j[..., 0, 0] + j[..., 1, 1])
+    radius = np.hypot(0.5 * (j[..., 0, 0] - j[..., 1, 1]), j[..., 0, 1])
+    return np.maximum(half_trace - radius, 0.0), half_trace + radius
+
+
+def _inverse_or_inf(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
+    """``numerator / denominator`` with ``inf`` where the information is zero."""
+    out = np.full(np.shape(denominator), np.inf)
+    np.divide(numerator, denominator, out=out, where=denominator > 0.0)
+    return out
+
+
+def a_criterion(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """A-criterion ``tr(J^{-1})``: the position-error bound (``inf`` where J is singular)."""
+    j = fim(p, nodes, rii)
+    return _inverse_or_inf(j[..., 0, 0] + j[..., 1, 1], det_fim(p, nodes, rii))
+
+
+def d_criterion(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """D-criterion ``det(J^{-1}) = 1 / det J`` (``inf`` where J is singular)."""
+    det = det_fim(p, nodes, rii)
+    return _inverse_or_inf(np.ones_like(det), det)
+
+
+def e_criterion(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """E-criterion: the largest eigenvalue of ``J^{-1}`` (``inf`` where J is singular)."""
+    smallest, _ = _eigenvalues(fim(p, nodes, rii))
+    return _inverse_or_inf(np.ones_like(smallest), smallest)

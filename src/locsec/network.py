@@ -1,0 +1,122 @@
+"""Adversarial sensing nodes and the range measurement model, eq. (1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from locsec.errors import ValidationError, require_finite
+from locsec.fisher import det_fim, fim, grad_det_fim
+
+__all__ = ["Network"]
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@dataclass(frozen=True)
+class Network:
+    """Static adversarial range network.
+
+    Range measurements follow eq. (1): ``r_j = ||p - q_j|| + n_j``, ``n_j ~ N(0, sigma_j**2)``
+    independent across nodes and time.
+
+    Parameters
+    ----------
+    nodes : array_like, shape (S, 2)
+        Node positions ``q_j`` in metres; at least one node, all distinct and finite.
+    sigma : float or array_like, shape (S,)
+        Range noise standard deviations ``sigma_j`` (positive, finite).
+    rii : float or array_like, shape (S,), optional
+        Range information intensities ``lambda_j`` used for the FIM. Default ``1 / sigma_j**2``,
+        the Fisher information of one Gaussian range measurement.
+    """
+
+    nodes: NDArray[np.float64]
+    sigma: NDArray[np.float64] = field(default_factory=lambda: np.array(1.0))
+    rii: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        nodes = np.array(self.nodes, dtype=float)
+        if nodes.ndim != 2 or nodes.shape[1] != 2:
+            raise ValidationError("nodes", nodes, "must be a list of [x, y] pairs")
+        if nodes.shape[0] == 0:
+            raise ValidationError("nodes", [], "needs at least one node")
+        require_finite("nodes", nodes)
+        _, first, inverse = np.unique(nodes, axis=0, return_index=True, return_inverse=True)
+        repeated = np.flatnonzero(first[inverse.ravel()] != np.arange(nodes.shape[0]))
+        if repeated.size:
+            k = int(repeated[0])
+            earlier = int(first[inverse.ravel()[k]])
+            raise ValidationError(f"nodes[{k}]", nodes[k], f"duplicates nodes[{earlier}]")
+        sigma = np.broadcast_to(np.array(self.sigma, dtype=float), (nodes.shape[0],)).copy()
+        require_finite("sigma", sigma)
+        if np.any(sigma <= 0):
+            i = int(np.argmax(sigma <= 0))
+            raise ValidationError(f"sigma[{i}]", float(sigma[i]), "must be positive")
+        if self.rii is None:
+            rii = 1.0 / sigma**2
+        else:
+            rii = np.broadcast_to(np.array(self.rii, dtype=float), (nodes.shape[0],)).copy()
+            require_finite("rii", rii)
+            if np.any(rii < 0):
+                i = int(np.argmax(rii < 0))
+                raise ValidationError(f"rii[{i}]", float(rii[i]), "must be non-negative")
+        for name, arr in (("nodes", nodes), ("sigma", sigma), ("rii", rii)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def n_nodes(self) -> int:
+        """Number of nodes ``S``."""
+        return int(self.nodes.shape[0])
+
+    def ranges(self, p: ArrayLike) -> NDArray[np.float64]:
+        """True distances ``d_j = ||p - q_j||``, shape ``(..., S)`` for ``p`` of shape ``(..., 2)``."""
+        p = np.asarray(p, dtype=float)
+        dx = p[..., 0, None] - self.nodes[:, 0]
+        dy = p[..., 1, None] - self.nodes[:, 1]
+        return np.sqrt(dx * dx + dy * dy)
+
+    def sample(
+        self, p: ArrayLike, rng: np.random.Generator | None = None, noise: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """Noisy ranges, eq. (1).
+
+        Parameters
+        ----------
+        p : array_like, shape (..., 2)
+        rng : numpy.random.Generator, optional
+            Source of the noise when ``noise`` is not given.
+        noise : array_like, shape (..., S), optional
+            Standard-normal draws to scale by ``sigma`` (for common random numbers).
+        """
+        d = self.ranges(p)
+        if noise is None:
+            if rng is None:
+                raise ValueError("sample needs rng or noise")
+            noise = rng.standard_normal(d.shape)
+        return d + self.sigma * np.asarray(noise, dtype=float)
+
+    def log_likelihood(self, r: ArrayLike, p: ArrayLike) -> NDArray[np.float64]:
+        """Gaussian log-likelihood ``log p(r | p)`` summed over nodes.
+
+        ``r`` of shape ``(..., S)`` and ``p`` of shape ``(..., 2)`` broadcast against each other
+        (e.g. ``r[:, None, :]`` against particles ``(R, N, 2)``).
+        """
+        resid = (np.asarray(r, dtype=float) - self.ranges(p)) / self.sigma
+        const = -np.log(self.sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
+        return const - 0.5 * np.einsum("...s,...s->...", resid, resid)
+
+    def fim(self, p: ArrayLike) -> NDArray[np.float64]:
+        """FIM ``J(p)`` with this network's RIIs (see :func:`locsec.fisher.fim`)."""
+        return fim(p, self.nodes, self.rii)
+
+    def det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
+        """``det J(p)`` with this network's RIIs (see :func:`locsec.fisher.det_fim`)."""
+        return det_fim(p, self.nodes, self.rii)
+
+    def grad_det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
+        """Gradient of ``det J`` at ``p`` (see :func:`locsec.fisher.grad_det_fim`)."""
+        return grad_det_fim(p, self.nodes, self.rii)

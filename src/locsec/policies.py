@@ -1,0 +1,126 @@
+"""Nominal control policies ``pi`` (Section II): what the agent would do without secrecy.
+
+A policy is any callable ``policy(t, estimate) -> u`` mapping the step ``t`` and the agent's own
+state estimate ``estimate`` of shape ``(R, 4)`` to nominal inputs of shape ``(R, 2)``. Policies
+are stateless, so a controller may call them on predicted states to look ahead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from locsec.errors import ValidationError, require_finite
+
+__all__ = ["NominalPolicy", "Schedule", "WaypointTracker"]
+
+FloatArray = NDArray[np.float64]
+
+
+class NominalPolicy(Protocol):
+    """``pi(t, x_hat)``: nominal input ``(R, 2)`` at step ``t`` for estimates ``(R, 4)``."""
+
+    def __call__(self, t: int, estimate: FloatArray) -> FloatArray: ...
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Piecewise-constant open-loop input: ``u_t = inputs[k]`` for ``starts[k] <= t < starts[k+1]``.
+
+    The letter's case study (Section IV) is ``Schedule([0, 6], [(0.5, 0.5), (0.9, -1.8)])``.
+
+    Parameters
+    ----------
+    starts : sequence of int
+        First step of each segment, strictly increasing, the first one 0.
+    inputs : array_like, shape (K, 2)
+        Input of each segment.
+    """
+
+    starts: tuple[int, ...]
+    inputs: FloatArray
+
+    def __post_init__(self) -> None:
+        starts = tuple(int(s) for s in self.starts)
+        inputs = np.array(self.inputs, dtype=float).reshape(-1, 2)
+        if not starts or starts[0] != 0:
+            raise ValidationError("schedule[0].start", starts[0] if starts else None, "must be 0")
+        if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+            raise ValidationError("schedule.start", list(starts), "must be strictly increasing")
+        if len(starts) != inputs.shape[0]:
+            raise ValidationError("schedule", len(starts), "needs one input per start")
+        require_finite("schedule.u", inputs)
+        inputs.setflags(write=False)
+        object.__setattr__(self, "starts", starts)
+        object.__setattr__(self, "inputs", inputs)
+
+    def input_at(self, t: int) -> FloatArray:
+        """The input of step ``t``, shape ``(2,)``."""
+        k = int(np.searchsorted(self.starts, t, side="right")) - 1
+        return self.inputs[max(k, 0)]
+
+    def __call__(self, t: int, estimate: FloatArray) -> FloatArray:
+        return np.broadcast_to(self.input_at(t), (np.shape(estimate)[0], 2)).copy()
+
+
+@dataclass(frozen=True)
+class WaypointTracker:
+    """State feedback towards time-tagged waypoints: a real function ``pi(x_hat)``.
+
+    At step ``t`` the target is the first waypoint whose ``arrive_by`` step is later than ``t``
+    (the last one afterwards), and the input is a saturated PD law on the double integrator
+    ``u = clip(gain (w - p_hat) - damping v_hat, -u_max, u_max)``.
+
+    Parameters
+    ----------
+    waypoints : array_like, shape (K, 2)
+    arrive_by : sequence of int, length K
+        Step by which each waypoint should be reached, strictly increasing.
+    gain, damping : float
+        Position and velocity gains (per step).
+    u_max : float
+        Bound on each input component.
+    """
+
+    waypoints: FloatArray
+    arrive_by: tuple[int, ...]
+    gain: float = 0.3
+    damping: float = 0.8
+    u_max: float = 2.0
+
+    def __post_init__(self) -> None:
+        wp = np.array(self.waypoints, dtype=float).reshape(-1, 2)
+        arrive = tuple(int(a) for a in self.arrive_by)
+        if wp.shape[0] == 0:
+            raise ValidationError("waypoints", [], "needs at least one waypoint")
+        require_finite("waypoints", wp)
+        if len(arrive) != wp.shape[0]:
+            raise ValidationError("arrive_by", list(arrive), "needs one step per waypoint")
+        if any(b <= a for a, b in zip(arrive, arrive[1:], strict=False)):
+            raise ValidationError("arrive_by", list(arrive), "must be strictly increasing")
+        for name in ("gain", "damping", "u_max"):
+            require_finite(f"{name}", getattr(self, name))
+            if getattr(self, name) < 0:
+                raise ValidationError(f"{name}", getattr(self, name), "must be >= 0")
+        wp.setflags(write=False)
+        object.__setattr__(self, "waypoints", wp)
+        object.__setattr__(self, "arrive_by", arrive)
+
+    def target_at(self, t: int) -> FloatArray:
+        """Waypoint targeted at step ``t``, shape ``(2,)``."""
+        k = int(np.searchsorted(self.arrive_by, t, side="right"))
+        return self.waypoints[min(k, len(self.arrive_by) - 1)]
+
+    def __call__(self, t: int, estimate: FloatArray) -> FloatArray:
+        x = np.asarray(estimate, dtype=float)
+        u = self.gain * (self.target_at(t) - x[:, :2]) - self.damping * x[:, 2:]
+        return np.clip(u, -self.u_max, self.u_max)
+
+
+def schedule_from_pairs(pairs: Sequence[tuple[int, ArrayLike]]) -> Schedule:
+    """Build a :class:`Schedule` from ``[(start, (ux, uy)), ...]``."""
+    return Schedule(tuple(s for s, _ in pairs), np.array([u for _, u in pairs], dtype=float))

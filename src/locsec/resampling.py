@@ -1,0 +1,65 @@
+"""Batched resampling schemes for the particle filter, in a small registry.
+
+Each scheme takes normalised weights of shape ``(R, N)`` (one row per Monte Carlo run) and a
+``numpy.random.Generator``, and returns ancestor indices of shape ``(R, N)``. All rows are handled
+by one ``searchsorted`` over the row-offset cumulative weights: no per-run Python loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["RESAMPLERS", "multinomial", "residual", "systematic"]
+
+IntArray = NDArray[np.intp]
+
+
+def _inverse_cdf(weights: NDArray[np.float64], uniforms: NDArray[np.float64]) -> IntArray:
+    """Indices ``i`` with ``cum[i-1] <= u < cum[i]`` row by row, for ``u`` in ``[0, 1)``."""
+    runs, n = weights.shape
+    cum = np.cumsum(weights, axis=1)
+    cum /= cum[:, -1:]  # guards against rounding: the last entry is exactly 1
+    offsets = np.arange(runs, dtype=float)[:, None]
+    flat = np.searchsorted((cum + offsets).ravel(), (uniforms + offsets).ravel(), side="right")
+    idx = flat.reshape(uniforms.shape) - (np.arange(runs) * n)[:, None]
+    return np.clip(idx, 0, n - 1)
+
+
+def systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
+    """Systematic resampling: one uniform per run, ``N`` evenly spaced points."""
+    runs, n = weights.shape
+    uniforms = (rng.random((runs, 1)) + np.arange(n)) / n
+    return _inverse_cdf(weights, uniforms)
+
+
+def multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
+    """Multinomial resampling: ``N`` IID draws from the weighted particles."""
+    return _inverse_cdf(weights, rng.random(weights.shape))
+
+
+def residual(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
+    """Residual resampling: ``floor(N w_i)`` copies of each particle, the rest multinomial."""
+    runs, n = weights.shape
+    copies = np.floor(n * weights).astype(np.intp)
+    kept = copies.sum(axis=1)
+    rest = n * weights - copies
+    rest_total = rest.sum(axis=1, keepdims=True)
+    # A row whose weights are all exact multiples of 1/N has nothing left to draw.
+    rest = np.where(rest_total > 0, rest / np.where(rest_total > 0, rest_total, 1.0), 1.0 / n)
+    drawn = _inverse_cdf(rest, rng.random((runs, n)))
+    cols = np.arange(n)
+    out = np.empty((runs, n), dtype=np.intp)
+    deterministic = np.repeat(np.tile(cols, runs), copies.ravel())
+    out[cols < kept[:, None]] = deterministic
+    out[cols >= kept[:, None]] = drawn[cols < (n - kept)[:, None]]
+    return out
+
+
+RESAMPLERS: dict[str, Callable[[NDArray[np.float64], np.random.Generator], IntArray]] = {
+    "systematic": systematic,
+    "multinomial": multinomial,
+    "residual": residual,
+}
