@@ -7,13 +7,15 @@ emulation of the adversary (footnote 3) is the same filter run on the same measu
 Settings the letter leaves open, with their defaults (see the README for which reproduce it):
 
 - ``n_particles``: 1000.
-- prior: Gaussian around the agent's true start, std ``(1, 1, 0.1, 0.1)`` on ``(p_x, p_y, v_x, v_y)``.
+- prior: Gaussian around the agent's true start, std ``(1, 1, 0.1, 0.1)`` on
+  ``(p_x, p_y, v_x, v_y)``.
 - ``input_knowledge``: what the adversary knows of the agent's input ``u_t``:
   ``"applied"`` (the input actually applied, nominal plus secrecy change; the letter's
   favourable-to-the-adversary stance), ``"nominal"`` (the nominal schedule only) or ``"none"``
   (a constant-velocity model whose velocity noise is inflated by ``unknown_input_std``).
 - ``resampling``: systematic, when the effective sample size falls below ``ess_threshold * N``.
-- ``roughening``: ``0.2`` (Gordon et al.'s jitter ``K E N^{-1/4}`` after each resampling).
+- ``roughening``: ``0`` (off; Gordon et al.'s jitter ``K E N^{-1/4}`` after each resampling is a
+  setting: with the true process noise ``Q`` in the motion model it does not change the error).
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 
 from locsec.dynamics import DoubleIntegrator, psd_sqrt
 from locsec.errors import ValidationError, require_finite
@@ -87,7 +88,7 @@ class ParticleFilter:
     unknown_input_std: float = 0.5
     resampling: str = "systematic"
     ess_threshold: float = 0.5
-    roughening: float = 0.2
+    roughening: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_particles, int | np.integer) or self.n_particles < 1:
@@ -123,7 +124,10 @@ class ParticleFilter:
         object.__setattr__(self, "prior_mean", mean)
         object.__setattr__(self, "prior_std", std)
         object.__setattr__(self, "n_particles", int(self.n_particles))
-        object.__setattr__(self, "_noise_factor", psd_sqrt(q, "Q"))
+        factor = psd_sqrt(q, "Q")
+        diagonal = np.sqrt(np.diag(q)) if np.count_nonzero(q - np.diag(np.diag(q))) == 0 else None
+        object.__setattr__(self, "_noise_factor", factor)
+        object.__setattr__(self, "_diagonal_noise", diagonal)
 
     # -- the four steps --------------------------------------------------------------------
     def init(self, rng: np.random.Generator, runs: int) -> FilterState:
@@ -145,10 +149,17 @@ class ParticleFilter:
         """Propagate every particle through eq. (2) with input ``u`` of shape ``(R, 2)``."""
         x = state.particles
         u = np.asarray(u, dtype=float)
-        noise = rng.standard_normal(x.shape) @ self._noise_factor.T  # type: ignore[attr-defined]
-        out = np.empty_like(x)
-        out[..., :2] = x[..., :2] + self.dynamics.dt * x[..., 2:] + noise[..., :2]
-        out[..., 2:] = x[..., 2:] + u[:, None, :] + noise[..., 2:]
+        # The noise buffer becomes the new particle array; x @ A^T is one BLAS call, far faster
+        # than strided slice updates on the (R, N, 4) array.
+        out = rng.standard_normal(x.shape)
+        if self._diagonal_noise is not None:  # type: ignore[attr-defined]
+            out *= self._diagonal_noise  # type: ignore[attr-defined]
+        else:
+            out = out @ self._noise_factor.T  # type: ignore[attr-defined]
+        out += x @ self.dynamics.a.T
+        input_term = np.zeros((x.shape[0], 1, 4))
+        input_term[:, 0, 2:] = u
+        out += input_term
         return FilterState(out, state.log_weights)
 
     def reweight(self, state: FilterState, log_likelihood: ArrayLike) -> FilterState:
@@ -159,37 +170,45 @@ class ParticleFilter:
         previous weights instead of turning into NaN.
         """
         log_w = state.log_weights + np.asarray(log_likelihood, dtype=float)
-        bad = ~np.isfinite(log_w).any(axis=1) | np.isnan(log_w).any(axis=1)
+        bad = ~np.isfinite(log_w.max(axis=1)) | np.isnan(log_w.sum(axis=1))
         if np.any(bad):
             log_w[bad] = state.log_weights[bad]
-        log_w = log_w - logsumexp(log_w, axis=1, keepdims=True)
-        return FilterState(state.particles, log_w)
+        return FilterState(state.particles, _normalise(log_w))
 
     def update(self, state: FilterState, ranges: ArrayLike) -> FilterState:
         """Bayes update with range measurements ``(R, S)``, eq. (1)."""
         r = np.asarray(ranges, dtype=float)
-        loglik = self.network.log_likelihood(r[:, None, :], state.particles[..., :2])
+        loglik = self.network.particle_log_likelihood(r, state.particles)
         return self.reweight(state, loglik)
 
     def resample(
         self, state: FilterState, rng: np.random.Generator, force: bool = False
     ) -> FilterState:
-        """Resample runs whose ESS is below the threshold (all runs if ``force``), then roughen.
+        """Resample the runs whose ESS is below the threshold (all runs if ``force``), then roughen.
 
-        One uniform draw per run is taken whether or not the run resamples, so that policies
-        compared on common random numbers see the same filter randomness.
+        The ancestors of all runs are drawn from the generator whether or not a run resamples,
+        so the filter's draws do not depend on which runs resample.
         """
         runs, n = state.log_weights.shape
         weights = np.exp(state.log_weights)
-        idx = RESAMPLERS[self.resampling](weights, rng)
-        jitter = rng.standard_normal(state.particles.shape)
-        todo = np.ones(runs, bool) if force else effective_sample_size(weights) < self.ess_threshold * n
+        flat = RESAMPLERS[self.resampling](weights, rng) + (np.arange(runs) * n)[:, None]
+        todo = (
+            np.ones(runs, bool)
+            if force
+            else effective_sample_size(weights) < self.ess_threshold * n
+        )
         if not np.any(todo):
             return state
-        chosen = np.take_along_axis(state.particles[todo], idx[todo][..., None], axis=1)
+        all_rows = bool(np.all(todo))
+        source = state.particles.reshape(runs * n, 4)
+        chosen = np.take(source, flat if all_rows else flat[todo], axis=0)
         if self.roughening > 0:
+            # Gordon et al. (1993): jitter of std K * (range of each component) * N^(-1/d).
             spread = chosen.max(axis=1, keepdims=True) - chosen.min(axis=1, keepdims=True)
-            chosen += self.roughening * spread * n ** (-1.0 / 4.0) * jitter[todo]
+            spread *= self.roughening * n ** (-1.0 / 4.0)
+            chosen += spread * rng.standard_normal(chosen.shape)
+        if all_rows:
+            return FilterState(chosen, np.full((runs, n), -np.log(n)))
         particles = state.particles.copy()
         particles[todo] = chosen
         log_w = state.log_weights.copy()
@@ -207,7 +226,7 @@ class ParticleFilter:
     @staticmethod
     def estimate(state: FilterState) -> FloatArray:
         """MMSE estimate ``sum_n w_n x_n`` of each run, shape ``(R, 4)`` (Section IV)."""
-        return np.einsum("rn,rnk->rk", np.exp(state.log_weights), state.particles)
+        return np.matmul(np.exp(state.log_weights)[:, None, :], state.particles)[:, 0]
 
     @staticmethod
     def covariance(state: FilterState) -> FloatArray:
@@ -215,6 +234,14 @@ class ParticleFilter:
         w = np.exp(state.log_weights)
         centred = state.particles - ParticleFilter.estimate(state)[:, None, :]
         return np.einsum("rn,rni,rnj->rij", w, centred, centred)
+
+
+def _normalise(log_w: FloatArray) -> FloatArray:
+    """``log_w - logsumexp(log_w, axis=1)``, in place, shifting by the row maximum first."""
+    top = log_w.max(axis=1, keepdims=True)
+    log_w -= top
+    log_w -= np.log(np.exp(log_w).sum(axis=1, keepdims=True))
+    return log_w
 
 
 def effective_sample_size(weights: ArrayLike) -> FloatArray:

@@ -27,7 +27,7 @@ class _Parser(argparse.ArgumentParser):
         raise LocsecError(f"{self.prog}: {message}")
 
 
-def _positive_int(name: str):  # noqa: ANN202 - argparse type factory
+def _positive_int(name: str):
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -73,14 +73,27 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def mc_options(p: argparse.ArgumentParser, runs_default: int | None) -> None:
-        p.add_argument("--runs", type=_positive_int("runs"), default=runs_default,
-                       help="Monte Carlo runs" + (f" (default {runs_default})" if runs_default
-                                                  else " (default: the scenario's)"))
-        p.add_argument("--seed", type=_seed, default=0 if runs_default else None,
-                       help="root random seed (default 0)" if runs_default else
-                       "root random seed (default: the scenario's)")
-        p.add_argument("--particles", type=_positive_int("particles"), default=None,
-                       help="adversary particles per run (default: the scenario's)")
+        p.add_argument(
+            "--runs",
+            type=_positive_int("runs"),
+            default=runs_default,
+            help="Monte Carlo runs"
+            + (f" (default {runs_default})" if runs_default else " (default: the scenario's)"),
+        )
+        p.add_argument(
+            "--seed",
+            type=_seed,
+            default=0 if runs_default else None,
+            help="root random seed (default 0)"
+            if runs_default
+            else "root random seed (default: the scenario's)",
+        )
+        p.add_argument(
+            "--particles",
+            type=_positive_int("particles"),
+            default=None,
+            help="adversary particles per run (default: the scenario's)",
+        )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="write the data only")
 
@@ -91,8 +104,12 @@ def _build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one scenario file (or 'letter')")
     run.add_argument("scenario", help="scenario TOML file, or 'letter' for the built-in one")
     run.add_argument("--out", default=None, help="output folder (default results/<name>)")
-    run.add_argument("--alphas", type=_alphas, default=None,
-                     help="comma-separated alphas for the psi/chi trade-off (Fig. 3)")
+    run.add_argument(
+        "--alphas",
+        type=_alphas,
+        default=None,
+        help="comma-separated alphas for the psi/chi trade-off (Fig. 3)",
+    )
     mc_options(run, None)
 
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
@@ -110,8 +127,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from locsec import experiments
     from locsec.scenario import letter_scenario
 
-    total = experiments.experiment_size(letter_scenario(), experiments.FIG2_ALPHAS,
-                                        experiments.FIG3_ALPHAS, args.runs)
+    total = experiments.experiment_size(
+        letter_scenario(), experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS, args.runs
+    )
     with _progress_bar(total, not args.no_progress, "reproduce") as bar:
         exp = experiments.reproduce(args.runs, args.seed, args.particles, progress=bar.update)
     written = experiments.write_experiment(exp, args.out, figures=not args.no_figures)
@@ -127,8 +145,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     fig3 = args.alphas or ()
     total = experiments.experiment_size(scenario, None, fig3, args.runs)
     with _progress_bar(total, not args.no_progress, scenario.name) as bar:
-        exp = experiments.run_experiment(scenario, None, fig3, args.runs, args.seed,
-                                         args.particles, progress=bar.update)
+        exp = experiments.run_experiment(
+            scenario, None, fig3, args.runs, args.seed, args.particles, progress=bar.update
+        )
     out = args.out or str(Path("results") / _safe_name(scenario.name))
     written = experiments.write_experiment(exp, out, figures=not args.no_figures)
     _report(exp, written)
@@ -144,9 +163,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from locsec.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    print(f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
-          f"{scenario.steps} steps, controller {scenario.controller.name}, "
-          f"{scenario.monte_carlo.runs} runs)")
+    print(
+        f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
+        f"{scenario.steps} steps, controller {scenario.controller.name}, "
+        f"{scenario.monte_carlo.runs} runs)"
+    )
     return 0
 
 
@@ -154,12 +175,18 @@ def _report(exp: Any, written: Sequence[Path]) -> None:
     from locsec import metrics
 
     name = exp.scenario.controller.name
-    print(f"{exp.scenario.name}: {exp.scenario.monte_carlo.runs} runs, "
-          f"{exp.scenario.adversary.particles} particles, seed {exp.scenario.monte_carlo.seed}, "
-          f"{exp.wall_seconds:.2f} s")
-    print(f"  sum_t mean det J: nominal {metrics.mean_det_j(exp.nominal).sum():.3f}, "
-          f"random {metrics.mean_det_j(exp.random).sum():.3f}, " + ", ".join(
-              f"{name} α={a:g} {metrics.mean_det_j(r).sum():.3f}" for a, r in exp.secrecy.items()))
+    print(
+        f"{exp.scenario.name}: {exp.scenario.monte_carlo.runs} runs, "
+        f"{exp.scenario.adversary.particles} particles, seed {exp.scenario.monte_carlo.seed}, "
+        f"{exp.wall_seconds:.2f} s"
+    )
+    print(
+        f"  sum_t mean det J: nominal {metrics.mean_det_j(exp.nominal).sum():.3f}, "
+        f"random {metrics.mean_det_j(exp.random).sum():.3f}, "
+        + ", ".join(
+            f"{name} α={a:g} {metrics.mean_det_j(r).sum():.3f}" for a, r in exp.secrecy.items()
+        )
+    )
     for alpha, psi_value, chi_value in exp.fig3_rows():
         print(f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m")
     folder = Path(written[0]).parent if written else Path(".")

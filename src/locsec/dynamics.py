@@ -105,11 +105,13 @@ class DoubleIntegrator:
         """
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
-        out = np.empty(np.broadcast_shapes(x.shape, (*u.shape[:-1], 4)))
+        w = None if noise is None else np.asarray(noise, dtype=float) @ self.noise_factor.T
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], () if w is None else w.shape[:-1])
+        out = np.empty((*lead, 4))
         out[..., :2] = x[..., :2] + self.dt * x[..., 2:]
         out[..., 2:] = x[..., 2:] + u
-        if noise is not None:
-            out += np.asarray(noise, dtype=float) @ self.noise_factor.T
+        if w is not None:
+            out += w
         return out
 
     def predict_position(self, x: ArrayLike, u: ArrayLike, steps: int = 2) -> NDArray[np.float64]:

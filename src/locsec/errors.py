@@ -55,4 +55,6 @@ def require_finite(field: str, values: Iterable[float] | float) -> None:
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         index = "".join(f"[{i}]" for i in bad[0])
-        raise ValidationError(f"{field}{index}", float(arr[tuple(bad[0])]), "must be a finite number")
+        raise ValidationError(
+            f"{field}{index}", float(arr[tuple(bad[0])]), "must be a finite number"
+        )

@@ -81,7 +81,11 @@ class Experiment:
     def fig3_rows(self) -> list[tuple[float, float, float]]:
         """Rows of ``fig3.csv``: psi and chi for each alpha."""
         return [
-            (a, metrics.psi(self.nominal, self.secrecy[a]), metrics.chi(self.nominal, self.secrecy[a]))
+            (
+                a,
+                metrics.psi(self.nominal, self.secrecy[a]),
+                metrics.chi(self.nominal, self.secrecy[a]),
+            )
             for a in self.fig3_alphas
         ]
 
@@ -89,15 +93,18 @@ class Experiment:
         """The letter's qualitative claims, measured (for ``summary.json`` and the README)."""
         nominal = metrics.mean_det_j(self.nominal)
         steps = nominal.size - 1
-        out: dict[str, Any] = {"nominal_mean_det_j": nominal}
+        out: dict[str, Any] = {
+            "nominal_mean_det_j_per_step": nominal,
+            "nominal_sem_det_j_per_step": metrics.sem_det_j(self.nominal),
+        }
 
         def compare(result: Rollout) -> dict[str, Any]:
             det = metrics.mean_det_j(result)
             sem = np.hypot(metrics.sem_det_j(result), metrics.sem_det_j(self.nominal))
             diff = det - nominal
             return {
-                "mean_det_j": det,
-                "sem_det_j": metrics.sem_det_j(result),
+                "mean_det_j_per_step": det,
+                "sem_det_j_per_step": metrics.sem_det_j(result),
                 "steps_below_nominal": int(np.sum(diff[1:] < 0)),
                 "steps_above_nominal": int(np.sum(diff[1:] > 0)),
                 "steps_significantly_below": int(np.sum(diff[1:] < -2 * sem[1:])),
@@ -167,18 +174,31 @@ def run_experiment(
     mc = scenario.monte_carlo
 
     def roll(controller: Any) -> Rollout:
-        return rollout(plant, controller, adversary, start, mc.runs, mc.seed,
-                       mc.self_localization_std, progress=progress)
+        return rollout(
+            plant,
+            controller,
+            adversary,
+            start,
+            mc.runs,
+            mc.seed,
+            mc.self_localization_std,
+            progress=progress,
+        )
 
     nominal = roll(scenario.build_nominal())
     random = roll(scenario.build_random())
     secrecy = {a: roll(scenario.build_controller(alpha=a)) for a in dict.fromkeys((*fig2, *fig3))}
-    return Experiment(scenario, nominal, random, secrecy, fig2, fig3,
-                      wall_seconds=time.perf_counter() - tic)
+    return Experiment(
+        scenario, nominal, random, secrecy, fig2, fig3, wall_seconds=time.perf_counter() - tic
+    )
 
 
-def experiment_size(scenario: Scenario, fig2_alphas: Sequence[float] | None,
-                    fig3_alphas: Sequence[float], runs: int | None = None) -> int:
+def experiment_size(
+    scenario: Scenario,
+    fig2_alphas: Sequence[float] | None,
+    fig3_alphas: Sequence[float],
+    runs: int | None = None,
+) -> int:
     """Total runs an experiment rolls out (for a progress bar)."""
     alphas = set(fig2_alphas or (scenario.controller.alpha,)) | set(fig3_alphas)
     return (2 + len(alphas)) * (runs or scenario.monte_carlo.runs)
@@ -191,12 +211,16 @@ def reproduce(
     progress: Progress | None = None,
 ) -> Experiment:
     """The letter's case study: Fig. 2 (alpha 1 and 4.5) and Fig. 3 (alpha 1..5)."""
-    return run_experiment(letter_scenario(), FIG2_ALPHAS, FIG3_ALPHAS, runs, seed, particles,
-                          progress)
+    return run_experiment(
+        letter_scenario(), FIG2_ALPHAS, FIG3_ALPHAS, runs, seed, particles, progress
+    )
 
 
 def write_experiment(exp: Experiment, out_dir: str | Path, figures: bool = True) -> list[Path]:
-    """Write ``fig2.csv``, ``fig3.csv`` (if any), ``summary.json`` and the figures into ``out_dir``."""
+    """Write ``fig2.csv``, ``fig3.csv`` (if any), ``summary.json`` and the figures to ``out_dir``.
+
+    Every file is written atomically.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = [write_csv(out / "fig2.csv", FIG2_COLUMNS, exp.fig2_rows())]
@@ -233,21 +257,25 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
         plotting.trajectory_figure(
             {k: metrics.mean_trajectory(r) for k, r in labelled.items()}, nodes
         ),
-        out, "fig2a",
+        out,
+        "fig2a",
     )
     paths += plotting.save(
         plotting.det_j_figure(
             {k: metrics.mean_det_j(r) for k, r in labelled.items()},
             {k: metrics.sem_det_j(r) for k, r in labelled.items()},
         ),
-        out, "fig2b",
+        out,
+        "fig2b",
     )
     if exp.fig3_alphas:
         rows = exp.fig3_rows()
         paths += plotting.save(
-            plotting.secrecy_tradeoff_figure([r[0] for r in rows], [r[1] for r in rows],
-                                             [r[2] for r in rows]),
-            out, "fig3",
+            plotting.secrecy_tradeoff_figure(
+                [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
+            ),
+            out,
+            "fig3",
         )
     return paths
 
@@ -274,8 +302,11 @@ def particle_convergence(
         adversary = scenario.build_adversary(plant, particles=n)
         result = rollout(plant, controller, adversary, start, runs, seed)
         det = metrics.mean_det_j(result)
-        row: dict[str, Any] = {"particles": n, "mean_det_j": det,
-                               "rmse": metrics.adversary_rmse(result)}
+        row: dict[str, Any] = {
+            "particles": n,
+            "mean_det_j": det,
+            "rmse": metrics.adversary_rmse(result),
+        }
         if previous is not None:
             row["max_change_det_j"] = float(np.max(np.abs(det - previous[0])))
             row["max_sem_det_j"] = float(np.max(metrics.sem_det_j(result)))

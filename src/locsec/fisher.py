@@ -16,9 +16,10 @@ the right-hand side being eq. (3) of the letter (with equal RIIs ``lambda``). Ev
 is O(S) per position, except :func:`det_fim_pairwise`, the O(S^2) cross-check.
 
 All functions are pure and batched: ``p`` has shape ``(..., 2)``, ``nodes`` ``(S, 2)``, and
-``rii`` is a scalar or ``(S,)``. A node that coincides exactly with the agent carries no bearing
-and contributes nothing (its unit vector is undefined); a node at any positive distance counts in
-full, so the results stay finite everywhere.
+``rii`` is a scalar or ``(S,)``. A node that coincides with the agent (closer than
+:data:`COINCIDENT`, 1e-12 m) carries no bearing and contributes nothing (its unit vector is
+undefined there); a node any farther counts in full. The gradient near a node grows like
+``1 / distance`` but stays finite, so no function here returns NaN or an infinite value.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "COINCIDENT",
     "a_criterion",
     "d_criterion",
     "det_fim",
@@ -38,6 +40,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: Distance (m) under which a node counts as coinciding with the agent and is left out.
+COINCIDENT = 1e-12
 
 
 def _geometry(
@@ -58,7 +63,7 @@ def _geometry(
     dy = nodes[:, 1] - p[..., 1, None]
     d2 = dx * dx + dy * dy
     lam = np.broadcast_to(np.asarray(rii, dtype=float), d2.shape)
-    on_node = d2 == 0.0
+    on_node = d2 < COINCIDENT * COINCIDENT
     if np.any(on_node):
         lam = np.where(on_node, 0.0, lam)
         d2 = np.where(on_node, 1.0, d2)

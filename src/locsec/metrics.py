@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from locsec.dynamics import DoubleIntegrator
+from locsec.network import Network
 from locsec.simulate import Rollout
 
 __all__ = [
@@ -13,6 +15,7 @@ __all__ = [
     "control_effort",
     "mean_det_j",
     "mean_trajectory",
+    "posterior_crb",
     "psi",
     "sem_det_j",
     "summary",
@@ -83,4 +86,46 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     if nominal is not None:
         out["psi"] = psi(nominal, result)
         out["chi"] = chi(nominal, result)
+    return out
+
+
+def posterior_crb(
+    states: FloatArray,
+    network: Network,
+    dynamics: DoubleIntegrator,
+    prior_std: ArrayLike,
+) -> FloatArray:
+    """Posterior Cramér-Rao bound of the adversary's state estimate along true trajectories.
+
+    For the linear-Gaussian dynamics of eq. (2) and range measurements (1), the Bayesian
+    information recursion (Tichavský et al., 1998) is
+
+    .. math:: \\mathbf{I}_{t+1} = (Q + A \\mathbf{I}_t^{-1} A^T)^{-1}
+              + \\mathrm{diag}(\\mathbb{E}\\,J(p_{t+1}), 0),
+
+    with ``J`` the position FIM of Section II-A averaged over the runs' true positions. Returns
+    the bound ``I_t^{-1}`` of shape ``(T+1, 4, 4)``; ``sqrt(trace of its position block)`` bounds
+    the adversary's position RMSE.
+
+    Parameters
+    ----------
+    states : ndarray, shape (R, T+1, 4)
+        True states of the runs (e.g. ``Rollout.states``).
+    network, dynamics
+        The measurement and motion models the adversary uses.
+    prior_std : array_like, shape (4,)
+        Standard deviations of the adversary's Gaussian prior (positive).
+    """
+    states = np.asarray(states, dtype=float)
+    a = dynamics.a
+    meas = network.fim(states[..., :2]).mean(axis=0)  # (T+1, 2, 2)
+    cov = np.diag(np.asarray(prior_std, dtype=float) ** 2)
+    out = np.empty((states.shape[1], 4, 4))
+    out[0] = cov
+    for t in range(1, states.shape[1]):
+        pred = a @ cov @ a.T + dynamics.q
+        info = np.linalg.inv(pred)
+        info[:2, :2] += meas[t]
+        cov = np.linalg.inv(info)
+        out[t] = cov
     return out

@@ -13,6 +13,18 @@ from locsec.fisher import det_fim, fim, grad_det_fim
 __all__ = ["Network"]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
+#: Smallest accepted range noise std: below it ``(sum of 1/sigma^2)^2`` can overflow a float.
+MIN_SIGMA = 1e-50
+
+
+def _per_node(name: str, value: ArrayLike, n_nodes: int) -> NDArray[np.float64]:
+    """A scalar or one value per node, as an ``(S,)`` array."""
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 0:
+        return np.full(n_nodes, float(arr))
+    if arr.shape != (n_nodes,):
+        raise ValidationError(name, arr, f"must be one number or one per node ({n_nodes})")
+    return arr.copy()
 
 
 @dataclass(frozen=True)
@@ -50,19 +62,25 @@ class Network:
             k = int(repeated[0])
             earlier = int(first[inverse.ravel()[k]])
             raise ValidationError(f"nodes[{k}]", nodes[k], f"duplicates nodes[{earlier}]")
-        sigma = np.broadcast_to(np.array(self.sigma, dtype=float), (nodes.shape[0],)).copy()
+        sigma = _per_node("sigma", self.sigma, nodes.shape[0])
         require_finite("sigma", sigma)
         if np.any(sigma <= 0):
             i = int(np.argmax(sigma <= 0))
             raise ValidationError(f"sigma[{i}]", float(sigma[i]), "must be positive")
+        tiny = sigma < MIN_SIGMA
+        if np.any(tiny):
+            i = int(np.argmax(tiny))
+            raise ValidationError(
+                f"sigma[{i}]", float(sigma[i]), f"is below {MIN_SIGMA:g}: its information overflows"
+            )
         if self.rii is None:
-            rii = 1.0 / sigma**2
+            rii = (1.0 / sigma) ** 2
         else:
-            rii = np.broadcast_to(np.array(self.rii, dtype=float), (nodes.shape[0],)).copy()
+            rii = _per_node("rii", self.rii, nodes.shape[0])
             require_finite("rii", rii)
-            if np.any(rii < 0):
-                i = int(np.argmax(rii < 0))
-                raise ValidationError(f"rii[{i}]", float(rii[i]), "must be non-negative")
+            if np.any(rii < 0) or np.any(rii > MIN_SIGMA**-2):
+                i = int(np.argmax((rii < 0) | (rii > MIN_SIGMA**-2)))
+                raise ValidationError(f"rii[{i}]", float(rii[i]), "must be in [0, 1e100]")
         for name, arr in (("nodes", nodes), ("sigma", sigma), ("rii", rii)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -73,7 +91,7 @@ class Network:
         return int(self.nodes.shape[0])
 
     def ranges(self, p: ArrayLike) -> NDArray[np.float64]:
-        """True distances ``d_j = ||p - q_j||``, shape ``(..., S)`` for ``p`` of shape ``(..., 2)``."""
+        """True distances ``d_j = ||p - q_j||``, shape ``(..., S)``, for ``p`` ``(..., 2)``."""
         p = np.asarray(p, dtype=float)
         dx = p[..., 0, None] - self.nodes[:, 0]
         dy = p[..., 1, None] - self.nodes[:, 1]
@@ -108,6 +126,34 @@ class Network:
         resid = (np.asarray(r, dtype=float) - self.ranges(p)) / self.sigma
         const = -np.log(self.sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
         return const - 0.5 * np.einsum("...s,...s->...", resid, resid)
+
+    def particle_log_likelihood(self, r: ArrayLike, particles: ArrayLike) -> NDArray[np.float64]:
+        """``log p(r_r | particle)`` for ranges ``(R, S)`` and particles ``(R, N, >=2)``.
+
+        The same number as ``log_likelihood(r[:, None, :], particles[..., :2])``, accumulated one
+        node at a time in place so that no ``(R, N, S)`` temporary is made (the filter's hot path).
+        """
+        r = np.asarray(r, dtype=float)
+        particles = np.asarray(particles, dtype=float)
+        px = np.ascontiguousarray(particles[..., 0])
+        py = np.ascontiguousarray(particles[..., 1])
+        acc = np.zeros(px.shape)
+        dx = np.empty_like(px)
+        dy = np.empty_like(px)
+        for j in range(self.n_nodes):
+            np.subtract(px, self.nodes[j, 0], out=dx)
+            np.subtract(py, self.nodes[j, 1], out=dy)
+            dx *= dx
+            dy *= dy
+            dx += dy
+            np.sqrt(dx, out=dx)
+            np.subtract(r[:, j, None], dx, out=dx)
+            dx *= 1.0 / self.sigma[j]
+            dx *= dx
+            acc += dx
+        acc *= -0.5
+        acc += -np.log(self.sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
+        return acc
 
     def fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """FIM ``J(p)`` with this network's RIIs (see :func:`locsec.fisher.fim`)."""

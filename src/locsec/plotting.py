@@ -10,10 +10,10 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no screen is needed
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from numpy.typing import ArrayLike  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
 __all__ = ["det_j_figure", "pareto_figure", "save", "secrecy_tradeoff_figure", "trajectory_figure"]
 
@@ -35,8 +35,9 @@ def trajectory_figure(
     """
     fig, ax = plt.subplots(figsize=(5.2, 4.4), layout="constrained")
     nodes = np.asarray(nodes)
-    ax.scatter(nodes[:, 0], nodes[:, 1], marker="h", s=140, color="tab:red", label="nodes",
-               zorder=3)
+    ax.scatter(
+        nodes[:, 0], nodes[:, 1], marker="h", s=140, color="tab:red", label="nodes", zorder=3
+    )
     for k, (label, xy) in enumerate(trajectories.items()):
         xy = np.asarray(xy)
         ax.plot(xy[:, 0], xy[:, 1], label=label, **_style(label, k))
@@ -62,8 +63,9 @@ def det_j_figure(
         ax.plot(t, values, label=label, **_style(label, k))
         if errors is not None and label in errors:
             err = np.asarray(errors[label])
-            ax.fill_between(t, values - err, values + err, alpha=0.15,
-                            color=_style(label, k)["color"])
+            ax.fill_between(
+                t, values - err, values + err, alpha=0.15, color=_style(label, k)["color"]
+            )
     ax.set_xlabel("t (s)")
     ax.set_ylabel(r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$")
     ax.grid(alpha=0.3)
@@ -72,8 +74,9 @@ def det_j_figure(
     return fig
 
 
-def secrecy_tradeoff_figure(alphas: Sequence[float], psi: Sequence[float],
-                            chi: Sequence[float]) -> Figure:
+def secrecy_tradeoff_figure(
+    alphas: Sequence[float], psi: Sequence[float], chi: Sequence[float]
+) -> Figure:
     """psi (left axis, dashed red) and chi (right axis, solid blue) against alpha (Fig. 3)."""
     fig, ax = plt.subplots(figsize=(5.2, 3.6), layout="constrained")
     ax.plot(alphas, psi, "r--o", label=r"$\psi$")
@@ -103,8 +106,14 @@ def pareto_figure(
         fig = ax.figure
     for k, (label, (x, y)) in enumerate(curves.items()):
         order = np.argsort(np.asarray(x))
-        ax.plot(np.asarray(x)[order], np.asarray(y)[order], "-o", color=f"C{k}", label=label,
-                markersize=4)
+        ax.plot(
+            np.asarray(x)[order],
+            np.asarray(y)[order],
+            "-o",
+            color=f"C{k}",
+            label=label,
+            markersize=4,
+        )
     markers = {"nominal": ("black", "*"), "random": ("grey", "X")}
     for label, (x, y) in points.items():
         color, marker = markers.get(label, ("purple", "D"))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import Protocol
 
 import numpy as np
@@ -49,7 +50,7 @@ class Schedule:
         inputs = np.array(self.inputs, dtype=float).reshape(-1, 2)
         if not starts or starts[0] != 0:
             raise ValidationError("schedule[0].start", starts[0] if starts else None, "must be 0")
-        if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+        if any(b <= a for a, b in pairwise(starts)):
             raise ValidationError("schedule.start", list(starts), "must be strictly increasing")
         if len(starts) != inputs.shape[0]:
             raise ValidationError("schedule", len(starts), "needs one input per start")
@@ -100,7 +101,7 @@ class WaypointTracker:
         require_finite("waypoints", wp)
         if len(arrive) != wp.shape[0]:
             raise ValidationError("arrive_by", list(arrive), "needs one step per waypoint")
-        if any(b <= a for a, b in zip(arrive, arrive[1:], strict=False)):
+        if any(b <= a for a, b in pairwise(arrive)):
             raise ValidationError("arrive_by", list(arrive), "must be strictly increasing")
         for name in ("gain", "damping", "u_max"):
             require_finite(f"{name}", getattr(self, name))

@@ -21,18 +21,32 @@ def _inverse_cdf(weights: NDArray[np.float64], uniforms: NDArray[np.float64]) ->
     """Indices ``i`` with ``cum[i-1] <= u < cum[i]`` row by row, for ``u`` in ``[0, 1)``."""
     runs, n = weights.shape
     cum = np.cumsum(weights, axis=1)
-    cum /= cum[:, -1:]  # guards against rounding: the last entry is exactly 1
+    cum /= cum[:, -1:]  # the last entry is exactly 1, whatever the rounding
     offsets = np.arange(runs, dtype=float)[:, None]
-    flat = np.searchsorted((cum + offsets).ravel(), (uniforms + offsets).ravel(), side="right")
-    idx = flat.reshape(uniforms.shape) - (np.arange(runs) * n)[:, None]
-    return np.clip(idx, 0, n - 1)
+    cum += offsets
+    flat = np.searchsorted(cum.ravel(), (uniforms + offsets).ravel(), side="right")
+    idx = flat.reshape(uniforms.shape)
+    idx -= (np.arange(runs) * n)[:, None]
+    return np.minimum(idx, n - 1, out=idx)
 
 
 def systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
-    """Systematic resampling: one uniform per run, ``N`` evenly spaced points."""
+    """Systematic resampling: one uniform ``u`` per run, points ``(u + k) / N``, ``k < N``.
+
+    Particle ``i`` gets ``ceil(N c_i - u) - ceil(N c_{i-1} - u)`` copies (``c`` the cumulative
+    weights), the number of points in ``[c_{i-1}, c_i)``: computed in O(N) with ``repeat``
+    instead of a search, with the same result as the inverse-CDF form.
+    """
     runs, n = weights.shape
-    uniforms = (rng.random((runs, 1)) + np.arange(n)) / n
-    return _inverse_cdf(weights, uniforms)
+    cum = np.cumsum(weights, axis=1)
+    cum *= n / cum[:, -1:]
+    cum -= rng.random((runs, 1))
+    np.ceil(cum, out=cum)
+    cum[:, -1] = n  # the last boundary is exactly N points, whatever the rounding
+    np.maximum(cum, 0.0, out=cum)
+    copies = np.diff(cum, axis=1, prepend=0.0).astype(np.intp)
+    flat = np.repeat(np.arange(runs * n), copies.ravel())
+    return flat.reshape(runs, n) - (np.arange(runs) * n)[:, None]
 
 
 def multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:

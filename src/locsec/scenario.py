@@ -116,7 +116,7 @@ class AdversarySpec(_Model):
     unknown_input_std: Finite = 0.5
     resampling: Literal["systematic", "multinomial", "residual"] = "systematic"
     ess_threshold: Finite = 0.5
-    roughening: Finite = 0.2
+    roughening: Finite = 0.0
 
 
 class ControllerSpec(_Model):
@@ -176,8 +176,11 @@ class Scenario(_Model):
     # -- building the library objects ---------------------------------------------------------
     def build_network(self) -> Network:
         with _field_prefix("network"):
-            return Network(np.array(self.network.nodes, dtype=float).reshape(-1, 2),
-                           self.network.sigma, self.network.rii)
+            return Network(
+                np.array(self.network.nodes, dtype=float).reshape(-1, 2),
+                self.network.sigma,
+                self.network.rii,
+            )
 
     def build_dynamics(self) -> DoubleIntegrator:
         with _field_prefix("dynamics"):
@@ -192,12 +195,16 @@ class Scenario(_Model):
                 starts = [seg.start for seg in spec.schedule]
                 if starts[0] != 0:
                     raise ValidationError(
-                        "schedule[0].start", starts[0], "must be 0 so that the schedule covers step 0"
+                        "schedule[0].start",
+                        starts[0],
+                        "must be 0 so that the schedule covers step 0",
                     )
                 for k, s in enumerate(starts):
                     if s >= self.steps:
                         raise ValidationError(
-                            f"schedule[{k}].start", s, f"is beyond the horizon (steps = {self.steps})"
+                            f"schedule[{k}].start",
+                            s,
+                            f"is beyond the horizon (steps = {self.steps})",
                         )
                 return Schedule(tuple(starts), np.array([seg.u for seg in spec.schedule]))
             if not spec.waypoints:
@@ -217,8 +224,9 @@ class Scenario(_Model):
             raise ValidationError("start", self.start, "must have 4 entries (px, py, vx, vy)")
         return np.array(self.start, dtype=float)
 
-    def build_adversary(self, plant: Plant | None = None, particles: int | None = None
-                        ) -> ParticleFilter:
+    def build_adversary(
+        self, plant: Plant | None = None, particles: int | None = None
+    ) -> ParticleFilter:
         """The adversary's particle filter (prior mean: the true start unless given)."""
         plant = plant or self.build_plant()
         spec = self.adversary
@@ -237,8 +245,9 @@ class Scenario(_Model):
                 roughening=spec.roughening,
             )
 
-    def build_controller(self, name: str | None = None, alpha: float | None = None,
-                         **options: Any) -> Controller:
+    def build_controller(
+        self, name: str | None = None, alpha: float | None = None, **options: Any
+    ) -> Controller:
         """The scenario's secrecy controller, optionally with another name or alpha."""
         spec = self.controller
         with _field_prefix("controller"):
@@ -280,7 +289,7 @@ class Scenario(_Model):
         return tomli_w.dumps(_plain(self.model_dump(exclude_none=True)))
 
     def with_updates(self, updates: dict[str, Any]) -> Scenario:
-        """A copy with dotted-path fields replaced, e.g. ``{"controller.alpha": 2.0}``, validated."""
+        """A validated copy with dotted-path fields replaced, e.g. ``{"controller.alpha": 2}``."""
         data = self.model_dump(exclude_none=True)
         for path, value in updates.items():
             node = data

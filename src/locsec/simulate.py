@@ -1,4 +1,4 @@
-"""Closed-loop Monte Carlo rollout: agent, adversary filter and secrecy controller, all runs at once.
+"""Closed-loop Monte Carlo rollout: agent, adversary filter and controller, all runs at once.
 
 Timing (Section III): at step ``t`` the agent forms its own estimate ``x_hat_t`` and the
 certainty-equivalent state (the emulated adversary estimate ``x~_t`` or ``x_hat_t``), takes the
@@ -16,8 +16,10 @@ same seed gives bit-identical results.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,17 +29,28 @@ from locsec.adversary import ParticleFilter
 from locsec.control.base import Controller, Plant
 from locsec.errors import ValidationError, require_finite
 
-__all__ = ["Rollout", "default_block_runs", "rollout"]
+__all__ = ["Rollout", "default_block_runs", "default_workers", "rollout"]
 
 FloatArray = NDArray[np.float64]
 
-#: Particles x runs per block by default: bounds the filter's memory (about 64 MiB a state array).
-PARTICLE_BUDGET = 2**21
+#: Particles x runs per block by default: bounds the filter's memory (16 MiB a state array).
+PARTICLE_BUDGET = 2**19
+#: At most this many runs per block, so that a 100-run study has blocks for two cores.
+MAX_BLOCK_RUNS = 50
 
 
 def default_block_runs(runs: int, n_particles: int) -> int:
-    """Runs per block: as many as fit ``PARTICLE_BUDGET`` particles, at least one."""
-    return max(1, min(runs, PARTICLE_BUDGET // max(1, n_particles)))
+    """Runs per block: as many as fit ``PARTICLE_BUDGET`` particles, at least 1, at most 50.
+
+    The block layout depends only on ``runs`` and ``n_particles`` (never on the number of
+    threads), so results do not depend on how many workers run the blocks.
+    """
+    return max(1, min(runs, MAX_BLOCK_RUNS, PARTICLE_BUDGET // max(1, n_particles)))
+
+
+def default_workers(n_blocks: int) -> int:
+    """Threads for the blocks: the machine's cores (NumPy releases the GIL in its kernels)."""
+    return max(1, min(n_blocks, os.cpu_count() or 1))
 
 
 @dataclass(frozen=True)
@@ -98,6 +111,7 @@ def rollout(
     self_localization_std: float = 0.0,
     block_runs: int | None = None,
     progress: Callable[[int], None] | None = None,
+    workers: int | None = None,
 ) -> Rollout:
     """Run ``runs`` closed-loop Monte Carlo runs of one controller.
 
@@ -120,6 +134,8 @@ def rollout(
         Runs per block (default :func:`default_block_runs`); part of the random-stream layout.
     progress : callable, optional
         Called with the number of runs finished after each block.
+    workers : int, optional
+        Threads that run the blocks (default: the machine's cores). Results do not depend on it.
 
     Returns
     -------
@@ -137,20 +153,35 @@ def rollout(
     if self_localization_std < 0:
         raise ValidationError("self_localization_std", self_localization_std, "must be >= 0")
     block = block_runs or default_block_runs(runs, adversary.n_particles)
-    block_seeds = np.random.SeedSequence(int(seed)).spawn(-(-runs // block))
-    parts = []
-    done = 0
-    for block_seed in block_seeds:
-        size = min(block, runs - done)
-        parts.append(
-            _rollout_block(plant, controller, adversary, start, size, block_seed,
-                           self_localization_std)
+    n_blocks = -(-runs // block)
+    block_seeds = np.random.SeedSequence(int(seed)).spawn(n_blocks)
+    sizes = [min(block, runs - k * block) for k in range(n_blocks)]
+    workers = workers or default_workers(n_blocks)
+
+    def one(k: int) -> dict[str, FloatArray]:
+        return _rollout_block(
+            plant, controller, adversary, start, sizes[k], block_seeds[k], self_localization_std
         )
-        done += size
-        if progress is not None:
-            progress(size)
-    fields = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]
-              if name != "decision_seconds"}
+
+    parts: list[dict[str, FloatArray]] = [{} for _ in range(n_blocks)]
+    if workers == 1:
+        for k in range(n_blocks):
+            parts[k] = one(k)
+            if progress is not None:
+                progress(sizes[k])
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(one, k): k for k in range(n_blocks)}
+            for future in as_completed(futures):
+                k = futures[future]
+                parts[k] = future.result()
+                if progress is not None:
+                    progress(sizes[k])
+    fields = {
+        name: np.concatenate([p[name] for p in parts])
+        for name in parts[0]
+        if name != "decision_seconds"
+    }
     return Rollout(
         decision_seconds=np.stack([p["decision_seconds"] for p in parts]),
         controller=controller.name,
@@ -204,9 +235,7 @@ def _rollout_block(
         u = pi_t + decision.delta
         states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
         ranges = net.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
-        belief = adversary.step(
-            belief, adversary.filter_input(u, pi_t), ranges, filter_rngs[t + 1]
-        )
+        belief = adversary.step(belief, adversary.filter_input(u, pi_t), ranges, filter_rngs[t + 1])
         estimates[:, t + 1] = adversary.estimate(belief)
     det_j = net.det_fim(states[..., :2])
     return {

@@ -1,9 +1,9 @@
 """The small interface every secrecy controller implements.
 
 At step ``t`` the agent has a certainty-equivalent state ``x_ce`` (its emulation of the adversary's
-estimate ``(p~_t, v~_t)``, or its own estimate) and the nominal input ``pi_t``; the controller returns
-the change ``delta_t`` of eq. (4), so that ``u_t = pi_t + delta_t``. ``delta_t`` first moves the
-position at ``t + 2``:
+estimate ``(p~_t, v~_t)``, or its own estimate) and the nominal input ``pi_t``; the controller
+returns the change ``delta_t`` of eq. (4), so that ``u_t = pi_t + delta_t``. ``delta_t`` first
+moves the position at ``t + 2``:
 
 .. math:: p_{t+2} = p_t + 2\\Delta_s v_t + \\Delta_s (\\pi_t + \\delta_t),
 

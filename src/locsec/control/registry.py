@@ -23,7 +23,9 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
 def make_controller(name: str, settings: ControllerSettings, **options: Any) -> Controller:
     """Build the controller called ``name`` with shared ``settings`` and its own ``options``."""
     if name not in CONTROLLERS:
-        raise ValidationError("name", name, f"unknown controller; choose one of {sorted(CONTROLLERS)}")
+        raise ValidationError(
+            "name", name, f"unknown controller; choose one of {sorted(CONTROLLERS)}"
+        )
     try:
         return CONTROLLERS[name](settings, **options)
     except TypeError as exc:

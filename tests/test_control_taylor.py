@@ -1,0 +1,101 @@
+"""The letter's controller P2 (13): closed form against a general QP solver."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from conftest import LETTER_NODES
+from locsec.control import ControllerSettings, Plant, TaylorController, taylor_delta
+from locsec.control.baselines import NominalController, RandomController
+from locsec.errors import ValidationError
+from locsec.fisher import grad_det_fim
+
+
+def qp_solution(z, alpha, d_max):
+    """P2 (13) solved by a general QP solver: min ||d||^2 + alpha z.d, |d_i| <= D."""
+    delta = cp.Variable(2)
+    constraints = [] if np.isinf(d_max) else [cp.abs(delta) <= d_max]
+    cp.Problem(cp.Minimize(cp.sum_squares(delta) + alpha * z @ delta), constraints).solve(
+        solver=cp.CLARABEL
+    )
+    return delta.value
+
+
+@pytest.mark.parametrize("d_max", [np.inf, 0.05, 0.3, 2.0])
+def test_closed_form_equals_qp_solver(d_max, rng):
+    for _ in range(25):
+        nodes = rng.uniform(-10, 10, (rng.integers(2, 8), 2))
+        p = rng.uniform(-12, 12, 2)
+        alpha = rng.uniform(0, 10)
+        ours = taylor_delta(p, nodes, alpha, d_max)
+        ref = qp_solution(grad_det_fim(p, nodes), alpha, d_max)
+        np.testing.assert_allclose(ours, ref, atol=1e-6)
+
+
+def test_batched_equals_one_at_a_time(rng):
+    p = rng.uniform(-3, 12, (7, 2))
+    batched = taylor_delta(p, LETTER_NODES, 4.5, 0.4)
+    single = np.stack([taylor_delta(q, LETTER_NODES, 4.5, 0.4) for q in p])
+    np.testing.assert_array_equal(batched, single)
+
+
+def test_controller_uses_letter_prediction(letter_plant, rng):
+    x = rng.normal(size=(5, 4))
+    pi = rng.normal(size=(5, 2))
+    decision = TaylorController(ControllerSettings(alpha=2.0)).decide(letter_plant, 0, x, pi, rng)
+    p_pred = x[:, :2] + 2 * x[:, 2:] + pi  # p~_{t-1} + 2 v~_{t-1} + pi_{t-1}, dt = 1
+    np.testing.assert_allclose(decision.delta, -grad_det_fim(p_pred, LETTER_NODES))
+
+
+def test_extreme_alpha_stays_finite():
+    # Right next to a node the gradient grows like 1/distance; D = inf and alpha = 1e6.
+    p = LETTER_NODES[0] + 1e-9
+    delta = taylor_delta(p, LETTER_NODES, 1e6)
+    assert np.all(np.isfinite(delta))
+    assert np.all(np.isfinite(taylor_delta(LETTER_NODES[0], LETTER_NODES, 1e6)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    arrays(np.float64, (2,), elements=st.floats(-1e6, 1e6)),
+    st.floats(0, 1e6),
+    st.one_of(st.just(np.inf), st.floats(0, 100)),
+)
+def test_delta_finite_and_inside_box(p, alpha, d_max):
+    delta = taylor_delta(p, LETTER_NODES, alpha, d_max)
+    assert np.all(np.isfinite(delta))
+    assert np.all(np.abs(delta) <= d_max)
+
+
+def test_baselines(letter_plant, rng):
+    pi = np.zeros((20000, 2))
+    nominal = NominalController().decide(letter_plant, 0, np.zeros((20000, 4)), pi, rng)
+    assert np.all(nominal.delta == 0)
+    rnd = RandomController().decide(letter_plant, 0, np.zeros((20000, 4)), pi, rng).delta
+    np.testing.assert_allclose(rnd.mean(axis=0), [-0.5, 0.0], atol=0.02)
+    np.testing.assert_allclose(rnd.var(axis=0), [0.25, 0.01], rtol=0.05)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"alpha": -1.0}, "alpha"),
+        ({"alpha": np.nan}, "alpha"),
+        ({"d_max": -0.1}, "d_max"),
+        ({"d_max": np.nan}, "d_max"),
+        ({"certainty_equivalent": "oracle"}, "certainty_equivalent"),
+    ],
+)
+def test_bad_settings(kwargs, field):
+    with pytest.raises(ValidationError) as err:
+        ControllerSettings(**kwargs)
+    assert err.value.field == field
+
+
+def test_plant_type():
+    assert Plant.__dataclass_params__.frozen

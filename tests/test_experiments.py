@@ -1,0 +1,66 @@
+"""Experiments: tables and findings of a small run; the letter's claims and convergence (slow)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from locsec import experiments, metrics
+from locsec.scenario import letter_scenario
+
+
+@pytest.fixture(scope="module")
+def small():
+    return experiments.reproduce(runs=6, seed=1, particles=80)
+
+
+def test_tables(small):
+    rows = small.fig2_rows()
+    assert len(rows) == 4 * 11
+    assert rows[0][:3] == ("nominal", None, 0)
+    fig3 = small.fig3_rows()
+    assert [r[0] for r in fig3] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    for alpha, psi, chi in fig3:
+        assert psi == pytest.approx(metrics.psi(small.nominal, small.secrecy[alpha]))
+        assert chi == pytest.approx(metrics.chi(small.nominal, small.secrecy[alpha]))
+
+
+def test_written_files(small, tmp_path):
+    written = experiments.write_experiment(small, tmp_path, figures=False)
+    assert {p.name for p in written} == {"fig2.csv", "fig3.csv", "summary.json"}
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["scenario"]["adversary"]["particles"] == 80
+    assert summary["findings"]["fig3"]["alpha"] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_overrides_are_validated():
+    with pytest.raises(Exception, match="particles"):
+        experiments.run_experiment(letter_scenario(), particles=0)
+
+
+@pytest.mark.slow
+def test_letter_claims_at_defaults():
+    """Section IV at the defaults (100 runs, seed 0): what holds, measured (see the README)."""
+    exp = experiments.reproduce()
+    found = exp.findings()
+    nominal = metrics.mean_det_j(exp.nominal)
+    expected = [0.447, 0.447, 0.527, 0.776, 1.660, 1.000, 2.000, 0.995, 0.461, 0.335, 0.242]
+    np.testing.assert_allclose(nominal, expected, atol=0.02)
+    # alpha = 4.5 lowers mean det J below nominal on most steps.
+    assert found["taylor_alpha_4.5"]["steps_below_nominal"] >= 7
+    # psi and chi grow with alpha (Fig. 3).
+    assert found["fig3"]["psi_increasing"] and found["fig3"]["chi_increasing"]
+    # alpha = 1 ends above nominal, as the letter's Fig. 2(b) shows.
+    det1 = metrics.mean_det_j(exp.secrecy[1.0])
+    assert det1[7] > nominal[7]
+
+
+@pytest.mark.slow
+def test_default_particle_count_has_converged():
+    # Doubling N from the default 1000 moves the Fig. 2(b) means by less than their MC error.
+    for alpha in (1.0, 4.5):
+        rows = experiments.particle_convergence((1000, 2000), runs=100, seed=0, alpha=alpha)
+        assert rows[1]["max_change_over_sem"] < 1.0, rows[1]

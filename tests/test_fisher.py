@@ -1,0 +1,216 @@
+"""Fisher information (Section II-A) against independent computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from conftest import LETTER_NODES
+from locsec.fisher import (
+    a_criterion,
+    d_criterion,
+    det_fim,
+    det_fim_bound,
+    det_fim_pairwise,
+    e_criterion,
+    fim,
+    grad_det_fim,
+)
+
+
+def fim_by_loop(p, nodes, rii):
+    """J(p) = sum_j lambda_j u_j u_j^T with explicit unit vectors, one node at a time."""
+    out = np.zeros((2, 2))
+    for q, lam in zip(nodes, np.broadcast_to(rii, len(nodes)), strict=True):
+        u = (q - p) / np.linalg.norm(q - p)
+        out += lam * np.outer(u, u)
+    return out
+
+
+def test_det_at_origin_letter_nodes():
+    # Section IV network, agent at the start (0, 0). With cross products of the node vectors,
+    # sin^2 of the pairwise angles are 35^2/(34*125), 20^2/(34*200) and 50^2/(125*200).
+    exact = 35**2 / (34 * 125) + 20**2 / (34 * 200) + 50**2 / (125 * 200)
+    assert det_fim([0.0, 0.0], LETTER_NODES) == pytest.approx(exact, abs=1e-12)
+    assert det_fim([0.0, 0.0], LETTER_NODES) == pytest.approx(0.4471, abs=1e-4)
+    # The foundation issue quotes 0.4468; the exact value is 0.447059 (2.6e-4 away).
+    assert det_fim([0.0, 0.0], LETTER_NODES) == pytest.approx(0.4468, abs=5e-4)
+
+
+def test_noise_free_nominal_trajectory_values():
+    # Issue 2: det J along the noise-free nominal trajectory of Section IV, t = 0..10.
+    expected = [0.447, 0.447, 0.527, 0.776, 1.660, 1.000, 2.000, 0.995, 0.461, 0.335, 0.242]
+    p, v, values = np.zeros(2), np.zeros(2), []
+    for t in range(11):
+        values.append(det_fim(p, LETTER_NODES))
+        u = np.array([0.5, 0.5]) if t <= 5 else np.array([0.9, -1.8])
+        p, v = p + v, v + u
+    np.testing.assert_allclose(values, expected, atol=6e-4)
+
+
+@pytest.mark.parametrize("n_nodes", [2, 3, 5, 10, 50])
+def test_eq3_equals_matrix_determinant(n_nodes, rng):
+    nodes = rng.uniform(-20, 20, (n_nodes, 2))
+    p = rng.uniform(-25, 25, (200, 2))
+    np.testing.assert_allclose(det_fim(p, nodes), det_fim_pairwise(p, nodes), rtol=1e-9, atol=1e-9)
+    rii = rng.uniform(0.1, 3.0, n_nodes)
+    np.testing.assert_allclose(
+        det_fim(p, nodes, rii), det_fim_pairwise(p, nodes, rii), rtol=1e-9, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        det_fim(p, nodes, rii), np.linalg.det(fim(p, nodes, rii)), rtol=1e-9, atol=1e-9
+    )
+
+
+def test_fim_equals_sum_of_outer_products(rng):
+    nodes = rng.uniform(-5, 5, (7, 2))
+    rii = rng.uniform(0.5, 2.0, 7)
+    for p in rng.uniform(-6, 6, (20, 2)):
+        np.testing.assert_allclose(fim(p, nodes, rii), fim_by_loop(p, nodes, rii), atol=1e-12)
+
+
+def test_batched_shapes():
+    p = np.zeros((4, 3, 2))
+    assert fim(p, LETTER_NODES).shape == (4, 3, 2, 2)
+    assert det_fim(p, LETTER_NODES).shape == (4, 3)
+    assert grad_det_fim(p, LETTER_NODES).shape == (4, 3, 2)
+
+
+@pytest.mark.parametrize("n_nodes", [2, 3, 10])
+def test_gradient_equals_central_differences(n_nodes, rng):
+    nodes = rng.uniform(-10, 10, (n_nodes, 2))
+    rii = rng.uniform(0.2, 2.0, n_nodes)
+    h = 1e-6
+    for p in rng.uniform(-12, 12, (50, 2)):
+        if np.min(np.linalg.norm(nodes - p, axis=1)) < 0.5:
+            continue
+        fd = [
+            (det_fim(p + h * e, nodes, rii) - det_fim(p - h * e, nodes, rii)) / (2 * h)
+            for e in np.eye(2)
+        ]
+        np.testing.assert_allclose(grad_det_fim(p, nodes, rii), fd, rtol=1e-5, atol=1e-7)
+
+
+def test_gradient_equals_letter_eqs_11_12(rng):
+    # Eqs. (11)-(12) written out literally with c = q - p_pred and arctan of c_y / c_x.
+    nodes = rng.uniform(-10, 10, (4, 2))
+    lam = 1.7
+    for p in rng.uniform(-12, 12, (30, 2)):
+        c = nodes - p
+        d2 = (c**2).sum(axis=1)
+        phi = np.arctan2(c[:, 1], c[:, 0])
+        zx = zy = 0.0
+        for i in range(4):
+            for j in range(i + 1, 4):
+                s2 = np.sin(2 * (phi[j] - phi[i]))
+                zx += (c[j, 1] / d2[j] - c[i, 1] / d2[i]) * s2
+                zy += (c[i, 0] / d2[i] - c[j, 0] / d2[j]) * s2
+        np.testing.assert_allclose(
+            grad_det_fim(p, nodes, lam), lam**2 * np.array([zx, zy]), rtol=1e-9, atol=1e-12
+        )
+
+
+def test_criteria_against_numpy(rng):
+    nodes = rng.uniform(-5, 5, (4, 2))
+    p = rng.uniform(-6, 6, (30, 2))
+    j = fim(p, nodes)
+    inv = np.linalg.inv(j)
+    np.testing.assert_allclose(a_criterion(p, nodes), np.trace(inv, axis1=-2, axis2=-1), rtol=1e-9)
+    np.testing.assert_allclose(d_criterion(p, nodes), np.linalg.det(inv), rtol=1e-9)
+    np.testing.assert_allclose(e_criterion(p, nodes), np.linalg.eigvalsh(inv)[..., -1], rtol=1e-8)
+
+
+# -- edges of the model (issue 5) -----------------------------------------------------------
+def test_agent_exactly_on_a_node_is_finite():
+    # The node under the agent carries no bearing and drops out; the others count in full.
+    on = det_fim(LETTER_NODES[0], LETTER_NODES)
+    others = det_fim(LETTER_NODES[0], LETTER_NODES[1:])
+    assert on == pytest.approx(others)
+    g = grad_det_fim(LETTER_NODES[0], LETTER_NODES)
+    assert np.all(np.isfinite(g))
+    assert np.all(np.isfinite(fim(LETTER_NODES[0], LETTER_NODES)))
+
+
+def test_agent_within_coincidence_radius_counts_as_on_the_node():
+    p = LETTER_NODES[0] + 1e-13
+    assert det_fim(p, LETTER_NODES) == pytest.approx(det_fim(LETTER_NODES[0], LETTER_NODES))
+    tiny = np.array([[0.0, 3.7e-160], [3.7e-160, 3.7e-160]])
+    assert np.all(np.isfinite(grad_det_fim([0.0, 0.0], tiny)))
+
+
+def test_agent_within_1e_9_of_a_node_is_finite():
+    p = LETTER_NODES[1] + np.array([1e-9, -1e-9])
+    assert np.isfinite(det_fim(p, LETTER_NODES))
+    assert np.all(np.isfinite(grad_det_fim(p, LETTER_NODES)))
+    assert 0 <= det_fim(p, LETTER_NODES) <= det_fim_bound(1.0, 3)
+
+
+def test_collinear_nodes_give_zero_information():
+    nodes = np.array([[1.0, 1.0], [2.0, 2.0], [5.0, 5.0], [-3.0, -3.0]])
+    p = np.array([0.0, 0.0])
+    assert det_fim(p, nodes) == pytest.approx(0.0, abs=1e-12)
+    assert det_fim(p, nodes) >= 0.0
+    assert np.all(np.isfinite(grad_det_fim(p, nodes)))
+    assert d_criterion(p, nodes) > 1e12 or np.isinf(d_criterion(p, nodes))
+    assert np.isinf(d_criterion(p, nodes[:1]))
+
+
+def test_single_node():
+    nodes = np.array([[3.0, 4.0]])
+    assert det_fim([0.0, 0.0], nodes) == 0.0
+    np.testing.assert_array_equal(grad_det_fim([0.0, 0.0], nodes), [0.0, 0.0])
+    assert np.isinf(a_criterion([0.0, 0.0], nodes))
+    assert det_fim_pairwise([0.0, 0.0], nodes) == 0.0
+
+
+def test_far_nodes():
+    nodes = LETTER_NODES * 1e6
+    p = np.array([1.0, 2.0])
+    np.testing.assert_allclose(det_fim(p, nodes), det_fim_pairwise(p, nodes), rtol=1e-6)
+    g = grad_det_fim(p, nodes)
+    assert np.all(np.isfinite(g)) and np.all(np.abs(g) < 1e-5)
+
+
+# -- properties (hypothesis) ------------------------------------------------------------------
+coords = st.floats(-100, 100, allow_nan=False, allow_infinity=False)
+layouts = arrays(np.float64, st.tuples(st.integers(1, 12), st.just(2)), elements=coords)
+points = arrays(np.float64, (2,), elements=coords)
+
+
+def _clear(p, nodes, gap=1e-3):
+    return np.min(np.linalg.norm(nodes - p, axis=1)) > gap
+
+
+@settings(max_examples=200, deadline=None)
+@given(layouts, points, points, st.floats(0, 2 * np.pi))
+def test_invariant_to_translation_and_rotation(nodes, p, shift, angle):
+    assume(_clear(p, nodes))
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    base = det_fim(p, nodes)
+    moved = det_fim(rot @ (p + shift), (nodes + shift) @ rot.T)
+    assert moved == pytest.approx(base, abs=1e-7 * max(1.0, len(nodes) ** 2))
+
+
+@settings(max_examples=200, deadline=None)
+@given(layouts, points, st.randoms(use_true_random=False))
+def test_invariant_to_node_order(nodes, p, random):
+    assume(_clear(p, nodes))
+    order = list(range(len(nodes)))
+    random.shuffle(order)
+    assert det_fim(p, nodes[order]) == pytest.approx(det_fim(p, nodes), abs=1e-9)
+    np.testing.assert_allclose(grad_det_fim(p, nodes[order]), grad_det_fim(p, nodes), atol=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(layouts, points, st.floats(0.01, 100))
+def test_det_bounds_and_psd(nodes, p, lam):
+    rii = np.full(len(nodes), lam)
+    det = det_fim(p, nodes, rii)
+    assert 0.0 <= det <= det_fim_bound(rii)
+    j = fim(p, nodes, rii)
+    np.testing.assert_array_equal(j, j.T)
+    assert np.linalg.eigvalsh(j).min() >= -1e-9 * lam * len(nodes)
+    assert np.all(np.isfinite(grad_det_fim(p, nodes, rii)))

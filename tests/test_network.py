@@ -1,0 +1,56 @@
+"""Range measurement model, eq. (1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from conftest import LETTER_NODES
+from locsec.errors import ValidationError
+from locsec.network import Network
+
+
+def test_ranges_and_sampling_statistics(rng):
+    net = Network(LETTER_NODES, sigma=[0.5, 1.0, 2.0])
+    p = np.array([1.0, 2.0])
+    d = net.ranges(p)
+    np.testing.assert_allclose(d, np.linalg.norm(LETTER_NODES - p, axis=1))
+    draws = net.sample(np.broadcast_to(p, (40000, 2)), rng)
+    np.testing.assert_allclose(draws.mean(axis=0), d, atol=0.05)
+    np.testing.assert_allclose(draws.std(axis=0), [0.5, 1.0, 2.0], rtol=0.03)
+
+
+def test_log_likelihood_matches_scipy(rng):
+    net = Network(LETTER_NODES, sigma=[0.5, 1.0, 2.0])
+    particles = rng.normal(size=(3, 5, 2))
+    r = rng.normal(8, 2, size=(3, 3))
+    ours = net.log_likelihood(r[:, None, :], particles)
+    d = np.linalg.norm(particles[..., None, :] - LETTER_NODES, axis=-1)
+    ref = norm.logpdf(r[:, None, :], loc=d, scale=net.sigma).sum(axis=-1)
+    np.testing.assert_allclose(ours, ref, rtol=1e-12)
+
+
+def test_default_rii_is_inverse_variance():
+    net = Network(LETTER_NODES, sigma=[0.5, 1.0, 2.0])
+    np.testing.assert_allclose(net.rii, [4.0, 1.0, 0.25])
+    assert Network(LETTER_NODES, sigma=2.0, rii=1.0).rii.tolist() == [1.0, 1.0, 1.0]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"nodes": np.zeros((0, 2))}, "nodes"),
+        ({"nodes": [[0.0, 0.0], [1.0, np.nan]]}, "nodes[1][1]"),
+        ({"nodes": [[0.0, 0.0], [0.0, 0.0]]}, "nodes[1]"),
+        ({"nodes": [[0.0, 0.0]], "sigma": -1.0}, "sigma[0]"),
+        ({"nodes": [[0.0, 0.0]], "sigma": 0.0}, "sigma[0]"),
+        ({"nodes": [[0.0, 0.0]], "sigma": np.inf}, "sigma[0]"),
+        ({"nodes": [[0.0, 0.0]], "rii": -1.0}, "rii[0]"),
+        ({"nodes": [1.0, 2.0, 3.0]}, "nodes"),
+    ],
+)
+def test_bad_networks_name_the_field(kwargs, field):
+    with pytest.raises(ValidationError) as err:
+        Network(**kwargs)
+    assert err.value.field == field

@@ -1,0 +1,108 @@
+"""Closed-loop rollout: determinism, common random numbers, the letter's nominal values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from locsec import metrics
+from locsec.control import ControllerSettings, TaylorController
+from locsec.errors import ValidationError
+from locsec.simulate import rollout
+
+
+def _roll(letter, controller, runs=20, seed=3, particles=300, **kw):
+    plant = letter.build_plant()
+    adversary = letter.build_adversary(plant, particles=particles)
+    return rollout(plant, controller, adversary, letter.build_start(), runs, seed, **kw)
+
+
+def test_same_seed_identical_results(letter):
+    ctrl = letter.build_controller(alpha=2.0)
+    a, b = _roll(letter, ctrl), _roll(letter, ctrl)
+    for name in ("states", "deltas", "estimates", "det_j"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    c = _roll(letter, ctrl, seed=4)
+    assert not np.array_equal(a.states, c.states)
+
+
+def test_common_random_numbers_across_policies(letter):
+    # alpha = 0 gives delta = 0: the taylor rollout must be the nominal one, bit for bit.
+    nominal = _roll(letter, letter.build_nominal())
+    zero = _roll(letter, TaylorController(ControllerSettings(alpha=0.0)))
+    np.testing.assert_array_equal(nominal.states, zero.states)
+    np.testing.assert_array_equal(nominal.estimates, zero.estimates)
+    # Any policy sees the same disturbances: with the deltas removed, the states agree.
+    other = _roll(letter, letter.build_controller(alpha=3.0))
+    drift = other.states.copy()
+    vel_shift = np.cumsum(other.deltas, axis=1)
+    drift[:, 1:, 2:] -= vel_shift
+    drift[:, 2:, :2] -= np.cumsum(vel_shift, axis=1)[:, :-1]
+    np.testing.assert_allclose(drift, nominal.states, atol=1e-10)
+
+
+def test_nominal_mean_det_j_matches_noise_free_values(letter):
+    # Issue 2: within 0.02 of the noise-free nominal trajectory's det J at every step.
+    expected = [0.447, 0.447, 0.527, 0.776, 1.660, 1.000, 2.000, 0.995, 0.461, 0.335, 0.242]
+    result = _roll(letter, letter.build_nominal(), runs=100, seed=0, particles=100)
+    np.testing.assert_allclose(metrics.mean_det_j(result), expected, atol=0.02)
+
+
+def test_records_shapes(letter):
+    r = _roll(letter, letter.build_controller(alpha=1.0), runs=7)
+    assert r.states.shape == (7, 11, 4)
+    assert r.deltas.shape == r.nominal.shape == (7, 10, 2)
+    assert r.estimates.shape == (7, 11, 4)
+    assert r.det_j.shape == (7, 11)
+    assert r.converged.all()
+    np.testing.assert_array_equal(r.states[:, 0], 0.0)
+    np.testing.assert_allclose(r.controls, r.nominal + r.deltas)
+
+
+def test_blocks_cover_all_runs(letter):
+    r = _roll(letter, letter.build_controller(alpha=1.0), runs=10, block_runs=3)
+    assert r.states.shape[0] == 10 and r.decision_seconds.shape == (4, 10)
+    again = _roll(letter, letter.build_controller(alpha=1.0), runs=10, block_runs=3)
+    np.testing.assert_array_equal(r.states, again.states)
+
+
+def test_own_state_certainty_equivalent(letter):
+    own = letter.with_updates({"controller.certainty_equivalent": "own"}).build_controller()
+    r = _roll(letter, own)
+    # With a perfect own estimate the first decision uses the true (known) start exactly.
+    p_pred = r.states[:, 0, :2] + 2 * r.states[:, 0, 2:] + r.nominal[:, 0]
+    from locsec.control import taylor_delta
+
+    np.testing.assert_allclose(
+        r.deltas[:, 0], taylor_delta(p_pred, letter.network.nodes, letter.controller.alpha)
+    )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"runs": 0}, "runs"),
+        ({"seed": -1}, "seed"),
+        ({"self_localization_std": -1.0}, "self_localization_std"),
+    ],
+)
+def test_bad_rollout_arguments(letter, kwargs, field):
+    args = {"runs": 2, "seed": 0} | kwargs
+    plant = letter.build_plant()
+    with pytest.raises(ValidationError) as err:
+        rollout(
+            plant,
+            letter.build_nominal(),
+            letter.build_adversary(plant),
+            letter.build_start(),
+            **args,
+        )
+    assert err.value.field == field
+
+
+def test_results_do_not_depend_on_workers(letter):
+    ctrl = letter.build_controller(alpha=2.0)
+    serial = _roll(letter, ctrl, runs=9, block_runs=2, workers=1)
+    threaded = _roll(letter, ctrl, runs=9, block_runs=2, workers=2)
+    for name in ("states", "deltas", "estimates", "det_j"):
+        np.testing.assert_array_equal(getattr(serial, name), getattr(threaded, name))
