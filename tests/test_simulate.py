@@ -59,11 +59,25 @@ def test_records_shapes(letter):
     np.testing.assert_allclose(r.controls, r.nominal + r.deltas)
 
 
-def test_blocks_cover_all_runs(letter):
-    r = _roll(letter, letter.build_controller(alpha=1.0), runs=10, block_runs=3)
-    assert r.states.shape[0] == 10 and r.decision_seconds.shape == (4, 10)
-    again = _roll(letter, letter.build_controller(alpha=1.0), runs=10, block_runs=3)
-    np.testing.assert_array_equal(r.states, again.states)
+def test_results_do_not_depend_on_chunking(letter):
+    ctrl = letter.build_controller(alpha=1.0)
+    one_chunk = _roll(letter, ctrl, runs=25, chunk_runs=50)
+    chunked = _roll(letter, ctrl, runs=25, chunk_runs=10)
+    assert chunked.decision_seconds.shape == (3, 10)
+    for name in ("states", "deltas", "estimates", "det_j"):
+        np.testing.assert_array_equal(getattr(one_chunk, name), getattr(chunked, name))
+
+
+def test_first_runs_are_the_same_in_a_larger_study(letter):
+    ctrl = letter.build_controller(alpha=1.0)
+    small, large = _roll(letter, ctrl, runs=10), _roll(letter, ctrl, runs=30)
+    np.testing.assert_array_equal(small.states, large.states[:10])
+
+
+def test_disturbances_do_not_depend_on_particle_count(letter):
+    a = _roll(letter, letter.build_nominal(), particles=50)
+    b = _roll(letter, letter.build_nominal(), particles=5000)
+    np.testing.assert_array_equal(a.states, b.states)
 
 
 def test_own_state_certainty_equivalent(letter):
@@ -102,7 +116,7 @@ def test_bad_rollout_arguments(letter, kwargs, field):
 
 def test_results_do_not_depend_on_workers(letter):
     ctrl = letter.build_controller(alpha=2.0)
-    serial = _roll(letter, ctrl, runs=9, block_runs=2, workers=1)
-    threaded = _roll(letter, ctrl, runs=9, block_runs=2, workers=2)
+    serial = _roll(letter, ctrl, runs=29, chunk_runs=10, workers=1)
+    threaded = _roll(letter, ctrl, runs=29, chunk_runs=10, workers=2)
     for name in ("states", "deltas", "estimates", "det_j"):
         np.testing.assert_array_equal(getattr(serial, name), getattr(threaded, name))

@@ -186,8 +186,8 @@ class ParticleFilter:
     ) -> FilterState:
         """Resample the runs whose ESS is below the threshold (all runs if ``force``), then roughen.
 
-        The ancestors of all runs are drawn from the generator whether or not a run resamples,
-        so the filter's draws do not depend on which runs resample.
+        The ancestors (and jitter) of all runs are drawn whether or not a run resamples, so each
+        run's draws do not depend on which other runs resample.
         """
         runs, n = state.log_weights.shape
         weights = np.exp(state.log_weights)
@@ -206,7 +206,8 @@ class ParticleFilter:
             # Gordon et al. (1993): jitter of std K * (range of each component) * N^(-1/d).
             spread = chosen.max(axis=1, keepdims=True) - chosen.min(axis=1, keepdims=True)
             spread *= self.roughening * n ** (-1.0 / 4.0)
-            chosen += spread * rng.standard_normal(chosen.shape)
+            jitter = rng.standard_normal(state.particles.shape)  # all runs: see the docstring
+            chosen += spread * (jitter if all_rows else jitter[todo])
         if all_rows:
             return FilterState(chosen, np.full((runs, n), -np.log(n)))
         particles = state.particles.copy()

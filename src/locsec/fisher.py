@@ -37,6 +37,7 @@ __all__ = [
     "e_criterion",
     "fim",
     "grad_det_fim",
+    "hess_det_fim",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -179,6 +180,36 @@ def grad_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
     out[..., 0] = (coef * dy).sum(axis=-1)
     out[..., 1] = -(coef * dx).sum(axis=-1)
     return out
+
+
+def hess_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
+    """Hessian of ``det J`` with respect to the agent position, in O(S), shape ``(..., 2, 2)``.
+
+    With ``a_j = grad phi_j = (dy_j, -dx_j) / d_j^2``, ``c_j = cos 2 phi_j``, ``s_j = sin 2 phi_j``:
+    ``grad C = -2 sum lambda_j s_j a_j``, ``grad S = 2 sum lambda_j c_j a_j``,
+    ``grad a_j = [[s_j, -c_j], [-c_j, -s_j]] / d_j^2``, and
+
+    .. math:: \\nabla^2 \\det J = -\\tfrac12 (\\nabla C \\nabla C^T + C \\nabla^2 C
+              + \\nabla S \\nabla S^T + S \\nabla^2 S),
+
+    with ``grad^2 C = -2 sum lambda_j (2 c_j a_j a_j^T + s_j grad a_j)`` and
+    ``grad^2 S = 2 sum lambda_j (-2 s_j a_j a_j^T + c_j grad a_j)``.
+    """
+    _, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii)
+    ax, ay = dy / d2, -dx / d2
+    grad_c = np.stack([(-2 * lam * sin2 * ax).sum(-1), (-2 * lam * sin2 * ay).sum(-1)], -1)
+    grad_s = np.stack([(2 * lam * cos2 * ax).sum(-1), (2 * lam * cos2 * ay).sum(-1)], -1)
+    # Per-node weights of a a^T and of grad a in C * grad^2 C + S * grad^2 S.
+    w_outer = lam * (-4.0 * c_sum[..., None] * cos2 - 4.0 * s_sum[..., None] * sin2)
+    w_grad_a = lam * (-2.0 * c_sum[..., None] * sin2 + 2.0 * s_sum[..., None] * cos2) / d2
+    second = np.empty((*c_sum.shape, 2, 2))
+    second[..., 0, 0] = (w_outer * ax * ax + w_grad_a * sin2).sum(-1)
+    second[..., 1, 1] = (w_outer * ay * ay - w_grad_a * sin2).sum(-1)
+    second[..., 0, 1] = second[..., 1, 0] = (w_outer * ax * ay - w_grad_a * cos2).sum(-1)
+    outer = (
+        grad_c[..., :, None] * grad_c[..., None, :] + grad_s[..., :, None] * grad_s[..., None, :]
+    )
+    return -0.5 * (outer + second)
 
 
 def _eigenvalues(j: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RESAMPLERS", "multinomial", "residual", "systematic"]
+__all__ = ["RESAMPLERS", "multinomial", "residual", "systematic", "systematic_points"]
 
 IntArray = NDArray[np.intp]
 
@@ -47,6 +47,12 @@ def systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArr
     copies = np.diff(cum, axis=1, prepend=0.0).astype(np.intp)
     flat = np.repeat(np.arange(runs * n), copies.ravel())
     return flat.reshape(runs, n) - (np.arange(runs) * n)[:, None]
+
+
+def systematic_points(weights: NDArray[np.float64], m: int, rng: np.random.Generator) -> IntArray:
+    """``m`` systematic draws per run (points ``(u + k) / m``), indices of shape ``(R, m)``."""
+    uniforms = (rng.random((weights.shape[0], 1)) + np.arange(m)) / m
+    return _inverse_cdf(weights, uniforms)
 
 
 def multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:

@@ -7,11 +7,12 @@ nominal input ``pi_t = pi(t, x_hat_t)`` and the change ``delta_t`` from the cont
 ``r_{t+1}`` by eq. (1) and updates its particle filter. ``det J`` is recorded at the true position
 for ``t = 0 .. T``.
 
-Randomness: runs are split into blocks of ``block_runs``; each block draws from its own
-generators spawned from ``SeedSequence(seed)``: disturbances, measurement noise, the filter (one
-child per step), the controller, and the agent's self-localisation error. Every controller sees the
-same disturbance and measurement-noise draws for the same seed (common random numbers), and the
-same seed gives bit-identical results.
+Randomness (:mod:`locsec.streams`): runs are split into fixed blocks of 10; each block draws from
+its own generators spawned from ``SeedSequence(seed)``: disturbances, measurement noise, the
+filter (one child per step), the controller, and the agent's self-localisation error. Every
+controller sees the same disturbance and measurement-noise draws for the same seed (common random
+numbers), whatever the particle count; the same seed gives bit-identical results, however the runs
+are chunked for memory or spread over threads.
 """
 
 from __future__ import annotations
@@ -28,29 +29,30 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.adversary import ParticleFilter
 from locsec.control.base import Controller, Plant
 from locsec.errors import ValidationError, require_finite
+from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
 
-__all__ = ["Rollout", "default_block_runs", "default_workers", "rollout"]
+__all__ = ["Rollout", "default_chunk_runs", "default_workers", "rollout"]
 
 FloatArray = NDArray[np.float64]
 
-#: Particles x runs per block by default: bounds the filter's memory (16 MiB a state array).
+#: Particles x runs per chunk by default: bounds the filter's memory (16 MiB a state array).
 PARTICLE_BUDGET = 2**19
-#: At most this many runs per block, so that a 100-run study has blocks for two cores.
-MAX_BLOCK_RUNS = 50
+#: At most this many runs per chunk, so that a 100-run study has chunks for two cores.
+MAX_CHUNK_RUNS = 50
 
 
-def default_block_runs(runs: int, n_particles: int) -> int:
-    """Runs per block: as many as fit ``PARTICLE_BUDGET`` particles, at least 1, at most 50.
+def default_chunk_runs(runs: int, n_particles: int) -> int:
+    """Runs simulated together: whole random-stream blocks within ``PARTICLE_BUDGET`` particles.
 
-    The block layout depends only on ``runs`` and ``n_particles`` (never on the number of
-    threads), so results do not depend on how many workers run the blocks.
+    Chunking only groups blocks of runs, so it never changes the results.
     """
-    return max(1, min(runs, MAX_BLOCK_RUNS, PARTICLE_BUDGET // max(1, n_particles)))
+    fit = min(MAX_CHUNK_RUNS, PARTICLE_BUDGET // max(1, n_particles))
+    return max(RUN_BLOCK, fit // RUN_BLOCK * RUN_BLOCK)
 
 
-def default_workers(n_blocks: int) -> int:
-    """Threads for the blocks: the machine's cores (NumPy releases the GIL in its kernels)."""
-    return max(1, min(n_blocks, os.cpu_count() or 1))
+def default_workers(n_chunks: int) -> int:
+    """Threads for the chunks: the machine's cores (NumPy releases the GIL in its kernels)."""
+    return max(1, min(n_chunks, os.cpu_count() or 1))
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,7 @@ class Rollout:
         ``det J`` at the true position.
     converged : ndarray of bool, shape (R, T)
         False where the controller's solver hit its iteration limit.
-    decision_seconds : ndarray, shape (n_blocks, T)
+    decision_seconds : ndarray, shape (n_chunks, T)
         Wall time of each batched control decision.
     controller : str
     alpha : float
@@ -109,7 +111,7 @@ def rollout(
     runs: int = 100,
     seed: int = 0,
     self_localization_std: float = 0.0,
-    block_runs: int | None = None,
+    chunk_runs: int | None = None,
     progress: Callable[[int], None] | None = None,
     workers: int | None = None,
 ) -> Rollout:
@@ -130,12 +132,13 @@ def rollout(
         Root of every random stream (see the module docstring).
     self_localization_std : float
         Standard deviation of the agent's own state-estimate error (0: it knows its state).
-    block_runs : int, optional
-        Runs per block (default :func:`default_block_runs`); part of the random-stream layout.
+    chunk_runs : int, optional
+        Runs simulated together (default :func:`default_chunk_runs`; rounded to whole blocks of
+        10). Results do not depend on it.
     progress : callable, optional
-        Called with the number of runs finished after each block.
+        Called with the number of runs finished after each chunk.
     workers : int, optional
-        Threads that run the blocks (default: the machine's cores). Results do not depend on it.
+        Threads that run the chunks (default: the machine's cores). Results do not depend on it.
 
     Returns
     -------
@@ -152,31 +155,37 @@ def rollout(
     require_finite("self_localization_std", self_localization_std)
     if self_localization_std < 0:
         raise ValidationError("self_localization_std", self_localization_std, "must be >= 0")
-    block = block_runs or default_block_runs(runs, adversary.n_particles)
-    n_blocks = -(-runs // block)
-    block_seeds = np.random.SeedSequence(int(seed)).spawn(n_blocks)
-    sizes = [min(block, runs - k * block) for k in range(n_blocks)]
-    workers = workers or default_workers(n_blocks)
+    sizes = block_sizes(runs)
+    seeds = np.random.SeedSequence(int(seed)).spawn(len(sizes))
+    per_chunk = max(1, (chunk_runs or default_chunk_runs(runs, adversary.n_particles)) // RUN_BLOCK)
+    chunks = [range(k, min(k + per_chunk, len(sizes))) for k in range(0, len(sizes), per_chunk)]
+    workers = workers or default_workers(len(chunks))
 
-    def one(k: int) -> dict[str, FloatArray]:
-        return _rollout_block(
-            plant, controller, adversary, start, sizes[k], block_seeds[k], self_localization_std
+    def one(chunk: range) -> dict[str, FloatArray]:
+        return _rollout_chunk(
+            plant,
+            controller,
+            adversary,
+            start,
+            [sizes[b] for b in chunk],
+            [seeds[b] for b in chunk],
+            self_localization_std,
         )
 
-    parts: list[dict[str, FloatArray]] = [{} for _ in range(n_blocks)]
+    parts: list[dict[str, FloatArray]] = [{} for _ in chunks]
     if workers == 1:
-        for k in range(n_blocks):
-            parts[k] = one(k)
+        for k, chunk in enumerate(chunks):
+            parts[k] = one(chunk)
             if progress is not None:
-                progress(sizes[k])
+                progress(sum(sizes[b] for b in chunk))
     else:
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(one, k): k for k in range(n_blocks)}
+            futures = {pool.submit(one, chunk): k for k, chunk in enumerate(chunks)}
             for future in as_completed(futures):
                 k = futures[future]
                 parts[k] = future.result()
                 if progress is not None:
-                    progress(sizes[k])
+                    progress(sum(sizes[b] for b in chunks[k]))
     fields = {
         name: np.concatenate([p[name] for p in parts])
         for name in parts[0]
@@ -190,23 +199,32 @@ def rollout(
     )
 
 
-def _rollout_block(
+def _rollout_chunk(
     plant: Plant,
     controller: Controller,
     adversary: ParticleFilter,
     start: FloatArray,
-    runs: int,
-    seed: np.random.SeedSequence,
+    sizes: list[int],
+    seeds: list[np.random.SeedSequence],
     self_std: float,
 ) -> dict[str, FloatArray]:
     steps = plant.steps
     net, dyn = plant.network, plant.dynamics
-    dist_seed, meas_seed, filt_seed, ctrl_seed, self_seed = seed.spawn(5)
-    disturbance = np.random.default_rng(dist_seed).standard_normal((runs, steps, 4))
-    meas_noise = np.random.default_rng(meas_seed).standard_normal((runs, steps, net.n_nodes))
-    filter_rngs = [np.random.default_rng(s) for s in filt_seed.spawn(steps + 1)]
-    ctrl_rng = np.random.default_rng(ctrl_seed)
-    self_err = self_std * np.random.default_rng(self_seed).standard_normal((runs, steps, 4))
+    runs = sum(sizes)
+    children = [s.spawn(5) for s in seeds]  # disturbance, measurement, filter, controller, self
+
+    def streams(which: int) -> RunStreams:
+        return RunStreams([np.random.default_rng(c[which]) for c in children], sizes)
+
+    disturbance = streams(0).standard_normal((runs, steps, 4))
+    meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
+    filter_seeds = [c[2].spawn(steps + 1) for c in children]
+    filter_rngs = [
+        RunStreams([np.random.default_rng(f[t]) for f in filter_seeds], sizes)
+        for t in range(steps + 1)
+    ]
+    ctrl_rng = streams(3)
+    self_err = self_std * streams(4).standard_normal((runs, steps, 4))
 
     states = np.empty((runs, steps + 1, 4))
     estimates = np.empty((runs, steps + 1, 4))

@@ -7,6 +7,7 @@ from typing import Any
 
 from locsec.control.base import Controller, ControllerSettings
 from locsec.control.baselines import NominalController, RandomController
+from locsec.control.optimal import OptimalController
 from locsec.control.taylor import TaylorController
 from locsec.errors import ValidationError
 
@@ -17,6 +18,15 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "nominal": lambda settings, **kw: NominalController(settings, **kw),
     "random": lambda settings, **kw: RandomController(settings=settings, **kw),
     "taylor": lambda settings, **kw: TaylorController(settings, **kw),
+    "exact": lambda settings, **kw: OptimalController(
+        settings, **{"horizon": 1, **kw}, name="exact"
+    ),
+    "horizon": lambda settings, **kw: OptimalController(
+        settings, **{"horizon": 5, **kw}, name="horizon"
+    ),
+    "expected": lambda settings, **kw: OptimalController(
+        settings, **{"horizon": 1, "belief": "particles", **kw}, name="expected"
+    ),
 }
 
 

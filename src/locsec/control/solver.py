@@ -1,0 +1,198 @@
+"""A batched box-constrained solver: spectral projected gradient (SPG), one problem per row.
+
+Minimises ``f_r(x_r)`` over ``lower <= x_r <= upper`` for every row ``r`` at once (Birgin,
+Martínez and Raydan, 2000): projected gradient steps with Barzilai-Borwein step lengths and a
+monotone Armijo backtracking line search. Each row keeps its own step length, line search and
+stopping test; the objective is evaluated only on the rows still running. No per-row Python
+loop: the loops are over iterations and backtracking halvings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SolverResult", "minimize_box", "minimize_box_newton"]
+
+FloatArray = NDArray[np.float64]
+#: ``fun(x, rows) -> (f, grad)`` for ``x`` of shape ``(len(rows), n)``: values ``(len(rows),)``.
+Objective = Callable[[FloatArray, NDArray[np.intp]], tuple[FloatArray, FloatArray]]
+#: ``hess(x, rows) -> (len(rows), n, n)``.
+Hessian = Callable[[FloatArray, NDArray[np.intp]], FloatArray]
+
+
+class SolverResult(NamedTuple):
+    """Solutions, objective values, convergence flags and iteration counts, one per row."""
+
+    x: FloatArray
+    fun: FloatArray
+    converged: NDArray[np.bool_]
+    iterations: NDArray[np.intp]
+
+
+def minimize_box(
+    fun: Objective,
+    x0: FloatArray,
+    lower: float | FloatArray = -np.inf,
+    upper: float | FloatArray = np.inf,
+    max_iter: int = 300,
+    tol: float = 1e-7,
+    armijo: float = 1e-4,
+    max_halvings: int = 40,
+) -> SolverResult:
+    """Minimise every row's objective over a box, from ``x0``.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(x, rows)`` returns objective values and gradients of the rows ``rows``.
+    x0 : ndarray, shape (R, n)
+        Starting points (projected onto the box first).
+    lower, upper : float or ndarray broadcastable to (R, n)
+        The box.
+    max_iter : int
+        Iteration limit; a row that reaches it is returned at its best point (the iterates are
+        monotone and feasible) with ``converged`` False.
+    tol : float
+        Stop a row when the infinity norm of its projected gradient step ``P(x - g) - x`` is
+        below ``tol``.
+
+    Returns
+    -------
+    SolverResult
+    """
+    runs, n = x0.shape
+    lo = np.broadcast_to(np.asarray(lower, dtype=float), (runs, n))
+    hi = np.broadcast_to(np.asarray(upper, dtype=float), (runs, n))
+    x = np.clip(x0, lo, hi)
+    all_rows = np.arange(runs)
+    f, g = fun(x, all_rows)
+    converged = np.zeros(runs, dtype=bool)
+    iterations = np.zeros(runs, dtype=np.intp)
+    step = _projected_step(x, g, 1.0, lo, hi)
+    lam = 1.0 / np.maximum(np.abs(step).max(axis=1), 1e-12)
+    lam = np.clip(lam, 1e-10, 1e10)
+    active = all_rows.copy()
+    for _ in range(max_iter):
+        pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
+        done = pg <= tol
+        converged[active[done]] = True
+        active = active[~done]
+        if active.size == 0:
+            break
+        iterations[active] += 1
+        xa, ga, fa = x[active], g[active], f[active]
+        d = _projected_step(xa, ga, lam[active][:, None], lo[active], hi[active])
+        slope = np.einsum("ij,ij->i", ga, d)
+        t = np.ones(active.size)
+        pending = np.arange(active.size)
+        x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
+        for _ in range(max_halvings):
+            trial = xa[pending] + t[pending, None] * d[pending]
+            ft, gt = fun(trial, active[pending])
+            ok = ft <= fa[pending] + armijo * t[pending] * slope[pending]
+            idx = pending[ok]
+            x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
+            pending = pending[~ok]
+            if pending.size == 0:
+                break
+            t[pending] *= 0.5
+        # Rows whose line search failed cannot improve along the projected gradient: stationary
+        # to rounding; they keep their point and stop.
+        stuck = np.zeros(active.size, dtype=bool)
+        stuck[pending] = True
+        s = x_new - xa
+        y = g_new - ga
+        sy = np.einsum("ij,ij->i", s, y)
+        ss = np.einsum("ij,ij->i", s, s)
+        lam[active] = np.where(sy > 0, np.clip(ss / np.where(sy > 0, sy, 1.0), 1e-10, 1e10), 1e10)
+        x[active], f[active], g[active] = x_new, f_new, g_new
+        converged[active[stuck]] = True
+        active = active[~stuck]
+        if active.size == 0:
+            break
+    return SolverResult(x, f, converged, iterations)
+
+
+def minimize_box_newton(
+    fun: Objective,
+    hess: Hessian,
+    x0: FloatArray,
+    lower: float | FloatArray = -np.inf,
+    upper: float | FloatArray = np.inf,
+    max_iter: int = 100,
+    tol: float = 1e-7,
+    armijo: float = 1e-4,
+    max_halvings: int = 40,
+) -> SolverResult:
+    """Projected Newton for every row over a box (Bertsekas, 1982), batched.
+
+    Variables at a bound whose gradient pushes outwards are held; on the others the step is
+    ``-|H|^{-1} g`` with the Hessian's eigenvalues replaced by their absolute values (floored),
+    a descent direction also where the problem is not convex. A projected Armijo line search
+    keeps the iterates feasible and monotone. Same interface and result as :func:`minimize_box`.
+    """
+    runs, n = x0.shape
+    lo = np.broadcast_to(np.asarray(lower, dtype=float), (runs, n))
+    hi = np.broadcast_to(np.asarray(upper, dtype=float), (runs, n))
+    x = np.clip(x0, lo, hi)
+    all_rows = np.arange(runs)
+    f, g = fun(x, all_rows)
+    converged = np.zeros(runs, dtype=bool)
+    iterations = np.zeros(runs, dtype=np.intp)
+    active = all_rows.copy()
+    for _ in range(max_iter):
+        pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
+        done = pg <= tol
+        converged[active[done]] = True
+        active = active[~done]
+        if active.size == 0:
+            break
+        iterations[active] += 1
+        xa, ga, fa = x[active], g[active], f[active]
+        la, ha = lo[active], hi[active]
+        eps = np.minimum(1e-9 + 1e-3 * pg[~done, None], 0.5 * (ha - la))
+        held = ((xa <= la + eps) & (ga > 0)) | ((xa >= ha - eps) & (ga < 0))
+        h = hess(xa, active)
+        free = ~held
+        h = h * (free[:, :, None] & free[:, None, :])
+        h[:, np.arange(n), np.arange(n)] += held
+        eigval, eigvec = np.linalg.eigh(h)
+        floor = 1e-8 * np.maximum(1.0, np.abs(eigval).max(axis=1, keepdims=True))
+        gred = np.where(held, 0.0, ga)
+        coef = np.einsum("rji,rj->ri", eigvec, gred) / np.maximum(np.abs(eigval), floor)
+        d = -np.einsum("rij,rj->ri", eigvec, coef)
+        d = np.where(held, -ga, d)  # held variables: a projected gradient step (stays at bound)
+        t = np.ones(active.size)
+        pending = np.arange(active.size)
+        x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
+        for _ in range(max_halvings):
+            trial = np.clip(xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending])
+            ft, gt = fun(trial, active[pending])
+            decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
+            ok = ft <= fa[pending] + armijo * np.minimum(decrease, 0.0)
+            ok &= decrease < 0
+            idx = pending[ok]
+            x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
+            pending = pending[~ok]
+            if pending.size == 0:
+                break
+            t[pending] *= 0.5
+        stuck = np.zeros(active.size, dtype=bool)
+        stuck[pending] = True
+        x[active], f[active], g[active] = x_new, f_new, g_new
+        converged[active[stuck]] = True
+        active = active[~stuck]
+        if active.size == 0:
+            break
+    return SolverResult(x, f, converged, iterations)
+
+
+def _projected_step(
+    x: FloatArray, g: FloatArray, lam: float | FloatArray, lo: FloatArray, hi: FloatArray
+) -> FloatArray:
+    """``P(x - lam g) - x``, the projected gradient step onto the box."""
+    return np.clip(x - lam * g, lo, hi) - x

@@ -1,0 +1,63 @@
+"""Random streams by block of runs: draws that do not depend on how runs are grouped.
+
+Runs are split into fixed blocks of :data:`RUN_BLOCK` runs; each block has its own generators,
+spawned from ``SeedSequence(seed)``. :class:`RunStreams` looks like a ``numpy.random.Generator``
+for draws whose leading axis is the runs of several consecutive blocks: each block's slice comes
+from that block's own generator. So a run's random numbers are the same whether it is simulated
+alone, in a chunk of 50 runs, in a thread or in another process, and for any particle count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["RUN_BLOCK", "RunStreams", "block_sizes"]
+
+#: Runs per random-stream block.
+RUN_BLOCK = 10
+
+
+def block_sizes(runs: int, block: int = RUN_BLOCK) -> list[int]:
+    """Sizes of the consecutive blocks that make up ``runs`` runs."""
+    return [min(block, runs - start) for start in range(0, runs, block)]
+
+
+class RunStreams:
+    """Draws over the runs of consecutive blocks, each block from its own generator.
+
+    Parameters
+    ----------
+    generators : sequence of numpy.random.Generator
+        One per block.
+    sizes : sequence of int
+        Runs in each block.
+    """
+
+    def __init__(self, generators: Sequence[np.random.Generator], sizes: Sequence[int]) -> None:
+        if len(generators) != len(sizes):
+            raise ValueError("one generator per block is needed")
+        self.generators = list(generators)
+        self.sizes = list(sizes)
+        self.runs = int(sum(sizes))
+
+    def _fill(self, method: str, size: int | tuple[int, ...]) -> NDArray[np.float64]:
+        shape = (size,) if isinstance(size, int | np.integer) else tuple(size)
+        if not shape or shape[0] != self.runs:
+            raise ValueError(f"draws must have the runs ({self.runs}) as leading axis, got {shape}")
+        out = np.empty(shape)
+        start = 0
+        for gen, n in zip(self.generators, self.sizes, strict=True):
+            getattr(gen, method)(out=out[start : start + n])
+            start += n
+        return out
+
+    def standard_normal(self, size: int | tuple[int, ...]) -> NDArray[np.float64]:
+        """Standard-normal draws of shape ``size`` (leading axis: runs)."""
+        return self._fill("standard_normal", size)
+
+    def random(self, size: int | tuple[int, ...]) -> NDArray[np.float64]:
+        """Uniform draws on ``[0, 1)`` of shape ``size`` (leading axis: runs)."""
+        return self._fill("random", size)
