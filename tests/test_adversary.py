@@ -71,7 +71,7 @@ def _track(pf, plant, runs, rng, input_for_filter=None):
 
 def test_tracks_known_input_target_near_posterior_bound(letter, letter_plant, rng):
     # Truth drawn from the filter's own prior, so the Bayesian bound applies.
-    pf = letter.build_adversary(letter_plant)
+    pf = letter.build_adversary(letter_plant, particles=1000)
     states, est = _track(pf, letter_plant, 300, rng)
     rmse = np.sqrt(np.mean(np.sum((est[..., :2] - states[..., :2]) ** 2, axis=-1), axis=0))
     crb = posterior_crb(states, letter_plant.network, letter_plant.dynamics, pf.prior_std)
@@ -84,10 +84,14 @@ def test_tracks_known_input_target_near_posterior_bound(letter, letter_plant, rn
 def test_unknown_input_filter_tracks_worse_than_known(letter, letter_plant, rng):
     # A constant-velocity adversary that does not know u_t: still tracks while the agent is
     # inside the network, loses it when the agent turns away from every node (t >= 8).
-    pf = letter.with_updates({"adversary.input_knowledge": "none"}).build_adversary(letter_plant)
+    pf = letter.with_updates({"adversary.input_knowledge": "none"}).build_adversary(
+        letter_plant, particles=1000
+    )
     states, est = _track(pf, letter_plant, 200, rng, input_for_filter=np.zeros_like)
     err = np.sqrt(np.mean(np.sum((est[..., :2] - states[..., :2]) ** 2, axis=-1), axis=0))
-    known_states, known_est = _track(letter.build_adversary(letter_plant), letter_plant, 200, rng)
+    known_states, known_est = _track(
+        letter.build_adversary(letter_plant, particles=1000), letter_plant, 200, rng
+    )
     known = np.sqrt(np.mean(np.sum((known_est[..., :2] - known_states[..., :2]) ** 2, -1), 0))
     assert np.all(np.isfinite(err))
     assert np.all(err[1:8] < 1.6), err
@@ -95,7 +99,7 @@ def test_unknown_input_filter_tracks_worse_than_known(letter, letter_plant, rng)
 
 
 def test_all_weights_underflowing_recovers(letter, letter_plant, rng):
-    pf = letter.build_adversary(letter_plant)
+    pf = letter.build_adversary(letter_plant, particles=1000)
     state = pf.init(rng, 4)
     loglik = -1e6 - rng.random((4, pf.n_particles))  # every likelihood underflows exp()
     new = pf.reweight(state, loglik)
@@ -110,7 +114,7 @@ def test_all_weights_underflowing_recovers(letter, letter_plant, rng):
 
 
 def test_non_finite_likelihood_keeps_previous_weights(letter, letter_plant, rng):
-    pf = letter.build_adversary(letter_plant)
+    pf = letter.build_adversary(letter_plant, particles=1000)
     state = pf.init(rng, 2)
     loglik = np.zeros((2, pf.n_particles))
     loglik[0] = -np.inf
@@ -136,7 +140,7 @@ def test_weights_stay_normalised(n, runs, offset, seed):
 
 
 def test_resample_only_below_threshold(letter, letter_plant, rng):
-    pf = letter.build_adversary(letter_plant)
+    pf = letter.build_adversary(letter_plant, particles=1000)
     state = pf.init(rng, 2)
     log_w = state.log_weights.copy()
     log_w[1] = np.log(np.r_[np.full(pf.n_particles - 1, 1e-12), 1.0])

@@ -46,7 +46,7 @@ def test_round_trip(letter):
 
 def test_minimal_file_gets_defaults():
     s = parse_scenario(MINIMAL)
-    assert s.adversary.particles == 1000 and s.controller.name == "taylor"
+    assert s.adversary.particles == 8000 and s.controller.name == "taylor"
 
 
 def test_with_updates_validates(letter):

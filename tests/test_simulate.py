@@ -107,7 +107,7 @@ def test_bad_rollout_arguments(letter, kwargs, field):
         rollout(
             plant,
             letter.build_nominal(),
-            letter.build_adversary(plant),
+            letter.build_adversary(plant, particles=50),
             letter.build_start(),
             **args,
         )

@@ -6,7 +6,8 @@ emulation of the adversary (footnote 3) is the same filter run on the same measu
 
 Settings the letter leaves open, with their defaults (see the README for which reproduce it):
 
-- ``n_particles``: 1000.
+- ``n_particles``: 8000 (the smallest power-of-two multiple of 1000 at which doubling it moves
+  the letter's Fig. 2(b) means by less than their Monte Carlo standard error; see the README).
 - prior: Gaussian around the agent's true start, std ``(1, 1, 0.1, 0.1)`` on
   ``(p_x, p_y, v_x, v_y)``.
 - ``input_knowledge``: what the adversary knows of the agent's input ``u_t``:
@@ -81,7 +82,7 @@ class ParticleFilter:
 
     dynamics: DoubleIntegrator
     network: Network
-    n_particles: int = 1000
+    n_particles: int = 8000
     prior_mean: FloatArray = field(default_factory=lambda: np.zeros(4))
     prior_std: FloatArray = field(default_factory=lambda: np.array([1.0, 1.0, 0.1, 0.1]))
     input_knowledge: InputKnowledge = "applied"
@@ -125,7 +126,11 @@ class ParticleFilter:
         object.__setattr__(self, "prior_std", std)
         object.__setattr__(self, "n_particles", int(self.n_particles))
         factor = psd_sqrt(q, "Q")
-        diagonal = np.sqrt(np.diag(q)) if np.count_nonzero(q - np.diag(np.diag(q))) == 0 else None
+        diagonal = (
+            np.sqrt(np.clip(np.diag(q), 0.0, None))
+            if np.count_nonzero(q - np.diag(np.diag(q))) == 0
+            else None
+        )
         object.__setattr__(self, "_noise_factor", factor)
         object.__setattr__(self, "_diagonal_noise", diagonal)
 

@@ -63,6 +63,43 @@ def _alphas(text: str) -> list[float]:
     return values
 
 
+def _names(text: str) -> list[str]:
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("--controllers: give at least one name")
+    return names
+
+
+def _horizons(text: str) -> list[int]:
+    values = []
+    for k, part in enumerate(text.split(",")):
+        try:
+            value = int(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--horizons[{k}] = {part!r}: not an integer"
+            ) from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"--horizons[{k}] = {value}: must be >= 1")
+        values.append(value)
+    return values
+
+
+def _d_maxes(text: str) -> list[float]:
+    values = []
+    for k, part in enumerate(text.split(",")):
+        try:
+            value = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--horizon-d-max[{k}] = {part!r}: not a number"
+            ) from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"--horizon-d-max[{k}] = {part!r}: must be > 0")
+        values.append(value)
+    return values
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="locsec",
@@ -112,6 +149,50 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     mc_options(run, None)
 
+    cmp = sub.add_parser("compare", help="every controller over an alpha grid (Pareto figure)")
+    cmp.add_argument(
+        "scenario", nargs="?", default="letter", help="scenario TOML file, or 'letter' (default)"
+    )
+    cmp.add_argument(
+        "--controllers",
+        type=_names,
+        default=None,
+        help="comma-separated controllers (default taylor,exact,horizon,expected)",
+    )
+    cmp.add_argument(
+        "--alphas",
+        type=_alphas,
+        default=None,
+        help="comma-separated alphas (default 0.1,0.2,0.3,0.5,1,2,3,4,5)",
+    )
+    cmp.add_argument(
+        "--horizons",
+        type=_horizons,
+        default=None,
+        help="comma-separated horizons of the horizon controller (default 5,10)",
+    )
+    cmp.add_argument(
+        "--horizon-d-max",
+        type=_d_maxes,
+        default=None,
+        help="comma-separated box bounds D tried for the horizon controller (default inf,0.5,0.3)",
+    )
+    cmp.add_argument("--out", default=None, help="output folder (default results/compare-<name>)")
+    mc_options(cmp, None)
+
+    swp = sub.add_parser("sweep", help="run a sweep file (grid of settings), resumable")
+    swp.add_argument("sweep", help="sweep TOML file")
+    swp.add_argument("--out", default=None, help="output folder (default results/sweep-<name>)")
+    swp.add_argument(
+        "--workers", type=_positive_int("workers"), default=1, help="local processes (default 1)"
+    )
+    swp.add_argument(
+        "--scheduler",
+        default=None,
+        help="Dask scheduler address, or 'local' to start a LocalCluster",
+    )
+    swp.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
     val.add_argument("scenario")
     return parser
@@ -154,6 +235,70 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from locsec import experiments
+    from locsec.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    controllers = args.controllers or experiments.DEFAULT_CONTROLLERS
+    alphas = args.alphas or experiments.DEFAULT_ALPHAS
+    horizons = args.horizons or experiments.DEFAULT_HORIZONS
+    d_maxes = args.horizon_d_max or experiments.DEFAULT_HORIZON_D_MAX
+    runs = args.runs or scenario.monte_carlo.runs
+    total = experiments.compare_size(controllers, alphas, horizons, runs, d_maxes)
+    with _progress_bar(total, not args.no_progress, "compare") as bar:
+        cmp = experiments.compare(
+            scenario,
+            controllers,
+            alphas,
+            horizons,
+            d_maxes,
+            args.runs,
+            args.seed,
+            args.particles,
+            progress=bar.update,
+        )
+    out = args.out or str(Path("results") / f"compare-{_safe_name(scenario.name)}")
+    written = experiments.write_comparison(cmp, out, figures=not args.no_figures)
+    print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
+    print(
+        f"  {'controller':20s} {'alpha':>6s} {'sum_det_j':>9s} {'chi':>7s} {'effort':>7s} "
+        f"{'rmse_T':>7s} {'us':>8s}"
+    )
+    for row in cmp.rows():
+        label = cmp.label(row[0], row[2], row[10])
+        alpha = "" if row[1] is None else f"{row[1]:g}"
+        print(
+            f"  {label:20s} {alpha:>6s} {row[3]:9.3f} {row[6]:7.2f} {row[7]:7.2f} "
+            f"{row[8]:7.3f} {row[9]:8.1f}"
+        )
+    print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from locsec.sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    out = args.out or str(Path("results") / f"sweep-{_safe_name(Path(args.sweep).stem)}")
+    with _progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
+        bar.unit = "point"
+        try:
+            table, computed = run_sweep(sweep, out, args.workers, args.scheduler, bar.update)
+        except KeyboardInterrupt:
+            print(
+                f"locsec: interrupted: finished points are kept in {out}; run the same "
+                "command to resume",
+                file=sys.stderr,
+            )
+            return 130
+    print(
+        f"{args.sweep}: {len(sweep.points)} points ({computed} computed now, "
+        f"{len(sweep.points) - computed} already done); table {table}"
+    )
+    return 0
+
+
 def _safe_name(name: str) -> str:
     cleaned = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip(".")
     return cleaned or "scenario"
@@ -193,7 +338,13 @@ def _report(exp: Any, written: Sequence[Path]) -> None:
     print(f"  wrote {len(written)} files to {folder}")
 
 
-_COMMANDS = {"reproduce": _cmd_reproduce, "run": _cmd_run, "validate": _cmd_validate}
+_COMMANDS = {
+    "reproduce": _cmd_reproduce,
+    "run": _cmd_run,
+    "compare": _cmd_compare,
+    "sweep": _cmd_sweep,
+    "validate": _cmd_validate,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -211,6 +362,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("locsec: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `locsec ... | head`: the reader left; nothing to report
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

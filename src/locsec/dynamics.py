@@ -22,6 +22,9 @@ def psd_sqrt(cov: ArrayLike, name: str = "Q") -> NDArray[np.float64]:
     require_finite(name, cov)
     if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-14):
         raise ValidationError(name, cov, "must be symmetric")
+    if np.any(np.diag(cov) < 0):
+        i = int(np.argmax(np.diag(cov) < 0))
+        raise ValidationError(name, cov, f"has a negative variance at [{i}][{i}]")
     eigval, eigvec = np.linalg.eigh(cov)
     scale = max(1.0, float(np.abs(eigval).max()))
     if eigval.min() < -1e-12 * scale:

@@ -316,3 +316,254 @@ def particle_convergence(
         previous = (det,)
         out.append(row)
     return out
+
+
+# -- compare: every controller over an alpha grid ------------------------------------------------
+COMPARE_COLUMNS = (
+    "controller",
+    "alpha",
+    "horizon",
+    "sum_det_j",
+    "mean_det_j",
+    "psi",
+    "chi",
+    "effort",
+    "final_rmse",
+    "decision_us",
+    "d_max",
+)
+DEFAULT_CONTROLLERS = ("taylor", "exact", "horizon", "expected")
+DEFAULT_ALPHAS = (0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0)
+DEFAULT_HORIZONS = (5, 10)
+#: Box bounds D tried for the horizon controller (the scenario's own D is used for the others).
+DEFAULT_HORIZON_D_MAX = (np.inf, 0.5, 0.3)
+
+
+@dataclass
+class Comparison:
+    """Rollouts of several controllers over an alpha grid, on common random numbers.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    nominal, random : Rollout
+    results : dict
+        ``(controller, horizon, d_max) -> {alpha: Rollout}`` (``horizon`` None for one-step
+        controllers).
+    """
+
+    scenario: Scenario
+    nominal: Rollout
+    random: Rollout
+    results: dict[tuple[str, int | None, float], dict[float, Rollout]]
+    wall_seconds: float = 0.0
+
+    def label(self, name: str, horizon: int | None, d_max: float | None = None) -> str:
+        text = name if horizon is None else f"{name} H={horizon}"
+        if d_max is not None and d_max != self.scenario.controller.d_max:
+            text += f" D={d_max:g}"
+        return text
+
+    def rows(self) -> list[tuple[Any, ...]]:
+        """Rows of ``compare.csv`` (nominal and random first, alpha and horizon empty)."""
+        out = []
+        for name, result, alpha, horizon, d_max in [
+            ("nominal", self.nominal, None, None, None),
+            ("random", self.random, None, None, None),
+        ] + [
+            (n, r, a, h, d)
+            for (n, h, d), by_alpha in self.results.items()
+            for a, r in by_alpha.items()
+        ]:
+            s = metrics.summary(result, self.nominal)
+            out.append(
+                (
+                    name,
+                    alpha,
+                    horizon,
+                    s["sum_det_j"],
+                    s["mean_det_j"],
+                    s["psi"],
+                    s["chi"],
+                    s["effort"],
+                    s["final_rmse"],
+                    _decision_us(result),
+                    d_max,
+                )
+            )
+        return out
+
+
+def _decision_us(result: Rollout) -> float:
+    """Median wall time of one control decision per agent, in microseconds."""
+    per_chunk_runs = result.runs / result.decision_seconds.shape[0]
+    return float(np.median(result.decision_seconds) / per_chunk_runs * 1e6)
+
+
+def compare(
+    scenario: Scenario,
+    controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+    alphas: Sequence[float] = DEFAULT_ALPHAS,
+    horizons: Sequence[int] = DEFAULT_HORIZONS,
+    horizon_d_max: Sequence[float] = DEFAULT_HORIZON_D_MAX,
+    runs: int | None = None,
+    seed: int | None = None,
+    particles: int | None = None,
+    progress: Progress | None = None,
+) -> Comparison:
+    """Every controller at every alpha (the horizon controller at every horizon and box bound).
+
+    All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
+    worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
+    """
+    updates: dict[str, Any] = {}
+    if runs is not None:
+        updates["monte_carlo.runs"] = runs
+    if seed is not None:
+        updates["monte_carlo.seed"] = seed
+    if particles is not None:
+        updates["adversary.particles"] = particles
+    if updates:
+        scenario = scenario.with_updates(updates)
+    from locsec.control.registry import CONTROLLERS
+
+    for k, name in enumerate(controllers):
+        if name not in CONTROLLERS:
+            raise ValidationError(
+                f"controllers[{k}]",
+                name,
+                f"unknown controller; choose one of {sorted(CONTROLLERS)}",
+            )
+    for k, a in enumerate(alphas):
+        if not np.isfinite(a) or a < 0:
+            raise ValidationError(f"alphas[{k}]", a, "must be a finite number >= 0")
+    for k, h in enumerate(horizons):
+        if int(h) != h or h < 1:
+            raise ValidationError(f"horizons[{k}]", h, "must be a positive integer")
+    tic = time.perf_counter()
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant)
+    start = scenario.build_start()
+    mc = scenario.monte_carlo
+
+    def roll(controller: Any) -> Rollout:
+        return rollout(
+            plant,
+            controller,
+            adversary,
+            start,
+            mc.runs,
+            mc.seed,
+            mc.self_localization_std,
+            progress=progress,
+            workers=1,
+        )
+
+    nominal = roll(scenario.build_nominal())
+    random = roll(scenario.build_random())
+    for k, d in enumerate(horizon_d_max):
+        if np.isnan(d) or d <= 0:
+            raise ValidationError(f"d_max[{k}]", d, "must be > 0 (inf for none)")
+    results: dict[tuple[str, int | None, float], dict[float, Rollout]] = {}
+    own_d = scenario.controller.d_max
+    for name in controllers:
+        settings = (
+            [(int(h), float(d)) for h in horizons for d in horizon_d_max]
+            if name == "horizon"
+            else [(None, own_d)]
+        )
+        for horizon, d_max in settings:
+            options = {} if horizon is None else {"horizon": horizon}
+            variant = scenario.with_updates({"controller.d_max": d_max})
+            results[(name, horizon, d_max)] = {
+                float(a): roll(variant.build_controller(name=name, alpha=float(a), **options))
+                for a in alphas
+            }
+    return Comparison(scenario, nominal, random, results, time.perf_counter() - tic)
+
+
+def compare_size(
+    controllers: Sequence[str],
+    alphas: Sequence[float],
+    horizons: Sequence[int],
+    runs: int,
+    horizon_d_max: Sequence[float] = DEFAULT_HORIZON_D_MAX,
+) -> int:
+    """Total runs a comparison rolls out (for a progress bar)."""
+    per = len(horizons) * len(horizon_d_max)
+    settings = sum(per if c == "horizon" else 1 for c in controllers)
+    return (2 + settings * len(alphas)) * runs
+
+
+def write_comparison(cmp: Comparison, out_dir: str | Path, figures: bool = True) -> list[Path]:
+    """Write ``compare.csv``, ``compare.json``, ``pareto.png`` and det J figures to ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = cmp.rows()
+    written = [write_csv(out / "compare.csv", COMPARE_COLUMNS, rows)]
+    written.append(
+        write_json(
+            out / "compare.json",
+            {
+                "locsec_version": __version__,
+                "scenario": cmp.scenario.model_dump(),
+                "wall_seconds": cmp.wall_seconds,
+                "rows": [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in rows],
+                "pareto": pareto_dominance(cmp),
+            },
+        )
+    )
+    if figures:
+        written += _write_comparison_figures(cmp, out, rows)
+    return written
+
+
+def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, Any]:
+    """For each ``reference`` alpha: the settings with lower sum_det_j at no larger chi."""
+    rows = cmp.rows()
+    ref = [r for r in rows if r[0] == reference]
+    others = [r for r in rows if r[0] not in (reference, "nominal", "random")]
+    out: dict[str, Any] = {}
+    for r in ref:
+        better = [
+            cmp.label(o[0], o[2], o[10]) + f" α={o[1]:g}"
+            for o in others
+            if o[3] < r[3] and o[6] <= r[6]
+        ]
+        out[f"{reference} α={r[1]:g}"] = {"sum_det_j": r[3], "chi": r[6], "dominated_by": better}
+    return out
+
+
+def _write_comparison_figures(
+    cmp: Comparison, out: Path, rows: list[tuple[Any, ...]]
+) -> list[Path]:
+    import matplotlib.pyplot as plt
+
+    from locsec import plotting
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.2), layout="constrained")
+    for ax, column, xlabel in (
+        (axes[0], 6, r"$\chi$: largest mean-trajectory change (m)"),
+        (axes[1], 7, r"effort: mean $\sum_t \|\delta_t\|^2$"),
+    ):
+        curves = {}
+        for name, horizon, d_max in cmp.results:
+            pts = [r for r in rows if r[0] == name and r[2] == horizon and r[10] == d_max]
+            curves[cmp.label(name, horizon, d_max)] = (
+                [p[column] for p in pts],
+                [p[3] for p in pts],
+            )
+        points = {r[0]: (r[column], r[3]) for r in rows if r[0] in ("nominal", "random")}
+        plotting.pareto_figure(curves, points, xlabel, ax=ax)
+        ax.set_xscale("symlog", linthresh=1.0)
+    fig.suptitle("Secrecy against deviation (lower left is better)")
+    paths = plotting.save(fig, out, "pareto")
+    for (name, horizon, d_max), by_alpha in cmp.results.items():
+        label = cmp.label(name, horizon, d_max)
+        curves = {"nominal": metrics.mean_det_j(cmp.nominal)}
+        curves |= {f"α={a:g}": metrics.mean_det_j(r) for a, r in by_alpha.items()}
+        stem = "det_j_" + label.replace(" ", "").replace("=", "")
+        paths += plotting.save(
+            plotting.det_j_figure(curves, title=f"{label}: mean det J"), out, stem
+        )
+    return paths

@@ -109,7 +109,7 @@ class NominalSpec(_Model):
 class AdversarySpec(_Model):
     """``[adversary]``: the particle filter's settings (see :mod:`locsec.adversary`)."""
 
-    particles: StrictInt = 1000
+    particles: StrictInt = 8000
     prior_mean: list[Finite] | None = None
     prior_std: list[Finite] = Field(default_factory=lambda: [1.0, 1.0, 0.1, 0.1])
     input_knowledge: Literal["applied", "nominal", "none"] = "applied"

@@ -11,9 +11,10 @@
   filter's particles, or the unscented transform of its mean and covariance) instead of certainty
   equivalence.
 
-All are one class, :class:`OptimalController`, solved for all runs at once by the batched SPG
-solver of :mod:`locsec.control.solver` from several starts (the shifted previous solution, the
-origin, and the Taylor step: the minimiser of the linearised objective), keeping the best.
+All are one class, :class:`OptimalController`, solved for all runs at once by the batched
+projected Newton (or SPG) solver of :mod:`locsec.control.solver` from several starts (the shifted
+previous solution, the origin, and the Taylor step, the minimiser of the linearised objective,
+scaled by 1, 1/2 and 2), keeping each run's best feasible point.
 """
 
 from __future__ import annotations
@@ -67,9 +68,9 @@ class OptimalController:
         Solver limits (per augmented-Lagrangian round).
     max_rounds : int
         Augmented-Lagrangian rounds at most (with constraints).
-    solver : {"newton", "spg"}
-        Batched projected Newton with the analytic Hessian (default), or the first-order
-        spectral projected gradient.
+    solver : {"newton", "spg", "ipopt"}
+        Batched projected Newton with the analytic Hessian (default), the first-order spectral
+        projected gradient, or CasADi/IPOPT run by run (the slow reference; ``locsec[nlp]``).
     """
 
     settings: ControllerSettings = field(default_factory=ControllerSettings)
@@ -82,7 +83,7 @@ class OptimalController:
     max_iter: int = 100
     tol: float = 1e-7
     max_rounds: int = 12
-    solver: Literal["newton", "spg"] = "newton"
+    solver: Literal["newton", "spg", "ipopt"] = "newton"
     name: str = "exact"
 
     def __post_init__(self) -> None:
@@ -90,8 +91,8 @@ class OptimalController:
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValidationError(key, value, "must be a positive integer")
-        if self.solver not in ("newton", "spg"):
-            raise ValidationError("solver", self.solver, "must be 'newton' or 'spg'")
+        if self.solver not in ("newton", "spg", "ipopt"):
+            raise ValidationError("solver", self.solver, "must be 'newton', 'spg' or 'ipopt'")
         if self.belief not in ("point", "particles", "unscented"):
             raise ValidationError(
                 "belief", self.belief, "must be 'point', 'particles' or 'unscented'"
@@ -184,12 +185,11 @@ class OptimalController:
             free, weights, gain, plant.network.nodes, plant.network.rii, float(self.settings.alpha)
         )
         if np.isfinite(self.speed_max):
-            objective.free_velocities = mean_states[:, 1:, 2:]
-            objective.velocity_gain = (
-                np.arange(window)[None, :] <= np.arange(steps_left)[:, None]
-            ).astype(float)
+            # The velocities the window plans, v_{t+1} .. v_{t+W}: later ones are planned later.
+            objective.free_velocities = mean_states[:, 1 : window + 1, 2:]
+            objective.velocity_gain = np.tril(np.ones((window, window)))
             objective.speed_max = float(self.speed_max)
-            objective.speed_multipliers = np.zeros((x_ce.shape[0], steps_left))
+            objective.speed_multipliers = np.zeros((x_ce.shape[0], window))
         if np.isfinite(self.terminal_radius):
             objective.final_free = mean_states[:, -1, :2]
             objective.final_gain = np.maximum(dt * (steps_left - 1 - np.arange(window)), 0.0)
@@ -229,21 +229,29 @@ class OptimalController:
     def _starts(
         self, objective: WindowObjective, previous: FloatArray | None, runs: int, window: int
     ) -> FloatArray:
-        """Starting points ``(n_starts, R, W, 2)``: shifted previous, origin, Taylor step."""
+        """Starting points ``(5, R, W, 2)``: the shifted previous solution, the origin, and the
+        Taylor step (the minimiser of the linearised objective in the box) scaled by 1, 1/2, 2.
+
+        The problem is not convex; a few starts, solved together, find better local optima.
+        """
         zero = np.zeros((runs, window, 2))
-        # Taylor step: minimiser of ||d||^2 + grad_secrecy(0) . d over the box.
         _, grad0 = objective(zero.reshape(runs, -1), np.arange(runs))
         d_max = self.settings.d_max
-        taylor = np.clip(-0.5 * grad0.reshape(runs, window, 2), -d_max, d_max)
+        taylor = -0.5 * grad0.reshape(runs, window, 2)
         shifted = zero.copy()
         if previous is not None and previous.shape[1] > 1:
             keep = min(window, previous.shape[1] - 1)
             shifted[:, :keep] = previous[:, 1 : keep + 1]
-        return np.stack([shifted, zero, taylor])
+        scaled = [np.clip(f * taylor, -d_max, d_max) for f in (1.0, 0.5, 2.0)]
+        return np.stack([shifted, zero, *scaled])
 
     def solve(self, objective: WindowObjective, starts: FloatArray) -> tuple[FloatArray, ...]:
         """Solve from every start (all runs at once); keep each run's best feasible point."""
         n_starts, runs, window, _ = starts.shape
+        if self.solver == "ipopt":
+            from locsec.control.nlp import solve_ipopt
+
+            return solve_ipopt(objective, starts, self.settings.d_max, max_iter=self.max_iter * 5)
         stacked = _tile_objective(objective, n_starts)
         x0 = starts.reshape(n_starts * runs, window * 2)
         d_max = self.settings.d_max

@@ -1,0 +1,222 @@
+"""exact, horizon and expected controllers: against IPOPT, scipy, the Taylor step and bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from conftest import LETTER_NODES
+from locsec.adversary import FilterState
+from locsec.control import ControllerSettings, Plant, taylor_delta
+from locsec.control.nlp import solve_ipopt
+from locsec.control.optimal import OptimalController
+from locsec.control.solver import minimize_box, minimize_box_newton
+from locsec.dynamics import DoubleIntegrator
+from locsec.errors import ValidationError
+from locsec.fisher import det_fim, hess_det_fim
+from locsec.network import Network
+from locsec.policies import Schedule
+from locsec.simulate import rollout
+
+
+def one_step_objective(delta, p_pred, alpha, dt=1.0, nodes=LETTER_NODES):
+    """P1 (5) under certainty equivalence, written out directly."""
+    return np.sum(delta**2, axis=-1) + alpha * det_fim(p_pred + dt * delta, nodes)
+
+
+def random_states(rng, runs):
+    x = np.empty((runs, 4))
+    x[:, :2] = rng.uniform(-2, 12, (runs, 2))
+    x[:, 2:] = rng.uniform(-1, 1, (runs, 2))
+    return x
+
+
+@pytest.mark.parametrize("d_max", [np.inf, 0.5])
+def test_exact_never_worse_than_taylor_and_matches_scipy(letter_plant, rng, d_max):
+    runs, alpha = 60, 4.5
+    x, pi = random_states(rng, runs), rng.uniform(-1, 1, (runs, 2))
+    ctrl = OptimalController(ControllerSettings(alpha=alpha, d_max=d_max), horizon=1)
+    delta = ctrl.decide(letter_plant, 0, x, pi, rng).delta
+    p_pred = x[:, :2] + 2 * x[:, 2:] + pi
+    ours = one_step_objective(delta, p_pred, alpha)
+    taylor = one_step_objective(taylor_delta(p_pred, LETTER_NODES, alpha, d_max), p_pred, alpha)
+    assert np.all(ours <= taylor + 1e-12)
+    assert np.all(np.abs(delta) <= d_max)
+    bounds = None if np.isinf(d_max) else [(-d_max, d_max)] * 2
+    for r in range(runs):
+        best = min(
+            minimize(
+                lambda d, r=r: one_step_objective(d, p_pred[r], alpha),
+                x0,
+                bounds=bounds,
+                method="L-BFGS-B",
+                options={"ftol": 1e-14, "gtol": 1e-10},
+            ).fun
+            for x0 in (np.zeros(2), taylor_delta(p_pred[r], LETTER_NODES, alpha, d_max))
+        )
+        assert ours[r] <= best + 1e-6
+
+
+def test_horizon_one_equals_exact(letter, letter_plant):
+    exact = letter.build_controller(name="exact", alpha=2.0)
+    h1 = letter.build_controller(name="horizon", alpha=2.0, horizon=1)
+    adversary = letter.build_adversary(letter_plant, particles=200)
+    a = rollout(letter_plant, exact, adversary, letter.build_start(), 20, 5)
+    b = rollout(letter_plant, h1, adversary, letter.build_start(), 20, 5)
+    np.testing.assert_allclose(a.deltas, b.deltas, atol=1e-9)
+
+
+def _window_problem(rng, runs, horizon, alpha, **kw):
+    plant = Plant(
+        Network(LETTER_NODES), DoubleIntegrator(), Schedule((0, 6), [(0.5, 0.5), (0.9, -1.8)]), 10
+    )
+    ctrl = OptimalController(
+        ControllerSettings(alpha=alpha, d_max=kw.pop("d_max", np.inf)), horizon=horizon, **kw
+    )
+    x, pi = random_states(rng, runs), np.tile([0.5, 0.5], (runs, 1))
+    goal = np.tile([20.0, 5.0], (runs, 1)) if np.isfinite(ctrl.terminal_radius) else None
+    objective = ctrl.build_objective(plant, 2, x, pi, rng, goal=goal)
+    starts = ctrl._starts(objective, None, runs, objective.n_deltas)
+    return ctrl, objective, starts
+
+
+@pytest.mark.parametrize(
+    ("horizon", "alpha", "extra"),
+    [
+        (1, 4.5, {}),
+        (3, 2.0, {}),
+        (5, 1.0, {"d_max": 0.4}),
+        (5, 1.0, {"speed_max": 2.5}),
+        (4, 2.0, {"terminal_radius": 2.0}),
+    ],
+)
+def test_batched_solvers_match_ipopt(rng, horizon, alpha, extra):
+    ctrl, objective, starts = _window_problem(rng, 12, horizon, alpha, **dict(extra))
+    ref_delta, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
+    assert ok.all()
+    # SPG, the first-order alternative, is checked where it is reliable: no box, no constraint.
+    for solver in ("newton", "spg") if not extra else ("newton",):
+        mine = OptimalController(
+            ctrl.settings,
+            horizon=horizon,
+            solver=solver,
+            max_iter=2000,
+            **{k: v for k, v in extra.items() if k != "d_max"},
+        )
+        delta, value, converged = mine.solve(objective, starts)
+        assert converged.all(), solver
+        assert np.all(value <= ref_value + 1e-3), (solver, value - ref_value)
+        assert np.all(np.abs(delta) <= ctrl.settings.d_max + 1e-12)
+
+
+def test_bounds_respected_in_closed_loop(letter, letter_plant):
+    ctrl = letter.with_updates({"controller.d_max": 0.3}).build_controller(
+        name="horizon", alpha=3.0, speed_max=2.0, horizon=4
+    )
+    r = rollout(
+        letter_plant,
+        ctrl,
+        letter.build_adversary(letter_plant, particles=100),
+        letter.build_start(),
+        4,
+        2,
+    )
+    assert np.all(np.abs(r.deltas) <= 0.3 + 1e-12)
+
+
+def test_terminal_requirement_met(letter, letter_plant):
+    ctrl = letter.build_controller(name="horizon", alpha=2.0, horizon=4, terminal_radius=1.0)
+    nominal = letter.build_nominal()
+    adversary = letter.build_adversary(letter_plant, particles=200)
+    r = rollout(letter_plant, ctrl, adversary, letter.build_start(), 4, 4)
+    n = rollout(letter_plant, nominal, adversary, letter.build_start(), 4, 4)
+    # The goal is met for the planned (certainty-equivalent) trajectory; the true end point
+    # differs by the adversary-estimate error the plan started from.
+    miss = np.linalg.norm(r.states[:, -1, :2] - n.states[:, -1, :2], axis=1)
+    assert np.median(miss) < 2.5
+    assert r.converged.mean() > 0.8
+
+
+def test_expected_with_one_particle_is_certainty_equivalence(letter_plant, rng):
+    runs = 8
+    x, pi = random_states(rng, runs), rng.uniform(-1, 1, (runs, 2))
+    belief = FilterState(x[:, None, :].copy(), np.zeros((runs, 1)))
+    settings = ControllerSettings(alpha=3.0)
+    exact = OptimalController(settings, horizon=1).decide(letter_plant, 0, x, pi, rng).delta
+    for mode in ("particles", "unscented"):
+        got = (
+            OptimalController(settings, horizon=1, belief=mode)
+            .decide(letter_plant, 0, x, pi, rng, belief=belief)
+            .delta
+        )
+        np.testing.assert_allclose(got, exact, atol=1e-9)
+
+
+def test_expected_needs_a_belief(letter_plant, rng):
+    ctrl = OptimalController(ControllerSettings(alpha=1.0), belief="particles")
+    with pytest.raises(ValidationError, match="belief"):
+        ctrl.decide(letter_plant, 0, np.zeros((2, 4)), np.zeros((2, 2)), rng)
+
+
+def test_iteration_limit_reported_and_feasible(rng):
+    ctrl, objective, starts = _window_problem(rng, 20, 5, 4.5, d_max=0.5)
+    limited = OptimalController(ctrl.settings, horizon=5, max_iter=1)
+    delta, value, converged = limited.solve(objective, starts)
+    assert not converged.all()
+    assert np.all(np.abs(delta) <= 0.5) and np.all(np.isfinite(value))
+    full = OptimalController(ctrl.settings, horizon=5).solve(objective, starts)
+    assert np.all(full[1] <= value + 1e-12)
+
+
+def test_solvers_on_a_quadratic(rng):
+    # min ||x - c||^2 over a box: the projection of c.
+    c = rng.normal(0, 3, (50, 4))
+
+    def fun(x, rows):
+        return np.sum((x - c[rows]) ** 2, axis=1), 2 * (x - c[rows])
+
+    def hess(x, rows):
+        return np.broadcast_to(2 * np.eye(4), (len(rows), 4, 4)).copy()
+
+    for res in (
+        minimize_box(fun, np.zeros((50, 4)), -1.0, 2.0),
+        minimize_box_newton(fun, hess, np.zeros((50, 4)), -1.0, 2.0),
+    ):
+        np.testing.assert_allclose(res.x, np.clip(c, -1.0, 2.0), atol=1e-7)
+        assert res.converged.all()
+
+
+def test_hessian_equals_finite_differences(rng):
+    nodes = rng.uniform(-10, 10, (5, 2))
+    rii = rng.uniform(0.2, 2.0, 5)
+    from locsec.fisher import grad_det_fim
+
+    h = 1e-5
+    for p in rng.uniform(-12, 12, (20, 2)):
+        if np.min(np.linalg.norm(nodes - p, axis=1)) < 0.5:
+            continue
+        fd = np.stack(
+            [
+                (grad_det_fim(p + h * e, nodes, rii) - grad_det_fim(p - h * e, nodes, rii))
+                / (2 * h)
+                for e in np.eye(2)
+            ],
+            axis=1,
+        )
+        np.testing.assert_allclose(hess_det_fim(p, nodes, rii), fd, rtol=1e-5, atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"horizon": 0}, "horizon"),
+        ({"belief": "psychic"}, "belief"),
+        ({"speed_max": -1.0}, "speed_max"),
+        ({"solver": "magic"}, "solver"),
+    ],
+)
+def test_bad_options(kwargs, field):
+    with pytest.raises(ValidationError) as err:
+        OptimalController(ControllerSettings(), **kwargs)
+    assert err.value.field == field
