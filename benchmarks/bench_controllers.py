@@ -13,7 +13,8 @@ What is measured
   agent after another: (a) cvxpy with one compiled, DPP-parametrised problem (``cp.Parameter``
   for ``z``; OSQP and Clarabel, ``warm_start=True``) and (b) OSQP set up once (``update(q=...)``
   and ``solve()`` per decision, warm starts on). Tolerances are tight (1e-9) so that every answer
-  can be checked against ``taylor_delta`` to 1e-5 on the timed instances.
+  can be checked against ``taylor_delta`` to 1e-5 on the timed instances (and, untimed, on the
+  same instances with ``z`` scaled by 10, where the box binds).
 - ``nlp``: the NLP reference of the ``exact`` and ``horizon`` controllers
   (``solver="ipopt"``, CasADi/IPOPT run agent by agent) on the same decision for a few agents,
   against the batched projected Newton solver; per-decision ratio and the largest difference of
@@ -53,6 +54,8 @@ T_DECIDE = 3
 AGENTS = 100
 CONTROLLERS = ("taylor", "exact", "horizon", "expected")
 TOL = 1e-5
+#: The answers are also checked (untimed) with z scaled by this, where the box mostly binds.
+ACTIVE_SCALE = 10.0
 TARGETS = {
     "taylor_batched_decisions_per_second": 1e7,
     "taylor_single_agent_us": 20.0,
@@ -113,8 +116,14 @@ def bench_controllers(inp: dict[str, Any], repeats: int) -> dict[str, Any]:
             belief = first(inp["belief"], r)
             x_ce, nominal = inp["x_ce"][:r], inp["nominal"][:r]
 
-            def call(c: Any = controller, x: Any = x_ce, u: Any = nominal, b: Any = belief) -> Any:
-                return c.decide(plant, T_DECIDE, x, u, rng, memory=None, belief=b)
+            def call(
+                c: Any = controller,
+                x: np.ndarray = x_ce,
+                u: np.ndarray = nominal,
+                b: FilterState = belief,
+                g: np.random.Generator = rng,
+            ) -> Any:
+                return c.decide(plant, T_DECIDE, x, u, g, memory=None, belief=b)
 
             seconds = per_call(call, repeats)
             decision = call()
@@ -204,13 +213,26 @@ def bench_cvxpy(z: np.ndarray, expected: np.ndarray, alpha: float, repeats: int)
         solve_all()  # compiles the problem (the cache makes later solves reuse it)
         seconds = median_seconds(solve_all, repeats) / z.shape[0]
         err = float(np.max(np.abs(answers - expected)))
+        # Untimed: the same instances with z scaled by ACTIVE_SCALE, so that the box binds.
+        boxed = np.empty_like(z)
+        for k in range(z.shape[0]):
+            zp.value = ACTIVE_SCALE * z[k]
+            problem.solve(solver=solver, warm_start=True, **options)
+            boxed[k] = d.value
+        err_boxed = float(np.max(np.abs(boxed - closed_form(ACTIVE_SCALE * z, alpha))))
         out[label] = {
             "us_per_decision": seconds * 1e6,
             "decisions_per_second": 1.0 / seconds,
             "max_abs_error_vs_taylor_delta": err,
-            "matches_taylor_delta": err <= TOL,
+            "max_abs_error_vs_taylor_delta_box_active": err_boxed,
+            "matches_taylor_delta": bool(err <= TOL and err_boxed <= TOL),
         }
     return out
+
+
+def closed_form(z: np.ndarray, alpha: float) -> np.ndarray:
+    """P2's solution for given gradients (what ``taylor_delta`` computes from ``p_pred``)."""
+    return np.clip(-0.5 * alpha * z, -D_MAX, D_MAX)
 
 
 def bench_osqp(z: np.ndarray, expected: np.ndarray, alpha: float, repeats: int) -> dict:
@@ -243,13 +265,20 @@ def bench_osqp(z: np.ndarray, expected: np.ndarray, alpha: float, repeats: int) 
 
     seconds = median_seconds(solve_all, repeats) / z.shape[0]
     err = float(np.max(np.abs(answers - expected)))
+    its = float(np.median(iterations))
+    boxed = np.empty_like(z)
+    for k in range(z.shape[0]):  # untimed: the box binds
+        solver.update(q=alpha * ACTIVE_SCALE * z[k])
+        boxed[k] = solver.solve().x
+    err_boxed = float(np.max(np.abs(boxed - closed_form(ACTIVE_SCALE * z, alpha))))
     return {
         "osqp": osqp.__version__,
         "us_per_decision": seconds * 1e6,
         "decisions_per_second": 1.0 / seconds,
-        "median_iterations": float(np.median(iterations)),
+        "median_iterations": its,
         "max_abs_error_vs_taylor_delta": err,
-        "matches_taylor_delta": err <= TOL,
+        "max_abs_error_vs_taylor_delta_box_active": err_boxed,
+        "matches_taylor_delta": bool(err <= TOL and err_boxed <= TOL),
     }
 
 
@@ -358,10 +387,14 @@ def main(argv: list[str] | None = None) -> dict:
         "load_average_1m_at_start": load,
         "scenario": "letter",
         "decision_step": T_DECIDE,
+        "belief_particles": int(inp["belief"].particles.shape[1]),
         "alpha": ALPHA,
         "qp_d_max": D_MAX,
         "qp_instances": int(n_qp),
         "qp_active_box_fraction": float(np.mean(np.abs(expected[:n_qp]) >= D_MAX)),
+        "qp_active_box_fraction_scaled_check": float(
+            np.mean(np.abs(closed_form(ACTIVE_SCALE * z[:n_qp], alpha)) >= D_MAX)
+        ),
         "controllers": controllers,
         "taylor_delta": closed,
         "cvxpy": cvx,

@@ -34,17 +34,21 @@ small ``NonLinearGaussianMeasurement`` subclass returning the three ranges, and 
 ``ESSResampler`` (threshold ``N / 2``) around ``SystematicResampler``. It is timed on one track
 from the same kind of kept states (the predictor's LRU cache is cleared before each call so that
 no call is a cache hit) and scaled to ``R = 100`` runs; also with two tracks stepped concurrently
-in two threads. Ratios are locsec over Stone Soup particle-steps per second at equal ``N``.
+in two threads (Stone Soup draws from NumPy's global, lock-protected generator and runs much
+Python per step, so its threads gain little). Ratios are locsec over Stone Soup particle-steps per
+second at equal ``N``: one thread against one, two against two, and locsec's two threads against
+Stone Soup's one.
 
-Agreement: on ``repeats`` independent letter truths (fixed seed), both filters start from the
-same prior and run for the 10 steps; the position RMSE of their MMSE estimates is compared step
-by step with its Monte Carlo standard error.
+Agreement: on 30 independent letter truths (10 with ``--quick``; fixed seed), both filters start
+from the same prior and run for the 10 steps (N = 1e4; 1e3 with ``--quick``); the position RMSE of
+their MMSE estimates is compared step by step with its Monte Carlo standard error.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import time
 import tracemalloc
 from concurrent.futures import ThreadPoolExecutor
@@ -398,6 +402,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=3, help="timed calls per kept state")
     parser.add_argument("--steps", type=int, default=3, help="kept filter states timed")
     args = parser.parse_args(argv)
+    load = os.getloadavg()[0]
     scenario = letter_scenario()
     plant = scenario.build_plant()
     truth = letter_truth(plant, scenario.build_start(), RUNS, seed=0)
@@ -457,6 +462,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     results = {
         "quick": args.quick,
+        "load_average_1m_at_start": load,
         "scenario": "letter",
         "runs": RUNS,
         "timed_states": steps,

@@ -12,6 +12,7 @@ import tempfile
 import numpy as np
 
 from common import run_in_subprocess, write_results
+from locsec.scenario import letter_scenario
 
 CODE = """
 from locsec.experiments import reproduce, write_experiment
@@ -28,7 +29,7 @@ def measure(particles: int | None, repeats: int) -> dict[str, float]:
         walls.append(got["wall_seconds"])
         peaks.append(got["peak_rss_mib"])
     return {
-        "particles": particles or 1000,
+        "particles": particles or letter_scenario().adversary.particles,
         "median_wall_seconds": float(np.median(walls)),
         "wall_seconds": walls,
         "peak_rss_mib": float(max(peaks)),

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 from scipy.optimize import minimize
 
 from conftest import LETTER_NODES
@@ -93,7 +96,7 @@ def _window_problem(rng, runs, horizon, alpha, **kw):
 )
 def test_batched_solvers_match_ipopt(rng, horizon, alpha, extra):
     ctrl, objective, starts = _window_problem(rng, 12, horizon, alpha, **dict(extra))
-    ref_delta, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
+    _, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
     assert ok.all()
     # SPG, the first-order alternative, is checked where it is reliable: no box, no constraint.
     for solver in ("newton", "spg") if not extra else ("newton",):
@@ -220,3 +223,19 @@ def test_bad_options(kwargs, field):
     with pytest.raises(ValidationError) as err:
         OptimalController(ControllerSettings(), **kwargs)
     assert err.value.field == field
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    arrays(np.float64, (3, 4), elements=st.floats(-1e3, 1e3)),
+    st.floats(0, 1e4),
+    st.one_of(st.just(np.inf), st.floats(0.01, 10)),
+)
+def test_exact_delta_finite_and_inside_box(x, alpha, d_max):
+    plant = Plant(
+        Network(LETTER_NODES), DoubleIntegrator(), Schedule((0, 6), [(0.5, 0.5), (0.9, -1.8)]), 10
+    )
+    ctrl = OptimalController(ControllerSettings(alpha=alpha, d_max=d_max), horizon=2)
+    delta = ctrl.decide(plant, 3, x, np.zeros((3, 2)), np.random.default_rng(0)).delta
+    assert np.all(np.isfinite(delta))
+    assert np.all(np.abs(delta) <= d_max)

@@ -191,3 +191,15 @@ def test_fuzz_near_valid_files(table, data, junk):
     except ValidationError:
         return
     assert isinstance(result, Scenario)
+
+
+@pytest.mark.parametrize(("text", "field"), BAD)
+def test_bad_files_through_the_cli(tmp_path, text, field, capsys):
+    from locsec.cli import main
+
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"locsec: error: {path}: {field}")
+    assert err.count("\n") == 1 and "Traceback" not in err

@@ -120,3 +120,18 @@ def test_results_do_not_depend_on_workers(letter):
     threaded = _roll(letter, ctrl, runs=29, chunk_runs=10, workers=2)
     for name in ("states", "deltas", "estimates", "det_j"):
         np.testing.assert_array_equal(getattr(serial, name), getattr(threaded, name))
+
+
+def test_extreme_alpha_stays_finite(letter):
+    r = _roll(letter, letter.build_controller(alpha=1e6), runs=10)
+    for name in ("states", "deltas", "estimates", "det_j"):
+        assert np.all(np.isfinite(getattr(r, name))), name
+    assert np.all(r.det_j >= 0)
+
+
+def test_iteration_limit_is_reported_in_results(letter):
+    ctrl = letter.build_controller(name="horizon", alpha=4.5, horizon=5, max_iter=1)
+    r = _roll(letter, ctrl, runs=10)
+    assert not r.converged.all()
+    assert metrics.summary(r)["converged_fraction"] < 1.0
+    assert np.all(np.isfinite(r.deltas))

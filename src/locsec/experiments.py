@@ -17,7 +17,7 @@ import numpy as np
 
 from locsec import __version__, metrics
 from locsec.errors import ValidationError
-from locsec.io import write_csv, write_json
+from locsec.io import inside, write_csv, write_json
 from locsec.scenario import Scenario, letter_scenario
 from locsec.simulate import Rollout, rollout
 
@@ -98,7 +98,7 @@ class Experiment:
             "nominal_sem_det_j_per_step": metrics.sem_det_j(self.nominal),
         }
 
-        def compare(result: Rollout) -> dict[str, Any]:
+        def against_nominal(result: Rollout) -> dict[str, Any]:
             det = metrics.mean_det_j(result)
             sem = np.hypot(metrics.sem_det_j(result), metrics.sem_det_j(self.nominal))
             diff = det - nominal
@@ -113,9 +113,9 @@ class Experiment:
                 **metrics.summary(result, self.nominal),
             }
 
-        out["random"] = compare(self.random)
+        out["random"] = against_nominal(self.random)
         for a, result in self.secrecy.items():
-            out[f"{self.scenario.controller.name}_alpha_{a:g}"] = compare(result)
+            out[f"{self.scenario.controller.name}_alpha_{a:g}"] = against_nominal(result)
         if self.fig3_alphas:
             psi = [r[1] for r in self.fig3_rows()]
             chi = [r[2] for r in self.fig3_rows()]
@@ -223,9 +223,9 @@ def write_experiment(exp: Experiment, out_dir: str | Path, figures: bool = True)
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    written = [write_csv(out / "fig2.csv", FIG2_COLUMNS, exp.fig2_rows())]
+    written = [write_csv(inside(out, "fig2.csv"), FIG2_COLUMNS, exp.fig2_rows())]
     if exp.fig3_alphas:
-        written.append(write_csv(out / "fig3.csv", FIG3_COLUMNS, exp.fig3_rows()))
+        written.append(write_csv(inside(out, "fig3.csv"), FIG3_COLUMNS, exp.fig3_rows()))
     summary = {
         "locsec_version": __version__,
         "python": platform.python_version(),
@@ -240,7 +240,7 @@ def write_experiment(exp: Experiment, out_dir: str | Path, figures: bool = True)
         "findings": exp.findings(),
         **exp.extra,
     }
-    written.append(write_json(out / "summary.json", summary))
+    written.append(write_json(inside(out, "summary.json"), summary))
     if figures:
         written += _write_figures(exp, out)
     return written
@@ -500,7 +500,7 @@ def write_comparison(cmp: Comparison, out_dir: str | Path, figures: bool = True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = cmp.rows()
-    written = [write_csv(out / "compare.csv", COMPARE_COLUMNS, rows)]
+    written = [write_csv(inside(out, "compare.csv"), COMPARE_COLUMNS, rows)]
     written.append(
         write_json(
             out / "compare.json",

@@ -127,11 +127,11 @@ def pareto_figure(
 
 def save(fig: Figure, out_dir: str | Path, stem: str) -> list[Path]:
     """Write ``stem.png`` and ``stem.pdf`` into ``out_dir`` atomically and close the figure."""
-    from locsec.io import atomic_path  # local: io imports nothing from here
+    from locsec.io import atomic_path, inside  # local: io imports nothing from here
 
     paths = []
     for ext in ("png", "pdf"):
-        target = Path(out_dir) / f"{stem}.{ext}"
+        target = inside(out_dir, f"{stem}.{ext}")
         with atomic_path(target) as tmp:
             fig.savefig(tmp, dpi=150, format=ext)
         paths.append(target)

@@ -1,0 +1,289 @@
+"""Run every benchmark and combine their results, with a summary of the headline figures.
+
+Each benchmark (``bench_filter``, ``bench_controllers``, ``bench_fisher``, ``bench_reproduce``)
+runs in a fresh interpreter, one after the other (so that no two compete for the two cores), with
+``--quick`` passed through; each writes its own ``results/<name>.json``. This script then reads
+them back and writes ``results/all.json``: every benchmark's output under its name, the wall time
+and exit status of each run, and a top-level ``summary`` table of the headline figures, each with
+its target and whether the target is met (``null`` where a figure is missing, e.g. in a quick
+run or after a failure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from common import RESULTS, write_results
+
+HERE = Path(__file__).resolve().parent
+#: script -> the name of the JSON file it writes
+BENCHMARKS = {
+    "bench_filter": "filter",
+    "bench_controllers": "controllers",
+    "bench_fisher": "fisher",
+    "bench_reproduce": "reproduce",
+}
+
+
+def get(data: dict[str, Any], *path: str) -> Any:
+    """``data[path[0]][path[1]]...``, or None if any key is missing."""
+    for key in path:
+        if not isinstance(data, dict) or key not in data:
+            return None
+        data = data[key]
+    return data
+
+
+def row(
+    benchmark: str,
+    figure: str,
+    value: Any,
+    unit: str,
+    target: float | None = None,
+    at_least: bool = True,
+) -> dict[str, Any]:
+    """One summary line; ``met`` compares ``value`` with ``target`` (None if either is missing)."""
+    met = None
+    if target is not None and isinstance(value, int | float) and not isinstance(value, bool):
+        met = bool(value >= target) if at_least else bool(value <= target)
+    elif target is None and isinstance(value, bool):
+        met = value
+    return {
+        "benchmark": benchmark,
+        "figure": figure,
+        "value": value,
+        "unit": unit,
+        "target": None if target is None else (">= " if at_least else "<= ") + f"{target:g}",
+        "met": met,
+    }
+
+
+def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    f = results.get("filter", {})
+    c = results.get("controllers", {})
+    h = results.get("fisher", {})
+    r = results.get("reproduce", {})
+    rate = 1e7
+    rows = [
+        row(
+            "filter",
+            "locsec particle-steps/s, R=100, N=1e4, 1 thread",
+            get(f, "locsec", "10000", "one_thread", "particle_steps_per_second"),
+            "1/s",
+            rate,
+        ),
+        row(
+            "filter",
+            "locsec particle-steps/s, R=100, N=1e4, 2 threads",
+            get(f, "locsec", "10000", "two_threads", "particle_steps_per_second"),
+            "1/s",
+            rate,
+        ),
+        row(
+            "filter",
+            "locsec particle-steps/s, R=100, N=1e5, 2 threads",
+            get(f, "locsec", "100000", "two_threads", "particle_steps_per_second"),
+            "1/s",
+        ),
+        row(
+            "filter",
+            "Stone Soup particle-steps/s, N=1e4, 1 thread",
+            get(f, "stonesoup", "10000", "one_thread", "particle_steps_per_second"),
+            "1/s",
+        ),
+        row(
+            "filter",
+            "speed-up over Stone Soup, N=1e4, 1 vs 1 thread",
+            get(f, "ratio_locsec_over_stonesoup", "10000", "one_thread_vs_one_thread"),
+            "x",
+            5.0,
+        ),
+        row(
+            "filter",
+            "speed-up over Stone Soup, N=1e4, 2 vs 2 threads",
+            get(f, "ratio_locsec_over_stonesoup", "10000", "two_threads_vs_two_threads"),
+            "x",
+            5.0,
+        ),
+        row(
+            "filter",
+            "speed-up over Stone Soup, N=1e4, locsec 2 threads vs Stone Soup 1",
+            get(f, "ratio_locsec_over_stonesoup", "10000", "two_threads_vs_stonesoup_one_thread"),
+            "x",
+            5.0,
+        ),
+        row(
+            "filter",
+            "speed-up over Stone Soup, N=1e3, 1 vs 1 thread",
+            get(f, "ratio_locsec_over_stonesoup", "1000", "one_thread_vs_one_thread"),
+            "x",
+        ),
+        row(
+            "filter",
+            "peak memory of one step, R=100, N=1e5",
+            get(f, "locsec", "100000", "peak_step_mib"),
+            "MiB",
+        ),
+        row(
+            "filter",
+            "position RMSE agrees with Stone Soup (all steps within 3 SE)",
+            get(f, "agreement", "agree_within_3_se"),
+            "",
+        ),
+        row(
+            "controllers",
+            "taylor_delta decisions/s, 1e5 agents batched",
+            get(c, "taylor_delta", "batched", "decisions_per_second"),
+            "1/s",
+            rate,
+        ),
+        row(
+            "controllers",
+            "taylor_delta, single agent",
+            get(c, "taylor_delta", "single_agent", "us_per_decision"),
+            "us",
+            20.0,
+            at_least=False,
+        ),
+        row(
+            "controllers",
+            "TaylorController.decide, single agent",
+            get(c, "controllers", "taylor", "1", "us_per_call"),
+            "us",
+            20.0,
+            at_least=False,
+        ),
+        row(
+            "controllers",
+            "speed-up per decision over compiled cvxpy, taylor_delta single agent",
+            get(c, "ratios", "cvxpy_fastest_over_taylor_delta_single"),
+            "x",
+            1000.0,
+        ),
+        row(
+            "controllers",
+            "speed-up per decision over compiled cvxpy, taylor_delta batched",
+            get(c, "ratios", "cvxpy_fastest_over_taylor_delta_batched"),
+            "x",
+            1000.0,
+        ),
+        row(
+            "controllers",
+            "OSQP (set up once) per decision",
+            get(c, "osqp_direct", "us_per_decision"),
+            "us",
+        ),
+        row(
+            "controllers",
+            "QP answers equal taylor_delta to 1e-5",
+            get(c, "targets", "met", "qp_answers_match_taylor_delta"),
+            "",
+        ),
+        row(
+            "controllers",
+            "exact: IPOPT / batched Newton (R=100) per decision",
+            get(c, "nlp_reference", "exact", "ratio_ipopt_over_newton_batched_100"),
+            "x",
+        ),
+        row(
+            "controllers",
+            "horizon: IPOPT / batched Newton (R=100) per decision",
+            get(c, "nlp_reference", "horizon", "ratio_ipopt_over_newton_batched_100"),
+            "x",
+        ),
+        row(
+            "fisher",
+            "det_fim per-node cost, S=10000 / S=10",
+            get(h, "flatness_ratio_S10000_over_S10", "det_fim"),
+            "x",
+            2.0,
+            at_least=False,
+        ),
+        row(
+            "fisher",
+            "grad_det_fim per-node cost, S=10000 / S=10",
+            get(h, "flatness_ratio_S10000_over_S10", "grad_det_fim"),
+            "x",
+            2.0,
+            at_least=False,
+        ),
+        row(
+            "reproduce",
+            "locsec reproduce at the defaults, wall time",
+            get(r, "defaults", "median_wall_seconds"),
+            "s",
+            get(r, "targets", "defaults_seconds"),
+            at_least=False,
+        ),
+        row(
+            "reproduce",
+            "locsec reproduce at N=1e5, wall time",
+            get(r, "particles_1e5", "median_wall_seconds"),
+            "s",
+            get(r, "targets", "particles_1e5_seconds"),
+            at_least=False,
+        ),
+    ]
+    peak = get(r, "particles_1e5", "peak_rss_mib")
+    peak_target = get(r, "targets", "particles_1e5_peak_gib")
+    rows.append(
+        row(
+            "reproduce",
+            "locsec reproduce at N=1e5, peak RSS",
+            None if peak is None else peak / 1024.0,
+            "GiB",
+            peak_target,
+            at_least=False,
+        )
+    )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="pass --quick to every benchmark")
+    parser.add_argument(
+        "--only", nargs="*", choices=sorted(BENCHMARKS), help="run only these benchmarks"
+    )
+    args = parser.parse_args(argv)
+    runs: dict[str, Any] = {}
+    results: dict[str, dict[str, Any]] = {}
+    for script, name in BENCHMARKS.items():
+        if args.only and script not in args.only:
+            continue
+        command = [sys.executable, str(HERE / f"{script}.py"), *(["--quick"] if args.quick else [])]
+        print(f"running {script}{' --quick' if args.quick else ''} ...", file=sys.stderr)
+        out = RESULTS / f"{name}.json"
+        before = out.stat().st_mtime if out.exists() else None
+        tic = time.perf_counter()
+        done = subprocess.run(
+            command, cwd=HERE, env=os.environ.copy(), stdout=subprocess.DEVNULL, check=False
+        )
+        wall = time.perf_counter() - tic
+        fresh = out.exists() and out.stat().st_mtime != before
+        runs[script] = {"returncode": done.returncode, "wall_seconds": wall, "fresh": fresh}
+        print(f"  {script}: exit {done.returncode} in {wall:.1f} s", file=sys.stderr)
+        if done.returncode == 0 and fresh:
+            results[name] = json.loads(out.read_text())
+    table = summary(results)
+    combined = {"quick": args.quick, "summary": table, "runs": runs, **results}
+    path = write_results("all", combined)
+    width = max(len(r["figure"]) for r in table)
+    for r in table:
+        value = r["value"]
+        shown = "-" if value is None else (f"{value:.4g}" if isinstance(value, float) else value)
+        met = {True: "met", False: "NOT met", None: ""}[r["met"]]
+        print(f"{r['figure']:<{width}}  {shown!s:>10} {r['unit']:<4} {r['target'] or '':>9} {met}")
+    print(f"wrote {path}")
+    return combined
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,52 @@
+"""Same seed and settings: bit-identical result files across processes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def _reproduce(out):
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "locsec",
+            "reproduce",
+            "--runs",
+            "6",
+            "--particles",
+            "100",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-figures",
+        ],
+        check=True,
+        capture_output=True,
+    )
+
+
+def test_two_processes_write_identical_files(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _reproduce(a)
+    _reproduce(b)
+    for name in ("fig2.csv", "fig3.csv"):
+        assert (a / name).read_bytes() == (b / name).read_bytes()
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    sa.pop("wall_seconds")
+    sb.pop("wall_seconds")
+    assert sa == sb
+
+
+def test_outputs_stay_inside_the_folder(tmp_path):
+    import pytest
+
+    from locsec.errors import LocsecError
+    from locsec.io import inside
+
+    assert inside(tmp_path, "fig2.csv") == (tmp_path / "fig2.csv").resolve()
+    for name in ("../escape.csv", "/etc/passwd", "a/../../b"):
+        with pytest.raises(LocsecError):
+            inside(tmp_path, name)
