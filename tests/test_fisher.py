@@ -214,3 +214,19 @@ def test_det_bounds_and_psd(nodes, p, lam):
     np.testing.assert_array_equal(j, j.T)
     assert np.linalg.eigvalsh(j).min() >= -1e-9 * lam * len(nodes)
     assert np.all(np.isfinite(grad_det_fim(p, nodes, rii)))
+
+
+def test_single_position_path_equals_array_path(rng):
+    # One position and a scalar RII take a plain-float path; batches take the array paths.
+    nodes = rng.uniform(-10, 10, (6, 2))
+    points = rng.uniform(-12, 12, (3000, 2))  # large enough for the node-by-node path
+    batched = grad_det_fim(points, nodes, 1.3)
+    small = grad_det_fim(points[:50], nodes, 1.3)  # the broadcast path
+    singles = np.stack([grad_det_fim(q, nodes, 1.3) for q in points[:50]])
+    np.testing.assert_allclose(singles, batched[:50], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(small, batched[:50], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        det_fim(points, nodes, 1.3)[:50], det_fim(points[:50], nodes, 1.3), rtol=1e-12, atol=1e-15
+    )
+    on = grad_det_fim(nodes[2], nodes, 1.3)
+    np.testing.assert_allclose(on, grad_det_fim(nodes[2:3] + 0 * points[:1], nodes, 1.3)[0])

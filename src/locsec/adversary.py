@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.dynamics import DoubleIntegrator, psd_sqrt
 from locsec.errors import ValidationError, require_finite
 from locsec.network import Network
-from locsec.resampling import RESAMPLERS
+from locsec.resampling import RESAMPLERS, SCHEMES
 
 __all__ = ["FilterState", "InputKnowledge", "ParticleFilter", "effective_sample_size"]
 
@@ -191,34 +191,41 @@ class ParticleFilter:
     ) -> FilterState:
         """Resample the runs whose ESS is below the threshold (all runs if ``force``), then roughen.
 
-        The ancestors (and jitter) of all runs are drawn whether or not a run resamples, so each
-        run's draws do not depend on which other runs resample.
+        The uniforms (and jitter) of every run are drawn whether or not it resamples, so that a
+        run's draws do not depend on which other runs resample; the O(N) work is done only for
+        the runs that do.
         """
+        return self._resample(state, rng, force, in_place=False)
+
+    def _resample(
+        self, state: FilterState, rng: np.random.Generator, force: bool, in_place: bool
+    ) -> FilterState:
         runs, n = state.log_weights.shape
+        scheme = SCHEMES[self.resampling]
+        uniforms = rng.random((runs, scheme.uniforms_per_run(n)))
+        jitter = rng.standard_normal(state.particles.shape) if self.roughening > 0 else None
         weights = np.exp(state.log_weights)
-        flat = RESAMPLERS[self.resampling](weights, rng) + (np.arange(runs) * n)[:, None]
-        todo = (
-            np.ones(runs, bool)
-            if force
-            else effective_sample_size(weights) < self.ess_threshold * n
-        )
-        if not np.any(todo):
+        if force:
+            todo = np.ones(runs, bool)
+        else:
+            todo = effective_sample_size(weights) < self.ess_threshold * n
+        rows = np.flatnonzero(todo)
+        if rows.size == 0:
             return state
-        all_rows = bool(np.all(todo))
-        source = state.particles.reshape(runs * n, 4)
-        chosen = np.take(source, flat if all_rows else flat[todo], axis=0)
-        if self.roughening > 0:
+        idx = scheme.ancestors(weights[rows], uniforms[rows])
+        idx += (rows * n)[:, None]
+        chosen = np.take(state.particles.reshape(runs * n, 4), idx, axis=0)
+        if jitter is not None:
             # Gordon et al. (1993): jitter of std K * (range of each component) * N^(-1/d).
             spread = chosen.max(axis=1, keepdims=True) - chosen.min(axis=1, keepdims=True)
             spread *= self.roughening * n ** (-1.0 / 4.0)
-            jitter = rng.standard_normal(state.particles.shape)  # all runs: see the docstring
-            chosen += spread * (jitter if all_rows else jitter[todo])
-        if all_rows:
+            chosen += spread * jitter[rows]
+        if rows.size == runs:
             return FilterState(chosen, np.full((runs, n), -np.log(n)))
-        particles = state.particles.copy()
-        particles[todo] = chosen
-        log_w = state.log_weights.copy()
-        log_w[todo] = -np.log(n)
+        particles = state.particles if in_place else state.particles.copy()
+        log_w = state.log_weights if in_place else state.log_weights.copy()
+        particles[rows] = chosen
+        log_w[rows] = -np.log(n)
         return FilterState(particles, log_w)
 
     def step(
@@ -227,7 +234,8 @@ class ParticleFilter:
         """Predict with input ``u``, update with ``ranges``, resample if needed."""
         state = self.predict(state, u, rng)
         state = self.update(state, ranges)
-        return self.resample(state, rng)
+        # The predicted arrays are this step's own: resampling may overwrite them.
+        return self._resample(state, rng, force=False, in_place=True)
 
     @staticmethod
     def estimate(state: FilterState) -> FloatArray:

@@ -37,6 +37,7 @@ __all__ = [
     "e_criterion",
     "fim",
     "grad_det_fim",
+    "grad_det_fim_one",
     "hess_det_fim",
 ]
 
@@ -71,6 +72,13 @@ def _geometry(
     return dx, dy, d2, lam
 
 
+#: Up to this many nodes, and from ``_LOOP_POSITIONS`` positions on, the sums run node by node
+#: over contiguous arrays of positions (no ``(..., S)`` temporaries); otherwise one broadcast over
+#: the node axis is faster (fewer NumPy calls).
+_LOOP_NODES = 64
+_LOOP_POSITIONS = 2048
+
+
 def _double_angle_sums(
     p: ArrayLike, nodes: ArrayLike, rii: ArrayLike
 ) -> tuple[FloatArray, FloatArray, FloatArray, tuple[FloatArray, ...]]:
@@ -82,6 +90,47 @@ def _double_angle_sums(
     c_sum = (lam * cos2).sum(axis=-1)
     s_sum = (lam * sin2).sum(axis=-1)
     return total, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2)
+
+
+def _looped(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike) -> tuple | None:
+    """Inputs of the node-by-node path, or None when the broadcast path is the faster one."""
+    p = np.asarray(p, dtype=float)
+    nodes = np.asarray(nodes, dtype=float)
+    if nodes.ndim != 2 or nodes.shape[1] != 2 or p.shape[-1:] != (2,):
+        return None  # let _geometry raise its message
+    if nodes.shape[0] > _LOOP_NODES or p.size < 2 * _LOOP_POSITIONS:
+        return None
+    lam = np.broadcast_to(np.asarray(rii, dtype=float), (nodes.shape[0],))
+    return p, nodes.tolist(), lam.tolist()
+
+
+def _node_terms(
+    px: FloatArray, py: FloatArray, qx: float, qy: float, lam: float
+) -> tuple[FloatArray, ...]:
+    """One node's ``dx, dy, d2, lam_eff`` over contiguous position arrays (on-node: weight 0)."""
+    dx = qx - px
+    dy = qy - py
+    d2 = dx * dx
+    d2 += dy * dy
+    weight = lam * (d2 >= COINCIDENT * COINCIDENT)
+    np.maximum(d2, COINCIDENT * COINCIDENT, out=d2)
+    return dx, dy, d2, weight
+
+
+def _sums_looped(p: FloatArray, nodes: list, lam: list) -> tuple[FloatArray, ...]:
+    # Flat contiguous copies: at least 1-d, whatever the leading shape (restored by callers).
+    px = p[..., 0].reshape(-1).copy()
+    py = p[..., 1].reshape(-1).copy()
+    total = np.zeros(px.shape)
+    c_sum = np.zeros(px.shape)
+    s_sum = np.zeros(px.shape)
+    for (qx, qy), lam_j in zip(nodes, lam, strict=True):
+        dx, dy, d2, w = _node_terms(px, py, qx, qy, lam_j)
+        w /= d2
+        total += w * d2
+        c_sum += w * (dx * dx - dy * dy)
+        s_sum += 2.0 * w * dx * dy
+    return px, py, total, c_sum, s_sum
 
 
 def fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
@@ -101,7 +150,12 @@ def fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     ndarray, shape (..., 2, 2)
         ``J(p) = sum_j lambda_j u_j u_j^T`` (Section II-A), symmetric positive semidefinite.
     """
-    total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
+    looped = _looped(p, nodes, rii)
+    if looped is not None:
+        lead = looped[0].shape[:-1]
+        total, c_sum, s_sum = (a.reshape(lead) for a in _sums_looped(*looped)[2:])
+    else:
+        total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
     out = np.empty((*total.shape, 2, 2))
     out[..., 0, 0] = 0.5 * (total + c_sum)
     out[..., 1, 1] = 0.5 * (total - c_sum)
@@ -124,7 +178,12 @@ def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     -------
     ndarray, shape (...)
     """
-    total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
+    looped = _looped(p, nodes, rii)
+    if looped is not None:
+        lead = looped[0].shape[:-1]
+        total, c_sum, s_sum = (a.reshape(lead) for a in _sums_looped(*looped)[2:])
+    else:
+        total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
     bound = 0.25 * total * total
     return np.clip(bound - 0.25 * (c_sum * c_sum + s_sum * s_sum), 0.0, bound)
 
@@ -174,6 +233,23 @@ def grad_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
     -------
     ndarray, shape (..., 2)
     """
+    p_arr = np.asarray(p, dtype=float)
+    if p_arr.size == 2 and np.ndim(rii) == 0 and np.shape(nodes)[0] <= _LOOP_NODES:
+        x, y = p_arr.ravel().tolist()
+        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, float), float(rii))
+        return np.array([gx, gy]).reshape(p_arr.shape)
+    looped = _looped(p_arr, nodes, rii)
+    if looped is not None:
+        px, py, _, c_sum, s_sum = _sums_looped(*looped)
+        gx = np.zeros(px.shape)
+        gy = np.zeros(px.shape)
+        for (qx, qy), lam_j in zip(looped[1], looped[2], strict=True):
+            dx, dy, d2, w = _node_terms(px, py, qx, qy, lam_j)
+            w /= d2 * d2  # lam (C sin 2phi - S cos 2phi) / d^2, with cos/sin 2phi = (.)/d^2
+            coef = w * (c_sum * (2.0 * dx * dy) - s_sum * (dx * dx - dy * dy))
+            gx += coef * dy
+            gy -= coef * dx
+        return np.stack([gx, gy], axis=-1).reshape(*looped[0].shape[:-1], 2)
     _, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii)
     coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
     out = np.empty((*c_sum.shape, 2))
@@ -210,6 +286,33 @@ def hess_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
         grad_c[..., :, None] * grad_c[..., None, :] + grad_s[..., :, None] * grad_s[..., None, :]
     )
     return -0.5 * (outer + second)
+
+
+def grad_det_fim_one(px: float, py: float, nodes: FloatArray, lam: float) -> tuple[float, float]:
+    """:func:`grad_det_fim` for one position and one RII, in plain Python floats.
+
+    A single agent's decision is dominated by NumPy's per-call overhead on 2-vectors; this path
+    does the same arithmetic on floats (the tests check it against the array path).
+    """
+    if nodes.ndim != 2 or nodes.shape[1] != 2:
+        raise ValueError(f"nodes must have shape (S, 2), got {nodes.shape}")
+    terms = []
+    c_sum = s_sum = 0.0
+    for qx, qy in nodes.tolist():
+        dx, dy = qx - px, qy - py
+        d2 = dx * dx + dy * dy
+        if d2 < COINCIDENT * COINCIDENT:
+            continue
+        cos2, sin2 = (dx * dx - dy * dy) / d2, 2.0 * dx * dy / d2
+        c_sum += lam * cos2
+        s_sum += lam * sin2
+        terms.append((dx, dy, d2, cos2, sin2))
+    gx = gy = 0.0
+    for dx, dy, d2, cos2, sin2 in terms:
+        coef = lam * (c_sum * sin2 - s_sum * cos2) / d2
+        gx += coef * dy
+        gy -= coef * dx
+    return gx, gy
 
 
 def _eigenvalues(j: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -2,17 +2,28 @@
 
 Each scheme takes normalised weights of shape ``(R, N)`` (one row per Monte Carlo run) and a
 ``numpy.random.Generator``, and returns ancestor indices of shape ``(R, N)``. All rows are handled
-by one ``searchsorted`` over the row-offset cumulative weights: no per-run Python loop.
+at once (one ``searchsorted`` over the row-offset cumulative weights, or an O(N) count for the
+systematic scheme): no per-run Python loop. :data:`SCHEMES` splits each scheme into the uniforms
+it draws and the deterministic map from uniforms to ancestors, so that the filter can draw for
+every run and do the work only for the runs that resample.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RESAMPLERS", "multinomial", "residual", "systematic", "systematic_points"]
+__all__ = [
+    "RESAMPLERS",
+    "SCHEMES",
+    "multinomial",
+    "residual",
+    "systematic",
+    "systematic_points",
+]
 
 IntArray = NDArray[np.intp]
 
@@ -31,16 +42,19 @@ def _inverse_cdf(weights: NDArray[np.float64], uniforms: NDArray[np.float64]) ->
 
 
 def systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
-    """Systematic resampling: one uniform ``u`` per run, points ``(u + k) / N``, ``k < N``.
+    """Systematic resampling: one uniform ``u`` per run, points ``(u + k) / N``, ``k < N``."""
+    return _systematic_from(weights, rng.random((weights.shape[0], 1)))
 
-    Particle ``i`` gets ``ceil(N c_i - u) - ceil(N c_{i-1} - u)`` copies (``c`` the cumulative
+
+def _systematic_from(weights: NDArray[np.float64], uniforms: NDArray[np.float64]) -> IntArray:
+    """Particle ``i`` gets ``ceil(N c_i - u) - ceil(N c_{i-1} - u)`` copies (``c`` the cumulative
     weights), the number of points in ``[c_{i-1}, c_i)``: computed in O(N) with ``repeat``
     instead of a search, with the same result as the inverse-CDF form.
     """
     runs, n = weights.shape
     cum = np.cumsum(weights, axis=1)
     cum *= n / cum[:, -1:]
-    cum -= rng.random((runs, 1))
+    cum -= uniforms
     np.ceil(cum, out=cum)
     cum[:, -1] = n  # the last boundary is exactly N points, whatever the rounding
     np.maximum(cum, 0.0, out=cum)
@@ -62,6 +76,10 @@ def multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> IntAr
 
 def residual(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
     """Residual resampling: ``floor(N w_i)`` copies of each particle, the rest multinomial."""
+    return _residual_from(weights, rng.random(weights.shape))
+
+
+def _residual_from(weights: NDArray[np.float64], uniforms: NDArray[np.float64]) -> IntArray:
     runs, n = weights.shape
     copies = np.floor(n * weights).astype(np.intp)
     kept = copies.sum(axis=1)
@@ -69,7 +87,7 @@ def residual(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray
     rest_total = rest.sum(axis=1, keepdims=True)
     # A row whose weights are all exact multiples of 1/N has nothing left to draw.
     rest = np.where(rest_total > 0, rest / np.where(rest_total > 0, rest_total, 1.0), 1.0 / n)
-    drawn = _inverse_cdf(rest, rng.random((runs, n)))
+    drawn = _inverse_cdf(rest, uniforms)
     cols = np.arange(n)
     out = np.empty((runs, n), dtype=np.intp)
     deterministic = np.repeat(np.tile(cols, runs), copies.ravel())
@@ -82,4 +100,18 @@ RESAMPLERS: dict[str, Callable[[NDArray[np.float64], np.random.Generator], IntAr
     "systematic": systematic,
     "multinomial": multinomial,
     "residual": residual,
+}
+
+
+class Scheme(NamedTuple):
+    """A resampling scheme as (uniforms per run, map from weights and uniforms to ancestors)."""
+
+    uniforms_per_run: Callable[[int], int]
+    ancestors: Callable[[NDArray[np.float64], NDArray[np.float64]], IntArray]
+
+
+SCHEMES: dict[str, Scheme] = {
+    "systematic": Scheme(lambda n: 1, _systematic_from),
+    "multinomial": Scheme(lambda n: n, _inverse_cdf),
+    "residual": Scheme(lambda n: n, _residual_from),
 }

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.control.base import ControllerSettings, Decision, Plant
-from locsec.fisher import grad_det_fim
+from locsec.fisher import grad_det_fim, grad_det_fim_one
 
 __all__ = ["TaylorController", "taylor_delta"]
 
@@ -47,8 +47,18 @@ def taylor_delta(
     ndarray, shape (..., 2)
         Always finite: the gradient is finite at every position (see :mod:`locsec.fisher`).
     """
-    z = grad_det_fim(predicted_position, nodes, rii)
-    return np.clip(-0.5 * alpha * z, -d_max, d_max)
+    p = np.asarray(predicted_position, dtype=float)
+    if p.size == 2 and np.ndim(rii) == 0 and len(nodes) <= 64:
+        # One agent: plain floats; NumPy's per-call overhead would dominate a 2-vector.
+        x, y = p.ravel().tolist()
+        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, dtype=float), float(rii))
+        step = [min(max(-0.5 * alpha * g, -d_max), d_max) for g in (gx, gy)]
+        return np.array(step).reshape(p.shape)
+    z = grad_det_fim(p, nodes, rii)
+    delta = -0.5 * alpha * z
+    if d_max != np.inf:
+        np.clip(delta, -d_max, d_max, out=delta)
+    return delta
 
 
 @dataclass(frozen=True)
