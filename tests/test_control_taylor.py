@@ -99,3 +99,13 @@ def test_bad_settings(kwargs, field):
 
 def test_plant_type():
     assert Plant.__dataclass_params__.frozen
+
+
+def test_one_agent_path_equals_batched(letter_plant, rng):
+    x = rng.normal(size=(4, 4))
+    pi = rng.normal(size=(4, 2))
+    ctrl = TaylorController(ControllerSettings(alpha=2.0, d_max=0.3))
+    batched = ctrl.decide(letter_plant, 0, x, pi, rng).delta
+    for r in range(4):
+        one = ctrl.decide(letter_plant, 0, x[r : r + 1], pi[r : r + 1], rng).delta
+        np.testing.assert_allclose(one, batched[r : r + 1], rtol=1e-12, atol=1e-15)

@@ -228,5 +228,12 @@ def test_single_position_path_equals_array_path(rng):
     np.testing.assert_allclose(
         det_fim(points, nodes, 1.3)[:50], det_fim(points[:50], nodes, 1.3), rtol=1e-12, atol=1e-15
     )
+    lam = rng.uniform(0.5, 2.0, 6)
+    np.testing.assert_allclose(
+        grad_det_fim(points[7], nodes, lam),
+        grad_det_fim(points[:50], nodes, lam)[7],
+        rtol=1e-12,
+        atol=1e-15,
+    )
     on = grad_det_fim(nodes[2], nodes, 1.3)
     np.testing.assert_allclose(on, grad_det_fim(nodes[2:3] + 0 * points[:1], nodes, 1.3)[0])

@@ -234,9 +234,9 @@ def grad_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
     ndarray, shape (..., 2)
     """
     p_arr = np.asarray(p, dtype=float)
-    if p_arr.size == 2 and np.ndim(rii) == 0 and np.shape(nodes)[0] <= _LOOP_NODES:
+    if p_arr.size == 2 and np.shape(nodes)[0] <= _LOOP_NODES:
         x, y = p_arr.ravel().tolist()
-        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, float), float(rii))
+        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, float), rii)
         return np.array([gx, gy]).reshape(p_arr.shape)
     looped = _looped(p_arr, nodes, rii)
     if looped is not None:
@@ -288,7 +288,9 @@ def hess_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
     return -0.5 * (outer + second)
 
 
-def grad_det_fim_one(px: float, py: float, nodes: FloatArray, lam: float) -> tuple[float, float]:
+def grad_det_fim_one(
+    px: float, py: float, nodes: FloatArray, rii: ArrayLike = 1.0
+) -> tuple[float, float]:
     """:func:`grad_det_fim` for one position and one RII, in plain Python floats.
 
     A single agent's decision is dominated by NumPy's per-call overhead on 2-vectors; this path
@@ -296,9 +298,10 @@ def grad_det_fim_one(px: float, py: float, nodes: FloatArray, lam: float) -> tup
     """
     if nodes.ndim != 2 or nodes.shape[1] != 2:
         raise ValueError(f"nodes must have shape (S, 2), got {nodes.shape}")
+    lams = [float(rii)] * len(nodes) if np.ndim(rii) == 0 else np.asarray(rii, float).tolist()
     terms = []
     c_sum = s_sum = 0.0
-    for qx, qy in nodes.tolist():
+    for (qx, qy), lam in zip(nodes.tolist(), lams, strict=True):
         dx, dy = qx - px, qy - py
         d2 = dx * dx + dy * dy
         if d2 < COINCIDENT * COINCIDENT:
@@ -306,9 +309,9 @@ def grad_det_fim_one(px: float, py: float, nodes: FloatArray, lam: float) -> tup
         cos2, sin2 = (dx * dx - dy * dy) / d2, 2.0 * dx * dy / d2
         c_sum += lam * cos2
         s_sum += lam * sin2
-        terms.append((dx, dy, d2, cos2, sin2))
+        terms.append((dx, dy, d2, cos2, sin2, lam))
     gx = gy = 0.0
-    for dx, dy, d2, cos2, sin2 in terms:
+    for dx, dy, d2, cos2, sin2, lam in terms:
         coef = lam * (c_sum * sin2 - s_sum * cos2) / d2
         gx += coef * dy
         gy -= coef * dx

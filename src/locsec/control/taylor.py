@@ -48,10 +48,10 @@ def taylor_delta(
         Always finite: the gradient is finite at every position (see :mod:`locsec.fisher`).
     """
     p = np.asarray(predicted_position, dtype=float)
-    if p.size == 2 and np.ndim(rii) == 0 and len(nodes) <= 64:
+    if p.size == 2 and len(nodes) <= 64:
         # One agent: plain floats; NumPy's per-call overhead would dominate a 2-vector.
         x, y = p.ravel().tolist()
-        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, dtype=float), float(rii))
+        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, dtype=float), rii)
         step = [min(max(-0.5 * alpha * g, -d_max), d_max) for g in (gx, gy)]
         return np.array(step).reshape(p.shape)
     z = grad_det_fim(p, nodes, rii)
@@ -83,9 +83,13 @@ class TaylorController:
         memory: Any = None,
         belief: Any = None,
     ) -> Decision:
-        p_pred = plant.dynamics.predict_position(x_ce, nominal, steps=2)
+        dt = plant.dynamics.dt
+        if x_ce.shape[0] == 1:  # one agent: the prediction in plain floats
+            px, py, vx, vy = x_ce[0].tolist()
+            ux, uy = nominal[0].tolist()
+            p_pred = np.array([[px + 2 * dt * vx + dt * ux, py + 2 * dt * vy + dt * uy]])
+        else:
+            p_pred = plant.dynamics.predict_position(x_ce, nominal, steps=2)
         s = self.settings
-        delta = taylor_delta(
-            p_pred, plant.network.nodes, s.alpha * plant.dynamics.dt, s.d_max, plant.network.rii
-        )
+        delta = taylor_delta(p_pred, plant.network.nodes, s.alpha * dt, s.d_max, plant.network.rii)
         return Decision(delta)
