@@ -133,6 +133,32 @@ def _sums_looped(p: FloatArray, nodes: list, lam: list) -> tuple[FloatArray, ...
     return px, py, total, c_sum, s_sum
 
 
+#: Node-axis block for many nodes: keeps the ``(positions, block)`` temporaries in cache.
+_NODE_BLOCK = 256
+
+
+def _node_blocks(nodes: ArrayLike, rii: ArrayLike) -> list[tuple[FloatArray, FloatArray]]:
+    nodes = np.asarray(nodes, dtype=float)
+    lam = np.broadcast_to(np.asarray(rii, dtype=float), (nodes.shape[0],))
+    return [
+        (nodes[k : k + _NODE_BLOCK], lam[k : k + _NODE_BLOCK])
+        for k in range(0, nodes.shape[0], _NODE_BLOCK)
+    ]
+
+
+def _sums(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike) -> tuple[FloatArray, ...]:
+    """``Lambda, C, S`` by the fastest path: node by node, one broadcast, or node blocks."""
+    looped = _looped(p, nodes, rii)
+    if looped is not None:
+        lead = looped[0].shape[:-1]
+        return tuple(a.reshape(lead) for a in _sums_looped(*looped)[2:])
+    n_nodes = np.shape(nodes)[0] if np.ndim(nodes) == 2 else 0
+    if n_nodes <= _NODE_BLOCK:
+        return _double_angle_sums(p, nodes, rii)[:3]
+    parts = [_double_angle_sums(p, q, lam)[:3] for q, lam in _node_blocks(nodes, rii)]
+    return tuple(sum(part[i] for part in parts) for i in range(3))
+
+
 def fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     """Fisher information matrix ``J(p)`` of the position from range measurements.
 
@@ -150,12 +176,7 @@ def fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     ndarray, shape (..., 2, 2)
         ``J(p) = sum_j lambda_j u_j u_j^T`` (Section II-A), symmetric positive semidefinite.
     """
-    looped = _looped(p, nodes, rii)
-    if looped is not None:
-        lead = looped[0].shape[:-1]
-        total, c_sum, s_sum = (a.reshape(lead) for a in _sums_looped(*looped)[2:])
-    else:
-        total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
+    total, c_sum, s_sum = _sums(p, nodes, rii)
     out = np.empty((*total.shape, 2, 2))
     out[..., 0, 0] = 0.5 * (total + c_sum)
     out[..., 1, 1] = 0.5 * (total - c_sum)
@@ -178,12 +199,7 @@ def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     -------
     ndarray, shape (...)
     """
-    looped = _looped(p, nodes, rii)
-    if looped is not None:
-        lead = looped[0].shape[:-1]
-        total, c_sum, s_sum = (a.reshape(lead) for a in _sums_looped(*looped)[2:])
-    else:
-        total, c_sum, s_sum, _ = _double_angle_sums(p, nodes, rii)
+    total, c_sum, s_sum = _sums(p, nodes, rii)
     bound = 0.25 * total * total
     return np.clip(bound - 0.25 * (c_sum * c_sum + s_sum * s_sum), 0.0, bound)
 
@@ -250,11 +266,15 @@ def grad_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
             gx += coef * dy
             gy -= coef * dx
         return np.stack([gx, gy], axis=-1).reshape(*looped[0].shape[:-1], 2)
-    _, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii)
-    coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
-    out = np.empty((*c_sum.shape, 2))
-    out[..., 0] = (coef * dy).sum(axis=-1)
-    out[..., 1] = -(coef * dx).sum(axis=-1)
+    _, c_sum, s_sum = _sums(p_arr, nodes, rii)
+    out = np.zeros((*c_sum.shape, 2))
+    for block, lam_block in _node_blocks(nodes, rii):
+        dx, dy, d2, lam = _geometry(p_arr, block, lam_block)
+        cos2 = (dx * dx - dy * dy) / d2
+        sin2 = 2.0 * dx * dy / d2
+        coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
+        out[..., 0] += (coef * dy).sum(axis=-1)
+        out[..., 1] -= (coef * dx).sum(axis=-1)
     return out
 
 
