@@ -60,7 +60,8 @@ def test_letter_claims_at_defaults():
 
 @pytest.mark.slow
 def test_default_particle_count_has_converged():
-    # Doubling N from the default 1000 moves the Fig. 2(b) means by less than their MC error.
+    # Doubling N from the default moves the Fig. 2(b) means by less than their MC error.
+    n = letter_scenario().adversary.particles
     for alpha in (1.0, 4.5):
-        rows = experiments.particle_convergence((1000, 2000), runs=100, seed=0, alpha=alpha)
+        rows = experiments.particle_convergence((n, 2 * n), runs=100, seed=0, alpha=alpha)
         assert rows[1]["max_change_over_sem"] < 1.0, rows[1]

@@ -130,6 +130,46 @@ class Experiment:
         return out
 
 
+def with_overrides(
+    scenario: Scenario, runs: int | None, seed: int | None, particles: int | None
+) -> Scenario:
+    """The scenario with its runs, seed and particle count replaced where given (validated)."""
+    updates: dict[str, Any] = {}
+    if runs is not None:
+        updates["monte_carlo.runs"] = runs
+    if seed is not None:
+        updates["monte_carlo.seed"] = seed
+    if particles is not None:
+        updates["adversary.particles"] = particles
+    return scenario.with_updates(updates) if updates else scenario
+
+
+def scenario_roller(
+    scenario: Scenario, progress: Progress | None = None, workers: int | None = None
+) -> Callable[[Any], Rollout]:
+    """``roll(controller)``: a rollout on the scenario's plant, adversary, start and Monte Carlo
+    settings. Every call uses the same seed: common random numbers across controllers."""
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant)
+    start = scenario.build_start()
+    mc = scenario.monte_carlo
+
+    def roll(controller: Any) -> Rollout:
+        return rollout(
+            plant,
+            controller,
+            adversary,
+            start,
+            mc.runs,
+            mc.seed,
+            mc.self_localization_std,
+            progress=progress,
+            workers=workers,
+        )
+
+    return roll
+
+
 def run_experiment(
     scenario: Scenario,
     fig2_alphas: Sequence[float] | None = None,
@@ -153,37 +193,14 @@ def run_experiment(
     progress : callable, optional
         Called with the number of runs finished (see :func:`experiment_size` for the total).
     """
-    updates: dict[str, Any] = {}
-    if runs is not None:
-        updates["monte_carlo.runs"] = runs
-    if seed is not None:
-        updates["monte_carlo.seed"] = seed
-    if particles is not None:
-        updates["adversary.particles"] = particles
-    if updates:
-        scenario = scenario.with_updates(updates)
+    scenario = with_overrides(scenario, runs, seed, particles)
     fig2 = tuple(float(a) for a in (fig2_alphas or (scenario.controller.alpha,)))
     fig3 = tuple(float(a) for a in fig3_alphas)
     for k, a in enumerate((*fig2, *fig3)):
         if not np.isfinite(a) or a < 0:
             raise ValidationError(f"alphas[{k}]", a, "must be a finite number >= 0")
     tic = time.perf_counter()
-    plant = scenario.build_plant()
-    adversary = scenario.build_adversary(plant)
-    start = scenario.build_start()
-    mc = scenario.monte_carlo
-
-    def roll(controller: Any) -> Rollout:
-        return rollout(
-            plant,
-            controller,
-            adversary,
-            start,
-            mc.runs,
-            mc.seed,
-            mc.self_localization_std,
-            progress=progress,
-        )
+    roll = scenario_roller(scenario, progress)
 
     nominal = roll(scenario.build_nominal())
     random = roll(scenario.build_random())
@@ -416,15 +433,7 @@ def compare(
     All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
     worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
     """
-    updates: dict[str, Any] = {}
-    if runs is not None:
-        updates["monte_carlo.runs"] = runs
-    if seed is not None:
-        updates["monte_carlo.seed"] = seed
-    if particles is not None:
-        updates["adversary.particles"] = particles
-    if updates:
-        scenario = scenario.with_updates(updates)
+    scenario = with_overrides(scenario, runs, seed, particles)
     from locsec.control.registry import CONTROLLERS
 
     for k, name in enumerate(controllers):
@@ -441,23 +450,7 @@ def compare(
         if int(h) != h or h < 1:
             raise ValidationError(f"horizons[{k}]", h, "must be a positive integer")
     tic = time.perf_counter()
-    plant = scenario.build_plant()
-    adversary = scenario.build_adversary(plant)
-    start = scenario.build_start()
-    mc = scenario.monte_carlo
-
-    def roll(controller: Any) -> Rollout:
-        return rollout(
-            plant,
-            controller,
-            adversary,
-            start,
-            mc.runs,
-            mc.seed,
-            mc.self_localization_std,
-            progress=progress,
-            workers=1,
-        )
+    roll = scenario_roller(scenario, progress, workers=1)
 
     nominal = roll(scenario.build_nominal())
     random = roll(scenario.build_random())

@@ -42,9 +42,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from locsec import __version__, metrics
 from locsec.errors import LocsecError, ValidationError
+from locsec.experiments import scenario_roller
 from locsec.io import atomic_path, write_csv, write_json
 from locsec.scenario import Scenario, letter_scenario, load_scenario, parse_scenario_data
-from locsec.simulate import rollout
 
 __all__ = ["Sweep", "load_sweep", "run_point", "run_sweep"]
 
@@ -154,23 +154,7 @@ def run_point(
     A top-level function of plain arguments, so that local processes and Dask workers can run it.
     """
     scenario = parse_scenario_data(scenario_data)
-    plant = scenario.build_plant()
-    adversary = scenario.build_adversary(plant)
-    start = scenario.build_start()
-    mc = scenario.monte_carlo
-
-    def roll(controller: Any) -> Any:
-        # One thread per point: points already run side by side.
-        return rollout(
-            plant,
-            controller,
-            adversary,
-            start,
-            mc.runs,
-            mc.seed,
-            mc.self_localization_std,
-            workers=1,
-        )
+    roll = scenario_roller(scenario, workers=1)  # one thread per point: points run side by side
 
     nominal = roll(scenario.build_nominal())
     result = roll(scenario.build_controller())
