@@ -47,6 +47,7 @@ their MMSE estimates is compared step by step with its Monte Carlo standard erro
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import os
 import time
@@ -57,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
+from locsec import kernels
 from locsec.adversary import FilterState, ParticleFilter, effective_sample_size
 from locsec.control.base import Plant
 from locsec.scenario import letter_scenario
@@ -134,9 +136,22 @@ def peak_step_mib(
 
 
 def bench_locsec(
-    plant: Plant, scenario: Any, truth: dict, n: int, steps: int, repeats: int
+    plant: Plant,
+    scenario: Any,
+    truth: dict,
+    n: int,
+    steps: int,
+    repeats: int,
+    kernel: str = "numpy",
 ) -> dict[str, Any]:
-    pf = scenario.build_adversary(plant, particles=n)
+    pf = dataclasses.replace(scenario.build_adversary(plant, particles=n), kernel=kernel)
+    if kernel != "numpy":  # compile outside the timing (numba caches it on disk afterwards)
+        pf.step(
+            pf.init(np.random.default_rng(0), 2),
+            truth["inputs"][:2, 0],
+            truth["ranges"][:2, 0],
+            np.random.default_rng(0),
+        )
     snaps = locsec_snapshots(pf, truth, steps, seed=1)
     u, r = truth["inputs"], truth["ranges"]
     rng = np.random.default_rng(2)
@@ -412,6 +427,12 @@ def main(argv: list[str] | None = None) -> dict:
     repeats = 1 if args.quick else args.repeats
 
     locsec_results = {n: bench_locsec(plant, scenario, truth, n, steps, repeats) for n in sizes}
+    # The optional compiled kernel (the `fast` extra), same work, same random numbers.
+    numba_results = (
+        {n: bench_locsec(plant, scenario, truth, n, steps, repeats, kernel="numba") for n in sizes}
+        if kernels.available()
+        else {}
+    )
     ss_results = {
         n: bench_stonesoup(plant, scenario, truth, n, steps, repeats, budget=30.0) for n in ss_sizes
     }
@@ -430,6 +451,14 @@ def main(argv: list[str] | None = None) -> dict:
             "two_threads_vs_two_threads": ls2 / ss2,
             "two_threads_vs_stonesoup_one_thread": ls2 / ss1,
         }
+        if n in numba_results:
+            nb = numba_results[n]
+            ratios[str(n)] |= {
+                "numba_one_thread_vs_one_thread": nb["one_thread"]["particle_steps_per_second"]
+                / ss1,
+                "numba_two_threads_vs_two_threads": nb["two_threads"]["particle_steps_per_second"]
+                / ss2,
+            }
 
     check = agreement(plant, scenario, 1_000 if args.quick else 10_000, 10 if args.quick else 30)
 
@@ -473,6 +502,7 @@ def main(argv: list[str] | None = None) -> dict:
         "stonesoup_transition": "two LinearGaussianTimeInvariantTransitionModel blocks "
         "F=[[1,dt],[0,1]], Q=1e-4 I (locsec's Q), combined",
         "locsec": {str(n): v for n, v in locsec_results.items()},
+        "locsec_numba": {str(n): v for n, v in numba_results.items()},
         "stonesoup": {str(n): v for n, v in ss_results.items()},
         "ratio_locsec_over_stonesoup": ratios,
         "agreement": check,

@@ -12,20 +12,23 @@ import tempfile
 import numpy as np
 
 from common import run_in_subprocess, write_results
+from locsec import kernels
 from locsec.scenario import letter_scenario
 
 CODE = """
 from locsec.experiments import reproduce, write_experiment
-exp = reproduce(runs={runs}, seed=0, particles={particles})
+exp = reproduce(runs={runs}, seed=0, particles={particles}, kernel={kernel!r})
 write_experiment(exp, {out!r})
 """
 
 
-def measure(particles: int | None, repeats: int) -> dict[str, float]:
+def measure(particles: int | None, repeats: int, kernel: str = "numpy") -> dict[str, float]:
     walls, peaks = [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as out:
-            got = run_in_subprocess(CODE.format(runs=100, particles=particles, out=out))
+            got = run_in_subprocess(
+                CODE.format(runs=100, particles=particles, out=out, kernel=kernel)
+            )
         walls.append(got["wall_seconds"])
         peaks.append(got["peak_rss_mib"])
     return {
@@ -44,6 +47,12 @@ def main(argv: list[str] | None = None) -> dict:
     results = {"defaults": measure(None, 1 if args.quick else args.repeats)}
     if not args.quick:
         results["particles_1e5"] = measure(100_000, 1)
+    if kernels.available():  # the optional compiled filter kernel (the `fast` extra)
+        # Its first run compiles and caches the kernel; the medians are of warm runs.
+        measure(1_000, 1, kernel="numba")
+        results["numba_defaults"] = measure(None, 1 if args.quick else args.repeats, "numba")
+        if not args.quick:
+            results["numba_particles_1e5"] = measure(100_000, 1, "numba")
     results["targets"] = {
         "defaults_seconds": 5.0,
         "particles_1e5_seconds": 60.0,

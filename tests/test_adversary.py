@@ -166,3 +166,22 @@ def test_bad_filter_settings(kwargs, field):
     with pytest.raises(ValidationError) as err:
         ParticleFilter(DoubleIntegrator(), Network([[0.0, 1.0]]), **kwargs)
     assert err.value.field == field
+
+
+def test_numba_kernel_equals_numpy_kernel(letter, letter_plant):
+    import dataclasses
+
+    pytest.importorskip("numba")  # the `fast` extra; the test extra installs it
+    numpy_pf = letter.build_adversary(letter_plant, particles=500)
+    numba_pf = dataclasses.replace(numpy_pf, kernel="numba")
+    runs = 6
+    u = np.tile([0.5, 0.5], (runs, 1))
+    a = numpy_pf.init(np.random.default_rng(0), runs)
+    b = numba_pf.init(np.random.default_rng(0), runs)
+    truth = np.tile([1.0, 1.5], (runs, 1))
+    for t in range(5):
+        r = letter_plant.network.sample(truth, np.random.default_rng(t))
+        a = numpy_pf.step(a, u, r, np.random.default_rng(100 + t))
+        b = numba_pf.step(b, u, r, np.random.default_rng(100 + t))
+        np.testing.assert_allclose(b.particles, a.particles, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b.log_weights, a.log_weights, rtol=1e-9, atol=1e-9)

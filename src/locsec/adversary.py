@@ -27,6 +27,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from locsec import kernels
 from locsec.dynamics import DoubleIntegrator, psd_sqrt
 from locsec.errors import ValidationError, require_finite
 from locsec.network import Network
@@ -78,6 +79,9 @@ class ParticleFilter:
         (``1.0``: every step; ``0.0``: never).
     roughening : float
         Roughening constant ``K`` (0 turns it off).
+    kernel : {"numpy", "numba"}
+        ``"numba"`` fuses prediction and likelihood in one compiled pass (the ``fast`` extra,
+        :mod:`locsec.kernels`); same random numbers, results equal to rounding.
     """
 
     dynamics: DoubleIntegrator
@@ -90,6 +94,7 @@ class ParticleFilter:
     resampling: str = "systematic"
     ess_threshold: float = 0.5
     roughening: float = 0.0
+    kernel: Literal["numpy", "numba"] = "numpy"
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_particles, int | np.integer) or self.n_particles < 1:
@@ -117,6 +122,10 @@ class ParticleFilter:
             require_finite(name, value)
             if value < 0:
                 raise ValidationError(name, value, "must be non-negative")
+        if self.kernel not in ("numpy", "numba"):
+            raise ValidationError("kernel", self.kernel, "must be 'numpy' or 'numba'")
+        if self.kernel == "numba" and not kernels.available():
+            raise ValidationError("kernel", self.kernel, "needs numba: pip install 'locsec[fast]'")
         if self.ess_threshold > 1:
             raise ValidationError("ess_threshold", self.ess_threshold, "must be in [0, 1]")
         q = np.array(self.dynamics.q)
@@ -232,8 +241,22 @@ class ParticleFilter:
         self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: np.random.Generator
     ) -> FilterState:
         """Predict with input ``u``, update with ``ranges``, resample if needed."""
-        state = self.predict(state, u, rng)
-        state = self.update(state, ranges)
+        if self.kernel == "numba":
+            noise = rng.standard_normal(state.particles.shape)
+            particles, loglik = kernels.predict_and_weigh(
+                state.particles,
+                noise,
+                self._noise_factor,
+                self.dynamics.dt,  # type: ignore[attr-defined]
+                np.asarray(u, dtype=float),
+                self.network.nodes,
+                self.network.sigma,
+                np.asarray(ranges, dtype=float),
+            )
+            state = self.reweight(FilterState(particles, state.log_weights), loglik)
+        else:
+            state = self.predict(state, u, rng)
+            state = self.update(state, ranges)
         # The predicted arrays are this step's own: resampling may overwrite them.
         return self._resample(state, rng, force=False, in_place=True)
 

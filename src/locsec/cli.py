@@ -131,6 +131,13 @@ def _build_parser() -> argparse.ArgumentParser:
             default=None,
             help="adversary particles per run (default: the scenario's)",
         )
+        p.add_argument(
+            "--kernel",
+            choices=("numpy", "numba"),
+            default=None,
+            help="adversary filter kernel (numba: the 'fast' extra; default: the "
+            "scenario's, numpy)",
+        )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="write the data only")
 
@@ -212,7 +219,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         letter_scenario(), experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS, args.runs
     )
     with _progress_bar(total, not args.no_progress, "reproduce") as bar:
-        exp = experiments.reproduce(args.runs, args.seed, args.particles, progress=bar.update)
+        exp = experiments.reproduce(
+            args.runs, args.seed, args.particles, progress=bar.update, kernel=args.kernel
+        )
     written = experiments.write_experiment(exp, args.out, figures=not args.no_figures)
     _report(exp, written)
     return 0
@@ -227,7 +236,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     total = experiments.experiment_size(scenario, None, fig3, args.runs)
     with _progress_bar(total, not args.no_progress, scenario.name) as bar:
         exp = experiments.run_experiment(
-            scenario, None, fig3, args.runs, args.seed, args.particles, progress=bar.update
+            scenario,
+            None,
+            fig3,
+            args.runs,
+            args.seed,
+            args.particles,
+            progress=bar.update,
+            kernel=args.kernel,
         )
     out = args.out or str(Path("results") / _safe_name(scenario.name))
     written = experiments.write_experiment(exp, out, figures=not args.no_figures)
@@ -257,6 +273,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             args.seed,
             args.particles,
             progress=bar.update,
+            kernel=args.kernel,
         )
     out = args.out or str(Path("results") / f"compare-{_safe_name(scenario.name)}")
     written = experiments.write_comparison(cmp, out, figures=not args.no_figures)

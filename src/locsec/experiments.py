@@ -131,10 +131,16 @@ class Experiment:
 
 
 def with_overrides(
-    scenario: Scenario, runs: int | None, seed: int | None, particles: int | None
+    scenario: Scenario,
+    runs: int | None,
+    seed: int | None,
+    particles: int | None,
+    kernel: str | None = None,
 ) -> Scenario:
-    """The scenario with its runs, seed and particle count replaced where given (validated)."""
+    """The scenario with its runs, seed, particle count and filter kernel replaced where given."""
     updates: dict[str, Any] = {}
+    if kernel is not None:
+        updates["adversary.kernel"] = kernel
     if runs is not None:
         updates["monte_carlo.runs"] = runs
     if seed is not None:
@@ -178,6 +184,7 @@ def run_experiment(
     seed: int | None = None,
     particles: int | None = None,
     progress: Progress | None = None,
+    kernel: str | None = None,
 ) -> Experiment:
     """Roll out nominal, random and the scenario's controller at each alpha, on common numbers.
 
@@ -190,10 +197,12 @@ def run_experiment(
         Alphas of the psi/chi trade-off (none: no Fig. 3).
     runs, seed, particles : int, optional
         Override the scenario's Monte Carlo runs, seed and particle count.
+    kernel : {"numpy", "numba"}, optional
+        Override the adversary filter's kernel.
     progress : callable, optional
         Called with the number of runs finished (see :func:`experiment_size` for the total).
     """
-    scenario = with_overrides(scenario, runs, seed, particles)
+    scenario = with_overrides(scenario, runs, seed, particles, kernel)
     fig2 = tuple(float(a) for a in (fig2_alphas or (scenario.controller.alpha,)))
     fig3 = tuple(float(a) for a in fig3_alphas)
     for k, a in enumerate((*fig2, *fig3)):
@@ -226,10 +235,11 @@ def reproduce(
     seed: int = 0,
     particles: int | None = None,
     progress: Progress | None = None,
+    kernel: str | None = None,
 ) -> Experiment:
     """The letter's case study: Fig. 2 (alpha 1 and 4.5) and Fig. 3 (alpha 1..5)."""
     return run_experiment(
-        letter_scenario(), FIG2_ALPHAS, FIG3_ALPHAS, runs, seed, particles, progress
+        letter_scenario(), FIG2_ALPHAS, FIG3_ALPHAS, runs, seed, particles, progress, kernel
     )
 
 
@@ -427,13 +437,14 @@ def compare(
     seed: int | None = None,
     particles: int | None = None,
     progress: Progress | None = None,
+    kernel: str | None = None,
 ) -> Comparison:
     """Every controller at every alpha (the horizon controller at every horizon and box bound).
 
     All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
     worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
     """
-    scenario = with_overrides(scenario, runs, seed, particles)
+    scenario = with_overrides(scenario, runs, seed, particles, kernel)
     from locsec.control.registry import CONTROLLERS
 
     for k, name in enumerate(controllers):

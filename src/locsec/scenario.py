@@ -117,6 +117,7 @@ class AdversarySpec(_Model):
     resampling: Literal["systematic", "multinomial", "residual"] = "systematic"
     ess_threshold: Finite = 0.5
     roughening: Finite = 0.0
+    kernel: Literal["numpy", "numba"] = "numpy"
 
 
 class ControllerSpec(_Model):
@@ -243,6 +244,7 @@ class Scenario(_Model):
                 resampling=spec.resampling,
                 ess_threshold=spec.ess_threshold,
                 roughening=spec.roughening,
+                kernel=spec.kernel,
             )
 
     def build_controller(
