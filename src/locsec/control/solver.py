@@ -64,57 +64,23 @@ def minimize_box(
     -------
     SolverResult
     """
-    runs, n = x0.shape
-    lo = np.broadcast_to(np.asarray(lower, dtype=float), (runs, n))
-    hi = np.broadcast_to(np.asarray(upper, dtype=float), (runs, n))
-    x = np.clip(x0, lo, hi)
-    all_rows = np.arange(runs)
-    f, g = fun(x, all_rows)
-    converged = np.zeros(runs, dtype=bool)
-    iterations = np.zeros(runs, dtype=np.intp)
-    step = _projected_step(x, g, 1.0, lo, hi)
-    lam = 1.0 / np.maximum(np.abs(step).max(axis=1), 1e-12)
-    lam = np.clip(lam, 1e-10, 1e10)
-    active = all_rows.copy()
-    for _ in range(max_iter):
-        pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
-        done = pg <= tol
-        converged[active[done]] = True
-        active = active[~done]
-        if active.size == 0:
-            break
-        iterations[active] += 1
-        xa, ga, fa = x[active], g[active], f[active]
-        d = _projected_step(xa, ga, lam[active][:, None], lo[active], hi[active])
-        slope = np.einsum("ij,ij->i", ga, d)
-        t = np.ones(active.size)
-        pending = np.arange(active.size)
-        x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
-        for _ in range(max_halvings):
-            trial = xa[pending] + t[pending, None] * d[pending]
-            ft, gt = fun(trial, active[pending])
-            ok = ft <= fa[pending] + armijo * t[pending] * slope[pending]
-            idx = pending[ok]
-            x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
-            pending = pending[~ok]
-            if pending.size == 0:
-                break
-            t[pending] *= 0.5
-        # Rows whose line search failed cannot improve along the projected gradient: stationary
-        # to rounding; they keep their point and stop.
-        stuck = np.zeros(active.size, dtype=bool)
-        stuck[pending] = True
-        s = x_new - xa
-        y = g_new - ga
+    lam = np.empty(x0.shape[0])  # each row's Barzilai-Borwein step length
+
+    def start(x: FloatArray, g: FloatArray, lo: FloatArray, hi: FloatArray) -> None:
+        step = _projected_step(x, g, 1.0, lo, hi)
+        lam[:] = np.clip(1.0 / np.maximum(np.abs(step).max(axis=1), 1e-12), 1e-10, 1e10)
+
+    def direction(rows, xa, ga, pg, la, ha):
+        return _projected_step(xa, ga, lam[rows][:, None], la, ha)
+
+    def update(rows, s, y):
         sy = np.einsum("ij,ij->i", s, y)
         ss = np.einsum("ij,ij->i", s, s)
-        lam[active] = np.where(sy > 0, np.clip(ss / np.where(sy > 0, sy, 1.0), 1e-10, 1e10), 1e10)
-        x[active], f[active], g[active] = x_new, f_new, g_new
-        converged[active[stuck]] = True
-        active = active[~stuck]
-        if active.size == 0:
-            break
-    return SolverResult(x, f, converged, iterations)
+        lam[rows] = np.where(sy > 0, np.clip(ss / np.where(sy > 0, sy, 1.0), 1e-10, 1e10), 1e10)
+
+    return _descend(
+        fun, x0, lower, upper, max_iter, tol, armijo, max_halvings, direction, start, update
+    )
 
 
 def minimize_box_newton(
@@ -135,37 +101,61 @@ def minimize_box_newton(
     a descent direction also where the problem is not convex. A projected Armijo line search
     keeps the iterates feasible and monotone. Same interface and result as :func:`minimize_box`.
     """
+    n = x0.shape[1]
+
+    def direction(rows, xa, ga, pg, la, ha):
+        eps = np.minimum(1e-9 + 1e-3 * pg[:, None], 0.5 * (ha - la))
+        held = ((xa <= la + eps) & (ga > 0)) | ((xa >= ha - eps) & (ga < 0))
+        free = ~held
+        h = hess(xa, rows) * (free[:, :, None] & free[:, None, :])
+        h[:, np.arange(n), np.arange(n)] += held
+        eigval, eigvec = np.linalg.eigh(h)
+        floor = 1e-8 * np.maximum(1.0, np.abs(eigval).max(axis=1, keepdims=True))
+        coef = np.einsum("rji,rj->ri", eigvec, np.where(held, 0.0, ga))
+        d = -np.einsum("rij,rj->ri", eigvec, coef / np.maximum(np.abs(eigval), floor))
+        return np.where(held, -ga, d)  # held variables: a projected gradient step (at the bound)
+
+    return _descend(fun, x0, lower, upper, max_iter, tol, armijo, max_halvings, direction)
+
+
+def _descend(
+    fun: Objective,
+    x0: FloatArray,
+    lower: float | FloatArray,
+    upper: float | FloatArray,
+    max_iter: int,
+    tol: float,
+    armijo: float,
+    max_halvings: int,
+    direction: Callable[..., FloatArray],
+    start: Callable[..., None] | None = None,
+    update: Callable[..., None] | None = None,
+) -> SolverResult:
+    """The shared loop: stopping test, search direction, projected Armijo backtracking.
+
+    ``direction(rows, x, g, pg, lo, hi)`` gives each running row's search direction;
+    ``update(rows, s, y)`` sees each step and gradient change (for step-length rules).
+    """
     runs, n = x0.shape
     lo = np.broadcast_to(np.asarray(lower, dtype=float), (runs, n))
     hi = np.broadcast_to(np.asarray(upper, dtype=float), (runs, n))
     x = np.clip(x0, lo, hi)
-    all_rows = np.arange(runs)
-    f, g = fun(x, all_rows)
+    f, g = fun(x, np.arange(runs))
+    if start is not None:
+        start(x, g, lo, hi)
     converged = np.zeros(runs, dtype=bool)
     iterations = np.zeros(runs, dtype=np.intp)
-    active = all_rows.copy()
+    active = np.arange(runs)
     for _ in range(max_iter):
         pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
         done = pg <= tol
         converged[active[done]] = True
-        active = active[~done]
+        active, pg = active[~done], pg[~done]
         if active.size == 0:
             break
         iterations[active] += 1
-        xa, ga, fa = x[active], g[active], f[active]
-        la, ha = lo[active], hi[active]
-        eps = np.minimum(1e-9 + 1e-3 * pg[~done, None], 0.5 * (ha - la))
-        held = ((xa <= la + eps) & (ga > 0)) | ((xa >= ha - eps) & (ga < 0))
-        h = hess(xa, active)
-        free = ~held
-        h = h * (free[:, :, None] & free[:, None, :])
-        h[:, np.arange(n), np.arange(n)] += held
-        eigval, eigvec = np.linalg.eigh(h)
-        floor = 1e-8 * np.maximum(1.0, np.abs(eigval).max(axis=1, keepdims=True))
-        gred = np.where(held, 0.0, ga)
-        coef = np.einsum("rji,rj->ri", eigvec, gred) / np.maximum(np.abs(eigval), floor)
-        d = -np.einsum("rij,rj->ri", eigvec, coef)
-        d = np.where(held, -ga, d)  # held variables: a projected gradient step (stays at bound)
+        xa, ga, fa, la, ha = x[active], g[active], f[active], lo[active], hi[active]
+        d = direction(active, xa, ga, pg, la, ha)
         t = np.ones(active.size)
         pending = np.arange(active.size)
         x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
@@ -173,17 +163,20 @@ def minimize_box_newton(
             trial = np.clip(xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending])
             ft, gt = fun(trial, active[pending])
             decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
-            ok = ft <= fa[pending] + armijo * np.minimum(decrease, 0.0)
-            ok &= decrease < 0
+            ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
             idx = pending[ok]
             x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
             pending = pending[~ok]
             if pending.size == 0:
                 break
             t[pending] *= 0.5
+        if update is not None:
+            update(active, x_new - xa, g_new - ga)
+        x[active], f[active], g[active] = x_new, f_new, g_new
+        # Rows whose line search failed cannot descend further: stationary to rounding; they
+        # keep their (best) point and stop.
         stuck = np.zeros(active.size, dtype=bool)
         stuck[pending] = True
-        x[active], f[active], g[active] = x_new, f_new, g_new
         converged[active[stuck]] = True
         active = active[~stuck]
         if active.size == 0:
