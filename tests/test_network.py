@@ -31,6 +31,17 @@ def test_log_likelihood_matches_scipy(rng):
     np.testing.assert_allclose(ours, ref, rtol=1e-12)
 
 
+def test_particle_log_likelihood_equals_general_form(rng):
+    net = Network(LETTER_NODES, sigma=[0.5, 1.0, 2.0])
+    particles = rng.normal(3, 4, size=(4, 7, 4))
+    r = rng.normal(8, 2, size=(4, 3))
+    np.testing.assert_allclose(
+        net.particle_log_likelihood(r, particles),
+        net.log_likelihood(r[:, None, :], particles[..., :2]),
+        rtol=1e-12,
+    )
+
+
 def test_default_rii_is_inverse_variance():
     net = Network(LETTER_NODES, sigma=[0.5, 1.0, 2.0])
     np.testing.assert_allclose(net.rii, [4.0, 1.0, 0.25])

@@ -7,13 +7,12 @@ are stateless, so a controller may call them on predicted states to look ahead.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from locsec.errors import ValidationError, require_finite
 
@@ -120,8 +119,3 @@ class WaypointTracker:
         x = np.asarray(estimate, dtype=float)
         u = self.gain * (self.target_at(t) - x[:, :2]) - self.damping * x[:, 2:]
         return np.clip(u, -self.u_max, self.u_max)
-
-
-def schedule_from_pairs(pairs: Sequence[tuple[int, ArrayLike]]) -> Schedule:
-    """Build a :class:`Schedule` from ``[(start, (ux, uy)), ...]``."""
-    return Schedule(tuple(s for s, _ in pairs), np.array([u for _, u in pairs], dtype=float))
