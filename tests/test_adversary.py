@@ -185,3 +185,78 @@ def test_numba_kernel_equals_numpy_kernel(letter, letter_plant):
         b = numba_pf.step(b, u, r, np.random.default_rng(100 + t))
         np.testing.assert_allclose(b.particles, a.particles, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(b.log_weights, a.log_weights, rtol=1e-9, atol=1e-9)
+
+
+def test_estimate_and_covariance_use_the_weights():
+    # Three particles with weights (1/2, 1/4, 1/4): the weighted mean and covariance by hand
+    # (the unweighted ones differ in every component that varies).
+    particles = np.array([[[0.0, 0.0, 1.0, 0.0], [2.0, 0.0, 0.0, 1.0], [0.0, 4.0, 0.0, -1.0]]])
+    w = np.array([[0.5, 0.25, 0.25]])
+    state = FilterState(particles, np.log(w))
+    np.testing.assert_allclose(ParticleFilter.estimate(state), [[0.5, 1.0, 0.5, 0.0]])
+    ref = np.cov(particles[0].T, aweights=w[0], bias=True)
+    np.testing.assert_allclose(ParticleFilter.covariance(state), ref[None], atol=1e-12)
+    assert ParticleFilter.covariance(state)[0, 0, 0] == pytest.approx(0.75)  # 0.5*0.25 + ...
+
+
+@pytest.mark.parametrize("knowledge", ["applied", "nominal", "none"])
+def test_filter_input_follows_input_knowledge(knowledge):
+    pf = ParticleFilter(DoubleIntegrator(), Network([[0.0, 1.0]]), input_knowledge=knowledge)
+    applied = np.array([[0.3, -0.2], [1.0, 2.0]])
+    nominal = np.array([[0.5, 0.5], [0.5, 0.5]])
+    expected = {"applied": applied, "nominal": nominal, "none": np.zeros((2, 2))}[knowledge]
+    np.testing.assert_array_equal(pf.filter_input(applied, nominal), expected)
+
+
+@pytest.mark.parametrize("knowledge", ["applied", "none"])
+def test_predict_moments_follow_eq_2(knowledge, rng):
+    # All particles at one state x: after predict, mean A x + B u and covariance Q (plus the
+    # unknown-input velocity noise for "none"), with a non-diagonal Q.
+    q = np.array([[2.0, 0.5, 0, 0], [0.5, 1.0, 0, 0.3], [0, 0, 0.4, 0], [0, 0.3, 0, 0.5]]) * 1e-2
+    dyn = DoubleIntegrator(0.5, q)
+    pf = ParticleFilter(
+        dyn,
+        Network([[0.0, 1.0]]),
+        n_particles=20000,
+        input_knowledge=knowledge,
+        unknown_input_std=0.2,
+    )
+    x = np.array([1.0, -2.0, 0.5, 0.25])
+    u = np.array([[0.3, -0.7]])
+    state = FilterState(np.tile(x, (1, pf.n_particles, 1)), np.full((1, pf.n_particles), 0.0))
+    out = pf.predict(state, u, rng).particles[0]
+    mean = np.array([1.0 + 0.5 * 0.5, -2.0 + 0.5 * 0.25, 0.5 + 0.3, 0.25 - 0.7])
+    cov = q + (0.04 * np.diag([0, 0, 1.0, 1.0]) if knowledge == "none" else 0.0)
+    np.testing.assert_allclose(out.mean(axis=0), mean, atol=5 * np.sqrt(cov.max() / pf.n_particles))
+    np.testing.assert_allclose(np.cov(out.T), cov, atol=0.05 * cov.max())
+
+
+def test_update_is_bayes_rule_with_the_range_likelihood(rng):
+    # Posterior weights of an update = prior weights x eq. (1)'s Gaussian likelihood, normalised.
+    nodes = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])
+    net = Network(nodes, sigma=[0.5, 1.0, 2.0])
+    pf = ParticleFilter(DoubleIntegrator(), net, n_particles=40)
+    state = pf.init(rng, 3)
+    prior_w = rng.dirichlet(np.ones(40), size=3)
+    state = FilterState(state.particles, np.log(prior_w))
+    ranges = rng.uniform(2, 12, (3, 3))
+    new = pf.update(state, ranges)
+    d = np.linalg.norm(state.particles[..., None, :2] - nodes, axis=-1)  # (R, N, S)
+    lik = np.prod(np.exp(-0.5 * ((ranges[:, None, :] - d) / net.sigma) ** 2) / net.sigma, axis=-1)
+    post = prior_w * lik
+    post /= post.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(np.exp(new.log_weights), post, rtol=1e-9, atol=1e-300)
+    np.testing.assert_array_equal(new.particles, state.particles)
+
+
+def test_resampled_runs_get_equal_weights_and_keep_the_posterior_mean(rng):
+    pf = ParticleFilter(DoubleIntegrator(), Network([[0.0, 1.0]]), n_particles=20000)
+    state = pf.init(rng, 3)
+    w = rng.dirichlet(np.full(pf.n_particles, 0.05), size=3)
+    state = FilterState(state.particles, np.log(w))
+    out = pf.resample(state, rng, force=True)
+    np.testing.assert_allclose(out.log_weights, -np.log(pf.n_particles))
+    # Resampling is unbiased: the posterior mean moves by Monte Carlo error only.
+    sd = np.sqrt(np.diagonal(pf.covariance(state), axis1=1, axis2=2))
+    err = np.abs(pf.estimate(out) - pf.estimate(state)) / sd
+    assert np.all(err < 0.1), err

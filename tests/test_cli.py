@@ -26,7 +26,17 @@ def test_reproduce_small_run(tmp_path, capsys):
         assert {f"{stem}.png", f"{stem}.pdf"} <= names
     with open(out / "fig2.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == ["policy", "alpha", "t", "mean_x", "mean_y", "mean_det_j", "rmse"]
+    assert list(rows[0]) == [
+        "policy",
+        "alpha",
+        "t",
+        "mean_x",
+        "mean_y",
+        "mean_det_j",
+        "sem_det_j",
+        "rmse",
+        "final_offset",
+    ]
     assert {r["policy"] for r in rows} == {"nominal", "random", "taylor"}
     assert {r["alpha"] for r in rows if r["policy"] == "taylor"} == {"1.0", "4.5"}
     assert {r["alpha"] for r in rows if r["policy"] != "taylor"} == {""}
@@ -36,7 +46,8 @@ def test_reproduce_small_run(tmp_path, capsys):
     assert [float(r["alpha"]) for r in fig3] == [1, 2, 3, 4, 5]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seed"] == 0 and summary["runs"] == 4 and summary["particles"] == 64
-    assert "wall_seconds" in summary and summary["locsec_version"]
+    assert summary["locsec_version"] and "wall_seconds" not in summary  # see timing.json
+    assert "wall_seconds" in json.loads((out / "timing.json").read_text())
     assert "wrote" in capsys.readouterr().out
 
 
@@ -93,7 +104,7 @@ def test_bad_file_through_the_cli(tmp_path):
         [sys.executable, "-m", "locsec", "validate", str(bad)], capture_output=True, text=True
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip() == f"locsec: error: {bad}: network.sigma[0] = -1.0: must be positive"
+    assert proc.stderr == f"locsec: error: {bad}: network.sigma = -1.0: must be in [1e-06, 1e+06]\n"
     debug = subprocess.run(
         [sys.executable, "-m", "locsec", "--debug", "validate", str(bad)],
         capture_output=True,

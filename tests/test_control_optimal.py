@@ -61,13 +61,54 @@ def test_exact_never_worse_than_taylor_and_matches_scipy(letter_plant, rng, d_ma
         assert ours[r] <= best + 1e-6
 
 
-def test_horizon_one_equals_exact(letter, letter_plant):
-    exact = letter.build_controller(name="exact", alpha=2.0)
-    h1 = letter.build_controller(name="horizon", alpha=2.0, horizon=1)
-    adversary = letter.build_adversary(letter_plant, particles=200)
-    a = rollout(letter_plant, exact, adversary, letter.build_start(), 20, 5)
-    b = rollout(letter_plant, h1, adversary, letter.build_start(), 20, 5)
-    np.testing.assert_allclose(a.deltas, b.deltas, atol=1e-9)
+def _det_eq3(p, nodes=LETTER_NODES):
+    """Eq. (3) with lambda = 1, written out here: sum_{i<j} sin^2(phi_j - phi_i), p (..., 2)."""
+    phi = np.arctan2(nodes[:, 1] - p[..., 1, None], nodes[:, 0] - p[..., 0, None])
+    total = np.zeros(p.shape[:-1])
+    for i in range(len(nodes)):
+        for j in range(i + 1, len(nodes)):
+            total += np.sin(phi[..., j] - phi[..., i]) ** 2
+    return total
+
+
+def _grid_optimum(p_pred, alpha, d_max, dt=1.0):
+    """Global minimum of P1 (5), ``||d||^2 + alpha det J(p_pred + dt d)`` over ``|d_i| <= D``,
+    by a dense grid (step 0.02) refined around its five best points (step 5e-4)."""
+    # ||d*||^2 <= f(0) = alpha det J(p_pred) bounds the search when D = inf.
+    reach = min(d_max, np.sqrt(alpha * _det_eq3(p_pred)) + 0.02)
+    axis = np.linspace(-reach, reach, int(np.ceil(2 * reach / 0.02)) + 1)
+    grid = np.stack(np.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
+
+    def f(d):
+        return np.sum(d * d, axis=-1) + alpha * _det_eq3(p_pred + dt * d)
+
+    coarse = f(grid)
+    fine = np.linspace(-0.02, 0.02, 81)
+    local = np.stack(np.meshgrid(fine, fine, indexing="ij"), -1).reshape(-1, 2)
+    return min(f(np.clip(grid[k] + local, -d_max, d_max)).min() for k in np.argsort(coarse)[:5])
+
+
+@pytest.mark.parametrize(("alpha", "d_max"), [(2.0, np.inf), (4.5, np.inf), (4.5, 0.4)])
+def test_horizon_one_and_exact_reach_the_grid_optimum_of_p1(
+    letter, letter_plant, rng, alpha, d_max
+):
+    # An independent solution of the one-step problem: a grid search of P1 under certainty
+    # equivalence with det J from eq. (3) written in this file. Neither the exact controller nor
+    # the horizon controller with H = 1 may end above the grid optimum (the Taylor step does, by
+    # 1e-4 to 0.5 on these states), and neither may beat it by more than the grid's resolution
+    # (which would mean a different objective).
+    runs = 12
+    x, pi = random_states(rng, runs), rng.uniform(-1, 1, (runs, 2))
+    scenario = letter.with_updates({"controller.d_max": d_max}) if np.isfinite(d_max) else letter
+    p_pred = x[:, :2] + 2 * x[:, 2:] + pi  # p~ + 2 dt v~ + dt pi, dt = 1 (Section III)
+    best = np.array([_grid_optimum(p, alpha, d_max) for p in p_pred])
+    for name, extra in (("exact", {}), ("horizon", {"horizon": 1})):
+        ctrl = scenario.build_controller(name=name, alpha=alpha, **extra)
+        delta = ctrl.decide(letter_plant, 0, x, pi, rng).delta
+        assert np.all(np.abs(delta) <= d_max + 1e-12)
+        ours = np.sum(delta**2, axis=1) + alpha * _det_eq3(p_pred + delta)
+        assert np.all(ours <= best + 1e-6), (name, ours - best)
+        assert np.all(ours >= best - 1e-5), (name, ours - best)
 
 
 def _window_problem(rng, runs, horizon, alpha, **kw):
@@ -98,19 +139,40 @@ def test_batched_solvers_match_ipopt(rng, horizon, alpha, extra):
     ctrl, objective, starts = _window_problem(rng, 12, horizon, alpha, **dict(extra))
     _, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
     assert ok.all()
-    # SPG, the first-order alternative, is checked where it is reliable: no box, no constraint.
-    for solver in ("newton", "spg") if not extra else ("newton",):
-        mine = OptimalController(
-            ctrl.settings,
-            horizon=horizon,
-            solver=solver,
-            max_iter=2000,
-            **{k: v for k, v in extra.items() if k != "d_max"},
-        )
-        delta, value, converged = mine.solve(objective, starts)
-        assert converged.all(), solver
-        assert np.all(value <= ref_value + 1e-3), (solver, value - ref_value)
-        assert np.all(np.abs(delta) <= ctrl.settings.d_max + 1e-12)
+    mine = OptimalController(
+        ctrl.settings,
+        horizon=horizon,
+        max_iter=2000,
+        **{k: v for k, v in extra.items() if k != "d_max"},
+    )
+    delta, value, converged, _ = mine.solve(objective, starts)
+    assert converged.all()
+    assert np.all(value <= ref_value + 1e-3), value - ref_value
+    assert np.all(np.abs(delta) <= ctrl.settings.d_max + 1e-12)
+    assert np.all(objective.violation(delta) <= 1e-6)
+    if extra:
+        return
+    # SPG, the first-order alternative, is checked where it is reliable: no box, no constraint
+    # (node clearance off), on the runs whose plans stay off the nodes (at a node det J jumps),
+    # to 1e-6: a first-order method stalls at rounding level near 1e-7 on these objectives.
+    ctrl, objective, starts = _window_problem(
+        np.random.default_rng(7), 12, horizon, alpha, node_clearance=0.0
+    )
+    ref_delta, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
+    spg = OptimalController(
+        ctrl.settings, horizon=horizon, solver="spg", max_iter=2000, tol=1e-6
+    )
+    delta, value, converged, _ = spg.solve(objective, starts)
+    rows = np.arange(12)
+
+    def clear(d):
+        gaps = objective.plan_positions(d, rows)[:, :, None] - objective.nodes
+        return np.linalg.norm(gaps, axis=-1).min(axis=(1, 2)) > 0.1
+
+    smooth = clear(delta) & clear(ref_delta)
+    assert smooth.sum() >= 8
+    assert converged[smooth].all()
+    assert np.all(value[smooth] <= ref_value[smooth] + 1e-3)
 
 
 def test_bounds_respected_in_closed_loop(letter, letter_plant):
@@ -165,7 +227,7 @@ def test_expected_needs_a_belief(letter_plant, rng):
 def test_iteration_limit_reported_and_feasible(rng):
     ctrl, objective, starts = _window_problem(rng, 20, 5, 4.5, d_max=0.5)
     limited = OptimalController(ctrl.settings, horizon=5, max_iter=1)
-    delta, value, converged = limited.solve(objective, starts)
+    delta, value, converged, _ = limited.solve(objective, starts)
     assert not converged.all()
     assert np.all(np.abs(delta) <= 0.5) and np.all(np.isfinite(value))
     full = OptimalController(ctrl.settings, horizon=5).solve(objective, starts)

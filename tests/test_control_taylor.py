@@ -12,8 +12,11 @@ from hypothesis.extra.numpy import arrays
 from conftest import LETTER_NODES
 from locsec.control import ControllerSettings, Plant, TaylorController, taylor_delta
 from locsec.control.baselines import NominalController, RandomController
+from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
-from locsec.fisher import grad_det_fim
+from locsec.fisher import det_fim, grad_det_fim
+from locsec.network import Network
+from locsec.policies import Schedule
 
 
 def qp_solution(z, alpha, d_max):
@@ -109,3 +112,44 @@ def test_one_agent_path_equals_batched(letter_plant, rng):
     for r in range(4):
         one = ctrl.decide(letter_plant, 0, x[r : r + 1], pi[r : r + 1], rng).delta
         np.testing.assert_allclose(one, batched[r : r + 1], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("runs", [1, 6])  # the one-agent float path and the batched path
+def test_controller_with_per_node_rii_and_dt(runs, rng):
+    # dt = 0.5 and per-node noise (RIIs 4, 1, 0.25): the step is clip(-alpha dt z / 2, -D, D)
+    # with z = grad det J(p + 2 dt v + dt pi) under the network's RIIs (not unit ones), and the
+    # linear term alpha dt z . delta of P2 (delta moves p_{t+2} by dt delta).
+    plant = Plant(
+        Network(LETTER_NODES, sigma=[0.5, 1.0, 2.0]),
+        DoubleIntegrator(dt=0.5),
+        Schedule((0,), [(0.5, 0.5)]),
+        10,
+    )
+    x = np.empty((runs, 4))
+    x[:, :2] = rng.uniform(0, 10, (runs, 2))
+    x[:, 2:] = rng.uniform(-1, 1, (runs, 2))
+    pi = rng.uniform(-1, 1, (runs, 2))
+    alpha, d_max = 3.0, 0.2
+    got = TaylorController(ControllerSettings(alpha=alpha, d_max=d_max)).decide(
+        plant, 0, x, pi, rng
+    )
+    p_pred = x[:, :2] + 2 * 0.5 * x[:, 2:] + 0.5 * pi
+    z = grad_det_fim(p_pred, LETTER_NODES, [4.0, 1.0, 0.25])
+    np.testing.assert_allclose(got.delta, np.clip(-0.5 * alpha * 0.5 * z, -d_max, d_max))
+    # The same numbers from P2 (13) by the general QP solver, one run at a time.
+    for r in range(runs):
+        np.testing.assert_allclose(got.delta[r], qp_solution(0.5 * z[r], alpha, d_max), atol=1e-6)
+
+
+def test_step_lowers_det_j_to_first_order(rng):
+    # -z is a descent direction of det J: a small Taylor step lowers det J(p_pred + delta) by
+    # about alpha |z|^2 / 2 (a wrong sign or a rotated step would not).
+    p = rng.uniform(-2, 12, (200, 2))
+    z = grad_det_fim(p, LETTER_NODES)
+    near = np.linalg.norm(p[:, None] - LETTER_NODES, axis=-1).min(axis=1)
+    keep = (np.linalg.norm(z, axis=1) > 1e-2) & (near > 1.0)
+    p, z = p[keep], z[keep]
+    alpha = 1e-3
+    delta = taylor_delta(p, LETTER_NODES, alpha)
+    drop = det_fim(p, LETTER_NODES) - det_fim(p + delta, LETTER_NODES)
+    np.testing.assert_allclose(drop, 0.5 * alpha * np.sum(z * z, axis=1), rtol=0.02)

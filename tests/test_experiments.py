@@ -60,8 +60,17 @@ def test_letter_claims_at_defaults():
 
 @pytest.mark.slow
 def test_default_particle_count_has_converged():
-    # Doubling N from the default moves the Fig. 2(b) means by less than their MC error.
+    # The README's "Particle count: 8000": doubling N from the default moves the Fig. 2(b) means
+    # by less than their MC standard error for every seed of its table (0, 1, 2) at both alpha,
+    # and the default is the first such count (doubling from half of it fails somewhere).
     n = letter_scenario().adversary.particles
-    for alpha in (1.0, 4.5):
-        rows = experiments.particle_convergence((n, 2 * n), runs=100, seed=0, alpha=alpha)
-        assert rows[1]["max_change_over_sem"] < 1.0, rows[1]
+    assert n == 8000
+    from_half = []
+    for seed in (0, 1, 2):
+        for alpha in (1.0, 4.5):
+            rows = experiments.particle_convergence(
+                (n // 2, n, 2 * n), runs=100, seed=seed, alpha=alpha
+            )
+            assert rows[2]["max_change_over_sem"] < 1.0, (seed, alpha, rows[2])
+            from_half.append(rows[1]["max_change_over_sem"])
+    assert max(from_half) >= 1.0, from_half

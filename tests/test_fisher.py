@@ -18,6 +18,7 @@ from locsec.fisher import (
     e_criterion,
     fim,
     grad_det_fim,
+    hess_det_fim,
 )
 
 
@@ -237,3 +238,130 @@ def test_single_position_path_equals_array_path(rng):
     )
     on = grad_det_fim(nodes[2], nodes, 1.3)
     np.testing.assert_allclose(on, grad_det_fim(nodes[2:3] + 0 * points[:1], nodes, 1.3)[0])
+
+
+# -- invariants with per-node RIIs (hypothesis) -----------------------------------------------
+riis = st.floats(0.05, 20, allow_nan=False)
+
+
+def _rot(angle):
+    return np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(layouts, points, points, st.floats(0, 2 * np.pi), st.data())
+def test_fim_and_gradient_rotate_with_the_frame(nodes, p, shift, angle, data):
+    # J(R (p + s); R (q + s)) = R J(p; q) R^T and grad det J rotates with R, per-node RIIs
+    # travelling with their nodes.
+    assume(_clear(p, nodes, gap=0.05))
+    rii = np.array(data.draw(st.lists(riis, min_size=len(nodes), max_size=len(nodes))))
+    rot = _rot(angle)
+    p2, nodes2 = rot @ (p + shift), (nodes + shift) @ rot.T
+    j, j2 = fim(p, nodes, rii), fim(p2, nodes2, rii)
+    scale = rii.sum()
+    np.testing.assert_allclose(j2, rot @ j @ rot.T, atol=1e-9 * scale)
+    g, g2 = grad_det_fim(p, nodes, rii), grad_det_fim(p2, nodes2, rii)
+    gscale = scale**2 / np.min(np.linalg.norm(nodes - p, axis=1))
+    np.testing.assert_allclose(g2, rot @ g, atol=1e-8 * gscale)
+
+
+@settings(max_examples=30, deadline=None)
+@given(layouts, points, st.randoms(use_true_random=False), st.data())
+def test_node_permutation_with_their_riis(nodes, p, random, data):
+    assume(_clear(p, nodes))
+    rii = np.array(data.draw(st.lists(riis, min_size=len(nodes), max_size=len(nodes))))
+    order = list(range(len(nodes)))
+    random.shuffle(order)
+    scale = rii.sum() ** 2
+    assert det_fim(p, nodes[order], rii[order]) == pytest.approx(
+        det_fim(p, nodes, rii), abs=1e-12 * scale
+    )
+    np.testing.assert_allclose(
+        fim(p, nodes[order], rii[order]), fim(p, nodes, rii), atol=1e-12 * scale
+    )
+
+
+@settings(max_examples=50, deadline=None)
+@given(layouts, points, st.data())
+def test_det_between_zero_and_the_rii_bound_and_equal_to_eq3(nodes, p, data):
+    # 0 <= det J <= (sum_j lambda_j)^2 / 4, and det J is eq. (3) with per-node RIIs,
+    # sum_{i<j} lambda_i lambda_j sin^2(phi_j - phi_i), computed here from the bearings.
+    assume(_clear(p, nodes))
+    rii = np.array(data.draw(st.lists(riis, min_size=len(nodes), max_size=len(nodes))))
+    det = det_fim(p, nodes, rii)
+    assert 0.0 <= det <= det_fim_bound(rii) * (1 + 1e-12)
+    assert det_fim_bound(rii) == pytest.approx(rii.sum() ** 2 / 4)
+    phi = np.arctan2(nodes[:, 1] - p[1], nodes[:, 0] - p[0])
+    eq3 = sum(
+        rii[i] * rii[j] * np.sin(phi[j] - phi[i]) ** 2
+        for i in range(len(nodes))
+        for j in range(i + 1, len(nodes))
+    )
+    assert det == pytest.approx(eq3, rel=1e-9, abs=1e-9 * rii.sum() ** 2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(layouts, points, st.floats(1e-3, 1e3))
+def test_scaling_the_plane(nodes, p, k):
+    # Bearings do not change when the plane is scaled by k: det J is the same, its gradient
+    # scales by 1/k and its Hessian by 1/k^2.
+    assume(_clear(p, nodes, gap=0.05))
+    lam = 1.3
+    det, det_k = det_fim(p, nodes, lam), det_fim(k * p, k * nodes, lam)
+    assert det_k == pytest.approx(det, abs=1e-9)
+    g, g_k = grad_det_fim(p, nodes, lam), grad_det_fim(k * p, k * nodes, lam)
+    gscale = 1.0 / np.min(np.linalg.norm(nodes - p, axis=1))
+    np.testing.assert_allclose(k * g_k, g, rtol=1e-7, atol=1e-9 * gscale * len(nodes) ** 2)
+    h, h_k = hess_det_fim(p, nodes, lam), hess_det_fim(k * p, k * nodes, lam)
+    np.testing.assert_allclose(k * k * h_k, h, rtol=1e-7, atol=1e-9 * gscale**2 * len(nodes) ** 2)
+
+
+def test_letter_gradient_by_hand():
+    # Agent at (0, 0), Section IV network: grad det J = sum_j (C sin 2phi_j - S cos 2phi_j)
+    # (q_yj, -q_xj) / |q_j|^2 with C, S the sums of cos 2phi_j, sin 2phi_j over the nodes,
+    # every term written from the node coordinates (x, y): cos 2phi = (x^2 - y^2) / r^2,
+    # sin 2phi = 2 x y / r^2.
+    q = LETTER_NODES
+    r2 = (q**2).sum(axis=1)  # 34, 125, 200
+    cos2 = (q[:, 0] ** 2 - q[:, 1] ** 2) / r2  # 16/34, -75/125, 0
+    sin2 = 2 * q[:, 0] * q[:, 1] / r2  # 30/34, 100/125, 200/200
+    c, s = cos2.sum(), sin2.sum()
+    coef = (c * sin2 - s * cos2) / r2
+    expected = np.array([(coef * q[:, 1]).sum(), -(coef * q[:, 0]).sum()])
+    np.testing.assert_allclose(grad_det_fim([0.0, 0.0], LETTER_NODES), expected, rtol=1e-12)
+    # Against a central difference of the hand value of det J at (0, 0) (see above).
+    h = 1e-6
+    fd = [
+        (det_fim_pairwise(h * e, LETTER_NODES) - det_fim_pairwise(-h * e, LETTER_NODES)) / (2 * h)
+        for e in np.eye(2)
+    ]
+    np.testing.assert_allclose(expected, fd, rtol=1e-6)
+
+
+def test_hessian_equals_second_differences_of_eq3(rng):
+    # Second central differences of eq. (3) (the O(S^2) form, independent of the O(S) sums the
+    # Hessian is built from), per-node RIIs, away from the nodes.
+    nodes = rng.uniform(-10, 10, (5, 2))
+    rii = rng.uniform(0.2, 2.0, 5)
+    h = 1e-4
+    e = np.eye(2) * h
+    for p in rng.uniform(-12, 12, (20, 2)):
+        if np.min(np.linalg.norm(nodes - p, axis=1)) < 1.0:
+            continue
+        fd = np.array(
+            [
+                [
+                    (
+                        det_fim_pairwise(p + e[i] + e[j], nodes, rii)
+                        - det_fim_pairwise(p + e[i] - e[j], nodes, rii)
+                        - det_fim_pairwise(p - e[i] + e[j], nodes, rii)
+                        + det_fim_pairwise(p - e[i] - e[j], nodes, rii)
+                    )
+                    / (4 * h * h)
+                    for j in range(2)
+                ]
+                for i in range(2)
+            ]
+        )
+        scale = np.abs(fd).max()
+        np.testing.assert_allclose(hess_det_fim(p, nodes, rii), fd, rtol=1e-4, atol=1e-4 * scale)

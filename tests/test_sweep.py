@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import csv
+import fcntl
+import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,7 +17,7 @@ import pytest
 
 from locsec.cli import main
 from locsec.errors import LocsecError, ValidationError
-from locsec.sweep import load_sweep, run_sweep
+from locsec.sweep import load_sweep, run_sweep, verified_point
 
 SMALL = """
 scenario = "letter"
@@ -124,3 +127,210 @@ def test_bad_sweep_files(tmp_path, text, message, capsys):
     assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("locsec: error:") and err.count("\n") == 1
+
+
+# -- resume verifies every point file (fault injection) ---------------------------------------
+TINY = """
+scenario = "letter"
+[set]
+"monte_carlo.runs" = 2
+"adversary.particles" = 30
+[grid]
+"controller.alpha" = [0.5, 1.0, 2.0, 4.0]
+"""
+
+
+def _edit_row(key: str, value: object):
+    def corrupt(json_path: Path, npz_path: Path) -> None:
+        data = json.loads(json_path.read_text())
+        data["row"][key] = value
+        json_path.write_text(json.dumps(data))
+
+    return corrupt
+
+
+def _edit(key: str, value: object):
+    def corrupt(json_path: Path, npz_path: Path) -> None:
+        data = json.loads(json_path.read_text())
+        data[key] = value
+        json_path.write_text(json.dumps(data))
+
+    return corrupt
+
+
+CORRUPTIONS = {
+    "truncated": lambda j, n: j.write_text(j.read_text()[:60]),
+    "empty": lambda j, n: j.write_text(""),
+    "json []": lambda j, n: j.write_text("[]"),
+    "json {}": lambda j, n: j.write_text("{}"),
+    "row null": lambda j, n: j.write_text('{"row": null}'),
+    "old layout": lambda j, n: j.write_text(json.dumps({"row": json.loads(j.read_text())["row"]})),
+    "binary garbage": lambda j, n: j.write_bytes(b"\xff\xfe\x00garbage"),
+    "garbage value": _edit_row("psi", "garbage"),
+    "NaN value": _edit_row("chi", float("nan")),
+    "infinite value": _edit_row("sum_det_j", float("inf")),
+    "missing value": _edit_row("effort", None),
+    "boolean value": _edit_row("psi", True),
+    "other grid value": _edit_row("controller.alpha", 3.0),
+    "other point": _edit("point", 2),
+    "other fingerprint": _edit("fingerprint", "0" * 16),
+    "other settings": _edit("scenario", {"name": "other"}),
+    "npz truncated": lambda j, n: n.write_bytes(n.read_bytes()[:100]),
+    "npz missing": lambda j, n: n.unlink(),
+    "json missing": lambda j, n: j.unlink(),
+}
+
+
+@pytest.fixture(scope="module")
+def tiny_reference(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    sweep = load_sweep(_write(root, TINY))
+    table, _ = run_sweep(sweep, root / "reference")
+    return sweep, root / "reference", _table(table)
+
+
+@pytest.mark.parametrize("how", list(CORRUPTIONS))
+def test_corrupt_point_file_is_detected_and_recomputed(tmp_path, tiny_reference, how):
+    sweep, reference, expected = tiny_reference
+    out = tmp_path / "out"
+    shutil.copytree(reference, out)
+    CORRUPTIONS[how](out / "points" / "00001.json", out / "points" / "00001.npz")
+    notes: list[str] = []
+    table, computed = run_sweep(sweep, out, notice=notes.append)
+    assert computed == 1  # the corrupt point only
+    assert _table(table) == expected
+    if how not in ("npz missing", "json missing"):
+        assert len(notes) == 1 and "recomputed" in notes[0]
+    _, again = run_sweep(sweep, out)
+    assert again == 0
+
+
+def test_points_of_another_sweep_are_never_reused(tmp_path, tiny_reference):
+    """With sweep.json deleted, another sweep's points are recomputed, not reused."""
+    sweep, _, expected = tiny_reference
+    other = load_sweep(
+        _write(tmp_path, TINY.replace('"monte_carlo.runs" = 2', '"monte_carlo.runs" = 3'))
+    )
+    out = tmp_path / "out"
+    run_sweep(other, out)
+    (out / "sweep.json").unlink()
+    table, computed = run_sweep(sweep, out)
+    assert computed == len(sweep.points)
+    assert _table(table) == expected
+
+
+def test_unreadable_sweep_json_is_rewritten(tmp_path, tiny_reference):
+    sweep, reference, expected = tiny_reference
+    out = tmp_path / "out"
+    shutil.copytree(reference, out)
+    (out / "sweep.json").write_text("[]")
+    notes: list[str] = []
+    table, computed = run_sweep(sweep, out, notice=notes.append)
+    assert computed == 0 and _table(table) == expected and "sweep.json" in notes[0]
+
+
+def test_a_second_sweep_on_the_same_folder_is_refused(tmp_path, tiny_reference, capsys):
+    sweep, _, _ = tiny_reference
+    out = tmp_path / "out"
+    out.mkdir()
+    spec = _write(tmp_path, TINY)
+    with open(out / "sweep.lock", "w") as held:  # as a running sweep holds it
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(LocsecError, match="another sweep is running"):
+            run_sweep(sweep, out)
+        assert main(["sweep", str(spec), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("locsec: error: another sweep is running") and err.count("\n") == 1
+    assert not (out / "points").exists() or not list((out / "points").iterdir())
+    _, computed = run_sweep(sweep, out)  # the lock released: runs
+    assert computed == len(sweep.points)
+
+
+@pytest.mark.parametrize("link", ["points", "results.csv", "sweep.json"])
+def test_writes_never_leave_the_sweep_folder_through_a_symlink(tmp_path, tiny_reference, link):
+    sweep, _, _ = tiny_reference
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    out = tmp_path / "out"
+    out.mkdir()
+    target = outside if link == "points" else outside / link
+    (out / link).symlink_to(target)
+    with pytest.raises(LocsecError, match="would leave the output folder"):
+        run_sweep(sweep, out)
+    assert not list(outside.iterdir())
+
+
+# -- signals: Ctrl-C stops two workers at once; workers never outlive the parent --------------
+SIGNALS = """
+scenario = "letter"
+[set]
+"monte_carlo.runs" = 10
+"adversary.particles" = 1000
+[grid]
+"controller.alpha" = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0]
+"monte_carlo.seed" = [0, 1, 2, 3, 4]
+"""
+
+
+def _start_sweep(tmp_path: Path, done: int = 3) -> tuple[subprocess.Popen, Path, Path]:
+    spec = _write(tmp_path, SIGNALS)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "locsec", "sweep", str(spec), "--out", str(out), "--workers", "2"]
+        + ["--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(out.glob("points/*.json"))) < done:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    return proc, spec, out
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"  # a zombie has stopped; only its parent has not reaped it yet
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupt_stops_two_workers_at_once_and_keeps_finished_points(tmp_path, sig, code):
+    proc, spec, out = _start_sweep(tmp_path)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2
+    kept = {p.name: p.read_bytes() for p in out.glob("points/*")}
+    proc.send_signal(sig)
+    tic = time.perf_counter()
+    _, err = proc.communicate(timeout=30)
+    elapsed = time.perf_counter() - tic
+    assert proc.returncode == code, err
+    assert elapsed < 2.0, f"{elapsed:.1f} s from the signal to the exit"
+    assert err.count("\n") == 1 and err.startswith("locsec: interrupted: ") and "resume" in err
+    assert not any(_alive(w) for w in workers)
+    finished = sorted(out.glob("points/*.json"))
+    assert len(finished) < 20, "the pending points should have been cancelled"
+    assert {p.name: p.read_bytes() for p in out.glob("points/*") if p.name in kept} == kept
+    sweep = load_sweep(spec)
+    assert all(verified_point(out, sweep, int(p.stem)) is not None for p in finished)
+    assert f" {len(finished)} of 60 points" in err
+
+
+def test_workers_do_not_outlive_a_killed_parent(tmp_path):
+    proc, _, _ = _start_sweep(tmp_path, done=1)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 5
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.05)
+    assert not any(_alive(w) for w in workers)

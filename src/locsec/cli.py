@@ -6,14 +6,42 @@ traceback is shown only with ``--debug``.
 
 from __future__ import annotations
 
-import argparse
+import os
+import signal
 import sys
-from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
-from locsec import __version__
-from locsec.errors import LocsecError
+#: Exit codes of an interrupted command: 128 + the signal (SIGINT 130, SIGTERM 143).
+INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+def _interrupted_while_starting(signum: int, frame: object) -> None:
+    """Ctrl-C or SIGTERM while the command is still importing: one line, no traceback."""
+    os.write(2, b"locsec: interrupted\n")
+    os._exit(INTERRUPTED.get(signum, 128 + signum))
+
+
+def _started_as_program() -> bool:
+    main_module = sys.modules.get("__main__")
+    spec = getattr(main_module, "__spec__", None)
+    script = os.path.basename(getattr(main_module, "__file__", None) or "")
+    return (spec is not None and spec.name == "locsec.__main__") or script == "locsec"
+
+
+if _started_as_program():  # the heavy imports below take a noticeable fraction of a second
+    for _sig in INTERRUPTED:
+        signal.signal(_sig, _interrupted_while_starting)
+
+# Imported after the handler above is in place (E402).
+import argparse  # noqa: E402
+import math  # noqa: E402
+import re  # noqa: E402
+import stat  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+from locsec import __version__  # noqa: E402
+from locsec.errors import LocsecError  # noqa: E402
 
 __all__ = ["main"]
 
@@ -24,42 +52,82 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports bad options as a LocsecError (one line, exit 2)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise LocsecError(f"{self.prog}: {message}")
+        # argparse writes "argument --runs: <the type's message>"; the type's messages already
+        # start with the option ("--runs = 'x': ..."), so the prefix would say it twice.
+        match = re.match(r"argument (\S+?)(?:/\S+)?: (.*)$", message, re.S)
+        if match and match.group(2).startswith(match.group(1).split("/")[0]):
+            message = match.group(2)
+        command = self.prog.removeprefix("locsec").strip()
+        raise LocsecError(f"{command}: {message}" if command else message)
 
 
-def _positive_int(name: str):
+def _bounded_int(name: str, kind: str) -> Any:
+    """An option type: an integer within ``limits.BOUNDS[kind]`` (no floats, no 10**400)."""
+
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--{name} = {text!r}: must be an integer") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"--{name} = {value}: must be >= 1")
+        from locsec.limits import BOUNDS
+
+        bound = BOUNDS[kind]
+        cleaned = text.strip().replace("_", "")
+        if not re.fullmatch(r"[+-]?\d{1,30}", cleaned):
+            raise argparse.ArgumentTypeError(
+                f"--{name} = {text[:40]!r}: must be an integer {bound.describe()}"
+            )
+        value = int(cleaned)
+        if not bound.contains(value):
+            raise argparse.ArgumentTypeError(f"--{name} = {value}: must be {bound.describe()}")
         return value
 
     return parse
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed = {text!r}: must be an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed = {value}: must be >= 0")
-    return value
+def _positive_int(name: str) -> Any:
+    kinds = {"runs": "runs", "particles": "particles", "workers": "workers"}
+    return _bounded_int(name, kinds.get(name, "iterations"))
 
 
-def _alphas(text: str) -> list[float]:
-    values = []
-    for k, part in enumerate(text.split(",")):
-        try:
-            value = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--alphas[{k}] = {part!r}: not a number") from None
-        if not value >= 0 or value == float("inf"):
-            raise argparse.ArgumentTypeError(f"--alphas[{k}] = {part!r}: must be finite and >= 0")
-        values.append(value)
+_seed = _bounded_int("seed", "seed")
+
+
+def _number_list(name: str, kind: str, integer: bool = False) -> Any:
+    """An option type: comma-separated numbers, each within ``limits.BOUNDS[kind]``."""
+
+    def parse(text: str) -> list[Any]:
+        from locsec.limits import BOUNDS
+
+        bound = BOUNDS[kind]
+        parts = text.split(",")
+        if len(parts) > 1000:
+            raise argparse.ArgumentTypeError(f"--{name}: at most 1000 values, not {len(parts)}")
+        values = []
+        for k, part in enumerate(parts):
+            word = part.strip()
+            try:
+                value: float = int(word) if integer else float(word)
+            except ValueError:
+                what = "an integer" if integer else "a number"
+                raise argparse.ArgumentTypeError(
+                    f"--{name}[{k}] = {part[:40]!r}: not {what}"
+                ) from None
+            if math.isnan(value) or not bound.contains(value):
+                raise argparse.ArgumentTypeError(
+                    f"--{name}[{k}] = {part[:40]!r}: must be {bound.describe()}"
+                )
+            values.append(value)
+        return values
+
+    return parse
+
+
+_alphas = _number_list("alphas", "alpha")
+_horizons = _number_list("horizons", "iterations", integer=True)
+
+
+def _d_maxes(text: str) -> list[float]:
+    values = _number_list("horizon-d-max", "d_max")(text)
+    for k, value in enumerate(values):
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"--horizon-d-max[{k}] = {value!r}: must be > 0")
     return values
 
 
@@ -70,34 +138,39 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def _horizons(text: str) -> list[int]:
-    values = []
-    for k, part in enumerate(text.split(",")):
-        try:
-            value = int(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"--horizons[{k}] = {part!r}: not an integer"
-            ) from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"--horizons[{k}] = {value}: must be >= 1")
-        values.append(value)
-    return values
+def _memory(text: str) -> float:
+    """``--max-memory GIB``: a positive number of GiB."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--max-memory = {text[:40]!r}: must be a number of GiB"
+        ) from None
+    if not 0 < value <= 2**20:
+        raise argparse.ArgumentTypeError(f"--max-memory = {text[:40]!r}: must be in (0, 1048576]")
+    return value
 
 
-def _d_maxes(text: str) -> list[float]:
-    values = []
-    for k, part in enumerate(text.split(",")):
-        try:
-            value = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"--horizon-d-max[{k}] = {part!r}: not a number"
-            ) from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"--horizon-d-max[{k}] = {part!r}: must be > 0")
-        values.append(value)
-    return values
+_HOST = re.compile(
+    r"(?:[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}"
+    r"[A-Za-z0-9])?)*|\[[0-9A-Fa-f:.]+\])"
+)
+
+
+def _scheduler(text: str) -> str:
+    """``--scheduler``: ``local``, ``[tcp|tls|ws|wss]://host:port``, ``host:port``, or an
+    existing scheduler file (JSON) -- checked before anything connects."""
+    if text == "local":
+        return text
+    if os.path.isfile(text):
+        return text
+    match = re.fullmatch(r"(?:(tcp|tls|ws|wss)://)?(.+):(\d{1,5})/?", text)
+    if match and _HOST.fullmatch(match.group(2)) and 1 <= int(match.group(3)) <= 65535:
+        return text
+    raise argparse.ArgumentTypeError(
+        f"--scheduler = {text[:80]!r}: must be 'local', host:port, tcp://host:port "
+        "(port 1-65535) or an existing scheduler file"
+    )
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -107,7 +180,28 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"locsec {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
+    # --debug is accepted after the command too (default SUPPRESS: it never resets the flag).
+    common = _Parser(add_help=False)
+    common.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks for errors"
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    add_parser = sub.add_parser
+
+    def sub_parser(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return add_parser(name, parents=[common], **kwargs)
+
+    sub.add_parser = sub_parser  # type: ignore[method-assign]
+
+    def memory_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--max-memory",
+            type=_memory,
+            default=None,
+            metavar="GIB",
+            help="refuse work estimated to need more memory than this (default: 80%% of the "
+            "machine's memory)",
+        )
 
     def mc_options(p: argparse.ArgumentParser, runs_default: int | None) -> None:
         p.add_argument(
@@ -140,6 +234,7 @@ def _build_parser() -> argparse.ArgumentParser:
         )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="write the data only")
+        memory_option(p)
 
     rep = sub.add_parser("reproduce", help="regenerate the letter's Figs. 2 and 3")
     rep.add_argument("--out", default="results/letter", help="output folder (default %(default)s)")
@@ -184,6 +279,12 @@ def _build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma-separated box bounds D tried for the horizon controller (default inf,0.5,0.3)",
     )
+    cmp.add_argument(
+        "--horizon-alphas",
+        type=_alphas,
+        default=None,
+        help="extra alphas of the horizon controller (default 0.005,0.01,0.02,0.05)",
+    )
     cmp.add_argument("--out", default=None, help="output folder (default results/compare-<name>)")
     mc_options(cmp, None)
 
@@ -195,10 +296,12 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     swp.add_argument(
         "--scheduler",
+        type=_scheduler,
         default=None,
         help="Dask scheduler address, or 'local' to start a LocalCluster",
     )
     swp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    memory_option(swp)
 
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
     val.add_argument("scenario")
@@ -212,9 +315,11 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    _check_out(args.out)  # first: a bad --out fails before the slow imports
     from locsec import experiments
     from locsec.scenario import letter_scenario
 
+    _preflight(letter_scenario(), args, experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS)
     total = experiments.experiment_size(
         letter_scenario(), experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS, args.runs
     )
@@ -232,7 +337,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from locsec.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    out = args.out or str(Path("results") / _safe_name(scenario.name))
+    _check_out(out)
     fig3 = args.alphas or ()
+    _preflight(scenario, args, None, fig3)
     total = experiments.experiment_size(scenario, None, fig3, args.runs)
     with _progress_bar(total, not args.no_progress, scenario.name) as bar:
         exp = experiments.run_experiment(
@@ -245,7 +353,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
             progress=bar.update,
             kernel=args.kernel,
         )
-    out = args.out or str(Path("results") / _safe_name(scenario.name))
     written = experiments.write_experiment(exp, out, figures=not args.no_figures)
     _report(exp, written)
     return 0
@@ -260,8 +367,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     alphas = args.alphas or experiments.DEFAULT_ALPHAS
     horizons = args.horizons or experiments.DEFAULT_HORIZONS
     d_maxes = args.horizon_d_max or experiments.DEFAULT_HORIZON_D_MAX
+    extra = (
+        experiments.DEFAULT_HORIZON_ALPHAS if args.horizon_alphas is None else args.horizon_alphas
+    )
     runs = args.runs or scenario.monte_carlo.runs
-    total = experiments.compare_size(controllers, alphas, horizons, runs, d_maxes)
+    out = args.out or str(Path("results") / f"compare-{_safe_name(scenario.name)}")
+    _check_out(out)
+    _preflight_compare(scenario, args, controllers, alphas, horizons, d_maxes)
+    total = experiments.compare_size(controllers, alphas, horizons, runs, d_maxes, extra)
     with _progress_bar(total, not args.no_progress, "compare") as bar:
         cmp = experiments.compare(
             scenario,
@@ -274,41 +387,53 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             args.particles,
             progress=bar.update,
             kernel=args.kernel,
+            horizon_alphas=extra,
         )
-    out = args.out or str(Path("results") / f"compare-{_safe_name(scenario.name)}")
     written = experiments.write_comparison(cmp, out, figures=not args.no_figures)
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
     print(
         f"  {'controller':20s} {'alpha':>6s} {'sum_det_j':>9s} {'chi':>7s} {'effort':>7s} "
-        f"{'rmse_T':>7s} {'us':>8s}"
+        f"{'rmse_T':>7s} {'us':>8s} {'offset_T':>8s}"
     )
     for row in cmp.rows():
-        label = cmp.label(row[0], row[2], row[10])
-        alpha = "" if row[1] is None else f"{row[1]:g}"
+        c = dict(zip(experiments.COMPARE_COLUMNS, row, strict=True))
+        label = cmp.label(c["controller"], c["horizon"], c["d_max"])
+        alpha = "" if c["alpha"] is None else f"{c['alpha']:g}"
         print(
-            f"  {label:20s} {alpha:>6s} {row[3]:9.3f} {row[6]:7.2f} {row[7]:7.2f} "
-            f"{row[8]:7.3f} {row[9]:8.1f}"
+            f"  {label:20s} {alpha:>6s} {c['sum_det_j']:9.3f} {c['chi']:7.2f} "
+            f"{c['effort']:7.2f} {c['final_rmse']:7.3f} {c['decision_us']:8.1f} "
+            f"{c['final_offset']:8.2f}"
         )
     print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
+    _warn(cmp.warnings())
     return 0
 
 
+def _warn(warnings: Sequence[str]) -> None:
+    """Each warning on its own line of stderr (``locsec: warning: ...``)."""
+    for text in warnings:
+        print(f"locsec: warning: {text}", file=sys.stderr)
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from locsec.sweep import load_sweep, run_sweep
+    from locsec.sweep import finished_points, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
     out = args.out or str(Path("results") / f"sweep-{_safe_name(Path(args.sweep).stem)}")
+    _check_out(out, replace=False)  # resumed in place, not replaced
     with _progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
         bar.unit = "point"
         try:
-            table, computed = run_sweep(sweep, out, args.workers, args.scheduler, bar.update)
-        except KeyboardInterrupt:
-            print(
-                f"locsec: interrupted: finished points are kept in {out}; run the same "
-                "command to resume",
-                file=sys.stderr,
+            table, computed = run_sweep(
+                sweep, out, args.workers, args.scheduler, bar.update, notice=_say
             )
-            return 130
+        except KeyboardInterrupt:
+            bar.close()
+            _say(
+                f"locsec: interrupted: {finished_points(out, sweep)} of {len(sweep.points)} "
+                f"points are finished and kept in {out}; run the same command to resume"
+            )
+            return _Signals.code()
     print(
         f"{args.sweep}: {len(sweep.points)} points ({computed} computed now, "
         f"{len(sweep.points) - computed} already done); table {table}"
@@ -325,12 +450,84 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from locsec.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    estimate = _estimate(scenario, 3)  # nominal, random and the scenario's controller
     print(
         f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
         f"{scenario.steps} steps, controller {scenario.controller.name}, "
-        f"{scenario.monte_carlo.runs} runs)"
+        f"{scenario.monte_carlo.runs} runs; `locsec run` needs {estimate.describe()})"
     )
     return 0
+
+
+class _Context:
+    """The scenario of the running command, to name the likely culprit of a non-finite result."""
+
+    scenario: Any = None
+
+
+def _estimate(scenario: Any, rollouts: int, what: str = "this run") -> Any:
+    from locsec import limits
+
+    return limits.estimate_rollouts(
+        rollouts,
+        scenario.monte_carlo.runs,
+        scenario.steps,
+        scenario.adversary.particles,
+        len(scenario.network.nodes),
+        what=what,
+    )
+
+
+def _preflight(
+    scenario: Any, args: argparse.Namespace, fig2: Sequence[float] | None, fig3: Sequence[float]
+) -> None:
+    """Check every option and the memory estimate of an experiment before anything starts."""
+    from locsec import experiments, limits
+
+    resolved = experiments.with_overrides(
+        scenario, args.runs, args.seed, args.particles, args.kernel
+    )
+    alphas = dict.fromkeys((*(fig2 or (resolved.controller.alpha,)), *fig3))
+    for alpha in alphas:
+        resolved.build_controller(alpha=float(alpha))
+    _Context.scenario = resolved
+    limits.check_memory(_estimate(resolved, 2 + len(alphas), f"{args.command} {resolved.name}"))
+
+
+def _preflight_compare(
+    scenario: Any,
+    args: argparse.Namespace,
+    controllers: Sequence[str],
+    alphas: Sequence[float],
+    horizons: Sequence[int],
+    d_maxes: Sequence[float],
+) -> None:
+    """Check every controller setting and the memory estimate of a comparison up front."""
+    from locsec import experiments, limits
+    from locsec.control.registry import CONTROLLERS
+    from locsec.errors import ValidationError
+
+    resolved = experiments.with_overrides(
+        scenario, args.runs, args.seed, args.particles, args.kernel
+    )
+    for k, name in enumerate(controllers):
+        if name not in CONTROLLERS:
+            choices = sorted(CONTROLLERS)
+            raise ValidationError(
+                f"--controllers[{k}]", name, f"unknown controller; choose one of {choices}"
+            )
+        for d_max in d_maxes if name == "horizon" else (resolved.controller.d_max,):
+            variant = resolved.with_updates({"controller.d_max": d_max})
+            for horizon in horizons if name == "horizon" else (None,):
+                options = {} if horizon is None else {"horizon": horizon}
+                variant.build_controller(name=name, alpha=float(alphas[0]), **options)
+    _Context.scenario = resolved
+    runs = resolved.monte_carlo.runs
+    extra = (
+        experiments.DEFAULT_HORIZON_ALPHAS if args.horizon_alphas is None else args.horizon_alphas
+    )
+    total = experiments.compare_size(controllers, alphas, horizons, runs, d_maxes, extra) // runs
+    limits.check_memory(_estimate(resolved, total, f"compare {resolved.name}"))
 
 
 def _report(exp: Any, written: Sequence[Path]) -> None:
@@ -353,6 +550,7 @@ def _report(exp: Any, written: Sequence[Path]) -> None:
         print(f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m")
     folder = Path(written[0]).parent if written else Path(".")
     print(f"  wrote {len(written)} files to {folder}")
+    _warn(exp.warnings())
 
 
 _COMMANDS = {
@@ -364,21 +562,166 @@ _COMMANDS = {
 }
 
 
+class _Signals:
+    """SIGINT and SIGTERM as KeyboardInterrupt while a command runs; one line and exit after.
+
+    While the command runs, either signal raises :class:`KeyboardInterrupt` (the commands clean
+    up: staging folders removed, sweep workers stopped) and the exit code is 128 + the signal.
+    Once the command is over (``late``), a signal prints one line and exits at once.
+    """
+
+    received: int | None = None
+    late: bool = False
+
+    @classmethod
+    def handler(cls, signum: int, frame: object) -> None:
+        cls.received = signum
+        if cls.late:
+            _say("locsec: interrupted")
+            os._exit(INTERRUPTED.get(signum, 128 + signum))
+        raise KeyboardInterrupt
+
+    @classmethod
+    def install(cls) -> dict[int, Any]:
+        cls.received, cls.late = None, False
+        previous: dict[int, Any] = {}
+        try:
+            for sig in INTERRUPTED:
+                previous[sig] = signal.signal(sig, cls.handler)
+        except ValueError:  # not the main thread: leave signals alone
+            pass
+        return previous
+
+    @classmethod
+    def code(cls) -> int:
+        return INTERRUPTED.get(cls.received or signal.SIGINT, 130)
+
+
+def _say(line: str) -> None:
+    try:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def _check_stdout() -> None:
+    """Refuse, before computing, a standard output that cannot take the report (/dev/full)."""
+    try:
+        info = os.fstat(sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # captured or closed: nothing to check
+        return
+    if stat.S_ISCHR(info.st_mode) and info.st_rdev == os.makedev(1, 7):
+        raise LocsecError("standard output is /dev/full: the report cannot be written")
+
+
+def _check_out(out: str, replace: bool = True) -> None:
+    """Check the output folder and standard output before anything is computed (exit 2)."""
+    from locsec.io import check_output_folder
+
+    check_output_folder(out, replace=replace)
+    _check_stdout()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``locsec`` console script; returns the exit code."""
+    """Entry point of the ``locsec`` console script; returns the exit code.
+
+    Called without ``argv`` (as the program), it ends the process itself once the report is
+    flushed, so that no signal or failed write during interpreter shutdown prints a traceback:
+    every interruption gives one line on stderr and exit code 130 (SIGINT) or 143 (SIGTERM).
+    """
+    as_program = argv is None
+    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    previous = _Signals.install()
+    try:
+        try:
+            code = _run(argv)
+        except KeyboardInterrupt:
+            _say("locsec: interrupted")
+            code = _Signals.code()
+        except OSError as exc:  # e.g. standard output on a full disk
+            if debug:
+                raise
+            _say(f"locsec: error: {exc.strerror or exc}")
+            code = EXIT_USAGE
+        if as_program:
+            _Signals.late = True
+    except KeyboardInterrupt:  # between the command's end and the line above
+        _say("locsec: interrupted")
+        code = _Signals.code()
+    finally:
+        if not as_program:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+    if not as_program:
+        return code
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        pass
+    except OSError as exc:
+        _say(f"locsec: error: cannot write to standard output: {exc.strerror or exc}")
+        code = code or EXIT_USAGE
+    _say_flush()
+    os._exit(code)
+
+
+def _say_flush() -> None:
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def _error_line(message: str) -> None:
+    """``locsec: error: MESSAGE`` as exactly one line on stderr (line breaks in the message,
+    e.g. from a file name, are shown escaped)."""
+    text = message.replace("\r", "\\r").replace("\n", "\\n")
+    text = text.removeprefix("locsec: error: ")
+    print(f"locsec: error: {text}", file=sys.stderr)
+
+
+def _run(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` and run the command; user errors become one line and exit code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     try:
-        args = _build_parser().parse_args(argv)
+        parser = _build_parser()
+        if not [a for a in argv if a != "--debug"]:
+            parser.print_help()  # the usage on stdout; the one-line error on stderr, exit 2
+            raise LocsecError("no command given (see the usage above)")
+        args = parser.parse_args(argv)
+        from locsec import limits
+
+        limits.set_memory_limit(getattr(args, "max_memory", None))
         return _COMMANDS[args.command](args)
     except LocsecError as exc:
         if debug:
             raise
-        print(f"locsec: error: {exc}", file=sys.stderr)
+        message = str(exc)
+        from locsec.io import NonFiniteResult
+
+        if isinstance(exc, NonFiniteResult) and _Context.scenario is not None:
+            field, value = _Context.scenario.extreme_field()
+            if field:
+                message += f"; the most extreme input is {field} = {value!r}"
+        _error_line(message)
+        return EXIT_USAGE
+    except MemoryError:
+        if debug:
+            raise
+        _error_line(
+            "ran out of memory (the estimate was too low); use fewer runs, steps or particles"
+        )
+        return EXIT_USAGE
+    except RecursionError:
+        if debug:
+            raise
+        _error_line("an input is nested too deeply")
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("locsec: interrupted", file=sys.stderr)
-        return 130
+        _say("locsec: interrupted")
+        return _Signals.code()
     except BrokenPipeError:  # e.g. `locsec ... | head`: the reader left; nothing to report
         sys.stderr.close()
         return 0

@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.errors import ValidationError, require_finite
+from locsec.validate import as_points
 
 __all__ = ["DoubleIntegrator", "psd_sqrt"]
 
@@ -106,8 +107,8 @@ class DoubleIntegrator:
         noise : array_like, shape (..., 4), optional
             Standard-normal draws; the disturbance is ``noise @ L.T``. None: no disturbance.
         """
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
+        x = as_points("x", x, 4)
+        u = as_points("u", u, 2)
         w = None if noise is None else np.asarray(noise, dtype=float) @ self.noise_factor.T
         lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], () if w is None else w.shape[:-1])
         out = np.empty((*lead, 4))
@@ -123,6 +124,6 @@ class DoubleIntegrator:
         For ``steps=2`` this is the letter's certainty-equivalent prediction
         ``p + 2 dt v + dt u`` (with dt = 1: ``p~_{t-1} + 2 v~_{t-1} + pi_{t-1}``, Section III).
         """
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
+        x = as_points("x", x, 4)
+        u = as_points("u", u, 2)
         return x[..., :2] + steps * self.dt * x[..., 2:] + (steps - 1) * self.dt * u

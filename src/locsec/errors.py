@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -30,18 +30,48 @@ class ValidationError(LocsecError, ValueError):
         What is wrong with it, e.g. ``"must be positive"``.
     """
 
-    def __init__(self, field: str, value: object, reason: str) -> None:
+    def __init__(
+        self,
+        field: str,
+        value: object,
+        reason: str,
+        others: Sequence[ValidationError] = (),
+    ) -> None:
         self.field = field
         self.value = value
         self.reason = reason
-        if value is MISSING:
-            super().__init__(f"{field}: {reason}")
-        else:
-            super().__init__(f"{field} = {_short_repr(value)}: {reason}")
+        #: Further problems of the same input (all of them are in the message, "; "-separated).
+        self.others = tuple(others)
+        super().__init__("; ".join(p.describe() for p in self.problems))
+
+    @property
+    def problems(self) -> tuple[ValidationError, ...]:
+        """This problem and the :attr:`others`."""
+        return (self, *self.others)
+
+    def describe(self) -> str:
+        """``"field = value: reason"`` of this problem alone."""
+        if self.value is MISSING:
+            return f"{self.field}: {self.reason}"
+        return f"{self.field} = {_short_repr(self.value)}: {self.reason}"
+
+    def prefixed(self, prefix: str) -> ValidationError:
+        """The same problems with ``prefix`` (e.g. a file name and ``": "``) before the first."""
+        return ValidationError(prefix + self.field, self.value, self.reason, self.others)
+
+    @classmethod
+    def collect(cls, problems: Sequence[ValidationError]) -> ValidationError:
+        """One error that lists every problem of ``problems`` (at least one)."""
+        flat = [p for problem in problems for p in problem.problems]
+        first = flat[0]
+        return cls(first.field, first.value, first.reason, flat[1:])
 
 
 def _short_repr(value: object, limit: int = 80) -> str:
-    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    try:
+        text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    except ValueError:  # an integer too long to print (Python's 4300-digit limit)
+        text = "(an integer of more than 4300 digits)"
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from locsec import __version__, metrics
 from locsec.errors import ValidationError
-from locsec.io import inside, write_csv, write_json
+from locsec.io import MANIFEST, inside, output_folder, write_csv, write_json
 from locsec.scenario import Scenario, letter_scenario
 from locsec.simulate import Rollout, rollout
 
@@ -33,7 +33,17 @@ __all__ = [
 
 FIG2_ALPHAS = (1.0, 4.5)
 FIG3_ALPHAS = (1.0, 2.0, 3.0, 4.0, 5.0)
-FIG2_COLUMNS = ("policy", "alpha", "t", "mean_x", "mean_y", "mean_det_j", "rmse")
+FIG2_COLUMNS = (
+    "policy",
+    "alpha",
+    "t",
+    "mean_x",
+    "mean_y",
+    "mean_det_j",
+    "sem_det_j",
+    "rmse",
+    "final_offset",
+)
 FIG3_COLUMNS = ("alpha", "psi", "chi")
 
 Progress = Callable[[int], None]
@@ -65,7 +75,9 @@ class Experiment:
 
     # -- tables ----------------------------------------------------------------------------
     def fig2_rows(self) -> list[tuple[Any, ...]]:
-        """Rows of ``fig2.csv``: mean trajectory, mean det J and adversary RMSE per step."""
+        """Rows of ``fig2.csv``: mean trajectory, mean det J (and its standard error) and
+        adversary RMSE per step; ``final_offset`` (:func:`locsec.metrics.final_offset`, one
+        value per policy) is repeated on each of its rows."""
         labelled = [("nominal", None, self.nominal), ("random", None, self.random)]
         name = self.scenario.controller.name
         labelled += [(name, a, self.secrecy[a]) for a in self.fig2_alphas]
@@ -73,9 +85,11 @@ class Experiment:
         for label, alpha, result in labelled:
             xy = metrics.mean_trajectory(result)
             det = metrics.mean_det_j(result)
+            sem = metrics.sem_det_j(result)
             rmse = metrics.adversary_rmse(result)
+            offset = metrics.final_offset(result, self.nominal)
             for t in range(det.size):
-                rows.append((label, alpha, t, xy[t, 0], xy[t, 1], det[t], rmse[t]))
+                rows.append((label, alpha, t, xy[t, 0], xy[t, 1], det[t], sem[t], rmse[t], offset))
         return rows
 
     def fig3_rows(self) -> list[tuple[float, float, float]]:
@@ -126,8 +140,18 @@ class Experiment:
                 "psi_increasing": bool(np.all(np.diff(psi) > 0)),
                 "chi_increasing": bool(np.all(np.diff(chi) > 0)),
             }
-        out["nominal"] = metrics.summary(self.nominal)
+        out["nominal"] = metrics.summary(self.nominal, self.nominal)
+        out["nominal_path_length"] = metrics.nominal_path_length(self.nominal)
+        out["warnings"] = self.warnings()
         return out
+
+    def warnings(self) -> list[str]:
+        """A :func:`locsec.metrics.mission_warning` for each secrecy policy that abandons the
+        mission (its final offset above the documented fraction of the nominal path)."""
+        name = self.scenario.controller.name
+        labelled = {f"{name} α={a:g}": r for a, r in self.secrecy.items()}
+        found = metrics.mission_warning(labelled, None, self.nominal)
+        return [] if found is None else [found]
 
 
 def with_overrides(
@@ -171,6 +195,7 @@ def scenario_roller(
             mc.self_localization_std,
             progress=progress,
             workers=workers,
+            emulation=scenario.adversary.emulation,
         )
 
     return roll
@@ -244,12 +269,25 @@ def reproduce(
 
 
 def write_experiment(exp: Experiment, out_dir: str | Path, figures: bool = True) -> list[Path]:
-    """Write ``fig2.csv``, ``fig3.csv`` (if any), ``summary.json`` and the figures to ``out_dir``.
+    """Write ``fig2.csv``, ``fig3.csv`` (if any), ``summary.json``, ``timing.json``, the figures
+    and ``manifest.json`` to ``out_dir``, as one complete run (see :func:`locsec.io.output_folder`).
 
-    Every file is written atomically.
+    Every file but ``timing.json`` (the wall time) is the same, bit for bit, for the same seed.
+    Returns the paths of the files written (in ``out_dir``).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with output_folder(out_dir) as stage:
+        written = _write_experiment_files(exp, stage, figures)
+    return _moved(written, stage, out_dir)
+
+
+def _moved(written: Sequence[Path], stage: Path, out_dir: str | Path) -> list[Path]:
+    """The paths of files written into ``stage`` once swapped in as ``out_dir``."""
+    out = Path(out_dir).resolve()
+    stage = stage.resolve()
+    return [out / Path(p).resolve().relative_to(stage) for p in written] + [out / MANIFEST]
+
+
+def _write_experiment_files(exp: Experiment, out: Path, figures: bool) -> list[Path]:
     written = [write_csv(inside(out, "fig2.csv"), FIG2_COLUMNS, exp.fig2_rows())]
     if exp.fig3_alphas:
         written.append(write_csv(inside(out, "fig3.csv"), FIG3_COLUMNS, exp.fig3_rows()))
@@ -263,11 +301,11 @@ def write_experiment(exp: Experiment, out_dir: str | Path, figures: bool = True)
         "particles": exp.scenario.adversary.particles,
         "fig2_alphas": list(exp.fig2_alphas),
         "fig3_alphas": list(exp.fig3_alphas),
-        "wall_seconds": exp.wall_seconds,
         "findings": exp.findings(),
         **exp.extra,
     }
     written.append(write_json(inside(out, "summary.json"), summary))
+    written.append(write_json(inside(out, "timing.json"), {"wall_seconds": exp.wall_seconds}))
     if figures:
         written += _write_figures(exp, out)
     return written
@@ -282,7 +320,9 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
     nodes = exp.scenario.build_network().nodes
     paths = plotting.save(
         plotting.trajectory_figure(
-            {k: metrics.mean_trajectory(r) for k, r in labelled.items()}, nodes
+            {k: metrics.mean_trajectory(r) for k, r in labelled.items()},
+            nodes,
+            runs={k: r.states[:, :, :2] for k, r in labelled.items()},
         ),
         out,
         "fig2a",
@@ -291,6 +331,7 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
         plotting.det_j_figure(
             {k: metrics.mean_det_j(r) for k, r in labelled.items()},
             {k: metrics.sem_det_j(r) for k, r in labelled.items()},
+            runs=exp.nominal.runs,
         ),
         out,
         "fig2b",
@@ -358,10 +399,20 @@ COMPARE_COLUMNS = (
     "final_rmse",
     "decision_us",
     "d_max",
+    "effort_median",
+    "effort_p90",
+    "mean_rmse",
+    "final_offset",
+    "converged_fraction",
+    "stuck_fraction",
 )
 DEFAULT_CONTROLLERS = ("taylor", "exact", "horizon", "expected")
 DEFAULT_ALPHAS = (0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0)
 DEFAULT_HORIZONS = (5, 10)
+#: Alphas the horizon controller is run at besides ``alphas``: it weighs det J over H positions,
+#: so its deviation at a given alpha is larger than taylor's, and these small alphas give the
+#: frontier points of small chi (taylor's chi is about 0.4 m at alpha = 0.1 on the letter's).
+DEFAULT_HORIZON_ALPHAS = (0.005, 0.01, 0.02, 0.05)
 #: Box bounds D tried for the horizon controller (the scenario's own D is used for the others).
 DEFAULT_HORIZON_D_MAX = (np.inf, 0.5, 0.3)
 
@@ -403,22 +454,22 @@ class Comparison:
             for a, r in by_alpha.items()
         ]:
             s = metrics.summary(result, self.nominal)
-            out.append(
-                (
-                    name,
-                    alpha,
-                    horizon,
-                    s["sum_det_j"],
-                    s["mean_det_j"],
-                    s["psi"],
-                    s["chi"],
-                    s["effort"],
-                    s["final_rmse"],
-                    _decision_us(result),
-                    d_max,
-                )
-            )
+            fields = {"controller": name, "alpha": alpha, "horizon": horizon, "d_max": d_max}
+            fields["decision_us"] = _decision_us(result)
+            out.append(tuple(fields[c] if c in fields else s[c] for c in COMPARE_COLUMNS))
         return out
+
+    def warnings(self) -> list[str]:
+        """Mission warnings (:func:`locsec.metrics.mission_warning`) of every row."""
+        found = [
+            metrics.mission_warning(
+                {f"{self.label(n, h, d)} α={a:g}": r for a, r in by_alpha.items()},
+                None,
+                self.nominal,
+            )
+            for (n, h, d), by_alpha in self.results.items()
+        ]
+        return [w for w in found if w is not None]
 
 
 def _decision_us(result: Rollout) -> float:
@@ -438,8 +489,10 @@ def compare(
     particles: int | None = None,
     progress: Progress | None = None,
     kernel: str | None = None,
+    horizon_alphas: Sequence[float] = DEFAULT_HORIZON_ALPHAS,
 ) -> Comparison:
-    """Every controller at every alpha (the horizon controller at every horizon and box bound).
+    """Every controller at every alpha (the horizon controller at every horizon and box bound,
+    and also at the extra ``horizon_alphas``).
 
     All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
     worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
@@ -454,9 +507,10 @@ def compare(
                 name,
                 f"unknown controller; choose one of {sorted(CONTROLLERS)}",
             )
-    for k, a in enumerate(alphas):
-        if not np.isfinite(a) or a < 0:
-            raise ValidationError(f"alphas[{k}]", a, "must be a finite number >= 0")
+    for field_name, values in (("alphas", alphas), ("horizon_alphas", horizon_alphas)):
+        for k, a in enumerate(values):
+            if not np.isfinite(a) or a < 0:
+                raise ValidationError(f"{field_name}[{k}]", a, "must be a finite number >= 0")
     for k, h in enumerate(horizons):
         if int(h) != h or h < 1:
             raise ValidationError(f"horizons[{k}]", h, "must be a positive integer")
@@ -476,14 +530,20 @@ def compare(
             if name == "horizon"
             else [(None, own_d)]
         )
+        grid = _alpha_grid(name, alphas, horizon_alphas)
         for horizon, d_max in settings:
             options = {} if horizon is None else {"horizon": horizon}
             variant = scenario.with_updates({"controller.d_max": d_max})
             results[(name, horizon, d_max)] = {
-                float(a): roll(variant.build_controller(name=name, alpha=float(a), **options))
-                for a in alphas
+                a: roll(variant.build_controller(name=name, alpha=a, **options)) for a in grid
             }
     return Comparison(scenario, nominal, random, results, time.perf_counter() - tic)
+
+
+def _alpha_grid(name: str, alphas: Sequence[float], horizon_alphas: Sequence[float]) -> list[float]:
+    """The alphas controller ``name`` runs at in a comparison (sorted, without repeats)."""
+    extra = horizon_alphas if name == "horizon" else ()
+    return sorted({float(a) for a in (*alphas, *extra)})
 
 
 def compare_size(
@@ -492,82 +552,103 @@ def compare_size(
     horizons: Sequence[int],
     runs: int,
     horizon_d_max: Sequence[float] = DEFAULT_HORIZON_D_MAX,
+    horizon_alphas: Sequence[float] = DEFAULT_HORIZON_ALPHAS,
 ) -> int:
     """Total runs a comparison rolls out (for a progress bar)."""
     per = len(horizons) * len(horizon_d_max)
-    settings = sum(per if c == "horizon" else 1 for c in controllers)
-    return (2 + settings * len(alphas)) * runs
+    settings = sum(
+        (per if c == "horizon" else 1) * len(_alpha_grid(c, alphas, horizon_alphas))
+        for c in controllers
+    )
+    return (2 + settings) * runs
 
 
 def write_comparison(cmp: Comparison, out_dir: str | Path, figures: bool = True) -> list[Path]:
-    """Write ``compare.csv``, ``compare.json``, ``pareto.png`` and det J figures to ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write ``compare.csv``, ``compare.json``, ``timing.json``, ``pareto.png``, det J figures
+    and ``manifest.json`` to ``out_dir``, as one complete run (see
+    :func:`locsec.io.output_folder`). Returns the paths of the files written (in ``out_dir``).
+    """
+    with output_folder(out_dir) as stage:
+        written = _write_comparison_files(cmp, stage, figures)
+    return _moved(written, stage, out_dir)
+
+
+def _write_comparison_files(cmp: Comparison, out: Path, figures: bool) -> list[Path]:
     rows = cmp.rows()
     written = [write_csv(inside(out, "compare.csv"), COMPARE_COLUMNS, rows)]
     written.append(
         write_json(
-            out / "compare.json",
+            inside(out, "compare.json"),
             {
                 "locsec_version": __version__,
                 "scenario": cmp.scenario.model_dump(),
-                "wall_seconds": cmp.wall_seconds,
                 "rows": [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in rows],
                 "pareto": pareto_dominance(cmp),
             },
         )
     )
+    written.append(write_json(inside(out, "timing.json"), {"wall_seconds": cmp.wall_seconds}))
     if figures:
         written += _write_comparison_figures(cmp, out, rows)
     return written
 
 
 def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, Any]:
-    """For each ``reference`` alpha: the settings with lower sum_det_j at no larger chi."""
-    rows = cmp.rows()
-    ref = [r for r in rows if r[0] == reference]
-    others = [r for r in rows if r[0] not in (reference, "nominal", "random")]
+    """For each ``reference`` alpha: the rows with a lower ``sum_det_j`` at no larger ``chi``.
+
+    Each entry lists every dominating setting (``dominated_by``) and the dominating row with
+    the lowest ``sum_det_j`` in full (``best``; None when no row dominates).
+    """
+    rows = [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in cmp.rows()]
+    ref = [r for r in rows if r["controller"] == reference]
+    others = [r for r in rows if r["controller"] not in (reference, "nominal", "random")]
     out: dict[str, Any] = {}
     for r in ref:
-        better = [
-            cmp.label(o[0], o[2], o[10]) + f" α={o[1]:g}"
-            for o in others
-            if o[3] < r[3] and o[6] <= r[6]
-        ]
-        out[f"{reference} α={r[1]:g}"] = {"sum_det_j": r[3], "chi": r[6], "dominated_by": better}
+        better = sorted(
+            (o for o in others if o["sum_det_j"] < r["sum_det_j"] and o["chi"] <= r["chi"]),
+            key=lambda o: o["sum_det_j"],
+        )
+        out[f"{reference} α={r['alpha']:g}"] = {
+            "sum_det_j": r["sum_det_j"],
+            "chi": r["chi"],
+            "dominated_by": [
+                cmp.label(o["controller"], o["horizon"], o["d_max"]) + f" α={o['alpha']:g}"
+                for o in better
+            ],
+            "best": better[0] if better else None,
+        }
     return out
 
 
 def _write_comparison_figures(
     cmp: Comparison, out: Path, rows: list[tuple[Any, ...]]
 ) -> list[Path]:
-    import matplotlib.pyplot as plt
-
     from locsec import plotting
 
-    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.2), layout="constrained")
-    for ax, column, xlabel in (
-        (axes[0], 6, r"$\chi$: largest mean-trajectory change (m)"),
-        (axes[1], 7, r"effort: mean $\sum_t \|\delta_t\|^2$"),
-    ):
-        curves = {}
-        for name, horizon, d_max in cmp.results:
-            pts = [r for r in rows if r[0] == name and r[2] == horizon and r[10] == d_max]
-            curves[cmp.label(name, horizon, d_max)] = (
-                [p[column] for p in pts],
-                [p[3] for p in pts],
-            )
-        points = {r[0]: (r[column], r[3]) for r in rows if r[0] in ("nominal", "random")}
-        plotting.pareto_figure(curves, points, xlabel, ax=ax)
-        ax.set_xscale("symlog", linthresh=1.0)
-    fig.suptitle("Secrecy against deviation (lower left is better)")
+    columns = [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in rows]
+    series = {
+        cmp.label(name, horizon, d_max): [
+            c
+            for c in columns
+            if c["controller"] == name and c["horizon"] == horizon and c["d_max"] == d_max
+        ]
+        for name, horizon, d_max in cmp.results
+    }
+    references = {c["controller"]: c for c in columns if c["controller"] in ("nominal", "random")}
+    fig = plotting.comparison_figure(series, references)
     paths = plotting.save(fig, out, "pareto")
     for (name, horizon, d_max), by_alpha in cmp.results.items():
         label = cmp.label(name, horizon, d_max)
         curves = {"nominal": metrics.mean_det_j(cmp.nominal)}
         curves |= {f"α={a:g}": metrics.mean_det_j(r) for a, r in by_alpha.items()}
+        errors = {"nominal": metrics.sem_det_j(cmp.nominal)}
+        errors |= {f"α={a:g}": metrics.sem_det_j(r) for a, r in by_alpha.items()}
         stem = "det_j_" + label.replace(" ", "").replace("=", "")
         paths += plotting.save(
-            plotting.det_j_figure(curves, title=f"{label}: mean det J"), out, stem
+            plotting.det_j_figure(
+                curves, errors, title=f"{label}: mean det J", runs=cmp.nominal.runs
+            ),
+            out,
+            stem,
         )
     return paths

@@ -1,13 +1,29 @@
-"""Results files: atomic writes, CSV and JSON, and output paths kept inside their folder."""
+"""Results files: atomic writes, CSV and JSON, and output paths kept inside their folder.
+
+Writing side: :func:`atomic_path` (one file: a temporary sibling, fsync'd, renamed over the
+target) and :func:`output_folder` (one folder: every file of a run is written into a hidden
+staging sibling, listed in ``manifest.json`` with sizes and SHA-256 hashes, and swapped in whole,
+so that a folder holds one complete run or is left as it was). :func:`check_output_folder` checks
+an output folder before anything is computed.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import errno
+import fcntl
+import hashlib
 import io
 import json
 import math
 import os
+import re
+import shutil
+import signal
+import stat
+import tempfile
+import threading
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -17,7 +33,33 @@ import numpy as np
 
 from locsec.errors import LocsecError
 
-__all__ = ["atomic_path", "inside", "write_csv", "write_json", "write_text"]
+__all__ = [
+    "INFINITE_OK",
+    "MANIFEST",
+    "VOLATILE",
+    "NonFiniteResult",
+    "atomic_path",
+    "check_output_folder",
+    "inside",
+    "output_folder",
+    "parse_toml",
+    "read_input_file",
+    "remove_stale_temporaries",
+    "sha256_file",
+    "write_csv",
+    "write_json",
+    "write_text",
+]
+
+#: The file of an output folder that lists the run's files with their sizes and SHA-256 hashes.
+MANIFEST = "manifest.json"
+#: Files of an output folder that differ from run to run (wall-clock times): listed in the
+#: manifest by name only, and the one exception to "same seed, same files, bit for bit".
+VOLATILE = ("timing.json",)
+#: Suffixes of the files an older locsec wrote into an output folder without a manifest.
+_RESULT_SUFFIXES = frozenset({".csv", ".json", ".png", ".pdf", ".npz", ".txt"})
+#: Hidden temporary files of :func:`atomic_path` (``.NAME.<32 hex>.tmp``).
+_TMP_FILE = re.compile(r"^\..+\.[0-9a-f]{32}\.tmp$")
 
 
 @contextlib.contextmanager
@@ -34,7 +76,9 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
     tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp")
     try:
         yield tmp
+        _fsync_file(tmp)  # on disk before the rename: no empty file after a power cut
         os.replace(tmp, target)
+        _fsync_dir(target.parent)
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -59,7 +103,12 @@ def _cell(value: Any) -> str:
 
 
 def write_csv(target: str | Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
-    """Write a CSV table atomically; floats keep full precision, None and NaN become empty."""
+    """Write a CSV table atomically; floats keep full precision, None becomes empty.
+
+    Raises :class:`NonFiniteResult` (nothing written) on a NaN or an infinite number outside
+    the "no bound" columns of :data:`INFINITE_OK`.
+    """
+    check_finite_rows(target, columns, rows)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(columns)
@@ -84,7 +133,11 @@ def _jsonable(value: Any) -> Any:
 
 
 def write_json(target: str | Path, data: Mapping[str, Any]) -> Path:
-    """Write ``data`` as indented JSON atomically (non-finite floats as strings)."""
+    """Write ``data`` as indented JSON atomically (``inf`` of a "no bound" setting as a string).
+
+    Raises :class:`NonFiniteResult` (nothing written) on NaN or another infinite number.
+    """
+    check_finite_data(target, data)
     return write_text(target, json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n")
 
 
@@ -95,3 +148,441 @@ def inside(folder: str | Path, name: str) -> Path:
     if path != base and base not in path.parents:
         raise LocsecError(f"output name {name!r} would leave the output folder {folder}")
     return path
+
+
+# -- output folders: checked before computing, written whole ----------------------------------
+
+
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):  # not every file system can sync a directory
+        _fsync_file(path)
+
+
+def sha256_file(path: str | Path) -> str:
+    """The SHA-256 hex digest of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    for candidate in (path, *path.parents):
+        if os.path.lexists(candidate):
+            return candidate
+    return Path(path.anchor or ".")
+
+
+def _holds_results(folder: Path) -> bool:
+    """True if ``folder`` is empty, has a manifest, or holds only results-like files."""
+    entries = list(folder.iterdir())
+    if any(e.name == MANIFEST for e in entries):
+        return True
+    return all(
+        e.is_file() and not e.is_symlink() and (e.suffix in _RESULT_SUFFIXES or e.name[0] == ".")
+        for e in entries
+    )
+
+
+def check_output_folder(target: str | Path, replace: bool = True) -> Path:
+    """Check, before anything is computed, that results can be written to the folder ``target``.
+
+    Parameters
+    ----------
+    target : path
+        The output folder (it need not exist).
+    replace : bool
+        True (``reproduce``, ``run``, ``compare``): the folder will be replaced whole, so an
+        existing folder must hold locsec results (a ``manifest.json``, or only results files),
+        and must not be the working folder or one of its parents. False (``sweep``): the folder
+        is resumed in place.
+
+    Returns
+    -------
+    Path
+        The resolved folder (symbolic links followed).
+
+    Raises
+    ------
+    LocsecError
+        One line naming the folder and what is wrong: a file or a device, a path under a file, a
+        name too long, a folder that cannot be written (read-only, permissions), a full disk.
+    """
+    text = os.fspath(target)
+    if not text.strip():
+        raise LocsecError("--out: give a folder name")
+    path = Path(text).expanduser()
+    where = f"output folder {text}"
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        info = None
+    except NotADirectoryError:
+        raise LocsecError(f"{where}: a part of the path is a file, not a folder") from None
+    except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            raise LocsecError(f"{where}: the name is too long") from None
+        raise LocsecError(f"{where}: {_os_reason(exc)}") from None
+    if info is not None and not stat.S_ISDIR(info.st_mode):
+        kind = "a file" if stat.S_ISREG(info.st_mode) else "not a regular folder (a device?)"
+        raise LocsecError(f"{where} is {kind}; give a folder")
+    real = path.resolve()
+    if info is not None and replace:
+        cwd = Path.cwd().resolve()
+        if real == cwd or real in cwd.parents:
+            raise LocsecError(
+                f"{where} is the working folder or one of its parents; give a subfolder"
+            )
+        if not _holds_results(real):
+            raise LocsecError(
+                f"{where} holds files that are not locsec results (no {MANIFEST}); "
+                "give a new or empty folder"
+            )
+    base = _existing_ancestor(real.parent if info is not None else real)
+    if not base.is_dir():
+        raise LocsecError(f"{where}: {base} is a file, not a folder")
+    try:  # can we create entries there? (root ignores permission bits, not read-only mounts)
+        os.rmdir(tempfile.mkdtemp(prefix=".locsec-probe-", dir=base))
+        free = os.statvfs(base)
+    except OSError as exc:
+        raise LocsecError(f"{where}: cannot write in {base}: {_os_reason(exc)}") from None
+    if free.f_bavail * free.f_frsize < (1 << 20):
+        raise LocsecError(f"{where}: no space left on the device of {base}")
+    return real
+
+
+def _short(name: str) -> str:
+    if len(name) <= 64:
+        return name
+    return name[:40] + "-" + hashlib.sha256(name.encode()).hexdigest()[:12]
+
+
+def remove_stale_temporaries(folder: str | Path) -> int:
+    """Remove the hidden ``.NAME.<hex>.tmp`` files :func:`atomic_path` leaves behind a kill.
+
+    Call only while no other writer uses ``folder`` (for a sweep: under its lock).
+    Returns the number removed.
+    """
+    removed = 0
+    with contextlib.suppress(FileNotFoundError):
+        for entry in Path(folder).iterdir():
+            if _TMP_FILE.match(entry.name) and not entry.is_dir():
+                with contextlib.suppress(FileNotFoundError):
+                    entry.unlink()
+                    removed += 1
+    return removed
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back (delivered on exit) around a few renames."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _write_manifest(stage: Path, volatile: Sequence[str]) -> None:
+    files = []
+    for path in sorted(p for p in stage.rglob("*") if p.is_file()):
+        name = path.relative_to(stage).as_posix()
+        if name == MANIFEST or name in volatile:
+            continue
+        files.append({"name": name, "bytes": path.stat().st_size, "sha256": sha256_file(path)})
+    from locsec import __version__
+
+    manifest = {
+        "format": "locsec-results/1",
+        "locsec_version": __version__,
+        "files": files,
+        "not_hashed": {
+            name: "wall-clock times: differ from run to run"
+            for name in volatile
+            if (stage / name).exists()
+        },
+    }
+    write_json(stage / MANIFEST, manifest)
+
+
+@contextlib.contextmanager
+def output_folder(target: str | Path, volatile: Sequence[str] = VOLATILE) -> Iterator[Path]:
+    """Write one complete run into the folder ``target``, or leave it as it was.
+
+    Yields a hidden staging folder beside ``target`` to write every file into. On success the
+    files are listed in ``manifest.json`` (name, size, SHA-256; the ``volatile`` files by name
+    only), everything is fsync'd, and the staging folder is swapped in (the old folder renamed
+    away, the new one renamed in, the old one removed). On any exception, Ctrl-C included, the
+    staging folder is removed and ``target`` is untouched. Staging folders left by a killed run
+    are removed by the next run into the same folder. Writers into the same parent folder take
+    turns (``flock`` on the parent).
+
+    Raises
+    ------
+    LocsecError
+        If the folder fails :func:`check_output_folder`, or a write fails (full disk, file-size
+        limit, ...): one line, and ``target`` left as it was.
+    """
+    real = check_output_folder(target)
+    where = os.fspath(target)
+    parent = real.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        lock = os.open(parent, os.O_RDONLY)
+    except OSError as exc:
+        raise LocsecError(f"output folder {where}: {_os_reason(exc)}") from None
+    prefix = f".{_short(real.name)}.locsec-"
+    stage = parent / f"{prefix}{uuid.uuid4().hex[:12]}.tmp"
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        for stale in parent.glob(f"{_glob_escape(prefix)}*"):
+            if stale.suffix in (".tmp", ".old") and stale.is_dir() and not stale.is_symlink():
+                shutil.rmtree(stale, ignore_errors=True)
+        stage.mkdir()
+        yield stage
+        _write_manifest(stage, volatile)
+        _fsync_dir(stage)
+        old = parent / f"{prefix}{uuid.uuid4().hex[:12]}.old"
+        with _signals_deferred():
+            if os.path.lexists(real):
+                os.rename(real, old)
+            try:
+                os.rename(stage, real)
+            except OSError:
+                if os.path.lexists(old):
+                    os.rename(old, real)
+                raise
+            _fsync_dir(parent)
+        shutil.rmtree(old, ignore_errors=True)
+    except OSError as exc:
+        raise LocsecError(
+            f"cannot write the results to {where}: {_os_reason(exc)}; the folder was left as it was"
+        ) from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+        os.close(lock)  # releases the lock
+
+
+def _glob_escape(text: str) -> str:
+    """``text`` with the glob wildcards ``*?[`` escaped (for :meth:`Path.glob`)."""
+    return re.sub(r"([*?\[])", r"[\1]", text)
+
+
+# -- reading input files: bounded, regular files only ---------------------------------------
+
+
+def read_input_file(path: str | Path, what: str, max_bytes: int | None = None) -> str:
+    """The text of a scenario or sweep file, refusing what is not a small regular UTF-8 file.
+
+    The file is checked with ``stat`` before it is opened, so that a FIFO (which would block), a
+    device such as ``/dev/zero`` (endless) or a folder is refused without reading it, and at most
+    ``max_bytes + 1`` bytes are ever read.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    what : str
+        ``"scenario"`` or ``"sweep"``, for messages.
+    max_bytes : int, optional
+        Largest size accepted (default :data:`locsec.limits.MAX_FILE_BYTES`, 1 MiB).
+
+    Raises
+    ------
+    LocsecError
+        One line naming the file and what is wrong with it.
+    """
+    from locsec.limits import MAX_FILE_BYTES
+
+    limit = MAX_FILE_BYTES if max_bytes is None else int(max_bytes)
+    path = Path(path)
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise LocsecError(f"{path}: no such {what} file") from None
+    except OSError as exc:
+        raise LocsecError(f"{path}: cannot read the {what} file ({_os_reason(exc)})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise LocsecError(f"{path}: is a folder, not a {what} file")
+    if not stat.S_ISREG(info.st_mode):
+        raise LocsecError(
+            f"{path}: is not a regular file (a FIFO, socket or device); give a {what} file"
+        )
+    if info.st_size > limit:
+        raise LocsecError(
+            f"{path}: the {what} file has {info.st_size} bytes, more than the limit of "
+            f"{limit} bytes"
+        )
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError as exc:
+        raise LocsecError(f"{path}: cannot read the {what} file ({_os_reason(exc)})") from None
+    if len(data) > limit:
+        raise LocsecError(f"{path}: the {what} file is larger than the limit of {limit} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LocsecError(f"{path}: the {what} file is not UTF-8 text (byte {exc.start})") from None
+
+
+def parse_toml(text: str) -> dict[str, Any]:
+    """Parse TOML text, refusing nesting deeper than :data:`locsec.limits.MAX_TOML_DEPTH`.
+
+    Raises
+    ------
+    ValidationError
+        Field ``(file)``: not TOML, or nested too deeply (one line, no traceback).
+    """
+    import tomllib
+
+    from locsec.errors import MISSING, ValidationError
+    from locsec.limits import MAX_TOML_DEPTH
+
+    # Each "[" or "{" opens one level; counting them bounds the parser's recursion before it
+    # starts (strings may contain brackets too: then the count is only an overestimate).
+    depth = _bracket_depth(text)
+    too_deep = f"nests tables or arrays more than {MAX_TOML_DEPTH} levels deep"
+    if depth > MAX_TOML_DEPTH:
+        raise ValidationError("(file)", MISSING, too_deep)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        reason = " ".join(str(exc).split())
+        raise ValidationError("(file)", MISSING, f"is not valid TOML: {reason}") from None
+    except RecursionError:
+        raise ValidationError("(file)", MISSING, too_deep) from None
+    if _data_depth(data) > MAX_TOML_DEPTH:
+        raise ValidationError("(file)", MISSING, too_deep)
+    return data
+
+
+def _bracket_depth(text: str) -> int:
+    """Largest nesting of ``[``/``{`` outside strings and comments (an upper bound)."""
+    depth = best = 0
+    quote = ""
+    k, n = 0, len(text)
+    while k < n:
+        c = text[k]
+        if quote:
+            if c == "\\" and quote == '"':
+                k += 2
+                continue
+            if c == quote:
+                quote = ""
+        elif c in "\"'":
+            quote = c
+        elif c == "#":
+            end = text.find("\n", k)
+            k = n if end < 0 else end
+            continue
+        elif c == "\n":
+            quote = ""
+        elif c in "[{":
+            depth += 1
+            best = max(best, depth)
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        k += 1
+    return best
+
+
+def _data_depth(value: Any) -> int:
+    """Nesting depth of parsed TOML data (iterative: never recurses)."""
+    best = 0
+    stack = [(value, 0)]
+    while stack:
+        node, depth = stack.pop()
+        best = max(best, depth)
+        if isinstance(node, dict):
+            stack.extend((v, depth + 1) for v in node.values())
+        elif isinstance(node, list):
+            stack.extend((v, depth + 1) for v in node)
+    return best
+
+
+# -- the last line of defence: no NaN or infinity in a results file ---------------------------
+
+#: Settings for which ``inf`` means "no bound": the only names whose numbers may be infinite
+#: in a results file (as ``inf``).
+INFINITE_OK = frozenset({"d_max", "horizon_d_max", "speed_max", "terminal_radius"})
+
+
+class NonFiniteResult(LocsecError):
+    """A number bound for a results file is NaN or infinite (the file is not written).
+
+    Parameters
+    ----------
+    file : str
+        The results file.
+    where : str
+        The column and row (CSV) or the key path (JSON) of the number.
+    value : float
+    """
+
+    def __init__(self, file: str, where: str, value: float) -> None:
+        self.file, self.where, self.value = file, where, value
+        super().__init__(
+            f"{file}: {where} = {value!r}: a result left the range of floating-point numbers, "
+            "so the file was not written (some input is too large or too small; see the "
+            "README's limits of inputs)"
+        )
+
+
+def _infinite_ok(name: str) -> bool:
+    return name.rsplit(".", 1)[-1] in INFINITE_OK
+
+
+def _nonfinite(value: Any) -> bool:
+    return isinstance(value, float | np.floating) and not math.isfinite(float(value))
+
+
+def check_finite_rows(
+    target: str | Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]
+) -> None:
+    """Raise :class:`NonFiniteResult` at the first NaN or infinite cell of a CSV table.
+
+    ``inf`` is accepted only in the columns named in :data:`INFINITE_OK`.
+    """
+    for r, row in enumerate(rows):
+        for c, value in enumerate(row):
+            if _nonfinite(value):
+                name = str(columns[c]) if c < len(columns) else f"column {c}"
+                if math.isnan(float(value)) or not _infinite_ok(name):
+                    raise NonFiniteResult(Path(target).name, f"{name}[row {r + 1}]", float(value))
+
+
+def check_finite_data(target: str | Path, data: Any) -> None:
+    """Raise :class:`NonFiniteResult` at the first NaN or infinite number of JSON data.
+
+    ``inf`` is accepted only under the keys named in :data:`INFINITE_OK`.
+    """
+    stack: list[tuple[Any, str, str]] = [(data, "", "")]
+    while stack:
+        node, path, key = stack.pop()
+        if isinstance(node, Mapping):
+            for k, v in node.items():
+                stack.append((v, f"{path}.{k}" if path else str(k), str(k)))
+        elif isinstance(node, list | tuple | np.ndarray):
+            items = node.tolist() if isinstance(node, np.ndarray) else node
+            for i, v in enumerate(items):
+                stack.append((v, f"{path}[{i}]", key))
+        elif _nonfinite(node) and (math.isnan(float(node)) or not _infinite_ok(key)):
+            raise NonFiniteResult(Path(target).name, path or "(value)", float(node))

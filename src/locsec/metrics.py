@@ -6,15 +6,23 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.dynamics import DoubleIntegrator
+from locsec.errors import ValidationError, require_finite
+from locsec.fisher import fim
 from locsec.network import Network
 from locsec.simulate import Rollout
 
 __all__ = [
+    "FINAL_OFFSET_WARNING",
+    "SUMMARY_FIELDS",
     "adversary_rmse",
     "chi",
     "control_effort",
+    "effort_per_run",
+    "final_offset",
     "mean_det_j",
     "mean_trajectory",
+    "mission_warning",
+    "nominal_path_length",
     "posterior_crb",
     "psi",
     "sem_det_j",
@@ -22,6 +30,10 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: ``run`` and ``compare`` warn when a controller's :func:`final_offset` exceeds this fraction
+#: of the nominal path length (:func:`nominal_path_length`).
+FINAL_OFFSET_WARNING = 0.25
 
 
 def mean_det_j(result: Rollout) -> FloatArray:
@@ -67,25 +79,107 @@ def adversary_rmse(result: Rollout) -> FloatArray:
     return np.sqrt(np.mean(np.sum(err * err, axis=-1), axis=0))
 
 
+def effort_per_run(result: Rollout) -> FloatArray:
+    """``sum_t ||delta_t||^2`` of each run, shape ``(R,)``."""
+    return np.sum(result.deltas**2, axis=(1, 2))
+
+
 def control_effort(result: Rollout) -> float:
     """Mean over runs of ``sum_t ||delta_t||^2``."""
-    return float(np.mean(np.sum(result.deltas**2, axis=(1, 2))))
+    return float(np.mean(effort_per_run(result)))
+
+
+def nominal_end(nominal: Rollout) -> FloatArray:
+    """The nominal policy's end point: its mean final position ``E p^n_T``, shape ``(2,)``."""
+    return mean_trajectory(nominal)[-1]
+
+
+def nominal_path_length(nominal: Rollout) -> float:
+    """Length of the nominal mean trajectory ``sum_t ||E p^n_{t+1} - E p^n_t||`` (metres)."""
+    return float(np.sum(np.linalg.norm(np.diff(mean_trajectory(nominal), axis=0), axis=-1)))
+
+
+def final_offset(result: Rollout, nominal: Rollout) -> float:
+    """Mean distance of the final position from the nominal policy's end point (metres).
+
+    ``mean_r || p^r_T - E p^n_T ||``: how far a secrecy policy leaves the agent from where its
+    mission would have ended. (For the nominal policy itself it is the spread of its end.)
+    """
+    gap = result.states[:, -1, :2] - nominal_end(nominal)
+    return float(np.mean(np.linalg.norm(gap, axis=-1)))
+
+
+def mission_warning(
+    label: str | dict[str, Rollout], result: Rollout | None, nominal: Rollout
+) -> str | None:
+    """A warning when a policy's :func:`final_offset` exceeds :data:`FINAL_OFFSET_WARNING`
+    times the nominal path length (the controller abandons the mission), else None.
+
+    ``label`` and ``result`` name one policy; or ``label`` is a dict ``{label: Rollout}`` (and
+    ``result`` None) and the one warning lists every policy of it that abandons the mission.
+    """
+    policies = label if isinstance(label, dict) else {label: result}
+    length = nominal_path_length(nominal)
+    offsets = {k: final_offset(r, nominal) for k, r in policies.items()}
+    far = {k: v for k, v in offsets.items() if v > FINAL_OFFSET_WARNING * length}
+    if not far:
+        return None
+    listed = ", ".join(f"{k} ({v:.2f} m)" for k, v in far.items())
+    return (
+        f"{listed} end{'s' if len(far) == 1 else ''} farther from the nominal end point on "
+        f"average than {FINAL_OFFSET_WARNING:.0%} of the nominal path length ({length:.2f} m): "
+        "the mission is abandoned; require arrival with controller.options.terminal_radius "
+        "(horizon controller) or bound the deviation with d_max"
+    )
+
+
+#: The scalar fields of :func:`summary` (those marked * need the nominal rollout).
+SUMMARY_FIELDS = (
+    "sum_det_j",
+    "mean_det_j",
+    "effort",
+    "effort_median",
+    "effort_p90",
+    "final_rmse",
+    "mean_rmse",
+    "converged_fraction",
+    "stuck_fraction",
+    "min_plan_clearance (only with plans)",
+    "psi*",
+    "chi*",
+    "final_offset*",
+)
 
 
 def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]:
-    """Scalar summary of a rollout (and, given the nominal rollout, psi and chi)."""
+    """Scalar summary of a rollout (and, given the nominal rollout, psi, chi, final offset).
+
+    ``effort`` is the mean over runs of ``sum_t ||delta_t||^2``; a few outlier runs can dominate
+    it, so its median and 90th percentile are reported beside it. ``converged_fraction`` is the
+    fraction of decisions whose solver met its optimality measure, ``stuck_fraction`` the
+    fraction whose line search failed (both over all runs and steps), ``min_plan_clearance``
+    the smallest distance from a node of any planned position (``inf``: no plans).
+    """
     det = mean_det_j(result)
+    effort = effort_per_run(result)
     out = {
         "sum_det_j": float(det.sum()),
         "mean_det_j": float(det.mean()),
-        "effort": control_effort(result),
+        "effort": float(effort.mean()),
+        "effort_median": float(np.median(effort)),
+        "effort_p90": float(np.percentile(effort, 90)),
         "final_rmse": float(adversary_rmse(result)[-1]),
         "mean_rmse": float(adversary_rmse(result)[1:].mean()),
         "converged_fraction": float(result.converged.mean()),
+        "stuck_fraction": float(result.stuck.mean()),
     }
+    clearance = result.plan_clearance[np.isfinite(result.plan_clearance)]
+    if clearance.size:
+        out["min_plan_clearance"] = float(clearance.min())
     if nominal is not None:
         out["psi"] = psi(nominal, result)
         out["chi"] = chi(nominal, result)
+        out["final_offset"] = final_offset(result, nominal)
     return out
 
 
@@ -103,9 +197,10 @@ def posterior_crb(
     .. math:: \\mathbf{I}_{t+1} = (Q + A \\mathbf{I}_t^{-1} A^T)^{-1}
               + \\mathrm{diag}(\\mathbb{E}\\,J(p_{t+1}), 0),
 
-    with ``J`` the position FIM of Section II-A averaged over the runs' true positions. Returns
-    the bound ``I_t^{-1}`` of shape ``(T+1, 4, 4)``; ``sqrt(trace of its position block)`` bounds
-    the adversary's position RMSE.
+    with ``J`` the position FIM of the range likelihood the filter uses (eq. (1): information
+    ``1 / sigma_j^2`` per node, whatever ``network.rii`` says the secrecy metric should use),
+    averaged over the runs' true positions. Returns the bound ``I_t^{-1}`` of shape
+    ``(T+1, 4, 4)``; ``sqrt(trace of its position block)`` bounds the adversary's position RMSE.
 
     Parameters
     ----------
@@ -114,12 +209,23 @@ def posterior_crb(
     network, dynamics
         The measurement and motion models the adversary uses.
     prior_std : array_like, shape (4,)
-        Standard deviations of the adversary's Gaussian prior (positive).
+        Standard deviations of the adversary's Gaussian prior (each > 0: the bound needs an
+        invertible prior covariance).
     """
     states = np.asarray(states, dtype=float)
+    std = np.asarray(prior_std, dtype=float).reshape(-1)
+    if std.shape != (4,):
+        raise ValidationError("prior_std", std, "must have 4 entries (px, py, vx, vy)")
+    require_finite("prior_std", std)
+    if np.any(std <= 0):
+        i = int(np.argmax(std <= 0))
+        raise ValidationError(
+            f"prior_std[{i}]", float(std[i]), "must be > 0 for the posterior bound"
+        )
     a = dynamics.a
-    meas = network.fim(states[..., :2]).mean(axis=0)  # (T+1, 2, 2)
-    cov = np.diag(np.asarray(prior_std, dtype=float) ** 2)
+    likelihood_info = 1.0 / np.asarray(network.sigma, dtype=float) ** 2
+    meas = fim(states[..., :2], network.nodes, likelihood_info).mean(axis=0)  # (T+1, 2, 2)
+    cov = np.diag(std**2)
     out = np.empty((states.shape[1], 4, 4))
     out[0] = cov
     for t in range(1, states.shape[1]):

@@ -8,7 +8,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.errors import ValidationError, require_finite
-from locsec.fisher import det_fim, fim, grad_det_fim
+from locsec.fisher import _det_fim, _fim, _grad_det_fim
+from locsec.validate import RII_SUM_MAX, as_array, as_nodes, as_points
 
 __all__ = ["Network"]
 
@@ -19,7 +20,7 @@ MIN_SIGMA = 1e-50
 
 def _per_node(name: str, value: ArrayLike, n_nodes: int) -> NDArray[np.float64]:
     """A scalar or one value per node, as an ``(S,)`` array."""
-    arr = np.array(value, dtype=float)
+    arr = as_array(name, value)  # strict: no booleans, strings or None
     if arr.ndim == 0:
         return np.full(n_nodes, float(arr))
     if arr.shape != (n_nodes,):
@@ -50,12 +51,13 @@ class Network:
     rii: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
-        nodes = np.array(self.nodes, dtype=float)
+        nodes = np.array(as_array("nodes", self.nodes))  # a strict conversion, then a copy
         if nodes.ndim != 2 or nodes.shape[1] != 2:
             raise ValidationError("nodes", nodes, "must be a list of [x, y] pairs")
         if nodes.shape[0] == 0:
             raise ValidationError("nodes", [], "needs at least one node")
         require_finite("nodes", nodes)
+        as_nodes("nodes", nodes)  # and within +-COORD_MAX
         _, first, inverse = np.unique(nodes, axis=0, return_index=True, return_inverse=True)
         repeated = np.flatnonzero(first[inverse.ravel()] != np.arange(nodes.shape[0]))
         if repeated.size:
@@ -81,6 +83,8 @@ class Network:
             if np.any(rii < 0) or np.any(rii > MIN_SIGMA**-2):
                 i = int(np.argmax((rii < 0) | (rii > MIN_SIGMA**-2)))
                 raise ValidationError(f"rii[{i}]", float(rii[i]), "must be in [0, 1e100]")
+            if rii.sum() > RII_SUM_MAX:
+                raise ValidationError("rii", rii, f"must sum to at most {RII_SUM_MAX:g}")
         for name, arr in (("nodes", nodes), ("sigma", sigma), ("rii", rii)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -92,7 +96,7 @@ class Network:
 
     def ranges(self, p: ArrayLike) -> NDArray[np.float64]:
         """True distances ``d_j = ||p - q_j||``, shape ``(..., S)``, for ``p`` ``(..., 2)``."""
-        p = np.asarray(p, dtype=float)
+        p = as_points("p", p)
         dx = p[..., 0, None] - self.nodes[:, 0]
         dy = p[..., 1, None] - self.nodes[:, 1]
         return np.sqrt(dx * dx + dy * dy)
@@ -157,12 +161,12 @@ class Network:
 
     def fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """FIM ``J(p)`` with this network's RIIs (see :func:`locsec.fisher.fim`)."""
-        return fim(p, self.nodes, self.rii)
+        return _fim(as_points("p", p), self.nodes, self.rii)
 
     def det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """``det J(p)`` with this network's RIIs (see :func:`locsec.fisher.det_fim`)."""
-        return det_fim(p, self.nodes, self.rii)
+        return _det_fim(as_points("p", p), self.nodes, self.rii)
 
     def grad_det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """Gradient of ``det J`` at ``p`` (see :func:`locsec.fisher.grad_det_fim`)."""
-        return grad_det_fim(p, self.nodes, self.rii)
+        return _grad_det_fim(as_points("p", p), self.nodes, self.rii)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Literal
 
 import matplotlib
 
@@ -12,12 +13,27 @@ matplotlib.use("Agg")  # files only: no screen is needed
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from numpy.typing import ArrayLike
+from matplotlib.patches import Ellipse, Patch
+from matplotlib.ticker import MaxNLocator, MultipleLocator
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["det_j_figure", "pareto_figure", "save", "secrecy_tradeoff_figure", "trajectory_figure"]
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "comparison_figure",
+    "det_j_figure",
+    "pareto_figure",
+    "save",
+    "secrecy_tradeoff_figure",
+    "trajectory_figure",
+]
 
 _NOMINAL_STYLE = {"color": "black", "linestyle": "--"}
+#: The unit of det J: the FIM of a position in metres is in m^-2, its 2x2 determinant in m^-4.
+DET_J_UNIT = r"m$^{-4}$"
+DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
 
 
 def _style(label: str, k: int) -> dict[str, object]:
@@ -26,26 +42,124 @@ def _style(label: str, k: int) -> dict[str, object]:
     return {"color": f"C{k}", "linestyle": "-", "marker": "o", "markersize": 3}
 
 
-def trajectory_figure(
-    trajectories: Mapping[str, ArrayLike], nodes: ArrayLike, title: str = ""
-) -> Figure:
-    """Mean trajectories in the xy-plane and the nodes (Fig. 2(a)).
+def _integer_ticks(ax: Axes, steps: int) -> None:
+    """One tick per time step (at most about a dozen), integers only."""
+    if steps <= 12:
+        ax.xaxis.set_major_locator(MultipleLocator(1))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlim(-0.3, steps + 0.3)
 
-    ``trajectories`` maps a label to an array ``(T+1, 2)``.
-    """
-    fig, ax = plt.subplots(figsize=(5.2, 4.4), layout="constrained")
-    nodes = np.asarray(nodes)
-    ax.scatter(
-        nodes[:, 0], nodes[:, 1], marker="h", s=140, color="tab:red", label="nodes", zorder=3
+
+def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
+    """The 1-sigma ellipse of a cloud of points ``(R, 2)`` (None for fewer than two points)."""
+    if xy.shape[0] < 2:
+        return None
+    cov = np.cov(xy, rowvar=False)
+    eigval, eigvec = np.linalg.eigh(cov)
+    eigval = np.clip(eigval, 0.0, None)
+    angle = float(np.degrees(np.arctan2(eigvec[1, 1], eigvec[0, 1])))
+    return Ellipse(
+        (float(xy[:, 0].mean()), float(xy[:, 1].mean())),
+        2.0 * float(np.sqrt(eigval[1])),
+        2.0 * float(np.sqrt(eigval[0])),
+        angle=angle,
+        facecolor=color,
+        edgecolor=color,
+        alpha=0.12,
+        linewidth=0.6,
     )
+
+
+def trajectory_figure(
+    trajectories: Mapping[str, ArrayLike],
+    nodes: ArrayLike,
+    title: str = "",
+    runs: Mapping[str, ArrayLike] | None = None,
+    spread: Literal["ellipses", "runs"] = "ellipses",
+) -> Figure:
+    """Mean trajectories, the nodes, start and end, and the spread of the runs (Fig. 2(a)).
+
+    Parameters
+    ----------
+    trajectories : mapping of str to array_like, shape (T+1, 2)
+        Mean position at each step, by label.
+    nodes : array_like, shape (S, 2)
+    title : str
+    runs : mapping of str to array_like, shape (R, T+1, 2), optional
+        Every run's positions, by label (the same labels): drawn as the 1-sigma ellipse of the
+        position at each step (``spread="ellipses"``) or as faint individual runs
+        (``spread="runs"``).
+    spread : {"ellipses", "runs"}
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = plt.subplots(figsize=(7.4, 4.8), layout="constrained")
+    nodes = np.asarray(nodes, dtype=float).reshape(-1, 2)
+    ax.scatter(
+        nodes[:, 0],
+        nodes[:, 1],
+        marker="h",
+        s=140,
+        color="dimgrey",
+        edgecolor="black",
+        label="nodes",
+        zorder=4,
+    )
+    n_runs = 0
     for k, (label, xy) in enumerate(trajectories.items()):
-        xy = np.asarray(xy)
-        ax.plot(xy[:, 0], xy[:, 1], label=label, **_style(label, k))
+        xy = np.asarray(xy, dtype=float)
+        style = _style(label, k)
+        ax.plot(xy[:, 0], xy[:, 1], label=label, zorder=3, **style)
+        if runs is not None and label in runs:
+            every = np.asarray(runs[label], dtype=float)
+            n_runs = max(n_runs, every.shape[0])
+            if spread == "runs":
+                for run in every:
+                    ax.plot(run[:, 0], run[:, 1], color=style["color"], alpha=0.08, lw=0.6)
+            else:
+                for t in range(every.shape[1]):
+                    patch = _sigma_ellipse(every[:, t], style["color"])
+                    if patch is not None:
+                        ax.add_patch(patch)
+    first = [np.asarray(xy, dtype=float) for xy in trajectories.values()]
+    if first:
+        start = first[0][0]
+        ends = np.array([xy[-1] for xy in first])
+        ax.plot(
+            *start,
+            linestyle="none",
+            marker="s",
+            markersize=9,
+            color="black",
+            markerfacecolor="white",
+            markeredgewidth=1.5,
+            label="start (t = 0)",
+            zorder=5,
+        )
+        ax.plot(
+            ends[:, 0],
+            ends[:, 1],
+            linestyle="none",
+            marker="X",
+            markersize=9,
+            color="black",
+            markerfacecolor="gold",
+            label=f"end (t = {first[0].shape[0] - 1})",
+            zorder=5,
+        )
+    handles, labels = ax.get_legend_handles_labels()
+    if n_runs:
+        what = "1σ ellipse of the position at each t" if spread == "ellipses" else "each run"
+        handles.append(Patch(facecolor="grey", alpha=0.25, edgecolor="grey"))
+        labels.append(f"shaded: {what}\n({n_runs} runs)")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Mean trajectories")
     return fig
 
@@ -54,22 +168,47 @@ def det_j_figure(
     curves: Mapping[str, ArrayLike],
     errors: Mapping[str, ArrayLike] | None = None,
     title: str = "",
+    runs: int | None = None,
 ) -> Figure:
-    """Mean ``det J`` against time (Fig. 2(b)), with a band of +-1 standard error if given."""
-    fig, ax = plt.subplots(figsize=(5.2, 3.6), layout="constrained")
+    """Mean ``det J`` against time (Fig. 2(b)), with a band of +-1 standard error if given.
+
+    Parameters
+    ----------
+    curves : mapping of str to array_like, shape (T+1,)
+        Mean ``det J(p_t)`` by label.
+    errors : mapping of str to array_like, shape (T+1,), optional
+        Standard error of each mean (a band of +-1 around it; give one for the nominal curve too).
+    title : str
+    runs : int, optional
+        Runs ``R`` behind the means, named in the legend's band entry.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = plt.subplots(figsize=(7.4, 3.8), layout="constrained")
+    steps = 0
+    banded = False
     for k, (label, values) in enumerate(curves.items()):
-        values = np.asarray(values)
+        values = np.asarray(values, dtype=float)
         t = np.arange(values.size)
-        ax.plot(t, values, label=label, **_style(label, k))
+        steps = max(steps, values.size - 1)
+        style = _style(label, k)
+        ax.plot(t, values, label=label, **style)
         if errors is not None and label in errors:
-            err = np.asarray(errors[label])
-            ax.fill_between(
-                t, values - err, values + err, alpha=0.15, color=_style(label, k)["color"]
-            )
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel(r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$")
+            err = np.asarray(errors[label], dtype=float)
+            ax.fill_between(t, values - err, values + err, alpha=0.15, color=style["color"], lw=0)
+            banded = True
+    handles, labels = ax.get_legend_handles_labels()
+    if banded:
+        handles.append(Patch(facecolor="grey", alpha=0.3))
+        over = f"over {runs} runs" if runs else "of the mean"
+        labels.append(f"band: ±1 standard error {over}")
+    ax.set_xlabel("time step t")
+    ax.set_ylabel(DET_J_LABEL)
+    _integer_ticks(ax, max(steps, 1))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Adversary's Fisher information")
     return fig
 
@@ -78,10 +217,14 @@ def secrecy_tradeoff_figure(
     alphas: Sequence[float], psi: Sequence[float], chi: Sequence[float]
 ) -> Figure:
     """psi (left axis, dashed red) and chi (right axis, solid blue) against alpha (Fig. 3)."""
-    fig, ax = plt.subplots(figsize=(5.2, 3.6), layout="constrained")
+    fig, ax = plt.subplots(figsize=(5.6, 3.8), layout="constrained")
     ax.plot(alphas, psi, "r--o", label=r"$\psi$")
+    ax.set_xticks(list(alphas))
     ax.set_xlabel(r"secrecy parameter $\alpha$")
-    ax.set_ylabel(r"$\psi$: largest reduction of mean $\det\,\mathbf{J}$", color="tab:red")
+    ax.set_ylabel(
+        r"$\psi$: largest reduction of mean $\det\,\mathbf{J}$ (" + DET_J_UNIT + ")",
+        color="tab:red",
+    )
     ax.tick_params(axis="y", colors="tab:red")
     right = ax.twinx()
     right.plot(alphas, chi, "b-s", label=r"$\chi$")
@@ -96,33 +239,115 @@ def pareto_figure(
     curves: Mapping[str, tuple[ArrayLike, ArrayLike]],
     points: Mapping[str, tuple[float, float]],
     xlabel: str,
-    ylabel: str = r"$\sum_t$ mean $\det\,\mathbf{J}$",
-    ax: plt.Axes | None = None,
+    ylabel: str = r"$\sum_t$ mean $\det\,\mathbf{J}$ (" + DET_J_UNIT + ")",
+    ax: Axes | None = None,
+    alphas: Mapping[str, Sequence[float]] | None = None,
 ) -> Figure:
-    """Secrecy against deviation: one curve per controller, reference policies as points."""
+    """Secrecy against deviation: each controller's settings as points, labelled with alpha.
+
+    The points are not joined: the objectives are not monotone in alpha, so a line through them
+    would draw a zigzag that no setting attains.
+
+    Parameters
+    ----------
+    curves : mapping of str to (x, y)
+        Per controller, the deviation (x) and the secrecy cost (y) of each alpha.
+    points : mapping of str to (float, float)
+        Reference policies (``nominal``, ``random``), drawn as single markers.
+    xlabel, ylabel : str
+    ax : matplotlib.axes.Axes, optional
+        Draw into this axes (default: a new figure).
+    alphas : mapping of str to sequence of float, optional
+        Per controller, the alpha of each point, written next to it.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     if ax is None:
-        fig, ax = plt.subplots(figsize=(5.2, 4.0), layout="constrained")
+        fig, ax = plt.subplots(figsize=(5.6, 4.4), layout="constrained")
     else:
         fig = ax.figure
+    markers = {"taylor": "o", "exact": "s", "horizon": "^", "expected": "D"}
     for k, (label, (x, y)) in enumerate(curves.items()):
-        order = np.argsort(np.asarray(x))
-        ax.plot(
-            np.asarray(x)[order],
-            np.asarray(y)[order],
-            "-o",
-            color=f"C{k}",
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        ax.scatter(
+            x,
+            y,
+            color=f"C{k % 10}",
+            marker=markers.get(label.split(" ")[0], "o"),
+            s=18,
             label=label,
-            markersize=4,
+            zorder=3,
         )
-    markers = {"nominal": ("black", "*"), "random": ("grey", "X")}
+        if alphas is not None and label in alphas:
+            for xi, yi, a in zip(x, y, alphas[label], strict=True):
+                ax.annotate(
+                    f"{a:g}",
+                    (xi, yi),
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                    fontsize=5,
+                    color=f"C{k % 10}",
+                )
+    ref_markers = {"nominal": ("black", "*"), "random": ("grey", "X")}
     for label, (x, y) in points.items():
-        color, marker = markers.get(label, ("purple", "D"))
+        color, marker = ref_markers.get(label, ("purple", "D"))
         ax.scatter([x], [y], color=color, marker=marker, s=90, zorder=4, label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, title="numbers: α" if alphas else None, title_fontsize=7)
     return fig
+
+
+#: The two panels of :func:`comparison_figure`: the column of the deviation and its axis label.
+PARETO_PANELS = (
+    ("chi", r"$\chi$: largest mean-trajectory change (m)"),
+    ("effort", r"effort: mean $\sum_t \|\delta_t\|^2$"),
+)
+
+
+def comparison_figure(
+    series: Mapping[str, Sequence[Mapping[str, float]]],
+    references: Mapping[str, Mapping[str, float]],
+) -> Figure:
+    """Secrecy (``sum_det_j``) against deviation (``chi``, ``effort``): the ``compare`` figure.
+
+    Parameters
+    ----------
+    series : mapping of str to sequence of mapping
+        Per controller setting (its label), one row per alpha with the keys ``alpha``,
+        ``sum_det_j``, ``chi`` and ``effort`` (the columns of ``compare.csv``).
+    references : mapping of str to mapping
+        The reference policies' rows (``nominal``, ``random``), without alpha.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two panels (against chi and against effort, symmetric-log x axes), each point labelled
+        with its alpha.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(13.0, 5.4), layout="constrained")
+    for ax, (column, xlabel) in zip(axes, PARETO_PANELS, strict=True):
+        curves = {
+            k: ([r[column] for r in rows], [r["sum_det_j"] for r in rows])
+            for k, rows in series.items()
+        }
+        alphas = {k: [r["alpha"] for r in rows] for k, rows in series.items()}
+        points = {k: (r[column], r["sum_det_j"]) for k, r in references.items()}
+        pareto_figure(curves, points, xlabel, ax=ax, alphas=alphas)
+        ax.set_xscale("symlog", linthresh=1.0)
+    fig.suptitle("Secrecy against deviation (lower left is better; numbers: α)")
+    return fig
+
+
+#: No creation date or software version in the files, so that the same figure gives the same
+#: bytes (the results folders are compared bit for bit).
+_METADATA: dict[str, dict[str, None]] = {
+    "png": {"Software": None},
+    "pdf": {"CreationDate": None, "Creator": None, "Producer": None},
+}
 
 
 def save(fig: Figure, out_dir: str | Path, stem: str) -> list[Path]:
@@ -133,7 +358,7 @@ def save(fig: Figure, out_dir: str | Path, stem: str) -> list[Path]:
     for ext in ("png", "pdf"):
         target = inside(out_dir, f"{stem}.{ext}")
         with atomic_path(target) as tmp:
-            fig.savefig(tmp, dpi=150, format=ext)
+            fig.savefig(tmp, dpi=150, format=ext, metadata=_METADATA[ext])
         paths.append(target)
     plt.close(fig)
     return paths

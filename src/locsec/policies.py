@@ -2,7 +2,10 @@
 
 A policy is any callable ``policy(t, estimate) -> u`` mapping the step ``t`` and the agent's own
 state estimate ``estimate`` of shape ``(R, 4)`` to nominal inputs of shape ``(R, 2)``. Policies
-are stateless, so a controller may call them on predicted states to look ahead.
+are stateless, so a controller may call them on predicted states to look ahead. The planners
+predict the closed loop ``u_k = pi(x_k) + delta_k``; they need the policy's Jacobian
+``d pi / d x`` along the prediction, from the policy's ``jacobian(t, estimate)`` method when it
+has one and by central finite differences (:func:`policy_jacobian`) otherwise.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from numpy.typing import NDArray
 
 from locsec.errors import ValidationError, require_finite
 
-__all__ = ["NominalPolicy", "Schedule", "WaypointTracker"]
+__all__ = ["NominalPolicy", "Schedule", "WaypointTracker", "policy_jacobian"]
 
 FloatArray = NDArray[np.float64]
 
@@ -25,6 +28,26 @@ class NominalPolicy(Protocol):
     """``pi(t, x_hat)``: nominal input ``(R, 2)`` at step ``t`` for estimates ``(R, 4)``."""
 
     def __call__(self, t: int, estimate: FloatArray) -> FloatArray: ...
+
+
+def policy_jacobian(policy: NominalPolicy, t: int, estimate: FloatArray) -> FloatArray:
+    """``d pi(t, x) / d x`` at each estimate, shape ``(R, 2, 4)``.
+
+    Uses ``policy.jacobian`` when the policy has one; otherwise central finite differences with a
+    step of ``1e-6 * max(1, |x_i|)`` (exact for policies that are affine between their kinks).
+    """
+    x = np.asarray(estimate, dtype=float)
+    exact = getattr(policy, "jacobian", None)
+    if exact is not None:
+        return np.asarray(exact(t, x), dtype=float)
+    runs = x.shape[0]
+    step = 1e-6 * np.maximum(1.0, np.abs(x))  # (R, 4)
+    jac = np.empty((runs, 2, 4))
+    for i in range(4):
+        e = np.zeros_like(x)
+        e[:, i] = step[:, i]
+        jac[:, :, i] = (policy(t, x + e) - policy(t, x - e)) / (2.0 * step[:, i, None])
+    return jac
 
 
 @dataclass(frozen=True)
@@ -65,6 +88,10 @@ class Schedule:
 
     def __call__(self, t: int, estimate: FloatArray) -> FloatArray:
         return np.broadcast_to(self.input_at(t), (np.shape(estimate)[0], 2)).copy()
+
+    def jacobian(self, t: int, estimate: FloatArray) -> FloatArray:
+        """Open loop: ``d pi / d x = 0``, shape ``(R, 2, 4)``."""
+        return np.zeros((np.shape(estimate)[0], 2, 4))
 
 
 @dataclass(frozen=True)
@@ -119,3 +146,15 @@ class WaypointTracker:
         x = np.asarray(estimate, dtype=float)
         u = self.gain * (self.target_at(t) - x[:, :2]) - self.damping * x[:, 2:]
         return np.clip(u, -self.u_max, self.u_max)
+
+    def jacobian(self, t: int, estimate: FloatArray) -> FloatArray:
+        """``d pi / d x``, shape ``(R, 2, 4)``: ``[-gain I, -damping I]`` where the input is not
+        saturated, zero in a saturated component."""
+        x = np.asarray(estimate, dtype=float)
+        u = self.gain * (self.target_at(t) - x[:, :2]) - self.damping * x[:, 2:]
+        free = (np.abs(u) < self.u_max).astype(float)  # (R, 2)
+        jac = np.zeros((x.shape[0], 2, 4))
+        for c in range(2):
+            jac[:, c, c] = -self.gain * free[:, c]
+            jac[:, c, 2 + c] = -self.damping * free[:, c]
+        return jac

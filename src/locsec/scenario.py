@@ -39,8 +39,10 @@ the file (e.g. ``network.sigma[1]``) and its value.
 
 from __future__ import annotations
 
+import json
 import math
-import tomllib
+import re
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -48,21 +50,83 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import pydantic
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
+from pydantic_core import PydanticCustomError
 
 from locsec.adversary import ParticleFilter
 from locsec.control.base import Controller, ControllerSettings, Plant
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import CONTROLLERS, make_controller
 from locsec.dynamics import DoubleIntegrator
-from locsec.errors import MISSING, LocsecError, ValidationError
+from locsec.errors import MISSING, ValidationError
+from locsec.io import parse_toml, read_input_file
+from locsec.limits import BOUNDS
 from locsec.network import Network
 from locsec.policies import NominalPolicy, Schedule, WaypointTracker
 
 __all__ = ["Scenario", "letter_scenario", "load_scenario", "parse_scenario"]
 
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool | np.bool_):
+        return "a boolean"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list | tuple):
+        return "a list"
+    if isinstance(value, dict):
+        return "a table"
+    return type(value).__name__
+
+
+def _number(kind: str) -> Any:
+    """A float field bounded by ``BOUNDS[kind]``, strict: an integer is accepted (TOML writes
+    ``1`` for ``1.0``), a boolean or a string is not; NaN never, ``inf`` only where it means
+    "no bound"."""
+    bound = BOUNDS[kind]
+
+    def check(value: Any) -> float:
+        if isinstance(value, bool | np.bool_) or not isinstance(
+            value, int | float | np.integer | np.floating
+        ):
+            raise PydanticCustomError(
+                "number_type", "must be a number, not {kind}", {"kind": _type_name(value)}
+            )
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.copysign(math.inf, value)
+        if math.isnan(number):
+            raise PydanticCustomError("value_error", "must be a number, not nan")
+        if not bound.contains(number):
+            raise PydanticCustomError("value_error", f"must be {bound.describe()}")
+        return number
+
+    return Annotated[float, Field(allow_inf_nan=bound.inf_ok), BeforeValidator(check)]
+
+
+def _integer(kind: str) -> Any:
+    """An integer field bounded by ``BOUNDS[kind]`` (no booleans, no floats, no strings)."""
+    bound = BOUNDS[kind]
+
+    def check(value: Any) -> int:
+        if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+            raise PydanticCustomError(
+                "integer_type", "must be an integer, not {kind}", {"kind": _type_name(value)}
+            )
+        if not bound.contains(value):
+            raise PydanticCustomError("value_error", f"must be an integer {bound.describe()}")
+        return int(value)
+
+    return Annotated[int, BeforeValidator(check)]
+
+
+Coord = _number("coordinate")
+Input = _number("input")
+Std = _number("std")
+Step = _integer("step")
 Finite = Annotated[float, Field(allow_inf_nan=False)]
-Vec2 = tuple[Finite, Finite]
+Vec2 = tuple[Coord, Coord]
 
 
 class _Model(BaseModel):
@@ -70,27 +134,67 @@ class _Model(BaseModel):
 
 
 class NetworkSpec(_Model):
-    """``[network]``: node positions and range noise (eq. (1))."""
+    """``[network]``: node positions and range noise (eq. (1)).
+
+    Parameters
+    ----------
+    nodes : list of [x, y]
+        Node positions ``q_j`` in metres (``[[x, y], ...]``); at least one, distinct, finite.
+    sigma : float or list of float
+        Range noise standard deviations ``sigma_j``: one value for every node, or one per node.
+    rii : float, list of float or "max", optional
+        Range information intensities ``lambda_j`` of the secrecy metric det J (Section II-A).
+        Default ``1 / sigma_j^2``, the information of the filter's likelihood. ``"max"``: every
+        node's RII set to the largest ``1 / sigma_j^2``, the letter's assumption favourable to
+        the adversary. The adversary's filter always uses ``sigma``.
+    """
 
     nodes: list[Vec2]
-    sigma: Finite | list[Finite] = 1.0
-    rii: Finite | list[Finite] | None = None
+    sigma: _number("sigma") | list[_number("sigma")] = 1.0
+    rii: _number("rii") | list[_number("rii")] | Literal["max"] | None = None
 
 
 class DynamicsSpec(_Model):
     """``[dynamics]``: eq. (2)."""
 
-    dt: Finite = 1.0
-    q: Finite | list[Finite] | list[list[Finite]] = 1e-4
+    dt: _number("dt") = 1.0
+    q: _number("q") | list[_number("q")] | list[list[_number("q")]] = 1e-4
 
 
 class SegmentSpec(_Model):
-    start: StrictInt
-    u: Vec2
+    """One segment of ``[nominal] schedule``: the input ``u`` from step ``start`` on.
+
+    Parameters
+    ----------
+    start : int
+        First step of the segment; the first segment starts at 0, starts strictly increase and
+        stay below ``steps``.
+    u : [float, float]
+        Nominal input (acceleration) ``(u_x, u_y)`` held until the next segment starts.
+    """
+
+    start: Step
+    u: tuple[Input, Input]
 
 
 class NominalSpec(_Model):
-    """``[nominal]``: a time schedule (the letter) or waypoint-tracking state feedback."""
+    """``[nominal]``: a time schedule (the letter) or waypoint-tracking state feedback.
+
+    Parameters
+    ----------
+    kind : {"schedule", "waypoints"}
+        ``"schedule"``: the open-loop piecewise-constant ``schedule``; ``"waypoints"``: PD tracking
+        of ``waypoints`` (the fields below it), a function of the agent's own estimate.
+    schedule : list of {start, u}
+        Segments of the open-loop input (``kind = "schedule"``); the default is the letter's.
+    waypoints : list of [x, y]
+        Waypoints in metres, targeted in order (``kind = "waypoints"``).
+    gain : float
+        Position gain of the PD law ``u = clip(gain (w - p_hat) - damping v_hat, -u_max, u_max)``
+        towards the current waypoint ``w``, from the agent's estimate ``(p_hat, v_hat)``.
+    damping : float
+        Velocity gain of the same law.
+    """
 
     kind: Literal["schedule", "waypoints"] = "schedule"
     schedule: list[SegmentSpec] = Field(
@@ -100,32 +204,61 @@ class NominalSpec(_Model):
         ]
     )
     waypoints: list[Vec2] = Field(default_factory=list)
-    arrive_by: list[StrictInt] = Field(default_factory=list)
-    gain: Finite = 0.3
-    damping: Finite = 0.8
-    u_max: Finite = 2.0
+    arrive_by: list[Step] = Field(default_factory=list)
+    gain: _number("gain") = 0.3
+    damping: _number("gain") = 0.8
+    u_max: _number("u_max") = 2.0
 
 
 class AdversarySpec(_Model):
-    """``[adversary]``: the particle filter's settings (see :mod:`locsec.adversary`)."""
+    """``[adversary]``: the particle filter's settings (see :mod:`locsec.adversary`).
 
-    particles: StrictInt = 8000
-    prior_mean: list[Finite] | None = None
-    prior_std: list[Finite] = Field(default_factory=lambda: [1.0, 1.0, 0.1, 0.1])
+    Parameters
+    ----------
+    prior_mean : list of 4 float, optional
+        Mean of the Gaussian prior over ``(p_x, p_y, v_x, v_y)``; default: the true ``start``.
+    input_knowledge : {"applied", "nominal", "none"}
+        What the adversary's motion model knows of the agent's input: ``"applied"`` (the input
+        actually applied, nominal plus secrecy change; the letter's stance, favourable to the
+        adversary), ``"nominal"`` (the nominal policy's input only) or ``"none"`` (constant
+        velocity, its noise inflated by ``unknown_input_std``).
+    resampling : {"systematic", "multinomial", "residual"}
+        Resampling scheme (:mod:`locsec.resampling`).
+    emulation : {"independent", "oracle"}
+        How the agent emulates this filter (footnote 3): ``"independent"`` (its own copy of
+        the filter, its own particles, on ranges it simulates from its own state estimate with
+        its own noise; the default) or ``"oracle"`` (the adversary's own filter state, as if the
+        agent saw the adversary's noise; locsec 0.1's only mode).
+    """
+
+    particles: _integer("particles") = 8000
+    prior_mean: list[Coord] | None = None
+    prior_std: list[Std] = Field(default_factory=lambda: [1.0, 1.0, 0.1, 0.1])
     input_knowledge: Literal["applied", "nominal", "none"] = "applied"
-    unknown_input_std: Finite = 0.5
+    unknown_input_std: Std = 0.5
     resampling: Literal["systematic", "multinomial", "residual"] = "systematic"
-    ess_threshold: Finite = 0.5
-    roughening: Finite = 0.0
+    ess_threshold: _number("fraction") = 0.5
+    roughening: Std = 0.0
     kernel: Literal["numpy", "numba"] = "numpy"
+    emulation: Literal["independent", "oracle"] = "independent"
 
 
 class ControllerSpec(_Model):
-    """``[controller]``: which secrecy controller, and its settings."""
+    """``[controller]``: which secrecy controller, and its settings.
+
+    Parameters
+    ----------
+    name : str
+        ``"taylor"`` (the letter's P2), ``"exact"``, ``"horizon"``, ``"expected"``, or the
+        references ``"nominal"`` and ``"random"``.
+    options : dict
+        The controller's own options (see the controller options below), e.g.
+        ``{horizon = 10, speed_max = 2.0}``.
+    """
 
     name: str = "taylor"
-    alpha: Finite = 1.0
-    d_max: Annotated[float, Field(allow_inf_nan=True)] = math.inf
+    alpha: _number("alpha") = 1.0
+    d_max: _number("d_max") = math.inf
     certainty_equivalent: Literal["adversary", "own"] = "adversary"
     options: dict[str, Any] = Field(default_factory=dict)
 
@@ -147,28 +280,52 @@ class ControllerSpec(_Model):
 class RandomSpec(_Model):
     """``[random]``: the letter's random baseline (mean and variance of the change)."""
 
-    mean: Vec2 = (-0.5, 0.0)
-    variance: Vec2 = (0.25, 0.01)
+    mean: tuple[Input, Input] = (-0.5, 0.0)
+    variance: tuple[_number("variance"), _number("variance")] = (0.25, 0.01)
 
 
 class MonteCarloSpec(_Model):
-    """``[monte_carlo]``: runs, seed and the agent's own localisation error."""
+    """``[monte_carlo]``: runs, seed and the agent's own localisation error.
 
-    runs: StrictInt = 100
-    seed: StrictInt = 0
-    self_localization_std: Finite = 0.0
+    Parameters
+    ----------
+    runs : int
+        Monte Carlo runs ``R`` (at least 1), all simulated at once.
+    seed : int
+        Root seed (>= 0); every policy of a study gets the same disturbance and noise draws.
+    self_localization_std : float
+        Standard deviation of the agent's own state-estimate error (0: it knows its state); the
+        agent's estimate is what a state-feedback nominal policy and ``certainty_equivalent =
+        "own"`` use.
+    """
+
+    runs: _integer("runs") = 100
+    seed: _integer("seed") = 0
+    self_localization_std: Std = 0.0
 
 
 class Scenario(_Model):
-    """A whole scenario: the network, the agent, the adversary, the controller, the runs."""
+    """A whole scenario: the network, the agent, the adversary, the controller, the runs.
+
+    Parameters
+    ----------
+    name : str
+        Name of the scenario (in the results' ``summary.json``).
+    description : str
+        Free text.
+    steps : int
+        Control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``; positions ``p_0 .. p_T``).
+    start : list of 4 float
+        True initial state ``(p_x, p_y, v_x, v_y)``.
+    """
 
     name: str = "scenario"
     description: str = ""
-    steps: StrictInt = 10
-    start: list[Finite] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    steps: _integer("steps") = 10
+    start: list[Coord] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     network: NetworkSpec
     dynamics: DynamicsSpec = Field(default_factory=DynamicsSpec)
-    nominal: NominalSpec = Field(default_factory=NominalSpec)
+    nominal: NominalSpec = Field(default_factory=lambda: _letter_nominal())
     adversary: AdversarySpec = Field(default_factory=AdversarySpec)
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
     random: RandomSpec = Field(default_factory=RandomSpec)
@@ -177,11 +334,12 @@ class Scenario(_Model):
     # -- building the library objects ---------------------------------------------------------
     def build_network(self) -> Network:
         with _field_prefix("network"):
-            return Network(
-                np.array(self.network.nodes, dtype=float).reshape(-1, 2),
-                self.network.sigma,
-                self.network.rii,
-            )
+            nodes = np.array(self.network.nodes, dtype=float).reshape(-1, 2)
+            rii = self.network.rii
+            if rii == "max":  # Section II-A: every node as informative as the best one
+                sigma = np.broadcast_to(np.asarray(self.network.sigma, dtype=float), len(nodes))
+                rii = float(np.max(1.0 / sigma**2))
+            return Network(nodes, self.network.sigma, rii)
 
     def build_dynamics(self) -> DoubleIntegrator:
         with _field_prefix("dynamics"):
@@ -252,13 +410,21 @@ class Scenario(_Model):
     ) -> Controller:
         """The scenario's secrecy controller, optionally with another name or alpha."""
         spec = self.controller
+        name = name or spec.name
+        merged = {**spec.options, **options}
         with _field_prefix("controller"):
+            if alpha is not None:
+                _check_value(_number("alpha"), alpha, ("alpha",))
+            _check_options(name, merged)
             settings = ControllerSettings(
                 alpha=spec.alpha if alpha is None else alpha,
                 d_max=spec.d_max,
                 certainty_equivalent=spec.certainty_equivalent,
             )
-            return make_controller(name or spec.name, settings, **{**spec.options, **options})
+            try:
+                return make_controller(name, settings, **merged)
+            except ValidationError as exc:
+                raise _option_error(exc, name, merged) from None
 
     def build_random(self) -> RandomController:
         with _field_prefix("random"):
@@ -268,22 +434,102 @@ class Scenario(_Model):
         return NominalController()
 
     def check(self) -> None:
-        """Build every object once so that every field is checked; raise on the first bad one."""
-        if self.monte_carlo.runs < 1:
-            raise ValidationError("monte_carlo.runs", self.monte_carlo.runs, "must be >= 1")
-        if self.monte_carlo.seed < 0:
-            raise ValidationError("monte_carlo.seed", self.monte_carlo.seed, "must be >= 0")
-        if self.monte_carlo.self_localization_std < 0:
-            raise ValidationError(
-                "monte_carlo.self_localization_std",
-                self.monte_carlo.self_localization_std,
-                "must be >= 0",
+        """Build every object once so that every field is checked; raise listing every problem."""
+        problems = self.problems()
+        if problems:
+            raise ValidationError.collect(problems)
+
+    def problems(self) -> list[ValidationError]:
+        """Every problem found by building the library objects (empty: the scenario is valid)."""
+        problems: list[ValidationError] = []
+
+        def attempt(build: Any) -> Any:
+            try:
+                return build()
+            except ValidationError as exc:
+                problems.append(exc)
+                return None
+
+        nominal = self._nominal_problems()
+        problems += nominal
+        network = attempt(self.build_network)
+        dynamics = attempt(self.build_dynamics)
+        policy = None if nominal else attempt(self.build_policy)
+        attempt(self.build_start)
+        if network is not None and dynamics is not None and policy is not None:
+            plant = Plant(network, dynamics, policy, self.steps)
+            attempt(lambda: self.build_adversary(plant))
+        attempt(self.build_controller)
+        attempt(self.build_random)
+        return problems
+
+    def _nominal_problems(self) -> list[ValidationError]:
+        """Settings of ``[nominal]`` that are missing for its kind, or that its kind ignores."""
+        spec, given = self.nominal, self.nominal.model_fields_set
+        out = []
+        defaults = {k: f.get_default(call_default_factory=True) for k, f in _NOMINAL_FIELDS}
+        if spec.kind == "schedule":
+            if "schedule" not in given:
+                out.append(
+                    ValidationError(
+                        "nominal.schedule",
+                        MISSING,
+                        'is missing: kind = "schedule" needs schedule = [{start = 0, u = [ux, '
+                        "uy]}, ...] (only a file without a [nominal] table gets the letter's)",
+                    )
+                )
+            for key in _WAYPOINT_FIELDS:
+                if key in given and getattr(spec, key) != defaults[key]:
+                    out.append(
+                        ValidationError(
+                            f"nominal.{key}",
+                            getattr(spec, key),
+                            'is a waypoint setting: it has no effect with kind = "schedule" '
+                            '(remove it, or set kind = "waypoints")',
+                        )
+                    )
+            return out
+        if "schedule" in given and spec.schedule != defaults["schedule"]:
+            out.append(
+                ValidationError(
+                    "nominal.schedule",
+                    [seg.model_dump() for seg in spec.schedule],
+                    'has no effect with kind = "waypoints" (remove it, or set kind = "schedule")',
+                )
             )
-        plant = self.build_plant()
-        self.build_start()
-        self.build_adversary(plant)
-        self.build_controller()
-        self.build_random()
+        if "waypoints" not in given or not spec.waypoints:
+            out.append(
+                ValidationError(
+                    "nominal.waypoints", MISSING, "is missing: needs at least one waypoint"
+                )
+            )
+        for k, step in enumerate(spec.arrive_by):
+            if step > self.steps:
+                out.append(
+                    ValidationError(
+                        f"nominal.arrive_by[{k}]",
+                        step,
+                        f"is beyond the horizon (steps = {self.steps})",
+                    )
+                )
+        return out
+
+    def extreme_field(self) -> tuple[str, float] | tuple[None, None]:
+        """The float setting of the most extreme magnitude (largest ``|log10 |v||``), for a
+        message about a result that left the floating-point range."""
+        best: tuple[float, str, float] | None = None
+        stack: list[tuple[str, Any]] = [("", self.model_dump())]
+        while stack:
+            path, node = stack.pop()
+            if isinstance(node, dict):
+                stack += [(f"{path}.{k}" if path else k, v) for k, v in node.items()]
+            elif isinstance(node, list | tuple):
+                stack += [(f"{path}[{i}]", v) for i, v in enumerate(node)]
+            elif isinstance(node, float) and math.isfinite(node) and node != 0:
+                score = abs(math.log10(abs(node)))
+                if best is None or score > best[0]:
+                    best = (score, path, node)
+        return (best[1], best[2]) if best else (None, None)
 
     # -- files ---------------------------------------------------------------------------------
     def to_toml(self) -> str:
@@ -304,6 +550,92 @@ class Scenario(_Model):
         return parse_scenario_data(data)
 
 
+def _letter_nominal() -> NominalSpec:
+    """The ``[nominal]`` of a file without that table: the letter's schedule."""
+    return NominalSpec(
+        kind="schedule",
+        schedule=NominalSpec.model_fields["schedule"].get_default(call_default_factory=True),
+    )
+
+
+_NOMINAL_FIELDS = tuple(NominalSpec.model_fields.items())
+_WAYPOINT_FIELDS = ("waypoints", "arrive_by", "gain", "damping", "u_max")
+
+
+def _controller_option_types() -> dict[str, Any]:
+    """Types of the controller options that are checked at load (bounded, strict)."""
+    return {
+        "horizon": _integer("iterations"),
+        "samples": _integer("iterations"),
+        "max_iter": _integer("iterations"),
+        "max_rounds": _integer("iterations"),
+        "speed_max": _number("option_bound"),
+        "terminal_radius": _number("option_bound"),
+        "node_clearance": Std,
+        "tol": _number("tol"),
+        "terminal_goal": tuple[Coord, Coord] | None,
+        "belief": str,
+        "solver": str,
+    }
+
+
+def _option_names() -> frozenset[str]:
+    """Every option some controller accepts (for the hint on a misplaced option)."""
+    import dataclasses
+
+    from locsec.control.optimal import OptimalController
+    from locsec.control.taylor import TaylorController
+
+    names = set(_controller_option_types())
+    for cls in (OptimalController, TaylorController):
+        if dataclasses.is_dataclass(cls):
+            names |= {f.name for f in dataclasses.fields(cls)}
+    return frozenset(names - {"settings", "name"})
+
+
+def _check_value(kind: Any, value: Any, loc: tuple[Any, ...]) -> Any:
+    """Validate one value against a field type; raise the formatted :class:`ValidationError`."""
+    try:
+        return pydantic.TypeAdapter(kind).validate_python(value)
+    except pydantic.ValidationError as exc:
+        problems = _format_errors(exc.errors(), value, loc)
+        raise ValidationError.collect(problems) from None
+
+
+def _check_options(name: str, options: dict[str, Any]) -> None:
+    """Check the known controller options strictly and within bounds (path ``options.KEY``)."""
+    types = _controller_option_types()
+    problems = []
+    for key, value in options.items():
+        if key in types:
+            try:
+                _check_value(types[key], value, ("options", key))
+            except ValidationError as exc:
+                problems.append(exc)
+    if problems:
+        raise ValidationError.collect(problems)
+
+
+def _option_error(exc: ValidationError, name: str, options: dict[str, Any]) -> ValidationError:
+    """A controller's complaint about its options, with the path ``options.KEY``."""
+    import re
+
+    if exc.field == "options":  # unknown keyword (a TypeError of the controller's constructor)
+        match = re.search(r"unexpected keyword argument '([^']+)'", exc.reason)
+        if match:
+            key = match.group(1)
+            return ValidationError(
+                f"options.{_key_text(key)}",
+                options.get(key),
+                f"is not an option of the {name!r} controller",
+            )
+        return exc
+    head = exc.field.split("[", 1)[0]
+    if head in options:
+        return ValidationError(f"options.{exc.field}", exc.value, exc.reason, exc.others)
+    return exc
+
+
 class _field_prefix:
     """Context manager: prefix the field of a :class:`ValidationError` with a table name."""
 
@@ -314,8 +646,16 @@ class _field_prefix:
         return None
 
     def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
-        if isinstance(exc, ValidationError) and not exc.field.startswith(self.prefix + "."):
-            raise ValidationError(f"{self.prefix}.{exc.field}", exc.value, exc.reason) from None
+        if isinstance(exc, ValidationError):
+            head = self.prefix + "."
+            fixed = [
+                p
+                if p.field.startswith(head)
+                else ValidationError(head + p.field, p.value, p.reason)
+                for p in exc.problems
+            ]
+            if any(a is not b for a, b in zip(fixed, exc.problems, strict=True)):
+                raise ValidationError.collect(fixed) from None
 
 
 def _plain(value: Any) -> Any:
@@ -327,72 +667,193 @@ def _plain(value: Any) -> Any:
     return value
 
 
-_TYPE_NAMES = {"float", "int", "str", "bool", "dict", "list", "tuple"}
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+#: What a value of a type mismatch should have been, by pydantic error type.
+_EXPECTED = {
+    "float_type": "a number",
+    "number_type": "a number",
+    "int_type": "an integer",
+    "integer_type": "an integer",
+    "list_type": "a list",
+    "tuple_type": "a list",
+    "string_type": "a string",
+    "dict_type": "a table",
+    "model_type": "a table",
+    "model_attributes_type": "a table",
+    "bool_type": "true or false",
+}
 
 
-def _loc_path(loc: tuple[Any, ...]) -> str:
-    """``("network", "sigma", "list[float]", 1)`` -> ``"network.sigma[1]"``."""
+def _key_text(key: str) -> str:
+    """A key as TOML writes it: bare when it can be, else quoted (``"d max"``)."""
+    return key if _BARE_KEY.match(key) else json.dumps(key, ensure_ascii=False)
+
+
+def _path_text(parts: Sequence[str | int]) -> str:
     out = ""
-    for part in loc:
+    for part in parts:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif not str(part).isidentifier() or part in _TYPE_NAMES:
-            continue  # pydantic names the union member here; the user does not need it
         else:
-            out += ("." if out else "") + str(part)
+            out += ("." if out else "") + _key_text(part)
     return out or "(file)"
 
 
+def _real_path(loc: tuple[Any, ...], data: Any, missing: bool = False) -> list[str | int]:
+    """The keys and indices of ``loc`` that exist in the input ``data`` (union member tags,
+    which pydantic inserts in ``loc``, are dropped; a missing key is kept as the last part)."""
+    parts: list[str | int] = []
+    node = data
+    for k, part in enumerate(loc):
+        if isinstance(part, int) and isinstance(node, list | tuple) and 0 <= part < len(node):
+            parts.append(part)
+            node = node[part]
+        elif isinstance(part, str) and isinstance(node, dict) and part in node:
+            parts.append(part)
+            node = node[part]
+        elif isinstance(part, str) and missing and k == len(loc) - 1:
+            parts.append(part)  # a missing field
+            node = None
+        elif isinstance(part, int):
+            parts.append(part)
+            node = None
+    return parts
+
+
+def _is_type_error(error: Any) -> bool:
+    return error["type"] in _EXPECTED or error["type"] in ("none_required", "literal_error")
+
+
+def _reason(error: Any, parts: Sequence[str | int]) -> str:
+    kind, msg = error["type"], str(error["msg"])
+    if kind == "missing":
+        return "is missing (a required field)"
+    if kind == "extra_forbidden":
+        table = _path_text(parts[:-1])
+        where = "at the top level" if not parts[:-1] else f"of [{table}]"
+        reason = f"is not a known field {where}"
+        key = parts[-1] if parts else ""
+        if parts[:-1] == ["controller"] and key in _option_names():
+            reason += (
+                f"; {key!r} is a controller option: write it in controller.options "
+                f"(options = {{{key} = ...}})"
+            )
+        return reason
+    if kind == "finite_number":
+        return "must be a finite number"
+    if kind in ("too_short", "too_long"):
+        ctx = error.get("ctx") or {}
+        size = ctx.get("max_length") if kind == "too_long" else ctx.get("min_length")
+        return f"must have {size} entries" if size is not None else msg.lower()
+    msg = msg.removeprefix("Value error, ")
+    msg = msg.replace("Input should be", "must be")
+    return msg[:1].lower() + msg[1:]
+
+
+def _format_errors(
+    errors: Sequence[Any], data: Any, prefix: tuple[Any, ...] = ()
+) -> list[ValidationError]:
+    """pydantic's errors as one :class:`ValidationError` per problem, in file order.
+
+    A union (e.g. a number or a list of numbers) reports one error per member; where a member
+    accepted the type and found a bad value, its error is the problem, and the type mismatches
+    of the other members are dropped; where every member rejected the type, one problem says
+    what the value should have been.
+    """
+    items = []
+    for error in errors:
+        parts = [*prefix, *_real_path(tuple(error["loc"]), data, error["type"] == "missing")]
+        items.append((parts, error))
+    kept = [
+        (parts, error)
+        for parts, error in items
+        if not _is_type_error(error)
+        or not any(
+            not _is_type_error(other) and other_parts[: len(parts)] == parts
+            for other_parts, other in items
+        )
+    ]
+    problems: list[ValidationError] = []
+    seen: dict[str, int] = {}
+    for parts, error in kept:
+        path = _path_text(parts)
+        value = MISSING if error["type"] == "missing" else error.get("input")
+        if _is_type_error(error) and path in seen:
+            k = seen[path]
+            first = problems[k]
+            expected = _EXPECTED.get(error["type"])
+            if expected and expected not in first.reason:
+                head, _, tail = first.reason.partition(", not ")
+                reason = f"{head} or {expected}" + (f", not {tail}" if tail else "")
+                problems[k] = ValidationError(first.field, first.value, reason)
+            continue
+        if path in seen:
+            continue
+        reason = _reason(error, parts)
+        if _is_type_error(error) and error["type"] in _EXPECTED and "must be" not in reason:
+            reason = f"must be {_EXPECTED[error['type']]}"
+        seen[path] = len(problems)
+        problems.append(ValidationError(path, value, reason))
+    return problems
+
+
+def file_kind(data: Any) -> str | None:
+    """``"scenario"`` or ``"sweep"`` by the tables a parsed file has (None: neither is clear)."""
+    if not isinstance(data, dict):
+        return None
+    if "network" in data:
+        return "scenario"
+    if "grid" in data or "set" in data or isinstance(data.get("scenario"), str):
+        return "sweep"
+    return None
+
+
 def parse_scenario_data(data: Any) -> Scenario:
-    """Validate a dict (e.g. parsed TOML) into a :class:`Scenario`, checking every field."""
+    """Validate a dict (e.g. parsed TOML) into a :class:`Scenario`, checking every field.
+
+    Raises
+    ------
+    ValidationError
+        Listing every problem (``"; "``-separated on one line), each with its path in the file.
+    """
     if not isinstance(data, dict):
         raise ValidationError("(file)", type(data).__name__, "must be a table of settings")
+    if file_kind(data) == "sweep":
+        raise ValidationError(
+            "(file)",
+            MISSING,
+            "is a sweep file (it has [grid], [set] or scenario = ...), not a scenario file; "
+            "run it with `locsec sweep`",
+        )
     try:
         scenario = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
-        errors = exc.errors()
-        # A union reports once per member; the most specific (deepest) location is the useful one.
-        first = max(errors, key=lambda e: (len(e["loc"]), e["type"] != "missing"))
-        more = len({_loc_path(e["loc"]) for e in errors}) - 1
-        reason = first["msg"].removeprefix("Value error, ")
-        reason = reason[0].lower() + reason[1:]
-        if first["type"] == "missing":
-            raise ValidationError(
-                _loc_path(first["loc"]), MISSING, "is missing (a required field)"
-            ) from None
-        if first["type"] == "extra_forbidden":
-            reason = "is not a known field"
-        if more > 0:
-            reason += f" (and {more} more problem{'s' if more > 1 else ''})"
-        raise ValidationError(_loc_path(first["loc"]), first.get("input"), reason) from None
+        raise ValidationError.collect(_format_errors(exc.errors(), data)) from None
+    except RecursionError:
+        raise ValidationError("(file)", MISSING, "is nested too deeply") from None
     scenario.check()
     return scenario
 
 
 def parse_scenario(text: str) -> Scenario:
     """Parse and validate TOML text into a :class:`Scenario`."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValidationError("(file)", "(TOML)", f"is not valid TOML: {exc}") from None
-    return parse_scenario_data(data)
+    return parse_scenario_data(parse_toml(text))
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; ``"letter"`` names the built-in scenario."""
+    """Read and validate a scenario file; ``"letter"`` names the built-in scenario.
+
+    The file must be a regular UTF-8 file of at most :data:`locsec.limits.MAX_FILE_BYTES`.
+    """
     if str(path) == "letter":
         return letter_scenario()
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LocsecError(f"{path}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LocsecError(f"{path}: cannot read the scenario file ({exc})") from None
+    text = read_input_file(path, "scenario")
     try:
         return parse_scenario(text)
     except ValidationError as exc:
-        raise ValidationError(f"{path}: {exc.field}", exc.value, exc.reason) from None
+        raise exc.prefixed(f"{path}: ") from None
 
 
 def letter_scenario() -> Scenario:

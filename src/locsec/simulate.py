@@ -7,9 +7,16 @@ nominal input ``pi_t = pi(t, x_hat_t)`` and the change ``delta_t`` from the cont
 ``r_{t+1}`` by eq. (1) and updates its particle filter. ``det J`` is recorded at the true position
 for ``t = 0 .. T``.
 
+The agent's emulation of the adversary (footnote 3: it "replicates these estimators") is, by
+default, ``emulation="independent"``: the agent runs its own copy of the adversary's filter, with
+its own particles, on ranges it simulates from its own state estimate with its own noise; it does
+not see the adversary's noise realisations. ``emulation="oracle"`` uses the adversary's own filter
+state instead (an oracle the letter does not assume; locsec 0.1's only mode).
+
 Randomness (:mod:`locsec.streams`): runs are split into fixed blocks of 10; each block draws from
 its own generators spawned from ``SeedSequence(seed)``: disturbances, measurement noise, the
-filter (one child per step), the controller, and the agent's self-localisation error. Every
+filter (one child per step), the controller, the agent's self-localisation error, and the
+emulation's simulated range noise and filter. Every
 controller sees the same disturbance and measurement-noise draws for the same seed (common random
 numbers), whatever the particle count; the same seed gives bit-identical results, however the runs
 are chunked for memory or spread over threads.
@@ -22,6 +29,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,9 +39,11 @@ from locsec.control.base import Controller, Plant
 from locsec.errors import ValidationError, require_finite
 from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
 
-__all__ = ["Rollout", "default_chunk_runs", "default_workers", "rollout"]
+__all__ = ["EMULATIONS", "Emulation", "Rollout", "default_chunk_runs", "default_workers", "rollout"]
 
 FloatArray = NDArray[np.float64]
+Emulation = Literal["independent", "oracle"]
+EMULATIONS: tuple[str, ...] = ("independent", "oracle")
 
 #: Particles x runs per chunk by default: bounds the filter's memory (16 MiB a state array).
 PARTICLE_BUDGET = 2**19
@@ -69,10 +79,19 @@ class Rollout:
         Secrecy changes ``delta_t`` (eq. (4)).
     estimates : ndarray, shape (R, T+1, 4)
         Adversary MMSE estimates after the measurement of each step (``t = 0``: prior mean).
+    emulated : ndarray, shape (R, T+1, 4), optional
+        The agent's emulation of those estimates (equal to ``estimates`` for the oracle
+        emulation; the last step is not emulated, it decides nothing).
     det_j : ndarray, shape (R, T+1)
         ``det J`` at the true position.
     converged : ndarray of bool, shape (R, T)
-        False where the controller's solver hit its iteration limit.
+        False where the controller's solver did not meet its optimality measure (iteration
+        limit, or a stuck line search); True for closed-form controllers.
+    stuck : ndarray of bool, shape (R, T)
+        Where the controller's line search found no descent before meeting its tolerance.
+    plan_clearance : ndarray, shape (R, T)
+        Smallest distance from any node of the positions the controller planned at each step
+        (``inf`` for controllers without a plan, or when the plan moves no position).
     decision_seconds : ndarray, shape (n_chunks, T)
         Wall time of each batched control decision.
     controller : str
@@ -88,6 +107,16 @@ class Rollout:
     decision_seconds: FloatArray
     controller: str
     alpha: float
+    stuck: NDArray[np.bool_] | None = None
+    plan_clearance: FloatArray | None = None
+    emulated: FloatArray | None = None
+    emulation: str = "oracle"
+
+    def __post_init__(self) -> None:
+        if self.stuck is None:
+            object.__setattr__(self, "stuck", np.zeros(self.converged.shape, dtype=bool))
+        if self.plan_clearance is None:
+            object.__setattr__(self, "plan_clearance", np.full(self.converged.shape, np.inf))
 
     @property
     def controls(self) -> FloatArray:
@@ -114,6 +143,7 @@ def rollout(
     chunk_runs: int | None = None,
     progress: Callable[[int], None] | None = None,
     workers: int | None = None,
+    emulation: Emulation = "independent",
 ) -> Rollout:
     """Run ``runs`` closed-loop Monte Carlo runs of one controller.
 
@@ -123,7 +153,7 @@ def rollout(
         Network, dynamics, nominal policy and number of steps ``T``.
     controller : Controller
     adversary : ParticleFilter
-        The adversary's filter; the agent's emulation of it is the same filter (footnote 3).
+        The adversary's filter; the agent's emulation of it has the same settings (footnote 3).
     start : array_like, shape (4,)
         Initial state ``x_0`` (the letter: at rest at the origin).
     runs : int
@@ -139,6 +169,8 @@ def rollout(
         Called with the number of runs finished after each chunk.
     workers : int, optional
         Threads that run the chunks (default: the machine's cores). Results do not depend on it.
+    emulation : {"independent", "oracle"}
+        How the agent emulates the adversary's filter (see the module docstring).
 
     Returns
     -------
@@ -152,6 +184,8 @@ def rollout(
     if start.shape != (4,):
         raise ValidationError("start", start, "must have 4 entries (px, py, vx, vy)")
     require_finite("start", start)
+    if emulation not in EMULATIONS:
+        raise ValidationError("emulation", emulation, "must be 'independent' or 'oracle'")
     require_finite("self_localization_std", self_localization_std)
     if self_localization_std < 0:
         raise ValidationError("self_localization_std", self_localization_std, "must be >= 0")
@@ -170,6 +204,7 @@ def rollout(
             [sizes[b] for b in chunk],
             [seeds[b] for b in chunk],
             self_localization_std,
+            emulation,
         )
 
     parts: list[dict[str, FloatArray]] = [{} for _ in chunks]
@@ -179,13 +214,19 @@ def rollout(
             if progress is not None:
                 progress(sum(sizes[b] for b in chunk))
     else:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
+        pool = ThreadPoolExecutor(max_workers=workers)
+        try:
             futures = {pool.submit(one, chunk): k for k, chunk in enumerate(chunks)}
             for future in as_completed(futures):
                 k = futures[future]
                 parts[k] = future.result()
                 if progress is not None:
                     progress(sum(sizes[b] for b in chunks[k]))
+        except BaseException:
+            # Ctrl-C (or an error): drop the queued chunks and do not wait for the running ones.
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     fields = {
         name: np.concatenate([p[name] for p in parts])
         for name in parts[0]
@@ -195,6 +236,7 @@ def rollout(
         decision_seconds=np.stack([p["decision_seconds"] for p in parts]),
         controller=controller.name,
         alpha=float(controller.settings.alpha),
+        emulation=emulation,
         **fields,
     )
 
@@ -207,11 +249,13 @@ def _rollout_chunk(
     sizes: list[int],
     seeds: list[np.random.SeedSequence],
     self_std: float,
+    emulation: Emulation = "independent",
 ) -> dict[str, FloatArray]:
     steps = plant.steps
     net, dyn = plant.network, plant.dynamics
     runs = sum(sizes)
-    children = [s.spawn(5) for s in seeds]  # disturbance, measurement, filter, controller, self
+    # disturbance, measurement, filter, controller, self-localisation, emulated ranges and filter
+    children = [s.spawn(7) for s in seeds]
 
     def streams(which: int) -> RunStreams:
         return RunStreams([np.random.default_rng(c[which]) for c in children], sizes)
@@ -225,43 +269,74 @@ def _rollout_chunk(
     ]
     ctrl_rng = streams(3)
     self_err = self_std * streams(4).standard_normal((runs, steps, 4))
+    independent = emulation == "independent" and getattr(controller, "uses_emulation", True)
+    if independent:
+        emu_stream = streams(5)
+        emu_noise = emu_stream.standard_normal((runs, steps, net.n_nodes))
+        # The agent's own error at the final step (self_err covers the decision steps only).
+        last_err = self_std * emu_stream.standard_normal((runs, 4))
+        emu_seeds = [c[6].spawn(steps + 1) for c in children]
+        emu_rngs = [
+            RunStreams([np.random.default_rng(f[t]) for f in emu_seeds], sizes)
+            for t in range(steps + 1)
+        ]
 
     states = np.empty((runs, steps + 1, 4))
     estimates = np.empty((runs, steps + 1, 4))
+    emulated = np.empty((runs, steps + 1, 4))
     nominal = np.empty((runs, steps, 2))
     deltas = np.empty((runs, steps, 2))
     converged = np.ones((runs, steps), dtype=bool)
+    stuck = np.zeros((runs, steps), dtype=bool)
+    plan_clearance = np.full((runs, steps), np.inf)
     decision_seconds = np.empty(steps)
 
     states[:, 0] = start
     belief = adversary.init(filter_rngs[0], runs)
     estimates[:, 0] = adversary.estimate(belief)
+    emu_belief = adversary.init(emu_rngs[0], runs) if independent else belief
+    emulated[:, 0] = adversary.estimate(emu_belief)
     memory = None
     for t in range(steps):
         x = states[:, t]
         own = x + self_err[:, t]
         pi_t = plant.policy(t, own)
-        x_ce = estimates[:, t] if controller.settings.certainty_equivalent == "adversary" else own
+        x_ce = emulated[:, t] if controller.settings.certainty_equivalent == "adversary" else own
         tic = time.perf_counter()
-        decision = controller.decide(plant, t, x_ce, pi_t, ctrl_rng, memory, belief)
+        decision = controller.decide(plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief)
         decision_seconds[t] = time.perf_counter() - tic
         memory = decision.memory
         if decision.converged is not None:
             converged[:, t] = decision.converged
+        if decision.stuck is not None:
+            stuck[:, t] = decision.stuck
+        if decision.plan is not None and decision.plan.shape[1] > 0:
+            plan_clearance[:, t] = net.ranges(decision.plan).min(axis=(1, 2))
         nominal[:, t] = pi_t
         deltas[:, t] = decision.delta
         u = pi_t + decision.delta
         states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
         ranges = net.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
-        belief = adversary.step(belief, adversary.filter_input(u, pi_t), ranges, filter_rngs[t + 1])
+        filter_input = adversary.filter_input(u, pi_t)
+        belief = adversary.step(belief, filter_input, ranges, filter_rngs[t + 1])
         estimates[:, t + 1] = adversary.estimate(belief)
+        if independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
+            err = self_err[:, t + 1, :2] if t + 1 < steps else last_err[:, :2]
+            emu_ranges = net.sample(states[:, t + 1, :2] + err, noise=emu_noise[:, t])
+            emu_belief = adversary.step(emu_belief, filter_input, emu_ranges, emu_rngs[t + 1])
+        else:
+            emu_belief = belief
+        emulated[:, t + 1] = adversary.estimate(emu_belief)
     det_j = net.det_fim(states[..., :2])
     return {
         "states": states,
         "nominal": nominal,
         "deltas": deltas,
         "estimates": estimates,
+        "emulated": emulated,
         "det_j": det_j,
         "converged": converged,
+        "stuck": stuck,
+        "plan_clearance": plan_clearance,
         "decision_seconds": decision_seconds,
     }

@@ -64,13 +64,22 @@ class Decision(NamedTuple):
     memory : object
         Carried to the next decision (e.g. a warm start); None when unused.
     converged : ndarray of bool, shape (R,)
-        False where an iterative solver stopped at its iteration limit (its best feasible point is
-        returned all the same).
+        True where an iterative solver met its optimality measure (projected gradient below its
+        tolerance, constraints met); False where it stopped at its iteration limit or its line
+        search got stuck (its best feasible point is returned all the same). None: no solver.
+    plan : ndarray, shape (R, K, 2), optional
+        The positions ``p_{t+2} .. p_{t+K+1}`` the optimising controllers plan (the closed loop
+        of the policy with the planned deltas; ``K <= H``, fewer near the mission end). None for
+        the one-step closed forms (taylor).
+    stuck : ndarray of bool, shape (R,), optional
+        Where the solver's line search found no descent before meeting its tolerance.
     """
 
     delta: FloatArray
     memory: Any = None
     converged: NDArray[np.bool_] | None = None
+    plan: FloatArray | None = None
+    stuck: NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,8 @@ class NominalController:
 
     settings: ControllerSettings = field(default_factory=lambda: ControllerSettings(alpha=0.0))
     name: str = "nominal"
+    #: It never looks at the (emulated) adversary, so a rollout need not emulate it.
+    uses_emulation = False
 
     def decide(
         self,
@@ -52,6 +54,7 @@ class RandomController:
     variance: tuple[float, float] = (0.25, 0.01)
     settings: ControllerSettings = field(default_factory=lambda: ControllerSettings(alpha=0.0))
     name: str = "random"
+    uses_emulation = False
 
     def __post_init__(self) -> None:
         mean = tuple(float(m) for m in self.mean)

@@ -7,6 +7,8 @@ It loops over runs in Python and is slow by design: one IPOPT solve per run and 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -50,7 +52,8 @@ def solve_ipopt(
     Parameters
     ----------
     objective : WindowObjective
-        The batched problem (its constraints become IPOPT inequality constraints).
+        The batched problem (its speed, terminal and clearance constraints become IPOPT
+        inequality constraints).
     starts : ndarray, shape (n_starts, R, W, 2)
     d_max : float
         Box bound on every delta component.
@@ -66,39 +69,49 @@ def solve_ipopt(
     n_starts, runs, window, _ = starts.shape
     n_samples, n_pos = objective.free_positions.shape[1:3]
     x = ca.SX.sym("delta", window * 2)
-    free = ca.SX.sym("free", n_samples * n_pos * 2)
+
+    def affine(name: str, count: int) -> tuple[Any, Any, list[tuple[Any, Any]]]:
+        """Symbols for ``count`` free points and their gains, and the affine points."""
+        free = ca.SX.sym(f"{name}_free", count * 2)
+        gain = ca.SX.sym(f"{name}_gain", count * window * 4)
+        points = []
+        for k in range(count):
+            pt = []
+            for c in range(2):
+                expr = free[2 * k + c]
+                for i in range(window):
+                    for d in range(2):
+                        expr += gain[((k * window + i) * 2 + c) * 2 + d] * x[2 * i + d]
+                pt.append(expr)
+            points.append(tuple(pt))
+        return free, gain, points
+
+    pos_free, pos_gain, plan = affine("pos", n_pos)
+    offsets = ca.SX.sym("offsets", n_samples * n_pos * 2)
     weights = ca.SX.sym("w", n_samples)
     value = ca.sumsqr(x)
     for m in range(n_samples):
         for k in range(n_pos):
-            px = free[(m * n_pos + k) * 2] + sum(
-                objective.gain[k, i] * x[2 * i] for i in range(window)
-            )
-            py = free[(m * n_pos + k) * 2 + 1] + sum(
-                objective.gain[k, i] * x[2 * i + 1] for i in range(window)
-            )
+            base = (m * n_pos + k) * 2
+            px, py = plan[k][0] + offsets[base], plan[k][1] + offsets[base + 1]
             value += (
                 objective.alpha * weights[m] * _det_j(ca, px, py, objective.nodes, objective.rii)
             )
-    params = [free, weights]
+    params = [pos_free, pos_gain, offsets, weights]
     constraints = []
-    if objective.free_velocities is not None and np.isfinite(objective.speed_max):
-        vel = ca.SX.sym("vfree", objective.free_velocities.shape[1] * 2)
-        params.append(vel)
-        for l_idx in range(objective.free_velocities.shape[1]):
-            vx = vel[2 * l_idx] + sum(
-                objective.velocity_gain[l_idx, i] * x[2 * i] for i in range(window)
-            )
-            vy = vel[2 * l_idx + 1] + sum(
-                objective.velocity_gain[l_idx, i] * x[2 * i + 1] for i in range(window)
-            )
-            constraints.append(vx * vx + vy * vy - objective.speed_max**2)
-    if objective.final_free is not None and np.isfinite(objective.radius):
-        end = ca.SX.sym("end", 4)  # free final position, goal
-        params.append(end)
-        fx = end[0] + sum(objective.final_gain[i] * x[2 * i] for i in range(window)) - end[2]
-        fy = end[1] + sum(objective.final_gain[i] * x[2 * i + 1] for i in range(window)) - end[3]
-        constraints.append(fx * fx + fy * fy - objective.radius**2)
+    if objective.has_speed:
+        vel_free, vel_gain, vel = affine("vel", objective.free_velocities.shape[1])
+        params += [vel_free, vel_gain]
+        constraints += [vx * vx + vy * vy - objective.speed_max**2 for vx, vy in vel]
+    if objective.has_terminal:
+        end_free, end_gain, (end,) = affine("end", 1)
+        goal = ca.SX.sym("goal", 2)
+        params += [end_free, end_gain, goal]
+        constraints.append((end[0] - goal[0]) ** 2 + (end[1] - goal[1]) ** 2 - objective.radius**2)
+    if objective.has_clearance:
+        for px, py in plan:
+            for qx, qy in objective.nodes:
+                constraints.append(objective.clearance**2 - (px - qx) ** 2 - (py - qy) ** 2)
     problem = {"x": x, "p": ca.vertcat(*params), "f": value}
     if constraints:
         problem["g"] = ca.vertcat(*constraints)
@@ -119,12 +132,18 @@ def solve_ipopt(
     best_value = np.full(runs, np.inf)
     success = np.zeros(runs, dtype=bool)
     for r in range(runs):
-        pvals = [objective.free_positions[r].ravel(), objective.sample_weights[r]]
-        if objective.free_velocities is not None and np.isfinite(objective.speed_max):
-            pvals.append(objective.free_velocities[r].ravel())
-        if objective.final_free is not None and np.isfinite(objective.radius):
-            goal = np.broadcast_to(objective.goal, objective.final_free.shape)[r]
-            pvals.append(np.concatenate([objective.final_free[r], goal]))
+        plan_free = objective.plan_free[r]
+        pvals = [
+            plan_free.ravel(),
+            objective.gain[r].ravel(),
+            (objective.free_positions[r] - plan_free[None]).ravel(),
+            objective.sample_weights[r],
+        ]
+        if objective.has_speed:
+            pvals += [objective.free_velocities[r].ravel(), objective.velocity_gain[r].ravel()]
+        if objective.has_terminal:
+            goal_r = np.broadcast_to(objective.goal, objective.final_free.shape)[r]
+            pvals += [objective.final_free[r], objective.final_gain[r].ravel(), goal_r]
         p = np.concatenate(pvals)
         for s in range(n_starts):
             kwargs = {"x0": starts[s, r].ravel(), "p": p, "lbx": -bound, "ubx": bound}

@@ -1,19 +1,26 @@
 """The secrecy objective over a planning window, batched over runs and belief samples.
 
-At step ``t`` with deltas ``delta_t .. delta_{t+W-1}`` (``W = min(H, T - t)``), the predicted
-positions of eq. (2) are affine in the deltas:
+At step ``t`` with deltas ``delta_t .. delta_{t+W-1}`` (``W = min(H, T - t)``), the planner
+predicts the closed loop of eq. (2) with the nominal policy, ``u_k = pi(x_k) + delta_k``, and
+linearises it about a reference path (the nominal prediction, then the previous solution):
 
-.. math:: p_{t+k} = p^{free}_{t+k} + \\Delta_s \\sum_{i=0}^{k-2} (k - 1 - i)\\, \\delta_{t+i},
+.. math:: p_{t+k} = p^{ref}_{t+k} + \\sum_{i} G_{k,i}\\, (\\delta_{t+i} - \\delta^{ref}_{t+i}),
 
-where ``p^free`` follows the nominal inputs. The objective is P1 (5) without the Taylor
-approximation, summed over the positions the deltas move (``p_{t+2} .. p_{t+W+1}``, within the
-mission) and averaged over belief samples ``m`` with weights ``w_m``:
+with ``G_{k,i} = d p_{t+k} / d delta_{t+i}`` (a 2x2 block per run). For an open-loop policy
+(a time schedule) ``G_{k,i} = \\Delta_s (k - 1 - i) I`` and the prediction is exact; for a
+state-feedback policy the blocks carry the policy's reaction to the deltas. The objective is P1
+(5) without the Taylor approximation, summed over the positions the deltas move
+(``p_{t+2} .. p_{t+W+1}``, within the mission) and averaged over belief samples ``m`` with weights
+``w_m``:
 
 .. math:: f(\\delta) = \\sum_i \\lVert\\delta_{t+i}\\rVert^2
           + \\alpha \\sum_m w_m \\sum_k \\det J(p^{(m)}_{t+k}).
 
 With ``H = 1`` and one sample this is the one-step problem P1 under certainty equivalence.
-Optional constraints (speed bound, terminal requirement) enter by an augmented Lagrangian.
+Constraints enter by an augmented Lagrangian: a bound on every planned speed, a terminal
+requirement, and a clearance from every node (``||p_{t+k} - q_j|| >= c`` for the planned
+positions). The clearance keeps the planner away from the point where ``det J`` drops a
+coinciding node and jumps (see :mod:`locsec.fisher`).
 """
 
 from __future__ import annotations
@@ -23,38 +30,71 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.fisher import det_fim, grad_det_fim, hess_det_fim
+# Trusted inputs inside the solvers' loops: the unchecked kernels (the network checked its arrays).
+from locsec.fisher import _det_fim as det_fim
+from locsec.fisher import _grad_det_fim as grad_det_fim
+from locsec.fisher import _hess_det_fim as hess_det_fim
 
 __all__ = ["WindowObjective"]
 
 FloatArray = NDArray[np.float64]
 
 
+def _flat(gain: FloatArray) -> FloatArray:
+    """Gains ``(r, K, W, 2, 2)`` as matrices ``(r, K, 2, 2W)`` acting on flat deltas."""
+    r, k, w = gain.shape[:3]
+    return gain.transpose(0, 1, 3, 2, 4).reshape(r, k, 2, 2 * w)
+
+
+def _apply(gain: FloatArray, delta: FloatArray) -> FloatArray:
+    """``sum_i G[k, i] delta_i`` for gains ``(r, K, W, 2, 2)`` and deltas ``(r, W, 2)``."""
+    return np.matmul(_flat(gain), delta.reshape(delta.shape[0], 1, -1, 1))[..., 0]
+
+
+def _pull(gain: FloatArray, g: FloatArray) -> FloatArray:
+    """``sum_k G[k, i]^T g_k``: the chain rule back to the deltas, ``(r, W, 2)``."""
+    flat = np.matmul(g[:, :, None, :], _flat(gain))[:, :, 0].sum(axis=1)
+    return flat.reshape(gain.shape[0], gain.shape[2], 2)
+
+
+def _sandwich(gain: FloatArray, h: FloatArray) -> FloatArray:
+    """``sum_k G[k, i]^T H_k G[k, j]``, shape ``(r, W, 2, W, 2)``."""
+    flat = _flat(gain)
+    out = np.matmul(flat.transpose(0, 1, 3, 2), np.matmul(h, flat)).sum(axis=1)
+    r, w = gain.shape[0], gain.shape[2]
+    return out.reshape(r, w, 2, w, 2)
+
+
 @dataclass
 class WindowObjective:
-    """Objective and gradient of the windowed secrecy problem for many runs.
+    """Objective, gradient and Hessian of the windowed secrecy problem for many runs.
 
     Parameters
     ----------
     free_positions : ndarray, shape (R, M, K, 2)
-        Predicted positions ``p_{t+2} .. p_{t+K+1}`` under the nominal inputs, per sample.
+        Predicted positions ``p_{t+2} .. p_{t+K+1}`` per belief sample at ``delta = 0`` of the
+        linearised prediction.
     sample_weights : ndarray, shape (R, M)
-    gain : ndarray, shape (K, W)
-        ``d p_{t+k+2} / d delta_{t+i}`` (a multiple of the identity in each coordinate).
+    gain : ndarray, shape (R, K, W, 2, 2)
+        ``d p_{t+k+2} / d delta_{t+i}``.
     nodes, rii
         The network.
     alpha : float
+    plan_free : ndarray, shape (R, K, 2), optional
+        The certainty-equivalent planned positions at ``delta = 0`` (default: sample 0's).
     free_velocities : ndarray, shape (R, L, 2), optional
-        Predicted velocities ``v_{t+1} .. v_{t+L}`` under the nominal inputs (speed bound).
-    velocity_gain : ndarray, shape (L, W), optional
+        Predicted velocities ``v_{t+1} .. v_{t+L}`` at ``delta = 0`` (speed bound).
+    velocity_gain : ndarray, shape (R, L, W, 2, 2), optional
     speed_max : float
         Bound on the predicted speed (``inf``: none).
     final_free : ndarray, shape (R, 2), optional
-        Predicted final position ``p_T`` under the nominal inputs (terminal requirement).
-    final_gain : ndarray, shape (W,), optional
+        Predicted final position ``p_T`` at ``delta = 0`` (terminal requirement).
+    final_gain : ndarray, shape (R, W, 2, 2), optional
     goal : ndarray, shape (2,) or (R, 2), optional
     radius : float
         Terminal requirement ``||p_T - goal|| <= radius`` (``inf``: none).
+    clearance : float
+        Every planned position at least this far from every node (0: no requirement).
     """
 
     free_positions: FloatArray
@@ -63,6 +103,7 @@ class WindowObjective:
     nodes: FloatArray
     rii: FloatArray
     alpha: float
+    plan_free: FloatArray | None = None
     free_velocities: FloatArray | None = None
     velocity_gain: FloatArray | None = None
     speed_max: float = np.inf
@@ -70,45 +111,116 @@ class WindowObjective:
     final_gain: FloatArray | None = None
     goal: FloatArray | None = None
     radius: float = np.inf
-    # Augmented-Lagrangian state: multipliers per run and constraint, and the penalty.
-    penalty: float = 10.0
+    clearance: float = 0.0
+    # Augmented-Lagrangian state: multipliers per run and constraint, and each run's penalty.
+    penalty: float | FloatArray = 10.0
     speed_multipliers: FloatArray | None = None
     terminal_multipliers: FloatArray | None = None
+    clearance_multipliers: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        if self.plan_free is None:
+            self.plan_free = self.free_positions[:, 0]
 
     @property
     def n_deltas(self) -> int:
+        return int(self.gain.shape[2])
+
+    @property
+    def n_positions(self) -> int:
         return int(self.gain.shape[1])
 
     @property
-    def has_constraints(self) -> bool:
-        speed = np.isfinite(self.speed_max) and self.free_velocities is not None
-        terminal = np.isfinite(self.radius) and self.final_free is not None
-        return bool(speed or terminal)
+    def has_speed(self) -> bool:
+        return bool(np.isfinite(self.speed_max) and self.free_velocities is not None)
 
+    @property
+    def has_terminal(self) -> bool:
+        return bool(np.isfinite(self.radius) and self.final_free is not None)
+
+    @property
+    def has_clearance(self) -> bool:
+        return bool(self.clearance > 0 and self.n_positions > 0)
+
+    @property
+    def has_constraints(self) -> bool:
+        return self.has_speed or self.has_terminal or self.has_clearance
+
+    def init_multipliers(self) -> None:
+        """Zero multipliers for every constraint that is present."""
+        runs = self.free_positions.shape[0]
+        self.penalty = np.broadcast_to(np.asarray(self.penalty, dtype=float), (runs,)).copy()
+        if self.has_speed:
+            self.speed_multipliers = np.zeros((runs, self.free_velocities.shape[1]))
+        if self.has_terminal:
+            self.terminal_multipliers = np.zeros(runs)
+        if self.has_clearance:
+            self.clearance_multipliers = np.zeros((runs, self.n_positions, len(self.nodes)))
+
+    # -- predictions -----------------------------------------------------------------------
     def positions(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        """Predicted positions ``(r, M, K, 2)`` for deltas ``(r, W, 2)`` of the given runs."""
-        shift = np.einsum("kw,rwc->rkc", self.gain, delta)
-        return self.free_positions[rows] + shift[:, None]
+        """Predicted positions ``(r, M, K, 2)`` of every sample for deltas ``(r, W, 2)``."""
+        return self.free_positions[rows] + _apply(self.gain[rows], delta)[:, None]
+
+    def plan_positions(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """Planned (certainty-equivalent) positions ``(r, K, 2)``."""
+        return self.plan_free[rows] + _apply(self.gain[rows], delta)
 
     def secrecy_cost(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``alpha * sum_m w_m sum_k det J(p_{t+k})``, shape ``(r,)``."""
         det = det_fim(self.positions(delta, rows), self.nodes, self.rii).sum(axis=-1)
         return self.alpha * np.einsum("rm,rm->r", self.sample_weights[rows], det)
 
+    def value(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """The objective without constraint terms, ``(r,)``."""
+        return np.sum(delta * delta, axis=(1, 2)) + self.secrecy_cost(delta, rows)
+
+    def _velocity(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        return self.free_velocities[rows] + _apply(self.velocity_gain[rows], delta)
+
+    def _final_gap(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        final = self.final_free[rows] + _apply(self.final_gain[rows][:, None], delta)[:, 0]
+        return final - np.broadcast_to(self.goal, self.final_free.shape)[rows]
+
+    def _node_gaps(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``p_{t+k} - q_j`` for the planned positions, ``(r, K, S, 2)``."""
+        return self.plan_positions(delta, rows)[:, :, None, :] - self.nodes
+
     def constraint_values(
         self, delta: FloatArray, rows: NDArray[np.intp]
-    ) -> tuple[FloatArray | None, FloatArray | None]:
-        """Speed constraints ``||v||^2 - v_max^2`` ``(r, L)`` and terminal ``(r,)`` (<= 0: met)."""
-        speed = terminal = None
-        if np.isfinite(self.speed_max) and self.free_velocities is not None:
-            vel = self.free_velocities[rows] + np.einsum("lw,rwc->rlc", self.velocity_gain, delta)
+    ) -> tuple[FloatArray | None, FloatArray | None, FloatArray | None]:
+        """Speed ``||v||^2 - v_max^2`` ``(r, L)``, terminal ``(r,)`` and clearance
+        ``c^2 - ||p - q_j||^2`` ``(r, K, S)`` constraints (<= 0: met)."""
+        speed = terminal = clear = None
+        if self.has_speed:
+            vel = self._velocity(delta, rows)
             speed = np.sum(vel * vel, axis=-1) - self.speed_max**2
-        if np.isfinite(self.radius) and self.final_free is not None:
-            final = self.final_free[rows] + np.einsum("w,rwc->rc", self.final_gain, delta)
-            gap = final - np.broadcast_to(self.goal, self.final_free.shape)[rows]
+        if self.has_terminal:
+            gap = self._final_gap(delta, rows)
             terminal = np.sum(gap * gap, axis=-1) - self.radius**2
-        return speed, terminal
+        if self.has_clearance:
+            gaps = self._node_gaps(delta, rows)
+            clear = self.clearance**2 - np.sum(gaps * gaps, axis=-1)
+        return speed, terminal, clear
 
+    def violation(self, delta: FloatArray) -> FloatArray:
+        """Largest constraint violation per row, in the constraints' own units (metres for the
+        clearance and the terminal radius, m/s for the speed); 0 when every constraint holds."""
+        rows = np.arange(delta.shape[0])
+        out = np.zeros(delta.shape[0])
+        if self.has_speed:
+            vel = self._velocity(delta, rows)
+            out = np.maximum(out, (np.linalg.norm(vel, axis=-1) - self.speed_max).max(axis=1))
+        if self.has_terminal:
+            out = np.maximum(
+                out, np.linalg.norm(self._final_gap(delta, rows), axis=-1) - self.radius
+            )
+        if self.has_clearance:
+            dist = np.linalg.norm(self._node_gaps(delta, rows), axis=-1)
+            out = np.maximum(out, (self.clearance - dist).max(axis=(1, 2)))
+        return np.maximum(out, 0.0)
+
+    # -- the solver's interface ------------------------------------------------------------
     def __call__(self, flat: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
         """Objective (augmented Lagrangian if constrained) and gradient for flat deltas."""
         delta = flat.reshape(flat.shape[0], self.n_deltas, 2)
@@ -120,7 +232,7 @@ class WindowObjective:
         )
         grad_pos = grad_det_fim(pos, self.nodes, self.rii)  # (r, M, K, 2)
         weighted = np.einsum("rm,rmkc->rkc", weights, grad_pos)
-        grad = 2.0 * delta + self.alpha * np.einsum("kw,rkc->rwc", self.gain, weighted)
+        grad = 2.0 * delta + self.alpha * _pull(self.gain[rows], weighted)
         if self.has_constraints:
             extra, extra_grad = self._lagrangian_terms(delta, rows)
             value = value + extra
@@ -134,65 +246,139 @@ class WindowObjective:
         delta = flat.reshape(r, w, 2)
         hess_pos = hess_det_fim(self.positions(delta, rows), self.nodes, self.rii)
         weighted = np.einsum("rm,rmkcd->rkcd", self.sample_weights[rows], hess_pos)
-        hess = self.alpha * np.einsum("ki,kj,rkcd->ricjd", self.gain, self.gain, weighted)
+        hess = self.alpha * _sandwich(self.gain[rows], weighted)
+        hess += 2.0 * np.einsum("ij,cd->icjd", np.eye(w), np.eye(2))[None]
+        rho = self._rho(rows)
         eye2 = np.eye(2)
-        hess += 2.0 * np.einsum("ij,cd->icjd", np.eye(w), eye2)[None]
-        rho = self.penalty
-        if np.isfinite(self.speed_max) and self.free_velocities is not None:
-            vgain = self.velocity_gain
-            vel = self.free_velocities[rows] + np.einsum("lw,rwc->rlc", vgain, delta)
+        if self.has_speed:
+            vel = self._velocity(delta, rows)
             c = np.sum(vel * vel, axis=-1) - self.speed_max**2
-            hinge = np.maximum(0.0, c + self.speed_multipliers[rows] / rho)
-            on = rho * (hinge > 0)
-            hess += 4.0 * np.einsum("rl,li,lj,rlc,rld->ricjd", on, vgain, vgain, vel, vel)
-            hess += 2.0 * np.einsum("rl,li,lj,cd->ricjd", rho * hinge, vgain, vgain, eye2)
-        if np.isfinite(self.radius) and self.final_free is not None:
-            fg = self.final_gain
-            final = self.final_free[rows] + np.einsum("w,rwc->rc", fg, delta)
-            gap = final - np.broadcast_to(self.goal, self.final_free.shape)[rows]
+            hinge = np.maximum(0.0, c + self.speed_multipliers[rows] / rho[:, None])
+            on = rho[:, None] * (hinge > 0)
+            dc = 2.0 * np.einsum("rlicd,rlc->rlid", self.velocity_gain[rows], vel)
+            hess += np.einsum("rl,rlid,rljf->ridjf", on, dc, dc)
+            weight = rho[:, None] * hinge
+            hess += 2.0 * _sandwich(self.velocity_gain[rows], weight[..., None, None] * eye2)
+        if self.has_terminal:
+            gain = self.final_gain[rows][:, None]
+            gap = self._final_gap(delta, rows)
             c = np.sum(gap * gap, axis=-1) - self.radius**2
             hinge = np.maximum(0.0, c + self.terminal_multipliers[rows] / rho)
             on = rho * (hinge > 0)
-            hess += 4.0 * np.einsum("r,i,j,rc,rd->ricjd", on, fg, fg, gap, gap)
-            hess += 2.0 * np.einsum("r,i,j,cd->ricjd", rho * hinge, fg, fg, eye2)
+            dc = 2.0 * _pull(gain, gap[:, None])
+            hess += np.einsum("r,rid,rjf->ridjf", on, dc, dc)
+            hess += 2.0 * _sandwich(gain, (rho * hinge)[:, None, None, None] * eye2)
+        if self.has_clearance:
+            gain = self.gain[rows]
+            gaps = self._node_gaps(delta, rows)  # (r, K, S, 2)
+            c = self.clearance**2 - np.sum(gaps * gaps, axis=-1)
+            hinge = np.maximum(0.0, c + self.clearance_multipliers[rows] / rho[:, None, None])
+            on = rho[:, None, None] * (hinge > 0)
+            # d c_kj / d delta = -2 G_k^T (p_k - q_j); second derivative -2 G_k^T G_k.
+            outer = np.einsum("rks,rksc,rkse->rkce", on, gaps, gaps)
+            hess += 4.0 * _sandwich(gain, outer)
+            weight = (rho[:, None, None] * hinge).sum(axis=2)
+            hess -= 2.0 * _sandwich(gain, weight[..., None, None] * eye2)
         return hess.reshape(r, 2 * w, 2 * w)
 
     def _lagrangian_terms(
         self, delta: FloatArray, rows: NDArray[np.intp]
     ) -> tuple[FloatArray, FloatArray]:
         """``(rho/2) sum [max(0, c + mu/rho)^2 - (mu/rho)^2]`` and its gradient."""
-        rho = self.penalty
+        rho_rows = self._rho(rows)
         value = np.zeros(delta.shape[0])
         grad = np.zeros_like(delta)
-        if np.isfinite(self.speed_max) and self.free_velocities is not None:
-            vel = self.free_velocities[rows] + np.einsum("lw,rwc->rlc", self.velocity_gain, delta)
+
+        def add(c: FloatArray, mu: FloatArray, axes: tuple[int, ...]) -> FloatArray:
+            rho = rho_rows.reshape(-1, *[1] * (c.ndim - 1))
+            hinge = np.maximum(0.0, c + mu / rho)
+            value[:] += 0.5 * rho_rows * np.sum(hinge**2 - (mu / rho) ** 2, axis=axes)
+            return rho * hinge
+
+        if self.has_speed:
+            vel = self._velocity(delta, rows)
             c = np.sum(vel * vel, axis=-1) - self.speed_max**2
-            mu = self.speed_multipliers[rows]
-            hinge = np.maximum(0.0, c + mu / rho)
-            value += 0.5 * rho * np.sum(hinge**2 - (mu / rho) ** 2, axis=1)
-            # d c_l / d delta_w = 2 v_l * velocity_gain[l, w]
-            grad += np.einsum("rl,lw,rlc->rwc", rho * hinge, self.velocity_gain, 2.0 * vel)
-        if np.isfinite(self.radius) and self.final_free is not None:
-            final = self.final_free[rows] + np.einsum("w,rwc->rc", self.final_gain, delta)
-            gap = final - np.broadcast_to(self.goal, self.final_free.shape)[rows]
+            weight = add(c, self.speed_multipliers[rows], (1,))
+            grad += _pull(self.velocity_gain[rows], 2.0 * weight[..., None] * vel)
+        if self.has_terminal:
+            gap = self._final_gap(delta, rows)
             c = np.sum(gap * gap, axis=-1) - self.radius**2
-            mu = self.terminal_multipliers[rows]
-            hinge = np.maximum(0.0, c + mu / rho)
-            value += 0.5 * rho * (hinge**2 - (mu / rho) ** 2)
-            grad += np.einsum("r,w,rc->rwc", rho * hinge, self.final_gain, 2.0 * gap)
+            weight = add(c[:, None], self.terminal_multipliers[rows][:, None], (1,))[:, 0]
+            grad += _pull(self.final_gain[rows][:, None], (2.0 * weight[:, None] * gap)[:, None])
+        if self.has_clearance:
+            gaps = self._node_gaps(delta, rows)
+            c = self.clearance**2 - np.sum(gaps * gaps, axis=-1)
+            weight = add(c, self.clearance_multipliers[rows], (1, 2))
+            grad -= _pull(self.gain[rows], 2.0 * np.einsum("rks,rksc->rkc", weight, gaps))
         return value, grad
 
-    def update_multipliers(self, delta: FloatArray) -> float:
-        """One augmented-Lagrangian multiplier update; returns the largest violation."""
+    def complementarity(self, delta: FloatArray) -> FloatArray:
+        """The augmented-Lagrangian complementarity measure ``max |max(c, -mu/rho)|`` per row.
+
+        Zero exactly when every constraint holds and each multiplier is zero wherever its
+        constraint is slack; with a small augmented-Lagrangian gradient this makes the point
+        a KKT point of the constrained problem (Birgin and Martinez, 2014, ch. 4).
+        """
         rows = np.arange(delta.shape[0])
-        speed, terminal = self.constraint_values(delta, rows)
-        worst = 0.0
+        rho = self._rho(rows)
+        out = np.zeros(delta.shape[0])
+        for c, mu in zip(
+            self.constraint_values(delta, rows),
+            (self.speed_multipliers, self.terminal_multipliers, self.clearance_multipliers),
+            strict=True,
+        ):
+            if c is None:
+                continue
+            scale = rho.reshape(-1, *[1] * (c.ndim - 1))
+            gap = np.abs(np.maximum(c, -mu / scale)).reshape(len(rows), -1)
+            out = np.maximum(out, gap.max(axis=1, initial=0.0))
+        return out
+
+    def update_multipliers(self, delta: FloatArray) -> float:
+        """One augmented-Lagrangian multiplier update; returns each row's violation."""
+        rows = np.arange(delta.shape[0])
+        speed, terminal, clear = self.constraint_values(delta, rows)
+        rho = self._rho(rows)
         if speed is not None:
-            self.speed_multipliers = np.maximum(0.0, self.speed_multipliers + self.penalty * speed)
-            worst = max(worst, float(np.max(speed, initial=0.0)))
+            self.speed_multipliers = np.maximum(0.0, self.speed_multipliers + rho[:, None] * speed)
         if terminal is not None:
-            self.terminal_multipliers = np.maximum(
-                0.0, self.terminal_multipliers + self.penalty * terminal
+            self.terminal_multipliers = np.maximum(0.0, self.terminal_multipliers + rho * terminal)
+        if clear is not None:
+            self.clearance_multipliers = np.maximum(
+                0.0, self.clearance_multipliers + rho[:, None, None] * clear
             )
-            worst = max(worst, float(np.max(terminal, initial=0.0)))
-        return worst
+        return self.violation(delta)
+
+    def _rho(self, rows: NDArray[np.intp]) -> FloatArray:
+        """Each row's penalty, ``(r,)``."""
+        return np.broadcast_to(np.asarray(self.penalty, dtype=float), (self.gain.shape[0],))[rows]
+
+    def tile(self, copies: int) -> WindowObjective:
+        """The same problem repeated ``copies`` times along the run axis (one copy per start)."""
+
+        def rep(arr: FloatArray | None) -> FloatArray | None:
+            return None if arr is None else np.concatenate([arr] * copies)
+
+        runs = self.free_positions.shape[0]
+        goal = None if self.goal is None else np.broadcast_to(self.goal, (runs, 2))
+        return WindowObjective(
+            rep(self.free_positions),
+            rep(self.sample_weights),
+            rep(self.gain),
+            self.nodes,
+            self.rii,
+            self.alpha,
+            rep(self.plan_free),
+            rep(self.free_velocities),
+            rep(self.velocity_gain),
+            self.speed_max,
+            rep(self.final_free),
+            rep(self.final_gain),
+            rep(goal),
+            self.radius,
+            self.clearance,
+            rep(np.broadcast_to(np.asarray(self.penalty, dtype=float), (runs,))),
+            rep(self.speed_multipliers),
+            rep(self.terminal_multipliers),
+            rep(self.clearance_multipliers),
+        )

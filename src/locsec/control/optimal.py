@@ -30,15 +30,25 @@ from locsec.control.base import ControllerSettings, Decision, Plant
 from locsec.control.objective import WindowObjective
 from locsec.control.solver import minimize_box, minimize_box_newton
 from locsec.errors import ValidationError, require_finite
+from locsec.policies import policy_jacobian
 from locsec.resampling import systematic_points
 
-__all__ = ["Belief", "OptimalController"]
+__all__ = ["DEFAULT_NODE_CLEARANCE", "Belief", "OptimalController"]
 
 FloatArray = NDArray[np.float64]
 Belief = Literal["point", "particles", "unscented"]
 
 #: Unscented transform in 4-D with kappa = 1/2: 9 sigma points of equal weight 1/9.
 _UT_KAPPA = 0.5
+#: A constraint counts as met within this violation (metres, m/s).
+_FEASIBLE = 1e-6
+#: Added to the clearance the optimiser enforces, so that a plan met to ``_FEASIBLE`` is still
+#: at least ``node_clearance`` from every node.
+_CLEARANCE_SLACK = 2e-6
+#: Re-linearisations of a state-feedback policy's closed loop at most.
+_RELINEARISE = 4
+#: Default clearance from every node of a planned position, metres.
+DEFAULT_NODE_CLEARANCE = 0.25
 
 
 @dataclass(frozen=True)
@@ -64,6 +74,9 @@ class OptimalController:
         (``inf``: no requirement).
     terminal_goal : (float, float), optional
         Default: the nominal policy's noise-free end point from the state at the first decision.
+    node_clearance : float
+        No planned position closer than this to any node, metres (a constraint of the
+        optimisation; 0: none). Keeps the planner off the jump of ``det J`` at a node.
     max_iter, tol : int, float
         Solver limits (per augmented-Lagrangian round).
     max_rounds : int
@@ -80,6 +93,7 @@ class OptimalController:
     speed_max: float = np.inf
     terminal_radius: float = np.inf
     terminal_goal: tuple[float, float] | None = None
+    node_clearance: float = DEFAULT_NODE_CLEARANCE
     max_iter: int = 100
     tol: float = 1e-7
     max_rounds: int = 12
@@ -97,10 +111,12 @@ class OptimalController:
             raise ValidationError(
                 "belief", self.belief, "must be 'point', 'particles' or 'unscented'"
             )
-        for key in ("speed_max", "terminal_radius", "tol"):
+        for key in ("speed_max", "terminal_radius", "tol", "node_clearance"):
             value = float(getattr(self, key))
             if np.isnan(value) or value < 0:
                 raise ValidationError(key, value, "must be >= 0 (inf for none)")
+        if not np.isfinite(self.node_clearance):
+            raise ValidationError("node_clearance", self.node_clearance, "must be finite")
         if self.terminal_goal is not None:
             goal = tuple(float(v) for v in self.terminal_goal)
             if len(goal) != 2:
@@ -109,22 +125,38 @@ class OptimalController:
             object.__setattr__(self, "terminal_goal", goal)
 
     # -- the problem at step t ----------------------------------------------------------------
-    def _nominal_plan(self, plant: Plant, t: int, x_ce: FloatArray, nominal: FloatArray) -> tuple:
-        """Nominal inputs ``(R, L, 2)`` and the predicted nominal states ``(R, L+1, 4)``.
+    def _closed_loop(
+        self, plant: Plant, t: int, x_ce: FloatArray, nominal: FloatArray, deltas: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The closed loop ``u_k = pi(x_k) + delta_k`` predicted from ``x_ce`` to the mission end.
 
-        A state-feedback policy is evaluated along the predicted nominal trajectory (its inputs
-        are then held fixed while the deltas are optimised).
+        ``u_t = nominal + delta_t`` (the nominal input of this step is given); later inputs are
+        the policy's reaction to the predicted state. Returns the states ``(R, L+1, 4)``, their
+        sensitivities ``d x_{t+k} / d delta_{t+i}`` ``(R, L+1, W, 4, 2)`` and the transitions
+        ``d x_{t+k} / d x_t`` ``(R, L+1, 4, 4)``, linearised along this path (exact for an
+        open-loop or affine policy).
         """
-        steps_left = plant.steps - t
-        plan = np.empty((x_ce.shape[0], steps_left, 2))
-        states = np.empty((x_ce.shape[0], steps_left + 1, 4))
+        dyn, runs = plant.dynamics, x_ce.shape[0]
+        steps_left, window = plant.steps - t, deltas.shape[1]
+        a, b = dyn.a, dyn.b
+        states = np.empty((runs, steps_left + 1, 4))
+        sens = np.zeros((runs, steps_left + 1, window, 4, 2))
+        trans = np.empty((runs, steps_left + 1, 4, 4))
         states[:, 0] = x_ce
-        plan[:, 0] = nominal
+        trans[:, 0] = np.eye(4)
         for k in range(steps_left):
-            if k > 0:
-                plan[:, k] = plant.policy(t + k, states[:, k])
-            states[:, k + 1] = plant.dynamics.step(states[:, k], plan[:, k])
-        return plan, states
+            if k == 0:
+                pi, phi = nominal, np.broadcast_to(a, (runs, 4, 4))
+            else:
+                pi = plant.policy(t + k, states[:, k])
+                phi = a + b @ policy_jacobian(plant.policy, t + k, states[:, k])
+            u = pi + deltas[:, k] if k < window else pi
+            states[:, k + 1] = dyn.step(states[:, k], u)
+            sens[:, k + 1] = np.einsum("rab,rwbc->rwac", phi, sens[:, k])
+            if k < window:
+                sens[:, k + 1, k] += b
+            trans[:, k + 1] = phi @ trans[:, k]
+        return states, sens, trans
 
     def _samples(
         self, x_ce: FloatArray, belief: FilterState | None, rng: np.random.Generator
@@ -163,39 +195,52 @@ class OptimalController:
         rng: np.random.Generator,
         belief: FilterState | None = None,
         goal: FloatArray | None = None,
+        reference: FloatArray | None = None,
+        samples: tuple[FloatArray, FloatArray] | None = None,
     ) -> WindowObjective:
-        """The windowed problem of step ``t`` for every run (see :mod:`.objective`)."""
-        dt = plant.dynamics.dt
+        """The windowed problem of step ``t`` for every run (see :mod:`.objective`).
+
+        The closed-loop prediction is linearised along the path of the ``reference`` deltas
+        ``(R, W, 2)`` (default: zero, the nominal prediction). ``samples`` (the belief samples
+        and weights) are drawn from ``belief`` when not given.
+        """
+        runs = x_ce.shape[0]
         steps_left = plant.steps - t
         window = min(self.horizon, steps_left)
         n_cost = min(window, steps_left - 1)  # positions p_{t+2} .. p_{t+n_cost+1}
-        plan, mean_states = self._nominal_plan(plant, t, x_ce, nominal)
-        samples, weights = self._samples(x_ce, belief, rng)
-        # Free (nominal) positions of every sample, from p_t to p_{t+n_cost+1}.
-        free = np.empty((*samples.shape[:2], n_cost, 2))
-        x = samples
-        for k in range(n_cost + 1):
-            x = plant.dynamics.step(x, plan[:, None, k])
-            if k >= 1:
-                free[:, :, k - 1] = x[..., :2]
-        k_idx = np.arange(n_cost)[:, None]
-        i_idx = np.arange(window)[None, :]
-        gain = np.where(i_idx <= k_idx, dt * (k_idx + 1 - i_idx), 0.0)
+        ref = np.zeros((runs, window, 2)) if reference is None else reference
+        states, sens, trans = self._closed_loop(plant, t, x_ce, nominal, ref)
+        points, weights = self._samples(x_ce, belief, rng) if samples is None else samples
+        cost = slice(2, n_cost + 2)
+        gain = sens[:, cost, :, :2, :]  # (R, K, W, 2, 2)
+        plan_free = states[:, cost, :2] - np.einsum("rkicd,rid->rkc", gain, ref)
+        # A sample's deviation from x_ce moves through the same closed loop.
+        offsets = np.einsum("rkcd,rmd->rmkc", trans[:, cost, :2, :], points - x_ce[:, None, :])
         objective = WindowObjective(
-            free, weights, gain, plant.network.nodes, plant.network.rii, float(self.settings.alpha)
+            plan_free[:, None] + offsets,
+            weights,
+            gain,
+            plant.network.nodes,
+            plant.network.rii,
+            float(self.settings.alpha),
+            plan_free=plan_free,
+            clearance=self.node_clearance + _CLEARANCE_SLACK if self.node_clearance > 0 else 0.0,
         )
         if np.isfinite(self.speed_max):
             # The velocities the window plans, v_{t+1} .. v_{t+W}: later ones are planned later.
-            objective.free_velocities = mean_states[:, 1 : window + 1, 2:]
-            objective.velocity_gain = np.tril(np.ones((window, window)))
+            vgain = sens[:, 1 : window + 1, :, 2:, :]
+            objective.free_velocities = states[:, 1 : window + 1, 2:] - np.einsum(
+                "rkicd,rid->rkc", vgain, ref
+            )
+            objective.velocity_gain = vgain
             objective.speed_max = float(self.speed_max)
-            objective.speed_multipliers = np.zeros((x_ce.shape[0], window))
         if np.isfinite(self.terminal_radius):
-            objective.final_free = mean_states[:, -1, :2]
-            objective.final_gain = np.maximum(dt * (steps_left - 1 - np.arange(window)), 0.0)
+            fgain = sens[:, -1, :, :2, :]
+            objective.final_free = states[:, -1, :2] - np.einsum("ricd,rid->rc", fgain, ref)
+            objective.final_gain = fgain
             objective.goal = goal
             objective.radius = float(self.terminal_radius)
-            objective.terminal_multipliers = np.zeros(x_ce.shape[0])
+        objective.init_multipliers()
         return objective
 
     # -- the controller --------------------------------------------------------------------
@@ -211,20 +256,52 @@ class OptimalController:
     ) -> Decision:
         runs = x_ce.shape[0]
         memory = dict(memory or {})
+        window = min(self.horizon, plant.steps - t)
         if np.isfinite(self.terminal_radius) and "goal" not in memory:
             if self.terminal_goal is not None:
                 memory["goal"] = np.broadcast_to(np.asarray(self.terminal_goal), (runs, 2))
             else:
-                memory["goal"] = self._nominal_plan(plant, t, x_ce, nominal)[1][:, -1, :2]
-        objective = self.build_objective(plant, t, x_ce, nominal, rng, belief, memory.get("goal"))
-        window = objective.n_deltas
-        if objective.gain.shape[0] == 0 and not objective.has_constraints:
+                zero = np.zeros((runs, window, 2))
+                memory["goal"] = self._closed_loop(plant, t, x_ce, nominal, zero)[0][:, -1, :2]
+        samples = self._samples(x_ce, belief, rng)
+        objective = self.build_objective(
+            plant, t, x_ce, nominal, rng, belief, memory.get("goal"), samples=samples
+        )
+        if objective.n_positions == 0 and not objective.has_constraints:
             memory["previous"] = np.zeros((runs, window, 2))
-            return Decision(np.zeros((runs, 2)), memory, np.ones(runs, bool))
+            return Decision(
+                np.zeros((runs, 2)),
+                memory,
+                np.ones(runs, bool),
+                np.zeros((runs, 0, 2)),
+                np.zeros(runs, bool),
+            )
         starts = self._starts(objective, memory.get("previous"), runs, window)
-        delta, _, converged = self.solve(objective, starts)
+        delta, _, converged, stuck = self.solve(objective, starts)
+        # A state-feedback policy with kinks (saturation) makes the prediction piecewise
+        # affine: re-linearise along the solution until the plan is the closed loop's.
+        for _ in range(_RELINEARISE):
+            states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
+            plan = states[:, 2 : objective.n_positions + 2, :2]
+            linear = objective.plan_positions(delta, np.arange(runs))
+            if np.max(np.abs(plan - linear), initial=0.0) <= 1e-9:
+                break
+            objective = self.build_objective(
+                plant, t, x_ce, nominal, rng, belief, memory.get("goal"), delta, samples
+            )
+            delta, _, converged, stuck = self.solve(
+                objective,
+                np.concatenate(
+                    [delta[None], self._starts(objective, memory.get("previous"), runs, window)]
+                ),
+            )
+        else:
+            states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
+            plan = states[:, 2 : objective.n_positions + 2, :2]
+            linear = objective.plan_positions(delta, np.arange(runs))
+            converged = converged & (np.max(np.abs(plan - linear), axis=(1, 2)) <= 1e-9)
         memory["previous"] = delta
-        return Decision(delta[:, 0].copy(), memory, converged)
+        return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 
     def _starts(
         self, objective: WindowObjective, previous: FloatArray | None, runs: int, window: int
@@ -246,13 +323,21 @@ class OptimalController:
         return np.stack([shifted, zero, *scaled])
 
     def solve(self, objective: WindowObjective, starts: FloatArray) -> tuple[FloatArray, ...]:
-        """Solve from every start (all runs at once); keep each run's best feasible point."""
+        """Solve from every start (all runs at once); keep each run's best feasible point.
+
+        Returns the deltas ``(R, W, 2)``, the objective values, and per run whether the kept
+        point converged (optimality measure below ``tol`` and every constraint met to 1e-6)
+        and whether its line search got stuck.
+        """
         n_starts, runs, window, _ = starts.shape
         if self.solver == "ipopt":
             from locsec.control.nlp import solve_ipopt
 
-            return solve_ipopt(objective, starts, self.settings.d_max, max_iter=self.max_iter * 5)
-        stacked = _tile_objective(objective, n_starts)
+            delta, value, ok = solve_ipopt(
+                objective, starts, self.settings.d_max, max_iter=self.max_iter * 5
+            )
+            return delta, value, ok, np.zeros(runs, bool)
+        stacked = objective.tile(n_starts)
         x0 = starts.reshape(n_starts * runs, window * 2)
         d_max = self.settings.d_max
 
@@ -264,77 +349,33 @@ class OptimalController:
             return minimize_box(stacked, start, -d_max, d_max, self.max_iter, self.tol)
 
         result = run(x0)
-        x, converged = result.x, result.converged
-        violation = np.zeros(n_starts * runs)
+        x = result.x
+        complementarity = np.zeros(x.shape[0])
         if stacked.has_constraints:
+            complementarity = stacked.complementarity(x.reshape(-1, window, 2))
+            previous = np.full(x.shape[0], np.inf)
             for _ in range(self.max_rounds):
-                worst = stacked.update_multipliers(x.reshape(-1, window, 2))
-                violation = _violation(stacked, x.reshape(-1, window, 2))
-                if worst <= 1e-6:
+                violation = stacked.update_multipliers(x.reshape(-1, window, 2))
+                measure = np.maximum(violation, complementarity)
+                if np.max(measure, initial=0.0) <= _FEASIBLE:
                     break
-                stacked.penalty *= 4.0
+                # Raise the penalty only of the rows whose measure did not fall enough.
+                slow = (measure > _FEASIBLE) & (measure > 0.25 * previous)
+                stacked.penalty = np.where(slow, 4.0 * stacked.penalty, stacked.penalty)
+                previous = measure
                 result = run(x)
-                x, converged = result.x, result.converged
-            violation = _violation(stacked, x.reshape(-1, window, 2))
+                x = result.x
+                complementarity = stacked.complementarity(x.reshape(-1, window, 2))
+        violation = stacked.violation(x.reshape(-1, window, 2))
         delta = x.reshape(n_starts, runs, window, 2)
         rows = np.arange(n_starts * runs)
-        plain = WindowObjective(
-            stacked.free_positions,
-            stacked.sample_weights,
-            stacked.gain,
-            stacked.nodes,
-            stacked.rii,
-            stacked.alpha,
-        )
-        value = np.sum(x * x, axis=1) + plain.secrecy_cost(delta.reshape(-1, window, 2), rows)
-        # Rank: feasible first (to 1e-6), then by objective.
-        score = np.where(violation > 1e-6, np.inf, value).reshape(n_starts, runs)
+        value = stacked.value(delta.reshape(-1, window, 2), rows)
+        # Rank: feasible first, then by objective.
+        score = np.where(violation > _FEASIBLE, np.inf, value).reshape(n_starts, runs)
         score = np.where(np.isinf(score).all(axis=0), violation.reshape(n_starts, runs), score)
         best = np.argmin(score, axis=0)
         pick = (best, np.arange(runs))
-        ok = converged.reshape(n_starts, runs)[pick] & (
-            violation.reshape(n_starts, runs)[pick] <= 1e-6
-        )
-        return delta[pick], value.reshape(n_starts, runs)[pick], ok
-
-
-def _tile_objective(objective: WindowObjective, copies: int) -> WindowObjective:
-    """The same problem repeated ``copies`` times along the run axis (one copy per start)."""
-
-    def tile(arr: FloatArray | None) -> FloatArray | None:
-        return None if arr is None else np.concatenate([arr] * copies)
-
-    goal = (
-        None
-        if objective.goal is None
-        else np.broadcast_to(objective.goal, (objective.free_positions.shape[0], 2))
-    )
-    return WindowObjective(
-        tile(objective.free_positions),
-        tile(objective.sample_weights),
-        objective.gain,
-        objective.nodes,
-        objective.rii,
-        objective.alpha,
-        tile(objective.free_velocities),
-        objective.velocity_gain,
-        objective.speed_max,
-        tile(objective.final_free),
-        objective.final_gain,
-        tile(goal),
-        objective.radius,
-        objective.penalty,
-        tile(objective.speed_multipliers),
-        tile(objective.terminal_multipliers),
-    )
-
-
-def _violation(objective: WindowObjective, delta: FloatArray) -> FloatArray:
-    """Largest constraint violation per row (0 when every constraint holds)."""
-    speed, terminal = objective.constraint_values(delta, np.arange(delta.shape[0]))
-    out = np.zeros(delta.shape[0])
-    if speed is not None:
-        out = np.maximum(out, speed.max(axis=1))
-    if terminal is not None:
-        out = np.maximum(out, terminal)
-    return np.maximum(out, 0.0)
+        kkt = np.maximum(violation, complementarity) <= _FEASIBLE
+        ok = (result.converged & kkt).reshape(n_starts, runs)[pick]
+        stuck = result.stuck.reshape(n_starts, runs)[pick]
+        return delta[pick], value.reshape(n_starts, runs)[pick], ok, stuck

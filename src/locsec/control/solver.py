@@ -15,9 +15,11 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SolverResult", "minimize_box", "minimize_box_newton"]
+__all__ = ["SolverResult", "minimize_box", "minimize_box_newton", "projected_gradient_norm"]
 
 FloatArray = NDArray[np.float64]
+#: Relative rounding level of an objective value (a few hundred ulps).
+_ROUNDING = 1e-13
 #: ``fun(x, rows) -> (f, grad)`` for ``x`` of shape ``(len(rows), n)``: values ``(len(rows),)``.
 Objective = Callable[[FloatArray, NDArray[np.intp]], tuple[FloatArray, FloatArray]]
 #: ``hess(x, rows) -> (len(rows), n, n)``.
@@ -25,12 +27,18 @@ Hessian = Callable[[FloatArray, NDArray[np.intp]], FloatArray]
 
 
 class SolverResult(NamedTuple):
-    """Solutions, objective values, convergence flags and iteration counts, one per row."""
+    """Solutions, objective values, convergence flags and iteration counts, one per row.
+
+    ``converged`` is True only where the projected-gradient optimality measure met the
+    tolerance. ``stuck`` marks rows whose line search found no decrease before that: they keep
+    their best point but are not converged.
+    """
 
     x: FloatArray
     fun: FloatArray
     converged: NDArray[np.bool_]
     iterations: NDArray[np.intp]
+    stuck: NDArray[np.bool_]
 
 
 def minimize_box(
@@ -144,6 +152,7 @@ def _descend(
     if start is not None:
         start(x, g, lo, hi)
     converged = np.zeros(runs, dtype=bool)
+    stuck = np.zeros(runs, dtype=bool)
     iterations = np.zeros(runs, dtype=np.intp)
     active = np.arange(runs)
     for _ in range(max_iter):
@@ -156,32 +165,63 @@ def _descend(
         iterations[active] += 1
         xa, ga, fa, la, ha = x[active], g[active], f[active], lo[active], hi[active]
         d = direction(active, xa, ga, pg, la, ha)
-        t = np.ones(active.size)
-        pending = np.arange(active.size)
         x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
-        for _ in range(max_halvings):
-            trial = np.clip(xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending])
-            ft, gt = fun(trial, active[pending])
-            decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
-            ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
-            idx = pending[ok]
-            x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
-            pending = pending[~ok]
-            if pending.size == 0:
-                break
-            t[pending] *= 0.5
+        pending = np.arange(active.size)
+        # Along the method's direction first; where that finds no decrease, once more along
+        # the projected steepest-descent step (a safeguard against a poor direction or step
+        # length; the optimality measure is still above the tolerance there).
+        for attempt in range(2):
+            if attempt == 1:
+                if pending.size == 0:
+                    break
+                scale = 1.0 / np.maximum(1.0, np.abs(ga[pending]).max(axis=1))
+                d[pending] = _projected_step(
+                    xa[pending], ga[pending], scale[:, None], la[pending], ha[pending]
+                )
+            t = np.ones(active.size)
+            for _ in range(max_halvings):
+                trial = np.clip(
+                    xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending]
+                )
+                ft, gt = fun(trial, active[pending])
+                decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
+                ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
+                # Near a minimum the decrease falls below the rounding of f: accept a step
+                # that keeps f within rounding and halves the optimality measure (the
+                # approximate Armijo test of Hager and Zhang, 2005).
+                level = _ROUNDING * np.maximum(1.0, np.abs(fa[pending]))
+                pg_trial = np.abs(_projected_step(trial, gt, 1.0, la[pending], ha[pending])).max(
+                    axis=1
+                )
+                ok |= (ft <= fa[pending] + level) & (pg_trial <= 0.5 * pg[pending])
+                idx = pending[ok]
+                x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
+                pending = pending[~ok]
+                if pending.size == 0:
+                    break
+                t[pending] *= 0.5
         if update is not None:
             update(active, x_new - xa, g_new - ga)
         x[active], f[active], g[active] = x_new, f_new, g_new
-        # Rows whose line search failed cannot descend further: stationary to rounding; they
-        # keep their (best) point and stop.
-        stuck = np.zeros(active.size, dtype=bool)
-        stuck[pending] = True
-        converged[active[stuck]] = True
-        active = active[~stuck]
+        # Rows whose line search failed cannot descend along their direction: they keep their
+        # (best) point and stop, reported stuck, not converged (their optimality measure is
+        # still above the tolerance; a non-smooth point such as a node is one cause).
+        failed = np.zeros(active.size, dtype=bool)
+        failed[pending] = True
+        stuck[active[failed]] = True
+        active = active[~failed]
         if active.size == 0:
             break
-    return SolverResult(x, f, converged, iterations)
+    return SolverResult(x, f, converged, iterations, stuck)
+
+
+def projected_gradient_norm(
+    g: FloatArray, x: FloatArray, lower: float | FloatArray, upper: float | FloatArray
+) -> FloatArray:
+    """The optimality measure ``||P(x - g) - x||_inf`` per row (0 at a box-KKT point)."""
+    lo = np.broadcast_to(np.asarray(lower, dtype=float), x.shape)
+    hi = np.broadcast_to(np.asarray(upper, dtype=float), x.shape)
+    return np.abs(_projected_step(x, g, 1.0, lo, hi)).max(axis=1)
 
 
 def _projected_step(

@@ -15,11 +15,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.control.base import ControllerSettings, Decision, Plant
-from locsec.fisher import grad_det_fim, grad_det_fim_one
+from locsec.errors import ValidationError
+from locsec.fisher import (
+    FLOAT_MAX,
+    _grad_det_fim,
+    _grad_one_checked,
+    _grad_one_trusted,
+    grad_det_fim,
+)
+from locsec.validate import COORD_MAX, as_array, as_nonneg_scalar, as_points, check_coordinate
 
 __all__ = ["TaylorController", "taylor_delta"]
 
 FloatArray = NDArray[np.float64]
+
+_NAMES = ("predicted_position[0]", "predicted_position[1]", "nodes", "rii")
 
 
 def taylor_delta(
@@ -37,28 +47,84 @@ def taylor_delta(
         Certainty-equivalent prediction ``p~_{t-1} + 2 v~_{t-1} + pi_{t-1}``.
     nodes : array_like, shape (S, 2)
     alpha : float
-        Secrecy parameter (``>= 0``).
+        Secrecy parameter: a finite real number ``>= 0`` (not a boolean).
     d_max : float
-        Box bound ``D`` (``inf``: unconstrained, as in the letter's Section IV).
+        Box bound ``D >= 0`` (``inf``: unconstrained, as in the letter's Section IV).
     rii : float or array_like, shape (S,)
 
     Returns
     -------
     ndarray, shape (..., 2)
-        Always finite: the gradient is finite at every position (see :mod:`locsec.fisher`).
+        Always finite: the gradient is finite at every position (see :mod:`locsec.fisher`), and
+        an unconstrained step beyond the float range saturates at ``+-FLOAT_MAX``.
+
+    Raises
+    ------
+    ValidationError
+        A ``ValueError`` naming the argument: ``predicted_position``, ``nodes`` and ``rii`` as
+        in :func:`locsec.fisher.fim`, ``alpha`` not finite or negative, ``d_max`` NaN or negative.
     """
-    p = np.asarray(predicted_position, dtype=float)
-    if p.size == 2 and len(nodes) <= 64:
+    if not (type(alpha) is float and 0.0 <= alpha <= FLOAT_MAX):  # the usual case, inlined
+        alpha = as_nonneg_scalar("alpha", alpha)
+    if not (type(d_max) is float and d_max >= 0.0):  # NaN: False
+        d_max = as_nonneg_scalar("d_max", d_max, allow_inf=True)
+    bound = min(d_max, FLOAT_MAX)
+    p = as_array("predicted_position", predicted_position)
+    try:
+        n_nodes = len(nodes)  # type: ignore[arg-type]
+    except TypeError:  # not a sequence: the node check below words the error
+        n_nodes = 0
+    if p.size == 2 and p.shape[-1:] == (2,) and n_nodes <= 64:
         # One agent: plain floats; NumPy's per-call overhead would dominate a 2-vector.
         x, y = p.ravel().tolist()
-        gx, gy = grad_det_fim_one(x, y, np.asarray(nodes, dtype=float), rii)
-        step = [min(max(-0.5 * alpha * g, -d_max), d_max) for g in (gx, gy)]
+        gx, gy = _grad_one_checked(x, y, nodes, rii, _NAMES)
+        step = [
+            min(max(-0.5 * alpha * gx, -bound), bound),
+            min(max(-0.5 * alpha * gy, -bound), bound),
+        ]
         return np.array(step).reshape(p.shape)
-    z = grad_det_fim(p, nodes, rii)
-    delta = -0.5 * alpha * z
-    if d_max != np.inf:
-        np.clip(delta, -d_max, d_max, out=delta)
+    try:
+        z = grad_det_fim(p, nodes, rii)
+    except ValidationError as exc:  # name the argument as this function calls it
+        if exc.field == "p" or exc.field.startswith("p["):
+            raise ValidationError(
+                "predicted_position" + exc.field[1:], exc.value, exc.reason
+            ) from None
+        raise
+    return _clipped_step(z, alpha, bound)
+
+
+def _clipped_step(z: FloatArray, alpha: float, bound: float) -> FloatArray:
+    """``clip(-alpha z / 2, -bound, bound)``, saturating at ``+-FLOAT_MAX`` (``bound`` finite)."""
+    with np.errstate(over="ignore"):
+        delta = (-0.5 * alpha) * z
+    if bound < FLOAT_MAX or alpha > 2.0:  # alpha <= 2 cannot push |z| <= FLOAT_MAX over it
+        np.clip(delta, -bound, bound, out=delta)
     return delta
+
+
+def _taylor_delta(
+    p: FloatArray, nodes: FloatArray, alpha: float, d_max: float, rii: float | FloatArray
+) -> FloatArray:
+    """:func:`taylor_delta` for the controller: network and settings were checked once.
+
+    Only the prediction ``p`` (float array, shape ``(..., 2)``) is checked, with float
+    comparisons for one agent and one array check otherwise.
+    """
+    bound = min(d_max, FLOAT_MAX)
+    if p.size == 2 and nodes.shape[0] <= 64:
+        x, y = p.ravel().tolist()
+        if not (-COORD_MAX <= x <= COORD_MAX and -COORD_MAX <= y <= COORD_MAX):  # NaN: False
+            check_coordinate("predicted_position[0]", x)
+            check_coordinate("predicted_position[1]", y)
+        gx, gy = _grad_one_trusted(x, y, nodes, rii)
+        step = [
+            min(max(-0.5 * alpha * gx, -bound), bound),
+            min(max(-0.5 * alpha * gy, -bound), bound),
+        ]
+        return np.array(step).reshape(p.shape)
+    z = _grad_det_fim(as_points("predicted_position", p), nodes, rii)
+    return _clipped_step(z, alpha, bound)
 
 
 @dataclass(frozen=True)
@@ -91,5 +157,6 @@ class TaylorController:
         else:
             p_pred = plant.dynamics.predict_position(x_ce, nominal, steps=2)
         s = self.settings
-        delta = taylor_delta(p_pred, plant.network.nodes, s.alpha * dt, s.d_max, plant.network.rii)
+        net = plant.network
+        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)
         return Decision(delta)

@@ -1,0 +1,242 @@
+"""Reliability promises, each held by a test in a real subprocess where it matters.
+
+- Output folders: a bad ``--out`` fails before computing (one line, exit 2, fast); a write that
+  fails later (file-size limit) gives one line, exit 2, and leaves the previous results as they
+  were; a folder holds one complete run (staging folder swapped in, ``manifest.json``).
+- Same seed, same files, bit for bit (``timing.json`` excepted).
+- Signals: one line and exit 130 (SIGINT) / 143 (SIGTERM) at any moment of a command.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import resource
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from locsec import experiments
+from locsec.cli import main
+from locsec.errors import LocsecError
+from locsec.io import MANIFEST, output_folder
+
+SMALL = ["--runs", "2", "--particles", "20", "--no-progress"]
+#: Minutes of computing if it started: a bad --out must be refused before.
+HEAVY = ["--runs", "300", "--particles", "4000", "--no-progress"]
+
+
+def _locsec(*args: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "locsec", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **kwargs,
+    )
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def _hidden_siblings(folder: Path) -> list[str]:
+    return [p.name for p in folder.parent.iterdir() if p.name.startswith(".")]
+
+
+@pytest.fixture(scope="module")
+def previous(tmp_path_factory) -> Path:
+    """A folder holding a complete previous run (data only, small)."""
+    out = tmp_path_factory.mktemp("prev") / "letter"
+    assert main(["reproduce", *SMALL, "--no-figures", "--out", str(out)]) == 0
+    return out
+
+
+def _bad_targets(root: Path, previous: Path) -> dict[str, str]:
+    afile = root / "a-file"
+    afile.write_text("not a folder\n")
+    foreign = root / "documents"
+    foreign.mkdir()
+    (foreign / "letter.odt").write_text("someone's work\n")
+    (root / "link-to-file").symlink_to(afile)
+    return {
+        "a file": str(afile),
+        "a symlink to a file": str(root / "link-to-file"),
+        "/dev/null": "/dev/null",
+        "/dev/full": "/dev/full",
+        "under a file": str(afile / "out"),
+        "deep under a file": str(afile / "a" / "b"),
+        "name too long": str(root / ("n" * 300)),
+        "read-only (sysfs)": "/sys/locsec-out",
+        "cannot be created (procfs)": "/proc/locsec/out",
+        "a folder of other files": str(foreign),
+        "a file of the previous run": str(previous / "fig2.csv"),
+        "the working folder": ".",
+        "the root folder": "/",
+        "empty": "",
+    }
+
+
+def test_bad_out_targets_fail_fast_one_line_exit_2(tmp_path, previous):
+    before = _snapshot(previous)
+    targets = _bad_targets(tmp_path, previous)
+
+    def attempt(out: str) -> tuple[subprocess.CompletedProcess, float]:
+        tic = time.perf_counter()
+        proc = _locsec("reproduce", *HEAVY, "--out", out, cwd=tmp_path)
+        return proc, time.perf_counter() - tic
+
+    with ThreadPoolExecutor(4) as pool:
+        results = dict(zip(targets, pool.map(attempt, targets.values()), strict=True))
+    for case, (proc, seconds) in results.items():
+        err = proc.stderr
+        assert proc.returncode == 2, (case, err)
+        assert err.startswith("locsec: error: ") and err.count("\n") == 1, (case, err)
+        assert "Traceback" not in err
+        assert seconds < 15, (case, seconds)  # computing would take minutes
+        assert proc.stdout == ""
+    assert _snapshot(previous) == before
+    assert (tmp_path / "documents" / "letter.odt").read_text() == "someone's work\n"
+    assert not _hidden_siblings(previous)
+
+
+def test_stdout_at_dev_full_is_refused_before_computing(tmp_path):
+    with open("/dev/full", "w") as full:
+        tic = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "locsec", "reproduce", *HEAVY, "--out", str(tmp_path / "o")],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("locsec: error: standard output")
+    assert time.perf_counter() - tic < 15
+    assert not (tmp_path / "o").exists()
+
+
+def _file_size_limit(limit: int):
+    def preexec() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # so that write() raises EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return preexec
+
+
+def test_failed_write_leaves_previous_results_as_they_were(previous):
+    before = _snapshot(previous)
+    proc = _locsec("reproduce", *SMALL, "--out", str(previous), preexec_fn=_file_size_limit(20_000))
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("locsec: error: cannot write the results to ")
+    assert proc.stderr.count("\n") == 1 and "left as it was" in proc.stderr
+    assert _snapshot(previous) == before
+    assert not _hidden_siblings(previous)
+
+
+def _manifest_matches(folder: Path) -> None:
+    manifest = json.loads((folder / MANIFEST).read_text())
+    listed = {f["name"]: f for f in manifest["files"]}
+    on_disk = {p.name for p in folder.iterdir()}
+    assert on_disk == set(listed) | {MANIFEST, *manifest["not_hashed"]}
+    for name, entry in listed.items():
+        data = (folder / name).read_bytes()
+        assert entry["bytes"] == len(data)
+        assert entry["sha256"] == hashlib.sha256(data).hexdigest()
+
+
+def test_folder_holds_one_complete_run_or_is_left_as_it_was(tmp_path, monkeypatch):
+    out = tmp_path / "letter"
+    stale = tmp_path / ".letter.locsec-0123456789ab.tmp"  # left by a killed run
+    stale.mkdir()
+    (stale / "fig2.csv").write_text("half\n")
+    assert main(["reproduce", *SMALL, "--out", str(out)]) == 0
+    _manifest_matches(out)
+    assert {"fig2a.png", "fig3.pdf", "timing.json"} <= {p.name for p in out.iterdir()}
+    assert not _hidden_siblings(out)  # the stale staging folder was cleaned up
+    first = _snapshot(out)
+
+    # Ctrl-C while the figures are written: the first run stays, whole.
+    from locsec import plotting
+
+    real_save, calls = plotting.save, []
+
+    def interrupted_save(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_save(*args, **kwargs)
+
+    monkeypatch.setattr(plotting, "save", interrupted_save)
+    assert main(["reproduce", *SMALL, "--seed", "1", "--out", str(out)]) == 130
+    monkeypatch.undo()
+    assert _snapshot(out) == first
+    assert not _hidden_siblings(out)
+
+    # A second run replaces the first whole: no figures of the first beside its data.
+    assert main(["reproduce", *SMALL, "--seed", "1", "--no-figures", "--out", str(out)]) == 0
+    _manifest_matches(out)
+    assert not list(out.glob("*.png")) and not list(out.glob("*.pdf"))
+
+
+def test_output_folder_removes_staging_on_error(tmp_path):
+    out = tmp_path / "o"
+    with pytest.raises(ZeroDivisionError), output_folder(out) as stage:
+        (stage / "a.csv").write_text("1\n")
+        1 / 0  # noqa: B018
+    assert not out.exists() and not list(tmp_path.iterdir())
+    with pytest.raises(LocsecError, match="is a file"):
+        experiments.write_experiment(None, Path(__file__))  # refused before it is used
+
+
+def test_reproduce_is_byte_identical_for_the_same_seed(tmp_path):
+    outs = [tmp_path / "a", tmp_path / "b"]
+    with ThreadPoolExecutor(2) as pool:
+        procs = list(
+            pool.map(
+                lambda out: _locsec(
+                    "reproduce",
+                    "--runs",
+                    "3",
+                    "--particles",
+                    "40",
+                    "--out",
+                    str(out),
+                    "--no-progress",
+                ),
+                outs,
+            )
+        )
+    assert all(p.returncode == 0 for p in procs), [p.stderr for p in procs]
+    a, b = (_snapshot(out) for out in outs)
+    assert set(a) == set(b) and {"fig2b.pdf", "fig2b.png", MANIFEST} <= set(a)
+    differ = sorted(name for name in a if a[name] != b[name])
+    assert differ == ["timing.json"]  # wall-clock time: the one documented exception
+    assert b"CreationDate" not in a["fig2b.pdf"]
+
+
+# -- signals --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("delay", [0.4, 2.5])
+def test_interrupt_at_start_up_or_while_computing_is_one_line(tmp_path, sig, code, delay):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "locsec", "reproduce", *HEAVY, "--out", str(tmp_path / "o")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    proc.send_signal(sig)
+    tic = time.perf_counter()
+    _, err = proc.communicate(timeout=30)
+    assert time.perf_counter() - tic < 2.0  # queued work dropped, not waited for
+    assert proc.returncode == code, err
+    assert err == "locsec: interrupted\n"
+    assert not (tmp_path / "o").exists() and not list(tmp_path.iterdir())
