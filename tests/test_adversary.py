@@ -260,3 +260,22 @@ def test_resampled_runs_get_equal_weights_and_keep_the_posterior_mean(rng):
     sd = np.sqrt(np.diagonal(pf.covariance(state), axis1=1, axis2=2))
     err = np.abs(pf.estimate(out) - pf.estimate(state)) / sd
     assert np.all(err < 0.1), err
+
+
+def test_roughening_jitter_is_k_times_range_times_n_to_minus_quarter(rng):
+    # Gordon et al. (1993): after resampling each component gets N(0, (K E N^(-1/4))^2) jitter,
+    # E the component's range over the resampled particles. Particles sit on 0 and 1 (range 1),
+    # so the jitter is each particle's distance to the nearer of the two.
+    n, k = 10000, 0.2
+    pf = ParticleFilter(DoubleIntegrator(), Network([[0.0, 1.0]]), n_particles=n, roughening=k)
+    base = np.zeros((2, n, 4))
+    base[:, n // 2 :] = 1.0
+    state = FilterState(base, np.full((2, n), -np.log(n)))
+    out = pf.resample(state, rng, force=True).particles
+    jitter = out - np.round(out)
+    np.testing.assert_allclose(jitter.std(axis=1), k * n**-0.25, rtol=0.05)
+    np.testing.assert_allclose(jitter.mean(axis=1), 0.0, atol=5 * k * n**-0.25 / np.sqrt(n))
+    # Off (K = 0): resampled particles are copies.
+    plain = ParticleFilter(DoubleIntegrator(), Network([[0.0, 1.0]]), n_particles=n)
+    copies = plain.resample(state, rng, force=True).particles
+    assert set(np.unique(copies)) <= {0.0, 1.0}

@@ -202,18 +202,19 @@ SCALES = st.integers(-150, 150)
 
 
 def _check_scaled(value, base, s, power, tol):
-    """``value == base / s**power`` within ``tol / s**power``; beyond the float range: +-MAX."""
-    exact, limit = base.copy(), tol
-    with np.errstate(over="ignore"):
-        for _ in range(power):
-            exact, limit = exact / s, limit / s
-    fits = np.abs(exact) < 1e307
-    err = np.abs(value[fits] - exact[fits])
-    if np.isfinite(limit):
-        assert np.all(err <= limit), (err.max(), limit)
-    else:  # the absolute tolerance itself is beyond the float range: compare relatively
-        assert np.all(err <= 1e-9 * np.abs(exact[fits])), err.max()
-    np.testing.assert_array_equal(value[~fits], np.sign(exact[~fits]) * fisher.FLOAT_MAX)
+    """``value * s**power == base`` within ``tol``, or saturated where beyond the float range."""
+    with np.errstate(over="ignore", under="ignore"):
+        exact = base / s / s if power == 2 else base / s
+        fits = np.abs(exact) < fisher.FLOAT_MAX
+        back = value[fits] * s**power  # |k| <= 150: s**2 is within the float range
+        # A result below 2.2e-308 is subnormal: it carries an absolute error of a few 5e-324.
+        tol = tol + 64 * 5e-324 * s**power
+    assert np.all(np.abs(back - base[fits]) <= tol), (np.abs(back - base[fits]).max(), tol)
+    # Beyond the float range, entries above the noise level (tol) saturate with their sign;
+    # the rest is rounding noise of a (near-)zero derivative and only needs to be finite.
+    big = ~fits & (np.abs(base) > tol)
+    np.testing.assert_array_equal(value[big], np.sign(base[big]) * fisher.FLOAT_MAX)
+    assert np.all(np.isfinite(value))
 
 
 @FAST
@@ -386,3 +387,22 @@ def test_network_and_dynamics_arguments_are_strict():
     _raises_naming("u", dyn.predict_position, np.zeros((2, 4)), np.zeros((2, 3)))
     _raises_naming("rii", fisher.det_fim, [0.0, 0.0], LETTER_NODES, 10**400)
     _raises_naming("alpha", taylor_delta, P_ONE, LETTER_NODES, 10**400)
+
+
+@pytest.mark.parametrize("k", [-150, -100, -40, -17, -14, -8, 0, 8, 17, 40, 100, 150])
+def test_scale_invariance_and_coincidence_at_fixed_scales(k):
+    # Both length modes of the kernels (unscaled for 1/s in [2^-64, 2^64], scaled outside).
+    s = 10.0**k
+    points = np.array([[1.0, 2.0], [-3.0, 0.5], [7.0, 7.0]])
+    rii = np.array([1.0, 2.0, 0.5])
+    base = fisher.det_fim(points, LETTER_NODES, rii)
+    np.testing.assert_allclose(fisher.det_fim(s * points, s * LETTER_NODES, rii), base, rtol=1e-12)
+    g = fisher.grad_det_fim(s * points, s * LETTER_NODES, rii) * s
+    np.testing.assert_allclose(g, fisher.grad_det_fim(points, LETTER_NODES, rii), rtol=1e-9)
+    # Coincidence is relative to the length scale (here s * 16, the power of two above 10 s).
+    node = LETTER_NODES[0]
+    near = fisher.det_fim(s * (node + 1e-13), s * LETTER_NODES, rii)
+    on = fisher.det_fim(s * node, s * LETTER_NODES, rii)
+    assert near == pytest.approx(on, rel=1e-9)  # 1e-13 s: inside the radius, left out
+    off = fisher.det_fim(s * (node + np.array([1e-9, 0.0])), s * LETTER_NODES, rii)
+    assert off > on * 1.01  # 1e-9 s: outside, its bearing counts in full

@@ -129,13 +129,14 @@ def test_controller_with_per_node_rii_and_dt(runs, rng):
     x[:, :2] = rng.uniform(0, 10, (runs, 2))
     x[:, 2:] = rng.uniform(-1, 1, (runs, 2))
     pi = rng.uniform(-1, 1, (runs, 2))
-    alpha, d_max = 3.0, 0.2
+    alpha, d_max = 1.0, 0.5
     got = TaylorController(ControllerSettings(alpha=alpha, d_max=d_max)).decide(
         plant, 0, x, pi, rng
     )
     p_pred = x[:, :2] + 2 * 0.5 * x[:, 2:] + 0.5 * pi
     z = grad_det_fim(p_pred, LETTER_NODES, [4.0, 1.0, 0.25])
     np.testing.assert_allclose(got.delta, np.clip(-0.5 * alpha * 0.5 * z, -d_max, d_max))
+    assert np.any(np.abs(got.delta) < d_max)  # not every component at the bound
     # The same numbers from P2 (13) by the general QP solver, one run at a time.
     for r in range(runs):
         np.testing.assert_allclose(got.delta[r], qp_solution(0.5 * z[r], alpha, d_max), atol=1e-6)

@@ -32,12 +32,13 @@ def test_two_processes_write_identical_files(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     _reproduce(a)
     _reproduce(b)
-    for name in ("fig2.csv", "fig3.csv"):
-        assert (a / name).read_bytes() == (b / name).read_bytes()
-    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
-    sa.pop("wall_seconds")
-    sb.pop("wall_seconds")
-    assert sa == sb
+    # Every file but timing.json (the wall time) is identical, bit for bit; the manifest too.
+    names = {p.name for p in a.iterdir()} - {"timing.json"}
+    assert names == {p.name for p in b.iterdir()} - {"timing.json"}
+    assert {"fig2.csv", "fig3.csv", "summary.json", "manifest.json"} <= names
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert json.loads((a / "summary.json").read_text())["seed"] == 0
 
 
 def test_outputs_stay_inside_the_folder(tmp_path):

@@ -29,7 +29,14 @@ def test_tables(small):
 
 def test_written_files(small, tmp_path):
     written = experiments.write_experiment(small, tmp_path, figures=False)
-    assert {p.name for p in written} == {"fig2.csv", "fig3.csv", "summary.json"}
+    assert {p.name for p in written} == {
+        "fig2.csv",
+        "fig3.csv",
+        "summary.json",
+        "timing.json",
+        "manifest.json",
+    }
+    assert {p.name for p in tmp_path.iterdir()} == {p.name for p in written}
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["scenario"]["adversary"]["particles"] == 80
     assert summary["findings"]["fig3"]["alpha"] == [1.0, 2.0, 3.0, 4.0, 5.0]

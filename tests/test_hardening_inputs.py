@@ -308,7 +308,6 @@ def test_sweep_points_are_counted_before_they_are_built(tmp_path):
     from locsec.sweep import load_sweep
 
     sweep = tmp_path / "huge.toml"
-    grid = {f"controller.alpha{'' if k == 0 else ''}": [] for k in range(1)}
     grid = {
         "controller.alpha": [float(k) for k in range(100)],
         "monte_carlo.seed": list(range(100)),
@@ -342,7 +341,7 @@ def test_scheduler_addresses_are_checked_before_connecting(text):
     assert value == "local" or os.path.isfile(value) or re.search(r":\d{1,5}/?$", value)
 
 
-# -- memory and work estimates ----------------------------------------------------------------------
+# -- memory and work estimates ---------------------------------------------------------------
 @fast(60)
 @given(
     st.integers(1, 10**9),
@@ -425,7 +424,7 @@ def test_an_experiment_with_nan_writes_no_folder(tmp_path):
         parse_scenario_data(_set(_doc(), ("monte_carlo", "runs"), 10)), None, (), particles=50
     )
     exp.nominal.det_j[3, 4] = math.nan
-    with pytest.raises(io.NonFiniteResult, match="summary.json|fig2.csv"):
+    with pytest.raises(io.NonFiniteResult, match=r"summary\.json|fig2\.csv"):
         experiments.write_experiment(exp, tmp_path / "out", figures=False)
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
@@ -518,7 +517,7 @@ def test_readme_synopsis_lists_every_option_of_the_help():
         assert listed <= shown, (name, listed - shown)
 
 
-# -- the CLI in real subprocesses -------------------------------------------------------------------
+# -- the CLI in real subprocesses --------------------------------------------------------------
 def _write(folder: Path, name: str, text: str) -> str:
     path = folder / name
     path.write_text(text)
@@ -533,18 +532,28 @@ def test_cli_bad_inputs_one_line_exit_2(tmp_path):
         {"scenario": "letter", "grid": {"controller.alpha": list(range(1000)), "a.b": [1] * 1000}}
     )
     cases = [  # (argv, words the one line must contain)
-        (["validate", _write(tmp_path, "a.toml", minimal + "[controller]\nalpha = 1e300\n")],
-         "controller.alpha = 1e+300"),
-        (["validate", _write(tmp_path, "b.toml", minimal + "[dynamics]\ndt = 1e300\n")],
-         "dynamics.dt"),
+        (
+            ["validate", _write(tmp_path, "a.toml", minimal + "[controller]\nalpha = 1e300\n")],
+            "controller.alpha = 1e+300",
+        ),
+        (
+            ["validate", _write(tmp_path, "b.toml", minimal + "[dynamics]\ndt = 1e300\n")],
+            "dynamics.dt",
+        ),
         (["validate", _write(tmp_path, "c.toml", minimal + "sigma = 1e-45\n")], "network.sigma"),
-        (["validate", _write(tmp_path, "d.toml", "start = [1e200, 0, 0, 0]\n" + minimal)],
-         "start[0]"),
-        (["validate", _write(tmp_path, "e.toml", minimal + '"d max" = 0.5\nfloat = 3.0\n')],
-         'network."d max"'),
+        (
+            ["validate", _write(tmp_path, "d.toml", "start = [1e200, 0, 0, 0]\n" + minimal)],
+            "start[0]",
+        ),
+        (
+            ["validate", _write(tmp_path, "e.toml", minimal + '"d max" = 0.5\nfloat = 3.0\n')],
+            'network."d max"',
+        ),
         (["validate", _write(tmp_path, "f.toml", minimal + "sigma = true\n")], "not a boolean"),
-        (["validate", _write(tmp_path, "g.toml", "x = " + "[" * 3000 + "]" * 3000 + "\n")],
-         "levels deep"),
+        (
+            ["validate", _write(tmp_path, "g.toml", "x = " + "[" * 3000 + "]" * 3000 + "\n")],
+            "levels deep",
+        ),
         (["validate", str(fifo)], "not a regular file"),
         (["validate", "/dev/zero"], "not a regular file"),
         (["validate", str(ROOT / "scenarios" / "sweep_alpha.toml")], "is a sweep file"),

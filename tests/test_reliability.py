@@ -29,6 +29,8 @@ from locsec.io import MANIFEST, output_folder
 SMALL = ["--runs", "2", "--particles", "20", "--no-progress"]
 #: Minutes of computing if it started: a bad --out must be refused before.
 HEAVY = ["--runs", "300", "--particles", "4000", "--no-progress"]
+#: Many chunks of runs queued: an interrupt must drop them, not wait for them.
+LONG = ["--runs", "3000", "--particles", "4000", "--no-progress"]
 
 
 def _locsec(*args: str, **kwargs) -> subprocess.CompletedProcess:
@@ -190,6 +192,13 @@ def test_output_folder_removes_staging_on_error(tmp_path):
         (stage / "a.csv").write_text("1\n")
         1 / 0  # noqa: B018
     assert not out.exists() and not list(tmp_path.iterdir())
+    # Killed between the two renames of a swap: the previous run is put back, not removed.
+    previous = tmp_path / ".o.locsec-0123456789ab.old"
+    previous.mkdir()
+    (previous / MANIFEST).write_text("{}\n")
+    with pytest.raises(KeyboardInterrupt), output_folder(out):
+        raise KeyboardInterrupt
+    assert [p.name for p in tmp_path.iterdir()] == ["o"] and (out / MANIFEST).exists()
     with pytest.raises(LocsecError, match="is a file"):
         experiments.write_experiment(None, Path(__file__))  # refused before it is used
 
@@ -227,7 +236,7 @@ def test_reproduce_is_byte_identical_for_the_same_seed(tmp_path):
 @pytest.mark.parametrize("delay", [0.4, 2.5])
 def test_interrupt_at_start_up_or_while_computing_is_one_line(tmp_path, sig, code, delay):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "locsec", "reproduce", *HEAVY, "--out", str(tmp_path / "o")],
+        [sys.executable, "-m", "locsec", "reproduce", *LONG, "--out", str(tmp_path / "o")],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -240,3 +249,45 @@ def test_interrupt_at_start_up_or_while_computing_is_one_line(tmp_path, sig, cod
     assert proc.returncode == code, err
     assert err == "locsec: interrupted\n"
     assert not (tmp_path / "o").exists() and not list(tmp_path.iterdir())
+
+
+def test_report_that_cannot_be_written_is_one_line_exit_2(tmp_path):
+    """Standard output fails at the end (a file at its size limit): one line, exit 2."""
+    report = tmp_path / "report.txt"
+    report.write_bytes(b"x" * 19_990)
+    with open(report, "a") as stdout:
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "locsec",
+                "reproduce",
+                *SMALL,
+                "--no-figures",
+                "--out",
+                str(tmp_path / "o"),
+            ],
+            stdout=stdout,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+            preexec_fn=_file_size_limit(20_000),
+        )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("locsec: error: cannot write to standard output")
+    assert proc.stderr.count("\n") == 1
+    _manifest_matches(tmp_path / "o")  # the results themselves are complete
+
+
+def test_signal_after_the_command_is_over_is_one_line_exit_130():
+    """Once the files are written and the report flushed, a signal still gives one line."""
+    script = (
+        "import os, signal, time\n"
+        "from locsec import cli\n"
+        "cli._Signals.install()\n"
+        "cli._Signals.late = True\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "time.sleep(5)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert proc.returncode == 130 and proc.stderr == "locsec: interrupted\n"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import json
@@ -272,12 +273,25 @@ scenario = "letter"
 """
 
 
-def _start_sweep(tmp_path: Path, done: int = 3) -> tuple[subprocess.Popen, Path, Path]:
+def _start_sweep(
+    tmp_path: Path, done: int = 3, extra: tuple[str, ...] = ()
+) -> tuple[subprocess.Popen, Path, Path]:
     spec = _write(tmp_path, SIGNALS)
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "locsec", "sweep", str(spec), "--out", str(out), "--workers", "2"]
-        + ["--no-progress"],
+        [
+            sys.executable,
+            "-m",
+            "locsec",
+            "sweep",
+            str(spec),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--no-progress",
+            *extra,
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -290,8 +304,13 @@ def _start_sweep(tmp_path: Path, done: int = 3) -> tuple[subprocess.Popen, Path,
 
 
 def _children(pid: int) -> list[int]:
-    path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(c) for c in path.read_text().split()] if path.exists() else []
+    """Every descendant process of ``pid`` (Dask's nannies have workers of their own)."""
+    found = []
+    for path in Path(f"/proc/{pid}/task").glob("*/children"):
+        with contextlib.suppress(OSError):
+            for child in map(int, path.read_text().split()):
+                found += [child, *_children(child)]
+    return found
 
 
 def _alive(pid: int) -> bool:
@@ -302,12 +321,19 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has stopped; only its parent has not reaped it yet
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_interrupt_stops_two_workers_at_once_and_keeps_finished_points(tmp_path, sig, code):
-    proc, spec, out = _start_sweep(tmp_path)
+@pytest.mark.parametrize(
+    ("sig", "code", "extra"),
+    [
+        (signal.SIGINT, 130, ()),
+        (signal.SIGTERM, 143, ()),
+        (signal.SIGINT, 130, ("--scheduler", "local")),
+    ],
+)
+def test_interrupt_stops_two_workers_at_once_and_keeps_finished_points(tmp_path, sig, code, extra):
+    proc, spec, out = _start_sweep(tmp_path, extra=extra)
     workers = _children(proc.pid)
     assert len(workers) >= 2
-    kept = {p.name: p.read_bytes() for p in out.glob("points/*")}
+    kept = {p.name: p.read_bytes() for p in out.glob("points/[0-9]*")}  # not the .tmp files
     proc.send_signal(sig)
     tic = time.perf_counter()
     _, err = proc.communicate(timeout=30)
@@ -315,10 +341,14 @@ def test_interrupt_stops_two_workers_at_once_and_keeps_finished_points(tmp_path,
     assert proc.returncode == code, err
     assert elapsed < 2.0, f"{elapsed:.1f} s from the signal to the exit"
     assert err.count("\n") == 1 and err.startswith("locsec: interrupted: ") and "resume" in err
+    # Local workers are killed and reaped before the exit; Dask's nannies stop theirs just after.
+    deadline = time.time() + (5 if extra else 0)
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.05)
     assert not any(_alive(w) for w in workers)
     finished = sorted(out.glob("points/*.json"))
     assert len(finished) < 20, "the pending points should have been cancelled"
-    assert {p.name: p.read_bytes() for p in out.glob("points/*") if p.name in kept} == kept
+    assert {p.name: p.read_bytes() for p in out.glob("points/[0-9]*") if p.name in kept} == kept
     sweep = load_sweep(spec)
     assert all(verified_point(out, sweep, int(p.stem)) is not None for p in finished)
     assert f" {len(finished)} of 60 points" in err

@@ -639,10 +639,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             _say("locsec: interrupted")
             code = _Signals.code()
-        except OSError as exc:  # e.g. standard output on a full disk
+        except OSError as exc:  # files are LocsecErrors (locsec.io): this is the report
             if debug:
                 raise
-            _say(f"locsec: error: {exc.strerror or exc}")
+            where = exc.filename or "standard output"
+            _say(f"locsec: error: cannot write to {where}: {exc.strerror or exc}")
             code = EXIT_USAGE
         if as_program:
             _Signals.late = True

@@ -69,10 +69,23 @@ class ValidationError(LocsecError, ValueError):
 
 def _short_repr(value: object, limit: int = 80) -> str:
     try:
-        text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+        text = _value_text(value.tolist() if isinstance(value, np.ndarray) else value)
     except ValueError:  # an integer too long to print (Python's 4300-digit limit)
         text = "(an integer of more than 4300 digits)"
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _value_text(value: object) -> str:
+    """``repr``, but booleans as the file writes them (``true``, ``false``)."""
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        inner = ", ".join(_value_text(v) for v in value[:20]) + (", ..." if len(value) > 20 else "")
+        return f"[{inner}]" if isinstance(value, list) else f"({inner})"
+    if isinstance(value, dict):
+        items = list(value.items())[:20]
+        return "{" + ", ".join(f"{k!r}: {_value_text(v)}" for k, v in items) + "}"
+    return repr(value)
 
 
 def require_finite(field: str, values: Iterable[float] | float) -> None:

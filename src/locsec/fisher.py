@@ -80,6 +80,8 @@ COINCIDENT = 1e-12
 #: Derivatives whose exact value is beyond the float range are returned as ``+-FLOAT_MAX``.
 FLOAT_MAX = float(np.finfo(np.float64).max)
 _COINCIDENT2 = COINCIDENT * COINCIDENT
+_EXPONENT_BITS = np.int64(0x7FF0000000000000)
+_ONE_ULP_EXPONENT = np.int64(1 << 52)  # adds one to the exponent field
 _F64 = np.dtype(np.float64)
 #: Smallest length scale: ``1 / s`` stays a finite power of two.
 _MIN_SCALE = 2.0**-1000
@@ -107,9 +109,14 @@ def _inv_scale(p: FloatArray, nodes: FloatArray) -> FloatArray:
     ``[-2, 2]``: their squares neither overflow nor (above the coincidence radius) underflow.
     """
     q_abs = float(np.abs(nodes).max()) if nodes.size else 0.0
-    a = np.maximum(np.maximum(np.abs(p[..., 0]), np.abs(p[..., 1])), q_abs)
-    _, exponent = np.frexp(a)
-    return 1.0 / np.maximum(np.ldexp(1.0, exponent), _MIN_SCALE)
+    a = np.asarray(np.maximum(np.abs(p[..., 0]), np.abs(p[..., 1])))  # 0-d for one position
+    np.maximum(a, q_abs, out=a)
+    # 2**(floor(log2 a) + 1), as frexp would give, from the exponent bits (two integer ops).
+    bits = a.view(np.int64)
+    bits &= _EXPONENT_BITS
+    bits += _ONE_ULP_EXPONENT
+    np.maximum(a, _MIN_SCALE, out=a)
+    return np.divide(1.0, a, out=a)
 
 
 class _Scale(NamedTuple):
@@ -142,7 +149,10 @@ def _scale(p: FloatArray, nodes: FloatArray, lead: tuple[int, ...] = (None,)) ->
 
 def _inv_scale_one(px: float, py: float, q_abs: float) -> float:
     """:func:`_inv_scale` for one position, in floats (the same power of two)."""
-    _, exponent = math.frexp(max(abs(px), abs(py), q_abs))
+    a = max(abs(px), abs(py), q_abs)
+    if a == 0.0:  # as the array path's exponent bits give: 2**-1022, raised to _MIN_SCALE
+        return 1.0 / _MIN_SCALE
+    _, exponent = math.frexp(a)
     return 1.0 / max(math.ldexp(1.0, exponent), _MIN_SCALE)
 
 
@@ -419,8 +429,7 @@ def _grad_one_checked(
     else:
         lam_arr = as_rii(rii_name, rii, n)
         lams = [lam_arr] * n if isinstance(lam_arr, float) else lam_arr.tolist()
-    _, exponent = math.frexp(max(abs(px), abs(py), q_abs))  # _inv_scale_one, inlined
-    return _grad_one(px, py, flat, lams, 1.0 / max(math.ldexp(1.0, exponent), _MIN_SCALE))
+    return _grad_one(px, py, flat, lams, _inv_scale_one(px, py, q_abs))
 
 
 def _hess_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:

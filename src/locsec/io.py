@@ -352,9 +352,16 @@ def output_folder(target: str | Path, volatile: Sequence[str] = VOLATILE) -> Ite
     stage = parent / f"{prefix}{uuid.uuid4().hex[:12]}.tmp"
     try:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        for stale in parent.glob(f"{_glob_escape(prefix)}*"):
-            if stale.suffix in (".tmp", ".old") and stale.is_dir() and not stale.is_symlink():
-                shutil.rmtree(stale, ignore_errors=True)
+        stale = [
+            p
+            for p in parent.glob(f"{_glob_escape(prefix)}*")
+            if p.suffix in (".tmp", ".old") and p.is_dir() and not p.is_symlink()
+        ]
+        old_runs = [p for p in stale if p.suffix == ".old"]
+        if old_runs and not os.path.lexists(real):  # killed between the two renames of a swap
+            os.rename(max(old_runs, key=lambda p: p.stat().st_mtime_ns), real)
+        for path in stale:
+            shutil.rmtree(path, ignore_errors=True)
         stage.mkdir()
         yield stage
         _write_manifest(stage, volatile)
@@ -413,28 +420,35 @@ def read_input_file(path: str | Path, what: str, max_bytes: int | None = None) -
 
     limit = MAX_FILE_BYTES if max_bytes is None else int(max_bytes)
     path = Path(path)
+    # Opened without blocking (a FIFO without a writer would block a plain open), then checked
+    # with fstat on the open descriptor, so that what is checked is what is read.
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
     try:
-        info = os.stat(path)
+        fd = os.open(path, flags)
     except FileNotFoundError:
         raise LocsecError(f"{path}: no such {what} file") from None
     except OSError as exc:
+        if exc.errno == errno.EISDIR:
+            raise LocsecError(f"{path}: is a folder, not a {what} file") from None
         raise LocsecError(f"{path}: cannot read the {what} file ({_os_reason(exc)})") from None
+    info = os.fstat(fd)
     if stat.S_ISDIR(info.st_mode):
+        os.close(fd)
         raise LocsecError(f"{path}: is a folder, not a {what} file")
-    if not stat.S_ISREG(info.st_mode):
-        raise LocsecError(
-            f"{path}: is not a regular file (a FIFO, socket or device); give a {what} file"
-        )
-    if info.st_size > limit:
-        raise LocsecError(
-            f"{path}: the {what} file has {info.st_size} bytes, more than the limit of "
-            f"{limit} bytes"
-        )
-    try:
-        with open(path, "rb") as fh:
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(info.st_mode):
+            raise LocsecError(
+                f"{path}: is not a regular file (a FIFO, socket or device); give a {what} file"
+            )
+        if info.st_size > limit:
+            raise LocsecError(
+                f"{path}: the {what} file has {info.st_size} bytes, more than the limit of "
+                f"{limit} bytes"
+            )
+        try:
             data = fh.read(limit + 1)
-    except OSError as exc:
-        raise LocsecError(f"{path}: cannot read the {what} file ({_os_reason(exc)})") from None
+        except OSError as exc:
+            raise LocsecError(f"{path}: cannot read the {what} file ({_os_reason(exc)})") from None
     if len(data) > limit:
         raise LocsecError(f"{path}: the {what} file is larger than the limit of {limit} bytes")
     try:

@@ -5,8 +5,10 @@ at the boundary, chosen so that the whole computation stays within the range of 
 floats (about 1e308) whatever values inside the bounds are combined:
 
 - with ``sigma >= 1e-6`` the Fisher weights are ``lambda = 1/sigma^2 <= 1e12``; ``det J`` is at most
-  ``(S lambda)^2`` and its gradient, with the 1e-12 m clearance of a node, at most about
-  ``S^2 lambda^2 / 1e-12``: below 1e50 for the ~5e4 nodes a 1 MiB file can hold;
+  ``(S lambda)^2`` and its gradient, with a node counted as coinciding within 1e-12 times the
+  layout's scale (:mod:`locsec.fisher`; at least 1e-12 m for layouts of at least 1 m), at most
+  about ``S^2 lambda^2 / 1e-12`` per metre of scale: below 1e50 for the ~5e4 nodes a 1 MiB file
+  can hold;
 - ``alpha <= 1e6`` keeps the secrecy change below about 1e56 m, so that positions stay below
   about ``steps^2 dt`` times that (< 1e73 m) and squared distances, log-likelihoods
   (``d^2 / sigma^2``) and quadratic costs below 1e170;

@@ -33,8 +33,11 @@ A scenario file has these tables (every field but ``network.nodes`` has a defaul
     runs = 100
     seed = 0
 
-Loading raises :class:`locsec.errors.ValidationError` naming the first bad field with its path in
-the file (e.g. ``network.sigma[1]``) and its value.
+Loading raises :class:`locsec.errors.ValidationError` listing every problem on one line, each
+with its path in the file (e.g. ``network.sigma[1]``, ``network."d max"``) and its value. Numbers
+are strict (a boolean or a string is not a number; an integer is a float) and bounded
+(:data:`locsec.limits.BOUNDS`); a file must be a regular file of at most 1 MiB
+(:func:`locsec.io.read_input_file`), nested at most 32 levels (:func:`locsec.io.parse_toml`).
 """
 
 from __future__ import annotations
@@ -186,7 +189,8 @@ class NominalSpec(_Model):
         ``"schedule"``: the open-loop piecewise-constant ``schedule``; ``"waypoints"``: PD tracking
         of ``waypoints`` (the fields below it), a function of the agent's own estimate.
     schedule : list of {start, u}
-        Segments of the open-loop input (``kind = "schedule"``); the default is the letter's.
+        Segments of the open-loop input, required with ``kind = "schedule"`` (a file without a
+        ``[nominal]`` table gets the letter's).
     waypoints : list of [x, y]
         Waypoints in metres, targeted in order (``kind = "waypoints"``).
     gain : float
@@ -667,7 +671,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 #: What a value of a type mismatch should have been, by pydantic error type.
 _EXPECTED = {
@@ -687,7 +691,7 @@ _EXPECTED = {
 
 def _key_text(key: str) -> str:
     """A key as TOML writes it: bare when it can be, else quoted (``"d max"``)."""
-    return key if _BARE_KEY.match(key) else json.dumps(key, ensure_ascii=False)
+    return key if _BARE_KEY.fullmatch(key) else json.dumps(key, ensure_ascii=False)
 
 
 def _path_text(parts: Sequence[str | int]) -> str:

@@ -12,15 +12,21 @@ A sweep file (TOML) names a base scenario and a grid of dotted scenario fields::
     "monte_carlo.runs" = 50
 
 Every point runs the nominal policy and the point's controller on common random numbers and
-stores, as soon as it finishes, ``points/NNNNN.json`` (the resolved settings and the scalar
-results) and ``points/NNNNN.npz`` (per-step arrays), both written atomically. ``results.csv`` is
-the tidy table (one row per point), rebuilt from the point files at the end. Started again with
-the same command, a sweep keeps every finished point and computes only the missing ones; a folder
-whose ``sweep.json`` records other settings or another locsec version is refused.
+stores, as soon as it finishes, ``points/NNNNN.npz`` (per-step arrays) and then
+``points/NNNNN.json`` (the sweep's fingerprint, the point's resolved settings, the SHA-256 of the
+``.npz`` and the scalar results), both written atomically. ``results.csv`` is the tidy table (one
+row per point), rebuilt from the point files at the end. Started again with the same command, a
+sweep verifies every stored point (:func:`verified_point`) and computes only the missing or
+failing ones, so that points of other settings are never reused; a folder whose ``sweep.json``
+records other settings or another locsec version is refused. A lock (``flock`` on
+``sweep.lock``) keeps a second sweep out of the folder, and every write is checked to stay inside
+it (:func:`locsec.io.inside`: symbolic links that lead out are refused).
 
 Points run serially, in local processes (``workers``), or on a Dask distributed cluster
 (``scheduler``: an address, or ``"local"`` for a ``LocalCluster``); every point is deterministic,
-so the table is the same whichever way it runs.
+so the table is the same whichever way it runs. Local workers leave Ctrl-C to the sweep, which
+cancels the pending points and kills the workers at once; they die with the sweep process
+(``PR_SET_PDEATHSIG`` on Linux, and a thread that watches the parent).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import fcntl
 import hashlib
 import itertools
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -163,6 +170,24 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         except ValidationError as exc:
             raise ValidationError(f"grid point {k}: {exc.field}", exc.value, exc.reason) from None
         values.append(update)
+    # The largest point (nominal and the point's controller), before anything runs.
+    if points:
+        biggest = max(
+            (
+                limits.estimate_rollouts(
+                    2,
+                    p.monte_carlo.runs,
+                    p.steps,
+                    p.adversary.particles,
+                    len(p.network.nodes),
+                    workers=1,
+                    what=f"grid point {k}",
+                )
+                for k, p in enumerate(points)
+            ),
+            key=lambda e: e.memory,
+        )
+        limits.check_memory(biggest)
     return Sweep(spec, base, tuple(points), tuple(values))
 
 
@@ -559,6 +584,8 @@ def _run_dask(jobs: list[tuple[Any, ...]], scheduler: str, workers: int) -> Iter
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # Workers' warnings (e.g. tasks cancelled by Ctrl-C) would reach our stderr.
+                silence_logs=logging.ERROR,
             )
             client = Client(cluster)
         else:

@@ -1,0 +1,458 @@
+"""Regenerate every measured table and claim of the README from runs of the code.
+
+``python docs/make_results.py [letter] [emulation] [compare]`` runs the chosen studies at their
+defaults (all three without arguments), stores their numbers in ``docs/results/*.json`` and
+rewrites the README's blocks between ``<!-- results:NAME:begin -->`` and
+``<!-- results:NAME:end -->`` from those files. ``--render-only`` rewrites the README from the
+stored JSON without running anything; ``tests/test_readme_results.py`` checks that the README
+equals that rendering, so no number in these blocks is typed by hand.
+
+- ``letter``: ``locsec reproduce`` at its defaults (Figs. 2 and 3, the letter's claims).
+- ``emulation``: the agent's emulated adversary, independent (default) against oracle, on common
+  random numbers (sum of mean det J and the adversary's final RMSE with standard errors).
+- ``compare``: ``locsec compare letter`` at its defaults (about 20 min on 2 cores); also writes
+  ``docs/compare-letter.csv`` and redraws ``docs/pareto.png``.
+- ``convergence``: how far the Fig. 2(b) means move when the particle count doubles, seeds 0-2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DOCS = Path(__file__).resolve().parent
+RESULTS = DOCS / "results"
+README = DOCS.parent / "README.md"
+STUDIES = ("letter", "emulation", "compare", "convergence")
+
+
+# -- running -----------------------------------------------------------------------------------
+def _per_run_sum(result: Any) -> tuple[float, float]:
+    """Sum over t of the mean det J and its standard error over runs."""
+    sums = result.det_j.sum(axis=1)
+    return float(sums.mean()), float(sums.std(ddof=1) / np.sqrt(sums.size))
+
+
+def _final_rmse(result: Any) -> tuple[float, float]:
+    """The adversary's final position RMSE and its standard error (delta method)."""
+    err = result.estimates[:, -1, :2] - result.states[:, -1, :2]
+    sq = np.sum(err * err, axis=-1)
+    rmse = float(np.sqrt(sq.mean()))
+    return rmse, float(sq.std(ddof=1) / np.sqrt(sq.size) / (2 * rmse))
+
+
+def run_letter() -> dict[str, Any]:
+    from locsec import experiments, metrics
+
+    exp = experiments.reproduce()
+    scenario = exp.scenario
+    plant = scenario.build_plant()
+    state = scenario.build_start()[None].copy()
+    path = [state[0, :2].copy()]
+    for t in range(plant.steps):
+        state = plant.dynamics.step(state, plant.policy(t, state))
+        path.append(state[0, :2].copy())
+    noise_free = plant.network.det_fim(np.array(path))
+    curves = {"nominal": exp.nominal, "random": exp.random}
+    curves |= {f"taylor α = {a:g}": exp.secrecy[a] for a in exp.fig2_alphas}
+    return {
+        "settings": {
+            "runs": scenario.monte_carlo.runs,
+            "seed": scenario.monte_carlo.seed,
+            "particles": scenario.adversary.particles,
+            "emulation": scenario.adversary.emulation,
+            "input_knowledge": scenario.adversary.input_knowledge,
+            "rii": "1/sigma^2 (network.rii unset)",
+        },
+        "noise_free_nominal": noise_free.tolist(),
+        "mean_det_j": {k: metrics.mean_det_j(r).tolist() for k, r in curves.items()},
+        "sem_det_j": {k: metrics.sem_det_j(r).tolist() for k, r in curves.items()},
+        "fig3": [{"alpha": a, "psi": p, "chi": c} for a, p, c in exp.fig3_rows()],
+        "final_offset": {k: metrics.final_offset(r, exp.nominal) for k, r in curves.items()},
+        "nominal_path_length": metrics.nominal_path_length(exp.nominal),
+    }
+
+
+def run_emulation() -> dict[str, Any]:
+    from locsec import metrics
+    from locsec.scenario import letter_scenario
+    from locsec.simulate import rollout
+
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant)
+    start = scenario.build_start()
+    mc = scenario.monte_carlo
+    controllers = {
+        "taylor α = 1": scenario.build_controller(alpha=1.0),
+        "taylor α = 4.5": scenario.build_controller(alpha=4.5),
+        "horizon H=10 α = 1": scenario.build_controller(name="horizon", alpha=1.0, horizon=10),
+    }
+    nominal = rollout(plant, scenario.build_nominal(), adversary, start, mc.runs, mc.seed)
+    rows = [{"policy": "nominal", "emulation": "", **_stats(nominal, nominal, metrics)}]
+    for label, ctrl in controllers.items():
+        for mode in ("independent", "oracle"):
+            result = rollout(plant, ctrl, adversary, start, mc.runs, mc.seed, emulation=mode)
+            rows.append({"policy": label, "emulation": mode, **_stats(result, nominal, metrics)})
+    return {"runs": mc.runs, "seed": mc.seed, "particles": adversary.n_particles, "rows": rows}
+
+
+def _stats(result: Any, nominal: Any, metrics: Any) -> dict[str, float]:
+    total, total_se = _per_run_sum(result)
+    rmse, rmse_se = _final_rmse(result)
+    return {
+        "sum_det_j": total,
+        "sum_det_j_se": total_se,
+        "final_rmse": rmse,
+        "final_rmse_se": rmse_se,
+        "chi": metrics.chi(nominal, result),
+    }
+
+
+def run_compare() -> dict[str, Any]:
+    from locsec import experiments
+    from locsec.scenario import letter_scenario
+
+    cmp = experiments.compare(letter_scenario())
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "compare"
+        experiments.write_comparison(cmp, out)
+        shutil.copyfile(out / "compare.csv", DOCS / "compare-letter.csv")
+        shutil.copyfile(out / "pareto.png", DOCS / "pareto.png")
+    rows = [dict(zip(experiments.COMPARE_COLUMNS, r, strict=True)) for r in cmp.rows()]
+    return {
+        "runs": cmp.scenario.monte_carlo.runs,
+        "particles": cmp.scenario.adversary.particles,
+        "wall_seconds": cmp.wall_seconds,
+        "rows": rows,
+        "pareto": experiments.pareto_dominance(cmp),
+    }
+
+
+def run_convergence() -> dict[str, Any]:
+    from locsec import experiments
+
+    counts = (1000, 2000, 4000, 8000, 16000)
+    table: dict[str, dict[str, list[float]]] = {}
+    for alpha in (1.0, 4.5):
+        for seed in (0, 1, 2):
+            rows = experiments.particle_convergence(counts, runs=100, seed=seed, alpha=alpha)
+            for row in rows[1:]:
+                key = f"{row['particles'] // 2} → {row['particles']}"
+                table.setdefault(key, {}).setdefault(f"{alpha:g}", []).append(
+                    row["max_change_over_sem"]
+                )
+    return {"runs": 100, "seeds": [0, 1, 2], "table": table}
+
+
+# -- rendering ---------------------------------------------------------------------------------
+def _f(value: float, digits: int = 3) -> str:
+    return f"{value:.{digits}f}"
+
+
+def render_letter(data: dict[str, Any]) -> str:
+    s = data["settings"]
+    det, sem = data["mean_det_j"], data["sem_det_j"]
+    steps = len(data["noise_free_nominal"])
+    head = "| t | " + " | ".join(str(t) for t in range(steps)) + " |"
+    lines = [
+        f"`locsec reproduce` at its defaults ({s['runs']} runs, seed {s['seed']}, "
+        f"{s['particles']} particles, {s['emulation']} emulation, the adversary knows the "
+        f"{s['input_knowledge']} input, RII = 1/σ²):",
+        "",
+        head,
+        "| " + " | ".join(["---"] * (steps + 1)) + " |",
+        "| noise-free nominal det J | " + " | ".join(_f(v) for v in data["noise_free_nominal"]),
+    ]
+    lines[-1] += " |"
+    for label, values in det.items():
+        name = "nominal, mean det J" if label == "nominal" else label
+        lines.append(f"| {name} | " + " | ".join(_f(v) for v in values) + " |")
+    fig3 = data["fig3"]
+    lines += [
+        "",
+        "| α | " + " | ".join(f"{r['alpha']:g}" for r in fig3) + " |",
+        "| --- | " + " | ".join("---" for _ in fig3) + " |",
+        "| ψ (largest reduction of mean det J, m⁻⁴) | "
+        + " | ".join(_f(r["psi"]) for r in fig3)
+        + " |",
+        "| χ (m, largest mean-trajectory change) | "
+        + " | ".join(_f(r["chi"], 2) for r in fig3)
+        + " |",
+        "",
+    ]
+    nominal = np.array(det["nominal"])
+    free = np.array(data["noise_free_nominal"])
+    lines.append(
+        f"- The nominal mean det J matches the noise-free nominal trajectory within "
+        f"{np.max(np.abs(nominal - free)):.3f} at every step. det J at the origin is "
+        f"{free[0]:.6f} (exactly 1225/4250 + 400/6800 + 2500/25000)."
+    )
+    sem_n = np.array(sem["nominal"])
+
+    def versus(label: str) -> tuple[np.ndarray, np.ndarray]:
+        d = np.array(det[label]) - nominal
+        return d, np.hypot(np.array(sem[label]), sem_n)
+
+    d, se = versus("taylor α = 4.5")
+    below, above = int(np.sum(d[1:] < 0)), [t for t in range(1, steps) if d[t] > 0]
+    significant = int(np.sum(d[1:] < -2 * se[1:]))
+    verdict = "Holds" if below > (steps - 1) / 2 else "Does not hold"
+    lines.append(
+        f"- **{verdict}:** the letter's controller at α = 4.5 lowers mean det J below nominal on "
+        f"{below} of the {steps - 1} steps after t = 0 ({significant} by more than two standard "
+        f"errors); above nominal at t = {', '.join(map(str, above)) or 'none'}. Sum over t: "
+        f"{sum(det['taylor α = 4.5']):.2f} against {nominal.sum():.2f}."
+    )
+    psi = [r["psi"] for r in fig3]
+    chi = [r["chi"] for r in fig3]
+    up = bool(np.all(np.diff(psi) > 0) and np.all(np.diff(chi) > 0))
+    lines.append(
+        f"- **{'Holds' if up else 'Does not hold'}:** ψ and χ grow with α (ψ "
+        f"{'' if np.all(np.diff(psi) > 0) else 'not '}strictly increasing, χ "
+        f"{'' if np.all(np.diff(chi) > 0) else 'not '}strictly increasing over α = "
+        f"{fig3[0]['alpha']:g}..{fig3[-1]['alpha']:g})."
+    )
+    d1, _ = versus("taylor α = 1")
+    late = [t for t in range(1, steps) if d1[t] > 0]
+    ends_above = bool(d1[-1] > 0)
+    lines.append(
+        f"- **{'Holds' if ends_above else 'Does not hold'}, as the letter's Fig. 2(b) shows "
+        f"α = 1 ending above nominal:** α = 1 is above nominal at t = "
+        f"{', '.join(map(str, late)) or 'none'}; summed over t it gives "
+        f"{sum(det['taylor α = 1']):.2f} against nominal {nominal.sum():.2f}."
+    )
+    dr, _ = versus("random")
+    raised, lowered = int(np.sum(dr[1:] > 0)), int(np.sum(dr[1:] < 0))
+    ratio = sum(det["random"]) / nominal.sum() - 1
+    verdict = "Holds" if raised > lowered and ratio > 0 else "Does not hold"
+    lines.append(
+        f"- **{verdict}** (the random policy raises det J): it raises mean det J on {raised} of "
+        f"the {steps - 1} steps and lowers it on {lowered}; its sum over t is "
+        f"{100 * ratio:+.0f} % against nominal ({sum(det['random']):.2f} against "
+        f"{nominal.sum():.2f})."
+    )
+    offsets = data["final_offset"]
+    length = data["nominal_path_length"]
+    lines.append(
+        f"- Mission: the nominal path is {length:.1f} m long; the agent ends on average "
+        + ", ".join(f"{offsets[k]:.1f} m ({k})" for k in offsets if k != "nominal")
+        + f" from the nominal end point (nominal itself: {offsets['nominal']:.2f} m). "
+        "`run` and `compare` warn above 25 % of the path length."
+    )
+    return "\n".join(lines)
+
+
+def render_emulation(data: dict[str, Any]) -> str:
+    lines = [
+        f"Letter scenario, {data['runs']} runs, seed {data['seed']}, {data['particles']} "
+        "particles, the same random numbers for both emulations (± one standard error):",
+        "",
+        "| policy | emulation | Σ mean det J | final RMSE (m) | χ (m) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in data["rows"]:
+        lines.append(
+            f"| {r['policy']} | {r['emulation']} | {r['sum_det_j']:.3f} ± {r['sum_det_j_se']:.3f}"
+            f" | {r['final_rmse']:.3f} ± {r['final_rmse_se']:.3f} | {r['chi']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def _label(row: dict[str, Any]) -> str:
+    text = row["controller"]
+    if row["horizon"] is not None:
+        text += f" H={row['horizon']:g}"
+    if row["controller"] == "horizon" and row["d_max"] not in (None, float("inf")):
+        text += f", D={row['d_max']:g}"
+    return text
+
+
+def render_compare(data: dict[str, Any]) -> str:
+    rows = data["rows"]
+    dominating = {
+        (_label(v["best"]), v["best"]["alpha"]) for v in data["pareto"].values() if v["best"]
+    }
+    keep = [
+        r
+        for r in rows
+        if r["controller"] in ("nominal", "random", "taylor")
+        or (_label(r), r["alpha"]) in dominating
+        or (r["controller"] in ("exact", "expected") and r["alpha"] in (1.0, 5.0))
+        or (r["controller"] == "horizon" and r["d_max"] == float("inf") and r["alpha"] == 1.0)
+    ]
+    lines = [
+        f"`locsec compare` at its defaults ({data['runs']} runs, {data['particles']} particles, "
+        f"{data['wall_seconds'] / 60:.0f} min on 2 cores); the full table is "
+        "[`docs/compare-letter.csv`](docs/compare-letter.csv). **Bold**: the best row dominating "
+        "a taylor row (lower Σ det J at no larger χ).",
+        "",
+        "| controller | α | Σ mean det J | χ (m) | final offset (m) | effort mean / median / "
+        "p90 | final RMSE (m) | converged | µs / decision / agent |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in keep:
+        mark = "**" if (_label(r), r["alpha"]) in dominating else ""
+        alpha = "" if r["alpha"] is None else f"{r['alpha']:g}"
+        lines.append(
+            f"| {_label(r)} | {alpha} | {mark}{r['sum_det_j']:.3f}{mark} | {mark}"
+            f"{r['chi']:.2f}{mark} | {r['final_offset']:.2f} | {r['effort']:.2f} / "
+            f"{r['effort_median']:.2f} / {r['effort_p90']:.2f} | {r['final_rmse']:.3f} | "
+            f"{r['converged_fraction']:.3f} | {r['decision_us']:.1f} |"
+        )
+    lines.append("")
+    dominated = [k for k, v in data["pareto"].items() if v["best"]]
+    missing = [k for k, v in data["pareto"].items() if not v["best"]]
+    lines.append(
+        f"- **Pareto:** {len(dominated)} of the {len(data['pareto'])} taylor rows are dominated "
+        "by a horizon (or other) setting"
+        + (f"; not dominated: {', '.join(missing)}" if missing else "")
+        + ". The best dominating row for each ("
+        + "; ".join(
+            f"{k} ({v['sum_det_j']:.2f}, χ {v['chi']:.2f}) by {_label(v['best'])} "
+            f"α={v['best']['alpha']:g} ({v['best']['sum_det_j']:.2f}, χ {v['best']['chi']:.2f})"
+            for k, v in data["pareto"].items()
+            if v["best"]
+        )
+        + ")."
+    )
+    by = {(_label(r), r["alpha"]): r for r in rows}
+    taylor1, taylor2 = by.get(("taylor", 1.0)), by.get(("taylor", 2.0))
+    exact1, exact2 = by.get(("exact", 1.0)), by.get(("exact", 2.0))
+    if taylor1 and taylor2 and exact1 and exact2:
+        worse = (
+            exact1["sum_det_j"] > taylor1["sum_det_j"]
+            and exact2["sum_det_j"] > taylor2["sum_det_j"]
+        )
+        lines.append(
+            f"- **Removing the Taylor approximation alone "
+            f"{'does not help' if worse else 'helps'}:** the one-step `exact` controller gives "
+            f"Σ det J {exact1['sum_det_j']:.2f} at α = 1 and {exact2['sum_det_j']:.2f} at α = 2, "
+            f"against taylor's {taylor1['sum_det_j']:.2f} and {taylor2['sum_det_j']:.2f}"
+            + (
+                ": taylor's overshoot with D = ∞ carries the agent away from the network, the "
+                "exact myopic step does not; looking ahead is what pays."
+                if worse
+                else "."
+            )
+        )
+    nominal = by[("nominal", None)]
+    taylor45 = by.get(("taylor", 4.5)) or by.get(("taylor", 5.0))
+    horizon = by.get(("horizon H=10", 1.0))
+    if taylor45 and horizon:
+        lines.append(
+            "- **Secrecy in det J reaches the adversary's real error only weakly** (the "
+            "adversary knows the applied input and starts at the truth): its final-position "
+            f"RMSE is {nominal['final_rmse']:.3f} m nominal, {taylor45['final_rmse']:.3f} m "
+            f"with taylor α = {taylor45['alpha']:g} (Σ det J "
+            f"{100 * (taylor45['sum_det_j'] / nominal['sum_det_j'] - 1):+.0f} %) and "
+            f"{horizon['final_rmse']:.3f} m with horizon H=10 α = 1 (Σ det J "
+            f"{100 * (horizon['sum_det_j'] / nominal['sum_det_j'] - 1):+.0f} %)."
+        )
+    worst = min(r["converged_fraction"] for r in rows)
+    stuck = max(r["stuck_fraction"] for r in rows)
+    lines.append(
+        f"- Solver: the lowest converged fraction of any row is {worst:.3f}, the highest stuck "
+        f"fraction {stuck:.3f} (a decision counts converged only when its projected-gradient "
+        "and complementarity measures meet the tolerance)."
+    )
+    return "\n".join(lines)
+
+
+def render_convergence(data: dict[str, Any]) -> str:
+    lines = [
+        "| doubling | α = 1 | α = 4.5 |",
+        "| --- | --- | --- |",
+    ]
+    first = None
+    for key, by_alpha in data["table"].items():
+        cells = [", ".join(f"{v:.2f}" for v in by_alpha[a]) for a in ("1", "4.5")]
+        lines.append(f"| {key} | {cells[0]} | {cells[1]} |")
+        passed = all(v < 1 for a in ("1", "4.5") for v in by_alpha[a])
+        if passed and first is None:
+            first = key.split(" → ")[0]
+        elif not passed:
+            first = None
+    lines.append("")
+    lines.append(
+        f"Largest |Δ mean det J(t)| / SE(t) over t = 1..10 when N doubles, {data['runs']} runs, "
+        f"seeds {', '.join(map(str, data['seeds']))} (the taylor controller). "
+        + (
+            f"From N = {first} on, every doubling measured moves the means by less than one "
+            "standard error for every seed at both α."
+            if first
+            else "No count measured passes for every seed at both α."
+        )
+    )
+    return "\n".join(lines)
+
+
+RENDER = {
+    "letter": render_letter,
+    "emulation": render_emulation,
+    "compare": render_compare,
+    "convergence": render_convergence,
+}
+RUN = {
+    "letter": run_letter,
+    "emulation": run_emulation,
+    "compare": run_compare,
+    "convergence": run_convergence,
+}
+
+
+def block(name: str) -> tuple[str, str]:
+    return f"<!-- results:{name}:begin -->", f"<!-- results:{name}:end -->"
+
+
+def rendered_readme(text: str) -> str:
+    """The README with every results block rendered from the stored JSON."""
+    for name in STUDIES:
+        path = RESULTS / f"{name}.json"
+        begin, end = block(name)
+        if begin not in text or not path.exists():
+            continue
+        body = RENDER[name](json.loads(path.read_text(encoding="utf-8")))
+        start, stop = text.index(begin), text.index(end) + len(end)
+        text = text[:start] + f"{begin}\n{body}\n{end}" + text[stop:]
+    return text
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain Python values (an unbounded D stays ``inf``: Python's JSON writes Infinity)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("studies", nargs="*", help=f"any of {', '.join(STUDIES)} (default all)")
+    parser.add_argument("--render-only", action="store_true")
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.studies) - set(STUDIES))
+    if unknown:
+        parser.error(f"unknown studies {unknown}; choose from {', '.join(STUDIES)}")
+    RESULTS.mkdir(exist_ok=True)
+    if not args.render_only:
+        for name in args.studies or STUDIES:
+            print(f"running {name} ...", file=sys.stderr)
+            data = _jsonable(RUN[name]())
+            (RESULTS / f"{name}.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
+    README.write_text(rendered_readme(README.read_text(encoding="utf-8")), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
