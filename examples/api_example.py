@@ -24,6 +24,7 @@ print("E det J(p_t), t = 0..10, taylor: ", metrics.mean_det_j(taylor))
 print(f"psi = {metrics.psi(nominal, taylor):.3f}, chi = {metrics.chi(nominal, taylor):.2f} m")
 
 # Bring your own controller: anything with .name, .settings and
-# .decide(plant, t, x_ce, nominal, rng, memory, belief) -> Decision(delta, memory, converged).
+# .decide(plant, t, x_ce, nominal, rng, memory, belief) -> Decision(delta, memory, converged,
+# plan, stuck); see locsec.control.base.
 horizon = scenario.build_controller(name="horizon", alpha=1.0, horizon=10)
 print("built:", horizon.name, "H =", horizon.horizon)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
+from locsec import metrics
 from locsec.control.optimal import DEFAULT_NODE_CLEARANCE
 from locsec.scenario import letter_scenario, load_scenario
 from locsec.simulate import rollout
@@ -128,9 +129,13 @@ def test_without_clearance_plans_at_a_node_are_not_reported_converged():
     assert decision.stuck[at_node].all()
 
 
-def test_closed_loop_rollout_keeps_clearance_and_counts_failures(letter):
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [("horizon", {"horizon": 5}), ("exact", {}), ("expected", {"belief": "unscented"})],
+)
+def test_closed_loop_rollout_keeps_clearance_and_counts_failures(letter, name, options):
     plant = letter.build_plant()
-    ctrl = letter.build_controller(name="horizon", alpha=ALPHA, horizon=5)
+    ctrl = letter.build_controller(name=name, alpha=ALPHA, **options)
     adversary = letter.build_adversary(plant, particles=300)
     result = rollout(plant, ctrl, adversary, letter.build_start(), 20, 3)
     finite = np.isfinite(result.plan_clearance)
@@ -138,6 +143,9 @@ def test_closed_loop_rollout_keeps_clearance_and_counts_failures(letter):
     assert result.plan_clearance[finite].min() >= DEFAULT_NODE_CLEARANCE
     assert result.stuck.shape == result.converged.shape
     assert not (result.stuck & result.converged).any()
+    summary = metrics.summary(result)
+    assert summary["min_plan_clearance"] == result.plan_clearance[finite].min()
+    assert summary["stuck_fraction"] == result.stuck.mean()
 
 
 def test_plan_is_the_closed_loop_of_a_waypoint_policy():

@@ -107,6 +107,26 @@ def test_bad_out_targets_fail_fast_one_line_exit_2(tmp_path, previous):
     assert not _hidden_siblings(previous)
 
 
+@pytest.mark.parametrize(
+    "command",
+    [["run", "letter"], ["compare", "letter"], ["sweep", "SWEEP"]],
+    ids=["run", "compare", "sweep"],
+)
+def test_every_writing_command_checks_out_first(tmp_path, command):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('scenario = "letter"\n[grid]\n"controller.alpha" = [1.0, 2.0]\n')
+    afile = tmp_path / "a-file"
+    afile.write_text("x\n")
+    command = [str(sweep) if c == "SWEEP" else c for c in command]
+    for out in (afile, afile / "sub", "/dev/null"):
+        tic = time.perf_counter()
+        proc = _locsec(*command, "--out", str(out), "--no-progress")
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.startswith("locsec: error: output folder ")
+        assert proc.stderr.count("\n") == 1
+        assert time.perf_counter() - tic < 15
+
+
 def test_stdout_at_dev_full_is_refused_before_computing(tmp_path):
     with open("/dev/full", "w") as full:
         tic = time.perf_counter()

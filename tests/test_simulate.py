@@ -54,8 +54,11 @@ def test_records_shapes(letter):
     assert r.deltas.shape == r.nominal.shape == (7, 10, 2)
     assert r.estimates.shape == (7, 11, 4)
     assert r.det_j.shape == (7, 11)
-    assert r.converged.all()
+    assert r.converged.shape == r.stuck.shape == r.plan_clearance.shape == (7, 10)
+    # taylor is a closed form: it reports no solver and no plan.
+    assert r.converged.all() and not r.stuck.any() and np.isinf(r.plan_clearance).all()
     np.testing.assert_array_equal(r.states[:, 0], 0.0)
+    np.testing.assert_array_equal(r.det_j, letter.build_network().det_fim(r.states[..., :2]))
     np.testing.assert_allclose(r.controls, r.nominal + r.deltas)
 
 
@@ -80,16 +83,36 @@ def test_disturbances_do_not_depend_on_particle_count(letter):
     np.testing.assert_array_equal(a.states, b.states)
 
 
-def test_own_state_certainty_equivalent(letter):
-    own = letter.with_updates({"controller.certainty_equivalent": "own"}).build_controller()
-    r = _roll(letter, own)
-    # With a perfect own estimate the first decision uses the true (known) start exactly.
-    p_pred = r.states[:, 0, :2] + 2 * r.states[:, 0, 2:] + r.nominal[:, 0]
+@pytest.mark.parametrize("source", ["own", "adversary"])
+def test_certainty_equivalent_source_at_every_step(letter, source):
+    ctrl = letter.with_updates({"controller.certainty_equivalent": source}).build_controller()
+    r = _roll(letter, ctrl)
     from locsec.control import taylor_delta
 
-    np.testing.assert_allclose(
-        r.deltas[:, 0], taylor_delta(p_pred, letter.network.nodes, letter.controller.alpha)
-    )
+    # With a perfect own estimate "own" decides from the true state; "adversary" from the
+    # emulated estimate. At t >= 1 the two differ, so each must match its own source only.
+    x = r.states if source == "own" else r.emulated
+    other = r.emulated if source == "own" else r.states
+    for t in range(letter.steps):
+        p_pred = x[:, t, :2] + 2 * x[:, t, 2:] + r.nominal[:, t]
+        expected = taylor_delta(p_pred, letter.network.nodes, letter.controller.alpha)
+        np.testing.assert_allclose(r.deltas[:, t], expected, atol=1e-12)
+        if t >= 1:
+            q_pred = other[:, t, :2] + 2 * other[:, t, 2:] + r.nominal[:, t]
+            wrong = taylor_delta(q_pred, letter.network.nodes, letter.controller.alpha)
+            assert np.abs(r.deltas[:, t] - wrong).max() > 1e-6
+
+
+def test_filter_is_given_the_applied_input(letter):
+    # With input knowledge "applied" the adversary's motion model uses pi + delta; "nominal"
+    # gives it pi only. For a policy that changes its input the estimates must differ, and
+    # the adversary that knows the applied input tracks far better.
+    ctrl = letter.build_controller(alpha=4.5)
+    applied = _roll(letter, ctrl)
+    blind = _roll(letter.with_updates({"adversary.input_knowledge": "nominal"}), ctrl)
+    err_applied = np.linalg.norm(applied.estimates[:, -1, :2] - applied.states[:, -1, :2], axis=1)
+    err_blind = np.linalg.norm(blind.estimates[:, -1, :2] - blind.states[:, -1, :2], axis=1)
+    assert err_blind.mean() > 3 * err_applied.mean()
 
 
 @pytest.mark.parametrize(

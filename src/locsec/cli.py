@@ -333,6 +333,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        _check_out(args.out)  # first: a bad --out fails before the slow imports
     from locsec import experiments
     from locsec.scenario import load_scenario
 
@@ -359,6 +361,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        _check_out(args.out)  # first: a bad --out fails before the slow imports
     from locsec import experiments
     from locsec.scenario import load_scenario
 
@@ -416,11 +420,11 @@ def _warn(warnings: Sequence[str]) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    out = args.out or str(Path("results") / f"sweep-{_safe_name(Path(args.sweep).stem)}")
+    _check_out(out, replace=False)  # first (resumed in place, not replaced)
     from locsec.sweep import finished_points, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
-    out = args.out or str(Path("results") / f"sweep-{_safe_name(Path(args.sweep).stem)}")
-    _check_out(out, replace=False)  # resumed in place, not replaced
     with _progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
         bar.unit = "point"
         try:
