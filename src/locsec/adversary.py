@@ -8,8 +8,11 @@ Settings the letter leaves open, with their defaults (see the README for which r
 
 - ``n_particles``: 8000 (the smallest power-of-two multiple of 1000 at which doubling it moves
   the letter's Fig. 2(b) means by less than their Monte Carlo standard error; see the README).
-- prior: Gaussian around the agent's true start, std ``(1, 1, 0.1, 0.1)`` on
-  ``(p_x, p_y, v_x, v_y)``.
+- prior: Gaussian, std ``(1, 1, 0.1, 0.1)`` on ``(p_x, p_y, v_x, v_y)``, centred
+  (``prior_center="drawn"``, the default) on a draw from ``N(true start, std^2)`` for each run,
+  so that the truth is a draw from the adversary's prior (the Bayesian setting in which the
+  posterior bound holds), or (``"truth"``) on the true start itself, which no trajectory can
+  make the adversary doubt.
 - ``input_knowledge``: what the adversary knows of the agent's input ``u_t``:
   ``"applied"`` (the input actually applied, nominal plus secrecy change; the letter's
   favourable-to-the-adversary stance), ``"nominal"`` (the nominal schedule only) or ``"none"``
@@ -36,6 +39,7 @@ from locsec.resampling import RESAMPLERS, SCHEMES
 __all__ = ["FilterState", "InputKnowledge", "ParticleFilter", "effective_sample_size"]
 
 InputKnowledge = Literal["applied", "nominal", "none"]
+PriorCenter = Literal["drawn", "truth"]
 FloatArray = NDArray[np.float64]
 
 
@@ -69,6 +73,10 @@ class ParticleFilter:
         Mean of the Gaussian prior over ``(p_x, p_y, v_x, v_y)``.
     prior_std : array_like, shape (4,)
         Standard deviations of the prior (independent components; zero is allowed).
+    prior_center : {"drawn", "truth"}
+        Where each run's prior is centred: a draw from ``N(prior_mean, prior_std^2)`` made by
+        the rollout (``"drawn"``: the true start is a draw from the adversary's prior), or
+        ``prior_mean`` itself (``"truth"`` when ``prior_mean`` is the true start).
     input_knowledge : {"applied", "nominal", "none"}
         What the adversary knows of the agent's input (see the module docstring).
     unknown_input_std : float
@@ -89,6 +97,7 @@ class ParticleFilter:
     n_particles: int = 8000
     prior_mean: FloatArray = field(default_factory=lambda: np.zeros(4))
     prior_std: FloatArray = field(default_factory=lambda: np.array([1.0, 1.0, 0.1, 0.1]))
+    prior_center: PriorCenter = "drawn"
     input_knowledge: InputKnowledge = "applied"
     unknown_input_std: float = 0.5
     resampling: str = "systematic"
@@ -109,6 +118,8 @@ class ParticleFilter:
         require_finite("prior_std", std)
         if np.any(std < 0):
             raise ValidationError("prior_std", std, "must be non-negative")
+        if self.prior_center not in ("drawn", "truth"):
+            raise ValidationError("prior_center", self.prior_center, "must be 'drawn' or 'truth'")
         if self.input_knowledge not in ("applied", "nominal", "none"):
             raise ValidationError(
                 "input_knowledge", self.input_knowledge, "must be 'applied', 'nominal' or 'none'"
@@ -144,10 +155,16 @@ class ParticleFilter:
         object.__setattr__(self, "_diagonal_noise", diagonal)
 
     # -- the four steps --------------------------------------------------------------------
-    def init(self, rng: np.random.Generator, runs: int) -> FilterState:
-        """Draw ``N`` particles per run from the prior, with equal weights."""
+    def init(
+        self, rng: np.random.Generator, runs: int, center: ArrayLike | None = None
+    ) -> FilterState:
+        """Draw ``N`` particles per run from the prior, with equal weights.
+
+        ``center`` ``(R, 4)`` gives each run's prior mean (default ``prior_mean``).
+        """
         z = rng.standard_normal((runs, self.n_particles, 4))
-        particles = self.prior_mean + z * self.prior_std
+        mean = self.prior_mean if center is None else np.asarray(center, dtype=float)[:, None]
+        particles = mean + z * self.prior_std
         log_w = np.full((runs, self.n_particles), -np.log(self.n_particles))
         return FilterState(particles, log_w)
 

@@ -228,6 +228,11 @@ class AdversarySpec(_Model):
         velocity, its noise inflated by ``unknown_input_std``).
     resampling : {"systematic", "multinomial", "residual"}
         Resampling scheme (:mod:`locsec.resampling`).
+    prior_center : {"drawn", "truth"}
+        Where each run's prior is centred: ``"drawn"`` (default) on a draw from
+        ``N(prior_mean, prior_std^2)``, so the true start is a draw from the adversary's prior
+        (the Bayesian setting of the posterior bound); ``"truth"`` on ``prior_mean`` itself
+        (locsec 0.1's only mode: an adversary that starts out knowing the truth).
     emulation : {"independent", "oracle"}
         How the agent emulates this filter (footnote 3): ``"independent"`` (its own copy of
         the filter, its own particles, on ranges it simulates from its own state estimate with
@@ -245,6 +250,7 @@ class AdversarySpec(_Model):
     roughening: Std = 0.0
     kernel: Literal["numpy", "numba"] = "numpy"
     emulation: Literal["independent", "oracle"] = "independent"
+    prior_center: Literal["drawn", "truth"] = "drawn"
 
 
 class ControllerSpec(_Model):
@@ -401,6 +407,7 @@ class Scenario(_Model):
                 n_particles=spec.particles if particles is None else particles,
                 prior_mean=np.array(mean, dtype=float),
                 prior_std=np.array(spec.prior_std, dtype=float),
+                prior_center=spec.prior_center,
                 input_knowledge=spec.input_knowledge,
                 unknown_input_std=spec.unknown_input_std,
                 resampling=spec.resampling,

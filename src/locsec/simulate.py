@@ -254,8 +254,9 @@ def _rollout_chunk(
     steps = plant.steps
     net, dyn = plant.network, plant.dynamics
     runs = sum(sizes)
-    # disturbance, measurement, filter, controller, self-localisation, emulated ranges and filter
-    children = [s.spawn(7) for s in seeds]
+    # disturbance, measurement, filter, controller, self-localisation, emulated ranges and
+    # filter, prior centre
+    children = [s.spawn(8) for s in seeds]
 
     def streams(which: int) -> RunStreams:
         return RunStreams([np.random.default_rng(c[which]) for c in children], sizes)
@@ -292,9 +293,14 @@ def _rollout_chunk(
     decision_seconds = np.empty(steps)
 
     states[:, 0] = start
-    belief = adversary.init(filter_rngs[0], runs)
+    # Each run's prior centre (the agent knows the adversary's prior, not its noise).
+    center = None
+    if adversary.prior_center == "drawn":
+        offsets = streams(7).standard_normal((runs, 4))
+        center = adversary.prior_mean + offsets * adversary.prior_std
+    belief = adversary.init(filter_rngs[0], runs, center)
     estimates[:, 0] = adversary.estimate(belief)
-    emu_belief = adversary.init(emu_rngs[0], runs) if independent else belief
+    emu_belief = adversary.init(emu_rngs[0], runs, center) if independent else belief
     emulated[:, 0] = adversary.estimate(emu_belief)
     memory = None
     for t in range(steps):
