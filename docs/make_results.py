@@ -75,7 +75,7 @@ def run_letter() -> dict[str, Any]:
         "noise_free_nominal": noise_free.tolist(),
         "mean_det_j": {k: metrics.mean_det_j(r).tolist() for k, r in curves.items()},
         "sem_det_j": {k: metrics.sem_det_j(r).tolist() for k, r in curves.items()},
-        "fig3": [{"alpha": a, "psi": p, "chi": c} for a, p, c in exp.fig3_rows()],
+        "fig3": [{"alpha": a, "psi": p, "chi": c} for a, p, c, _ in exp.fig3_rows()],
         "final_offset": {k: metrics.final_offset(r, exp.nominal) for k, r in curves.items()},
         "nominal_path_length": metrics.nominal_path_length(exp.nominal),
     }

@@ -22,9 +22,12 @@ def test_tables(small):
     assert rows[0][:3] == ("nominal", None, 0)
     fig3 = small.fig3_rows()
     assert [r[0] for r in fig3] == [1.0, 2.0, 3.0, 4.0, 5.0]
-    for alpha, psi, chi in fig3:
+    for alpha, psi, chi, offset in fig3:
         assert psi == pytest.approx(metrics.psi(small.nominal, small.secrecy[alpha]))
         assert chi == pytest.approx(metrics.chi(small.nominal, small.secrecy[alpha]))
+        ends = small.secrecy[alpha].states[:, -1, :2]
+        nominal_end = small.nominal.states[:, -1, :2].mean(axis=0)
+        assert offset == pytest.approx(np.mean(np.linalg.norm(ends - nominal_end, axis=1)))
 
 
 def test_written_files(small, tmp_path):

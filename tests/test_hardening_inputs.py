@@ -314,7 +314,7 @@ def test_sweep_points_are_counted_before_they_are_built(tmp_path):
         "adversary.particles": list(range(1, 101)),
     }
     sweep.write_text(tomli_w.dumps({"scenario": "letter", "grid": grid}))
-    with pytest.raises(ValidationError, match=r"1e\+06 points"):
+    with pytest.raises(ValidationError, match=r"makes 1000000 points"):
         load_sweep(sweep)
 
 

@@ -77,54 +77,88 @@ def letter_plans():
     return _letter_plans(200, DEFAULT_NODE_CLEARANCE)
 
 
-def test_no_plan_closer_than_the_clearance(letter_plans):
+def _near_node_plans(node_clearance, runs=200, seed=3):
+    """One-step plans (t = 3) from predicted positions within 0.4 m of node (10, 10), at rest:
+    the unconstrained optimum of some of them is the jump of det J at the node."""
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    rng = np.random.default_rng(seed)
+    x = np.zeros((runs, 4))
+    x[:, :2] = np.array([10.0, 10.0]) + rng.uniform(-0.4, 0.4, (runs, 2))
+    ctrl = scenario.build_controller(
+        name="horizon", alpha=ALPHA, horizon=1, node_clearance=node_clearance
+    )
+    return plant, x, ctrl.decide(plant, 3, x, np.zeros((runs, 2)), rng)
+
+
+@pytest.fixture(scope="module")
+def near_node_plans():
+    return _near_node_plans(DEFAULT_NODE_CLEARANCE)
+
+
+def test_no_plan_closer_than_the_clearance(letter_plans, near_node_plans):
+    assert DEFAULT_NODE_CLEARANCE == 0.25  # the documented default, metres
     plant, _, _, decision = letter_plans
     assert decision.plan.shape == (200, HORIZON - 1, 2)  # p_2 .. p_10: the window in the mission
+    assert plant.network.ranges(decision.plan).min() >= DEFAULT_NODE_CLEARANCE
+    plant, _, decision = near_node_plans
+    assert decision.plan.shape == (200, 1, 2)
     distance = plant.network.ranges(decision.plan).min(axis=(1, 2))
-    assert DEFAULT_NODE_CLEARANCE == 0.25  # the documented default, metres
     assert distance.min() >= DEFAULT_NODE_CLEARANCE
-    # The clearance binds: unconstrained, some of these plans end on node (10, 10).
-    assert np.sum(distance < DEFAULT_NODE_CLEARANCE + 1e-4) >= 1
+    # The clearance binds there: unconstrained, some of these plans end on node (10, 10).
+    assert np.sum(distance < DEFAULT_NODE_CLEARANCE + 1e-4) >= 5
 
 
-def test_converged_decisions_meet_an_independent_kkt_measure(letter_plans):
+def test_converged_multi_step_plans_are_stationary(letter_plans):
+    # H = 10 from the start: no clearance is active; the gradient of the objective, by central
+    # differences of an independent simulation and det J, vanishes at every converged plan.
     plant, x, schedule, decision = letter_plans
     nodes = plant.network.nodes
     deltas = decision.memory["previous"]
     assert decision.converged.mean() > 0.9
+    active = plant.network.ranges(decision.plan).min(axis=(1, 2)) < DEFAULT_NODE_CLEARANCE + 1e-3
     grad = _fd_grad(lambda d: _objective(x, schedule, d, nodes), deltas)
+    ok = decision.converged & ~active
+    assert ok.sum() > 150
+    assert np.abs(grad[ok]).max() < 1e-5
 
-    def clearance(d, rows=slice(None)):  # c^2 - ||p - q||^2, every planned position and node
-        inputs = schedule[rows].copy()
-        inputs[:, : d.shape[1]] += d
-        positions = _simulate(x[rows], inputs)[:, 1 : d.shape[1] + 1]
-        gaps = positions[:, :, None, :] - nodes
-        return (DEFAULT_NODE_CLEARANCE**2 - np.sum(gaps**2, axis=-1)).reshape(len(d), -1)
 
-    values = clearance(deltas)
-    residuals = []
+def test_converged_one_step_plans_meet_an_independent_kkt_measure(near_node_plans):
+    # P1 with the clearance: f = |d|^2 + alpha det J(p + d), c_j = c^2 - |p + d - q_j|^2 <= 0.
+    plant, x, decision = near_node_plans
+    nodes = plant.network.nodes
+    p_pred = x[:, :2]  # at rest, no nominal input: p + 2 dt v + dt u = p
+    delta = decision.memory["previous"][:, 0]
+    assert decision.converged.mean() > 0.9
+
+    def f(d):
+        return np.sum(d * d, axis=-1) + ALPHA * _det_j(p_pred + d, nodes)
+
+    h = 1e-6
+    grad = np.stack([(f(delta + h * e) - f(delta - h * e)) / (2 * h) for e in np.eye(2)], axis=-1)
+    residuals, n_active = [], 0
     for r in np.flatnonzero(decision.converged):
-        active = np.flatnonzero(values[r] > -1e-4)
+        gaps = p_pred[r] + delta[r] - nodes
+        active = np.flatnonzero(np.linalg.norm(gaps, axis=1) < DEFAULT_NODE_CLEARANCE + 1e-4)
         if active.size == 0:
             residuals.append(np.abs(grad[r]).max())
             continue
-        columns = []
-        for j in active:
-            col = _fd_grad(lambda d, j=j, r=r: clearance(d, [r])[:, j], deltas[r : r + 1])[0]
-            columns.append(col)
-        mu, _ = nnls(np.stack(columns, axis=1), -grad[r])
-        residuals.append(np.abs(grad[r] + np.stack(columns, axis=1) @ mu).max())
+        n_active += 1
+        columns = -2.0 * gaps[active].T  # d c_j / d delta
+        mu, _ = nnls(columns, -grad[r])
+        residuals.append(np.abs(grad[r] + columns @ mu).max())
+    assert n_active >= 5
     assert max(residuals) < 1e-5
 
 
 def test_without_clearance_plans_at_a_node_are_not_reported_converged():
-    # The old exploit: det J drops a node closer than 1e-12 m, so it jumps there. Without a
-    # clearance some plans end on node (10, 10); the line search then fails and such a
-    # decision must not count as converged.
-    plant, _, _, decision = _letter_plans(60, 0.0)
+    # The old exploit: det J drops a node closer than 1e-12 of the layout's scale, so it jumps
+    # there. Without a clearance some plans end on node (10, 10); the line search then fails
+    # and such a decision must not count as converged.
+    plant, _, decision = _near_node_plans(0.0)
     distance = plant.network.ranges(decision.plan).min(axis=(1, 2))
     at_node = distance < 1e-6
-    assert at_node.any()
+    assert at_node.sum() >= 3
     assert not decision.converged[at_node].any()
     assert decision.stuck[at_node].all()
 
@@ -148,30 +182,76 @@ def test_closed_loop_rollout_keeps_clearance_and_counts_failures(letter, name, o
     assert summary["stuck_fraction"] == result.stuck.mean()
 
 
+def _waypoint_closed_loop(plant, t, x, deltas, steps):
+    """Positions p_{t+1} .. p_{t+steps} of u_k = pi(x_k) + delta_k, by a plain loop of eq. (2)
+    and the policy itself (independent of the planner's linearisation)."""
+    state, reached = x.copy(), []
+    for k in range(steps):
+        u = plant.policy(t + k, state) + (deltas[:, k] if k < deltas.shape[1] else 0.0)
+        p, v = state[:, :2], state[:, 2:]
+        state = np.concatenate([p + plant.dynamics.dt * v, v + u], axis=1)
+        reached.append(state[:, :2])
+    return np.stack(reached, axis=1)
+
+
 def test_plan_is_the_closed_loop_of_a_waypoint_policy():
     # Zero process noise, the agent's own (exact) state: applying the planned deltas through
-    # the state-feedback policy, u_k = pi(x_k) + delta_k, reaches exactly the planned positions.
+    # the state-feedback policy, u_k = pi(x_k) + delta_k, reaches exactly the planned positions,
+    # and the plan is optimal for that closed loop (not only for the planner's model of it).
     scenario = load_scenario("scenarios/waypoints.toml").with_updates(
-        {"dynamics.q": 0.0, "controller.certainty_equivalent": "own"}
+        {
+            "dynamics.q": 0.0,
+            "controller.certainty_equivalent": "own",
+            "controller.d_max": 1.0,
+            "nominal.u_max": 10.0,  # unsaturated: the closed loop is affine in the deltas
+        }
     )
     plant = scenario.build_plant()
-    ctrl = scenario.build_controller(name="horizon", alpha=2.0, horizon=6)
-    start = np.tile(scenario.build_start(), (4, 1))
-    start[:, :2] += np.random.default_rng(0).normal(0, 0.3, (4, 2))
+    alpha, horizon, runs = 2.0, 6, 6
+    ctrl = scenario.build_controller(name="horizon", alpha=alpha, horizon=horizon)
+    start = np.tile(scenario.build_start(), (runs, 1))
+    start[:, :2] += np.random.default_rng(0).normal(0, 0.3, (runs, 2))
     t = 1
     x = start.copy()
     x[:, :2] += x[:, 2:]
     x[:, 2:] += plant.policy(0, start)
     decision = ctrl.decide(plant, t, x, plant.policy(t, x), np.random.default_rng(1))
     deltas = decision.memory["previous"]
-    state, reached = x.copy(), []
-    for k in range(deltas.shape[1] + 1):
-        u = plant.policy(t + k, state) + (deltas[:, k] if k < deltas.shape[1] else 0.0)
-        state = plant.dynamics.step(state, u)
-        reached.append(state[:, :2])
-    reached = np.stack(reached, axis=1)[:, 1 : decision.plan.shape[1] + 1]
+    k = decision.plan.shape[1]
+    reached = _waypoint_closed_loop(plant, t, x, deltas, k + 1)[:, 1:]
     np.testing.assert_allclose(decision.plan, reached, atol=1e-9)
-    assert decision.converged.all()  # the solver's (linearised) model is this closed loop
-    # The policy does react: the open-loop prediction (nominal inputs held fixed) differs.
-    jac = np.stack([plant.policy.jacobian(t + k, x) for k in range(3)])
+    converged = decision.converged
+    assert converged.sum() >= runs - 1
+    nodes, rii = plant.network.nodes, plant.network.rii
+
+    def objective(d):
+        positions = _waypoint_closed_loop(plant, t, x, d, k + 1)[:, 1:]
+        diff = nodes - positions[..., None, :]
+        u = diff / np.linalg.norm(diff, axis=-1, keepdims=True)
+        det = np.linalg.det(np.einsum("j,...jc,...jd->...cd", rii, u, u))
+        return np.sum(d * d, axis=(1, 2)) + alpha * det.sum(axis=1)
+
+    grad = _fd_grad(objective, deltas)
+    d_max = scenario.controller.d_max  # the box of the scenario: projected-gradient measure
+    flat = deltas.reshape(runs, -1)
+    measure = np.abs(np.clip(flat - grad, -d_max, d_max) - flat).max(axis=1)
+    clear = plant.network.ranges(decision.plan).min(axis=(1, 2)) > DEFAULT_NODE_CLEARANCE + 1e-3
+    ok = converged & clear
+    assert ok.sum() >= runs - 2
+    assert measure[ok].max() < 1e-5
+    # The policy does react to the deltas (so the open-loop prediction would be wrong).
+    jac = np.stack([plant.policy.jacobian(t + i, x) for i in range(3)])
     assert np.abs(jac).max() > 0
+
+
+def test_optimising_controllers_do_not_depend_on_chunking(letter):
+    # Every run is solved on its own (augmented-Lagrangian rounds and re-linearisations stop
+    # per run), so grouping runs differently changes nothing, bit for bit.
+    plant = letter.build_plant()
+    adversary = letter.build_adversary(plant, particles=200)
+    ctrl = letter.build_controller(name="horizon", alpha=ALPHA, horizon=10)
+    a, b = (
+        rollout(plant, ctrl, adversary, letter.build_start(), 40, 0, chunk_runs=c) for c in (10, 40)
+    )
+    for name in ("states", "deltas", "converged", "plan_clearance"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

@@ -113,7 +113,7 @@ def test_killed_sweep_resumes_without_losing_or_redoing_points(tmp_path, sig):
         ('scenario = "letter"\n[grid]\n"controller.alpha" = []\n', "grid.controller.alpha"),
         (
             'scenario = "letter"\n[grid]\n"controller.alpha" = [1.0, -2.0]\n',
-            "grid point 1: controller.alpha",
+            r"grid\.controller\.alpha\[1\]: controller.alpha",
         ),
         ('scenario = "letter"\n[grid]\n"controller.name" = ["nope"]\n', "controller.name"),
         ('scenario = "missing.toml"\n', "no such scenario file"),

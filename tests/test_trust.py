@@ -63,17 +63,13 @@ def test_independent_emulation_is_a_separate_filter_of_the_same_accuracy(emulati
     assert corr < 0.6, corr
 
 
-def test_independent_decisions_do_not_see_the_adversarys_noise():
-    # Two adversaries whose filters differ only in their resampling threshold: with an
-    # independent emulation the agent's own copy follows the settings too, so compare the oracle
-    # (decisions follow the adversary's filter) with the independent one (decisions follow the
-    # agent's filter): the agent's decisions must come from its own filter's estimates.
+def test_decisions_follow_the_emulated_estimate():
+    # The taylor step of eqs. (11)-(13) from the emulated estimate, at every step.
     scenario = letter_scenario()
     plant = scenario.build_plant()
     adversary = scenario.build_adversary(plant, particles=200)
     ctrl = scenario.build_controller(alpha=1.0)
     result = rollout(plant, ctrl, adversary, scenario.build_start(), 10, 2)
-    # Recompute each decision from the emulated estimate: the taylor step of eqs. (11)-(13).
     from locsec.control import taylor_delta
 
     for t in range(plant.steps):
@@ -82,6 +78,27 @@ def test_independent_decisions_do_not_see_the_adversarys_noise():
         np.testing.assert_allclose(
             result.deltas[:, t], taylor_delta(p_pred, plant.network.nodes, 1.0), atol=1e-12
         )
+
+
+def test_independent_emulation_simulates_ranges_from_the_agents_own_estimate():
+    # With a poor own estimate (2 m), the agent's simulated ranges come from the wrong place,
+    # so its emulation drifts from the truth; the adversary's filter is unaffected.
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant, particles=300)
+    ctrl = scenario.build_controller(alpha=0.0)  # deltas 0: the same states for both
+    runs = [
+        rollout(plant, ctrl, adversary, scenario.build_start(), 200, 4, self_localization_std=s)
+        for s in (0.0, 2.0)
+    ]
+    np.testing.assert_array_equal(runs[0].states, runs[1].states)
+    np.testing.assert_array_equal(runs[0].estimates, runs[1].estimates)
+
+    def rmse(r):
+        err = r.emulated[:, 3:, :2] - r.states[:, 3:, :2]
+        return np.sqrt(np.mean(err**2))
+
+    assert rmse(runs[1]) > 1.5 * rmse(runs[0])
 
 
 def test_posterior_bound_uses_the_likelihoods_information(letter_plant):

@@ -120,6 +120,7 @@ def _number_list(name: str, kind: str, integer: bool = False) -> Any:
 
 
 _alphas = _number_list("alphas", "alpha")
+_horizon_alphas = _number_list("horizon-alphas", "alpha")
 _horizons = _number_list("horizons", "iterations", integer=True)
 
 
@@ -163,6 +164,7 @@ def _scheduler(text: str) -> str:
     if text == "local":
         return text
     if os.path.isfile(text):
+        _scheduler_file(text)
         return text
     match = re.fullmatch(r"(?:(tcp|tls|ws|wss)://)?(.+):(\d{1,5})/?", text)
     if match and _HOST.fullmatch(match.group(2)) and 1 <= int(match.group(3)) <= 65535:
@@ -171,6 +173,23 @@ def _scheduler(text: str) -> str:
         f"--scheduler = {text[:80]!r}: must be 'local', host:port, tcp://host:port "
         "(port 1-65535) or an existing scheduler file"
     )
+
+
+def _scheduler_file(path: str) -> None:
+    """A Dask scheduler file: JSON (at most 1 MiB) whose ``address`` is a string."""
+    import json
+
+    bad = f"--scheduler = {path[:80]!r}: not a Dask scheduler file"
+    try:
+        with open(path, "rb") as fh:
+            data = json.loads(fh.read(1 << 20).decode("utf-8"))
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{bad} (cannot read it: {exc.strerror or exc})") from None
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        raise argparse.ArgumentTypeError(f"{bad} (not JSON)") from None
+    address = data.get("address") if isinstance(data, dict) else None
+    if not isinstance(address, str) or not address.strip():
+        raise argparse.ArgumentTypeError(f'{bad} (no "address" string in it)')
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -281,7 +300,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     cmp.add_argument(
         "--horizon-alphas",
-        type=_alphas,
+        type=_horizon_alphas,
         default=None,
         help="extra alphas of the horizon controller (default 0.005,0.01,0.02,0.05)",
     )
@@ -311,6 +330,7 @@ def _build_parser() -> argparse.ArgumentParser:
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
     from tqdm import tqdm
 
+    enabled = enabled and sys.stderr is not None  # stderr closed (`2>&-`): no bar
     return tqdm(total=total, unit="run", desc=desc, disable=not enabled, leave=False)
 
 
@@ -416,7 +436,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _warn(warnings: Sequence[str]) -> None:
     """Each warning on its own line of stderr (``locsec: warning: ...``)."""
     for text in warnings:
-        print(f"locsec: warning: {text}", file=sys.stderr)
+        _say(f"locsec: warning: {text}")
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -521,7 +541,7 @@ def _preflight_compare(
                 f"--controllers[{k}]", name, f"unknown controller; choose one of {choices}"
             )
         for d_max in d_maxes if name == "horizon" else (resolved.controller.d_max,):
-            variant = resolved.with_updates({"controller.d_max": d_max})
+            variant = experiments.compare_variant(resolved, name, d_max)
             for horizon in horizons if name == "horizon" else (None,):
                 options = {} if horizon is None else {"horizon": horizon}
                 variant.build_controller(name=name, alpha=float(alphas[0]), **options)
@@ -550,7 +570,7 @@ def _report(exp: Any, written: Sequence[Path]) -> None:
             f"{name} α={a:g} {metrics.mean_det_j(r).sum():.3f}" for a, r in exp.secrecy.items()
         )
     )
-    for alpha, psi_value, chi_value in exp.fig3_rows():
+    for alpha, psi_value, chi_value, _ in exp.fig3_rows():
         print(f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m")
     folder = Path(written[0]).parent if written else Path(".")
     print(f"  wrote {len(written)} files to {folder}")
@@ -602,11 +622,22 @@ class _Signals:
 
 
 def _say(line: str) -> None:
+    """One line on stderr; nothing if stderr is closed (None), unwritable or not UTF-8."""
     try:
         sys.stderr.write(line + "\n")
         sys.stderr.flush()
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         pass
+
+
+def _tolerant_streams() -> None:
+    """Characters the terminal's encoding lacks (``α`` under ``PYTHONIOENCODING=ascii``) are
+    printed escaped, never a UnicodeEncodeError after the results are written."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):  # None, closed, or not a TextIOWrapper
+            pass
 
 
 def _check_stdout() -> None:
@@ -636,6 +667,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     as_program = argv is None
     debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    _tolerant_streams()
     previous = _Signals.install()
     try:
         try:
@@ -658,10 +690,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not as_program:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+    if sys.stdout is None and code == 0:  # closed (`>&-`): the report was lost
+        _say("locsec: error: cannot write to standard output: it is closed (the report was lost)")
+        code = EXIT_USAGE
     if not as_program:
         return code
     try:
-        sys.stdout.flush()
+        if sys.stdout is not None:
+            sys.stdout.flush()
     except BrokenPipeError:
         pass
     except OSError as exc:
@@ -674,7 +710,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _say_flush() -> None:
     try:
         sys.stderr.flush()
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         pass
 
 
@@ -683,7 +719,7 @@ def _error_line(message: str) -> None:
     e.g. from a file name, are shown escaped)."""
     text = message.replace("\r", "\\r").replace("\n", "\\n")
     text = text.removeprefix("locsec: error: ")
-    print(f"locsec: error: {text}", file=sys.stderr)
+    _say(f"locsec: error: {text}")
 
 
 def _run(argv: Sequence[str] | None = None) -> int:
@@ -728,7 +764,8 @@ def _run(argv: Sequence[str] | None = None) -> int:
         _say("locsec: interrupted")
         return _Signals.code()
     except BrokenPipeError:  # e.g. `locsec ... | head`: the reader left; nothing to report
-        sys.stderr.close()
+        if sys.stderr is not None:
+            sys.stderr.close()
         return 0
 
 

@@ -6,9 +6,10 @@ disturbances, measurement noise and filter randomness for each (see :mod:`locsec
 
 from __future__ import annotations
 
+import math
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +45,7 @@ FIG2_COLUMNS = (
     "rmse",
     "final_offset",
 )
-FIG3_COLUMNS = ("alpha", "psi", "chi")
+FIG3_COLUMNS = ("alpha", "psi", "chi", "final_offset")
 
 Progress = Callable[[int], None]
 
@@ -92,13 +93,14 @@ class Experiment:
                 rows.append((label, alpha, t, xy[t, 0], xy[t, 1], det[t], sem[t], rmse[t], offset))
         return rows
 
-    def fig3_rows(self) -> list[tuple[float, float, float]]:
-        """Rows of ``fig3.csv``: psi and chi for each alpha."""
+    def fig3_rows(self) -> list[tuple[float, float, float, float]]:
+        """Rows of ``fig3.csv``: psi, chi and the final offset for each alpha."""
         return [
             (
                 a,
                 metrics.psi(self.nominal, self.secrecy[a]),
                 metrics.chi(self.nominal, self.secrecy[a]),
+                metrics.final_offset(self.secrecy[a], self.nominal),
             )
             for a in self.fig3_alphas
         ]
@@ -147,11 +149,15 @@ class Experiment:
 
     def warnings(self) -> list[str]:
         """A :func:`locsec.metrics.mission_warning` for each secrecy policy that abandons the
-        mission (its final offset above the documented fraction of the nominal path)."""
+        mission (its final offset above the documented fraction of the nominal path), and a
+        :func:`convergence_warning` for those whose optimiser rarely converged."""
         name = self.scenario.controller.name
         labelled = {f"{name} α={a:g}": r for a, r in self.secrecy.items()}
-        found = metrics.mission_warning(labelled, None, self.nominal)
-        return [] if found is None else [found]
+        found = [
+            metrics.mission_warning(labelled, None, self.nominal),
+            convergence_warning(labelled),
+        ]
+        return [w for w in found if w is not None]
 
 
 def with_overrides(
@@ -407,6 +413,8 @@ COMPARE_COLUMNS = (
     "stuck_fraction",
 )
 DEFAULT_CONTROLLERS = ("taylor", "exact", "horizon", "expected")
+#: ``run`` and ``compare`` warn when a controller's optimiser converged in fewer decisions.
+CONVERGED_WARN = 0.99
 DEFAULT_ALPHAS = (0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0)
 DEFAULT_HORIZONS = (5, 10)
 #: Alphas the horizon controller is run at besides ``alphas``: it weighs det J over H positions,
@@ -427,7 +435,8 @@ class Comparison:
     nominal, random : Rollout
     results : dict
         ``(controller, horizon, d_max) -> {alpha: Rollout}`` (``horizon`` None for one-step
-        controllers).
+        controllers). The scenario's ``controller.options`` apply to the rows of its own
+        controller only (:func:`compare_variant`), and :meth:`label` shows them.
     """
 
     scenario: Scenario
@@ -440,6 +449,13 @@ class Comparison:
         text = name if horizon is None else f"{name} H={horizon}"
         if d_max is not None and d_max != self.scenario.controller.d_max:
             text += f" D={d_max:g}"
+        # The scenario's controller.options apply to its own controller's rows only: shown.
+        shown = {k: v for k, v in compare_options(self.scenario, name).items() if k != "horizon"}
+        if shown:
+            text += " " + ",".join(
+                f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                for k, v in sorted(shown.items())
+            )
         return text
 
     def rows(self) -> list[tuple[Any, ...]]:
@@ -460,15 +476,13 @@ class Comparison:
         return out
 
     def warnings(self) -> list[str]:
-        """Mission warnings (:func:`locsec.metrics.mission_warning`) of every row."""
-        found = [
-            metrics.mission_warning(
-                {f"{self.label(n, h, d)} α={a:g}": r for a, r in by_alpha.items()},
-                None,
-                self.nominal,
-            )
-            for (n, h, d), by_alpha in self.results.items()
-        ]
+        """Mission warnings (:func:`locsec.metrics.mission_warning`) and convergence warnings
+        (:func:`convergence_warning`) of every row."""
+        found = []
+        for (n, h, d), by_alpha in self.results.items():
+            labelled = {f"{self.label(n, h, d)} α={a:g}": r for a, r in by_alpha.items()}
+            found.append(metrics.mission_warning(labelled, None, self.nominal))
+            found.append(convergence_warning(labelled))
         return [w for w in found if w is not None]
 
 
@@ -496,6 +510,11 @@ def compare(
 
     All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
     worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
+
+    Every controller gets the scenario's shared settings (``alpha`` grid aside: ``d_max``,
+    ``certainty_equivalent``); the scenario's ``controller.options`` apply only to the scenario's
+    own controller (``controller.name``), the others run with their default options (see
+    :func:`compare_variant`), and the horizon grid sets ``horizon`` explicitly.
     """
     scenario = with_overrides(scenario, runs, seed, particles, kernel)
     from locsec.control.registry import CONTROLLERS
@@ -533,11 +552,43 @@ def compare(
         grid = _alpha_grid(name, alphas, horizon_alphas)
         for horizon, d_max in settings:
             options = {} if horizon is None else {"horizon": horizon}
-            variant = scenario.with_updates({"controller.d_max": d_max})
+            variant = compare_variant(scenario, name, d_max)
             results[(name, horizon, d_max)] = {
                 a: roll(variant.build_controller(name=name, alpha=a, **options)) for a in grid
             }
     return Comparison(scenario, nominal, random, results, time.perf_counter() - tic)
+
+
+def compare_options(scenario: Scenario, name: str) -> dict[str, Any]:
+    """The options controller ``name`` runs with in a comparison: the scenario's
+    ``controller.options`` for the scenario's own controller, none (the defaults) for others."""
+    return dict(scenario.controller.options) if name == scenario.controller.name else {}
+
+
+def compare_variant(scenario: Scenario, name: str, d_max: float) -> Scenario:
+    """The scenario whose controller ``name`` runs at box bound ``d_max`` in a comparison:
+    the shared settings kept, ``controller.options`` only if ``name`` is the scenario's own
+    controller (:func:`compare_options`), so no controller is given another's options."""
+    return scenario.with_updates(
+        {"controller.d_max": d_max, "controller.options": compare_options(scenario, name)}
+    )
+
+
+def convergence_warning(labelled: Mapping[str, Rollout]) -> str | None:
+    """A warning naming the rollouts whose optimiser converged in under 99 % of decisions."""
+    low = []
+    for label, result in labelled.items():
+        fraction = float(np.mean(result.converged))
+        if math.isfinite(fraction) and fraction < CONVERGED_WARN:
+            low.append(f"{label} ({fraction:.0%})")
+    if not low:
+        return None
+    return (
+        f"the optimiser converged in under {CONVERGED_WARN:.0%} of the decisions of "
+        + ", ".join(low)
+        + ": the constraints may be infeasible (d_max, terminal_radius, speed_max) or "
+        "controller.options.max_iter too small; see converged_fraction in the results"
+    )
 
 
 def _alpha_grid(name: str, alphas: Sequence[float], horizon_alphas: Sequence[float]) -> list[float]:

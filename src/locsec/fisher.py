@@ -214,10 +214,24 @@ def _double_angle_sums(
     dx, dy, d2, lam = _geometry(p, nodes, rii, sc)
     cos2 = (dx * dx - dy * dy) / d2
     sin2 = 2.0 * dx * dy / d2
-    total = lam.sum(axis=-1)
-    c_sum = (lam * cos2).sum(axis=-1)
-    s_sum = (lam * sin2).sum(axis=-1)
+    total = _node_sum(lam)
+    c_sum = _node_sum(lam * cos2)
+    s_sum = _node_sum(lam * sin2)
     return total, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2)
+
+
+def _node_sum(terms: FloatArray) -> FloatArray:
+    """Sum over the node axis (last) in node order, as the node-by-node path adds them.
+
+    NumPy sums a contiguous axis pairwise from 8 terms on; this path must give the same bits as
+    the node loop, whatever the batch size that selects one or the other.
+    """
+    if terms.shape[-1] < 8:
+        return terms.sum(axis=-1)
+    out = terms[..., 0].copy()
+    for j in range(1, terms.shape[-1]):
+        out += terms[..., j]
+    return out
 
 
 def _looped(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple | None:
@@ -253,12 +267,13 @@ def _sums_looped(p: FloatArray, nodes: list, lam: list) -> tuple[FloatArray, ...
     total = np.zeros(px.shape)
     c_sum = np.zeros(px.shape)
     s_sum = np.zeros(px.shape)
+    # The same arithmetic, term by term and in the same order, as the broadcast path
+    # (_double_angle_sums): a position's result must not depend on the batch it is in.
     for (qx, qy), lam_j in zip(nodes, lam, strict=True):
         dx, dy, d2, w = _node_terms(px, py, sc, qx, qy, lam_j)
-        w /= d2
-        total += w * d2
-        c_sum += w * (dx * dx - dy * dy)
-        s_sum += 2.0 * w * dx * dy
+        total += w
+        c_sum += w * ((dx * dx - dy * dy) / d2)
+        s_sum += w * (2.0 * dx * dy / d2)
     return px, py, sc, total, c_sum, s_sum
 
 
@@ -316,8 +331,9 @@ def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> 
         gy = np.zeros(px.shape)
         for (qx, qy), lam_j in zip(looped[1], looped[2], strict=True):
             dx, dy, d2, w = _node_terms(px, py, sc, qx, qy, lam_j)
-            w /= d2 * d2  # lam (C sin 2phi - S cos 2phi) / d^2, with cos/sin 2phi = (.)/d^2
-            coef = w * (c_sum * (2.0 * dx * dy) - s_sum * (dx * dx - dy * dy))
+            cos2 = (dx * dx - dy * dy) / d2
+            sin2 = 2.0 * dx * dy / d2
+            coef = w * (c_sum * sin2 - s_sum * cos2) / d2  # as the broadcast path computes it
             gx += coef * dy
             gy -= coef * dx
         out = np.stack([gx, gy], axis=-1)
@@ -331,8 +347,8 @@ def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> 
         cos2 = (dx * dx - dy * dy) / d2
         sin2 = 2.0 * dx * dy / d2
         coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
-        out[..., 0] += (coef * dy).sum(axis=-1)
-        out[..., 1] -= (coef * dx).sum(axis=-1)
+        out[..., 0] += _node_sum(coef * dy)
+        out[..., 1] -= _node_sum(coef * dx)
     return _unscale(out, sc.mult, 1)
 
 

@@ -56,8 +56,6 @@ MANIFEST = "manifest.json"
 #: Files of an output folder that differ from run to run (wall-clock times): listed in the
 #: manifest by name only, and the one exception to "same seed, same files, bit for bit".
 VOLATILE = ("timing.json",)
-#: Suffixes of the files an older locsec wrote into an output folder without a manifest.
-_RESULT_SUFFIXES = frozenset({".csv", ".json", ".png", ".pdf", ".npz", ".txt"})
 #: Hidden temporary files of :func:`atomic_path` (``.NAME.<32 hex>.tmp``).
 _TMP_FILE = re.compile(r"^\..+\.[0-9a-f]{32}\.tmp$")
 
@@ -186,15 +184,123 @@ def _existing_ancestor(path: Path) -> Path:
     return Path(path.anchor or ".")
 
 
-def _holds_results(folder: Path) -> bool:
-    """True if ``folder`` is empty, has a manifest, or holds only results-like files."""
-    entries = list(folder.iterdir())
-    if any(e.name == MANIFEST for e in entries):
-        return True
-    return all(
-        e.is_file() and not e.is_symlink() and (e.suffix in _RESULT_SUFFIXES or e.name[0] == ".")
-        for e in entries
-    )
+#: The ``format`` field :func:`_write_manifest` puts in every manifest it writes.
+MANIFEST_FORMAT = "locsec-results/1"
+#: What a sweep folder holds (:mod:`locsec.sweep`); ``points`` is a folder of point files.
+_SWEEP_ENTRIES = frozenset({"sweep.json", "sweep.lock", "results.csv", "points"})
+_POINT_FILE = re.compile(r"^\d{5,}\.(json|npz)$")
+
+
+def _folder_files(folder: Path) -> tuple[list[str], list[str]]:
+    """The files under ``folder`` (relative, POSIX) and the entries that are neither a plain
+    file nor a folder (symbolic links, devices, ...); never follows a link."""
+    files, odd = [], []
+    stack = [folder]
+    while stack:
+        here = stack.pop()
+        for entry in here.iterdir():
+            name = entry.relative_to(folder).as_posix()
+            if entry.is_symlink():
+                odd.append(name)
+            elif entry.is_dir():
+                stack.append(entry)
+            elif entry.is_file():
+                files.append(name)
+            else:
+                odd.append(name)
+    return sorted(files), sorted(odd)
+
+
+def _not_results(folder: Path) -> list[str]:
+    """The entries of ``folder`` that stop it being replaced whole (empty: it may be replaced).
+
+    A folder may be replaced only if it is empty, or if it holds a ``manifest.json`` written by
+    locsec (its ``format`` and ``locsec_version``) and every file in it is listed there (the
+    not-hashed :data:`VOLATILE` files included). Anything else might be someone's data.
+    """
+    files, odd = _folder_files(folder)
+    if not files and not odd:
+        return []
+    manifest = folder / MANIFEST
+    listed: set[str] = set()
+    try:
+        if manifest.is_symlink() or not manifest.is_file():
+            raise ValueError
+        data = json.loads(manifest.read_text(encoding="utf-8"))
+        if (
+            not isinstance(data, dict)
+            or data.get("format") != MANIFEST_FORMAT
+            or not isinstance(data.get("locsec_version"), str)
+            or not isinstance(data.get("files"), list)
+        ):
+            raise ValueError
+        for item in data["files"]:
+            if not isinstance(item, dict) or not isinstance(item.get("name"), str):
+                raise ValueError
+            listed.add(item["name"])
+        not_hashed = data.get("not_hashed", {})
+        if isinstance(not_hashed, dict):
+            listed |= {name for name in not_hashed if name in VOLATILE}
+        listed.add(MANIFEST)
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
+        listed = set()
+    return odd + [name for name in files if name not in listed]
+
+
+def _not_sweep(folder: Path, shown: str) -> list[str]:
+    """The entries of ``folder`` that are not part of a sweep folder (empty: it may be resumed).
+
+    A sweep folder holds ``sweep.json``, ``sweep.lock``, ``results.csv`` and ``points/`` (point
+    files ``NNNNN.json``/``.npz``), and the hidden temporaries of a killed write. Symbolic links
+    of those names are left to :func:`inside` (refused if they lead out).
+    """
+    where = f"sweep folder {shown}"
+    foreign = []
+    for entry in folder.iterdir():
+        name = entry.name
+        if _TMP_FILE.match(name) and not entry.is_dir():
+            continue
+        if name not in _SWEEP_ENTRIES:
+            foreign.append(name)
+            continue
+        if entry.is_symlink():
+            continue
+        if name == "points":
+            if not entry.is_dir():
+                raise LocsecError(
+                    f"{where}: {shown}/points is a file, not a folder; choose another --out"
+                )
+            for point in entry.iterdir():
+                if not (_POINT_FILE.match(point.name) or _TMP_FILE.match(point.name)):
+                    foreign.append(f"points/{point.name}")
+        elif entry.is_dir():
+            raise LocsecError(
+                f"{where}: {shown}/{name} is a folder, not a file; choose another --out"
+            )
+    names = {e.name for e in folder.iterdir()}
+    table = folder / "results.csv"  # a table alone might be anyone's (a link: left to inside())
+    if table.is_file() and not table.is_symlink() and not names & {"sweep.json", "points"}:
+        foreign.append("results.csv")
+    return sorted(foreign)
+
+
+def _refuse_foreign(where: str, foreign: Sequence[str], what: str) -> None:
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (
+            f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+        )
+        raise LocsecError(f"{where} holds files that are not {what}: {shown}; choose another --out")
+
+
+def expand_user_path(text: str, option: str) -> Path:
+    """``Path(text).expanduser()``, with an unknown user (``~nobody_zz/x``) or no home folder as
+    one line naming ``option`` and the value."""
+    try:
+        return Path(text).expanduser()
+    except (RuntimeError, KeyError) as exc:
+        raise LocsecError(
+            f"{option} = {text[:200]!r}: cannot expand '~' ({exc}); give the path without it"
+        ) from None
 
 
 def check_output_folder(target: str | Path, replace: bool = True) -> Path:
@@ -224,8 +330,8 @@ def check_output_folder(target: str | Path, replace: bool = True) -> Path:
     text = os.fspath(target)
     if not text.strip():
         raise LocsecError("--out: give a folder name")
-    path = Path(text).expanduser()
     where = f"output folder {text}"
+    path = expand_user_path(text, "--out")
     try:
         info = os.stat(path)
     except FileNotFoundError:
@@ -246,11 +352,17 @@ def check_output_folder(target: str | Path, replace: bool = True) -> Path:
             raise LocsecError(
                 f"{where} is the working folder or one of its parents; give a subfolder"
             )
-        if not _holds_results(real):
-            raise LocsecError(
-                f"{where} holds files that are not locsec results (no {MANIFEST}); "
-                "give a new or empty folder"
-            )
+        try:
+            foreign = _not_results(real)
+        except OSError as exc:
+            raise LocsecError(f"{where}: cannot list its files: {_os_reason(exc)}") from None
+        _refuse_foreign(where, foreign, f"a locsec result (listed in its {MANIFEST})")
+    elif info is not None:
+        try:
+            foreign = _not_sweep(real, text.rstrip("/") or text)
+        except OSError as exc:
+            raise LocsecError(f"{where}: cannot list its files: {_os_reason(exc)}") from None
+        _refuse_foreign(where, foreign, "a locsec sweep")
     base = _existing_ancestor(real.parent if info is not None else real)
     if not base.is_dir():
         raise LocsecError(f"{where}: {base} is a file, not a folder")
@@ -395,6 +507,12 @@ def _glob_escape(text: str) -> str:
 # -- reading input files: bounded, regular files only ---------------------------------------
 
 
+def check_input_path(path: str | Path, what: str) -> None:
+    """Refuse an empty file name (``''`` would read as the working folder ``.``)."""
+    if not os.fspath(path).strip():
+        raise LocsecError(f"{os.fspath(path)!r}: the {what} file name is empty; give a {what} file")
+
+
 def read_input_file(path: str | Path, what: str, max_bytes: int | None = None) -> str:
     """The text of a scenario or sweep file, refusing what is not a small regular UTF-8 file.
 
@@ -451,8 +569,8 @@ def read_input_file(path: str | Path, what: str, max_bytes: int | None = None) -
             raise LocsecError(f"{path}: cannot read the {what} file ({_os_reason(exc)})") from None
     if len(data) > limit:
         raise LocsecError(f"{path}: the {what} file is larger than the limit of {limit} bytes")
-    try:
-        return data.decode("utf-8")
+    try:  # a UTF-8 byte-order mark (Windows editors) is accepted and dropped
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise LocsecError(f"{path}: the {what} file is not UTF-8 text (byte {exc.start})") from None
 
@@ -480,12 +598,43 @@ def parse_toml(text: str) -> dict[str, Any]:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         reason = " ".join(str(exc).split())
+        twice = _given_twice(text, reason)
+        if twice is not None:
+            raise ValidationError(twice, MISSING, f"is given twice ({reason})") from None
         raise ValidationError("(file)", MISSING, f"is not valid TOML: {reason}") from None
     except RecursionError:
         raise ValidationError("(file)", MISSING, too_deep) from None
     if _data_depth(data) > MAX_TOML_DEPTH:
         raise ValidationError("(file)", MISSING, too_deep)
     return data
+
+
+_TOML_AT = re.compile(r"\(at line (\d+), column \d+\)")
+_TOML_HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(?:#.*)?$")
+
+
+def _given_twice(text: str, reason: str) -> str | None:
+    """The dotted key a TOML "Cannot overwrite a value" / "Cannot declare ... twice" error is
+    about (from the line it names and the table header above it), or None."""
+    at = _TOML_AT.search(reason)
+    if at is None or not ("Cannot overwrite" in reason or "twice" in reason):
+        return None
+    lines = text.splitlines()
+    number = int(at.group(1))
+    if not 1 <= number <= len(lines):
+        return None
+    line = lines[number - 1]
+    header = _TOML_HEADER.match(line)
+    if header is not None:
+        return header.group(1).replace(" ", "")
+    if "=" not in line:
+        return None
+    key = line.split("=", 1)[0].strip().replace(" ", "")
+    for above in reversed(lines[: number - 1]):
+        header = _TOML_HEADER.match(above)
+        if header is not None:
+            return f"{header.group(1).replace(' ', '')}.{key}"
+    return key
 
 
 def _bracket_depth(text: str) -> int:

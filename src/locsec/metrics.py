@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from locsec import information
 from locsec.dynamics import DoubleIntegrator
-from locsec.errors import ValidationError, require_finite
-from locsec.fisher import fim
+from locsec.errors import ValidationError
 from locsec.network import Network
 from locsec.simulate import Rollout
+from locsec.validate import as_points
 
 __all__ = [
     "FINAL_OFFSET_WARNING",
@@ -23,6 +24,7 @@ __all__ = [
     "mean_trajectory",
     "mission_warning",
     "nominal_path_length",
+    "pcrb",
     "posterior_crb",
     "psi",
     "sem_det_j",
@@ -145,6 +147,8 @@ SUMMARY_FIELDS = (
     "converged_fraction",
     "stuck_fraction",
     "min_plan_clearance (only with plans)",
+    "final_pcrb (only with pcrb)",
+    "mean_pcrb (only with pcrb)",
     "psi*",
     "chi*",
     "final_offset*",
@@ -159,6 +163,8 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     fraction of decisions whose solver met its optimality measure, ``stuck_fraction`` the
     fraction whose line search failed (both over all runs and steps), ``min_plan_clearance``
     the smallest distance from a node of any planned position (``inf``: no plans).
+    ``final_pcrb`` and ``mean_pcrb`` (over ``t = 1..T``) are :func:`pcrb` at the last step and
+    on average, present when the rollout recorded ``pcrb``.
     """
     det = mean_det_j(result)
     effort = effort_per_run(result)
@@ -176,11 +182,30 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     clearance = result.plan_clearance[np.isfinite(result.plan_clearance)]
     if clearance.size:
         out["min_plan_clearance"] = float(clearance.min())
+    if result.pcrb is not None:
+        bound = pcrb(result)
+        out["final_pcrb"] = float(bound[-1])
+        out["mean_pcrb"] = float(bound[1:].mean()) if bound.size > 1 else float(bound[0])
     if nominal is not None:
         out["psi"] = psi(nominal, result)
         out["chi"] = chi(nominal, result)
         out["final_offset"] = final_offset(result, nominal)
     return out
+
+
+def pcrb(result: Rollout) -> FloatArray:
+    """Mean over runs of the per-run position PCRB ``Rollout.pcrb``, shape ``(T+1,)``.
+
+    Each run's ``sqrt(trace([J_t^{-1}]_pp))`` (:mod:`locsec.information`) along its true path,
+    for the adversary's prior, model and measurements (an adversary that knows the applied
+    inputs). It bounds the position RMSE on average over truths drawn from that prior; when the
+    truth is not (the scenarios centre the prior on the true start), the filter can beat it at
+    early steps. The mean of the per-run bounds is below their root mean square. Raises
+    :class:`~locsec.errors.ValidationError` when the rollout has no ``pcrb``.
+    """
+    if result.pcrb is None:
+        raise ValidationError("result.pcrb", None, "is not recorded in this rollout")
+    return result.pcrb.mean(axis=0)
 
 
 def posterior_crb(
@@ -201,6 +226,8 @@ def posterior_crb(
     ``1 / sigma_j^2`` per node, whatever ``network.rii`` says the secrecy metric should use),
     averaged over the runs' true positions. Returns the bound ``I_t^{-1}`` of shape
     ``(T+1, 4, 4)``; ``sqrt(trace of its position block)`` bounds the adversary's position RMSE.
+    Computed by :func:`locsec.information.expected_posterior_bound` (singular ``Q`` allowed);
+    :func:`locsec.information.posterior_bound` gives the per-run bounds.
 
     Parameters
     ----------
@@ -212,26 +239,7 @@ def posterior_crb(
         Standard deviations of the adversary's Gaussian prior (each > 0: the bound needs an
         invertible prior covariance).
     """
-    states = np.asarray(states, dtype=float)
-    std = np.asarray(prior_std, dtype=float).reshape(-1)
-    if std.shape != (4,):
-        raise ValidationError("prior_std", std, "must have 4 entries (px, py, vx, vy)")
-    require_finite("prior_std", std)
-    if np.any(std <= 0):
-        i = int(np.argmax(std <= 0))
-        raise ValidationError(
-            f"prior_std[{i}]", float(std[i]), "must be > 0 for the posterior bound"
-        )
-    a = dynamics.a
-    likelihood_info = 1.0 / np.asarray(network.sigma, dtype=float) ** 2
-    meas = fim(states[..., :2], network.nodes, likelihood_info).mean(axis=0)  # (T+1, 2, 2)
-    cov = np.diag(std**2)
-    out = np.empty((states.shape[1], 4, 4))
-    out[0] = cov
-    for t in range(1, states.shape[1]):
-        pred = a @ cov @ a.T + dynamics.q
-        info = np.linalg.inv(pred)
-        info[:2, :2] += meas[t]
-        cov = np.linalg.inv(info)
-        out[t] = cov
-    return out
+    states = as_points("states", states, 4)
+    if states.ndim != 3:
+        raise ValidationError("states", states, f"must have shape (R, T+1, 4), got {states.shape}")
+    return information.expected_posterior_bound(states[..., :2], network, dynamics, prior_std)

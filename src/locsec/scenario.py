@@ -62,7 +62,7 @@ from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import CONTROLLERS, make_controller
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import MISSING, ValidationError
-from locsec.io import parse_toml, read_input_file
+from locsec.io import check_input_path, parse_toml, read_input_file
 from locsec.limits import BOUNDS
 from locsec.network import Network
 from locsec.policies import NominalPolicy, Schedule, WaypointTracker
@@ -162,6 +162,23 @@ class DynamicsSpec(_Model):
 
     dt: _number("dt") = 1.0
     q: _number("q") | list[_number("q")] | list[list[_number("q")]] = 1e-4
+
+    @field_validator("q")
+    @classmethod
+    def _shape(cls, value: Any) -> Any:
+        """Only a scalar, 4 entries or 4 rows of 4 (never a ragged matrix reaches numpy)."""
+        ok = not isinstance(value, list) or (
+            len(value) == 4
+            and (
+                all(not isinstance(row, list) for row in value)
+                or all(isinstance(row, list) and len(row) == 4 for row in value)
+            )
+        )
+        if not ok:
+            raise PydanticCustomError(
+                "value_error", "must be a scalar, 4 diagonal entries or a 4x4 matrix"
+            )
+        return value
 
 
 class SegmentSpec(_Model):
@@ -560,6 +577,44 @@ class Scenario(_Model):
             node[leaf] = value
         return parse_scenario_data(data)
 
+    def check_field(self, path: str, value: Any) -> None:
+        """Check one dotted field's value on its own, cheaply (its table's types and bounds).
+
+        Only the innermost table holding the field is validated (no objects are built), so a
+        sweep can check every value of a grid list before the Cartesian product is built;
+        settings that depend on other fields are checked later, by :meth:`with_updates`.
+
+        Raises
+        ------
+        ValidationError
+            The field's path, the value and what is wrong (as :meth:`with_updates` says it).
+        """
+        *parents, leaf = path.split(".")
+        model: Any = type(self)
+        data: Any = self.model_dump(exclude_none=True)
+        depth = 0
+        for key in parents:
+            field = model.model_fields.get(key)
+            kind = None if field is None else field.annotation
+            if not (isinstance(kind, type) and issubclass(kind, BaseModel)):
+                break
+            model, data, depth = kind, data.get(key, {}), depth + 1
+            if not isinstance(data, dict):
+                return
+        node = data = dict(data)
+        for key in parents[depth:]:
+            inner = node.get(key)
+            node[key] = inner = dict(inner) if isinstance(inner, dict) else {}
+            node = inner
+        node[leaf] = value
+        try:
+            model.model_validate(data)
+        except pydantic.ValidationError as exc:
+            problems = _format_errors(exc.errors(), data, tuple(parents[:depth]))
+            raise ValidationError.collect(problems) from None
+        except RecursionError:
+            raise ValidationError(path, MISSING, "is nested too deeply") from None
+
 
 def _letter_nominal() -> NominalSpec:
     """The ``[nominal]`` of a file without that table: the letter's schedule."""
@@ -859,6 +914,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """
     if str(path) == "letter":
         return letter_scenario()
+    check_input_path(path, "scenario")
     path = Path(path)
     text = read_input_file(path, "scenario")
     try:

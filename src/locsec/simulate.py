@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.adversary import ParticleFilter
 from locsec.control.base import Controller, Plant
 from locsec.errors import ValidationError, require_finite
+from locsec.information import _rollout_pcrb
 from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
 
 __all__ = ["EMULATIONS", "Emulation", "Rollout", "default_chunk_runs", "default_workers", "rollout"]
@@ -96,6 +97,11 @@ class Rollout:
         Wall time of each batched control decision.
     controller : str
     alpha : float
+    pcrb : ndarray, shape (R, T+1), optional
+        Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
+        (:mod:`locsec.information`): the plant's network and dynamics, the adversary's
+        ``prior_std`` (a std of 0 is exact there, no floor: the recursion runs in covariance
+        form) and an adversary that knows the applied inputs. None for hand-built rollouts.
     """
 
     states: FloatArray
@@ -111,6 +117,7 @@ class Rollout:
     plan_clearance: FloatArray | None = None
     emulated: FloatArray | None = None
     emulation: str = "oracle"
+    pcrb: FloatArray | None = None
 
     def __post_init__(self) -> None:
         if self.stuck is None:
@@ -334,6 +341,7 @@ def _rollout_chunk(
             emu_belief = belief
         emulated[:, t + 1] = adversary.estimate(emu_belief)
     det_j = net.det_fim(states[..., :2])
+    pcrb = _rollout_pcrb(states, net, dyn, adversary.prior_std)
     return {
         "states": states,
         "nominal": nominal,
@@ -341,6 +349,7 @@ def _rollout_chunk(
         "estimates": estimates,
         "emulated": emulated,
         "det_j": det_j,
+        "pcrb": pcrb,
         "converged": converged,
         "stuck": stuck,
         "plan_clearance": plan_clearance,

@@ -62,6 +62,7 @@ from locsec.experiments import scenario_roller
 from locsec.io import (
     _jsonable,
     atomic_path,
+    check_input_path,
     check_output_folder,
     inside,
     parse_toml,
@@ -151,7 +152,7 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         raise ValidationError(
             "grid",
             " x ".join(str(len(v)) for v in spec.grid.values()),
-            f"makes {n_points:.3g} points, more than the limit of {limits.MAX_SWEEP_POINTS}",
+            f"makes {n_points} points, more than the limit of {limits.MAX_SWEEP_POINTS}",
         )
     limits.check_memory(limits.estimate_sweep_points(n_points))
     if spec.scenario == "letter":
@@ -163,6 +164,16 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         base = base.with_updates(dict(spec.set))
     except ValidationError as exc:
         raise ValidationError(f"set: {exc.field}", exc.value, exc.reason) from None
+    # Each grid value alone, cheaply (its field's type and bounds), before the product is built:
+    # a bad last value of a long list is found at once, not after every point is built.
+    for key, grid_values in spec.grid.items():
+        for i, value in enumerate(grid_values):
+            try:
+                base.check_field(key, value)
+            except ValidationError as exc:
+                raise ValidationError(
+                    f"grid.{key}[{i}]: {exc.field}", exc.value, exc.reason
+                ) from None
     points, values = [], []
     for k, update in enumerate(_grid_points(spec.grid)):
         try:
@@ -193,6 +204,7 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file."""
+    check_input_path(path, "sweep")
     path = Path(path)
     try:  # a regular file of at most 1 MiB, TOML nested at most 32 levels (locsec.limits)
         data = parse_toml(read_input_file(path, "sweep"))
@@ -594,8 +606,9 @@ def _run_dask(jobs: list[tuple[Any, ...]], scheduler: str, workers: int) -> Iter
                 if Path(scheduler).is_file()  # a scheduler file (the CLI checked the format)
                 else Client(scheduler, timeout="10s")
             )
-    except OSError as exc:
-        raise LocsecError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from None
+    except Exception as exc:  # OSError, TimeoutError, dask's own asserts and ValueErrors
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise LocsecError(f"cannot reach the Dask scheduler {scheduler!r}: {reason}") from None
     try:
         futures = [client.submit(run_point, *job, pure=False) for job in jobs]
         for future in dask_completed(futures):

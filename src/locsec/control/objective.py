@@ -25,7 +25,7 @@ coinciding node and jumps (see :mod:`locsec.fisher`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -171,9 +171,25 @@ class WindowObjective:
         det = det_fim(self.positions(delta, rows), self.nodes, self.rii).sum(axis=-1)
         return self.alpha * np.einsum("rm,rm->r", self.sample_weights[rows], det)
 
+    def secrecy(self, delta: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
+        """The secrecy term and its gradient ``(r, W, 2)`` (subclasses change the term)."""
+        pos = self.positions(delta, rows)
+        weights = self.sample_weights[rows]
+        det = det_fim(pos, self.nodes, self.rii).sum(axis=-1)
+        value = self.alpha * np.einsum("rm,rm->r", weights, det)
+        grad_pos = grad_det_fim(pos, self.nodes, self.rii)  # (r, M, K, 2)
+        weighted = np.einsum("rm,rmkc->rkc", weights, grad_pos)
+        return value, self.alpha * _pull(self.gain[rows], weighted)
+
+    def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """Hessian ``(r, W, 2, W, 2)`` of :meth:`secrecy`."""
+        hess_pos = hess_det_fim(self.positions(delta, rows), self.nodes, self.rii)
+        weighted = np.einsum("rm,rmkcd->rkcd", self.sample_weights[rows], hess_pos)
+        return self.alpha * _sandwich(self.gain[rows], weighted)
+
     def value(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """The objective without constraint terms, ``(r,)``."""
-        return np.sum(delta * delta, axis=(1, 2)) + self.secrecy_cost(delta, rows)
+        return np.sum(delta * delta, axis=(1, 2)) + self.secrecy(delta, rows)[0]
 
     def _velocity(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         return self.free_velocities[rows] + _apply(self.velocity_gain[rows], delta)
@@ -224,15 +240,9 @@ class WindowObjective:
     def __call__(self, flat: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
         """Objective (augmented Lagrangian if constrained) and gradient for flat deltas."""
         delta = flat.reshape(flat.shape[0], self.n_deltas, 2)
-        pos = self.positions(delta, rows)
-        weights = self.sample_weights[rows]
-        det = det_fim(pos, self.nodes, self.rii).sum(axis=-1)
-        value = np.sum(delta * delta, axis=(1, 2)) + self.alpha * np.einsum(
-            "rm,rm->r", weights, det
-        )
-        grad_pos = grad_det_fim(pos, self.nodes, self.rii)  # (r, M, K, 2)
-        weighted = np.einsum("rm,rmkc->rkc", weights, grad_pos)
-        grad = 2.0 * delta + self.alpha * _pull(self.gain[rows], weighted)
+        secrecy, secrecy_grad = self.secrecy(delta, rows)
+        value = np.sum(delta * delta, axis=(1, 2)) + secrecy
+        grad = 2.0 * delta + secrecy_grad
         if self.has_constraints:
             extra, extra_grad = self._lagrangian_terms(delta, rows)
             value = value + extra
@@ -244,9 +254,7 @@ class WindowObjective:
         r = flat.shape[0]
         w = self.n_deltas
         delta = flat.reshape(r, w, 2)
-        hess_pos = hess_det_fim(self.positions(delta, rows), self.nodes, self.rii)
-        weighted = np.einsum("rm,rmkcd->rkcd", self.sample_weights[rows], hess_pos)
-        hess = self.alpha * _sandwich(self.gain[rows], weighted)
+        hess = np.array(self.secrecy_hessian(delta, rows), dtype=float)
         hess += 2.0 * np.einsum("ij,cd->icjd", np.eye(w), np.eye(2))[None]
         rho = self._rho(rows)
         eye2 = np.eye(2)
@@ -312,14 +320,16 @@ class WindowObjective:
             grad -= _pull(self.gain[rows], 2.0 * np.einsum("rks,rksc->rkc", weight, gaps))
         return value, grad
 
-    def complementarity(self, delta: FloatArray) -> FloatArray:
+    def complementarity(
+        self, delta: FloatArray, rows: NDArray[np.intp] | None = None
+    ) -> FloatArray:
         """The augmented-Lagrangian complementarity measure ``max |max(c, -mu/rho)|`` per row.
 
         Zero exactly when every constraint holds and each multiplier is zero wherever its
         constraint is slack; with a small augmented-Lagrangian gradient this makes the point
         a KKT point of the constrained problem (Birgin and Martinez, 2014, ch. 4).
         """
-        rows = np.arange(delta.shape[0])
+        rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
         rho = self._rho(rows)
         out = np.zeros(delta.shape[0])
         for c, mu in zip(
@@ -330,7 +340,7 @@ class WindowObjective:
             if c is None:
                 continue
             scale = rho.reshape(-1, *[1] * (c.ndim - 1))
-            gap = np.abs(np.maximum(c, -mu / scale)).reshape(len(rows), -1)
+            gap = np.abs(np.maximum(c, -mu[rows] / scale)).reshape(len(rows), -1)
             out = np.maximum(out, gap.max(axis=1, initial=0.0))
         return out
 
@@ -353,32 +363,51 @@ class WindowObjective:
         """Each row's penalty, ``(r,)``."""
         return np.broadcast_to(np.asarray(self.penalty, dtype=float), (self.gain.shape[0],))[rows]
 
+    #: Fields with one entry per run (tiled by :meth:`tile`).
+    PER_RUN = (
+        "free_positions",
+        "sample_weights",
+        "gain",
+        "plan_free",
+        "free_velocities",
+        "velocity_gain",
+        "final_free",
+        "final_gain",
+        "goal",
+        "penalty",
+        "speed_multipliers",
+        "terminal_multipliers",
+        "clearance_multipliers",
+    )
+
+    def take(self, runs: NDArray[np.intp]) -> WindowObjective:
+        """The problem of the given runs only."""
+        n = self.free_positions.shape[0]
+        changes = {}
+        for name in self.PER_RUN:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = np.asarray(value, dtype=float)
+            if name == "goal":
+                value = np.broadcast_to(value, (n, 2))
+            elif name == "penalty":
+                value = np.broadcast_to(value, (n,))
+            changes[name] = value[runs]
+        return replace(self, **changes)
+
     def tile(self, copies: int) -> WindowObjective:
         """The same problem repeated ``copies`` times along the run axis (one copy per start)."""
-
-        def rep(arr: FloatArray | None) -> FloatArray | None:
-            return None if arr is None else np.concatenate([arr] * copies)
-
         runs = self.free_positions.shape[0]
-        goal = None if self.goal is None else np.broadcast_to(self.goal, (runs, 2))
-        return WindowObjective(
-            rep(self.free_positions),
-            rep(self.sample_weights),
-            rep(self.gain),
-            self.nodes,
-            self.rii,
-            self.alpha,
-            rep(self.plan_free),
-            rep(self.free_velocities),
-            rep(self.velocity_gain),
-            self.speed_max,
-            rep(self.final_free),
-            rep(self.final_gain),
-            rep(goal),
-            self.radius,
-            self.clearance,
-            rep(np.broadcast_to(np.asarray(self.penalty, dtype=float), (runs,))),
-            rep(self.speed_multipliers),
-            rep(self.terminal_multipliers),
-            rep(self.clearance_multipliers),
-        )
+        changes = {}
+        for name in self.PER_RUN:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = np.asarray(value, dtype=float)
+            if name == "goal":
+                value = np.broadcast_to(value, (runs, 2))
+            elif name == "penalty":
+                value = np.broadcast_to(value, (runs,))
+            changes[name] = np.concatenate([value] * copies)
+        return replace(self, **changes)

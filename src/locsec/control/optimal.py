@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from locsec.adversary import FilterState
 from locsec.control.base import ControllerSettings, Decision, Plant
 from locsec.control.objective import WindowObjective
+from locsec.control.posterior import PosteriorObjective
 from locsec.control.solver import minimize_box, minimize_box_newton
 from locsec.errors import ValidationError, require_finite
 from locsec.policies import policy_jacobian
@@ -37,6 +38,8 @@ __all__ = ["DEFAULT_NODE_CLEARANCE", "Belief", "OptimalController"]
 
 FloatArray = NDArray[np.float64]
 Belief = Literal["point", "particles", "unscented"]
+Objective = Literal["det_j", "posterior"]
+Target = Literal["final", "mean"]
 
 #: Unscented transform in 4-D with kappa = 1/2: 9 sigma points of equal weight 1/9.
 _UT_KAPPA = 0.5
@@ -47,6 +50,8 @@ _FEASIBLE = 1e-6
 _CLEARANCE_SLACK = 2e-6
 #: Re-linearisations of a state-feedback policy's closed loop at most.
 _RELINEARISE = 4
+#: Trust radius of the first Newton step of the trust-region starts (m/s^2).
+_TRUST_RADIUS = 0.5
 #: Default clearance from every node of a planned position, metres.
 DEFAULT_NODE_CLEARANCE = 0.25
 
@@ -81,6 +86,14 @@ class OptimalController:
         Solver limits (per augmented-Lagrangian round).
     max_rounds : int
         Augmented-Lagrangian rounds at most (with constraints).
+    objective : {"det_j", "posterior"}
+        The secrecy term: the letter's ``alpha sum_k det J(p_{t+k})`` (default), or minus
+        ``alpha`` times the adversary's predicted position bound ``tr([J^{-1}]_pp)`` (m^2) from
+        the Bayesian information recursion (:mod:`locsec.control.posterior`), starting from
+        the emulated filter's covariance.
+    target : {"final", "mean"}
+        For ``objective="posterior"``: the bound of the last position the window moves (the
+        mission's final position once the window reaches it), or the mean over the window.
     solver : {"newton", "spg", "ipopt"}
         Batched projected Newton with the analytic Hessian (default), the first-order spectral
         projected gradient, or CasADi/IPOPT run by run (the slow reference; ``locsec[nlp]``).
@@ -94,6 +107,8 @@ class OptimalController:
     terminal_radius: float = np.inf
     terminal_goal: tuple[float, float] | None = None
     node_clearance: float = DEFAULT_NODE_CLEARANCE
+    objective: Objective = "det_j"
+    target: Target = "final"
     max_iter: int = 100
     tol: float = 1e-7
     max_rounds: int = 12
@@ -107,6 +122,14 @@ class OptimalController:
                 raise ValidationError(key, value, "must be a positive integer")
         if self.solver not in ("newton", "spg", "ipopt"):
             raise ValidationError("solver", self.solver, "must be 'newton', 'spg' or 'ipopt'")
+        if self.objective not in ("det_j", "posterior"):
+            raise ValidationError("objective", self.objective, "must be 'det_j' or 'posterior'")
+        if self.target not in ("final", "mean"):
+            raise ValidationError("target", self.target, "must be 'final' or 'mean'")
+        if self.objective == "posterior" and self.solver == "ipopt":
+            raise ValidationError(
+                "solver", self.solver, "the posterior objective needs 'newton' or 'spg'"
+            )
         if self.belief not in ("point", "particles", "unscented"):
             raise ValidationError(
                 "belief", self.belief, "must be 'point', 'particles' or 'unscented'"
@@ -216,16 +239,36 @@ class OptimalController:
         plan_free = states[:, cost, :2] - np.einsum("rkicd,rid->rkc", gain, ref)
         # A sample's deviation from x_ce moves through the same closed loop.
         offsets = np.einsum("rkcd,rmd->rmkc", trans[:, cost, :2, :], points - x_ce[:, None, :])
-        objective = WindowObjective(
+        common = {
+            "plan_free": plan_free,
+            "clearance": self.node_clearance + _CLEARANCE_SLACK if self.node_clearance > 0 else 0.0,
+        }
+        args = (
             plan_free[:, None] + offsets,
             weights,
             gain,
             plant.network.nodes,
             plant.network.rii,
             float(self.settings.alpha),
-            plan_free=plan_free,
-            clearance=self.node_clearance + _CLEARANCE_SLACK if self.node_clearance > 0 else 0.0,
         )
+        if self.objective == "posterior":
+            n_pos = plan_free.shape[1]
+            target = np.zeros(n_pos)
+            if n_pos:
+                target[:] = 1.0 / n_pos if self.target == "mean" else 0.0
+                target[-1] = 1.0 if self.target == "final" else target[-1]
+            objective = PosteriorObjective(
+                *args,
+                **common,
+                info0=_belief_information(belief),
+                first_position=states[:, 1, :2],
+                transition=plant.dynamics.a,
+                process_noise=np.asarray(plant.dynamics.q, dtype=float),
+                meas_info=1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2,
+                target_weights=target,
+            )
+        else:
+            objective = WindowObjective(*args, **common)
         if np.isfinite(self.speed_max):
             # The velocities the window plans, v_{t+1} .. v_{t+W}: later ones are planned later.
             vgain = sens[:, 1 : window + 1, :, 2:, :]
@@ -279,27 +322,29 @@ class OptimalController:
         starts = self._starts(objective, memory.get("previous"), runs, window)
         delta, _, converged, stuck = self.solve(objective, starts)
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
-        # affine: re-linearise along the solution until the plan is the closed loop's.
-        for _ in range(_RELINEARISE):
+        # affine: re-linearise along the solution until the plan is the closed loop's. Only
+        # the runs whose plan is off are solved again (so no run depends on the others).
+        previous = memory.get("previous")
+        for _ in range(_RELINEARISE + 1):
             states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
             plan = states[:, 2 : objective.n_positions + 2, :2]
             linear = objective.plan_positions(delta, np.arange(runs))
-            if np.max(np.abs(plan - linear), initial=0.0) <= 1e-9:
+            off = np.max(np.abs(plan - linear), axis=(1, 2), initial=0.0) > 1e-9
+            if not off.any():
                 break
+            if _ == _RELINEARISE:  # still off: the solution is not the closed loop's optimum
+                converged = converged & ~off
+                break
+            sub = np.flatnonzero(off)
             objective = self.build_objective(
                 plant, t, x_ce, nominal, rng, belief, memory.get("goal"), delta, samples
             )
-            delta, _, converged, stuck = self.solve(
-                objective,
-                np.concatenate(
-                    [delta[None], self._starts(objective, memory.get("previous"), runs, window)]
-                ),
+            part = objective.take(sub)
+            starts = self._starts(
+                part, None if previous is None else previous[sub], sub.size, window
             )
-        else:
-            states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
-            plan = states[:, 2 : objective.n_positions + 2, :2]
-            linear = objective.plan_positions(delta, np.arange(runs))
-            converged = converged & (np.max(np.abs(plan - linear), axis=(1, 2)) <= 1e-9)
+            found = self.solve(part, np.concatenate([delta[sub][None], starts]))
+            delta[sub], converged[sub], stuck[sub] = found[0], found[2], found[3]
         memory["previous"] = delta
         return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 
@@ -329,6 +374,10 @@ class OptimalController:
         point converged (optimality measure below ``tol`` and every constraint met to 1e-6)
         and whether its line search got stuck.
         """
+        if self.solver == "newton":
+            # Every start twice: with a trust radius on the Newton step and without. Neither
+            # finds the better local optimum everywhere (a far first step can jump basins).
+            starts = np.concatenate([starts, starts])
         n_starts, runs, window, _ = starts.shape
         if self.solver == "ipopt":
             from locsec.control.nlp import solve_ipopt
@@ -336,36 +385,59 @@ class OptimalController:
             delta, value, ok = solve_ipopt(
                 objective, starts, self.settings.d_max, max_iter=self.max_iter * 5
             )
+            # IPOPT's own success is not enough: the constraints must hold to our tolerance.
+            ok = ok & (objective.violation(delta) <= _FEASIBLE)
             return delta, value, ok, np.zeros(runs, bool)
         stacked = objective.tile(n_starts)
-        x0 = starts.reshape(n_starts * runs, window * 2)
+        x = starts.reshape(n_starts * runs, window * 2).copy()
         d_max = self.settings.d_max
+        trust = np.repeat([_TRUST_RADIUS, np.inf], n_starts // 2 * runs)
+        converged = np.zeros(x.shape[0], bool)
+        stuck = np.zeros(x.shape[0], bool)
 
-        def run(start: FloatArray) -> Any:
+        def run(rows: NDArray[np.intp]) -> None:
+            """Solve the given rows from their current points; every row on its own."""
             if self.solver == "newton":
-                return minimize_box_newton(
-                    stacked, stacked.hessian, start, -d_max, d_max, self.max_iter, self.tol
+                result = minimize_box_newton(
+                    stacked,
+                    stacked.hessian,
+                    x[rows],
+                    -d_max,
+                    d_max,
+                    self.max_iter,
+                    self.tol,
+                    trust=trust[rows],
+                    rows=rows,
                 )
-            return minimize_box(stacked, start, -d_max, d_max, self.max_iter, self.tol)
+            else:
+                result = minimize_box(
+                    stacked, x[rows], -d_max, d_max, self.max_iter, self.tol, rows=rows
+                )
+            x[rows], converged[rows], stuck[rows] = result.x, result.converged, result.stuck
 
-        result = run(x0)
-        x = result.x
+        run(np.arange(x.shape[0]))
         complementarity = np.zeros(x.shape[0])
         if stacked.has_constraints:
             complementarity = stacked.complementarity(x.reshape(-1, window, 2))
             previous = np.full(x.shape[0], np.inf)
+            done = np.zeros(x.shape[0], bool)
             for _ in range(self.max_rounds):
                 violation = stacked.update_multipliers(x.reshape(-1, window, 2))
                 measure = np.maximum(violation, complementarity)
-                if np.max(measure, initial=0.0) <= _FEASIBLE:
+                # A row that meets the measure is finished: it is not solved again, so its
+                # result does not depend on the other rows of the batch.
+                done |= measure <= _FEASIBLE
+                if done.all():
                     break
                 # Raise the penalty only of the rows whose measure did not fall enough.
-                slow = (measure > _FEASIBLE) & (measure > 0.25 * previous)
+                slow = ~done & (measure > 0.25 * previous)
                 stacked.penalty = np.where(slow, 4.0 * stacked.penalty, stacked.penalty)
                 previous = measure
-                result = run(x)
-                x = result.x
-                complementarity = stacked.complementarity(x.reshape(-1, window, 2))
+                pending = np.flatnonzero(~done)
+                run(pending)
+                complementarity[pending] = stacked.complementarity(
+                    x[pending].reshape(-1, window, 2), pending
+                )
         violation = stacked.violation(x.reshape(-1, window, 2))
         delta = x.reshape(n_starts, runs, window, 2)
         rows = np.arange(n_starts * runs)
@@ -376,6 +448,26 @@ class OptimalController:
         best = np.argmin(score, axis=0)
         pick = (best, np.arange(runs))
         kkt = np.maximum(violation, complementarity) <= _FEASIBLE
-        ok = (result.converged & kkt).reshape(n_starts, runs)[pick]
-        stuck = result.stuck.reshape(n_starts, runs)[pick]
-        return delta[pick], value.reshape(n_starts, runs)[pick], ok, stuck
+        ok = (converged & kkt).reshape(n_starts, runs)[pick]
+        return (
+            delta[pick],
+            value.reshape(n_starts, runs)[pick],
+            ok,
+            stuck.reshape(n_starts, runs)[pick],
+        )
+
+
+def _belief_information(belief: FilterState | None) -> FloatArray:
+    """The agent's belief of the adversary's information ``J_t``: the inverse covariance of the
+    emulated filter's weighted particles ``(R, 4, 4)`` (regularised where they collapse)."""
+    if belief is None:
+        raise ValidationError(
+            "objective", "posterior", "needs the emulated filter's particles (a belief)"
+        )
+    weights = np.exp(belief.log_weights)
+    mean = np.einsum("rn,rni->ri", weights, belief.particles)
+    centred = belief.particles - mean[:, None, :]
+    cov = np.einsum("rn,rni,rnj->rij", weights, centred, centred)
+    floor = 1e-12 * np.maximum(1.0, np.trace(cov, axis1=1, axis2=2))
+    cov = cov + floor[:, None, None] * np.eye(4)
+    return np.linalg.inv(cov)

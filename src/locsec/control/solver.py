@@ -18,6 +18,9 @@ from numpy.typing import NDArray
 __all__ = ["SolverResult", "minimize_box", "minimize_box_newton", "projected_gradient_norm"]
 
 FloatArray = NDArray[np.float64]
+#: Initial trust radius of a Newton step: the largest component of the first step (the deltas'
+#: units, m/s^2); later steps may be up to twice the previous accepted one.
+_TRUST = 0.5
 #: Relative rounding level of an objective value (a few hundred ulps).
 _ROUNDING = 1e-13
 #: ``fun(x, rows) -> (f, grad)`` for ``x`` of shape ``(len(rows), n)``: values ``(len(rows),)``.
@@ -50,6 +53,7 @@ def minimize_box(
     tol: float = 1e-7,
     armijo: float = 1e-4,
     max_halvings: int = 40,
+    rows: NDArray[np.intp] | None = None,
 ) -> SolverResult:
     """Minimise every row's objective over a box, from ``x0``.
 
@@ -67,6 +71,8 @@ def minimize_box(
     tol : float
         Stop a row when the infinity norm of its projected gradient step ``P(x - g) - x`` is
         below ``tol``.
+    rows : ndarray of int, optional
+        The objective's row of each row of ``x0`` (default ``0 .. R-1``): solve a subset.
 
     Returns
     -------
@@ -87,7 +93,7 @@ def minimize_box(
         lam[rows] = np.where(sy > 0, np.clip(ss / np.where(sy > 0, sy, 1.0), 1e-10, 1e10), 1e10)
 
     return _descend(
-        fun, x0, lower, upper, max_iter, tol, armijo, max_halvings, direction, start, update
+        fun, x0, lower, upper, max_iter, tol, armijo, max_halvings, direction, start, update, rows
     )
 
 
@@ -101,13 +107,17 @@ def minimize_box_newton(
     tol: float = 1e-7,
     armijo: float = 1e-4,
     max_halvings: int = 40,
+    trust: float | FloatArray = _TRUST,
+    rows: NDArray[np.intp] | None = None,
 ) -> SolverResult:
     """Projected Newton for every row over a box (Bertsekas, 1982), batched.
 
     Variables at a bound whose gradient pushes outwards are held; on the others the step is
     ``-|H|^{-1} g`` with the Hessian's eigenvalues replaced by their absolute values (floored),
-    a descent direction also where the problem is not convex. A projected Armijo line search
-    keeps the iterates feasible and monotone. Same interface and result as :func:`minimize_box`.
+    a descent direction also where the problem is not convex. The step of the free variables
+    is at most a trust radius per row (``trust`` at first, then twice the last accepted step;
+    ``inf``: plain Newton). A projected Armijo line search keeps the iterates feasible and
+    monotone. Same interface and result as :func:`minimize_box`.
     """
     n = x0.shape[1]
 
@@ -115,15 +125,31 @@ def minimize_box_newton(
         eps = np.minimum(1e-9 + 1e-3 * pg[:, None], 0.5 * (ha - la))
         held = ((xa <= la + eps) & (ga > 0)) | ((xa >= ha - eps) & (ga < 0))
         free = ~held
-        h = hess(xa, rows) * (free[:, :, None] & free[:, None, :])
+        h = hess(xa, index[rows]) * (free[:, :, None] & free[:, None, :])
         h[:, np.arange(n), np.arange(n)] += held
         eigval, eigvec = np.linalg.eigh(h)
         floor = 1e-8 * np.maximum(1.0, np.abs(eigval).max(axis=1, keepdims=True))
         coef = np.einsum("rji,rj->ri", eigvec, np.where(held, 0.0, ga))
         d = -np.einsum("rij,rj->ri", eigvec, coef / np.maximum(np.abs(eigval), floor))
+        # A step of the free variables no longer than the trust radius: far from a minimum the
+        # modified Hessian's tiny eigenvalues make the raw step huge, and the line search then
+        # accepts a jump into a distant (worse) basin.
+        size = np.abs(np.where(held, 0.0, d)).max(axis=1)
+        d = d * np.minimum(1.0, radius[rows] / np.maximum(size, 1e-300))[:, None]
         return np.where(held, -ga, d)  # held variables: a projected gradient step (at the bound)
 
-    return _descend(fun, x0, lower, upper, max_iter, tol, armijo, max_halvings, direction)
+    # The radius starts at `trust` and may double with each accepted step, so a distant minimum
+    # is still reached in a few (geometrically growing) steps; an infinite radius stays so.
+    radius = np.broadcast_to(np.asarray(trust, dtype=float), (x0.shape[0],)).copy()
+
+    def update(rows, step, _grad_change):
+        grown = np.maximum(_TRUST, 2.0 * np.abs(step).max(axis=1))
+        radius[rows] = np.where(np.isinf(radius[rows]), np.inf, grown)
+
+    index = np.arange(x0.shape[0]) if rows is None else np.asarray(rows)
+    return _descend(
+        fun, x0, lower, upper, max_iter, tol, armijo, max_halvings, direction, None, update, rows
+    )
 
 
 def _descend(
@@ -138,17 +164,21 @@ def _descend(
     direction: Callable[..., FloatArray],
     start: Callable[..., None] | None = None,
     update: Callable[..., None] | None = None,
+    rows: NDArray[np.intp] | None = None,
 ) -> SolverResult:
     """The shared loop: stopping test, search direction, projected Armijo backtracking.
 
     ``direction(rows, x, g, pg, lo, hi)`` gives each running row's search direction;
-    ``update(rows, s, y)`` sees each step and gradient change (for step-length rules).
+    ``update(rows, s, y)`` sees each step and gradient change (for step-length rules). Both get
+    local row numbers (of ``x0``); ``fun`` gets the objective's rows (``rows``). Every row is
+    iterated on its own: its result does not depend on the other rows of the batch.
     """
     runs, n = x0.shape
     lo = np.broadcast_to(np.asarray(lower, dtype=float), (runs, n))
     hi = np.broadcast_to(np.asarray(upper, dtype=float), (runs, n))
     x = np.clip(x0, lo, hi)
-    f, g = fun(x, np.arange(runs))
+    index = np.arange(runs) if rows is None else np.asarray(rows)  # the objective's rows
+    f, g = fun(x, index)
     if start is not None:
         start(x, g, lo, hi)
     converged = np.zeros(runs, dtype=bool)
@@ -183,7 +213,7 @@ def _descend(
                 trial = np.clip(
                     xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending]
                 )
-                ft, gt = fun(trial, active[pending])
+                ft, gt = fun(trial, index[active[pending]])
                 decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
                 ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
                 # Near a minimum the decrease falls below the rounding of f: accept a step
