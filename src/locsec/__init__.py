@@ -1,3 +1,3 @@
 """locsec: location secrecy by trajectory control."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
