@@ -188,13 +188,16 @@ def _sqrt2(m: FloatArray) -> FloatArray:
 
 
 def _chol2_solve_right(b: FloatArray, m: FloatArray) -> FloatArray:
-    """``B M^{-1}`` for SPD 2x2 ``M (R, 2, 2)`` and ``B (R, n, 2)``, by a closed-form Cholesky.
+    """``B M^{-1}`` for 2x2 ``M = I + H P H^T`` ``(R, 2, 2)`` and ``B (R, n, 2)`` (closed-form
+    Cholesky).
 
     With ``M = C C^T``, ``B M^{-1} = (B C^{-T}) C^{-1}``: two triangular solves per row.
     """
     c00 = np.sqrt(m[:, 0, 0])
     c10 = m[:, 1, 0] / c00
-    c11 = np.sqrt(m[:, 1, 1] - c10 * c10)
+    # M = I + H P H^T has every eigenvalue >= 1, so its Schur complement m11 - m10^2/m00 is
+    # >= 1 too; the floor only undoes cancellation when M is huge and nearly rank one.
+    c11 = np.sqrt(np.maximum(m[:, 1, 1] - c10 * c10, 1.0))
     # Y = B C^{-T}: solve C Y^T = B^T row by row of B.
     y0 = b[..., 0] / c00[:, None]
     y1 = (b[..., 1] - c10[:, None] * y0) / c11[:, None]
