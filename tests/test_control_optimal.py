@@ -159,9 +159,7 @@ def test_batched_solvers_match_ipopt(rng, horizon, alpha, extra):
         np.random.default_rng(7), 12, horizon, alpha, node_clearance=0.0
     )
     ref_delta, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
-    spg = OptimalController(
-        ctrl.settings, horizon=horizon, solver="spg", max_iter=2000, tol=1e-6
-    )
+    spg = OptimalController(ctrl.settings, horizon=horizon, solver="spg", max_iter=2000, tol=1e-6)
     delta, value, converged, _ = spg.solve(objective, starts)
     rows = np.arange(12)
 
