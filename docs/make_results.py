@@ -311,9 +311,16 @@ def render_compare(data: dict[str, Any]) -> str:
     lines.append("")
     dominated = [k for k, v in data["pareto"].items() if v["best"]]
     missing = [k for k, v in data["pareto"].items() if not v["best"]]
+    by_horizon = [
+        k
+        for k, v in data["pareto"].items()
+        if any(name.startswith("horizon") for name in v["dominated_by"])
+    ]
+    others = [k for k in dominated if k not in by_horizon]
     lines.append(
-        f"- **Pareto:** {len(dominated)} of the {len(data['pareto'])} taylor rows are dominated "
-        "by a horizon (or other) setting"
+        f"- **Pareto:** {len(by_horizon)} of the {len(data['pareto'])} taylor rows are dominated "
+        "by a horizon setting"
+        + (f", {', '.join(others)} only by another controller" if others else "")
         + (f"; not dominated: {', '.join(missing)}" if missing else "")
         + ". The best dominating row for each ("
         + "; ".join(
@@ -350,7 +357,7 @@ def render_compare(data: dict[str, Any]) -> str:
     if taylor45 and horizon:
         lines.append(
             "- **Secrecy in det J reaches the adversary's real error only weakly** (the "
-            "adversary knows the applied input and starts at the truth): its final-position "
+            "adversary knows the applied input): its final-position "
             f"RMSE is {nominal['final_rmse']:.3f} m nominal, {taylor45['final_rmse']:.3f} m "
             f"with taylor α = {taylor45['alpha']:g} (Σ det J "
             f"{100 * (taylor45['sum_det_j'] / nominal['sum_det_j'] - 1):+.0f} %) and "
