@@ -255,3 +255,25 @@ def test_optimising_controllers_do_not_depend_on_chunking(letter):
     )
     for name in ("states", "deltas", "converged", "plan_clearance"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_newton_reaches_the_first_order_optimum_at_the_letter_start():
+    # At the start, alpha = 5, H = 10, a raw Newton step jumped into a worse basin (objective
+    # 26.3 where SPG and IPOPT reach 10.9); the trust-radius starts reach SPG's value or better.
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    runs = 6
+    rng = np.random.default_rng(1)
+    x = np.zeros((runs, 4))
+    x[:, :2] += 0.01 * rng.standard_normal((runs, 2))
+    nominal = plant.policy(0, x)
+    values = {}
+    for solver in ("newton", "spg"):
+        ctrl = scenario.build_controller(
+            name="horizon", alpha=ALPHA, horizon=HORIZON, solver=solver, max_iter=400
+        )
+        objective = ctrl.build_objective(plant, 0, x, nominal, np.random.default_rng(2))
+        starts = ctrl._starts(objective, None, runs, objective.n_deltas)
+        values[solver] = ctrl.solve(objective, starts)[1]
+    assert np.all(values["newton"] <= values["spg"] + 1e-3), values
+    assert np.all(values["newton"] < 12.0), values
