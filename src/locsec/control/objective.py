@@ -380,10 +380,10 @@ class WindowObjective:
         "clearance_multipliers",
     )
 
-    def take(self, runs: NDArray[np.intp]) -> WindowObjective:
-        """The problem of the given runs only."""
+    def _per_run_arrays(self) -> dict[str, FloatArray]:
+        """Every per-run field as an array with one leading entry per run."""
         n = self.free_positions.shape[0]
-        changes = {}
+        arrays = {}
         for name in self.PER_RUN:
             value = getattr(self, name)
             if value is None:
@@ -393,21 +393,14 @@ class WindowObjective:
                 value = np.broadcast_to(value, (n, 2))
             elif name == "penalty":
                 value = np.broadcast_to(value, (n,))
-            changes[name] = value[runs]
-        return replace(self, **changes)
+            arrays[name] = value
+        return arrays
+
+    def take(self, runs: NDArray[np.intp]) -> WindowObjective:
+        """The problem of the given runs only."""
+        return replace(self, **{k: v[runs] for k, v in self._per_run_arrays().items()})
 
     def tile(self, copies: int) -> WindowObjective:
         """The same problem repeated ``copies`` times along the run axis (one copy per start)."""
-        runs = self.free_positions.shape[0]
-        changes = {}
-        for name in self.PER_RUN:
-            value = getattr(self, name)
-            if value is None:
-                continue
-            value = np.asarray(value, dtype=float)
-            if name == "goal":
-                value = np.broadcast_to(value, (runs, 2))
-            elif name == "penalty":
-                value = np.broadcast_to(value, (runs,))
-            changes[name] = np.concatenate([value] * copies)
-        return replace(self, **changes)
+        arrays = self._per_run_arrays()
+        return replace(self, **{k: np.concatenate([v] * copies) for k, v in arrays.items()})

@@ -325,14 +325,14 @@ class OptimalController:
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
         previous = memory.get("previous")
-        for _ in range(_RELINEARISE + 1):
+        for attempt in range(_RELINEARISE + 1):
             states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
             plan = states[:, 2 : objective.n_positions + 2, :2]
             linear = objective.plan_positions(delta, np.arange(runs))
             off = np.max(np.abs(plan - linear), axis=(1, 2), initial=0.0) > 1e-9
             if not off.any():
                 break
-            if _ == _RELINEARISE:  # still off: the solution is not the closed loop's optimum
+            if attempt == _RELINEARISE:  # still off: not the closed loop's optimum
                 converged = converged & ~off
                 break
             sub = np.flatnonzero(off)
@@ -391,7 +391,8 @@ class OptimalController:
         stacked = objective.tile(n_starts)
         x = starts.reshape(n_starts * runs, window * 2).copy()
         d_max = self.settings.d_max
-        trust = np.repeat([_TRUST_RADIUS, np.inf], n_starts // 2 * runs)
+        # Newton: the first half of the (doubled) starts with a trust radius, the second without.
+        trust = np.repeat([_TRUST_RADIUS, np.inf], x.shape[0] // 2)
         converged = np.zeros(x.shape[0], bool)
         stuck = np.zeros(x.shape[0], bool)
 
