@@ -416,18 +416,53 @@ RUN = {
 }
 
 
+def _number(value: Any, unit: str) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if value is None:
+        return "–"
+    text = f"{value:.3g}"
+    return text if unit == "1/s" else f"{text} {unit}".strip()
+
+
+def render_performance(data: dict[str, Any]) -> str:
+    """The headline table of ``benchmarks/results/all.json`` (``python benchmarks/run_all.py``)."""
+    machine = data.get("machine", {})
+    lines = [
+        f"One run of `python benchmarks/run_all.py` (locsec {machine.get('locsec', '?')}, "
+        f"{machine.get('cpus', '?')} cores, {machine.get('date', '?')}; medians of repeated "
+        "timings, competitors side by side in the same run):",
+        "",
+        "| figure | measured | target | met |",
+        "| --- | --- | --- | --- |",
+    ]
+    for row in data["summary"]:
+        met = "" if row["met"] is None else ("yes" if row["met"] else "**no**")
+        lines.append(
+            f"| {row['figure']} | {_number(row['value'], row['unit'])} | "
+            f"{row['target'] or ''} | {met} |"
+        )
+    return "\n".join(lines)
+
+
+#: Blocks rendered from files that other scripts write (not run by this one).
+EXTERNAL = {
+    "performance": (DOCS.parent / "benchmarks" / "results" / "all.json", render_performance)
+}
+
+
 def block(name: str) -> tuple[str, str]:
     return f"<!-- results:{name}:begin -->", f"<!-- results:{name}:end -->"
 
 
 def rendered_readme(text: str) -> str:
     """The README with every results block rendered from the stored JSON."""
-    for name in STUDIES:
-        path = RESULTS / f"{name}.json"
+    sources = {name: (RESULTS / f"{name}.json", RENDER[name]) for name in STUDIES} | EXTERNAL
+    for name, (path, render) in sources.items():
         begin, end = block(name)
         if begin not in text or not path.exists():
             continue
-        body = RENDER[name](json.loads(path.read_text(encoding="utf-8")))
+        body = render(json.loads(path.read_text(encoding="utf-8")))
         start, stop = text.index(begin), text.index(end) + len(end)
         text = text[:start] + f"{begin}\n{body}\n{end}" + text[stop:]
     return text
