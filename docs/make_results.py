@@ -295,17 +295,21 @@ def render_compare(data: dict[str, Any]) -> str:
         "[`docs/compare-letter.csv`](docs/compare-letter.csv). **Bold**: the best row dominating "
         "a taylor row (lower Σ det J at no larger χ).",
         "",
-        "| controller | α | Σ mean det J | χ (m) | final offset (m) | effort mean / median / "
-        "p90 | final RMSE (m) | converged | µs / decision / agent |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| controller | α | final RMSE ± SE (m) | final PCRB (m) | Σ mean det J | χ (m) | "
+        "final offset (m) | effort mean / median / p90 | converged | µs / decision / agent |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in keep:
         mark = "**" if (_label(r), r["alpha"]) in dominating else ""
         alpha = "" if r["alpha"] is None else f"{r['alpha']:g}"
+        rmse = f"{r['final_rmse']:.3f}"
+        if "final_rmse_se" in r:
+            rmse += f" ± {r['final_rmse_se']:.3f}"
+        bound = f"{r['final_pcrb']:.3f}" if "final_pcrb" in r else "–"
         lines.append(
-            f"| {_label(r)} | {alpha} | {mark}{r['sum_det_j']:.3f}{mark} | {mark}"
-            f"{r['chi']:.2f}{mark} | {r['final_offset']:.2f} | {r['effort']:.2f} / "
-            f"{r['effort_median']:.2f} / {r['effort_p90']:.2f} | {r['final_rmse']:.3f} | "
+            f"| {_label(r)} | {alpha} | {rmse} | {bound} | {mark}{r['sum_det_j']:.3f}{mark} | "
+            f"{mark}{r['chi']:.2f}{mark} | {r['final_offset']:.2f} | {r['effort']:.2f} / "
+            f"{r['effort_median']:.2f} / {r['effort_p90']:.2f} | "
             f"{r['converged_fraction']:.3f} | {r['decision_us']:.1f} |"
         )
     lines.append("")

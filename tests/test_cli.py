@@ -35,6 +35,9 @@ def test_reproduce_small_run(tmp_path, capsys):
         "mean_det_j",
         "sem_det_j",
         "rmse",
+        "rmse_se",
+        "pcrb",
+        "pcrb_se",
         "final_offset",
     ]
     assert {r["policy"] for r in rows} == {"nominal", "random", "taylor"}

@@ -43,6 +43,9 @@ FIG2_COLUMNS = (
     "mean_det_j",
     "sem_det_j",
     "rmse",
+    "rmse_se",
+    "pcrb",
+    "pcrb_se",
     "final_offset",
 )
 FIG3_COLUMNS = ("alpha", "psi", "chi", "final_offset")
@@ -76,9 +79,10 @@ class Experiment:
 
     # -- tables ----------------------------------------------------------------------------
     def fig2_rows(self) -> list[tuple[Any, ...]]:
-        """Rows of ``fig2.csv``: mean trajectory, mean det J (and its standard error) and
-        adversary RMSE per step; ``final_offset`` (:func:`locsec.metrics.final_offset`, one
-        value per policy) is repeated on each of its rows."""
+        """Rows of ``fig2.csv``: mean trajectory, mean det J, the adversary's position RMSE and
+        its posterior bound (:func:`locsec.metrics.pcrb`) per step, each with its standard
+        error; ``final_offset`` (:func:`locsec.metrics.final_offset`, one value per policy) is
+        repeated on each of its rows."""
         labelled = [("nominal", None, self.nominal), ("random", None, self.random)]
         name = self.scenario.controller.name
         labelled += [(name, a, self.secrecy[a]) for a in self.fig2_alphas]
@@ -87,10 +91,12 @@ class Experiment:
             xy = metrics.mean_trajectory(result)
             det = metrics.mean_det_j(result)
             sem = metrics.sem_det_j(result)
-            rmse = metrics.adversary_rmse(result)
+            rmse, rmse_se = metrics.adversary_rmse(result), metrics.rmse_se(result)
+            bound, bound_se = metrics.pcrb(result), metrics.pcrb_se(result)
             offset = metrics.final_offset(result, self.nominal)
             for t in range(det.size):
-                rows.append((label, alpha, t, xy[t, 0], xy[t, 1], det[t], sem[t], rmse[t], offset))
+                stats = (det[t], sem[t], rmse[t], rmse_se[t], bound[t], bound_se[t], offset)
+                rows.append((label, alpha, t, xy[t, 0], xy[t, 1], *stats))
         return rows
 
     def fig3_rows(self) -> list[tuple[float, float, float, float]]:
@@ -411,6 +417,12 @@ COMPARE_COLUMNS = (
     "final_offset",
     "converged_fraction",
     "stuck_fraction",
+    "sum_det_j_se",
+    "final_rmse_se",
+    "mean_rmse_se",
+    "final_pcrb",
+    "final_pcrb_se",
+    "mean_pcrb",
 )
 DEFAULT_CONTROLLERS = ("taylor", "exact", "horizon", "expected")
 #: ``run`` and ``compare`` warn when a controller's optimiser converged in fewer decisions.

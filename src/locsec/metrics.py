@@ -21,12 +21,15 @@ __all__ = [
     "effort_per_run",
     "final_offset",
     "mean_det_j",
+    "mean_rmse_se",
     "mean_trajectory",
     "mission_warning",
     "nominal_path_length",
     "pcrb",
+    "pcrb_se",
     "posterior_crb",
     "psi",
+    "rmse_se",
     "sem_det_j",
     "summary",
 ]
@@ -79,6 +82,46 @@ def adversary_rmse(result: Rollout) -> FloatArray:
     """Position RMSE of the adversary's MMSE estimate per step, shape ``(T+1,)``."""
     err = result.estimates[..., :2] - result.states[..., :2]
     return np.sqrt(np.mean(np.sum(err * err, axis=-1), axis=0))
+
+
+def _squared_errors(result: Rollout) -> FloatArray:
+    err = result.estimates[..., :2] - result.states[..., :2]
+    return np.sum(err * err, axis=-1)  # (R, T+1)
+
+
+def _sem(values: FloatArray) -> FloatArray:
+    """Standard error of the mean over the first axis (0 with fewer than two runs)."""
+    n = values.shape[0]
+    if n < 2:
+        return np.zeros(values.shape[1:])
+    return values.std(axis=0, ddof=1) / np.sqrt(n)
+
+
+def rmse_se(result: Rollout) -> FloatArray:
+    """Standard error of :func:`adversary_rmse` per step, by the delta method:
+    ``SE(sqrt(m)) = SE(m) / (2 sqrt(m))`` with ``m`` the mean squared error (0 where RMSE is 0).
+    """
+    sq = _squared_errors(result)
+    rmse = np.sqrt(sq.mean(axis=0))
+    return np.divide(_sem(sq), 2 * rmse, out=np.zeros_like(rmse), where=rmse > 0)
+
+
+def mean_rmse_se(result: Rollout) -> float:
+    """Standard error of ``mean_rmse`` (the mean of :func:`adversary_rmse` over ``t = 1..T``):
+    the delta method on each run's influence ``mean_t e_rt^2 / (2 RMSE_t)``."""
+    sq = _squared_errors(result)[:, 1:]
+    rmse = np.sqrt(sq.mean(axis=0))
+    if sq.shape[1] == 0 or np.any(rmse == 0):
+        return 0.0
+    influence = np.mean(sq / (2 * rmse), axis=1)
+    return float(_sem(influence[:, None])[0])
+
+
+def pcrb_se(result: Rollout) -> FloatArray:
+    """Standard error over runs of :func:`pcrb` per step."""
+    if result.pcrb is None:
+        raise ValidationError("result.pcrb", None, "is not recorded in this rollout")
+    return _sem(result.pcrb)
 
 
 def effort_per_run(result: Rollout) -> FloatArray:
@@ -142,12 +185,16 @@ SUMMARY_FIELDS = (
     "effort",
     "effort_median",
     "effort_p90",
+    "sum_det_j_se",
     "final_rmse",
+    "final_rmse_se",
     "mean_rmse",
+    "mean_rmse_se",
     "converged_fraction",
     "stuck_fraction",
     "min_plan_clearance (only with plans)",
     "final_pcrb (only with pcrb)",
+    "final_pcrb_se (only with pcrb)",
     "mean_pcrb (only with pcrb)",
     "psi*",
     "chi*",
@@ -164,7 +211,8 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     fraction whose line search failed (both over all runs and steps), ``min_plan_clearance``
     the smallest distance from a node of any planned position (``inf``: no plans).
     ``final_pcrb`` and ``mean_pcrb`` (over ``t = 1..T``) are :func:`pcrb` at the last step and
-    on average, present when the rollout recorded ``pcrb``.
+    on average, present when the rollout recorded ``pcrb``. Every ``*_se`` is a Monte Carlo
+    standard error over the runs (0 with a single run).
     """
     det = mean_det_j(result)
     effort = effort_per_run(result)
@@ -174,8 +222,11 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
         "effort": float(effort.mean()),
         "effort_median": float(np.median(effort)),
         "effort_p90": float(np.percentile(effort, 90)),
+        "sum_det_j_se": float(_sem(result.det_j.sum(axis=1)[:, None])[0]),
         "final_rmse": float(adversary_rmse(result)[-1]),
+        "final_rmse_se": float(rmse_se(result)[-1]),
         "mean_rmse": float(adversary_rmse(result)[1:].mean()),
+        "mean_rmse_se": mean_rmse_se(result),
         "converged_fraction": float(result.converged.mean()),
         "stuck_fraction": float(result.stuck.mean()),
     }
@@ -185,6 +236,7 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     if result.pcrb is not None:
         bound = pcrb(result)
         out["final_pcrb"] = float(bound[-1])
+        out["final_pcrb_se"] = float(pcrb_se(result)[-1])
         out["mean_pcrb"] = float(bound[1:].mean()) if bound.size > 1 else float(bound[0])
     if nominal is not None:
         out["psi"] = psi(nominal, result)

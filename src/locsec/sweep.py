@@ -95,6 +95,10 @@ RESULT_COLUMNS = (
     "mean_rmse",
     "final_offset",
     "stuck_fraction",
+    "sum_det_j_se",
+    "final_rmse_se",
+    "mean_rmse_se",
+    "final_pcrb",
 )
 
 
