@@ -82,7 +82,7 @@ class Rollout:
         Adversary MMSE estimates after the measurement of each step (``t = 0``: prior mean).
     emulated : ndarray, shape (R, T+1, 4), optional
         The agent's emulation of those estimates (equal to ``estimates`` for the oracle
-        emulation; the last step is not emulated, it decides nothing).
+        emulation, and for the baselines that never look at it: nominal and random).
     det_j : ndarray, shape (R, T+1)
         ``det J`` at the true position.
     converged : ndarray of bool, shape (R, T)
