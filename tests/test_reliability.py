@@ -311,3 +311,22 @@ def test_signal_after_the_command_is_over_is_one_line_exit_130():
     )
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert proc.returncode == 130 and proc.stderr == "locsec: interrupted\n"
+
+
+def test_signal_swallowed_by_a_finalizer_still_exits_130(monkeypatch, capsys):
+    # A KeyboardInterrupt raised inside a finalizer (e.g. a weakref callback during Dask's
+    # shutdown) never reaches main: Python prints "Exception ignored" and carries on. The
+    # recorded signal must still give one line and exit 130, and the finalizer report nothing.
+    import signal
+
+    from locsec import cli
+
+    def swallowed(argv):
+        cli._Signals.received = signal.SIGINT
+        sys.unraisablehook(type("Info", (), {"exc_type": KeyboardInterrupt, "exc_value": None})())
+        return 0
+
+    monkeypatch.setattr(cli, "_run", swallowed)
+    assert cli.main(["validate", "letter"]) == 130
+    err = capsys.readouterr().err
+    assert err == "locsec: interrupted\n"

@@ -606,8 +606,17 @@ class _Signals:
         raise KeyboardInterrupt
 
     @classmethod
+    def unraisable(cls, info: Any) -> None:
+        """A KeyboardInterrupt raised inside a finalizer is swallowed by Python; the signal is
+        recorded (``received``), so ``main`` still reports it: print nothing here."""
+        if issubclass(info.exc_type, KeyboardInterrupt):
+            return
+        sys.__unraisablehook__(info)
+
+    @classmethod
     def install(cls) -> dict[int, Any]:
         cls.received, cls.late = None, False
+        sys.unraisablehook = cls.unraisable
         previous: dict[int, Any] = {}
         try:
             for sig in INTERRUPTED:
@@ -672,6 +681,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         try:
             code = _run(argv)
+            if _Signals.received is not None and code == 0:  # swallowed in a finalizer
+                raise KeyboardInterrupt
         except KeyboardInterrupt:
             _say("locsec: interrupted")
             code = _Signals.code()
@@ -690,6 +701,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not as_program:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+            sys.unraisablehook = sys.__unraisablehook__
     if sys.stdout is None and code == 0:  # closed (`>&-`): the report was lost
         _say("locsec: error: cannot write to standard output: it is closed (the report was lost)")
         code = EXIT_USAGE
