@@ -356,32 +356,20 @@ def _grad_one(
     px: float, py: float, flat: list[float], lams: list[float], inv_s: float
 ) -> tuple[float, float]:
     """The gradient for one position in plain floats (trusted inputs; ``flat``: x0, y0, x1, ...)."""
+    if _UNSCALED_MIN <= inv_s <= _UNSCALED_MAX:
+        # Power-of-two scaling commutes with rounding: skipping it here (a factor of 1.0 is
+        # exact) gives the same bits as the array path's scaled arithmetic; no intermediate can
+        # overflow in this range.
+        mult, thr2 = 1.0, _COINCIDENT2 / (inv_s * inv_s)
+    else:
+        mult, thr2 = inv_s, _COINCIDENT2
     terms = []
     c_sum = s_sum = 0.0
     it = iter(flat)
-    if _UNSCALED_MIN <= inv_s <= _UNSCALED_MAX:
-        # Power-of-two scaling commutes with rounding: skipping it here gives the same bits as
-        # the array path's scaled arithmetic (no intermediate can overflow in this range).
-        thr2 = _COINCIDENT2 / (inv_s * inv_s)
-        for qx, qy, lam in zip(it, it, lams, strict=False):
-            dx, dy = qx - px, qy - py
-            d2 = dx * dx + dy * dy
-            if d2 < thr2:
-                continue
-            cos2, sin2 = (dx * dx - dy * dy) / d2, 2.0 * dx * dy / d2
-            c_sum += lam * cos2
-            s_sum += lam * sin2
-            terms.append((dx, dy, d2, cos2, sin2, lam))
-        gx = gy = 0.0
-        for dx, dy, d2, cos2, sin2, lam in terms:
-            coef = lam * (c_sum * sin2 - s_sum * cos2) / d2
-            gx += coef * dy
-            gy -= coef * dx
-        return gx, gy
     for qx, qy, lam in zip(it, it, lams, strict=False):
-        dx, dy = (qx - px) * inv_s, (qy - py) * inv_s
+        dx, dy = (qx - px) * mult, (qy - py) * mult
         d2 = dx * dx + dy * dy
-        if d2 < _COINCIDENT2:
+        if d2 < thr2:
             continue
         cos2, sin2 = (dx * dx - dy * dy) / d2, 2.0 * dx * dy / d2
         c_sum += lam * cos2
@@ -392,8 +380,8 @@ def _grad_one(
         coef = lam * (c_sum * sin2 - s_sum * cos2) / d2
         gx += coef * dy
         gy -= coef * dx
-    gx *= inv_s
-    gy *= inv_s
+    gx *= mult
+    gy *= mult
     if -FLOAT_MAX <= gx <= FLOAT_MAX and -FLOAT_MAX <= gy <= FLOAT_MAX:
         return gx, gy
     return _saturate(gx), _saturate(gy)

@@ -366,12 +366,29 @@ def posterior_bound(
     -------
     ndarray, shape (R, T+1, 4, 4) or (T+1, 4, 4)
     """
-    pos, single = _check_positions(positions)
-    network = _check_network(network)
-    dynamics = _check_dynamics(dynamics)
-    p0 = _prior_covariance(prior_std, prior_cov)
+    pos, single, network, dynamics, p0 = _path_inputs(
+        positions, network, dynamics, prior_std, prior_cov
+    )
     out = _covariance_recursion(_likelihood_info(pos[:, 1:], network), dynamics.a, dynamics.q, p0)
     return out[0] if single else out
+
+
+def _path_inputs(
+    positions: ArrayLike,
+    network: Network,
+    dynamics: DoubleIntegrator,
+    prior_std: ArrayLike | None,
+    prior_cov: ArrayLike | None,
+) -> tuple[FloatArray, bool, Network, DoubleIntegrator, FloatArray]:
+    """The checked arguments of the path functions (positions as ``(R, T+1, 2)``)."""
+    pos, single = _check_positions(positions)
+    return (
+        pos,
+        single,
+        _check_network(network),
+        _check_dynamics(dynamics),
+        _prior_covariance(prior_std, prior_cov),
+    )
 
 
 def expected_posterior_bound(
@@ -393,10 +410,7 @@ def expected_posterior_bound(
     ndarray, shape (T+1, 4, 4)
         ``J_t^{-1}`` for ``t = 0..T``.
     """
-    pos, _ = _check_positions(positions)
-    network = _check_network(network)
-    dynamics = _check_dynamics(dynamics)
-    p0 = _prior_covariance(prior_std, prior_cov)
+    pos, _, network, dynamics, p0 = _path_inputs(positions, network, dynamics, prior_std, prior_cov)
     meas = _likelihood_info(pos[:, 1:], network).mean(axis=0)[None]
     return _covariance_recursion(meas, dynamics.a, dynamics.q, p0)[0]
 
