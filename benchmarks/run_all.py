@@ -1,6 +1,7 @@
 """Run every benchmark and combine their results, with a summary of the headline figures.
 
-Each benchmark (``bench_filter``, ``bench_controllers``, ``bench_fisher``, ``bench_reproduce``)
+Each benchmark (``bench_filter``, ``bench_controllers``, ``bench_fisher``, ``bench_reproduce``,
+``bench_rbpf``)
 runs in a fresh interpreter, one after the other (so that no two compete for the two cores), with
 ``--quick`` passed through; each writes its own ``results/<name>.json``. This script then reads
 them back and writes ``results/all.json``: every benchmark's output under its name, the wall time
@@ -29,6 +30,9 @@ BENCHMARKS = {
     "bench_controllers": "controllers",
     "bench_fisher": "fisher",
     "bench_reproduce": "reproduce",
+    "bench_rbpf": "rbpf",
+    "bench_sensing": "sensing",
+    "bench_envs": "envs",
 }
 
 
@@ -244,27 +248,29 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         ),
         row(
             "reproduce",
-            "locsec reproduce at the defaults, numba kernel, wall time",
-            get(r, "numba_defaults", "median_wall_seconds"),
-            "s",
-            5.0,
-            at_least=False,
-        ),
-        row(
-            "reproduce",
-            "locsec reproduce at N=1e5, numba kernel, wall time",
-            get(r, "numba_particles_1e5", "median_wall_seconds"),
-            "s",
-            60.0,
-            at_least=False,
-        ),
-        row(
-            "reproduce",
-            "locsec reproduce at the defaults, wall time",
+            "locsec reproduce at the defaults (Rao-Blackwellised, N=2000), wall time",
             get(r, "defaults", "median_wall_seconds"),
             "s",
             get(r, "targets", "defaults_seconds"),
             at_least=False,
+        ),
+        row(
+            "reproduce",
+            "locsec reproduce, 0.2.0's default (bootstrap, N=8000), wall time",
+            get(r, "bootstrap_8000", "median_wall_seconds"),
+            "s",
+        ),
+        row(
+            "reproduce",
+            "locsec reproduce, bootstrap N=8000, numba kernel, wall time",
+            get(r, "numba_bootstrap_8000", "median_wall_seconds"),
+            "s",
+        ),
+        row(
+            "reproduce",
+            "defaults over 0.2.0's default, wall-time ratio (same run)",
+            get(r, "ratio_defaults_over_bootstrap_8000"),
+            "x",
         ),
         row(
             "reproduce",
@@ -275,6 +281,48 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             at_least=False,
         ),
     ]
+    b = results.get("rbpf", {})
+    rows.append(
+        row(
+            "rbpf",
+            "Rao-Blackwellised / bootstrap filter step time, N=2000, R=50",
+            get(b, "step_time", "2000", "rbpf_over_bootstrap"),
+            "x",
+        )
+    )
+    flat = get(results.get("sensing", {}), "flatness_ratio_S10000_over_S10")
+    rows.append(
+        row(
+            "sensing",
+            "largest per-node cost ratio S=10000 / S=10, every sensor model, det J and gradient",
+            None if not flat else max(v for m in flat.values() for v in m.values()),
+            "x",
+            2.0,
+            at_least=False,
+        )
+    )
+    env_rows = get(results.get("envs", {}), "rows") or []
+    default = next((e for e in env_rows if e.get("default")), None)
+    rows.append(
+        row(
+            "envs",
+            "vector env / SyncVectorEnv steps per second, 256 episodes, default particles",
+            None if default is None else default["ratio"],
+            "x",
+            50.0,
+        )
+    )
+    fewest = min(env_rows, key=lambda e: e["particles"], default=None)
+    rows.append(
+        row(
+            "envs",
+            "vector env / SyncVectorEnv steps per second, 256 episodes, "
+            + ("" if fewest is None else f"{fewest['particles']} particles"),
+            None if fewest is None else fewest["ratio"],
+            "x",
+            50.0,
+        )
+    )
     peak = get(r, "particles_1e5", "peak_rss_mib")
     peak_target = get(r, "targets", "particles_1e5_peak_gib")
     rows.append(
@@ -301,6 +349,11 @@ def main(argv: list[str] | None = None) -> dict:
     results: dict[str, dict[str, Any]] = {}
     for script, name in BENCHMARKS.items():
         if args.only and script not in args.only:
+            # Not run this time: the summary reuses its last results file, marked as such.
+            out = RESULTS / f"{name}.json"
+            if out.exists():
+                results[name] = json.loads(out.read_text())
+                runs[script] = {"reused": True}
             continue
         command = [sys.executable, str(HERE / f"{script}.py"), *(["--quick"] if args.quick else [])]
         print(f"running {script}{' --quick' if args.quick else ''} ...", file=sys.stderr)

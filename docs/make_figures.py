@@ -22,6 +22,10 @@ from locsec import experiments, plotting
 DOCS = Path(__file__).resolve().parent
 
 
+#: compare.csv's text columns.
+_TEXT = ("controller", "objective", "adversary")
+
+
 def _number(text: str) -> float | None:
     return None if text == "" else float(text)
 
@@ -47,7 +51,9 @@ def comparison_from_csv(
     references: dict[str, dict[str, float]] = {}
     with path.open(newline="", encoding="utf-8") as handle:
         for row in csv.DictReader(handle):
-            values = {k: _number(v) for k, v in row.items() if k != "controller"}
+            if row.get("adversary") not in (None, "", "applied"):
+                continue  # the det J figure: the rows of the applied adversary (det J is shared)
+            values = {k: _number(v) for k, v in row.items() if k not in _TEXT}
             name = row["controller"]
             if name in ("nominal", "random"):
                 references[name] = values  # type: ignore[assignment]

@@ -13,6 +13,10 @@ equals that rendering, so no number in these blocks is typed by hand.
 - ``compare``: ``locsec compare letter`` at its defaults (about 20 min on 2 cores); also writes
   ``docs/compare-letter.csv`` and redraws ``docs/pareto.png``.
 - ``convergence``: how far the Fig. 2(b) means move when the particle count doubles, seeds 0-2.
+- ``secrecy``: the adversary's real error: taylor, horizon (det J) and horizon (posterior
+  objective) watched by every adversary (``locsec compare --objectives det_j,posterior
+  --adversaries applied,nominal,none,smoother,bootstrap``), with the filter's RMSE against the
+  posterior bound at every step; redraws ``docs/secrecy.png``.
 """
 
 from __future__ import annotations
@@ -31,7 +35,9 @@ import numpy as np
 DOCS = Path(__file__).resolve().parent
 RESULTS = DOCS / "results"
 README = DOCS.parent / "README.md"
-STUDIES = ("letter", "emulation", "compare", "convergence")
+STUDIES = ("letter", "emulation", "compare", "convergence", "secrecy")
+#: The adversaries of the secrecy study (``locsec compare --adversaries``).
+SECRECY_ADVERSARIES = ("applied", "nominal", "none", "smoother", "bootstrap")
 
 
 # -- running -----------------------------------------------------------------------------------
@@ -137,20 +143,64 @@ def run_compare() -> dict[str, Any]:
     }
 
 
+def run_secrecy() -> dict[str, Any]:
+    from locsec import experiments, metrics
+    from locsec.scenario import letter_scenario
+
+    cmp = experiments.compare(
+        letter_scenario(),
+        controllers=("taylor", "horizon"),
+        alphas=(1.0, 4.5),
+        horizons=(10,),
+        horizon_d_max=(float("inf"),),
+        horizon_alphas=(),
+        objectives=("det_j", "posterior"),
+        adversaries=SECRECY_ADVERSARIES,
+        posterior_alphas=(30.0, 100.0),
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "secrecy"
+        experiments.write_comparison(cmp, out)
+        shutil.copyfile(out / "secrecy.png", DOCS / "secrecy.png")
+    rows = [dict(zip(experiments.COMPARE_COLUMNS, r, strict=True)) for r in cmp.rows()]
+    # The applied adversary's RMSE against the root mean square of the per-run PCRBs, per step.
+    view = cmp.watched["applied"]
+    labelled = {"nominal": view["nominal"]}
+    for key in cmp.results:
+        labelled |= {f"{cmp.label(*key)} α={a:g}": r for a, r in view[key].items()}
+    ratio = {
+        label: (
+            metrics.adversary_rmse(r)[1:] / np.sqrt(np.mean(r.pcrb[:, 1:] ** 2, axis=0))
+        ).tolist()
+        for label, r in labelled.items()
+    }
+    return {
+        "runs": cmp.scenario.monte_carlo.runs,
+        "particles": cmp.scenario.adversary.particles,
+        "wall_seconds": cmp.wall_seconds,
+        "rows": rows,
+        "rmse_over_pcrb": ratio,
+    }
+
+
 def run_convergence() -> dict[str, Any]:
     from locsec import experiments
 
-    counts = (1000, 2000, 4000, 8000, 16000)
-    table: dict[str, dict[str, list[float]]] = {}
-    for alpha in (1.0, 4.5):
-        for seed in (0, 1, 2):
-            rows = experiments.particle_convergence(counts, runs=100, seed=seed, alpha=alpha)
-            for row in rows[1:]:
-                key = f"{row['particles'] // 2} → {row['particles']}"
-                table.setdefault(key, {}).setdefault(f"{alpha:g}", []).append(
-                    row["max_change_over_sem"]
+    counts = {"rbpf": (250, 500, 1000, 2000, 4000), "bootstrap": (1000, 2000, 4000, 8000, 16000)}
+    tables: dict[str, dict[str, dict[str, list[float]]]] = {}
+    for filter_name, filter_counts in counts.items():
+        table = tables.setdefault(filter_name, {})
+        for alpha in (1.0, 4.5):
+            for seed in (0, 1, 2):
+                rows = experiments.particle_convergence(
+                    filter_counts, runs=100, seed=seed, alpha=alpha, filter=filter_name
                 )
-    return {"runs": 100, "seeds": [0, 1, 2], "table": table}
+                for row in rows[1:]:
+                    key = f"{row['particles'] // 2} → {row['particles']}"
+                    table.setdefault(key, {}).setdefault(f"{alpha:g}", []).append(
+                        row["max_change_over_sem"]
+                    )
+    return {"runs": 100, "seeds": [0, 1, 2], "tables": tables}
 
 
 # -- rendering ---------------------------------------------------------------------------------
@@ -278,6 +328,9 @@ def _label(row: dict[str, Any]) -> str:
 
 def render_compare(data: dict[str, Any]) -> str:
     rows = data["rows"]
+    by_error = data["pareto"].get("final_rmse", {})
+    # The det J frontier: every key but the per-adversary real-error frontiers.
+    data = {**data, "pareto": {k: v for k, v in data["pareto"].items() if k != "final_rmse"}}
     dominating = {
         (_label(v["best"]), v["best"]["alpha"]) for v in data["pareto"].values() if v["best"]
     }
@@ -335,6 +388,27 @@ def render_compare(data: dict[str, Any]) -> str:
         )
         + ")."
     )
+    for adversary, frontier in by_error.items():
+        beaten = [k for k, v in frontier.items() if v["best"]]
+        lines.append(
+            f"- **Real error ({adversary} adversary):** for {len(beaten)} of the "
+            f"{len(frontier)} taylor rows another setting leaves the adversary a larger final "
+            "RMSE at no larger χ (the final RMSE's standard error is about 0.035-0.05 m: small "
+            "differences are noise)"
+            + (
+                "; the largest for each: "
+                + "; ".join(
+                    f"{k} ({v['final_rmse']:.3f} m, χ {v['chi']:.2f}) by {_label(v['best'])} "
+                    f"α={v['best']['alpha']:g} ({v['best']['final_rmse']:.3f} m, "
+                    f"χ {v['best']['chi']:.2f})"
+                    for k, v in frontier.items()
+                    if v["best"]
+                )
+                if beaten
+                else ""
+            )
+            + "."
+        )
     by = {(_label(r), r["alpha"]): r for r in rows}
     taylor1, taylor2 = by.get(("taylor", 1.0)), by.get(("taylor", 2.0))
     exact1, exact2 = by.get(("exact", 1.0)), by.get(("exact", 2.0))
@@ -379,30 +453,121 @@ def render_compare(data: dict[str, Any]) -> str:
 
 
 def render_convergence(data: dict[str, Any]) -> str:
+    names = {"rbpf": "Rao-Blackwellised (the default)", "bootstrap": "bootstrap"}
     lines = [
-        "| doubling | α = 1 | α = 4.5 |",
-        "| --- | --- | --- |",
+        "| filter | doubling | α = 1 | α = 4.5 |",
+        "| --- | --- | --- | --- |",
     ]
-    first = None
-    for key, by_alpha in data["table"].items():
-        cells = [", ".join(f"{v:.2f}" for v in by_alpha[a]) for a in ("1", "4.5")]
-        lines.append(f"| {key} | {cells[0]} | {cells[1]} |")
-        passed = all(v < 1 for a in ("1", "4.5") for v in by_alpha[a])
-        if passed and first is None:
-            first = key.split(" → ")[0]
-        elif not passed:
-            first = None
+    verdicts = []
+    for filter_name, table in data["tables"].items():
+        first = None
+        for key, by_alpha in table.items():
+            cells = [", ".join(f"{v:.2f}" for v in by_alpha[a]) for a in ("1", "4.5")]
+            lines.append(f"| {names[filter_name]} | {key} | {cells[0]} | {cells[1]} |")
+            passed = all(v < 1 for a in ("1", "4.5") for v in by_alpha[a])
+            if passed and first is None:
+                first = key.split(" → ")[0]
+            elif not passed:
+                first = None
+        verdicts.append(
+            f"{names[filter_name]}: "
+            + (
+                f"from N = {first} on, every doubling measured moves the means by less than one "
+                "standard error for every seed at both α"
+                if first
+                else "no count measured passes for every seed at both α"
+            )
+        )
     lines.append("")
     lines.append(
         f"Largest |Δ mean det J(t)| / SE(t) over t = 1..10 when N doubles, {data['runs']} runs, "
         f"seeds {', '.join(map(str, data['seeds']))} (the taylor controller). "
-        + (
-            f"From N = {first} on, every doubling measured moves the means by less than one "
-            "standard error for every seed at both α."
-            if first
-            else "No count measured passes for every seed at both α."
-        )
+        + "; ".join(verdicts)
+        + "."
     )
+    return "\n".join(lines)
+
+
+def render_secrecy(data: dict[str, Any]) -> str:
+    rows = data["rows"]
+    adversaries = list(dict.fromkeys(r["adversary"] for r in rows))
+    by = {
+        (r["controller"], r["objective"], r["alpha"], r["adversary"]): r
+        for r in rows
+        if r["controller"] != "random"
+    }
+    policies = list(dict.fromkeys(k[:3] for k in by))
+    nominal = {a: by[("nominal", None, None, a)] for a in adversaries}
+
+    def name(policy: tuple[Any, ...]) -> str:
+        controller, objective, alpha = policy
+        if controller == "nominal":
+            return "nominal"
+        text = "taylor (the letter's)" if controller == "taylor" else f"{controller} H=10"
+        return f"{text}, {objective}, α = {alpha:g}"
+
+    head = " | ".join(
+        "path RMSE: smoother" if a == "smoother" else f"final RMSE: {a}" for a in adversaries
+    )
+    lines = [
+        f"Letter scenario, {data['runs']} runs, {data['particles']} particles, seed 0, the same "
+        "runs watched by every adversary (`python docs/make_results.py secrecy`, "
+        f"{data['wall_seconds'] / 60:.0f} min on 2 cores). Each cell: the adversary's final "
+        "position RMSE (m) ± SE and its ratio to the nominal policy's against the same "
+        "adversary (`applied`, `nominal`, `none`: the default Rao-Blackwellised filter with that "
+        "input knowledge; `bootstrap`: the bootstrap filter, applied inputs, same particle "
+        "count); mean RMSE is over t = 1..10 against the `applied` adversary; the smoother's "
+        "column is its smoothed path error over t = 1..10.",
+        "",
+        f"| policy | χ (m) | {head} | mean RMSE (m) | final PCRB (m) | Σ mean det J |",
+        "| --- | --- | " + "--- | " * len(adversaries) + "--- | --- | --- |",
+    ]
+    for policy in policies:
+        applied = by[(*policy, "applied")]
+        mean_ratio = applied["mean_rmse"] / nominal["applied"]["mean_rmse"]
+        cells = []
+        for a in adversaries:
+            r = by[(*policy, a)]
+            key = "mean_rmse" if a == "smoother" else "final_rmse"
+            se = "mean_rmse_se" if a == "smoother" else "final_rmse_se"
+            ratio = r[key] / nominal[a][key]
+            cells.append(f"{r[key]:.3f} ± {r[se]:.3f} (×{ratio:.2f})")
+        lines.append(
+            f"| {name(policy)} | {applied['chi']:.2f} | " + " | ".join(cells) + " | "
+            f"{applied['mean_rmse']:.3f} (×{mean_ratio:.2f})"
+            f" | {applied['final_pcrb']:.3f} | {applied['sum_det_j']:.3f} |"
+        )
+    taylor = by.get(("taylor", "det_j", 4.5, "applied"))
+    best = max(
+        (by[(*p, "applied")] for p in policies if p[1] == "posterior"),
+        key=lambda r: r["final_rmse"] if taylor is None or r["chi"] <= taylor["chi"] else -1,
+        default=None,
+    )
+    if taylor is not None and best is not None:
+        gain = best["final_rmse"] / nominal["applied"]["final_rmse"]
+        mean_gain = best["mean_rmse"] / nominal["applied"]["mean_rmse"]
+        letter = taylor["final_rmse"] / nominal["applied"]["final_rmse"]
+        within = best["chi"] <= taylor["chi"]
+        lines += [
+            "",
+            f"Against the `applied` adversary, the posterior objective at α = {best['alpha']:g} "
+            f"raises the final RMSE to ×{gain:.2f} of nominal and the mean RMSE to "
+            f"×{mean_gain:.2f} at χ = {best['chi']:.1f} m "
+            + ("within" if within else "**beyond**")
+            + f" the χ = {taylor['chi']:.1f} m of the letter's controller at α = 4.5, which "
+            f"reaches ×{letter:.2f} on the same runs.",
+        ]
+    ratios = data["rmse_over_pcrb"]
+    low = min(min(v) for v in ratios.values())
+    high = max(max(v) for v in ratios.values())
+    worst_low = min(ratios, key=lambda k: min(ratios[k]))
+    worst_high = max(ratios, key=lambda k: max(ratios[k]))
+    lines += [
+        "",
+        "The `applied` filter's RMSE against the posterior bound (root mean square over runs of "
+        "each run's PCRB along its true path) at every step t = 1..10: between "
+        f"{low:.2f} ({worst_low}) and {high:.2f} ({worst_high}) for every policy above.",
+    ]
     return "\n".join(lines)
 
 
@@ -411,12 +576,14 @@ RENDER = {
     "emulation": render_emulation,
     "compare": render_compare,
     "convergence": render_convergence,
+    "secrecy": render_secrecy,
 }
 RUN = {
     "letter": run_letter,
     "emulation": run_emulation,
     "compare": run_compare,
     "convergence": run_convergence,
+    "secrecy": run_secrecy,
 }
 
 

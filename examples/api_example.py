@@ -15,7 +15,7 @@ print("grad det J at (1, 2):", fisher.grad_det_fim([1.0, 2.0], nodes))  # eqs. (
 # policy, on common random numbers (same seed: same disturbances and measurement noise).
 scenario = letter_scenario()
 plant = scenario.build_plant()  # network, dynamics (2), nominal policy, 10 steps
-adversary = scenario.build_adversary(plant)  # the adversary's particle filter (8000 particles)
+adversary = scenario.build_adversary(plant)  # the adversary's particle filter (2000 particles)
 start = scenario.build_start()
 nominal = rollout(plant, scenario.build_nominal(), adversary, start, runs=100, seed=0)
 taylor = rollout(plant, scenario.build_controller(alpha=4.5), adversary, start, runs=100, seed=0)

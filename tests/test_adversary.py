@@ -13,6 +13,13 @@ from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
 from locsec.metrics import posterior_crb
 from locsec.network import Network
+from locsec.scenario import letter_scenario
+
+
+@pytest.fixture(scope="module")
+def boot():
+    """The letter scenario with the bootstrap filter, which this module tests."""
+    return letter_scenario().with_updates({"adversary.filter": "bootstrap"})
 
 
 def test_linear_gaussian_case_matches_kalman_filter(rng):
@@ -69,9 +76,9 @@ def _track(pf, plant, runs, rng, input_for_filter=None):
     return np.stack(states, 1), np.stack(estimates, 1)
 
 
-def test_tracks_known_input_target_near_posterior_bound(letter, letter_plant, rng):
+def test_tracks_known_input_target_near_posterior_bound(boot, letter_plant, rng):
     # Truth drawn from the filter's own prior, so the Bayesian bound applies.
-    pf = letter.build_adversary(letter_plant, particles=1000)
+    pf = boot.build_adversary(letter_plant, particles=1000)
     states, est = _track(pf, letter_plant, 300, rng)
     rmse = np.sqrt(np.mean(np.sum((est[..., :2] - states[..., :2]) ** 2, axis=-1), axis=0))
     crb = posterior_crb(states, letter_plant.network, letter_plant.dynamics, pf.prior_std)
@@ -81,16 +88,16 @@ def test_tracks_known_input_target_near_posterior_bound(letter, letter_plant, rn
     assert np.all(ratio < 1.25), ratio
 
 
-def test_unknown_input_filter_tracks_worse_than_known(letter, letter_plant, rng):
+def test_unknown_input_filter_tracks_worse_than_known(boot, letter_plant, rng):
     # A constant-velocity adversary that does not know u_t: still tracks while the agent is
     # inside the network, loses it when the agent turns away from every node (t >= 8).
-    pf = letter.with_updates({"adversary.input_knowledge": "none"}).build_adversary(
+    pf = boot.with_updates({"adversary.input_knowledge": "none"}).build_adversary(
         letter_plant, particles=1000
     )
     states, est = _track(pf, letter_plant, 200, rng, input_for_filter=np.zeros_like)
     err = np.sqrt(np.mean(np.sum((est[..., :2] - states[..., :2]) ** 2, axis=-1), axis=0))
     known_states, known_est = _track(
-        letter.build_adversary(letter_plant, particles=1000), letter_plant, 200, rng
+        boot.build_adversary(letter_plant, particles=1000), letter_plant, 200, rng
     )
     known = np.sqrt(np.mean(np.sum((known_est[..., :2] - known_states[..., :2]) ** 2, -1), 0))
     assert np.all(np.isfinite(err))
@@ -98,8 +105,8 @@ def test_unknown_input_filter_tracks_worse_than_known(letter, letter_plant, rng)
     assert err[-1] > 2 * known[-1]
 
 
-def test_all_weights_underflowing_recovers(letter, letter_plant, rng):
-    pf = letter.build_adversary(letter_plant, particles=1000)
+def test_all_weights_underflowing_recovers(boot, letter_plant, rng):
+    pf = boot.build_adversary(letter_plant, particles=1000)
     state = pf.init(rng, 4)
     loglik = -1e6 - rng.random((4, pf.n_particles))  # every likelihood underflows exp()
     new = pf.reweight(state, loglik)
@@ -113,8 +120,8 @@ def test_all_weights_underflowing_recovers(letter, letter_plant, rng):
     assert np.all(np.isfinite(pf.estimate(pf.resample(upd, rng))))
 
 
-def test_non_finite_likelihood_keeps_previous_weights(letter, letter_plant, rng):
-    pf = letter.build_adversary(letter_plant, particles=1000)
+def test_non_finite_likelihood_keeps_previous_weights(boot, letter_plant, rng):
+    pf = boot.build_adversary(letter_plant, particles=1000)
     state = pf.init(rng, 2)
     loglik = np.zeros((2, pf.n_particles))
     loglik[0] = -np.inf
@@ -139,8 +146,8 @@ def test_weights_stay_normalised(n, runs, offset, seed):
         assert np.all(np.isfinite(state.particles))
 
 
-def test_resample_only_below_threshold(letter, letter_plant, rng):
-    pf = letter.build_adversary(letter_plant, particles=1000)
+def test_resample_only_below_threshold(boot, letter_plant, rng):
+    pf = boot.build_adversary(letter_plant, particles=1000)
     state = pf.init(rng, 2)
     log_w = state.log_weights.copy()
     log_w[1] = np.log(np.r_[np.full(pf.n_particles - 1, 1e-12), 1.0])
@@ -168,11 +175,11 @@ def test_bad_filter_settings(kwargs, field):
     assert err.value.field == field
 
 
-def test_numba_kernel_equals_numpy_kernel(letter, letter_plant):
+def test_numba_kernel_equals_numpy_kernel(boot, letter_plant):
     import dataclasses
 
     pytest.importorskip("numba")  # the `fast` extra; the test extra installs it
-    numpy_pf = letter.build_adversary(letter_plant, particles=500)
+    numpy_pf = boot.build_adversary(letter_plant, particles=500)
     numba_pf = dataclasses.replace(numpy_pf, kernel="numba")
     runs = 6
     u = np.tile([0.5, 0.5], (runs, 1))

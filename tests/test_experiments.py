@@ -69,17 +69,13 @@ def test_letter_claims_at_defaults():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="with 0.2.0's defaults (drawn prior, independent emulation) 8000 -> 16000 moves the "
-    "alpha = 1 means by 1.17 SE for seed 2 (README, docs/results/convergence.json)",
-    strict=False,
-)
 def test_default_particle_count_has_converged():
-    # The README's "Particle count: 8000": doubling N from the default moves the Fig. 2(b) means
-    # by less than their MC standard error for every seed of its table (0, 1, 2) at both alpha,
-    # and the default is the first such count (doubling from half of it fails somewhere).
+    # The README's "Particle count": with the default Rao-Blackwellised filter, doubling N from
+    # the default moves the Fig. 2(b) means by less than their MC standard error for every seed
+    # of its table (0, 1, 2) at both alpha, and the default is the first such count (doubling
+    # from half of it fails somewhere).
     n = letter_scenario().adversary.particles
-    assert n == 8000
+    assert n == 2000 and letter_scenario().adversary.filter == "rbpf"
     from_half = []
     for seed in (0, 1, 2):
         for alpha in (1.0, 4.5):

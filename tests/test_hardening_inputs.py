@@ -154,10 +154,14 @@ def test_booleans_and_strings_are_not_numbers(field, junk):
     st.text(min_size=1, max_size=12).filter(lambda k: "\x00" not in k),
 )
 def test_unknown_keys_are_named_as_written_with_their_path(table, key):
+    from locsec.scenario import Scenario
+
     doc = _doc()
     known = doc if not table else doc[table]
-    if key in known or (not table and key in doc) or key in ("name", "description"):
-        return
+    model = Scenario if not table else Scenario.model_fields[table].annotation
+    fields = set(model.model_fields) | {f.alias for f in model.model_fields.values() if f.alias}
+    if key in known or key in fields or key in ("name", "description"):
+        return  # a real field (e.g. network.rii), not an unknown key
     known[key] = 1.0
     try:
         text = tomli_w.dumps(doc)
@@ -451,6 +455,7 @@ def extreme_scenarios(draw):
             "prior_std": [corner("std", 1.0)] * 4,
             "roughening": corner("std", 0.0),
             "input_knowledge": draw(st.sampled_from(["applied", "nominal", "none"])),
+            "filter": draw(st.sampled_from(["rbpf", "bootstrap"])),
             "unknown_input_std": corner("std", 0.5),
         },
         "controller": {
@@ -461,6 +466,8 @@ def extreme_scenarios(draw):
         "random": {"mean": [corner("input", 0.0)] * 2, "variance": [corner("variance", 0.1)] * 2},
         "monte_carlo": {"runs": 2, "self_localization_std": corner("std", 0.0)},
     }
+    if doc["adversary"]["roughening"] != 0:  # roughening is a bootstrap-filter setting
+        doc["adversary"]["filter"] = "bootstrap"
     if draw(st.booleans()):
         doc["nominal"] = {"schedule": [{"start": 0, "u": [corner("input", 0.5)] * 2}]}
     else:

@@ -121,3 +121,48 @@ def test_posterior_needs_a_belief_and_valid_options(problem):
         scenario.build_controller(name="horizon", objective="entropy")
     with pytest.raises(ValueError, match="target"):
         scenario.build_controller(name="horizon", objective="posterior", target="median")
+
+
+@pytest.mark.parametrize(
+    ("horizon", "alpha", "target"), [(1, 20.0, "final"), (4, 30.0, "final"), (4, 30.0, "mean")]
+)
+def test_batched_newton_matches_ipopt_on_the_posterior_objective(horizon, alpha, target):
+    # The IPOPT reference writes the recursion out symbolically in CasADi (an independent
+    # implementation of the objective and its derivatives); the batched Newton solver must
+    # reach its value from the same starts on random instances.
+    pytest.importorskip("casadi")
+    from locsec.control.nlp import solve_ipopt
+
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant, particles=300)
+    rng = np.random.default_rng(11 + horizon)
+    runs = 8
+    belief = adversary.init(rng, runs, rng.normal(0, 0.5, (runs, 4)) * [1, 1, 0.1, 0.1])
+    x = np.zeros((runs, 4))
+    x[:, :2] = rng.uniform(-1, 8, (runs, 2))
+    x[:, 2:] = rng.normal(0, 0.3, (runs, 2))
+    ctrl = scenario.build_controller(
+        name="horizon",
+        alpha=alpha,
+        horizon=horizon,
+        objective="posterior",
+        target=target,
+        max_iter=500,
+    )
+    objective = ctrl.build_objective(plant, 2, x, plant.policy(2, x), rng, belief)
+    starts = ctrl._starts(objective, None, runs, objective.n_deltas)
+    ref_delta, ref_value, ok = solve_ipopt(objective, starts, ctrl.settings.d_max)
+    assert ok.all()
+    rows = np.arange(runs)
+    # The same objective: ours evaluated at IPOPT's solutions gives IPOPT's values.
+    ours_at_ref, _ = objective(ref_delta.reshape(runs, -1), rows)
+    np.testing.assert_allclose(ours_at_ref, ref_value, rtol=1e-9, atol=1e-9)
+    delta, value, converged, _ = ctrl.solve(objective, starts)
+    assert converged.all()
+    scale = np.maximum(1.0, np.abs(ref_value))
+    # Never worse than IPOPT from the same starts; the same optimum on most runs (the problem
+    # is not convex: where they differ, the batched solver's is the better local minimum).
+    assert np.all(value <= ref_value + 1e-6 * scale), value - ref_value
+    assert np.sum(np.abs(value - ref_value) <= 1e-6 * scale) >= runs - 2
+    assert np.all(objective.violation(delta) <= 1e-6)

@@ -46,7 +46,8 @@ def test_round_trip(letter):
 
 def test_minimal_file_gets_defaults():
     s = parse_scenario(MINIMAL)
-    assert s.adversary.particles == 8000 and s.controller.name == "taylor"
+    assert s.adversary.particles == 2000 and s.adversary.filter == "rbpf"
+    assert s.controller.name == "taylor"
 
 
 def test_with_updates_validates(letter):

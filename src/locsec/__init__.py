@@ -1,3 +1,3 @@
 """locsec: location secrecy by trajectory control."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

@@ -122,6 +122,22 @@ def _number_list(name: str, kind: str, integer: bool = False) -> Any:
 _alphas = _number_list("alphas", "alpha")
 _horizon_alphas = _number_list("horizon-alphas", "alpha")
 _horizons = _number_list("horizons", "iterations", integer=True)
+_posterior_alphas = _number_list("posterior-alphas", "alpha")
+
+
+def _choices(option: str, known: Sequence[str]) -> Any:
+    """An option type: comma-separated names, each one of ``known``."""
+
+    def parse(text: str) -> list[str]:
+        names = [part.strip() for part in text.split(",")]
+        for k, name in enumerate(names):
+            if name not in known:
+                raise argparse.ArgumentTypeError(
+                    f"--{option}[{k}] = {name[:40]!r}: must be one of {', '.join(known)}"
+                )
+        return list(dict.fromkeys(names))
+
+    return parse
 
 
 def _d_maxes(text: str) -> list[float]:
@@ -248,8 +264,15 @@ def _build_parser() -> argparse.ArgumentParser:
             "--kernel",
             choices=("numpy", "numba"),
             default=None,
-            help="adversary filter kernel (numba: the 'fast' extra; default: the "
-            "scenario's, numpy)",
+            help="adversary filter kernel (numba: the 'fast' extra, bootstrap filter only; "
+            "default: the scenario's, numpy)",
+        )
+        p.add_argument(
+            "--filter",
+            choices=("bootstrap", "rbpf"),
+            default=None,
+            help="adversary particle filter: rbpf (Rao-Blackwellised) or bootstrap (default: "
+            "the scenario's)",
         )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="write the data only")
@@ -304,6 +327,29 @@ def _build_parser() -> argparse.ArgumentParser:
         default=None,
         help="extra alphas of the horizon controller (default 0.005,0.01,0.02,0.05)",
     )
+    cmp.add_argument(
+        "--objectives",
+        type=_choices("objectives", ("det_j", "posterior")),
+        default=None,
+        help="comma-separated secrecy objectives: det_j (the letter's, default), posterior "
+        "(the predicted posterior bound; exact and horizon controllers)",
+    )
+    cmp.add_argument(
+        "--posterior-alphas",
+        type=_posterior_alphas,
+        default=None,
+        help="alphas of the posterior objective (default 10,30,100,300)",
+    )
+    cmp.add_argument(
+        "--adversaries",
+        type=_choices(
+            "adversaries", ("applied", "nominal", "none", "smoother", "rbpf", "bootstrap")
+        ),
+        default=None,
+        help="comma-separated adversaries that watch every run: applied, nominal, none (input "
+        "knowledge), smoother (applied, RTS-smoothed after the mission), rbpf "
+        "(Rao-Blackwellised), bootstrap (the bootstrap filter); default: the scenario's own",
+    )
     cmp.add_argument("--out", default=None, help="output folder (default results/compare-<name>)")
     mc_options(cmp, None)
 
@@ -345,7 +391,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     )
     with _progress_bar(total, not args.no_progress, "reproduce") as bar:
         exp = experiments.reproduce(
-            args.runs, args.seed, args.particles, progress=bar.update, kernel=args.kernel
+            args.runs,
+            args.seed,
+            args.particles,
+            progress=bar.update,
+            kernel=args.kernel,
+            filter=args.filter,
         )
     written = experiments.write_experiment(exp, args.out, figures=not args.no_figures)
     _report(exp, written)
@@ -374,6 +425,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             args.particles,
             progress=bar.update,
             kernel=args.kernel,
+            filter=args.filter,
         )
     written = experiments.write_experiment(exp, out, figures=not args.no_figures)
     _report(exp, written)
@@ -394,11 +446,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     extra = (
         experiments.DEFAULT_HORIZON_ALPHAS if args.horizon_alphas is None else args.horizon_alphas
     )
+    objectives = args.objectives or ("det_j",)
+    adversaries = args.adversaries or (scenario.adversary.input_knowledge,)
+    posterior = (
+        experiments.DEFAULT_POSTERIOR_ALPHAS
+        if args.posterior_alphas is None
+        else args.posterior_alphas
+    )
     runs = args.runs or scenario.monte_carlo.runs
     out = args.out or str(Path("results") / f"compare-{_safe_name(scenario.name)}")
     _check_out(out)
     _preflight_compare(scenario, args, controllers, alphas, horizons, d_maxes)
-    total = experiments.compare_size(controllers, alphas, horizons, runs, d_maxes, extra)
+    total = experiments.compare_size(
+        controllers, alphas, horizons, runs, d_maxes, extra, objectives, posterior
+    )
     with _progress_bar(total, not args.no_progress, "compare") as bar:
         cmp = experiments.compare(
             scenario,
@@ -411,22 +472,26 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             args.particles,
             progress=bar.update,
             kernel=args.kernel,
+            filter=args.filter,
             horizon_alphas=extra,
+            objectives=objectives,
+            adversaries=adversaries,
+            posterior_alphas=posterior,
         )
     written = experiments.write_comparison(cmp, out, figures=not args.no_figures)
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
     print(
-        f"  {'controller':20s} {'alpha':>6s} {'sum_det_j':>9s} {'chi':>7s} {'effort':>7s} "
-        f"{'rmse_T':>7s} {'us':>8s} {'offset_T':>8s}"
+        f"  {'controller':24s} {'alpha':>6s} {'adversary':>9s} {'rmse_T':>7s} {'rmse':>6s} "
+        f"{'sum_det_j':>9s} {'chi':>7s} {'effort':>7s} {'us':>8s} {'offset_T':>8s}"
     )
     for row in cmp.rows():
         c = dict(zip(experiments.COMPARE_COLUMNS, row, strict=True))
-        label = cmp.label(c["controller"], c["horizon"], c["d_max"])
+        label = cmp.label(c["controller"], c["horizon"], c["d_max"], c["objective"] or "det_j")
         alpha = "" if c["alpha"] is None else f"{c['alpha']:g}"
         print(
-            f"  {label:20s} {alpha:>6s} {c['sum_det_j']:9.3f} {c['chi']:7.2f} "
-            f"{c['effort']:7.2f} {c['final_rmse']:7.3f} {c['decision_us']:8.1f} "
-            f"{c['final_offset']:8.2f}"
+            f"  {label:24s} {alpha:>6s} {c['adversary']:>9s} {c['final_rmse']:7.3f} "
+            f"{c['mean_rmse']:6.3f} {c['sum_det_j']:9.3f} {c['chi']:7.2f} "
+            f"{c['effort']:7.2f} {c['decision_us']:8.1f} {c['final_offset']:8.2f}"
         )
     print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
     _warn(cmp.warnings())
@@ -509,7 +574,7 @@ def _preflight(
     from locsec import experiments, limits
 
     resolved = experiments.with_overrides(
-        scenario, args.runs, args.seed, args.particles, args.kernel
+        scenario, args.runs, args.seed, args.particles, args.kernel, args.filter
     )
     alphas = dict.fromkeys((*(fig2 or (resolved.controller.alpha,)), *fig3))
     for alpha in alphas:
@@ -532,7 +597,7 @@ def _preflight_compare(
     from locsec.errors import ValidationError
 
     resolved = experiments.with_overrides(
-        scenario, args.runs, args.seed, args.particles, args.kernel
+        scenario, args.runs, args.seed, args.particles, args.kernel, args.filter
     )
     for k, name in enumerate(controllers):
         if name not in CONTROLLERS:
@@ -545,12 +610,27 @@ def _preflight_compare(
             for horizon in horizons if name == "horizon" else (None,):
                 options = {} if horizon is None else {"horizon": horizon}
                 variant.build_controller(name=name, alpha=float(alphas[0]), **options)
+    objectives = args.objectives or ("det_j",)
+    posterior = args.posterior_alphas or experiments.DEFAULT_POSTERIOR_ALPHAS
+    for name, horizon, d_max, objective, grid in experiments.compare_settings(
+        resolved, controllers, alphas, horizons, d_maxes, (), objectives, posterior
+    ):
+        if objective != "det_j":
+            options = {"objective": objective} | ({} if horizon is None else {"horizon": horizon})
+            experiments.compare_variant(resolved, name, d_max).build_controller(
+                name=name, alpha=grid[0], **options
+            )
     _Context.scenario = resolved
     runs = resolved.monte_carlo.runs
     extra = (
         experiments.DEFAULT_HORIZON_ALPHAS if args.horizon_alphas is None else args.horizon_alphas
     )
-    total = experiments.compare_size(controllers, alphas, horizons, runs, d_maxes, extra) // runs
+    total = (
+        experiments.compare_size(
+            controllers, alphas, horizons, runs, d_maxes, extra, objectives, posterior
+        )
+        // runs
+    )
     limits.check_memory(_estimate(resolved, total, f"compare {resolved.name}"))
 
 

@@ -174,15 +174,19 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         DynamicsSpec,
         MonteCarloSpec,
         NetworkSpec,
+        NodeSpec,
         NominalSpec,
         RandomSpec,
+        SafetySpec,
         Scenario,
         SegmentSpec,
+        ZoneSpec,
     )
 
     tables: list[tuple[str, type[BaseModel], Sequence[tuple[type, dict[str, str]]]]] = [
         ("top level", Scenario, ()),
         ("[network]", NetworkSpec, [(Network, {})]),
+        ("[[network.node]]", NodeSpec, ()),
         ("[dynamics]", DynamicsSpec, [(DynamicsSpec, {}), (DoubleIntegrator, {})]),
         ("[nominal]", NominalSpec, [(WaypointTracker, {})]),
         ("`[nominal]` schedule entries", SegmentSpec, ()),
@@ -190,6 +194,8 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         ("[controller]", ControllerSpec, [(ControllerSettings, {})]),
         ("[random]", RandomSpec, [(RandomController, {})]),
         ("[monte_carlo]", MonteCarloSpec, ()),
+        ("[safety]", SafetySpec, ()),
+        ("[[safety.keep_out]]", ZoneSpec, ()),
     ]
     return [(name, model, _doc_sources(model, src)) for name, model, src in tables]
 

@@ -172,9 +172,13 @@ def with_overrides(
     seed: int | None,
     particles: int | None,
     kernel: str | None = None,
+    filter: str | None = None,
 ) -> Scenario:
-    """The scenario with its runs, seed, particle count and filter kernel replaced where given."""
+    """The scenario with its runs, seed, particle count, filter kernel and filter (``"bootstrap"``
+    or ``"rbpf"``) replaced where given."""
     updates: dict[str, Any] = {}
+    if filter is not None:
+        updates["adversary.filter"] = filter
     if kernel is not None:
         updates["adversary.kernel"] = kernel
     if runs is not None:
@@ -222,6 +226,7 @@ def run_experiment(
     particles: int | None = None,
     progress: Progress | None = None,
     kernel: str | None = None,
+    filter: str | None = None,
 ) -> Experiment:
     """Roll out nominal, random and the scenario's controller at each alpha, on common numbers.
 
@@ -236,10 +241,12 @@ def run_experiment(
         Override the scenario's Monte Carlo runs, seed and particle count.
     kernel : {"numpy", "numba"}, optional
         Override the adversary filter's kernel.
+    filter : {"bootstrap", "rbpf"}, optional
+        Override the adversary's filter.
     progress : callable, optional
         Called with the number of runs finished (see :func:`experiment_size` for the total).
     """
-    scenario = with_overrides(scenario, runs, seed, particles, kernel)
+    scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
     fig2 = tuple(float(a) for a in (fig2_alphas or (scenario.controller.alpha,)))
     fig3 = tuple(float(a) for a in fig3_alphas)
     for k, a in enumerate((*fig2, *fig3)):
@@ -273,10 +280,19 @@ def reproduce(
     particles: int | None = None,
     progress: Progress | None = None,
     kernel: str | None = None,
+    filter: str | None = None,
 ) -> Experiment:
     """The letter's case study: Fig. 2 (alpha 1 and 4.5) and Fig. 3 (alpha 1..5)."""
     return run_experiment(
-        letter_scenario(), FIG2_ALPHAS, FIG3_ALPHAS, runs, seed, particles, progress, kernel
+        letter_scenario(),
+        FIG2_ALPHAS,
+        FIG3_ALPHAS,
+        runs,
+        seed,
+        particles,
+        progress,
+        kernel,
+        filter,
     )
 
 
@@ -365,14 +381,19 @@ def particle_convergence(
     runs: int = 100,
     seed: int = 0,
     alpha: float = 4.5,
+    filter: str | None = None,
 ) -> list[dict[str, Any]]:
     """How far the Fig. 2(b) means move when the adversary's particle count doubles.
 
     For each ``N`` in ``particle_counts`` (each the double of the previous), reports the largest
     change of the taylor controller's mean det J (at ``alpha``) and of the adversary RMSE from
-    the previous ``N``, against the Monte Carlo standard error of the means.
+    the previous ``N``, against the Monte Carlo standard error of the means. ``filter``
+    (``"bootstrap"`` or ``"rbpf"``): the adversary's filter (default: the letter scenario's).
     """
-    scenario = letter_scenario().with_updates({"monte_carlo.runs": runs, "monte_carlo.seed": seed})
+    updates: dict[str, Any] = {"monte_carlo.runs": runs, "monte_carlo.seed": seed}
+    if filter is not None:
+        updates["adversary.filter"] = filter
+    scenario = letter_scenario().with_updates(updates)
     plant = scenario.build_plant()
     start = scenario.build_start()
     controller = scenario.build_controller(alpha=alpha)
@@ -423,6 +444,10 @@ COMPARE_COLUMNS = (
     "final_pcrb",
     "final_pcrb_se",
     "mean_pcrb",
+    "objective",
+    "adversary",
+    "smoothed_rmse",
+    "smoothed_rmse_se",
 )
 DEFAULT_CONTROLLERS = ("taylor", "exact", "horizon", "expected")
 #: ``run`` and ``compare`` warn when a controller's optimiser converged in fewer decisions.
@@ -435,6 +460,15 @@ DEFAULT_HORIZONS = (5, 10)
 DEFAULT_HORIZON_ALPHAS = (0.005, 0.01, 0.02, 0.05)
 #: Box bounds D tried for the horizon controller (the scenario's own D is used for the others).
 DEFAULT_HORIZON_D_MAX = (np.inf, 0.5, 0.3)
+#: Secrecy objectives (``controller.objective``): the letter's det J, or the posterior bound.
+OBJECTIVES = ("det_j", "posterior")
+#: Controllers that have the posterior objective (the others run only with det J).
+POSTERIOR_CONTROLLERS = ("exact", "horizon")
+#: Alphas of the posterior objective: its secrecy term is a position variance (m^2), not det J,
+#: so its scale differs (on the letter's scenario chi reaches taylor alpha = 4.5's near 100).
+DEFAULT_POSTERIOR_ALPHAS = (10.0, 30.0, 100.0, 300.0)
+#: Adversaries a comparison can be watched by (:func:`watching_adversary`).
+ADVERSARIES = ("applied", "nominal", "none", "smoother", "rbpf", "bootstrap")
 
 
 @dataclass
@@ -446,21 +480,63 @@ class Comparison:
     scenario : Scenario
     nominal, random : Rollout
     results : dict
-        ``(controller, horizon, d_max) -> {alpha: Rollout}`` (``horizon`` None for one-step
-        controllers). The scenario's ``controller.options`` apply to the rows of its own
-        controller only (:func:`compare_variant`), and :meth:`label` shows them.
+        ``(controller, horizon, d_max, objective) -> {alpha: Rollout}`` (``horizon`` None for
+        one-step controllers). The scenario's ``controller.options`` apply to the rows of its
+        own controller only (:func:`compare_variant`), and :meth:`label` shows them.
+    adversaries : tuple of str
+        The adversaries that watched every rollout (:meth:`watch`).
+    watched : dict
+        ``adversary -> {"nominal": Rollout, "random": Rollout, key: {alpha: Rollout}}``: the
+        rollouts with that adversary's estimates (:func:`locsec.simulate.observe`).
     """
 
     scenario: Scenario
     nominal: Rollout
     random: Rollout
-    results: dict[tuple[str, int | None, float], dict[float, Rollout]]
+    results: dict[tuple[str, int | None, float, str], dict[float, Rollout]]
     wall_seconds: float = 0.0
+    adversaries: tuple[str, ...] = ()
+    watched: dict[str, dict[Any, Any]] = field(default_factory=dict)
 
-    def label(self, name: str, horizon: int | None, d_max: float | None = None) -> str:
+    def watch(self, adversaries: Sequence[str]) -> None:
+        """Filter every rollout again by each adversary of ``adversaries`` (same measurements,
+        same filter random numbers); the scenario's own adversary reuses the rollouts."""
+        from dataclasses import replace
+
+        from locsec.simulate import observe
+
+        plant = self.scenario.build_plant()
+        seed = self.scenario.monte_carlo.seed
+        own = self.scenario.build_adversary(plant)
+        for name in dict.fromkeys(adversaries):
+            watcher = watching_adversary(self.scenario, name, plant)
+            # The rollouts' own adversary: their estimates already are its (bit for bit).
+            reuse = type(watcher) is type(own) and watcher.input_knowledge == own.input_knowledge
+
+            def see(result: Rollout, name: str = name, watcher: Any = watcher, reuse=reuse):
+                seen = result if reuse else observe(result, plant, watcher, seed)
+                if name == "smoother":  # its estimates: the track smoothed after the mission
+                    seen = replace(seen, estimates=seen.smoothed)
+                return replace(seen, adversary=name)
+
+            view: dict[Any, Any] = {"nominal": see(self.nominal), "random": see(self.random)}
+            for key, by_alpha in self.results.items():
+                view[key] = {a: see(r) for a, r in by_alpha.items()}
+            self.watched[name] = view
+        self.adversaries = tuple(self.watched)
+
+    def label(
+        self,
+        name: str,
+        horizon: int | None,
+        d_max: float | None = None,
+        objective: str = "det_j",
+    ) -> str:
         text = name if horizon is None else f"{name} H={horizon}"
         if d_max is not None and d_max != self.scenario.controller.d_max:
             text += f" D={d_max:g}"
+        if objective != "det_j":
+            text += f" {objective}"
         # The scenario's controller.options apply to its own controller's rows only: shown.
         shown = {k: v for k, v in compare_options(self.scenario, name).items() if k != "horizon"}
         if shown:
@@ -471,28 +547,43 @@ class Comparison:
         return text
 
     def rows(self) -> list[tuple[Any, ...]]:
-        """Rows of ``compare.csv`` (nominal and random first, alpha and horizon empty)."""
+        """Rows of ``compare.csv``: for each adversary, nominal and random first (alpha and
+        horizon empty), then every setting and alpha."""
+        if not self.watched:  # a hand-built comparison: its own rollouts' adversary only
+            self.watched = {
+                self.nominal.adversary: {
+                    "nominal": self.nominal,
+                    "random": self.random,
+                    **self.results,
+                }
+            }
+            self.adversaries = tuple(self.watched)
         out = []
-        for name, result, alpha, horizon, d_max in [
-            ("nominal", self.nominal, None, None, None),
-            ("random", self.random, None, None, None),
-        ] + [
-            (n, r, a, h, d)
-            for (n, h, d), by_alpha in self.results.items()
-            for a, r in by_alpha.items()
-        ]:
-            s = metrics.summary(result, self.nominal)
-            fields = {"controller": name, "alpha": alpha, "horizon": horizon, "d_max": d_max}
-            fields["decision_us"] = _decision_us(result)
-            out.append(tuple(fields[c] if c in fields else s[c] for c in COMPARE_COLUMNS))
+        for adversary in self.adversaries:
+            view = self.watched[adversary]
+            for name, result, alpha, key in [
+                ("nominal", view["nominal"], None, (None, None, None, None)),
+                ("random", view["random"], None, (None, None, None, None)),
+            ] + [(k[0], r, a, k) for k in self.results for a, r in view[k].items()]:
+                s = metrics.summary(result, view["nominal"])
+                fields = {
+                    "controller": name,
+                    "alpha": alpha,
+                    "horizon": key[1],
+                    "d_max": key[2],
+                    "objective": key[3],
+                    "adversary": adversary,
+                    "decision_us": _decision_us(result),
+                }
+                out.append(tuple(fields[c] if c in fields else s.get(c) for c in COMPARE_COLUMNS))
         return out
 
     def warnings(self) -> list[str]:
         """Mission warnings (:func:`locsec.metrics.mission_warning`) and convergence warnings
         (:func:`convergence_warning`) of every row."""
         found = []
-        for (n, h, d), by_alpha in self.results.items():
-            labelled = {f"{self.label(n, h, d)} α={a:g}": r for a, r in by_alpha.items()}
+        for key, by_alpha in self.results.items():
+            labelled = {f"{self.label(*key)} α={a:g}": r for a, r in by_alpha.items()}
             found.append(metrics.mission_warning(labelled, None, self.nominal))
             found.append(convergence_warning(labelled))
         return [w for w in found if w is not None]
@@ -516,9 +607,13 @@ def compare(
     progress: Progress | None = None,
     kernel: str | None = None,
     horizon_alphas: Sequence[float] = DEFAULT_HORIZON_ALPHAS,
+    objectives: Sequence[str] = ("det_j",),
+    adversaries: Sequence[str] = ("applied",),
+    posterior_alphas: Sequence[float] = DEFAULT_POSTERIOR_ALPHAS,
+    filter: str | None = None,
 ) -> Comparison:
     """Every controller at every alpha (the horizon controller at every horizon and box bound,
-    and also at the extra ``horizon_alphas``).
+    and also at the extra ``horizon_alphas``), for each objective, watched by each adversary.
 
     All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
     worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
@@ -527,8 +622,53 @@ def compare(
     ``certainty_equivalent``); the scenario's ``controller.options`` apply only to the scenario's
     own controller (``controller.name``), the others run with their default options (see
     :func:`compare_variant`), and the horizon grid sets ``horizon`` explicitly.
+
+    ``objectives``: ``"det_j"`` (the letter's) and ``"posterior"`` (the predicted posterior
+    bound, for the controllers of :data:`POSTERIOR_CONTROLLERS` at the scenario's own ``d_max``
+    and at ``posterior_alphas``). ``adversaries`` (:data:`ADVERSARIES`): every rollout is
+    filtered again by each (:func:`locsec.simulate.observe`) on the same measurements and
+    filter random numbers; the agent always plans against the scenario's adversary.
     """
-    scenario = with_overrides(scenario, runs, seed, particles, kernel)
+    scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
+    check_compare_grid(controllers, alphas, horizons, horizon_d_max, horizon_alphas)
+    check_compare_watch(objectives, adversaries, posterior_alphas)
+    tic = time.perf_counter()
+    roll = scenario_roller(scenario, progress, workers=1)
+
+    nominal = roll(scenario.build_nominal())
+    random = roll(scenario.build_random())
+    results: dict[tuple[str, int | None, float, str], dict[float, Rollout]] = {}
+    for name, horizon, d_max, objective, grid in compare_settings(
+        scenario,
+        controllers,
+        alphas,
+        horizons,
+        horizon_d_max,
+        horizon_alphas,
+        objectives,
+        posterior_alphas,
+    ):
+        options: dict[str, Any] = {} if horizon is None else {"horizon": horizon}
+        if objective != "det_j":
+            options["objective"] = objective
+        variant = compare_variant(scenario, name, d_max)
+        results[(name, horizon, d_max, objective)] = {
+            a: roll(variant.build_controller(name=name, alpha=a, **options)) for a in grid
+        }
+    cmp = Comparison(scenario, nominal, random, results)
+    cmp.watch(adversaries)
+    cmp.wall_seconds = time.perf_counter() - tic
+    return cmp
+
+
+def check_compare_grid(
+    controllers: Sequence[str],
+    alphas: Sequence[float],
+    horizons: Sequence[int],
+    horizon_d_max: Sequence[float],
+    horizon_alphas: Sequence[float],
+) -> None:
+    """Raise :class:`~locsec.errors.ValidationError` for a bad comparison grid."""
     from locsec.control.registry import CONTROLLERS
 
     for k, name in enumerate(controllers):
@@ -545,30 +685,94 @@ def compare(
     for k, h in enumerate(horizons):
         if int(h) != h or h < 1:
             raise ValidationError(f"horizons[{k}]", h, "must be a positive integer")
-    tic = time.perf_counter()
-    roll = scenario_roller(scenario, progress, workers=1)
-
-    nominal = roll(scenario.build_nominal())
-    random = roll(scenario.build_random())
     for k, d in enumerate(horizon_d_max):
         if np.isnan(d) or d <= 0:
             raise ValidationError(f"d_max[{k}]", d, "must be > 0 (inf for none)")
-    results: dict[tuple[str, int | None, float], dict[float, Rollout]] = {}
+
+
+def check_compare_watch(
+    objectives: Sequence[str], adversaries: Sequence[str], posterior_alphas: Sequence[float]
+) -> None:
+    """Raise :class:`~locsec.errors.ValidationError` for unknown objectives or adversaries."""
+    for field_name, values, known in (
+        ("objectives", objectives, OBJECTIVES),
+        ("adversaries", adversaries, ADVERSARIES),
+    ):
+        if not values:
+            raise ValidationError(field_name, list(values), "needs at least one entry")
+        for k, value in enumerate(values):
+            if value not in known:
+                raise ValidationError(
+                    f"{field_name}[{k}]", value, f"must be one of {', '.join(known)}"
+                )
+    for k, a in enumerate(posterior_alphas):
+        if not np.isfinite(a) or a < 0:
+            raise ValidationError(f"posterior_alphas[{k}]", a, "must be a finite number >= 0")
+
+
+def compare_settings(
+    scenario: Scenario,
+    controllers: Sequence[str],
+    alphas: Sequence[float],
+    horizons: Sequence[int],
+    horizon_d_max: Sequence[float],
+    horizon_alphas: Sequence[float],
+    objectives: Sequence[str] = ("det_j",),
+    posterior_alphas: Sequence[float] = DEFAULT_POSTERIOR_ALPHAS,
+) -> list[tuple[str, int | None, float, str, list[float]]]:
+    """The comparison's settings ``(controller, horizon, d_max, objective, alphas)``."""
     own_d = scenario.controller.d_max
-    for name in controllers:
-        settings = (
-            [(int(h), float(d)) for h in horizons for d in horizon_d_max]
-            if name == "horizon"
-            else [(None, own_d)]
-        )
-        grid = _alpha_grid(name, alphas, horizon_alphas)
-        for horizon, d_max in settings:
-            options = {} if horizon is None else {"horizon": horizon}
-            variant = compare_variant(scenario, name, d_max)
-            results[(name, horizon, d_max)] = {
-                a: roll(variant.build_controller(name=name, alpha=a, **options)) for a in grid
-            }
-    return Comparison(scenario, nominal, random, results, time.perf_counter() - tic)
+    out: list[tuple[str, int | None, float, str, list[float]]] = []
+    for objective in dict.fromkeys(objectives):
+        for name in controllers:
+            if objective == "det_j":
+                settings = (
+                    [(int(h), float(d)) for h in horizons for d in horizon_d_max]
+                    if name == "horizon"
+                    else [(None, own_d)]
+                )
+                grid = _alpha_grid(name, alphas, horizon_alphas)
+            elif name in POSTERIOR_CONTROLLERS:
+                settings = (
+                    [(int(h), own_d) for h in horizons] if name == "horizon" else [(None, own_d)]
+                )
+                grid = sorted({float(a) for a in posterior_alphas})
+            else:
+                continue
+            out += [(name, h, d, objective, grid) for h, d in settings]
+    return out
+
+
+def watching_adversary(scenario: Scenario, name: str, plant: Any = None) -> Any:
+    """The filter of adversary ``name`` (:data:`ADVERSARIES`), built from the scenario's own.
+
+    ``applied``, ``nominal``, ``none``: the scenario's filter with that input knowledge;
+    ``smoother``: the applied one, whose track is then smoothed (its estimates are the
+    RTS-smoothed means); ``rbpf``, ``bootstrap``: the Rao-Blackwellised or the bootstrap filter
+    with the applied inputs and the scenario's other settings.
+    """
+    from dataclasses import replace
+
+    from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
+
+    base = scenario.build_adversary(plant)
+    if name in ("applied", "nominal", "none"):
+        return replace(base, input_knowledge=name)
+    if name == "smoother":
+        return replace(base, input_knowledge="applied")
+    kind = RaoBlackwellisedFilter if name == "rbpf" else ParticleFilter
+    return kind(
+        base.dynamics,
+        base.network,
+        n_particles=base.n_particles,
+        prior_mean=base.prior_mean,
+        prior_std=base.prior_std,
+        prior_center=base.prior_center,
+        input_knowledge="applied",
+        resampling=base.resampling,
+        ess_threshold=base.ess_threshold,
+        **({} if name == "rbpf" else {"roughening": base.roughening, "kernel": base.kernel}),
+    )
 
 
 def compare_options(scenario: Scenario, name: str) -> dict[str, Any]:
@@ -616,13 +820,19 @@ def compare_size(
     runs: int,
     horizon_d_max: Sequence[float] = DEFAULT_HORIZON_D_MAX,
     horizon_alphas: Sequence[float] = DEFAULT_HORIZON_ALPHAS,
+    objectives: Sequence[str] = ("det_j",),
+    posterior_alphas: Sequence[float] = DEFAULT_POSTERIOR_ALPHAS,
 ) -> int:
     """Total runs a comparison rolls out (for a progress bar)."""
-    per = len(horizons) * len(horizon_d_max)
-    settings = sum(
-        (per if c == "horizon" else 1) * len(_alpha_grid(c, alphas, horizon_alphas))
-        for c in controllers
-    )
+    settings = 0
+    for objective in dict.fromkeys(objectives):
+        for c in controllers:
+            if objective == "det_j":
+                per = len(horizons) * len(horizon_d_max) if c == "horizon" else 1
+                settings += per * len(_alpha_grid(c, alphas, horizon_alphas))
+            elif c in POSTERIOR_CONTROLLERS:
+                per = len(horizons) if c == "horizon" else 1
+                settings += per * len({float(a) for a in posterior_alphas})
     return (2 + settings) * runs
 
 
@@ -657,29 +867,48 @@ def _write_comparison_files(cmp: Comparison, out: Path, figures: bool) -> list[P
 
 
 def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, Any]:
-    """For each ``reference`` alpha: the rows with a lower ``sum_det_j`` at no larger ``chi``.
+    """For each ``reference`` alpha: the rows with a lower ``sum_det_j`` at no larger ``chi``
+    (the letter's measure), and the rows that leave the adversary a larger final error at no
+    larger ``chi`` (the real error), against each adversary.
 
-    Each entry lists every dominating setting (``dominated_by``) and the dominating row with
-    the lowest ``sum_det_j`` in full (``best``; None when no row dominates).
+    ``det_j``: each ``reference`` row (rows of the first adversary) lists every dominating
+    setting (``dominated_by``) and the dominating row with the lowest ``sum_det_j`` in full
+    (``best``; None when no row dominates). ``final_rmse``: per adversary, the same with a
+    larger ``final_rmse`` (``best``: the largest).
     """
     rows = [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in cmp.rows()]
-    ref = [r for r in rows if r["controller"] == reference]
-    others = [r for r in rows if r["controller"] not in (reference, "nominal", "random")]
-    out: dict[str, Any] = {}
-    for r in ref:
-        better = sorted(
-            (o for o in others if o["sum_det_j"] < r["sum_det_j"] and o["chi"] <= r["chi"]),
-            key=lambda o: o["sum_det_j"],
+
+    def named(o: dict[str, Any]) -> str:
+        return cmp.label(o["controller"], o["horizon"], o["d_max"], o["objective"]) + (
+            f" α={o['alpha']:g}"
         )
-        out[f"{reference} α={r['alpha']:g}"] = {
-            "sum_det_j": r["sum_det_j"],
-            "chi": r["chi"],
-            "dominated_by": [
-                cmp.label(o["controller"], o["horizon"], o["d_max"]) + f" α={o['alpha']:g}"
-                for o in better
-            ],
-            "best": better[0] if better else None,
-        }
+
+    def frontier(adversary: str, better: Callable[[dict, dict], bool], key: str, sign: float):
+        mine = [r for r in rows if r["adversary"] == adversary]
+        ref = [r for r in mine if r["controller"] == reference]
+        others = [r for r in mine if r["controller"] not in (reference, "nominal", "random")]
+        out: dict[str, Any] = {}
+        for r in ref:
+            found = sorted(
+                (o for o in others if better(o, r) and o["chi"] <= r["chi"]),
+                key=lambda o: sign * o[key],
+            )
+            out[f"{reference} α={r['alpha']:g}"] = {
+                key: r[key],
+                "chi": r["chi"],
+                "dominated_by": [named(o) for o in found],
+                "best": found[0] if found else None,
+            }
+        return out
+
+    first = cmp.adversaries[0] if cmp.adversaries else rows[0]["adversary"]
+    out = frontier(first, lambda o, r: o["sum_det_j"] < r["sum_det_j"], "sum_det_j", 1.0)
+    out["final_rmse"] = {
+        adversary: frontier(
+            adversary, lambda o, r: o["final_rmse"] > r["final_rmse"], "final_rmse", -1.0
+        )
+        for adversary in dict.fromkeys(r["adversary"] for r in rows)
+    }
     return out
 
 
@@ -689,19 +918,31 @@ def _write_comparison_figures(
     from locsec import plotting
 
     columns = [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in rows]
-    series = {
-        cmp.label(name, horizon, d_max): [
-            c
-            for c in columns
-            if c["controller"] == name and c["horizon"] == horizon and c["d_max"] == d_max
-        ]
-        for name, horizon, d_max in cmp.results
+
+    def series_of(adversary: str) -> dict[str, list[dict[str, Any]]]:
+        return {
+            cmp.label(*key): [
+                c
+                for c in columns
+                if c["adversary"] == adversary
+                and (c["controller"], c["horizon"], c["d_max"], c["objective"]) == key
+            ]
+            for key in cmp.results
+        }
+
+    first = cmp.adversaries[0]
+    references = {
+        c["controller"]: c
+        for c in columns
+        if c["controller"] in ("nominal", "random") and c["adversary"] == first
     }
-    references = {c["controller"]: c for c in columns if c["controller"] in ("nominal", "random")}
-    fig = plotting.comparison_figure(series, references)
+    fig = plotting.comparison_figure(series_of(first), references)
     paths = plotting.save(fig, out, "pareto")
-    for (name, horizon, d_max), by_alpha in cmp.results.items():
-        label = cmp.label(name, horizon, d_max)
+    by_adversary = {a: series_of(a) for a in cmp.adversaries}
+    nominal_rows = {c["adversary"]: c for c in columns if c["controller"] == "nominal"}
+    paths += plotting.save(plotting.secrecy_figure(by_adversary, nominal_rows), out, "secrecy")
+    for key, by_alpha in cmp.results.items():
+        label = cmp.label(*key)
         curves = {"nominal": metrics.mean_det_j(cmp.nominal)}
         curves |= {f"α={a:g}": metrics.mean_det_j(r) for a, r in by_alpha.items()}
         errors = {"nominal": metrics.sem_det_j(cmp.nominal)}

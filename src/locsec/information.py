@@ -187,24 +187,11 @@ def _sqrt2(m: FloatArray) -> FloatArray:
     return out * inv_t[..., None, None]
 
 
-def _chol2_solve_right(b: FloatArray, m: FloatArray) -> FloatArray:
-    """``B M^{-1}`` for 2x2 ``M = I + H P H^T`` ``(R, 2, 2)`` and ``B (R, n, 2)`` (closed-form
-    Cholesky).
-
-    With ``M = C C^T``, ``B M^{-1} = (B C^{-T}) C^{-1}``: two triangular solves per row.
-    """
-    c00 = np.sqrt(m[:, 0, 0])
-    c10 = m[:, 1, 0] / c00
-    # M = I + H P H^T has every eigenvalue >= 1, so its Schur complement m11 - m10^2/m00 is
-    # >= 1 too; the floor only undoes cancellation when M is huge and nearly rank one.
-    c11 = np.sqrt(np.maximum(m[:, 1, 1] - c10 * c10, 1.0))
-    # Y = B C^{-T}: solve C Y^T = B^T row by row of B.
-    y0 = b[..., 0] / c00[:, None]
-    y1 = (b[..., 1] - c10[:, None] * y0) / c11[:, None]
-    # X = Y C^{-1}: solve C^T X^T = Y^T.
-    x1 = y1 / c11[:, None]
-    x0 = (y0 - c10[:, None] * x1) / c00[:, None]
-    return np.stack([x0, x1], axis=-1)
+def _psd_root(p: FloatArray) -> FloatArray:
+    """``S`` with ``S S^T = p`` for symmetric PSD ``p`` ``(R, 4, 4)`` (eigenvalues that rounding
+    made negative are clipped to 0)."""
+    w, v = np.linalg.eigh(p)
+    return v * np.sqrt(np.clip(w, 0.0, None))[:, None, :]
 
 
 def _covariance_recursion(
@@ -214,25 +201,30 @@ def _covariance_recursion(
 
     ``meas`` ``(R, T, 2, 2)``: the position information of the measurements at ``t = 1..T``.
     ``p0`` may be singular (a prior std of 0), as may ``q``.
+
+    The measurement update is done on a square root ``P = S S^T`` (a square-root information
+    update): with ``G = L S_p`` (``L L^T`` the step's position information, ``S_p`` the
+    position rows of ``S``) and its SVD ``G = U diag(s) V^T``,
+    ``P^+ = S (I + G^T G)^{-1} S^T = (S V D)(S V D)^T`` with ``D = diag((1 + s^2)^{-1/2})``
+    (1 on the null directions). It is positive semidefinite by construction and involves no
+    subtraction, so it stays accurate where the information per step and the prior differ by
+    more than double precision resolves (a plain Kalman or Joseph update loses definiteness
+    there).
     """
     runs, steps = meas.shape[:2]
     out = np.empty((runs, steps + 1, N_STATE, N_STATE))
     p = np.broadcast_to(p0, (runs, N_STATE, N_STATE)).copy()
     out[:, 0] = p
     roots = _sqrt2(meas)
-    eye2 = np.eye(N_POS)
-    eye4 = np.eye(N_STATE)
     for t in range(steps):
         p = f @ p @ f.T + q  # predict, eq. (2)
-        p = 0.5 * (p + p.swapaxes(-1, -2))
-        root = roots[:, t]
-        pht = p[:, :, :N_POS] @ root  # P H^T with H = [L 0]
-        m = eye2 + root @ p[:, :N_POS, :N_POS] @ root  # I + H P H^T
-        gain = _chol2_solve_right(pht, m)  # (R, 4, 2)
-        a = np.broadcast_to(eye4, p.shape).copy()
-        a[:, :, :N_POS] -= gain @ root  # I - K H
-        p = a @ p @ a.swapaxes(-1, -2) + gain @ gain.swapaxes(-1, -2)  # Joseph form
-        p = 0.5 * (p + p.swapaxes(-1, -2))
+        root = _psd_root(0.5 * (p + p.swapaxes(-1, -2)))  # (R, 4, 4)
+        g = roots[:, t] @ root[:, :N_POS, :]  # (R, 2, 4)
+        _, sv, vt = np.linalg.svd(g, full_matrices=True)  # sv (R, 2), vt (R, 4, 4)
+        scale = np.ones((runs, N_STATE))
+        scale[:, :N_POS] = 1.0 / np.sqrt(1.0 + sv * sv)
+        root = (root @ vt.swapaxes(-1, -2)) * scale[:, None, :]
+        p = root @ root.swapaxes(-1, -2)
         out[:, t + 1] = p
     return out
 
@@ -250,7 +242,10 @@ def _spd_inverse(p: FloatArray, name: str) -> FloatArray:
 
 
 def _likelihood_info(positions: FloatArray, network: Network) -> FloatArray:
-    """``J(p)`` of the filter's range likelihood (information ``1 / sigma_j**2``)."""
+    """``J(p)`` of the filter's likelihood (range: information ``1 / sigma_j**2``; sensor
+    models: :meth:`~locsec.network.Network.measurement_fim`)."""
+    if not network.plain:
+        return network.measurement_fim(positions)
     return _fim(positions, network.nodes, 1.0 / np.asarray(network.sigma, dtype=float) ** 2)
 
 

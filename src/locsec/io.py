@@ -685,7 +685,7 @@ def _data_depth(value: Any) -> int:
 
 #: Settings for which ``inf`` means "no bound": the only names whose numbers may be infinite
 #: in a results file (as ``inf``).
-INFINITE_OK = frozenset({"d_max", "horizon_d_max", "speed_max", "terminal_radius"})
+INFINITE_OK = frozenset({"d_max", "horizon_d_max", "speed_max", "terminal_radius", "u_max"})
 
 
 class NonFiniteResult(LocsecError):

@@ -85,11 +85,20 @@ def predict_and_weigh(
     dt : float
     u : ndarray, shape (R, 2)
         The input the motion model uses.
-    nodes, sigma : the network.
+    nodes, sigma : the network (a range network: ``sigma`` None, a network of sensor models,
+        raises :class:`~locsec.errors.ValidationError`).
     ranges : ndarray, shape (R, S)
         This step's measurements.
     """
     global _compiled
+    if sigma is None:  # a network of sensor models (locsec.sensing): no range sigma
+        from locsec.errors import ValidationError
+
+        raise ValidationError(
+            "adversary.kernel",
+            "numba",
+            "the numba kernel covers range-only networks; use kernel = 'numpy' for sensor models",
+        )
     if numba is None:
         raise LocsecError("kernel = 'numba' needs numba: pip install 'locsec[fast]'")
     if _compiled is None:

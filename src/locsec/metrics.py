@@ -31,6 +31,7 @@ __all__ = [
     "psi",
     "rmse_se",
     "sem_det_j",
+    "smoothed_rmse",
     "summary",
 ]
 
@@ -80,12 +81,20 @@ def chi(nominal: Rollout, secrecy: Rollout) -> float:
 
 def adversary_rmse(result: Rollout) -> FloatArray:
     """Position RMSE of the adversary's MMSE estimate per step, shape ``(T+1,)``."""
-    err = result.estimates[..., :2] - result.states[..., :2]
-    return np.sqrt(np.mean(np.sum(err * err, axis=-1), axis=0))
+    return np.sqrt(_squared_errors(result).mean(axis=0))
 
 
-def _squared_errors(result: Rollout) -> FloatArray:
-    err = result.estimates[..., :2] - result.states[..., :2]
+def smoothed_rmse(result: Rollout) -> FloatArray:
+    """Position RMSE per step of the adversary's smoothed track (``Rollout.smoothed``: what
+    it knows of each position after the whole mission), shape ``(T+1,)``."""
+    if result.smoothed is None:
+        raise ValidationError("result.smoothed", None, "is not recorded in this rollout")
+    return np.sqrt(_squared_errors(result, result.smoothed).mean(axis=0))
+
+
+def _squared_errors(result: Rollout, estimates: FloatArray | None = None) -> FloatArray:
+    est = result.estimates if estimates is None else estimates
+    err = est[..., :2] - result.states[..., :2]
     return np.sum(err * err, axis=-1)  # (R, T+1)
 
 
@@ -106,10 +115,11 @@ def rmse_se(result: Rollout) -> FloatArray:
     return np.divide(_sem(sq), 2 * rmse, out=np.zeros_like(rmse), where=rmse > 0)
 
 
-def mean_rmse_se(result: Rollout) -> float:
+def mean_rmse_se(result: Rollout, estimates: FloatArray | None = None) -> float:
     """Standard error of ``mean_rmse`` (the mean of :func:`adversary_rmse` over ``t = 1..T``):
-    the delta method on each run's influence ``mean_t e_rt^2 / (2 RMSE_t)``."""
-    sq = _squared_errors(result)[:, 1:]
+    the delta method on each run's influence ``mean_t e_rt^2 / (2 RMSE_t)``. ``estimates``
+    (default ``result.estimates``): another track, e.g. ``result.smoothed``."""
+    sq = _squared_errors(result, estimates)[:, 1:]
     rmse = np.sqrt(sq.mean(axis=0))
     if sq.shape[1] == 0 or np.any(rmse == 0):
         return 0.0
@@ -193,6 +203,10 @@ SUMMARY_FIELDS = (
     "converged_fraction",
     "stuck_fraction",
     "min_plan_clearance (only with plans)",
+    "smoothed_rmse (only with a smoothed track)",
+    "infeasible_fraction, max_slack (only with safety constraints)",
+    "min_zone_clearance, zone_entries (only with keep-out zones)",
+    "smoothed_rmse_se (only with a smoothed track)",
     "final_pcrb (only with pcrb)",
     "final_pcrb_se (only with pcrb)",
     "mean_pcrb (only with pcrb)",
@@ -210,6 +224,11 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     fraction of decisions whose solver met its optimality measure, ``stuck_fraction`` the
     fraction whose line search failed (both over all runs and steps), ``min_plan_clearance``
     the smallest distance from a node of any planned position (``inf``: no plans).
+    ``smoothed_rmse`` is the mean over ``t = 1..T`` of :func:`smoothed_rmse` (present when the
+    rollout recorded a smoothed track). With safety constraints: ``infeasible_fraction`` (of
+    decisions whose constraints could not all hold), ``max_slack`` (their largest violation,
+    m/s^2), ``min_zone_clearance`` (the smallest signed distance of any true position from any
+    keep-out zone, m) and ``zone_entries`` (runs that entered a zone).
     ``final_pcrb`` and ``mean_pcrb`` (over ``t = 1..T``) are :func:`pcrb` at the last step and
     on average, present when the rollout recorded ``pcrb``. Every ``*_se`` is a Monte Carlo
     standard error over the runs (0 with a single run).
@@ -233,6 +252,15 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     clearance = result.plan_clearance[np.isfinite(result.plan_clearance)]
     if clearance.size:
         out["min_plan_clearance"] = float(clearance.min())
+    if result.infeasible is not None:
+        out["infeasible_fraction"] = float(result.infeasible.mean())
+        out["max_slack"] = float(result.slack.max()) if result.slack.size else 0.0
+        if result.zone_clearance is not None and result.zone_clearance.size:
+            out["min_zone_clearance"] = float(result.zone_clearance.min())
+            out["zone_entries"] = int(np.sum(result.zone_clearance.min(axis=1) < 0))
+    if result.smoothed is not None:
+        out["smoothed_rmse"] = float(smoothed_rmse(result)[1:].mean())
+        out["smoothed_rmse_se"] = mean_rmse_se(result, result.smoothed)
     if result.pcrb is not None:
         bound = pcrb(result)
         out["final_pcrb"] = float(bound[-1])

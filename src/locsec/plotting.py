@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import matplotlib
 
@@ -339,6 +339,59 @@ def comparison_figure(
         pareto_figure(curves, points, xlabel, ax=ax, alphas=alphas)
         ax.set_xscale("symlog", linthresh=1.0)
     fig.suptitle("Secrecy against deviation (lower left is better; numbers: α)")
+    return fig
+
+
+def secrecy_figure(
+    by_adversary: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]],
+    nominal: Mapping[str, Mapping[str, Any]],
+) -> Figure:
+    """The adversary's real error against deviation: final-position RMSE over ``chi``, one
+    panel per adversary, one curve per controller setting (its points labelled with alpha).
+
+    Parameters
+    ----------
+    by_adversary : mapping
+        ``adversary -> {setting label -> rows}``, rows with ``alpha``, ``chi``, ``final_rmse``
+        and ``final_rmse_se`` (the columns of ``compare.csv``).
+    nominal : mapping
+        ``adversary -> the nominal policy's row``, drawn as a dashed horizontal line.
+    """
+    n = max(1, len(by_adversary))
+    cols = min(3, n)
+    rows_ = -(-n // cols)
+    fig, axes = plt.subplots(
+        rows_, cols, figsize=(5.0 * cols + 1.0, 4.4 * rows_), layout="constrained", squeeze=False
+    )
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    for ax, (adversary, series) in zip(flat, by_adversary.items(), strict=False):
+        for label, rows in series.items():
+            rows = sorted(rows, key=lambda r: r["chi"])
+            chi = [r["chi"] for r in rows]
+            err = [r["final_rmse"] for r in rows]
+            se = [r.get("final_rmse_se") or 0.0 for r in rows]
+            line = ax.errorbar(chi, err, yerr=se, marker="o", ms=3, capsize=2, label=label)
+            for r in rows:
+                ax.annotate(
+                    f"{r['alpha']:g}",
+                    (r["chi"], r["final_rmse"]),
+                    fontsize=6,
+                    color=line[0].get_color(),
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                )
+        if adversary in nominal:
+            ax.axhline(nominal[adversary]["final_rmse"], color="k", ls="--", lw=1, label="nominal")
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(left=0.0)
+        ax.set_xlabel("χ: largest deviation of the mean path (m)")
+        ax.set_ylabel("adversary's final-position RMSE (m)")
+        ax.set_title(f"adversary: {adversary}")
+        ax.grid(True, alpha=0.3)
+    flat[0].legend(fontsize=7, loc="best")
+    fig.suptitle("The adversary's real error against deviation (upper left is better; numbers: α)")
     return fig
 
 

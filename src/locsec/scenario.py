@@ -53,10 +53,17 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import pydantic
 import tomli_w
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 from pydantic_core import PydanticCustomError
 
-from locsec.adversary import ParticleFilter
+from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
 from locsec.control.base import Controller, ControllerSettings, Plant
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import CONTROLLERS, make_controller
@@ -66,6 +73,15 @@ from locsec.io import check_input_path, parse_toml, read_input_file
 from locsec.limits import BOUNDS
 from locsec.network import Network
 from locsec.policies import NominalPolicy, Schedule, WaypointTracker
+from locsec.safety import (
+    DEFAULT_GAINS,
+    DEFAULT_MARGIN,
+    DEFAULT_SIDES,
+    MAX_SIDES,
+    Disc,
+    Polygon,
+    Safety,
+)
 
 __all__ = ["Scenario", "letter_scenario", "load_scenario", "parse_scenario"]
 
@@ -136,25 +152,99 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-class NetworkSpec(_Model):
-    """``[network]``: node positions and range noise (eq. (1)).
+class NodeSpec(_Model):
+    """``[[network.node]]``: one node, where it is and what it measures (:mod:`locsec.sensing`).
 
     Parameters
     ----------
+    position : [x, y]
+        Node position ``q_j`` in metres.
+    kind : {"range", "bearing", "rss", "tdoa"}
+        What the node measures: range (eq. (1) with ``exponent = 0``), angle of arrival,
+        received power, or time difference against the node ``reference``.
+    sigma : float
+        Noise std: range (m, at ``d0``), bearing (rad, at most 1), TDOA time of arrival (m).
+        Required for those kinds.
+    exponent : float
+        Range: the noise variance grows as ``(d / d0)^exponent`` (default 0, in [0, 8]);
+        RSS: the path-loss exponent (required, in (0, 10]).
+    d0 : float
+        Reference distance in metres of range and RSS nodes (default 1).
+    sigma_db : float
+        RSS shadowing std in dB (required for RSS).
+    p0_dbm : float
+        RSS power at ``d0`` in dBm (default -40).
+    reference : int
+        TDOA: index (from 0, in file order) of the group's reference node, itself a TDOA node
+        whose ``reference`` is its own index (required for TDOA).
+    """
+
+    position: Vec2
+    kind: Literal["range", "bearing", "rss", "tdoa"] = "range"
+    sigma: _number("q") | None = None
+    exponent: _number("q") | None = None
+    d0: _number("q") | None = None
+    sigma_db: _number("q") | None = None
+    p0_dbm: _number("q") | None = None
+    reference: _integer("step") | None = None
+
+
+#: The parameters each kind of node takes: (required, optional).
+_NODE_PARAMETERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "range": (("sigma",), ("exponent", "d0")),
+    "bearing": (("sigma",), ()),
+    "rss": (("sigma_db", "exponent"), ("p0_dbm", "d0")),
+    "tdoa": (("sigma", "reference"), ()),
+}
+
+
+class NetworkSpec(_Model):
+    """``[network]``: node positions and what they measure (eq. (1) for range nodes).
+
+    Either ``nodes`` (and ``sigma``, ``rii``): range nodes, the letter's model; or a node table
+    ``[[network.node]]``, one entry per node with its ``position``, ``kind`` and parameters
+    (:class:`NodeSpec`); a file that has the table gets ``nodes`` filled from its positions.
+
+    Parameters
+    ----------
+    node : list of tables, optional
+        The node table ``[[network.node]]`` (see the node fields below).
     nodes : list of [x, y]
         Node positions ``q_j`` in metres (``[[x, y], ...]``); at least one, distinct, finite.
     sigma : float or list of float
         Range noise standard deviations ``sigma_j``: one value for every node, or one per node.
+        Not with a node table (each node gives its own).
     rii : float, list of float or "max", optional
         Range information intensities ``lambda_j`` of the secrecy metric det J (Section II-A).
         Default ``1 / sigma_j^2``, the information of the filter's likelihood. ``"max"``: every
         node's RII set to the largest ``1 / sigma_j^2``, the letter's assumption favourable to
-        the adversary. The adversary's filter always uses ``sigma``.
+        the adversary. The adversary's filter always uses ``sigma``. Range nodes only.
     """
 
+    node: list[NodeSpec] | None = None
     nodes: list[Vec2]
     sigma: _number("sigma") | list[_number("sigma")] = 1.0
     rii: _number("rii") | list[_number("rii")] | Literal["max"] | None = None
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _positions_from_table(cls, data: Any, handler: Any) -> Any:
+        """With a node table and no ``nodes``: ``nodes`` are the table's positions."""
+        table = isinstance(data, dict) and isinstance(data.get("node"), list)
+        filled = table and "nodes" not in data
+        if filled:  # distinct placeholders, replaced by the validated positions below
+            data = {**data, "nodes": [[float(k), 0.0] for k in range(len(data["node"]))]}
+        spec = handler(data)
+        if spec.node is not None:
+            positions = [n.position for n in spec.node]
+            if filled:
+                spec.__dict__["nodes"] = positions
+            elif [tuple(q) for q in spec.nodes] != [tuple(q) for q in positions]:
+                raise PydanticCustomError(
+                    "value_error",
+                    "nodes differ from the positions of [[network.node]]: give one of the two",
+                )
+        return spec
 
 
 class DynamicsSpec(_Model):
@@ -250,6 +340,12 @@ class AdversarySpec(_Model):
         ``N(prior_mean, prior_std^2)``, so the true start is a draw from the adversary's prior
         (the Bayesian setting of the posterior bound); ``"truth"`` on ``prior_mean`` itself
         (locsec 0.1's only mode: an adversary that starts out knowing the truth).
+    filter : {"bootstrap", "rbpf"}
+        The particle filter: the bootstrap filter over ``(p, v)`` (locsec 0.1's), or the
+        Rao-Blackwellised (marginalised) filter, particles for the position and a Kalman
+        filter for the velocity given each particle's path (Schön, Gustafsson and Nordlund
+        2005; :class:`~locsec.adversary.RaoBlackwellisedFilter`), which needs fewer particles
+        for the same accuracy and has no numba kernel or roughening.
     emulation : {"independent", "oracle"}
         How the agent emulates this filter (footnote 3): ``"independent"`` (its own copy of
         the filter, its own particles, on ranges it simulates from its own state estimate with
@@ -257,7 +353,7 @@ class AdversarySpec(_Model):
         agent saw the adversary's noise; locsec 0.1's only mode).
     """
 
-    particles: _integer("particles") = 8000
+    particles: _integer("particles") = 2000
     prior_mean: list[Coord] | None = None
     prior_std: list[Std] = Field(default_factory=lambda: [1.0, 1.0, 0.1, 0.1])
     input_knowledge: Literal["applied", "nominal", "none"] = "applied"
@@ -268,6 +364,7 @@ class AdversarySpec(_Model):
     kernel: Literal["numpy", "numba"] = "numpy"
     emulation: Literal["independent", "oracle"] = "independent"
     prior_center: Literal["drawn", "truth"] = "drawn"
+    filter: Literal["bootstrap", "rbpf"] = "rbpf"
 
 
 class ControllerSpec(_Model):
@@ -331,6 +428,111 @@ class MonteCarloSpec(_Model):
     self_localization_std: Std = 0.0
 
 
+def _gain(value: Any) -> float:
+    """A HO-CBF gain: a number in ``(0, 1]`` (strict: no booleans or strings)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        raise PydanticCustomError(
+            "number_type", "must be a number, not {kind}", {"kind": _type_name(value)}
+        )
+    number = float(value)
+    if not 0.0 < number <= 1.0:  # NaN: False
+        raise PydanticCustomError("value_error", "must be in (0, 1]")
+    return number
+
+
+Gain = Annotated[float, BeforeValidator(_gain)]
+
+
+class ZoneSpec(_Model):
+    """One ``[[safety.keep_out]]`` zone: a disc (``center`` and ``radius``) or a convex polygon
+    (``vertices``), never both.
+
+    Parameters
+    ----------
+    vertices : list of [x, y]
+        Vertices of a convex polygon in metres, at least 3, in order (either orientation).
+    center : [x, y]
+        Centre of a disc in metres.
+    radius : float
+        Radius of a disc in metres (``>= 0``).
+    """
+
+    vertices: list[Vec2] | None = None
+    center: Vec2 | None = Field(default=None, validate_default=True)
+    radius: Std | None = Field(default=None, validate_default=True)
+
+    @field_validator("vertices")
+    @classmethod
+    def _convex(cls, value: Any) -> Any:
+        if value is not None:
+            try:
+                Polygon(np.array(value, dtype=float).reshape(-1, 2))
+            except ValidationError as exc:
+                where = "" if exc.field == "vertices" else f"{exc.field}: "
+                reason = {"reason": where + exc.reason}
+                raise PydanticCustomError("value_error", "{reason}", reason) from None
+        return value
+
+    @field_validator("center", "radius")
+    @classmethod
+    def _disc_or_polygon(cls, value: Any, info: pydantic.ValidationInfo) -> Any:
+        if "vertices" not in info.data:  # the vertices failed: that error says enough
+            return value
+        polygon = info.data["vertices"] is not None
+        if polygon and value is not None:
+            raise PydanticCustomError(
+                "value_error",
+                "a zone is a disc (center, radius) or a polygon (vertices), not both",
+            )
+        if not polygon and value is None:
+            raise PydanticCustomError(
+                "missing", "is missing: a zone needs center and radius, or vertices"
+            )
+        return value
+
+
+class SafetySpec(_Model):
+    """``[safety]``: keep-out zones, a speed limit and an input limit, enforced on the secrecy
+    change as discrete-time high-order control barrier functions (:mod:`locsec.safety`).
+
+    Parameters
+    ----------
+    keep_out : list of zones
+        ``[[safety.keep_out]]`` tables, each a disc (``center``, ``radius``) or a convex polygon
+        (``vertices``).
+    speed_max : float
+        Bound on the agent's speed (m/s; ``inf``: none).
+    u_max : float
+        Bound on the total input ``pi + delta`` (``inf``: none).
+    u_norm : {"inf", "2"}
+        The norm of ``u_max``: per coordinate, or Euclidean (an inscribed polygon).
+    margin : float
+        Distance in metres kept from every zone.
+    gains : [float, float]
+        HO-CBF gains ``(g1, g2)`` in ``(0, 1]``: ``h(p_{t+2}) >= (2 - g1 - g2) h(p_{t+1}) -
+        (1 - g1)(1 - g2) h(p_t)``.
+    sides : int
+        Sides of the inscribed polygon of a 2-norm limit (speed, 2-norm input limit).
+    """
+
+    keep_out: list[ZoneSpec] = Field(default_factory=list)
+    speed_max: _number("option_bound") = math.inf
+    u_max: _number("option_bound") = math.inf
+    u_norm: Literal["inf", "2"] = "inf"
+    margin: Std = DEFAULT_MARGIN
+    gains: tuple[Gain, Gain] = DEFAULT_GAINS
+    sides: _integer("iterations") = DEFAULT_SIDES
+
+    @field_validator("sides")
+    @classmethod
+    def _sides(cls, value: int) -> int:
+        if not 3 <= value <= MAX_SIDES:
+            raise PydanticCustomError("value_error", f"must be an integer in [3, {MAX_SIDES}]")
+        return value
+
+
 class Scenario(_Model):
     """A whole scenario: the network, the agent, the adversary, the controller, the runs.
 
@@ -357,10 +559,13 @@ class Scenario(_Model):
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
     random: RandomSpec = Field(default_factory=RandomSpec)
     monte_carlo: MonteCarloSpec = Field(default_factory=MonteCarloSpec)
+    safety: SafetySpec = Field(default_factory=SafetySpec)
 
     # -- building the library objects ---------------------------------------------------------
     def build_network(self) -> Network:
         with _field_prefix("network"):
+            if self.network.node is not None:
+                return _table_network(self.network)
             nodes = np.array(self.network.nodes, dtype=float).reshape(-1, 2)
             rii = self.network.rii
             if rii == "max":  # Section II-A: every node as informative as the best one
@@ -403,7 +608,14 @@ class Scenario(_Model):
         """Network, dynamics and nominal policy for :func:`locsec.simulate.rollout`."""
         if self.steps < 1:
             raise ValidationError("steps", self.steps, "must be a positive integer")
-        return Plant(self.build_network(), self.build_dynamics(), self.build_policy(), self.steps)
+        safety = self.build_safety()
+        return Plant(
+            self.build_network(),
+            self.build_dynamics(),
+            self.build_policy(),
+            self.steps,
+            None if safety.is_empty else safety,
+        )
 
     def build_start(self) -> np.ndarray:
         if len(self.start) != 4:
@@ -417,8 +629,9 @@ class Scenario(_Model):
         plant = plant or self.build_plant()
         spec = self.adversary
         mean = self.build_start() if spec.prior_mean is None else spec.prior_mean
+        kind = RaoBlackwellisedFilter if spec.filter == "rbpf" else ParticleFilter
         with _field_prefix("adversary"):
-            return ParticleFilter(
+            return kind(
                 plant.dynamics,
                 plant.network,
                 n_particles=spec.particles if particles is None else particles,
@@ -460,6 +673,30 @@ class Scenario(_Model):
 
     def build_nominal(self) -> NominalController:
         return NominalController()
+
+    def build_safety(self) -> Safety:
+        """The ``[safety]`` constraints (:class:`locsec.safety.Safety`; empty without the
+        table: :attr:`~locsec.safety.Safety.is_empty`)."""
+        spec = self.safety
+        with _field_prefix("safety"):
+            zones: list[Disc | Polygon] = []
+            for k, zone in enumerate(spec.keep_out):
+                try:
+                    if zone.vertices is not None:
+                        zones.append(Polygon(np.array(zone.vertices, dtype=float)))
+                    else:
+                        zones.append(Disc(zone.center, zone.radius))  # type: ignore[arg-type]
+                except ValidationError as exc:
+                    raise exc.prefixed(f"keep_out[{k}].") from None
+            return Safety(
+                tuple(zones),
+                speed_max=spec.speed_max,
+                u_max=spec.u_max,
+                u_norm=spec.u_norm,
+                margin=spec.margin,
+                gains=spec.gains,
+                sides=spec.sides,
+            )
 
     def check(self) -> None:
         """Build every object once so that every field is checked; raise listing every problem."""
@@ -614,6 +851,60 @@ class Scenario(_Model):
             raise ValidationError.collect(problems) from None
         except RecursionError:
             raise ValidationError(path, MISSING, "is nested too deeply") from None
+
+
+def _table_network(spec: NetworkSpec) -> Network:
+    """The network of a node table ``[[network.node]]`` (fields named ``node[j].NAME``)."""
+    from locsec.sensing import KINDS
+
+    assert spec.node is not None
+    if spec.sigma != 1.0:
+        raise ValidationError(
+            "sigma", spec.sigma, "is per node with [[network.node]]: give each node its sigma"
+        )
+    models = []
+    problems: list[ValidationError] = []
+    for j, node in enumerate(spec.node):
+        required, optional = _NODE_PARAMETERS[node.kind]
+        given = {
+            name: getattr(node, name)
+            for name in ("sigma", "exponent", "d0", "sigma_db", "p0_dbm", "reference")
+            if getattr(node, name) is not None
+        }
+        for name in sorted(set(given) - set(required) - set(optional)):
+            problems.append(
+                ValidationError(
+                    f"node[{j}].{name}", given[name], f"is not a parameter of a {node.kind} node"
+                )
+            )
+        missing = [name for name in required if name not in given]
+        for name in missing:
+            problems.append(
+                ValidationError(
+                    f"node[{j}].{name}", MISSING, f"is missing (required for a {node.kind} node)"
+                )
+            )
+        if missing or problems:
+            continue
+        kwargs = {name: given[name] for name in (*required, *optional) if name in given}
+        try:
+            models.append(KINDS[node.kind](**kwargs))
+        except ValidationError as exc:
+            problems.append(ValidationError(f"node[{j}].{exc.field}", exc.value, exc.reason))
+    if problems:
+        raise ValidationError.collect(problems)
+    nodes = np.array([n.position for n in spec.node], dtype=float).reshape(-1, 2)
+    rii = spec.rii
+    if rii == "max":
+        if not all(m.kind == "range" and m.exponent == 0.0 for m in models):
+            raise ValidationError("rii", rii, "applies to range nodes only (exponent 0)")
+        rii = float(max(1.0 / m.sigma**2 for m in models))
+    try:
+        return Network(nodes, rii=rii, sensors=models)
+    except ValidationError as exc:
+        field = re.sub(r"^sensors\[(\d+)\]", r"node[\1]", exc.field)
+        field = re.sub(r"^nodes\[(\d+)\]", r"node[\1].position", field)
+        raise ValidationError(field, exc.value, exc.reason) from None
 
 
 def _letter_nominal() -> NominalSpec:

@@ -28,19 +28,28 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.adversary import ParticleFilter
+from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
 from locsec.control.base import Controller, Plant
 from locsec.errors import ValidationError, require_finite
 from locsec.information import _rollout_pcrb
 from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
 
-__all__ = ["EMULATIONS", "Emulation", "Rollout", "default_chunk_runs", "default_workers", "rollout"]
+__all__ = [
+    "EMULATIONS",
+    "Emulation",
+    "Rollout",
+    "adversary_label",
+    "default_chunk_runs",
+    "default_workers",
+    "observe",
+    "rollout",
+]
 
 FloatArray = NDArray[np.float64]
 Emulation = Literal["independent", "oracle"]
@@ -97,6 +106,26 @@ class Rollout:
         Wall time of each batched control decision.
     controller : str
     alpha : float
+    ranges : ndarray, shape (R, T, S), optional
+        The adversary's measurements ``r_1 .. r_T`` (eq. (1)), so that other adversaries can
+        filter the same runs (:func:`observe`).
+    covariances : ndarray, shape (R, T+1, 4, 4), optional
+        The adversary filter's posterior covariance after each measurement.
+    smoothed : ndarray, shape (R, T+1, 4), optional
+        The adversary's track after the mission smoothed by Rauch-Tung-Striebel on the Gaussian
+        approximation of its filter (:func:`locsec.adversary.rts_smooth`).
+    infeasible : ndarray of bool, shape (R, T), optional
+        Where the safety constraints (``Plant.safety``) could not all hold at a decision: the
+        safety filter then applied its least-violation change (:mod:`locsec.control.qp`).
+    slack : ndarray, shape (R, T), optional
+        The smallest achievable largest violation at those decisions (0 where feasible), in the
+        units of the change ``delta`` (m/s^2).
+    zone_clearance : ndarray, shape (R, Z), optional
+        Each run's smallest signed distance of the true positions from each keep-out zone
+        (negative: inside), with ``Plant.safety``.
+    adversary : str
+        Which adversary filtered ``estimates``: its input knowledge (``"applied"``,
+        ``"nominal"``, ``"none"``), with ``"+rbpf"`` for the Rao-Blackwellised filter.
     pcrb : ndarray, shape (R, T+1), optional
         Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
         (:mod:`locsec.information`): the plant's network and dynamics, the adversary's
@@ -118,6 +147,13 @@ class Rollout:
     emulated: FloatArray | None = None
     emulation: str = "oracle"
     pcrb: FloatArray | None = None
+    ranges: FloatArray | None = None
+    covariances: FloatArray | None = None
+    smoothed: FloatArray | None = None
+    adversary: str = "applied"
+    infeasible: NDArray[np.bool_] | None = None
+    slack: FloatArray | None = None
+    zone_clearance: FloatArray | None = None
 
     def __post_init__(self) -> None:
         if self.stuck is None:
@@ -239,13 +275,121 @@ def rollout(
         for name in parts[0]
         if name != "decision_seconds"
     }
+    fields["smoothed"] = _smooth(adversary, plant, fields)
     return Rollout(
         decision_seconds=np.stack([p["decision_seconds"] for p in parts]),
         controller=controller.name,
         alpha=float(controller.settings.alpha),
         emulation=emulation,
+        adversary=adversary_label(adversary),
         **fields,
     )
+
+
+def _safety_filter(
+    safety: Any, own: FloatArray, nominal: FloatArray, dynamics: Any, d_max: float, decision: Any
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """The change applied under ``safety``: the projection of the controller's
+    ``Decision.target`` (else its ``delta``) onto the step's safe set (discrete-time HO-CBF
+    rows, speed and input limits and the box D; :mod:`locsec.safety`), exactly, for every run
+    (:func:`locsec.control.qp.solve_qp`). Rows that cannot all hold get the least-violation
+    change, flagged. Returns the change, the flags and the slack."""
+    from locsec.control.qp import solve_qp
+
+    cons = safety.constraints(own, nominal, dynamics, d_max)
+    target = decision.delta if decision.target is None else decision.target
+    result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper)
+    return result.delta, result.infeasible | cons.conflict, result.slack
+
+
+def adversary_label(adversary: Any) -> str:
+    """``"applied"``, ``"nominal"`` or ``"none"`` (the input knowledge), ``+rbpf`` for the
+    Rao-Blackwellised filter."""
+    label = str(adversary.input_knowledge)
+    return label + "+rbpf" if isinstance(adversary, RaoBlackwellisedFilter) else label
+
+
+def _smooth(adversary: Any, plant: Plant, fields: dict[str, FloatArray]) -> FloatArray:
+    """RTS-smoothed means of the adversary's track (see :attr:`Rollout.smoothed`)."""
+    inputs = adversary.filter_input(fields["nominal"] + fields["deltas"], fields["nominal"])
+    q = motion_noise(plant.dynamics, adversary.input_knowledge, adversary.unknown_input_std)
+    # A particle covariance is PSD up to rounding of the squared coordinates (far from the origin
+    # with a collapsed cloud its smallest eigenvalue can be -1e-4): clip to the PSD cone.
+    w, v = np.linalg.eigh(fields["covariances"])
+    cov = (v * np.clip(w, 0.0, None)[..., None, :]) @ np.swapaxes(v, -1, -2)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    return rts_smooth(fields["estimates"], cov, inputs, plant.dynamics, q).means
+
+
+def observe(
+    result: Rollout, plant: Plant, adversary: Any, seed: int, smooth: bool = True
+) -> Rollout:
+    """The same runs as seen by another adversary: ``result`` with its ``estimates``,
+    ``covariances``, ``smoothed`` and ``adversary`` replaced.
+
+    The new adversary filters the recorded measurements ``result.ranges`` of the recorded
+    true paths with the inputs its knowledge gives it, drawing its particles from the same
+    random streams as the rollout's own adversary (common random numbers; the same filter and
+    seed give back ``result``'s estimates bit for bit). The agent's trajectory is not changed:
+    it planned against the rollout's adversary, and this one only watches.
+
+    Parameters
+    ----------
+    result : Rollout
+        A rollout made by :func:`rollout` (it records ``ranges``).
+    plant : Plant
+        The plant of that rollout.
+    adversary : ParticleFilter or RaoBlackwellisedFilter
+    seed : int
+        The rollout's seed.
+    smooth : bool
+        Also compute the smoothed track.
+    """
+    if result.ranges is None:
+        raise ValidationError("result.ranges", None, "is not recorded in this rollout")
+    runs, steps = result.runs, result.steps
+    sizes = block_sizes(runs)
+    children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
+    filter_seeds = [c[2].spawn(steps + 1) for c in children]
+    filter_rngs = [
+        RunStreams([np.random.default_rng(f[t]) for f in filter_seeds], sizes)
+        for t in range(steps + 1)
+    ]
+    center = _prior_centres(adversary, children, sizes, runs)
+    estimates = np.empty((runs, steps + 1, 4))
+    covariances = np.empty((runs, steps + 1, 4, 4))
+    belief = adversary.init(filter_rngs[0], runs, center)
+    estimates[:, 0] = adversary.estimate(belief)
+    covariances[:, 0] = adversary.covariance(belief)
+    for t in range(steps):
+        filter_input = adversary.filter_input(result.controls[:, t], result.nominal[:, t])
+        belief = adversary.step(belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
+        estimates[:, t + 1] = adversary.estimate(belief)
+        covariances[:, t + 1] = adversary.covariance(belief)
+    fields = {
+        "nominal": result.nominal,
+        "deltas": result.deltas,
+        "estimates": estimates,
+        "covariances": covariances,
+    }
+    smoothed = _smooth(adversary, plant, fields) if smooth else None
+    return replace(
+        result,
+        estimates=estimates,
+        covariances=covariances,
+        smoothed=smoothed,
+        adversary=adversary_label(adversary),
+    )
+
+
+def _prior_centres(
+    adversary: Any, children: list, sizes: list[int], runs: int
+) -> FloatArray | None:
+    """Each run's prior centre (``prior_center="drawn"``), from the rollout's stream 7."""
+    if adversary.prior_center != "drawn":
+        return None
+    stream = RunStreams([np.random.default_rng(c[7]) for c in children], sizes)
+    return adversary.prior_mean + stream.standard_normal((runs, 4)) * adversary.prior_std
 
 
 def _rollout_chunk(
@@ -291,6 +435,8 @@ def _rollout_chunk(
 
     states = np.empty((runs, steps + 1, 4))
     estimates = np.empty((runs, steps + 1, 4))
+    covariances = np.empty((runs, steps + 1, 4, 4))
+    measured = np.empty((runs, steps, net.n_nodes))
     emulated = np.empty((runs, steps + 1, 4))
     nominal = np.empty((runs, steps, 2))
     deltas = np.empty((runs, steps, 2))
@@ -298,15 +444,16 @@ def _rollout_chunk(
     stuck = np.zeros((runs, steps), dtype=bool)
     plan_clearance = np.full((runs, steps), np.inf)
     decision_seconds = np.empty(steps)
+    safety = plant.safety if plant.safety is not None and not plant.safety.is_empty else None
+    infeasible = np.zeros((runs, steps), dtype=bool)
+    slack = np.zeros((runs, steps))
 
     states[:, 0] = start
     # Each run's prior centre (the agent knows the adversary's prior, not its noise).
-    center = None
-    if adversary.prior_center == "drawn":
-        offsets = streams(7).standard_normal((runs, 4))
-        center = adversary.prior_mean + offsets * adversary.prior_std
+    center = _prior_centres(adversary, children, sizes, runs)
     belief = adversary.init(filter_rngs[0], runs, center)
     estimates[:, 0] = adversary.estimate(belief)
+    covariances[:, 0] = adversary.covariance(belief)
     emu_belief = adversary.init(emu_rngs[0], runs, center) if independent else belief
     emulated[:, 0] = adversary.estimate(emu_belief)
     memory = None
@@ -325,14 +472,21 @@ def _rollout_chunk(
             stuck[:, t] = decision.stuck
         if decision.plan is not None and decision.plan.shape[1] > 0:
             plan_clearance[:, t] = net.ranges(decision.plan).min(axis=(1, 2))
+        delta = decision.delta
+        if safety is not None:  # the safety filter, from the agent's own state estimate
+            delta, infeasible[:, t], slack[:, t] = _safety_filter(
+                safety, own, pi_t, dyn, controller.settings.d_max, decision
+            )
         nominal[:, t] = pi_t
-        deltas[:, t] = decision.delta
-        u = pi_t + decision.delta
+        deltas[:, t] = delta
+        u = pi_t + delta
         states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
         ranges = net.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
         filter_input = adversary.filter_input(u, pi_t)
         belief = adversary.step(belief, filter_input, ranges, filter_rngs[t + 1])
         estimates[:, t + 1] = adversary.estimate(belief)
+        covariances[:, t + 1] = adversary.covariance(belief)
+        measured[:, t] = ranges
         if independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
             err = self_err[:, t + 1, :2] if t + 1 < steps else last_err[:, :2]
             emu_ranges = net.sample(states[:, t + 1, :2] + err, noise=emu_noise[:, t])
@@ -342,11 +496,23 @@ def _rollout_chunk(
         emulated[:, t + 1] = adversary.estimate(emu_belief)
     det_j = net.det_fim(states[..., :2])
     pcrb = _rollout_pcrb(states, net, dyn, adversary.prior_std)
+    safety_fields: dict[str, FloatArray] = {}
+    if safety is not None:
+        safety_fields = {
+            "infeasible": infeasible,
+            "slack": slack,
+            "zone_clearance": safety.signed_distance(states[..., :2]).min(axis=1)
+            if safety.keep_out
+            else np.empty((runs, 0)),
+        }
     return {
+        **safety_fields,
         "states": states,
         "nominal": nominal,
         "deltas": deltas,
         "estimates": estimates,
+        "covariances": covariances,
+        "ranges": measured,
         "emulated": emulated,
         "det_j": det_j,
         "pcrb": pcrb,

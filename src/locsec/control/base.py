@@ -46,12 +46,16 @@ class Plant:
     policy : NominalPolicy
     steps : int
         Number of control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``).
+    safety : locsec.safety.Safety, optional
+        Keep-out zones, speed and input limits. The rollout applies them to every policy's
+        change as a safety filter (:func:`locsec.simulate.rollout`); None: none.
     """
 
     network: Network
     dynamics: DoubleIntegrator
     policy: NominalPolicy
     steps: int
+    safety: Any = None
 
 
 class Decision(NamedTuple):
@@ -73,6 +77,11 @@ class Decision(NamedTuple):
         the one-step closed forms (taylor).
     stuck : ndarray of bool, shape (R,), optional
         Where the solver's line search found no descent before meeting its tolerance.
+    target : ndarray, shape (R, 2), optional
+        The point whose projection onto the safe set is the controller's constrained answer
+        (taylor: ``-alpha dt z / 2``, unclipped, so that the safety filter's projection is the
+        exact constrained P2 (13)); None: ``delta`` itself (the filter then changes it
+        minimally).
     """
 
     delta: FloatArray
@@ -80,6 +89,7 @@ class Decision(NamedTuple):
     converged: NDArray[np.bool_] | None = None
     plan: FloatArray | None = None
     stuck: NDArray[np.bool_] | None = None
+    target: FloatArray | None = None
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,80 @@ def _det_j(ca, px, py, nodes: FloatArray, rii: FloatArray):
     return jxx * jyy - jxy * jxy
 
 
+def _det_j_network(ca, px, py, network):
+    """Symbolic ``det J`` of a network of sensor models (:mod:`locsec.sensing`).
+
+    ``J = sum_j a_j(d) u u^T + b_j(d) u_perp u_perp^T - sum_groups v v^T / W``, the same terms
+    as :meth:`locsec.network.Network.fim`.
+    """
+    c = network._coefficients
+    jxx = jyy = jxy = 0
+    vs = {ref: [0, 0] for ref in network._groups.refs}
+    group_of = {}
+    for ref, idx, w in zip(
+        network._groups.refs, network._groups.members, network._groups.weights, strict=True
+    ):
+        for j, wj in zip(idx.tolist(), w.tolist(), strict=True):
+            group_of[j] = (ref, wj)
+    for j, (qx, qy) in enumerate(network.nodes.tolist()):
+        dx, dy = qx - px, qy - py
+        d2 = dx * dx + dy * dy
+        d = ca.sqrt(d2)
+        a = float(c.a1[j]) * (d / float(c.d0[j])) ** (-float(c.m[j])) + float(c.a2[j]) / d2
+        b = float(c.b2[j]) / d2
+        ux, uy = dx / d, dy / d
+        jxx += a * ux * ux + b * uy * uy
+        jyy += a * uy * uy + b * ux * ux
+        jxy += (a - b) * ux * uy
+        if j in group_of:
+            ref, wj = group_of[j]
+            vs[ref][0] += wj * ux
+            vs[ref][1] += wj * uy
+    for ref, total in zip(network._groups.refs, network._groups.totals, strict=True):
+        vx, vy = vs[ref]
+        jxx -= vx * vx / total
+        jyy -= vy * vy / total
+        jxy -= vx * vy / total
+    return jxx * jyy - jxy * jxy
+
+
+def _posterior_term(ca, objective: Any, plan: list[tuple[Any, Any]]) -> tuple[Any, list[Any]]:
+    """Symbolic ``sum_k w_k tr([J_{t+k}^{-1}]_pp)`` of the posterior objective
+    (:mod:`locsec.control.posterior`): the Bayesian information recursion written out in
+    CasADi, ``J^- = (F J^{-1} F^T + Q)^{-1}``, then ``J^+ = J^- + E M(p) E^T``, with the
+    per-run parameters ``J_t`` (16 entries) and ``p_{t+1}`` (2) returned as symbols."""
+    f = ca.DM(objective.transition)
+    q = ca.DM(objective.process_noise)
+    info0 = ca.SX.sym("info0", 16)
+    first = ca.SX.sym("first", 2)
+
+    def measurement(px, py):
+        if objective.network is not None:  # sensor models: the network's own terms
+            raise LocsecError("the 'ipopt' posterior reference supports range networks only")
+        m = ca.SX.zeros(2, 2)
+        for (qx, qy), lam in zip(objective.nodes, objective.meas_info, strict=True):
+            dx, dy = qx - px, qy - py
+            d2 = dx * dx + dy * dy
+            m += lam * ca.vertcat(ca.horzcat(dx * dx, dx * dy), ca.horzcat(dx * dy, dy * dy)) / d2
+        return m
+
+    def update(j, px, py):
+        predicted = ca.inv(f @ ca.inv(j) @ f.T + q)
+        m = ca.SX.zeros(4, 4)
+        m[:2, :2] = measurement(px, py)
+        return predicted + m
+
+    j = update(ca.reshape(info0, 4, 4), first[0], first[1])
+    total = 0
+    for k, (px, py) in enumerate(plan):
+        j = update(j, px, py)
+        weight = float(objective.target_weights[k])
+        if weight:
+            cov = ca.inv(j)
+            total += weight * (cov[0, 0] + cov[1, 1])
+    return total, [info0, first]
+
+
 def solve_ipopt(
     objective: WindowObjective,
     starts: FloatArray,
@@ -90,14 +164,20 @@ def solve_ipopt(
     offsets = ca.SX.sym("offsets", n_samples * n_pos * 2)
     weights = ca.SX.sym("w", n_samples)
     value = ca.sumsqr(x)
-    for m in range(n_samples):
+    posterior = getattr(objective, "info0", None) is not None
+    if posterior:  # the posterior objective (certainty-equivalent plan only)
+        term, extra = _posterior_term(ca, objective, plan)
+        value -= objective.alpha * term
+    for m in range(n_samples if not posterior else 0):
         for k in range(n_pos):
             base = (m * n_pos + k) * 2
             px, py = plan[k][0] + offsets[base], plan[k][1] + offsets[base + 1]
-            value += (
-                objective.alpha * weights[m] * _det_j(ca, px, py, objective.nodes, objective.rii)
-            )
-    params = [pos_free, pos_gain, offsets, weights]
+            if objective.network is not None:  # sensor models
+                det = _det_j_network(ca, px, py, objective.network)
+            else:
+                det = _det_j(ca, px, py, objective.nodes, objective.rii)
+            value += objective.alpha * weights[m] * det
+    params = [pos_free, pos_gain, offsets, weights] + (extra if posterior else [])
     constraints = []
     if objective.has_speed:
         vel_free, vel_gain, vel = affine("vel", objective.free_velocities.shape[1])
@@ -139,6 +219,8 @@ def solve_ipopt(
             (objective.free_positions[r] - plan_free[None]).ravel(),
             objective.sample_weights[r],
         ]
+        if posterior:
+            pvals += [objective.info0[r].T.ravel(), objective.first_position[r]]
         if objective.has_speed:
             pvals += [objective.free_velocities[r].ravel(), objective.velocity_gain[r].ravel()]
         if objective.has_terminal:

@@ -30,10 +30,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from locsec.errors import ValidationError
+
 # Trusted inputs inside the solvers' loops: the unchecked kernels (the network checked its arrays).
 from locsec.fisher import _det_fim as det_fim
 from locsec.fisher import _grad_det_fim as grad_det_fim
 from locsec.fisher import _hess_det_fim as hess_det_fim
+from locsec.network import Network
 
 __all__ = ["WindowObjective"]
 
@@ -95,6 +98,10 @@ class WindowObjective:
         Terminal requirement ``||p_T - goal|| <= radius`` (``inf``: none).
     clearance : float
         Every planned position at least this far from every node (0: no requirement).
+    network : Network, optional
+        The network when its nodes carry sensor models (:mod:`locsec.sensing`): ``det J`` and
+        its derivatives come from :meth:`Network.det_fim` and its kin (``rii`` is then None).
+        A range network (``network.plain``) uses the range kernels with ``nodes`` and ``rii``.
     """
 
     free_positions: FloatArray
@@ -118,9 +125,37 @@ class WindowObjective:
     terminal_multipliers: FloatArray | None = None
     clearance_multipliers: FloatArray | None = None
 
+    #: The network, when its nodes carry sensor models (:mod:`locsec.sensing`): det J and its
+    #: derivatives then come from it. None: the range kernels with ``nodes`` and ``rii``.
+    network: Network | None = None
+
     def __post_init__(self) -> None:
         if self.plan_free is None:
             self.plan_free = self.free_positions[:, 0]
+        if self.network is not None and self.network.plain:
+            self.network = None  # the range kernels with nodes and rii: the fast path
+        if self.network is None and self.rii is None:
+            raise ValidationError(
+                "network",
+                None,
+                "a network of sensor models (no range RIIs) must be passed as "
+                "WindowObjective(..., network=plant.network)",
+            )
+
+    def _det(self, pos: FloatArray) -> FloatArray:
+        if self.network is not None:
+            return self.network._det_fim(pos)
+        return det_fim(pos, self.nodes, self.rii)
+
+    def _grad(self, pos: FloatArray) -> FloatArray:
+        if self.network is not None:
+            return self.network._grad_det_fim(pos)
+        return grad_det_fim(pos, self.nodes, self.rii)
+
+    def _hess(self, pos: FloatArray) -> FloatArray:
+        if self.network is not None:
+            return self.network._hess_det_fim(pos)
+        return hess_det_fim(pos, self.nodes, self.rii)
 
     @property
     def n_deltas(self) -> int:
@@ -168,22 +203,22 @@ class WindowObjective:
 
     def secrecy_cost(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``alpha * sum_m w_m sum_k det J(p_{t+k})``, shape ``(r,)``."""
-        det = det_fim(self.positions(delta, rows), self.nodes, self.rii).sum(axis=-1)
+        det = self._det(self.positions(delta, rows)).sum(axis=-1)
         return self.alpha * np.einsum("rm,rm->r", self.sample_weights[rows], det)
 
     def secrecy(self, delta: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
         """The secrecy term and its gradient ``(r, W, 2)`` (subclasses change the term)."""
         pos = self.positions(delta, rows)
         weights = self.sample_weights[rows]
-        det = det_fim(pos, self.nodes, self.rii).sum(axis=-1)
+        det = self._det(pos).sum(axis=-1)
         value = self.alpha * np.einsum("rm,rm->r", weights, det)
-        grad_pos = grad_det_fim(pos, self.nodes, self.rii)  # (r, M, K, 2)
+        grad_pos = self._grad(pos)  # (r, M, K, 2)
         weighted = np.einsum("rm,rmkc->rkc", weights, grad_pos)
         return value, self.alpha * _pull(self.gain[rows], weighted)
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """Hessian ``(r, W, 2, W, 2)`` of :meth:`secrecy`."""
-        hess_pos = hess_det_fim(self.positions(delta, rows), self.nodes, self.rii)
+        hess_pos = self._hess(self.positions(delta, rows))
         weighted = np.einsum("rm,rmkcd->rkcd", self.sample_weights[rows], hess_pos)
         return self.alpha * _sandwich(self.gain[rows], weighted)
 

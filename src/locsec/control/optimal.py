@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.adversary import FilterState
+from locsec.adversary import FilterState, ParticleFilter
 from locsec.control.base import ControllerSettings, Decision, Plant
 from locsec.control.objective import WindowObjective
 from locsec.control.posterior import PosteriorObjective
@@ -126,10 +126,6 @@ class OptimalController:
             raise ValidationError("objective", self.objective, "must be 'det_j' or 'posterior'")
         if self.target not in ("final", "mean"):
             raise ValidationError("target", self.target, "must be 'final' or 'mean'")
-        if self.objective == "posterior" and self.solver == "ipopt":
-            raise ValidationError(
-                "solver", self.solver, "the posterior objective needs 'newton' or 'spg'"
-            )
         if self.belief not in ("point", "particles", "unscented"):
             raise ValidationError(
                 "belief", self.belief, "must be 'point', 'particles' or 'unscented'"
@@ -200,8 +196,7 @@ class OptimalController:
                 samples = np.take_along_axis(belief.particles, idx[..., None], axis=1)
                 sample_w = np.full(idx.shape, 1.0 / self.samples)
             return samples + (x_ce - mean)[:, None, :], sample_w
-        centred = belief.particles - mean[:, None, :]
-        cov = np.einsum("rn,rni,rnj->rij", weights, centred, centred)
+        cov = ParticleFilter.covariance(belief)  # with an RBPF's shared velocity covariance
         eigval, eigvec = np.linalg.eigh(cov)
         root = eigvec * np.sqrt(np.clip(eigval, 0.0, None) * (4 + _UT_KAPPA))[:, None, :]
         offsets = np.concatenate(
@@ -240,6 +235,7 @@ class OptimalController:
         # A sample's deviation from x_ce moves through the same closed loop.
         offsets = np.einsum("rkcd,rmd->rmkc", trans[:, cost, :2, :], points - x_ce[:, None, :])
         common = {
+            "network": plant.network,
             "plan_free": plan_free,
             "clearance": self.node_clearance + _CLEARANCE_SLACK if self.node_clearance > 0 else 0.0,
         }
@@ -264,7 +260,9 @@ class OptimalController:
                 first_position=states[:, 1, :2],
                 transition=plant.dynamics.a,
                 process_noise=np.asarray(plant.dynamics.q, dtype=float),
-                meas_info=1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2,
+                meas_info=None
+                if plant.network.sigma is None
+                else 1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2,
                 target_weights=target,
             )
         else:
@@ -460,15 +458,13 @@ class OptimalController:
 
 def _belief_information(belief: FilterState | None) -> FloatArray:
     """The agent's belief of the adversary's information ``J_t``: the inverse covariance of the
-    emulated filter's weighted particles ``(R, 4, 4)`` (regularised where they collapse)."""
+    emulated filter's weighted particles ``(R, 4, 4)`` (regularised where they collapse; a
+    Rao-Blackwellised belief adds its velocity covariance, see ``ParticleFilter.covariance``)."""
     if belief is None:
         raise ValidationError(
             "objective", "posterior", "needs the emulated filter's particles (a belief)"
         )
-    weights = np.exp(belief.log_weights)
-    mean = np.einsum("rn,rni->ri", weights, belief.particles)
-    centred = belief.particles - mean[:, None, :]
-    cov = np.einsum("rn,rni,rnj->rij", weights, centred, centred)
+    cov = ParticleFilter.covariance(belief)
     floor = 1e-12 * np.maximum(1.0, np.trace(cov, axis1=1, axis2=2))
     cov = cov + floor[:, None, None] * np.eye(4)
     return np.linalg.inv(cov)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective, _flat
+from locsec.control.objective import WindowObjective, _pull
 
 __all__ = ["PosteriorObjective", "range_information", "range_information_derivative"]
 
@@ -46,7 +46,7 @@ def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> Flo
     diff = nodes - p[..., None, :]
     dist = np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), _MIN_DISTANCE)
     u = diff / dist
-    return np.einsum("j,...jc,...jd->...cd", info, u, u)
+    return np.einsum("...jc,...jd->...cd", u * info[:, None], u)
 
 
 def range_information_derivative(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
@@ -93,16 +93,29 @@ class PosteriorObjective(WindowObjective):
 
     PER_RUN = (*WindowObjective.PER_RUN, "info0", "first_position")
 
+    def _information(self, p: FloatArray) -> FloatArray:
+        """``M(p)`` of the adversary's likelihood, ``(..., 2, 2)``: for sensor models
+        (``network`` set) the network's :meth:`~locsec.network.Network.measurement_fim`."""
+        if self.network is not None:
+            return self.network.measurement_fim(p)
+        return range_information(p, self.nodes, self.meas_info)
+
+    def _information_derivative(self, p: FloatArray) -> FloatArray:
+        """``d M / d p_e``, ``(..., 2[e], 2, 2)``."""
+        if self.network is not None:
+            return self.network.measurement_fim_derivative(p)
+        return range_information_derivative(p, self.nodes, self.meas_info)
+
     def predicted_bounds(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``tr([J_{t+k}^{-1}]_pp)`` of the planned positions ``p_{t+2} .. p_{t+K+1}``, (r, K)."""
         return self._recursion(delta, rows, derivatives=False)[0]
 
     def secrecy(self, delta: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
-        bounds, dbounds = self._recursion(delta, rows, derivatives=True)
-        w = self.target_weights
-        value = -self.alpha * bounds @ w
-        grad = -self.alpha * np.einsum("k,rkn->rn", w, dbounds)
-        return value, grad.reshape(delta.shape)
+        bounds, dpositions = self._recursion(delta, rows, derivatives=True)
+        value = -self.alpha * bounds @ self.target_weights
+        # The bounds' gradient in the planned positions, pulled back to the deltas (chain rule
+        # through the linearised prediction p_k = p_k^free + sum_i G_{k,i} delta_i).
+        return value, -self.alpha * _pull(self.gain[rows], dpositions)
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         r, w = delta.shape[:2]
@@ -120,45 +133,46 @@ class PosteriorObjective(WindowObjective):
     def _recursion(
         self, delta: FloatArray, rows: NDArray[np.intp], derivatives: bool
     ) -> tuple[FloatArray, FloatArray | None]:
-        r, w = delta.shape[:2]
-        n = 2 * w
+        """The predicted bounds ``(r, K)`` and, with ``derivatives``, the gradient of
+        ``sum_k w_k bound_k`` in the planned positions ``(r, K, 2)``.
+
+        The gradient is reverse mode (the adjoint of the recursion), so it costs a few 4x4
+        products per step whatever the window's length: with ``C = J^{-1}`` and
+        ``J^- = (F C F^T + Q)^{-1}``, an adjoint ``A = d phi / d J^+`` after the measurement
+        goes back through the prediction as ``C F^T J^- A J^- F C`` (from ``dJ^{-1} =
+        -J^{-1} dJ J^{-1}`` twice); the bound ``tr(E^T J^{-1} E)`` adds ``-J^{-1} E E^T J^{-1}``,
+        and the measurement's position information gives ``d phi / d p_e = tr(A_pp dM/dp_e)``.
+        """
         f, q = self.transition, self.process_noise
         positions = self.plan_positions(delta, rows)  # (r, K, 2)
-        gains = _flat(self.gain[rows])  # (r, K, 2, n): d p_k / d delta
-        info = self.info0[rows].copy()
-        dinfo = np.zeros((r, n, 4, 4)) if derivatives else None
+        steps = positions.shape[1]
 
-        def add_measurement(j, dj, p, dp):
-            m = range_information(p, self.nodes, self.meas_info)
-            j[:, :2, :2] += m
-            if dj is not None and dp is not None:
-                dm = range_information_derivative(p, self.nodes, self.meas_info)  # (r,2,2,2)
-                dj[:, :, :2, :2] += np.einsum("ren,recd->rncd", dp, dm)
-
-        def predict(j, dj):
+        def predict(j: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
             cov = np.linalg.inv(j)
-            pred = f @ cov @ f.T + q
-            j_next = np.linalg.inv(pred)
-            j_next = 0.5 * (j_next + np.swapaxes(j_next, -1, -2))
-            if dj is None:
-                return j_next, None
-            # d cov = -cov dJ cov; d pred = F d cov F^T; d J' = -J' d pred J'
-            dcov = -np.einsum("rab,rnbc,rcd->rnad", cov, dj, cov)
-            dpred = np.einsum("ab,rnbc,dc->rnad", f, dcov, f)
-            dj_next = -np.einsum("rab,rnbc,rcd->rnad", j_next, dpred, j_next)
-            return j_next, dj_next
+            j_next = np.linalg.inv(f @ cov @ f.T + q)
+            return cov, 0.5 * (j_next + np.swapaxes(j_next, -1, -2))
 
-        info, dinfo = predict(info, dinfo)
-        add_measurement(info, None, self.first_position[rows], None)
-        bounds = np.empty((r, positions.shape[1]))
-        dbounds = np.empty((r, positions.shape[1], n)) if derivatives else None
-        for k in range(positions.shape[1]):
-            info, dinfo = predict(info, dinfo)
-            add_measurement(info, dinfo, positions[:, k], gains[:, k] if derivatives else None)
+        _, info = predict(self.info0[rows])
+        info[:, :2, :2] += self._information(self.first_position[rows])
+        bounds = np.empty((r := positions.shape[0], steps))
+        tape = []
+        for k in range(steps):
+            before, predicted = predict(info)
+            info = predicted.copy()
+            info[:, :2, :2] += self._information(positions[:, k])
             cov = np.linalg.inv(info)
             bounds[:, k] = cov[:, 0, 0] + cov[:, 1, 1]
-            if derivatives:
-                # d tr(E^T J^-1 E) = -tr(E^T J^-1 dJ J^-1 E)
-                dcov = -np.einsum("rab,rnbc,rcd->rnad", cov, dinfo, cov)
-                dbounds[:, k] = dcov[:, :, 0, 0] + dcov[:, :, 1, 1]
-        return bounds, dbounds
+            tape.append((before, predicted, cov))
+        if not derivatives:
+            return bounds, None
+        dm = self._information_derivative(positions)  # (r, K, 2, 2, 2)
+        dpositions = np.empty((r, steps, 2))
+        adjoint = np.zeros((r, 4, 4))
+        for k in range(steps - 1, -1, -1):
+            before, predicted, cov = tape[k]
+            side = cov[:, :, :2]  # J^{-1} E
+            adjoint -= self.target_weights[k] * (side @ np.swapaxes(side, -1, -2))
+            dpositions[:, k] = np.einsum("rcd,recd->re", adjoint[:, :2, :2], dm[:, k])
+            back = predicted @ f @ before  # J^- F C
+            adjoint = np.swapaxes(back, -1, -2) @ adjoint @ back
+        return bounds, dpositions

@@ -158,5 +158,14 @@ class TaylorController:
             p_pred = plant.dynamics.predict_position(x_ce, nominal, steps=2)
         s = self.settings
         net = plant.network
+        if plant.safety is not None and not plant.safety.is_empty:
+            # The rollout's safety filter projects the unclipped step onto the safe set and the
+            # box: that is the exact solution of the constrained P2 (13).
+            z = net.grad_det_fim(p_pred)
+            delta = _clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX))
+            return Decision(delta, target=(-0.5 * s.alpha * dt) * z)
+        if not net.plain:  # sensor models: the network's gradient (the same step, P2 (13))
+            z = net._grad_det_fim(as_points("predicted_position", p_pred))
+            return Decision(_clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX)))
         delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)
         return Decision(delta)

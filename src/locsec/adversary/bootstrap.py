@@ -6,8 +6,10 @@ emulation of the adversary (footnote 3) is the same filter run on the same measu
 
 Settings the letter leaves open, with their defaults (see the README for which reproduce it):
 
-- ``n_particles``: 8000 (the smallest power-of-two multiple of 1000 at which doubling it moves
-  the letter's Fig. 2(b) means by less than their Monte Carlo standard error; see the README).
+- ``n_particles``: 8000 (doubling it still moves the letter's Fig. 2(b) means by up to 1.2
+  standard errors for some seeds; the scenarios' default is the Rao-Blackwellised filter
+  :class:`~locsec.adversary.RaoBlackwellisedFilter` at 2000 particles, which meets that
+  criterion; see the README).
 - prior: Gaussian, std ``(1, 1, 0.1, 0.1)`` on ``(p_x, p_y, v_x, v_y)``, centred
   (``prior_center="drawn"``, the default) on a draw from ``N(true start, std^2)`` for each run,
   so that the truth is a draw from the adversary's prior (the Bayesian setting in which the
@@ -284,10 +286,21 @@ class ParticleFilter:
 
     @staticmethod
     def covariance(state: FilterState) -> FloatArray:
-        """Weighted posterior covariance of each run, shape ``(R, 4, 4)``."""
+        """Weighted posterior covariance of each run, shape ``(R, 4, 4)``.
+
+        The one way to get a belief's covariance, for either filter: a Rao-Blackwellised state
+        (:class:`~locsec.adversary.rbpf.RaoBlackwellisedState`, whose velocity columns are
+        conditional means) adds its shared velocity covariance to the velocity block (the law
+        of total covariance).
+        """
         w = np.exp(state.log_weights)
         centred = state.particles - ParticleFilter.estimate(state)[:, None, :]
-        return np.einsum("rn,rni,rnj->rij", w, centred, centred)
+        # (w x)^T x by batched matmul: a three-operand einsum is several times slower.
+        cov = np.swapaxes(w[..., None] * centred, 1, 2) @ centred
+        conditional = getattr(state, "velocity_covariance", None)
+        if conditional is not None:
+            cov[:, 2:, 2:] += conditional
+        return cov
 
 
 def _normalise(log_w: FloatArray) -> FloatArray:
