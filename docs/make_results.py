@@ -599,10 +599,30 @@ def _number(value: Any, unit: str) -> str:
 def render_performance(data: dict[str, Any]) -> str:
     """The headline table of ``benchmarks/results/all.json`` (``python benchmarks/run_all.py``)."""
     machine = data.get("machine", {})
+    reused = [
+        f"{script} ({data.get(name, {}).get('machine', {}).get('date', '?')[:16]}, locsec "
+        f"{data.get(name, {}).get('machine', {}).get('locsec', '?')})"
+        for script, name in (
+            ("bench_filter", "filter"),
+            ("bench_controllers", "controllers"),
+            ("bench_fisher", "fisher"),
+            ("bench_reproduce", "reproduce"),
+            ("bench_rbpf", "rbpf"),
+            ("bench_sensing", "sensing"),
+            ("bench_envs", "envs"),
+        )
+        if data.get("runs", {}).get(script, {}).get("reused")
+    ]
     lines = [
         f"One run of `python benchmarks/run_all.py` (locsec {machine.get('locsec', '?')}, "
         f"{machine.get('cpus', '?')} cores, {machine.get('date', '?')}; medians of repeated "
-        "timings, competitors side by side in the same run):",
+        "timings, competitors side by side in the same run"
+        + (
+            f"; not rerun this time, their last results reused: {', '.join(reused)}"
+            if reused
+            else ""
+        )
+        + "):",
         "",
         "| figure | measured | target | met |",
         "| --- | --- | --- | --- |",
