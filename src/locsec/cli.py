@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import warnings
 
 #: Exit codes of an interrupted command: 128 + the signal (SIGINT 130, SIGTERM 143).
 INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -612,6 +613,7 @@ def _preflight_compare(
                 variant.build_controller(name=name, alpha=float(alphas[0]), **options)
     objectives = args.objectives or ("det_j",)
     posterior = args.posterior_alphas or experiments.DEFAULT_POSTERIOR_ALPHAS
+    experiments.check_posterior_controllers(objectives, controllers)
     for name, horizon, d_max, objective, grid in experiments.compare_settings(
         resolved, controllers, alphas, horizons, d_maxes, (), objectives, posterior
     ):
@@ -827,7 +829,11 @@ def _run(argv: Sequence[str] | None = None) -> int:
         from locsec import limits
 
         limits.set_memory_limit(getattr(args, "max_memory", None))
-        return _COMMANDS[args.command](args)
+        with warnings.catch_warnings():
+            # Floating-point warnings of extreme inputs stay off stderr (one line per error):
+            # every results file is checked for NaN and infinity before it is written.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return _COMMANDS[args.command](args)
     except LocsecError as exc:
         if debug:
             raise

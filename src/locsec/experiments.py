@@ -162,6 +162,7 @@ class Experiment:
         found = [
             metrics.mission_warning(labelled, None, self.nominal),
             convergence_warning(labelled),
+            safety_warning({"nominal": self.nominal, "random": self.random, **labelled}),
         ]
         return [w for w in found if w is not None]
 
@@ -586,6 +587,8 @@ class Comparison:
             labelled = {f"{self.label(*key)} α={a:g}": r for a, r in by_alpha.items()}
             found.append(metrics.mission_warning(labelled, None, self.nominal))
             found.append(convergence_warning(labelled))
+            found.append(safety_warning(labelled))
+        found.append(safety_warning({"nominal": self.nominal, "random": self.random}))
         return [w for w in found if w is not None]
 
 
@@ -632,6 +635,7 @@ def compare(
     scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
     check_compare_grid(controllers, alphas, horizons, horizon_d_max, horizon_alphas)
     check_compare_watch(objectives, adversaries, posterior_alphas)
+    check_posterior_controllers(objectives, controllers)
     tic = time.perf_counter()
     roll = scenario_roller(scenario, progress, workers=1)
 
@@ -708,6 +712,18 @@ def check_compare_watch(
     for k, a in enumerate(posterior_alphas):
         if not np.isfinite(a) or a < 0:
             raise ValidationError(f"posterior_alphas[{k}]", a, "must be a finite number >= 0")
+
+
+def check_posterior_controllers(objectives: Sequence[str], controllers: Sequence[str]) -> None:
+    """The posterior objective needs a controller that has it (:data:`POSTERIOR_CONTROLLERS`):
+    without one, the comparison would have no posterior row at all."""
+    if "posterior" in objectives and not any(c in POSTERIOR_CONTROLLERS for c in controllers):
+        raise ValidationError(
+            "objectives",
+            "posterior",
+            f"needs one of the controllers {', '.join(POSTERIOR_CONTROLLERS)} (the others have "
+            "only det_j); add one with --controllers",
+        )
 
 
 def compare_settings(
@@ -787,6 +803,34 @@ def compare_variant(scenario: Scenario, name: str, d_max: float) -> Scenario:
     controller (:func:`compare_options`), so no controller is given another's options."""
     return scenario.with_updates(
         {"controller.d_max": d_max, "controller.options": compare_options(scenario, name)}
+    )
+
+
+def safety_warning(labelled: Mapping[str, Rollout]) -> str | None:
+    """A warning naming the rollouts whose safety constraints could not all hold at some
+    decision, or whose true path entered a keep-out zone (None: all safe, or no constraints)."""
+    bad = []
+    for label, result in labelled.items():
+        if result.infeasible is None:
+            continue
+        entries = (
+            int(np.sum(result.zone_clearance.min(axis=1) < 0))
+            if result.zone_clearance is not None and result.zone_clearance.size
+            else 0
+        )
+        infeasible = float(result.infeasible.mean())
+        if entries or infeasible > 0:
+            bad.append(
+                f"{label} ({infeasible:.1%} of decisions infeasible, {entries} of "
+                f"{result.runs} runs inside a keep-out zone)"
+            )
+    if not bad:
+        return None
+    return (
+        "the safety constraints did not hold everywhere: "
+        + ", ".join(bad)
+        + "; a start inside a zone, a speed or input limit below the nominal's, or a box d_max "
+        "too small to brake can cause it (see infeasible_fraction, zone_entries in the results)"
     )
 
 

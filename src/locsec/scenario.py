@@ -726,7 +726,36 @@ class Scenario(_Model):
             attempt(lambda: self.build_adversary(plant))
         attempt(self.build_controller)
         attempt(self.build_random)
+        attempt(self.build_safety)
+        if network is not None:
+            problems += self._network_problems(network)
         return problems
+
+    def _network_problems(self, network: Network) -> list[ValidationError]:
+        """Settings that a network of sensor models (not range-only) does not support."""
+        if network.plain:
+            return []
+        found = []
+        if self.adversary.kernel == "numba":
+            found.append(
+                ValidationError(
+                    "adversary.kernel",
+                    "numba",
+                    "the numba kernel covers range-only networks; use kernel = 'numpy' for "
+                    "sensor models",
+                )
+            )
+        options = self.controller.options
+        if options.get("objective") == "posterior" and options.get("solver") == "ipopt":
+            found.append(
+                ValidationError(
+                    "controller.options.solver",
+                    "ipopt",
+                    "the IPOPT reference of the posterior objective supports range-only "
+                    "networks; use solver = 'newton' for sensor models",
+                )
+            )
+        return found
 
     def _nominal_problems(self) -> list[ValidationError]:
         """Settings of ``[nominal]`` that are missing for its kind, or that its kind ignores."""
@@ -799,7 +828,9 @@ class Scenario(_Model):
     # -- files ---------------------------------------------------------------------------------
     def to_toml(self) -> str:
         """The scenario as TOML text (``parse_scenario(s.to_toml()) == s``)."""
-        return tomli_w.dumps(_plain(self.model_dump(exclude_none=True)))
+        # With a node table the nodes carry their own sigma: the range form's is not written.
+        exclude = {"network": {"sigma"}} if self.network.node is not None else None
+        return tomli_w.dumps(_plain(self.model_dump(exclude_none=True, exclude=exclude)))
 
     def with_updates(self, updates: dict[str, Any]) -> Scenario:
         """A validated copy with dotted-path fields replaced, e.g. ``{"controller.alpha": 2}``."""
@@ -858,13 +889,16 @@ def _table_network(spec: NetworkSpec) -> Network:
     from locsec.sensing import KINDS
 
     assert spec.node is not None
-    if spec.sigma != 1.0:
-        raise ValidationError(
-            "sigma", spec.sigma, "is per node with [[network.node]]: give each node its sigma"
-        )
     models = []
     problems: list[ValidationError] = []
+    if "sigma" in spec.model_fields_set:
+        problems.append(
+            ValidationError(
+                "sigma", spec.sigma, "is per node with [[network.node]]: give each node its sigma"
+            )
+        )
     for j, node in enumerate(spec.node):
+        found = len(problems)  # this node's problems are the ones added from here
         required, optional = _NODE_PARAMETERS[node.kind]
         given = {
             name: getattr(node, name)
@@ -884,7 +918,7 @@ def _table_network(spec: NetworkSpec) -> Network:
                     f"node[{j}].{name}", MISSING, f"is missing (required for a {node.kind} node)"
                 )
             )
-        if missing or problems:
+        if len(problems) > found:  # this node's own problems; later nodes are still checked
             continue
         kwargs = {name: given[name] for name in (*required, *optional) if name in given}
         try:
