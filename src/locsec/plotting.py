@@ -413,5 +413,8 @@ def save(fig: Figure, out_dir: str | Path, stem: str) -> list[Path]:
         with atomic_path(target) as tmp:
             fig.savefig(tmp, dpi=150, format=ext, metadata=_METADATA[ext])
         paths.append(target)
+        # The layout was computed for the first file: keep it (a second constrained-layout
+        # pass costs as much as the drawing and gives the same positions).
+        fig.set_layout_engine("none")
     plt.close(fig)
     return paths
