@@ -3,7 +3,9 @@
 Timing (Section III): at step ``t`` the agent forms its own estimate ``x_hat_t`` and the
 certainty-equivalent state (the emulated adversary estimate ``x~_t`` or ``x_hat_t``), takes the
 nominal input ``pi_t = pi(t, x_hat_t)`` and the change ``delta_t`` from the controller, and applies
-``u_t = pi_t + delta_t``. The state moves by eq. (2); the adversary predicts, measures
+``u_t = pi_t + delta_t`` (with ``Plant.safety``, after the safety filter: the exact projection
+of the controller's answer onto the step's safe set, built from the agent's own estimate). The
+state moves by eq. (2); the adversary predicts, measures
 ``r_{t+1}`` by eq. (1) and updates its particle filter. ``det J`` is recorded at the true position
 for ``t = 0 .. T``.
 
