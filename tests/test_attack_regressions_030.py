@@ -98,3 +98,18 @@ def test_floating_point_warnings_of_extreme_inputs_stay_off_stderr(tmp_path):
     assert "RuntimeWarning" not in done.stderr
     assert done.returncode in (0, 2)
     assert done.returncode == 0 or len(lines) == 1, done.stderr
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["compare", "--objective", "posterior", "--runs", "1"],
+        ["reproduce", "--part", "5", "--runs", "1"],
+    ],
+)
+def test_abbreviated_options_are_unknown_not_another_option(argv, capsys):
+    from locsec.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments" in err and len(err.strip().splitlines()) == 1

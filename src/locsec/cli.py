@@ -50,7 +50,13 @@ EXIT_USAGE = 2
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad options as a LocsecError (one line, exit 2)."""
+    """argparse that reports bad options as a LocsecError (one line, exit 2), and takes options
+    only as spelled in full (an abbreviation such as ``--objective`` for ``--objectives`` is
+    an unknown option, not silently another one)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         # argparse writes "argument --runs: <the type's message>"; the type's messages already
