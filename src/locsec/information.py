@@ -188,10 +188,10 @@ def _sqrt2(m: FloatArray) -> FloatArray:
 
 
 def _psd_root(p: FloatArray) -> FloatArray:
-    """``S`` with ``S S^T = p`` for symmetric PSD ``p`` ``(R, 4, 4)`` (eigenvalues that rounding
-    made negative are clipped to 0)."""
+    """``S`` with ``S S^T = p`` for symmetric PSD ``p`` ``(..., n, n)`` (eigenvalues that
+    rounding made negative are clipped to 0)."""
     w, v = np.linalg.eigh(p)
-    return v * np.sqrt(np.clip(w, 0.0, None))[:, None, :]
+    return v * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
 
 
 def _covariance_recursion(

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
 from locsec.control.base import Controller, Plant
 from locsec.errors import ValidationError, require_finite
-from locsec.information import _rollout_pcrb
+from locsec.information import _psd_root, _rollout_pcrb
 from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
 
 __all__ = [
@@ -317,9 +317,8 @@ def _smooth(adversary: Any, plant: Plant, fields: dict[str, FloatArray]) -> Floa
     q = motion_noise(plant.dynamics, adversary.input_knowledge, adversary.unknown_input_std)
     # A particle covariance is PSD up to rounding of the squared coordinates (far from the origin
     # with a collapsed cloud its smallest eigenvalue can be -1e-4): clip to the PSD cone.
-    w, v = np.linalg.eigh(fields["covariances"])
-    cov = (v * np.clip(w, 0.0, None)[..., None, :]) @ np.swapaxes(v, -1, -2)
-    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    root = _psd_root(fields["covariances"])
+    cov = root @ np.swapaxes(root, -1, -2)
     return rts_smooth(fields["estimates"], cov, inputs, plant.dynamics, q).means
 
 
@@ -352,11 +351,7 @@ def observe(
     runs, steps = result.runs, result.steps
     sizes = block_sizes(runs)
     children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
-    filter_seeds = [c[2].spawn(steps + 1) for c in children]
-    filter_rngs = [
-        RunStreams([np.random.default_rng(f[t]) for f in filter_seeds], sizes)
-        for t in range(steps + 1)
-    ]
+    filter_rngs = _step_streams(children, 2, sizes, steps)
     center = _prior_centres(adversary, children, sizes, runs)
     estimates = np.empty((runs, steps + 1, 4))
     covariances = np.empty((runs, steps + 1, 4, 4))
@@ -382,6 +377,15 @@ def observe(
         smoothed=smoothed,
         adversary=adversary_label(adversary),
     )
+
+
+def _step_streams(children: list, which: int, sizes: list[int], steps: int) -> list[RunStreams]:
+    """One stream per step ``t = 0..T`` over the blocks, from each block's child ``which``
+    (2: the adversary's filter, 6: the agent's emulation of it)."""
+    seeds = [c[which].spawn(steps + 1) for c in children]
+    return [
+        RunStreams([np.random.default_rng(f[t]) for f in seeds], sizes) for t in range(steps + 1)
+    ]
 
 
 def _prior_centres(
@@ -416,11 +420,7 @@ def _rollout_chunk(
 
     disturbance = streams(0).standard_normal((runs, steps, 4))
     meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
-    filter_seeds = [c[2].spawn(steps + 1) for c in children]
-    filter_rngs = [
-        RunStreams([np.random.default_rng(f[t]) for f in filter_seeds], sizes)
-        for t in range(steps + 1)
-    ]
+    filter_rngs = _step_streams(children, 2, sizes, steps)
     ctrl_rng = streams(3)
     self_err = self_std * streams(4).standard_normal((runs, steps, 4))
     independent = emulation == "independent" and getattr(controller, "uses_emulation", True)
@@ -429,11 +429,7 @@ def _rollout_chunk(
         emu_noise = emu_stream.standard_normal((runs, steps, net.n_nodes))
         # The agent's own error at the final step (self_err covers the decision steps only).
         last_err = self_std * emu_stream.standard_normal((runs, 4))
-        emu_seeds = [c[6].spawn(steps + 1) for c in children]
-        emu_rngs = [
-            RunStreams([np.random.default_rng(f[t]) for f in emu_seeds], sizes)
-            for t in range(steps + 1)
-        ]
+        emu_rngs = _step_streams(children, 6, sizes, steps)
 
     states = np.empty((runs, steps + 1, 4))
     estimates = np.empty((runs, steps + 1, 4))
