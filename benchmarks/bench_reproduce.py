@@ -21,7 +21,8 @@ from locsec import kernels
 from locsec.scenario import letter_scenario
 
 CODE = """
-from locsec.experiments import reproduce, write_experiment
+from locsec.experiments import reproduce
+from locsec.report import write_experiment
 exp = reproduce(runs={runs}, seed=0, particles={particles}, kernel={kernel!r}, filter={filter!r})
 write_experiment(exp, {out!r})
 """

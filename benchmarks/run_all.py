@@ -33,6 +33,8 @@ BENCHMARKS = {
     "bench_rbpf": "rbpf",
     "bench_sensing": "sensing",
     "bench_envs": "envs",
+    "bench_animate": "animate",
+    "bench_stonesoup": "stonesoup",
 }
 
 
@@ -321,6 +323,36 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             None if fewest is None else fewest["ratio"],
             "x",
             50.0,
+        )
+    )
+    interop = results.get("stonesoup", {})
+    rows.append(
+        row(
+            "stonesoup",
+            "Stone Soup PF re-filtering locsec rollouts: position RMSE within 3 paired SE",
+            get(interop, "agree_within_3_se"),
+            "",
+        )
+    )
+    anim = results.get("animate", {})
+    rows.append(
+        row(
+            "animate",
+            "locsec map letter (20 runs, PNG), command wall time",
+            get(anim, "map", "cli_median_seconds"),
+            "s",
+            get(anim, "map", "target_seconds"),
+            at_least=False,
+        )
+    )
+    rows.append(
+        row(
+            "animate",
+            "locsec animate letter (GIF, one frame per step), command wall time",
+            get(anim, "animate", "cli_median_seconds"),
+            "s",
+            get(anim, "animate", "target_seconds"),
+            at_least=False,
         )
     )
     peak = get(r, "particles_1e5", "peak_rss_mib")

@@ -17,7 +17,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from locsec import experiments, plotting
+from locsec import experiments, plotting, report
 
 DOCS = Path(__file__).resolve().parent
 
@@ -77,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         return
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "letter"
-        experiments.write_experiment(experiments.reproduce(), out)
+        report.write_experiment(experiments.reproduce(), out)
         for stem in ("fig2a", "fig2b", "fig3"):
             shutil.copyfile(out / f"{stem}.png", DOCS / f"{stem}.png")
 

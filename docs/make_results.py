@@ -17,6 +17,14 @@ equals that rendering, so no number in these blocks is typed by hand.
   objective) watched by every adversary (``locsec compare --objectives det_j,posterior
   --adversaries applied,nominal,none,smoother,bootstrap``), with the filter's RMSE against the
   posterior bound at every step; redraws ``docs/secrecy.png``.
+- ``uncertain``: nodes known only roughly (std 0.5, 1, 2 m): planning with the nominal nodes,
+  the expected det J or the worst over drawn node sets, on the same runs
+  (``docs/uncertain_study.py``).
+- ``sensing``: secrecy on the range, bearing, RSS and mixed networks at one chi budget, and the
+  filter's RMSE against the PCRB per model (``docs/sensing_study.py``).
+- ``safety``: the keep-out scenario's zone entries over 1000 runs, the smallest margin with no
+  entry over a grid, and secrecy with against without the constraints
+  (``docs/safety_study.py``, about 10 min on 2 cores).
 """
 
 from __future__ import annotations
@@ -33,9 +41,23 @@ from typing import Any
 import numpy as np
 
 DOCS = Path(__file__).resolve().parent
+sys.path.insert(0, str(DOCS))
+from safety_study import render_safety, run_safety  # noqa: E402
+from sensing_study import render_sensing, run_sensing  # noqa: E402
+from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
+
 RESULTS = DOCS / "results"
 README = DOCS.parent / "README.md"
-STUDIES = ("letter", "emulation", "compare", "convergence", "secrecy")
+STUDIES = (
+    "letter",
+    "emulation",
+    "compare",
+    "convergence",
+    "secrecy",
+    "uncertain",
+    "sensing",
+    "safety",
+)
 #: The adversaries of the secrecy study (``locsec compare --adversaries``).
 SECRECY_ADVERSARIES = ("applied", "nominal", "none", "smoother", "bootstrap")
 
@@ -124,13 +146,13 @@ def _stats(result: Any, nominal: Any, metrics: Any) -> dict[str, float]:
 
 
 def run_compare() -> dict[str, Any]:
-    from locsec import experiments
+    from locsec import experiments, report
     from locsec.scenario import letter_scenario
 
     cmp = experiments.compare(letter_scenario())
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "compare"
-        experiments.write_comparison(cmp, out)
+        report.write_comparison(cmp, out)
         shutil.copyfile(out / "compare.csv", DOCS / "compare-letter.csv")
         shutil.copyfile(out / "pareto.png", DOCS / "pareto.png")
     rows = [dict(zip(experiments.COMPARE_COLUMNS, r, strict=True)) for r in cmp.rows()]
@@ -144,7 +166,7 @@ def run_compare() -> dict[str, Any]:
 
 
 def run_secrecy() -> dict[str, Any]:
-    from locsec import experiments, metrics
+    from locsec import experiments, metrics, report
     from locsec.scenario import letter_scenario
 
     cmp = experiments.compare(
@@ -160,7 +182,7 @@ def run_secrecy() -> dict[str, Any]:
     )
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "secrecy"
-        experiments.write_comparison(cmp, out)
+        report.write_comparison(cmp, out)
         shutil.copyfile(out / "secrecy.png", DOCS / "secrecy.png")
     rows = [dict(zip(experiments.COMPARE_COLUMNS, r, strict=True)) for r in cmp.rows()]
     # The applied adversary's RMSE against the root mean square of the per-run PCRBs, per step.
@@ -577,6 +599,9 @@ RENDER = {
     "compare": render_compare,
     "convergence": render_convergence,
     "secrecy": render_secrecy,
+    "uncertain": render_uncertain,
+    "sensing": render_sensing,
+    "safety": render_safety,
 }
 RUN = {
     "letter": run_letter,
@@ -584,6 +609,9 @@ RUN = {
     "compare": run_compare,
     "convergence": run_convergence,
     "secrecy": run_secrecy,
+    "uncertain": run_uncertain,
+    "sensing": run_sensing,
+    "safety": run_safety,
 }
 
 

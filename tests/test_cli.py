@@ -114,3 +114,20 @@ def test_bad_file_through_the_cli(tmp_path):
         text=True,
     )
     assert debug.returncode != 0 and "Traceback" in debug.stderr
+
+
+_EXAMPLES = sorted(
+    p
+    for p in (Path(__file__).resolve().parents[1] / "scenarios").glob("*.toml")
+    if "[grid]" not in p.read_text(encoding="utf-8")
+)
+
+
+@pytest.mark.parametrize("scenario", _EXAMPLES, ids=lambda p: p.stem)
+def test_every_example_scenario_runs_from_the_cli(scenario, tmp_path, capsys):
+    """`locsec run` with overrides on every shipped scenario (a node table's with_updates once
+    failed on its own default sigma)."""
+    out = tmp_path / "out"
+    argv = ["run", str(scenario), "--runs", "10", "--particles", "100", "--out", str(out)]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert (out / "summary.json").exists()

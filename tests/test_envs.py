@@ -389,6 +389,25 @@ def test_controller_policy_reproduces_rollout(name, chunk_runs):
     np.testing.assert_array_equal(info["state"], ref1.states[0, -1])
 
 
+def test_uncertain_nodes_episodes_are_the_rollouts():
+    scenario = str(Path(__file__).resolve().parents[1] / "scenarios" / "uncertain_nodes.toml")
+    env = SecrecyVectorEnv(10, scenario, n_particles=PARTICLES, action_bound=50.0)
+    policy = ControllerPolicy(env, "taylor")
+    obs, info = env.reset(seed=5)
+    states, estimates, det_j = [info["state"]], [info["estimate"]], [info["det_j"]]
+    for _ in range(env.setup.steps):
+        obs, _, _, _, info = env.step(policy(obs))
+        states.append(info["state"])
+        estimates.append(info["estimate"])
+        det_j.append(info["det_j"])
+    setup = env.setup
+    assert setup.plant.node_uncertainty is not None
+    ref = rollout(setup.plant, policy.controller, setup.adversary, setup.start, runs=10, seed=5)
+    np.testing.assert_array_equal(np.stack(states, axis=1), ref.states)
+    np.testing.assert_array_equal(np.stack(estimates, axis=1), ref.estimates)
+    np.testing.assert_allclose(np.stack(det_j, axis=1), ref.det_j, rtol=1e-12)
+
+
 def test_controller_policy_starts_each_episode_afresh():
     # The horizon controller keeps its warm start and its terminal goal (fixed at an
     # episode's first decision) in its memory: a new episode must not inherit them.

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from locsec import experiments, metrics
+from locsec import experiments, metrics, report
 from locsec.scenario import letter_scenario
 
 
@@ -31,12 +31,13 @@ def test_tables(small):
 
 
 def test_written_files(small, tmp_path):
-    written = experiments.write_experiment(small, tmp_path, figures=False)
+    written = report.write_experiment(small, tmp_path, figures=False)
     assert {p.name for p in written} == {
         "fig2.csv",
         "fig3.csv",
         "summary.json",
         "timing.json",
+        "trajectories.csv",
         "manifest.json",
     }
     assert {p.name for p in tmp_path.iterdir()} == {p.name for p in written}

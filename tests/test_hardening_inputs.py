@@ -18,7 +18,7 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from locsec import experiments, io, limits
+from locsec import experiments, io, limits, report
 from locsec.errors import LocsecError, ValidationError
 from locsec.scenario import _key_text, load_scenario, parse_scenario, parse_scenario_data
 
@@ -429,7 +429,7 @@ def test_an_experiment_with_nan_writes_no_folder(tmp_path):
     )
     exp.nominal.det_j[3, 4] = math.nan
     with pytest.raises(io.NonFiniteResult, match=r"summary\.json|fig2\.csv"):
-        experiments.write_experiment(exp, tmp_path / "out", figures=False)
+        report.write_experiment(exp, tmp_path / "out", figures=False)
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 

@@ -12,7 +12,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
-from locsec import experiments, plotting
+from locsec import experiments, plotting, report
 from locsec.scenario import letter_scenario
 
 T = 10
@@ -144,7 +144,7 @@ def test_reproduce_figures_get_the_runs_and_the_nominal_band(
 ) -> None:
     exp = experiments.run_experiment(letter_scenario(), (1.0,), (1.0, 2.0), runs=4, particles=64)
     figures = _capture(monkeypatch)
-    experiments._write_figures(exp, tmp_path)
+    report._write_figures(exp, tmp_path)
     assert set(figures) == {"fig2a", "fig2b", "fig3"}
     ax = figures["fig2a"].axes[0]
     assert len([p for p in ax.patches if isinstance(p, Ellipse)]) == 3 * (T + 1)
@@ -166,7 +166,7 @@ def test_comparison_figures_label_alphas_and_band_the_nominal(
         particles=64,
     )
     figures = _capture(monkeypatch)
-    experiments._write_comparison_figures(cmp, tmp_path, cmp.rows())
+    report._write_comparison_figures(cmp, tmp_path, cmp.rows())
     for ax in figures["pareto"].axes:
         assert len(ax.lines) == 0
         assert sorted(t.get_text() for t in ax.texts) == ["0.5", "0.5", "2", "2"]

@@ -137,3 +137,13 @@ def test_setup_makes_a_venv_and_runs_the_ci_test_command() -> None:
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert test_command in ci, f"CI does not run the README's test command {test_command!r}"
     assert any(line.strip() == install.replace("install", "install --quiet") for line in ci)
+
+
+def test_gymnasium_snippet_runs() -> None:
+    pytest.importorskip("gymnasium")
+    (block,) = _blocks(_section("Gymnasium environment"), "python")
+    done = subprocess.run(
+        [sys.executable, "-c", block], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stderr
+    assert re.fullmatch(r"return -?\d+\.\d+, det J \d+\.\d+, error \d+\.\d+ m\n", done.stdout)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from locsec import experiments
+from locsec import report
 from locsec.cli import main
 from locsec.errors import LocsecError
 from locsec.io import MANIFEST, output_folder
@@ -220,7 +220,7 @@ def test_output_folder_removes_staging_on_error(tmp_path):
         raise KeyboardInterrupt
     assert [p.name for p in tmp_path.iterdir()] == ["o"] and (out / MANIFEST).exists()
     with pytest.raises(LocsecError, match="is a file"):
-        experiments.write_experiment(None, Path(__file__))  # refused before it is used
+        report.write_experiment(None, Path(__file__))  # refused before it is used
 
 
 def test_reproduce_is_byte_identical_for_the_same_seed(tmp_path):

@@ -220,3 +220,28 @@ def test_numba_kernel_refuses_sensor_networks():
             np.zeros((1, net.n_nodes)),
         )
     assert err.value.field == "adversary.kernel"
+
+
+#: The filter's RMSE over the root mean square PCRB at every step, for each example network,
+#: as the README documents it (the posterior bound is a bound for the MMSE estimator, and the
+#: particle filter's approximation costs at most this much on these networks).
+RMSE_OVER_PCRB = (0.8, 1.5)
+
+
+@pytest.mark.parametrize("name", ["letter", "bearing", "rss", "mixed"])
+def test_filter_rmse_stays_within_its_documented_ratio_of_the_bound(name):
+    from locsec import metrics
+    from locsec.scenario import letter_scenario
+    from locsec.simulate import rollout
+
+    scenario = (
+        letter_scenario() if name == "letter" else load_scenario(ROOT / f"scenarios/{name}.toml")
+    )
+    assert scenario.adversary.prior_center == "drawn"  # the truth is drawn from the prior
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant)
+    result = rollout(plant, scenario.build_nominal(), adversary, scenario.build_start(), runs=200)
+    bound = np.sqrt(np.mean(result.pcrb[:, 1:] ** 2, axis=0))
+    ratio = metrics.adversary_rmse(result)[1:] / bound
+    low, high = RMSE_OVER_PCRB
+    assert np.all(ratio >= low) and np.all(ratio <= high), ratio

@@ -1,3 +1,3 @@
 """locsec: location secrecy by trajectory control."""
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"

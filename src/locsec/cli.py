@@ -155,6 +155,34 @@ def _d_maxes(text: str) -> list[float]:
     return values
 
 
+def _alpha(text: str) -> float:
+    """``--alpha A``: one number within ``limits.BOUNDS["alpha"]``."""
+    from locsec.limits import BOUNDS
+
+    bound = BOUNDS["alpha"]
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--alpha = {text[:40]!r}: not a number") from None
+    if math.isnan(value) or not bound.contains(value):
+        raise argparse.ArgumentTypeError(f"--alpha = {text[:40]!r}: must be {bound.describe()}")
+    return value
+
+
+def _int_in(name: str, low: int, high: int) -> Any:
+    """An option type: an integer in ``[low, high]``."""
+
+    def parse(text: str) -> int:
+        cleaned = text.strip().replace("_", "")
+        if not re.fullmatch(r"[+-]?\d{1,30}", cleaned) or not low <= int(cleaned) <= high:
+            raise argparse.ArgumentTypeError(
+                f"--{name} = {text[:40]!r}: must be an integer in [{low}, {high}]"
+            )
+        return int(cleaned)
+
+    return parse
+
+
 def _names(text: str) -> list[str]:
     names = [part.strip() for part in text.split(",") if part.strip()]
     if not names:
@@ -283,6 +311,13 @@ def _build_parser() -> argparse.ArgumentParser:
         )
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         p.add_argument("--no-figures", action="store_true", help="write the data only")
+        p.add_argument(
+            "--format",
+            choices=("csv", "netcdf"),
+            default="csv",
+            help="csv: the tables (default); netcdf: also results.nc, every rollout labelled "
+            "(the 'xarray' extra)",
+        )
         memory_option(p)
 
     rep = sub.add_parser("reproduce", help="regenerate the letter's Figs. 2 and 3")
@@ -377,6 +412,57 @@ def _build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
     val.add_argument("scenario")
+
+    def picture_options(p: argparse.ArgumentParser, resolution: int) -> None:
+        p.add_argument("scenario", help="scenario TOML file, or 'letter' for the built-in one")
+        p.add_argument("--controller", default=None, help="controller (default: the scenario's)")
+        p.add_argument(
+            "--alpha", type=_alpha, default=None, help="secrecy parameter (default: the scenario's)"
+        )
+        p.add_argument(
+            "--seed", type=_seed, default=None, help="root random seed (default: the scenario's)"
+        )
+        p.add_argument(
+            "--particles",
+            type=_positive_int("particles"),
+            default=None,
+            help="adversary particles per run (default: the scenario's)",
+        )
+        p.add_argument(
+            "--resolution",
+            type=_int_in("resolution", 2, 2000),
+            default=resolution,
+            help=f"det J grid points along the longer side (default {resolution})",
+        )
+        memory_option(p)
+
+    mp = sub.add_parser(
+        "map", help="det J over the plane with the nodes, keep-out zones and the paths (a figure)"
+    )
+    picture_options(mp, 200)
+    mp.add_argument("--out", required=True, help="figure file: .png, .pdf or .svg")
+    mp.add_argument(
+        "--runs",
+        type=_positive_int("runs"),
+        default=20,
+        help="Monte Carlo runs of the controller's mean path (default 20)",
+    )
+    mp.add_argument("--no-bound", action="store_true", help="no posterior-bound (PCRB) panel")
+
+    an = sub.add_parser(
+        "animate", help="one run as a film: path, particle cloud, estimate, det J and error"
+    )
+    picture_options(an, 120)
+    an.add_argument("--out", required=True, help="film file: .gif (Pillow) or .mp4 (ffmpeg)")
+    an.add_argument(
+        "--run",
+        type=_int_in("run", 0, 10**9),
+        default=0,
+        help="which Monte Carlo run of the scenario (default 0)",
+    )
+    an.add_argument(
+        "--fps", type=_int_in("fps", 1, 60), default=2, help="frames per second (default 2)"
+    )
     return parser
 
 
@@ -389,7 +475,8 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     _check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import experiments
+    _check_format(args.format)
+    from locsec import experiments, report
     from locsec.scenario import letter_scenario
 
     _preflight(letter_scenario(), args, experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS)
@@ -405,7 +492,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             kernel=args.kernel,
             filter=args.filter,
         )
-    written = experiments.write_experiment(exp, args.out, figures=not args.no_figures)
+    written = report.write_experiment(
+        exp, args.out, figures=not args.no_figures, format=args.format
+    )
     _report(exp, written)
     return 0
 
@@ -413,12 +502,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import experiments
+    from locsec import experiments, report
     from locsec.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     out = args.out or str(Path("results") / _safe_name(scenario.name))
     _check_out(out)
+    _check_format(args.format)
     fig3 = args.alphas or ()
     _preflight(scenario, args, None, fig3)
     total = experiments.experiment_size(scenario, None, fig3, args.runs)
@@ -434,7 +524,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             kernel=args.kernel,
             filter=args.filter,
         )
-    written = experiments.write_experiment(exp, out, figures=not args.no_figures)
+    written = report.write_experiment(exp, out, figures=not args.no_figures, format=args.format)
     _report(exp, written)
     return 0
 
@@ -442,7 +532,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import experiments
+    from locsec import experiments, report
     from locsec.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -463,6 +553,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     runs = args.runs or scenario.monte_carlo.runs
     out = args.out or str(Path("results") / f"compare-{_safe_name(scenario.name)}")
     _check_out(out)
+    _check_format(args.format)
     _preflight_compare(scenario, args, controllers, alphas, horizons, d_maxes)
     total = experiments.compare_size(
         controllers, alphas, horizons, runs, d_maxes, extra, objectives, posterior
@@ -485,7 +576,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             adversaries=adversaries,
             posterior_alphas=posterior,
         )
-    written = experiments.write_comparison(cmp, out, figures=not args.no_figures)
+    written = report.write_comparison(cmp, out, figures=not args.no_figures, format=args.format)
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
     print(
         f"  {'controller':24s} {'alpha':>6s} {'adversary':>9s} {'rmse_T':>7s} {'rmse':>6s} "
@@ -551,6 +642,110 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
         f"{scenario.steps} steps, controller {scenario.controller.name}, "
         f"{scenario.monte_carlo.runs} runs; `locsec run` needs {estimate.describe()})"
+    )
+    return 0
+
+
+def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
+    """The scenario of ``map``/``animate``, its controller (and ``--run``) checked and the
+    memory of a rollout of ``runs`` runs estimated, before anything is computed (``--seed`` and
+    ``--particles`` are passed to the rollout as they are). ``runs=None``: the blocks of 10 runs
+    up to ``--run`` (what :func:`locsec.animation.animation_data` rolls out)."""
+    from locsec import limits
+    from locsec.control.registry import CONTROLLERS
+    from locsec.errors import ValidationError
+    from locsec.scenario import load_scenario
+    from locsec.streams import RUN_BLOCK
+
+    scenario = load_scenario(args.scenario)
+    if runs is None:
+        total = scenario.monte_carlo.runs
+        if args.run >= total:
+            raise ValidationError(
+                "--run", args.run, f"must be in 0..{total - 1} (the scenario's {total} runs)"
+            )
+        runs = min(total, (args.run // RUN_BLOCK + 1) * RUN_BLOCK)
+    if args.controller is not None and args.controller not in CONTROLLERS:
+        choices = sorted(CONTROLLERS)
+        raise ValidationError(
+            "--controller", args.controller, f"unknown controller; choose one of {choices}"
+        )
+    scenario.build_controller(name=args.controller, alpha=args.alpha)
+    _Context.scenario = scenario
+    what = f"{args.command} {scenario.name}"
+    limits.check_memory(
+        limits.estimate_rollouts(
+            1,
+            runs,
+            scenario.steps,
+            args.particles or scenario.adversary.particles,
+            len(scenario.network.nodes),
+            what=what,
+        )
+    )
+    return scenario
+
+
+def _cmd_map(args: argparse.Namespace) -> int:
+    import time
+
+    from locsec.maps import MAP_SUFFIXES, check_output_file
+
+    check_output_file(args.out, MAP_SUFFIXES)  # first: a bad --out fails before the slow imports
+    _check_stdout()
+    tic = time.perf_counter()
+    scenario = _picture_scenario(args, args.runs)
+    from locsec.maps import write_map
+
+    path = write_map(
+        scenario,
+        args.out,
+        args.controller,
+        args.alpha,
+        args.runs,
+        args.seed,
+        args.particles,
+        resolution=args.resolution,
+        bound=not args.no_bound,
+    )
+    name = args.controller or scenario.controller.name
+    alpha = scenario.controller.alpha if args.alpha is None else args.alpha
+    print(
+        f"{scenario.name}: wrote {path} ({name} α={alpha:g}, {args.runs} runs, "
+        f"{time.perf_counter() - tic:.1f} s)"
+    )
+    return 0
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    import time
+
+    from locsec.animation import ANIMATION_SUFFIXES, check_writer
+    from locsec.maps import check_output_file
+
+    check_output_file(args.out, ANIMATION_SUFFIXES)  # first, before the slow imports
+    check_writer(args.out)  # an .mp4 without ffmpeg fails now, not after the rollout
+    _check_stdout()
+    tic = time.perf_counter()
+    scenario = _picture_scenario(args, None)
+    from locsec.animation import animate
+
+    path = animate(
+        scenario,
+        args.out,
+        args.controller,
+        args.alpha,
+        args.run,
+        args.fps,
+        args.seed,
+        args.particles,
+        resolution=args.resolution,
+    )
+    name = args.controller or scenario.controller.name
+    alpha = scenario.controller.alpha if args.alpha is None else args.alpha
+    print(
+        f"{scenario.name}: wrote {path} ({scenario.steps + 1} frames of run {args.run}, "
+        f"{name} α={alpha:g}, {time.perf_counter() - tic:.1f} s)"
     )
     return 0
 
@@ -671,6 +866,8 @@ _COMMANDS = {
     "compare": _cmd_compare,
     "sweep": _cmd_sweep,
     "validate": _cmd_validate,
+    "map": _cmd_map,
+    "animate": _cmd_animate,
 }
 
 
@@ -745,6 +942,14 @@ def _check_stdout() -> None:
         return
     if stat.S_ISCHR(info.st_mode) and info.st_rdev == os.makedev(1, 7):
         raise LocsecError("standard output is /dev/full: the report cannot be written")
+
+
+def _check_format(fmt: str) -> None:
+    """``--format netcdf`` needs xarray (the 'xarray' extra): checked before computing."""
+    if fmt == "netcdf":
+        from locsec.export import require_netcdf
+
+        require_netcdf()
 
 
 def _check_out(out: str, replace: bool = True) -> None:

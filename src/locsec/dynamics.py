@@ -127,3 +127,14 @@ class DoubleIntegrator:
         x = as_points("x", x, 4)
         u = as_points("u", u, 2)
         return x[..., :2] + steps * self.dt * x[..., 2:] + (steps - 1) * self.dt * u
+
+    def position_jacobian(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+        """``B = d p_{t+2} / d u_t = dt I``, shape ``(..., 2, 2)`` broadcast over ``x`` and ``u``.
+
+        The input-to-position Jacobian two steps ahead that the Taylor step of P2 (13) uses;
+        constant for eq. (2) (the nonlinear robots of :mod:`locsec.vehicles` have their own).
+        """
+        x = as_points("x", x, 4)
+        u = as_points("u", u, 2)
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        return np.broadcast_to(self.dt * np.eye(2), (*lead, 2, 2)).copy()

@@ -48,6 +48,7 @@ __all__ = [
     "sha256_file",
     "write_csv",
     "write_json",
+    "write_netcdf",
     "write_text",
 ]
 
@@ -137,6 +138,21 @@ def write_json(target: str | Path, data: Mapping[str, Any]) -> Path:
     """
     check_finite_data(target, data)
     return write_text(target, json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n")
+
+
+def write_netcdf(target: str | Path, dataset: Any) -> Path:
+    """Write an ``xarray.Dataset`` as NetCDF atomically, with scipy's netCDF3 backend.
+
+    The backend needs no package beyond xarray (the ``xarray`` extra) and stores float64
+    exactly; NaN and infinity are written as they are (``inf`` is "no bound" in
+    ``plan_clearance``), so no finiteness check applies here. Returns ``target``.
+    """
+    from locsec.export import require_netcdf
+
+    require_netcdf()
+    with atomic_path(target) as tmp:
+        dataset.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
+    return Path(target)
 
 
 def inside(folder: str | Path, name: str) -> Path:

@@ -120,6 +120,9 @@ BOUNDS: dict[str, Bound] = {
     "seed": Bound(0, 10**18, "monte_carlo.seed, --seed"),
     "workers": Bound(1, 1024, "--workers"),
     "iterations": Bound(1, 100_000, "options horizon, samples, max_iter, max_rounds"),
+    "position_std": Bound(0.0, 1e4, "network position_std, node position_std (m)"),
+    "node_draws": Bound(1, 4096, "controller.node_draws"),
+    "worst_power": Bound(1.0, 1024.0, "controller.worst_power"),
 }
 
 

@@ -246,7 +246,7 @@ class Network:
     @property
     def n_nodes(self) -> int:
         """Number of nodes ``S``."""
-        return int(self.nodes.shape[0])
+        return int(self.nodes.shape[-2])
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -258,8 +258,9 @@ class Network:
     def ranges(self, p: ArrayLike) -> NDArray[np.float64]:
         """True distances ``d_j = ||p - q_j||``, shape ``(..., S)``, for ``p`` ``(..., 2)``."""
         p = as_points("p", p)
-        dx = p[..., 0, None] - self.nodes[:, 0]
-        dy = p[..., 1, None] - self.nodes[:, 1]
+        # nodes[..., j, :]: also a per-run node set (locsec.uncertain.RunNetwork's views)
+        dx = p[..., 0, None] - self.nodes[..., 0]
+        dy = p[..., 1, None] - self.nodes[..., 1]
         return np.sqrt(dx * dx + dy * dy)
 
     # -- measurements ------------------------------------------------------------------------
@@ -286,8 +287,8 @@ class Network:
             )
         brg = code == 1
         if np.any(brg):
-            q = self.nodes[brg]
-            mean[..., brg] = np.arctan2(p[..., 1, None] - q[:, 1], p[..., 0, None] - q[:, 0])
+            q = self.nodes[..., brg, :]
+            mean[..., brg] = np.arctan2(p[..., 1, None] - q[..., 1], p[..., 0, None] - q[..., 0])
         rss = code == 2
         if np.any(rss):
             mean[..., rss] = _rss_mean(d[..., rss], self._p0[rss], self._expo[rss], self._d0[rss])
@@ -365,8 +366,8 @@ class Network:
         dx = np.empty_like(px)
         dy = np.empty_like(px)
         for j in range(self.n_nodes):
-            np.subtract(px, self.nodes[j, 0], out=dx)
-            np.subtract(py, self.nodes[j, 1], out=dy)
+            np.subtract(px, self.nodes[..., j, 0], out=dx)
+            np.subtract(py, self.nodes[..., j, 1], out=dy)
             dx *= dx
             dy *= dy
             dx += dy
@@ -387,14 +388,14 @@ class Network:
         group_of = {int(j): k for k, idx in enumerate(groups.members) for j in idx}
         dist = {}
         for ref in groups.refs:
-            dist[ref] = np.hypot(px - self.nodes[ref, 0], py - self.nodes[ref, 1])
+            dist[ref] = np.hypot(px - self.nodes[..., ref, 0], py - self.nodes[..., ref, 1])
         first: list[Any] = [0.0] * len(groups.refs)  # sum w e, per group
         second: list[Any] = [0.0] * len(groups.refs)  # sum w e^2, per group
         acc: Any = 0.0
         const = 0.0
         for j in range(self.n_nodes):
             code = int(self._code[j])
-            qx, qy = self.nodes[j]
+            qx, qy = self.nodes[..., j, 0], self.nodes[..., j, 1]
             r_j = column(j)
             if code == 3:
                 k = group_of[j]

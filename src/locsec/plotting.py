@@ -15,7 +15,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse, Patch
+from matplotlib.patches import Circle, Ellipse, Patch
+from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.ticker import MaxNLocator, MultipleLocator
 from numpy.typing import ArrayLike, NDArray
 
@@ -24,6 +25,8 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "comparison_figure",
     "det_j_figure",
+    "draw_keep_out",
+    "margin_outline",
     "pareto_figure",
     "save",
     "secrecy_tradeoff_figure",
@@ -71,12 +74,62 @@ def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
     )
 
 
+#: Keep-out zones: hatched light red, the margin a dashed outline around each.
+_ZONE_STYLE = {"facecolor": "#f6c9c9", "edgecolor": "#c0392b", "hatch": "///", "linewidth": 1.0}
+_MARGIN_STYLE = {"fill": False, "edgecolor": "#c0392b", "linestyle": "--", "linewidth": 0.9}
+
+
+def margin_outline(vertices: ArrayLike, margin: float, points_per_vertex: int = 16) -> FloatArray:
+    """The boundary ``(K, 2)`` of a convex polygon grown by ``margin``: the points at distance
+    ``margin`` from it (its edges moved out along their normals, joined by arcs about the
+    vertices). ``vertices`` counter-clockwise, as :class:`locsec.safety.Polygon` stores them."""
+    v = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    edges = np.roll(v, -1, axis=0) - v
+    heading = np.arctan2(-edges[:, 0], edges[:, 1])  # outward normal of each edge (ccw)
+    out = []
+    for k in range(len(v)):
+        start, stop = heading[k - 1], heading[k]
+        stop = start + np.mod(stop - start, 2 * np.pi)  # turn counter-clockwise
+        angle = np.linspace(start, stop, points_per_vertex)
+        out.append(v[k] + margin * np.stack([np.cos(angle), np.sin(angle)], axis=1))
+    return np.concatenate(out)
+
+
+def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
+    """Draw the keep-out zones of ``safety`` (a :class:`locsec.safety.Safety`): each disc or
+    convex polygon hatched light red, its margin as a dashed outline (none for margin 0).
+    Returns the patches added (zones first)."""
+    from locsec.safety import Disc  # local: plotting takes plain values otherwise
+
+    zones, margins = [], []
+    margin = float(safety.margin)
+    for k, zone in enumerate(safety.keep_out):
+        label = "keep-out zone" if k == 0 else None
+        edge = f"margin {margin:g} m" if k == 0 else None
+        if isinstance(zone, Disc):
+            zones.append(Circle(zone.center, zone.radius, label=label, **_ZONE_STYLE))
+            if margin > 0:
+                margins.append(
+                    Circle(zone.center, zone.radius + margin, label=edge, **_MARGIN_STYLE)
+                )
+        else:
+            zones.append(PolygonPatch(zone.vertices, closed=True, label=label, **_ZONE_STYLE))
+            if margin > 0:
+                outline = margin_outline(zone.vertices, margin)
+                margins.append(PolygonPatch(outline, closed=True, label=edge, **_MARGIN_STYLE))
+    for patch in (*zones, *margins):
+        patch.set_zorder(1)
+        ax.add_patch(patch)
+    return [*zones, *margins]
+
+
 def trajectory_figure(
     trajectories: Mapping[str, ArrayLike],
     nodes: ArrayLike,
     title: str = "",
     runs: Mapping[str, ArrayLike] | None = None,
     spread: Literal["ellipses", "runs"] = "ellipses",
+    safety: Any = None,
 ) -> Figure:
     """Mean trajectories, the nodes, start and end, and the spread of the runs (Fig. 2(a)).
 
@@ -91,12 +144,16 @@ def trajectory_figure(
         position at each step (``spread="ellipses"``) or as faint individual runs
         (``spread="runs"``).
     spread : {"ellipses", "runs"}
+    safety : locsec.safety.Safety, optional
+        The scenario's safety constraints: its keep-out zones are drawn (:func:`draw_keep_out`).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
     fig, ax = plt.subplots(figsize=(7.4, 4.8), layout="constrained")
+    if safety is not None and safety.keep_out:
+        draw_keep_out(ax, safety)
     nodes = np.asarray(nodes, dtype=float).reshape(-1, 2)
     ax.scatter(
         nodes[:, 0],

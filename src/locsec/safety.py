@@ -94,6 +94,7 @@ __all__ = [
     "DEFAULT_SIDES",
     "Constraints",
     "Disc",
+    "PlanConstraints",
     "Polygon",
     "Safety",
     "Zone",
@@ -299,6 +300,41 @@ class Constraints(NamedTuple):
     scale: FloatArray
 
 
+class PlanConstraints(NamedTuple):
+    """The constraints of every planned step, evaluated along a planned trajectory
+    (:meth:`Safety.plan_constraints`); every value ``<= 0`` where the constraint holds.
+
+    Attributes
+    ----------
+    zone : ndarray, shape (R, K, Z)
+        The exact HO-CBF condition :eq:`hocbf` of planned step ``k`` (the step whose change
+        first moves ``p_{t+k+2}``) for every zone, in metres of barrier:
+        ``(2 - g1 - g2) h(p_{t+k+1}) - (1 - g1)(1 - g2) h(p_{t+k}) - h(p_{t+k+2})``.
+    zone_grad : ndarray, shape (R, K, Z, 3, 2)
+        Its derivatives with respect to ``p_{t+k}``, ``p_{t+k+1}`` and ``p_{t+k+2}``.
+    zone_hess : ndarray, shape (R, K, Z, 3, 2, 2)
+        Its second derivatives with respect to each of the three positions (each term of the
+        condition depends on one position only, so there are no cross terms).
+    speed : ndarray, shape (R, L, M_v)
+        The speed rows ``n_i . v_{t+k+1} - speed_max cos(pi / sides)`` (m/s), the same
+        inscribed polygon as :meth:`Safety.constraints`; ``M_v = 0`` without a speed limit.
+    speed_normals : ndarray, shape (M_v, 2)
+    inputs : ndarray, shape (R, L, M_u)
+        The input rows ``n_i . u_{t+k} - bound`` (m/s per step): ``+-e_x, +-e_y`` with bound
+        ``u_max`` for ``u_norm = "inf"``, the inscribed polygon for ``"2"``; ``M_u = 0``
+        without an input limit.
+    input_normals : ndarray, shape (M_u, 2)
+    """
+
+    zone: FloatArray
+    zone_grad: FloatArray
+    zone_hess: FloatArray
+    speed: FloatArray
+    speed_normals: FloatArray
+    inputs: FloatArray
+    input_normals: FloatArray
+
+
 @dataclass(frozen=True)
 class Safety:
     """Keep-out zones, a speed limit and an input limit (see the module docstring).
@@ -465,6 +501,87 @@ class Safety:
         else:
             size = np.hypot(inp[..., 0], inp[..., 1])
         return size - self.u_max
+
+    # -- the rows of every planned step ------------------------------------------------------
+    def plan_constraints(
+        self, positions: ArrayLike, velocities: ArrayLike, inputs: ArrayLike
+    ) -> PlanConstraints:
+        r"""The constraints of every step of a planned trajectory, with their derivatives.
+
+        A planner that carries the constraints along its plan (:mod:`locsec.control.constrained`)
+        needs them at every planned step, not only the first. Along a plan the keep-out
+        condition :eq:`hocbf` of step ``k`` involves three planned positions,
+        ``p_{t+k}, p_{t+k+1}, p_{t+k+2}`` (the first two are fixed only at ``k = 0``), so it is
+        returned exactly (not linearised) with its first and second derivatives in each of
+        them: a planner linearises it about its own iterate. The speed and input rows are
+        those of :meth:`constraints` applied to every planned velocity and input (linear in
+        them).
+
+        Parameters
+        ----------
+        positions : array_like, shape (R, K + 2, 2)
+            Planned positions ``p_t .. p_{t+K+1}`` (``K >= 0`` planned keep-out steps).
+        velocities : array_like, shape (R, L, 2)
+            Planned velocities ``v_{t+1} .. v_{t+L}``.
+        inputs : array_like, shape (R, L, 2)
+            Planned total inputs ``u_t .. u_{t+L-1}`` (``pi + delta``).
+
+        Returns
+        -------
+        PlanConstraints
+        """
+        pos = as_points("positions", positions, 2, ndim=3)
+        vel = as_points("velocities", velocities, 2, ndim=3)
+        inp = as_points("inputs", inputs, 2, ndim=3)
+        if pos.shape[1] < 2:
+            raise ValidationError("positions", pos.shape, "needs p_t and p_{t+1} at least")
+        if vel.shape != inp.shape or vel.shape[0] != pos.shape[0]:
+            raise ValidationError(
+                "inputs", inp.shape, f"must match velocities {vel.shape} and the runs of positions"
+            )
+        return self._plan_constraints(pos, vel, inp)
+
+    def _plan_constraints(
+        self, pos: FloatArray, vel: FloatArray, inp: FloatArray
+    ) -> PlanConstraints:
+        """:meth:`plan_constraints` for trusted arrays (a planner's inner loop)."""
+        g1, g2 = self.gains
+        weights = np.array([-(1.0 - g1) * (1.0 - g2), 2.0 - g1 - g2, -1.0])
+        k = pos.shape[1] - 2
+        if self.keep_out:
+            parts = [zone.derivatives(pos) for zone in self.keep_out]
+            h = np.stack([v for v, _, _ in parts], axis=-1) - self.margin  # (R, K+2, Z)
+            grad = np.stack([g for _, g, _ in parts], axis=-2)  # (R, K+2, Z, 2)
+            hess = np.stack([hh for _, _, hh in parts], axis=-3)  # (R, K+2, Z, 2, 2)
+        else:
+            lead = pos.shape[:2]
+            h, grad, hess = (
+                np.zeros((*lead, 0)),
+                np.zeros((*lead, 0, 2)),
+                np.zeros((*lead, 0, 2, 2)),
+            )
+        window = np.stack([h[:, j : j + k] for j in range(3)], axis=-1)  # (R, K, Z, 3)
+        zone = window @ weights
+        zone_grad = np.stack([weights[j] * grad[:, j : j + k] for j in range(3)], axis=-2)
+        zone_hess = np.stack([weights[j] * hess[:, j : j + k] for j in range(3)], axis=-3)
+        normals = self.polygon_normals()
+        speed_normals = np.zeros((0, 2))
+        speed = np.zeros((*vel.shape[:2], 0))
+        if math.isfinite(self.speed_max):
+            speed_normals = normals
+            speed = vel @ normals.T - self.speed_max * self.polygon_factor
+        input_normals = np.zeros((0, 2))
+        excess = np.zeros((*inp.shape[:2], 0))
+        if math.isfinite(self.u_max):
+            if self.u_norm == "inf":
+                input_normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+                excess = inp @ input_normals.T - self.u_max
+            else:
+                input_normals = normals
+                excess = inp @ normals.T - self.u_max * self.polygon_factor
+        return PlanConstraints(
+            zone, zone_grad, zone_hess, speed, speed_normals, excess, input_normals
+        )
 
     # -- the rows of one step -------------------------------------------------------------
     def constraints(

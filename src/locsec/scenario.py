@@ -82,6 +82,8 @@ from locsec.safety import (
     Polygon,
     Safety,
 )
+from locsec.uncertain import NodeUncertainty
+from locsec.vehicles import HeadingTracker, KinematicBicycle, Unicycle, to_cartesian
 
 __all__ = ["Scenario", "letter_scenario", "load_scenario", "parse_scenario"]
 
@@ -177,6 +179,13 @@ class NodeSpec(_Model):
     reference : int
         TDOA: index (from 0, in file order) of the group's reference node, itself a TDOA node
         whose ``reference`` is its own index (required for TDOA).
+    position_std : float
+        How roughly the agent knows where the node is (the letter's footnote 1): in every
+        Monte Carlo run the true position is ``position + position_std * N(0, I)`` (m; default
+        0, known exactly). :mod:`locsec.uncertain`.
+    candidates : list of [x, y]
+        Or: the node's possible true positions, one drawn uniformly per run (``position`` is
+        then the agent's nominal guess). Not with ``position_std``.
     """
 
     position: Vec2
@@ -187,6 +196,8 @@ class NodeSpec(_Model):
     sigma_db: _number("q") | None = None
     p0_dbm: _number("q") | None = None
     reference: _integer("step") | None = None
+    position_std: _number("position_std") | None = None
+    candidates: list[Vec2] | None = Field(default=None, min_length=1)
 
 
 #: The parameters each kind of node takes: (required, optional).
@@ -219,12 +230,17 @@ class NetworkSpec(_Model):
         Default ``1 / sigma_j^2``, the information of the filter's likelihood. ``"max"``: every
         node's RII set to the largest ``1 / sigma_j^2``, the letter's assumption favourable to
         the adversary. The adversary's filter always uses ``sigma``. Range nodes only.
+    position_std : float or list of float, optional
+        With ``nodes``: how roughly the agent knows the nodes (footnote 1), one std for every
+        node or one per node (m): each Monte Carlo run draws its true nodes around ``nodes``
+        (:mod:`locsec.uncertain`). With a node table, give it per node.
     """
 
     node: list[NodeSpec] | None = None
     nodes: list[Vec2]
     sigma: _number("sigma") | list[_number("sigma")] = 1.0
     rii: _number("rii") | list[_number("rii")] | Literal["max"] | None = None
+    position_std: _number("position_std") | list[_number("position_std")] | None = None
 
     @model_validator(mode="wrap")
     @classmethod
@@ -248,10 +264,29 @@ class NetworkSpec(_Model):
 
 
 class DynamicsSpec(_Model):
-    """``[dynamics]``: eq. (2)."""
+    """``[dynamics]``: the agent's motion model, eq. (2) or a wheeled robot.
 
+    Parameters
+    ----------
+    kind : {"double_integrator", "unicycle", "bicycle"}
+        ``"double_integrator"``: eq. (2), state ``(p_x, p_y, v_x, v_y)``, input an acceleration
+        ``(u_x, u_y)``; ``"unicycle"``: state ``(p_x, p_y, theta, v)``, inputs ``(a, omega)``;
+        ``"bicycle"``: the kinematic bicycle, inputs ``(a, delta_f)`` (:mod:`locsec.vehicles`).
+    dt : float
+        Sampling period (s).
+    q : float, list of 4 or 4x4
+        Disturbance covariance ``Q`` on the state (in the state's own coordinates).
+    wheelbase : float
+        Bicycle only: ``L`` in metres (default 1).
+    max_steer : float
+        Bicycle only: steering saturation in radians, in ``(0, pi/2)`` (default ``pi/3``).
+    """
+
+    kind: Literal["double_integrator", "unicycle", "bicycle"] = "double_integrator"
     dt: _number("dt") = 1.0
     q: _number("q") | list[_number("q")] | list[list[_number("q")]] = 1e-4
+    wheelbase: _number("u_max") | None = None
+    max_steer: _number("u_max") | None = None
 
     @field_validator("q")
     @classmethod
@@ -305,9 +340,14 @@ class NominalSpec(_Model):
         towards the current waypoint ``w``, from the agent's estimate ``(p_hat, v_hat)``.
     damping : float
         Velocity gain of the same law.
+    speed, heading_gain, speed_gain, turn_max : float
+        ``kind = "heading"`` (a unicycle or bicycle, :class:`locsec.vehicles.HeadingTracker`):
+        ``a = clip(speed_gain (speed - v), +-u_max)`` and ``u_1 = clip(heading_gain
+        wrap(bearing to w - theta), +-turn_max)`` (turn rate or steering angle). Defaults 1,
+        1, 0.5, 1.
     """
 
-    kind: Literal["schedule", "waypoints"] = "schedule"
+    kind: Literal["schedule", "waypoints", "heading"] = "schedule"
     schedule: list[SegmentSpec] = Field(
         default_factory=lambda: [
             SegmentSpec(start=0, u=(0.5, 0.5)),
@@ -319,6 +359,10 @@ class NominalSpec(_Model):
     gain: _number("gain") = 0.3
     damping: _number("gain") = 0.8
     u_max: _number("u_max") = 2.0
+    speed: Std = 1.0
+    heading_gain: _number("gain") = 1.0
+    speed_gain: _number("gain") = 0.5
+    turn_max: _number("u_max") = 1.0
 
 
 class AdversarySpec(_Model):
@@ -351,6 +395,14 @@ class AdversarySpec(_Model):
         the filter, its own particles, on ranges it simulates from its own state estimate with
         its own noise; the default) or ``"oracle"`` (the adversary's own filter state, as if the
         agent saw the adversary's noise; locsec 0.1's only mode).
+    motion : {"true", "double_integrator"}
+        The filter's motion model: the agent's own dynamics (``"true"``; for a unicycle or
+        bicycle the bootstrap filter moves its particles by the robot's step plus ``N(0, Q)``;
+        the Rao-Blackwellised filter needs the double integrator) or, for a wheeled robot, a
+        mismatched adversary that filters ``(p, v)`` with the double integrator (a nearly
+        constant-velocity model: needs ``input_knowledge = "none"``; its prior mean, by default,
+        is ``start`` read as ``(p, v cos theta, v sin theta)``). No effect for the double
+        integrator.
     """
 
     particles: _integer("particles") = 2000
@@ -365,6 +417,7 @@ class AdversarySpec(_Model):
     emulation: Literal["independent", "oracle"] = "independent"
     prior_center: Literal["drawn", "truth"] = "drawn"
     filter: Literal["bootstrap", "rbpf"] = "rbpf"
+    motion: Literal["true", "double_integrator"] = "true"
 
 
 class ControllerSpec(_Model):
@@ -378,12 +431,23 @@ class ControllerSpec(_Model):
     options : dict
         The controller's own options (see the controller options below), e.g.
         ``{horizon = 10, speed_max = 2.0}``.
+    nodes : {"nominal", "expected", "worst"}
+        With uncertain nodes (``position_std`` or ``candidates``): plan with the nominal
+        positions, the mean ``det J`` of ``node_draws`` drawn node sets, or their smooth maximum
+        (power mean of order ``worst_power``). :mod:`locsec.uncertain`.
+    node_draws : int
+        Node sets drawn for ``"expected"`` and ``"worst"`` (default 16).
+    worst_power : float
+        Order of the power mean of ``"worst"`` (default 16; larger: closer to the maximum).
     """
 
     name: str = "taylor"
     alpha: _number("alpha") = 1.0
     d_max: _number("d_max") = math.inf
     certainty_equivalent: Literal["adversary", "own"] = "adversary"
+    nodes: Literal["nominal", "expected", "worst"] = "nominal"
+    node_draws: _integer("node_draws") = 16
+    worst_power: _number("worst_power") = 16.0
     options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("name")
@@ -545,7 +609,8 @@ class Scenario(_Model):
     steps : int
         Control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``; positions ``p_0 .. p_T``).
     start : list of 4 float
-        True initial state ``(p_x, p_y, v_x, v_y)``.
+        True initial state ``(p_x, p_y, v_x, v_y)``; for a unicycle or bicycle
+        ``(p_x, p_y, theta, v)``.
     """
 
     name: str = "scenario"
@@ -573,9 +638,16 @@ class Scenario(_Model):
                 rii = float(np.max(1.0 / sigma**2))
             return Network(nodes, self.network.sigma, rii)
 
-    def build_dynamics(self) -> DoubleIntegrator:
+    def build_dynamics(self) -> DoubleIntegrator | Unicycle | KinematicBicycle:
+        spec = self.dynamics
         with _field_prefix("dynamics"):
-            return DoubleIntegrator(self.dynamics.dt, np.array(self.dynamics.q, dtype=float))
+            q = np.array(spec.q, dtype=float)
+            if spec.kind == "double_integrator":
+                return DoubleIntegrator(spec.dt, q)
+            if spec.kind == "unicycle":
+                return Unicycle(spec.dt, q)
+            extra = {k: getattr(spec, k) for k in ("wheelbase", "max_steer")}
+            return KinematicBicycle(spec.dt, q, **{k: v for k, v in extra.items() if v is not None})
 
     def build_policy(self) -> NominalPolicy:
         spec = self.nominal
@@ -600,6 +672,16 @@ class Scenario(_Model):
                 return Schedule(tuple(starts), np.array([seg.u for seg in spec.schedule]))
             if not spec.waypoints:
                 raise ValidationError("waypoints", [], "needs at least one waypoint")
+            if spec.kind == "heading":
+                return HeadingTracker(
+                    np.array(spec.waypoints),
+                    tuple(spec.arrive_by),
+                    spec.speed,
+                    spec.heading_gain,
+                    spec.speed_gain,
+                    spec.u_max,
+                    spec.turn_max,
+                )
             return WaypointTracker(
                 np.array(spec.waypoints), tuple(spec.arrive_by), spec.gain, spec.damping, spec.u_max
             )
@@ -609,13 +691,49 @@ class Scenario(_Model):
         if self.steps < 1:
             raise ValidationError("steps", self.steps, "must be a positive integer")
         safety = self.build_safety()
+        network = self.build_network()
+        uncertainty = self.build_node_uncertainty()
         return Plant(
-            self.build_network(),
+            network,
             self.build_dynamics(),
             self.build_policy(),
             self.steps,
             None if safety.is_empty else safety,
+            None if uncertainty is None or uncertainty.is_exact else uncertainty,
         )
+
+    def build_node_uncertainty(self) -> NodeUncertainty | None:
+        """How roughly the agent knows the nodes (``position_std`` / ``candidates``), or None."""
+        spec = self.network
+        with _field_prefix("network"):
+            n = len(spec.nodes)
+            if spec.node is not None:
+                if spec.position_std is not None:
+                    raise ValidationError(
+                        "position_std",
+                        spec.position_std,
+                        "is per node with [[network.node]]: give each node its position_std",
+                    )
+                std = [node.position_std or 0.0 for node in spec.node]
+                cands = [node.candidates for node in spec.node]
+                for j, node in enumerate(spec.node):
+                    if node.candidates is not None and node.position_std is not None:
+                        raise ValidationError(
+                            f"node[{j}].candidates",
+                            node.candidates,
+                            "give position_std or candidates, not both",
+                        )
+                if not any(std) and all(c is None for c in cands):
+                    return None
+                return NodeUncertainty(np.array(std, dtype=float), tuple(cands))
+            if spec.position_std is None:
+                return None
+            values = np.asarray(spec.position_std, dtype=float).reshape(-1)
+            if values.size not in (1, n):
+                raise ValidationError(
+                    "position_std", spec.position_std, f"must be one value or one per node ({n})"
+                )
+            return NodeUncertainty(np.broadcast_to(values, (n,)).copy())
 
     def build_start(self) -> np.ndarray:
         if len(self.start) != 4:
@@ -630,9 +748,16 @@ class Scenario(_Model):
         spec = self.adversary
         mean = self.build_start() if spec.prior_mean is None else spec.prior_mean
         kind = RaoBlackwellisedFilter if spec.filter == "rbpf" else ParticleFilter
+        motion = plant.dynamics
+        if spec.motion == "double_integrator" and not isinstance(motion, DoubleIntegrator):
+            # A mismatched adversary: a (nearly) constant-velocity model of a wheeled robot, its
+            # Q the plant's read in (p, v) coordinates; the prior over (p, v) of the start.
+            motion = DoubleIntegrator(motion.dt, motion.q)
+            if spec.prior_mean is None:
+                mean = to_cartesian(mean)
         with _field_prefix("adversary"):
             return kind(
-                plant.dynamics,
+                motion,
                 plant.network,
                 n_particles=spec.particles if particles is None else particles,
                 prior_mean=np.array(mean, dtype=float),
@@ -661,6 +786,9 @@ class Scenario(_Model):
                 alpha=spec.alpha if alpha is None else alpha,
                 d_max=spec.d_max,
                 certainty_equivalent=spec.certainty_equivalent,
+                nodes=spec.nodes,
+                node_draws=spec.node_draws,
+                worst_power=spec.worst_power,
             )
             try:
                 return make_controller(name, settings, **merged)
@@ -727,6 +855,10 @@ class Scenario(_Model):
         attempt(self.build_controller)
         attempt(self.build_random)
         attempt(self.build_safety)
+        problems += self._dynamics_problems()
+        uncertainty = attempt(self.build_node_uncertainty)
+        if uncertainty is not None and not uncertainty.is_exact:
+            problems += self._uncertainty_problems()
         if network is not None:
             problems += self._network_problems(network)
         return problems
@@ -753,6 +885,101 @@ class Scenario(_Model):
                     "ipopt",
                     "the IPOPT reference of the posterior objective supports range-only "
                     "networks; use solver = 'newton' for sensor models",
+                )
+            )
+        return found
+
+    def _uncertainty_problems(self) -> list[ValidationError]:
+        """Settings that uncertain node positions (footnote 1) do not support."""
+        found = []
+        if self.adversary.kernel == "numba":
+            found.append(
+                ValidationError(
+                    "adversary.kernel",
+                    "numba",
+                    "the numba kernel uses one node set for every run; use kernel = 'numpy' "
+                    "with uncertain nodes (position_std or candidates)",
+                )
+            )
+        if self.controller.nodes != "nominal":
+            options = self.controller.options
+            if options.get("objective") == "posterior":
+                found.append(
+                    ValidationError(
+                        "controller.nodes",
+                        self.controller.nodes,
+                        "planning against node draws supports the det_j objective only; use "
+                        "nodes = 'nominal' with objective = 'posterior'",
+                    )
+                )
+            if options.get("solver") == "ipopt":
+                found.append(
+                    ValidationError(
+                        "controller.options.solver",
+                        "ipopt",
+                        "the IPOPT reference plans with one node set; use solver = 'newton' "
+                        "with controller.nodes = 'expected' or 'worst'",
+                    )
+                )
+        return found
+
+    def _dynamics_problems(self) -> list[ValidationError]:
+        """Settings that the chosen ``dynamics.kind`` does not support (:mod:`locsec.vehicles`)."""
+        dyn, found = self.dynamics, []
+        for key in ("wheelbase", "max_steer"):
+            if dyn.kind != "bicycle" and getattr(dyn, key) is not None:
+                found.append(
+                    ValidationError(
+                        f"dynamics.{key}", getattr(dyn, key), 'is for kind = "bicycle" only'
+                    )
+                )
+        if dyn.kind == "double_integrator":
+            if self.nominal.kind == "heading":
+                found.append(
+                    ValidationError(
+                        "nominal.kind",
+                        "heading",
+                        "steers a unicycle or bicycle (dynamics.kind); the double integrator "
+                        'tracks waypoints with kind = "waypoints"',
+                    )
+                )
+            return found
+        robot = f"dynamics.kind = {dyn.kind!r}"
+        if self.nominal.kind == "waypoints":
+            found.append(
+                ValidationError(
+                    "nominal.kind",
+                    "waypoints",
+                    f'is the double integrator\'s PD law; with {robot} use kind = "heading"',
+                )
+            )
+        if self.controller.name in ("exact", "horizon", "expected"):
+            found.append(
+                ValidationError(
+                    "controller.name",
+                    self.controller.name,
+                    f"plans with the double integrator's linear algebra; with {robot} use "
+                    "'taylor' (or the references 'nominal' and 'random')",
+                )
+            )
+        spec = self.safety
+        if spec.keep_out or math.isfinite(spec.speed_max) or math.isfinite(spec.u_max):
+            found.append(
+                ValidationError(
+                    "safety",
+                    MISSING,
+                    f"the safety constraints are for the double integrator; not with {robot}",
+                )
+            )
+        adv = self.adversary
+        if adv.motion == "double_integrator" and adv.input_knowledge != "none":
+            found.append(
+                ValidationError(
+                    "adversary.input_knowledge",
+                    adv.input_knowledge,
+                    f"a double-integrator adversary cannot use the inputs of {robot}: set "
+                    "input_knowledge = 'none' (a constant-velocity model) with motion = "
+                    "'double_integrator'",
                 )
             )
         return found
@@ -834,7 +1061,9 @@ class Scenario(_Model):
 
     def with_updates(self, updates: dict[str, Any]) -> Scenario:
         """A validated copy with dotted-path fields replaced, e.g. ``{"controller.alpha": 2}``."""
-        data = self.model_dump(exclude_none=True)
+        # With a node table the nodes carry their own sigma (as in to_toml): not passed back.
+        exclude = {"network": {"sigma"}} if self.network.node is not None else None
+        data = self.model_dump(exclude_none=True, exclude=exclude)
         for path, value in updates.items():
             node = data
             *parents, leaf = path.split(".")
@@ -950,7 +1179,17 @@ def _letter_nominal() -> NominalSpec:
 
 
 _NOMINAL_FIELDS = tuple(NominalSpec.model_fields.items())
-_WAYPOINT_FIELDS = ("waypoints", "arrive_by", "gain", "damping", "u_max")
+_WAYPOINT_FIELDS = (
+    "waypoints",
+    "arrive_by",
+    "gain",
+    "damping",
+    "u_max",
+    "speed",
+    "heading_gain",
+    "speed_gain",
+    "turn_max",
+)
 
 
 def _controller_option_types() -> dict[str, Any]:
@@ -967,6 +1206,7 @@ def _controller_option_types() -> dict[str, Any]:
         "terminal_goal": tuple[Coord, Coord] | None,
         "belief": str,
         "solver": str,
+        "plan_constraints": bool,
     }
 
 

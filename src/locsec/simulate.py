@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -38,9 +38,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
 from locsec.control.base import Controller, Plant
+from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
 from locsec.information import _psd_root, _rollout_pcrb
 from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
+from locsec.vehicles import from_cartesian, linearised_pcrb
 
 __all__ = [
     "EMULATIONS",
@@ -49,6 +51,7 @@ __all__ = [
     "adversary_label",
     "default_chunk_runs",
     "default_workers",
+    "filter_beliefs",
     "observe",
     "rollout",
 ]
@@ -128,11 +131,27 @@ class Rollout:
     adversary : str
         Which adversary filtered ``estimates``: its input knowledge (``"applied"``,
         ``"nominal"``, ``"none"``), with ``"+rbpf"`` for the Rao-Blackwellised filter.
+    true_nodes : ndarray, shape (R, S, 2), optional
+        Each run's true node positions, drawn from ``Plant.node_uncertainty`` (the adversary
+        measures and filters with them; ``det_j`` and ``pcrb`` are evaluated at them). None:
+        the nodes are the plant network's, known exactly.
+    node_clearance : ndarray, shape (R, S), optional
+        Each run's closest approach to each node: the smallest distance of the true positions
+        ``p_0 .. p_T`` from node ``j`` (its true position, ``true_nodes`` when drawn). None for
+        hand-built rollouts.
     pcrb : ndarray, shape (R, T+1), optional
         Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
         (:mod:`locsec.information`): the plant's network and dynamics, the adversary's
         ``prior_std`` (a std of 0 is exact there, no floor: the recursion runs in covariance
         form) and an adversary that knows the applied inputs. None for hand-built rollouts.
+        For a wheeled robot: the recursion linearised along the true path
+        (:func:`locsec.vehicles.linearised_pcrb`, ``prior_std`` read on ``(p, theta, v)``).
+
+    With a wheeled robot (:mod:`locsec.vehicles`) ``states`` are ``(p_x, p_y, theta, v)`` and
+    ``nominal``/``deltas`` are ``(a, omega)`` (bicycle: ``(a, delta_f)``); ``estimates``,
+    ``emulated`` and ``covariances`` are in the adversary filter's own coordinates (its motion
+    model's: ``(p, v)`` for a double-integrator adversary), whose position block ``[..., :2]``
+    is the same; the agent reads such an emulated estimate as ``(p, atan2(v), |v|)``.
     """
 
     states: FloatArray
@@ -156,6 +175,8 @@ class Rollout:
     infeasible: NDArray[np.bool_] | None = None
     slack: FloatArray | None = None
     zone_clearance: FloatArray | None = None
+    true_nodes: FloatArray | None = None
+    node_clearance: FloatArray | None = None
 
     def __post_init__(self) -> None:
         if self.stuck is None:
@@ -175,6 +196,13 @@ class Rollout:
     @property
     def steps(self) -> int:
         return int(self.deltas.shape[1])
+
+    def to_xarray(self, **metadata: Any) -> Any:
+        """This rollout as an ``xarray.Dataset`` with named axes (the ``xarray`` extra): see
+        :func:`locsec.export.rollout_to_xarray` (``metadata``: scenario name, TOML text, seed)."""
+        from locsec.export import rollout_to_xarray
+
+        return rollout_to_xarray(self, **metadata)
 
 
 def rollout(
@@ -236,6 +264,7 @@ def rollout(
         raise ValidationError("self_localization_std", self_localization_std, "must be >= 0")
     sizes = block_sizes(runs)
     seeds = np.random.SeedSequence(int(seed)).spawn(len(sizes))
+    plan_plant = planning_plant(plant, controller)
     per_chunk = max(1, (chunk_runs or default_chunk_runs(runs, adversary.n_particles)) // RUN_BLOCK)
     chunks = [range(k, min(k + per_chunk, len(sizes))) for k in range(0, len(sizes), per_chunk)]
     workers = workers or default_workers(len(chunks))
@@ -250,6 +279,7 @@ def rollout(
             [seeds[b] for b in chunk],
             self_localization_std,
             emulation,
+            plan_plant,
         )
 
     parts: list[dict[str, FloatArray]] = [{} for _ in chunks]
@@ -277,6 +307,8 @@ def rollout(
         for name in parts[0]
         if name != "decision_seconds"
     }
+    if "true_nodes" in fields:
+        fields["true_nodes"] = np.ascontiguousarray(fields["true_nodes"])
     fields["smoothed"] = _smooth(adversary, plant, fields)
     return Rollout(
         decision_seconds=np.stack([p["decision_seconds"] for p in parts]),
@@ -311,15 +343,18 @@ def adversary_label(adversary: Any) -> str:
     return label + "+rbpf" if isinstance(adversary, RaoBlackwellisedFilter) else label
 
 
-def _smooth(adversary: Any, plant: Plant, fields: dict[str, FloatArray]) -> FloatArray:
-    """RTS-smoothed means of the adversary's track (see :attr:`Rollout.smoothed`)."""
+def _smooth(adversary: Any, plant: Plant, fields: dict[str, FloatArray]) -> FloatArray | None:
+    """RTS-smoothed means of the adversary's track (see :attr:`Rollout.smoothed`), smoothed with
+    the adversary's own motion model; None for a nonlinear one (the smoother is linear)."""
+    if not isinstance(adversary.dynamics, DoubleIntegrator):
+        return None
     inputs = adversary.filter_input(fields["nominal"] + fields["deltas"], fields["nominal"])
-    q = motion_noise(plant.dynamics, adversary.input_knowledge, adversary.unknown_input_std)
+    q = motion_noise(adversary.dynamics, adversary.input_knowledge, adversary.unknown_input_std)
     # A particle covariance is PSD up to rounding of the squared coordinates (far from the origin
     # with a collapsed cloud its smallest eigenvalue can be -1e-4): clip to the PSD cone.
     root = _psd_root(fields["covariances"])
     cov = root @ np.swapaxes(root, -1, -2)
-    return rts_smooth(fields["estimates"], cov, inputs, plant.dynamics, q).means
+    return rts_smooth(fields["estimates"], cov, inputs, adversary.dynamics, q).means
 
 
 def observe(
@@ -346,23 +381,12 @@ def observe(
     smooth : bool
         Also compute the smoothed track.
     """
-    if result.ranges is None:
-        raise ValidationError("result.ranges", None, "is not recorded in this rollout")
     runs, steps = result.runs, result.steps
-    sizes = block_sizes(runs)
-    children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
-    filter_rngs = _step_streams(children, 2, sizes, steps)
-    center = _prior_centres(adversary, children, sizes, runs)
     estimates = np.empty((runs, steps + 1, 4))
     covariances = np.empty((runs, steps + 1, 4, 4))
-    belief = adversary.init(filter_rngs[0], runs, center)
-    estimates[:, 0] = adversary.estimate(belief)
-    covariances[:, 0] = adversary.covariance(belief)
-    for t in range(steps):
-        filter_input = adversary.filter_input(result.controls[:, t], result.nominal[:, t])
-        belief = adversary.step(belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
-        estimates[:, t + 1] = adversary.estimate(belief)
-        covariances[:, t + 1] = adversary.covariance(belief)
+    for t, belief in enumerate(filter_beliefs(result, adversary, seed)):
+        estimates[:, t] = adversary.estimate(belief)
+        covariances[:, t] = adversary.covariance(belief)
     fields = {
         "nominal": result.nominal,
         "deltas": result.deltas,
@@ -377,6 +401,82 @@ def observe(
         smoothed=smoothed,
         adversary=adversary_label(adversary),
     )
+
+
+def filter_beliefs(result: Rollout, adversary: Any, seed: int) -> Iterator[Any]:
+    """The adversary's filter belief at each step ``t = 0 .. T`` of ``result``'s runs.
+
+    The filter of :func:`observe`: ``adversary`` filters the recorded measurements
+    ``result.ranges`` with the inputs its knowledge gives it, drawing its particles from the
+    rollout's own random streams (stream 2 of each block, one child per step; the prior centres
+    from stream 7), so that the rollout's adversary and seed give back its beliefs bit for bit.
+    Yields the belief after ``init`` (``t = 0``), then after each step's measurement.
+
+    Parameters
+    ----------
+    result : Rollout
+        A rollout made by :func:`rollout` (it records ``ranges``).
+    adversary : ParticleFilter or RaoBlackwellisedFilter
+    seed : int
+        The rollout's seed.
+
+    Yields
+    ------
+    FilterState or RaoBlackwellisedState
+        Particles ``(R, N, 4)`` and log-weights ``(R, N)`` of every run.
+    """
+    if result.ranges is None:
+        raise ValidationError("result.ranges", None, "is not recorded in this rollout")
+    runs, steps = result.runs, result.steps
+    sizes = block_sizes(runs)
+    children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
+    filter_rngs = _step_streams(children, 2, sizes, steps)
+    center = _prior_centres(adversary, children, sizes, runs)
+    if result.true_nodes is not None:  # the adversary filters with its own true nodes
+        adversary = _with_true_nodes(adversary, result.true_nodes)
+    belief = adversary.init(filter_rngs[0], runs, center)
+    yield belief
+    for t in range(steps):
+        filter_input = adversary.filter_input(result.controls[:, t], result.nominal[:, t])
+        belief = adversary.step(belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
+        yield belief
+
+
+def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
+    """The plant a controller decides with: ``plant`` with the network it plans against.
+
+    With uncertain nodes (``plant.node_uncertainty``) and ``controller.settings.nodes`` set to
+    ``"expected"`` or ``"worst"``, the network is a :class:`locsec.uncertain.NetworkEnsemble`
+    of ``node_draws`` node sets drawn from ``seed`` (0 for every rollout and for the
+    environment's controller policies: the agent's plan is a fixed design, independent of the
+    runs' true nodes); otherwise ``plant`` itself (the nominal positions).
+    """
+    settings = getattr(controller, "settings", None)
+    mode = getattr(settings, "nodes", "nominal")
+    if plant.node_uncertainty is None or mode == "nominal":
+        return plant
+    from locsec.uncertain import planning_network
+
+    network = planning_network(
+        plant.network,
+        plant.node_uncertainty,
+        mode,
+        settings.node_draws,  # type: ignore[union-attr]
+        settings.worst_power,  # type: ignore[union-attr]
+        seed,
+    )
+    return replace(plant, network=network)
+
+
+def _with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
+    """``adversary`` measuring with each run's true nodes ``(R, S, 2)``."""
+    from locsec.uncertain import RunNetwork
+
+    if getattr(adversary, "kernel", "numpy") == "numba":
+        raise ValidationError(
+            "adversary.kernel", "numba", "uses one node set for every run: use 'numpy'"
+        )
+    return replace(adversary, network=RunNetwork(adversary.network, true_nodes))
 
 
 def _step_streams(children: list, which: int, sizes: list[int], steps: int) -> list[RunStreams]:
@@ -407,13 +507,16 @@ def _rollout_chunk(
     seeds: list[np.random.SeedSequence],
     self_std: float,
     emulation: Emulation = "independent",
+    plan_plant: Plant | None = None,
 ) -> dict[str, FloatArray]:
     steps = plant.steps
     net, dyn = plant.network, plant.dynamics
+    plan_plant = plant if plan_plant is None else plan_plant
     runs = sum(sizes)
     # disturbance, measurement, filter, controller, self-localisation, emulated ranges and
-    # filter, prior centre
-    children = [s.spawn(8) for s in seeds]
+    # filter, prior centre, (8: unused here), true nodes. spawn(10)'s first 8 children are
+    # spawn(8)'s: spawning is by index, so adding a stream changes none of the others.
+    children = [s.spawn(10) for s in seeds]
 
     def streams(which: int) -> RunStreams:
         return RunStreams([np.random.default_rng(c[which]) for c in children], sizes)
@@ -443,8 +546,26 @@ def _rollout_chunk(
     plan_clearance = np.full((runs, steps), np.inf)
     decision_seconds = np.empty(steps)
     safety = plant.safety if plant.safety is not None and not plant.safety.is_empty else None
+    # A double-integrator adversary of a wheeled robot (adversary.motion = "double_integrator").
+    mismatched = isinstance(adversary.dynamics, DoubleIntegrator) and not isinstance(
+        dyn, DoubleIntegrator
+    )
     infeasible = np.zeros((runs, steps), dtype=bool)
     slack = np.zeros((runs, steps))
+
+    # Each run's true nodes (the adversary's; the agent knows only their description).
+    truth: Any = net
+    true_nodes = None
+    uncertainty = plant.node_uncertainty
+    if uncertainty is not None and not uncertainty.is_exact:
+        from locsec.uncertain import RunNetwork
+
+        node_stream = streams(9)
+        normal = node_stream.standard_normal((runs, net.n_nodes, 2))
+        uniform = node_stream.random((runs, net.n_nodes))
+        true_nodes = uncertainty.draw(net.nodes, normal, uniform)
+        truth = RunNetwork(net, true_nodes)
+    watcher = adversary if truth is net else _with_true_nodes(adversary, true_nodes)
 
     states[:, 0] = start
     # Each run's prior centre (the agent knows the adversary's prior, not its noise).
@@ -460,8 +581,10 @@ def _rollout_chunk(
         own = x + self_err[:, t]
         pi_t = plant.policy(t, own)
         x_ce = emulated[:, t] if controller.settings.certainty_equivalent == "adversary" else own
+        if mismatched and x_ce is not own:  # a (p, v) estimate read as (p, theta, v)
+            x_ce = from_cartesian(x_ce)
         tic = time.perf_counter()
-        decision = controller.decide(plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief)
+        decision = controller.decide(plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief)
         decision_seconds[t] = time.perf_counter() - tic
         memory = decision.memory
         if decision.converged is not None:
@@ -479,9 +602,9 @@ def _rollout_chunk(
         deltas[:, t] = delta
         u = pi_t + delta
         states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
-        ranges = net.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
+        ranges = truth.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
         filter_input = adversary.filter_input(u, pi_t)
-        belief = adversary.step(belief, filter_input, ranges, filter_rngs[t + 1])
+        belief = watcher.step(belief, filter_input, ranges, filter_rngs[t + 1])
         estimates[:, t + 1] = adversary.estimate(belief)
         covariances[:, t + 1] = adversary.covariance(belief)
         measured[:, t] = ranges
@@ -492,8 +615,7 @@ def _rollout_chunk(
         else:
             emu_belief = belief
         emulated[:, t + 1] = adversary.estimate(emu_belief)
-    det_j = net.det_fim(states[..., :2])
-    pcrb = _rollout_pcrb(states, net, dyn, adversary.prior_std)
+    det_j = truth.det_fim(states[..., :2])
     safety_fields: dict[str, FloatArray] = {}
     if safety is not None:
         safety_fields = {
@@ -503,6 +625,14 @@ def _rollout_chunk(
             if safety.keep_out
             else np.empty((runs, 0)),
         }
+    if true_nodes is not None:
+        safety_fields["true_nodes"] = true_nodes
+    if isinstance(dyn, DoubleIntegrator):
+        safety_fields["pcrb"] = _rollout_pcrb(states, truth, dyn, adversary.prior_std)
+    else:  # a wheeled robot: the recursion linearised along the true path
+        safety_fields["pcrb"] = linearised_pcrb(
+            states, nominal + deltas, truth, dyn, adversary.prior_std
+        )
     return {
         **safety_fields,
         "states": states,
@@ -513,9 +643,10 @@ def _rollout_chunk(
         "ranges": measured,
         "emulated": emulated,
         "det_j": det_j,
-        "pcrb": pcrb,
         "converged": converged,
         "stuck": stuck,
         "plan_clearance": plan_clearance,
+        # Closest approach of each run to each (true) node: min over t = 0..T.
+        "node_clearance": truth.ranges(states[..., :2]).min(axis=1),
         "decision_seconds": decision_seconds,
     }

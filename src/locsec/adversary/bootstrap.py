@@ -65,8 +65,10 @@ class ParticleFilter:
 
     Parameters
     ----------
-    dynamics : DoubleIntegrator
-        The motion model, eq. (2), with its disturbance covariance ``Q``.
+    dynamics : DoubleIntegrator, Unicycle or KinematicBicycle
+        The motion model, eq. (2), with its disturbance covariance ``Q``; or a nonlinear robot
+        of :mod:`locsec.vehicles`, whose particles move by its noise-free step plus
+        ``N(0, Q)`` noise (``input_knowledge="none"`` inflates the ``(theta, v)`` block).
     network : Network
         The range measurement model, eq. (1).
     n_particles : int
@@ -141,6 +143,13 @@ class ParticleFilter:
             raise ValidationError("kernel", self.kernel, "needs numba: pip install 'locsec[fast]'")
         if self.ess_threshold > 1:
             raise ValidationError("ess_threshold", self.ess_threshold, "must be in [0, 1]")
+        if self.kernel == "numba" and not isinstance(self.dynamics, DoubleIntegrator):
+            raise ValidationError(
+                "kernel",
+                self.kernel,
+                "the numba kernel is for the double-integrator motion model; use kernel = "
+                f"'numpy' with the {type(self.dynamics).__name__} motion model",
+            )
         q = np.array(self.dynamics.q)
         if self.input_knowledge == "none":
             q[2:, 2:] += self.unknown_input_std**2 * np.eye(2)
@@ -189,6 +198,10 @@ class ParticleFilter:
             out *= self._diagonal_noise  # type: ignore[attr-defined]
         else:
             out = out @ self._noise_factor.T  # type: ignore[attr-defined]
+        if not isinstance(self.dynamics, DoubleIntegrator):
+            # A nonlinear robot (locsec.vehicles): its noise-free step, then the same draws.
+            out += self.dynamics.step(x, u[:, None, :])
+            return FilterState(out, state.log_weights)
         out += x @ self.dynamics.a.T
         input_term = np.zeros((x.shape[0], 1, 4))
         input_term[:, 0, 2:] = u

@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary.bootstrap import FilterState, ParticleFilter
 from locsec.adversary.smoother import motion_noise as _motion_noise
+from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
 
 __all__ = ["RaoBlackwellisedFilter", "RaoBlackwellisedState"]
@@ -93,6 +94,14 @@ class RaoBlackwellisedFilter(ParticleFilter):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not isinstance(self.dynamics, DoubleIntegrator):
+            raise ValidationError(
+                "filter",
+                "rbpf",
+                "the Rao-Blackwellised filter needs the linear double-integrator motion model, "
+                f"not a {type(self.dynamics).__name__}: use filter = 'bootstrap' (or motion = "
+                "'double_integrator')",
+            )
         if self.roughening != 0:
             raise ValidationError(
                 "roughening", self.roughening, "must be 0 for the Rao-Blackwellised filter"

@@ -49,6 +49,10 @@ class Plant:
     safety : locsec.safety.Safety, optional
         Keep-out zones, speed and input limits. The rollout applies them to every policy's
         change as a safety filter (:func:`locsec.simulate.rollout`); None: none.
+    node_uncertainty : locsec.uncertain.NodeUncertainty, optional
+        How roughly the agent knows the nodes (footnote 1): ``network`` holds the nominal
+        positions, and every Monte Carlo run draws its true nodes from this description.
+        None: the nodes are known exactly (the letter).
     """
 
     network: Network
@@ -56,6 +60,7 @@ class Plant:
     policy: NominalPolicy
     steps: int
     safety: Any = None
+    node_uncertainty: Any = None
 
 
 class Decision(NamedTuple):
@@ -105,11 +110,22 @@ class ControllerSettings:
     certainty_equivalent : {"adversary", "own"}
         The state the prediction starts from: the agent's emulation of the adversary's particle
         filter estimate (the letter) or the agent's own state estimate.
+    nodes : {"nominal", "expected", "worst"}
+        With uncertain nodes (``Plant.node_uncertainty``): plan with the nominal positions, the
+        mean ``det J`` over ``node_draws`` drawn node sets, or their smooth maximum (the power
+        mean of order ``worst_power``; :mod:`locsec.uncertain`). Without: no effect.
+    node_draws : int
+        Node sets ``K`` drawn for ``"expected"`` and ``"worst"``.
+    worst_power : float
+        Order ``q >= 1`` of the power mean of ``"worst"``.
     """
 
     alpha: float = 1.0
     d_max: float = np.inf
     certainty_equivalent: CertaintyEquivalent = "adversary"
+    nodes: str = "nominal"
+    node_draws: int = 16
+    worst_power: float = 16.0
 
     def __post_init__(self) -> None:
         if isinstance(self.alpha, bool) or not np.isfinite(self.alpha) or self.alpha < 0:
@@ -123,6 +139,16 @@ class ControllerSettings:
                 "must be 'adversary' or 'own'",
             )
         require_finite("alpha", self.alpha)
+        if self.nodes not in ("nominal", "expected", "worst"):
+            raise ValidationError("nodes", self.nodes, "must be 'nominal', 'expected' or 'worst'")
+        draws = self.node_draws
+        if isinstance(draws, bool) or not isinstance(draws, int | np.integer) or not 1 <= draws:
+            raise ValidationError("node_draws", draws, "must be a positive integer")
+        if draws > 4096:
+            raise ValidationError("node_draws", draws, "must be at most 4096")
+        power = self.worst_power
+        if isinstance(power, bool) or not np.isfinite(power) or not 1 <= power <= 1024:
+            raise ValidationError("worst_power", power, "must be a number in [1, 1024]")
 
 
 class Controller(Protocol):

@@ -172,6 +172,11 @@ def solve_ipopt(
         for k in range(n_pos):
             base = (m * n_pos + k) * 2
             px, py = plan[k][0] + offsets[base], plan[k][1] + offsets[base + 1]
+            if getattr(objective.network, "members", None) is not None:
+                raise LocsecError(
+                    "the 'ipopt' reference plans with one node set; use solver = 'newton' "
+                    "with controller.nodes = 'expected' or 'worst'"
+                )
             if objective.network is not None:  # sensor models
                 det = _det_j_network(ca, px, py, objective.network)
             else:

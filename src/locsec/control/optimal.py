@@ -27,9 +27,11 @@ from numpy.typing import NDArray
 
 from locsec.adversary import FilterState, ParticleFilter
 from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.control.constrained import PLAN_TOL, constrain_plan, plan_violation
 from locsec.control.objective import WindowObjective
 from locsec.control.posterior import PosteriorObjective
 from locsec.control.solver import minimize_box, minimize_box_newton
+from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
 from locsec.policies import policy_jacobian
 from locsec.resampling import systematic_points
@@ -97,6 +99,12 @@ class OptimalController:
     solver : {"newton", "spg", "ipopt"}
         Batched projected Newton with the analytic Hessian (default), the first-order spectral
         projected gradient, or CasADi/IPOPT run by run (the slow reference; ``locsec[nlp]``).
+    plan_constraints : bool
+        With a ``[safety]`` table (``Plant.safety``): carry its keep-out, speed and input
+        constraints along every planned step (:mod:`locsec.control.constrained`; not with
+        ``solver = "ipopt"``), and report a plan that breaks them by more than 1e-5 as not
+        converged. False: plan without them (the rollout's safety filter still makes the
+        applied step safe). No effect without safety constraints.
     """
 
     settings: ControllerSettings = field(default_factory=ControllerSettings)
@@ -113,6 +121,7 @@ class OptimalController:
     tol: float = 1e-7
     max_rounds: int = 12
     solver: Literal["newton", "spg", "ipopt"] = "newton"
+    plan_constraints: bool = True
     name: str = "exact"
 
     def __post_init__(self) -> None:
@@ -120,6 +129,10 @@ class OptimalController:
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValidationError(key, value, "must be a positive integer")
+        if not isinstance(self.plan_constraints, bool | np.bool_):
+            raise ValidationError(
+                "plan_constraints", self.plan_constraints, "must be true or false"
+            )
         if self.solver not in ("newton", "spg", "ipopt"):
             raise ValidationError("solver", self.solver, "must be 'newton', 'spg' or 'ipopt'")
         if self.objective not in ("det_j", "posterior"):
@@ -156,6 +169,13 @@ class OptimalController:
         open-loop or affine policy).
         """
         dyn, runs = plant.dynamics, x_ce.shape[0]
+        if not isinstance(dyn, DoubleIntegrator):  # its a, b: the linear algebra of eq. (2)
+            raise ValidationError(
+                "dynamics",
+                type(dyn).__name__,
+                f"the {self.name!r} controller plans with the double integrator of eq. (2); "
+                "use the 'taylor' controller with a wheeled robot",
+            )
         steps_left, window = plant.steps - t, deltas.shape[1]
         a, b = dyn.a, dyn.b
         states = np.empty((runs, steps_left + 1, 4))
@@ -282,7 +302,14 @@ class OptimalController:
             objective.goal = goal
             objective.radius = float(self.terminal_radius)
         objective.init_multipliers()
+        if self._plans_safety(plant) and self.solver != "ipopt":
+            return constrain_plan(objective, plant, t, nominal, states, sens, ref)
         return objective
+
+    def _plans_safety(self, plant: Plant) -> bool:
+        """Whether the plan carries ``plant.safety``'s constraints (``plan_constraints``)."""
+        safety = plant.safety
+        return bool(self.plan_constraints and safety is not None and not safety.is_empty)
 
     # -- the controller --------------------------------------------------------------------
     def decide(
@@ -343,6 +370,12 @@ class OptimalController:
             )
             found = self.solve(part, np.concatenate([delta[sub][None], starts]))
             delta[sub], converged[sub], stuck[sub] = found[0], found[2], found[3]
+        if self._plans_safety(plant):
+            # The independent check: every planned step's exact constraints on the closed loop.
+            broken = plan_violation(
+                plant.safety, plant, t, nominal, states, delta, objective.n_positions
+            )
+            converged = converged & (broken <= PLAN_TOL)
         memory["previous"] = delta
         return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
 from locsec.fisher import (
     FLOAT_MAX,
@@ -150,6 +151,8 @@ class TaylorController:
         belief: Any = None,
     ) -> Decision:
         dt = plant.dynamics.dt
+        if not isinstance(plant.dynamics, DoubleIntegrator):
+            return self._decide_through_jacobian(plant, x_ce, nominal)
         if x_ce.shape[0] == 1:  # one agent: the prediction in plain floats
             px, py, vx, vy = x_ce[0].tolist()
             ux, uy = nominal[0].tolist()
@@ -169,3 +172,26 @@ class TaylorController:
             return Decision(_clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX)))
         delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)
         return Decision(delta)
+
+    def _decide_through_jacobian(
+        self, plant: Plant, x_ce: FloatArray, nominal: FloatArray
+    ) -> Decision:
+        """P2 (13) for any dynamics: ``delta = clip(-alpha B^T z / 2, -D, D)``.
+
+        ``z = grad det J`` at the dynamics' own (nonlinear) prediction ``p_{t+2}`` and
+        ``B = d p_{t+2} / d u_t`` (``dynamics.position_jacobian``): the linear term of the
+        first-order expansion ``det J(p_pred + B delta)``. For eq. (2) ``B = dt I`` and this is
+        the step above (which :meth:`decide` keeps for it, bit for bit).
+        """
+        dyn, net, s = plant.dynamics, plant.network, self.settings
+        if plant.safety is not None and not plant.safety.is_empty:
+            raise ValidationError(
+                "safety",
+                type(dyn).__name__,
+                "the safety constraints are for the double integrator; remove [safety]",
+            )
+        p_pred = dyn.predict_position(x_ce, nominal, steps=2)
+        z = net.grad_det_fim(p_pred)
+        jac = dyn.position_jacobian(x_ce, nominal)  # (R, 2, 2)
+        g = np.einsum("rij,ri->rj", jac, z)  # B^T z
+        return Decision(_clipped_step(g, s.alpha, min(s.d_max, FLOAT_MAX)))

@@ -65,11 +65,14 @@ class ControllerPolicy:
                 "env", type(env).__name__, "must be a SecrecyEnv or SecrecyVectorEnv"
             )
         self.env = base
-        self.plant = base.setup.plant
         if isinstance(controller, str):
             controller = base.setup.scenario.build_controller(name=controller, **options)
         elif options:
             raise ValidationError("options", options, "are only for a controller given by name")
+        from locsec.simulate import planning_plant
+
+        # With uncertain nodes and controller.nodes = expected|worst: the rollout's node draws.
+        self.plant = planning_plant(base.setup.plant, controller)
         if not callable(getattr(controller, "decide", None)):
             raise ValidationError("controller", controller, "must have a decide method")
         self.controller = controller

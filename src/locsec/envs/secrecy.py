@@ -111,7 +111,7 @@ DEFAULT_ACTION_BOUND = 2.0
 #: Children of each block's SeedSequence: the rollout's 8 (disturbance, measurement, filter,
 #: controller, self-localisation, emulated ranges, emulated filter, prior centre), then the
 #: environment's own (the agent's error at the last step when there is no emulation stream).
-_CHILDREN = 9
+_CHILDREN = 10
 #: Largest seed of an episode drawn from ``np_random`` (SeedSequence takes any non-negative int).
 _SEED_HIGH = 2**63 - 1
 
@@ -241,6 +241,14 @@ def make_setup(
             "controller.d_max", d_max, "must be > 0 for an action box (0 leaves no action)"
         )
     plant = chosen.build_plant()
+    wants_bound = reward == "posterior" if pcrb is None else bool(pcrb)
+    if wants_bound and chosen.dynamics.kind != "double_integrator":
+        raise ValidationError(
+            "reward" if reward == "posterior" else "pcrb",
+            reward if reward == "posterior" else pcrb,
+            "the environment's posterior recursion is for the double integrator (eq. (2)); "
+            f"this scenario's robot is a {chosen.dynamics.kind}",
+        )
     return EnvSetup(
         scenario=chosen,
         plant=plant,
@@ -328,12 +336,27 @@ class Episodes:
         steps, net = plant.steps, plant.network
         self.sizes = list(sizes)
         self.runs = runs = sum(self.sizes)
-        # spawn(9)'s first 8 children are the rollout's spawn(8) (spawning is by index).
+        # spawn(10)'s children are the rollout's (spawning is by index; child 8: the env's own).
         children = [s.spawn(_CHILDREN) for s in seeds]
 
         def streams(which: int) -> RunStreams:
             return RunStreams([np.random.default_rng(c[which]) for c in children], self.sizes)
 
+        # Each episode's true nodes (child 9, as the rollout's) with uncertain nodes.
+        self.truth: Any = net
+        self.watcher = adversary
+        self.true_nodes = None
+        uncertainty = plant.node_uncertainty
+        if uncertainty is not None and not uncertainty.is_exact:
+            from locsec.simulate import _with_true_nodes
+            from locsec.uncertain import RunNetwork
+
+            node_stream = streams(9)
+            normal = node_stream.standard_normal((runs, net.n_nodes, 2))
+            uniform = node_stream.random((runs, net.n_nodes))
+            self.true_nodes = uncertainty.draw(net.nodes, normal, uniform)
+            self.truth = RunNetwork(net, self.true_nodes)
+            self.watcher = _with_true_nodes(adversary, self.true_nodes)
         self.disturbance = streams(0).standard_normal((runs, steps, 4))
         self.meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
         self._filter_seeds = [c[2].spawn(steps + 1) for c in children]
@@ -363,7 +386,7 @@ class Episodes:
         prior_var = np.asarray(adversary.prior_std, dtype=float) ** 2
         self.bound_cov = np.broadcast_to(np.diag(prior_var), (runs, 4, 4)).copy()
         self.pcrb = _trace_pp(self.bound_cov) if setup.pcrb else None
-        self.det_j = net.det_fim(self.state[:, :2])
+        self.det_j = self.truth.det_fim(self.state[:, :2])
         self._decide_inputs()
 
     # -- the rollout's streams, per step ------------------------------------------------------
@@ -402,9 +425,9 @@ class Episodes:
         pi_t = self.nominal
         u = pi_t + delta
         x_next = dyn.step(self.state, u, self.disturbance[:, t])
-        ranges = net.sample(x_next[:, :2], noise=self.meas_noise[:, t])
+        ranges = self.truth.sample(x_next[:, :2], noise=self.meas_noise[:, t])
         filter_input = adversary.filter_input(u, pi_t)
-        self.belief = adversary.step(self.belief, filter_input, ranges, self._filter_rng(t + 1))
+        self.belief = self.watcher.step(self.belief, filter_input, ranges, self._filter_rng(t + 1))
         if self.independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
             err = self.self_err[:, t + 1, :2] if t + 1 < setup.steps else self.last_err[:, :2]
             emu_ranges = net.sample(x_next[:, :2] + err, noise=self.emu_noise[:, t])
@@ -415,11 +438,11 @@ class Episodes:
             self.emu_belief = self.belief
         self.state = x_next
         self.t = t + 1
-        self.det_j = net.det_fim(x_next[:, :2])
+        self.det_j = self.truth.det_fim(x_next[:, :2])
         previous_pcrb = self.pcrb
         if setup.pcrb:  # one step of the posterior recursion along the true path (Tichavsky
             # et al., 1998), the rollout's
-            meas = _likelihood_info(x_next[:, None, :2], net)
+            meas = _likelihood_info(x_next[:, None, :2], self.truth)
             self.bound_cov = _covariance_recursion(meas, dyn.a, dyn.q, self.bound_cov)[:, 1]
             self.pcrb = _trace_pp(self.bound_cov)
         effort = np.einsum("ri,ri->r", delta, delta)

@@ -1,0 +1,93 @@
+"""Experiments: compute only (the letter's study, one scenario, comparisons, convergence).
+
+- :mod:`.letter`: the letter's Figs. 2 and 3 (``reproduce``) and one scenario (``run``);
+- :mod:`.compare`: ``locsec compare``, every controller over a grid of settings;
+- :mod:`.convergence`: the particle-count convergence of Fig. 2(b).
+
+They return result objects (:class:`Experiment`, :class:`Comparison`); :mod:`locsec.report` turns
+them into files.
+"""
+
+from __future__ import annotations
+
+from locsec.experiments.compare import (
+    ADVERSARIES,
+    COMPARE_COLUMNS,
+    DEFAULT_ALPHAS,
+    DEFAULT_CONTROLLERS,
+    DEFAULT_HORIZON_ALPHAS,
+    DEFAULT_HORIZON_D_MAX,
+    DEFAULT_HORIZONS,
+    DEFAULT_POSTERIOR_ALPHAS,
+    OBJECTIVES,
+    POSTERIOR_CONTROLLERS,
+    Comparison,
+    check_compare_grid,
+    check_compare_watch,
+    check_posterior_controllers,
+    compare,
+    compare_options,
+    compare_settings,
+    compare_size,
+    compare_variant,
+    pareto_dominance,
+    watching_adversary,
+)
+from locsec.experiments.convergence import (
+    particle_convergence,
+)
+from locsec.experiments.letter import (
+    CONVERGED_WARN,
+    FIG2_ALPHAS,
+    FIG2_COLUMNS,
+    FIG3_ALPHAS,
+    FIG3_COLUMNS,
+    Experiment,
+    Progress,
+    convergence_warning,
+    experiment_size,
+    reproduce,
+    run_experiment,
+    safety_warning,
+    scenario_roller,
+    with_overrides,
+)
+
+__all__ = [
+    "ADVERSARIES",
+    "COMPARE_COLUMNS",
+    "CONVERGED_WARN",
+    "DEFAULT_ALPHAS",
+    "DEFAULT_CONTROLLERS",
+    "DEFAULT_HORIZONS",
+    "DEFAULT_HORIZON_ALPHAS",
+    "DEFAULT_HORIZON_D_MAX",
+    "DEFAULT_POSTERIOR_ALPHAS",
+    "FIG2_ALPHAS",
+    "FIG2_COLUMNS",
+    "FIG3_ALPHAS",
+    "FIG3_COLUMNS",
+    "OBJECTIVES",
+    "POSTERIOR_CONTROLLERS",
+    "Comparison",
+    "Experiment",
+    "Progress",
+    "check_compare_grid",
+    "check_compare_watch",
+    "check_posterior_controllers",
+    "compare",
+    "compare_options",
+    "compare_settings",
+    "compare_size",
+    "compare_variant",
+    "convergence_warning",
+    "experiment_size",
+    "pareto_dominance",
+    "particle_convergence",
+    "reproduce",
+    "run_experiment",
+    "safety_warning",
+    "scenario_roller",
+    "watching_adversary",
+    "with_overrides",
+]
