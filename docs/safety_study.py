@@ -263,16 +263,24 @@ def run_safety(
     # 2. the margin search (taylor at alpha 4.5 with the scenario's adversary; the open-loop
     # nominal's path does not depend on the adversary, so it runs with few particles).
     searched: list[dict[str, Any]] = []
-    plans = [(q, "taylor α=4.5", 4.5) for q in NOISES]
-    plans += [(q, "nominal", None) for q in (*NOISES, STRESS_NOISE)]
-    for q, label, alpha in plans:
+    plans = [(q, "taylor α=4.5", 4.5, "taylor") for q in NOISES]
+    # horizon at alpha 1: of the horizon rows, the one that passes closest to the zone
+    plans += [(q, f"horizon H={HORIZON} α=1", 1.0, "horizon") for q in NOISES]
+    plans += [(q, "nominal", None, None) for q in (*NOISES, STRESS_NOISE)]
+    for q, label, alpha, name in plans:
         counts = []
         for m in margins:
             s = base.with_updates({"dynamics.q": q, "safety.margin": m})
             if alpha is None:
                 s = s.with_updates({"adversary.particles": NOMINAL_PARTICLES})
-            ctrl = s.build_nominal() if alpha is None else s.build_controller(alpha=alpha)
-            r = _roller(s, runs, seed)(ctrl)
+            options = {"horizon": HORIZON} if name == "horizon" else {}
+            ctrl = (
+                s.build_nominal()
+                if alpha is None
+                else s.build_controller(name=name, alpha=alpha, **options)
+            )
+            n = horizon_runs if name == "horizon" else runs
+            r = _roller(s, n, seed)(ctrl)
             if alpha is None and q == q0 and m == margin0:  # the same paths as in part 1
                 gap = float(np.max(np.abs(r.states - constrained["nominal"].states)))
                 if gap > 0.0:
@@ -429,9 +437,8 @@ def render_safety(data: dict[str, Any]) -> str:
         text = "; ".join(f"{r['policy']}: {_answer(r)}" for r in rows)
         lines.append(f"- **Smallest margin with no entry, Q = {q:g} I:** {text}.")
     lines.append(
-        f"- The horizon controller is not in the margin search: it carries the constraints along "
-        f"its plans (`plan_constraints = {s['horizon_plan_constraints']}`), which costs about a "
-        f"minute per 100 runs here; it ran {s['horizon_runs']} runs in the tables above and below."
+        f"- The horizon controller carries the constraints along its plans (`plan_constraints = "
+        f"{s['horizon_plan_constraints']}`); it ran {s['horizon_runs']} runs per setting."
     )
     lines += [
         "",

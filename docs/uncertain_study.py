@@ -88,7 +88,7 @@ def run_uncertain() -> dict[str, Any]:
 
 
 def render_uncertain(data: dict[str, Any]) -> str:
-    """README block: one table, and which planning beats nominal planning by more than 2 SE."""
+    """README block: one table, and which planning beats nominal planning, with z-scores."""
     lines = [
         f"The letter's network with each run's true nodes drawn around the nominal ones "
         f"(std per coordinate below; the adversary knows its own nodes). Every planning uses "
@@ -100,7 +100,7 @@ def render_uncertain(data: dict[str, Any]) -> str:
         "| mean RMSE (m) | Σ det J | χ |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    wins, losses, ties = [], [], []
+    groups: dict[str, list[str]] = {"better": [], "worse": [], "suggestive": [], "tie": []}
     for row in data["rows"]:
         delta = (
             "–"
@@ -115,13 +115,17 @@ def render_uncertain(data: dict[str, Any]) -> str:
         )
         if row["nodes"] == "nominal":
             continue
-        label = f"{row['nodes']} ({row['controller']}, std {row['position_std']:g} m)"
         z = row["final_sq_diff"] / max(row["final_sq_diff_se"], 1e-300)
-        (wins if z > 2 else losses if z < -2 else ties).append(label)
+        label = f"{row['nodes']} ({row['controller']}, {row['position_std']:g} m, z = {z:+.1f})"
+        key = "better" if z > 3 else "worse" if z < -3 else "suggestive" if abs(z) > 2 else "tie"
+        groups[key].append(label)
+    n = sum(len(v) for v in groups.values())
     lines.append("")
     lines.append(
-        f"Better than nominal planning by more than 2 SE in the final error: "
-        f"{', '.join(wins) or 'none'}. Worse by more than 2 SE: {', '.join(losses) or 'none'}. "
-        f"Within 2 SE: {', '.join(ties) or 'none'}."
+        f"Of these {n} comparisons with nominal planning (final error, z = Δ / SE; |z| > 3 is "
+        f"about the Bonferroni level for {n} tests at 5 %): better by more than 3 SE: "
+        f"{', '.join(groups['better']) or 'none'}; worse by more than 3 SE: "
+        f"{', '.join(groups['worse']) or 'none'}; between 2 and 3 SE (suggestive only): "
+        f"{', '.join(groups['suggestive']) or 'none'}; the rest within 2 SE."
     )
     return "\n".join(lines)

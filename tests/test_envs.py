@@ -84,7 +84,15 @@ def _actions(shape, seed=1, scale=0.4):
 
 
 # -- Gymnasium's checker ------------------------------------------------------------------------
-@pytest.mark.parametrize("scenario", ["letter", WAYPOINTS])
+_SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    ["letter", WAYPOINTS]
+    + [str(_SCENARIOS / f"{n}.toml") for n in ("bearing", "rss", "unicycle", "uncertain_nodes")],
+    ids=["letter", "waypoints", "bearing", "rss", "unicycle", "uncertain_nodes"],
+)
 def test_check_env_passes(scenario):
     env = gymnasium.make("locsec/Secrecy-v0", scenario=scenario, n_particles=PARTICLES)
     with warnings.catch_warnings():

@@ -345,3 +345,19 @@ def test_cli_errors_have_no_traceback(tmp_path):
     )  # fmt: skip
     assert done.returncode == 2
     assert "Traceback" not in done.stderr and done.stderr.count("\n") == 1
+
+
+def test_animation_draws_the_run_true_nodes_when_nodes_are_uncertain():
+    from locsec.scenario import load_scenario
+    from locsec.simulate import rollout
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "uncertain_nodes.toml"
+    scenario = load_scenario(path)
+    data = animation.animation_data(scenario, run=3, particles=100, resolution=8)
+    s = scenario.with_updates({"adversary.particles": 100})
+    plant = s.build_plant()
+    result = rollout(
+        plant, s.build_controller(), s.build_adversary(plant), s.build_start(), runs=10
+    )
+    np.testing.assert_array_equal(data.nodes, result.true_nodes[3])
+    assert not np.allclose(data.nodes, plant.network.nodes)

@@ -317,3 +317,130 @@ def test_bad_uncertainty_settings_name_the_field(text: str, field: str | None) -
     with pytest.raises(ValidationError) as err:
         parse_scenario(text)
     assert field in str(err.value)
+
+
+# -- review fixes: the worst node set over the window, coincident candidates, leaks -------------
+def _worst_objective(power: float = 16.0):
+    scenario, plant, _, _ = _uncertain_letter(1.0)
+    from locsec.simulate import planning_plant
+
+    controller = scenario.build_controller("horizon", 4.5, horizon=4)
+    controller = replace(
+        controller, settings=replace(controller.settings, nodes="worst", worst_power=power)
+    )
+    plan = planning_plant(plant, controller)
+    x = np.array([[0.5, 0.5, 0.5, 0.5], [2.0, 2.0, 0.4, 0.6]])
+    pi = plant.policy(1, x)
+    return plan, controller.build_objective(plan, 1, x, pi, np.random.default_rng(0), None)
+
+
+def test_worst_takes_the_worst_node_set_over_the_whole_window() -> None:
+    plan, objective = _worst_objective()
+    rows = np.arange(2)
+    delta = np.random.default_rng(1).normal(0, 0.3, (2, objective.n_deltas, 2))
+    pos = objective.plan_positions(delta, rows)
+    totals = np.stack([m.det_fim(pos).sum(axis=-1) for m in plan.network.members])
+    want = 4.5 * np.mean(totals**16, axis=0) ** (1 / 16)
+    np.testing.assert_allclose(objective.secrecy(delta, rows)[0], want, rtol=1e-12)
+    # not the sum over the window of each position's worst (an upper bound of it)
+    pointwise = 4.5 * plan.network.det_fim(pos).sum(axis=-1)
+    assert np.all(pointwise > want)
+
+
+@pytest.mark.parametrize("power", [1.0, 16.0])
+def test_worst_window_objective_derivatives_match_finite_differences(power) -> None:
+    _, objective = _worst_objective(power)
+    rows = np.arange(2)
+    d = np.random.default_rng(2).normal(0, 0.3, (2, objective.n_deltas * 2))
+    _, grad = objective(d, rows)
+    hess = objective.hessian(d, rows)
+    eps = 1e-6
+    eye = np.eye(d.shape[1])
+    g_fd = np.stack(
+        [
+            (objective(d + eps * e, rows)[0] - objective(d - eps * e, rows)[0]) / (2 * eps)
+            for e in eye
+        ],
+        -1,
+    )
+    h_fd = np.stack(
+        [
+            (objective(d + eps * e, rows)[1] - objective(d - eps * e, rows)[1]) / (2 * eps)
+            for e in eye
+        ],
+        -1,
+    )
+    np.testing.assert_allclose(grad, g_fd, rtol=1e-6, atol=1e-8 * np.abs(grad).max())
+    np.testing.assert_allclose(hess, h_fd, rtol=1e-5, atol=1e-7 * np.abs(hess).max())
+
+
+@pytest.mark.parametrize("power", [1.0, 1.5, 2.0, 16.0])
+def test_worst_hessian_is_finite_where_a_member_det_j_is_zero(power) -> None:
+    # two nodes on the x axis: det J = 0 on the axis for the member that keeps them there
+    net = Network(np.array([[0.0, 0.0], [10.0, 0.0]]))
+    keep = replace(net, nodes=net.nodes)
+    moved = replace(net, nodes=net.nodes + np.array([[0.0, 1.0], [0.0, 1.0]]))
+    ens = NetworkEnsemble(
+        net.nodes, net.sigma, net.rii, members=(keep, moved), mode="worst", power=power
+    )
+    p = np.array([[5.0, 0.0]])
+    assert keep.det_fim(p)[0] == pytest.approx(0.0, abs=1e-12) and moved.det_fim(p)[0] > 0.01
+    h = ens.hess_det_fim(p)
+    assert np.all(np.isfinite(h))
+    eps = 1e-6
+    h_fd = np.stack(
+        [
+            (ens.grad_det_fim(p + eps * e) - ens.grad_det_fim(p - eps * e)) / (2 * eps)
+            for e in np.eye(2)
+        ],
+        -1,
+    )
+    np.testing.assert_allclose(h, h_fd, rtol=1e-4, atol=1e-6 * np.abs(h_fd).max())
+
+
+def test_candidates_may_not_coincide_with_another_node() -> None:
+    text = _TABLE.replace(
+        "candidates = [[5.0, 10.0], [6.0, 11.0]]", "candidates = [[10.0, 10.0], [6.0, 11.0]]"
+    )
+    with pytest.raises(ValidationError, match=r"node\[1\]\.candidates\[0\]"):
+        parse_scenario(text)
+
+
+def test_the_ensemble_measures_with_the_nominal_nodes() -> None:
+    ens = _ensemble("worst")
+    net = Network(NODES)
+    p = np.array([[1.0, 2.0], [3.0, -1.0]])
+    noise = np.random.default_rng(0).standard_normal((2, 3))
+    np.testing.assert_array_equal(ens.sample(p, noise=noise), net.sample(p, noise=noise))
+    r = net.sample(p, noise=noise)
+    np.testing.assert_allclose(ens.log_likelihood(r, p), net.log_likelihood(r, p))
+
+
+def test_oracle_emulation_is_refused_with_uncertain_nodes() -> None:
+    with pytest.raises(ValidationError, match=r"adversary\.emulation"):
+        _uncertain_letter(1.0, **{"adversary.emulation": "oracle"})
+    scenario, plant, adversary, start = _uncertain_letter(1.0)
+    with pytest.raises(ValidationError, match="oracle"):
+        rollout(plant, scenario.build_controller(), adversary, start, runs=10, emulation="oracle")
+
+
+def test_compare_refuses_the_posterior_objective_with_node_draws() -> None:
+    from locsec import experiments
+
+    scenario = letter_scenario().with_updates(
+        {"network.position_std": 1.0, "controller.nodes": "expected"}
+    )
+    with pytest.raises(ValidationError, match="objectives"):
+        experiments.compare(
+            scenario, controllers=("horizon",), objectives=("det_j", "posterior"), runs=10
+        )
+
+
+def test_a_foreign_filter_cannot_watch_uncertain_nodes() -> None:
+    pytest.importorskip("stonesoup")
+    from locsec.interop.stonesoup import StoneSoupAdversary
+
+    scenario, plant, adversary, start = _uncertain_letter(1.0, **{"adversary.filter": "bootstrap"})
+    result = rollout(plant, scenario.build_nominal(), adversary, start, runs=10, seed=0)
+    with pytest.raises(ValidationError, match="uncertain nodes"):
+        observe(result, plant, StoneSoupAdversary.from_filter(adversary), seed=0)

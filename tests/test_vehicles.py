@@ -336,8 +336,22 @@ def test_rbpf_needs_the_double_integrator():
     [
         ({"adversary.filter": "rbpf"}, "adversary.filter"),
         ({"adversary.motion": "double_integrator"}, "adversary.input_knowledge"),
-        ({"controller.name": "horizon"}, "controller.name"),
-        ({"controller.name": "exact"}, "controller.name"),
+        (
+            {"controller.name": "horizon", "controller.options": {"objective": "posterior"}},
+            "controller.options.objective",
+        ),
+        (
+            {"controller.name": "exact", "controller.options": {"speed_max": 3.0}},
+            "controller.options.speed_max",
+        ),
+        (
+            {
+                "controller.name": "expected",
+                "adversary.motion": "double_integrator",
+                "adversary.input_knowledge": "none",
+            },
+            "controller.name",
+        ),
         ({"nominal.kind": "waypoints"}, "nominal.kind"),
         ({"dynamics.wheelbase": 2.0}, "dynamics.wheelbase"),
         ({"dynamics.kind": "double_integrator"}, "nominal.kind"),
@@ -407,3 +421,51 @@ def test_a_double_integrator_estimate_reaches_the_agent_as_a_vehicle_state():
     )
     for t, x_ce in enumerate(spy.seen):
         np.testing.assert_allclose(x_ce, from_cartesian(r.estimates[:, t]), rtol=1e-13)
+
+
+# -- the planners on a robot: the closed loop linearised along its path ----------------------------
+@pytest.mark.parametrize("robot", ROBOTS, ids=["unicycle", "bicycle"])
+def test_planner_closed_loop_sensitivities_match_finite_differences(robot, rng):
+    from locsec.control.registry import make_controller
+    from locsec.vehicles import HeadingTracker
+
+    policy = HeadingTracker(np.array([[6.0, 2.0], [14.0, -1.0]]), (6, 12), speed=1.2)
+    plant = Plant(Network(NODES), robot, policy, 12)
+    controller = make_controller("horizon", ControllerSettings(alpha=1.0), horizon=4)
+    x0 = np.array([[0.0, 0.5, 0.2, 1.0], [1.0, -0.5, -0.3, 0.8]])
+    nominal = policy(0, x0)
+    deltas = rng.uniform(-0.3, 0.3, (2, 4, 2))
+    _, sens, trans = controller._closed_loop(plant, 0, x0, nominal, deltas)
+    # independent: the nonlinear closed loop stepped by the robot, by central differences
+    h = 1e-6
+    for i in range(4):
+        for c in range(2):
+            e = np.zeros_like(deltas)
+            e[:, i, c] = h
+            up = controller._closed_loop(plant, 0, x0, nominal, deltas + e)[0]
+            down = controller._closed_loop(plant, 0, x0, nominal, deltas - e)[0]
+            np.testing.assert_allclose(sens[:, :, i, :, c], (up - down) / (2 * h), atol=1e-6)
+    for j in range(4):
+        e = np.zeros_like(x0)
+        e[:, j] = h
+        # the first input is given (not the policy's reaction to x_t)
+        up = controller._closed_loop(plant, 0, x0 + e, nominal, deltas)[0]
+        down = controller._closed_loop(plant, 0, x0 - e, nominal, deltas)[0]
+        np.testing.assert_allclose(trans[:, :, :, j], (up - down) / (2 * h), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["exact", "horizon"])
+def test_planners_lower_det_j_on_the_unicycle_scenario(unicycle_runs, name):
+    s, plant, _ = unicycle_runs
+    from locsec.control.registry import make_controller
+
+    adv, start = s.build_adversary(plant), s.build_start()
+    nominal = rollout(plant, s.build_nominal(), adv, start, runs=20, seed=0)
+    settings = s.build_controller("taylor", alpha=2.0).settings
+    ctrl = make_controller(name, settings, **({"horizon": 5} if name == "horizon" else {}))
+    result = rollout(plant, ctrl, adv, start, runs=20, seed=0)
+    diff = result.det_j.sum(axis=1) - nominal.det_j.sum(axis=1)
+    # measured (50 runs): exact -4.4 +- 0.23, horizon (H = 5) -8.9 +- 0.17 on about 110.8
+    assert diff.mean() < -5 * diff.std(ddof=1) / np.sqrt(diff.size)
+    assert result.converged.mean() > 0.9
+    assert np.all(np.isfinite(result.deltas))

@@ -23,6 +23,7 @@ error before anything is computed).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 from collections.abc import Callable, Iterator
@@ -99,6 +100,7 @@ class AnimationData:
     grid : DetJGrid
         ``det J`` over the drawn area.
     nodes : ndarray, shape (S, 2)
+        The run's nodes (its true nodes when the scenario's nodes are uncertain).
     kinds : tuple of str
     zones : tuple of Disc or Polygon
     nominal : ndarray, shape (T+1, 2)
@@ -211,11 +213,17 @@ def animation_data(
     weights = np.exp(log_w - log_w.max(axis=1, keepdims=True))
     weights /= weights.sum(axis=1, keepdims=True)
     positions = result.states[run, :, :2]
+    # With uncertain nodes (locsec.uncertain): the nodes the adversary of this run measures with.
+    network = (
+        plant.network
+        if result.true_nodes is None
+        else dataclasses.replace(plant.network, nodes=result.true_nodes[run])
+    )
     nominal = nominal_path(plant, scenario.build_start())[:, :2]
     zones = () if plant.safety is None else tuple(plant.safety.keep_out)
     bounds = plot_bounds(
         np.concatenate(
-            [plant.network.nodes, nominal, positions, estimates[:, :2], *map(_zone_points, zones)]
+            [network.nodes, nominal, positions, estimates[:, :2], *map(_zone_points, zones)]
         )
     )
     pcrb = np.full(steps + 1, np.nan) if result.pcrb is None else result.pcrb[run]
@@ -224,8 +232,8 @@ def animation_data(
         run=int(run),
         controller=result.controller,
         alpha=result.alpha,
-        grid=det_j_grid(plant.network, bounds, resolution),
-        nodes=np.asarray(plant.network.nodes, dtype=float),
+        grid=det_j_grid(network, bounds, resolution),
+        nodes=np.asarray(network.nodes, dtype=float),
         kinds=tuple(plant.network.kinds),
         zones=zones,
         nominal=nominal,
@@ -234,7 +242,7 @@ def animation_data(
         particles=cloud,
         weights=weights,
         det_j=result.det_j[run],
-        nominal_det_j=plant.network.det_fim(nominal),
+        nominal_det_j=network.det_fim(nominal),
         pcrb=np.asarray(pcrb, dtype=float),
         zone_margin=0.0 if plant.safety is None else float(plant.safety.margin),
     )

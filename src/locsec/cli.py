@@ -815,6 +815,7 @@ def _preflight_compare(
     objectives = args.objectives or ("det_j",)
     posterior = args.posterior_alphas or experiments.DEFAULT_POSTERIOR_ALPHAS
     experiments.check_posterior_controllers(objectives, controllers)
+    experiments.check_node_planning(resolved, objectives)
     for name, horizon, d_max, objective, grid in experiments.compare_settings(
         resolved, controllers, alphas, horizons, d_maxes, (), objectives, posterior
     ):

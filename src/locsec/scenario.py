@@ -725,7 +725,9 @@ class Scenario(_Model):
                         )
                 if not any(std) and all(c is None for c in cands):
                     return None
-                return NodeUncertainty(np.array(std, dtype=float), tuple(cands))
+                uncertainty = NodeUncertainty(np.array(std, dtype=float), tuple(cands))
+                uncertainty.check_nodes(np.array(spec.nodes, dtype=float))
+                return uncertainty
             if spec.position_std is None:
                 return None
             values = np.asarray(spec.position_std, dtype=float).reshape(-1)
@@ -901,6 +903,15 @@ class Scenario(_Model):
                     "with uncertain nodes (position_std or candidates)",
                 )
             )
+        if self.adversary.emulation == "oracle":
+            found.append(
+                ValidationError(
+                    "adversary.emulation",
+                    "oracle",
+                    "is the adversary's own filter, which measures with the true nodes: the "
+                    "agent would see them; use emulation = 'independent' with uncertain nodes",
+                )
+            )
         if self.controller.nodes != "nominal":
             options = self.controller.options
             if options.get("objective") == "posterior":
@@ -953,15 +964,36 @@ class Scenario(_Model):
                     f'is the double integrator\'s PD law; with {robot} use kind = "heading"',
                 )
             )
+        options = self.controller.options
         if self.controller.name in ("exact", "horizon", "expected"):
-            found.append(
-                ValidationError(
-                    "controller.name",
-                    self.controller.name,
-                    f"plans with the double integrator's linear algebra; with {robot} use "
-                    "'taylor' (or the references 'nominal' and 'random')",
+            if options.get("objective") == "posterior":
+                found.append(
+                    ValidationError(
+                        "controller.options.objective",
+                        "posterior",
+                        f"the posterior recursion is written for eq. (2); not with {robot}",
+                    )
                 )
-            )
+            if options.get("speed_max") is not None:
+                found.append(
+                    ValidationError(
+                        "controller.options.speed_max",
+                        options["speed_max"],
+                        f"bounds the double integrator's velocity; not with {robot}",
+                    )
+                )
+            default = "particles" if self.controller.name == "expected" else "point"
+            samples_belief = options.get("belief", default) != "point"
+            if samples_belief and self.adversary.motion == "double_integrator":
+                found.append(
+                    ValidationError(
+                        "controller.name",
+                        self.controller.name,
+                        "averages over the emulated filter's particles, which a "
+                        "double-integrator adversary keeps in other coordinates than "
+                        f"{robot}: use adversary.motion = 'true' or belief = 'point'",
+                    )
+                )
         spec = self.safety
         if spec.keep_out or math.isfinite(spec.speed_max) or math.isfinite(spec.u_max):
             found.append(

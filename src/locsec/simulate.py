@@ -472,6 +472,13 @@ def _with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
     """``adversary`` measuring with each run's true nodes ``(R, S, 2)``."""
     from locsec.uncertain import RunNetwork
 
+    if not isinstance(adversary, ParticleFilter | RaoBlackwellisedFilter):
+        raise ValidationError(
+            "adversary",
+            type(adversary).__name__,
+            "filters with one node set; with uncertain nodes (a node set per run) use locsec's "
+            "ParticleFilter or RaoBlackwellisedFilter",
+        )
     if getattr(adversary, "kernel", "numpy") == "numba":
         raise ValidationError(
             "adversary.kernel", "numba", "uses one node set for every run: use 'numpy'"
@@ -527,6 +534,14 @@ def _rollout_chunk(
     ctrl_rng = streams(3)
     self_err = self_std * streams(4).standard_normal((runs, steps, 4))
     independent = emulation == "independent" and getattr(controller, "uses_emulation", True)
+    uncertain = plant.node_uncertainty is not None and not plant.node_uncertainty.is_exact
+    if uncertain and emulation == "oracle" and getattr(controller, "uses_emulation", True):
+        raise ValidationError(
+            "emulation",
+            "oracle",
+            "is the adversary's own filter, which uses the true nodes: with uncertain nodes "
+            "the agent would see them; use 'independent'",
+        )
     if independent:
         emu_stream = streams(5)
         emu_noise = emu_stream.standard_normal((runs, steps, net.n_nodes))

@@ -119,6 +119,31 @@ class NodeUncertainty:
     def n_nodes(self) -> int:
         return int(self.std.shape[0])
 
+    def check_nodes(self, nodes: ArrayLike) -> None:
+        """Refuse candidates that can put two nodes at one place: a candidate equal to an
+        exactly known node, or to a candidate of another node (Gaussian draws coincide with
+        probability 0)."""
+        nodes = np.asarray(nodes, dtype=float)
+        if nodes.shape != (self.n_nodes, 2):
+            raise ValidationError("nodes", nodes.shape, f"must be ({self.n_nodes}, 2)")
+        places: list[tuple[int, FloatArray]] = []
+        for i in range(self.n_nodes):
+            if self.candidates[i] is not None:
+                places += [(i, c) for c in self.candidates[i]]
+            elif self.std[i] == 0:
+                places.append((i, nodes[i]))
+        for j, cands in enumerate(self.candidates):
+            if cands is None:
+                continue
+            for k, c in enumerate(cands):
+                for i, other in places:
+                    if i != j and np.array_equal(c, other):
+                        raise ValidationError(
+                            f"node[{j}].candidates[{k}]",
+                            c.tolist(),
+                            f"coincides with a possible position of node[{i}]",
+                        )
+
     @property
     def is_exact(self) -> bool:
         """True when every node is known exactly (nothing to draw)."""
@@ -259,7 +284,11 @@ class NetworkEnsemble(Network):
     ``nodes`` (and the sensor models) are the nominal network's; :meth:`det_fim`,
     :meth:`grad_det_fim` and :meth:`hess_det_fim` give the mean over ``members``
     (``mode = "expected"``) or their power mean of order ``power`` (``"worst"``; see the
-    module docstring). :meth:`fim` is the mean information of the members.
+    module docstring) at each position; the window objectives of the optimising controllers
+    take the worst node set over the whole window instead, the power mean of the members'
+    window costs (:class:`locsec.control.objective.WindowObjective`). :meth:`fim` is the mean
+    information of the members; the measurement methods (:meth:`sample`, the likelihoods) are
+    the nominal network's.
 
     Parameters
     ----------
@@ -287,8 +316,29 @@ class NetworkEnsemble(Network):
         if self.power < 1:
             raise ValidationError("worst_power", self.power, "must be >= 1")
         object.__setattr__(self, "members", tuple(self.members))
+        # What the agent would measure with: the nominal positions (for the measurement methods).
+        plain = self.sensors is None
+        nominal = Network(
+            self.nodes, self.sigma if plain else None, self.rii if plain else None, self.sensors
+        )
+        object.__setattr__(self, "_nominal", nominal)
         # Not the range fast path: every caller goes through the combined det J below.
         object.__setattr__(self, "plain", False)
+
+    # Measurements: the nominal network's (an ensemble plans; it measures nothing itself).
+    def mean_measurement(self, p: ArrayLike) -> FloatArray:
+        return self._nominal.mean_measurement(p)
+
+    def sample(
+        self, p: ArrayLike, rng: np.random.Generator | None = None, noise: ArrayLike | None = None
+    ) -> FloatArray:
+        return self._nominal.sample(p, rng, noise)
+
+    def log_likelihood(self, r: ArrayLike, p: ArrayLike) -> FloatArray:
+        return self._nominal.log_likelihood(r, p)
+
+    def particle_log_likelihood(self, r: ArrayLike, particles: ArrayLike) -> FloatArray:
+        return self._nominal.particle_log_likelihood(r, particles)
 
     def _weights(self, f: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The power mean ``M`` and ``c_k = dM/df_k`` of values ``f`` ``(K, ...)``."""
@@ -327,7 +377,11 @@ class NetworkEnsemble(Network):
         k = f.shape[0]
         pos = mean > 0
         m_safe = np.where(pos, mean, 1.0)
-        c_over_f = np.where(pos, (f / m_safe) ** (q - 2.0) / (k * m_safe), 0.0)
+        # (its term is 0 where f_k = 0: det J >= 0 has a minimum there, g_k = 0)
+        live = pos & (f > 0)
+        c_over_f = np.where(
+            live, np.power(np.where(live, f / m_safe, 1.0), q - 2.0) / (k * m_safe), 0.0
+        )
         outer = np.einsum("k...,k...a,k...b->...ab", c_over_f, g, g)
         correction = (q - 1.0) * (
             outer

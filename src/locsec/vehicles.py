@@ -181,6 +181,17 @@ class Unicycle:
         out[..., 2, 3] = dt * self.turn_rate_speed_derivative(v, u[..., 1])
         return out
 
+    def input_jacobian(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
+        """``G = d x_{t+1} / d u_t`` of the noise-free step, shape ``(..., 4, 2)``: the inputs
+        move only the heading (through the turn rate) and the speed, one step later."""
+        x = as_points("x", x, 4)
+        u = as_points("u", u, 2)
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        out = np.zeros((*lead, 4, 2))
+        out[..., 2, 1] = self.dt * self.turn_rate_derivative(x[..., 3], u[..., 1])
+        out[..., 3, 0] = self.dt
+        return out
+
     def predict_position(self, x: ArrayLike, u: ArrayLike, steps: int = 2) -> FloatArray:
         """Noise-free position ``steps`` ahead when ``u`` is applied now and zero input after.
 

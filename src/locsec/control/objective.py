@@ -201,13 +201,62 @@ class WindowObjective:
         """Planned (certainty-equivalent) positions ``(r, K, 2)``."""
         return self.plan_free[rows] + _apply(self.gain[rows], delta)
 
+    def _worst(self) -> bool:
+        """Planning against the worst of the drawn node sets (:mod:`locsec.uncertain`)."""
+        return getattr(self.network, "mode", None) == "worst"
+
+    def _worst_terms(self, delta: FloatArray, rows: NDArray[np.intp], order: int) -> tuple:
+        """The worst node set's window cost ``M_q(S_1 .. S_K)``, ``S_k = sum_m w_m sum_t
+        det J_k(p_t)`` (one true node set for the whole window: the power mean of the members'
+        window costs, not of each position's), with its gradient (and Hessian) in the deltas."""
+        net = self.network
+        pos = self.positions(delta, rows)
+        weights, gain = self.sample_weights[rows], self.gain[rows]
+        members = net.members
+        totals = np.stack(
+            [np.einsum("rm,rm->r", weights, m._det_fim(pos).sum(axis=-1)) for m in members]
+        )
+        value, c = net._weights(totals)  # (r,), (K, r)
+        if order == 0:
+            return (value,)
+        grads = np.stack(
+            [_pull(gain, np.einsum("rm,rmkc->rkc", weights, m._grad_det_fim(pos))) for m in members]
+        )  # (K, r, W, 2)
+        grad = np.einsum("kr,krwc->rwc", c, grads)
+        if order == 1:
+            return value, grad
+        hess = sum(
+            c[k][:, None, None, None, None]
+            * _sandwich(gain, np.einsum("rm,rmkcd->rkcd", weights, m._hess_det_fim(pos)))
+            for k, m in enumerate(members)
+        )
+        q, n = float(net.power), len(members)
+        pos_m = value > 0
+        m_safe = np.where(pos_m, value, 1.0)
+        ratio = totals / m_safe
+        # d c_k / d S_l = (q - 1)(delta_kl c_k / S_k - c_k c_l / M), c_k / S_k written as
+        # (S_k / M)^(q-2) / (K M); its gradient is 0 where S_k = 0 (a minimum of S_k >= 0).
+        c_over_s = np.where(
+            pos_m & (totals > 0),
+            np.power(np.where(totals > 0, ratio, 1.0), q - 2.0) / (n * m_safe),
+            0.0,
+        )
+        outer = np.einsum("kr,krwc,krvd->rwcvd", c_over_s, grads, grads)
+        mean_outer = np.einsum("r,rwc,rvd->rwcvd", np.where(pos_m, 1.0 / m_safe, 0.0), grad, grad)
+        return value, grad, hess + (q - 1.0) * (outer - mean_outer)
+
     def secrecy_cost(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``alpha * sum_m w_m sum_k det J(p_{t+k})``, shape ``(r,)``."""
+        if self._worst():
+            return self.alpha * self._worst_terms(delta, rows, 0)[0]
         det = self._det(self.positions(delta, rows)).sum(axis=-1)
         return self.alpha * np.einsum("rm,rm->r", self.sample_weights[rows], det)
 
     def secrecy(self, delta: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
         """The secrecy term and its gradient ``(r, W, 2)`` (subclasses change the term)."""
+        if self._worst():
+            value, grad = self._worst_terms(delta, rows, 1)
+            return self.alpha * value, self.alpha * grad
         pos = self.positions(delta, rows)
         weights = self.sample_weights[rows]
         det = self._det(pos).sum(axis=-1)
@@ -218,6 +267,8 @@ class WindowObjective:
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """Hessian ``(r, W, 2, W, 2)`` of :meth:`secrecy`."""
+        if self._worst():
+            return self.alpha * self._worst_terms(delta, rows, 2)[2]
         hess_pos = self._hess(self.positions(delta, rows))
         weighted = np.einsum("rm,rmkcd->rkcd", self.sample_weights[rows], hess_pos)
         return self.alpha * _sandwich(self.gain[rows], weighted)

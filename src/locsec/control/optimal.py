@@ -52,6 +52,8 @@ _FEASIBLE = 1e-6
 _CLEARANCE_SLACK = 2e-6
 #: Re-linearisations of a state-feedback policy's closed loop at most.
 _RELINEARISE = 4
+#: The same for a wheeled robot (:mod:`locsec.vehicles`), whose prediction is nonlinear.
+_RELINEARISE_ROBOT = 12
 #: Trust radius of the first Newton step of the trust-region starts (m/s^2).
 _TRUST_RADIUS = 0.5
 #: Default clearance from every node of a planned position, metres.
@@ -169,28 +171,30 @@ class OptimalController:
         open-loop or affine policy).
         """
         dyn, runs = plant.dynamics, x_ce.shape[0]
-        if not isinstance(dyn, DoubleIntegrator):  # its a, b: the linear algebra of eq. (2)
+        linear = isinstance(dyn, DoubleIntegrator)
+        if not linear and not hasattr(dyn, "input_jacobian"):
             raise ValidationError(
                 "dynamics",
                 type(dyn).__name__,
-                f"the {self.name!r} controller plans with the double integrator of eq. (2); "
-                "use the 'taylor' controller with a wheeled robot",
+                f"the {self.name!r} controller needs the dynamics' state and input Jacobians",
             )
         steps_left, window = plant.steps - t, deltas.shape[1]
-        a, b = dyn.a, dyn.b
         states = np.empty((runs, steps_left + 1, 4))
         sens = np.zeros((runs, steps_left + 1, window, 4, 2))
         trans = np.empty((runs, steps_left + 1, 4, 4))
         states[:, 0] = x_ce
         trans[:, 0] = np.eye(4)
         for k in range(steps_left):
-            if k == 0:
-                pi, phi = nominal, np.broadcast_to(a, (runs, 4, 4))
-            else:
-                pi = plant.policy(t + k, states[:, k])
-                phi = a + b @ policy_jacobian(plant.policy, t + k, states[:, k])
+            x_k = states[:, k]
+            pi = nominal if k == 0 else plant.policy(t + k, x_k)
             u = pi + deltas[:, k] if k < window else pi
-            states[:, k + 1] = dyn.step(states[:, k], u)
+            if linear:  # eq. (2): a and b are constant
+                a, b = np.broadcast_to(dyn.a, (runs, 4, 4)), dyn.b
+            else:  # a wheeled robot (footnote 2): linearised along this path
+                a, b = dyn.state_jacobian(x_k, u), dyn.input_jacobian(x_k, u)
+            # The policy reacts to the predicted state from the next step on.
+            phi = a if k == 0 else a + b @ policy_jacobian(plant.policy, t + k, x_k)
+            states[:, k + 1] = dyn.step(x_k, u)
             sens[:, k + 1] = np.einsum("rab,rwbc->rwac", phi, sens[:, k])
             if k < window:
                 sens[:, k + 1, k] += b
@@ -243,6 +247,17 @@ class OptimalController:
         and weights) are drawn from ``belief`` when not given.
         """
         runs = x_ce.shape[0]
+        if not isinstance(plant.dynamics, DoubleIntegrator):
+            # A wheeled robot's state is (x, y, heading, speed): no velocity rows, and the
+            # posterior recursion is written for eq. (2).
+            if self.objective == "posterior":
+                raise ValidationError(
+                    "objective", "posterior", "is for the double integrator (eq. (2)) only"
+                )
+            if np.isfinite(self.speed_max):
+                raise ValidationError(
+                    "speed_max", self.speed_max, "is for the double integrator (eq. (2)) only"
+                )
         steps_left = plant.steps - t
         window = min(self.horizon, steps_left)
         n_cost = min(window, steps_left - 1)  # positions p_{t+2} .. p_{t+n_cost+1}
@@ -350,14 +365,18 @@ class OptimalController:
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
         previous = memory.get("previous")
-        for attempt in range(_RELINEARISE + 1):
+        # A wheeled robot's prediction is nonlinear everywhere: sequential linearisation, more
+        # rounds, to a plan within 1e-6 m of its linear model (eq. (2): exact up to the kinks).
+        robot = not isinstance(plant.dynamics, DoubleIntegrator)
+        rounds, plan_tol = (_RELINEARISE_ROBOT, 1e-6) if robot else (_RELINEARISE, 1e-9)
+        for attempt in range(rounds + 1):
             states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
             plan = states[:, 2 : objective.n_positions + 2, :2]
             linear = objective.plan_positions(delta, np.arange(runs))
-            off = np.max(np.abs(plan - linear), axis=(1, 2), initial=0.0) > 1e-9
+            off = np.max(np.abs(plan - linear), axis=(1, 2), initial=0.0) > plan_tol
             if not off.any():
                 break
-            if attempt == _RELINEARISE:  # still off: not the closed loop's optimum
+            if attempt == rounds:  # still off: not the closed loop's optimum
                 converged = converged & ~off
                 break
             sub = np.flatnonzero(off)

@@ -257,6 +257,7 @@ def compare(
     check_compare_grid(controllers, alphas, horizons, horizon_d_max, horizon_alphas)
     check_compare_watch(objectives, adversaries, posterior_alphas)
     check_posterior_controllers(objectives, controllers)
+    check_node_planning(scenario, objectives)
     tic = time.perf_counter()
     roll = scenario_roller(scenario, progress, workers=1)
 
@@ -345,6 +346,21 @@ def check_posterior_controllers(objectives: Sequence[str], controllers: Sequence
             f"needs one of the controllers {', '.join(POSTERIOR_CONTROLLERS)} (the others have "
             "only det_j); add one with --controllers",
         )
+
+
+def check_node_planning(scenario: Scenario, objectives: Sequence[str]) -> None:
+    """The posterior objective plans with one node set: not with ``controller.nodes`` set to
+    ``"expected"`` or ``"worst"`` on a scenario with uncertain nodes (:mod:`locsec.uncertain`)."""
+    if "posterior" not in objectives or scenario.controller.nodes == "nominal":
+        return
+    if scenario.build_node_uncertainty() is None:
+        return
+    raise ValidationError(
+        "objectives",
+        "posterior",
+        f"plans with one node set; controller.nodes = {scenario.controller.nodes!r} plans "
+        "against node draws with the det_j objective only (set controller.nodes = 'nominal')",
+    )
 
 
 def compare_settings(
