@@ -816,6 +816,7 @@ def _preflight_compare(
     posterior = args.posterior_alphas or experiments.DEFAULT_POSTERIOR_ALPHAS
     experiments.check_posterior_controllers(objectives, controllers)
     experiments.check_node_planning(resolved, objectives)
+    experiments.check_watchers(resolved, args.adversaries or ())
     for name, horizon, d_max, objective, grid in experiments.compare_settings(
         resolved, controllers, alphas, horizons, d_maxes, (), objectives, posterior
     ):

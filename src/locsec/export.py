@@ -437,6 +437,15 @@ def cases_to_xarray(
             "labelled", len(items), f"rollouts whose axes or fields differ cannot be stacked: {exc}"
         ) from None
     out.attrs = _attrs(CASES_FORMAT, meta)
+    # The two markers of "does not apply" in the file, said where a reader looks for them.
+    out["alpha"].attrs["description"] = (
+        "the policy's secrecy parameter; NaN for the policies without one (nominal, random)"
+    )
+    if "plan_clearance" in out:
+        out["plan_clearance"].attrs["description"] = (
+            "smallest distance from any node of the controller's planned positions; inf where "
+            "the policy made no plan"
+        )
     _exact_encoding(out)
     return out
 

@@ -158,6 +158,8 @@ def check_output_file(
     text = os.fspath(target)
     if not text.strip():
         raise LocsecError(f"{option}: give a file name")
+    if text.endswith(("/", os.sep)):  # a folder's name, whatever follows the last dot
+        raise LocsecError(f"{option} {text[:200]}: names a folder; give a file name")
     path = expand_user_path(text, option)
     if path.suffix.lower() not in suffixes:
         raise ValidationError(option, text[:200], f"must be a file ending in {', '.join(suffixes)}")

@@ -784,6 +784,15 @@ class Scenario(_Model):
             if alpha is not None:
                 _check_value(_number("alpha"), alpha, ("alpha",))
             _check_options(name, merged)
+            robot = self._robot_controller_problems(name, merged)
+            if robot:
+                # (inside the "controller" prefix: the fields without it)
+                raise ValidationError.collect(
+                    [
+                        ValidationError(p.field.removeprefix("controller."), p.value, p.reason)
+                        for p in robot
+                    ]
+                )
             settings = ControllerSettings(
                 alpha=spec.alpha if alpha is None else alpha,
                 d_max=spec.d_max,
@@ -861,9 +870,83 @@ class Scenario(_Model):
         uncertainty = attempt(self.build_node_uncertainty)
         if uncertainty is not None and not uncertainty.is_exact:
             problems += self._uncertainty_problems()
+        problems += self._no_effect_problems(uncertainty is not None and not uncertainty.is_exact)
         if network is not None:
             problems += self._network_problems(network)
-        return problems
+        seen: set[tuple[str, str]] = set()
+        unique = []
+        for problem in (p for group in problems for p in group.problems):
+            if (problem.field, problem.reason) not in seen:
+                seen.add((problem.field, problem.reason))
+                unique.append(problem)
+        return unique
+
+    def _no_effect_problems(self, uncertain: bool) -> list[ValidationError]:
+        """Settings that would be silently ignored: node planning without uncertain nodes, its
+        parameters where the planning does not read them, plan constraints without [safety] or
+        with the IPOPT reference, and a start inside a keep-out zone."""
+        found = []
+        ctrl = self.controller
+        # (a value other than the default: a copy made by with_updates sets every field)
+        defaults = {k: f.default for k, f in ControllerSpec.model_fields.items()}
+        given = {k for k in ("node_draws", "worst_power") if getattr(ctrl, k) != defaults[k]}
+        if ctrl.nodes != "nominal" and not uncertain:
+            found.append(
+                ValidationError(
+                    "controller.nodes",
+                    ctrl.nodes,
+                    "has no effect: no node has position_std or candidates (the nodes are known)",
+                )
+            )
+        for key, modes in (("node_draws", ("expected", "worst")), ("worst_power", ("worst",))):
+            if key in given and ctrl.nodes not in modes:
+                found.append(
+                    ValidationError(
+                        f"controller.{key}",
+                        getattr(ctrl, key),
+                        f"has no effect with controller.nodes = {ctrl.nodes!r}",
+                    )
+                )
+        if ctrl.options.get("plan_constraints") is True:
+            if self.build_safety_or_none() is None:
+                found.append(
+                    ValidationError(
+                        "controller.options.plan_constraints",
+                        True,
+                        "has no effect without a [safety] table",
+                    )
+                )
+            elif ctrl.options.get("solver") == "ipopt":
+                found.append(
+                    ValidationError(
+                        "controller.options.plan_constraints",
+                        True,
+                        "is not carried by the IPOPT reference (solver = 'ipopt' plans without "
+                        "the constraints; the first step is still filtered): remove one",
+                    )
+                )
+        safety = self.build_safety_or_none()
+        if safety is not None and safety.keep_out and len(self.start) == 4:
+            inside = safety.signed_distance(np.array(self.start[:2], dtype=float))
+            k = int(np.argmin(inside))
+            if inside[k] < 0:
+                found.append(
+                    ValidationError(
+                        "start",
+                        self.start,
+                        f"is inside keep-out zone {k} (safety.keep_out[{k}]): no safe path "
+                        "starts there",
+                    )
+                )
+        return found
+
+    def build_safety_or_none(self) -> Safety | None:
+        """The ``[safety]`` constraints, or None without any (or when they are invalid)."""
+        try:
+            safety = self.build_safety()
+        except ValidationError:
+            return None
+        return None if safety.is_empty else safety
 
     def _network_problems(self, network: Network) -> list[ValidationError]:
         """Settings that a network of sensor models (not range-only) does not support."""
@@ -964,36 +1047,7 @@ class Scenario(_Model):
                     f'is the double integrator\'s PD law; with {robot} use kind = "heading"',
                 )
             )
-        options = self.controller.options
-        if self.controller.name in ("exact", "horizon", "expected"):
-            if options.get("objective") == "posterior":
-                found.append(
-                    ValidationError(
-                        "controller.options.objective",
-                        "posterior",
-                        f"the posterior recursion is written for eq. (2); not with {robot}",
-                    )
-                )
-            if options.get("speed_max") is not None:
-                found.append(
-                    ValidationError(
-                        "controller.options.speed_max",
-                        options["speed_max"],
-                        f"bounds the double integrator's velocity; not with {robot}",
-                    )
-                )
-            default = "particles" if self.controller.name == "expected" else "point"
-            samples_belief = options.get("belief", default) != "point"
-            if samples_belief and self.adversary.motion == "double_integrator":
-                found.append(
-                    ValidationError(
-                        "controller.name",
-                        self.controller.name,
-                        "averages over the emulated filter's particles, which a "
-                        "double-integrator adversary keeps in other coordinates than "
-                        f"{robot}: use adversary.motion = 'true' or belief = 'point'",
-                    )
-                )
+        found += self._robot_controller_problems(self.controller.name, self.controller.options)
         spec = self.safety
         if spec.keep_out or math.isfinite(spec.speed_max) or math.isfinite(spec.u_max):
             found.append(
@@ -1014,6 +1068,45 @@ class Scenario(_Model):
                     "'double_integrator'",
                 )
             )
+        return found
+
+    def _robot_controller_problems(
+        self, name: str, options: dict[str, Any]
+    ) -> list[ValidationError]:
+        """What the planner ``name`` with ``options`` cannot do on this wheeled robot."""
+        if self.dynamics.kind == "double_integrator":
+            return []
+        robot = f"dynamics.kind = {self.dynamics.kind!r}"
+        found: list[ValidationError] = []
+        if name in ("exact", "horizon", "expected"):
+            if options.get("objective") == "posterior":
+                found.append(
+                    ValidationError(
+                        "controller.options.objective",
+                        "posterior",
+                        f"the posterior recursion is written for eq. (2); not with {robot}",
+                    )
+                )
+            if options.get("speed_max") is not None:
+                found.append(
+                    ValidationError(
+                        "controller.options.speed_max",
+                        options["speed_max"],
+                        f"bounds the double integrator's velocity; not with {robot}",
+                    )
+                )
+            default = "particles" if name == "expected" else "point"
+            samples_belief = options.get("belief", default) != "point"
+            if samples_belief and self.adversary.motion == "double_integrator":
+                found.append(
+                    ValidationError(
+                        "controller.name",
+                        name,
+                        "averages over the emulated filter's particles, which a "
+                        "double-integrator adversary keeps in other coordinates than "
+                        f"{robot}: use adversary.motion = 'true' or belief = 'point'",
+                    )
+                )
         return found
 
     def _nominal_problems(self) -> list[ValidationError]:
@@ -1056,6 +1149,18 @@ class Scenario(_Model):
                     "nominal.waypoints", MISSING, "is missing: needs at least one waypoint"
                 )
             )
+        own = _KIND_FIELDS[spec.kind]
+        for key in _WAYPOINT_FIELDS:
+            if key not in own and key in given and getattr(spec, key) != defaults[key]:
+                other = "heading" if spec.kind == "waypoints" else "waypoints"
+                out.append(
+                    ValidationError(
+                        f"nominal.{key}",
+                        getattr(spec, key),
+                        f"has no effect with kind = {spec.kind!r} (a setting of kind = "
+                        f"{other!r}; remove it)",
+                    )
+                )
         for k, step in enumerate(spec.arrive_by):
             if step > self.steps:
                 out.append(
@@ -1211,6 +1316,19 @@ def _letter_nominal() -> NominalSpec:
 
 
 _NOMINAL_FIELDS = tuple(NominalSpec.model_fields.items())
+#: The fields each tracker kind of ``[nominal]`` reads (the others have no effect on it).
+_KIND_FIELDS = {
+    "waypoints": ("waypoints", "arrive_by", "gain", "damping", "u_max"),
+    "heading": (
+        "waypoints",
+        "arrive_by",
+        "speed",
+        "heading_gain",
+        "speed_gain",
+        "u_max",
+        "turn_max",
+    ),
+}
 _WAYPOINT_FIELDS = (
     "waypoints",
     "arrive_by",

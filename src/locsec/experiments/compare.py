@@ -258,6 +258,7 @@ def compare(
     check_compare_watch(objectives, adversaries, posterior_alphas)
     check_posterior_controllers(objectives, controllers)
     check_node_planning(scenario, objectives)
+    check_watchers(scenario, adversaries)
     tic = time.perf_counter()
     roll = scenario_roller(scenario, progress, workers=1)
 
@@ -346,6 +347,22 @@ def check_posterior_controllers(objectives: Sequence[str], controllers: Sequence
             f"needs one of the controllers {', '.join(POSTERIOR_CONTROLLERS)} (the others have "
             "only det_j); add one with --controllers",
         )
+
+
+def check_watchers(scenario: Scenario, adversaries: Sequence[str]) -> None:
+    """The watchers a wheeled robot's true motion model allows: not the RTS smoother nor the
+    Rao-Blackwellised filter (both are for the double integrator's linear velocity part)."""
+    if scenario.dynamics.kind == "double_integrator" or scenario.adversary.motion != "true":
+        return
+    for name in ("smoother", "rbpf"):
+        if name in adversaries:
+            raise ValidationError(
+                "adversaries",
+                name,
+                f"needs the double integrator's motion model; with dynamics.kind = "
+                f"{scenario.dynamics.kind!r} and adversary.motion = 'true' watch with "
+                "applied, nominal, none or bootstrap",
+            )
 
 
 def check_node_planning(scenario: Scenario, objectives: Sequence[str]) -> None:
