@@ -638,6 +638,8 @@ def render_performance(data: dict[str, Any]) -> str:
             ("bench_rbpf", "rbpf"),
             ("bench_sensing", "sensing"),
             ("bench_envs", "envs"),
+            ("bench_animate", "animate"),
+            ("bench_stonesoup", "stonesoup"),
         )
         if data.get("runs", {}).get(script, {}).get("reused")
     ]

@@ -405,8 +405,13 @@ def render_safety(data: dict[str, Any]) -> str:
         f"constrained runs enter the zone and {band} its margin band"
         + (
             f" (no entry in n runs bounds a policy's per-run entry probability by 3/n at 95 % "
-            f"confidence: {3 / runs:.3f} for {runs} runs, {3 / s['horizon_runs']:.3f} for "
-            f"{s['horizon_runs']})"
+            f"confidence: {3 / runs:.3f} for {runs} runs"
+            + (
+                f", {3 / s['horizon_runs']:.3f} for {s['horizon_runs']}"
+                if s["horizon_runs"] != runs
+                else ""
+            )
+            + ")"
             if total == 0
             else ""
         )
