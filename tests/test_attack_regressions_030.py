@@ -73,9 +73,7 @@ def test_compare_refuses_a_posterior_objective_no_listed_controller_has():
 def test_a_start_inside_a_keep_out_zone_is_refused():
     # 0.3.0 warned after the run; 0.4.0 refuses the file (no safe path starts there)
     with pytest.raises(ValidationError, match="inside keep-out zone 0"):
-        letter_scenario().with_updates(
-            {"safety.keep_out": [{"center": [0.0, 0.0], "radius": 1.0}]}
-        )
+        letter_scenario().with_updates({"safety.keep_out": [{"center": [0.0, 0.0], "radius": 1.0}]})
 
 
 def test_floating_point_warnings_of_extreme_inputs_stay_off_stderr(tmp_path):
