@@ -35,12 +35,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from locsec.errors import LocsecError, ValidationError
+from locsec.io import atomic_path
 from locsec.maps import (
     DetJGrid,
     _alpha,
     _count,
     _zone_points,
-    atomic_file,
     check_output_file,
     controller_rollout,
     det_j_grid,
@@ -557,7 +557,7 @@ def animate(
 
     film = animation_figure(data)
     try:
-        with atomic_file(target) as tmp:
+        with atomic_path(target, keep_suffix=True) as tmp:
             if kind == "pillow":
                 images = _palette(list(frames(film, data.steps, dpi)))
                 images[0].save(

@@ -35,6 +35,23 @@ def psd_sqrt(cov: ArrayLike, name: str = "Q") -> NDArray[np.float64]:
     return eigvec * np.sqrt(np.clip(eigval, 0.0, None))
 
 
+def noise_matrix(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``Q`` as a read-only 4x4 matrix from a scalar, 4 diagonal entries or a 4x4 matrix, and its
+    factor ``L L^T = Q`` (:func:`psd_sqrt`), for every motion model with a 4-vector state."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 0:
+        q = float(q) * np.eye(4)
+    elif q.shape == (4,):
+        q = np.diag(q)
+    elif q.shape != (4, 4):
+        raise ValidationError("q", q, "must be a scalar, 4 diagonal entries or a 4x4 matrix")
+    q = q.copy()
+    chol = psd_sqrt(q, "q")
+    q.setflags(write=False)
+    chol.setflags(write=False)
+    return q, chol
+
+
 @dataclass(frozen=True)
 class DoubleIntegrator:
     """Agent dynamics of eq. (2).
@@ -61,17 +78,7 @@ class DoubleIntegrator:
         require_finite("dt", self.dt)
         if self.dt <= 0:
             raise ValidationError("dt", self.dt, "must be positive")
-        q = np.asarray(self.q, dtype=float)
-        if q.ndim == 0:
-            q = float(q) * np.eye(4)
-        elif q.shape == (4,):
-            q = np.diag(q)
-        elif q.shape != (4, 4):
-            raise ValidationError("q", q, "must be a scalar, 4 diagonal entries or a 4x4 matrix")
-        q = q.copy()
-        chol = psd_sqrt(q, "q")
-        q.setflags(write=False)
-        chol.setflags(write=False)
+        q, chol = noise_matrix(self.q)
         object.__setattr__(self, "dt", float(self.dt))
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "_noise_factor", chol)

@@ -62,17 +62,20 @@ _TMP_FILE = re.compile(r"^\..+\.[0-9a-f]{32}\.tmp$")
 
 
 @contextlib.contextmanager
-def atomic_path(target: str | Path) -> Iterator[Path]:
+def atomic_path(target: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it over ``target`` on success.
 
     A reader never sees a half-written file: either the old file or the complete new one. On an
-    exception the temporary file is removed and ``target`` is left as it was.
+    exception the temporary file is removed and ``target`` is left as it was. ``keep_suffix``:
+    the temporary name ends in ``target``'s extension (for writers that pick the format from
+    it, such as Pillow and matplotlib).
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     # A fresh unique name, created by the writer itself so that the file gets the usual
     # permissions (umask), not the private ones of mkstemp.
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp")
+    tail = f".tmp{target.suffix}" if keep_suffix else ".tmp"
+    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}{tail}")
     try:
         yield tmp
         _fsync_file(tmp)  # on disk before the rename: no empty file after a power cut
@@ -191,6 +194,21 @@ def sha256_file(path: str | Path) -> str:
 
 def _os_reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
+
+
+def stat_output(path: Path, where: str) -> os.stat_result | None:
+    """``os.stat`` of an output path (None: it does not exist yet), with one line naming
+    ``where`` for a path under a file, a name too long or any other OS error."""
+    try:
+        return os.stat(path)
+    except FileNotFoundError:
+        return None
+    except NotADirectoryError:
+        raise LocsecError(f"{where}: a part of the path is a file, not a folder") from None
+    except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            raise LocsecError(f"{where}: the name is too long") from None
+        raise LocsecError(f"{where}: {_os_reason(exc)}") from None
 
 
 def _existing_ancestor(path: Path) -> Path:
@@ -348,16 +366,7 @@ def check_output_folder(target: str | Path, replace: bool = True) -> Path:
         raise LocsecError("--out: give a folder name")
     where = f"output folder {text}"
     path = expand_user_path(text, "--out")
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        info = None
-    except NotADirectoryError:
-        raise LocsecError(f"{where}: a part of the path is a file, not a folder") from None
-    except OSError as exc:
-        if exc.errno == errno.ENAMETOOLONG:
-            raise LocsecError(f"{where}: the name is too long") from None
-        raise LocsecError(f"{where}: {_os_reason(exc)}") from None
+    info = stat_output(path, where)
     if info is not None and not stat.S_ISDIR(info.st_mode):
         kind = "a file" if stat.S_ISREG(info.st_mode) else "not a regular folder (a device?)"
         raise LocsecError(f"{where} is {kind}; give a folder")

@@ -23,13 +23,10 @@ inside the drawing functions, so that the command line can check its arguments f
 
 from __future__ import annotations
 
-import contextlib
-import errno
 import os
 import stat
 import tempfile
-import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -38,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.errors import LocsecError, ValidationError
+from locsec.io import atomic_path, expand_user_path, stat_output
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -53,7 +51,6 @@ __all__ = [
     "ControllerRun",
     "DetJGrid",
     "MapData",
-    "atomic_file",
     "check_output_file",
     "colour_norm",
     "controller_rollout",
@@ -153,7 +150,6 @@ def check_output_file(
         One line naming the file and what is wrong: no name, a wrong extension, a folder or a
         device in its place, a path under a file, a folder that cannot be written.
     """
-    from locsec.io import expand_user_path
 
     text = os.fspath(target)
     if not text.strip():
@@ -164,16 +160,7 @@ def check_output_file(
     if path.suffix.lower() not in suffixes:
         raise ValidationError(option, text[:200], f"must be a file ending in {', '.join(suffixes)}")
     where = f"output file {text[:200]}"
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        info = None
-    except NotADirectoryError:
-        raise LocsecError(f"{where}: a part of the path is a file, not a folder") from None
-    except OSError as exc:
-        if exc.errno == errno.ENAMETOOLONG:
-            raise LocsecError(f"{where}: the name is too long") from None
-        raise LocsecError(f"{where}: {exc.strerror or exc}") from None
+    info = stat_output(path, where)
     if info is not None and not stat.S_ISREG(info.st_mode):
         kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file (a device?)"
         raise LocsecError(f"{where} is {kind}; give a file name")
@@ -188,21 +175,6 @@ def check_output_file(
     except OSError as exc:
         raise LocsecError(f"{where}: cannot write in {base}: {exc.strerror or exc}") from None
     return path
-
-
-@contextlib.contextmanager
-def atomic_file(target: Path) -> Iterator[Path]:
-    """Yield a temporary sibling of ``target`` with the same extension (writers such as
-    Pillow's pick the format from it); rename it over ``target`` on success, remove it on
-    failure, so that a reader sees the old file or the complete new one."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.stem}.{uuid.uuid4().hex}.tmp{target.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, target)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
 
 
 # -- computing ---------------------------------------------------------------------------------
@@ -681,7 +653,7 @@ def save_figure(fig: Figure, target: Path, dpi: int = 150) -> Path:
 
     suffix = target.suffix.lower()
     try:
-        with atomic_file(target) as tmp:
+        with atomic_path(target, keep_suffix=True) as tmp:
             fig.savefig(tmp, dpi=dpi, format=suffix[1:], metadata=METADATA.get(suffix))
     finally:
         plt.close(fig)

@@ -10,12 +10,13 @@ has one and by central finite differences (:func:`policy_jacobian`) otherwise.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from locsec.errors import ValidationError, require_finite
 
@@ -94,6 +95,29 @@ class Schedule:
         return np.zeros((np.shape(estimate)[0], 2, 4))
 
 
+def waypoint_schedule(
+    waypoints: ArrayLike, arrive_by: Sequence[int]
+) -> tuple[FloatArray, tuple[int, ...]]:
+    """Checked time-tagged waypoints: ``(K, 2)`` finite positions and K strictly increasing
+    arrival steps (the trackers of this module and of :mod:`locsec.vehicles`)."""
+    wp = np.array(waypoints, dtype=float).reshape(-1, 2)
+    arrive = tuple(int(a) for a in arrive_by)
+    if wp.shape[0] == 0:
+        raise ValidationError("waypoints", [], "needs at least one waypoint")
+    require_finite("waypoints", wp)
+    if len(arrive) != wp.shape[0]:
+        raise ValidationError("arrive_by", list(arrive), "needs one step per waypoint")
+    if any(b <= a for a, b in pairwise(arrive)):
+        raise ValidationError("arrive_by", list(arrive), "must be strictly increasing")
+    return wp, arrive
+
+
+def waypoint_target(waypoints: FloatArray, arrive_by: Sequence[int], t: int) -> FloatArray:
+    """The waypoint targeted at step ``t`` (the first not yet due; the last after the end)."""
+    k = int(np.searchsorted(arrive_by, t, side="right"))
+    return waypoints[min(k, len(arrive_by) - 1)]
+
+
 @dataclass(frozen=True)
 class WaypointTracker:
     """State feedback towards time-tagged waypoints: a real function ``pi(x_hat)``.
@@ -120,15 +144,7 @@ class WaypointTracker:
     u_max: float = 2.0
 
     def __post_init__(self) -> None:
-        wp = np.array(self.waypoints, dtype=float).reshape(-1, 2)
-        arrive = tuple(int(a) for a in self.arrive_by)
-        if wp.shape[0] == 0:
-            raise ValidationError("waypoints", [], "needs at least one waypoint")
-        require_finite("waypoints", wp)
-        if len(arrive) != wp.shape[0]:
-            raise ValidationError("arrive_by", list(arrive), "needs one step per waypoint")
-        if any(b <= a for a, b in pairwise(arrive)):
-            raise ValidationError("arrive_by", list(arrive), "must be strictly increasing")
+        wp, arrive = waypoint_schedule(self.waypoints, self.arrive_by)
         for name in ("gain", "damping", "u_max"):
             require_finite(f"{name}", getattr(self, name))
             if getattr(self, name) < 0:
@@ -139,8 +155,7 @@ class WaypointTracker:
 
     def target_at(self, t: int) -> FloatArray:
         """Waypoint targeted at step ``t``, shape ``(2,)``."""
-        k = int(np.searchsorted(self.arrive_by, t, side="right"))
-        return self.waypoints[min(k, len(self.arrive_by) - 1)]
+        return waypoint_target(self.waypoints, self.arrive_by, t)
 
     def __call__(self, t: int, estimate: FloatArray) -> FloatArray:
         x = np.asarray(estimate, dtype=float)

@@ -575,10 +575,7 @@ def _rollout_chunk(
     if uncertainty is not None and not uncertainty.is_exact:
         from locsec.uncertain import RunNetwork
 
-        node_stream = streams(9)
-        normal = node_stream.standard_normal((runs, net.n_nodes, 2))
-        uniform = node_stream.random((runs, net.n_nodes))
-        true_nodes = uncertainty.draw(net.nodes, normal, uniform)
+        true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
         truth = RunNetwork(net, true_nodes)
     watcher = adversary if truth is net else _with_true_nodes(adversary, true_nodes)
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -175,6 +175,13 @@ class NodeUncertainty:
                 pick = np.minimum((uniform[..., j] * c.shape[0]).astype(np.intp), c.shape[0] - 1)
                 out[..., j, :] = c[pick]
         return out
+
+    def draw_runs(self, nodes: ArrayLike, stream: Any, runs: int) -> FloatArray:
+        """Each run's true node set ``(R, S, 2)`` from a run-wise stream (its normal draws,
+        then its uniform ones: :class:`locsec.streams.RunStreams`, stream 9 of a rollout)."""
+        normal = stream.standard_normal((runs, self.n_nodes, 2))
+        uniform = stream.random((runs, self.n_nodes))
+        return self.draw(nodes, normal, uniform)
 
     def sample(self, nodes: ArrayLike, rng: np.random.Generator, count: int) -> FloatArray:
         """``count`` node sets ``(count, S, 2)`` drawn with ``rng``."""
@@ -371,24 +378,26 @@ class NetworkEnsemble(Network):
         if order == 1:
             return grad
         h = np.stack([m._hess_det_fim(p) for m in self.members])
-        q = float(self.power)
-        # d c_k / d f_l = (q - 1) (delta_kl c_k / f_k - c_k c_l / M): with c_k / f_k written as
-        # (f_k / M)^(q-2) / (K M), finite where f_k = 0.
-        k = f.shape[0]
+        c_over_f, inv_mean = self._curvature(f, mean)
+        outer = np.einsum("k...,k...a,k...b->...ab", c_over_f, g, g)
+        correction = (float(self.power) - 1.0) * (
+            outer - inv_mean[..., None, None] * np.einsum("...a,...b->...ab", grad, grad)
+        )
+        return np.einsum("k...,k...ab->...ab", c, h) + correction
+
+    def _curvature(self, f: FloatArray, mean: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``c_k / f_k`` ``(K, ...)`` and ``1 / M`` of the power mean's second derivative,
+        ``d c_k / d f_l = (q - 1)(delta_kl c_k / f_k - c_k c_l / M)``: ``c_k / f_k`` written as
+        ``(f_k / M)^(q-2) / (K M)``, and 0 where ``f_k = 0`` (a minimum of ``f_k >= 0``, where
+        its gradient is 0) or ``M = 0``."""
+        q, k = float(self.power), f.shape[0]
         pos = mean > 0
         m_safe = np.where(pos, mean, 1.0)
-        # (its term is 0 where f_k = 0: det J >= 0 has a minimum there, g_k = 0)
         live = pos & (f > 0)
         c_over_f = np.where(
             live, np.power(np.where(live, f / m_safe, 1.0), q - 2.0) / (k * m_safe), 0.0
         )
-        outer = np.einsum("k...,k...a,k...b->...ab", c_over_f, g, g)
-        correction = (q - 1.0) * (
-            outer
-            - np.where(pos, 1.0 / m_safe, 0.0)[..., None, None]
-            * np.einsum("...a,...b->...ab", grad, grad)
-        )
-        return np.einsum("k...,k...ab->...ab", c, h) + correction
+        return c_over_f, np.where(pos, 1.0 / m_safe, 0.0)
 
     def _det_fim(self, p: FloatArray) -> FloatArray:
         return self._combine(0, p)

@@ -30,14 +30,14 @@ so ``B = d p_{t+2} / d u_t`` has the columns ``dt^2 e(theta_{t+1})`` (accelerati
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from itertools import pairwise
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.dynamics import psd_sqrt
+from locsec.dynamics import noise_matrix
 from locsec.errors import ValidationError, require_finite
 from locsec.network import Network
+from locsec.policies import waypoint_schedule, waypoint_target
 from locsec.validate import as_points
 
 __all__ = [
@@ -77,23 +77,6 @@ def from_cartesian(x: ArrayLike) -> FloatArray:
     return out
 
 
-def _noise_matrix(q: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """``Q`` as a read-only 4x4 matrix from a scalar, 4 diagonal entries or a 4x4 matrix, and its
-    factor ``L L^T = Q``."""
-    q = np.asarray(q, dtype=float)
-    if q.ndim == 0:
-        q = float(q) * np.eye(4)
-    elif q.shape == (4,):
-        q = np.diag(q)
-    elif q.shape != (4, 4):
-        raise ValidationError("q", q, "must be a scalar, 4 diagonal entries or a 4x4 matrix")
-    q = q.copy()
-    chol = psd_sqrt(q, "q")
-    q.setflags(write=False)
-    chol.setflags(write=False)
-    return q, chol
-
-
 @dataclass(frozen=True)
 class Unicycle:
     """Unicycle robot: state ``(p_x, p_y, theta, v)``, inputs ``(a, omega)``, forward Euler.
@@ -115,7 +98,7 @@ class Unicycle:
         require_finite("dt", self.dt)
         if self.dt <= 0:
             raise ValidationError("dt", self.dt, "must be positive")
-        q, chol = _noise_matrix(self.q)
+        q, chol = noise_matrix(self.q)
         object.__setattr__(self, "dt", float(self.dt))
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "_noise_factor", chol)
@@ -378,15 +361,7 @@ class HeadingTracker:
     turn_max: float = 1.0
 
     def __post_init__(self) -> None:
-        wp = np.array(self.waypoints, dtype=float).reshape(-1, 2)
-        arrive = tuple(int(a) for a in self.arrive_by)
-        if wp.shape[0] == 0:
-            raise ValidationError("waypoints", [], "needs at least one waypoint")
-        require_finite("waypoints", wp)
-        if len(arrive) != wp.shape[0]:
-            raise ValidationError("arrive_by", list(arrive), "needs one step per waypoint")
-        if any(b <= a for a, b in pairwise(arrive)):
-            raise ValidationError("arrive_by", list(arrive), "must be strictly increasing")
+        wp, arrive = waypoint_schedule(self.waypoints, self.arrive_by)
         for name in ("speed", "heading_gain", "speed_gain", "u_max", "turn_max"):
             value = getattr(self, name)
             require_finite(name, value)
@@ -399,8 +374,7 @@ class HeadingTracker:
 
     def target_at(self, t: int) -> FloatArray:
         """Waypoint targeted at step ``t``, shape ``(2,)``."""
-        k = int(np.searchsorted(self.arrive_by, t, side="right"))
-        return self.waypoints[min(k, len(self.arrive_by) - 1)]
+        return waypoint_target(self.waypoints, self.arrive_by, t)
 
     def __call__(self, t: int, estimate: FloatArray) -> FloatArray:
         x = np.asarray(estimate, dtype=float)

@@ -230,20 +230,10 @@ class WindowObjective:
             * _sandwich(gain, np.einsum("rm,rmkcd->rkcd", weights, m._hess_det_fim(pos)))
             for k, m in enumerate(members)
         )
-        q, n = float(net.power), len(members)
-        pos_m = value > 0
-        m_safe = np.where(pos_m, value, 1.0)
-        ratio = totals / m_safe
-        # d c_k / d S_l = (q - 1)(delta_kl c_k / S_k - c_k c_l / M), c_k / S_k written as
-        # (S_k / M)^(q-2) / (K M); its gradient is 0 where S_k = 0 (a minimum of S_k >= 0).
-        c_over_s = np.where(
-            pos_m & (totals > 0),
-            np.power(np.where(totals > 0, ratio, 1.0), q - 2.0) / (n * m_safe),
-            0.0,
-        )
+        c_over_s, inv_mean = net._curvature(totals, value)  # the power mean's curvature
         outer = np.einsum("kr,krwc,krvd->rwcvd", c_over_s, grads, grads)
-        mean_outer = np.einsum("r,rwc,rvd->rwcvd", np.where(pos_m, 1.0 / m_safe, 0.0), grad, grad)
-        return value, grad, hess + (q - 1.0) * (outer - mean_outer)
+        mean_outer = np.einsum("r,rwc,rvd->rwcvd", inv_mean, grad, grad)
+        return value, grad, hess + (float(net.power) - 1.0) * (outer - mean_outer)
 
     def secrecy_cost(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``alpha * sum_m w_m sum_k det J(p_{t+k})``, shape ``(r,)``."""

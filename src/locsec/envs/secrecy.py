@@ -351,10 +351,7 @@ class Episodes:
             from locsec.simulate import _with_true_nodes
             from locsec.uncertain import RunNetwork
 
-            node_stream = streams(9)
-            normal = node_stream.standard_normal((runs, net.n_nodes, 2))
-            uniform = node_stream.random((runs, net.n_nodes))
-            self.true_nodes = uncertainty.draw(net.nodes, normal, uniform)
+            self.true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
             self.truth = RunNetwork(net, self.true_nodes)
             self.watcher = _with_true_nodes(adversary, self.true_nodes)
         self.disturbance = streams(0).standard_normal((runs, steps, 4))
