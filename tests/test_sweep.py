@@ -364,3 +364,32 @@ def test_workers_do_not_outlive_a_killed_parent(tmp_path):
     while time.time() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.05)
     assert not any(_alive(w) for w in workers)
+
+
+def test_a_local_cluster_says_nothing_when_the_dashboard_port_is_taken(tmp_path):
+    pytest.importorskip("distributed")
+    import socket
+
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))  # Dask's default dashboard port: another cluster's
+    except OSError:
+        holder.close()
+        pytest.skip("port 8787 is not free to hold")
+    holder.listen()
+    try:
+        spec = _write(tmp_path, SMALL)
+        done = subprocess.run(
+            [
+                *(sys.executable, "-m", "locsec", "sweep", str(spec)),
+                *("--out", str(tmp_path / "o"), "--workers", "2"),
+                *("--scheduler", "local", "--no-progress"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    finally:
+        holder.close()
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == "", done.stderr

@@ -599,7 +599,9 @@ def _run_dask(jobs: list[tuple[Any, ...]], scheduler: str, workers: int) -> Iter
                 n_workers=max(1, workers),
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                # Any free port, silently: None still means 8787 here, and a taken 8787 (another
+                # cluster, a notebook) would put dask's "port in use" warning on our stderr.
+                dashboard_address=":0",
                 # Workers' warnings (e.g. tasks cancelled by Ctrl-C) would reach our stderr.
                 silence_logs=logging.ERROR,
             )
