@@ -97,6 +97,31 @@ def test_run_network_equals_each_run_own_network(kind: str) -> None:
         np.testing.assert_allclose(runs.ranges(paths)[k], own.ranges(paths[k]), rtol=1e-14)
 
 
+@pytest.mark.parametrize("kind", ["range", "mixed"])
+def test_run_network_information_is_each_runs_own_at_its_nodes(kind: str) -> None:
+    # One pass over all runs: each position takes its own run's nodes and its own length
+    # scale (the coincidence radius), here with one run's nodes 1e4 m out.
+    rng = np.random.default_rng(5)
+    base = rng.uniform(-10, 10, (5, 2))
+    net = Network(base, sigma=[0.5, 1.0, 2.0, 1.0, 0.7]) if kind == "range" else _mixed(base)
+    true = NodeUncertainty(np.full(5, 1.0)).sample(base, rng, 4)
+    true[3] *= 1e3
+    runs = RunNetwork(net, true)
+    paths = rng.uniform(-12, 12, (4, 2, 3, 2))
+    paths[0, 0, 0] = true[0, 1]  # on a node
+    paths[1, 1, 2] = true[1, 3]
+    paths[2, 0, 1] = true[2, 0] + [1e-10, 0.0]  # inside the far run's radius, not its own
+    det = runs.det_fim(paths)
+    info = runs.measurement_fim(paths)
+    assert det.shape == (4, 2, 3) and info.shape == (4, 2, 3, 2, 2)
+    for k in range(4):
+        own = replace(net, nodes=true[k])
+        np.testing.assert_allclose(det[k], own.det_fim(paths[k]), rtol=1e-13, atol=0)
+        np.testing.assert_allclose(info[k], own.measurement_fim(paths[k]), rtol=1e-13, atol=0)
+    with pytest.raises(ValidationError, match="runs"):
+        runs.det_fim(paths[:3])
+
+
 def test_run_network_checks_its_node_sets() -> None:
     net = Network(NODES)
     with pytest.raises(ValidationError, match="true_nodes"):

@@ -41,7 +41,7 @@ derivatives never return an infinite value; the criteria are ``inf`` where ``J``
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -107,8 +107,12 @@ def _inv_scale(p: FloatArray, nodes: FloatArray) -> FloatArray:
 
     ``s >= max(|p|_inf, max_j |q_j|_inf)``, so the scaled offsets ``(q_j - p) / s`` lie in
     ``[-2, 2]``: their squares neither overflow nor (above the coincidence radius) underflow.
+    ``nodes`` is ``(S, 2)``, or ``(..., S, 2)`` with each position's own nodes.
     """
-    q_abs = float(np.abs(nodes).max()) if nodes.size else 0.0
+    if nodes.ndim > 2:  # per position: the largest of its own nodes
+        q_abs: Any = np.abs(nodes).max(axis=(-2, -1), initial=0.0)
+    else:
+        q_abs = float(np.abs(nodes).max()) if nodes.size else 0.0
     a = np.asarray(np.maximum(np.abs(p[..., 0]), np.abs(p[..., 1])))  # 0-d for one position
     np.maximum(a, q_abs, out=a)
     # 2**(floor(log2 a) + 1), as frexp would give, from the exponent bits (two integer ops).

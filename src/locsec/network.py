@@ -518,8 +518,14 @@ class Network:
         )
         return net
 
-    def _evaluate(self, p: FloatArray, order: int) -> tuple[Any, ...]:
+    def _evaluate(
+        self, p: FloatArray, order: int, nodes: FloatArray | None = None
+    ) -> tuple[Any, ...]:
         """``J``, ``dJ/dp``, ``d2J/dp2``, ``det J``, its gradient and Hessian (up to ``order``).
+
+        ``nodes`` ``(*lead, S, 2)``, if given, are each position's own node positions (the
+        sensor models stay this network's): one pass for many runs' node sets
+        (:class:`locsec.uncertain.RunNetwork`); default ``self.nodes`` for every position.
 
         One pass over the nodes in blocks. With ``t = a + b``, ``e = a - b``, ``c_j = cos 2 phi_j``
         and ``s_j = sin 2 phi_j`` (``phi_j`` the angle of ``u_j``), the independent part of ``J``
@@ -534,7 +540,12 @@ class Network:
         lead = p.shape[:-1]
         pf = p.reshape(-1, 2)
         n_pos = pf.shape[0]
-        thr = COINCIDENT / _inv_scale(pf, self.nodes)  # per position: coincident nodes dropped
+        if nodes is None:
+            nodes = self.nodes
+            thr = COINCIDENT / _inv_scale(pf, nodes)  # per position: coincident nodes dropped
+        else:
+            nodes = np.broadcast_to(nodes, (*lead, self.n_nodes, 2)).reshape(n_pos, -1, 2)
+            thr = COINCIDENT / _inv_scale(pf, nodes)  # each position's own nodes' scale
         thr2 = (thr * thr)[:, None]
         coef = self._coefficients
         groups = self._groups
@@ -557,9 +568,9 @@ class Network:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for lo in range(0, self.n_nodes, block):
                 sl = slice(lo, lo + block)
-                q = self.nodes[sl]
-                dx = q[:, 0] - pf[:, 0, None]
-                dy = q[:, 1] - pf[:, 1, None]
+                q = nodes[..., sl, :]  # (B, 2), or (P, B, 2) with each position's own
+                dx = q[..., 0] - pf[:, 0, None]
+                dy = q[..., 1] - pf[:, 1, None]
                 d2 = dx * dx + dy * dy
                 far = d2 >= thr2
                 d2 = np.where(far, d2, 1.0)

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from locsec.errors import LocsecError, ValidationError, require_finite
 from locsec.network import Network
-from locsec.validate import COORD_MAX
+from locsec.validate import COORD_MAX, as_points
 
 __all__ = [
     "NODE_PLANNING",
@@ -204,7 +204,7 @@ class RunNetwork:
     every argument is the run): measurements (:meth:`sample`, eq. (1) for range nodes), the
     particle filter's likelihood (:meth:`particle_log_likelihood`), and ``det J`` and the
     measurement information along the true paths (:meth:`det_fim`, :meth:`measurement_fim`;
-    one vectorised call per run, once per rollout).
+    one vectorised pass over all runs, with each position's run's nodes).
 
     Parameters
     ----------
@@ -270,18 +270,30 @@ class RunNetwork:
 
     def det_fim(self, p: ArrayLike) -> FloatArray:
         """``det J`` at positions ``(R, ..., 2)``, each run with its own nodes."""
-        p = np.asarray(p, dtype=float)
+        p = self._points(p)
         if self.network.plain:
             j = self._range_fim(p, self.network.rii)
             return np.maximum(j[..., 0, 0] * j[..., 1, 1] - j[..., 0, 1] * j[..., 1, 0], 0.0)
-        return np.stack([self.member(r).det_fim(p[r]) for r in range(self.runs)])
+        return self.network._evaluate(p, 0, self._nodes_at(p))[3]
 
     def measurement_fim(self, p: ArrayLike) -> FloatArray:
         """The likelihood's information ``(R, ..., 2, 2)`` at positions ``(R, ..., 2)``."""
-        p = np.asarray(p, dtype=float)
+        p = self._points(p)
         if self.network.plain:
             return self._range_fim(p, 1.0 / self.network.sigma**2)
-        return np.stack([self.member(r).measurement_fim(p[r]) for r in range(self.runs)])
+        return self.network._evaluate(p, 0, self._nodes_at(p))[0]
+
+    def _points(self, p: ArrayLike) -> FloatArray:
+        """Checked positions ``(R, ..., 2)``: one leading entry per run."""
+        p = as_points("p", p)
+        if p.ndim < 2 or p.shape[0] != self.runs:
+            raise ValidationError("p", p.shape, f"must have the runs ({self.runs}) as axis 0")
+        return p
+
+    def _nodes_at(self, p: FloatArray) -> FloatArray:
+        """Each position's run's nodes, ``(R, ..., S, 2)`` for positions ``(R, ..., 2)``."""
+        shape = (self.runs,) + (1,) * (p.ndim - 2) + self.nodes.shape[1:]
+        return np.broadcast_to(self.nodes.reshape(shape), (*p.shape[:-1], *self.nodes.shape[1:]))
 
 
 @dataclass(frozen=True)
