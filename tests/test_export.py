@@ -199,6 +199,41 @@ def test_netcdf_round_trip_with_safety_fields(keep_out_rollout, tmp_path):
     _assert_same(export.rollout_from_xarray(_netcdf(ds, tmp_path / "safe.nc")), result)
 
 
+def test_netcdf_round_trip_with_an_empty_axis(tmp_path):
+    # A [safety] table with speed limits only: zone_clearance has 0 columns, which NetCDF-3
+    # cannot store as an array (a 0-length dimension is its unlimited one).
+    result = _hand_built(zones=0)
+    assert result.zone_clearance.shape == (3, 0)
+    back = _netcdf(export.rollout_to_xarray(result), tmp_path / "nozones.nc")
+    assert "zone_clearance" not in back and back.attrs[export.EMPTY_VARIABLES]
+    _assert_same(export.rollout_from_xarray(back), result)
+    other = dataclasses.replace(result, controller="exact")
+    cases = export.case_rollouts(
+        _netcdf(
+            export.cases_to_xarray([("a", 1.0, result), ("b", None, other)], timing=True),
+            tmp_path / "c.nc",
+        )
+    )
+    _assert_same(cases[0][2], result)
+    _assert_same(cases[1][2], other)
+
+
+def test_cli_netcdf_with_speed_limits_only_is_readable(tmp_path, capsys):
+    xr = pytest.importorskip("xarray")
+    from locsec.cli import main
+
+    text = (ROOT / "scenarios" / "keep_out.toml").read_text()
+    text = text[: text.index("[safety]")] + "[safety]\nspeed_max = 5.0\n"
+    path = tmp_path / "speed.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    argv = ["run", str(path), "--out", str(out), "--no-figures", "--runs", "2"]
+    assert main([*argv, "--particles", "30", "--format", "netcdf"]) == 0
+    capsys.readouterr()
+    cases = export.case_rollouts(xr.load_dataset(out / "results.nc", engine="scipy"))
+    assert cases and all(r.zone_clearance.shape == (2, 0) for _, _, r in cases)
+
+
 def test_without_timing_the_decision_seconds_are_nan(letter_rollout, tmp_path):
     _, result = letter_rollout
     back = _netcdf(export.rollout_to_xarray(result, timing=False), tmp_path / "nt.nc")

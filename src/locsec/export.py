@@ -64,6 +64,7 @@ if TYPE_CHECKING:  # xarray is an optional extra: imported only where a Dataset 
 __all__ = [
     "CASES_FORMAT",
     "DERIVED",
+    "EMPTY_VARIABLES",
     "ROLLOUT_FORMAT",
     "TRAJECTORY_COLUMNS",
     "VARIABLES",
@@ -71,9 +72,11 @@ __all__ = [
     "cases_to_xarray",
     "dataset_metadata",
     "require_netcdf",
+    "restore_empty_variables",
     "rollout_from_xarray",
     "rollout_to_xarray",
     "scenario_metadata",
+    "without_empty_variables",
     "trajectory_rows",
 ]
 
@@ -327,6 +330,46 @@ def _exact_encoding(ds: xr.Dataset) -> None:
             ds[name].encoding["_FillValue"] = None
 
 
+#: Attribute listing the variables with an empty axis that a NetCDF-3 file cannot hold.
+EMPTY_VARIABLES = "empty_variables"
+
+
+def without_empty_variables(ds: xr.Dataset) -> xr.Dataset:
+    """``ds`` without its variables that have an axis of length 0, listed in an attribute.
+
+    NetCDF-3 reads a dimension of length 0 as its one unlimited dimension, which must come first:
+    such a file cannot be read back. The attribute :data:`EMPTY_VARIABLES` holds
+    ``"name(dim,dim);..."``; :func:`restore_empty_variables` undoes this.
+    """
+    empty = [dim for dim, size in ds.sizes.items() if size == 0]
+    if not empty:
+        return ds
+    names = [str(n) for n, v in ds.data_vars.items() if any(d in empty for d in v.dims)]
+    listed = ";".join(f"{n}({','.join(map(str, ds[n].dims))})" for n in names)
+    out = ds.drop_vars(names + [d for d in empty if d in ds.coords])
+    out.attrs = dict(ds.attrs) | {EMPTY_VARIABLES: listed}
+    return out
+
+
+def restore_empty_variables(ds: Any) -> Any:
+    """The variables :func:`without_empty_variables` listed, back as empty float64 arrays."""
+    listed = getattr(ds, "attrs", {}).get(EMPTY_VARIABLES)
+    if not listed:
+        return ds
+    ds = ds.copy()
+    for item in str(listed).split(";"):
+        name, _, dims_text = item.partition("(")
+        dims = tuple(d for d in dims_text.rstrip(")").split(",") if d)
+        if not name or not dims or name in ds.data_vars:
+            raise ValidationError(f"ds.attrs.{EMPTY_VARIABLES}", listed, "is not name(dim,...)")
+        shape = tuple(int(ds.sizes.get(d, 0)) for d in dims)
+        ds[name] = (dims, np.zeros(shape))
+        if name in DESCRIPTIONS:
+            ds[name].attrs["description"] = DESCRIPTIONS[name]
+    ds.attrs = {k: v for k, v in ds.attrs.items() if k != EMPTY_VARIABLES}
+    return ds
+
+
 def _check_format(ds: Any, kinds: Sequence[str]) -> None:
     attrs = getattr(ds, "attrs", None)
     kind = attrs.get("format") if isinstance(attrs, Mapping) else None
@@ -351,6 +394,7 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
         a required variable.
     """
     _check_format(ds, (ROLLOUT_FORMAT,))
+    ds = restore_empty_variables(ds)
     for name in _REQUIRED:
         if name not in ds.data_vars:
             raise ValidationError(f"ds.{name}", None, "is missing (a required variable)")
@@ -453,6 +497,7 @@ def cases_to_xarray(
 def case_rollouts(ds: xr.Dataset) -> list[Labelled]:
     """The labelled rollouts of a cases Dataset (:func:`cases_to_xarray`), in its order."""
     _check_format(ds, (CASES_FORMAT,))
+    ds = restore_empty_variables(ds)
     out: list[Labelled] = []
     for k in range(ds.sizes["case"]):
         one = ds.isel(case=k)

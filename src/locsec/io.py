@@ -149,12 +149,17 @@ def write_netcdf(target: str | Path, dataset: Any) -> Path:
     The backend needs no package beyond xarray (the ``xarray`` extra) and stores float64
     exactly; NaN and infinity are written as they are (``inf`` is "no bound" in
     ``plan_clearance``), so no finiteness check applies here. Returns ``target``.
+
+    NetCDF-3 has no fixed dimension of length 0 (length 0 means "unlimited"), so a variable
+    with an empty axis (``zone_clearance`` of a ``[safety]`` table without zones) is not stored
+    as an array: its name and dimensions go in the attribute ``empty_variables``, from which
+    :func:`locsec.export.rollout_from_xarray` and :func:`~locsec.export.case_rollouts` restore it.
     """
-    from locsec.export import require_netcdf
+    from locsec.export import require_netcdf, without_empty_variables
 
     require_netcdf()
     with atomic_path(target) as tmp:
-        dataset.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
+        without_empty_variables(dataset).to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
     return Path(target)
 
 
