@@ -76,8 +76,8 @@ __all__ = [
     "rollout_from_xarray",
     "rollout_to_xarray",
     "scenario_metadata",
-    "without_empty_variables",
     "trajectory_rows",
+    "without_empty_variables",
 ]
 
 ROLLOUT_FORMAT = "locsec-rollout/1"

@@ -927,9 +927,9 @@ class Scenario(_Model):
                 )
         safety = self.build_safety_or_none()
         if safety is not None and safety.keep_out and len(self.start) == 4:
-            inside = safety.signed_distance(np.array(self.start[:2], dtype=float))
-            k = int(np.argmin(inside))
-            if inside[k] < 0:
+            distance = safety.signed_distance(np.array(self.start[:2], dtype=float))
+            k = int(np.argmin(distance))
+            if distance[k] < 0:
                 found.append(
                     ValidationError(
                         "start",
@@ -938,7 +938,43 @@ class Scenario(_Model):
                         "starts there",
                     )
                 )
+            elif distance[k] < safety.margin:  # h(p_0) < 0: the barrier's guarantee needs h >= 0
+                found.append(
+                    ValidationError(
+                        "start",
+                        self.start,
+                        f"is {distance[k]:.6g} m from keep-out zone {k} (safety.keep_out[{k}]), "
+                        f"within safety.margin = {safety.margin:g} m: the safe set starts at "
+                        "the margin; move the start out or lower the margin",
+                    )
+                )
+        found += self._safety_setting_problems()
         return found
+
+    def _safety_setting_problems(self) -> list[ValidationError]:
+        """``[safety]`` settings (other than their defaults) that no constraint would read."""
+        spec = self.safety
+        defaults = {k: f.default for k, f in SafetySpec.model_fields.items()}
+        changed = {
+            k for k in ("margin", "gains", "u_norm", "sides") if getattr(spec, k) != defaults[k]
+        }
+        polygon = math.isfinite(spec.speed_max) or (
+            math.isfinite(spec.u_max) and spec.u_norm == "2"
+        )
+        unread = {
+            "margin": (not spec.keep_out, "without a keep-out zone ([[safety.keep_out]])"),
+            "gains": (not spec.keep_out, "without a keep-out zone ([[safety.keep_out]])"),
+            "u_norm": (not math.isfinite(spec.u_max), "without an input limit (safety.u_max)"),
+            "sides": (
+                not polygon,
+                "without a 2-norm limit (safety.speed_max, or safety.u_max with u_norm = '2')",
+            ),
+        }
+        return [
+            ValidationError(f"safety.{name}", getattr(spec, name), f"has no effect {why}")
+            for name, (idle, why) in unread.items()
+            if name in changed and idle
+        ]
 
     def build_safety_or_none(self) -> Safety | None:
         """The ``[safety]`` constraints, or None without any (or when they are invalid)."""
