@@ -74,3 +74,89 @@ def test_a_start_within_the_margin_is_refused(zone, margin, refused):
     problems = _problems(extra)
     assert [p.field for p in problems] == ["start"]
     assert "within safety.margin" in problems[0].reason
+
+
+@pytest.mark.parametrize(
+    ("options", "field"),
+    [
+        ('name = "horizon"\noptions = {samples = 8}', "controller.options.samples"),
+        (
+            'name = "expected"\noptions = {belief = "point", samples = 8}',
+            "controller.options.samples",
+        ),
+        ('name = "horizon"\noptions = {target = "mean"}', "controller.options.target"),
+        (
+            'name = "exact"\noptions = {terminal_goal = [10.0, 0.0]}',
+            "controller.options.terminal_goal",
+        ),
+    ],
+)
+def test_options_another_option_leaves_unread_are_refused(options, field):
+    # was: accepted and ignored (samples without a particle belief, target without the
+    # posterior objective, a terminal goal without a terminal radius)
+    problems = _problems(f"[controller]\n{options}\n")
+    assert [p.field for p in problems] == [field], problems
+    assert "has no effect" in problems[0].reason
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        'name = "expected"\noptions = {samples = 8}',
+        'name = "horizon"\noptions = {belief = "particles", samples = 8}',
+        'name = "horizon"\noptions = {target = "mean", objective = "posterior"}',
+        'name = "exact"\noptions = {terminal_goal = [10.0, 0.0], terminal_radius = 1.0}',
+    ],
+)
+def test_options_that_are_read_are_accepted(options):
+    assert parse_scenario(LETTER + f"[controller]\n{options}\n") is not None
+
+
+def test_a_bad_option_type_is_said_once_and_not_as_a_traceback():
+    # was: a ValueError from float('abc'); and one bad belief said twice
+    problems = _problems(
+        '[controller]\nname = "horizon"\noptions = {terminal_goal = [1.0, 0.0], '
+        'terminal_radius = "abc", belief = 3}\n'
+    )
+    described = [p.describe() for p in problems]
+    assert len(described) == len(set(described)) == 2, described
+    assert {p.field for p in problems} == {
+        "controller.options.terminal_radius",
+        "controller.options.belief",
+    }
+
+
+@pytest.mark.parametrize("name", ["nominal", "random"])
+def test_an_alpha_for_a_controller_without_one_is_refused(name):
+    # was: accepted, and the run labelled "nominal α=4.5"
+    problems = _problems(f'[controller]\nname = "{name}"\nalpha = 4.5\n')
+    assert [p.field for p in problems] == ["controller.alpha"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["map", "--controller", "nominal", "--alpha", "3", "--out", "m.png"],
+        ["animate", "--controller", "random", "--alpha", "2", "--out", "a.gif"],
+    ],
+)
+def test_cli_alpha_for_a_controller_without_one_is_refused(argv, tmp_path, capsys):
+    from locsec.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(LETTER)
+    argv = [argv[0], str(path), *argv[1:-1], str(tmp_path / argv[-1])]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--alpha" in err and "no secrecy parameter" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("[ma].*"))
+
+
+def test_cli_alphas_for_a_scenario_controller_without_one_is_refused(tmp_path, capsys):
+    from locsec.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(LETTER + '[controller]\nname = "nominal"\n')
+    out = tmp_path / "o"
+    assert main(["run", str(path), "--alphas", "1,2", "--out", str(out), "--no-figures"]) == 2
+    assert "--alphas" in capsys.readouterr().err and not out.exists()

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from locsec.control.registry import policy_label
 from locsec.errors import LocsecError, ValidationError
 from locsec.io import atomic_path
 from locsec.maps import (
@@ -331,7 +332,7 @@ def animation_figure(data: AnimationData) -> Film:
         ms=9,
         color="tab:orange",
         markeredgecolor="black",
-        label=f"agent ({data.controller} α={data.alpha:g})",
+        label=f"agent ({policy_label(data.controller, data.alpha)})",
         zorder=7,
     )
     (estimate,) = ax.plot(

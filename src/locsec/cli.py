@@ -652,7 +652,7 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     ``--particles`` are passed to the rollout as they are). ``runs=None``: the blocks of 10 runs
     up to ``--run`` (what :func:`locsec.animation.animation_data` rolls out)."""
     from locsec import limits
-    from locsec.control.registry import CONTROLLERS
+    from locsec.control.registry import CONTROLLERS, NO_ALPHA
     from locsec.errors import ValidationError
     from locsec.scenario import load_scenario
     from locsec.streams import RUN_BLOCK
@@ -669,6 +669,11 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
         choices = sorted(CONTROLLERS)
         raise ValidationError(
             "--controller", args.controller, f"unknown controller; choose one of {choices}"
+        )
+    name = args.controller or scenario.controller.name
+    if args.alpha is not None and name in NO_ALPHA:
+        raise ValidationError(
+            "--alpha", args.alpha, f"has no effect on the {name} controller (no secrecy parameter)"
         )
     scenario.build_controller(name=args.controller, alpha=args.alpha)
     _Context.scenario = scenario
@@ -708,10 +713,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
         resolution=args.resolution,
         bound=not args.no_bound,
     )
-    name = args.controller or scenario.controller.name
-    alpha = scenario.controller.alpha if args.alpha is None else args.alpha
     print(
-        f"{scenario.name}: wrote {path} ({name} α={alpha:g}, {args.runs} runs, "
+        f"{scenario.name}: wrote {path} ({_policy_label(scenario, args)}, {args.runs} runs, "
         f"{time.perf_counter() - tic:.1f} s)"
     )
     return 0
@@ -741,13 +744,19 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         args.particles,
         resolution=args.resolution,
     )
-    name = args.controller or scenario.controller.name
-    alpha = scenario.controller.alpha if args.alpha is None else args.alpha
     print(
         f"{scenario.name}: wrote {path} ({scenario.steps + 1} frames of run {args.run}, "
-        f"{name} α={alpha:g}, {time.perf_counter() - tic:.1f} s)"
+        f"{_policy_label(scenario, args)}, {time.perf_counter() - tic:.1f} s)"
     )
     return 0
+
+
+def _policy_label(scenario: Any, args: argparse.Namespace) -> str:
+    """``"taylor α=4.5"``, or the bare name of a controller without a secrecy parameter."""
+    from locsec.control.registry import policy_label
+
+    alpha = scenario.controller.alpha if args.alpha is None else args.alpha
+    return policy_label(args.controller or scenario.controller.name, alpha)
 
 
 class _Context:
@@ -774,10 +783,19 @@ def _preflight(
 ) -> None:
     """Check every option and the memory estimate of an experiment before anything starts."""
     from locsec import experiments, limits
+    from locsec.control.registry import NO_ALPHA
+    from locsec.errors import ValidationError
 
     resolved = experiments.with_overrides(
         scenario, args.runs, args.seed, args.particles, args.kernel, args.filter
     )
+    if fig3 and resolved.controller.name in NO_ALPHA:
+        raise ValidationError(
+            "--alphas",
+            list(fig3),
+            f"has no effect: the scenario's controller is {resolved.controller.name!r}, which "
+            "has no secrecy parameter",
+        )
     alphas = dict.fromkeys((*(fig2 or (resolved.controller.alpha,)), *fig3))
     for alpha in alphas:
         resolved.build_controller(alpha=float(alpha))

@@ -61,8 +61,17 @@ class ValidationError(LocsecError, ValueError):
 
     @classmethod
     def collect(cls, problems: Sequence[ValidationError]) -> ValidationError:
-        """One error that lists every problem of ``problems`` (at least one)."""
-        flat = [p for problem in problems for p in problem.problems]
+        """One error that lists every problem of ``problems`` (at least one), each once.
+
+        Two checks that meet the same bad value (e.g. a table's own check and a cross-check)
+        would otherwise say it twice: a problem whose message is already listed is dropped.
+        """
+        flat: list[ValidationError] = []
+        seen: set[str] = set()
+        for p in (p for problem in problems for p in problem.problems):
+            if p.describe() not in seen:
+                seen.add(p.describe())
+                flat.append(p)
         first = flat[0]
         return cls(first.field, first.value, first.reason, flat[1:])
 

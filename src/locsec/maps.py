@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from locsec.control.registry import policy_label
 from locsec.errors import LocsecError, ValidationError
 from locsec.io import atomic_path, expand_user_path, stat_output
 
@@ -554,7 +555,7 @@ def _draw_map_axes(ax: Axes, data: MapData) -> Any:
         marker="o",
         markersize=3.5,
         lw=1.8,
-        label=f"{data.controller} α={data.alpha:g}: mean of {data.runs} runs",
+        label=f"{policy_label(data.controller, data.alpha)}: mean of {data.runs} runs",
         zorder=5,
     )
     ax.plot(
@@ -637,7 +638,7 @@ def map_figure(
             "-o",
             color="tab:orange",
             ms=3,
-            label=f"{data.controller} α={data.alpha:g} (mean of {data.runs})",
+            label=f"{policy_label(data.controller, data.alpha)} (mean of {data.runs})",
         )
         side.set_xlabel("time step t")
         side.set_ylabel("position PCRB (m)")

@@ -66,7 +66,7 @@ from pydantic_core import PydanticCustomError
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
 from locsec.control.base import Controller, ControllerSettings, Plant
 from locsec.control.baselines import NominalController, RandomController
-from locsec.control.registry import CONTROLLERS, make_controller
+from locsec.control.registry import CONTROLLERS, NO_ALPHA, make_controller
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import MISSING, ValidationError
 from locsec.io import check_input_path, parse_toml, read_input_file
@@ -597,6 +597,31 @@ class SafetySpec(_Model):
         return value
 
 
+def option_dependency_problems(name: str, options: dict[str, Any]) -> list[ValidationError]:
+    """Controller options that another option's value leaves unread (a silent no-op).
+
+    ``samples`` is read only with ``belief = "particles"`` (the default of ``expected`` alone),
+    ``target`` only with ``objective = "posterior"`` and ``terminal_goal`` only with a finite
+    ``terminal_radius``. An option of the wrong type is left to the type check's message.
+    """
+    belief = options.get("belief", "particles" if name == "expected" else "point")
+    objective = options.get("objective", "det_j")
+    radius = options.get("terminal_radius", math.inf)
+    needs = []
+    if isinstance(belief, str):
+        why = f"with belief = {belief!r} (it sizes belief = 'particles')"
+        needs.append(("samples", belief != "particles", why))
+    if isinstance(objective, str):
+        needs.append(("target", objective != "posterior", "without objective = 'posterior'"))
+    if isinstance(radius, int | float) and not isinstance(radius, bool) and radius == radius:
+        needs.append(("terminal_goal", math.isinf(radius), "without a finite terminal_radius"))
+    return [
+        ValidationError(f"controller.options.{key}", options[key], f"has no effect {why}")
+        for key, idle, why in needs
+        if key in options and idle
+    ]
+
+
 class Scenario(_Model):
     """A whole scenario: the network, the agent, the adversary, the controller, the runs.
 
@@ -949,6 +974,15 @@ class Scenario(_Model):
                     )
                 )
         found += self._safety_setting_problems()
+        found += option_dependency_problems(ctrl.name, ctrl.options)
+        if ctrl.name in NO_ALPHA and ctrl.alpha != defaults["alpha"]:
+            found.append(
+                ValidationError(
+                    "controller.alpha",
+                    ctrl.alpha,
+                    f"has no effect on the {ctrl.name} controller (it has no secrecy parameter)",
+                )
+            )
         return found
 
     def _safety_setting_problems(self) -> list[ValidationError]:

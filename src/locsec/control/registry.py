@@ -11,7 +11,7 @@ from locsec.control.optimal import OptimalController
 from locsec.control.taylor import TaylorController
 from locsec.errors import ValidationError
 
-__all__ = ["CONTROLLERS", "make_controller"]
+__all__ = ["CONTROLLERS", "NO_ALPHA", "make_controller", "policy_label"]
 
 #: name -> factory(settings, **options)
 CONTROLLERS: dict[str, Callable[..., Controller]] = {
@@ -28,6 +28,15 @@ CONTROLLERS: dict[str, Callable[..., Controller]] = {
         settings, **{"horizon": 1, "belief": "particles", **kw}, name="expected"
     ),
 }
+
+
+#: Controllers without a secrecy parameter: an alpha given to them would be ignored.
+NO_ALPHA = frozenset({"nominal", "random"})
+
+
+def policy_label(name: str, alpha: float) -> str:
+    """``"taylor α=4.5"``; the bare name of a controller without a secrecy parameter."""
+    return str(name) if name in NO_ALPHA else f"{name} α={float(alpha):g}"
 
 
 def make_controller(name: str, settings: ControllerSettings, **options: Any) -> Controller:
