@@ -16,18 +16,28 @@ for the scenario's particle count (the default, 8000 for the letter) and smaller
 least 50). ``vector_2_threads``: the vector environment with ``workers=2`` (its chunks stepped by
 two threads), beside it, not in the ratio.
 
+The ceiling: ``draws`` replays, on fresh generators, exactly the random draws the vector
+environment made in one cycle (recorded from :class:`locsec.streams.RunStreams`: every particle
+filter's process noise and resampling uniforms, the measurement noise, ...), and nothing else.
+Any one-thread implementation that draws the same random numbers (the vector environment is bit
+for bit the rollout) needs at least that time, so ``ratio_ceiling`` = sync cycle / draws cycle
+bounds the ratio that one thread can reach at that particle count.
+
 How
 ---
-One timed unit is a whole episode cycle: the ``T = 10`` steps and the autoreset step that
+One cycle is a whole episode: the ``T = 10`` steps and the autoreset step that
 follows (both vector environments reset on the next step, Gymnasium's default), with uniform
-random actions drawn beforehand (the same for both). After one untimed warm-up cycle each, the
-three are timed in turn, ``repeats`` times (interleaved, so that they share the machine's load);
-the medians are reported, with the ratio of each repeat. All run side by side in one process.
+random actions drawn beforehand (the same for both). After one untimed warm-up cycle each
+(which sets how many cycles one timed unit repeats: at least ``MIN_UNIT_SECONDS`` of them), the
+three and the draws are timed in turn, ``repeats`` units each (interleaved, so that they share
+the machine's load); the medians of the per-cycle times are reported, with the ratio of each
+repeat. All run side by side in one process.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -38,14 +48,42 @@ import numpy as np
 
 from common import write_results
 from locsec.envs import SecrecyEnv, SecrecyVectorEnv
+from locsec.streams import RunStreams
 
 TARGET_RATIO = 50.0
+#: A timed unit repeats the cycle until it lasts at least this long (a 30 ms cycle alone is noise).
+MIN_UNIT_SECONDS = 0.25
 
 
 def cycle(env: Any, actions: np.ndarray) -> None:
     """Step ``env`` through one episode and its autoreset step."""
     for a in actions:
         env.step(a)
+
+
+def recorded_draws(env: Any, actions: np.ndarray) -> list[tuple[int, str, tuple[int, ...]]]:
+    """The ``(block size, method, shape)`` of every draw ``env`` makes in one cycle."""
+    calls: list[tuple[int, str, tuple[int, ...]]] = []
+    original = RunStreams._fill
+
+    def spy(self: RunStreams, method: str, size: Any) -> np.ndarray:
+        shape = (size,) if isinstance(size, int | np.integer) else tuple(size)
+        calls.extend((n, method, (n, *shape[1:])) for n in self.sizes)
+        return original(self, method, size)
+
+    RunStreams._fill = spy  # type: ignore[method-assign]
+    try:
+        cycle(env, actions)
+    finally:
+        RunStreams._fill = original  # type: ignore[method-assign]
+    return calls
+
+
+def replay(calls: list[tuple[int, str, tuple[int, ...]]], seed: int) -> None:
+    """Make the draws of ``calls`` again, into preallocated arrays, as ``RunStreams`` does."""
+    gen = np.random.default_rng(seed)
+    for _, method, shape in calls:
+        getattr(gen, method)(out=np.empty(shape))
 
 
 def measure(
@@ -70,20 +108,36 @@ def measure(
         "filter": type(vector.setup.adversary).__name__,
     }
     envs = {"vector": vector, "sync": sync, "vector_2_threads": threaded}
-    times: dict[str, list[float]] = {name: [] for name in envs}
-    for env in envs.values():  # warm-up cycle
+    times: dict[str, list[float]] = {name: [] for name in [*envs, "draws"]}
+    cycles: dict[str, int] = {}
+    for name, env in envs.items():  # warm-up cycle, which also sizes the timed unit
+        tic = time.perf_counter()
         cycle(env, actions)
-    for _ in range(repeats):  # interleaved, so that all three see the same machine load
+        cycles[name] = max(1, math.ceil(MIN_UNIT_SECONDS / (time.perf_counter() - tic)))
+    draws = recorded_draws(vector, actions)
+    row["draws_per_cycle"] = int(sum(int(np.prod(shape)) for _, _, shape in draws))
+    tic = time.perf_counter()
+    replay(draws, seed)
+    cycles["draws"] = max(1, math.ceil(MIN_UNIT_SECONDS / (time.perf_counter() - tic)))
+    row["cycles_per_timed_unit"] = cycles
+    for _ in range(repeats):  # interleaved, so that all four see the same machine load
         for name, env in envs.items():
             tic = time.perf_counter()
-            cycle(env, actions)
-            times[name].append(time.perf_counter() - tic)
+            for _ in range(cycles[name]):
+                cycle(env, actions)
+            times[name].append((time.perf_counter() - tic) / cycles[name])
+        tic = time.perf_counter()
+        for _ in range(cycles["draws"]):
+            replay(draws, seed)
+        times["draws"].append((time.perf_counter() - tic) / cycles["draws"])
     for name, seconds in times.items():
         row[f"{name}_cycle_seconds"] = float(np.median(seconds))
         row[f"{name}_steps_per_second"] = episodes * steps / float(np.median(seconds))
     row["ratio"] = row["vector_steps_per_second"] / row["sync_steps_per_second"]
     row["ratio_per_repeat"] = [s / v for v, s in zip(times["vector"], times["sync"], strict=True)]
     row["meets_target"] = bool(row["ratio"] >= TARGET_RATIO)
+    row["ratio_ceiling"] = row["sync_cycle_seconds"] / row["draws_cycle_seconds"]
+    row["draws_share_of_vector"] = row["draws_cycle_seconds"] / row["vector_cycle_seconds"]
     row["ratio_2_threads"] = row["vector_2_threads_steps_per_second"] / row["sync_steps_per_second"]
     for env in (vector, threaded, sync):
         env.close()
@@ -113,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
             f"vector {row['vector_steps_per_second']:9.0f} steps/s, "
             f"sync {row['sync_steps_per_second']:7.0f} steps/s, ratio {row['ratio']:6.1f}x "
             f"(2 threads: {row['vector_2_threads_steps_per_second']:9.0f} steps/s, "
-            f"{row['ratio_2_threads']:6.1f}x)"
+            f"{row['ratio_2_threads']:6.1f}x); random draws alone "
+            f"{row['draws_cycle_seconds']:.3f} s/cycle, ceiling {row['ratio_ceiling']:.1f}x"
         )
     out = {
         "gymnasium": gymnasium.__version__,

@@ -314,6 +314,15 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             50.0,
         )
     )
+    rows.append(
+        row(
+            "envs",
+            "one-thread ceiling of that ratio at default particles: SyncVectorEnv cycle / "
+            "the vector env's own random draws alone",
+            None if default is None else default.get("ratio_ceiling"),
+            "x",
+        )
+    )
     fewest = min(env_rows, key=lambda e: e["particles"], default=None)
     rows.append(
         row(

@@ -909,7 +909,9 @@ class Scenario(_Model):
     def _no_effect_problems(self, uncertain: bool) -> list[ValidationError]:
         """Settings that would be silently ignored: node planning without uncertain nodes, its
         parameters where the planning does not read them, plan constraints without [safety] or
-        with the IPOPT reference, and a start inside a keep-out zone."""
+        with the IPOPT reference, [safety] settings no constraint reads, controller options
+        another option leaves unread, an alpha for nominal or random; and a start inside a
+        keep-out zone or its margin."""
         found = []
         ctrl = self.controller
         # (a value other than the default: a copy made by with_updates sets every field)
