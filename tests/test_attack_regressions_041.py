@@ -126,11 +126,13 @@ def test_a_bad_option_type_is_said_once_and_not_as_a_traceback():
     }
 
 
-@pytest.mark.parametrize("name", ["nominal", "random"])
-def test_an_alpha_for_a_controller_without_one_is_refused(name):
-    # was: accepted, and the run labelled "nominal α=4.5"
-    problems = _problems(f'[controller]\nname = "{name}"\nalpha = 4.5\n')
-    assert [p.field for p in problems] == ["controller.alpha"]
+def test_an_alpha_for_nominal_is_kept_for_the_gymnasium_reward():
+    # not refused in the file: the environment's reward reads controller.alpha
+    pytest.importorskip("gymnasium")
+    from locsec.envs.secrecy import make_setup
+
+    scenario = parse_scenario(LETTER + '[controller]\nname = "nominal"\nalpha = 4.5\n')
+    assert make_setup(scenario, n_particles=20).alpha == 4.5
 
 
 @pytest.mark.parametrize(
@@ -156,7 +158,69 @@ def test_cli_alphas_for_a_scenario_controller_without_one_is_refused(tmp_path, c
     from locsec.cli import main
 
     path = tmp_path / "s.toml"
-    path.write_text(LETTER + '[controller]\nname = "nominal"\n')
+    path.write_text(LETTER + '[controller]\nname = "nominal"\nalpha = 4.5\n')
     out = tmp_path / "o"
     assert main(["run", str(path), "--alphas", "1,2", "--out", str(out), "--no-figures"]) == 2
     assert "--alphas" in capsys.readouterr().err and not out.exists()
+
+
+# -- the labelled export through the Python API ------------------------------------------------
+def _speed_only_rollout():
+    from locsec.experiments import scenario_roller
+
+    scenario = parse_scenario(LETTER + "[safety]\nspeed_max = 5.0\n")
+    scenario = scenario.with_updates({"monte_carlo.runs": 2, "adversary.particles": 20})
+    return scenario_roller(scenario, workers=1)(scenario.build_controller())
+
+
+def test_to_xarray_of_a_speed_limit_only_rollout_is_written_by_plain_to_netcdf(tmp_path):
+    # was: to_xarray() kept zone_clearance (run, zone=0), which NetCDF-3 cannot read back
+    xr = pytest.importorskip("xarray")
+    from locsec.export import rollout_from_xarray
+
+    result = _speed_only_rollout()
+    assert result.zone_clearance.shape == (2, 0)
+    result.to_xarray().to_netcdf(tmp_path / "r.nc", engine="scipy")
+    back = rollout_from_xarray(xr.load_dataset(tmp_path / "r.nc", engine="scipy"))
+    assert back.zone_clearance.shape == (2, 0)
+    assert back.states.tobytes() == result.states.tobytes()
+
+
+def test_a_damaged_dataset_is_refused_by_name():
+    # was: a NaN in states, or states cut to 3 times for 10 steps, read without a word
+    pytest.importorskip("xarray")
+    import numpy as np
+
+    from locsec.export import rollout_from_xarray
+
+    ds = _speed_only_rollout().to_xarray()
+    bad = ds.copy(deep=True)
+    bad["states"].values[1, 2, 0] = np.nan
+    with pytest.raises(ValidationError) as err:
+        rollout_from_xarray(bad)
+    assert err.value.field == "ds.states[1, 2, 0]"
+    with pytest.raises(ValidationError) as err:
+        rollout_from_xarray(ds.isel(t=slice(0, 3)))
+    assert err.value.field == "ds.t"
+    minus = ds.copy(deep=True)
+    minus["plan_clearance"].values[0, 0] = -np.inf
+    with pytest.raises(ValidationError, match="plan_clearance"):
+        rollout_from_xarray(minus)
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda r, e: r.to_xarray(note=float("nan")), "metadata.note"),
+        (lambda r, e: r.to_xarray(timing="yes"), "timing"),
+        (lambda r, e: e.cases_to_xarray(None), "labelled"),
+        (lambda r, e: e.cases_to_xarray([("taylor", float("nan"), r)]), "labelled[0].alpha"),
+    ],
+)
+def test_export_arguments_are_checked(call, field):
+    pytest.importorskip("xarray")
+    from locsec import export
+
+    with pytest.raises(ValidationError) as err:
+        call(_speed_only_rollout(), export)
+    assert err.value.field == field

@@ -202,6 +202,8 @@ def _check_metadata(metadata: Mapping[str, Any]) -> dict[str, Any]:
             raise ValidationError(
                 f"metadata.{key}", value, "must be a str, int, float, bool or None"
             )
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValidationError(f"metadata.{key}", value, "must be finite (or None)")
         out[key] = value
     return out
 
@@ -255,6 +257,10 @@ def _adversary_error(result: Rollout) -> NDArray[np.float64]:
 def rollout_to_xarray(result: Rollout, timing: bool = True, **metadata: Any) -> xr.Dataset:
     """The rollout as a Dataset with named axes (layout in the module docstring).
 
+    A variable with an empty axis (``zone_clearance`` of a ``[safety]`` table without zones) is
+    named in the attribute :data:`EMPTY_VARIABLES` instead of stored, so that any NetCDF
+    writer can store the Dataset (:func:`without_empty_variables`); the readers restore it.
+
     Parameters
     ----------
     result : Rollout
@@ -277,8 +283,17 @@ def rollout_to_xarray(result: Rollout, timing: bool = True, **metadata: Any) -> 
     LocsecError
         xarray is not installed (the ``xarray`` extra).
     """
+    return _rollout_dataset(result, timing, keep_empty=False, **metadata)
+
+
+def _rollout_dataset(
+    result: Rollout, timing: bool, keep_empty: bool, **metadata: Any
+) -> xr.Dataset:
+    """:func:`rollout_to_xarray`, keeping the empty variables with ``keep_empty``."""
     if not isinstance(result, Rollout):
         raise ValidationError("result", result, "must be a locsec.simulate.Rollout")
+    if not isinstance(timing, bool | np.bool_):
+        raise ValidationError("timing", timing, "must be True or False")
     meta = _check_metadata(metadata)
     xr = _xarray()
     data: dict[str, tuple[tuple[str, ...], Any]] = {}
@@ -320,7 +335,7 @@ def rollout_to_xarray(result: Rollout, timing: bool = True, **metadata: Any) -> 
         "adversary": str(result.adversary),
     }
     _exact_encoding(ds)
-    return ds
+    return ds if keep_empty else without_empty_variables(ds)
 
 
 def _exact_encoding(ds: xr.Dataset) -> None:
@@ -407,6 +422,7 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
             raise ValidationError(f"ds.{name}", tuple(var.dims), f"must have dimensions {dims}")
         # A copy in native byte order (NetCDF stores big-endian).
         fields[name] = np.array(var.values, dtype=bool if name in _BOOL else np.float64)
+    _check_read(ds, fields)
     if "decision_seconds" not in fields:
         fields["decision_seconds"] = np.full((1, fields["deltas"].shape[1]), np.nan)
     attrs = ds.attrs
@@ -419,10 +435,35 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
     )
 
 
+def _check_read(ds: Any, fields: Mapping[str, NDArray[Any]]) -> None:
+    """What a rollout read from a file must be: ``T + 1`` times for ``T`` steps, and finite
+    numbers except the one marker ``plan_clearance = inf`` ("no plan")."""
+    times, steps = ds.sizes.get("t"), ds.sizes.get("step")
+    if times is not None and steps is not None and times != steps + 1:
+        raise ValidationError("ds.t", times, f"must have one entry more than ds.step ({steps})")
+    for name, array in fields.items():
+        if array.dtype == bool:
+            continue
+        bad = np.isnan(array) | (np.isinf(array) & (name != "plan_clearance" or array < 0))
+        if bad.any():
+            where = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValidationError(
+                f"ds.{name}{list(where)}",
+                float(array[where]),
+                "must be finite ("
+                + ("inf: no plan; " if name == "plan_clearance" else "")
+                + "the file is damaged or was not written by locsec)",
+            )
+
+
 # -- several labelled rollouts ----------------------------------------------------------------
 
 
 def _check_labelled(labelled: Sequence[Labelled]) -> list[Labelled]:
+    if isinstance(labelled, str | bytes) or not hasattr(labelled, "__iter__"):
+        raise ValidationError(
+            "labelled", labelled, "must be a sequence of (policy, alpha, Rollout)"
+        )
     items = list(labelled)
     if not items:
         raise ValidationError("labelled", items, "needs at least one (policy, alpha, Rollout)")
@@ -432,8 +473,12 @@ def _check_labelled(labelled: Sequence[Labelled]) -> list[Labelled]:
         policy, alpha, result = item
         if not isinstance(policy, str):
             raise ValidationError(f"labelled[{k}].policy", policy, "must be a str")
-        if alpha is not None and (isinstance(alpha, bool) or not isinstance(alpha, int | float)):
-            raise ValidationError(f"labelled[{k}].alpha", alpha, "must be a number or None")
+        if alpha is not None and (
+            isinstance(alpha, bool)
+            or not isinstance(alpha, int | float)
+            or not math.isfinite(alpha)
+        ):
+            raise ValidationError(f"labelled[{k}].alpha", alpha, "must be a finite number or None")
         if not isinstance(result, Rollout):
             raise ValidationError(f"labelled[{k}].rollout", result, "must be a Rollout")
     return items
@@ -462,7 +507,7 @@ def cases_to_xarray(
     xr = _xarray()
     parts = []
     for k, (policy, alpha, result) in enumerate(items):
-        ds = rollout_to_xarray(result, timing=timing)
+        ds = _rollout_dataset(result, timing, keep_empty=True)
         ds.attrs = {}
         ds = ds.expand_dims(case=np.array([k], dtype=np.int32))
         ds = ds.assign_coords(
@@ -491,7 +536,7 @@ def cases_to_xarray(
             "the policy made no plan"
         )
     _exact_encoding(out)
-    return out
+    return without_empty_variables(out)
 
 
 def case_rollouts(ds: xr.Dataset) -> list[Labelled]:

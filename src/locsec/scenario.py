@@ -66,7 +66,7 @@ from pydantic_core import PydanticCustomError
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
 from locsec.control.base import Controller, ControllerSettings, Plant
 from locsec.control.baselines import NominalController, RandomController
-from locsec.control.registry import CONTROLLERS, NO_ALPHA, make_controller
+from locsec.control.registry import CONTROLLERS, make_controller
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import MISSING, ValidationError
 from locsec.io import check_input_path, parse_toml, read_input_file
@@ -910,8 +910,8 @@ class Scenario(_Model):
         """Settings that would be silently ignored: node planning without uncertain nodes, its
         parameters where the planning does not read them, plan constraints without [safety] or
         with the IPOPT reference, [safety] settings no constraint reads, controller options
-        another option leaves unread, an alpha for nominal or random; and a start inside a
-        keep-out zone or its margin."""
+        another option leaves unread; and a start inside a keep-out zone or its margin. (A
+        nominal or random controller's alpha is read: it weighs the Gymnasium reward.)"""
         found = []
         ctrl = self.controller
         # (a value other than the default: a copy made by with_updates sets every field)
@@ -977,14 +977,6 @@ class Scenario(_Model):
                 )
         found += self._safety_setting_problems()
         found += option_dependency_problems(ctrl.name, ctrl.options)
-        if ctrl.name in NO_ALPHA and ctrl.alpha != defaults["alpha"]:
-            found.append(
-                ValidationError(
-                    "controller.alpha",
-                    ctrl.alpha,
-                    f"has no effect on the {ctrl.name} controller (it has no secrecy parameter)",
-                )
-            )
         return found
 
     def _safety_setting_problems(self) -> list[ValidationError]:
