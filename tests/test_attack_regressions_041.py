@@ -224,3 +224,68 @@ def test_export_arguments_are_checked(call, field):
     with pytest.raises(ValidationError) as err:
         call(_speed_only_rollout(), export)
     assert err.value.field == field
+
+
+def test_api_arguments_of_the_scenario_are_checked():
+    # was: AttributeError / TypeError from deep inside
+    from locsec.scenario import letter_scenario, load_scenario
+
+    scenario = letter_scenario()
+    for updates in ({3: 1.0}, {"a..b": 1.0}, [("steps", 3)]):
+        with pytest.raises(ValidationError) as err:
+            scenario.with_updates(updates)
+        assert err.value.field == "updates"
+    with pytest.raises(ValidationError) as err:
+        load_scenario({"steps": 3})
+    assert err.value.field == "path"
+    with pytest.raises(ValidationError) as err:
+        scenario.build_controller(name="horizon", samples=8)
+    assert err.value.field == "controller.options.samples"
+
+
+# -- estimates, messages, the environments --------------------------------------------------
+def test_the_time_estimate_counts_the_steps_not_only_the_particles():
+    # was: 3 x 1e5 steps with 1 particle estimated at "~0 s" (it takes minutes)
+    from locsec import limits
+
+    long = limits.estimate_rollouts(3, 2, 100_000, 1, 3, workers=1)
+    assert long.step_seconds == pytest.approx(3 * 100_000 * limits.STEP_SECONDS)
+    assert "~2 min" in long.describe() or "~3 min" in long.describe(), long.describe()
+    assert "particle-steps" not in limits.estimate_sweep_points(4).describe()
+
+
+def test_a_failed_replace_names_the_target_not_the_temporary(tmp_path, monkeypatch):
+    # was: "cannot write to .../.imm.png.<hex>.tmp.png" for an immutable imm.png
+    import os
+
+    from locsec import io
+
+    def refuse(src, dst):
+        raise PermissionError(1, "Operation not permitted", str(src), str(dst))
+
+    monkeypatch.setattr(io.os, "replace", refuse)
+    target = tmp_path / "imm.png"
+    with pytest.raises(PermissionError) as err:
+        with io.atomic_path(target, keep_suffix=True) as tmp:
+            tmp.write_bytes(b"x")
+    assert err.value.filename == str(target)
+    assert os.listdir(tmp_path) == []  # the temporary file is gone
+
+
+def test_environments_refuse_a_batch_beyond_memory_and_unknown_reset_options():
+    pytest.importorskip("gymnasium")
+    from locsec.envs import SecrecyEnv, SecrecyVectorEnv
+    from locsec.errors import LocsecError
+
+    with pytest.raises(LocsecError, match="memory limit"):
+        SecrecyVectorEnv(10**9, "letter", n_particles=20)  # was: MemoryError on reset
+    with pytest.raises(LocsecError, match="memory limit"):
+        SecrecyEnv("letter", n_particles=10**9)
+    with pytest.raises(ValidationError) as err:  # was: ignored
+        SecrecyEnv("letter", n_particles=20).reset(seed=0, options={"start": [9.0, 9.0, 0, 0]})
+    assert err.value.field == "options.start"
+    vec = SecrecyVectorEnv(2, "letter", n_particles=20)
+    with pytest.raises(ValidationError) as err:
+        vec.reset(seed=0, options={"frobnicate": 1})
+    assert err.value.field == "options.frobnicate"
+    vec.reset(seed=0, options={"reset_mask": [True, True]})

@@ -81,6 +81,11 @@ def atomic_path(target: str | Path, keep_suffix: bool = False) -> Iterator[Path]
         _fsync_file(tmp)  # on disk before the rename: no empty file after a power cut
         os.replace(tmp, target)
         _fsync_dir(target.parent)
+    except OSError as exc:
+        if str(tmp) not in (exc.filename, exc.filename2):
+            raise
+        # Name the file the user asked for, not the hidden temporary one.
+        raise type(exc)(exc.errno, exc.strerror, str(target)) from None
     finally:
         if tmp.exists():
             tmp.unlink()

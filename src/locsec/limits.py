@@ -138,6 +138,11 @@ RUN_STEP_BYTES = 8 * (4 + 4 + 2 + 2 + 1 + 4 + 4) + 1
 GENERATOR_BYTES = 1500
 #: Bytes of one resolved sweep point (the validated scenario, its values and its job).
 SWEEP_POINT_BYTES = 20_000
+#: Seconds of Python work per time step of one chunk of runs, whatever its particles (the
+#: streams, the bookkeeping, a Taylor decision; an optimising controller takes longer): `locsec
+#: run` of the letter scenario at 3000 steps, 2 runs and 1 particle took 4.2 s for its
+#: 3 x 3000 chunk-steps (0.46 ms each) on the 2-core development machine.
+STEP_SECONDS = 5e-4
 #: Memory of the interpreter with numpy and locsec imported.
 BASE_BYTES = 150 * 2**20
 
@@ -183,15 +188,21 @@ class Estimate:
         Particle updates of the adversary's filter (about 1e7 per second and core).
     what : str
         What was estimated, for messages.
+    step_seconds : float
+        Time that does not scale with the particles: the Python work of each time step of each
+        chunk of runs (controller, streams, bookkeeping), which dominates with few particles.
     """
 
     memory: int
     particle_steps: int
     what: str
+    step_seconds: float = 0.0
 
     def describe(self) -> str:
-        """``"about 1.2 GiB and 3.4e+09 particle-steps (~6 min)"``."""
-        seconds = self.particle_steps / 1e7
+        """``"about 1.2 GiB and 3.4e+09 particle-steps (~6 min)"`` (memory alone without work)."""
+        if self.particle_steps == 0 and self.step_seconds == 0:
+            return f"about {_gib(self.memory)}"
+        seconds = self.particle_steps / 1e7 + self.step_seconds
         work = f"{self.particle_steps:.2g} particle-steps (~{_duration(seconds)})"
         return f"about {_gib(self.memory)} and {work}"
 
@@ -250,7 +261,8 @@ def estimate_rollouts(
     )
     stored = rollouts * runs * (steps + 1) * RUN_STEP_BYTES
     memory = BASE_BYTES + stored + workers * per_chunk
-    return Estimate(memory, rollouts * runs * steps * particles, what)
+    overhead = rollouts * steps * chunks * STEP_SECONDS / workers
+    return Estimate(memory, rollouts * runs * steps * particles, what, overhead)
 
 
 def estimate_sweep_points(points: int) -> Estimate:
@@ -265,14 +277,15 @@ def check_memory(estimate: Estimate, option: str = "--max-memory") -> Estimate:
     ----------
     estimate : Estimate
     option : str
-        The option that raises the limit, named in the message.
+        The option that raises the limit, named in the message (``--max-memory``, followed
+        by ``GIB``; or a call such as ``locsec.limits.set_memory_limit(gib)``, as it is).
     """
     limit = memory_limit()
     if estimate.memory > limit:
         raise LocsecError(
             f"{estimate.what} needs {estimate.describe()}, more than the memory limit "
             f"{_gib(limit)}; use fewer runs, steps or particles (or raise the limit with "
-            f"{option} GIB)"
+            f"{option if '(' in option else option + ' GIB'})"
         )
     return estimate
 

@@ -44,8 +44,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -810,6 +811,7 @@ class Scenario(_Model):
                 _check_value(_number("alpha"), alpha, ("alpha",))
             _check_options(name, merged)
             robot = self._robot_controller_problems(name, merged)
+            robot += option_dependency_problems(name, merged)
             if robot:
                 # (inside the "controller" prefix: the fields without it)
                 raise ValidationError.collect(
@@ -1265,7 +1267,11 @@ class Scenario(_Model):
         # With a node table the nodes carry their own sigma (as in to_toml): not passed back.
         exclude = {"network": {"sigma"}} if self.network.node is not None else None
         data = self.model_dump(exclude_none=True, exclude=exclude)
+        if not isinstance(updates, Mapping):
+            raise ValidationError("updates", updates, "must be a mapping of dotted field paths")
         for path, value in updates.items():
+            if not isinstance(path, str) or not all(path.split(".")):
+                raise ValidationError("updates", path, "keys must be dotted field paths (str)")
             node = data
             *parents, leaf = path.split(".")
             for key in parents:
@@ -1691,6 +1697,10 @@ def load_scenario(path: str | Path) -> Scenario:
 
     The file must be a regular UTF-8 file of at most :data:`locsec.limits.MAX_FILE_BYTES`.
     """
+    if not isinstance(path, str | os.PathLike):
+        raise ValidationError(
+            "path", path, "must be a file path or 'letter' (a dict: use parse_scenario_data)"
+        )
     if str(path) == "letter":
         return letter_scenario()
     check_input_path(path, "scenario")

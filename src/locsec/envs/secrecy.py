@@ -286,6 +286,42 @@ def action_space(setup: EnvSetup) -> spaces.Box:
     return spaces.Box(-b, b, (2,), np.float64)
 
 
+def check_memory(setup: EnvSetup, episodes: int) -> None:
+    """Refuse (before anything is drawn) a batch whose filters would not fit in memory.
+
+    Every episode of a batch holds its filter (and the emulation's) at once, so the estimate is
+    :func:`locsec.limits.estimate_rollouts` with every chunk alive; the limit is
+    :func:`locsec.limits.memory_limit` (``locsec.limits.set_memory_limit`` raises it).
+    """
+    from locsec import limits
+
+    filters = 2 if setup.emulation == "independent" else 1
+    estimate = limits.estimate_rollouts(
+        filters,
+        episodes,
+        setup.steps,
+        setup.adversary.n_particles * filters,
+        setup.plant.network.n_nodes,
+        workers=episodes,
+        what=f"{episodes} episode(s) of {setup.adversary.n_particles} particles",
+    )
+    limits.check_memory(estimate, option="locsec.limits.set_memory_limit(gib)")
+
+
+def check_reset_options(options: object, allowed: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``reset(options=...)``: None or a dict of the keys this environment reads (none are
+    ignored silently)."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValidationError("options", options, "must be a dict or None")
+    unknown = sorted(str(k) for k in options if k not in allowed)
+    if unknown:
+        known = f"only {list(allowed)} are read" if allowed else "this environment reads none"
+        raise ValidationError(f"options.{unknown[0]}", options[unknown[0]], f"unknown ({known})")
+    return options
+
+
 def check_seed(seed: object) -> int:
     """A non-negative integer seed (no booleans) as an int."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -527,6 +563,7 @@ class SecrecyEnv(gymnasium.Env[dict[str, Any], FloatArray]):
             self_localization_std=self_localization_std,
             pcrb=pcrb,
         )
+        check_memory(self.setup, 1)
         self.plant = self.setup.plant
         self.observation_space = observation_space(self.setup)
         self.action_space = action_space(self.setup)
@@ -555,6 +592,7 @@ class SecrecyEnv(gymnasium.Env[dict[str, Any], FloatArray]):
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         if seed is not None:
             seed = check_seed(seed)
+        check_reset_options(options)
         super().reset(seed=seed)
         episode_seed = seed if seed is not None else int(self.np_random.integers(_SEED_HIGH))
         self._episodes = Episodes.from_seed(self.setup, 1, episode_seed)

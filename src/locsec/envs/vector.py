@@ -58,6 +58,8 @@ from locsec.envs.secrecy import (
     Reward,
     action_space,
     check_actions,
+    check_memory,
+    check_reset_options,
     check_seed,
     make_setup,
     observation_space,
@@ -139,6 +141,7 @@ class SecrecyVectorEnv(VectorEnv):
             self_localization_std=self_localization_std,
             pcrb=pcrb,
         )
+        check_memory(self.setup, int(num_envs))
         self.plant = self.setup.plant
         self.num_envs = int(num_envs)
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
@@ -188,7 +191,7 @@ class SecrecyVectorEnv(VectorEnv):
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         if seed is not None:
             seed = check_seed(seed)  # one integer: a list of seeds is refused here
-        mask = (options or {}).get("reset_mask")
+        mask = check_reset_options(options, ("reset_mask",)).get("reset_mask")
         if mask is not None and not np.all(np.asarray(mask, dtype=bool)):
             raise ValidationError(
                 "options.reset_mask", mask, "must be all True (the episodes reset together)"
