@@ -289,3 +289,75 @@ def test_environments_refuse_a_batch_beyond_memory_and_unknown_reset_options():
         vec.reset(seed=0, options={"frobnicate": 1})
     assert err.value.field == "options.frobnicate"
     vec.reset(seed=0, options={"reset_mask": [True, True]})
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        ('[adversary]\nmotion = "double_integrator"\n', "adversary.motion"),
+        (
+            '[adversary]\nresampling = "residual"\ness_threshold = 0.0\n',
+            "adversary.resampling",
+        ),
+        (
+            "[adversary]\nroughening = 0.1\ness_threshold = 0.0\nfilter = 'bootstrap'\n",
+            "adversary.roughening",
+        ),
+        (
+            '[controller]\nname = "horizon"\noptions = {plan_constraints = false}\n',
+            "controller.options.plan_constraints",
+        ),
+    ],
+)
+def test_more_settings_without_effect_are_refused(extra, field):
+    # was: accepted and ignored
+    base = LETTER.replace("[adversary]\nparticles = 100\n", "")
+    with pytest.raises(ValidationError) as err:
+        parse_scenario(base + extra.replace("[adversary]\n", "[adversary]\nparticles = 100\n"))
+    assert [p.field for p in err.value.problems] == [field], err.value.problems
+
+
+def test_a_tdoa_reference_alone_is_refused():
+    # was: accepted; a reference without partners measures nothing (det J = 0 everywhere)
+    from locsec.network import Network
+    from locsec.sensing import TDOA, Range
+
+    with pytest.raises(ValidationError) as err:
+        Network([[0.0, 0.0], [3.0, 1.0]], sensors=[TDOA(0.3, 0), Range(1.0)])
+    assert err.value.field == "sensors[0].reference"
+    Network([[0.0, 0.0], [3.0, 1.0]], sensors=[TDOA(0.3, 0), TDOA(0.3, 0)])
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--horizons", "3"],
+        ["--horizon-d-max", "0.5"],
+        ["--horizon-alphas", "0.5"],
+        ["--posterior-alphas", "5"],
+    ],
+)
+def test_compare_options_for_rows_that_do_not_run_are_refused(extra, tmp_path, capsys):
+    # was: accepted and ignored with --controllers taylor (or without --objectives posterior)
+    from locsec.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(LETTER)
+    out = tmp_path / "o"
+    argv = ["compare", str(path), "--controllers", "taylor", "--alphas", "1", *extra]
+    assert main([*argv, "--runs", "2", "--no-figures", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert extra[0] in err and "has no effect" in err and not out.exists()
+
+
+def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, capsys):
+    # was: the grid overrode [set] without a word
+    from locsec.cli import main
+
+    (tmp_path / "s.toml").write_text(LETTER)
+    sweep = tmp_path / "w.sweep.toml"
+    sweep.write_text(
+        'scenario = "s.toml"\n[set]\n"monte_carlo.runs" = 2\n[grid]\n"monte_carlo.runs" = [2, 3]\n'
+    )
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o")]) == 2
+    assert "set.monte_carlo.runs" in capsys.readouterr().err

@@ -23,9 +23,12 @@ LN10 = np.log(10.0)
 
 
 def random_sensors(rng: np.random.Generator, n: int, kinds: tuple[str, ...]) -> list:
-    """One model per node, kinds drawn from ``kinds``; TDOA nodes all refer to the first one."""
+    """One model per node, kinds drawn from ``kinds``; TDOA nodes all refer to the first one
+    (a lone TDOA pick becomes a range node: a reference alone measures nothing, and is refused)."""
     picks = rng.choice(kinds, n)
     tdoa = [j for j, k in enumerate(picks) if k == "tdoa"]
+    if len(tdoa) == 1:
+        picks[tdoa[0]], tdoa = "range", []
     ref = tdoa[0] if tdoa else None
     out = []
     for kind in picks:

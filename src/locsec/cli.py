@@ -819,6 +819,26 @@ def _preflight_compare(
     resolved = experiments.with_overrides(
         scenario, args.runs, args.seed, args.particles, args.kernel, args.filter
     )
+    # Options of the horizon rows, or of the posterior objective, with nothing to act on.
+    posterior = "posterior" in (args.objectives or ())
+    for option, value, idle, why in (
+        ("--horizons", args.horizons, "horizon" not in controllers, "no horizon controller"),
+        (
+            "--horizon-d-max",
+            args.horizon_d_max,
+            "horizon" not in controllers,
+            "no horizon controller",
+        ),
+        (
+            "--horizon-alphas",
+            args.horizon_alphas,
+            "horizon" not in controllers,
+            "no horizon controller",
+        ),
+        ("--posterior-alphas", args.posterior_alphas, not posterior, "no --objectives posterior"),
+    ):
+        if value is not None and idle:
+            raise ValidationError(option, list(value), f"has no effect: {why} in this comparison")
     for k, name in enumerate(controllers):
         if name not in CONTROLLERS:
             choices = sorted(CONTROLLERS)

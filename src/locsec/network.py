@@ -230,6 +230,14 @@ class Network:
                     f"node {r} must be a TDOA node with reference = {r} (the group's reference)",
                 )
             refs.setdefault(r, []).append(j)
+        for r, group in refs.items():
+            if len(group) < 2:  # a reference alone: a difference with nothing, no information
+                raise ValidationError(
+                    f"sensors[{r}].reference",
+                    r,
+                    "a TDOA reference needs at least one other TDOA node with reference = "
+                    f"{r} (alone it measures nothing)",
+                )
         members = tuple(np.array(sorted(v), dtype=np.intp) for v in refs.values())
         weights = tuple(1.0 / arrays["_std"][idx] ** 2 for idx in members)
         groups = _Groups(tuple(refs), members, weights, tuple(float(w.sum()) for w in weights))

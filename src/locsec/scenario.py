@@ -936,25 +936,42 @@ class Scenario(_Model):
                         f"has no effect with controller.nodes = {ctrl.nodes!r}",
                     )
                 )
-        if ctrl.options.get("plan_constraints") is True:
-            if self.build_safety_or_none() is None:
-                found.append(
-                    ValidationError(
-                        "controller.options.plan_constraints",
-                        True,
-                        "has no effect without a [safety] table",
-                    )
+        plan_constraints = ctrl.options.get("plan_constraints")
+        if isinstance(plan_constraints, bool) and self.build_safety_or_none() is None:
+            # (false as well: the default without [safety] already)
+            found.append(
+                ValidationError(
+                    "controller.options.plan_constraints",
+                    plan_constraints,
+                    "has no effect without a [safety] table",
                 )
-            elif ctrl.options.get("solver") == "ipopt":
-                found.append(
-                    ValidationError(
-                        "controller.options.plan_constraints",
-                        True,
-                        "is not carried by the IPOPT reference (solver = 'ipopt' plans without "
-                        "the constraints; the first step is still filtered): remove one",
+            )
+        adv = self.adversary
+        if adv.ess_threshold == 0:  # the effective sample size is never below 0: no resampling
+            adv_defaults = {k: f.default for k, f in AdversarySpec.model_fields.items()}
+            for key in ("resampling", "roughening"):
+                if getattr(adv, key) != adv_defaults[key]:
+                    found.append(
+                        ValidationError(
+                            f"adversary.{key}",
+                            getattr(adv, key),
+                            "has no effect with ess_threshold = 0 (the filter never resamples)",
+                        )
                     )
-                )
         safety = self.build_safety_or_none()
+        if (
+            plan_constraints is True
+            and safety is not None
+            and ctrl.options.get("solver") == "ipopt"
+        ):
+            found.append(
+                ValidationError(
+                    "controller.options.plan_constraints",
+                    True,
+                    "is not carried by the IPOPT reference (solver = 'ipopt' plans without "
+                    "the constraints; the first step is still filtered): remove one",
+                )
+            )
         if safety is not None and safety.keep_out and len(self.start) == 4:
             distance = safety.signed_distance(np.array(self.start[:2], dtype=float))
             k = int(np.argmin(distance))
@@ -1094,6 +1111,15 @@ class Scenario(_Model):
                     )
                 )
         if dyn.kind == "double_integrator":
+            if self.adversary.motion == "double_integrator":
+                found.append(
+                    ValidationError(
+                        "adversary.motion",
+                        "double_integrator",
+                        "has no effect: the agent is the double integrator (motion is for a "
+                        "wheeled robot's mismatched adversary)",
+                    )
+                )
             if self.nominal.kind == "heading":
                 found.append(
                     ValidationError(

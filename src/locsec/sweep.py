@@ -150,6 +150,14 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
     for key, values in spec.grid.items():
         if not isinstance(values, list) or not values:
             raise ValidationError(f"grid.{key}", values, "must be a non-empty list of values")
+    for key in spec.grid:  # a field both fixed and swept: the grid would override it unseen
+        for fixed in spec.set:
+            if key == fixed or key.startswith(fixed + ".") or fixed.startswith(key + "."):
+                raise ValidationError(
+                    f"set.{fixed}",
+                    spec.set[fixed],
+                    f"is also swept (grid.{key}): give a field in [set] or in [grid], not both",
+                )
     # Count the points from the grid sizes before building any (limits.MAX_SWEEP_POINTS).
     n_points = limits.count_points([len(v) for v in spec.grid.values()])
     if n_points > limits.MAX_SWEEP_POINTS:
