@@ -69,6 +69,29 @@ def test_letter_claims_at_defaults():
     assert det1[7] > nominal[7]
 
 
+def test_particle_convergence_rows_are_the_rollouts_differences():
+    # Fast check of the convergence experiment against two rollouts computed here.
+    from locsec.simulate import rollout
+
+    rows = experiments.particle_convergence((30, 60), runs=10, seed=3, alpha=2.0)
+    assert [r["particles"] for r in rows] == [30, 60] and "max_change_det_j" not in rows[0]
+    scenario = letter_scenario().with_updates({"monte_carlo.runs": 10, "monte_carlo.seed": 3})
+    plant, start = scenario.build_plant(), scenario.build_start()
+    ctrl = scenario.build_controller(alpha=2.0)
+    runs = [
+        rollout(plant, ctrl, scenario.build_adversary(plant, particles=n), start, 10, 3)
+        for n in (30, 60)
+    ]
+    det = [metrics.mean_det_j(r) for r in runs]
+    np.testing.assert_array_equal(rows[0]["mean_det_j"], det[0])
+    change = np.abs(det[1] - det[0])
+    sem = metrics.sem_det_j(runs[1])
+    assert rows[1]["max_change_det_j"] == pytest.approx(change.max(), rel=1e-12)
+    assert rows[1]["max_sem_det_j"] == pytest.approx(sem.max(), rel=1e-12)
+    assert rows[1]["max_change_over_sem"] == pytest.approx((change[1:] / sem[1:]).max(), rel=1e-12)
+    assert rows[1]["rmse"] == pytest.approx(metrics.adversary_rmse(runs[1]), rel=1e-12)
+
+
 @pytest.mark.slow
 def test_default_particle_count_has_converged():
     # The README's "Particle count": with the default Rao-Blackwellised filter, doubling N from

@@ -116,10 +116,36 @@ def test_run_network_information_is_each_runs_own_at_its_nodes(kind: str) -> Non
     assert det.shape == (4, 2, 3) and info.shape == (4, 2, 3, 2, 2)
     for k in range(4):
         own = replace(net, nodes=true[k])
-        np.testing.assert_allclose(det[k], own.det_fim(paths[k]), rtol=1e-13, atol=0)
-        np.testing.assert_allclose(info[k], own.measurement_fim(paths[k]), rtol=1e-13, atol=0)
+        if kind == "range":  # the range fast path: another (einsum) formula, equal to rounding
+            np.testing.assert_allclose(det[k], own.det_fim(paths[k]), rtol=1e-13, atol=0)
+            np.testing.assert_allclose(info[k], own.measurement_fim(paths[k]), rtol=1e-13, atol=0)
+        else:  # one pass with each position's own nodes: the same bits as each run alone
+            np.testing.assert_array_equal(det[k], own.det_fim(paths[k]))
+            np.testing.assert_array_equal(info[k], own.measurement_fim(paths[k]))
     with pytest.raises(ValidationError, match="runs"):
         runs.det_fim(paths[:3])
+
+
+def test_sensor_model_information_does_not_depend_on_the_batch() -> None:
+    # The same bits for a position whatever it is evaluated with: alone, in a batch of
+    # thousands, or in one pass over many runs' node sets (more nodes than one block).
+    rng = np.random.default_rng(8)
+    base = rng.uniform(-20, 20, (70, 2))
+    kinds = [Bearing(0.05), Range(0.5, exponent=2.0), RSS(4.0, 3.0)]
+    net = Network(base, sensors=[kinds[j % 3] for j in range(70)])
+    p = rng.uniform(-25, 25, (3000, 2))
+    for fn in ("det_fim", "fim", "grad_det_fim", "hess_det_fim", "measurement_fim"):
+        whole = getattr(net, fn)(p)
+        np.testing.assert_array_equal(whole[:7], getattr(net, fn)(p[:7]), err_msg=fn)
+        np.testing.assert_array_equal(whole[2999], getattr(net, fn)(p[2999]), err_msg=fn)
+    true = NodeUncertainty(np.full(70, 1.0)).sample(base, rng, 30)
+    runs = RunNetwork(net, true)
+    paths = rng.uniform(-25, 25, (30, 101, 2))
+    det, info = runs.det_fim(paths), runs.measurement_fim(paths)
+    for k in range(30):
+        own = replace(net, nodes=true[k])
+        np.testing.assert_array_equal(det[k], own.det_fim(paths[k]))
+        np.testing.assert_array_equal(info[k], own.measurement_fim(paths[k]))
 
 
 def test_run_network_checks_its_node_sets() -> None:

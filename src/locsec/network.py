@@ -42,6 +42,9 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 MIN_SIGMA = 1e-50
 #: Node-position terms per block of the general (sensor-model) kernels: bounds the temporaries.
 _BLOCK_TERMS = 1 << 16
+#: Nodes summed per block, whatever the number of positions: a position's bits must not depend
+#: on the batch it is evaluated in (chunking, per-run networks, the environments).
+_NODE_BLOCK = 64
 _MODELS = (Range, Bearing, RSS, TDOA)
 _KIND_CODE = {"range": 0, "bearing": 1, "rss": 2, "tdoa": 3}
 
@@ -548,12 +551,25 @@ class Network:
         lead = p.shape[:-1]
         pf = p.reshape(-1, 2)
         n_pos = pf.shape[0]
+        if nodes is not None:
+            nodes = np.broadcast_to(nodes, (*lead, self.n_nodes, 2)).reshape(n_pos, -1, 2)
+        per = max(1, _BLOCK_TERMS // max(1, min(self.n_nodes, _NODE_BLOCK)))
+        if n_pos > per:  # positions in chunks (each position's sums are its own: same bits)
+            parts = [
+                self._evaluate(
+                    pf[k : k + per], order, None if nodes is None else nodes[k : k + per]
+                )
+                for k in range(0, n_pos, per)
+            ]
+            return tuple(
+                None if part[0] is None else np.concatenate(part).reshape(*lead, *part[0].shape[1:])
+                for part in zip(*parts, strict=True)
+            )
         if nodes is None:
             nodes = self.nodes
-            thr = COINCIDENT / _inv_scale(pf, nodes)  # per position: coincident nodes dropped
-        else:
-            nodes = np.broadcast_to(nodes, (*lead, self.n_nodes, 2)).reshape(n_pos, -1, 2)
-            thr = COINCIDENT / _inv_scale(pf, nodes)  # each position's own nodes' scale
+        thr = COINCIDENT / _inv_scale(
+            pf, nodes
+        )  # per position (its own nodes): coincident ones dropped
         thr2 = (thr * thr)[:, None]
         coef = self._coefficients
         groups = self._groups
@@ -572,7 +588,7 @@ class Network:
         group_w = np.zeros((n_groups, self.n_nodes))
         for k, (idx, w) in enumerate(zip(groups.members, groups.weights, strict=True)):
             group_w[k, idx] = w
-        block = max(1, _BLOCK_TERMS // max(n_pos, 1))
+        block = _NODE_BLOCK
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for lo in range(0, self.n_nodes, block):
                 sl = slice(lo, lo + block)
