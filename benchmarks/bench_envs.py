@@ -16,12 +16,14 @@ for the scenario's particle count (the default, 8000 for the letter) and smaller
 least 50). ``vector_2_threads``: the vector environment with ``workers=2`` (its chunks stepped by
 two threads), beside it, not in the ratio.
 
-The ceiling: ``draws`` replays, on fresh generators, exactly the random draws the vector
-environment made in one cycle (recorded from :class:`locsec.streams.RunStreams`: every particle
-filter's process noise and resampling uniforms, the measurement noise, ...), and nothing else.
-Any one-thread implementation that draws the same random numbers (the vector environment is bit
-for bit the rollout) needs at least that time, so ``ratio_ceiling`` = sync cycle / draws cycle
-bounds the ratio that one thread can reach at that particle count.
+The ceiling: ``draws`` makes, on a fresh generator, the same number and shapes of random draws
+as the vector environment made in one cycle (recorded from :class:`locsec.streams.RunStreams`:
+every particle filter's process noise and resampling uniforms, the measurement noise, ...), and
+nothing else. An implementation that draws those numbers with NumPy's ``Generator`` in one
+thread (as the vector environment does: it is bit for bit the rollout) needs at least that
+time, so ``ratio_ceiling`` = sync cycle / draws cycle bounds the ratio it can reach at that
+particle count. (Not a bound for every conceivable generator: the rollout's independent PCG64
+streams could be drawn interleaved in SIMD lanes; NumPy draws them one at a time.)
 
 How
 ---
@@ -80,7 +82,8 @@ def recorded_draws(env: Any, actions: np.ndarray) -> list[tuple[int, str, tuple[
 
 
 def replay(calls: list[tuple[int, str, tuple[int, ...]]], seed: int) -> None:
-    """Make the draws of ``calls`` again, into preallocated arrays, as ``RunStreams`` does."""
+    """Make as many draws as ``calls`` of the same shapes, into fresh arrays, as ``RunStreams``
+    does (one generator here: the cost per number is the same)."""
     gen = np.random.default_rng(seed)
     for _, method, shape in calls:
         getattr(gen, method)(out=np.empty(shape))

@@ -361,3 +361,71 @@ def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, capsys):
     )
     assert main(["sweep", str(sweep), "--out", str(tmp_path / "o")]) == 2
     assert "set.monte_carlo.runs" in capsys.readouterr().err
+
+
+def test_a_rollout_read_without_timing_can_be_exported_and_read_again(tmp_path):
+    # review: the reader's own "not timed" NaN marker was refused on the second read
+    xr = pytest.importorskip("xarray")
+    from locsec.export import rollout_from_xarray, rollout_to_xarray
+    from locsec.io import write_netcdf
+
+    write_netcdf(tmp_path / "a.nc", rollout_to_xarray(_speed_only_rollout(), timing=False))
+    once = rollout_from_xarray(xr.load_dataset(tmp_path / "a.nc", engine="scipy"))
+    twice = rollout_from_xarray(once.to_xarray())
+    assert twice.decision_seconds.shape == once.decision_seconds.shape
+    assert twice.states.tobytes() == once.states.tobytes()
+
+
+def test_another_controller_does_not_inherit_the_files_options():
+    # review: map --controller horizon on an "expected" file with samples = 32 was refused
+    # ("samples has no effect with belief = 'point'"); the options are the file controller's
+    scenario = parse_scenario(
+        LETTER + '[controller]\nname = "expected"\noptions = {samples = 32}\n'
+    )
+    assert scenario.build_controller().samples == 32
+    horizon = scenario.build_controller(name="horizon")
+    assert horizon.samples == type(horizon)().samples and horizon.horizon == 5
+
+
+def _sweep(tmp_path, body: str, capsys) -> tuple[int, str]:
+    from locsec.cli import main
+
+    (tmp_path / "s.toml").write_text(LETTER.replace("runs = 10", "runs = 2"))
+    sweep = tmp_path / "w.sweep.toml"
+    sweep.write_text('scenario = "s.toml"\n' + body)
+    code = main(["sweep", str(sweep), "--out", str(tmp_path / "o"), "--no-progress"])
+    return code, capsys.readouterr().err
+
+
+def test_a_sweep_setting_idle_at_some_points_is_accepted(tmp_path, capsys):
+    # review: [set] resampling with ess_threshold swept over 0 was refused at point 0; and a
+    # [set] field read only with a grid value was refused on [set] alone
+    body = (
+        '[set]\n"adversary.particles" = 20\n"adversary.filter" = "bootstrap"\n'
+        '"adversary.resampling" = "multinomial"\n[grid]\n"adversary.ess_threshold" = [0.0, 0.5]\n'
+    )
+    code, err = _sweep(tmp_path, body, capsys)
+    assert code == 0, err
+
+
+def test_a_sweep_setting_idle_at_every_point_is_refused(tmp_path, capsys):
+    body = (
+        '[set]\n"adversary.particles" = 20\n"adversary.filter" = "bootstrap"\n'
+        '"adversary.resampling" = "multinomial"\n"adversary.ess_threshold" = 0.0\n'
+        '[grid]\n"controller.alpha" = [1.0, 2.0]\n'
+    )
+    code, err = _sweep(tmp_path, body, capsys)
+    assert code == 2 and "every grid point: adversary.resampling" in err, err
+
+
+@pytest.mark.parametrize("extra", [["--alphas", "1"], ["--horizon-d-max", "0.3"]])
+def test_compare_det_j_options_without_the_det_j_objective_are_refused(extra, tmp_path, capsys):
+    # review: with --objectives posterior only, the det_j rows' options were ignored
+    from locsec.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(LETTER)
+    argv = ["compare", str(path), "--controllers", "horizon", "--objectives", "posterior"]
+    argv += ["--horizons", "2", "--posterior-alphas", "10", *extra, "--runs", "2"]
+    assert main([*argv, "--no-figures", "--out", str(tmp_path / "o")]) == 2
+    assert extra[0] in capsys.readouterr().err

@@ -821,19 +821,22 @@ def _preflight_compare(
     )
     # Options of the horizon rows, or of the posterior objective, with nothing to act on.
     posterior = "posterior" in (args.objectives or ())
+    det_j = "det_j" in (args.objectives or ("det_j",))  # the only rows --alphas etc. shape
+    no_det_j_horizon = "horizon" not in controllers or not det_j
     for option, value, idle, why in (
+        ("--alphas", args.alphas, not det_j, "no det_j objective (--objectives)"),
         ("--horizons", args.horizons, "horizon" not in controllers, "no horizon controller"),
         (
             "--horizon-d-max",
             args.horizon_d_max,
-            "horizon" not in controllers,
-            "no horizon controller",
+            no_det_j_horizon,
+            "no horizon controller with the det_j objective",
         ),
         (
             "--horizon-alphas",
             args.horizon_alphas,
-            "horizon" not in controllers,
-            "no horizon controller",
+            no_det_j_horizon,
+            "no horizon controller with the det_j objective",
         ),
         ("--posterior-alphas", args.posterior_alphas, not posterior, "no --objectives posterior"),
     ):

@@ -437,12 +437,13 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
 
 def _check_read(ds: Any, fields: Mapping[str, NDArray[Any]]) -> None:
     """What a rollout read from a file must be: ``T + 1`` times for ``T`` steps, and finite
-    numbers except the one marker ``plan_clearance = inf`` ("no plan")."""
+    numbers except the two markers ``plan_clearance = inf`` ("no plan") and
+    ``decision_seconds = NaN`` ("not timed", as a rollout read without timing holds)."""
     times, steps = ds.sizes.get("t"), ds.sizes.get("step")
     if times is not None and steps is not None and times != steps + 1:
         raise ValidationError("ds.t", times, f"must have one entry more than ds.step ({steps})")
     for name, array in fields.items():
-        if array.dtype == bool:
+        if array.dtype == bool or (name == "decision_seconds" and np.isnan(array).all()):
             continue
         bad = np.isnan(array) | (np.isinf(array) & (name != "plan_clearance" or array < 0))
         if bad.any():

@@ -261,7 +261,7 @@ def estimate_rollouts(
     )
     stored = rollouts * runs * (steps + 1) * RUN_STEP_BYTES
     memory = BASE_BYTES + stored + workers * per_chunk
-    overhead = rollouts * steps * chunks * STEP_SECONDS / workers
+    overhead = rollouts * steps * chunks * STEP_SECONDS  # Python work: one thread (the GIL)
     return Estimate(memory, rollouts * runs * steps * particles, what, overhead)
 
 

@@ -42,11 +42,13 @@ are strict (a boolean or a string is not a number; an integer is a float) and bo
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import json
 import math
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -87,6 +89,32 @@ from locsec.uncertain import NodeUncertainty
 from locsec.vehicles import HeadingTracker, KinematicBicycle, Unicycle, to_cartesian
 
 __all__ = ["Scenario", "letter_scenario", "load_scenario", "parse_scenario"]
+
+#: None: settings that have no effect are refused (the default); a list: they are collected in
+#: it instead (:func:`collect_idle_settings`, for a sweep's points).
+_IDLE: contextvars.ContextVar[list[ValidationError] | None] = contextvars.ContextVar(
+    "locsec_idle_settings", default=None
+)
+
+
+def is_idle(problem: ValidationError) -> bool:
+    """Whether ``problem`` is a setting that has no effect (rather than a wrong value)."""
+    return "has no effect" in problem.reason
+
+
+@contextlib.contextmanager
+def collect_idle_settings() -> Iterator[list[ValidationError]]:
+    """Within: a setting that has no effect is not refused but appended to the yielded list.
+
+    A sweep's points share their ``[set]`` fields and cross grid values, so a setting may be
+    idle at some points and read at others; the sweep refuses only one idle at every point.
+    """
+    found: list[ValidationError] = []
+    token = _IDLE.set(found)
+    try:
+        yield found
+    finally:
+        _IDLE.reset(token)
 
 
 def _type_name(value: Any) -> str:
@@ -802,16 +830,26 @@ class Scenario(_Model):
     def build_controller(
         self, name: str | None = None, alpha: float | None = None, **options: Any
     ) -> Controller:
-        """The scenario's secrecy controller, optionally with another name or alpha."""
+        """The scenario's secrecy controller, optionally with another name or alpha.
+
+        ``controller.options`` apply to the scenario's own ``controller.name`` only; another
+        ``name`` gets its defaults and ``options``.
+        """
         spec = self.controller
         name = name or spec.name
-        merged = {**spec.options, **options}
+        # The file's options are its own controller's (as in compare): not another's.
+        merged = {**(spec.options if name == spec.name else {}), **options}
         with _field_prefix("controller"):
             if alpha is not None:
                 _check_value(_number("alpha"), alpha, ("alpha",))
             _check_options(name, merged)
             robot = self._robot_controller_problems(name, merged)
-            robot += option_dependency_problems(name, merged)
+            # The options passed here (the file's own were checked when it loaded).
+            robot += [
+                p
+                for p in option_dependency_problems(name, merged)
+                if p.field.rsplit(".", 1)[-1] in options
+            ]
             if robot:
                 # (inside the "controller" prefix: the fields without it)
                 raise ValidationError.collect(
@@ -906,6 +944,10 @@ class Scenario(_Model):
             if (problem.field, problem.reason) not in seen:
                 seen.add((problem.field, problem.reason))
                 unique.append(problem)
+        idle = _IDLE.get()
+        if idle is not None:
+            idle += [p for p in unique if is_idle(p)]
+            unique = [p for p in unique if not is_idle(p)]
         return unique
 
     def _no_effect_problems(self, uncertain: bool) -> list[ValidationError]:

@@ -74,6 +74,7 @@ from locsec.io import (
 )
 from locsec.scenario import (
     Scenario,
+    collect_idle_settings,
     file_kind,
     letter_scenario,
     load_scenario,
@@ -173,7 +174,8 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         path = Path(spec.scenario)
         base = load_scenario(path if path.is_absolute() or base_dir is None else base_dir / path)
     try:
-        base = base.with_updates(dict(spec.set))
+        with collect_idle_settings():  # [set] alone: its fields may be read only with the grid
+            base = base.with_updates(dict(spec.set))
     except ValidationError as exc:
         raise ValidationError(f"set: {exc.field}", exc.value, exc.reason) from None
     # Each grid value alone, cheaply (its field's type and bounds), before the product is built:
@@ -186,13 +188,21 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
                 raise ValidationError(
                     f"grid.{key}[{i}]: {exc.field}", exc.value, exc.reason
                 ) from None
-    points, values = [], []
+    points, values, idle = [], [], []
     for k, update in enumerate(_grid_points(spec.grid)):
         try:
-            points.append(base.with_updates(update))
+            with collect_idle_settings() as found:
+                points.append(base.with_updates(update))
         except ValidationError as exc:
             raise ValidationError(f"grid point {k}: {exc.field}", exc.value, exc.reason) from None
         values.append(update)
+        idle.append({p.field: p for p in found})
+    # A setting idle at some points is read at others (a crossed grid); idle at every one, it
+    # is a setting the sweep ignores: refused, as a scenario file refuses it.
+    never_read = set.intersection(*(set(d) for d in idle)) if idle else set()
+    if never_read:
+        first = idle[0][sorted(never_read)[0]]
+        raise ValidationError(f"every grid point: {first.field}", first.value, first.reason)
     # The largest point (nominal and the point's controller), before anything runs.
     if points:
         biggest = max(
@@ -279,7 +289,8 @@ def run_point(
     The JSON file, written last, holds the sweep's ``fingerprint``, the point's settings, the
     SHA-256 of the ``.npz`` and the row, so that a resumed sweep can verify it.
     """
-    scenario = parse_scenario_data(scenario_data)
+    with collect_idle_settings():  # as build_sweep resolved it
+        scenario = parse_scenario_data(scenario_data)
     roll = scenario_roller(scenario, workers=1)  # one thread per point: points run side by side
 
     nominal = roll(scenario.build_nominal())

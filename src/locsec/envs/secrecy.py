@@ -303,7 +303,7 @@ def check_memory(setup: EnvSetup, episodes: int) -> None:
         setup.adversary.n_particles * filters,
         setup.plant.network.n_nodes,
         workers=episodes,
-        what=f"{episodes} episode(s) of {setup.adversary.n_particles} particles",
+        what=f"num_envs = {episodes} episode(s) of n_particles = {setup.adversary.n_particles}",
     )
     limits.check_memory(estimate, option="locsec.limits.set_memory_limit(gib)")
 
@@ -315,10 +315,12 @@ def check_reset_options(options: object, allowed: tuple[str, ...] = ()) -> dict[
         return {}
     if not isinstance(options, dict):
         raise ValidationError("options", options, "must be a dict or None")
-    unknown = sorted(str(k) for k in options if k not in allowed)
+    unknown = [k for k in options if k not in allowed]
     if unknown:
         known = f"only {list(allowed)} are read" if allowed else "this environment reads none"
-        raise ValidationError(f"options.{unknown[0]}", options[unknown[0]], f"unknown ({known})")
+        raise ValidationError.collect(
+            [ValidationError(f"options.{k}", options[k], f"unknown ({known})") for k in unknown]
+        )
     return options
 
 
