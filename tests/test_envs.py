@@ -90,8 +90,11 @@ _SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 @pytest.mark.parametrize(
     "scenario",
     ["letter", WAYPOINTS]
-    + [str(_SCENARIOS / f"{n}.toml") for n in ("bearing", "rss", "unicycle", "uncertain_nodes")],
-    ids=["letter", "waypoints", "bearing", "rss", "unicycle", "uncertain_nodes"],
+    + [
+        str(_SCENARIOS / f"{n}.toml")
+        for n in ("bearing", "rss", "unicycle", "uncertain_nodes", "keep_out")
+    ],
+    ids=["letter", "waypoints", "bearing", "rss", "unicycle", "uncertain_nodes", "keep_out"],
 )
 def test_check_env_passes(scenario):
     env = gymnasium.make("locsec/Secrecy-v0", scenario=scenario, n_particles=PARTICLES)
@@ -500,3 +503,35 @@ def test_bad_actions_and_order():
     with pytest.raises(ValidationError, match="num_envs"):
         SecrecyVectorEnv(0, "letter", n_particles=10)
     assert locsec.envs.ENV_ID in gymnasium.registry
+
+
+# -- the safety filter ------------------------------------------------------------------------
+KEEP_OUT = str(_SCENARIOS / "keep_out.toml")
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.4])
+def test_keep_out_episodes_are_the_rollouts_with_the_safety_filter(scale):
+    # was: the environment ignored [safety] and drove through the zone (attack 2, case F)
+    env = SecrecyVectorEnv(6, KEEP_OUT, n_particles=PARTICLES)
+    setup = env.setup
+    assert setup.plant.safety is not None and not setup.plant.safety.is_empty
+    actions = _actions((6, setup.steps, 2), seed=7, scale=scale)
+    env.reset(seed=7)
+    states, applied, flags = [], [], []
+    for t in range(setup.steps):
+        info = env.step(actions[:, t])[4]
+        states.append(info["state"])
+        applied.append(info["delta"])
+        flags.append(info["infeasible"])
+    ref = rollout(setup.plant, Replay(actions), setup.adversary, setup.start, runs=6, seed=7)
+    np.testing.assert_array_equal(np.stack(states, axis=1), ref.states[:, 1:])
+    np.testing.assert_array_equal(np.stack(applied, axis=1), ref.deltas)
+    np.testing.assert_array_equal(np.stack(flags, axis=1), ref.infeasible)
+    clearance = setup.plant.safety.signed_distance(ref.states[..., :2]).min()
+    assert clearance > 0  # nobody entered the zone
+    single = SecrecyEnv(KEEP_OUT, n_particles=PARTICLES)
+    got = _episode(single, np.zeros((setup.steps, 2)), seed=3)
+    zero = rollout(
+        setup.plant, Replay(np.zeros((1, setup.steps, 2))), setup.adversary, setup.start, 1, 3
+    )
+    np.testing.assert_array_equal(got["state"], zero.states[0])

@@ -62,7 +62,15 @@ the problem (the step is in the observation), not a time limit. ``info`` carries
 error ``||p^_t - p_t||``, m), ``state`` (the true state), ``estimate`` (the adversary's real
 estimate), ``pcrb`` (the position PCRB ``b_t``, when it is computed: ``pcrb=True``, the default
 for ``reward="posterior"``) and, after a step, ``nominal`` (``pi_t``, the input the change was
-added to).
+added to) and ``delta`` (the change applied).
+
+Safety
+------
+With ``[safety]`` (:mod:`locsec.safety`) the action is a controller's proposed change: it goes
+through the rollout's safety filter (the exact projection onto the step's safe set, from the
+agent's own state estimate, with the scenario's ``controller.d_max`` as the box), so the episode
+is still the rollout's; ``info["delta"]`` is the change applied, ``info["infeasible"]`` flags a
+step whose constraints could not all hold, and the reward counts the applied change.
 
 Seeding
 -------
@@ -76,6 +84,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, ClassVar, Literal
 
 import gymnasium
@@ -416,6 +425,8 @@ class Episodes:
             adversary.init(self._emu_rng(0), runs, center) if self.independent else self.belief
         )
         self.t = 0
+        safety = plant.safety
+        self.safety = None if safety is None or safety.is_empty else safety
         self.state = np.broadcast_to(setup.start, (runs, 4)).copy()
         # Covariance form of the posterior recursion (singular-prior safe), P_0 = diag(std^2).
         prior_var = np.asarray(adversary.prior_std, dtype=float) ** 2
@@ -458,6 +469,18 @@ class Episodes:
         net, dyn = plant.network, plant.dynamics
         t = self.t
         pi_t = self.nominal
+        self.infeasible = np.zeros(self.runs, dtype=bool)
+        if self.safety is not None:  # the rollout's safety filter, from the agent's own estimate
+            from locsec.simulate import _safety_filter
+
+            delta, self.infeasible, _ = _safety_filter(
+                self.safety,
+                self.own,
+                pi_t,
+                dyn,
+                setup.scenario.controller.d_max,
+                SimpleNamespace(delta=delta, target=None),
+            )
         u = pi_t + delta
         x_next = dyn.step(self.state, u, self.disturbance[:, t])
         ranges = self.truth.sample(x_next[:, :2], noise=self.meas_noise[:, t])
@@ -488,6 +511,9 @@ class Episodes:
         self._decide_inputs()
         info = self.info()
         info["nominal"] = pi_t
+        info["delta"] = delta
+        if self.safety is not None:
+            info["infeasible"] = self.infeasible
         return reward, info
 
     # -- what the agent sees, what the evaluator sees ----------------------------------------
