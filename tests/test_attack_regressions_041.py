@@ -429,3 +429,36 @@ def test_compare_det_j_options_without_the_det_j_objective_are_refused(extra, tm
     argv += ["--horizons", "2", "--posterior-alphas", "10", *extra, "--runs", "2"]
     assert main([*argv, "--no-figures", "--out", str(tmp_path / "o")]) == 2
     assert extra[0] in capsys.readouterr().err
+
+
+# -- attack 2 (numerical, Python API) --------------------------------------------------------
+def test_node_draws_and_filters_check_their_arguments():
+    # was: raw ValueError/TypeError, NaN nodes, the last candidate for a negative uniform, a
+    # raw MemoryError, and a NaN measurement that left the weights as they were, unseen
+    import numpy as np
+
+    from locsec.errors import LocsecError
+    from locsec.scenario import letter_scenario
+    from locsec.uncertain import NodeUncertainty
+
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    nodes = plant.network.nodes
+    cands = (None, np.array([[5.0, 10.0], [6.0, 10.0]]), None)
+    draws = NodeUncertainty(np.array([0.5, 0.0, 0.5]), cands)
+    for count in (-1, 2.5, True):
+        with pytest.raises(ValidationError) as err:
+            draws.sample(nodes, np.random.default_rng(0), count)
+        assert err.value.field == "count"
+    with pytest.raises(ValidationError, match="normal"):
+        draws.draw(nodes, np.full((3, 2), np.nan), np.zeros(3))
+    with pytest.raises(ValidationError, match="uniform"):
+        draws.draw(nodes, np.zeros((3, 2)), np.array([0.0, -0.5, 0.0]))
+    with pytest.raises(LocsecError, match="memory limit"):
+        scenario.build_adversary(plant, particles=10**12).init(np.random.default_rng(0), 1)
+    for name in ("rbpf", "bootstrap"):
+        adv = scenario.with_updates({"adversary.filter": name}).build_adversary(plant, particles=50)
+        state = adv.init(np.random.default_rng(0), 2)
+        with pytest.raises(ValidationError) as err:
+            adv.step(state, np.zeros((2, 2)), np.full((2, 3), np.nan), np.random.default_rng(1))
+        assert err.value.field.startswith("ranges")

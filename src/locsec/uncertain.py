@@ -168,8 +168,17 @@ class NodeUncertainty:
         nodes = np.asarray(nodes, dtype=float)
         if nodes.shape != (self.n_nodes, 2):
             raise ValidationError("nodes", nodes.shape, f"must be ({self.n_nodes}, 2)")
-        out = nodes + self.std[:, None] * np.asarray(normal, dtype=float)
+        require_finite("nodes", nodes)
+        normal = np.asarray(normal, dtype=float)
         uniform = np.asarray(uniform, dtype=float)
+        require_finite("normal", normal)
+        if normal.shape[-2:] != (self.n_nodes, 2):
+            raise ValidationError("normal", normal.shape, f"must end in ({self.n_nodes}, 2)")
+        if uniform.shape[-1:] != (self.n_nodes,) or not np.all((uniform >= 0) & (uniform < 1)):
+            raise ValidationError(
+                "uniform", uniform.shape, f"must be draws in [0, 1) ending in ({self.n_nodes},)"
+            )
+        out = nodes + self.std[:, None] * normal
         for j, c in enumerate(self.candidates):
             if c is not None:
                 pick = np.minimum((uniform[..., j] * c.shape[0]).astype(np.intp), c.shape[0] - 1)
@@ -185,6 +194,10 @@ class NodeUncertainty:
 
     def sample(self, nodes: ArrayLike, rng: np.random.Generator, count: int) -> FloatArray:
         """``count`` node sets ``(count, S, 2)`` drawn with ``rng``."""
+        if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 0:
+            raise ValidationError("count", count, "must be a non-negative integer")
+        if not isinstance(rng, np.random.Generator):
+            raise ValidationError("rng", rng, "must be a numpy.random.Generator")
         normal = rng.standard_normal((count, self.n_nodes, 2))
         uniform = rng.random((count, self.n_nodes))
         return self.draw(nodes, normal, uniform)

@@ -173,6 +173,7 @@ class ParticleFilter:
 
         ``center`` ``(R, 4)`` gives each run's prior mean (default ``prior_mean``).
         """
+        check_particle_memory(runs, self.n_particles)
         z = rng.standard_normal((runs, self.n_particles, 4))
         mean = self.prior_mean if center is None else np.asarray(center, dtype=float)[:, None]
         particles = mean + z * self.prior_std
@@ -222,8 +223,10 @@ class ParticleFilter:
         return FilterState(state.particles, _normalise(log_w))
 
     def update(self, state: FilterState, ranges: ArrayLike) -> FilterState:
-        """Bayes update with range measurements ``(R, S)``, eq. (1)."""
+        """Bayes update with range measurements ``(R, S)``, eq. (1) (finite: a NaN measurement
+        would leave the weights as they were, unseen)."""
         r = np.asarray(ranges, dtype=float)
+        require_finite("ranges", r)
         loglik = self.network.particle_log_likelihood(r, state.particles)
         return self.reweight(state, loglik)
 
@@ -274,6 +277,7 @@ class ParticleFilter:
     ) -> FilterState:
         """Predict with input ``u``, update with ``ranges``, resample if needed."""
         if self.kernel == "numba":
+            require_finite("ranges", np.asarray(ranges, dtype=float))
             noise = rng.standard_normal(state.particles.shape)
             particles, loglik = kernels.predict_and_weigh(
                 state.particles,
@@ -314,6 +318,16 @@ class ParticleFilter:
         if conditional is not None:
             cov[:, 2:, 2:] += conditional
         return cov
+
+
+def check_particle_memory(runs: int, n_particles: int) -> None:
+    """Refuse (``LocsecError``) particle arrays of ``runs x n_particles`` beyond the memory limit
+    (:func:`locsec.limits.memory_limit`), before NumPy would fail on them."""
+    from locsec import limits
+
+    need = limits.BASE_BYTES + int(runs) * int(n_particles) * limits.PARTICLE_BYTES
+    estimate = limits.Estimate(need, 0, f"a filter of {runs} x {n_particles} particles")
+    limits.check_memory(estimate, option="locsec.limits.set_memory_limit(gib)")
 
 
 def _normalise(log_w: FloatArray) -> FloatArray:

@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.adversary.bootstrap import FilterState, ParticleFilter
+from locsec.adversary.bootstrap import FilterState, ParticleFilter, check_particle_memory
 from locsec.adversary.smoother import motion_noise as _motion_noise
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
@@ -131,6 +131,7 @@ class RaoBlackwellisedFilter(ParticleFilter):
         gives each run's prior mean.
         """
         n = self.n_particles
+        check_particle_memory(runs, n)
         if center is None:
             mean = np.broadcast_to(self.prior_mean, (runs, 4))
         else:
@@ -197,8 +198,9 @@ class RaoBlackwellisedFilter(ParticleFilter):
     def update(  # type: ignore[override]
         self, state: RaoBlackwellisedState, ranges: ArrayLike
     ) -> RaoBlackwellisedState:
-        """Bayes update with range measurements ``(R, S)`` of the positions, eq. (1)."""
+        """Bayes update with range measurements ``(R, S)`` of the positions, eq. (1) (finite)."""
         r = np.asarray(ranges, dtype=float)
+        require_finite("ranges", r)
         return self.reweight(state, self.network.particle_log_likelihood(r, state.particles))
 
     def resample(  # type: ignore[override]
