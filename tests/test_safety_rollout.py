@@ -92,3 +92,40 @@ def test_filtered_taylor_step_is_the_exact_constrained_p2(keep_out, rng, d_max):
     ok = ~infeasible
     assert ok.sum() >= runs // 2
     assert np.all(np.einsum("rmc,rc->rm", cons.A[ok], applied[ok]) <= cons.b[ok] + 1e-9)
+
+
+@pytest.mark.parametrize("first", [3.5, 4.0, 4.5])
+def test_two_discs_on_a_symmetric_path_are_kept_out(first):
+    # attack 2: two discs on the nominal's diagonal, no noise. The first rows (the tangents at
+    # the nominal prediction) left no feasible change at one step, and the least-violation
+    # change drove into a disc; the filter now tries other tangents. Independent check: the
+    # exact HO-CBF condition of every zone holds along the noise-free path.
+    zones = [
+        {"center": [first, first], "radius": 0.3},
+        {"center": [first + 1.5, first + 1.5], "radius": 0.3},
+    ]
+    if first == 3.5:
+        zones = [{"center": [5.0, 5.0], "radius": 0.3}, {"center": [3.5, 3.5], "radius": 0.5}]
+    scenario = load_scenario(KEEP_OUT).with_updates(
+        {
+            "adversary.particles": 50,
+            "dynamics.q": 0.0,
+            "safety.keep_out": zones,
+            "safety.margin": 0.0,
+        }
+    )
+    plant = scenario.build_plant()
+    result = rollout(
+        plant,
+        scenario.build_nominal(),
+        scenario.build_adversary(plant),
+        scenario.build_start(),
+        3,
+        0,
+    )
+    assert not result.infeasible.any() and result.zone_clearance.min() > 0
+    safety = plant.safety
+    h = safety.barrier(result.states[..., :2])  # (R, T+1, Z)
+    g1, g2 = safety.gains
+    bound = (2 - g1 - g2) * h[:, 1:-1] - (1 - g1) * (1 - g2) * h[:, :-2]
+    assert np.all(h[:, 2:] >= bound - 1e-9)

@@ -590,6 +590,7 @@ class Safety:
         nominal: ArrayLike,
         dynamics: DoubleIntegrator,
         d_max: float = math.inf,
+        at: ArrayLike | None = None,
     ) -> Constraints:
         """Linear constraints ``A delta <= b`` and the box of step ``t`` for every run.
 
@@ -604,12 +605,16 @@ class Safety:
             Eq. (2): the sampling period ``dt``.
         d_max : float
             The letter's box ``D`` on ``delta`` (``inf``: none).
+        at : array_like, shape (R, 2), optional
+            The change ``delta_0`` at whose position ``p^ + dt delta_0`` the zones' barriers are
+            linearised (default 0: the nominal prediction). Every tangent of the convex signed
+            distance lies below it, so the rows are sufficient conditions whatever ``at`` is.
 
         Returns
         -------
         Constraints
             Rows in the order of :attr:`labels`: one per zone (the linearised HO-CBF
-            :eq:`hocbf` at the nominal prediction ``p^ = p_t + 2 dt v_t + dt pi_t``), then the
+            :eq:`hocbf` at ``p^ + dt delta_0``, ``p^ = p_t + 2 dt v_t + dt pi_t``), then the
             speed polygon on ``v_t + pi_t + delta``, then the 2-norm input polygon on
             ``pi_t + delta``.
         """
@@ -632,10 +637,18 @@ class Safety:
             p2 = p1 + dt * (v0 + pi)  # the nominal prediction p^ (delta = 0)
             h0 = self.barrier(p0)
             h1 = self.barrier(p1)
-            h2, grad, _ = self.barrier_derivatives(p2)
-            # h(p^ + dt delta) >= h(p^) + dt g . delta >= rhs, as a unit row: -g . delta <= ...
-            rows_a.append(-grad)
-            rows_b.append((h2 - self.hocbf_bound(h0, h1)) / dt)
+            if at is None:
+                h2, grad, _ = self.barrier_derivatives(p2)
+                # h(p^ + dt delta) >= h(p^) + dt g . delta >= rhs, a unit row: -g . delta <= ...
+                rows_a.append(-grad)
+                rows_b.append((h2 - self.hocbf_bound(h0, h1)) / dt)
+            else:  # the tangent at p^ + dt delta_0: h >= h' + dt g' . (delta - delta_0)
+                d0 = as_points("at", at, 2, ndim=2)
+                h2, grad, _ = self.barrier_derivatives(p2 + dt * d0)
+                rows_a.append(-grad)
+                rows_b.append(
+                    (h2 - self.hocbf_bound(h0, h1)) / dt - np.einsum("rzi,ri->rz", grad, d0)
+                )
             scale += [dt] * len(self.keep_out)
         normals = self.polygon_normals()
         if math.isfinite(self.speed_max):

@@ -320,6 +320,12 @@ def rollout(
     )
 
 
+#: Where the zones' first rows leave no feasible change: the changes at whose positions the
+#: barriers are linearised again (radii in the units of delta, times as many angles).
+SAFETY_TRIAL_RADII = (0.5, 1.0, 2.0)
+SAFETY_TRIAL_ANGLES = 8
+
+
 def _safety_filter(
     safety: Any, own: FloatArray, nominal: FloatArray, dynamics: Any, d_max: float, decision: Any
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
@@ -333,7 +339,33 @@ def _safety_filter(
     cons = safety.constraints(own, nominal, dynamics, d_max)
     target = decision.delta if decision.target is None else decision.target
     result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper)
-    return result.delta, result.infeasible | cons.conflict, result.slack
+    delta, infeasible, slack = result.delta, result.infeasible.copy(), result.slack.copy()
+    # A zone's row is its barrier's tangent at the nominal prediction. Where those rows leave no
+    # feasible change (e.g. the prediction lies past a disc's centre, so the tangent points
+    # through it), the tangents at other changes are tried: the least-violation change, then a
+    # circle of changes (a symmetric approach keeps the least violation on the symmetry line).
+    # Any tangent is a sufficient condition (the signed distance is convex), so a feasible answer
+    # is safe; the one nearest to the controller's target is taken.
+    needs = np.flatnonzero(infeasible & ~cons.conflict)
+    if not safety.keep_out or needs.size == 0:
+        return delta, infeasible | cons.conflict, slack
+    x, pi, goal = own[needs], nominal[needs], target[needs]
+    best = np.full(needs.size, np.inf)
+    found = delta[needs].copy()
+    angles = 2.0 * np.pi * np.arange(SAFETY_TRIAL_ANGLES) / SAFETY_TRIAL_ANGLES
+    circle = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    trials = [delta[needs]] + [
+        np.broadcast_to(r * c, goal.shape) for r in SAFETY_TRIAL_RADII for c in circle
+    ]
+    for at in trials:
+        rows = safety.constraints(x, pi, dynamics, d_max, at=at)
+        second = solve_qp(goal, rows.A, rows.b, rows.lower, rows.upper)
+        distance = np.linalg.norm(second.delta - goal, axis=-1)
+        take = ~second.infeasible & (distance < best)
+        found[take], best[take] = second.delta[take], distance[take]
+    ok = np.isfinite(best)
+    delta[needs[ok]], slack[needs[ok]], infeasible[needs[ok]] = found[ok], 0.0, False
+    return delta, infeasible | cons.conflict, slack
 
 
 def adversary_label(adversary: Any) -> str:
