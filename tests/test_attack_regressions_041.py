@@ -462,3 +462,13 @@ def test_node_draws_and_filters_check_their_arguments():
         with pytest.raises(ValidationError) as err:
             adv.step(state, np.zeros((2, 2)), np.full((2, 3), np.nan), np.random.default_rng(1))
         assert err.value.field.startswith("ranges")
+
+
+def test_det_fim_bound_refuses_a_node_count_beyond_floats():
+    # was: a raw OverflowError for 10**400 nodes
+    from locsec import fisher
+
+    with pytest.raises(ValidationError) as err:
+        fisher.det_fim_bound(1.0, 10**400)
+    assert err.value.field == "n_nodes"
+    assert fisher.det_fim_bound(1.0, 3) == 2.25

@@ -506,6 +506,10 @@ def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     return _det_fim(*_checked(p, nodes, rii))
 
 
+#: Largest node count :func:`det_fim_bound` takes for a scalar RII (its float range's limit).
+_MAX_BOUND_NODES = 10**15
+
+
 def det_fim_bound(rii: ArrayLike, n_nodes: int | None = None) -> float:
     """Upper bound ``(sum_j lambda_j)**2 / 4`` of ``det J`` over all positions.
 
@@ -516,6 +520,8 @@ def det_fim_bound(rii: ArrayLike, n_nodes: int | None = None) -> float:
             raise ValidationError("n_nodes", None, "is needed when rii is a scalar")
         if isinstance(n_nodes, bool) or not isinstance(n_nodes, (int, np.integer)) or n_nodes < 0:
             raise ValidationError("n_nodes", n_nodes, "must be an integer >= 0")
+        if n_nodes > _MAX_BOUND_NODES:  # (10**400 nodes overflowed the float conversion)
+            raise ValidationError("n_nodes", n_nodes, f"must be at most {_MAX_BOUND_NODES:g}")
         total = as_rii("rii", rii, int(n_nodes)) * int(n_nodes)
     else:
         lam = as_array("rii", rii)
