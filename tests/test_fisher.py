@@ -365,3 +365,57 @@ def test_hessian_equals_second_differences_of_eq3(rng):
         )
         scale = np.abs(fd).max()
         np.testing.assert_allclose(hess_det_fim(p, nodes, rii), fd, rtol=1e-4, atol=1e-4 * scale)
+
+
+# -- near-singular J: the principal-frame fallback (attack 2, cases A1-A5) -------------------
+def _exact_det(p, nodes, lam):
+    """Eq. (3)'s pairwise sum in exact rationals: sin(phi_i - phi_j) is a cross product."""
+    from fractions import Fraction
+
+    px, py = Fraction(p[0]), Fraction(p[1])
+    offsets = [(Fraction(q[0]) - px, Fraction(q[1]) - py) for q in nodes]
+    total = Fraction(0)
+    for i in range(len(nodes)):
+        for j in range(i + 1, len(nodes)):
+            (xi, yi), (xj, yj) = offsets[i], offsets[j]
+            cross = xi * yj - yi * xj
+            norm = (xi * xi + yi * yi) * (xj * xj + yj * yj)
+            total += Fraction(lam[i]) * Fraction(lam[j]) * cross * cross / norm
+    return total
+
+
+def _exact_grad(p, nodes, lam):
+    from fractions import Fraction
+
+    h = Fraction(1, 10**12)
+    out = []
+    for e in ((1, 0), (0, 1)):
+        plus = [Fraction(p[0]) + h * e[0], Fraction(p[1]) + h * e[1]]
+        minus = [Fraction(p[0]) - h * e[0], Fraction(p[1]) - h * e[1]]
+        out.append(float((_exact_det(plus, nodes, lam) - _exact_det(minus, nodes, lam)) / (2 * h)))
+    return np.array(out)
+
+
+NEAR_SINGULAR = [
+    ([1.0, 2.0], [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]], [1.0, 1e16, 1.0]),  # one node dominates
+    ([1.0, 2.0], [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]], [1e12, 1.0, 1.0]),  # sigma = 1e-6
+    ([-1.0, 0.0], [[0.0, 0.0], [1.0, 1e-9], [2.0, 0.0]], [1.0, 1.0, 1.0]),  # nearly collinear
+    ([1e8, 0.0], [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]], [1.0, 1.0, 1.0]),  # far from the nodes
+]
+
+
+@pytest.mark.parametrize(("p", "nodes", "lam"), NEAR_SINGULAR)
+def test_det_and_gradient_of_a_near_singular_fim_match_exact_arithmetic(p, nodes, lam):
+    # was: det J = 0 (A1, A3), 3e-3 relative error (A4b), 2e-4 (A5); a wrong Taylor step (A2)
+    exact = float(_exact_det(p, nodes, lam))
+    grad = _exact_grad(p, nodes, lam)
+    P, N, L = np.array(p), np.array(nodes), np.array(lam)
+    assert det_fim(P, N, L) == pytest.approx(exact, rel=1e-12)
+    batch = np.tile(P, (5000, 1))  # the node-by-node path; one position: the float path
+    for got in (grad_det_fim(P, N, L), grad_det_fim(batch, N, L)[4321]):
+        np.testing.assert_allclose(got, grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+    np.testing.assert_allclose(det_fim(batch, N, L), exact, rtol=1e-12)
+    from locsec.control import taylor_delta
+
+    delta = taylor_delta(P, N, 1.0, np.inf, L)
+    np.testing.assert_allclose(delta, -0.5 * grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())

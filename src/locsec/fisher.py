@@ -316,11 +316,66 @@ def _fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArra
     return out
 
 
+#: ``det J`` below this fraction of its bound ``Lambda^2 / 4`` has lost digits to cancellation
+#: in ``(Lambda^2 - C^2 - S^2) / 4`` (relative error about ``1e-16`` over the fraction): such
+#: positions (J nearly singular: nearly collinear bearings, one node far more informative than
+#: the others, an agent far from every node) are computed again in J's principal frame.
+_CANCEL = 1e-8
+
+
+def _cancelled(total: FloatArray, c_sum: FloatArray, s_sum: FloatArray) -> NDArray[np.bool_]:
+    """Positions whose double-angle ``det J`` is below ``_CANCEL`` of its bound."""
+    bound = total * total
+    return (bound - (c_sum * c_sum + s_sum * s_sum) < _CANCEL * bound) & (bound > 0)
+
+
+def _principal(
+    p: FloatArray, nodes: FloatArray, rii: float | FloatArray, gradient: bool
+) -> tuple[FloatArray, FloatArray | None]:
+    """``det J`` (and its gradient) at positions ``(K, 2)`` in the frame of J's eigenvectors.
+
+    With ``a_j, b_j`` the components of ``u_j`` along the major and minor axes (angle
+    ``theta = atan2(S, C) / 2``), ``det J = (sum lam a^2)(sum lam b^2) - (sum lam a b)^2``:
+    the small eigenvalue is a sum of non-negative terms, not a difference of large ones. With
+    ``grad a_j = -(e - a_j u_j) / d_j`` (``e`` the major axis; ``b`` likewise, ``f`` the minor),
+    the gradient is ``J_bb grad J_aa + J_aa grad J_bb - 2 J_ab grad J_ab``.
+    """
+    sc = _scale(p, nodes)
+    dx, dy, d2, lam = _geometry(p, nodes, rii, sc)
+    d = np.sqrt(d2)
+    ux, uy = dx / d, dy / d
+    theta = 0.5 * np.arctan2(
+        np.sum(lam * 2.0 * ux * uy, axis=-1), np.sum(lam * (ux * ux - uy * uy), axis=-1)
+    )
+    cos, sin = np.cos(theta)[..., None], np.sin(theta)[..., None]
+    # (u is the unit vector from the agent to the node; the FIM is even in it)
+    a = ux * cos + uy * sin
+    b = uy * cos - ux * sin
+    j_aa, j_bb, j_ab = (np.sum(lam * x, axis=-1) for x in (a * a, b * b, a * b))
+    det = np.maximum(j_aa * j_bb - j_ab * j_ab, 0.0)
+    if not gradient:
+        return det, None
+    # d u / d p = -(I - u u^T) / d: grad a = -(e - a u) / d, grad b = -(f - b u) / d.
+    grad_a = -np.stack([cos - a * ux, sin - a * uy], axis=-1) / d[..., None]
+    grad_b = -np.stack([-sin - b * ux, cos - b * uy], axis=-1) / d[..., None]
+    lam3 = lam[..., None]
+    g_aa = np.sum(2.0 * lam3 * a[..., None] * grad_a, axis=-2)
+    g_bb = np.sum(2.0 * lam3 * b[..., None] * grad_b, axis=-2)
+    g_ab = np.sum(lam3 * (b[..., None] * grad_a + a[..., None] * grad_b), axis=-2)
+    grad = j_bb[..., None] * g_aa + j_aa[..., None] * g_bb - 2.0 * j_ab[..., None] * g_ab
+    return det, _unscale(grad, sc.mult, 1)  # (sc.mult is (K, 1): it broadcasts over x, y)
+
+
 def _det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`det_fim` on trusted inputs (the solvers' objective calls it in their loops)."""
     total, c_sum, s_sum = _sums(p, nodes, rii)
     bound = 0.25 * total * total
-    return np.clip(bound - 0.25 * (c_sum * c_sum + s_sum * s_sum), 0.0, bound)
+    det = np.clip(bound - 0.25 * (c_sum * c_sum + s_sum * s_sum), 0.0, bound)
+    bad = _cancelled(total, c_sum, s_sum)
+    if np.any(bad):
+        det = np.array(det, copy=True)
+        det[bad] = np.minimum(_principal(p[bad], nodes, rii, False)[0], bound[bad])
+    return det
 
 
 def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
@@ -330,7 +385,7 @@ def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> 
         return np.array(_grad_one_trusted(x, y, nodes, rii)).reshape(p.shape)
     looped = _looped(p, nodes, rii)
     if looped is not None:
-        px, py, sc, _, c_sum, s_sum = _sums_looped(*looped)
+        px, py, sc, total, c_sum, s_sum = _sums_looped(*looped)
         gx = np.zeros(px.shape)
         gy = np.zeros(px.shape)
         for (qx, qy), lam_j in zip(looped[1], looped[2], strict=True):
@@ -342,8 +397,12 @@ def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> 
             gy -= coef * dx
         out = np.stack([gx, gy], axis=-1)
         mult = None if sc.mult is None else sc.mult[:, None]
-        return _unscale(out, mult, 1).reshape(*looped[0].shape[:-1], 2)
-    _, c_sum, s_sum = _sums(p, nodes, rii)
+        out = _unscale(out, mult, 1)
+        bad = _cancelled(total, c_sum, s_sum)
+        if np.any(bad):
+            out[bad] = _principal(np.stack([px, py], axis=-1)[bad], nodes, rii, True)[1]
+        return out.reshape(*looped[0].shape[:-1], 2)
+    total, c_sum, s_sum = _sums(p, nodes, rii)
     sc = _scale(p, nodes)
     out = np.zeros((*c_sum.shape, 2))
     for block, lam_block in _node_blocks(nodes, rii):
@@ -353,7 +412,11 @@ def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> 
         coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
         out[..., 0] += _node_sum(coef * dy)
         out[..., 1] -= _node_sum(coef * dx)
-    return _unscale(out, sc.mult, 1)
+    out = _unscale(out, sc.mult, 1)
+    bad = _cancelled(total, c_sum, s_sum)
+    if np.any(bad):
+        out[bad] = _principal(p[bad], nodes, rii, True)[1]
+    return out
 
 
 def _grad_one(
@@ -368,7 +431,7 @@ def _grad_one(
     else:
         mult, thr2 = inv_s, _COINCIDENT2
     terms = []
-    c_sum = s_sum = 0.0
+    total = c_sum = s_sum = 0.0
     it = iter(flat)
     for qx, qy, lam in zip(it, it, lams, strict=False):
         dx, dy = (qx - px) * mult, (qy - py) * mult
@@ -376,9 +439,15 @@ def _grad_one(
         if d2 < thr2:
             continue
         cos2, sin2 = (dx * dx - dy * dy) / d2, 2.0 * dx * dy / d2
+        total += lam
         c_sum += lam * cos2
         s_sum += lam * sin2
         terms.append((dx, dy, d2, cos2, sin2, lam))
+    if total > 0.0 and total * total - (c_sum * c_sum + s_sum * s_sum) < _CANCEL * total * total:
+        grad = _principal(
+            np.array([[px, py]]), np.array(flat).reshape(-1, 2), np.array(lams), True
+        )[1]
+        return float(grad[0, 0]), float(grad[0, 1])
     gx = gy = 0.0
     for dx, dy, d2, cos2, sin2, lam in terms:
         coef = lam * (c_sum * sin2 - s_sum * cos2) / d2
