@@ -562,6 +562,8 @@ def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
 
     Computed as ``(Lambda**2 - C**2 - S**2) / 4`` from the bearings (scale-free) and clipped to
     its exact range ``[0, Lambda**2 / 4]`` so that rounding never reports a negative information.
+    Where that difference cancels (``det J`` below ``1e-8`` of its bound: J nearly singular), it
+    is computed again in J's principal frame (:func:`_principal`), as is the gradient.
 
     Parameters
     ----------
