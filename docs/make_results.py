@@ -42,6 +42,7 @@ import numpy as np
 
 DOCS = Path(__file__).resolve().parent
 sys.path.insert(0, str(DOCS))
+from safety_study import jsonable as _jsonable  # noqa: E402
 from safety_study import render_safety, run_safety  # noqa: E402
 from sensing_study import render_sensing, run_sensing  # noqa: E402
 from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
@@ -687,17 +688,6 @@ def rendered_readme(text: str) -> str:
         start, stop = text.index(begin), text.index(end) + len(end)
         text = text[:start] + f"{begin}\n{body}\n{end}" + text[stop:]
     return text
-
-
-def _jsonable(value: Any) -> Any:
-    """Plain Python values (an unbounded D stays ``inf``: Python's JSON writes Infinity)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -497,18 +497,19 @@ def render_safety(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """Plain Python values (an unbounded D stays ``inf``: Python's JSON writes Infinity)."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()
     return value
 
 
 def main() -> None:
-    data = _jsonable(run_safety())
+    data = jsonable(run_safety())
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "safety.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
     print(render_safety(data))

@@ -52,8 +52,31 @@ def noise_matrix(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]
     return q, chol
 
 
+class SampledModel:
+    """What every motion model with fields ``dt`` and ``q`` shares (eq. (2), the robots of
+    :mod:`locsec.vehicles`): ``dt > 0`` checked, ``Q`` in its 4x4 form (:func:`noise_matrix`)
+    and its factor :attr:`noise_factor`. A mixin of frozen dataclasses."""
+
+    dt: float
+    q: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        require_finite("dt", self.dt)
+        if self.dt <= 0:
+            raise ValidationError("dt", self.dt, "must be positive")
+        q, chol = noise_matrix(self.q)
+        object.__setattr__(self, "dt", float(self.dt))
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "_noise_factor", chol)
+
+    @property
+    def noise_factor(self) -> NDArray[np.float64]:
+        """``L`` with ``L L^T = Q``; ``w = z @ L.T`` for standard-normal ``z``."""
+        return self._noise_factor  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
-class DoubleIntegrator:
+class DoubleIntegrator(SampledModel):
     """Agent dynamics of eq. (2).
 
     .. math:: p_{t+1} = p_t + \\Delta_s v_t, \\quad v_{t+1} = v_t + u_t, \\quad
@@ -74,15 +97,6 @@ class DoubleIntegrator:
     dt: float = 1.0
     q: NDArray[np.float64] = field(default_factory=lambda: 1e-4 * np.eye(4))
 
-    def __post_init__(self) -> None:
-        require_finite("dt", self.dt)
-        if self.dt <= 0:
-            raise ValidationError("dt", self.dt, "must be positive")
-        q, chol = noise_matrix(self.q)
-        object.__setattr__(self, "dt", float(self.dt))
-        object.__setattr__(self, "q", q)
-        object.__setattr__(self, "_noise_factor", chol)
-
     @property
     def a(self) -> NDArray[np.float64]:
         """State matrix ``A`` of eq. (2)."""
@@ -94,11 +108,6 @@ class DoubleIntegrator:
     def b(self) -> NDArray[np.float64]:
         """Input matrix ``B = [0; I]`` of eq. (2)."""
         return np.vstack([np.zeros((2, 2)), np.eye(2)])
-
-    @property
-    def noise_factor(self) -> NDArray[np.float64]:
-        """``L`` with ``L L^T = Q``; ``w = z @ L.T`` for standard-normal ``z``."""
-        return self._noise_factor  # type: ignore[attr-defined]
 
     def step(
         self, x: ArrayLike, u: ArrayLike, noise: ArrayLike | None = None

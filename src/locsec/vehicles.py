@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.dynamics import noise_matrix
+from locsec.dynamics import SampledModel
 from locsec.errors import ValidationError, require_finite
 from locsec.network import Network
 from locsec.policies import waypoint_schedule, waypoint_target
@@ -78,7 +78,7 @@ def from_cartesian(x: ArrayLike) -> FloatArray:
 
 
 @dataclass(frozen=True)
-class Unicycle:
+class Unicycle(SampledModel):
     """Unicycle robot: state ``(p_x, p_y, theta, v)``, inputs ``(a, omega)``, forward Euler.
 
     Parameters
@@ -93,20 +93,6 @@ class Unicycle:
     dt: float = 1.0
     q: FloatArray = field(default_factory=lambda: 1e-4 * np.eye(4))
     kind = "unicycle"
-
-    def __post_init__(self) -> None:
-        require_finite("dt", self.dt)
-        if self.dt <= 0:
-            raise ValidationError("dt", self.dt, "must be positive")
-        q, chol = noise_matrix(self.q)
-        object.__setattr__(self, "dt", float(self.dt))
-        object.__setattr__(self, "q", q)
-        object.__setattr__(self, "_noise_factor", chol)
-
-    @property
-    def noise_factor(self) -> FloatArray:
-        """``L`` with ``L L^T = Q``; ``w = z @ L.T`` for standard-normal ``z``."""
-        return self._noise_factor  # type: ignore[attr-defined]
 
     # -- the turn rate of the second input (the bicycle overrides these two) -----------------
     def turn_rate(self, v: FloatArray, u1: FloatArray) -> FloatArray:

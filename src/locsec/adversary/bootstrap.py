@@ -112,22 +112,9 @@ class ParticleFilter:
     def __post_init__(self) -> None:
         if not isinstance(self.n_particles, int | np.integer) or self.n_particles < 1:
             raise ValidationError("particles", self.n_particles, "must be a positive integer")
-        mean = np.array(self.prior_mean, dtype=float).reshape(-1)
-        std = np.array(self.prior_std, dtype=float).reshape(-1)
-        if mean.shape != (4,):
-            raise ValidationError("prior_mean", mean, "must have 4 entries (px, py, vx, vy)")
-        if std.shape != (4,):
-            raise ValidationError("prior_std", std, "must have 4 entries (px, py, vx, vy)")
-        require_finite("prior_mean", mean)
-        require_finite("prior_std", std)
-        if np.any(std < 0):
-            raise ValidationError("prior_std", std, "must be non-negative")
-        if self.prior_center not in ("drawn", "truth"):
-            raise ValidationError("prior_center", self.prior_center, "must be 'drawn' or 'truth'")
-        if self.input_knowledge not in ("applied", "nominal", "none"):
-            raise ValidationError(
-                "input_knowledge", self.input_knowledge, "must be 'applied', 'nominal' or 'none'"
-            )
+        mean, std = check_prior(
+            self.prior_mean, self.prior_std, self.prior_center, self.input_knowledge
+        )
         if self.resampling not in RESAMPLERS:
             raise ValidationError(
                 "resampling", self.resampling, f"must be one of {sorted(RESAMPLERS)}"
@@ -318,6 +305,30 @@ class ParticleFilter:
         if conditional is not None:
             cov[:, 2:, 2:] += conditional
         return cov
+
+
+def check_prior(
+    prior_mean: ArrayLike, prior_std: ArrayLike, prior_center: str, input_knowledge: str
+) -> tuple[FloatArray, FloatArray]:
+    """The prior ``(mean, std)`` as 4-vectors, checked with the prior centre and the input
+    knowledge (every filter of the adversary takes these settings)."""
+    mean = np.array(prior_mean, dtype=float).reshape(-1)
+    std = np.array(prior_std, dtype=float).reshape(-1)
+    if mean.shape != (4,):
+        raise ValidationError("prior_mean", mean, "must have 4 entries (px, py, vx, vy)")
+    if std.shape != (4,):
+        raise ValidationError("prior_std", std, "must have 4 entries (px, py, vx, vy)")
+    require_finite("prior_mean", mean)
+    require_finite("prior_std", std)
+    if np.any(std < 0):
+        raise ValidationError("prior_std", std, "must be non-negative")
+    if prior_center not in ("drawn", "truth"):
+        raise ValidationError("prior_center", prior_center, "must be 'drawn' or 'truth'")
+    if input_knowledge not in ("applied", "nominal", "none"):
+        raise ValidationError(
+            "input_knowledge", input_knowledge, "must be 'applied', 'nominal' or 'none'"
+        )
+    return mean, std
 
 
 def check_particle_memory(runs: int, n_particles: int) -> None:

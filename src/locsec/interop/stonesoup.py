@@ -89,6 +89,7 @@ from stonesoup.types.hypothesis import SingleHypothesis
 from stonesoup.types.state import GaussianState, ParticleState, State
 from stonesoup.updater.particle import ParticleUpdater
 
+from locsec.adversary.bootstrap import check_prior
 from locsec.adversary.smoother import motion_noise
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
@@ -397,20 +398,9 @@ class StoneSoupAdversary:
         n = self.n_particles
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
             raise ValidationError("n_particles", n, "must be a positive integer")
-        mean = np.array(self.prior_mean, dtype=float).reshape(-1)
-        std = np.array(self.prior_std, dtype=float).reshape(-1)
-        for name, value in (("prior_mean", mean), ("prior_std", std)):
-            if value.shape != (4,):
-                raise ValidationError(name, value, "must have 4 entries (px, py, vx, vy)")
-            require_finite(name, value)
-        if np.any(std < 0):
-            raise ValidationError("prior_std", std, "must be non-negative")
-        if self.prior_center not in ("drawn", "truth"):
-            raise ValidationError("prior_center", self.prior_center, "must be 'drawn' or 'truth'")
-        if self.input_knowledge not in ("applied", "nominal", "none"):
-            raise ValidationError(
-                "input_knowledge", self.input_knowledge, "must be 'applied', 'nominal' or 'none'"
-            )
+        mean, std = check_prior(
+            self.prior_mean, self.prior_std, self.prior_center, self.input_knowledge
+        )
         for name in ("unknown_input_std", "ess_threshold"):
             value = getattr(self, name)
             require_finite(name, value)
