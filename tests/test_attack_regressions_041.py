@@ -454,10 +454,11 @@ def test_node_draws_and_filters_check_their_arguments():
         draws.draw(nodes, np.full((3, 2), np.nan), np.zeros(3))
     with pytest.raises(ValidationError, match="uniform"):
         draws.draw(nodes, np.zeros((3, 2)), np.array([0.0, -0.5, 0.0]))
-    with pytest.raises(LocsecError, match="memory limit"):
-        scenario.build_adversary(plant, particles=10**12).init(np.random.default_rng(0), 1)
     for name in ("rbpf", "bootstrap"):
-        adv = scenario.with_updates({"adversary.filter": name}).build_adversary(plant, particles=50)
+        variant = scenario.with_updates({"adversary.filter": name})
+        with pytest.raises(LocsecError, match="memory limit"):
+            variant.build_adversary(plant, particles=10**12).init(np.random.default_rng(0), 1)
+        adv = variant.build_adversary(plant, particles=50)
         state = adv.init(np.random.default_rng(0), 2)
         with pytest.raises(ValidationError) as err:
             adv.step(state, np.zeros((2, 2)), np.full((2, 3), np.nan), np.random.default_rng(1))
