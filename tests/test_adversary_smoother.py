@@ -213,10 +213,12 @@ def test_smoothing_the_rbpf_lowers_the_letter_error(letter, letter_plant):
 def test_motion_noise_inflates_the_velocity_for_unknown_input():
     dyn = DoubleIntegrator(1.0, np.diag([1.0, 2.0, 3.0, 4.0]) * 1e-4)
     np.testing.assert_array_equal(motion_noise(dyn, "applied"), dyn.q)
-    np.testing.assert_array_equal(motion_noise(dyn, "nominal"), dyn.q)
-    np.testing.assert_allclose(
-        motion_noise(dyn, "none", 0.5), dyn.q + np.diag([0.0, 0.0, 0.25, 0.25])
-    )
+    # The nominal-input adversary does not know the secrecy change: an unknown input, as for
+    # "none" (issue 19: with Q alone it could not follow any change and lost track).
+    for knowledge in ("nominal", "none"):
+        np.testing.assert_allclose(
+            motion_noise(dyn, knowledge, 0.5), dyn.q + np.diag([0.0, 0.0, 0.25, 0.25])
+        )
 
 
 def test_q_argument_is_used():

@@ -39,6 +39,9 @@ def test_reproduce_small_run(tmp_path, capsys):
         "pcrb",
         "pcrb_se",
         "final_offset",
+        "deviation",
+        "deviation_p90",
+        "arrived",
     ]
     assert {r["policy"] for r in rows} == {"nominal", "random", "taylor"}
     assert {r["alpha"] for r in rows if r["policy"] == "taylor"} == {"1.0", "4.5"}

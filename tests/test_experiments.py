@@ -22,12 +22,16 @@ def test_tables(small):
     assert rows[0][:3] == ("nominal", None, 0)
     fig3 = small.fig3_rows()
     assert [r[0] for r in fig3] == [1.0, 2.0, 3.0, 4.0, 5.0]
-    for alpha, psi, chi, offset in fig3:
-        assert psi == pytest.approx(metrics.psi(small.nominal, small.secrecy[alpha]))
-        assert chi == pytest.approx(metrics.chi(small.nominal, small.secrecy[alpha]))
-        ends = small.secrecy[alpha].states[:, -1, :2]
-        nominal_end = small.nominal.states[:, -1, :2].mean(axis=0)
-        assert offset == pytest.approx(np.mean(np.linalg.norm(ends - nominal_end, axis=1)))
+    for alpha, psi, chi, offset, deviation, deviation_p90, arrived in fig3:
+        result = small.secrecy[alpha]
+        assert psi == pytest.approx(metrics.psi(small.nominal, result))
+        assert chi == pytest.approx(metrics.chi(small.nominal, result))
+        # Per run, against the nominal run of the same random numbers (its twin).
+        gap = np.linalg.norm(result.states[..., :2] - small.nominal.states[..., :2], axis=-1)
+        assert offset == pytest.approx(np.mean(gap[:, -1]))
+        assert deviation == pytest.approx(np.mean(gap.max(axis=1)))
+        assert deviation_p90 == pytest.approx(np.percentile(gap.max(axis=1), 90))
+        assert arrived == 1.0  # the letter has no mission: every run is within an infinite radius
 
 
 def test_written_files(small, tmp_path):

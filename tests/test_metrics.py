@@ -105,7 +105,8 @@ def test_sem_and_mean_det_j():
     np.testing.assert_allclose(metrics.mean_det_j(r), [2.0, 4.0])
     # Sample std (ddof = 1) over sqrt(runs): (1, 2) / sqrt(3).
     np.testing.assert_allclose(metrics.sem_det_j(r), np.array([1.0, 2.0]) / np.sqrt(3.0))
-    np.testing.assert_array_equal(metrics.sem_det_j(fake([[1.0, 2.0]], 0.0)), [0.0, 0.0])
+    # One run says nothing of the spread: NaN, never a reassuring 0.
+    assert np.all(np.isnan(metrics.sem_det_j(fake([[1.0, 2.0]], 0.0))))
 
 
 def test_summary_values():

@@ -51,7 +51,10 @@ def test_standard_errors_against_the_jackknife(rng):
     assert s["final_rmse_se"] == pytest.approx(metrics.rmse_se(r)[-1])
     assert s["final_pcrb_se"] == pytest.approx(r.pcrb[:, -1].std(ddof=1) / np.sqrt(len(sums)))
     one = _synthetic(rng, runs=1)
-    assert metrics.summary(one)["final_rmse_se"] == 0.0  # undefined with one run: reported 0
+    # Undefined with one run: NaN, never a reassuring 0 (issue 19).
+    assert np.isnan(metrics.summary(one)["final_rmse_se"])
+    assert np.isnan(metrics.summary(one)["mean_rmse_se"])
+    assert np.isnan(metrics.summary(one)["sum_det_j_se"])
 
 
 def test_nominal_pcrb_equals_the_recursion_on_the_noise_free_path():

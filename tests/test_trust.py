@@ -177,12 +177,14 @@ def test_effort_median_and_p90_beside_the_mean():
     assert s["effort_p90"] == pytest.approx(ordered[8] + 0.1 * (ordered[9] - ordered[8]))
 
 
-def test_final_offset_is_the_mean_distance_from_the_nominal_end():
+def test_final_offset_is_the_mean_distance_from_each_runs_nominal_twin():
     nominal = _result_with_deltas(np.zeros((4, 3, 2)))
     nominal.states[:, -1, :2] = [[1.0, 1.0], [3.0, 1.0], [1.0, 3.0], [3.0, 3.0]]  # mean (2, 2)
     other = _result_with_deltas(np.zeros((4, 3, 2)))
     other.states[:, -1, :2] = [[2.0, 5.0], [6.0, 2.0], [2.0, 2.0], [-1.0, 6.0]]
-    assert metrics.final_offset(other, nominal) == pytest.approx((3 + 4 + 0 + 5) / 4)
+    # Run by run (common random numbers), not from the mean end: (1, 4), (3, 1), (1, -1), (-4, 3).
+    paired = (np.hypot(1, 4) + np.hypot(3, 1) + np.hypot(1, -1) + 5.0) / 4
+    assert metrics.final_offset(other, nominal) == pytest.approx(paired)
     assert metrics.nominal_path_length(nominal) == pytest.approx(np.sqrt(8.0))
     assert metrics.mission_warning("x", other, nominal) is not None  # 3 m > 25 % of 2.83 m
 

@@ -896,8 +896,11 @@ def _report(exp: Any, written: Sequence[Path]) -> None:
             f"{name} α={a:g} {metrics.mean_det_j(r).sum():.3f}" for a, r in exp.secrecy.items()
         )
     )
-    for alpha, psi_value, chi_value, _ in exp.fig3_rows():
-        print(f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m")
+    for alpha, psi_value, chi_value, _, deviation, _, arrived in exp.fig3_rows():
+        print(
+            f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m; per run: deviation "
+            f"{deviation:.3f} m, arrived {arrived:.0%}"
+        )
     folder = Path(written[0]).parent if written else Path(".")
     print(f"  wrote {len(written)} files to {folder}")
     _warn(exp.warnings())

@@ -105,6 +105,9 @@ VARIABLES: dict[str, tuple[str, ...]] = {
     "zone_clearance": ("run", "zone"),
     "node_clearance": ("run", "node"),
     "true_nodes": ("run", "node", "coord"),
+    "twin": ("run", "t", "state"),
+    "goal": ("coord",),
+    "off_mission": ("run", "step"),
     "decision_seconds": ("chunk", "step"),
 }
 #: What each variable is (its ``description`` attribute).
@@ -128,23 +131,44 @@ DESCRIPTIONS: dict[str, str] = {
     "zone_clearance": "smallest signed distance of the true positions from each keep-out zone",
     "node_clearance": "closest approach: smallest distance of the true positions from each node",
     "true_nodes": "each run's true node positions",
+    "twin": "each run's nominal twin: the nominal policy's true state on the same random numbers",
+    "goal": "the mission's end point (without a mission: the nominal's noise-free end point)",
+    "off_mission": "the mission's end was out of reach at the decision",
+    "deviation": "each run's largest distance from its nominal twin, max_t ||p_t - twin_t||",
     "decision_seconds": "wall time of each batched control decision (s)",
     "controls": "applied input u_t = pi_t + delta_t",
     "adversary_error": "adversary position error ||estimate_pos - true_pos||",
 }
 #: Boolean fields (the others are float64).
-_BOOL = frozenset({"converged", "stuck", "infeasible"})
+_BOOL = frozenset({"converged", "stuck", "infeasible", "off_mission"})
 #: Fields that are never None on a Rollout.
 _REQUIRED = ("states", "nominal", "deltas", "estimates", "det_j", "converged")
 #: Scalar fields, stored as attributes (as ``case`` coordinates in a cases Dataset).
-SCALARS = ("controller", "alpha", "emulation", "adversary")
+SCALARS = (
+    "controller",
+    "alpha",
+    "emulation",
+    "adversary",
+    "arrive_within",
+    "controller_options",
+)
 #: Variables computed from the fields: written for the reader, ignored when read back.
 DERIVED: dict[str, tuple[str, ...]] = {
     "controls": ("run", "step", "coord"),
     "adversary_error": ("run", "t"),
+    "deviation": ("run",),
 }
 #: Coordinates of a cases Dataset along ``case``.
-CASE_COORDS = ("policy", "alpha", "controller", "controller_alpha", "emulation", "adversary")
+CASE_COORDS = (
+    "policy",
+    "alpha",
+    "controller",
+    "controller_alpha",
+    "emulation",
+    "adversary",
+    "arrive_within",
+    "controller_options",
+)
 TRAJECTORY_COLUMNS = ("policy", "alpha", "run", "t", "x", "y")
 
 _RESERVED = frozenset({"format", "locsec_version", "locsec_metadata", *SCALARS})
@@ -309,6 +333,9 @@ def _rollout_dataset(
         data[name] = (dims, array)
     data["controls"] = (DERIVED["controls"], result.nominal + result.deltas)
     data["adversary_error"] = (DERIVED["adversary_error"], _adversary_error(result))
+    if result.twin is not None:
+        gap = result.states[..., :2] - result.twin[..., :2]
+        data["deviation"] = (DERIVED["deviation"], np.linalg.norm(gap, axis=-1).max(axis=1))
     sizes: dict[str, int] = {}
     for name, (dims, array) in data.items():
         for dim, size in zip(dims, array.shape, strict=True):
@@ -333,6 +360,8 @@ def _rollout_dataset(
         "alpha": float(result.alpha),
         "emulation": str(result.emulation),
         "adversary": str(result.adversary),
+        "arrive_within": float(result.arrive_within),
+        "controller_options": json.dumps(result.controller_options, sort_keys=True),
     }
     _exact_encoding(ds)
     return ds if keep_empty else without_empty_variables(ds)
@@ -432,6 +461,8 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
         alpha=float(attrs["alpha"]),
         emulation=str(attrs.get("emulation", "oracle")),
         adversary=str(attrs.get("adversary", "applied")),
+        arrive_within=float(attrs.get("arrive_within", math.inf)),
+        controller_options=json.loads(str(attrs.get("controller_options", "{}"))),
     )
 
 
@@ -518,6 +549,8 @@ def cases_to_xarray(
             controller_alpha=("case", [float(result.alpha)]),
             emulation=("case", [str(result.emulation)]),
             adversary=("case", [str(result.adversary)]),
+            arrive_within=("case", [float(result.arrive_within)]),
+            controller_options=("case", [json.dumps(result.controller_options, sort_keys=True)]),
         )
         parts.append(ds)
     try:
@@ -554,6 +587,12 @@ def case_rollouts(ds: xr.Dataset) -> list[Labelled]:
             "alpha": float(one["controller_alpha"].values),
             "emulation": str(one["emulation"].values),
             "adversary": str(one["adversary"].values),
+            "arrive_within": float(one["arrive_within"].values)
+            if "arrive_within" in one.coords
+            else math.inf,
+            "controller_options": str(one["controller_options"].values)
+            if "controller_options" in one.coords
+            else "{}",
         }
         policy = str(one["policy"].values)
         one = one.drop_vars([c for c in (*CASE_COORDS, "case") if c in one.coords])

@@ -720,7 +720,10 @@ def _data_depth(value: Any) -> int:
 
 #: Settings for which ``inf`` means "no bound": the only names whose numbers may be infinite
 #: in a results file (as ``inf``).
-INFINITE_OK = frozenset({"d_max", "horizon_d_max", "speed_max", "terminal_radius", "u_max"})
+INFINITE_OK = frozenset(
+    {"d_max", "horizon_d_max", "speed_max", "terminal_radius", "u_max", "arrive_within"}
+)
+#: Standard errors (``*_se``, ``sem_*``) may be NaN: undefined with a single run.
 
 
 class NonFiniteResult(LocsecError):
@@ -748,6 +751,12 @@ def _infinite_ok(name: str) -> bool:
     return name.rsplit(".", 1)[-1] in INFINITE_OK
 
 
+def _nan_ok(name: str) -> bool:
+    """A standard error, undefined (NaN) with a single run."""
+    key = name.rsplit(".", 1)[-1]
+    return key.endswith("_se") or key.startswith("sem_")
+
+
 def _nonfinite(value: Any) -> bool:
     return isinstance(value, float | np.floating) and not math.isfinite(float(value))
 
@@ -763,7 +772,8 @@ def check_finite_rows(
         for c, value in enumerate(row):
             if _nonfinite(value):
                 name = str(columns[c]) if c < len(columns) else f"column {c}"
-                if math.isnan(float(value)) or not _infinite_ok(name):
+                nan = math.isnan(float(value))
+                if (nan and not _nan_ok(name)) or (not nan and not _infinite_ok(name)):
                     raise NonFiniteResult(Path(target).name, f"{name}[row {r + 1}]", float(value))
 
 
@@ -782,5 +792,7 @@ def check_finite_data(target: str | Path, data: Any) -> None:
             items = node.tolist() if isinstance(node, np.ndarray) else node
             for i, v in enumerate(items):
                 stack.append((v, f"{path}[{i}]", key))
-        elif _nonfinite(node) and (math.isnan(float(node)) or not _infinite_ok(key)):
-            raise NonFiniteResult(Path(target).name, path or "(value)", float(node))
+        elif _nonfinite(node):
+            nan = math.isnan(float(node))
+            if (nan and not _nan_ok(key)) or (not nan and not _infinite_ok(key)):
+                raise NonFiniteResult(Path(target).name, path or "(value)", float(node))

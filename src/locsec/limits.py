@@ -112,6 +112,8 @@ BOUNDS: dict[str, Bound] = {
     "alpha": Bound(0.0, 1e6, "controller.alpha, --alphas"),
     "d_max": Bound(0.0, 1e6, "controller.d_max, --horizon-d-max", inf_ok=True),
     "option_bound": Bound(0.0, 1e6, "options speed_max, terminal_radius", inf_ok=True),
+    "arrive_within": Bound(1e-6, 1e6, "mission.arrive_within (m)", inf_ok=True),
+    "correction": Bound(0.0, 1e6, "mission.correction_max"),
     "tol": Bound(0.0, 1.0, "options tol"),
     "steps": Bound(1, 100_000, "steps"),
     "step": Bound(0, 100_000, "nominal schedule start, arrive_by"),

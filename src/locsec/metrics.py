@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -16,10 +18,14 @@ __all__ = [
     "FINAL_OFFSET_WARNING",
     "SUMMARY_FIELDS",
     "adversary_rmse",
+    "arrived",
     "chi",
     "control_effort",
+    "deviation_per_run",
     "effort_per_run",
     "final_offset",
+    "final_offset_per_run",
+    "goal_offset_per_run",
     "mean_det_j",
     "mean_rmse_se",
     "mean_trajectory",
@@ -49,10 +55,7 @@ def mean_det_j(result: Rollout) -> FloatArray:
 
 def sem_det_j(result: Rollout) -> FloatArray:
     """Monte Carlo standard error of :func:`mean_det_j`, shape ``(T+1,)``."""
-    n = result.runs
-    if n < 2:
-        return np.zeros(result.det_j.shape[1])
-    return result.det_j.std(axis=0, ddof=1) / np.sqrt(n)
+    return _sem(result.det_j)
 
 
 def mean_trajectory(result: Rollout) -> FloatArray:
@@ -99,10 +102,11 @@ def _squared_errors(result: Rollout, estimates: FloatArray | None = None) -> Flo
 
 
 def _sem(values: FloatArray) -> FloatArray:
-    """Standard error of the mean over the first axis (0 with fewer than two runs)."""
+    """Standard error of the mean over the first axis (NaN with fewer than two runs: one run
+    says nothing of the spread, and 0 would read as a certain value)."""
     n = values.shape[0]
     if n < 2:
-        return np.zeros(values.shape[1:])
+        return np.full(values.shape[1:], np.nan)
     return values.std(axis=0, ddof=1) / np.sqrt(n)
 
 
@@ -112,7 +116,7 @@ def rmse_se(result: Rollout) -> FloatArray:
     """
     sq = _squared_errors(result)
     rmse = np.sqrt(sq.mean(axis=0))
-    return np.divide(_sem(sq), 2 * rmse, out=np.zeros_like(rmse), where=rmse > 0)
+    return np.divide(_sem(sq), 2 * rmse, out=np.where(rmse > 0, np.nan, 0.0), where=rmse > 0)
 
 
 def mean_rmse_se(result: Rollout, estimates: FloatArray | None = None) -> float:
@@ -122,7 +126,7 @@ def mean_rmse_se(result: Rollout, estimates: FloatArray | None = None) -> float:
     sq = _squared_errors(result, estimates)[:, 1:]
     rmse = np.sqrt(sq.mean(axis=0))
     if sq.shape[1] == 0 or np.any(rmse == 0):
-        return 0.0
+        return 0.0 if result.runs > 1 else math.nan
     influence = np.mean(sq / (2 * rmse), axis=1)
     return float(_sem(influence[:, None])[0])
 
@@ -144,6 +148,54 @@ def control_effort(result: Rollout) -> float:
     return float(np.mean(effort_per_run(result)))
 
 
+def _twin_states(result: Rollout, nominal: Rollout | None) -> FloatArray:
+    """Each run's nominal twin ``(R, T+1, 4)``: ``result.twin``, else the nominal rollout's runs
+    (the same seed: the same disturbances run by run)."""
+    if result.twin is not None:
+        return result.twin
+    if nominal is None:
+        raise ValidationError("result.twin", None, "is not recorded: give the nominal rollout")
+    if nominal.states.shape != result.states.shape:
+        raise ValidationError(
+            "nominal",
+            nominal.states.shape,
+            f"must have the runs and steps of the result ({result.states.shape})",
+        )
+    return nominal.states
+
+
+def deviation_per_run(result: Rollout, nominal: Rollout | None = None) -> FloatArray:
+    """Each run's largest distance from its nominal twin, ``max_t ||p_t - p^n_t||``, ``(R,)``.
+
+    The twin is the nominal policy's run on the same common random numbers
+    (:attr:`~locsec.simulate.Rollout.twin`; or ``nominal``'s run of the same index). This is
+    the effort a run spends on secrecy, in metres: unlike the letter's :func:`chi` (a distance
+    between *mean* paths), runs that scatter in different directions cannot hide it.
+    """
+    gap = result.states[..., :2] - _twin_states(result, nominal)[..., :2]
+    return np.max(np.linalg.norm(gap, axis=-1), axis=1)
+
+
+def final_offset_per_run(result: Rollout, nominal: Rollout | None = None) -> FloatArray:
+    """Each run's final distance from its nominal twin ``||p_T - p^n_T||``, ``(R,)``."""
+    gap = result.states[:, -1, :2] - _twin_states(result, nominal)[:, -1, :2]
+    return np.linalg.norm(gap, axis=-1)
+
+
+def goal_offset_per_run(result: Rollout) -> FloatArray:
+    """Each run's final distance from the mission's end point ``||p_T - goal||``, ``(R,)``
+    (:attr:`~locsec.simulate.Rollout.goal`)."""
+    if result.goal is None:
+        raise ValidationError("result.goal", None, "is not recorded in this rollout")
+    return np.linalg.norm(result.states[:, -1, :2] - result.goal, axis=-1)
+
+
+def arrived(result: Rollout) -> float:
+    """Fraction of runs whose final position lies within the mission's radius of its end point
+    (:class:`locsec.mission.Mission`; 1 without a mission, whose radius is infinite)."""
+    return float(np.mean(goal_offset_per_run(result) <= result.arrive_within))
+
+
 def nominal_end(nominal: Rollout) -> FloatArray:
     """The nominal policy's end point: its mean final position ``E p^n_T``, shape ``(2,)``."""
     return mean_trajectory(nominal)[-1]
@@ -154,14 +206,11 @@ def nominal_path_length(nominal: Rollout) -> float:
     return float(np.sum(np.linalg.norm(np.diff(mean_trajectory(nominal), axis=0), axis=-1)))
 
 
-def final_offset(result: Rollout, nominal: Rollout) -> float:
-    """Mean distance of the final position from the nominal policy's end point (metres).
-
-    ``mean_r || p^r_T - E p^n_T ||``: how far a secrecy policy leaves the agent from where its
-    mission would have ended. (For the nominal policy itself it is the spread of its end.)
-    """
-    gap = result.states[:, -1, :2] - nominal_end(nominal)
-    return float(np.mean(np.linalg.norm(gap, axis=-1)))
+def final_offset(result: Rollout, nominal: Rollout | None = None) -> float:
+    """Mean over runs of the final distance from the nominal twin (metres):
+    ``mean_r || p^r_T - p^{n,r}_T ||`` (:func:`final_offset_per_run`), how far a secrecy
+    policy leaves the agent from where its mission would have ended (0 for the nominal)."""
+    return float(np.mean(final_offset_per_run(result, nominal)))
 
 
 def mission_warning(
@@ -210,9 +259,11 @@ SUMMARY_FIELDS = (
     "final_pcrb (only with pcrb)",
     "final_pcrb_se (only with pcrb)",
     "mean_pcrb (only with pcrb)",
+    "deviation, deviation_p90, final_offset, final_offset_p90 (with the twin or *)",
+    "arrived, goal_offset (with the mission's end point)",
+    "off_mission_fraction (only with a mission)",
     "psi*",
     "chi*",
-    "final_offset*",
 )
 
 
@@ -231,7 +282,15 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     keep-out zone, m) and ``zone_entries`` (runs that entered a zone).
     ``final_pcrb`` and ``mean_pcrb`` (over ``t = 1..T``) are :func:`pcrb` at the last step and
     on average, present when the rollout recorded ``pcrb``. Every ``*_se`` is a Monte Carlo
-    standard error over the runs (0 with a single run).
+    standard error over the runs (NaN with a single run).
+
+    Effort per run, each run against its nominal twin on the same common random numbers
+    (:attr:`~locsec.simulate.Rollout.twin`, or ``nominal``'s runs): ``deviation`` (the mean over
+    runs of a run's largest distance from its twin, :func:`deviation_per_run`) and its 90th
+    percentile, ``final_offset`` (the mean final distance from the twin) and its 90th
+    percentile; ``arrived`` (the fraction of runs ending within the mission's radius of its end
+    point, :func:`arrived`), ``goal_offset`` (the mean final distance from that end point) and,
+    with a mission, ``off_mission_fraction`` (decisions whose end was out of reach).
     """
     det = mean_det_j(result)
     effort = effort_per_run(result)
@@ -266,10 +325,21 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
         out["final_pcrb"] = float(bound[-1])
         out["final_pcrb_se"] = float(pcrb_se(result)[-1])
         out["mean_pcrb"] = float(bound[1:].mean()) if bound.size > 1 else float(bound[0])
+    if result.twin is not None or nominal is not None:
+        dev = deviation_per_run(result, nominal)
+        end = final_offset_per_run(result, nominal)
+        out["deviation"] = float(dev.mean())
+        out["deviation_p90"] = float(np.percentile(dev, 90))
+        out["final_offset"] = float(end.mean())
+        out["final_offset_p90"] = float(np.percentile(end, 90))
+    if result.goal is not None:
+        out["arrived"] = arrived(result)
+        out["goal_offset"] = float(goal_offset_per_run(result).mean())
+    if result.off_mission is not None:
+        out["off_mission_fraction"] = float(result.off_mission.mean())
     if nominal is not None:
         out["psi"] = psi(nominal, result)
         out["chi"] = chi(nominal, result)
-        out["final_offset"] = final_offset(result, nominal)
     return out
 
 

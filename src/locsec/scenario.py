@@ -49,6 +49,7 @@ import math
 import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -69,11 +70,12 @@ from pydantic_core import PydanticCustomError
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
 from locsec.control.base import Controller, ControllerSettings, Plant
 from locsec.control.baselines import NominalController, RandomController
-from locsec.control.registry import CONTROLLERS, make_controller
+from locsec.control.registry import CONTROLLERS, PLANNING_CONTROLLERS, make_controller
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import MISSING, ValidationError
 from locsec.io import check_input_path, parse_toml, read_input_file
 from locsec.limits import BOUNDS
+from locsec.mission import Mission, nominal_path
 from locsec.network import Network
 from locsec.policies import NominalPolicy, Schedule, WaypointTracker
 from locsec.safety import (
@@ -404,8 +406,9 @@ class AdversarySpec(_Model):
     input_knowledge : {"applied", "nominal", "none"}
         What the adversary's motion model knows of the agent's input: ``"applied"`` (the input
         actually applied, nominal plus secrecy change; the letter's stance, favourable to the
-        adversary), ``"nominal"`` (the nominal policy's input only) or ``"none"`` (constant
-        velocity, its noise inflated by ``unknown_input_std``).
+        adversary), ``"nominal"`` (the nominal policy's input only; the secrecy change is an
+        unknown input, its velocity noise inflated by ``unknown_input_std``) or ``"none"``
+        (constant velocity, its noise inflated by ``unknown_input_std``).
     resampling : {"systematic", "multinomial", "residual"}
         Resampling scheme (:mod:`locsec.resampling`).
     prior_center : {"drawn", "truth"}
@@ -626,6 +629,27 @@ class SafetySpec(_Model):
         return value
 
 
+class MissionSpec(_Model):
+    """``[mission]``: where the mission must end (:mod:`locsec.mission`).
+
+    Parameters
+    ----------
+    arrive_within : float
+        The final position must lie within this distance (metres) of ``goal``; every
+        controller is kept to it (``inf``: no requirement, the letter's scenario).
+    goal : [x, y], optional
+        The end point; default: the nominal policy's noise-free end point from ``start``.
+    correction_max : float, optional
+        The largest change norm each later decision may spend on correcting the end, which the
+        terminal-feasible set of the non-planning controllers (taylor, random, your own)
+        counts on; default: the nominal policy's largest input norm along its noise-free path.
+    """
+
+    arrive_within: _number("arrive_within") = math.inf
+    goal: Vec2 | None = None
+    correction_max: _number("correction") | None = None
+
+
 def option_dependency_problems(name: str, options: dict[str, Any]) -> list[ValidationError]:
     """Controller options that another option's value leaves unread (a silent no-op).
 
@@ -679,6 +703,7 @@ class Scenario(_Model):
     random: RandomSpec = Field(default_factory=RandomSpec)
     monte_carlo: MonteCarloSpec = Field(default_factory=MonteCarloSpec)
     safety: SafetySpec = Field(default_factory=SafetySpec)
+    mission: MissionSpec = Field(default_factory=MissionSpec)
 
     # -- building the library objects ---------------------------------------------------------
     def build_network(self) -> Network:
@@ -747,7 +772,7 @@ class Scenario(_Model):
         safety = self.build_safety()
         network = self.build_network()
         uncertainty = self.build_node_uncertainty()
-        return Plant(
+        plant = Plant(
             network,
             self.build_dynamics(),
             self.build_policy(),
@@ -755,6 +780,23 @@ class Scenario(_Model):
             None if safety.is_empty else safety,
             None if uncertainty is None or uncertainty.is_exact else uncertainty,
         )
+        mission = self.build_mission(plant)
+        return plant if mission is None else replace(plant, mission=mission)
+
+    def build_mission(self, plant: Plant | None = None) -> Mission | None:
+        """The ``[mission]`` requirement (:class:`locsec.mission.Mission`), its defaults
+        resolved on ``plant`` (the nominal's noise-free path from ``start``); None without one."""
+        spec = self.mission
+        if math.isinf(spec.arrive_within):
+            return None
+        plant = plant or self.build_plant()
+        states, inputs = nominal_path(plant, self.build_start())
+        goal = states[-1, :2] if spec.goal is None else spec.goal
+        correction = spec.correction_max
+        if correction is None:
+            correction = float(np.linalg.norm(inputs, axis=-1).max(initial=0.0))
+        with _field_prefix("mission"):
+            return Mission(spec.arrive_within, tuple(goal), correction)
 
     def build_node_uncertainty(self) -> NodeUncertainty | None:
         """How roughly the agent knows the nodes (``position_std`` / ``candidates``), or None."""
@@ -866,6 +908,13 @@ class Scenario(_Model):
                 node_draws=spec.node_draws,
                 worst_power=spec.worst_power,
             )
+            if name in PLANNING_CONTROLLERS and not math.isinf(self.mission.arrive_within):
+                # The optimising controllers plan the arrival themselves: the mission's radius
+                # and end point as their terminal constraint (from the agent's own state).
+                mission = self.build_mission()
+                if mission is not None and "terminal_radius" not in merged:
+                    merged["terminal_radius"] = mission.arrive_within
+                    merged["terminal_goal"] = mission.goal
             try:
                 return make_controller(name, settings, **merged)
             except ValidationError as exc:
@@ -1037,7 +1086,34 @@ class Scenario(_Model):
                     )
                 )
         found += self._safety_setting_problems()
+        found += self._mission_problems()
         found += option_dependency_problems(ctrl.name, ctrl.options)
+        return found
+
+    def _mission_problems(self) -> list[ValidationError]:
+        """``[mission]`` settings read only with a finite ``arrive_within``, and a controller's
+        own ``terminal_radius`` beside a mission (the mission sets it: two would disagree)."""
+        spec = self.mission
+        found = []
+        if math.isinf(spec.arrive_within):
+            for key in ("goal", "correction_max"):
+                if getattr(spec, key) is not None:
+                    found.append(
+                        ValidationError(
+                            f"mission.{key}",
+                            getattr(spec, key),
+                            "has no effect without a finite mission.arrive_within",
+                        )
+                    )
+        elif "terminal_radius" in self.controller.options:
+            found.append(
+                ValidationError(
+                    "controller.options.terminal_radius",
+                    self.controller.options["terminal_radius"],
+                    f"conflicts with mission.arrive_within = {spec.arrive_within:g}: the "
+                    "mission sets every controller's arrival; remove one",
+                )
+            )
         return found
 
     def _safety_setting_problems(self) -> list[ValidationError]:

@@ -30,17 +30,26 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
-from locsec.control.base import Controller, Plant
+from locsec.control.base import Controller, Decision, Plant
+from locsec.control.registry import controller_options
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
 from locsec.information import _psd_root, _rollout_pcrb
+from locsec.mission import (
+    Mission,
+    mission_filter,
+    mission_rows,
+    nominal_path,
+    plans_arrival,
+    terminal_prediction,
+)
 from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
 from locsec.vehicles import from_cartesian, linearised_pcrb
 
@@ -139,6 +148,23 @@ class Rollout:
         Each run's closest approach to each node: the smallest distance of the true positions
         ``p_0 .. p_T`` from node ``j`` (its true position, ``true_nodes`` when drawn). None for
         hand-built rollouts.
+    twin : ndarray, shape (R, T+1, 4), optional
+        Each run's nominal twin: the true states of the nominal policy (no secrecy change, the
+        same safety filter) on the same disturbances and self-localisation errors, so that a
+        run's effort is measured against its own nominal path (:func:`locsec.metrics.deviation`).
+        For the nominal controller it equals ``states``. None for hand-built rollouts.
+    goal : ndarray, shape (2,), optional
+        The mission's end point (:class:`locsec.mission.Mission`; without a mission, the
+        nominal policy's noise-free end point from the start).
+    arrive_within : float
+        The mission's radius around ``goal`` (``inf``: no mission).
+    off_mission : ndarray of bool, shape (R, T), optional
+        With a mission: where the end could not be brought within the terminal-feasible radius
+        at a decision (:func:`locsec.mission.mission_filter`).
+    controller_options : dict
+        What the controller ran with beyond ``controller`` and ``alpha``
+        (:func:`locsec.control.registry.controller_options`: its non-default options, ``d_max``,
+        and ``objective``/``target`` where it has them).
     pcrb : ndarray, shape (R, T+1), optional
         Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
         (:mod:`locsec.information`): the plant's network and dynamics, the adversary's
@@ -177,6 +203,11 @@ class Rollout:
     zone_clearance: FloatArray | None = None
     true_nodes: FloatArray | None = None
     node_clearance: FloatArray | None = None
+    twin: FloatArray | None = None
+    goal: FloatArray | None = None
+    arrive_within: float = np.inf
+    off_mission: NDArray[np.bool_] | None = None
+    controller_options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.stuck is None:
@@ -310,14 +341,24 @@ def rollout(
     if "true_nodes" in fields:
         fields["true_nodes"] = np.ascontiguousarray(fields["true_nodes"])
     fields["smoothed"] = _smooth(adversary, plant, fields)
+    mission = active_mission(plant)
     return Rollout(
         decision_seconds=np.stack([p["decision_seconds"] for p in parts]),
         controller=controller.name,
         alpha=float(controller.settings.alpha),
         emulation=emulation,
         adversary=adversary_label(adversary),
+        goal=np.array(mission.goal) if mission else nominal_path(plant, start)[0][-1, :2],
+        arrive_within=mission.arrive_within if mission else np.inf,
+        controller_options=controller_options(controller),
         **fields,
     )
+
+
+def active_mission(plant: Plant) -> Mission | None:
+    """``plant.mission`` when it requires an arrival, else None."""
+    mission = getattr(plant, "mission", None)
+    return None if mission is None or mission.is_free else mission
 
 
 #: Where the zones' first rows leave no feasible change: the changes at whose positions the
@@ -326,17 +367,73 @@ SAFETY_TRIAL_RADII = (0.5, 1.0, 2.0)
 SAFETY_TRIAL_ANGLES = 8
 
 
+def _applied_change(
+    plant: Plant,
+    safety: Any,
+    mission: Mission | None,
+    t: int,
+    own: FloatArray,
+    nominal: FloatArray,
+    decision: Any,
+    d_max: float,
+    planned: bool,
+    self_std: float,
+) -> tuple[FloatArray, Any, Any, Any]:
+    """The change the agent applies: the controller's answer kept to the mission
+    (:func:`locsec.mission.mission_filter`) and made safe (:func:`_safety_filter`), from its
+    own state estimate. Safety comes first: where the mission's rows and the safe set leave no
+    common change, the safe change alone is applied (and the mission flagged).
+
+    Returns the change, the safety filter's infeasible flags and slack (None without safety)
+    and the mission's off flags (None without a mission). Without either, the controller's
+    ``delta`` itself.
+    """
+    if mission is None and safety is None:
+        return decision.delta, None, None, None
+    if safety is None:
+        target = decision.delta if decision.target is None else decision.target
+        delta, off = mission_filter(
+            mission, plant, t, own, nominal, target, d_max, planned, self_std
+        )
+        return delta, None, None, off
+    delta, infeasible, slack = _safety_filter(safety, own, nominal, plant.dynamics, d_max, decision)
+    if mission is None:
+        return delta, infeasible, slack, None
+    pred = terminal_prediction(plant, t, own, nominal, self_std)
+    capped = mission
+    if np.isfinite(d_max) and d_max < mission.correction_max:
+        capped = Mission(mission.arrive_within, mission.goal, d_max)
+    rows = mission_rows(capped, pred, planned)
+    joint, bad, short = _safety_filter(safety, own, nominal, plant.dynamics, d_max, decision, rows)
+    both = ~bad & ~infeasible  # safe and kept to the mission: take it
+    delta[both], slack[both] = joint[both], short[both]
+    return delta, infeasible, slack, pred.off(capped, delta, planned)
+
+
 def _safety_filter(
-    safety: Any, own: FloatArray, nominal: FloatArray, dynamics: Any, d_max: float, decision: Any
+    safety: Any,
+    own: FloatArray,
+    nominal: FloatArray,
+    dynamics: Any,
+    d_max: float,
+    decision: Any,
+    extra: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
     """The change applied under ``safety``: the projection of the controller's
     ``Decision.target`` (else its ``delta``) onto the step's safe set (discrete-time HO-CBF
     rows, speed and input limits and the box D; :mod:`locsec.safety`), exactly, for every run
-    (:func:`locsec.control.qp.solve_qp`). Rows that cannot all hold get the least-violation
-    change, flagged. Returns the change, the flags and the slack."""
+    (:func:`locsec.control.qp.solve_qp`). ``extra`` rows ``(A, b)`` (the mission's) join the
+    safe set. Rows that cannot all hold get the least-violation change, flagged. Returns the
+    change, the flags and the slack."""
     from locsec.control.qp import solve_qp
 
-    cons = safety.constraints(own, nominal, dynamics, d_max)
+    def joined(cons: Any, runs: Any = slice(None)) -> Any:
+        if extra is None:
+            return cons
+        a = np.concatenate([cons.A, extra[0][runs]], axis=1)
+        return cons._replace(A=a, b=np.concatenate([cons.b, extra[1][runs]], axis=1))
+
+    cons = joined(safety.constraints(own, nominal, dynamics, d_max))
     target = decision.delta if decision.target is None else decision.target
     result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper)
     delta, infeasible, slack = result.delta, result.infeasible.copy(), result.slack.copy()
@@ -358,7 +455,7 @@ def _safety_filter(
         np.broadcast_to(r * c, goal.shape) for r in SAFETY_TRIAL_RADII for c in circle
     ]
     for at in trials:
-        rows = safety.constraints(x, pi, dynamics, d_max, at=at)
+        rows = joined(safety.constraints(x, pi, dynamics, d_max, at=at), needs)
         second = solve_qp(goal, rows.A, rows.b, rows.lower, rows.upper)
         distance = np.linalg.norm(second.delta - goal, axis=-1)
         take = ~second.infeasible & (distance < best)
@@ -611,6 +708,17 @@ def _rollout_chunk(
         truth = RunNetwork(net, true_nodes)
     watcher = adversary if truth is net else _with_true_nodes(adversary, true_nodes)
 
+    mission = active_mission(plant)
+    off_mission = np.zeros((runs, steps), dtype=bool)
+    d_max = controller.settings.d_max
+    planned = plans_arrival(controller)
+    uses_own = getattr(controller, "uses_own_state", False)
+
+    def own_kw(own: FloatArray) -> dict[str, FloatArray]:
+        return {"own": own} if uses_own else {}
+
+    twin = np.empty((runs, steps + 1, 4))
+    twin[:, 0] = start
     states[:, 0] = start
     # Each run's prior centre (the agent knows the adversary's prior, not its noise).
     center = _prior_centres(adversary, children, sizes, runs)
@@ -628,7 +736,9 @@ def _rollout_chunk(
         if mismatched and x_ce is not own:  # a (p, v) estimate read as (p, theta, v)
             x_ce = from_cartesian(x_ce)
         tic = time.perf_counter()
-        decision = controller.decide(plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief)
+        decision = controller.decide(
+            plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief, **own_kw(own)
+        )
         decision_seconds[t] = time.perf_counter() - tic
         memory = decision.memory
         if decision.converged is not None:
@@ -637,15 +747,26 @@ def _rollout_chunk(
             stuck[:, t] = decision.stuck
         if decision.plan is not None and decision.plan.shape[1] > 0:
             plan_clearance[:, t] = net.ranges(decision.plan).min(axis=(1, 2))
-        delta = decision.delta
-        if safety is not None:  # the safety filter, from the agent's own state estimate
-            delta, infeasible[:, t], slack[:, t] = _safety_filter(
-                safety, own, pi_t, dyn, controller.settings.d_max, decision
-            )
+        # The mission and the safety filter, from the agent's own state estimate.
+        delta, bad, short, off = _applied_change(
+            plant, safety, mission, t, own, pi_t, decision, d_max, planned, self_std
+        )
+        if bad is not None:
+            infeasible[:, t], slack[:, t] = bad, short
+        if off is not None:
+            off_mission[:, t] = off
         nominal[:, t] = pi_t
         deltas[:, t] = delta
         u = pi_t + delta
         states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
+        # The nominal twin: the same step with no secrecy change (and the same filters).
+        twin_own = twin[:, t] + self_err[:, t]
+        twin_pi = plant.policy(t, twin_own)
+        zero = Decision(np.zeros_like(twin_pi))
+        twin_delta = _applied_change(
+            plant, safety, mission, t, twin_own, twin_pi, zero, np.inf, False, self_std
+        )[0]
+        twin[:, t + 1] = dyn.step(twin[:, t], twin_pi + twin_delta, disturbance[:, t])
         ranges = truth.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
         filter_input = adversary.filter_input(u, pi_t)
         belief = watcher.step(belief, filter_input, ranges, filter_rngs[t + 1])
@@ -671,6 +792,8 @@ def _rollout_chunk(
         }
     if true_nodes is not None:
         safety_fields["true_nodes"] = true_nodes
+    if mission is not None:
+        safety_fields["off_mission"] = off_mission
     if isinstance(dyn, DoubleIntegrator):
         safety_fields["pcrb"] = _rollout_pcrb(states, truth, dyn, adversary.prior_std)
     else:  # a wheeled robot: the recursion linearised along the true path
@@ -692,5 +815,6 @@ def _rollout_chunk(
         "plan_clearance": plan_clearance,
         # Closest approach of each run to each (true) node: min over t = 0..T.
         "node_clearance": truth.ranges(states[..., :2]).min(axis=1),
+        "twin": twin,
         "decision_seconds": decision_seconds,
     }

@@ -100,6 +100,11 @@ RESULT_COLUMNS = (
     "final_rmse_se",
     "mean_rmse_se",
     "final_pcrb",
+    "deviation",
+    "deviation_p90",
+    "final_offset_p90",
+    "arrived",
+    "goal_offset",
 )
 
 

@@ -17,7 +17,10 @@ Settings the letter leaves open, with their defaults (see the README for which r
   make the adversary doubt.
 - ``input_knowledge``: what the adversary knows of the agent's input ``u_t``:
   ``"applied"`` (the input actually applied, nominal plus secrecy change; the letter's
-  favourable-to-the-adversary stance), ``"nominal"`` (the nominal schedule only) or ``"none"``
+  favourable-to-the-adversary stance), ``"nominal"`` (the nominal policy's input only: the
+  secrecy change is an unknown input to it, so its velocity noise is inflated by
+  ``unknown_input_std`` as for ``"none"``; without that it could not follow any change, and its
+  error would measure a filter that has lost track, not information denied) or ``"none"``
   (a constant-velocity model whose velocity noise is inflated by ``unknown_input_std``).
 - ``resampling``: systematic, when the effective sample size falls below ``ess_threshold * N``.
 - ``roughening``: ``0`` (off; Gordon et al.'s jitter ``K E N^{-1/4}`` after each resampling is a
@@ -41,6 +44,9 @@ from locsec.resampling import RESAMPLERS, SCHEMES
 __all__ = ["FilterState", "InputKnowledge", "ParticleFilter", "effective_sample_size"]
 
 InputKnowledge = Literal["applied", "nominal", "none"]
+#: Input knowledge whose motion model carries an unknown input (``unknown_input_std``): none of
+#: it (``"none"``), or all of it but the secrecy change (``"nominal"``).
+UNKNOWN_INPUT = ("none", "nominal")
 PriorCenter = Literal["drawn", "truth"]
 FloatArray = NDArray[np.float64]
 
@@ -84,7 +90,8 @@ class ParticleFilter:
     input_knowledge : {"applied", "nominal", "none"}
         What the adversary knows of the agent's input (see the module docstring).
     unknown_input_std : float
-        Extra velocity noise standard deviation for ``input_knowledge="none"``.
+        Extra velocity noise standard deviation for ``input_knowledge="none"`` and
+        ``"nominal"`` (the input the adversary does not know).
     resampling : {"systematic", "multinomial", "residual"}
     ess_threshold : float
         Resample a run when its effective sample size is below ``ess_threshold * N``
@@ -138,7 +145,7 @@ class ParticleFilter:
                 f"'numpy' with the {type(self.dynamics).__name__} motion model",
             )
         q = np.array(self.dynamics.q)
-        if self.input_knowledge == "none":
+        if self.input_knowledge in UNKNOWN_INPUT:
             q[2:, 2:] += self.unknown_input_std**2 * np.eye(2)
         object.__setattr__(self, "prior_mean", mean)
         object.__setattr__(self, "prior_std", std)

@@ -83,8 +83,9 @@ class RaoBlackwellisedFilter(ParticleFilter):
     - ``roughening`` must be 0 (the velocity needs none: it is not sampled);
     - ``kernel`` must be ``"numpy"``.
 
-    ``input_knowledge="none"`` inflates the velocity block of ``Q`` by ``unknown_input_std^2``
-    as the bootstrap filter does (:func:`~locsec.adversary.smoother.motion_noise`).
+    ``input_knowledge`` ``"none"`` and ``"nominal"`` inflate the velocity block of ``Q`` by
+    ``unknown_input_std^2`` as the bootstrap filter does
+    (:func:`~locsec.adversary.smoother.motion_noise`).
 
     It subclasses :class:`~locsec.adversary.ParticleFilter` (same fields, validation,
     ``filter_input`` and ``estimate``), so that code written for the bootstrap filter, such as
@@ -117,7 +118,8 @@ class RaoBlackwellisedFilter(ParticleFilter):
     @property
     def motion_noise(self) -> FloatArray:
         """The disturbance covariance of this filter's motion model ``(4, 4)`` (``Q``, inflated
-        for ``input_knowledge="none"``): the ``q`` of :func:`~locsec.adversary.rts_smooth`."""
+        for ``input_knowledge`` ``"none"`` and ``"nominal"``): the ``q`` of
+        :func:`~locsec.adversary.rts_smooth`."""
         return self._q  # type: ignore[attr-defined]
 
     # -- the steps -------------------------------------------------------------------------

@@ -76,11 +76,12 @@ def motion_noise(
     """The disturbance covariance of the adversary's motion model, shape ``(4, 4)``.
 
     ``dynamics.q`` (eq. (2)), with ``unknown_input_std^2`` added to the velocity variances when
-    the adversary does not know the input (``input_knowledge="none"``: a constant-velocity
-    model), as in :class:`~locsec.adversary.ParticleFilter`.
+    the adversary does not know (all of) the input (``input_knowledge="none"``: a
+    constant-velocity model; ``"nominal"``: the secrecy change is unknown), as in
+    :class:`~locsec.adversary.ParticleFilter`.
     """
     q = np.array(dynamics.q, dtype=float)
-    if input_knowledge == "none":
+    if input_knowledge in ("none", "nominal"):
         q[2:, 2:] += float(unknown_input_std) ** 2 * np.eye(2)
     return q
 

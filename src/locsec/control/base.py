@@ -53,6 +53,10 @@ class Plant:
         How roughly the agent knows the nodes (footnote 1): ``network`` holds the nominal
         positions, and every Monte Carlo run draws its true nodes from this description.
         None: the nodes are known exactly (the letter).
+    mission : locsec.mission.Mission, optional
+        Where the mission must end (``arrive_within`` around ``goal``). The rollout keeps every
+        controller to it (:func:`locsec.mission.mission_filter`); None: no requirement (the
+        letter).
     """
 
     network: Network
@@ -61,6 +65,7 @@ class Plant:
     steps: int
     safety: Any = None
     node_uncertainty: Any = None
+    mission: Any = None
 
 
 class Decision(NamedTuple):

@@ -161,9 +161,13 @@ class TaylorController:
             p_pred = plant.dynamics.predict_position(x_ce, nominal, steps=2)
         s = self.settings
         net = plant.network
-        if plant.safety is not None and not plant.safety.is_empty:
-            # The rollout's safety filter projects the unclipped step onto the safe set and the
-            # box: that is the exact solution of the constrained P2 (13).
+        mission = getattr(plant, "mission", None)
+        if (plant.safety is not None and not plant.safety.is_empty) or (
+            mission is not None and not mission.is_free
+        ):
+            # The rollout's safety and mission filters project the unclipped step onto the safe
+            # set, the terminal-feasible set and the box: that is the exact solution of P2 (13)
+            # under those constraints.
             z = net.grad_det_fim(p_pred)
             delta = _clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX))
             return Decision(delta, target=(-0.5 * s.alpha * dt) * z)

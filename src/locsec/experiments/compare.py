@@ -54,6 +54,12 @@ COMPARE_COLUMNS = (
     "adversary",
     "smoothed_rmse",
     "smoothed_rmse_se",
+    "target",
+    "deviation",
+    "deviation_p90",
+    "final_offset_p90",
+    "arrived",
+    "goal_offset",
 )
 
 
@@ -159,8 +165,11 @@ class Comparison:
             text += f" D={d_max:g}"
         if objective != "det_j":
             text += f" {objective}"
-        # The scenario's controller.options apply to its own controller's rows only: shown.
-        shown = {k: v for k, v in compare_options(self.scenario, name).items() if k != "horizon"}
+        # The scenario's controller.options apply to its own controller's rows only: shown,
+        # except what the row sets itself (horizon, objective) and a target it does not read.
+        own = compare_options(self.scenario, name)
+        skip = {"horizon", "objective"} | ({"target"} if objective != "posterior" else set())
+        shown = {k: v for k, v in own.items() if k not in skip}
         if shown:
             text += " " + ",".join(
                 f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
@@ -191,9 +200,7 @@ class Comparison:
                 fields = {
                     "controller": name,
                     "alpha": alpha,
-                    "horizon": key[1],
-                    "d_max": key[2],
-                    "objective": key[3],
+                    **_ran_with(result, key),
                     "adversary": adversary,
                     "decision_us": _decision_us(result),
                 }
@@ -211,6 +218,21 @@ class Comparison:
             found.append(safety_warning(labelled))
         found.append(safety_warning({"nominal": self.nominal, "random": self.random}))
         return [w for w in found if w is not None]
+
+
+def _ran_with(result: Rollout, key: tuple[Any, ...]) -> dict[str, Any]:
+    """A row's ``horizon``, ``d_max``, ``objective`` and ``target``, read from the controller
+    that produced it (:attr:`Rollout.controller_options`), never from the request; empty for
+    the nominal and random rows."""
+    if key[0] is None:
+        return {"horizon": None, "d_max": None, "objective": None, "target": None}
+    ran = result.controller_options
+    return {
+        "horizon": None if key[1] is None else ran.get("horizon", key[1]),
+        "d_max": ran.get("d_max", key[2]),
+        "objective": ran.get("objective", "det_j"),
+        "target": ran.get("target"),
+    }
 
 
 def _decision_us(result: Rollout) -> float:
@@ -276,7 +298,9 @@ def compare(
         posterior_alphas,
     ):
         options: dict[str, Any] = {} if horizon is None else {"horizon": horizon}
-        if objective != "det_j":
+        if name in POSTERIOR_CONTROLLERS:
+            # Explicit for every row, det_j too: the scenario's own options must not turn a
+            # det_j row into a posterior one (the row is labelled by what it ran).
             options["objective"] = objective
         variant = compare_variant(scenario, name, d_max)
         results[(name, horizon, d_max, objective)] = {

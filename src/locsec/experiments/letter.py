@@ -39,10 +39,13 @@ FIG2_COLUMNS = (
     "pcrb",
     "pcrb_se",
     "final_offset",
+    "deviation",
+    "deviation_p90",
+    "arrived",
 )
 
 
-FIG3_COLUMNS = ("alpha", "psi", "chi", "final_offset")
+FIG3_COLUMNS = ("alpha", "psi", "chi", "final_offset", "deviation", "deviation_p90", "arrived")
 
 
 Progress = Callable[[int], None]
@@ -79,8 +82,9 @@ class Experiment:
     def fig2_rows(self) -> list[tuple[Any, ...]]:
         """Rows of ``fig2.csv``: mean trajectory, mean det J, the adversary's position RMSE and
         its posterior bound (:func:`locsec.metrics.pcrb`) per step, each with its standard
-        error; ``final_offset`` (:func:`locsec.metrics.final_offset`, one value per policy) is
-        repeated on each of its rows."""
+        error; the per-run effort of the policy (``final_offset``, ``deviation`` and its 90th
+        percentile, against each run's nominal twin, and the fraction ``arrived``;
+        :func:`locsec.metrics.summary`), one value per policy, is repeated on each of its rows."""
         labelled = [("nominal", None, self.nominal), ("random", None, self.random)]
         name = self.scenario.controller.name
         labelled += [(name, a, self.secrecy[a]) for a in self.fig2_alphas]
@@ -91,20 +95,21 @@ class Experiment:
             sem = metrics.sem_det_j(result)
             rmse, rmse_se = metrics.adversary_rmse(result), metrics.rmse_se(result)
             bound, bound_se = metrics.pcrb(result), metrics.pcrb_se(result)
-            offset = metrics.final_offset(result, self.nominal)
+            effort = _effort(result, self.nominal)
             for t in range(det.size):
-                stats = (det[t], sem[t], rmse[t], rmse_se[t], bound[t], bound_se[t], offset)
+                stats = (det[t], sem[t], rmse[t], rmse_se[t], bound[t], bound_se[t], *effort)
                 rows.append((label, alpha, t, xy[t, 0], xy[t, 1], *stats))
         return rows
 
-    def fig3_rows(self) -> list[tuple[float, float, float, float]]:
-        """Rows of ``fig3.csv``: psi, chi and the final offset for each alpha."""
+    def fig3_rows(self) -> list[tuple[float, ...]]:
+        """Rows of ``fig3.csv``: psi, chi (the letter's: of the mean paths) and the per-run
+        effort (final offset, deviation and its 90th percentile, arrival) for each alpha."""
         return [
             (
                 a,
                 metrics.psi(self.nominal, self.secrecy[a]),
                 metrics.chi(self.nominal, self.secrecy[a]),
-                metrics.final_offset(self.secrecy[a], self.nominal),
+                *_effort(self.secrecy[a], self.nominal),
             )
             for a in self.fig3_alphas
         ]
@@ -163,6 +168,13 @@ class Experiment:
             safety_warning({"nominal": self.nominal, "random": self.random, **labelled}),
         ]
         return [w for w in found if w is not None]
+
+
+def _effort(result: Rollout, nominal: Rollout) -> tuple[float, float, float, float]:
+    """``(final_offset, deviation, deviation_p90, arrived)`` of ``result``, run by run against
+    its nominal twin (:func:`locsec.metrics.summary`)."""
+    s = metrics.summary(result, nominal)
+    return s["final_offset"], s["deviation"], s["deviation_p90"], s["arrived"]
 
 
 def with_overrides(

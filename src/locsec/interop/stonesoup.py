@@ -36,9 +36,9 @@ The input
 The adversary that knows the applied input (``input_knowledge="applied"``, locsec's default)
 gets it as Stone Soup's control input: the predictor's ``LinearControlModel`` with ``B`` (in
 Stone Soup order: rows ``v_x``, ``v_y``) adds ``B u_t`` to every predicted particle, with no
-control noise. ``"nominal"`` passes the nominal input instead, and ``"none"`` a zero input with
-the velocity variances of ``Q`` inflated by ``unknown_input_std^2`` (the constant-velocity
-model of :class:`~locsec.adversary.ParticleFilter`).
+control noise. ``"nominal"`` passes the nominal input instead, and ``"none"`` a zero input,
+both with the velocity variances of ``Q`` inflated by ``unknown_input_std^2`` (the input they
+do not know; :class:`~locsec.adversary.ParticleFilter`).
 
 Not a hot path
 --------------
@@ -290,7 +290,8 @@ def transition_model(
 
     Stone Soup order: ``transition_matrix = P A P^T``, ``covariance_matrix = P Q P^T`` with
     ``Q`` the adversary's motion noise (:func:`locsec.adversary.motion_noise`: ``dynamics.q``,
-    plus ``unknown_input_std^2`` on the velocities for ``input_knowledge="none"``). The model is
+    plus ``unknown_input_std^2`` on the velocities for ``input_knowledge`` ``"none"`` and
+    ``"nominal"``). The model is
     time-invariant: one call is one step of ``dynamics.dt`` whatever the time interval.
     """
     if not isinstance(dynamics, DoubleIntegrator):
