@@ -265,7 +265,9 @@ def test_interrupt_at_start_up_or_while_computing_is_one_line(tmp_path, sig, cod
     proc.send_signal(sig)
     tic = time.perf_counter()
     _, err = proc.communicate(timeout=30)
-    assert time.perf_counter() - tic < 2.0  # queued work dropped, not waited for
+    # Queued work dropped, not waited for (waiting would take the whole run, minutes): a liveness
+    # bound a loaded 2-core machine meets, not a speed target (that belongs in benchmarks/).
+    assert time.perf_counter() - tic < 10.0
     assert proc.returncode == code, err
     assert err == "locsec: interrupted\n"
     assert not (tmp_path / "o").exists() and not list(tmp_path.iterdir())

@@ -339,7 +339,9 @@ def test_interrupt_stops_two_workers_at_once_and_keeps_finished_points(tmp_path,
     _, err = proc.communicate(timeout=30)
     elapsed = time.perf_counter() - tic
     assert proc.returncode == code, err
-    assert elapsed < 2.0, f"{elapsed:.1f} s from the signal to the exit"
+    # A liveness bound, not a speed target: a loaded 2-core machine once took 2.05 s where 2 was
+    # asked, failing CI on a clean clone (issue 20); waiting for the points would take minutes.
+    assert elapsed < 10.0, f"{elapsed:.1f} s from the signal to the exit"
     assert err.count("\n") == 1 and err.startswith("locsec: interrupted: ") and "resume" in err
     # Local workers are killed and reaped before the exit; Dask's nannies stop theirs just after.
     deadline = time.time() + (5 if extra else 0)

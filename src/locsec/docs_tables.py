@@ -172,6 +172,7 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         AdversarySpec,
         ControllerSpec,
         DynamicsSpec,
+        MissionSpec,
         MonteCarloSpec,
         NetworkSpec,
         NodeSpec,
@@ -196,6 +197,7 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         ("[monte_carlo]", MonteCarloSpec, ()),
         ("[safety]", SafetySpec, ()),
         ("[[safety.keep_out]]", ZoneSpec, ()),
+        ("[mission]", MissionSpec, ()),
     ]
     return [(name, model, _doc_sources(model, src)) for name, model, src in tables]
 
