@@ -358,7 +358,6 @@ def test_tracks_known_input_target_near_posterior_bound(letter, letter_plant, rn
     ("kwargs", "field"),
     [
         ({"roughening": 0.1}, "roughening"),
-        ({"kernel": "numba"}, "kernel"),
         ({"kernel": "fortran"}, "kernel"),
         ({"n_particles": 0}, "particles"),
         ({"prior_std": [1.0, 1.0, -0.1, 0.1]}, "prior_std"),

@@ -51,7 +51,6 @@ def test_a_range_sigma_beside_a_node_table_is_an_error_even_at_its_default():
 @pytest.mark.parametrize(
     ("extra", "field"),
     [
-        ('[adversary]\nfilter = "bootstrap"\nkernel = "numba"\n', "adversary.kernel"),
         (
             '[controller]\nname = "horizon"\n'
             'options = { horizon = 3, objective = "posterior", solver = "ipopt" }\n',

@@ -204,24 +204,6 @@ def test_ipopt_det_j_of_a_sensor_network():
         assert float(f(p)) == pytest.approx(float(net.det_fim(np.array(p))), rel=1e-12)
 
 
-def test_numba_kernel_refuses_sensor_networks():
-    from locsec import kernels
-
-    net = mixed_plant().network
-    with pytest.raises(ValidationError) as err:
-        kernels.predict_and_weigh(
-            np.zeros((1, 2, 4)),
-            np.zeros((1, 2, 4)),
-            np.eye(4),
-            1.0,
-            np.zeros((1, 2)),
-            net.nodes,
-            net.sigma,
-            np.zeros((1, net.n_nodes)),
-        )
-    assert err.value.field == "adversary.kernel"
-
-
 #: The filter's RMSE over the root mean square PCRB at every step, for each example network,
 #: as the README documents it (the posterior bound is a bound for the MMSE estimator, and the
 #: particle filter's approximation costs at most this much on these networks).

@@ -350,7 +350,6 @@ def test_scenario_files_describe_uncertain_nodes() -> None:
         ),
         (_TABLE + "", None),
         (_TABLE.replace("[network]\n", "[network]\nposition_std = 1.0\n"), "network.position_std"),
-        (_TABLE + '[adversary]\nfilter = "bootstrap"\nkernel = "numba"\n', "adversary.kernel"),
         (
             _TABLE + '[controller]\nname = "horizon"\nnodes = "expected"\n'
             'options = { objective = "posterior" }\n',

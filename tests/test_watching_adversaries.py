@@ -156,5 +156,5 @@ def test_scenario_filter_setting_builds_the_rao_blackwellised_filter():
         letter_scenario().with_updates({"adversary.filter": "kalman"})
     assert "adversary.filter" in str(info.value)
     with pytest.raises(ValidationError) as info:
-        scenario.with_updates({"adversary.kernel": "numba"})
+        scenario.with_updates({"adversary.kernel": "fortran"})
     assert "adversary.kernel" in str(info.value)

@@ -297,10 +297,10 @@ def _build_parser() -> argparse.ArgumentParser:
         )
         p.add_argument(
             "--kernel",
-            choices=("numpy", "numba"),
+            choices=("auto", "numpy", "numba"),
             default=None,
-            help="adversary filter kernel (numba: the 'fast' extra, bootstrap filter only; "
-            "default: the scenario's, numpy)",
+            help="adversary filter kernel (numba: the 'fast' extra, compiled, both filters; auto: "
+            "numba where installed; default: the scenario's, auto)",
         )
         p.add_argument(
             "--filter",

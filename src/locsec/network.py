@@ -403,7 +403,6 @@ class Network:
         first: list[Any] = [0.0] * len(groups.refs)  # sum w e, per group
         second: list[Any] = [0.0] * len(groups.refs)  # sum w e^2, per group
         acc: Any = 0.0
-        const = 0.0
         for j in range(self.n_nodes):
             code = int(self._code[j])
             qx, qy = self.nodes[..., j, 0], self.nodes[..., j, 1]
@@ -437,15 +436,26 @@ class Network:
                     )
             z = resid / std
             acc = acc - 0.5 * z * z - np.log(std)
-            const -= 0.5 * _LOG_2PI
-        for k, (idx, total) in enumerate(zip(groups.members, groups.totals, strict=True)):
-            sig = self._std[idx]
+        for k, total in enumerate(groups.totals):
             # Sherman-Morrison: e^T S^-1 e = sum w e^2 - (sum w e)^2 / W; det S = prod sigma^2 W.
             acc = acc - 0.5 * (second[k] - first[k] * first[k] / total)
+        shape = np.broadcast_shapes(np.shape(px), np.shape(column(0)))
+        return np.broadcast_to(acc + self._loglik_constant(), shape).astype(float, copy=True)
+
+    def _loglik_constant(self) -> float:
+        """The constant term of :meth:`_loglik` (also the compiled kernel's,
+        :func:`locsec.kernels.sensor_table`): ``-log(2 pi) / 2`` per node outside the TDOA
+        groups, and each group's ``-log det S / 2`` and Gaussian constant."""
+        groups = self._groups
+        const = 0.0
+        for j in range(self.n_nodes):
+            if int(self._code[j]) != 3:
+                const -= 0.5 * _LOG_2PI
+        for idx, total in zip(groups.members, groups.totals, strict=True):
+            sig = self._std[idx]
             const -= float(np.log(sig).sum()) + 0.5 * np.log(total)
             const -= 0.5 * (len(idx) - 1) * _LOG_2PI
-        shape = np.broadcast_shapes(np.shape(px), np.shape(column(0)))
-        return np.broadcast_to(acc + const, shape).astype(float, copy=True)
+        return float(const)
 
     # -- information -------------------------------------------------------------------------
     def fim(self, p: ArrayLike) -> NDArray[np.float64]:

@@ -418,7 +418,13 @@ class AdversarySpec(_Model):
         Rao-Blackwellised (marginalised) filter, particles for the position and a Kalman
         filter for the velocity given each particle's path (Schön, Gustafsson and Nordlund
         2005; :class:`~locsec.adversary.RaoBlackwellisedFilter`), which needs fewer particles
-        for the same accuracy and has no numba kernel or roughening.
+        for the same accuracy and has no roughening.
+    kernel : {"auto", "numpy", "numba"}
+        How the filter steps: ``"numpy"`` (the reference), ``"numba"`` (one compiled pass per
+        run, :mod:`locsec.kernels`, the ``fast`` extra: both filters, every sensor model,
+        uncertain nodes; the same random numbers, results equal to rounding) or ``"auto"``
+        (default): numba where it is installed and the filter's motion model is the double
+        integrator, else numpy.
     emulation : {"independent", "oracle"}
         How the agent emulates this filter (footnote 3): ``"independent"`` (its own copy of
         the filter, its own particles, on ranges it simulates from its own state estimate with
@@ -442,7 +448,7 @@ class AdversarySpec(_Model):
     resampling: Literal["systematic", "multinomial", "residual"] = "systematic"
     ess_threshold: _number("fraction") = 0.5
     roughening: Std = 0.0
-    kernel: Literal["numpy", "numba"] = "numpy"
+    kernel: Literal["auto", "numpy", "numba"] = "auto"
     emulation: Literal["independent", "oracle"] = "independent"
     prior_center: Literal["drawn", "truth"] = "drawn"
     filter: Literal["bootstrap", "rbpf"] = "rbpf"
@@ -1078,15 +1084,6 @@ class Scenario(_Model):
         if network.plain:
             return []
         found = []
-        if self.adversary.kernel == "numba":
-            found.append(
-                ValidationError(
-                    "adversary.kernel",
-                    "numba",
-                    "the numba kernel covers range-only networks; use kernel = 'numpy' for "
-                    "sensor models",
-                )
-            )
         options = self.controller.options
         if options.get("objective") == "posterior" and options.get("solver") == "ipopt":
             found.append(
@@ -1102,15 +1099,6 @@ class Scenario(_Model):
     def _uncertainty_problems(self) -> list[ValidationError]:
         """Settings that uncertain node positions (footnote 1) do not support."""
         found = []
-        if self.adversary.kernel == "numba":
-            found.append(
-                ValidationError(
-                    "adversary.kernel",
-                    "numba",
-                    "the numba kernel uses one node set for every run; use kernel = 'numpy' "
-                    "with uncertain nodes (position_std or candidates)",
-                )
-            )
         if self.adversary.emulation == "oracle":
             found.append(
                 ValidationError(

@@ -417,8 +417,7 @@ def observe(
     estimates = np.empty((runs, steps + 1, 4))
     covariances = np.empty((runs, steps + 1, 4, 4))
     for t, belief in enumerate(filter_beliefs(result, adversary, seed)):
-        estimates[:, t] = adversary.estimate(belief)
-        covariances[:, t] = adversary.covariance(belief)
+        estimates[:, t], covariances[:, t] = _moments(adversary, belief)
     fields = {
         "nominal": result.nominal,
         "deltas": result.deltas,
@@ -474,6 +473,14 @@ def filter_beliefs(result: Rollout, adversary: Any, seed: int) -> Iterator[Any]:
         yield belief
 
 
+def _moments(adversary: Any, belief: Any) -> tuple[FloatArray, FloatArray]:
+    """Estimate and covariance of ``belief``: the filter's :meth:`moments` (compiled with its
+    kernel), or ``estimate`` and ``covariance`` of another adversary (Stone Soup's)."""
+    if isinstance(adversary, ParticleFilter):
+        return adversary.moments(belief)  # type: ignore[return-value]
+    return adversary.estimate(belief), adversary.covariance(belief)
+
+
 def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
     """The plant a controller decides with: ``plant`` with the network it plans against.
 
@@ -510,10 +517,6 @@ def _with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
             type(adversary).__name__,
             "filters with one node set; with uncertain nodes (a node set per run) use locsec's "
             "ParticleFilter or RaoBlackwellisedFilter",
-        )
-    if getattr(adversary, "kernel", "numpy") == "numba":
-        raise ValidationError(
-            "adversary.kernel", "numba", "uses one node set for every run: use 'numpy'"
         )
     return replace(adversary, network=RunNetwork(adversary.network, true_nodes))
 
@@ -615,10 +618,9 @@ def _rollout_chunk(
     # Each run's prior centre (the agent knows the adversary's prior, not its noise).
     center = _prior_centres(adversary, children, sizes, runs)
     belief = adversary.init(filter_rngs[0], runs, center)
-    estimates[:, 0] = adversary.estimate(belief)
-    covariances[:, 0] = adversary.covariance(belief)
+    estimates[:, 0], covariances[:, 0] = adversary.moments(belief)
     emu_belief = adversary.init(emu_rngs[0], runs, center) if independent else belief
-    emulated[:, 0] = adversary.estimate(emu_belief)
+    emulated[:, 0] = adversary.moments(emu_belief, covariance=False)[0]
     memory = None
     for t in range(steps):
         x = states[:, t]
@@ -649,8 +651,7 @@ def _rollout_chunk(
         ranges = truth.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
         filter_input = adversary.filter_input(u, pi_t)
         belief = watcher.step(belief, filter_input, ranges, filter_rngs[t + 1])
-        estimates[:, t + 1] = adversary.estimate(belief)
-        covariances[:, t + 1] = adversary.covariance(belief)
+        estimates[:, t + 1], covariances[:, t + 1] = adversary.moments(belief)
         measured[:, t] = ranges
         if independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
             err = self_err[:, t + 1, :2] if t + 1 < steps else last_err[:, :2]
@@ -658,7 +659,7 @@ def _rollout_chunk(
             emu_belief = adversary.step(emu_belief, filter_input, emu_ranges, emu_rngs[t + 1])
         else:
             emu_belief = belief
-        emulated[:, t + 1] = adversary.estimate(emu_belief)
+        emulated[:, t + 1] = adversary.moments(emu_belief, covariance=False)[0]
     det_j = truth.det_fim(states[..., :2])
     safety_fields: dict[str, FloatArray] = {}
     if safety is not None:

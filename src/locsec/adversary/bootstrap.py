@@ -27,7 +27,7 @@ Settings the letter leaves open, with their defaults (see the README for which r
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -91,9 +91,13 @@ class ParticleFilter:
         (``1.0``: every step; ``0.0``: never).
     roughening : float
         Roughening constant ``K`` (0 turns it off).
-    kernel : {"numpy", "numba"}
-        ``"numba"`` fuses prediction and likelihood in one compiled pass (the ``fast`` extra,
-        :mod:`locsec.kernels`); same random numbers, results equal to rounding.
+    kernel : {"numpy", "numba", "auto"}
+        How :meth:`step` and :meth:`moments` compute: ``"numpy"`` (the reference), ``"numba"``
+        (one compiled pass per run: prediction, the likelihood of every sensor model,
+        weights, effective sample size and systematic resampling; :mod:`locsec.kernels`, the
+        ``fast`` extra) with the same random numbers and results equal to rounding, or
+        ``"auto"``: numba where it is installed and the motion model is the double integrator,
+        else numpy. Stored resolved (``"numpy"`` or ``"numba"``).
     """
 
     dynamics: DoubleIntegrator
@@ -107,7 +111,7 @@ class ParticleFilter:
     resampling: str = "systematic"
     ess_threshold: float = 0.5
     roughening: float = 0.0
-    kernel: Literal["numpy", "numba"] = "numpy"
+    kernel: Literal["numpy", "numba", "auto"] = "numpy"
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_particles, int | np.integer) or self.n_particles < 1:
@@ -124,19 +128,9 @@ class ParticleFilter:
             require_finite(name, value)
             if value < 0:
                 raise ValidationError(name, value, "must be non-negative")
-        if self.kernel not in ("numpy", "numba"):
-            raise ValidationError("kernel", self.kernel, "must be 'numpy' or 'numba'")
-        if self.kernel == "numba" and not kernels.available():
-            raise ValidationError("kernel", self.kernel, "needs numba: pip install 'locsec[fast]'")
         if self.ess_threshold > 1:
             raise ValidationError("ess_threshold", self.ess_threshold, "must be in [0, 1]")
-        if self.kernel == "numba" and not isinstance(self.dynamics, DoubleIntegrator):
-            raise ValidationError(
-                "kernel",
-                self.kernel,
-                "the numba kernel is for the double-integrator motion model; use kernel = "
-                f"'numpy' with the {type(self.dynamics).__name__} motion model",
-            )
+        object.__setattr__(self, "kernel", check_kernel(self.kernel, self.dynamics))
         q = np.array(self.dynamics.q)
         if self.input_knowledge == "none":
             q[2:, 2:] += self.unknown_input_std**2 * np.eye(2)
@@ -151,6 +145,9 @@ class ParticleFilter:
         )
         object.__setattr__(self, "_noise_factor", factor)
         object.__setattr__(self, "_diagonal_noise", diagonal)
+        object.__setattr__(
+            self, "_table", kernels.sensor_table(self.network) if self.kernel == "numba" else None
+        )
 
     # -- the four steps --------------------------------------------------------------------
     def init(
@@ -161,10 +158,16 @@ class ParticleFilter:
         ``center`` ``(R, 4)`` gives each run's prior mean (default ``prior_mean``).
         """
         check_particle_memory(runs, self.n_particles)
+        log_w = np.full((runs, self.n_particles), -np.log(self.n_particles))
+        if self.kernel == "numba":
+            mean = self.prior_mean if center is None else np.asarray(center, dtype=float)
+            particles = kernels.prior_particles(
+                rng, runs, self.n_particles, mean, self.prior_std, 4
+            )
+            return FilterState(particles, log_w)
         z = rng.standard_normal((runs, self.n_particles, 4))
         mean = self.prior_mean if center is None else np.asarray(center, dtype=float)[:, None]
         particles = mean + z * self.prior_std
-        log_w = np.full((runs, self.n_particles), -np.log(self.n_particles))
         return FilterState(particles, log_w)
 
     def filter_input(self, applied: ArrayLike, nominal: ArrayLike) -> FloatArray:
@@ -262,26 +265,63 @@ class ParticleFilter:
     def step(
         self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: np.random.Generator
     ) -> FilterState:
-        """Predict with input ``u``, update with ``ranges``, resample if needed."""
+        """Predict with input ``u``, update with ``ranges``, resample if needed.
+
+        With ``kernel="numba"`` one compiled pass (:func:`locsec.kernels.fused_step`), the same
+        random numbers in the same order.
+        """
         if self.kernel == "numba":
-            require_finite("ranges", np.asarray(ranges, dtype=float))
-            noise = rng.standard_normal(state.particles.shape)
-            particles, loglik = kernels.predict_and_weigh(
-                state.particles,
-                noise,
-                self._noise_factor,
-                self.dynamics.dt,  # type: ignore[attr-defined]
-                np.asarray(u, dtype=float),
-                self.network.nodes,
-                self.network.sigma,
-                np.asarray(ranges, dtype=float),
+            noise_map = (
+                np.diag(self._diagonal_noise)  # type: ignore[attr-defined]
+                if self._diagonal_noise is not None  # type: ignore[attr-defined]
+                else self._noise_factor.T  # type: ignore[attr-defined]
             )
-            state = self.reweight(FilterState(particles, state.log_weights), loglik)
+            particles, log_w = self._fused(state, noise_map[None], u, ranges, rng)
+            state = FilterState(particles, log_w)
+            if self.resampling == "systematic":
+                return state
         else:
             state = self.predict(state, u, rng)
             state = self.update(state, ranges)
         # The predicted arrays are this step's own: resampling may overwrite them.
         return self._resample(state, rng, force=False, in_place=True)
+
+    def _fused(
+        self, state: Any, noise_map: FloatArray, u: ArrayLike, ranges: ArrayLike, rng: Any
+    ) -> tuple[FloatArray, FloatArray]:
+        """The compiled step of either filter (``noise_map``: see
+        :func:`locsec.kernels.fused_step`); systematic resampling and roughening inside it."""
+        r = np.asarray(ranges, dtype=float)
+        require_finite("ranges", r)
+        n = state.log_weights.shape[1]
+        systematic = self.resampling == "systematic"
+        return kernels.fused_step(
+            state.particles,
+            state.log_weights,
+            noise_map,
+            self.dynamics.dt,  # type: ignore[attr-defined]
+            np.asarray(u, dtype=float),
+            r,
+            self._table,  # type: ignore[attr-defined]
+            rng,
+            threshold=self.ess_threshold * n,
+            systematic=systematic,
+            roughening=self.roughening * n ** (-1.0 / 4.0) if systematic else 0.0,
+        )
+
+    def moments(
+        self, state: FilterState, covariance: bool = True
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """:meth:`estimate` and :meth:`covariance` of ``state`` (None without
+        ``covariance``), by the compiled kernel with ``kernel="numba"`` (equal to rounding,
+        with no temporary of the particle count)."""
+        if self.kernel != "numba":
+            return self.estimate(state), (self.covariance(state) if covariance else None)
+        mean, cov = kernels.weighted_moments(state.particles, state.log_weights, covariance)
+        conditional = getattr(state, "velocity_covariance", None)
+        if cov is not None and conditional is not None:
+            cov[:, 2:, 2:] += conditional
+        return mean, cov
 
     @staticmethod
     def estimate(state: FilterState) -> FloatArray:
@@ -329,6 +369,24 @@ def check_prior(
             "input_knowledge", input_knowledge, "must be 'applied', 'nominal' or 'none'"
         )
     return mean, std
+
+
+def check_kernel(kernel: str, dynamics: Any) -> str:
+    """The ``kernel`` setting checked and resolved (:func:`locsec.kernels.resolve`): ``"auto"``
+    becomes ``"numba"`` or ``"numpy"``; ``"numba"`` needs numba and the double integrator."""
+    if kernel not in kernels.KERNELS:
+        raise ValidationError("kernel", kernel, "must be 'numpy', 'numba' or 'auto'")
+    linear = isinstance(dynamics, DoubleIntegrator)
+    if kernel == "numba" and not kernels.available():
+        raise ValidationError("kernel", kernel, "needs numba: pip install 'locsec[fast]'")
+    if kernel == "numba" and not linear:
+        raise ValidationError(
+            "kernel",
+            kernel,
+            "the numba kernel is for the double-integrator motion model; use kernel = "
+            f"'numpy' or 'auto' with the {type(dynamics).__name__} motion model",
+        )
+    return kernels.resolve(kernel, linear)
 
 
 def check_particle_memory(runs: int, n_particles: int) -> None:

@@ -41,6 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from locsec import kernels
 from locsec.adversary.bootstrap import FilterState, ParticleFilter, check_particle_memory
 from locsec.adversary.smoother import motion_noise as _motion_noise
 from locsec.dynamics import DoubleIntegrator
@@ -80,8 +81,10 @@ class RaoBlackwellisedFilter(ParticleFilter):
     The settings are :class:`~locsec.adversary.ParticleFilter`'s, with the same meanings and
     defaults, except:
 
-    - ``roughening`` must be 0 (the velocity needs none: it is not sampled);
-    - ``kernel`` must be ``"numpy"``.
+    - ``roughening`` must be 0 (the velocity needs none: it is not sampled).
+
+    ``kernel="numba"`` (or ``"auto"`` with numba installed) runs :meth:`step` and
+    :meth:`moments` compiled (:func:`locsec.kernels.fused_step`), the same random numbers.
 
     ``input_knowledge="none"`` inflates the velocity block of ``Q`` by ``unknown_input_std^2``
     as the bootstrap filter does (:func:`~locsec.adversary.smoother.motion_noise`).
@@ -105,10 +108,6 @@ class RaoBlackwellisedFilter(ParticleFilter):
         if self.roughening != 0:
             raise ValidationError(
                 "roughening", self.roughening, "must be 0 for the Rao-Blackwellised filter"
-            )
-        if self.kernel != "numpy":
-            raise ValidationError(
-                "kernel", self.kernel, "must be 'numpy' for the Rao-Blackwellised filter"
             )
         q = _motion_noise(self.dynamics, self.input_knowledge, self.unknown_input_std)
         q.setflags(write=False)
@@ -139,10 +138,13 @@ class RaoBlackwellisedFilter(ParticleFilter):
             if mean.shape != (runs, 4):
                 raise ValidationError("center", mean.shape, f"must have shape {(runs, 4)}")
             require_finite("center", mean)
-        z = rng.standard_normal((runs, n, 2))
-        particles = np.empty((runs, n, 4))
-        particles[..., :2] = mean[:, None, :2] + z * self.prior_std[:2]
-        particles[..., 2:] = mean[:, None, 2:]
+        if self.kernel == "numba":
+            particles = kernels.prior_particles(rng, runs, n, mean, self.prior_std, 2)
+        else:
+            z = rng.standard_normal((runs, n, 2))
+            particles = np.empty((runs, n, 4))
+            particles[..., :2] = mean[:, None, :2] + z * self.prior_std[:2]
+            particles[..., 2:] = mean[:, None, 2:]
         cov = np.broadcast_to(np.diag(self.prior_std[2:] ** 2), (runs, 2, 2)).copy()
         log_w = np.full((runs, n), -np.log(n))
         return RaoBlackwellisedState(particles, log_w, cov)
@@ -157,9 +159,21 @@ class RaoBlackwellisedFilter(ParticleFilter):
         x = state.particles
         runs, n = x.shape[:2]
         u = np.asarray(u, dtype=float)
+        noise_map, new_cov = self._transition(state.velocity_covariance)
+        out = np.matmul(rng.standard_normal((runs, n, 2)), noise_map)
+        out += x @ self.dynamics.a.T
+        input_term = np.zeros((runs, 1, 4))
+        input_term[:, 0, 2:] = u
+        out += input_term
+        return RaoBlackwellisedState(out, state.log_weights, new_cov)
+
+    def _transition(self, cov: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The map ``(R, 2, 4)`` from two standard normals per particle to its move (position
+        draw and velocity-mean correction), and the next velocity covariance ``P'`` ``(R, 2,
+        2)``, from ``P`` (module docstring): the same for every particle of a run."""
+        runs = cov.shape[0]
         dt = self.dynamics.dt
         q = self._q  # type: ignore[attr-defined]
-        cov = state.velocity_covariance
         c_pp = dt * dt * cov + q[:2, :2]
         c_vp = dt * cov + q[2:, :2]
         c_vv = cov + q[2:, 2:]
@@ -175,14 +189,9 @@ class RaoBlackwellisedFilter(ParticleFilter):
         noise_map = np.empty((runs, 2, 4))
         noise_map[:, :, :2] = np.swapaxes(eigvec * root[:, None, :], 1, 2)
         noise_map[:, :, 2:] = np.swapaxes(gain, 1, 2)
-        out = np.matmul(rng.standard_normal((runs, n, 2)), noise_map)
-        out += x @ self.dynamics.a.T
-        input_term = np.zeros((runs, 1, 4))
-        input_term[:, 0, 2:] = u
-        out += input_term
         new_cov = c_vv - gain @ np.swapaxes(gain, 1, 2)
         new_cov = 0.5 * (new_cov + np.swapaxes(new_cov, 1, 2))
-        return RaoBlackwellisedState(out, state.log_weights, new_cov)
+        return noise_map, new_cov
 
     def reweight(  # type: ignore[override]
         self, state: RaoBlackwellisedState, log_likelihood: ArrayLike
@@ -227,8 +236,19 @@ class RaoBlackwellisedFilter(ParticleFilter):
         ranges: ArrayLike,
         rng: np.random.Generator,
     ) -> RaoBlackwellisedState:
-        """Predict with input ``u``, update with ``ranges``, resample if needed."""
-        state = self.update(self.predict(state, u, rng), ranges)
+        """Predict with input ``u``, update with ``ranges``, resample if needed.
+
+        With ``kernel="numba"`` one compiled pass (:func:`locsec.kernels.fused_step`), the same
+        random numbers in the same order.
+        """
+        if self.kernel == "numba":
+            noise_map, new_cov = self._transition(state.velocity_covariance)
+            particles, log_w = self._fused(state, noise_map, u, ranges, rng)
+            state = RaoBlackwellisedState(particles, log_w, new_cov)
+            if self.resampling == "systematic":
+                return state
+        else:
+            state = self.update(self.predict(state, u, rng), ranges)
         # The predicted arrays are this step's own: resampling may overwrite them.
         return self._resample(state, rng, force=False, in_place=True)
 

@@ -441,7 +441,8 @@ def watching_adversary(scenario: Scenario, name: str, plant: Any = None) -> Any:
         input_knowledge="applied",
         resampling=base.resampling,
         ess_threshold=base.ess_threshold,
-        **({} if name == "rbpf" else {"roughening": base.roughening, "kernel": base.kernel}),
+        kernel=base.kernel,
+        **({} if name == "rbpf" else {"roughening": base.roughening}),
     )
 
 

@@ -238,7 +238,7 @@ def run_experiment(
         Alphas of the psi/chi trade-off (none: no Fig. 3).
     runs, seed, particles : int, optional
         Override the scenario's Monte Carlo runs, seed and particle count.
-    kernel : {"numpy", "numba"}, optional
+    kernel : {"auto", "numpy", "numba"}, optional
         Override the adversary filter's kernel.
     filter : {"bootstrap", "rbpf"}, optional
         Override the adversary's filter.
