@@ -1,16 +1,24 @@
 """The whole ``locsec reproduce`` at its defaults and at N = 1e5 particles: wall time and peak RSS.
 
-Each configuration runs in a fresh interpreter (imports included, as a user would run it),
-``repeats`` times, the configurations interleaved so that they see the same machine load; the
-JSON records the median wall time and the largest peak RSS. ``defaults`` is the default
-(Rao-Blackwellised filter, 2000 particles); ``bootstrap_8000`` is locsec 0.2.0's default (the
-bootstrap filter at 8000 particles), measured side by side; ``numba_bootstrap_8000`` the
-bootstrap filter with the compiled kernel.
+Each configuration runs in a fresh interpreter (imports included, as a user would run it:
+``locsec reproduce`` writes its CSV, JSON and figures), ``repeats`` times, the configurations
+interleaved so that they see the same machine load; the JSON records the median wall time, the
+child's CPU time (user + system: the work, whatever the load) and the largest peak RSS.
+
+- ``defaults``: the default (Rao-Blackwellised filter, 2000 particles, ``kernel = "auto"``:
+  the compiled kernel where numba is installed);
+- ``defaults_numpy``: the same with ``--kernel numpy`` (the reference kernel), side by side;
+- ``bootstrap_8000``: locsec 0.2.0's default (the bootstrap filter at 8000 particles), default
+  kernel;
+- ``particles_1e5``: ``--particles 100000`` (default kernel; ``--repeats-1e5`` runs).
+
+The compiled kernels are compiled and cached before the timings (one untimed run).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 from typing import Any
 
@@ -21,66 +29,74 @@ from locsec import kernels
 from locsec.scenario import letter_scenario
 
 CODE = """
-from locsec.experiments import reproduce
-from locsec.report import write_experiment
-exp = reproduce(runs={runs}, seed=0, particles={particles}, kernel={kernel!r}, filter={filter!r})
-write_experiment(exp, {out!r})
+from locsec.cli import main
+main(["reproduce", "--out", {out!r}, "--no-progress", "--runs", "100", "--seed", "0"]
+     + {extra!r})
 """
 
 
-def run_once(particles: int | None, kernel: str, filter: str | None) -> dict[str, float]:
-    with tempfile.TemporaryDirectory() as out:
-        code = CODE.format(runs=100, particles=particles, out=out, kernel=kernel, filter=filter)
-        return run_in_subprocess(code)
+def run_once(particles: int | None, kernel: str | None, filter: str | None) -> dict[str, float]:
+    extra: list[str] = []
+    if particles is not None:
+        extra += ["--particles", str(particles)]
+    if kernel is not None:
+        extra += ["--kernel", kernel]
+    if filter is not None:
+        extra += ["--filter", filter]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "out")
+        return run_in_subprocess(CODE.format(out=out, extra=extra))
 
 
-def summarise(particles: int | None, filter: str | None, runs: list[dict]) -> dict[str, Any]:
+def summarise(config: tuple, runs: list[dict]) -> dict[str, Any]:
+    particles, kernel, filter = config
     walls = [r["wall_seconds"] for r in runs]
+    cpus = [r["cpu_seconds"] for r in runs]
     return {
         "particles": particles or letter_scenario().adversary.particles,
         "filter": filter or letter_scenario().adversary.filter,
+        "kernel": kernels.resolve(kernel or letter_scenario().adversary.kernel),
         "median_wall_seconds": float(np.median(walls)),
         "wall_seconds": walls,
+        "median_cpu_seconds": float(np.median(cpus)),
+        "cpu_seconds": cpus,
         "peak_rss_mib": float(max(r["peak_rss_mib"] for r in runs)),
+        "load_average_1m": [r["load_average_1m"] for r in runs],
     }
-
-
-def measure(
-    particles: int | None, repeats: int, kernel: str = "numpy", filter: str | None = None
-) -> dict[str, Any]:
-    return summarise(
-        particles, filter, [run_once(particles, kernel, filter) for _ in range(repeats)]
-    )
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats-1e5", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="defaults only, one repeat")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
-    configs = {"defaults": (None, "numpy", None), "bootstrap_8000": (8000, "numpy", "bootstrap")}
-    if kernels.available():  # the optional compiled filter kernel (the `fast` extra)
-        # Its first run compiles and caches the kernel; the medians are of warm runs.
-        run_once(1_000, "numba", "bootstrap")
-        configs["numba_bootstrap_8000"] = (8000, "numba", "bootstrap")
+    configs: dict[str, tuple] = {
+        "defaults": (None, None, None),
+        "defaults_numpy": (None, "numpy", None),
+    }
+    if not args.quick:
+        configs["bootstrap_8000"] = (8000, None, "bootstrap")
+    run_once(100, None, None)  # compiles and caches the kernels (the first run ever)
     runs: dict[str, list[dict]] = {name: [] for name in configs}
     for _ in range(repeats):  # interleaved: every configuration sees the same load
-        for name, (particles, kernel, filter) in configs.items():
-            runs[name].append(run_once(particles, kernel, filter))
-    results: dict[str, Any] = {
-        name: summarise(configs[name][0], configs[name][2], got) for name, got in runs.items()
-    }
-    results["ratio_defaults_over_bootstrap_8000"] = (
+        for name, config in configs.items():
+            runs[name].append(run_once(*config))
+    results: dict[str, Any] = {name: summarise(configs[name], got) for name, got in runs.items()}
+    results["ratio_defaults_over_defaults_numpy"] = (
         results["defaults"]["median_wall_seconds"]
-        / results["bootstrap_8000"]["median_wall_seconds"]
+        / results["defaults_numpy"]["median_wall_seconds"]
     )
     if not args.quick:
-        results["particles_1e5"] = measure(100_000, 1)
+        config = (100_000, None, None)
+        results["particles_1e5"] = summarise(
+            config, [run_once(*config) for _ in range(args.repeats_1e5)]
+        )
     results["targets"] = {
-        "defaults_seconds": 5.0,
+        "defaults_seconds": 2.5,
         "particles_1e5_seconds": 60.0,
-        "particles_1e5_peak_gib": 4.0,
+        "particles_1e5_peak_gib": 2.0,
     }
     write_results("reproduce", results)
     return results

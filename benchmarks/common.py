@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -31,17 +30,27 @@ def median_seconds(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> 
 
 
 def run_in_subprocess(code: str) -> dict[str, Any]:
-    """Run Python ``code`` in a fresh interpreter; return its wall time and peak RSS.
+    """Run Python ``code`` in a fresh interpreter; return its wall time, CPU time, peak RSS and
+    the load average when it started.
 
-    The code runs with the same interpreter and environment; the peak resident set size is the
-    child's ``ru_maxrss`` (KiB on Linux).
+    The code runs with the same interpreter and environment. The child's own resource use is
+    read by ``os.wait4``: its user plus system CPU time and its peak resident set size
+    (``ru_maxrss``, KiB on Linux).
     """
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    load = os.getloadavg()[0]
     tic = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code], check=True, env=os.environ.copy())
+    child = subprocess.Popen([sys.executable, "-c", code], env=os.environ.copy())
+    _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - tic
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {"wall_seconds": wall, "peak_rss_mib": max(peak, before) / 1024.0}
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode != 0:
+        raise subprocess.CalledProcessError(child.returncode, child.args)
+    return {
+        "wall_seconds": wall,
+        "cpu_seconds": usage.ru_utime + usage.ru_stime,
+        "peak_rss_mib": usage.ru_maxrss / 1024.0,
+        "load_average_1m": load,
+    }
 
 
 def machine() -> dict[str, Any]:

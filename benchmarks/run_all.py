@@ -77,55 +77,73 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     h = results.get("fisher", {})
     r = results.get("reproduce", {})
     rate = 1e7
-    rows = [
-        row(
-            "filter",
-            "locsec particle-steps/s, R=100, N=1e4, 1 thread",
-            get(f, "locsec", "10000", "one_thread", "particle_steps_per_second"),
-            "1/s",
-            rate,
-        ),
-        row(
-            "filter",
-            "locsec particle-steps/s, R=100, N=1e4, 2 threads",
-            get(f, "locsec", "10000", "two_threads", "particle_steps_per_second"),
-            "1/s",
-            rate,
-        ),
-        row(
-            "filter",
-            "locsec particle-steps/s, R=100, N=1e5, 2 threads",
-            get(f, "locsec", "100000", "two_threads", "particle_steps_per_second"),
-            "1/s",
-        ),
-        row(
-            "filter",
-            "locsec numba kernel particle-steps/s, R=100, N=1e4, 1 thread",
-            get(f, "locsec_numba", "10000", "one_thread", "particle_steps_per_second"),
-            "1/s",
-            rate,
-        ),
-        row(
-            "filter",
-            "locsec numba kernel particle-steps/s, R=100, N=1e4, 2 threads",
-            get(f, "locsec_numba", "10000", "two_threads", "particle_steps_per_second"),
-            "1/s",
-            rate,
-        ),
-        row(
-            "filter",
-            "numba kernel speed-up over Stone Soup, N=1e4, 2 vs 2 threads",
-            get(f, "ratio_locsec_over_stonesoup", "10000", "numba_two_threads_vs_two_threads"),
-            "x",
-            5.0,
-        ),
-        row(
-            "filter",
-            "numba kernel speed-up over Stone Soup, N=1e4, 1 vs 1 thread",
-            get(f, "ratio_locsec_over_stonesoup", "10000", "numba_one_thread_vs_one_thread"),
-            "x",
-            5.0,
-        ),
+    names = {"rbpf": "Rao-Blackwellised", "bootstrap": "bootstrap"}
+    rows = []
+    for kind in ("rbpf", "bootstrap"):
+        rows.append(
+            row(
+                "filter",
+                f"{names[kind]} filter, compiled kernel, particle-steps/s, R=100, N=1e4, 1 thread",
+                get(
+                    f,
+                    "variants",
+                    "10000",
+                    f"{kind}_numba",
+                    "one_thread",
+                    "particle_steps_per_second",
+                ),
+                "1/s",
+                get(f, "targets", "particle_steps_per_second_at_R100_N1e4"),
+            )
+        )
+    for kind in ("rbpf", "bootstrap"):
+        for n, label in (("1000", "1e3"), ("10000", "1e4"), ("100000", "1e5")):
+            rows.append(
+                row(
+                    "filter",
+                    f"{names[kind]}, compiled, speed-up over Stone Soup, N={label}, 1 vs 1 thread",
+                    get(f, "ratio_over_stonesoup", n, f"{kind}_numba", "one_thread_vs_one_thread"),
+                    "x",
+                    get(f, "targets", "speedup_over_stonesoup"),
+                )
+            )
+    for kind in ("rbpf", "bootstrap"):
+        for n, label in (("1000", "1e3"), ("10000", "1e4"), ("100000", "1e5")):
+            rows.append(
+                row(
+                    "filter",
+                    f"{names[kind]}, compiled step over NumPy's draws alone, N={label}, 1 thread",
+                    get(f, "variants", n, f"{kind}_numba", "one_thread", "over_draws_numpy"),
+                    "x",
+                    get(f, "targets", "step_over_draws_alone"),
+                    at_least=False,
+                )
+            )
+        rows.append(
+            row(
+                "filter",
+                f"{names[kind]}, compiled step over the kernel's own draws alone, N=1e4, 1 thread",
+                get(f, "variants", "10000", f"{kind}_numba", "one_thread", "over_draws_kernel"),
+                "x",
+            )
+        )
+    for kind in ("rbpf", "bootstrap"):
+        rows.append(
+            row(
+                "filter",
+                f"{names[kind]} filter, NumPy kernel, particle-steps/s, R=100, N=1e4, 1 thread",
+                get(
+                    f,
+                    "variants",
+                    "10000",
+                    f"{kind}_numpy",
+                    "one_thread",
+                    "particle_steps_per_second",
+                ),
+                "1/s",
+            )
+        )
+    rows += [
         row(
             "filter",
             "Stone Soup particle-steps/s, N=1e4, 1 thread",
@@ -134,36 +152,21 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         ),
         row(
             "filter",
-            "speed-up over Stone Soup, N=1e4, 1 vs 1 thread",
-            get(f, "ratio_locsec_over_stonesoup", "10000", "one_thread_vs_one_thread"),
-            "x",
-            5.0,
-        ),
-        row(
-            "filter",
-            "speed-up over Stone Soup, N=1e4, 2 vs 2 threads",
-            get(f, "ratio_locsec_over_stonesoup", "10000", "two_threads_vs_two_threads"),
-            "x",
-            5.0,
-        ),
-        row(
-            "filter",
-            "speed-up over Stone Soup, N=1e4, locsec 2 threads vs Stone Soup 1",
-            get(f, "ratio_locsec_over_stonesoup", "10000", "two_threads_vs_stonesoup_one_thread"),
-            "x",
-            5.0,
-        ),
-        row(
-            "filter",
-            "speed-up over Stone Soup, N=1e3, 1 vs 1 thread",
-            get(f, "ratio_locsec_over_stonesoup", "1000", "one_thread_vs_one_thread"),
-            "x",
-        ),
-        row(
-            "filter",
-            "peak memory of one step, R=100, N=1e5",
-            get(f, "locsec", "100000", "peak_step_mib"),
+            "peak memory of one step, R=100, N=1e5, compiled kernel (Rao-Blackwellised)",
+            get(f, "variants", "100000", "rbpf_numba", "peak_step_mib"),
             "MiB",
+        ),
+        row(
+            "filter",
+            "peak memory of one step, R=100, N=1e5, NumPy kernel (Rao-Blackwellised)",
+            get(f, "variants", "100000", "rbpf_numpy", "peak_step_mib"),
+            "MiB",
+        ),
+        row(
+            "filter",
+            "compiled and NumPy kernels: position RMSE within 3 paired SE, every example network",
+            get(f, "kernel_agreement", "agree_within_3_se"),
+            "",
         ),
         row(
             "filter",
@@ -250,11 +253,23 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         ),
         row(
             "reproduce",
-            "locsec reproduce at the defaults (Rao-Blackwellised, N=2000), wall time",
+            "locsec reproduce at the defaults (Rao-Blackwellised, N=2000, kernel auto), wall time",
             get(r, "defaults", "median_wall_seconds"),
             "s",
             get(r, "targets", "defaults_seconds"),
             at_least=False,
+        ),
+        row(
+            "reproduce",
+            "locsec reproduce at the defaults, CPU time (user + system)",
+            get(r, "defaults", "median_cpu_seconds"),
+            "s",
+        ),
+        row(
+            "reproduce",
+            "locsec reproduce at the defaults with --kernel numpy, wall time",
+            get(r, "defaults_numpy", "median_wall_seconds"),
+            "s",
         ),
         row(
             "reproduce",
@@ -264,14 +279,8 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         ),
         row(
             "reproduce",
-            "locsec reproduce, bootstrap N=8000, numba kernel, wall time",
-            get(r, "numba_bootstrap_8000", "median_wall_seconds"),
-            "s",
-        ),
-        row(
-            "reproduce",
-            "defaults over 0.2.0's default, wall-time ratio (same run)",
-            get(r, "ratio_defaults_over_bootstrap_8000"),
+            "defaults over --kernel numpy, wall-time ratio (same run)",
+            get(r, "ratio_defaults_over_defaults_numpy"),
             "x",
         ),
         row(

@@ -155,6 +155,31 @@ def test_compiled_step_equals_the_numpy_step(name, filter_name):
         np.testing.assert_allclose(cov, ref.covariance(a), rtol=1e-10, atol=1e-13)
 
 
+@pytest.mark.parametrize("filter_name", ["rbpf", "bootstrap"])
+@pytest.mark.parametrize("settings", [{}, {"roughening": 0.2}, {"resampling": "residual"}])
+def test_step_and_moments_equals_step_then_moments(filter_name, settings):
+    # The compiled step computes the moments in its own pass: the same numbers as moments()
+    # of the state it returns (bit for bit), which equal the NumPy estimate and covariance.
+    if filter_name == "rbpf" and "roughening" in settings:
+        return
+    ref, fast, plant = pair("mixed", filter_name, **settings)
+    runs = 20
+    a = fast.init(streams(0), runs)
+    r = plant.network.sample(np.tile([2.0, 3.0], (runs, 1)), np.random.default_rng(0))
+    u = np.full((runs, 2), 0.3)
+    for t in range(3):
+        b = fast.step(a, u, r, streams(5 + t))
+        c, mean, cov = fast.step_and_moments(a, u, r, streams(5 + t))
+        np.testing.assert_array_equal(c.particles, b.particles)
+        np.testing.assert_array_equal(mean, fast.moments(b)[0])
+        np.testing.assert_array_equal(cov, fast.moments(b)[1])
+        np.testing.assert_allclose(cov, ref.covariance(b), rtol=1e-10, atol=1e-13)
+        _, mean_only, none = fast.step_and_moments(a, u, r, streams(5 + t), covariance=False)
+        assert none is None
+        np.testing.assert_array_equal(mean_only, mean)
+        a = b
+
+
 @pytest.mark.parametrize(
     "settings",
     [

@@ -194,7 +194,8 @@ def test_filter_beliefs_gives_every_step():
     _, _, adversary, result, _ = maps.controller_rollout(scenario, runs=10)
     beliefs = list(filter_beliefs(result, adversary, scenario.monte_carlo.seed))
     assert len(beliefs) == result.steps + 1
-    est = np.stack([adversary.estimate(b) for b in beliefs], axis=1)
+    # the estimates as the rollout computes them: with the filter's kernel (moments)
+    est = np.stack([adversary.moments(b, covariance=False)[0] for b in beliefs], axis=1)
     np.testing.assert_array_equal(est, result.estimates)
 
 

@@ -299,7 +299,7 @@ def _move2(src, hi, lo, inc_hi, inc_lo, xi, out, a, dt, ux, uy, px, py):  # fmt:
 
 
 @njit(cache=True, nogil=True)
-def _move4(src, hi, lo, inc_hi, inc_lo, xi, out, a, dt, ux, uy, px, py):  # fmt: skip
+def _move4(src, hi, lo, inc_hi, inc_lo, xi, out, a, diagonal, dt, ux, uy, px, py):  # fmt: skip
     """Bootstrap prediction of one run, eq. (2): ``z @ a + A x + (0, u)``, four normals ``z``
     per particle (``a = L^T``, ``L L^T = Q``), the operations of ``ParticleFilter.predict``;
     the new positions also into ``px``, ``py``."""
@@ -310,10 +310,16 @@ def _move4(src, hi, lo, inc_hi, inc_lo, xi, out, a, dt, ux, uy, px, py):  # fmt:
         z3, hi, lo = normal(src, hi, lo, inc_hi, inc_lo)
         x2 = xi[k, 2]
         x3 = xi[k, 3]
-        w0 = z0 * a[0, 0] + z1 * a[1, 0] + z2 * a[2, 0] + z3 * a[3, 0]
-        w1 = z0 * a[0, 1] + z1 * a[1, 1] + z2 * a[2, 1] + z3 * a[3, 1]
-        w2 = z0 * a[0, 2] + z1 * a[1, 2] + z2 * a[2, 2] + z3 * a[3, 2]
-        w3 = z0 * a[0, 3] + z1 * a[1, 3] + z2 * a[2, 3] + z3 * a[3, 3]
+        if diagonal:  # Q diagonal: NumPy's z * sqrt(diag Q) (the sums below add exact zeros)
+            w0 = z0 * a[0, 0]
+            w1 = z1 * a[1, 1]
+            w2 = z2 * a[2, 2]
+            w3 = z3 * a[3, 3]
+        else:
+            w0 = z0 * a[0, 0] + z1 * a[1, 0] + z2 * a[2, 0] + z3 * a[3, 0]
+            w1 = z0 * a[0, 1] + z1 * a[1, 1] + z2 * a[2, 1] + z3 * a[3, 1]
+            w2 = z0 * a[0, 2] + z1 * a[1, 2] + z2 * a[2, 2] + z3 * a[3, 2]
+            w3 = z0 * a[0, 3] + z1 * a[1, 3] + z2 * a[2, 3] + z3 * a[3, 3]
         p0 = w0 + (xi[k, 0] + dt * x2)
         p1 = w1 + (xi[k, 1] + dt * x3)
         out[k, 0] = p0
@@ -493,7 +499,7 @@ def _roughen(src, hi, lo, inc_hi, inc_lo, xi, rough, apply):
 def step_block(src, state, x, lw, out_x, out_lw, ess, lo_run, hi_run, noise_map, dt, u, r,
                nodes, plain, kind, group, params, group_ref, group_total, const, floor,
                threshold, systematic, rough, log_uniform, scratch_x, scratch_w, px, py,
-               owner):  # fmt: skip
+               owner, mean, cov):  # fmt: skip
     """One filter step of runs ``lo_run .. hi_run - 1``, every draw from ``src`` (the module
     docstring; ``state`` the PCG64 words, read and written back).
 
@@ -507,11 +513,22 @@ def step_block(src, state, x, lw, out_x, out_lw, ess, lo_run, hi_run, noise_map,
     systematically in place, its log-weights set to ``log_uniform``, and roughened with
     ``rough > 0`` (``4 N`` normals per run, drawn for every run). The draws are NumPy's in
     NumPy's order: the block's process noise, then its uniforms, then its jitter.
+
+    With rows in ``mean`` (``(R, 4)``, else ``(0, 4)``; with ``systematic`` only) each run's
+    weighted mean, and its covariance with rows in ``cov``, as :func:`moments` computes them,
+    once the run's particles are final (while they are in the cache).
     """
     hi, lo, inc_hi, inc_lo = state[0], state[1], state[2], state[3]
+    with_mean = systematic and mean.shape[0] > 0
     shared_map = noise_map.shape[0] == 1
     shared_nodes = nodes.shape[0] == 1
     two = noise_map.shape[1] == 2
+    diagonal = True
+    for j in range(noise_map.shape[1]):
+        for c in range(4):
+            if j != c and noise_map[0, j, c] != 0.0:
+                diagonal = False
+    diagonal = diagonal and shared_map and not two
     totals = np.empty(hi_run - lo_run)
     for i in range(lo_run, hi_run):
         a = noise_map[0] if shared_map else noise_map[i]
@@ -521,7 +538,9 @@ def step_block(src, state, x, lw, out_x, out_lw, ess, lo_run, hi_run, noise_map,
         if two:
             hi, lo = _move2(src, hi, lo, inc_hi, inc_lo, x[i], out_x[i], a, dt, ux, uy, px, py)
         else:
-            hi, lo = _move4(src, hi, lo, inc_hi, inc_lo, x[i], out_x[i], a, dt, ux, uy, px, py)
+            hi, lo = _move4(
+                src, hi, lo, inc_hi, inc_lo, x[i], out_x[i], a, diagonal, dt, ux, uy, px, py
+            )
         if plain:
             _weigh_plain(px, py, lw[i], out_lw[i], q, r[i], params, const)
         else:
@@ -532,6 +551,8 @@ def step_block(src, state, x, lw, out_x, out_lw, ess, lo_run, hi_run, noise_map,
         ess[i] = total * total / total_sq
         if systematic and ess[i] < threshold:
             out_lw[i] = scratch_w  # its weights for phase 2 (its log-weights become uniform)
+        elif with_mean:  # final: not resampled
+            _run_moments(out_x[i], out_lw[i], mean, cov, i, scratch_w)
     if systematic:
         uniforms = np.empty(hi_run - lo_run)
         for i in range(lo_run, hi_run):
@@ -545,6 +566,8 @@ def step_block(src, state, x, lw, out_x, out_lw, ess, lo_run, hi_run, noise_map,
                 out_lw[i] = log_uniform
             if rough > 0.0:
                 hi, lo = _roughen(src, hi, lo, inc_hi, inc_lo, out_x[i], rough, todo)
+            if todo and with_mean:
+                _run_moments(out_x[i], out_lw[i], mean, cov, i, scratch_w)
     state[0] = hi
     state[1] = lo
 
@@ -569,53 +592,66 @@ def prior_block(src, state, out, lo_run, hi_run, mean, std, m):
 
 
 @njit(cache=True, nogil=True)
+def _run_moments(xi, lwi, mean, cov, i, scratch_w):
+    """Run ``i``'s weighted mean into ``mean[i]`` and, if ``cov`` has rows, its weighted
+    covariance into ``cov[i]``: ``ParticleFilter.estimate``'s ``sum_n w_n x_n`` and
+    ``covariance``'s centred ``sum_n w_n d_n d_n^T``, ``w = exp(lw)`` (normalised)."""
+    n = lwi.shape[0]
+    for k in range(n):  # vectorised
+        scratch_w[k] = vexp(lwi[k])
+    m0 = 0.0
+    m1 = 0.0
+    m2 = 0.0
+    m3 = 0.0
+    for k in range(n):
+        w = scratch_w[k]
+        m0 += w * xi[k, 0]
+        m1 += w * xi[k, 1]
+        m2 += w * xi[k, 2]
+        m3 += w * xi[k, 3]
+    mean[i, 0] = m0
+    mean[i, 1] = m1
+    mean[i, 2] = m2
+    mean[i, 3] = m3
+    if cov.shape[0] == 0:
+        return
+    c00 = c01 = c02 = c03 = c11 = c12 = c13 = c22 = c23 = c33 = 0.0
+    for k in range(n):
+        w = scratch_w[k]
+        d0 = xi[k, 0] - m0
+        d1 = xi[k, 1] - m1
+        d2 = xi[k, 2] - m2
+        d3 = xi[k, 3] - m3
+        w0 = w * d0
+        w1 = w * d1
+        w2 = w * d2
+        w3 = w * d3
+        c00 += w0 * d0
+        c01 += w0 * d1
+        c02 += w0 * d2
+        c03 += w0 * d3
+        c11 += w1 * d1
+        c12 += w1 * d2
+        c13 += w1 * d3
+        c22 += w2 * d2
+        c23 += w2 * d3
+        c33 += w3 * d3
+    cov[i, 0, 0] = c00
+    cov[i, 1, 1] = c11
+    cov[i, 2, 2] = c22
+    cov[i, 3, 3] = c33
+    cov[i, 0, 1] = cov[i, 1, 0] = c01
+    cov[i, 0, 2] = cov[i, 2, 0] = c02
+    cov[i, 0, 3] = cov[i, 3, 0] = c03
+    cov[i, 1, 2] = cov[i, 2, 1] = c12
+    cov[i, 1, 3] = cov[i, 3, 1] = c13
+    cov[i, 2, 3] = cov[i, 3, 2] = c23
+
+
+@njit(cache=True, nogil=True)
 def moments(x, lw, mean, cov, scratch_w):
     """Weighted mean ``(R, 4)`` and covariance ``(R, 4, 4)`` (if ``cov`` has rows) of
-    normalised particles: the operations of ``ParticleFilter.estimate`` and ``covariance``, one
-    run at a time (no array of the particle count but ``scratch_w``)."""
-    runs, n = lw.shape
-    c = np.zeros((4, 4))
-    for i in range(runs):
-        for k in range(n):  # vectorised
-            scratch_w[k] = vexp(lw[i, k])
-        m0 = 0.0
-        m1 = 0.0
-        m2 = 0.0
-        m3 = 0.0
-        for k in range(n):
-            w = scratch_w[k]
-            m0 += w * x[i, k, 0]
-            m1 += w * x[i, k, 1]
-            m2 += w * x[i, k, 2]
-            m3 += w * x[i, k, 3]
-        mean[i, 0] = m0
-        mean[i, 1] = m1
-        mean[i, 2] = m2
-        mean[i, 3] = m3
-        if cov.shape[0] == 0:
-            continue
-        c[:] = 0.0
-        for k in range(n):
-            w = scratch_w[k]
-            d0 = x[i, k, 0] - m0
-            d1 = x[i, k, 1] - m1
-            d2 = x[i, k, 2] - m2
-            d3 = x[i, k, 3] - m3
-            w0 = w * d0
-            w1 = w * d1
-            w2 = w * d2
-            w3 = w * d3
-            c[0, 0] += w0 * d0
-            c[0, 1] += w0 * d1
-            c[0, 2] += w0 * d2
-            c[0, 3] += w0 * d3
-            c[1, 1] += w1 * d1
-            c[1, 2] += w1 * d2
-            c[1, 3] += w1 * d3
-            c[2, 2] += w2 * d2
-            c[2, 3] += w2 * d3
-            c[3, 3] += w3 * d3
-        for a in range(4):
-            for b in range(a, 4):
-                cov[i, a, b] = c[a, b]
-                cov[i, b, a] = c[a, b]
+    normalised particles, run by run (:func:`_run_moments`; no array of the particle count but
+    ``scratch_w``)."""
+    for i in range(lw.shape[0]):
+        _run_moments(x[i], lw[i], mean, cov, i, scratch_w)

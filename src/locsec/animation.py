@@ -210,7 +210,7 @@ def animation_data(
     for t, belief in enumerate(filter_beliefs(result, adversary, seed_used)):
         cloud[t] = belief.particles[run, :, :2]
         log_w[t] = belief.log_weights[run]
-        estimates[t] = adversary.estimate(belief)[run]
+        estimates[t] = adversary.moments(belief, covariance=False)[0][run]
     weights = np.exp(log_w - log_w.max(axis=1, keepdims=True))
     weights /= weights.sum(axis=1, keepdims=True)
     positions = result.states[run, :, :2]

@@ -228,9 +228,13 @@ def fused_step(
     threshold: float,
     systematic: bool,
     roughening: float = 0.0,
-) -> tuple[FloatArray, FloatArray]:
-    """One step of a particle filter, compiled: new particles ``(R, N, 4)`` and normalised
-    log-weights ``(R, N)`` (the inputs are not modified).
+    moments: int = 0,
+) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
+    """One step of a particle filter, compiled: new particles ``(R, N, 4)``, normalised
+    log-weights ``(R, N)`` (the inputs are not modified) and, with ``moments``, the weighted
+    mean ``(R, 4)`` (``moments >= 1``) and covariance ``(R, 4, 4)`` (``moments = 2``) of the
+    new state (else None), computed while each run is in the cache (as
+    :func:`weighted_moments`).
 
     Parameters
     ----------
@@ -258,8 +262,13 @@ def fused_step(
         Resample here (systematic resampling); False: the caller resamples.
     roughening : float
         ``K N^(-1/4)`` of Gordon et al.'s jitter (0: none).
+    moments : {0, 1, 2}
+        Also the mean (1) or the mean and the covariance (2); only with ``systematic`` (the
+        caller's resampling would change the state afterwards).
     """
     mod = _compiled()
+    if moments and not systematic:
+        raise ValueError("the moments of the step need the kernel's systematic resampling")
     runs, n = log_weights.shape
     if table.nodes.shape[0] not in (1, runs):
         raise ValidationError(
@@ -275,6 +284,8 @@ def fused_step(
     px = np.empty(n)
     py = np.empty(n)
     owner = np.empty(n + 1, dtype=np.int64)
+    mean = np.empty((runs if moments >= 1 else 0, 4))
+    cov = np.empty((runs if moments >= 2 else 0, 4, 4))
     nmap = np.ascontiguousarray(noise_map, dtype=float)
     u = np.ascontiguousarray(u, dtype=float)
     r = np.ascontiguousarray(ranges, dtype=float)
@@ -286,11 +297,11 @@ def fused_step(
                 table.nodes, table.plain, table.kind, table.group, table.params,
                 table.group_ref, table.group_total, table.const, table.floor, float(threshold),
                 bool(systematic), float(roughening), float(-np.log(n)), scratch_x, scratch_w,
-                px, py, owner,
+                px, py, owner, mean, cov,
             )  # fmt: skip
         finally:
             _close_source(gen, words, saved)
-    return out_x, out_lw
+    return out_x, out_lw, (mean if moments >= 1 else None), (cov if moments >= 2 else None)
 
 
 def prior_particles(

@@ -93,7 +93,9 @@ class Rollout:
     deltas : ndarray, shape (R, T, 2)
         Secrecy changes ``delta_t`` (eq. (4)).
     estimates : ndarray, shape (R, T+1, 4)
-        Adversary MMSE estimates after the measurement of each step (``t = 0``: prior mean).
+        Adversary MMSE estimates after the measurement of each step (``t = 0``: prior mean),
+        as the filter's :meth:`~locsec.adversary.ParticleFilter.moments` computes them (with
+        its kernel: the compiled one agrees with ``estimate`` to rounding).
     emulated : ndarray, shape (R, T+1, 4), optional
         The agent's emulation of those estimates (equal to ``estimates`` for the oracle
         emulation, and for the baselines that never look at it: nominal and random).
@@ -416,8 +418,8 @@ def observe(
     runs, steps = result.runs, result.steps
     estimates = np.empty((runs, steps + 1, 4))
     covariances = np.empty((runs, steps + 1, 4, 4))
-    for t, belief in enumerate(filter_beliefs(result, adversary, seed)):
-        estimates[:, t], covariances[:, t] = _moments(adversary, belief)
+    for t, (_, mean, cov) in enumerate(_beliefs(result, adversary, seed, moments=True)):
+        estimates[:, t], covariances[:, t] = mean, cov
     fields = {
         "nominal": result.nominal,
         "deltas": result.deltas,
@@ -456,6 +458,17 @@ def filter_beliefs(result: Rollout, adversary: Any, seed: int) -> Iterator[Any]:
     FilterState or RaoBlackwellisedState
         Particles ``(R, N, 4)`` and log-weights ``(R, N)`` of every run.
     """
+    for belief, _, _ in _beliefs(result, adversary, seed, moments=False):
+        yield belief
+
+
+def _beliefs(
+    result: Rollout, adversary: Any, seed: int, moments: bool
+) -> Iterator[tuple[Any, Any, Any]]:
+    """:func:`filter_beliefs`'s beliefs, each with its estimate and covariance if ``moments``
+    (a locsec filter's :meth:`~locsec.adversary.ParticleFilter.step_and_moments`: with the
+    compiled kernel, in the step's own pass; another adversary's ``estimate`` and
+    ``covariance``)."""
     if result.ranges is None:
         raise ValidationError("result.ranges", None, "is not recorded in this rollout")
     runs, steps = result.runs, result.steps
@@ -463,22 +476,40 @@ def filter_beliefs(result: Rollout, adversary: Any, seed: int) -> Iterator[Any]:
     children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
     filter_rngs = _step_streams(children, 2, sizes, steps)
     center = _prior_centres(adversary, children, sizes, runs)
+    measuring = adversary
     if result.true_nodes is not None:  # the adversary filters with its own true nodes
-        adversary = _with_true_nodes(adversary, result.true_nodes)
-    belief = adversary.init(filter_rngs[0], runs, center)
-    yield belief
+        measuring = _with_true_nodes(adversary, result.true_nodes)
+
+    belief = measuring.init(filter_rngs[0], runs, center)
+    yield (belief, *(_moments(adversary, belief) if moments else (None, None)))
     for t in range(steps):
         filter_input = adversary.filter_input(result.controls[:, t], result.nominal[:, t])
-        belief = adversary.step(belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
-        yield belief
+        args = (belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
+        if moments:
+            belief, mean, cov = _step_and_moments(measuring, *args)
+            yield belief, mean, cov
+        else:
+            belief = measuring.step(*args)
+            yield belief, None, None
 
 
-def _moments(adversary: Any, belief: Any) -> tuple[FloatArray, FloatArray]:
-    """Estimate and covariance of ``belief``: the filter's :meth:`moments` (compiled with its
-    kernel), or ``estimate`` and ``covariance`` of another adversary (Stone Soup's)."""
+def _moments(adversary: Any, belief: Any, covariance: bool = True) -> tuple[Any, Any]:
+    """Estimate (and covariance) of ``belief``: a locsec filter's ``moments`` (with its
+    kernel), another adversary's (Stone Soup's) ``estimate`` and ``covariance``."""
     if isinstance(adversary, ParticleFilter):
-        return adversary.moments(belief)  # type: ignore[return-value]
-    return adversary.estimate(belief), adversary.covariance(belief)
+        return adversary.moments(belief, covariance)
+    return adversary.estimate(belief), (adversary.covariance(belief) if covariance else None)
+
+
+def _step_and_moments(
+    adversary: Any, belief: Any, u: Any, ranges: Any, rng: Any, covariance: bool = True
+) -> tuple[Any, Any, Any]:
+    """One step and the new belief's moments: a locsec filter's ``step_and_moments`` (the
+    compiled kernel computes them in the step's pass), else ``step`` then :func:`_moments`."""
+    if isinstance(adversary, ParticleFilter):
+        return adversary.step_and_moments(belief, u, ranges, rng, covariance)
+    new = adversary.step(belief, u, ranges, rng)
+    return (new, *_moments(adversary, new, covariance))
 
 
 def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
@@ -618,9 +649,9 @@ def _rollout_chunk(
     # Each run's prior centre (the agent knows the adversary's prior, not its noise).
     center = _prior_centres(adversary, children, sizes, runs)
     belief = adversary.init(filter_rngs[0], runs, center)
-    estimates[:, 0], covariances[:, 0] = adversary.moments(belief)
+    estimates[:, 0], covariances[:, 0] = _moments(adversary, belief)
     emu_belief = adversary.init(emu_rngs[0], runs, center) if independent else belief
-    emulated[:, 0] = adversary.moments(emu_belief, covariance=False)[0]
+    emulated[:, 0] = _moments(adversary, emu_belief, covariance=False)[0]
     memory = None
     for t in range(steps):
         x = states[:, t]
@@ -650,16 +681,19 @@ def _rollout_chunk(
         states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
         ranges = truth.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
         filter_input = adversary.filter_input(u, pi_t)
-        belief = watcher.step(belief, filter_input, ranges, filter_rngs[t + 1])
-        estimates[:, t + 1], covariances[:, t + 1] = adversary.moments(belief)
+        belief, estimates[:, t + 1], covariances[:, t + 1] = _step_and_moments(
+            watcher, belief, filter_input, ranges, filter_rngs[t + 1]
+        )
         measured[:, t] = ranges
         if independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
             err = self_err[:, t + 1, :2] if t + 1 < steps else last_err[:, :2]
             emu_ranges = net.sample(states[:, t + 1, :2] + err, noise=emu_noise[:, t])
-            emu_belief = adversary.step(emu_belief, filter_input, emu_ranges, emu_rngs[t + 1])
+            emu_belief, emulated[:, t + 1], _ = _step_and_moments(
+                adversary, emu_belief, filter_input, emu_ranges, emu_rngs[t + 1], False
+            )
         else:
             emu_belief = belief
-        emulated[:, t + 1] = adversary.moments(emu_belief, covariance=False)[0]
+            emulated[:, t + 1] = estimates[:, t + 1]
     det_j = truth.det_fim(states[..., :2])
     safety_fields: dict[str, FloatArray] = {}
     if safety is not None:

@@ -271,26 +271,50 @@ class ParticleFilter:
         random numbers in the same order.
         """
         if self.kernel == "numba":
-            noise_map = (
-                np.diag(self._diagonal_noise)  # type: ignore[attr-defined]
-                if self._diagonal_noise is not None  # type: ignore[attr-defined]
-                else self._noise_factor.T  # type: ignore[attr-defined]
-            )
-            particles, log_w = self._fused(state, noise_map[None], u, ranges, rng)
-            state = FilterState(particles, log_w)
+            new, _, _ = self._step_compiled(state, u, ranges, rng, 0)
             if self.resampling == "systematic":
-                return state
-        else:
-            state = self.predict(state, u, rng)
-            state = self.update(state, ranges)
+                return new
+            return self._resample(new, rng, force=False, in_place=True)
+        state = self.predict(state, u, rng)
+        state = self.update(state, ranges)
         # The predicted arrays are this step's own: resampling may overwrite them.
         return self._resample(state, rng, force=False, in_place=True)
 
+    def step_and_moments(
+        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: Any, covariance: bool = True
+    ) -> tuple[FilterState, FloatArray, FloatArray | None]:
+        """:meth:`step`, then :meth:`moments` of the new state: ``(state, estimate,
+        covariance)`` (None without ``covariance``). The compiled kernel (systematic
+        resampling) computes the moments in the same pass, each run while it is in the cache.
+        """
+        if self.kernel == "numba" and self.resampling == "systematic":
+            return self._step_compiled(state, u, ranges, rng, 2 if covariance else 1)
+        new = self.step(state, u, ranges, rng)
+        return (new, *self.moments(new, covariance))
+
+    def _step_compiled(
+        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: Any, moments: int
+    ) -> tuple[FilterState, FloatArray, FloatArray]:
+        """The compiled step (and ``moments``: see :func:`locsec.kernels.fused_step`)."""
+        noise_map = (
+            np.diag(self._diagonal_noise)  # type: ignore[attr-defined]
+            if self._diagonal_noise is not None  # type: ignore[attr-defined]
+            else self._noise_factor.T  # type: ignore[attr-defined]
+        )
+        x, log_w, mean, cov = self._fused(state, noise_map[None], u, ranges, rng, moments)
+        return FilterState(x, log_w), mean, cov  # type: ignore[return-value]
+
     def _fused(
-        self, state: Any, noise_map: FloatArray, u: ArrayLike, ranges: ArrayLike, rng: Any
-    ) -> tuple[FloatArray, FloatArray]:
-        """The compiled step of either filter (``noise_map``: see
-        :func:`locsec.kernels.fused_step`); systematic resampling and roughening inside it."""
+        self,
+        state: Any,
+        noise_map: FloatArray,
+        u: ArrayLike,
+        ranges: ArrayLike,
+        rng: Any,
+        moments: int,
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
+        """:func:`locsec.kernels.fused_step` with this filter's settings (systematic resampling
+        and roughening inside it; another scheme is the caller's)."""
         r = np.asarray(ranges, dtype=float)
         require_finite("ranges", r)
         n = state.log_weights.shape[1]
@@ -307,6 +331,7 @@ class ParticleFilter:
             threshold=self.ess_threshold * n,
             systematic=systematic,
             roughening=self.roughening * n ** (-1.0 / 4.0) if systematic else 0.0,
+            moments=moments,
         )
 
     def moments(

@@ -36,7 +36,7 @@ hold the conditional means ``m``, and the extra field ``velocity_covariance`` ``
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -242,15 +242,28 @@ class RaoBlackwellisedFilter(ParticleFilter):
         random numbers in the same order.
         """
         if self.kernel == "numba":
-            noise_map, new_cov = self._transition(state.velocity_covariance)
-            particles, log_w = self._fused(state, noise_map, u, ranges, rng)
-            state = RaoBlackwellisedState(particles, log_w, new_cov)
+            new, _, _ = self._step_compiled(state, u, ranges, rng, 0)
             if self.resampling == "systematic":
-                return state
-        else:
-            state = self.update(self.predict(state, u, rng), ranges)
+                return new
+            return self._resample(new, rng, force=False, in_place=True)
+        state = self.update(self.predict(state, u, rng), ranges)
         # The predicted arrays are this step's own: resampling may overwrite them.
         return self._resample(state, rng, force=False, in_place=True)
+
+    def _step_compiled(  # type: ignore[override]
+        self,
+        state: RaoBlackwellisedState,
+        u: ArrayLike,
+        ranges: ArrayLike,
+        rng: Any,
+        moments: int,
+    ) -> tuple[RaoBlackwellisedState, FloatArray, FloatArray]:
+        """The compiled step (and ``moments``; the covariance with ``P'`` added)."""
+        noise_map, new_cov = self._transition(state.velocity_covariance)
+        x, log_w, mean, cov = self._fused(state, noise_map, u, ranges, rng, moments)
+        if cov is not None:
+            cov[:, 2:, 2:] += new_cov
+        return RaoBlackwellisedState(x, log_w, new_cov), mean, cov  # type: ignore[return-value]
 
     @staticmethod
     def sample_states(state: RaoBlackwellisedState, rng: np.random.Generator) -> FilterState:

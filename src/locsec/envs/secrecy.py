@@ -519,18 +519,18 @@ class Episodes:
     # -- what the agent sees, what the evaluator sees ----------------------------------------
     def observation(self) -> dict[str, Any]:
         """Batched observation arrays (leading axis R; ``t`` an int64 array)."""
-        adversary = self.setup.adversary
+        mean, cov = self.setup.adversary.moments(self.emu_belief)  # with the filter's kernel
         return {
             "own": self.own.copy(),
-            "adversary": adversary.estimate(self.emu_belief),
-            "covariance": adversary.covariance(self.emu_belief),
+            "adversary": mean,
+            "covariance": cov,
             "nominal": self.nominal.copy(),
             "t": np.full(self.runs, self.t, dtype=np.int64),
         }
 
     def info(self) -> dict[str, FloatArray]:
         """Batched evaluation quantities (see the module docstring)."""
-        estimate = self.setup.adversary.estimate(self.belief)
+        estimate = self.setup.adversary.moments(self.belief, covariance=False)[0]
         error = np.linalg.norm(estimate[:, :2] - self.state[:, :2], axis=-1)
         info = {
             "det_j": self.det_j.copy(),
