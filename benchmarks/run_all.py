@@ -291,6 +291,12 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             get(r, "targets", "particles_1e5_seconds"),
             at_least=False,
         ),
+        row(
+            "reproduce",
+            "locsec reproduce at N=1e5, CPU time (user + system)",
+            get(r, "particles_1e5", "median_cpu_seconds"),
+            "s",
+        ),
     ]
     b = results.get("rbpf", {})
     rows.append(
@@ -394,11 +400,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--only", nargs="*", choices=sorted(BENCHMARKS), help="run only these benchmarks"
     )
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="run nothing: summarise every benchmark's stored results/<name>.json",
+    )
     args = parser.parse_args(argv)
     runs: dict[str, Any] = {}
     results: dict[str, dict[str, Any]] = {}
     for script, name in BENCHMARKS.items():
-        if args.only and script not in args.only:
+        if args.reuse or (args.only and script not in args.only):
             # Not run this time: the summary reuses its last results file, marked as such.
             out = RESULTS / f"{name}.json"
             if out.exists():

@@ -104,6 +104,8 @@ def _write_experiment_files(
         "seed": exp.scenario.monte_carlo.seed,
         "runs": exp.scenario.monte_carlo.runs,
         "particles": exp.scenario.adversary.particles,
+        # the kernel the filter ran with ("auto" resolved): the compiled one agrees to rounding
+        "filter_kernel": exp.scenario.build_adversary().kernel,
         "fig2_alphas": list(exp.fig2_alphas),
         "fig3_alphas": list(exp.fig3_alphas),
         "findings": exp.findings(),
