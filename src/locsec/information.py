@@ -38,6 +38,21 @@ a single node (a rank-one ``J(p)``) or no information at all are exact cases, no
 information matrices themselves are ``P_t^{-1}`` (a Cholesky inverse), which needs a
 positive-definite prior covariance.
 
+Gradient along a path
+---------------------
+:func:`position_pcrb_gradient` gives the gradient of ``phi = sum_t w_t tr([P_t]_pp)`` in the
+positions ``p_1 .. p_T`` by the adjoint of the covariance form (reverse mode, one backward
+sweep): with ``P_t = (Lambda_t + E M_t E^T)^{-1}``, ``Lambda_t = (P^-_t)^{-1}``, ``E = [I; 0]``
+and the adjoint ``G_t = d phi / d P_t`` (``w_t E E^T`` plus what flows back from later steps),
+
+.. math:: \\frac{\\partial \\phi}{\\partial M_t} = -[P_t G_t P_t]_{pp}, \\qquad
+          G_{t-1} \\mathrel{+}= F^T A_t G_t A_t^T F, \\quad A_t = I - E M_t E^T P_t,
+
+(``A_t = Lambda_t P_t``, so no matrix is inverted: singular ``Q`` and ``P_0`` stay exact), and
+``d phi / d p_{t,e} = tr((d phi / d M_t) dM_t / dp_e)``. It is the one place where the
+recursion is differentiated along a path (the mission bound of
+:mod:`locsec.experiments.bound` uses it).
+
 All functions are batched over runs: positions ``(R, T+1, 2)`` give ``(R, T+1, 4, 4)``; a single
 path ``(T+1, 2)`` gives ``(T+1, 4, 4)``. Runs are independent (one Python loop over time, ``T``
 steps, vectorised over runs).
@@ -50,7 +65,7 @@ from numpy.linalg import LinAlgError
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.dynamics import DoubleIntegrator, psd_sqrt
-from locsec.errors import MISSING, ValidationError
+from locsec.errors import MISSING, ValidationError, require_finite
 from locsec.fisher import _fim
 from locsec.network import Network
 from locsec.validate import as_array, as_points
@@ -62,8 +77,11 @@ __all__ = [
     "measurement_information",
     "position_bound",
     "position_pcrb",
+    "position_pcrb_gradient",
     "posterior_bound",
     "posterior_information",
+    "range_information",
+    "range_information_derivative",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -71,6 +89,9 @@ FloatArray = NDArray[np.float64]
 #: State dimension (``p_x, p_y, v_x, v_y``) and position dimension of eq. (2).
 N_STATE = 4
 N_POS = 2
+#: Distances below this (metres) are floored in the range information and its derivative (the
+#: planners keep a clearance from every node; only line-search trial points come closer).
+_MIN_DISTANCE = 1e-9
 
 
 # -- argument checks ---------------------------------------------------------------------------
@@ -247,6 +268,65 @@ def _likelihood_info(positions: FloatArray, network: Network) -> FloatArray:
     if not network.plain:
         return network.measurement_fim(positions)
     return _fim(positions, network.nodes, 1.0 / np.asarray(network.sigma, dtype=float) ** 2)
+
+
+def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
+    """``M(p) = sum_j info_j u_j u_j^T`` for positions ``(..., 2)``: shape ``(..., 2, 2)``."""
+    diff = nodes - p[..., None, :]
+    dist = np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), _MIN_DISTANCE)
+    u = diff / dist
+    return np.einsum("...jc,...jd->...cd", u * info[:, None], u)
+
+
+def range_information_derivative(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
+    """``d M / d p_e`` for positions ``(..., 2)``: shape ``(..., 2[e], 2, 2)``.
+
+    With ``u = (q - p) / r``, ``d u / d p = -(I - u u^T) / r``, so
+    ``d (u u^T) / d p_e = a_e u^T + u a_e^T`` with ``a_e = -(e_e - u_e u) / r``.
+    """
+    diff = nodes - p[..., None, :]
+    dist = np.maximum(np.linalg.norm(diff, axis=-1), _MIN_DISTANCE)  # (..., S)
+    u = diff / dist[..., None]
+    eye = np.eye(2)
+    # a[..., j, e, c] = -(delta_ec - u_e u_c) / r_j
+    a = -(eye - u[..., :, :, None] * u[..., :, None, :]) / dist[..., None, None]
+    outer = np.einsum("...jec,...jd->...jecd", a, u)
+    outer = outer + np.swapaxes(outer, -1, -2)
+    return np.einsum("j,...jecd->...ecd", info, outer)
+
+
+def _likelihood_info_derivative(positions: FloatArray, network: Network) -> FloatArray:
+    """``d J(p) / d p_e`` of :func:`_likelihood_info`, shape ``(..., 2[e], 2, 2)``."""
+    if not network.plain:
+        return network.measurement_fim_derivative(positions)
+    return range_information_derivative(
+        positions, network.nodes, 1.0 / np.asarray(network.sigma, dtype=float) ** 2
+    )
+
+
+def _bound_adjoint(
+    cov: FloatArray, meas: FloatArray, dmeas: FloatArray, f: FloatArray, weights: FloatArray
+) -> FloatArray:
+    """Gradient of ``sum_t w_t tr([P_t]_pp)`` in the positions ``p_1 .. p_T``, ``(R, T, 2)``.
+
+    ``cov`` ``(R, T+1, 4, 4)`` from :func:`_covariance_recursion` with the measurement
+    information ``meas`` ``(R, T, 2, 2)`` and its derivatives ``dmeas`` ``(R, T, 2[e], 2, 2)``;
+    ``weights`` ``(R, T+1)`` (``w_0`` moves nothing). The backward sweep of the module
+    docstring ("Gradient along a path").
+    """
+    runs, steps = meas.shape[:2]
+    adjoint = np.zeros((runs, N_STATE, N_STATE))
+    grad = np.empty((runs, steps, N_POS))
+    diag = np.arange(N_POS)
+    for t in range(steps, 0, -1):
+        adjoint[:, diag, diag] += weights[:, t, None]  # + w_t E E^T
+        p = cov[:, t]
+        sandwich = p[:, :N_POS, :] @ adjoint @ p[:, :, :N_POS]  # [P G P]_pp
+        grad[:, t - 1] = -np.einsum("rcd,recd->re", sandwich, dmeas[:, t - 1])
+        a = np.broadcast_to(np.eye(N_STATE), p.shape).copy()
+        a[:, :N_POS, :] -= meas[:, t - 1] @ p[:, :N_POS, :]  # A = I - E M E^T P
+        adjoint = f.T @ (a @ adjoint @ a.swapaxes(-1, -2)) @ f
+    return grad
 
 
 def _trace_pp(p: FloatArray) -> FloatArray:
@@ -481,3 +561,66 @@ def position_pcrb(
     directly (no round trip through ``J_t``); arguments as in :func:`posterior_bound`.
     """
     return _trace_pp(posterior_bound(positions, network, dynamics, prior_std, prior_cov=prior_cov))
+
+
+def position_pcrb_gradient(
+    positions: ArrayLike,
+    network: Network,
+    dynamics: DoubleIntegrator,
+    weights: ArrayLike,
+    prior_std: ArrayLike | None = None,
+    *,
+    prior_cov: ArrayLike | None = None,
+    squared: bool = False,
+) -> tuple[FloatArray, FloatArray]:
+    """The position PCRB along each path and the gradient of its weighted sum in the positions.
+
+    ``phi = sum_t w_t b_t`` with ``b_t = sqrt(tr([J_t^{-1}]_pp))`` (:func:`position_pcrb`, in
+    metres), or ``sum_t w_t b_t^2`` with ``squared=True`` (m^2); the gradient by the adjoint of
+    the module docstring ("Gradient along a path"), one forward and one backward sweep whatever
+    the weights.
+
+    Parameters
+    ----------
+    positions : array_like, shape (R, T+1, 2) or (T+1, 2)
+        The paths (as in :func:`posterior_bound`).
+    network, dynamics, prior_std, prior_cov
+        As in :func:`posterior_bound`.
+    weights : array_like, shape (R, T+1) or (T+1,)
+        Finite weights ``w_t``.
+    squared : bool
+        Weigh the traces ``b_t^2`` instead of the bounds ``b_t``.
+
+    Returns
+    -------
+    values : ndarray, shape (R, T+1) or (T+1,)
+        ``b_t`` (or ``b_t^2`` with ``squared``) for ``t = 0..T``.
+    gradient : ndarray, shape (R, T+1, 2) or (T+1, 2)
+        ``d phi / d p_t`` (row ``t = 0`` is 0: no measurement is taken there). Where a bound is 0
+        (a prior std of 0 and no measurement yet) its derivative is infinite: give it weight 0.
+    """
+    pos, single, network, dynamics, p0 = _path_inputs(
+        positions, network, dynamics, prior_std, prior_cov
+    )
+    if not isinstance(squared, bool):
+        raise ValidationError("squared", squared, "must be true or false")
+    w = as_array("weights", weights)
+    w = w[None] if single and w.ndim == 1 else w
+    if w.shape != pos.shape[:2]:
+        raise ValidationError("weights", weights, f"must have shape {pos.shape[:2]}, got {w.shape}")
+    require_finite("weights", w)
+    meas = _likelihood_info(pos[:, 1:], network)
+    cov = _covariance_recursion(meas, dynamics.a, dynamics.q, p0)
+    traces = np.clip(cov[..., 0, 0] + cov[..., 1, 1], 0.0, None)
+    if squared:
+        values, trace_weights = traces, w
+    else:  # d b / d s = 1 / (2 b)
+        values = np.sqrt(traces)
+        trace_weights = np.divide(
+            0.5 * w, values, out=np.zeros_like(w), where=(w != 0.0) | (values > 0.0)
+        )
+    grad = np.zeros(pos.shape)
+    grad[:, 1:] = _bound_adjoint(
+        cov, meas, _likelihood_info_derivative(pos[:, 1:], network), dynamics.a, trace_weights
+    )
+    return (values[0], grad[0]) if single else (values, grad)

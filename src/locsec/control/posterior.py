@@ -30,40 +30,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from locsec.control.objective import WindowObjective, _pull
+from locsec.information import range_information, range_information_derivative
 
 __all__ = ["PosteriorObjective", "range_information", "range_information_derivative"]
 
 FloatArray = NDArray[np.float64]
-#: Distances below this (metres) are floored in the information's derivative (the planners keep
-#: ``node_clearance`` from every node; only line-search trial points come closer).
-_MIN_DISTANCE = 1e-9
 #: Central-difference step of the Hessian (in the deltas, m/s^2).
 _HESSIAN_STEP = 1e-5
-
-
-def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
-    """``M(p) = sum_j info_j u_j u_j^T`` for positions ``(..., 2)``: shape ``(..., 2, 2)``."""
-    diff = nodes - p[..., None, :]
-    dist = np.maximum(np.linalg.norm(diff, axis=-1, keepdims=True), _MIN_DISTANCE)
-    u = diff / dist
-    return np.einsum("...jc,...jd->...cd", u * info[:, None], u)
-
-
-def range_information_derivative(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
-    """``d M / d p_e`` for positions ``(..., 2)``: shape ``(..., 2[e], 2, 2)``.
-
-    With ``u = (q - p) / r``, ``d u / d p = -(I - u u^T) / r``, so
-    ``d (u u^T) / d p_e = a_e u^T + u a_e^T`` with ``a_e = -(e_e - u_e u) / r``.
-    """
-    diff = nodes - p[..., None, :]
-    dist = np.maximum(np.linalg.norm(diff, axis=-1), _MIN_DISTANCE)  # (..., S)
-    u = diff / dist[..., None]
-    eye = np.eye(2)
-    # a[..., j, e, c] = -(delta_ec - u_e u_c) / r_j
-    a = -(eye - u[..., :, :, None] * u[..., :, None, :]) / dist[..., None, None]
-    outer = np.einsum("...jec,...jd->...jecd", a, u)
-    outer = outer + np.swapaxes(outer, -1, -2)
-    return np.einsum("j,...jecd->...ecd", info, outer)
 
 
 @dataclass
