@@ -193,15 +193,18 @@ def test_window_objective_with_a_sensor_network(rng):
     )
 
 
-def test_ipopt_det_j_of_a_sensor_network():
+def test_ipopt_fim_of_a_sensor_network():
     casadi = pytest.importorskip("casadi")
-    from locsec.control.nlp import _det_j_network
+    from locsec.control.nlp import symbolic_network_fim
 
     net = mixed_plant().network
     x = casadi.SX.sym("x", 2)
-    f = casadi.Function("det", [x], [_det_j_network(casadi, x[0], x[1], net)])
+    j = symbolic_network_fim(casadi, x[0], x[1], net)
+    f = casadi.Function("fim", [x], [j, casadi.det(j)])
     for p in ([1.0, 2.0], [7.0, -3.0], [20.0, 15.0]):
-        assert float(f(p)) == pytest.approx(float(net.det_fim(np.array(p))), rel=1e-12)
+        fim, det = f(p)
+        np.testing.assert_allclose(np.asarray(fim), net.fim(np.array(p)), rtol=1e-12)
+        assert float(det) == pytest.approx(float(net.det_fim(np.array(p))), rel=1e-12)
 
 
 def test_numba_kernel_refuses_sensor_networks():

@@ -15,7 +15,12 @@ from numpy.typing import NDArray
 from locsec.control.objective import WindowObjective
 from locsec.errors import LocsecError
 
-__all__ = ["solve_ipopt"]
+__all__ = [
+    "solve_ipopt",
+    "symbolic_information_step",
+    "symbolic_network_fim",
+    "symbolic_range_fim",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -28,23 +33,26 @@ def _casadi():
     return casadi
 
 
-def _det_j(ca, px, py, nodes: FloatArray, rii: FloatArray):
-    """Symbolic ``det J`` at ``(px, py)``: ``Jxx Jyy - Jxy^2`` from the unit vectors."""
+def symbolic_range_fim(ca: Any, px: Any, py: Any, nodes: FloatArray, info: FloatArray) -> Any:
+    """Symbolic range FIM ``J(p) = sum_j info_j u_j u_j^T`` of eq. (1) at ``(px, py)``: a 2x2
+    CasADi matrix (``info_j``: the RIIs of the secrecy metric, or ``1 / sigma_j^2`` of the
+    likelihood)."""
     jxx = jyy = jxy = 0
-    for (qx, qy), lam in zip(nodes, rii, strict=True):
+    for (qx, qy), lam in zip(nodes, info, strict=True):
         dx, dy = qx - px, qy - py
         d2 = dx * dx + dy * dy
         jxx += lam * dx * dx / d2
         jyy += lam * dy * dy / d2
         jxy += lam * dx * dy / d2
-    return jxx * jyy - jxy * jxy
+    return ca.vertcat(ca.horzcat(jxx, jxy), ca.horzcat(jxy, jyy))
 
 
-def _det_j_network(ca, px, py, network):
-    """Symbolic ``det J`` of a network of sensor models (:mod:`locsec.sensing`).
+def symbolic_network_fim(ca: Any, px: Any, py: Any, network: Any) -> Any:
+    """Symbolic FIM of a network of sensor models (:mod:`locsec.sensing`), 2x2.
 
     ``J = sum_j a_j(d) u u^T + b_j(d) u_perp u_perp^T - sum_groups v v^T / W``, the same terms
-    as :meth:`locsec.network.Network.fim`.
+    as :meth:`locsec.network.Network.fim` (which is also the likelihood's information,
+    :meth:`~locsec.network.Network.measurement_fim`).
     """
     c = network._coefficients
     jxx = jyy = jxy = 0
@@ -74,7 +82,20 @@ def _det_j_network(ca, px, py, network):
         jxx -= vx * vx / total
         jyy -= vy * vy / total
         jxy -= vx * vy / total
-    return jxx * jyy - jxy * jxy
+    return ca.vertcat(ca.horzcat(jxx, jxy), ca.horzcat(jxy, jyy))
+
+
+def symbolic_information_step(ca: Any, j: Any, f: Any, q: Any, m: Any) -> Any:
+    """One step of the Bayesian information recursion, symbolic (information form):
+    ``J^+ = (F J^{-1} F^T + Q)^{-1} + E M E^T`` with the 2x2 position information ``M``."""
+    predicted = ca.inv(f @ ca.inv(j) @ f.T + q)
+    update = ca.SX.zeros(4, 4)
+    update[:2, :2] = m
+    return predicted + update
+
+
+def _det2(m: Any) -> Any:
+    return m[0, 0] * m[1, 1] - m[0, 1] * m[0, 1]
 
 
 def _posterior_term(ca, objective: Any, plan: list[tuple[Any, Any]]) -> tuple[Any, list[Any]]:
@@ -86,22 +107,12 @@ def _posterior_term(ca, objective: Any, plan: list[tuple[Any, Any]]) -> tuple[An
     q = ca.DM(objective.process_noise)
     info0 = ca.SX.sym("info0", 16)
     first = ca.SX.sym("first", 2)
-
-    def measurement(px, py):
-        if objective.network is not None:  # sensor models: the network's own terms
-            raise LocsecError("the 'ipopt' posterior reference supports range networks only")
-        m = ca.SX.zeros(2, 2)
-        for (qx, qy), lam in zip(objective.nodes, objective.meas_info, strict=True):
-            dx, dy = qx - px, qy - py
-            d2 = dx * dx + dy * dy
-            m += lam * ca.vertcat(ca.horzcat(dx * dx, dx * dy), ca.horzcat(dx * dy, dy * dy)) / d2
-        return m
+    if objective.network is not None:  # sensor models: the network's own terms
+        raise LocsecError("the 'ipopt' posterior reference supports range networks only")
 
     def update(j, px, py):
-        predicted = ca.inv(f @ ca.inv(j) @ f.T + q)
-        m = ca.SX.zeros(4, 4)
-        m[:2, :2] = measurement(px, py)
-        return predicted + m
+        m = symbolic_range_fim(ca, px, py, objective.nodes, objective.meas_info)
+        return symbolic_information_step(ca, j, f, q, m)
 
     j = update(ca.reshape(info0, 4, 4), first[0], first[1])
     total = 0
@@ -178,9 +189,9 @@ def solve_ipopt(
                     "with controller.nodes = 'expected' or 'worst'"
                 )
             if objective.network is not None:  # sensor models
-                det = _det_j_network(ca, px, py, objective.network)
+                det = _det2(symbolic_network_fim(ca, px, py, objective.network))
             else:
-                det = _det_j(ca, px, py, objective.nodes, objective.rii)
+                det = _det2(symbolic_range_fim(ca, px, py, objective.nodes, objective.rii))
             value += objective.alpha * weights[m] * det
     params = [pos_free, pos_gain, offsets, weights] + (extra if posterior else [])
     constraints = []
