@@ -269,18 +269,11 @@ def det_j_grid(
 
 
 def nominal_path(plant: Plant, start: ArrayLike) -> FloatArray:
-    """The noise-free closed loop of the nominal policy: states ``(T+1, 4)``.
+    """The noise-free closed loop of the nominal policy, states ``(T+1, 4)``: see
+    :func:`locsec.simulate.nominal_path` (imported on use: this module loads light)."""
+    from locsec.simulate import nominal_path as noise_free
 
-    ``x_0 = start``, ``x_{t+1} = plant.dynamics.step(x_t, pi(t, x_t))``: eq. (2) without the
-    disturbance, the policy fed the true state, no secrecy change and no safety filter (the
-    path the agent would follow if no one watched).
-    """
-    x = np.asarray(start, dtype=float).reshape(1, -1)
-    states = [x[0]]
-    for t in range(plant.steps):
-        x = plant.dynamics.step(x, plant.policy(t, x))
-        states.append(x[0])
-    return np.stack(states)
+    return noise_free(plant, start)
 
 
 def _nominal_bound(plant: Plant, states: FloatArray, prior_std: ArrayLike) -> FloatArray:

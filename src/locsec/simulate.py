@@ -52,6 +52,7 @@ __all__ = [
     "default_chunk_runs",
     "default_workers",
     "filter_beliefs",
+    "nominal_path",
     "observe",
     "rollout",
 ]
@@ -64,6 +65,21 @@ EMULATIONS: tuple[str, ...] = ("independent", "oracle")
 PARTICLE_BUDGET = 2**19
 #: At most this many runs per chunk, so that a 100-run study has chunks for two cores.
 MAX_CHUNK_RUNS = 50
+
+
+def nominal_path(plant: Plant, start: ArrayLike) -> FloatArray:
+    """The noise-free closed loop of the nominal policy: states ``(T+1, 4)``.
+
+    ``x_0 = start``, ``x_{t+1} = plant.dynamics.step(x_t, pi(t, x_t))``: eq. (2) without the
+    disturbance, the policy fed the true state, no secrecy change and no safety filter (the
+    path the agent would follow if no one watched).
+    """
+    x = np.asarray(start, dtype=float).reshape(1, -1)
+    states = [x[0]]
+    for t in range(plant.steps):
+        x = plant.dynamics.step(x, plant.policy(t, x))
+        states.append(x[0])
+    return np.stack(states)
 
 
 def default_chunk_runs(runs: int, n_particles: int) -> int:
