@@ -130,6 +130,30 @@ _alphas = _number_list("alphas", "alpha")
 _horizon_alphas = _number_list("horizon-alphas", "alpha")
 _horizons = _number_list("horizons", "iterations", integer=True)
 _posterior_alphas = _number_list("posterior-alphas", "alpha")
+_deviations = _number_list("deviations", "deviation")
+
+
+def _one_number(name: str, kind: str) -> Any:
+    """An option type: one number within ``limits.BOUNDS[kind]``."""
+
+    def parse(text: str) -> float:
+        from locsec.limits import BOUNDS
+
+        bound = BOUNDS[kind]
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--{name} = {text[:40]!r}: not a number") from None
+        if math.isnan(value) or not bound.contains(value):
+            raise argparse.ArgumentTypeError(
+                f"--{name} = {text[:40]!r}: must be {bound.describe()}"
+            )
+        return value
+
+    return parse
+
+
+_arrive_within = _one_number("arrive-within", "deviation")
 
 
 def _choices(option: str, known: Sequence[str]) -> Any:
@@ -410,6 +434,48 @@ def _build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--no-progress", action="store_true", help="no progress bar")
     memory_option(swp)
 
+    bnd = sub.add_parser(
+        "bound",
+        help="the open-loop optimum of the adversary's posterior bound at each per-run "
+        "deviation budget (the frontier)",
+    )
+    bnd.add_argument("scenario", help="scenario TOML file, or 'letter' for the built-in one")
+    bnd.add_argument(
+        "--deviations",
+        type=_deviations,
+        default=None,
+        help="comma-separated per-run deviation budgets in m (default "
+        "0,2.5,5,6.5,10,16,20,25,30,40,61)",
+    )
+    bnd.add_argument(
+        "--arrive-within",
+        type=_arrive_within,
+        default=None,
+        metavar="R",
+        help="also solve every budget with the final position within R m of the nominal end",
+    )
+    bnd.add_argument(
+        "--targets",
+        type=_choices("targets", ("final", "mean")),
+        default=None,
+        help="comma-separated objectives: final (the bound at the end), mean (its mean over "
+        "t = 1..T); default both",
+    )
+    bnd.add_argument(
+        "--starts",
+        type=_int_in("starts", 0, 1000),
+        default=0,
+        help="random starts per problem besides the structured ones (default 0)",
+    )
+    bnd.add_argument("--seed", type=_seed, default=0, help="seed of the random starts (default 0)")
+    bnd.add_argument(
+        "--ipopt",
+        action="store_true",
+        help="solve every problem with IPOPT from the same starts too (the 'nlp' extra)",
+    )
+    bnd.add_argument("--out", default=None, help="output folder (default results/bound-<name>)")
+    bnd.add_argument("--no-figures", action="store_true", help="write the data only")
+
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
     val.add_argument("scenario")
 
@@ -625,6 +691,63 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         f"{args.sweep}: {len(sweep.points)} points ({computed} computed now, "
         f"{len(sweep.points) - computed} already done); table {table}"
     )
+    return 0
+
+
+def _cmd_bound(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        _check_out(args.out)  # first: a bad --out fails before the slow imports
+    from locsec import experiments, report
+    from locsec.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = args.out or str(Path("results") / f"bound-{_safe_name(scenario.name)}")
+    _check_out(out)
+    if args.ipopt:
+        from locsec.control.nlp import _casadi
+
+        _casadi()  # a missing CasADi fails now, not after the first frontier
+    _Context.scenario = scenario
+    result = experiments.mission_bound(
+        scenario,
+        experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations,
+        arrive_within=args.arrive_within,
+        targets=args.targets or experiments.TARGETS,
+        starts=args.starts,
+        seed=args.seed,
+        ipopt=args.ipopt,
+    )
+    written = report.write_bound(result, scenario, out, figures=not args.no_figures)
+    print(
+        f"{scenario.name}: {len(result.points)} problems, {result.wall_seconds:.1f} s, "
+        f"nominal bound final {result.nominal_final:.3f} m, mean {result.nominal_mean:.3f} m"
+    )
+    modes = [None] if result.arrive_within is None else [None, result.arrive_within]
+    header = "  deviation (m)"
+    for target in result.targets:
+        for mode in modes:
+            header += f" {target + ('' if mode is None else f' R={mode:g}'):>13s}"
+    print(header)
+    for d in result.deviations:
+        line = f"  {d:13g}"
+        for target in result.targets:
+            for mode in modes:
+                (p,) = [
+                    q
+                    for q in result.points
+                    if q.target == target and q.arrive_within == mode and q.deviation == d
+                ]
+                line += f" {'x' + format(p.ratio, '.3f') + ('' if p.converged else '*'):>13s}"
+        print(line)
+    if not result.converged:
+        print("  *: not converged (KKT residual above the tolerance; see bound.json)")
+    if result.ipopt and result.ipopt_agreement() is not None:
+        print(
+            "  IPOPT from the same starts: largest relative difference "
+            f"{result.ipopt_agreement():.2e}; started at these optima: "
+            f"{result.ipopt_confirmation():.2e}"
+        )
+    print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
     return 0
 
 
@@ -908,6 +1031,7 @@ _COMMANDS = {
     "run": _cmd_run,
     "compare": _cmd_compare,
     "sweep": _cmd_sweep,
+    "bound": _cmd_bound,
     "validate": _cmd_validate,
     "map": _cmd_map,
     "animate": _cmd_animate,

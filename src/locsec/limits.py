@@ -123,6 +123,7 @@ BOUNDS: dict[str, Bound] = {
     "position_std": Bound(0.0, 1e4, "network position_std, node position_std (m)"),
     "node_draws": Bound(1, 4096, "controller.node_draws"),
     "worst_power": Bound(1.0, 1024.0, "controller.worst_power"),
+    "deviation": Bound(0.0, 1e6, "locsec bound --deviations, --arrive-within (m)"),
 }
 
 

@@ -14,6 +14,7 @@ matplotlib.use("Agg")  # files only: no screen is needed
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Ellipse, Patch
 from matplotlib.patches import Polygon as PolygonPatch
@@ -23,8 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "bound_figure",
     "comparison_figure",
     "det_j_figure",
+    "draw_bound_frontier",
     "draw_keep_out",
     "margin_outline",
     "pareto_figure",
@@ -449,6 +452,125 @@ def secrecy_figure(
         ax.grid(True, alpha=0.3)
     flat[0].legend(fontsize=7, loc="best")
     fig.suptitle("The adversary's real error against deviation (upper left is better; numbers: α)")
+    return fig
+
+
+def _frontier(
+    bound: Any, target: str, arrive: bool
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """Budgets, ratios and bounds (m) of one frontier, and the nominal bound (m), from a
+    :class:`~locsec.experiments.bound.MissionBound` or its :meth:`to_json` dict."""
+    data = bound if isinstance(bound, Mapping) else bound.to_json()
+    if target not in data["targets"]:
+        raise ValueError(f"target {target!r} was not solved (targets: {data['targets']})")
+    want = data["arrive_within"] if arrive else None
+    if arrive and want is None:
+        raise ValueError("the bound was solved without arrival only (no arrive_within)")
+    points = [p for p in data["points"] if p["target"] == target and p["arrive_within"] == want]
+    points.sort(key=lambda p: p["deviation"])
+    nominal = data["nominal_final_bound" if target == "final" else "nominal_mean_bound"]
+    return (
+        np.array([p["deviation"] for p in points], dtype=float),
+        np.array([p["ratio"] for p in points], dtype=float),
+        np.array([p["bound"] for p in points], dtype=float),
+        float(nominal),
+    )
+
+
+def draw_bound_frontier(
+    ax: Axes,
+    bound: Any,
+    target: Literal["final", "mean"] = "final",
+    arrive: bool = False,
+    value: Literal["ratio", "bound"] = "ratio",
+    label: str | None = None,
+    color: Any = "0.25",
+    shade: bool = True,
+) -> Any:
+    """Draw the open-loop frontier of :func:`locsec.experiments.mission_bound` on ``ax``.
+
+    The line is the optimum of the adversary's posterior position bound at each per-run
+    deviation budget (x: the budget in m); above it, shaded, the region no path of the mission
+    reaches ("beyond reach"). Closed-loop points (a controller's final RMSE ratio against its
+    per-run deviation) drawn on the same axes sit below the line or, where the adversary's
+    filter does worse than its bound, above it.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    bound : MissionBound or dict
+        The result, or its :meth:`~locsec.experiments.MissionBound.to_json` dict (e.g.
+        ``bound.json`` read back).
+    target : {"final", "mean"}
+        The final bound or the mean bound over ``t = 1..T``.
+    arrive : bool
+        The frontier with arrival (``arrive_within``) instead of the one without.
+    value : {"ratio", "bound"}
+        The y-axis: the ratio to the nominal path's bound, or the bound in metres.
+    label, color : optional
+        The line's legend label (default ``"bound, final, arrive within R m"`` or similar)
+        and colour.
+    shade : bool
+        Shade the region beyond reach.
+
+    Returns
+    -------
+    matplotlib.lines.Line2D
+        The frontier line.
+    """
+    budgets, ratios, bounds, _ = _frontier(bound, target, arrive)
+    y = ratios if value == "ratio" else bounds
+    data = bound if isinstance(bound, Mapping) else bound.to_json()
+    where = f"arrive within {data['arrive_within']:g} m" if arrive else "no arrival"
+    if label is None:
+        label = f"bound of what is possible ({target}, {where})"
+    (line,) = ax.plot(budgets, y, color=color, lw=1.6, marker=".", ms=4, label=label)
+    if shade:
+        # Up to far above any axis limit, without widening the data limits: the region beyond
+        # reach fills whatever y-range the points drawn on top of it need.
+        top = np.full_like(y, 1e3 * max(1.0, float(np.max(np.abs(y)))))
+        vertices = np.concatenate([np.stack([budgets, y], 1), np.stack([budgets, top], 1)[::-1]])
+        ax.add_collection(
+            PolyCollection(
+                [vertices],
+                facecolors=line.get_color(),
+                alpha=0.10,
+                lw=0,
+                label=f"beyond reach ({where})",
+            ),
+            autolim=False,
+        )
+    return line
+
+
+def bound_figure(bound: Any) -> Figure:
+    """``bound.png``: the frontier of each target, without and with arrival, as ratios to the
+    nominal path's bound against the per-run deviation budget (one panel per target)."""
+    data = bound if isinstance(bound, Mapping) else bound.to_json()
+    targets = list(data["targets"])
+    fig, axes = plt.subplots(
+        1,
+        len(targets),
+        figsize=(5.2 * len(targets) + 0.6, 4.2),
+        layout="constrained",
+        squeeze=False,
+    )
+    for ax, target in zip(axes[0], targets, strict=True):
+        modes = [False] + ([True] if data["arrive_within"] is not None else [])
+        for k, arrive in enumerate(modes):
+            draw_bound_frontier(ax, data, target, arrive, color=f"C{k}")
+        ax.axhline(1.0, **_NOMINAL_STYLE, lw=1, label="nominal path")
+        what = "final bound b_T" if target == "final" else "mean bound over t = 1..T"
+        ax.set_xlabel("per-run deviation budget max_t ||p_t - p_t^nom|| (m)")
+        ax.set_ylabel(f"{what} / nominal's")
+        ax.set_title(f"target: {target}")
+        ax.set_xlim(left=0.0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle(
+        f"{data['scenario']}: the open-loop optimum of the adversary's posterior bound "
+        "(drawn prior)"
+    )
     return fig
 
 

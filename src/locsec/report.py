@@ -1,7 +1,8 @@
 """Results to files: the experiments' tables, summaries, figures and NetCDF (no computing).
 
 :mod:`locsec.experiments` computes (:class:`~locsec.experiments.Experiment`,
-:class:`~locsec.experiments.Comparison`); this module turns those result objects into a
+:class:`~locsec.experiments.Comparison`, :class:`~locsec.experiments.MissionBound`); this
+module turns those result objects into a
 complete output folder, written atomically (:func:`locsec.io.output_folder`): the CSV tables
 (views of the rollouts: ``trajectories.csv`` comes from :mod:`locsec.export`), ``summary.json``,
 ``timing.json``, the figures (:mod:`locsec.plotting`), ``results.nc`` with ``format="netcdf"``,
@@ -19,6 +20,7 @@ import numpy as np
 
 from locsec import __version__, metrics
 from locsec.errors import ValidationError
+from locsec.experiments.bound import MissionBound
 from locsec.experiments.compare import COMPARE_COLUMNS, Comparison, pareto_dominance
 from locsec.experiments.letter import FIG2_COLUMNS, FIG3_COLUMNS, Experiment
 from locsec.io import MANIFEST, inside, output_folder, write_csv, write_json
@@ -250,3 +252,29 @@ def _write_comparison_figures(
             stem,
         )
     return paths
+
+
+def write_bound(
+    result: MissionBound, scenario: Scenario, out_dir: str | Path, figures: bool = True
+) -> list[Path]:
+    """Write ``bound.json`` (:meth:`MissionBound.to_json`, the scenario and the versions),
+    ``timing.json``, ``bound.png``/``bound.pdf`` (the frontiers, :func:`plotting.bound_figure`)
+    and ``manifest.json`` to ``out_dir``, as one complete run (:func:`locsec.io.output_folder`).
+
+    Every file but ``timing.json`` is the same, bit for bit, for the same arguments.
+    """
+    with output_folder(out_dir) as stage:
+        data = {
+            "locsec_version": __version__,
+            "scenario_file": scenario.model_dump(),
+            **result.to_json(),
+        }
+        written = [write_json(inside(stage, "bound.json"), data)]
+        written.append(
+            write_json(inside(stage, "timing.json"), {"wall_seconds": result.wall_seconds})
+        )
+        if figures:
+            from locsec import plotting
+
+            written += plotting.save(plotting.bound_figure(result), stage, "bound")
+    return _moved(written, stage, out_dir)

@@ -1,15 +1,26 @@
-"""Experiments: compute only (the letter's study, one scenario, comparisons, convergence).
+"""Experiments: compute only (the letter's study, one scenario, comparisons, convergence, the
+mission bound).
 
 - :mod:`.letter`: the letter's Figs. 2 and 3 (``reproduce``) and one scenario (``run``);
 - :mod:`.compare`: ``locsec compare``, every controller over a grid of settings;
-- :mod:`.convergence`: the particle-count convergence of Fig. 2(b).
+- :mod:`.convergence`: the particle-count convergence of Fig. 2(b);
+- :mod:`.bound`: ``locsec bound``, the open-loop optimum of the adversary's posterior bound
+  over the mission at each per-run deviation budget (the frontier every result is shown
+  against).
 
-They return result objects (:class:`Experiment`, :class:`Comparison`); :mod:`locsec.report` turns
-them into files.
+They return result objects (:class:`Experiment`, :class:`Comparison`, :class:`MissionBound`);
+:mod:`locsec.report` turns them into files.
 """
 
 from __future__ import annotations
 
+from locsec.experiments.bound import (
+    DEFAULT_DEVIATIONS,
+    TARGETS,
+    BoundPoint,
+    MissionBound,
+    mission_bound,
+)
 from locsec.experiments.compare import (
     ADVERSARIES,
     COMPARE_COLUMNS,
@@ -61,6 +72,7 @@ __all__ = [
     "CONVERGED_WARN",
     "DEFAULT_ALPHAS",
     "DEFAULT_CONTROLLERS",
+    "DEFAULT_DEVIATIONS",
     "DEFAULT_HORIZONS",
     "DEFAULT_HORIZON_ALPHAS",
     "DEFAULT_HORIZON_D_MAX",
@@ -71,8 +83,11 @@ __all__ = [
     "FIG3_COLUMNS",
     "OBJECTIVES",
     "POSTERIOR_CONTROLLERS",
+    "TARGETS",
+    "BoundPoint",
     "Comparison",
     "Experiment",
+    "MissionBound",
     "Progress",
     "check_compare_grid",
     "check_compare_watch",
@@ -86,6 +101,7 @@ __all__ = [
     "compare_variant",
     "convergence_warning",
     "experiment_size",
+    "mission_bound",
     "pareto_dominance",
     "particle_convergence",
     "reproduce",
