@@ -60,14 +60,15 @@ def _rolled_out(scenario, deltas=None) -> np.ndarray:
 @pytest.fixture(scope="module")
 def letter_bound() -> MissionBound:
     """The letter's frontier at a few budgets, with and without arrival within 1 m, with IPOPT
-    from the same starts when CasADi is there."""
+    from the same starts when CasADi is there. At 2 m the optimum touches a node's clearance
+    (0.25 m): the augmented Lagrangian is at work."""
     try:
         import casadi  # noqa: F401
 
         ipopt = True
     except ImportError:  # pragma: no cover - the test extra has it
         ipopt = False
-    return mission_bound(letter_scenario(), [0.0, 5.0, 16.0], arrive_within=1.0, ipopt=ipopt)
+    return mission_bound(letter_scenario(), [0.0, 2.0, 5.0, 16.0], arrive_within=1.0, ipopt=ipopt)
 
 
 # -- the adjoint gradient ----------------------------------------------------------------------
@@ -173,6 +174,13 @@ def test_constraints_hold_and_the_path_is_the_deltas_path(letter_bound):
     scenario = letter_scenario()
     nodes = scenario.build_network().nodes
     nominal = _rolled_out(scenario)
+    touching = [
+        p
+        for p in letter_bound.points
+        if abs(np.linalg.norm(p.path[2:, None] - nodes, axis=-1).min() - DEFAULT_NODE_CLEARANCE)
+        < 1e-6
+    ]
+    assert touching and all(p.deviation == 2.0 for p in touching)
     for p in letter_bound.points:
         offsets = np.linalg.norm(p.path - nominal, axis=1)
         assert offsets.max() <= p.deviation + 1e-7
@@ -287,6 +295,19 @@ def test_bad_arguments_name_the_field(kwargs, field):
     with pytest.raises(ValidationError) as err:
         mission_bound(letter_scenario(), **({"deviations": [0.0]} | kwargs))
     assert err.value.field == field
+
+
+def test_a_clearance_no_path_keeps_is_refused_with_the_step():
+    with pytest.raises(ValidationError) as err:
+        mission_bound(letter_scenario(), [2.0], node_clearance=3.0)
+    assert err.value.field == "node_clearance"
+    assert "at t = 7" in str(err.value) and "0.707 m from node 2" in str(err.value)
+    # Nominal positions inside the clearance are moved out when the budget allows it.
+    result = mission_bound(letter_scenario(), [3.0], node_clearance=3.0, targets=["final"])
+    nodes = letter_scenario().build_network().nodes
+    (point,) = result.points
+    assert np.linalg.norm(point.path[2:, None] - nodes, axis=-1).min() >= 3.0 - 1e-7
+    assert point.converged
 
 
 @pytest.mark.parametrize(

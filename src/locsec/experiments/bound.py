@@ -400,13 +400,14 @@ class _Problem:
         y[:, self.free] = self.scale * z.reshape(z.shape[0], -1, 2)
         return _target_value(self.mission.bounds(y), self.target)
 
-    def clear(self, z: FloatArray) -> NDArray[np.bool_]:
-        """Whether each of scaled offsets ``(K, 2 n_free)`` keeps the clearance, ``(K,)``."""
+    def shortfall(self, z: FloatArray) -> FloatArray:
+        """How far each of scaled offsets ``(K, 2 n_free)`` comes inside the nodes' clearance,
+        summed over steps and nodes (m, 0 where it keeps it), ``(K,)``."""
         if self.mission.clearance <= 0:
-            return np.ones(z.shape[0], dtype=bool)
+            return np.zeros(z.shape[0])
         p = self.mission.nominal[2:][self.free] + self.scale * z.reshape(z.shape[0], -1, 2)
         dist = np.linalg.norm(p[:, :, None, :] - self.mission.network.nodes, axis=-1)
-        return np.all(dist >= self.mission.clearance, axis=(1, 2))
+        return np.maximum(0.0, self.mission.clearance - dist).sum(axis=(1, 2))
 
     def objective(self, z: FloatArray) -> tuple[float, FloatArray]:
         """``F(z) = -b / b_nominal`` and its gradient."""
@@ -511,25 +512,51 @@ def _sweep(problem: _Problem, z0: FloatArray, cycles: int = _SWEEP_CYCLES) -> Fl
     """A global search one step at a time: each moved position in turn goes to the best of
     :func:`_ring` (scaled to its disc; nodes' clearance kept) with the others held, one batched
     evaluation per step, for ``cycles`` passes (alternating direction) or until a pass gains
-    nothing. Its answer starts SLSQP."""
-    ring = _ring(_SWEEP_ANGLES)
-    rho = problem.radii[problem.free] / problem.scale
+    nothing. Its answer starts the local solver."""
+    candidates = _sweep_candidates(problem)
     z = z0.reshape(-1, 2).copy()
-    current = problem.value(z.ravel()[None])[0]
+    current = _sweep_score(problem, z.ravel()[None])[0]
     for cycle in range(cycles):
         before = current
         order = range(z.shape[0]) if cycle % 2 == 0 else range(z.shape[0] - 1, -1, -1)
         for k in order:
-            trial = np.repeat(z[None], ring.shape[0], axis=0)
-            trial[:, k] = rho[k] * ring
-            values = problem.value(trial.reshape(ring.shape[0], -1))
-            values[~problem.clear(trial.reshape(ring.shape[0], -1))] = -np.inf
-            best = int(np.argmax(values))
-            if values[best] > current:
-                current, z = values[best], trial[best]
-        if current <= before * (1.0 + 1e-9):
+            trial = np.repeat(z[None], candidates[k].shape[0], axis=0)
+            trial[:, k] = candidates[k]
+            scores = _sweep_score(problem, trial.reshape(trial.shape[0], -1))
+            best = int(np.argmax(scores))
+            if scores[best] > current:
+                current, z = scores[best], trial[best]
+        if current <= before + 1e-9 * abs(before):
             break
     return z.ravel()
+
+
+def _sweep_candidates(problem: _Problem) -> list[FloatArray]:
+    """Each moved step's candidates (scaled offsets ``(K_k, 2)``): :func:`_ring` in its disc,
+    and points just outside the clearance of every node within reach, in 16 directions around
+    it, that lie in the disc (the bound grows towards a node, where the range information is
+    singular: at small budgets optima hug a node's clearance)."""
+    ring = _ring(_SWEEP_ANGLES)
+    rho = problem.radii[problem.free] / problem.scale
+    out = [r * ring for r in rho]
+    c = problem.mission.clearance
+    if c <= 0:
+        return out
+    a = 2.0 * np.pi * np.arange(_SWEEP_ANGLES) / _SWEEP_ANGLES
+    around = (c + FEASIBLE) * np.stack([np.cos(a), np.sin(a)], axis=-1)  # (A, 2) m
+    nominal = problem.mission.nominal[2:][problem.free]
+    for k, (p, r) in enumerate(zip(nominal, problem.radii[problem.free], strict=True)):
+        points = (problem.mission.network.nodes[:, None] + around - p).reshape(-1, 2)
+        inside = np.linalg.norm(points, axis=1) <= r
+        out[k] = np.concatenate([out[k], points[inside] / problem.scale])
+    return out
+
+
+def _sweep_score(problem: _Problem, z: FloatArray) -> FloatArray:
+    """The target's value where the clearance is kept; below every such value, minus the
+    shortfall elsewhere (so that a start too close to a node is first moved out)."""
+    short = problem.shortfall(z)
+    return np.where(short > 0, -1e9 - short, problem.value(z))
 
 
 def _solve(
@@ -557,10 +584,26 @@ def _solve(
         raise ValidationError(
             "node_clearance",
             problem.mission.clearance,
-            "no start led to a path that keeps this clearance from every node",
+            f"no start led to a path that keeps it from every node (budget {problem.scale:g} m)",
         )
     kkt = problem.kkt_residual(best.z)
     return _Solved(best.z, best.value, best.converged and kkt <= KKT_TOL, kkt, best.start), starts
+
+
+def _unreachable(problem: _Problem) -> str | None:
+    """Why no path of the problem keeps the clearance, if a step's whole disc lies inside a
+    node's clearance (checked before solving); None otherwise."""
+    mission = problem.mission
+    dist = np.linalg.norm(mission.nominal[2:, None] - mission.network.nodes, axis=-1)  # (T-1, S)
+    inside = dist + problem.radii[:, None] < mission.clearance
+    if not inside.any():
+        return None
+    k, j = (int(i) for i in np.argwhere(inside)[0])
+    return (
+        f"no path within the budget keeps it from every node: at t = {k + 2} the nominal "
+        f"position is {dist[k, j]:.3g} m from node {j}, and the budget there is "
+        f"{problem.radii[k]:g} m"
+    )
 
 
 def _polish(
@@ -574,9 +617,19 @@ def _polish(
     whether each met the solver's tolerance with the clearance kept (``FEASIBLE``)."""
     polar = _Polar(problem)
     x = polar.from_cartesian(z0)
+    # At a disc's centre the angle is free: point it along the steepest ascent there (the
+    # default angle 0 would send every such step east first).
+    centre = np.linalg.norm(z0.reshape(z0.shape[0], -1, 2), axis=-1) == 0.0
+    if centre.any():
+        y = np.zeros((z0.shape[0], problem.radii.size, 2))
+        y[:, problem.free] = problem.scale * z0.reshape(z0.shape[0], -1, 2)
+        _, grad = problem.mission.evaluate(y, problem.target)
+        ascent = np.arctan2(grad[:, problem.free, 1], grad[:, problem.free, 0])
+        x[:, polar.n :][centre] = ascent[centre]
     lam = np.zeros((x.shape[0], polar.n_clearance))
     mu = _AL_PENALTY
     ok = np.zeros(x.shape[0], dtype=bool)
+    violation = np.inf
     for _ in range(_AL_ROUNDS):
         polar.multipliers, polar.penalty = lam, mu
         res = minimize_box_newton(
@@ -584,12 +637,16 @@ def _polish(
         )
         x = res.x
         c = polar.clearance(polar.to_cartesian(x))  # (K, m), <= 0 where kept
-        worst = np.max(c, axis=1, initial=-np.inf)
-        ok = res.converged & (worst <= FEASIBLE)
-        if np.all(worst <= FEASIBLE):
+        worst = np.max(c, axis=1, initial=0.0)
+        # Complementarity: a positive multiplier on a constraint the point has left.
+        slack = np.max(np.where(lam > 0, -c, 0.0), axis=1, initial=0.0)
+        ok = res.converged & (worst <= FEASIBLE) & (slack <= FEASIBLE)
+        if np.all((worst <= FEASIBLE) & (slack <= FEASIBLE)):
             break
         lam = np.maximum(0.0, lam + mu * c)
-        mu *= 10.0
+        if worst.max() > 0.25 * violation:  # too slow a decrease: a stiffer penalty
+            mu *= 10.0
+        violation = worst.max()
     return polar.to_cartesian(x), ok
 
 
@@ -867,6 +924,9 @@ def mission_bound(
             answers[key] = _Answer(np.zeros((steps - 1, 2)), None, {})
             return
         problem = _Problem(mission, target, radii, d, reference[target])
+        why = _unreachable(problem) if clearance > 0 else None
+        if why is not None:
+            raise ValidationError("node_clearance", clearance, why)
         earlier = answers.get(key)
         if earlier is None:  # first solve: sweeps, continuation, related optima
             lower = [b for b in budgets if b < d]
