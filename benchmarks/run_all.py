@@ -35,6 +35,7 @@ BENCHMARKS = {
     "bench_envs": "envs",
     "bench_animate": "animate",
     "bench_stonesoup": "stonesoup",
+    "bench_bound": "bound",
 }
 
 
@@ -362,6 +363,23 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             "s",
             get(anim, "animate", "target_seconds"),
             at_least=False,
+        )
+    )
+    bound = results.get("bound", {})
+    rows.append(
+        row(
+            "bound",
+            f"mission_bound letter ({get(bound, 'problems')} problems), wall time",
+            get(bound, "timing", "locsec", "wall_seconds_median"),
+            "s",
+        )
+    )
+    rows.append(
+        row(
+            "bound",
+            "mission_bound letter: every point converged (KKT residual)",
+            get(bound, "converged"),
+            "",
         )
     )
     peak = get(r, "particles_1e5", "peak_rss_mib")

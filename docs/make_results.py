@@ -641,6 +641,7 @@ def render_performance(data: dict[str, Any]) -> str:
             ("bench_envs", "envs"),
             ("bench_animate", "animate"),
             ("bench_stonesoup", "stonesoup"),
+            ("bench_bound", "bound"),
         )
         if data.get("runs", {}).get(script, {}).get("reused")
     ]
@@ -667,9 +668,60 @@ def render_performance(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def render_bound(data: dict[str, Any]) -> str:
+    """The frontier of ``benchmarks/results/bound.json`` (``python benchmarks/bench_bound.py``)."""
+    frontier = data["frontier"]
+    budgets = sorted({p["deviation"] for p in frontier})
+    arrive = sorted({p["arrive_within"] for p in frontier if p["arrive_within"] is not None})
+    r = arrive[0] if arrive else None
+    columns = [("final", None), ("final", r), ("mean", None), ("mean", r)]
+    by = {(p["target"], p["arrive_within"], p["deviation"]): p for p in frontier}
+
+    def head(target: str, mode: float | None) -> str:
+        return f"{target}" + ("" if mode is None else f", arrive within {mode:g} m")
+
+    timing = data["timing"]["locsec"]
+    lines = [
+        f"`python benchmarks/bench_bound.py` on the letter ({data['problems']} problems, "
+        f"{timing['wall_seconds_median']:.1f} s wall, {timing['cpu_seconds_median']:.1f} s CPU "
+        f"at load {data['load_average_at_start'][0]:.1f} on {data['machine']['cpus']} cores; "
+        f"every point converged: {'yes' if data['converged'] else 'no'}, largest KKT residual "
+        f"{data['max_kkt_residual']:.1e}; IPOPT from the same starts differs by at most "
+        f"{data['ipopt_agreement_same_starts']:.1e} and stays at each optimum to "
+        f"{data['ipopt_confirmation_at_optima']:.0e}). The bound's ratio to the nominal path's:",
+        "",
+        "| deviation budget (m) | " + " | ".join(head(t, m) for t, m in columns) + " |",
+        "| --- |" + " --- |" * len(columns),
+    ]
+    for d in budgets:
+        cells = [by.get((t, m, d)) for t, m in columns]
+        lines.append(
+            f"| {d:g} | "
+            + " | ".join("" if c is None else f"×{c['ratio']:.3f}" for c in cells)
+            + " |"
+        )
+    lines.append("")
+    lines.append(
+        "Against the issue's independent computation (multi-start L-BFGS): "
+        + "; ".join(
+            f"{row['target']} at {row['deviation']:g} m"
+            + (
+                ""
+                if row["arrive_within"] is None
+                else f" (arrive within {row['arrive_within']:g} m)"
+            )
+            + f" ×{row['locsec']:.2f} (issue ×{row['issue']:.2f})"
+            for row in data["issue"]
+        )
+        + "."
+    )
+    return "\n".join(lines)
+
+
 #: Blocks rendered from files that other scripts write (not run by this one).
 EXTERNAL = {
-    "performance": (DOCS.parent / "benchmarks" / "results" / "all.json", render_performance)
+    "performance": (DOCS.parent / "benchmarks" / "results" / "all.json", render_performance),
+    "bound": (DOCS.parent / "benchmarks" / "results" / "bound.json", render_bound),
 }
 
 
