@@ -56,14 +56,22 @@ Each (target, budget, with or without arrival) is solved in the scaled offsets `
 
 - *swept* starts: the nominal path (``z = 0``) and ``starts`` random points in the discs (drawn
   once from ``seed``), each first improved by a global search one step at a time (each moved
-  position in turn goes to the best of 16 directions at the full and half radius, or the
-  centre, the others held; one batched evaluation per step, up to 3 passes): the landscape has
+  position in turn goes to the best of 16 directions at the full and half radius, the centre,
+  or 16 points just outside the clearance of each node within reach, the others held; one
+  batched evaluation per step, up to 3 passes): the landscape has
   many local optima (60 local solves from random points at 16 m found about 40 different ones,
   the best twice), while the sweep then the local solver reached that best one from 4 of 5
   starts (the nominal path, four compass directions);
 - *warm* starts as they are: the previous, smaller budget's optimum (the same path, feasible
   here) and that optimum stretched to this budget, the other target's optimum at this budget,
-  and the optimum without arrival (for the problem with it).
+  and the optimum without arrival (for the problem with it);
+- once every problem of a budget is solved, each answer that does better on another problem
+  than that problem's own (an answer with arrival is feasible without it, a target's path is
+  feasible for the other target) starts its local solver again: no frontier ends below a path
+  another problem found.
+
+At small budgets the optima touch a node's clearance (the letter at 2 m: 0.25 m from node
+(5, 3)), so there the frontier depends on ``node_clearance``.
 
 From every start at once, the local solver is an augmented Lagrangian on the nodes' clearance
 around the project's batched projected Newton solver
@@ -79,9 +87,10 @@ constraints ``h_i`` (discs and clearance within ``1e-6 d`` of their bound), or t
 violation over ``d`` if larger. ``converged`` is the solver's own test (projected gradient
 below ``1e-10``, clearance kept) *and* that residual below :data:`KKT_TOL`.
 
-(SciPy's SLSQP finds the same optima from the same starts, but on a loaded 2-core machine each
-of its iterations costs about 13 ms instead of 0.26 ms, OpenBLAS threads waiting for a core;
-``OPENBLAS_NUM_THREADS=1`` removes that. The batched Newton solver needs no BLAS threads.)
+(SciPy's SLSQP from the same starts reached the same optima on the letter at 6.5 and 16 m, but
+on a loaded 2-core machine each of its iterations cost 13 to 30 ms instead of 0.26 ms, OpenBLAS
+threads waiting for a core; ``OPENBLAS_NUM_THREADS=1`` removes that. The batched Newton solver
+needs no BLAS threads.)
 
 With ``ipopt=True`` every problem is solved again by IPOPT (CasADi, exact Hessian) from the same
 starts (those given to the local solver, after the sweep), written independently: the deltas as
@@ -130,8 +139,8 @@ TARGETS = ("final", "mean")
 #: Deviation budgets (metres) of ``locsec bound``: fine enough to draw the frontier, and the
 #: budgets of the issue's independent computation (6.5, 16, 25, 61 m).
 DEFAULT_DEVIATIONS = (0.0, 2.5, 5.0, 6.5, 10.0, 16.0, 20.0, 25.0, 30.0, 40.0, 61.0)
-#: Random starts per problem besides the structured ones (on the letter, 8 changed no optimum
-#: of the default grid by more than 1e-4 and took 6 times as long).
+#: Random starts per problem besides the structured ones (on the letter's default grid with
+#: arrival within 1 m, 8 changed no optimum by more than 2e-15 and took 5.7 times the CPU time).
 DEFAULT_STARTS = 0
 #: ``converged`` needs the KKT residual (scaled variables, ratio units) below this.
 KKT_TOL = 1e-6
@@ -415,31 +424,6 @@ class _Problem:
         g = -self.scale * grad[0, self.free] / self.reference
         return -float(value[0]) / self.reference, g.ravel()
 
-    # Constraints >= 0 (SLSQP's convention), scaled to unit gradients at their bounds.
-    def constraints(self, z: FloatArray) -> FloatArray:
-        zz = z.reshape(-1, 2)
-        rho = self.radii[self.free] / self.scale
-        out = [0.5 * (rho * rho - np.sum(zz * zz, axis=1))]
-        if self.mission.clearance > 0:
-            c = self.mission.clearance
-            diff = self._node_offsets(zz)
-            out.append(((np.sum(diff * diff, axis=-1) - c * c) / (2.0 * c * self.scale)).ravel())
-        return np.concatenate(out)
-
-    def constraint_jacobian(self, z: FloatArray) -> FloatArray:
-        zz = z.reshape(-1, 2)
-        k = zz.shape[0]
-        disc = np.zeros((k, k, 2))
-        disc[np.arange(k), np.arange(k)] = -zz
-        rows = [disc.reshape(k, 2 * k)]
-        if self.mission.clearance > 0:
-            diff = self._node_offsets(zz)  # (k, S, 2)
-            s = diff.shape[1]
-            jac = np.zeros((k, s, k, 2))
-            jac[np.arange(k), :, np.arange(k)] = diff / self.mission.clearance
-            rows.append(jac.reshape(k * s, 2 * k))
-        return np.concatenate(rows)
-
     def _node_offsets(self, zz: FloatArray) -> FloatArray:
         """``p_t - q_j`` ``(k, S, 2)`` of the free steps."""
         p = self.mission.nominal[2:][self.free] + self.scale * zz
@@ -509,10 +493,11 @@ def _ring(angles: int) -> FloatArray:
 
 
 def _sweep(problem: _Problem, z0: FloatArray, cycles: int = _SWEEP_CYCLES) -> FloatArray:
-    """A global search one step at a time: each moved position in turn goes to the best of
-    :func:`_ring` (scaled to its disc; nodes' clearance kept) with the others held, one batched
-    evaluation per step, for ``cycles`` passes (alternating direction) or until a pass gains
-    nothing. Its answer starts the local solver."""
+    """A global search one step at a time: each moved position in turn goes to the best of its
+    :func:`_sweep_candidates` with the others held (:func:`_sweep_score`: paths that keep the
+    nodes' clearance first), one batched evaluation per step, for ``cycles`` passes
+    (alternating direction) or until a pass gains nothing. Its answer starts the local
+    solver."""
     candidates = _sweep_candidates(problem)
     z = z0.reshape(-1, 2).copy()
     current = _sweep_score(problem, z.ravel()[None])[0]
