@@ -23,6 +23,7 @@ from locsec.experiments.bound import (
     _mission,
     _Polar,
     _Problem,
+    _sweep,
     _target_value,
 )
 from locsec.information import position_pcrb, position_pcrb_gradient
@@ -227,11 +228,13 @@ def test_no_better_than_ipopt_from_the_same_starts(letter_bound):
     assert letter_bound.ipopt_confirmation() < 1e-8
 
 
-def test_monotone_in_the_budget_and_arrival_never_above_no_arrival():
-    """On the bearing network, whose optimum with arrival at 2.5 m lies in a basin the problem
-    without arrival does not reach from its own starts."""
+def test_monotone_in_the_budget_and_no_frontier_below_another_problems_path():
+    """On the bearing network the optimum with arrival at 2 m lies in a basin the problem
+    without arrival does not reach from its own starts (1.36 against 1.45 without the re-solve
+    pass); on the RSS network at 3 m the mean-optimal path has a higher final bound than the
+    final target's own local optimum (1.60 against 1.57)."""
     result = mission_bound(
-        SCENARIOS["bearing"](), [0.0, 1.0, 2.5], arrive_within=1.0, targets=["final"]
+        SCENARIOS["bearing"](), [0.0, 1.0, 2.0, 2.5], arrive_within=1.0, targets=["final"]
     )
     free = result.frontier("final", arrive=False)
     arrive = result.frontier("final", arrive=True)
@@ -240,6 +243,11 @@ def test_monotone_in_the_budget_and_arrival_never_above_no_arrival():
         assert ratios == sorted(ratios)
     for a, b in zip(free, arrive, strict=True):
         assert a.ratio >= b.ratio * (1 - 1e-12)
+    result = mission_bound(SCENARIOS["rss"](), [3.0])
+    (final,) = result.frontier("final")
+    (mean,) = result.frontier("mean")
+    assert final.ratio >= mean.final_ratio * (1 - 1e-12)
+    assert mean.ratio >= final.mean_ratio * (1 - 1e-12)
 
 
 def test_brute_force_grid_on_a_three_step_mission():
@@ -297,6 +305,23 @@ def test_bad_arguments_name_the_field(kwargs, field):
     assert err.value.field == field
 
 
+def test_the_sweep_moves_a_start_out_of_the_clearance_and_keeps_it():
+    """The global step-by-step search: from the nominal path, which comes within 3 m of the
+    nodes at t = 4, 5 and 7, a 3 m budget and a 3 m clearance, it ends outside every node's
+    clearance and better than where it started among the paths that keep it."""
+    mission = _mission(letter_scenario(), 3.0)
+    radii = np.full(mission.steps - 1, 3.0)
+    ref = float(_target_value(mission.bounds(np.zeros((1, mission.steps - 1, 2)))[0], "final"))
+    problem = _Problem(mission, "final", radii, 3.0, ref)
+    z0 = np.zeros(2 * radii.size)
+    assert problem.shortfall(z0[None])[0] > 1.0
+    z = _sweep(problem, z0)
+    assert problem.shortfall(z[None])[0] == 0.0 and problem.violation(z) == 0.0
+    again = _sweep(problem, z)  # from a point that keeps it: never worse, never inside
+    assert problem.shortfall(again[None])[0] == 0.0
+    assert problem.value(again[None])[0] >= problem.value(z[None])[0]
+
+
 def test_a_clearance_no_path_keeps_is_refused_with_the_step():
     with pytest.raises(ValidationError) as err:
         mission_bound(letter_scenario(), [2.0], node_clearance=3.0)
@@ -343,24 +368,28 @@ def test_cli_writes_the_files_the_same_for_the_same_seed(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "argv",
+    ("argv", "names"),
     [
-        ["bound", "letter", "--deviations", "-1"],
-        ["bound", "letter", "--deviations", "0,nan"],
-        ["bound", "letter", "--deviations", "1,x"],
-        ["bound", "letter", "--arrive-within", "-1"],
-        ["bound", "letter", "--arrive-within", "inf"],
-        ["bound", "letter", "--targets", "final,median"],
-        ["bound", "letter", "--starts", "-1"],
-        ["bound", str(ROOT / "scenarios" / "keep_out.toml"), "--deviations", "0"],
-        ["bound", "/no/such/file.toml"],
+        (["--deviations", "-1"], "--deviations[0] = '-1': must be in [0, 1e+06]"),
+        (["--deviations", "0,nan"], "--deviations[1] = 'nan'"),
+        (["--deviations", "1,x"], "--deviations[1] = 'x': not a number"),
+        (["--arrive-within", "-1"], "--arrive-within = '-1': must be in [0, 1e+06]"),
+        (["--arrive-within", "inf"], "--arrive-within = 'inf'"),
+        (["--targets", "final,median"], "--targets[1] = 'median': must be one of final, mean"),
+        (["--starts", "-1"], "--starts = '-1'"),
+        (["--deviations", "0", "KEEP_OUT"], "safety.keep_out"),
+        (["/no/such/file.toml"], "no such scenario file"),
     ],
 )
-def test_cli_bad_input_one_line_exit_2(argv, capsys, tmp_path):
-    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
+def test_cli_bad_input_one_line_exit_2(argv, names, capsys, tmp_path):
+    if "KEEP_OUT" in argv:
+        argv = [str(ROOT / "scenarios" / "keep_out.toml"), *argv[:-1]]
+    elif not argv[0].endswith(".toml"):
+        argv = ["letter", *argv]
+    assert main(["bound", *argv, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("locsec: error: ") and err.count("\n") == 1
-    assert "Traceback" not in err
+    assert names in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
 
 
