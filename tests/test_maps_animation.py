@@ -21,6 +21,7 @@ from PIL import Image
 from locsec import animation, maps
 from locsec.cli import main
 from locsec.errors import LocsecError, ValidationError
+from locsec.mission import nominal_path
 from locsec.scenario import letter_scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,7 +70,7 @@ def test_grid_equals_det_fim_for_sensor_models(name):
 
 def test_nominal_path_is_the_double_integrator_closed_form():
     scenario = letter_scenario()
-    states = maps.nominal_path(scenario.build_plant(), scenario.build_start())
+    states = nominal_path(scenario.build_plant(), scenario.build_start())
     # v_t = sum_{s<t} u_s, p_t = sum_{s<t} v_s (dt = 1, no noise)
     u = np.array([[0.5, 0.5]] * 6 + [[0.9, -1.8]] * 4)
     v = np.vstack([np.zeros(2), np.cumsum(u, axis=0)])

@@ -179,7 +179,7 @@ def test_per_run_effort_in_the_summary():
     assert s["deviation_p90"] == pytest.approx(np.percentile(gap.max(axis=1), 90))
     assert s["final_offset"] == pytest.approx(gap[:, -1].mean())
     assert s["final_offset_p90"] == pytest.approx(np.percentile(gap[:, -1], 90))
-    goal = nominal_path(plant, scenario.start)[0][-1, :2]
+    goal = nominal_path(plant, scenario.start)[-1, :2]
     np.testing.assert_array_equal(result.goal, goal)
     assert s["goal_offset"] == pytest.approx(
         np.linalg.norm(result.states[:, -1, :2] - goal, axis=1).mean()

@@ -48,11 +48,11 @@ from locsec.maps import (
     draw_field,
     draw_nodes,
     draw_zones,
-    nominal_path,
     plot_bounds,
     resolve_scenario,
     save_figure,
 )
+from locsec.mission import nominal_path
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -105,7 +105,7 @@ class AnimationData:
     kinds : tuple of str
     zones : tuple of Disc or Polygon
     nominal : ndarray, shape (T+1, 2)
-        The nominal path (:func:`locsec.maps.nominal_path`).
+        The nominal path (:func:`locsec.mission.nominal_path`).
     positions : ndarray, shape (T+1, 2)
         The run's true positions.
     estimates : ndarray, shape (T+1, 4)

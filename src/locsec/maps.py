@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.control.registry import policy_label
 from locsec.errors import LocsecError, ValidationError
 from locsec.io import atomic_path, expand_user_path, stat_output
+from locsec.mission import nominal_path
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -61,7 +62,6 @@ __all__ = [
     "draw_zones",
     "map_data",
     "map_figure",
-    "nominal_path",
     "plot_bounds",
     "resolve_scenario",
     "save_figure",
@@ -268,14 +268,6 @@ def det_j_grid(
     return DetJGrid(x, y, np.asarray(det, dtype=float))
 
 
-def nominal_path(plant: Plant, start: ArrayLike) -> FloatArray:
-    """The noise-free closed loop of the nominal policy, states ``(T+1, 4)``: see
-    :func:`locsec.simulate.nominal_path` (imported on use: this module loads light)."""
-    from locsec.simulate import nominal_path as noise_free
-
-    return noise_free(plant, start)
-
-
 def _nominal_bound(plant: Plant, states: FloatArray, prior_std: ArrayLike) -> FloatArray:
     """The position PCRB ``(T+1,)`` along one path ``(T+1, 4)`` (the rollout's recursion)."""
     from locsec.dynamics import DoubleIntegrator
@@ -301,7 +293,7 @@ class MapData:
     zones : tuple of Disc or Polygon
         The keep-out zones (:mod:`locsec.safety`).
     nominal : ndarray, shape (T+1, 2)
-        The nominal path (:func:`nominal_path`).
+        The nominal path (:func:`locsec.mission.nominal_path`).
     paths : ndarray, shape (R, T+1, 2)
         The controller's true positions in each run.
     controller : str

@@ -47,6 +47,7 @@ __all__ = [
     "TerminalPrediction",
     "mission_filter",
     "mission_rows",
+    "nominal_inputs",
     "nominal_path",
     "plans_arrival",
     "project_terminal",
@@ -112,18 +113,24 @@ class Mission:
         return math.isinf(self.arrive_within)
 
 
-def nominal_path(plant: Any, start: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """The nominal policy's noise-free closed loop from ``start``: states ``(T+1, 4)`` and
-    inputs ``(T, 2)`` (eq. (2) with ``w = 0``, ``u_t = pi(t, x_t)``)."""
-    x = np.asarray(start, dtype=float).reshape(1, 4)
+def nominal_path(plant: Any, start: ArrayLike) -> FloatArray:
+    """The noise-free closed loop of the nominal policy: states ``(T+1, 4)``.
+
+    ``x_0 = start``, ``x_{t+1} = plant.dynamics.step(x_t, pi(t, x_t))``: eq. (2) without the
+    disturbance, the policy fed the true state, no secrecy change and no safety filter (the
+    path the agent would follow if no one watched).
+    """
+    x = np.asarray(start, dtype=float).reshape(1, -1)
     states = [x[0]]
-    inputs = []
     for t in range(plant.steps):
-        u = plant.policy(t, x)
-        x = plant.dynamics.step(x, u)
+        x = plant.dynamics.step(x, plant.policy(t, x))
         states.append(x[0])
-        inputs.append(u[0])
-    return np.array(states), np.array(inputs).reshape(plant.steps, 2)
+    return np.stack(states)
+
+
+def nominal_inputs(plant: Any, states: FloatArray) -> FloatArray:
+    """The nominal policy's inputs ``(T, 2)`` along its noise-free path ``states``."""
+    return np.concatenate([plant.policy(t, states[t : t + 1]) for t in range(plant.steps)])
 
 
 def plans_arrival(controller: Any) -> bool:

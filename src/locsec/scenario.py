@@ -75,7 +75,7 @@ from locsec.dynamics import DoubleIntegrator
 from locsec.errors import MISSING, ValidationError
 from locsec.io import check_input_path, parse_toml, read_input_file
 from locsec.limits import BOUNDS
-from locsec.mission import Mission, nominal_path
+from locsec.mission import Mission, nominal_inputs, nominal_path
 from locsec.network import Network
 from locsec.policies import NominalPolicy, Schedule, WaypointTracker
 from locsec.safety import (
@@ -796,7 +796,8 @@ class Scenario(_Model):
         if math.isinf(spec.arrive_within):
             return None
         plant = plant or self.build_plant()
-        states, inputs = nominal_path(plant, self.build_start())
+        states = nominal_path(plant, self.build_start())
+        inputs = nominal_inputs(plant, states)
         goal = states[-1, :2] if spec.goal is None else spec.goal
         correction = spec.correction_max
         if correction is None:

@@ -76,21 +76,6 @@ PARTICLE_BUDGET = 2**19
 MAX_CHUNK_RUNS = 50
 
 
-def nominal_path(plant: Plant, start: ArrayLike) -> FloatArray:
-    """The noise-free closed loop of the nominal policy: states ``(T+1, 4)``.
-
-    ``x_0 = start``, ``x_{t+1} = plant.dynamics.step(x_t, pi(t, x_t))``: eq. (2) without the
-    disturbance, the policy fed the true state, no secrecy change and no safety filter (the
-    path the agent would follow if no one watched).
-    """
-    x = np.asarray(start, dtype=float).reshape(1, -1)
-    states = [x[0]]
-    for t in range(plant.steps):
-        x = plant.dynamics.step(x, plant.policy(t, x))
-        states.append(x[0])
-    return np.stack(states)
-
-
 def default_chunk_runs(runs: int, n_particles: int) -> int:
     """Runs simulated together: whole random-stream blocks within ``PARTICLE_BUDGET`` particles.
 
@@ -366,7 +351,7 @@ def rollout(
         alpha=float(controller.settings.alpha),
         emulation=emulation,
         adversary=adversary_label(adversary),
-        goal=np.array(mission.goal) if mission else nominal_path(plant, start)[0][-1, :2],
+        goal=np.array(mission.goal) if mission else nominal_path(plant, start)[-1, :2],
         arrive_within=mission.arrive_within if mission else np.inf,
         controller_options=controller_options(controller),
         **fields,

@@ -12,7 +12,7 @@ Plant: ``scenario.build_plant()``: the network, the double integrator of eq. (2)
 ``pi`` and ``T = steps``; start state ``x_0 = scenario.start``.
 
 *Nominal path.* The noise-free closed loop of the nominal policy
-(:func:`locsec.simulate.nominal_path`): ``x^nom_{t+1} = A x^nom_t + B pi_t(x^nom_t)``, with its
+(:func:`locsec.mission.nominal_path`): ``x^nom_{t+1} = A x^nom_t + B pi_t(x^nom_t)``, with its
 inputs ``pi^nom_t = pi_t(x^nom_t)``.
 
 *Decision variables.* The input changes ``delta_0 .. delta_{T-1}`` applied open loop on the
@@ -118,9 +118,9 @@ from locsec.control.solver import minimize_box_newton
 from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
 from locsec.information import position_pcrb, position_pcrb_gradient
+from locsec.mission import nominal_path
 from locsec.network import Network
 from locsec.scenario import Scenario
-from locsec.simulate import nominal_path
 
 __all__ = [
     "DEFAULT_DEVIATIONS",
