@@ -15,6 +15,12 @@ All are one class, :class:`OptimalController`, solved for all runs at once by th
 projected Newton (or SPG) solver of :mod:`locsec.control.solver` from several starts (the shifted
 previous solution, the origin, and the Taylor step, the minimiser of the linearised objective,
 scaled by 1, 1/2 and 2), keeping each run's best feasible point.
+
+With the posterior objective (:mod:`locsec.control.posterior`) a decision after the first is
+warm-started: from the previous decision's shifted plan alone (solved once, without a trust
+radius) and its augmented-Lagrangian multipliers, with a stiffer initial penalty
+(:data:`POSTERIOR_PENALTY`); the first decision keeps the multi-start, with the Taylor starts'
+predicted end pulled back to within :data:`START_PULL` terminal radii of the goal.
 """
 
 from __future__ import annotations
@@ -58,6 +64,16 @@ _RELINEARISE_ROBOT = 12
 _TRUST_RADIUS = 0.5
 #: Default clearance from every node of a planned position, metres.
 DEFAULT_NODE_CLEARANCE = 0.25
+#: The posterior objective's initial augmented-Lagrangian penalty (det J's: the objective's
+#: default 10). With its exact Hessian the stiffer start costs the Newton solver little and
+#: meets the terminal requirement in 3-4 multiplier rounds instead of 8-10.
+POSTERIOR_PENALTY = 100.0
+#: With the posterior objective and a terminal requirement, a Taylor start whose predicted end is
+#: farther than this many terminal radii from the goal is pulled back to that distance by the
+#: least change of the deltas. (From far out, the Newton steps first shrink the quartic terminal
+#: penalty by a third each, for some ten iterations; the pulled-back starts reach the same
+#: optima on the letter's runs, see benchmarks/bench_posterior.py.)
+START_PULL = 3.0
 
 
 @dataclass(frozen=True)
@@ -316,6 +332,8 @@ class OptimalController:
             objective.final_gain = fgain
             objective.goal = goal
             objective.radius = float(self.terminal_radius)
+        if self.objective == "posterior":
+            objective.penalty = POSTERIOR_PENALTY
         objective.init_multipliers()
         if self._plans_safety(plant) and self.solver != "ipopt":
             return constrain_plan(objective, plant, t, nominal, states, sens, ref)
@@ -359,12 +377,21 @@ class OptimalController:
                 np.zeros((runs, 0, 2)),
                 np.zeros(runs, bool),
             )
-        starts = self._starts(objective, memory.get("previous"), runs, window)
-        delta, _, converged, stuck = self.solve(objective, starts)
+        previous = memory.get("previous")
+        starts = self._starts(objective, previous, runs, window)
+        # The posterior objective after the first decision: a warm start from the shifted plan
+        # and the previous multipliers, solved once (the det J path stays the 0.4.0 one).
+        warm = self.objective == "posterior" and previous is not None and self.solver != "ipopt"
+        if warm:
+            starts = starts[:1]
+            _warm_multipliers(objective, memory.get("multipliers"))
+        found: dict[str, Any] = {}
+        delta, _, converged, stuck = self.solve(objective, starts, single=warm, found=found)
+        if self.objective == "posterior" and "objective" in found:
+            memory["multipliers"] = _multipliers(found["objective"])
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
-        previous = memory.get("previous")
         # A wheeled robot's prediction is nonlinear everywhere: sequential linearisation, more
         # rounds, to a plan within 1e-6 m of its linear model (eq. (2): exact up to the kinks).
         robot = not isinstance(plant.dynamics, DoubleIntegrator)
@@ -405,6 +432,9 @@ class OptimalController:
         Taylor step (the minimiser of the linearised objective in the box) scaled by 1, 1/2, 2.
 
         The problem is not convex; a few starts, solved together, find better local optima.
+        With the posterior objective: no shifted start without a previous solution (it would be
+        the origin again), and with a terminal requirement the Taylor starts' ends pulled back
+        to within :data:`START_PULL` radii of the goal.
         """
         zero = np.zeros((runs, window, 2))
         _, grad0 = objective(zero.reshape(runs, -1), np.arange(runs))
@@ -415,16 +445,29 @@ class OptimalController:
             keep = min(window, previous.shape[1] - 1)
             shifted[:, :keep] = previous[:, 1 : keep + 1]
         scaled = [np.clip(f * taylor, -d_max, d_max) for f in (1.0, 0.5, 2.0)]
-        return np.stack([shifted, zero, *scaled])
+        if self.objective != "posterior":
+            return np.stack([shifted, zero, *scaled])
+        if objective.has_terminal:
+            scaled = [np.clip(_pull_to_goal(objective, s), -d_max, d_max) for s in scaled]
+        return np.stack([*([] if previous is None else [shifted]), zero, *scaled])
 
-    def solve(self, objective: WindowObjective, starts: FloatArray) -> tuple[FloatArray, ...]:
+    def solve(
+        self,
+        objective: WindowObjective,
+        starts: FloatArray,
+        single: bool = False,
+        found: dict[str, Any] | None = None,
+    ) -> tuple[FloatArray, ...]:
         """Solve from every start (all runs at once); keep each run's best feasible point.
 
         Returns the deltas ``(R, W, 2)``, the objective values, and per run whether the kept
         point converged (optimality measure below ``tol`` and every constraint met to 1e-6)
-        and whether its line search got stuck.
+        and whether its line search got stuck. The Newton solver solves every start twice,
+        with a trust radius on its first step and without; ``single``: once, without (a warm
+        start near its optimum). With constraints, ``found["objective"]`` is set to the
+        problem of the kept points (their multipliers and penalties).
         """
-        if self.solver == "newton":
+        if self.solver == "newton" and not single:
             # Every start twice: with a trust radius on the Newton step and without. Neither
             # finds the better local optimum everywhere (a far first step can jump basins).
             starts = np.concatenate([starts, starts])
@@ -443,6 +486,8 @@ class OptimalController:
         d_max = self.settings.d_max
         # Newton: the first half of the (doubled) starts with a trust radius, the second without.
         trust = np.repeat([_TRUST_RADIUS, np.inf], x.shape[0] // 2)
+        if single:
+            trust = np.full(x.shape[0], np.inf)
         converged = np.zeros(x.shape[0], bool)
         stuck = np.zeros(x.shape[0], bool)
 
@@ -500,12 +545,68 @@ class OptimalController:
         pick = (best, np.arange(runs))
         kkt = np.maximum(violation, complementarity) <= _FEASIBLE
         ok = (converged & kkt).reshape(n_starts, runs)[pick]
+        if found is not None and stacked.has_constraints:
+            found["objective"] = stacked.take(best * runs + np.arange(runs))
         return (
             delta[pick],
             value.reshape(n_starts, runs)[pick],
             ok,
             stuck.reshape(n_starts, runs)[pick],
         )
+
+
+def _pull_to_goal(objective: Any, delta: FloatArray) -> FloatArray:
+    """``delta`` ``(R, W, 2)`` changed least (in norm) so that its linearised final position is
+    within :data:`START_PULL` terminal radii of the goal (unchanged where it is, or where the
+    window does not move the final position)."""
+    runs = delta.shape[0]
+    gain = objective.final_gain.transpose(0, 2, 1, 3).reshape(runs, 2, -1)  # (R, 2, 2W)
+    flat = delta.reshape(runs, -1)
+    goal = np.broadcast_to(objective.goal, objective.final_free.shape)
+    end = objective.final_free - goal + np.einsum("rcn,rn->rc", gain, flat)
+    norm = np.linalg.norm(end, axis=-1, keepdims=True)
+    reach = START_PULL * objective.radius
+    want = np.where(norm > reach, end * (reach / np.maximum(norm, 1e-300)), end)
+    gram = gain @ gain.transpose(0, 2, 1)
+    det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] * gram[:, 1, 0]
+    ok = det > 1e-12 * np.maximum(1.0, np.trace(gram, axis1=1, axis2=2)) ** 2
+    gram[~ok] = np.eye(2)
+    step = np.linalg.solve(gram, (want - end)[..., None])
+    flat = flat + np.where(ok[:, None], (gain.transpose(0, 2, 1) @ step)[..., 0], 0.0)
+    return flat.reshape(delta.shape)
+
+
+#: The window objective's multiplier fields a posterior decision carries to the next one.
+_MULTIPLIERS = (
+    "speed_multipliers",
+    "terminal_multipliers",
+    "clearance_multipliers",
+    "bound_multipliers",
+)
+
+
+def _multipliers(objective: Any) -> dict[str, FloatArray]:
+    """The kept points' multipliers (of the window objective's own constraints)."""
+    base = getattr(objective, "base", objective)  # a plan-constrained problem: its base's
+    saved = {k: getattr(base, k, None) for k in _MULTIPLIERS}
+    return {k: np.array(v) for k, v in saved.items() if v is not None}
+
+
+def _warm_multipliers(objective: Any, saved: dict[str, FloatArray] | None) -> None:
+    """Start ``objective``'s multipliers from the previous decision's: one step on, the
+    per-step ones shifted like the plan (the window's new last step starts at zero)."""
+    base = getattr(objective, "base", objective)
+    for key, value in (saved or {}).items():
+        current = getattr(base, key, None)
+        if current is None:
+            continue
+        if key in ("speed_multipliers", "clearance_multipliers"):  # one entry per planned step
+            shifted = np.zeros_like(current)
+            keep = min(current.shape[1], value.shape[1] - 1)
+            shifted[:, :keep] = value[:, 1 : keep + 1]
+            value = shifted
+        if value.shape == current.shape:
+            setattr(base, key, value.copy())
 
 
 def _belief_information(belief: FilterState | None) -> FloatArray:

@@ -17,28 +17,53 @@ mission's end when the window reaches it) or its mean over the window's position
 .. math:: f(\\delta) = \\sum_i \\lVert\\delta_{t+i}\\rVert^2
           - \\alpha \\sum_k w_k \\operatorname{tr}([J_{t+k}^{-1}]_{pp}).
 
-The gradient is exact (forward-mode through the recursion, ``dJ^{-1} = -J^{-1} dJ J^{-1}``);
-the Hessian is the central difference of that gradient. The planned positions are the
-certainty-equivalent ones (belief samples enter only through ``J_t``).
+The planned positions are the certainty-equivalent ones (belief samples enter only through
+``J_t``).
+
+Numerical form
+--------------
+The recursion runs in covariance form, ``C_k = J_k^{-1}``, with no 4x4 inverse: predict
+``P_k = F C_{k-1} F^T + Q``, then add ``M_k = M(p_k)`` with a 2x2 solve,
+
+.. math:: C_k = P_k - P_k E\\, W_k\\, E^T P_k, \\qquad W_k = (I + M_k E^T P_k E)^{-1} M_k
+
+(the information form's ``(P_k^{-1} + E M_k E^T)^{-1}``). Its tangent is
+``dC_k = \\Phi_k\\, dC_{k-1}\\, \\Phi_k^T - Z_k\\, dM_k\\, Z_k^T`` with ``Z_k = C_k E`` and
+``\\Phi_k = (I - Z_k M_k E^T) F``. The gradient of ``phi = sum_k w_k tr(E^T C_k E)`` in the
+positions is reverse mode: the adjoint ``A_k = d phi / d C_k`` obeys
+``A_{k-1} = w_{k-1} E E^T + \\Phi_k^T A_k \\Phi_k`` and ``d phi / d p_{k,e} =
+-tr(Z_k^T A_k Z_k\\, dM_k/dp_e)``. The Hessian is exact too: forward-over-reverse, the tangent of
+that adjoint sweep along every position direction at once (``dZ_k = dC_k E``,
+``d\\Phi_k = -(dZ_k M_k + Z_k dM_k) E^T F``,
+``dA_{k-1} = \\Phi_k^T dA_k \\Phi_k + d\\Phi_k^T A_k \\Phi_k + \\Phi_k^T A_k d\\Phi_k``), with the
+second derivative of ``M`` on the diagonal blocks; only the blocks of position ``k`` against
+the positions ``j <= k`` are swept (the rest by symmetry). A sensor-model network's ``d^2 M``
+is the central difference of its analytic ``dM`` (the range kernel's is in closed form).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective, _pull
+from locsec.control.objective import WindowObjective, _flat, _pull
 
-__all__ = ["PosteriorObjective", "range_information", "range_information_derivative"]
+__all__ = [
+    "PosteriorObjective",
+    "range_information",
+    "range_information_derivative",
+    "range_information_second_derivative",
+]
 
 FloatArray = NDArray[np.float64]
 #: Distances below this (metres) are floored in the information's derivative (the planners keep
 #: ``node_clearance`` from every node; only line-search trial points come closer).
 _MIN_DISTANCE = 1e-9
-#: Central-difference step of the Hessian (in the deltas, m/s^2).
-_HESSIAN_STEP = 1e-5
+#: Central-difference step (metres) of ``d^2 M`` for a network of sensor models.
+_SECOND_STEP = 1e-5
 
 
 def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
@@ -49,21 +74,76 @@ def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> Flo
     return np.einsum("...jc,...jd->...cd", u * info[:, None], u)
 
 
+def _unit(p: FloatArray, nodes: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Unit vectors ``u`` to the nodes, distances ``r`` and ``a[..., j, e, c] = du_c/dp_e``."""
+    diff = nodes - p[..., None, :]
+    dist = np.maximum(np.linalg.norm(diff, axis=-1), _MIN_DISTANCE)  # (..., S)
+    u = diff / dist[..., None]
+    # a[..., j, e, c] = -(delta_ec - u_e u_c) / r_j
+    a = -(np.eye(2) - u[..., :, :, None] * u[..., :, None, :]) / dist[..., None, None]
+    return u, dist, a
+
+
 def range_information_derivative(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
     """``d M / d p_e`` for positions ``(..., 2)``: shape ``(..., 2[e], 2, 2)``.
 
     With ``u = (q - p) / r``, ``d u / d p = -(I - u u^T) / r``, so
     ``d (u u^T) / d p_e = a_e u^T + u a_e^T`` with ``a_e = -(e_e - u_e u) / r``.
     """
-    diff = nodes - p[..., None, :]
-    dist = np.maximum(np.linalg.norm(diff, axis=-1), _MIN_DISTANCE)  # (..., S)
-    u = diff / dist[..., None]
-    eye = np.eye(2)
-    # a[..., j, e, c] = -(delta_ec - u_e u_c) / r_j
-    a = -(eye - u[..., :, :, None] * u[..., :, None, :]) / dist[..., None, None]
+    u, _, a = _unit(p, nodes)
     outer = np.einsum("...jec,...jd->...jecd", a, u)
     outer = outer + np.swapaxes(outer, -1, -2)
     return np.einsum("j,...jecd->...ecd", info, outer)
+
+
+def range_information_second_derivative(
+    p: FloatArray, nodes: FloatArray, info: FloatArray
+) -> FloatArray:
+    """``d^2 M / d p_e d p_f`` for positions ``(..., 2)``: shape ``(..., 2[e], 2[f], 2, 2)``.
+
+    ``d^2 (u u^T) / dp_e dp_f = b_ef u^T + u b_ef^T + a_e a_f^T + a_f a_e^T`` with
+    ``b_ef = d a_e / d p_f = ((a_f)_e u + u_e a_f + u_f a_e) / r``.
+    """
+    u, dist, a = _unit(p, nodes)
+    # b[..., j, e, f, c]
+    b = (
+        np.einsum("...jfe,...jc->...jefc", a, u)
+        + np.einsum("...je,...jfc->...jefc", u, a)
+        + np.einsum("...jf,...jec->...jefc", u, a)
+    ) / dist[..., None, None, None]
+    outer = np.einsum("...jefc,...jd->...jefcd", b, u) + np.einsum("...jec,...jfd->...jefcd", a, a)
+    outer = outer + np.swapaxes(outer, -1, -2)
+    return np.einsum("j,...jefcd->...efcd", info, outer)
+
+
+def _solve2(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a^{-1} b`` for 2x2 matrices ``(..., 2, 2)`` in closed form (``det a >= 1`` here)."""
+    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    adj = np.empty_like(a)
+    adj[..., 0, 0], adj[..., 1, 1] = a[..., 1, 1], a[..., 0, 0]
+    adj[..., 0, 1], adj[..., 1, 0] = -a[..., 0, 1], -a[..., 1, 0]
+    return (adj @ b) / det[..., None, None]
+
+
+def _update(pred: FloatArray, m: FloatArray) -> FloatArray:
+    """``(P^{-1} + E M E^T)^{-1}`` of predicted covariances ``(r, 4, 4)`` (module docstring)."""
+    cross = pred[:, :, :2]  # P E
+    w = _solve2(np.eye(2) + m @ pred[:, :2, :2], m)
+    w = 0.5 * (w + np.swapaxes(w, -1, -2))
+    cov = pred - cross @ w @ np.swapaxes(cross, -1, -2)
+    return 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+class _Tape(NamedTuple):
+    """The forward sweep along the planned positions ``p_{t+2} .. p_{t+K+1}``."""
+
+    bounds: FloatArray  # (r, K): tr([C_k]_pp)
+    covs: FloatArray  # (r, K, 4, 4): C_k
+    phis: FloatArray | None  # (r, K, 4, 4): Phi_k
+    info: FloatArray | None  # (r, K, 2, 2): M_k
+    dinfo: FloatArray | None  # (r, K, 2[e], 2, 2)
+    d2info: FloatArray | None  # (r, K, 2[e], 2[f], 2, 2)
+    tangents: list[FloatArray] | None  # k: dC_k along the directions (j, f), j <= k
 
 
 @dataclass
@@ -82,6 +162,9 @@ class PosteriorObjective(WindowObjective):
         ``1 / sigma_j^2``: the information of the range likelihood the adversary uses.
     target_weights : ndarray, shape (K,)
         Weights ``w_k`` of the predicted bounds of ``p_{t+2} .. p_{t+K+1}``.
+    start_covariance : ndarray, shape (R, 4, 4), optional
+        ``C_{t+1}``, the predicted covariance after the measurement at ``p_{t+1}`` (computed
+        from ``info0`` when not given).
     """
 
     info0: FloatArray | None = None
@@ -90,9 +173,25 @@ class PosteriorObjective(WindowObjective):
     process_noise: FloatArray | None = None
     meas_info: FloatArray | None = None
     target_weights: FloatArray | None = None
+    start_covariance: FloatArray | None = None
 
-    PER_RUN = (*WindowObjective.PER_RUN, "info0", "first_position")
+    PER_RUN = (
+        *WindowObjective.PER_RUN,
+        "info0",
+        "first_position",
+        "start_covariance",
+    )
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.start_covariance is None and self.info0 is not None:
+            # The first position p_{t+1} is fixed: its update is done once.
+            f, q = self.transition, self.process_noise
+            pred = f @ np.linalg.inv(self.info0) @ f.T + q
+            pred = 0.5 * (pred + np.swapaxes(pred, -1, -2))
+            self.start_covariance = _update(pred, self._information(self.first_position))
+
+    # -- the information and its derivatives -----------------------------------------------
     def _information(self, p: FloatArray) -> FloatArray:
         """``M(p)`` of the adversary's likelihood, ``(..., 2, 2)``: for sensor models
         (``network`` set) the network's :meth:`~locsec.network.Network.measurement_fim`."""
@@ -106,73 +205,132 @@ class PosteriorObjective(WindowObjective):
             return self.network.measurement_fim_derivative(p)
         return range_information_derivative(p, self.nodes, self.meas_info)
 
+    def _information_second_derivative(self, p: FloatArray) -> FloatArray:
+        """``d^2 M / d p_e d p_f``, ``(..., 2[e], 2[f], 2, 2)``."""
+        if self.network is None:
+            return range_information_second_derivative(p, self.nodes, self.meas_info)
+        h = _SECOND_STEP
+        cols = [
+            (self._information_derivative(p + h * e) - self._information_derivative(p - h * e))
+            / (2 * h)
+            for e in np.eye(2)
+        ]  # cols[f][..., e, :, :]
+        second = np.stack(cols, axis=-3)  # (..., 2[e], 2[f], 2, 2)
+        return 0.5 * (second + np.swapaxes(second, -3, -4))
+
+    # -- the sweeps ------------------------------------------------------------------------
+    def _forward(self, delta: FloatArray, rows: NDArray[np.intp], order: int) -> _Tape:
+        """The recursion along the planned positions; with ``order >= 1`` what the adjoint
+        needs, with ``order >= 2`` the tangents along every position direction."""
+        f, q = self.transition, self.process_noise
+        positions = self.plan_positions(delta, rows)  # (r, K, 2)
+        r, steps = positions.shape[:2]
+        info = self._information(positions)
+        covs = np.empty((r, steps, 4, 4))
+        phis = np.empty((r, steps, 4, 4)) if order >= 1 else None
+        tangents: list[FloatArray] | None = [] if order >= 2 else None
+        dinfo = self._information_derivative(positions) if order >= 1 else None
+        d2info = self._information_second_derivative(positions) if order >= 2 else None
+        cov = self.start_covariance[rows]
+        tangent = np.empty((r, 0, 4, 4))
+        for k in range(steps):
+            pred = f @ cov @ f.T + q
+            cov = _update(pred, info[:, k])
+            covs[:, k] = cov
+            if order < 1:
+                continue
+            z = cov[:, :, :2]
+            phi = f - z @ info[:, k] @ f[:2]
+            phis[:, k] = phi
+            if order < 2:
+                continue
+            # dC_k = Phi_k dC_{k-1} Phi_k^T - Z_k dM_k Z_k^T (the new directions: p_k's own).
+            moved = phi[:, None] @ tangent @ np.swapaxes(phi, -1, -2)[:, None]
+            own = -(z[:, None] @ dinfo[:, k] @ np.swapaxes(z, -1, -2)[:, None])
+            tangent = np.concatenate([moved, own], axis=1)
+            tangents.append(tangent)
+        bounds = covs[..., 0, 0] + covs[..., 1, 1]
+        return _Tape(bounds, covs, phis, info, dinfo, d2info, tangents)
+
+    def _reverse(
+        self, tape: _Tape, weights: FloatArray, hessian: bool
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Gradient ``(r, K, 2)`` and (with ``hessian``) Hessian ``(r, 2K, 2K)`` of
+        ``sum_k w_k tr([C_k]_pp)`` in the planned positions, for weights ``(r, K)``."""
+        covs, phis, dinfo = tape.covs, tape.phis, tape.dinfo
+        r, steps = covs.shape[:2]
+        n = 2 * steps
+        f_top_t = self.transition[:2].T  # (E^T F)^T
+        grad = np.empty((r, steps, 2))
+        adjoint = np.zeros((r, 4, 4))
+        hess = np.zeros((r, n, n)) if hessian else None
+        d_adjoint = np.zeros((r, n, 4, 4)) if hessian else None  # dA_k, directions j <= k
+        for k in range(steps - 1, -1, -1):
+            adjoint[:, 0, 0] += weights[:, k]
+            adjoint[:, 1, 1] += weights[:, k]
+            z = covs[:, k, :, :2]
+            z_t = np.swapaxes(z, -1, -2)
+            az = adjoint @ z  # (r, 4, 2)
+            nk = z_t @ az  # Z^T A Z, (r, 2, 2)
+            grad[:, k] = -np.einsum("rcd,recd->re", nk, dinfo[:, k])
+            if hessian:
+                dirs = 2 * (k + 1)
+                dz = tape.tangents[k][..., :2]  # dZ_k (r, D, 4, 2)
+                x = np.swapaxes(dz, -1, -2) @ az[:, None]
+                dn = x + np.swapaxes(x, -1, -2) + z_t[:, None] @ d_adjoint[:, :dirs] @ z[:, None]
+                row = -np.einsum("rdcg,recg->red", dn, dinfo[:, k])  # (r, 2[e], D)
+                row[:, :, 2 * k :] -= np.einsum("rcd,refcd->ref", nk, tape.d2info[:, k])
+                block = row[:, :, 2 * k :]
+                hess[:, 2 * k : dirs, 2 * k : dirs] = 0.5 * (block + np.swapaxes(block, -1, -2))
+                hess[:, 2 * k : dirs, : 2 * k] = row[:, :, : 2 * k]
+                hess[:, : 2 * k, 2 * k : dirs] = np.swapaxes(row[:, :, : 2 * k], -1, -2)
+            if k == 0:
+                break
+            phi = phis[:, k]
+            phi_t = np.swapaxes(phi, -1, -2)
+            if hessian:
+                # dA_{k-1} along the directions j <= k - 1 (they leave M_k alone):
+                # dPhi_k = -dZ_k M_k E^T F, and dA_{k-1} = Phi^T dA_k Phi + Y + Y^T with
+                # Y = dPhi_k^T A_k Phi_k.
+                prev = 2 * k
+                aphi = (adjoint @ phi)[:, None]
+                y = np.swapaxes(dz[:, :prev], -1, -2) @ aphi
+                y = -(f_top_t @ (tape.info[:, k][:, None] @ y))
+                moved = phi_t[:, None] @ d_adjoint[:, :prev] @ phi[:, None]
+                d_adjoint[:, :prev] = moved + y + np.swapaxes(y, -1, -2)
+            adjoint = phi_t @ adjoint @ phi
+        return grad, hess
+
+    def _to_deltas(self, rows: NDArray[np.intp], hess: FloatArray) -> FloatArray:
+        """``G^T H G`` ``(r, 2W, 2W)`` of a Hessian ``(r, 2K, 2K)`` in the planned positions."""
+        gain = _flat(self.gain[rows])
+        r, k, _, n = gain.shape
+        gain = gain.reshape(r, 2 * k, n)
+        out = np.swapaxes(gain, -1, -2) @ hess @ gain
+        return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+    # -- the secrecy term ------------------------------------------------------------------
     def predicted_bounds(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``tr([J_{t+k}^{-1}]_pp)`` of the planned positions ``p_{t+2} .. p_{t+K+1}``, (r, K)."""
-        return self._recursion(delta, rows, derivatives=False)[0]
+        return self._forward(delta, rows, 0).bounds
 
     def secrecy(self, delta: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
-        bounds, dpositions = self._recursion(delta, rows, derivatives=True)
-        value = -self.alpha * bounds @ self.target_weights
+        r = delta.shape[0]
+        if self.alpha == 0 or self.n_positions == 0:
+            return np.zeros(r), np.zeros_like(delta)
+        tape = self._forward(delta, rows, 1)
+        weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
+        value = -self.alpha * tape.bounds @ self.target_weights
+        dpositions, _ = self._reverse(tape, weights, hessian=False)
         # The bounds' gradient in the planned positions, pulled back to the deltas (chain rule
         # through the linearised prediction p_k = p_k^free + sum_i G_{k,i} delta_i).
         return value, -self.alpha * _pull(self.gain[rows], dpositions)
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         r, w = delta.shape[:2]
-        n = 2 * w
-        h = _HESSIAN_STEP
-        steps = np.concatenate([np.eye(n), -np.eye(n)]) * h  # (2n, n)
-        trial = delta.reshape(r, 1, n) + steps[None]  # (r, 2n, n)
-        rep = np.repeat(rows, 2 * n)
-        _, grad = self.secrecy(trial.reshape(r * 2 * n, w, 2), rep)
-        grad = grad.reshape(r, 2, n, n)
-        hess = (grad[:, 0] - grad[:, 1]) / (2 * h)  # rows: the perturbed variable
-        hess = 0.5 * (hess + hess.transpose(0, 2, 1))
-        return hess.reshape(r, w, 2, w, 2)
-
-    def _recursion(
-        self, delta: FloatArray, rows: NDArray[np.intp], derivatives: bool
-    ) -> tuple[FloatArray, FloatArray | None]:
-        """The predicted bounds ``(r, K)`` and, with ``derivatives``, the gradient of
-        ``sum_k w_k bound_k`` in the planned positions ``(r, K, 2)``.
-
-        The gradient is reverse mode (the adjoint of the recursion), so it costs a few 4x4
-        products per step whatever the window's length: with ``C = J^{-1}`` and
-        ``J^- = (F C F^T + Q)^{-1}``, an adjoint ``A = d phi / d J^+`` after the measurement
-        goes back through the prediction as ``C F^T J^- A J^- F C`` (from ``dJ^{-1} =
-        -J^{-1} dJ J^{-1}`` twice); the bound ``tr(E^T J^{-1} E)`` adds ``-J^{-1} E E^T J^{-1}``,
-        and the measurement's position information gives ``d phi / d p_e = tr(A_pp dM/dp_e)``.
-        """
-        f, q = self.transition, self.process_noise
-        positions = self.plan_positions(delta, rows)  # (r, K, 2)
-        steps = positions.shape[1]
-
-        def predict(j: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-            cov = np.linalg.inv(j)
-            j_next = np.linalg.inv(f @ cov @ f.T + q)
-            return cov, 0.5 * (j_next + np.swapaxes(j_next, -1, -2))
-
-        _, info = predict(self.info0[rows])
-        info[:, :2, :2] += self._information(self.first_position[rows])
-        bounds = np.empty((r := positions.shape[0], steps))
-        tape = []
-        for k in range(steps):
-            before, predicted = predict(info)
-            info = predicted.copy()
-            info[:, :2, :2] += self._information(positions[:, k])
-            cov = np.linalg.inv(info)
-            bounds[:, k] = cov[:, 0, 0] + cov[:, 1, 1]
-            tape.append((before, predicted, cov))
-        if not derivatives:
-            return bounds, None
-        dm = self._information_derivative(positions)  # (r, K, 2, 2, 2)
-        dpositions = np.empty((r, steps, 2))
-        adjoint = np.zeros((r, 4, 4))
-        for k in range(steps - 1, -1, -1):
-            before, predicted, cov = tape[k]
-            side = cov[:, :, :2]  # J^{-1} E
-            adjoint -= self.target_weights[k] * (side @ np.swapaxes(side, -1, -2))
-            dpositions[:, k] = np.einsum("rcd,recd->re", adjoint[:, :2, :2], dm[:, k])
-            back = predicted @ f @ before  # J^- F C
-            adjoint = np.swapaxes(back, -1, -2) @ adjoint @ back
-        return bounds, dpositions
+        if self.alpha == 0 or self.n_positions == 0:
+            return np.zeros((r, w, 2, w, 2))
+        tape = self._forward(delta, rows, 2)
+        weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
+        hess = self._reverse(tape, weights, hessian=True)[1]
+        return (-self.alpha * self._to_deltas(rows, hess)).reshape(r, w, 2, w, 2)
