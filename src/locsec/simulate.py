@@ -627,8 +627,11 @@ def _rollout_chunk(
         x_ce = emulated[:, t] if controller.settings.certainty_equivalent == "adversary" else own
         if mismatched and x_ce is not own:  # a (p, v) estimate read as (p, theta, v)
             x_ce = from_cartesian(x_ce)
+        kwargs = {"own": own} if getattr(controller, "uses_own_state", False) else {}
         tic = time.perf_counter()
-        decision = controller.decide(plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief)
+        decision = controller.decide(
+            plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief, **kwargs
+        )
         decision_seconds[t] = time.perf_counter() - tic
         memory = decision.memory
         if decision.converged is not None:

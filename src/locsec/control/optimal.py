@@ -21,12 +21,20 @@ warm-started: from the previous decision's shifted plan alone (solved once, with
 radius) and its augmented-Lagrangian multipliers, with a stiffer initial penalty
 (:data:`POSTERIOR_PENALTY`); the first decision keeps the multi-start, with the Taylor starts'
 predicted end pulled back to within :data:`START_PULL` terminal radii of the goal.
+
+Arrival from the agent's own state: given ``own`` (the agent's own state estimate; the rollout
+passes it, :attr:`OptimalController.uses_own_state`), the terminal requirement and its default
+goal are predicted from ``own`` through the same linearised closed loop (for eq. (2) the
+prediction is affine in the initial state: ``p_T(own) = p_T(x_ce) + [Phi_T]_p (own - x_ce)``),
+with the planned radius less :data:`ARRIVAL_SIGMAS` standard deviations of the disturbance no
+later decision can correct; the secrecy terms keep the certainty-equivalent state and the
+emulated belief.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,6 +82,9 @@ POSTERIOR_PENALTY = 100.0
 #: penalty by a third each, for some ten iterations; the pulled-back starts reach the same
 #: optima on the letter's runs, see benchmarks/bench_posterior.py.)
 START_PULL = 3.0
+#: With ``own`` given, the terminal radius is planned less this many standard deviations of the
+#: disturbance after the last decision that moves ``p_T`` (see :meth:`terminal_margin`).
+ARRIVAL_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -96,9 +107,12 @@ class OptimalController:
         Bound on every predicted speed ``||v||`` (``inf``: none).
     terminal_radius : float
         Require the predicted final position within this distance of ``terminal_goal``
-        (``inf``: no requirement).
+        (``inf``: no requirement). Predicted from the agent's own state when ``decide`` is
+        given it (``own``), then planned with the radius less :meth:`terminal_margin`; from
+        the certainty-equivalent state otherwise.
     terminal_goal : (float, float), optional
-        Default: the nominal policy's noise-free end point from the state at the first decision.
+        Default: the nominal policy's noise-free end point from the state at the first decision
+        (the agent's own state when given).
     node_clearance : float
         No planned position closer than this to any node, metres (a constraint of the
         optimisation; 0: none). Keeps the planner off the jump of ``det J`` at a node.
@@ -141,6 +155,9 @@ class OptimalController:
     solver: Literal["newton", "spg", "ipopt"] = "newton"
     plan_constraints: bool = True
     name: str = "exact"
+
+    #: :func:`locsec.simulate.rollout` passes the agent's own state estimate (``own=``).
+    uses_own_state: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         for key in ("horizon", "samples", "max_iter", "max_rounds"):
@@ -255,12 +272,14 @@ class OptimalController:
         goal: FloatArray | None = None,
         reference: FloatArray | None = None,
         samples: tuple[FloatArray, FloatArray] | None = None,
+        own: FloatArray | None = None,
     ) -> WindowObjective:
         """The windowed problem of step ``t`` for every run (see :mod:`.objective`).
 
         The closed-loop prediction is linearised along the path of the ``reference`` deltas
         ``(R, W, 2)`` (default: zero, the nominal prediction). ``samples`` (the belief samples
-        and weights) are drawn from ``belief`` when not given.
+        and weights) are drawn from ``belief`` when not given. ``own`` ``(R, 4)``: predict the
+        terminal requirement from the agent's own state (see :meth:`decide`).
         """
         runs = x_ce.shape[0]
         if not isinstance(plant.dynamics, DoubleIntegrator):
@@ -326,18 +345,47 @@ class OptimalController:
             )
             objective.velocity_gain = vgain
             objective.speed_max = float(self.speed_max)
-        if np.isfinite(self.terminal_radius):
+        # With the agent's own state, no delta of the window moves p_T any more at the last
+        # step: nothing is left to plan for arrival there.
+        arrival = own is None or steps_left > 1
+        if np.isfinite(self.terminal_radius) and arrival:
             fgain = sens[:, -1, :, :2, :]
-            objective.final_free = states[:, -1, :2] - np.einsum("ricd,rid->rc", fgain, ref)
+            final_free = states[:, -1, :2] - np.einsum("ricd,rid->rc", fgain, ref)
+            radius = float(self.terminal_radius)
+            if own is not None:
+                # The agent knows where it is: its own final position through the same
+                # linearised closed loop (affine in the initial state for eq. (2)).
+                final_free = final_free + np.einsum("rcd,rd->rc", trans[:, -1, :2], own - x_ce)
+                radius = max(radius - self.terminal_margin(plant), 0.0)
+            objective.final_free = final_free
             objective.final_gain = fgain
             objective.goal = goal
-            objective.radius = float(self.terminal_radius)
+            objective.radius = radius
         if self.objective == "posterior":
             objective.penalty = POSTERIOR_PENALTY
         objective.init_multipliers()
         if self._plans_safety(plant) and self.solver != "ipopt":
             return constrain_plan(objective, plant, t, nominal, states, sens, ref)
         return objective
+
+    def terminal_margin(self, plant: Plant) -> float:
+        """What the planned terminal radius leaves for the disturbance no decision corrects.
+
+        The last decision that moves ``p_T`` is at ``T - 2`` (``delta_t`` first moves
+        ``p_{t+2}``); the disturbances ``w_{T-2}`` and ``w_{T-1}`` come after it, and move
+        ``p_T`` with covariance ``[A Q A^T + Q]_pp`` (``A`` the one-step state transition:
+        eq. (2)'s ``F``; a robot's Jacobian at rest with heading 0). The margin is
+        :data:`ARRIVAL_SIGMAS` times the square root of its largest eigenvalue (eq. (2) with
+        the letter's ``Q = 1e-4 I``: 3 sqrt(3e-4) = 0.052 m).
+        """
+        dyn = plant.dynamics
+        q = np.asarray(dyn.q, dtype=float)
+        if isinstance(dyn, DoubleIntegrator):
+            a = dyn.a
+        else:
+            a = dyn.state_jacobian(np.zeros(4), np.zeros(2))
+        cov = (a @ q @ a.T + q)[:2, :2]
+        return float(ARRIVAL_SIGMAS * np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0)))
 
     def _plans_safety(self, plant: Plant) -> bool:
         """Whether the plan carries ``plant.safety``'s constraints (``plan_constraints``)."""
@@ -354,19 +402,35 @@ class OptimalController:
         rng: np.random.Generator,
         memory: Any = None,
         belief: Any = None,
+        own: FloatArray | None = None,
     ) -> Decision:
+        """The change ``delta_t`` for every run (see :class:`~locsec.control.base.Controller`).
+
+        ``own`` ``(R, 4)``: the agent's own state estimate. Given, the terminal requirement
+        (and its default goal) is predicted from it rather than from ``x_ce`` (the agent
+        knows where it is; the secrecy terms keep ``x_ce`` and the emulated belief).
+        """
         runs = x_ce.shape[0]
         memory = dict(memory or {})
         window = min(self.horizon, plant.steps - t)
+        if own is not None:
+            own = np.asarray(own, dtype=float)
+            if own.shape != np.shape(x_ce):
+                raise ValidationError("own", own.shape, f"must have the shape of x_ce {x_ce.shape}")
+            require_finite("own", own)
         if np.isfinite(self.terminal_radius) and "goal" not in memory:
             if self.terminal_goal is not None:
                 memory["goal"] = np.broadcast_to(np.asarray(self.terminal_goal), (runs, 2))
             else:
                 zero = np.zeros((runs, window, 2))
-                memory["goal"] = self._closed_loop(plant, t, x_ce, nominal, zero)[0][:, -1, :2]
+                states, _, trans = self._closed_loop(plant, t, x_ce, nominal, zero)
+                goal = states[:, -1, :2]
+                if own is not None:  # the nominal's end from where the agent is
+                    goal = goal + np.einsum("rcd,rd->rc", trans[:, -1, :2], own - x_ce)
+                memory["goal"] = goal
         samples = self._samples(x_ce, belief, rng)
         objective = self.build_objective(
-            plant, t, x_ce, nominal, rng, belief, memory.get("goal"), samples=samples
+            plant, t, x_ce, nominal, rng, belief, memory.get("goal"), samples=samples, own=own
         )
         if objective.n_positions == 0 and not objective.has_constraints:
             memory["previous"] = np.zeros((runs, window, 2))
@@ -408,7 +472,7 @@ class OptimalController:
                 break
             sub = np.flatnonzero(off)
             objective = self.build_objective(
-                plant, t, x_ce, nominal, rng, belief, memory.get("goal"), delta, samples
+                plant, t, x_ce, nominal, rng, belief, memory.get("goal"), delta, samples, own
             )
             part = objective.take(sub)
             starts = self._starts(
