@@ -16,9 +16,11 @@ fresh interpreter with its own ``PYTHONPATH``, in interleaved repeats (old, new,
   reached (``||delta||^2 - alpha * bound``, the value ``OptimalController.solve`` returns for the
   kept start), per step and overall; the converged fraction; and ``locsec.metrics.summary``'s
   final RMSE of the adversary and final posterior bound (PCRB).
-- ``det_j_unchanged``: a det J horizon rollout (H = 10, alpha = 4.5, terminal radius 1) hashed
-  (states, deltas, converged, stuck) under both versions: the det J path must be bit for bit the
-  0.4.0 one.
+- ``det_j_unchanged``: det J horizon rollouts (H = 10, alpha = 4.5; with a speed bound, and with
+  terminal radius 1 planned from the certainty-equivalent state as 0.4.0 does, i.e. ``decide``
+  not given ``own``) hashed (states, deltas, converged, stuck) under both versions: the det J
+  path must be bit for bit the 0.4.0 one. (Given ``own``, as the rollout now does, its arrival
+  is planned from the agent's own state: a deliberate change, ``bench_arrival.py``.)
 - ``study``: the 100-run study of the new code (same controller, ``rollout``'s default workers:
   two threads on two cores) as a whole command in a fresh interpreter: its wall time, against
   the 60 s target.
@@ -90,11 +92,29 @@ result = rollout(plant, ctrl, adversary, scenario.start, runs=runs, seed=seed, w
 summary = metrics.summary(result)
 opt.OptimalController.decide, opt.OptimalController.solve = decide, solve
 
-detj = scenario.build_controller(name="horizon", alpha=4.5, horizon=10, terminal_radius=1.0)
-check = rollout(plant, detj, adversary, scenario.start, runs=10, seed=seed, workers=1)
+class CertaintyEquivalentArrival:  # decide() not given the agent's own state (0.4.0's arrival)
+
+    uses_own_state = False
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def __getattr__(self, name):
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def decide(self, *args, **kwargs):
+        return self.inner.decide(*args, **kwargs)
+
 digest = hashlib.sha256()
-for a in (check.states, check.deltas, check.converged, check.stuck):
-    digest.update(np.ascontiguousarray(a).tobytes())
+for options in ({"speed_max": 1.5}, {"terminal_radius": 1.0}):
+    detj = scenario.build_controller(name="horizon", alpha=4.5, horizon=10, **options)
+    if "terminal_radius" in options:  # arrival from x_ce, as in 0.4.0
+        detj = CertaintyEquivalentArrival(detj)
+    check = rollout(plant, detj, adversary, scenario.start, runs=10, seed=seed, workers=1)
+    for a in (check.states, check.deltas, check.converged, check.stuck):
+        digest.update(np.ascontiguousarray(a).tobytes())
 print(json.dumps({
     "decision_seconds": result.decision_seconds.tolist(),
     "runs": runs,

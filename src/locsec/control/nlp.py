@@ -77,11 +77,14 @@ def _det_j_network(ca, px, py, network):
     return jxx * jyy - jxy * jxy
 
 
-def _posterior_term(ca, objective: Any, plan: list[tuple[Any, Any]]) -> tuple[Any, list[Any]]:
+def _posterior_term(
+    ca, objective: Any, plan: list[tuple[Any, Any]]
+) -> tuple[Any, list[Any], list[Any]]:
     """Symbolic ``sum_k w_k tr([J_{t+k}^{-1}]_pp)`` of the posterior objective
     (:mod:`locsec.control.posterior`): the Bayesian information recursion written out in
     CasADi, ``J^- = (F J^{-1} F^T + Q)^{-1}``, then ``J^+ = J^- + E M(p) E^T``, with the
-    per-run parameters ``J_t`` (16 entries) and ``p_{t+1}`` (2) returned as symbols."""
+    per-run parameters ``J_t`` (16 entries) and ``p_{t+1}`` (2) returned as symbols, and every
+    planned position's ``tr([J^{-1}]_pp)`` (for the secrecy targets)."""
     f = ca.DM(objective.transition)
     q = ca.DM(objective.process_noise)
     info0 = ca.SX.sym("info0", 16)
@@ -105,13 +108,15 @@ def _posterior_term(ca, objective: Any, plan: list[tuple[Any, Any]]) -> tuple[An
 
     j = update(ca.reshape(info0, 4, 4), first[0], first[1])
     total = 0
+    bounds = []
     for k, (px, py) in enumerate(plan):
         j = update(j, px, py)
+        cov = ca.inv(j)
+        bounds.append(cov[0, 0] + cov[1, 1])
         weight = float(objective.target_weights[k])
         if weight:
-            cov = ca.inv(j)
-            total += weight * (cov[0, 0] + cov[1, 1])
-    return total, [info0, first]
+            total += weight * bounds[-1]
+    return total, [info0, first], bounds
 
 
 def solve_ipopt(
@@ -126,8 +131,8 @@ def solve_ipopt(
     Parameters
     ----------
     objective : WindowObjective
-        The batched problem (its speed, terminal and clearance constraints become IPOPT
-        inequality constraints).
+        The batched problem (its speed, terminal and clearance constraints, and a posterior
+        objective's secrecy targets, become IPOPT inequality constraints).
     starts : ndarray, shape (n_starts, R, W, 2)
     d_max : float
         Box bound on every delta component.
@@ -165,8 +170,9 @@ def solve_ipopt(
     weights = ca.SX.sym("w", n_samples)
     value = ca.sumsqr(x)
     posterior = getattr(objective, "info0", None) is not None
+    targets = posterior and getattr(objective, "has_targets", False)
     if posterior:  # the posterior objective (certainty-equivalent plan only)
-        term, extra = _posterior_term(ca, objective, plan)
+        term, extra, bounds = _posterior_term(ca, objective, plan)
         value -= objective.alpha * term
     for m in range(n_samples if not posterior else 0):
         for k in range(n_pos):
@@ -197,6 +203,13 @@ def solve_ipopt(
         for px, py in plan:
             for qx, qy in objective.nodes:
                 constraints.append(objective.clearance**2 - (px - qx) ** 2 - (py - qy) ** 2)
+    if targets:  # secrecy targets: sum_k W_ik sqrt(bound_k) >= B_i
+        n_targets = objective.bound_weights.shape[0]
+        target = ca.SX.sym("target", n_targets)
+        params.append(target)
+        for i, row in enumerate(objective.bound_weights):
+            reached = sum(float(w) * ca.sqrt(b) for w, b in zip(row, bounds, strict=True) if w)
+            constraints.append(target[i] - reached)
     problem = {"x": x, "p": ca.vertcat(*params), "f": value}
     if constraints:
         problem["g"] = ca.vertcat(*constraints)
@@ -231,6 +244,8 @@ def solve_ipopt(
         if objective.has_terminal:
             goal_r = np.broadcast_to(objective.goal, objective.final_free.shape)[r]
             pvals += [objective.final_free[r], objective.final_gain[r].ravel(), goal_r]
+        if targets:
+            pvals.append(objective.bound_targets[r])
         p = np.concatenate(pvals)
         for s in range(n_starts):
             kwargs = {"x0": starts[s, r].ravel(), "p": p, "lbx": -bound, "ubx": bound}

@@ -29,11 +29,15 @@ prediction is affine in the initial state: ``p_T(own) = p_T(x_ce) + [Phi_T]_p (o
 with the planned radius less :data:`ARRIVAL_SIGMAS` standard deviations of the disturbance no
 later decision can correct; the secrecy terms keep the certainty-equivalent state and the
 emulated belief.
+
+A secrecy target (``final_bound``, ``mean_bound``, ``bound_ratio``; posterior objective only)
+replaces ``alpha``: the plan is the least-effort one whose predicted position bound reaches the
+target, an inequality constraint of the augmented Lagrangian (:mod:`locsec.control.posterior`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -82,6 +86,9 @@ POSTERIOR_PENALTY = 100.0
 #: penalty by a third each, for some ten iterations; the pulled-back starts reach the same
 #: optima on the letter's runs, see benchmarks/bench_posterior.py.)
 START_PULL = 3.0
+#: With a secrecy target, the first decision's starts besides the origin: the least-norm step
+#: that meets the linearised targets times these (then pulled back to the goal).
+TARGET_START_SCALES = (3.0, 10.0, 30.0, 100.0)
 #: With ``own`` given, the terminal radius is planned less this many standard deviations of the
 #: disturbance after the last decision that moves ``p_T`` (see :meth:`terminal_margin`).
 ARRIVAL_SIGMAS = 3.0
@@ -128,6 +135,22 @@ class OptimalController:
     target : {"final", "mean"}
         For ``objective="posterior"``: the bound of the last position the window moves (the
         mission's final position once the window reaches it), or the mean over the window.
+        Also which bound ``bound_ratio`` sets.
+    final_bound : float
+        For ``objective="posterior"``: a secrecy target instead of ``alpha`` (which is then
+        unused): the plan is the least-effort one (``min sum ||delta||^2``) whose predicted
+        position bound ``sqrt(tr([J^{-1}]_pp))`` (metres, RMSE units) at the last position
+        the window moves (the mission's final position once the window reaches it) is at
+        least this; a constraint of the augmented Lagrangian. Where it is out of reach the
+        plan maximises the bound instead (best effort) and the decision is not converged
+        (``memory["target_met"]`` False). 0: no target.
+    mean_bound : float
+        The same for the mean of the bounds over the positions the window moves. 0: none.
+    bound_ratio : float
+        A target relative to the nominal: ``k`` times the no-change plan's own predicted bound
+        (the same recursion along the nominal path, predicted at the first decision for the
+        whole mission), of the bound ``target`` names, at the window's positions. Not with
+        ``final_bound`` or ``mean_bound``. 0: none.
     solver : {"newton", "spg", "ipopt"}
         Batched projected Newton with the analytic Hessian (default), the first-order spectral
         projected gradient, or CasADi/IPOPT run by run (the slow reference; ``locsec[nlp]``).
@@ -149,6 +172,9 @@ class OptimalController:
     node_clearance: float = DEFAULT_NODE_CLEARANCE
     objective: Objective = "det_j"
     target: Target = "final"
+    final_bound: float = 0.0
+    mean_bound: float = 0.0
+    bound_ratio: float = 0.0
     max_iter: int = 100
     tol: float = 1e-7
     max_rounds: int = 12
@@ -184,12 +210,29 @@ class OptimalController:
                 raise ValidationError(key, value, "must be >= 0 (inf for none)")
         if not np.isfinite(self.node_clearance):
             raise ValidationError("node_clearance", self.node_clearance, "must be finite")
+        for key in ("final_bound", "mean_bound", "bound_ratio"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not np.isfinite(value) or value < 0:
+                raise ValidationError(key, value, "must be a finite number >= 0 (0: no target)")
+            object.__setattr__(self, key, float(value))
+            if value > 0 and self.objective != "posterior":
+                raise ValidationError(key, value, "is for objective = 'posterior' only")
+        if self.bound_ratio > 0 and (self.final_bound > 0 or self.mean_bound > 0):
+            raise ValidationError(
+                "bound_ratio", self.bound_ratio, "give either bound_ratio or final/mean_bound"
+            )
         if self.terminal_goal is not None:
             goal = tuple(float(v) for v in self.terminal_goal)
             if len(goal) != 2:
                 raise ValidationError("terminal_goal", self.terminal_goal, "must be [x, y]")
             require_finite("terminal_goal", goal)
             object.__setattr__(self, "terminal_goal", goal)
+
+    @property
+    def has_target(self) -> bool:
+        """Whether a secrecy target replaces ``alpha`` (``final_bound``, ``mean_bound``,
+        ``bound_ratio``)."""
+        return self.final_bound > 0 or self.mean_bound > 0 or self.bound_ratio > 0
 
     # -- the problem at step t ----------------------------------------------------------------
     def _closed_loop(
@@ -273,6 +316,7 @@ class OptimalController:
         reference: FloatArray | None = None,
         samples: tuple[FloatArray, FloatArray] | None = None,
         own: FloatArray | None = None,
+        bound_reference: FloatArray | None = None,
     ) -> WindowObjective:
         """The windowed problem of step ``t`` for every run (see :mod:`.objective`).
 
@@ -280,6 +324,8 @@ class OptimalController:
         ``(R, W, 2)`` (default: zero, the nominal prediction). ``samples`` (the belief samples
         and weights) are drawn from ``belief`` when not given. ``own`` ``(R, 4)``: predict the
         terminal requirement from the agent's own state (see :meth:`decide`).
+        ``bound_reference`` ``(R, T+1)``: the nominal's predicted bounds (metres) by step, which
+        ``bound_ratio`` multiplies (:meth:`bound_reference`).
         """
         runs = x_ce.shape[0]
         if not isinstance(plant.dynamics, DoubleIntegrator):
@@ -315,7 +361,7 @@ class OptimalController:
             gain,
             plant.network.nodes,
             plant.network.rii,
-            float(self.settings.alpha),
+            0.0 if self.has_target else float(self.settings.alpha),  # a target: least effort
         )
         if self.objective == "posterior":
             n_pos = plan_free.shape[1]
@@ -335,6 +381,10 @@ class OptimalController:
                 else 1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2,
                 target_weights=target,
             )
+            if self.has_target and n_pos:
+                objective.bound_weights, objective.bound_targets = self._bound_targets(
+                    t, n_pos, runs, bound_reference
+                )
         else:
             objective = WindowObjective(*args, **common)
         if np.isfinite(self.speed_max):
@@ -367,6 +417,58 @@ class OptimalController:
         if self._plans_safety(plant) and self.solver != "ipopt":
             return constrain_plan(objective, plant, t, nominal, states, sens, ref)
         return objective
+
+    def _bound_targets(
+        self, t: int, n_pos: int, runs: int, reference: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """The targets' weights ``(G, K)`` over the window's positions ``p_{t+2} ..`` and their
+        values ``(R, G)`` (metres)."""
+        final = np.zeros(n_pos)
+        final[-1] = 1.0
+        mean = np.full(n_pos, 1.0 / n_pos)
+        weights, values = [], []
+        if self.bound_ratio > 0:
+            if reference is None:
+                raise ValidationError("bound_ratio", self.bound_ratio, "needs the bound reference")
+            w = final if self.target == "final" else mean
+            weights.append(w)
+            values.append(self.bound_ratio * reference[:, t + 2 : t + 2 + n_pos] @ w)
+        if self.final_bound > 0:
+            weights.append(final)
+            values.append(np.full(runs, self.final_bound))
+        if self.mean_bound > 0:
+            weights.append(mean)
+            values.append(np.full(runs, self.mean_bound))
+        return np.stack(weights), np.stack(values, axis=1)
+
+    def bound_reference(
+        self,
+        plant: Plant,
+        t: int,
+        x_ce: FloatArray,
+        nominal: FloatArray,
+        rng: np.random.Generator,
+        belief: FilterState | None,
+    ) -> FloatArray:
+        """The no-change plan's predicted position bounds ``sqrt(tr([J^{-1}]_pp))`` (metres)
+        by step, ``(R, T+1)`` (NaN up to ``p_{t+1}``), from the belief at step ``t``: the
+        nominal path's own bound that ``bound_ratio`` multiplies."""
+        whole = replace(
+            self,
+            horizon=plant.steps - t,
+            final_bound=0.0,
+            mean_bound=0.0,
+            bound_ratio=0.0,
+            terminal_radius=np.inf,
+            speed_max=np.inf,
+        )
+        objective = whole.build_objective(plant, t, x_ce, nominal, rng, belief)
+        runs = x_ce.shape[0]
+        out = np.full((runs, plant.steps + 1), np.nan)
+        zero = np.zeros((runs, objective.n_deltas, 2))
+        bounds = objective.predicted_bounds(zero, np.arange(runs))
+        out[:, t + 2 : t + 2 + bounds.shape[1]] = np.sqrt(np.maximum(bounds, 0.0))
+        return out
 
     def terminal_margin(self, plant: Plant) -> float:
         """What the planned terminal radius leaves for the disturbance no decision corrects.
@@ -429,11 +531,25 @@ class OptimalController:
                     goal = goal + np.einsum("rcd,rd->rc", trans[:, -1, :2], own - x_ce)
                 memory["goal"] = goal
         samples = self._samples(x_ce, belief, rng)
+        if self.bound_ratio > 0 and "bound_reference" not in memory:
+            memory["bound_reference"] = self.bound_reference(plant, t, x_ce, nominal, rng, belief)
+        reference = memory.get("bound_reference")
         objective = self.build_objective(
-            plant, t, x_ce, nominal, rng, belief, memory.get("goal"), samples=samples, own=own
+            plant,
+            t,
+            x_ce,
+            nominal,
+            rng,
+            belief,
+            memory.get("goal"),
+            samples=samples,
+            own=own,
+            bound_reference=reference,
         )
         if objective.n_positions == 0 and not objective.has_constraints:
             memory["previous"] = np.zeros((runs, window, 2))
+            if self.has_target:  # no position left to move: nothing to reach
+                memory["target_met"] = np.ones(runs, bool)
             return Decision(
                 np.zeros((runs, 2)),
                 memory,
@@ -472,7 +588,17 @@ class OptimalController:
                 break
             sub = np.flatnonzero(off)
             objective = self.build_objective(
-                plant, t, x_ce, nominal, rng, belief, memory.get("goal"), delta, samples, own
+                plant,
+                t,
+                x_ce,
+                nominal,
+                rng,
+                belief,
+                memory.get("goal"),
+                delta,
+                samples,
+                own,
+                reference,
             )
             part = objective.take(sub)
             starts = self._starts(
@@ -487,6 +613,12 @@ class OptimalController:
             )
             converged = converged & (broken <= PLAN_TOL)
         memory["previous"] = delta
+        if self.has_target:
+            met = np.ones(runs, bool)
+            if getattr(objective, "has_targets", False):
+                gap = objective.target_constraints(delta, np.arange(runs))
+                met = gap.max(axis=1) <= _FEASIBLE
+            memory["target_met"] = met
         return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 
     def _starts(
@@ -511,6 +643,15 @@ class OptimalController:
         scaled = [np.clip(f * taylor, -d_max, d_max) for f in (1.0, 0.5, 2.0)]
         if self.objective != "posterior":
             return np.stack([shifted, zero, *scaled])
+        if getattr(objective, "has_targets", False):
+            # Least effort: along the targeted bounds' gradients, from the least-norm step that
+            # meets the linearised targets to far beyond it (the far starts, pulled back to
+            # the goal, find the basins the alpha controller's long Taylor steps find).
+            value, grads = objective.target_gradients(zero, np.arange(runs))
+            short = np.maximum(objective.bound_targets - value, 0.0)
+            norm = np.maximum(np.sum(grads * grads, axis=(2, 3)), 1e-300)
+            step = np.einsum("rg,rgwc->rwc", short / norm, grads)
+            scaled = [np.clip(f * step, -d_max, d_max) for f in TARGET_START_SCALES]
         if objective.has_terminal:
             scaled = [np.clip(_pull_to_goal(objective, s), -d_max, d_max) for s in scaled]
         return np.stack([*([] if previous is None else [shifted]), zero, *scaled])
@@ -547,6 +688,9 @@ class OptimalController:
             return delta, value, ok, np.zeros(runs, bool)
         stacked = objective.tile(n_starts)
         x = starts.reshape(n_starts * runs, window * 2).copy()
+        if not single and getattr(stacked, "has_targets", False):
+            # A cold least-effort problem: each start's first-order target multipliers.
+            stacked.estimate_target_multipliers(starts.reshape(-1, window, 2))
         d_max = self.settings.d_max
         # Newton: the first half of the (doubled) starts with a trust radius, the second without.
         trust = np.repeat([_TRUST_RADIUS, np.inf], x.shape[0] // 2)

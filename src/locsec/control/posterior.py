@@ -39,6 +39,22 @@ that adjoint sweep along every position direction at once (``dZ_k = dC_k E``,
 second derivative of ``M`` on the diagonal blocks; only the blocks of position ``k`` against
 the positions ``j <= k`` are swept (the rest by symmetry). A sensor-model network's ``d^2 M``
 is the central difference of its analytic ``dM`` (the range kernel's is in closed form).
+
+Secrecy targets
+---------------
+Instead of trading effort against ``alpha``, the plan may be the least-effort one that reaches a
+predicted bound (``bound_targets``): ``min sum_i ||delta_i||^2`` subject to
+``g_i(delta) = sum_k W_ik sqrt(tr([C_k]_pp)) >= B_i`` (metres, the units of an RMSE; row ``i`` of
+``W`` picks the window's last position, or averages over its positions), inequality constraints
+``c_i = B_i - g_i <= 0`` of the same augmented Lagrangian as the window objective's own
+constraints. Their derivatives come from the same sweeps: with ``s = sqrt``,
+``grad g_i = sum_k W_ik s'(b_k) grad b_k`` (one adjoint sweep with the weights
+``W_ik s'(b_k)``) and ``hess g_i = sum_k W_ik [s'(b_k) hess b_k + s''(b_k) grad b_k grad b_k^T]``
+(the same forward-over-reverse sweep, and the Jacobian of every ``b_k``: the traces of the
+forward tangents). A cold start's target multipliers are its first-order (least-squares)
+estimate (:meth:`PosteriorObjective.estimate_target_multipliers`). A target whose multiplier,
+the price of a metre of bound in effort, would exceed :data:`TARGET_PRICE_MAX` is priced
+instead: best effort, ``min effort - TARGET_PRICE_MAX g``, and not converged.
 """
 
 from __future__ import annotations
@@ -64,6 +80,19 @@ FloatArray = NDArray[np.float64]
 _MIN_DISTANCE = 1e-9
 #: Central-difference step (metres) of ``d^2 M`` for a network of sensor models.
 _SECOND_STEP = 1e-5
+#: Predicted bounds (m^2) are floored here in the targets' square roots.
+_MIN_BOUND = 1e-24
+#: The secrecy targets' augmented-Lagrangian penalty relative to the window objective's (a
+#: target in metres against an effort of tens of (m/s^2)^2).
+TARGET_PENALTY = 10.0
+#: The highest price a target may cost: effort ``sum ||delta||^2`` ((m/s^2)^2) per metre of
+#: bound, a cap on its multiplier. A target dearer than this (above all one out of reach, where
+#: the least effort grows without bound as the bound nears what the window can reach; without a
+#: box ``D`` the window's supremum is not attained) is not met: once its multiplier reaches the
+#: cap, the plan minimises ``effort - TARGET_PRICE_MAX g`` (best effort at a bounded price: the
+#: bound raised as long as a metre of it costs less effort than this), and the decision is not
+#: converged.
+TARGET_PRICE_MAX = 1e4
 
 
 def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
@@ -165,6 +194,16 @@ class PosteriorObjective(WindowObjective):
     start_covariance : ndarray, shape (R, 4, 4), optional
         ``C_{t+1}``, the predicted covariance after the measurement at ``p_{t+1}`` (computed
         from ``info0`` when not given).
+    bound_weights : ndarray, shape (G, K), optional
+        Secrecy targets (module docstring): row ``i`` weighs the predicted bounds
+        ``sqrt(tr([C_k]_pp))`` (metres) of ``p_{t+2} .. p_{t+K+1}`` into ``g_i``.
+    bound_targets : ndarray, shape (R, G), optional
+        The targets ``B_i`` (metres): the constraints ``g_i >= B_i`` (0: always met).
+    bound_multipliers : ndarray, shape (R, G), optional
+        Their augmented-Lagrangian multipliers (default zero), at most
+        :data:`TARGET_PRICE_MAX`.
+    bound_priced : ndarray of bool, shape (R, G), optional
+        Targets at the capped price (best effort, see :data:`TARGET_PRICE_MAX`).
     """
 
     info0: FloatArray | None = None
@@ -174,16 +213,25 @@ class PosteriorObjective(WindowObjective):
     meas_info: FloatArray | None = None
     target_weights: FloatArray | None = None
     start_covariance: FloatArray | None = None
+    bound_weights: FloatArray | None = None
+    bound_targets: FloatArray | None = None
+    bound_multipliers: FloatArray | None = None
+    bound_priced: NDArray[np.bool_] | None = None
 
     PER_RUN = (
         *WindowObjective.PER_RUN,
         "info0",
         "first_position",
         "start_covariance",
+        "bound_targets",
+        "bound_multipliers",
+        "bound_priced",
     )
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.bound_priced is not None:  # take() and tile() pass every per-run field as float
+            self.bound_priced = np.asarray(self.bound_priced, dtype=bool)
         if self.start_covariance is None and self.info0 is not None:
             # The first position p_{t+1} is fixed: its update is done once.
             f, q = self.transition, self.process_noise
@@ -222,8 +270,15 @@ class PosteriorObjective(WindowObjective):
     def _forward(self, delta: FloatArray, rows: NDArray[np.intp], order: int) -> _Tape:
         """The recursion along the planned positions; with ``order >= 1`` what the adjoint
         needs, with ``order >= 2`` the tangents along every position direction."""
+        return self._sweep(self.plan_positions(delta, rows), rows, order)
+
+    def bounds_along(self, positions: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``tr([J^{-1}]_pp)`` ``(r, L)`` along any positions ``(r, L, 2)`` from ``p_{t+2}`` on
+        (e.g. the no-change plan to the mission's end), from this decision's belief."""
+        return self._sweep(positions, rows, 0).bounds
+
+    def _sweep(self, positions: FloatArray, rows: NDArray[np.intp], order: int) -> _Tape:
         f, q = self.transition, self.process_noise
-        positions = self.plan_positions(delta, rows)  # (r, K, 2)
         r, steps = positions.shape[:2]
         info = self._information(positions)
         covs = np.empty((r, steps, 4, 4))
@@ -334,3 +389,172 @@ class PosteriorObjective(WindowObjective):
         weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
         hess = self._reverse(tape, weights, hessian=True)[1]
         return (-self.alpha * self._to_deltas(rows, hess)).reshape(r, w, 2, w, 2)
+
+    # -- secrecy targets -------------------------------------------------------------------
+    @property
+    def has_targets(self) -> bool:
+        return bool(
+            self.bound_targets is not None
+            and self.bound_weights is not None
+            and self.bound_weights.shape[0] > 0
+            and self.n_positions > 0
+        )
+
+    @property
+    def has_constraints(self) -> bool:
+        return super().has_constraints or self.has_targets
+
+    def init_multipliers(self) -> None:
+        super().init_multipliers()
+        if self.has_targets:
+            self.bound_multipliers = np.zeros(self.bound_targets.shape)
+            self.bound_priced = np.zeros(self.bound_targets.shape, dtype=bool)
+
+    def target_values(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """The targeted bounds ``g_i`` ``(r, G)`` (metres) of the plan ``delta``."""
+        bounds = self._forward(delta, rows, 0).bounds
+        return np.sqrt(np.maximum(bounds, _MIN_BOUND)) @ self.bound_weights.T
+
+    def target_constraints(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``B_i - g_i`` ``(r, G)`` (``<= 0``: the target is reached)."""
+        return self.bound_targets[rows] - self.target_values(delta, rows)
+
+    def _target_rho(self, rows: NDArray[np.intp]) -> FloatArray:
+        return TARGET_PENALTY * self._rho(rows)[:, None]
+
+    def _target_terms(
+        self, delta: FloatArray, rows: NDArray[np.intp], order: int
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+        """The targets' augmented-Lagrangian term ``(rho/2) sum [max(0, c + mu/rho)^2 -
+        (mu/rho)^2]``, its gradient ``(r, W, 2)`` (order >= 1) and Hessian ``(r, 2W, 2W)``
+        (order 2)."""
+        tape = self._forward(delta, rows, order)
+        root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))  # (r, K)
+        c = self.bound_targets[rows] - root @ self.bound_weights.T  # (r, G)
+        rho = self._target_rho(rows)
+        mu = self.bound_multipliers[rows]
+        priced = self.bound_priced[rows]
+        hinge = np.maximum(0.0, c + mu / rho)
+        # A target at the capped price: the linear term TARGET_PRICE_MAX * c (best effort).
+        terms = np.where(priced, TARGET_PRICE_MAX * c, 0.5 * rho * (hinge**2 - (mu / rho) ** 2))
+        value = terms.sum(axis=1)
+        if order < 1:
+            return value, None, None
+        lam = np.where(priced, TARGET_PRICE_MAX, rho * hinge)  # (r, G): d value / d c
+        slope = 0.5 / root  # s'(b)
+        # d value / d b_k = -sum_i lam_i W_ik s'(b_k): one adjoint sweep with these weights.
+        weights = -(lam @ self.bound_weights) * slope
+        dpositions, hess = self._reverse(tape, weights, hessian=order >= 2)
+        grad = _pull(self.gain[rows], dpositions)
+        if order < 2:
+            return value, grad, None
+        jac = self._bound_jacobian(tape)  # (r, K, 2K)
+        # grad c_i = -sum_k W_ik s'(b_k) grad b_k, and the curvature of the square roots:
+        # -sum_i lam_i sum_k W_ik s''(b_k) grad b_k grad b_k^T with s'' = -1 / (4 b^(3/2)).
+        dc = -np.einsum("gk,rk,rkn->rgn", self.bound_weights, slope, jac)
+        on = np.where(priced, 0.0, rho * (hinge > 0))
+        hess = hess + np.einsum("rg,rgn,rgm->rnm", on, dc, dc)
+        curvature = (lam @ self.bound_weights) * (0.25 / root**3)
+        hess = hess + np.einsum("rk,rkn,rkm->rnm", curvature, jac, jac)
+        return value, grad, self._to_deltas(rows, hess)
+
+    @staticmethod
+    def _bound_jacobian(tape: _Tape) -> FloatArray:
+        """``d tr([C_k]_pp) / d p_{j,f}`` ``(r, K, 2K)``: the traces of the forward tangents."""
+        r, steps = tape.bounds.shape
+        jac = np.zeros((r, steps, 2 * steps))
+        for k, tangent in enumerate(tape.tangents):
+            jac[:, k, : 2 * (k + 1)] = tangent[..., 0, 0] + tangent[..., 1, 1]
+        return jac
+
+    def __call__(self, flat: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
+        value, grad = super().__call__(flat, rows)
+        if self.has_targets:
+            extra, extra_grad, _ = self._target_terms(flat.reshape(grad.shape[0], -1, 2), rows, 1)
+            value = value + extra
+            grad = grad + extra_grad.reshape(grad.shape)
+        return value, grad
+
+    def hessian(self, flat: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        hess = super().hessian(flat, rows)
+        if self.has_targets:
+            hess = hess + self._target_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
+        return hess
+
+    def violation(self, delta: FloatArray) -> FloatArray:
+        """Largest violation per row, a target's shortfall (metres) included."""
+        out = super().violation(delta)
+        if self.has_targets:
+            rows = np.arange(delta.shape[0])
+            own = self.target_constraints(delta, rows).max(axis=1)
+            out = np.maximum(out, np.maximum(own, 0.0))
+        return out
+
+    def complementarity(
+        self, delta: FloatArray, rows: NDArray[np.intp] | None = None
+    ) -> FloatArray:
+        out = super().complementarity(delta, rows)
+        if self.has_targets:
+            rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
+            c = self.target_constraints(delta, rows)
+            gap = np.abs(np.maximum(c, -self.bound_multipliers[rows] / self._target_rho(rows)))
+            gap = np.where(self.bound_priced[rows], 0.0, gap)  # best effort: no multiplier
+            out = np.maximum(out, gap.max(axis=1))
+        return out
+
+    def target_gradients(
+        self, delta: FloatArray, rows: NDArray[np.intp]
+    ) -> tuple[FloatArray, FloatArray]:
+        """The targeted bounds ``g`` ``(r, G)`` and their gradients ``(r, G, W, 2)`` (one
+        adjoint sweep per target)."""
+        tape = self._forward(delta, rows, 1)
+        root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))
+        grads = [
+            _pull(self.gain[rows], self._reverse(tape, w * (0.5 / root), hessian=False)[0])
+            for w in self.bound_weights
+        ]
+        return root @ self.bound_weights.T, np.stack(grads, axis=1)
+
+    def estimate_target_multipliers(self, delta: FloatArray) -> None:
+        """Start the targets' multipliers at each row's first-order estimate for the point
+        ``delta`` ``(R, W, 2)``: the least-squares ``mu`` of ``grad effort = sum_i mu_i
+        grad g_i - nu grad c_terminal`` (the terminal requirement's share taken out), clipped
+        to ``[0, TARGET_PRICE_MAX]``. At a KKT point of the least-effort problem (e.g. an alpha
+        plan asked for its own bound) these are its multipliers, so the augmented Lagrangian
+        stays there instead of sliding off it from zero multipliers."""
+        rows = np.arange(delta.shape[0])
+        _, grads = self.target_gradients(delta, rows)
+        basis = grads.reshape(len(rows), grads.shape[1], -1)  # (R, G, 2W)
+        if self.has_terminal:
+            gap = self._final_gap(delta, rows)
+            dterm = 2.0 * _pull(self.final_gain[rows][:, None], gap[:, None])
+            basis = np.concatenate([basis, -dterm.reshape(len(rows), 1, -1)], axis=1)
+        effort = 2.0 * delta.reshape(len(rows), -1)
+        # Normal equations of the small least-squares problems, regularised for a basis that
+        # vanishes (a start where no target moves).
+        gram = basis @ np.swapaxes(basis, -1, -2)
+        gram += (
+            1e-12 * (1.0 + np.trace(gram, axis1=1, axis2=2))[:, None, None] * np.eye(gram.shape[-1])
+        )
+        mu = np.linalg.solve(gram, (basis @ effort[..., None]))[..., 0]
+        self.bound_multipliers = np.clip(mu[:, : grads.shape[1]], 0.0, TARGET_PRICE_MAX)
+
+    def update_multipliers(self, delta: FloatArray) -> FloatArray:
+        """One multiplier update; returns each row's violation for the AL's stopping test.
+
+        A target whose multiplier reaches :data:`TARGET_PRICE_MAX` short of the target is
+        priced from then on (best effort; its shortfall leaves the stopping test once a point
+        was solved so, and stays in :meth:`violation`); one met under its price is not any more.
+        """
+        base = WindowObjective.update_multipliers(self, delta)  # self.violation: with targets
+        if not self.has_targets:
+            return base
+        rows = np.arange(delta.shape[0])
+        c = self.target_constraints(delta, rows)
+        was = self.bound_priced.copy()
+        mu = np.clip(self.bound_multipliers + self._target_rho(rows) * c, 0.0, TARGET_PRICE_MAX)
+        self.bound_multipliers = np.where(was, TARGET_PRICE_MAX, mu)
+        self.bound_priced = np.where(was, c > 0, (mu >= TARGET_PRICE_MAX) & (c > 0))
+        others = WindowObjective.violation(self, delta)
+        shortfall = np.where(was & self.bound_priced, 0.0, np.maximum(c, 0.0)).max(axis=1)
+        return np.maximum(others, shortfall)

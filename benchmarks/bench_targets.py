@@ -1,0 +1,157 @@
+"""A secrecy target instead of alpha: measured RMSE against the target, effort against alpha.
+
+What is measured (issue 19, part C)
+-----------------------------------
+The letter scenario's horizon controller with the posterior objective (H = 10,
+``terminal_radius = 1`` m, arrival from the agent's own state), ``rollout`` over the same runs
+and seed (default workers):
+
+- for three final-bound targets ``B`` (``final_bound``: the least-effort plan whose predicted
+  final position bound ``sqrt(tr([J^{-1}]_pp))`` reaches ``B``): the adversary's measured final
+  RMSE (``locsec.metrics.summary(result)["final_rmse"]``) against ``B`` (ratio and relative
+  error), the final PCRB, the converged fraction (a decision whose target is out of reach at the
+  capped price is not converged), and the per-run effort ``sum_t ||delta_t||^2``;
+- for each, the alpha (same controller with ``objective = "posterior"`` and ``alpha`` instead of
+  a target) whose measured final RMSE is the same, found by bisection on ``log alpha`` over the
+  same runs and seed (common random numbers make final RMSE a deterministic function of
+  alpha); the two controllers' per-run efforts side by side on the same runs: means, medians,
+  90th percentiles, the paired mean difference with its standard error, and the fraction of
+  runs where the target controller spends no more.
+
+Run ``python benchmarks/bench_targets.py`` (``--quick``: 20 runs, 4 bisection steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from common import write_results
+from locsec import metrics
+from locsec.scenario import letter_scenario
+from locsec.simulate import rollout
+
+BOUNDS = (0.8, 0.9, 1.0)
+TARGETS = {"mean_relative_error": 0.15}
+OPTIONS = {"horizon": 10, "objective": "posterior", "terminal_radius": 1.0}
+
+
+def measure(controller: Any, scenario: Any, plant: Any, runs: int, seed: int) -> dict[str, Any]:
+    adversary = scenario.build_adversary(plant)
+    tic = time.perf_counter()
+    result = rollout(plant, controller, adversary, scenario.start, runs=runs, seed=seed)
+    wall = time.perf_counter() - tic
+    summary = metrics.summary(result)
+    effort = metrics.effort_per_run(result)
+    return {
+        "final_rmse": summary["final_rmse"],
+        "final_rmse_se": summary["final_rmse_se"],
+        "final_pcrb": summary["final_pcrb"],
+        "converged_fraction": summary["converged_fraction"],
+        "effort_mean": float(effort.mean()),
+        "effort_median": float(np.median(effort)),
+        "effort_p90": float(np.percentile(effort, 90)),
+        "wall_seconds": wall,
+        "_effort": effort,
+    }
+
+
+def matching_alpha(
+    scenario: Any, plant: Any, rmse: float, runs: int, seed: int, steps: int
+) -> tuple[float, dict[str, Any], list[tuple[float, float]]]:
+    """The alpha whose final RMSE is ``rmse`` (bisection on log alpha in [1, 1e4])."""
+    lo, hi = np.log(1.0), np.log(1e4)
+    trace = []
+    best: tuple[float, dict[str, Any]] | None = None
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        alpha = float(np.exp(mid))
+        ctrl = scenario.build_controller(name="horizon", alpha=alpha, **OPTIONS)
+        m = measure(ctrl, scenario, plant, runs, seed)
+        trace.append((alpha, m["final_rmse"]))
+        if best is None or abs(m["final_rmse"] - rmse) < abs(best[1]["final_rmse"] - rmse):
+            best = (alpha, m)
+        if m["final_rmse"] < rmse:
+            lo = mid
+        else:
+            hi = mid
+    assert best is not None
+    return best[0], best[1], trace
+
+
+def public(m: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in m.items() if not k.startswith("_")}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="20 runs, 4 bisection steps")
+    parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--steps", type=int, default=8, help="bisection steps on log alpha")
+    args = parser.parse_args(argv)
+    runs = 20 if args.quick else args.runs
+    steps = 4 if args.quick else args.steps
+    seed = 0
+    load = os.getloadavg()[0]
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    nominal = measure(scenario.build_nominal(), scenario, plant, runs, seed)
+    rows = []
+    for bound in BOUNDS:
+        ctrl = scenario.build_controller(name="horizon", final_bound=bound, **OPTIONS)
+        target = measure(ctrl, scenario, plant, runs, seed)
+        alpha, matched, trace = matching_alpha(
+            scenario, plant, target["final_rmse"], runs, seed, steps
+        )
+        diff = target["_effort"] - matched["_effort"]
+        rows.append(
+            {
+                "final_bound": bound,
+                "target": public(target),
+                "rmse_over_bound": target["final_rmse"] / bound,
+                "rmse_relative_error": abs(target["final_rmse"] - bound) / bound,
+                "matched_alpha": alpha,
+                "alpha": public(matched),
+                "alpha_bisection": trace,
+                "effort_paired_mean_difference": float(diff.mean()),
+                "effort_paired_difference_se": float(diff.std(ddof=1) / np.sqrt(runs)),
+                "fraction_runs_target_effort_no_more": float(
+                    np.mean(target["_effort"] <= matched["_effort"] + 1e-9)
+                ),
+            }
+        )
+        print(
+            json.dumps(
+                {k: rows[-1][k] for k in ("final_bound", "rmse_over_bound", "matched_alpha")}
+            )
+        )
+    mean_error = float(np.mean([r["rmse_relative_error"] for r in rows]))
+    data = {
+        "quick": args.quick,
+        "load_average_at_start": load,
+        "setup": {
+            "scenario": "letter",
+            "controller": OPTIONS,
+            "runs": runs,
+            "seed": seed,
+            "bisection_steps": steps,
+        },
+        "nominal": public(nominal),
+        "bounds": rows,
+        "mean_relative_error": mean_error,
+        "targets": TARGETS,
+        "met": {"mean_relative_error": mean_error <= TARGETS["mean_relative_error"]},
+    }
+    path = write_results("targets", data)
+    print(json.dumps({"mean_relative_error": mean_error, "met": data["met"]}))
+    print(f"wrote {path}")
+    return data
+
+
+if __name__ == "__main__":
+    main()
