@@ -141,9 +141,10 @@ class OptimalController:
         unused): the plan is the least-effort one (``min sum ||delta||^2``) whose predicted
         position bound ``sqrt(tr([J^{-1}]_pp))`` (metres, RMSE units) at the last position
         the window moves (the mission's final position once the window reaches it) is at
-        least this; a constraint of the augmented Lagrangian. Where it is out of reach the
-        plan maximises the bound instead (best effort) and the decision is not converged
-        (``memory["target_met"]`` False). 0: no target.
+        least this; a constraint of the augmented Lagrangian. Where it is out of reach, or
+        dearer than ``locsec.control.posterior.TARGET_PRICE_MAX`` effort per metre of bound,
+        the plan raises the bound as far as that price pays for (best effort) and the decision
+        is not converged (``memory["target_met"]`` False). 0: no target.
     mean_bound : float
         The same for the mean of the bounds over the positions the window moves. 0: none.
     bound_ratio : float
