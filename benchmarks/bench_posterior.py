@@ -3,7 +3,9 @@
 What is measured
 ----------------
 The letter scenario's horizon controller with the posterior objective (H = 10, alpha = 300,
-terminal radius 1 m; ``letter_scenario().build_controller(name="horizon", ...)``), rolled out over
+terminal radius 1 m; ``letter_scenario().build_controller(name="horizon", ...)``), with the
+terminal requirement planned from the certainty-equivalent state as 0.4.0 does (``decide`` not
+given ``own``: the same problems in both versions), rolled out over
 the same runs and seed (``rollout(..., workers=1)``, one chunk) by this worktree's code and by
 locsec 0.4.0 (commit 8579714, exported with ``git archive`` into a temporary directory), each in a
 fresh interpreter with its own ``PYTHONPATH``, in interleaved repeats (old, new, old, new, ...):
@@ -21,9 +23,9 @@ fresh interpreter with its own ``PYTHONPATH``, in interleaved repeats (old, new,
   not given ``own``) hashed (states, deltas, converged, stuck) under both versions: the det J
   path must be bit for bit the 0.4.0 one. (Given ``own``, as the rollout now does, its arrival
   is planned from the agent's own state: a deliberate change, ``bench_arrival.py``.)
-- ``study``: the 100-run study of the new code (same controller, ``rollout``'s default workers:
-  two threads on two cores) as a whole command in a fresh interpreter: its wall time, against
-  the 60 s target.
+- ``study``: the 100-run study of the new code (same controller as a study runs it, arrival
+  from the agent's own state; ``rollout``'s default workers: two threads on two cores) in a
+  fresh interpreter: its wall time, against the 60 s target.
 
 Run ``python benchmarks/bench_posterior.py`` (``--quick``: 4 runs, one repeat, a 20-run study).
 """
@@ -59,13 +61,28 @@ from locsec.scenario import letter_scenario
 from locsec.simulate import rollout
 
 runs, seed, study = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "study"
+class CertaintyEquivalentArrival:  # decide() not given the agent's own state (0.4.0's arrival)
+
+    uses_own_state = False
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def __getattr__(self, name):
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def decide(self, *args, **kwargs):
+        return self.inner.decide(*args, **kwargs)
+
 scenario = letter_scenario()
 plant = scenario.build_plant()
 adversary = scenario.build_adversary(plant)
 ctrl = scenario.build_controller(
     name="horizon", alpha=300.0, horizon=10, objective="posterior", terminal_radius=1.0
 )
-if study:
+if study:  # as a study runs it: arrival from the agent's own state (new code)
     tic = time.perf_counter()
     result = rollout(plant, ctrl, adversary, scenario.start, runs=runs, seed=seed)
     wall = time.perf_counter() - tic
@@ -88,24 +105,11 @@ def traced_solve(self, *args, **kwargs):
     return out
 
 opt.OptimalController.decide, opt.OptimalController.solve = traced_decide, traced_solve
-result = rollout(plant, ctrl, adversary, scenario.start, runs=runs, seed=seed, workers=1)
+# Arrival from x_ce in both versions (0.4.0's problem), so that the same problems are solved.
+same = CertaintyEquivalentArrival(ctrl)
+result = rollout(plant, same, adversary, scenario.start, runs=runs, seed=seed, workers=1)
 summary = metrics.summary(result)
 opt.OptimalController.decide, opt.OptimalController.solve = decide, solve
-
-class CertaintyEquivalentArrival:  # decide() not given the agent's own state (0.4.0's arrival)
-
-    uses_own_state = False
-
-    def __init__(self, inner):
-        self.inner = inner
-
-    def __getattr__(self, name):
-        if name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
-
-    def decide(self, *args, **kwargs):
-        return self.inner.decide(*args, **kwargs)
 
 digest = hashlib.sha256()
 for options in ({"speed_max": 1.5}, {"terminal_radius": 1.0}):
