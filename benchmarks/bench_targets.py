@@ -18,6 +18,10 @@ and seed (default workers):
   90th percentiles, the paired mean difference with its standard error, and the fraction of
   runs where the target controller spends no more.
 
+- ``price_cap_sensitivity``: at ``B = 0.9``, the same with the best-effort price cap
+  ``locsec.control.posterior.TARGET_PRICE_MAX`` (default 1e4 effort per metre of bound) set to
+  3e3 and 1e3: what chasing dear targets late in the mission costs.
+
 Run ``python benchmarks/bench_targets.py`` (``--quick``: 20 runs, 4 bisection steps).
 """
 
@@ -130,6 +134,17 @@ def main(argv: list[str] | None = None) -> dict:
                 {k: rows[-1][k] for k in ("final_bound", "rmse_over_bound", "matched_alpha")}
             )
         )
+    import locsec.control.posterior as posterior
+
+    caps = []
+    default_cap = posterior.TARGET_PRICE_MAX
+    for cap in (3e3, 1e3):
+        posterior.TARGET_PRICE_MAX = cap
+        try:
+            ctrl = scenario.build_controller(name="horizon", final_bound=0.9, **OPTIONS)
+            caps.append({"price_cap": cap, **public(measure(ctrl, scenario, plant, runs, seed))})
+        finally:
+            posterior.TARGET_PRICE_MAX = default_cap
     mean_error = float(np.mean([r["rmse_relative_error"] for r in rows]))
     data = {
         "quick": args.quick,
@@ -143,6 +158,8 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "nominal": public(nominal),
         "bounds": rows,
+        "price_cap_default": default_cap,
+        "price_cap_sensitivity": {"final_bound": 0.9, "runs": caps},
         "mean_relative_error": mean_error,
         "targets": TARGETS,
         "met": {"mean_relative_error": mean_error <= TARGETS["mean_relative_error"]},
