@@ -82,6 +82,7 @@ __all__ = [
     "posterior_information",
     "range_information",
     "range_information_derivative",
+    "range_information_second_derivative",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -278,21 +279,46 @@ def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> Flo
     return np.einsum("...jc,...jd->...cd", u * info[:, None], u)
 
 
+def _unit(p: FloatArray, nodes: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Unit vectors ``u`` to the nodes, distances ``r`` and ``a[..., j, e, c] = du_c/dp_e``."""
+    diff = nodes - p[..., None, :]
+    dist = np.maximum(np.linalg.norm(diff, axis=-1), _MIN_DISTANCE)  # (..., S)
+    u = diff / dist[..., None]
+    # a[..., j, e, c] = -(delta_ec - u_e u_c) / r_j
+    a = -(np.eye(2) - u[..., :, :, None] * u[..., :, None, :]) / dist[..., None, None]
+    return u, dist, a
+
+
 def range_information_derivative(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
     """``d M / d p_e`` for positions ``(..., 2)``: shape ``(..., 2[e], 2, 2)``.
 
     With ``u = (q - p) / r``, ``d u / d p = -(I - u u^T) / r``, so
     ``d (u u^T) / d p_e = a_e u^T + u a_e^T`` with ``a_e = -(e_e - u_e u) / r``.
     """
-    diff = nodes - p[..., None, :]
-    dist = np.maximum(np.linalg.norm(diff, axis=-1), _MIN_DISTANCE)  # (..., S)
-    u = diff / dist[..., None]
-    eye = np.eye(2)
-    # a[..., j, e, c] = -(delta_ec - u_e u_c) / r_j
-    a = -(eye - u[..., :, :, None] * u[..., :, None, :]) / dist[..., None, None]
+    u, _, a = _unit(p, nodes)
     outer = np.einsum("...jec,...jd->...jecd", a, u)
     outer = outer + np.swapaxes(outer, -1, -2)
     return np.einsum("j,...jecd->...ecd", info, outer)
+
+
+def range_information_second_derivative(
+    p: FloatArray, nodes: FloatArray, info: FloatArray
+) -> FloatArray:
+    """``d^2 M / d p_e d p_f`` for positions ``(..., 2)``: shape ``(..., 2[e], 2[f], 2, 2)``.
+
+    ``d^2 (u u^T) / dp_e dp_f = b_ef u^T + u b_ef^T + a_e a_f^T + a_f a_e^T`` with
+    ``b_ef = d a_e / d p_f = ((a_f)_e u + u_e a_f + u_f a_e) / r``.
+    """
+    u, dist, a = _unit(p, nodes)
+    # b[..., j, e, f, c]
+    b = (
+        np.einsum("...jfe,...jc->...jefc", a, u)
+        + np.einsum("...je,...jfc->...jefc", u, a)
+        + np.einsum("...jf,...jec->...jefc", u, a)
+    ) / dist[..., None, None, None]
+    outer = np.einsum("...jefc,...jd->...jefcd", b, u) + np.einsum("...jec,...jfd->...jefcd", a, a)
+    outer = outer + np.swapaxes(outer, -1, -2)
+    return np.einsum("j,...jefcd->...efcd", info, outer)
 
 
 def _likelihood_info_derivative(positions: FloatArray, network: Network) -> FloatArray:

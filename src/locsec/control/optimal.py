@@ -15,12 +15,30 @@ All are one class, :class:`OptimalController`, solved for all runs at once by th
 projected Newton (or SPG) solver of :mod:`locsec.control.solver` from several starts (the shifted
 previous solution, the origin, and the Taylor step, the minimiser of the linearised objective,
 scaled by 1, 1/2 and 2), keeping each run's best feasible point.
+
+With the posterior objective (:mod:`locsec.control.posterior`) a decision after the first is
+warm-started: from the previous decision's shifted plan alone (solved once, without a trust
+radius) and its augmented-Lagrangian multipliers, with a stiffer initial penalty
+(:data:`POSTERIOR_PENALTY`); the first decision keeps the multi-start, with the Taylor starts'
+predicted end pulled back to within :data:`START_PULL` terminal radii of the goal.
+
+Arrival from the agent's own state: given ``own`` (the agent's own state estimate; the rollout
+passes it, :attr:`OptimalController.uses_own_state`), the terminal requirement and its default
+goal are predicted from ``own`` through the same linearised closed loop (for eq. (2) the
+prediction is affine in the initial state: ``p_T(own) = p_T(x_ce) + [Phi_T]_p (own - x_ce)``),
+with the planned radius less :data:`ARRIVAL_SIGMAS` standard deviations of the disturbance no
+later decision can correct; the secrecy terms keep the certainty-equivalent state and the
+emulated belief.
+
+A secrecy target (``final_bound``, ``mean_bound``, ``bound_ratio``; posterior objective only)
+replaces ``alpha``: the plan is the least-effort one whose predicted position bound reaches the
+target, an inequality constraint of the augmented Lagrangian (:mod:`locsec.control.posterior`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +76,22 @@ _RELINEARISE_ROBOT = 12
 _TRUST_RADIUS = 0.5
 #: Default clearance from every node of a planned position, metres.
 DEFAULT_NODE_CLEARANCE = 0.25
+#: The posterior objective's initial augmented-Lagrangian penalty (det J's: the objective's
+#: default 10). With its exact Hessian the stiffer start costs the Newton solver little and
+#: meets the terminal requirement in 3-4 multiplier rounds instead of 8-10.
+POSTERIOR_PENALTY = 100.0
+#: With the posterior objective and a terminal requirement, a Taylor start whose predicted end is
+#: farther than this many terminal radii from the goal is pulled back to that distance by the
+#: least change of the deltas. (From far out, the Newton steps first shrink the quartic terminal
+#: penalty by a third each, for some ten iterations; the pulled-back starts reach the same
+#: optima on the letter's runs, see benchmarks/bench_posterior.py.)
+START_PULL = 3.0
+#: With a secrecy target, the first decision's starts besides the origin: the least-norm step
+#: that meets the linearised targets times these (then pulled back to the goal).
+TARGET_START_SCALES = (3.0, 10.0, 30.0, 100.0)
+#: With ``own`` given, the terminal radius is planned less this many standard deviations of the
+#: disturbance after the last decision that moves ``p_T`` (see :meth:`terminal_margin`).
+ARRIVAL_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -80,9 +114,12 @@ class OptimalController:
         Bound on every predicted speed ``||v||`` (``inf``: none).
     terminal_radius : float
         Require the predicted final position within this distance of ``terminal_goal``
-        (``inf``: no requirement).
+        (``inf``: no requirement). Predicted from the agent's own state when ``decide`` is
+        given it (``own``), then planned with the radius less :meth:`terminal_margin`; from
+        the certainty-equivalent state otherwise.
     terminal_goal : (float, float), optional
-        Default: the nominal policy's noise-free end point from the state at the first decision.
+        Default: the nominal policy's noise-free end point from the state at the first decision
+        (the agent's own state when given).
     node_clearance : float
         No planned position closer than this to any node, metres (a constraint of the
         optimisation; 0: none). Keeps the planner off the jump of ``det J`` at a node.
@@ -98,6 +135,23 @@ class OptimalController:
     target : {"final", "mean"}
         For ``objective="posterior"``: the bound of the last position the window moves (the
         mission's final position once the window reaches it), or the mean over the window.
+        Also which bound ``bound_ratio`` sets.
+    final_bound : float
+        For ``objective="posterior"``: a secrecy target instead of ``alpha`` (which is then
+        unused): the plan is the least-effort one (``min sum ||delta||^2``) whose predicted
+        position bound ``sqrt(tr([J^{-1}]_pp))`` (metres, RMSE units) at the last position
+        the window moves (the mission's final position once the window reaches it) is at
+        least this; a constraint of the augmented Lagrangian. Where it is out of reach, or
+        dearer than ``locsec.control.posterior.TARGET_PRICE_MAX`` effort per metre of bound,
+        the plan raises the bound as far as that price pays for (best effort) and the decision
+        is not converged (``memory["target_met"]`` False). 0: no target.
+    mean_bound : float
+        The same for the mean of the bounds over the positions the window moves. 0: none.
+    bound_ratio : float
+        A target relative to the nominal: ``k`` times the no-change plan's own predicted bound
+        (the same recursion along the nominal path, predicted at the first decision for the
+        whole mission), of the bound ``target`` names, at the window's positions. Not with
+        ``final_bound`` or ``mean_bound``. 0: none.
     solver : {"newton", "spg", "ipopt"}
         Batched projected Newton with the analytic Hessian (default), the first-order spectral
         projected gradient, or CasADi/IPOPT run by run (the slow reference; ``locsec[nlp]``).
@@ -119,12 +173,18 @@ class OptimalController:
     node_clearance: float = DEFAULT_NODE_CLEARANCE
     objective: Objective = "det_j"
     target: Target = "final"
+    final_bound: float = 0.0
+    mean_bound: float = 0.0
+    bound_ratio: float = 0.0
     max_iter: int = 100
     tol: float = 1e-7
     max_rounds: int = 12
     solver: Literal["newton", "spg", "ipopt"] = "newton"
     plan_constraints: bool = True
     name: str = "exact"
+
+    #: :func:`locsec.simulate.rollout` passes the agent's own state estimate (``own=``).
+    uses_own_state: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         for key in ("horizon", "samples", "max_iter", "max_rounds"):
@@ -151,12 +211,29 @@ class OptimalController:
                 raise ValidationError(key, value, "must be >= 0 (inf for none)")
         if not np.isfinite(self.node_clearance):
             raise ValidationError("node_clearance", self.node_clearance, "must be finite")
+        for key in ("final_bound", "mean_bound", "bound_ratio"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not np.isfinite(value) or value < 0:
+                raise ValidationError(key, value, "must be a finite number >= 0 (0: no target)")
+            object.__setattr__(self, key, float(value))
+            if value > 0 and self.objective != "posterior":
+                raise ValidationError(key, value, "is for objective = 'posterior' only")
+        if self.bound_ratio > 0 and (self.final_bound > 0 or self.mean_bound > 0):
+            raise ValidationError(
+                "bound_ratio", self.bound_ratio, "give either bound_ratio or final/mean_bound"
+            )
         if self.terminal_goal is not None:
             goal = tuple(float(v) for v in self.terminal_goal)
             if len(goal) != 2:
                 raise ValidationError("terminal_goal", self.terminal_goal, "must be [x, y]")
             require_finite("terminal_goal", goal)
             object.__setattr__(self, "terminal_goal", goal)
+
+    @property
+    def has_target(self) -> bool:
+        """Whether a secrecy target replaces ``alpha`` (``final_bound``, ``mean_bound``,
+        ``bound_ratio``)."""
+        return self.final_bound > 0 or self.mean_bound > 0 or self.bound_ratio > 0
 
     # -- the problem at step t ----------------------------------------------------------------
     def _closed_loop(
@@ -239,12 +316,17 @@ class OptimalController:
         goal: FloatArray | None = None,
         reference: FloatArray | None = None,
         samples: tuple[FloatArray, FloatArray] | None = None,
+        own: FloatArray | None = None,
+        bound_reference: FloatArray | None = None,
     ) -> WindowObjective:
         """The windowed problem of step ``t`` for every run (see :mod:`.objective`).
 
         The closed-loop prediction is linearised along the path of the ``reference`` deltas
         ``(R, W, 2)`` (default: zero, the nominal prediction). ``samples`` (the belief samples
-        and weights) are drawn from ``belief`` when not given.
+        and weights) are drawn from ``belief`` when not given. ``own`` ``(R, 4)``: predict the
+        terminal requirement from the agent's own state (see :meth:`decide`).
+        ``bound_reference`` ``(R, T+1)``: the nominal's predicted bounds (metres) by step, which
+        ``bound_ratio`` multiplies (:meth:`bound_reference`).
         """
         runs = x_ce.shape[0]
         if not isinstance(plant.dynamics, DoubleIntegrator):
@@ -280,7 +362,7 @@ class OptimalController:
             gain,
             plant.network.nodes,
             plant.network.rii,
-            float(self.settings.alpha),
+            0.0 if self.has_target else float(self.settings.alpha),  # a target: least effort
         )
         if self.objective == "posterior":
             n_pos = plan_free.shape[1]
@@ -300,6 +382,10 @@ class OptimalController:
                 else 1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2,
                 target_weights=target,
             )
+            if self.has_target and n_pos:
+                objective.bound_weights, objective.bound_targets = self._bound_targets(
+                    t, n_pos, runs, bound_reference
+                )
         else:
             objective = WindowObjective(*args, **common)
         if np.isfinite(self.speed_max):
@@ -310,16 +396,99 @@ class OptimalController:
             )
             objective.velocity_gain = vgain
             objective.speed_max = float(self.speed_max)
-        if np.isfinite(self.terminal_radius):
+        # With the agent's own state, no delta of the window moves p_T any more at the last
+        # step: nothing is left to plan for arrival there.
+        arrival = own is None or steps_left > 1
+        if np.isfinite(self.terminal_radius) and arrival:
             fgain = sens[:, -1, :, :2, :]
-            objective.final_free = states[:, -1, :2] - np.einsum("ricd,rid->rc", fgain, ref)
+            final_free = states[:, -1, :2] - np.einsum("ricd,rid->rc", fgain, ref)
+            radius = float(self.terminal_radius)
+            if own is not None:
+                # The agent knows where it is: its own final position through the same
+                # linearised closed loop (affine in the initial state for eq. (2)).
+                final_free = final_free + np.einsum("rcd,rd->rc", trans[:, -1, :2], own - x_ce)
+                radius = max(radius - self.terminal_margin(plant), 0.0)
+            objective.final_free = final_free
             objective.final_gain = fgain
             objective.goal = goal
-            objective.radius = float(self.terminal_radius)
+            objective.radius = radius
+        if self.objective == "posterior":
+            objective.penalty = POSTERIOR_PENALTY
         objective.init_multipliers()
         if self._plans_safety(plant) and self.solver != "ipopt":
             return constrain_plan(objective, plant, t, nominal, states, sens, ref)
         return objective
+
+    def _bound_targets(
+        self, t: int, n_pos: int, runs: int, reference: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """The targets' weights ``(G, K)`` over the window's positions ``p_{t+2} ..`` and their
+        values ``(R, G)`` (metres)."""
+        final = np.zeros(n_pos)
+        final[-1] = 1.0
+        mean = np.full(n_pos, 1.0 / n_pos)
+        weights, values = [], []
+        if self.bound_ratio > 0:
+            if reference is None:
+                raise ValidationError("bound_ratio", self.bound_ratio, "needs the bound reference")
+            w = final if self.target == "final" else mean
+            weights.append(w)
+            values.append(self.bound_ratio * reference[:, t + 2 : t + 2 + n_pos] @ w)
+        if self.final_bound > 0:
+            weights.append(final)
+            values.append(np.full(runs, self.final_bound))
+        if self.mean_bound > 0:
+            weights.append(mean)
+            values.append(np.full(runs, self.mean_bound))
+        return np.stack(weights), np.stack(values, axis=1)
+
+    def bound_reference(
+        self,
+        plant: Plant,
+        t: int,
+        x_ce: FloatArray,
+        nominal: FloatArray,
+        rng: np.random.Generator,
+        belief: FilterState | None,
+    ) -> FloatArray:
+        """The no-change plan's predicted position bounds ``sqrt(tr([J^{-1}]_pp))`` (metres)
+        by step, ``(R, T+1)`` (NaN up to ``p_{t+1}``), from the belief at step ``t``: the
+        nominal path's own bound that ``bound_ratio`` multiplies."""
+        whole = replace(
+            self,
+            horizon=plant.steps - t,
+            final_bound=0.0,
+            mean_bound=0.0,
+            bound_ratio=0.0,
+            terminal_radius=np.inf,
+            speed_max=np.inf,
+        )
+        objective = whole.build_objective(plant, t, x_ce, nominal, rng, belief)
+        runs = x_ce.shape[0]
+        out = np.full((runs, plant.steps + 1), np.nan)
+        zero = np.zeros((runs, objective.n_deltas, 2))
+        bounds = objective.predicted_bounds(zero, np.arange(runs))
+        out[:, t + 2 : t + 2 + bounds.shape[1]] = np.sqrt(np.maximum(bounds, 0.0))
+        return out
+
+    def terminal_margin(self, plant: Plant) -> float:
+        """What the planned terminal radius leaves for the disturbance no decision corrects.
+
+        The last decision that moves ``p_T`` is at ``T - 2`` (``delta_t`` first moves
+        ``p_{t+2}``); the disturbances ``w_{T-2}`` and ``w_{T-1}`` come after it, and move
+        ``p_T`` with covariance ``[A Q A^T + Q]_pp`` (``A`` the one-step state transition:
+        eq. (2)'s ``F``; a robot's Jacobian at rest with heading 0). The margin is
+        :data:`ARRIVAL_SIGMAS` times the square root of its largest eigenvalue (eq. (2) with
+        the letter's ``Q = 1e-4 I``: 3 sqrt(3e-4) = 0.052 m).
+        """
+        dyn = plant.dynamics
+        q = np.asarray(dyn.q, dtype=float)
+        if isinstance(dyn, DoubleIntegrator):
+            a = dyn.a
+        else:
+            a = dyn.state_jacobian(np.zeros(4), np.zeros(2))
+        cov = (a @ q @ a.T + q)[:2, :2]
+        return float(ARRIVAL_SIGMAS * np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0)))
 
     def _plans_safety(self, plant: Plant) -> bool:
         """Whether the plan carries ``plant.safety``'s constraints (``plan_constraints``)."""
@@ -336,22 +505,52 @@ class OptimalController:
         rng: np.random.Generator,
         memory: Any = None,
         belief: Any = None,
+        own: FloatArray | None = None,
     ) -> Decision:
+        """The change ``delta_t`` for every run (see :class:`~locsec.control.base.Controller`).
+
+        ``own`` ``(R, 4)``: the agent's own state estimate. Given, the terminal requirement
+        (and its default goal) is predicted from it rather than from ``x_ce`` (the agent
+        knows where it is; the secrecy terms keep ``x_ce`` and the emulated belief).
+        """
         runs = x_ce.shape[0]
         memory = dict(memory or {})
         window = min(self.horizon, plant.steps - t)
+        if own is not None:
+            own = np.asarray(own, dtype=float)
+            if own.shape != np.shape(x_ce):
+                raise ValidationError("own", own.shape, f"must have the shape of x_ce {x_ce.shape}")
+            require_finite("own", own)
         if np.isfinite(self.terminal_radius) and "goal" not in memory:
             if self.terminal_goal is not None:
                 memory["goal"] = np.broadcast_to(np.asarray(self.terminal_goal), (runs, 2))
             else:
                 zero = np.zeros((runs, window, 2))
-                memory["goal"] = self._closed_loop(plant, t, x_ce, nominal, zero)[0][:, -1, :2]
+                states, _, trans = self._closed_loop(plant, t, x_ce, nominal, zero)
+                goal = states[:, -1, :2]
+                if own is not None:  # the nominal's end from where the agent is
+                    goal = goal + np.einsum("rcd,rd->rc", trans[:, -1, :2], own - x_ce)
+                memory["goal"] = goal
         samples = self._samples(x_ce, belief, rng)
+        if self.bound_ratio > 0 and "bound_reference" not in memory:
+            memory["bound_reference"] = self.bound_reference(plant, t, x_ce, nominal, rng, belief)
+        reference = memory.get("bound_reference")
         objective = self.build_objective(
-            plant, t, x_ce, nominal, rng, belief, memory.get("goal"), samples=samples
+            plant,
+            t,
+            x_ce,
+            nominal,
+            rng,
+            belief,
+            memory.get("goal"),
+            samples=samples,
+            own=own,
+            bound_reference=reference,
         )
         if objective.n_positions == 0 and not objective.has_constraints:
             memory["previous"] = np.zeros((runs, window, 2))
+            if self.has_target:  # no position left to move: nothing to reach
+                memory["target_met"] = np.ones(runs, bool)
             return Decision(
                 np.zeros((runs, 2)),
                 memory,
@@ -359,12 +558,21 @@ class OptimalController:
                 np.zeros((runs, 0, 2)),
                 np.zeros(runs, bool),
             )
-        starts = self._starts(objective, memory.get("previous"), runs, window)
-        delta, _, converged, stuck = self.solve(objective, starts)
+        previous = memory.get("previous")
+        starts = self._starts(objective, previous, runs, window)
+        # The posterior objective after the first decision: a warm start from the shifted plan
+        # and the previous multipliers, solved once (the det J path stays the 0.4.0 one).
+        warm = self.objective == "posterior" and previous is not None and self.solver != "ipopt"
+        if warm:
+            starts = starts[:1]
+            _warm_multipliers(objective, memory.get("multipliers"))
+        found: dict[str, Any] = {}
+        delta, _, converged, stuck = self.solve(objective, starts, single=warm, found=found)
+        if self.objective == "posterior" and "objective" in found:
+            memory["multipliers"] = _multipliers(found["objective"])
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
-        previous = memory.get("previous")
         # A wheeled robot's prediction is nonlinear everywhere: sequential linearisation, more
         # rounds, to a plan within 1e-6 m of its linear model (eq. (2): exact up to the kinks).
         robot = not isinstance(plant.dynamics, DoubleIntegrator)
@@ -381,7 +589,17 @@ class OptimalController:
                 break
             sub = np.flatnonzero(off)
             objective = self.build_objective(
-                plant, t, x_ce, nominal, rng, belief, memory.get("goal"), delta, samples
+                plant,
+                t,
+                x_ce,
+                nominal,
+                rng,
+                belief,
+                memory.get("goal"),
+                delta,
+                samples,
+                own,
+                reference,
             )
             part = objective.take(sub)
             starts = self._starts(
@@ -396,6 +614,12 @@ class OptimalController:
             )
             converged = converged & (broken <= PLAN_TOL)
         memory["previous"] = delta
+        if self.has_target:
+            met = np.ones(runs, bool)
+            if getattr(objective, "has_targets", False):
+                gap = objective.target_constraints(delta, np.arange(runs))
+                met = gap.max(axis=1) <= _FEASIBLE
+            memory["target_met"] = met
         return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 
     def _starts(
@@ -405,6 +629,9 @@ class OptimalController:
         Taylor step (the minimiser of the linearised objective in the box) scaled by 1, 1/2, 2.
 
         The problem is not convex; a few starts, solved together, find better local optima.
+        With the posterior objective: no shifted start without a previous solution (it would be
+        the origin again), and with a terminal requirement the Taylor starts' ends pulled back
+        to within :data:`START_PULL` radii of the goal.
         """
         zero = np.zeros((runs, window, 2))
         _, grad0 = objective(zero.reshape(runs, -1), np.arange(runs))
@@ -415,16 +642,38 @@ class OptimalController:
             keep = min(window, previous.shape[1] - 1)
             shifted[:, :keep] = previous[:, 1 : keep + 1]
         scaled = [np.clip(f * taylor, -d_max, d_max) for f in (1.0, 0.5, 2.0)]
-        return np.stack([shifted, zero, *scaled])
+        if self.objective != "posterior":
+            return np.stack([shifted, zero, *scaled])
+        if getattr(objective, "has_targets", False):
+            # Least effort: along the targeted bounds' gradients, from the least-norm step that
+            # meets the linearised targets to far beyond it (the far starts, pulled back to
+            # the goal, find the basins the alpha controller's long Taylor steps find).
+            value, grads = objective.target_gradients(zero, np.arange(runs))
+            short = np.maximum(objective.bound_targets - value, 0.0)
+            norm = np.maximum(np.sum(grads * grads, axis=(2, 3)), 1e-300)
+            step = np.einsum("rg,rgwc->rwc", short / norm, grads)
+            scaled = [np.clip(f * step, -d_max, d_max) for f in TARGET_START_SCALES]
+        if objective.has_terminal:
+            scaled = [np.clip(_pull_to_goal(objective, s), -d_max, d_max) for s in scaled]
+        return np.stack([*([] if previous is None else [shifted]), zero, *scaled])
 
-    def solve(self, objective: WindowObjective, starts: FloatArray) -> tuple[FloatArray, ...]:
+    def solve(
+        self,
+        objective: WindowObjective,
+        starts: FloatArray,
+        single: bool = False,
+        found: dict[str, Any] | None = None,
+    ) -> tuple[FloatArray, ...]:
         """Solve from every start (all runs at once); keep each run's best feasible point.
 
         Returns the deltas ``(R, W, 2)``, the objective values, and per run whether the kept
         point converged (optimality measure below ``tol`` and every constraint met to 1e-6)
-        and whether its line search got stuck.
+        and whether its line search got stuck. The Newton solver solves every start twice,
+        with a trust radius on its first step and without; ``single``: once, without (a warm
+        start near its optimum). With constraints, ``found["objective"]`` is set to the
+        problem of the kept points (their multipliers and penalties).
         """
-        if self.solver == "newton":
+        if self.solver == "newton" and not single:
             # Every start twice: with a trust radius on the Newton step and without. Neither
             # finds the better local optimum everywhere (a far first step can jump basins).
             starts = np.concatenate([starts, starts])
@@ -440,9 +689,14 @@ class OptimalController:
             return delta, value, ok, np.zeros(runs, bool)
         stacked = objective.tile(n_starts)
         x = starts.reshape(n_starts * runs, window * 2).copy()
+        if not single and getattr(stacked, "has_targets", False):
+            # A cold least-effort problem: each start's first-order target multipliers.
+            stacked.estimate_target_multipliers(starts.reshape(-1, window, 2))
         d_max = self.settings.d_max
         # Newton: the first half of the (doubled) starts with a trust radius, the second without.
         trust = np.repeat([_TRUST_RADIUS, np.inf], x.shape[0] // 2)
+        if single:
+            trust = np.full(x.shape[0], np.inf)
         converged = np.zeros(x.shape[0], bool)
         stuck = np.zeros(x.shape[0], bool)
 
@@ -500,12 +754,68 @@ class OptimalController:
         pick = (best, np.arange(runs))
         kkt = np.maximum(violation, complementarity) <= _FEASIBLE
         ok = (converged & kkt).reshape(n_starts, runs)[pick]
+        if found is not None and stacked.has_constraints:
+            found["objective"] = stacked.take(best * runs + np.arange(runs))
         return (
             delta[pick],
             value.reshape(n_starts, runs)[pick],
             ok,
             stuck.reshape(n_starts, runs)[pick],
         )
+
+
+def _pull_to_goal(objective: Any, delta: FloatArray) -> FloatArray:
+    """``delta`` ``(R, W, 2)`` changed least (in norm) so that its linearised final position is
+    within :data:`START_PULL` terminal radii of the goal (unchanged where it is, or where the
+    window does not move the final position)."""
+    runs = delta.shape[0]
+    gain = objective.final_gain.transpose(0, 2, 1, 3).reshape(runs, 2, -1)  # (R, 2, 2W)
+    flat = delta.reshape(runs, -1)
+    goal = np.broadcast_to(objective.goal, objective.final_free.shape)
+    end = objective.final_free - goal + np.einsum("rcn,rn->rc", gain, flat)
+    norm = np.linalg.norm(end, axis=-1, keepdims=True)
+    reach = START_PULL * objective.radius
+    want = np.where(norm > reach, end * (reach / np.maximum(norm, 1e-300)), end)
+    gram = gain @ gain.transpose(0, 2, 1)
+    det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] * gram[:, 1, 0]
+    ok = det > 1e-12 * np.maximum(1.0, np.trace(gram, axis1=1, axis2=2)) ** 2
+    gram[~ok] = np.eye(2)
+    step = np.linalg.solve(gram, (want - end)[..., None])
+    flat = flat + np.where(ok[:, None], (gain.transpose(0, 2, 1) @ step)[..., 0], 0.0)
+    return flat.reshape(delta.shape)
+
+
+#: The window objective's multiplier fields a posterior decision carries to the next one.
+_MULTIPLIERS = (
+    "speed_multipliers",
+    "terminal_multipliers",
+    "clearance_multipliers",
+    "bound_multipliers",
+)
+
+
+def _multipliers(objective: Any) -> dict[str, FloatArray]:
+    """The kept points' multipliers (of the window objective's own constraints)."""
+    base = getattr(objective, "base", objective)  # a plan-constrained problem: its base's
+    saved = {k: getattr(base, k, None) for k in _MULTIPLIERS}
+    return {k: np.array(v) for k, v in saved.items() if v is not None}
+
+
+def _warm_multipliers(objective: Any, saved: dict[str, FloatArray] | None) -> None:
+    """Start ``objective``'s multipliers from the previous decision's: one step on, the
+    per-step ones shifted like the plan (the window's new last step starts at zero)."""
+    base = getattr(objective, "base", objective)
+    for key, value in (saved or {}).items():
+        current = getattr(base, key, None)
+        if current is None:
+            continue
+        if key in ("speed_multipliers", "clearance_multipliers"):  # one entry per planned step
+            shifted = np.zeros_like(current)
+            keep = min(current.shape[1], value.shape[1] - 1)
+            shifted[:, :keep] = value[:, 1 : keep + 1]
+            value = shifted
+        if value.shape == current.shape:
+            setattr(base, key, value.copy())
 
 
 def _belief_information(belief: FilterState | None) -> FloatArray:

@@ -17,26 +17,114 @@ mission's end when the window reaches it) or its mean over the window's position
 .. math:: f(\\delta) = \\sum_i \\lVert\\delta_{t+i}\\rVert^2
           - \\alpha \\sum_k w_k \\operatorname{tr}([J_{t+k}^{-1}]_{pp}).
 
-The gradient is exact (forward-mode through the recursion, ``dJ^{-1} = -J^{-1} dJ J^{-1}``);
-the Hessian is the central difference of that gradient. The planned positions are the
-certainty-equivalent ones (belief samples enter only through ``J_t``).
+The planned positions are the certainty-equivalent ones (belief samples enter only through
+``J_t``).
+
+Numerical form
+--------------
+The recursion runs in covariance form, ``C_k = J_k^{-1}``, with no 4x4 inverse: predict
+``P_k = F C_{k-1} F^T + Q``, then add ``M_k = M(p_k)`` with a 2x2 solve,
+
+.. math:: C_k = P_k - P_k E\\, W_k\\, E^T P_k, \\qquad W_k = (I + M_k E^T P_k E)^{-1} M_k
+
+(the information form's ``(P_k^{-1} + E M_k E^T)^{-1}``). Its tangent is
+``dC_k = \\Phi_k\\, dC_{k-1}\\, \\Phi_k^T - Z_k\\, dM_k\\, Z_k^T`` with ``Z_k = C_k E`` and
+``\\Phi_k = (I - Z_k M_k E^T) F``. The gradient of ``phi = sum_k w_k tr(E^T C_k E)`` in the
+positions is reverse mode: the adjoint ``A_k = d phi / d C_k`` obeys
+``A_{k-1} = w_{k-1} E E^T + \\Phi_k^T A_k \\Phi_k`` and ``d phi / d p_{k,e} =
+-tr(Z_k^T A_k Z_k\\, dM_k/dp_e)``. The Hessian is exact too: forward-over-reverse, the tangent of
+that adjoint sweep along every position direction at once (``dZ_k = dC_k E``,
+``d\\Phi_k = -(dZ_k M_k + Z_k dM_k) E^T F``,
+``dA_{k-1} = \\Phi_k^T dA_k \\Phi_k + d\\Phi_k^T A_k \\Phi_k + \\Phi_k^T A_k d\\Phi_k``), with the
+second derivative of ``M`` on the diagonal blocks; only the blocks of position ``k`` against
+the positions ``j <= k`` are swept (the rest by symmetry). A sensor-model network's ``d^2 M``
+is the central difference of its analytic ``dM`` (the range kernel's is in closed form).
+
+Secrecy targets
+---------------
+Instead of trading effort against ``alpha``, the plan may be the least-effort one that reaches a
+predicted bound (``bound_targets``): ``min sum_i ||delta_i||^2`` subject to
+``g_i(delta) = sum_k W_ik sqrt(tr([C_k]_pp)) >= B_i`` (metres, the units of an RMSE; row ``i`` of
+``W`` picks the window's last position, or averages over its positions), inequality constraints
+``c_i = B_i - g_i <= 0`` of the same augmented Lagrangian as the window objective's own
+constraints. Their derivatives come from the same sweeps: with ``s = sqrt``,
+``grad g_i = sum_k W_ik s'(b_k) grad b_k`` (one adjoint sweep with the weights
+``W_ik s'(b_k)``) and ``hess g_i = sum_k W_ik [s'(b_k) hess b_k + s''(b_k) grad b_k grad b_k^T]``
+(the same forward-over-reverse sweep, and the Jacobian of every ``b_k``: the traces of the
+forward tangents). A cold start's target multipliers are its first-order (least-squares)
+estimate (:meth:`PosteriorObjective.estimate_target_multipliers`). A target whose multiplier,
+the price of a metre of bound in effort, would exceed :data:`TARGET_PRICE_MAX` is priced
+instead: best effort, ``min effort - TARGET_PRICE_MAX g``, and not converged.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective, _pull
-from locsec.information import range_information, range_information_derivative
+from locsec.control.objective import WindowObjective, _flat, _pull
+from locsec.information import (
+    range_information,
+    range_information_derivative,
+    range_information_second_derivative,
+)
 
-__all__ = ["PosteriorObjective", "range_information", "range_information_derivative"]
+__all__ = [
+    "PosteriorObjective",
+    "range_information",
+    "range_information_derivative",
+    "range_information_second_derivative",
+]
 
 FloatArray = NDArray[np.float64]
-#: Central-difference step of the Hessian (in the deltas, m/s^2).
-_HESSIAN_STEP = 1e-5
+#: Central-difference step (metres) of ``d^2 M`` for a network of sensor models.
+_SECOND_STEP = 1e-5
+#: Predicted bounds (m^2) are floored here in the targets' square roots.
+_MIN_BOUND = 1e-24
+#: The secrecy targets' augmented-Lagrangian penalty relative to the window objective's (a
+#: target in metres against an effort of tens of (m/s^2)^2).
+TARGET_PENALTY = 10.0
+#: The highest price a target may cost: effort ``sum ||delta||^2`` ((m/s^2)^2) per metre of
+#: bound, a cap on its multiplier. A target dearer than this (above all one out of reach, where
+#: the least effort grows without bound as the bound nears what the window can reach; without a
+#: box ``D`` the window's supremum is not attained) is not met: once its multiplier reaches the
+#: cap, the plan minimises ``effort - TARGET_PRICE_MAX g`` (best effort at a bounded price: the
+#: bound raised as long as a metre of it costs less effort than this), and the decision is not
+#: converged.
+TARGET_PRICE_MAX = 1e4
+
+
+def _solve2(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a^{-1} b`` for 2x2 matrices ``(..., 2, 2)`` in closed form (``det a >= 1`` here)."""
+    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    adj = np.empty_like(a)
+    adj[..., 0, 0], adj[..., 1, 1] = a[..., 1, 1], a[..., 0, 0]
+    adj[..., 0, 1], adj[..., 1, 0] = -a[..., 0, 1], -a[..., 1, 0]
+    return (adj @ b) / det[..., None, None]
+
+
+def _update(pred: FloatArray, m: FloatArray) -> FloatArray:
+    """``(P^{-1} + E M E^T)^{-1}`` of predicted covariances ``(r, 4, 4)`` (module docstring)."""
+    cross = pred[:, :, :2]  # P E
+    w = _solve2(np.eye(2) + m @ pred[:, :2, :2], m)
+    w = 0.5 * (w + np.swapaxes(w, -1, -2))
+    cov = pred - cross @ w @ np.swapaxes(cross, -1, -2)
+    return 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+class _Tape(NamedTuple):
+    """The forward sweep along the planned positions ``p_{t+2} .. p_{t+K+1}``."""
+
+    bounds: FloatArray  # (r, K): tr([C_k]_pp)
+    covs: FloatArray  # (r, K, 4, 4): C_k
+    phis: FloatArray | None  # (r, K, 4, 4): Phi_k
+    info: FloatArray | None  # (r, K, 2, 2): M_k
+    dinfo: FloatArray | None  # (r, K, 2[e], 2, 2)
+    d2info: FloatArray | None  # (r, K, 2[e], 2[f], 2, 2)
+    tangents: list[FloatArray] | None  # k: dC_k along the directions (j, f), j <= k
 
 
 @dataclass
@@ -55,6 +143,19 @@ class PosteriorObjective(WindowObjective):
         ``1 / sigma_j^2``: the information of the range likelihood the adversary uses.
     target_weights : ndarray, shape (K,)
         Weights ``w_k`` of the predicted bounds of ``p_{t+2} .. p_{t+K+1}``.
+    start_covariance : ndarray, shape (R, 4, 4), optional
+        ``C_{t+1}``, the predicted covariance after the measurement at ``p_{t+1}`` (computed
+        from ``info0`` when not given).
+    bound_weights : ndarray, shape (G, K), optional
+        Secrecy targets (module docstring): row ``i`` weighs the predicted bounds
+        ``sqrt(tr([C_k]_pp))`` (metres) of ``p_{t+2} .. p_{t+K+1}`` into ``g_i``.
+    bound_targets : ndarray, shape (R, G), optional
+        The targets ``B_i`` (metres): the constraints ``g_i >= B_i`` (0: always met).
+    bound_multipliers : ndarray, shape (R, G), optional
+        Their augmented-Lagrangian multipliers (default zero), at most
+        :data:`TARGET_PRICE_MAX`.
+    bound_priced : ndarray of bool, shape (R, G), optional
+        Targets at the capped price (best effort, see :data:`TARGET_PRICE_MAX`).
     """
 
     info0: FloatArray | None = None
@@ -63,9 +164,34 @@ class PosteriorObjective(WindowObjective):
     process_noise: FloatArray | None = None
     meas_info: FloatArray | None = None
     target_weights: FloatArray | None = None
+    start_covariance: FloatArray | None = None
+    bound_weights: FloatArray | None = None
+    bound_targets: FloatArray | None = None
+    bound_multipliers: FloatArray | None = None
+    bound_priced: NDArray[np.bool_] | None = None
 
-    PER_RUN = (*WindowObjective.PER_RUN, "info0", "first_position")
+    PER_RUN = (
+        *WindowObjective.PER_RUN,
+        "info0",
+        "first_position",
+        "start_covariance",
+        "bound_targets",
+        "bound_multipliers",
+        "bound_priced",
+    )
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.bound_priced is not None:  # take() and tile() pass every per-run field as float
+            self.bound_priced = np.asarray(self.bound_priced, dtype=bool)
+        if self.start_covariance is None and self.info0 is not None:
+            # The first position p_{t+1} is fixed: its update is done once.
+            f, q = self.transition, self.process_noise
+            pred = f @ np.linalg.inv(self.info0) @ f.T + q
+            pred = 0.5 * (pred + np.swapaxes(pred, -1, -2))
+            self.start_covariance = _update(pred, self._information(self.first_position))
+
+    # -- the information and its derivatives -----------------------------------------------
     def _information(self, p: FloatArray) -> FloatArray:
         """``M(p)`` of the adversary's likelihood, ``(..., 2, 2)``: for sensor models
         (``network`` set) the network's :meth:`~locsec.network.Network.measurement_fim`."""
@@ -79,73 +205,308 @@ class PosteriorObjective(WindowObjective):
             return self.network.measurement_fim_derivative(p)
         return range_information_derivative(p, self.nodes, self.meas_info)
 
+    def _information_second_derivative(self, p: FloatArray) -> FloatArray:
+        """``d^2 M / d p_e d p_f``, ``(..., 2[e], 2[f], 2, 2)``."""
+        if self.network is None:
+            return range_information_second_derivative(p, self.nodes, self.meas_info)
+        h = _SECOND_STEP
+        cols = [
+            (self._information_derivative(p + h * e) - self._information_derivative(p - h * e))
+            / (2 * h)
+            for e in np.eye(2)
+        ]  # cols[f][..., e, :, :]
+        second = np.stack(cols, axis=-3)  # (..., 2[e], 2[f], 2, 2)
+        return 0.5 * (second + np.swapaxes(second, -3, -4))
+
+    # -- the sweeps ------------------------------------------------------------------------
+    def _forward(self, delta: FloatArray, rows: NDArray[np.intp], order: int) -> _Tape:
+        """The recursion along the planned positions; with ``order >= 1`` what the adjoint
+        needs, with ``order >= 2`` the tangents along every position direction."""
+        return self._sweep(self.plan_positions(delta, rows), rows, order)
+
+    def bounds_along(self, positions: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``tr([J^{-1}]_pp)`` ``(r, L)`` along any positions ``(r, L, 2)`` from ``p_{t+2}`` on
+        (e.g. the no-change plan to the mission's end), from this decision's belief."""
+        return self._sweep(positions, rows, 0).bounds
+
+    def _sweep(self, positions: FloatArray, rows: NDArray[np.intp], order: int) -> _Tape:
+        f, q = self.transition, self.process_noise
+        r, steps = positions.shape[:2]
+        info = self._information(positions)
+        covs = np.empty((r, steps, 4, 4))
+        phis = np.empty((r, steps, 4, 4)) if order >= 1 else None
+        tangents: list[FloatArray] | None = [] if order >= 2 else None
+        dinfo = self._information_derivative(positions) if order >= 1 else None
+        d2info = self._information_second_derivative(positions) if order >= 2 else None
+        cov = self.start_covariance[rows]
+        tangent = np.empty((r, 0, 4, 4))
+        for k in range(steps):
+            pred = f @ cov @ f.T + q
+            cov = _update(pred, info[:, k])
+            covs[:, k] = cov
+            if order < 1:
+                continue
+            z = cov[:, :, :2]
+            phi = f - z @ info[:, k] @ f[:2]
+            phis[:, k] = phi
+            if order < 2:
+                continue
+            # dC_k = Phi_k dC_{k-1} Phi_k^T - Z_k dM_k Z_k^T (the new directions: p_k's own).
+            moved = phi[:, None] @ tangent @ np.swapaxes(phi, -1, -2)[:, None]
+            own = -(z[:, None] @ dinfo[:, k] @ np.swapaxes(z, -1, -2)[:, None])
+            tangent = np.concatenate([moved, own], axis=1)
+            tangents.append(tangent)
+        bounds = covs[..., 0, 0] + covs[..., 1, 1]
+        return _Tape(bounds, covs, phis, info, dinfo, d2info, tangents)
+
+    def _reverse(
+        self, tape: _Tape, weights: FloatArray, hessian: bool
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Gradient ``(r, K, 2)`` and (with ``hessian``) Hessian ``(r, 2K, 2K)`` of
+        ``sum_k w_k tr([C_k]_pp)`` in the planned positions, for weights ``(r, K)``."""
+        covs, phis, dinfo = tape.covs, tape.phis, tape.dinfo
+        r, steps = covs.shape[:2]
+        n = 2 * steps
+        f_top_t = self.transition[:2].T  # (E^T F)^T
+        grad = np.empty((r, steps, 2))
+        adjoint = np.zeros((r, 4, 4))
+        hess = np.zeros((r, n, n)) if hessian else None
+        d_adjoint = np.zeros((r, n, 4, 4)) if hessian else None  # dA_k, directions j <= k
+        for k in range(steps - 1, -1, -1):
+            adjoint[:, 0, 0] += weights[:, k]
+            adjoint[:, 1, 1] += weights[:, k]
+            z = covs[:, k, :, :2]
+            z_t = np.swapaxes(z, -1, -2)
+            az = adjoint @ z  # (r, 4, 2)
+            nk = z_t @ az  # Z^T A Z, (r, 2, 2)
+            grad[:, k] = -np.einsum("rcd,recd->re", nk, dinfo[:, k])
+            if hessian:
+                dirs = 2 * (k + 1)
+                dz = tape.tangents[k][..., :2]  # dZ_k (r, D, 4, 2)
+                x = np.swapaxes(dz, -1, -2) @ az[:, None]
+                dn = x + np.swapaxes(x, -1, -2) + z_t[:, None] @ d_adjoint[:, :dirs] @ z[:, None]
+                row = -np.einsum("rdcg,recg->red", dn, dinfo[:, k])  # (r, 2[e], D)
+                row[:, :, 2 * k :] -= np.einsum("rcd,refcd->ref", nk, tape.d2info[:, k])
+                block = row[:, :, 2 * k :]
+                hess[:, 2 * k : dirs, 2 * k : dirs] = 0.5 * (block + np.swapaxes(block, -1, -2))
+                hess[:, 2 * k : dirs, : 2 * k] = row[:, :, : 2 * k]
+                hess[:, : 2 * k, 2 * k : dirs] = np.swapaxes(row[:, :, : 2 * k], -1, -2)
+            if k == 0:
+                break
+            phi = phis[:, k]
+            phi_t = np.swapaxes(phi, -1, -2)
+            if hessian:
+                # dA_{k-1} along the directions j <= k - 1 (they leave M_k alone):
+                # dPhi_k = -dZ_k M_k E^T F, and dA_{k-1} = Phi^T dA_k Phi + Y + Y^T with
+                # Y = dPhi_k^T A_k Phi_k.
+                prev = 2 * k
+                aphi = (adjoint @ phi)[:, None]
+                y = np.swapaxes(dz[:, :prev], -1, -2) @ aphi
+                y = -(f_top_t @ (tape.info[:, k][:, None] @ y))
+                moved = phi_t[:, None] @ d_adjoint[:, :prev] @ phi[:, None]
+                d_adjoint[:, :prev] = moved + y + np.swapaxes(y, -1, -2)
+            adjoint = phi_t @ adjoint @ phi
+        return grad, hess
+
+    def _to_deltas(self, rows: NDArray[np.intp], hess: FloatArray) -> FloatArray:
+        """``G^T H G`` ``(r, 2W, 2W)`` of a Hessian ``(r, 2K, 2K)`` in the planned positions."""
+        gain = _flat(self.gain[rows])
+        r, k, _, n = gain.shape
+        gain = gain.reshape(r, 2 * k, n)
+        out = np.swapaxes(gain, -1, -2) @ hess @ gain
+        return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+    # -- the secrecy term ------------------------------------------------------------------
     def predicted_bounds(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``tr([J_{t+k}^{-1}]_pp)`` of the planned positions ``p_{t+2} .. p_{t+K+1}``, (r, K)."""
-        return self._recursion(delta, rows, derivatives=False)[0]
+        return self._forward(delta, rows, 0).bounds
 
     def secrecy(self, delta: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
-        bounds, dpositions = self._recursion(delta, rows, derivatives=True)
-        value = -self.alpha * bounds @ self.target_weights
+        r = delta.shape[0]
+        if self.alpha == 0 or self.n_positions == 0:
+            return np.zeros(r), np.zeros_like(delta)
+        tape = self._forward(delta, rows, 1)
+        weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
+        value = -self.alpha * tape.bounds @ self.target_weights
+        dpositions, _ = self._reverse(tape, weights, hessian=False)
         # The bounds' gradient in the planned positions, pulled back to the deltas (chain rule
         # through the linearised prediction p_k = p_k^free + sum_i G_{k,i} delta_i).
         return value, -self.alpha * _pull(self.gain[rows], dpositions)
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         r, w = delta.shape[:2]
-        n = 2 * w
-        h = _HESSIAN_STEP
-        steps = np.concatenate([np.eye(n), -np.eye(n)]) * h  # (2n, n)
-        trial = delta.reshape(r, 1, n) + steps[None]  # (r, 2n, n)
-        rep = np.repeat(rows, 2 * n)
-        _, grad = self.secrecy(trial.reshape(r * 2 * n, w, 2), rep)
-        grad = grad.reshape(r, 2, n, n)
-        hess = (grad[:, 0] - grad[:, 1]) / (2 * h)  # rows: the perturbed variable
-        hess = 0.5 * (hess + hess.transpose(0, 2, 1))
-        return hess.reshape(r, w, 2, w, 2)
+        if self.alpha == 0 or self.n_positions == 0:
+            return np.zeros((r, w, 2, w, 2))
+        tape = self._forward(delta, rows, 2)
+        weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
+        hess = self._reverse(tape, weights, hessian=True)[1]
+        return (-self.alpha * self._to_deltas(rows, hess)).reshape(r, w, 2, w, 2)
 
-    def _recursion(
-        self, delta: FloatArray, rows: NDArray[np.intp], derivatives: bool
-    ) -> tuple[FloatArray, FloatArray | None]:
-        """The predicted bounds ``(r, K)`` and, with ``derivatives``, the gradient of
-        ``sum_k w_k bound_k`` in the planned positions ``(r, K, 2)``.
+    # -- secrecy targets -------------------------------------------------------------------
+    @property
+    def has_targets(self) -> bool:
+        return bool(
+            self.bound_targets is not None
+            and self.bound_weights is not None
+            and self.bound_weights.shape[0] > 0
+            and self.n_positions > 0
+        )
 
-        The gradient is reverse mode (the adjoint of the recursion), so it costs a few 4x4
-        products per step whatever the window's length: with ``C = J^{-1}`` and
-        ``J^- = (F C F^T + Q)^{-1}``, an adjoint ``A = d phi / d J^+`` after the measurement
-        goes back through the prediction as ``C F^T J^- A J^- F C`` (from ``dJ^{-1} =
-        -J^{-1} dJ J^{-1}`` twice); the bound ``tr(E^T J^{-1} E)`` adds ``-J^{-1} E E^T J^{-1}``,
-        and the measurement's position information gives ``d phi / d p_e = tr(A_pp dM/dp_e)``.
+    @property
+    def has_constraints(self) -> bool:
+        return super().has_constraints or self.has_targets
+
+    def init_multipliers(self) -> None:
+        super().init_multipliers()
+        if self.has_targets:
+            self.bound_multipliers = np.zeros(self.bound_targets.shape)
+            self.bound_priced = np.zeros(self.bound_targets.shape, dtype=bool)
+
+    def target_values(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """The targeted bounds ``g_i`` ``(r, G)`` (metres) of the plan ``delta``."""
+        bounds = self._forward(delta, rows, 0).bounds
+        return np.sqrt(np.maximum(bounds, _MIN_BOUND)) @ self.bound_weights.T
+
+    def target_constraints(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``B_i - g_i`` ``(r, G)`` (``<= 0``: the target is reached)."""
+        return self.bound_targets[rows] - self.target_values(delta, rows)
+
+    def _target_rho(self, rows: NDArray[np.intp]) -> FloatArray:
+        return TARGET_PENALTY * self._rho(rows)[:, None]
+
+    def _target_terms(
+        self, delta: FloatArray, rows: NDArray[np.intp], order: int
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+        """The targets' augmented-Lagrangian term ``(rho/2) sum [max(0, c + mu/rho)^2 -
+        (mu/rho)^2]``, its gradient ``(r, W, 2)`` (order >= 1) and Hessian ``(r, 2W, 2W)``
+        (order 2)."""
+        tape = self._forward(delta, rows, order)
+        root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))  # (r, K)
+        c = self.bound_targets[rows] - root @ self.bound_weights.T  # (r, G)
+        rho = self._target_rho(rows)
+        mu = self.bound_multipliers[rows]
+        priced = self.bound_priced[rows]
+        hinge = np.maximum(0.0, c + mu / rho)
+        # A target at the capped price: the linear term TARGET_PRICE_MAX * c (best effort).
+        terms = np.where(priced, TARGET_PRICE_MAX * c, 0.5 * rho * (hinge**2 - (mu / rho) ** 2))
+        value = terms.sum(axis=1)
+        if order < 1:
+            return value, None, None
+        lam = np.where(priced, TARGET_PRICE_MAX, rho * hinge)  # (r, G): d value / d c
+        slope = 0.5 / root  # s'(b)
+        # d value / d b_k = -sum_i lam_i W_ik s'(b_k): one adjoint sweep with these weights.
+        weights = -(lam @ self.bound_weights) * slope
+        dpositions, hess = self._reverse(tape, weights, hessian=order >= 2)
+        grad = _pull(self.gain[rows], dpositions)
+        if order < 2:
+            return value, grad, None
+        jac = self._bound_jacobian(tape)  # (r, K, 2K)
+        # grad c_i = -sum_k W_ik s'(b_k) grad b_k, and the curvature of the square roots:
+        # -sum_i lam_i sum_k W_ik s''(b_k) grad b_k grad b_k^T with s'' = -1 / (4 b^(3/2)).
+        dc = -np.einsum("gk,rk,rkn->rgn", self.bound_weights, slope, jac)
+        on = np.where(priced, 0.0, rho * (hinge > 0))
+        hess = hess + np.einsum("rg,rgn,rgm->rnm", on, dc, dc)
+        curvature = (lam @ self.bound_weights) * (0.25 / root**3)
+        hess = hess + np.einsum("rk,rkn,rkm->rnm", curvature, jac, jac)
+        return value, grad, self._to_deltas(rows, hess)
+
+    @staticmethod
+    def _bound_jacobian(tape: _Tape) -> FloatArray:
+        """``d tr([C_k]_pp) / d p_{j,f}`` ``(r, K, 2K)``: the traces of the forward tangents."""
+        r, steps = tape.bounds.shape
+        jac = np.zeros((r, steps, 2 * steps))
+        for k, tangent in enumerate(tape.tangents):
+            jac[:, k, : 2 * (k + 1)] = tangent[..., 0, 0] + tangent[..., 1, 1]
+        return jac
+
+    def __call__(self, flat: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
+        value, grad = super().__call__(flat, rows)
+        if self.has_targets:
+            extra, extra_grad, _ = self._target_terms(flat.reshape(grad.shape[0], -1, 2), rows, 1)
+            value = value + extra
+            grad = grad + extra_grad.reshape(grad.shape)
+        return value, grad
+
+    def hessian(self, flat: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        hess = super().hessian(flat, rows)
+        if self.has_targets:
+            hess = hess + self._target_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
+        return hess
+
+    def violation(self, delta: FloatArray) -> FloatArray:
+        """Largest violation per row, a target's shortfall (metres) included."""
+        out = super().violation(delta)
+        if self.has_targets:
+            rows = np.arange(delta.shape[0])
+            own = self.target_constraints(delta, rows).max(axis=1)
+            out = np.maximum(out, np.maximum(own, 0.0))
+        return out
+
+    def complementarity(
+        self, delta: FloatArray, rows: NDArray[np.intp] | None = None
+    ) -> FloatArray:
+        out = super().complementarity(delta, rows)
+        if self.has_targets:
+            rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
+            c = self.target_constraints(delta, rows)
+            gap = np.abs(np.maximum(c, -self.bound_multipliers[rows] / self._target_rho(rows)))
+            gap = np.where(self.bound_priced[rows], 0.0, gap)  # best effort: no multiplier
+            out = np.maximum(out, gap.max(axis=1))
+        return out
+
+    def target_gradients(
+        self, delta: FloatArray, rows: NDArray[np.intp]
+    ) -> tuple[FloatArray, FloatArray]:
+        """The targeted bounds ``g`` ``(r, G)`` and their gradients ``(r, G, W, 2)`` (one
+        adjoint sweep per target)."""
+        tape = self._forward(delta, rows, 1)
+        root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))
+        grads = [
+            _pull(self.gain[rows], self._reverse(tape, w * (0.5 / root), hessian=False)[0])
+            for w in self.bound_weights
+        ]
+        return root @ self.bound_weights.T, np.stack(grads, axis=1)
+
+    def estimate_target_multipliers(self, delta: FloatArray) -> None:
+        """Start the targets' multipliers at each row's first-order estimate for the point
+        ``delta`` ``(R, W, 2)``: the least-squares ``mu`` of ``grad effort = sum_i mu_i
+        grad g_i - nu grad c_terminal`` (the terminal requirement's share taken out), clipped
+        to ``[0, TARGET_PRICE_MAX]``. At a KKT point of the least-effort problem (e.g. an alpha
+        plan asked for its own bound) these are its multipliers, so the augmented Lagrangian
+        stays there instead of sliding off it from zero multipliers."""
+        rows = np.arange(delta.shape[0])
+        _, grads = self.target_gradients(delta, rows)
+        basis = grads.reshape(len(rows), grads.shape[1], -1)  # (R, G, 2W)
+        if self.has_terminal:
+            gap = self._final_gap(delta, rows)
+            dterm = 2.0 * _pull(self.final_gain[rows][:, None], gap[:, None])
+            basis = np.concatenate([basis, -dterm.reshape(len(rows), 1, -1)], axis=1)
+        effort = 2.0 * delta.reshape(len(rows), -1)
+        # Normal equations of the small least-squares problems, regularised for a basis that
+        # vanishes (a start where no target moves).
+        gram = basis @ np.swapaxes(basis, -1, -2)
+        gram += (
+            1e-12 * (1.0 + np.trace(gram, axis1=1, axis2=2))[:, None, None] * np.eye(gram.shape[-1])
+        )
+        mu = np.linalg.solve(gram, (basis @ effort[..., None]))[..., 0]
+        self.bound_multipliers = np.clip(mu[:, : grads.shape[1]], 0.0, TARGET_PRICE_MAX)
+
+    def update_multipliers(self, delta: FloatArray) -> FloatArray:
+        """One multiplier update; returns each row's violation for the AL's stopping test.
+
+        A target whose multiplier reaches :data:`TARGET_PRICE_MAX` short of the target is
+        priced from then on (best effort; its shortfall leaves the stopping test once a point
+        was solved so, and stays in :meth:`violation`); one met under its price is not any more.
         """
-        f, q = self.transition, self.process_noise
-        positions = self.plan_positions(delta, rows)  # (r, K, 2)
-        steps = positions.shape[1]
-
-        def predict(j: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-            cov = np.linalg.inv(j)
-            j_next = np.linalg.inv(f @ cov @ f.T + q)
-            return cov, 0.5 * (j_next + np.swapaxes(j_next, -1, -2))
-
-        _, info = predict(self.info0[rows])
-        info[:, :2, :2] += self._information(self.first_position[rows])
-        bounds = np.empty((r := positions.shape[0], steps))
-        tape = []
-        for k in range(steps):
-            before, predicted = predict(info)
-            info = predicted.copy()
-            info[:, :2, :2] += self._information(positions[:, k])
-            cov = np.linalg.inv(info)
-            bounds[:, k] = cov[:, 0, 0] + cov[:, 1, 1]
-            tape.append((before, predicted, cov))
-        if not derivatives:
-            return bounds, None
-        dm = self._information_derivative(positions)  # (r, K, 2, 2, 2)
-        dpositions = np.empty((r, steps, 2))
-        adjoint = np.zeros((r, 4, 4))
-        for k in range(steps - 1, -1, -1):
-            before, predicted, cov = tape[k]
-            side = cov[:, :, :2]  # J^{-1} E
-            adjoint -= self.target_weights[k] * (side @ np.swapaxes(side, -1, -2))
-            dpositions[:, k] = np.einsum("rcd,recd->re", adjoint[:, :2, :2], dm[:, k])
-            back = predicted @ f @ before  # J^- F C
-            adjoint = np.swapaxes(back, -1, -2) @ adjoint @ back
-        return bounds, dpositions
+        base = WindowObjective.update_multipliers(self, delta)  # self.violation: with targets
+        if not self.has_targets:
+            return base
+        rows = np.arange(delta.shape[0])
+        c = self.target_constraints(delta, rows)
+        was = self.bound_priced.copy()
+        mu = np.clip(self.bound_multipliers + self._target_rho(rows) * c, 0.0, TARGET_PRICE_MAX)
+        self.bound_multipliers = np.where(was, TARGET_PRICE_MAX, mu)
+        self.bound_priced = np.where(was, c > 0, (mu >= TARGET_PRICE_MAX) & (c > 0))
+        others = WindowObjective.violation(self, delta)
+        shortfall = np.where(was & self.bound_priced, 0.0, np.maximum(c, 0.0)).max(axis=1)
+        return np.maximum(others, shortfall)
