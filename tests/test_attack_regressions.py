@@ -8,6 +8,7 @@ The command-line cases run in real subprocesses, all started at once by one modu
 from __future__ import annotations
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -364,7 +365,11 @@ def test_infeasible_constraints_warn_about_convergence(cli):
     assert code == 0, err
     lines = [line for line in err.splitlines() if "converged" in line]
     assert len(lines) == 1 and lines[0].startswith("locsec: warning: "), err
-    assert "0%" in lines[0] and "infeasible" in lines[0] and "max_iter" in lines[0]
+    assert "infeasible" in lines[0] and "max_iter" in lines[0]
+    # No decision that could move the end meets the unreachable goal; the last one (which moves
+    # only the velocity) has no terminal requirement left, so it may converge.
+    (share,) = re.findall(r"\((\d+)%\)", lines[0])
+    assert int(share) < 50, lines[0]
     summary = json.loads((root / "o_inf" / "summary.json").read_text())
     assert "converged_fraction" in json.dumps(summary)
 

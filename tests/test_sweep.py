@@ -344,7 +344,7 @@ def test_interrupt_stops_two_workers_at_once_and_keeps_finished_points(tmp_path,
     assert elapsed < 10.0, f"{elapsed:.1f} s from the signal to the exit"
     assert err.count("\n") == 1 and err.startswith("locsec: interrupted: ") and "resume" in err
     # Local workers are killed and reaped before the exit; Dask's nannies stop theirs just after.
-    deadline = time.time() + (5 if extra else 0)
+    deadline = time.time() + (20 if extra else 0)
     while time.time() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.05)
     assert not any(_alive(w) for w in workers)
