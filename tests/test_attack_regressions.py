@@ -8,8 +8,8 @@ The command-line cases run in real subprocesses, all started at once by one modu
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import subprocess
 import sys
 import time
