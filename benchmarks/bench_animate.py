@@ -4,13 +4,13 @@ What is measured
 ----------------
 - ``map``: the letter's map (det J on a 200-point grid, the nominal path, the scenario's
   controller over 20 Monte Carlo runs, the PCRB panel) written as a 150-dpi PNG, by
-  :func:`locsec.maps.write_map` in one process (``in_process``: imports done, the median of
+  :func:`locsec.output.maps.write_map` in one process (``in_process``: imports done, the median of
   ``repeats`` calls after one warm-up), with its parts (``map_data``: rollout and grid;
   ``figure_and_png``: drawing and writing); and by the command ``locsec map letter --out ...``
   in a fresh interpreter (``cli``: imports included, what a user waits for). Target: the
   figure written in under 3 s.
 - ``animate``: the letter's run 0 as a GIF with one frame per step (11 frames, 1100 x 560),
-  by :func:`locsec.animation.animate` in one process (with its parts: ``animation_data``, the
+  by :func:`locsec.output.animation.animate` in one process (with its parts: ``animation_data``, the
   rollout of one block of 10 runs and the re-filtering that keeps the particles; and
   ``frames_and_gif``) and by ``locsec animate letter --out ...`` in a fresh interpreter.
   Target: under 20 s on the machine's 2 cores.
@@ -54,7 +54,7 @@ def cli_seconds(argv: list[str], repeats: int) -> list[float]:
 
 
 def measure_map(folder: Path, repeats: int) -> dict[str, Any]:
-    from locsec.maps import map_data, map_figure, save_figure, write_map
+    from locsec.output.maps import map_data, map_figure, save_figure, write_map
 
     out = folder / "map.png"
     in_process = median_seconds(lambda: write_map("letter", out), repeats)
@@ -78,7 +78,7 @@ def measure_map(folder: Path, repeats: int) -> dict[str, Any]:
 def measure_animate(folder: Path, repeats: int) -> dict[str, Any]:
     from PIL import Image
 
-    from locsec.animation import animate, animation_data
+    from locsec.output.animation import animate, animation_data
 
     out = folder / "run.gif"
     in_process = median_seconds(lambda: animate("letter", out), repeats)

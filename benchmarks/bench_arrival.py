@@ -14,7 +14,7 @@ The letter scenario's horizon controller with the posterior objective (H = 10, a
 
 For each: every run's final offset ``||p_T - p_T^nominal||`` from the nominal policy's
 noise-free end point (the default goal: the start is known, the schedule open loop), its mean,
-90th percentile and maximum, the fraction of runs within 1 m; ``locsec.metrics.summary``'s
+90th percentile and maximum, the fraction of runs within 1 m; ``locsec.sim.metrics.summary``'s
 ``final_offset`` (against the nominal rollout's mean end), effort, converged fraction, the
 adversary's final RMSE and the final PCRB (what arrival costs in secrecy).
 
@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from common import write_results
-from locsec import metrics
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.config.scenario import letter_scenario
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 RADIUS = 1.0
 TARGETS = {"fraction_within_radius": 0.99}

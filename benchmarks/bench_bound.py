@@ -2,7 +2,7 @@
 
 What is measured
 ----------------
-- :func:`locsec.experiments.mission_bound` on the letter scenario at the default budgets
+- :func:`locsec.studies.mission_bound` on the letter scenario at the default budgets
   (0 to 61 m, 11 budgets), both targets, with and without arrival within 1 m (44 problems):
   wall time and process CPU time, median of ``--repeats`` runs; interleaved with the same call
   with ``ipopt=True`` (every problem solved by IPOPT from the same starts too), so that both
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from common import write_results
-from locsec.experiments import DEFAULT_DEVIATIONS, mission_bound
-from locsec.scenario import letter_scenario
+from locsec.config.scenario import letter_scenario
+from locsec.studies import DEFAULT_DEVIATIONS, mission_bound
 
 #: The issue's figures: (target, budget m, arrive within m or None) -> ratio, and the final
 #: ratio of the mean-optimal path (its budget not stated: compared at 6.5 and 16 m).

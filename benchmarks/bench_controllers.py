@@ -9,8 +9,8 @@ What is measured
 - ``taylor_delta``: the closed form of P2 (13) alone (:func:`locsec.control.taylor_delta`, with
   the box ``D = 1``) for one agent and batched over 1e5 agents.
 - ``qp``: a general QP solver on the same problem P2 (13), ``min ||d||^2 + alpha z . d`` subject
-  to ``|d_i| <= D = 1`` with ``z = grad det J(p_pred)`` (:func:`locsec.fisher.grad_det_fim`), one
-  agent after another: (a) cvxpy with one compiled, DPP-parametrised problem (``cp.Parameter``
+  to ``|d_i| <= D = 1`` with ``z = grad det J(p_pred)`` (:func:`locsec.core.fisher.grad_det_fim`),
+  one agent after another: (a) cvxpy with one compiled, DPP-parametrised problem (``cp.Parameter``
   for ``z``; OSQP and Clarabel, ``warm_start=True``) and (b) OSQP set up once (``update(q=...)``
   and ``solve()`` per decision, warm starts on). Tolerances are tight (1e-9) so that every answer
   can be checked against ``taylor_delta`` to 1e-5 on the timed instances (and, untimed, on the
@@ -44,9 +44,9 @@ import numpy as np
 
 from common import median_seconds, write_results
 from locsec.adversary import FilterState
+from locsec.config.scenario import letter_scenario
 from locsec.control import taylor_delta
-from locsec.fisher import grad_det_fim
-from locsec.scenario import letter_scenario
+from locsec.core.fisher import grad_det_fim
 
 ALPHA = 2.0
 D_MAX = 1.0

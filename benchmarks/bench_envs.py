@@ -17,7 +17,7 @@ least 50). ``vector_2_threads``: the vector environment with ``workers=2`` (its 
 two threads), beside it, not in the ratio.
 
 The ceiling: ``draws`` makes, on a fresh generator, the same number and shapes of random draws
-as the vector environment made in one cycle (recorded from :class:`locsec.streams.RunStreams`:
+as the vector environment made in one cycle (recorded from :class:`locsec.core.streams.RunStreams`:
 every particle filter's process noise and resampling uniforms, the measurement noise, ...), and
 nothing else. An implementation that draws those numbers with NumPy's ``Generator`` in one
 thread (as the vector environment does: it is bit for bit the rollout) needs at least that
@@ -49,8 +49,8 @@ import gymnasium
 import numpy as np
 
 from common import write_results
+from locsec.core.streams import RunStreams
 from locsec.envs import SecrecyEnv, SecrecyVectorEnv
-from locsec.streams import RunStreams
 
 TARGET_RATIO = 50.0
 #: A timed unit repeats the cycle until it lasts at least this long (a 30 ms cycle alone is noise).

@@ -7,14 +7,14 @@ One ``step`` (predict with the known input, update with the three range measurem
 systematic resampling of the runs whose effective sample size is below ``0.5 N``) of the
 Rao-Blackwellised filter (:class:`locsec.adversary.RaoBlackwellisedFilter`, the default) and of
 the bootstrap filter (:class:`locsec.adversary.ParticleFilter`), each with the NumPy kernel
-(the reference) and the compiled one (``kernel="numba"``, :func:`locsec.kernels.fused_step`),
-on the letter scenario, batched over ``R = 100`` Monte Carlo runs, ``N = 1e3, 1e4, 1e5``
-particles per run, drawing from :class:`locsec.streams.RunStreams` of 10 blocks of 10 runs (the
-rollout's streams):
+(the reference) and the compiled one (``kernel="numba"``,
+:func:`locsec.adversary.kernels.fused_step`), on the letter scenario, batched over ``R = 100``
+Monte Carlo runs, ``N = 1e3, 1e4, 1e5`` particles per run, drawing from
+:class:`locsec.core.streams.RunStreams` of 10 blocks of 10 runs (the rollout's streams):
 
 - ``one_thread``: one call over all 100 runs;
 - ``two_threads``: the runs in two halves of 50, each with its own streams, stepped at once in
-  a ``ThreadPoolExecutor(2)`` (how :func:`locsec.simulate.rollout` uses two cores);
+  a ``ThreadPoolExecutor(2)`` (how :func:`locsec.sim.rollout.rollout` uses two cores);
 - ``peak_step_mib``: the peak memory allocated during one step (``tracemalloc``, which sees
   NumPy's arrays, the compiled kernel's outputs and scratch rows included), beside the size of
   the state it starts from.
@@ -27,7 +27,7 @@ Rao-Blackwellised filter, 4 for the bootstrap one) and ``(R, 1)`` uniforms, into
   implementation that draws these streams with NumPy needs at least, as
   ``benchmarks/bench_envs.py``'s ceiling);
 - ``kernel``: by the compiled kernels' own inline PCG64 and ziggurat (the same numbers,
-  :func:`locsec.kernels.draw`), the fastest way here to make these exact streams.
+  :func:`locsec.adversary.kernels.draw`), the fastest way here to make these exact streams.
 
 ``over_draws`` is the step time over the draws-alone time (1: the step costs no more than its
 random numbers).
@@ -55,7 +55,7 @@ predictor's LRU cache cleared before each call) and scaled to ``R = 100`` runs; 
 in two threads. Ratios: each locsec variant's particle-steps per second over Stone Soup's, one
 thread against one.
 
-``observe`` (the issue's outside measurement): the wall time of :func:`locsec.simulate.observe`
+``observe`` (the issue's outside measurement): the wall time of :func:`locsec.sim.rollout.observe`
 (``smooth=False``) re-filtering the 100 runs of one recorded nominal rollout of the letter
 (initialisation, every step and the estimate and covariance after each), per filter and kernel,
 and of Stone Soup's :class:`~locsec.interop.stonesoup.StoneSoupAdversary` on 3 of its runs, as
@@ -83,12 +83,11 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec import kernels
-from locsec.adversary import ParticleFilter, effective_sample_size
-from locsec.control.base import Plant
-from locsec.scenario import letter_scenario, load_scenario
-from locsec.simulate import observe, rollout
-from locsec.streams import RunStreams
+from locsec.adversary import ParticleFilter, effective_sample_size, kernels
+from locsec.config.scenario import letter_scenario, load_scenario
+from locsec.core.streams import RunStreams
+from locsec.models.plant import Plant
+from locsec.sim.rollout import observe, rollout
 
 RUNS = 100
 BLOCK = 10

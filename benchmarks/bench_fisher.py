@@ -2,12 +2,13 @@
 
 What is measured
 ----------------
-- :func:`locsec.fisher.det_fim` and :func:`locsec.fisher.grad_det_fim` (both O(S) per position)
+- :func:`locsec.core.fisher.det_fim` and :func:`locsec.core.fisher.grad_det_fim` (both O(S) per
+position)
   for ``S = 3, 10, 100, 1000, 10000`` random nodes, on a batch of ``max(100, 1e6 // S)``
   positions, so that every call does about the same number of node-position terms: nanoseconds
   per node-position, and the ratio of that cost at ``S = 10000`` to ``S = 10`` (flat within 2x is
   the target).
-- :func:`locsec.fisher.det_fim_pairwise`, eq. (3) summed over pairs in O(S^2), for
+- :func:`locsec.core.fisher.det_fim_pairwise`, eq. (3) summed over pairs in O(S^2), for
   ``S <= 1000`` and about 4e6 node-pair-position terms per call (at least one position), for
   contrast: nanoseconds per node-position and per pair-position, and its cost relative to
   :func:`det_fim` at the same ``S``. Its values are checked against :func:`det_fim`.
@@ -16,7 +17,7 @@ How
 ---
 Nodes and positions are uniform in a 100 m square (fixed seed); every node has its own range
 information intensity ``1 / sigma_j^2`` with ``sigma_j`` uniform in [0.5, 2] m, as a
-:class:`locsec.network.Network` passes them. Each figure is the median
+:class:`locsec.models.network.Network` passes them. Each figure is the median
 (:func:`common.median_seconds`) of repeated calls after a warm-up call.
 """
 
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec.fisher import det_fim, det_fim_pairwise, grad_det_fim
+from locsec.core.fisher import det_fim, det_fim_pairwise, grad_det_fim
 
 NODE_COUNTS = (3, 10, 100, 1000, 10_000)
 WORK = 1_000_000

@@ -3,7 +3,7 @@
 What is measured
 ----------------
 - The position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` and the whole bound ``J_t^{-1}`` of
-  :func:`locsec.information.posterior_bound` (batched over runs) against Stone Soup's
+  :func:`locsec.core.information.posterior_bound` (batched over runs) against Stone Soup's
   ``stonesoup.metricgenerator.pcrbmetric.PCRBMetric`` (the Riccati recursion of Tichavsky et al.,
   1998, one path at a time, ``J_t = inv(F J_{t-1}^{-1} F^T + Q) + sum_j H_j^T R^-1 H_j``), run
   through a ``MultiManager`` and ``PCRBMetric.compute_metric``: the maximum relative difference
@@ -11,7 +11,7 @@ What is measured
   largest entry).
 - Wall time of each for ``R`` paths: median of repeats (:func:`common.median_seconds`); for
   Stone Soup, of ``PCRBMetric.compute_metric`` alone (its path objects built beforehand), for
-  locsec of :func:`locsec.information.position_pcrb` on the ``(R, T+1, 2)`` positions.
+  locsec of :func:`locsec.core.information.position_pcrb` on the ``(R, T+1, 2)`` positions.
 
 How
 ---
@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec import information
-from locsec.scenario import letter_scenario
+from locsec.config.scenario import letter_scenario
+from locsec.core import information
 
 BEARING_VARIANCE = 1e12
 

@@ -16,7 +16,7 @@ fresh interpreter with its own ``PYTHONPATH``, in interleaved repeats (old, new,
   step (the window shrinks from 10 to 1 along the mission): medians over repeats.
 - quality on the same runs and seed: the mean over runs of the objective value each decision
   reached (``||delta||^2 - alpha * bound``, the value ``OptimalController.solve`` returns for the
-  kept start), per step and overall; the converged fraction; and ``locsec.metrics.summary``'s
+  kept start), per step and overall; the converged fraction; and ``locsec.sim.metrics.summary``'s
   final RMSE of the adversary and final posterior bound (PCRB).
 - ``det_j_unchanged``: det J horizon rollouts (H = 10, alpha = 4.5; with a speed bound, and with
   terminal radius 1 planned from the certainty-equivalent state as 0.4.0 does, i.e. ``decide``
@@ -56,9 +56,9 @@ MEASURE = r"""
 import hashlib, json, sys, time
 import numpy as np
 import locsec.control.optimal as opt
-from locsec import metrics
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.sim import metrics
+from locsec.config.scenario import letter_scenario
+from locsec.sim.rollout import rollout
 
 runs, seed, study = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "study"
 class CertaintyEquivalentArrival:  # decide() not given the agent's own state (0.4.0's arrival)

@@ -2,12 +2,12 @@
 
 What is measured
 ----------------
-- ``batched``: :func:`locsec.control.qp.solve_qp` (argument checks included) on ``R`` = 1e2,
+- ``batched``: :func:`locsec.core.qp.solve_qp` (argument checks included) on ``R`` = 1e2,
   1e3, 1e4, 1e5 and 1e6 agents with 4 constraint rows each and the box ``|delta_i| <= 1``:
   seconds per call, nanoseconds per decision and decisions per second, for two mixes:
   ``random`` (unit rows of random direction, offsets uniform in [0, 2]: the rows bind in about
   half of the agents and two rows in about a tenth: the solver's hard case) and ``safety``
-  (the rows :meth:`locsec.safety.Safety.constraints` builds on the ``keep_out`` scenario: one
+  (the rows :meth:`locsec.models.safety.Safety.constraints` builds on the ``keep_out`` scenario: one
   keep-out disc, the speed limit through an 8-gon, 9 rows, and the input box ``|u_i| <= 3``
   with the scenario's ``D = inf``, at the states of a constrained closed loop with random
   secrecy targets; see :func:`safety_problems`. With ``D = 1`` the letter's box and the speed
@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec.control.qp import solve_qp
-from locsec.scenario import load_scenario
+from locsec.config.scenario import load_scenario
+from locsec.core.qp import solve_qp
 
 SIZES = (100, 1_000, 10_000, 100_000, 1_000_000)
 ROWS = 4

@@ -7,11 +7,11 @@ centre, applied input known, independent emulation), for each adversary filter
 (:class:`locsec.adversary.ParticleFilter`, the bootstrap filter, and
 :class:`locsec.adversary.RaoBlackwellisedFilter`, built with the same settings) and each
 particle count ``N = 250, 500, 1000, 2000, 4000, 8000``, two rollouts
-(:func:`locsec.simulate.rollout`) on common random numbers: the nominal controller and the
+(:func:`locsec.sim.rollout.rollout`) on common random numbers: the nominal controller and the
 letter's taylor controller at ``alpha = 1``. Recorded per rollout:
 
 - ``final_rmse`` and ``final_rmse_se``: the adversary's position RMSE at ``t = T`` and its
-  standard error (:func:`locsec.metrics.adversary_rmse`, :func:`locsec.metrics.rmse_se`);
+  standard error (:func:`locsec.sim.metrics.adversary_rmse`, :func:`locsec.sim.metrics.rmse_se`);
   ``mean_rmse`` (over ``t = 1..T``) and its SE; the mean final PCRB for reference;
 - for taylor, ``mean_det_j`` and ``sem_det_j`` per step (Fig. 2(b)).
 
@@ -44,10 +44,10 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec import metrics
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.config.scenario import letter_scenario
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 COUNTS = (250, 500, 1000, 2000, 4000, 8000)
 TIMED_COUNTS = (2000, 8000)

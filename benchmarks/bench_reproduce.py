@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from common import run_in_subprocess, write_results
-from locsec import kernels
-from locsec.scenario import letter_scenario
+from locsec.adversary import kernels
+from locsec.config.scenario import letter_scenario
 
 CODE = """
 from locsec.cli import main

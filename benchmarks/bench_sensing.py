@@ -2,11 +2,11 @@
 
 What is measured
 ----------------
-For each model of :mod:`locsec.sensing` (range with distance-dependent noise, bearing, RSS,
+For each model of :mod:`locsec.core.sensing` (range with distance-dependent noise, bearing, RSS,
 TDOA against one reference, and a mix of all four) and the letter's range network (the fast path
-of :mod:`locsec.fisher`, for reference), :meth:`locsec.network.Network.det_fim` and
-:meth:`~locsec.network.Network.grad_det_fim` for ``S = 10, 100, 1000, 10000`` random nodes on a
-batch of ``max(100, 1e6 // S)`` positions, so that every call does about the same number of
+of :mod:`locsec.core.fisher`, for reference), :meth:`locsec.models.network.Network.det_fim` and
+:meth:`~locsec.models.network.Network.grad_det_fim` for ``S = 10, 100, 1000, 10000`` random nodes
+on a batch of ``max(100, 1e6 // S)`` positions, so that every call does about the same number of
 node-position terms: nanoseconds per node-position, and the ratio of that cost at ``S = 10000``
 to ``S = 10`` (flat within 2x is the target: O(S) per position, no hidden O(S^2)).
 
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec.network import Network
-from locsec.sensing import RSS, TDOA, Bearing, Range
+from locsec.core.sensing import RSS, TDOA, Bearing, Range
+from locsec.models.network import Network
 
 NODE_COUNTS = (10, 100, 1000, 10_000)
 WORK = 1_000_000

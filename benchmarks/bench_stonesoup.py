@@ -11,7 +11,7 @@ scenario's secrecy controller, ``--runs`` runs per seed and ``--seeds`` seeds:
   of the rollout), the scenario's own adversary (the Rao-Blackwellised filter) re-filtering
   the same ranges, and :class:`~locsec.interop.stonesoup.StoneSoupAdversary` (Stone Soup's
   ``ParticlePredictor`` / ``ParticleUpdater`` / ESS resampler, one track per run) built from
-  the bootstrap filter's settings, through :func:`locsec.simulate.observe`;
+  the bootstrap filter's settings, through :func:`locsec.sim.rollout.observe`;
 - the paired difference Stone Soup minus each locsec filter with the standard error of the
   paired difference over runs (delta method: per run ``(e_ss^2 - e_locsec^2) / (2 RMSE)``),
   and its ratio (the number of standard errors);
@@ -19,7 +19,7 @@ scenario's secrecy controller, ``--runs`` runs per seed and ``--seeds`` seeds:
   timing each: Stone Soup's runs take seconds);
 - Stone Soup's ``PCRBMetric`` (:func:`~locsec.interop.stonesoup.stonesoup_pcrb`) against
   ``Rollout.pcrb`` along the true paths: the largest relative difference, and both wall times
-  (locsec's from :func:`locsec.information.position_pcrb`, median of repeats).
+  (locsec's from :func:`locsec.core.information.position_pcrb`, median of repeats).
 
 Stone Soup is optional (``pip install 'locsec[bench]'``); without it the script says so and
 exits with status 0, writing nothing.
@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from common import median_seconds, write_results
-from locsec import information
 from locsec.adversary import ParticleFilter
-from locsec.scenario import letter_scenario
-from locsec.simulate import Rollout, observe, rollout
+from locsec.config.scenario import letter_scenario
+from locsec.core import information
+from locsec.sim.rollout import Rollout, observe, rollout
 
 
 def paired_rmse_difference(a: Rollout, b: Rollout) -> dict[str, float]:

@@ -8,7 +8,7 @@ and seed (default workers):
 
 - for three final-bound targets ``B`` (``final_bound``: the least-effort plan whose predicted
   final position bound ``sqrt(tr([J^{-1}]_pp))`` reaches ``B``): the adversary's measured final
-  RMSE (``locsec.metrics.summary(result)["final_rmse"]``) against ``B`` (ratio and relative
+  RMSE (``locsec.sim.metrics.summary(result)["final_rmse"]``) against ``B`` (ratio and relative
   error), the final PCRB, the converged fraction (a decision whose target is out of reach at the
   capped price is not converged), and the per-run effort ``sum_t ||delta_t||^2``;
 - for each, the alpha (same controller with ``objective = "posterior"`` and ``alpha`` instead of
@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 
 from common import write_results
-from locsec import metrics
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.config.scenario import letter_scenario
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 BOUNDS = (0.8, 0.9, 1.0)
 TARGETS = {"mean_relative_error": 0.15}

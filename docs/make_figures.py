@@ -17,7 +17,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from locsec import experiments, plotting, report
+from locsec import studies as experiments
+from locsec.output import plotting, report
 
 DOCS = Path(__file__).resolve().parent
 
@@ -33,7 +34,8 @@ def _number(text: str) -> float | None:
 def comparison_from_csv(
     path: Path, d_max: float = math.inf
 ) -> tuple[dict[str, list[dict[str, float]]], dict[str, dict[str, float]]]:
-    """The series and references of :func:`locsec.plotting.comparison_figure` from compare.csv.
+    """The series and references of :func:`locsec.output.plotting.comparison_figure` from
+    compare.csv.
 
     Parameters
     ----------

@@ -7,9 +7,9 @@
 - ``docs/animation_frame.png``: the middle frame (t = 5 of 10) of ``locsec animate letter``
   (run 0 at the scenario's defaults), the same picture the GIF shows at that step.
 
-Both come from the library (:func:`locsec.maps.write_map`, :func:`locsec.animation.write_frame`)
-with the letter's seed, so the same command gives the same figures. ``--gif`` also writes
-``docs/animation.gif`` (the whole film, about 0.2 MB).
+Both come from the library (:func:`locsec.output.maps.write_map`,
+:func:`locsec.output.animation.write_frame`) with the letter's seed, so the same command gives the
+same figures. ``--gif`` also writes ``docs/animation.gif`` (the whole film, about 0.2 MB).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from locsec import animation, maps
+from locsec.output import animation, maps
 
 DOCS = Path(__file__).resolve().parent
 

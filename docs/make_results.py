@@ -79,7 +79,8 @@ def _final_rmse(result: Any) -> tuple[float, float]:
 
 
 def run_letter() -> dict[str, Any]:
-    from locsec import experiments, metrics
+    from locsec import studies as experiments
+    from locsec.sim import metrics
 
     exp = experiments.reproduce()
     scenario = exp.scenario
@@ -111,9 +112,9 @@ def run_letter() -> dict[str, Any]:
 
 
 def run_emulation() -> dict[str, Any]:
-    from locsec import metrics
-    from locsec.scenario import letter_scenario
-    from locsec.simulate import rollout
+    from locsec.config.scenario import letter_scenario
+    from locsec.sim import metrics
+    from locsec.sim.rollout import rollout
 
     scenario = letter_scenario()
     plant = scenario.build_plant()
@@ -147,8 +148,9 @@ def _stats(result: Any, nominal: Any, metrics: Any) -> dict[str, float]:
 
 
 def run_compare() -> dict[str, Any]:
-    from locsec import experiments, report
-    from locsec.scenario import letter_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import letter_scenario
+    from locsec.output import report
 
     cmp = experiments.compare(letter_scenario())
     with tempfile.TemporaryDirectory() as tmp:
@@ -167,8 +169,10 @@ def run_compare() -> dict[str, Any]:
 
 
 def run_secrecy() -> dict[str, Any]:
-    from locsec import experiments, metrics, report
-    from locsec.scenario import letter_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import letter_scenario
+    from locsec.output import report
+    from locsec.sim import metrics
 
     cmp = experiments.compare(
         letter_scenario(),
@@ -207,7 +211,7 @@ def run_secrecy() -> dict[str, Any]:
 
 
 def run_convergence() -> dict[str, Any]:
-    from locsec import experiments
+    from locsec import studies as experiments
 
     counts = {"rbpf": (250, 500, 1000, 2000, 4000), "bootstrap": (1000, 2000, 4000, 8000, 16000)}
     tables: dict[str, dict[str, dict[str, list[float]]]] = {}

@@ -164,7 +164,7 @@ def _say(text: str, tic: float) -> None:
 
 
 def _roller(scenario: Any, runs: int, seed: int) -> Callable[[Any], Any]:
-    from locsec.simulate import rollout
+    from locsec.sim.rollout import rollout
 
     plant = scenario.build_plant()
     adversary = scenario.build_adversary(plant)
@@ -188,7 +188,7 @@ def _policies(scenario: Any, alphas: Sequence[float]) -> dict[str, Any]:
 
 
 def _secrecy_row(result: Any, nominal: Any) -> dict[str, Any]:
-    from locsec import metrics
+    from locsec.sim import metrics
 
     s = metrics.summary(result, nominal)
     keys = (
@@ -215,7 +215,7 @@ def run_safety(
 ) -> dict[str, Any]:
     """Run the study (see the module docstring) and return its numbers."""
     import locsec
-    from locsec.scenario import load_scenario
+    from locsec.config.scenario import load_scenario
 
     tic = time.perf_counter()
     base = load_scenario(SCENARIO)
@@ -249,7 +249,7 @@ def run_safety(
     secrecy = {}
     for label, r in constrained.items():
         # The horizon rows have fewer runs: compare them with the nominal's first runs (the
-        # same random streams, see locsec.simulate).
+        # same random streams, see locsec.sim.rollout).
         n = r.runs
         secrecy[label] = {
             "runs": n,

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _scenario(name: str) -> Any:
-    from locsec.scenario import letter_scenario, load_scenario
+    from locsec.config.scenario import letter_scenario, load_scenario
 
     return (
         letter_scenario()
@@ -47,8 +47,8 @@ def _final(result: Any) -> np.ndarray:
 
 def _at_budget(scenario: Any, name: str, options: dict, nominal: Any, pieces: tuple) -> dict:
     """Bisection on log alpha for chi = CHI_BUDGET (chi grows with alpha)."""
-    from locsec import metrics
-    from locsec.simulate import rollout
+    from locsec.sim import metrics
+    from locsec.sim.rollout import rollout
 
     plant, adversary, start = pieces
 
@@ -88,8 +88,8 @@ def _at_budget(scenario: Any, name: str, options: dict, nominal: Any, pieces: tu
 
 
 def run_sensing() -> dict[str, Any]:
-    from locsec import metrics
-    from locsec.simulate import rollout
+    from locsec.sim import metrics
+    from locsec.sim.rollout import rollout
 
     rows, bound = [], {}
     tic = time.perf_counter()

@@ -33,9 +33,9 @@ def _errors(result: Any) -> np.ndarray:
 def run_uncertain() -> dict[str, Any]:
     from dataclasses import replace
 
-    from locsec import metrics
-    from locsec.scenario import letter_scenario
-    from locsec.simulate import rollout
+    from locsec.config.scenario import letter_scenario
+    from locsec.sim import metrics
+    from locsec.sim.rollout import rollout
 
     rows = []
     tic = time.perf_counter()

@@ -1,8 +1,9 @@
 import numpy as np
 
-from locsec import fisher, metrics
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.config.scenario import letter_scenario
+from locsec.core import fisher
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 np.set_printoptions(precision=3)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec.scenario import letter_scenario
+from locsec.config.scenario import letter_scenario
 
 #: Section IV of the letter.
 LETTER_NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])

@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 
 from locsec.adversary import FilterState, ParticleFilter, effective_sample_size
-from locsec.dynamics import DoubleIntegrator
+from locsec.config.scenario import letter_scenario
 from locsec.errors import ValidationError
-from locsec.metrics import posterior_crb
-from locsec.network import Network
-from locsec.scenario import letter_scenario
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.sim.metrics import posterior_crb
 
 
 @pytest.fixture(scope="module")

@@ -16,11 +16,11 @@ from locsec.adversary import (
     RaoBlackwellisedState,
     belief_covariance,
 )
-from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
-from locsec.metrics import posterior_crb
-from locsec.network import Network
-from locsec.simulate import rollout
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.sim.metrics import posterior_crb
+from locsec.sim.rollout import rollout
 
 #: A general (non-diagonal, position-velocity coupled) PSD disturbance covariance.
 _L = np.array(

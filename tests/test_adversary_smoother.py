@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from locsec.adversary import RaoBlackwellisedFilter, motion_noise, rts_smooth
-from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
+from locsec.models.dynamics import DoubleIntegrator
 
 
 def _kalman(m0, p0, inputs, ys, dyn, h, r):

@@ -10,15 +10,15 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import LETTER_NODES
-from locsec import fisher
+from locsec.checks import COORD_MAX, RII_SUM_MAX
 from locsec.control import taylor_delta
+from locsec.core import fisher
 from locsec.errors import ValidationError
-from locsec.network import Network
-from locsec.validate import COORD_MAX, RII_SUM_MAX
+from locsec.models.network import Network
 
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-#: Every checked (p, nodes, rii) function of locsec.fisher, with the name it gives ``p``.
+#: Every checked (p, nodes, rii) function of locsec.core.fisher, with the name it gives ``p``.
 FUNCTIONS = {
     "fim": fisher.fim,
     "det_fim": fisher.det_fim,
@@ -374,7 +374,7 @@ def test_controller_decide_checks_the_prediction(letter_plant, rng):
 
 
 def test_network_and_dynamics_arguments_are_strict():
-    from locsec.dynamics import DoubleIntegrator
+    from locsec.models.dynamics import DoubleIntegrator
 
     _raises_naming("nodes", Network, [[0.0, "1"], [2.0, 3.0]])
     _raises_naming("nodes", Network, [[0.0, True], [2.0, 3.0]])

@@ -5,14 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec.control.base import ControllerSettings, Plant
+from locsec.config.scenario import letter_scenario
+from locsec.control.base import ControllerSettings
 from locsec.control.optimal import ARRIVAL_SIGMAS, OptimalController
-from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
-from locsec.network import Network
-from locsec.policies import WaypointTracker
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.models.plant import Plant
+from locsec.models.policies import WaypointTracker
+from locsec.sim.rollout import rollout
 
 LETTER_NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])
 

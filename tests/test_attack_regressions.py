@@ -158,7 +158,7 @@ def test_ragged_q_is_one_line_naming_dynamics_q(cli):
     ],
 )
 def test_ragged_or_misshaped_q_is_refused_by_the_model(q):
-    from locsec.scenario import parse_scenario
+    from locsec.config.scenario import parse_scenario
 
     with pytest.raises(ValidationError, match=r"dynamics\.q"):
         parse_scenario(TAYLOR + f"\n[dynamics]\nq = {q}\n")
@@ -166,7 +166,7 @@ def test_ragged_or_misshaped_q_is_refused_by_the_model(q):
 
 @pytest.mark.parametrize("q", ["2.0", "[1, 2, 3, 4]", "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]"])
 def test_well_shaped_q_is_accepted(q):
-    from locsec.scenario import parse_scenario
+    from locsec.config.scenario import parse_scenario
 
     parse_scenario(TAYLOR + f"\n[dynamics]\nq = {q}\n")
 
@@ -217,7 +217,7 @@ def test_sweep_into_a_folder_of_other_files_is_refused(cli):
 
 
 def _results_folder(tmp_path: Path) -> Path:
-    from locsec.io import output_folder
+    from locsec.store import output_folder
 
     out = tmp_path / "res"
     with output_folder(out) as stage:
@@ -227,7 +227,7 @@ def _results_folder(tmp_path: Path) -> Path:
 
 
 def test_a_locsec_results_folder_may_be_replaced(tmp_path):
-    from locsec.io import check_output_folder
+    from locsec.store import check_output_folder
 
     out = _results_folder(tmp_path)
     assert check_output_folder(out) == out.resolve()
@@ -247,7 +247,7 @@ def test_a_locsec_results_folder_may_be_replaced(tmp_path):
     ],
 )
 def test_results_folder_with_unlisted_files_or_bad_manifest_is_refused(tmp_path, damage):
-    from locsec.io import check_output_folder
+    from locsec.store import check_output_folder
 
     out = _results_folder(tmp_path)
     manifest = out / "manifest.json"
@@ -274,7 +274,7 @@ def test_results_folder_with_unlisted_files_or_bad_manifest_is_refused(tmp_path,
 
 
 def test_sweep_folder_layout_errors_name_the_entry(tmp_path):
-    from locsec.io import check_output_folder
+    from locsec.store import check_output_folder
 
     points = tmp_path / "a"
     points.mkdir()
@@ -299,8 +299,8 @@ def test_compare_of_a_horizon_scenario_runs_every_default_controller(cli):
 
 
 def test_compare_other_controllers_ignore_the_scenarios_options():
-    from locsec import experiments
-    from locsec.scenario import parse_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import parse_scenario
 
     args = (["exact"], [1.0], [2], [float("inf")])
     rows = {}
@@ -320,7 +320,7 @@ def test_horizon_alphas_message_names_horizon_alphas(cli):
 
 
 def test_sweep_point_limit_message_gives_the_exact_count(tmp_path):
-    from locsec.sweep import load_sweep
+    from locsec.studies.sweep import load_sweep
 
     path = tmp_path / "sw.toml"
     path.write_text(f'scenario = "letter"\n[grid]\n"monte_carlo.seed" = {list(range(100001))}\n')
@@ -329,7 +329,7 @@ def test_sweep_point_limit_message_gives_the_exact_count(tmp_path):
 
 
 def test_scenario_file_with_a_byte_order_mark_is_accepted(tmp_path):
-    from locsec.scenario import load_scenario
+    from locsec.config.scenario import load_scenario
 
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf" + TAYLOR.encode())
@@ -344,7 +344,7 @@ def test_scenario_file_with_a_byte_order_mark_is_accepted(tmp_path):
     ],
 )
 def test_key_given_twice_is_named(tmp_path, extra, field):
-    from locsec.scenario import load_scenario
+    from locsec.config.scenario import load_scenario
 
     path = tmp_path / "twice.toml"
     text = TAYLOR + extra if extra else TAYLOR.replace("alpha = 1.0", "alpha = 1.0\nalpha = 2.0")
@@ -376,8 +376,8 @@ def test_infeasible_constraints_warn_about_convergence(cli):
 
 # -- F: a bad grid value is found before the Cartesian product is built ------------------------
 def test_bad_last_grid_value_is_found_before_building_points(tmp_path, monkeypatch):
-    from locsec.scenario import Scenario
-    from locsec.sweep import load_sweep
+    from locsec.config.scenario import Scenario
+    from locsec.studies.sweep import load_sweep
 
     built = []
     original = Scenario.with_updates

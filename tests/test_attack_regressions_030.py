@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from locsec import experiments
+from locsec import studies as experiments
+from locsec.config.scenario import letter_scenario, parse_scenario
 from locsec.errors import ValidationError
-from locsec.scenario import letter_scenario, parse_scenario
 
 BEARING = """
 [[network.node]]

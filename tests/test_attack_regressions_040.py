@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from locsec.cli import main
+from locsec.config.scenario import load_scenario, parse_scenario
 from locsec.errors import ValidationError
-from locsec.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from locsec.config.scenario import parse_scenario
 from locsec.errors import ValidationError
-from locsec.scenario import parse_scenario
 
 LETTER = """
 steps = 6
@@ -166,7 +166,7 @@ def test_cli_alphas_for_a_scenario_controller_without_one_is_refused(tmp_path, c
 
 # -- the labelled export through the Python API ------------------------------------------------
 def _speed_only_rollout():
-    from locsec.experiments import scenario_roller
+    from locsec.studies import scenario_roller
 
     scenario = parse_scenario(LETTER + "[safety]\nspeed_max = 5.0\n")
     scenario = scenario.with_updates({"monte_carlo.runs": 2, "adversary.particles": 20})
@@ -176,7 +176,7 @@ def _speed_only_rollout():
 def test_to_xarray_of_a_speed_limit_only_rollout_is_written_by_plain_to_netcdf(tmp_path):
     # was: to_xarray() kept zone_clearance (run, zone=0), which NetCDF-3 cannot read back
     xr = pytest.importorskip("xarray")
-    from locsec.export import rollout_from_xarray
+    from locsec.sim.labelled import rollout_from_xarray
 
     result = _speed_only_rollout()
     assert result.zone_clearance.shape == (2, 0)
@@ -191,7 +191,7 @@ def test_a_damaged_dataset_is_refused_by_name():
     pytest.importorskip("xarray")
     import numpy as np
 
-    from locsec.export import rollout_from_xarray
+    from locsec.sim.labelled import rollout_from_xarray
 
     ds = _speed_only_rollout().to_xarray()
     bad = ds.copy(deep=True)
@@ -219,7 +219,7 @@ def test_a_damaged_dataset_is_refused_by_name():
 )
 def test_export_arguments_are_checked(call, field):
     pytest.importorskip("xarray")
-    from locsec import export
+    from locsec.sim import labelled as export
 
     with pytest.raises(ValidationError) as err:
         call(_speed_only_rollout(), export)
@@ -228,7 +228,7 @@ def test_export_arguments_are_checked(call, field):
 
 def test_api_arguments_of_the_scenario_are_checked():
     # was: AttributeError / TypeError from deep inside
-    from locsec.scenario import letter_scenario, load_scenario
+    from locsec.config.scenario import letter_scenario, load_scenario
 
     scenario = letter_scenario()
     for updates in ({3: 1.0}, {"a..b": 1.0}, [("steps", 3)]):
@@ -246,19 +246,19 @@ def test_api_arguments_of_the_scenario_are_checked():
 # -- estimates, messages, the environments --------------------------------------------------
 def test_the_time_estimate_counts_the_steps_not_only_the_particles():
     # was: 3 x 1e5 steps with 1 particle estimated at "~0 s" (it takes minutes)
-    from locsec import limits
+    from locsec.studies import estimate
 
-    long = limits.estimate_rollouts(3, 2, 100_000, 1, 3, workers=1)
-    assert long.step_seconds == pytest.approx(3 * 100_000 * limits.STEP_SECONDS)
+    long = estimate.estimate_rollouts(3, 2, 100_000, 1, 3, workers=1)
+    assert long.step_seconds == pytest.approx(3 * 100_000 * estimate.STEP_SECONDS)
     assert "~2 min" in long.describe() or "~3 min" in long.describe(), long.describe()
-    assert "particle-steps" not in limits.estimate_sweep_points(4).describe()
+    assert "particle-steps" not in estimate.estimate_sweep_points(4).describe()
 
 
 def test_a_failed_replace_names_the_target_not_the_temporary(tmp_path, monkeypatch):
     # was: "cannot write to .../.imm.png.<hex>.tmp.png" for an immutable imm.png
     import os
 
-    from locsec import io
+    from locsec import store as io
 
     def refuse(src, dst):
         raise PermissionError(1, "Operation not permitted", str(src), str(dst))
@@ -319,8 +319,8 @@ def test_more_settings_without_effect_are_refused(extra, field):
 
 def test_a_tdoa_reference_alone_is_refused():
     # was: accepted; a reference without partners measures nothing (det J = 0 everywhere)
-    from locsec.network import Network
-    from locsec.sensing import TDOA, Range
+    from locsec.core.sensing import TDOA, Range
+    from locsec.models.network import Network
 
     with pytest.raises(ValidationError) as err:
         Network([[0.0, 0.0], [3.0, 1.0]], sensors=[TDOA(0.3, 0), Range(1.0)])
@@ -366,8 +366,7 @@ def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, capsys):
 def test_a_rollout_read_without_timing_can_be_exported_and_read_again(tmp_path):
     # review: the reader's own "not timed" NaN marker was refused on the second read
     xr = pytest.importorskip("xarray")
-    from locsec.export import rollout_from_xarray, rollout_to_xarray
-    from locsec.io import write_netcdf
+    from locsec.sim.labelled import rollout_from_xarray, rollout_to_xarray, write_netcdf
 
     write_netcdf(tmp_path / "a.nc", rollout_to_xarray(_speed_only_rollout(), timing=False))
     once = rollout_from_xarray(xr.load_dataset(tmp_path / "a.nc", engine="scipy"))
@@ -437,9 +436,9 @@ def test_node_draws_and_filters_check_their_arguments():
     # raw MemoryError, and a NaN measurement that left the weights as they were, unseen
     import numpy as np
 
+    from locsec.config.scenario import letter_scenario
     from locsec.errors import LocsecError
-    from locsec.scenario import letter_scenario
-    from locsec.uncertain import NodeUncertainty
+    from locsec.models.uncertain import NodeUncertainty
 
     scenario = letter_scenario()
     plant = scenario.build_plant()
@@ -467,7 +466,7 @@ def test_node_draws_and_filters_check_their_arguments():
 
 def test_det_fim_bound_refuses_a_node_count_beyond_floats():
     # was: a raw OverflowError for 10**400 nodes
-    from locsec import fisher
+    from locsec.core import fisher
 
     with pytest.raises(ValidationError) as err:
         fisher.det_fim_bound(1.0, 10**400)

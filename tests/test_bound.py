@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 
 from locsec.cli import main
+from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.control.optimal import DEFAULT_NODE_CLEARANCE
+from locsec.core.information import position_pcrb, position_pcrb_gradient
 from locsec.errors import ValidationError
-from locsec.experiments import MissionBound, mission_bound
-from locsec.experiments.bound import (
+from locsec.studies import MissionBound, mission_bound
+from locsec.studies.bound import (
     KKT_TOL,
     _mission,
     _Polar,
@@ -26,8 +28,6 @@ from locsec.experiments.bound import (
     _sweep,
     _target_value,
 )
-from locsec.information import position_pcrb, position_pcrb_gradient
-from locsec.scenario import letter_scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = {
@@ -397,7 +397,7 @@ def test_draw_bound_frontier_from_the_result_and_its_json(letter_bound):
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    from locsec.plotting import bound_figure, draw_bound_frontier
+    from locsec.output.plotting import bound_figure, draw_bound_frontier
 
     data = json.loads(json.dumps(letter_bound.to_json()))
     for source in (letter_bound, data):

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from locsec import experiments, metrics
-from locsec.experiments import COMPARE_COLUMNS
-from locsec.scenario import letter_scenario
+from locsec import studies as experiments
+from locsec.config.scenario import letter_scenario
+from locsec.sim import metrics
+from locsec.studies import COMPARE_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +99,7 @@ def test_a_row_reports_the_rollouts_own_options_not_its_key(comparison):
     the row says posterior (the label follows the rollout, the key is only a grouping)."""
     from dataclasses import replace
 
-    from locsec.experiments import Comparison
+    from locsec.studies import Comparison
 
     key = ("horizon", 3, math.inf, "det_j")
     ran = comparison.results[("horizon", 3, math.inf, "posterior")][30.0]

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from locsec.config.scenario import load_scenario
 from locsec.control.constrained import (
     PLAN_PENALTY,
     PLAN_TOL,
@@ -22,10 +23,9 @@ from locsec.control.constrained import (
     plan_violation,
 )
 from locsec.control.objective import WindowObjective
-from locsec.control.qp import solve_qp
+from locsec.core.qp import solve_qp
 from locsec.errors import ValidationError
-from locsec.safety import Disc, Polygon, Safety
-from locsec.scenario import load_scenario
+from locsec.models.safety import Disc, Polygon, Safety
 
 KEEP_OUT = Path(__file__).resolve().parents[1] / "scenarios" / "keep_out.toml"
 
@@ -54,7 +54,8 @@ def _decide(scenario, plant, x, t, alpha=4.5, **options):
     return ctrl, decision, plan, states, pi
 
 
-# -- the rows of every planned step (locsec.safety) --------------------------------------------
+# -- the rows of every planned step (locsec.models.safety)
+# --------------------------------------------
 @pytest.mark.parametrize(
     "zone", [Disc((5.0, 5.0), 1.0), Polygon(np.array([[4, 4], [6, 4.5], [5.5, 6], [4, 5.5]]))]
 )

@@ -11,16 +11,17 @@ from scipy.optimize import minimize
 
 from conftest import LETTER_NODES
 from locsec.adversary import FilterState
-from locsec.control import ControllerSettings, Plant, taylor_delta
+from locsec.control import ControllerSettings, taylor_delta
 from locsec.control.nlp import solve_ipopt
 from locsec.control.optimal import OptimalController
 from locsec.control.solver import minimize_box, minimize_box_newton
-from locsec.dynamics import DoubleIntegrator
+from locsec.core.fisher import det_fim, hess_det_fim
 from locsec.errors import ValidationError
-from locsec.fisher import det_fim, hess_det_fim
-from locsec.network import Network
-from locsec.policies import Schedule
-from locsec.simulate import rollout
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.models.plant import Plant
+from locsec.models.policies import Schedule
+from locsec.sim.rollout import rollout
 
 
 def one_step_objective(delta, p_pred, alpha, dt=1.0, nodes=LETTER_NODES):
@@ -253,7 +254,7 @@ def test_solvers_on_a_quadratic(rng):
 def test_hessian_equals_finite_differences(rng):
     nodes = rng.uniform(-10, 10, (5, 2))
     rii = rng.uniform(0.2, 2.0, 5)
-    from locsec.fisher import grad_det_fim
+    from locsec.core.fisher import grad_det_fim
 
     h = 1e-5
     for p in rng.uniform(-12, 12, (20, 2)):

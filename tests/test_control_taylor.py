@@ -10,13 +10,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from conftest import LETTER_NODES
-from locsec.control import ControllerSettings, Plant, TaylorController, taylor_delta
+from locsec.control import ControllerSettings, TaylorController, taylor_delta
 from locsec.control.baselines import NominalController, RandomController
-from locsec.dynamics import DoubleIntegrator
+from locsec.core.fisher import det_fim, grad_det_fim
 from locsec.errors import ValidationError
-from locsec.fisher import det_fim, grad_det_fim
-from locsec.network import Network
-from locsec.policies import Schedule
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.models.plant import Plant
+from locsec.models.policies import Schedule
 
 
 def qp_solution(z, alpha, d_max):

@@ -45,7 +45,7 @@ def test_outputs_stay_inside_the_folder(tmp_path):
     import pytest
 
     from locsec.errors import LocsecError
-    from locsec.io import inside
+    from locsec.store import inside
 
     assert inside(tmp_path, "fig2.csv") == (tmp_path / "fig2.csv").resolve()
     for name in ("../escape.csv", "/etc/passwd", "a/../../b"):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec.dynamics import DoubleIntegrator, psd_sqrt
 from locsec.errors import ValidationError
+from locsec.models.dynamics import DoubleIntegrator, psd_sqrt
 
 
 def test_step_equals_matrix_form(rng):

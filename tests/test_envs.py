@@ -14,13 +14,13 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import locsec.envs  # noqa: E402  (registers locsec/Secrecy-v0)
-from locsec import fisher  # noqa: E402
+from locsec.config.scenario import letter_scenario  # noqa: E402
 from locsec.control.base import ControllerSettings, Decision  # noqa: E402
+from locsec.core import fisher  # noqa: E402
 from locsec.envs import ControllerPolicy, SecrecyEnv, SecrecyVectorEnv  # noqa: E402
 from locsec.envs.secrecy import DEFAULT_ACTION_BOUND  # noqa: E402
 from locsec.errors import ValidationError  # noqa: E402
-from locsec.scenario import letter_scenario  # noqa: E402
-from locsec.simulate import rollout  # noqa: E402
+from locsec.sim.rollout import rollout  # noqa: E402
 
 WAYPOINTS = str(Path(__file__).resolve().parents[1] / "scenarios" / "waypoints.toml")
 #: Section IV of the letter: nodes, and the nominal schedule (0.5, 0.5) for t < 6, then

@@ -7,8 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from locsec import experiments, metrics, report
-from locsec.scenario import letter_scenario
+from locsec import studies as experiments
+from locsec.config.scenario import letter_scenario
+from locsec.output import report
+from locsec.sim import metrics
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +77,7 @@ def test_letter_claims_at_defaults():
 
 def test_particle_convergence_rows_are_the_rollouts_differences():
     # Fast check of the convergence experiment against two rollouts computed here.
-    from locsec.simulate import rollout
+    from locsec.sim.rollout import rollout
 
     rows = experiments.particle_convergence((30, 60), runs=10, seed=3, alpha=2.0)
     assert [r["particles"] for r in rows] == [30, 60] and "max_change_det_j" not in rows[0]

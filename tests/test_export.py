@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from locsec import export
+from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
-from locsec.experiments import run_experiment, scenario_roller
-from locsec.io import write_netcdf
-from locsec.report import experiment_cases
-from locsec.scenario import letter_scenario, load_scenario
-from locsec.simulate import Rollout
+from locsec.output.report import experiment_cases
+from locsec.sim import labelled as export
+from locsec.sim.labelled import write_netcdf
+from locsec.sim.rollout import Rollout
+from locsec.studies import run_experiment, scenario_roller
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -329,7 +329,7 @@ def test_trajectory_rows_are_the_states(letter_rollout, tmp_path):
 
 
 def test_trajectories_csv_written_by_experiments(tmp_path):
-    from locsec.report import write_experiment
+    from locsec.output.report import write_experiment
 
     exp = run_experiment(_scenario(runs=10, particles=30), fig3_alphas=(2.0,))
     write_experiment(exp, tmp_path / "out", figures=False)
@@ -450,7 +450,7 @@ def test_cli_format_netcdf_writes_results_nc(argv, tmp_path, capsys):
 
 def test_results_nc_is_the_same_for_the_same_seed(tmp_path):
     pytest.importorskip("xarray")
-    from locsec.report import write_experiment
+    from locsec.output.report import write_experiment
 
     scenario = _scenario(runs=10, particles=30)
     for name in ("a", "b"):
@@ -462,7 +462,7 @@ def test_results_nc_is_the_same_for_the_same_seed(tmp_path):
 
 @pytest.mark.parametrize("command", [["reproduce"], ["run", "letter"], ["compare"]])
 def test_cli_without_xarray_says_which_extra(command, tmp_path, capsys, monkeypatch):
-    from locsec import experiments
+    from locsec import studies as experiments
     from locsec.cli import main
 
     def no_computing(*args, **kwargs):
@@ -509,7 +509,7 @@ def test_cli_csv_is_the_default(tmp_path, capsys):
 def test_a_results_folder_with_results_nc_can_be_replaced(tmp_path):
     """results.nc is listed in the manifest, so a later run may replace the folder whole."""
     pytest.importorskip("xarray")
-    from locsec.report import write_experiment
+    from locsec.output.report import write_experiment
 
     exp = run_experiment(_scenario(runs=10, particles=30))
     out = tmp_path / "out"

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from conftest import LETTER_NODES
-from locsec.fisher import (
+from locsec.core.fisher import (
     a_criterion,
     d_criterion,
     det_fim,

@@ -18,9 +18,13 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from locsec import experiments, io, limits, report
+from locsec import checks, memory
+from locsec import store as io
+from locsec import studies as experiments
+from locsec.config.scenario import _key_text, load_scenario, parse_scenario, parse_scenario_data
 from locsec.errors import LocsecError, ValidationError
-from locsec.scenario import _key_text, load_scenario, parse_scenario, parse_scenario_data
+from locsec.output import report
+from locsec.studies import estimate
 
 ROOT = Path(__file__).resolve().parents[1]
 LETTER = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
@@ -92,7 +96,7 @@ def _path_text(path: tuple) -> str:
 @st.composite
 def out_of_range(draw):
     base, path, kind = draw(st.sampled_from(FLOAT_FIELDS))
-    bound = limits.BOUNDS[kind]
+    bound = checks.BOUNDS[kind]
     above = draw(st.floats(1.0001, 1e300)) * max(bound.hi, 1e-300)
     below = bound.lo - draw(st.floats(1e-3, 1e300)) * max(abs(bound.lo), 1.0)
     tiny = bound.lo * draw(st.floats(0, 0.999)) if bound.lo > 0 else below
@@ -118,7 +122,7 @@ def test_large_or_tiny_numbers_are_refused_naming_the_field(case):
 @given(st.sampled_from(INT_FIELDS), st.sampled_from([-1, 0, 10**12, 10**400, -(10**30)]))
 def test_integers_out_of_range_are_refused(field, value):
     base, path, kind = field
-    if limits.BOUNDS[kind].contains(value):
+    if checks.BOUNDS[kind].contains(value):
         return
     with pytest.raises(ValidationError) as err:
         parse_scenario_data(_set(_doc(base), path, value))
@@ -154,7 +158,7 @@ def test_booleans_and_strings_are_not_numbers(field, junk):
     st.text(min_size=1, max_size=12).filter(lambda k: "\x00" not in k),
 )
 def test_unknown_keys_are_named_as_written_with_their_path(table, key):
-    from locsec.scenario import Scenario
+    from locsec.config.scenario import Scenario
 
     doc = _doc()
     known = doc if not table else doc[table]
@@ -285,7 +289,7 @@ def test_files_that_are_not_regular_or_too_large(tmp_path):
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
     big = tmp_path / "big.toml"
-    big.write_text("# " + "x" * limits.MAX_FILE_BYTES + "\n")
+    big.write_text("# " + "x" * checks.MAX_FILE_BYTES + "\n")
     latin = tmp_path / "latin.toml"
     latin.write_bytes(b"name = '\xe9'\n")
     cases = {
@@ -300,7 +304,7 @@ def test_files_that_are_not_regular_or_too_large(tmp_path):
     for path, words in cases.items():
         with pytest.raises(LocsecError, match=words):
             load_scenario(path)
-    from locsec.sweep import load_sweep
+    from locsec.studies.sweep import load_sweep
 
     with pytest.raises(LocsecError, match="is a scenario file"):
         load_sweep(ROOT / "scenarios" / "letter.toml")
@@ -309,7 +313,7 @@ def test_files_that_are_not_regular_or_too_large(tmp_path):
 
 
 def test_sweep_points_are_counted_before_they_are_built(tmp_path):
-    from locsec.sweep import load_sweep
+    from locsec.studies.sweep import load_sweep
 
     sweep = tmp_path / "huge.toml"
     grid = {
@@ -354,37 +358,37 @@ def test_scheduler_addresses_are_checked_before_connecting(text):
     st.integers(1, 1000),
 )
 def test_memory_estimate_grows_with_the_request(runs, steps, particles, nodes):
-    small = limits.estimate_rollouts(3, runs, steps, particles, nodes)
+    small = estimate.estimate_rollouts(3, runs, steps, particles, nodes)
     for bigger in (
-        limits.estimate_rollouts(3, runs * 2, steps, particles, nodes),
-        limits.estimate_rollouts(3, runs, steps * 2, particles, nodes),
-        limits.estimate_rollouts(3, runs, steps, particles, nodes * 2),
+        estimate.estimate_rollouts(3, runs * 2, steps, particles, nodes),
+        estimate.estimate_rollouts(3, runs, steps * 2, particles, nodes),
+        estimate.estimate_rollouts(3, runs, steps, particles, nodes * 2),
     ):
         assert bigger.memory >= small.memory
-    assert limits.estimate_rollouts(3, runs, steps, particles * 2, nodes).particle_steps > (
+    assert estimate.estimate_rollouts(3, runs, steps, particles * 2, nodes).particle_steps > (
         small.particle_steps
     )
     # More particles may mean smaller chunks (simulate's particle budget), but never less than
     # one block of runs with all its particles, nor than the stored rollouts.
     block = min(runs, 10)
-    assert small.memory >= block * particles * limits.PARTICLE_BYTES
-    assert small.memory >= 3 * runs * (steps + 1) * limits.RUN_STEP_BYTES
+    assert small.memory >= block * particles * memory.PARTICLE_BYTES
+    assert small.memory >= 3 * runs * (steps + 1) * estimate.RUN_STEP_BYTES
 
 
 def test_memory_limit_refuses_and_can_be_raised():
-    huge = limits.estimate_rollouts(7, 10**9, 10, 8000, 3, what="run letter")
+    huge = estimate.estimate_rollouts(7, 10**9, 10, 8000, 3, what="run letter")
     with pytest.raises(LocsecError, match=r"run letter needs about .* GiB .* memory limit"):
-        limits.check_memory(huge)
-    small = limits.estimate_rollouts(3, 10, 10, 100, 3)
-    limits.check_memory(small)
+        memory.check_memory(huge)
+    small = estimate.estimate_rollouts(3, 10, 10, 100, 3)
+    memory.check_memory(small)
     try:
-        limits.set_memory_limit(1e-6)
+        memory.set_memory_limit(1e-6)
         with pytest.raises(LocsecError, match="--max-memory"):
-            limits.check_memory(small)
-        limits.set_memory_limit(1e9)
-        limits.check_memory(huge)
+            memory.check_memory(small)
+        memory.set_memory_limit(1e9)
+        memory.check_memory(huge)
     finally:
-        limits.set_memory_limit(None)
+        memory.set_memory_limit(None)
 
 
 def test_memory_estimate_is_not_too_low():
@@ -395,8 +399,8 @@ def test_memory_estimate_is_not_too_low():
         sum(getattr(r, a).nbytes for a in ("states", "nominal", "deltas", "estimates", "det_j"))
         for r in (exp.nominal, exp.random, *exp.secrecy.values())
     )
-    estimate = limits.estimate_rollouts(3, 40, scenario.steps, 200, 3)
-    assert estimate.memory - limits.BASE_BYTES >= stored
+    guess = estimate.estimate_rollouts(3, 40, scenario.steps, 200, 3)
+    assert guess.memory - memory.BASE_BYTES >= stored
 
 
 # -- the last line: no NaN or infinity in a results file ------------------------------------------
@@ -438,7 +442,7 @@ def extreme_scenarios(draw):
     """Scenarios whose numbers sit at the corners of their bounds."""
 
     def corner(kind, typical):
-        bound = limits.BOUNDS[kind]
+        bound = checks.BOUNDS[kind]
         return draw(st.sampled_from([bound.lo, bound.hi, typical]))
 
     n = draw(st.integers(1, 3))
@@ -494,7 +498,7 @@ def test_numbers_within_the_bounds_give_finite_results(doc, alpha):
 
 # -- the README ------------------------------------------------------------------------------------
 def test_readme_lists_the_limits_of_the_code():
-    assert limits.readme_table() in (ROOT / "README.md").read_text(encoding="utf-8")
+    assert checks.readme_table() in (ROOT / "README.md").read_text(encoding="utf-8")
 
 
 def test_readme_synopsis_lists_every_option_of_the_help():

@@ -1,4 +1,4 @@
-"""The posterior information recursion (locsec.information) against independent computations.
+"""The posterior information recursion (locsec.core.information) against independent computations.
 
 References: Tichavsky, Muravchik & Nehorai (1998), "Posterior Cramer-Rao bounds for discrete-time
 nonlinear filtering", IEEE Trans. Signal Process. 46(5): the filtering bound at ``t`` is the
@@ -11,12 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec import information, metrics
-from locsec.dynamics import DoubleIntegrator
+from locsec.config.scenario import letter_scenario
+from locsec.core import information
 from locsec.errors import ValidationError
-from locsec.network import Network
-from locsec.scenario import letter_scenario
-from locsec.simulate import Rollout, rollout
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.sim import metrics
+from locsec.sim.rollout import Rollout, rollout
 
 NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])  # Section IV of the letter
 SIGMA = np.array([0.5, 1.0, 2.0])
@@ -38,7 +39,8 @@ def _random_spd(rng, low, high):
 
 
 def _range_fim_by_hand(p, nodes, sigma):
-    """``sum_j u_j u_j^T / sigma_j^2`` (eq. (1)), written out independently of locsec.fisher."""
+    """``sum_j u_j u_j^T / sigma_j^2`` (eq. (1)), written out independently of
+    locsec.core.fisher."""
     out = np.zeros((2, 2))
     for q, s in zip(nodes, sigma, strict=True):
         u = (q - p) / np.linalg.norm(q - p)

@@ -20,7 +20,7 @@ from stonesoup.types.array import StateVector, StateVectors
 from stonesoup.types.state import ParticleState, State
 
 from locsec.adversary import ParticleFilter
-from locsec.dynamics import DoubleIntegrator
+from locsec.core.sensing import RSS, TDOA, Bearing, Range
 from locsec.errors import ValidationError
 from locsec.interop.stonesoup import (
     POSITION_MAPPING,
@@ -36,9 +36,9 @@ from locsec.interop.stonesoup import (
     to_stonesoup,
     transition_model,
 )
-from locsec.network import Network
-from locsec.sensing import RSS, TDOA, Bearing, Range
-from locsec.simulate import observe, rollout
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.sim.rollout import observe, rollout
 
 NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])
 

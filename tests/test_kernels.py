@@ -1,8 +1,8 @@
-"""The compiled filter step (locsec.kernels, numba) against the NumPy reference.
+"""The compiled filter step (locsec.adversary.kernels, numba) against the NumPy reference.
 
 Independent checks: NumPy's own generators (the compiled draws must be their numbers bit for
 bit), the NumPy filters (the reference: same numbers to rounding, every sensor model, both
-filters, uncertain nodes), locsec.resampling's systematic scheme (same ancestors), a direct
+filters, uncertain nodes), locsec.core.resampling's systematic scheme (same ancestors), a direct
 effective-sample-size computation, and np.exp (the vectorised exp).
 """
 
@@ -16,18 +16,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from locsec import kernels, limits
-from locsec.adversary import FilterState, ParticleFilter, RaoBlackwellisedFilter
-from locsec.dynamics import DoubleIntegrator
+from locsec import memory
+from locsec.adversary import FilterState, ParticleFilter, RaoBlackwellisedFilter, kernels
+from locsec.config.scenario import letter_scenario, load_scenario
+from locsec.core.resampling import _systematic_from
+from locsec.core.streams import RunStreams
 from locsec.errors import LocsecError, ValidationError
-from locsec.network import Network
-from locsec.resampling import _systematic_from
-from locsec.scenario import letter_scenario, load_scenario
-from locsec.simulate import observe, rollout
-from locsec.streams import RunStreams
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.sim.rollout import observe, rollout
 
 numba = pytest.importorskip("numba")  # the `fast` extra; the test extra installs it
-compiled = pytest.importorskip("locsec._numba_filter")
+compiled = pytest.importorskip("locsec.adversary.numba_filter")
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Every sensor model: range (the letter), bearing, RSS, the mixed network (range with
@@ -111,8 +111,8 @@ def networks(adversary, plant, runs: int, seed: int = 5):
     """The adversary measuring with each run's own true nodes when they are uncertain."""
     if plant.node_uncertainty is None:
         return adversary, plant.network
-    from locsec.simulate import _with_true_nodes
-    from locsec.uncertain import RunNetwork
+    from locsec.models.uncertain import RunNetwork
+    from locsec.sim.rollout import _with_true_nodes
 
     true = plant.node_uncertainty.draw_runs(plant.network.nodes, streams(seed), runs)
     return _with_true_nodes(adversary, true), RunNetwork(plant.network, true)
@@ -218,7 +218,7 @@ def test_a_full_motion_noise_factor_equals_numpy():
 @pytest.mark.parametrize("kind", [ParticleFilter, RaoBlackwellisedFilter])
 def test_range_noise_growing_with_distance_equals_numpy(kind):
     # Exponents 1, 2 and 3: NumPy's power takes its sqrt, identity and general branches.
-    from locsec.sensing import Range
+    from locsec.core.sensing import Range
 
     sensors = [Range(0.5, exponent=1.0, d0=5.0), Range(0.3, exponent=2.0), Range(0.4, 3.0, 2.0)]
     net = Network([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]], sensors=sensors)
@@ -371,19 +371,19 @@ def test_the_compiled_filters_refuse_particles_beyond_the_memory_limit(filter_na
     big = dataclasses.replace(fast, n_particles=10**12)
     with pytest.raises(LocsecError, match="memory limit"):
         big.init(np.random.default_rng(0), 1)
-    limits.set_memory_limit(1e-3)
+    memory.set_memory_limit(1e-3)
     try:
         with pytest.raises(LocsecError, match="memory limit"):
             dataclasses.replace(fast, n_particles=10**5).init(np.random.default_rng(0), 100)
     finally:
-        limits.set_memory_limit(None)
+        memory.set_memory_limit(None)
 
 
 def test_numba_is_imported_only_when_a_compiled_kernel_runs():
     code = (
         "import sys, numpy as np\n"
-        "import locsec.cli, locsec.experiments, locsec.simulate\n"
-        "from locsec.scenario import letter_scenario\n"
+        "import locsec.cli, locsec.studies, locsec.sim.rollout\n"
+        "from locsec.config.scenario import letter_scenario\n"
         "pf = letter_scenario().build_adversary()\n"
         "assert pf.kernel == 'numba' and 'numba' not in sys.modules, 'imported early'\n"
         "pf.step(pf.init(np.random.default_rng(0), 2), np.zeros((2, 2)), np.ones((2, 3)),\n"

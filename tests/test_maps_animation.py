@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from locsec import animation, maps
 from locsec.cli import main
+from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
-from locsec.mission import nominal_path
-from locsec.scenario import letter_scenario, load_scenario
+from locsec.models.mission import nominal_path
+from locsec.output import animation, maps
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -81,7 +81,7 @@ def test_nominal_path_is_the_double_integrator_closed_form():
 
 
 def test_paths_are_the_rollouts(letter_map):
-    from locsec.experiments import scenario_roller, with_overrides
+    from locsec.studies import scenario_roller, with_overrides
 
     result = maps.controller_rollout(letter_scenario(), runs=10, particles=100).result
     # the same runs as `locsec run` rolls out for the same settings
@@ -101,7 +101,7 @@ def test_paths_are_the_rollouts(letter_map):
 
 
 def test_nominal_bound_is_the_posterior_recursion(letter_map):
-    from locsec.information import position_pcrb
+    from locsec.core.information import position_pcrb
 
     scenario = letter_scenario()
     plant = scenario.build_plant()
@@ -126,7 +126,7 @@ def test_zones_are_drawn_from_the_safety_table(tmp_path):
 
 
 def test_polygon_zone_and_node_kinds_are_drawn():
-    from locsec.safety import Disc, Polygon
+    from locsec.models.safety import Disc, Polygon
 
     scenario = load_scenario(SCENARIOS / "mixed.toml")
     network = scenario.build_network()
@@ -189,7 +189,7 @@ def test_film_particles_are_the_estimates_cloud(film):
 
 
 def test_filter_beliefs_gives_every_step():
-    from locsec.simulate import filter_beliefs
+    from locsec.sim.rollout import filter_beliefs
 
     scenario = letter_scenario().with_updates({"adversary.particles": 50})
     _, _, adversary, result, _ = maps.controller_rollout(scenario, runs=10)
@@ -333,7 +333,7 @@ def test_cli_mp4_without_ffmpeg_names_it(tmp_path, capsys, monkeypatch):
     def not_yet(*args, **kwargs):  # the check comes before the scenario is even read
         raise AssertionError("the scenario was loaded before the writer was checked")
 
-    monkeypatch.setattr("locsec.scenario.load_scenario", not_yet)
+    monkeypatch.setattr("locsec.config.scenario.load_scenario", not_yet)
     assert main(["animate", "letter", "--out", str(tmp_path / "a.mp4")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "needs ffmpeg" in err and "imageio-ffmpeg" in err
@@ -350,8 +350,8 @@ def test_cli_errors_have_no_traceback(tmp_path):
 
 
 def test_animation_draws_the_run_true_nodes_when_nodes_are_uncertain():
-    from locsec.scenario import load_scenario
-    from locsec.simulate import rollout
+    from locsec.config.scenario import load_scenario
+    from locsec.sim.rollout import rollout
 
     path = Path(__file__).resolve().parents[1] / "scenarios" / "uncertain_nodes.toml"
     scenario = load_scenario(path)

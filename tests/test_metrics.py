@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec import metrics
-from locsec.simulate import Rollout
+from locsec.sim import metrics
+from locsec.sim.rollout import Rollout
 
 
 def fake(det_j, xy, deltas=None, estimates=None):

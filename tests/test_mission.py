@@ -12,17 +12,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from locsec import metrics
+from locsec.config.scenario import letter_scenario, parse_scenario
 from locsec.errors import ValidationError
-from locsec.mission import (
+from locsec.models.mission import (
     Mission,
     mission_rows,
     nominal_path,
     project_terminal,
     terminal_prediction,
 )
-from locsec.scenario import letter_scenario, parse_scenario
-from locsec.simulate import rollout
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 
 def _letter(**updates):

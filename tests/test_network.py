@@ -8,7 +8,7 @@ from scipy.stats import norm
 
 from conftest import LETTER_NODES
 from locsec.errors import ValidationError
-from locsec.network import Network
+from locsec.models.network import Network
 
 
 def test_ranges_and_sampling_statistics(rng):

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
-from locsec import metrics
+from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.control.optimal import DEFAULT_NODE_CLEARANCE
-from locsec.scenario import letter_scenario, load_scenario
-from locsec.simulate import rollout
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 ALPHA, HORIZON = 5.0, 10
 

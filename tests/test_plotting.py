@@ -12,8 +12,9 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
-from locsec import experiments, plotting, report
-from locsec.scenario import letter_scenario
+from locsec import studies as experiments
+from locsec.config.scenario import letter_scenario
+from locsec.output import plotting, report
 
 T = 10
 R = 20

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from locsec.config.scenario import letter_scenario
 from locsec.control.posterior import range_information, range_information_derivative
+from locsec.core.information import posterior_bound
 from locsec.errors import ValidationError
-from locsec.information import posterior_bound
-from locsec.scenario import letter_scenario
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,7 @@ def test_range_information_and_its_derivative(rng):
 
 
 def test_predicted_bound_is_the_information_recursion(problem):
-    # The objective's predicted bounds equal locsec.information's recursion along the planned
+    # The objective's predicted bounds equal locsec.core.information's recursion along the planned
     # path, started from the belief's covariance (an independent implementation).
     plant, x, _, objective = problem
     rows = np.arange(x.shape[0])
@@ -193,7 +193,7 @@ def test_second_derivative_of_the_range_information(rng):
 
 
 def _sensor_problem():
-    from locsec.scenario import parse_scenario
+    from locsec.config.scenario import parse_scenario
 
     table = """
 [[network.node]]

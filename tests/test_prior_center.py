@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec.scenario import letter_scenario
-from locsec.simulate import rollout
+from locsec.config.scenario import letter_scenario
+from locsec.sim.rollout import rollout
 
 
 def _roll(center, controller=None, runs=400, particles=200, seed=5, filter="rbpf"):

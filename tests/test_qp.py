@@ -8,12 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-import locsec.control.qp as qp
+import locsec.core.qp as qp
 from conftest import LETTER_NODES
 from locsec.control import taylor_delta
-from locsec.control.qp import FALLBACK_RADIUS, row_violation, solve_p2, solve_qp
+from locsec.core.fisher import grad_det_fim
+from locsec.core.qp import FALLBACK_RADIUS, row_violation, solve_p2, solve_qp
 from locsec.errors import ValidationError
-from locsec.fisher import grad_det_fim
 
 qpsolvers = pytest.importorskip("qpsolvers")
 pytest.importorskip("daqp")

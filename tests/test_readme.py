@@ -73,9 +73,9 @@ def test_every_option_and_field_is_documented() -> None:
 
 
 def test_tables_name_every_field() -> None:
+    from locsec.config.scenario import Scenario
     from locsec.control.optimal import OptimalController
-    from locsec.scenario import Scenario
-    from locsec.sweep import SweepSpec
+    from locsec.studies.sweep import SweepSpec
 
     text = docs_tables.render()
     names = [f.name for f in dataclasses.fields(OptimalController) if f.name != "name"]

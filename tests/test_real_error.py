@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec import metrics
-from locsec.information import position_pcrb
-from locsec.scenario import letter_scenario
-from locsec.simulate import Rollout, rollout
+from locsec.config.scenario import letter_scenario
+from locsec.core.information import position_pcrb
+from locsec.sim import metrics
+from locsec.sim.rollout import Rollout, rollout
 
 
 def _synthetic(rng, runs=400, steps=5):

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import pytest
 
-from locsec import report
 from locsec.cli import main
 from locsec.errors import LocsecError
-from locsec.io import MANIFEST, output_folder
+from locsec.output import report
+from locsec.store import MANIFEST, output_folder
 
 SMALL = ["--runs", "2", "--particles", "20", "--no-progress"]
 #: Minutes of computing if it started: a bad --out must be refused before.
@@ -184,7 +184,7 @@ def test_folder_holds_one_complete_run_or_is_left_as_it_was(tmp_path, monkeypatc
     first = _snapshot(out)
 
     # Ctrl-C while the figures are written: the first run stays, whole.
-    from locsec import plotting
+    from locsec.output import plotting
 
     real_save, calls = plotting.save, []
 

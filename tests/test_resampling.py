@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec.resampling import RESAMPLERS, SCHEMES
+from locsec.core.resampling import RESAMPLERS, SCHEMES
 
 #: Fixed, uneven weights: N w_i is far from an integer for most i (so that biased rounding shows),
 #: one weight is zero, one is an exact multiple of 1/N (N w_i = 2).

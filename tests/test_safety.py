@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from locsec.control.qp import row_violation, solve_p2, solve_qp
-from locsec.dynamics import DoubleIntegrator
+from locsec.config.scenario import load_scenario, parse_scenario
+from locsec.core.qp import row_violation, solve_p2, solve_qp
 from locsec.errors import ValidationError
-from locsec.safety import Disc, Polygon, Safety
-from locsec.scenario import load_scenario, parse_scenario
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.safety import Disc, Polygon, Safety
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 PENTAGON = np.array([[0.0, 0.0], [2.0, -0.5], [3.0, 1.0], [1.5, 2.5], [-0.5, 1.5]])

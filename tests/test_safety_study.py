@@ -15,9 +15,10 @@ from hypothesis import strategies as st
 from matplotlib.patches import Circle
 from matplotlib.patches import Polygon as PolygonPatch
 
-from locsec import experiments, plotting, report
-from locsec.safety import Disc, Polygon, Safety
-from locsec.scenario import load_scenario
+from locsec import studies as experiments
+from locsec.config.scenario import load_scenario
+from locsec.models.safety import Disc, Polygon, Safety
+from locsec.output import plotting, report
 
 ROOT = Path(__file__).resolve().parents[1]
 

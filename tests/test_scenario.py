@@ -11,8 +11,8 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from locsec.config.scenario import Scenario, letter_scenario, load_scenario, parse_scenario
 from locsec.errors import LocsecError, ValidationError
-from locsec.scenario import Scenario, letter_scenario, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

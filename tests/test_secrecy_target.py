@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from locsec.config.scenario import letter_scenario
 from locsec.control.posterior import TARGET_PRICE_MAX
+from locsec.core.information import posterior_bound
 from locsec.errors import ValidationError
-from locsec.information import posterior_bound
-from locsec.scenario import letter_scenario
 
 RUNS = 6
 
@@ -47,7 +47,7 @@ def _objective(ctrl, plant, x_ce, own, belief, t=0):
 
 def test_target_values_are_the_information_recursion():
     # g = sqrt(tr([J^-1]_pp)) of the window's last position (final) and the mean over its
-    # positions (mean), against locsec.information's recursion along the same planned path.
+    # positions (mean), against locsec.core.information's recursion along the same planned path.
     scenario, plant, x_ce, own, belief = _decision_inputs()
     ctrl = _controller(scenario, final_bound=0.8, mean_bound=0.7)
     objective, _ = _objective(ctrl, plant, x_ce, own, belief)

@@ -1,4 +1,4 @@
-"""Sensor models (locsec.sensing) and the networks that mix them (locsec.network).
+"""Sensor models (locsec.core.sensing) and the networks that mix them (locsec.models.network).
 
 Independent references: the Slepian-Bangs formula for the FIM of a Gaussian measurement vector,
 ``J = dmu^T S^-1 dmu + 1/2 tr(S^-1 dS S^-1 dS)``, with the measurement Jacobian written out by
@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from locsec import fisher
+from locsec.core import fisher
+from locsec.core.sensing import RSS, TDOA, Bearing, Range
 from locsec.errors import ValidationError
-from locsec.network import Network
-from locsec.sensing import RSS, TDOA, Bearing, Range
+from locsec.models.network import Network
 
 LN10 = np.log(10.0)
 
@@ -224,7 +224,7 @@ def test_range_models_are_todays_range_network_bit_for_bit():
 
 
 def test_general_kernel_matches_fisher_on_range_information():
-    """The sensor-model engine with ``a = 1 / sigma^2``, ``b = 0`` reproduces locsec.fisher."""
+    """The sensor-model engine with ``a = 1 / sigma^2``, ``b = 0`` reproduces locsec.core.fisher."""
     rng = np.random.default_rng(8)
     nodes, p = layout(rng, 12)
     lam = rng.uniform(0.2, 3, 12)

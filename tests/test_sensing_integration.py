@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from locsec.control.base import ControllerSettings, Plant
+from locsec.config.scenario import load_scenario, parse_scenario
+from locsec.control.base import ControllerSettings
 from locsec.control.objective import WindowObjective
 from locsec.control.taylor import TaylorController
+from locsec.core.sensing import RSS, TDOA, Bearing, Range
 from locsec.errors import ValidationError
-from locsec.network import Network
-from locsec.scenario import load_scenario, parse_scenario
-from locsec.sensing import RSS, TDOA, Bearing, Range
+from locsec.models.network import Network
+from locsec.models.plant import Plant
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -215,9 +216,9 @@ RMSE_OVER_PCRB = (0.8, 1.5)
 
 @pytest.mark.parametrize("name", ["letter", "bearing", "rss", "mixed"])
 def test_filter_rmse_stays_within_its_documented_ratio_of_the_bound(name):
-    from locsec import metrics
-    from locsec.scenario import letter_scenario
-    from locsec.simulate import rollout
+    from locsec.config.scenario import letter_scenario
+    from locsec.sim import metrics
+    from locsec.sim.rollout import rollout
 
     scenario = (
         letter_scenario() if name == "letter" else load_scenario(ROOT / f"scenarios/{name}.toml")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from locsec import metrics
 from locsec.control import ControllerSettings, TaylorController
 from locsec.errors import ValidationError
-from locsec.simulate import rollout
+from locsec.sim import metrics
+from locsec.sim.rollout import rollout
 
 
 def _roll(letter, controller, runs=20, seed=3, particles=300, **kw):

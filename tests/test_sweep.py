@@ -18,7 +18,7 @@ import pytest
 
 from locsec.cli import main
 from locsec.errors import LocsecError, ValidationError
-from locsec.sweep import load_sweep, run_sweep, verified_point
+from locsec.studies.sweep import load_sweep, run_sweep, verified_point
 
 SMALL = """
 scenario = "letter"

@@ -11,10 +11,10 @@ import sys
 import numpy as np
 import pytest
 
-from locsec import metrics
-from locsec.fisher import det_fim, det_fim_pairwise
-from locsec.scenario import letter_scenario
-from locsec.simulate import Rollout, rollout
+from locsec.config.scenario import letter_scenario
+from locsec.core.fisher import det_fim, det_fim_pairwise
+from locsec.sim import metrics
+from locsec.sim.rollout import Rollout, rollout
 
 
 @pytest.fixture(scope="module")

@@ -9,17 +9,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from locsec.config.scenario import letter_scenario, parse_scenario
+from locsec.core.sensing import RSS, TDOA, Bearing, Range
 from locsec.errors import LocsecError, ValidationError
-from locsec.network import Network
-from locsec.scenario import letter_scenario, parse_scenario
-from locsec.sensing import RSS, TDOA, Bearing, Range
-from locsec.simulate import observe, rollout
-from locsec.uncertain import (
+from locsec.models.network import Network
+from locsec.models.uncertain import (
     NetworkEnsemble,
     NodeUncertainty,
     RunNetwork,
     planning_network,
 )
+from locsec.sim.rollout import observe, rollout
 
 NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])
 
@@ -285,7 +285,7 @@ def test_taylor_steps_down_the_expected_gradient() -> None:
     scenario, plant, _, _ = _uncertain_letter(1.0)
     controller = scenario.build_controller("taylor", 4.5)
     controller = replace(controller, settings=replace(controller.settings, nodes="expected"))
-    from locsec.simulate import planning_plant
+    from locsec.sim.rollout import planning_plant
 
     plan = planning_plant(plant, controller, seed=0)
     assert isinstance(plan.network, NetworkEnsemble) and len(plan.network.members) == 16
@@ -372,7 +372,7 @@ def test_bad_uncertainty_settings_name_the_field(text: str, field: str | None) -
 # -- review fixes: the worst node set over the window, coincident candidates, leaks -------------
 def _worst_objective(power: float = 16.0):
     scenario, plant, _, _ = _uncertain_letter(1.0)
-    from locsec.simulate import planning_plant
+    from locsec.sim.rollout import planning_plant
 
     controller = scenario.build_controller("horizon", 4.5, horizon=4)
     controller = replace(
@@ -475,7 +475,7 @@ def test_oracle_emulation_is_refused_with_uncertain_nodes() -> None:
 
 
 def test_compare_refuses_the_posterior_objective_with_node_draws() -> None:
-    from locsec import experiments
+    from locsec import studies as experiments
 
     scenario = letter_scenario().with_updates(
         {"network.position_std": 1.0, "controller.nodes": "expected"}

@@ -1,5 +1,5 @@
-"""Wheeled robots (locsec.vehicles): closed forms, the two-step Jacobian, the Taylor step through
-it, the scenario kind and the adversary's motion model."""
+"""Wheeled robots (locsec.models.vehicles): closed forms, the two-step Jacobian, the Taylor step
+through it, the scenario kind and the adversary's motion model."""
 
 from __future__ import annotations
 
@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from locsec.adversary import FilterState, ParticleFilter, RaoBlackwellisedFilter
-from locsec.control import ControllerSettings, Plant, TaylorController
+from locsec.config.scenario import load_scenario
+from locsec.control import ControllerSettings, TaylorController
 from locsec.control.taylor import taylor_delta
-from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError
-from locsec.network import Network
-from locsec.policies import Schedule
-from locsec.scenario import load_scenario
-from locsec.simulate import rollout
-from locsec.vehicles import (
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.models.plant import Plant
+from locsec.models.policies import Schedule
+from locsec.models.vehicles import (
     HeadingTracker,
     KinematicBicycle,
     Unicycle,
@@ -25,6 +25,7 @@ from locsec.vehicles import (
     linearised_pcrb,
     to_cartesian,
 )
+from locsec.sim.rollout import rollout
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "unicycle.toml"
 NODES = np.array([[5.0, 4.0], [8.0, -3.0], [12.0, 5.0], [16.0, -2.0], [20.0, 3.0]])
@@ -181,7 +182,7 @@ def test_linearised_pcrb_equals_the_information_form(robot, rng):
     # inverses (Tichavsky et al. 1998), F the step's Jacobian along the path.
     from dataclasses import replace
 
-    from locsec.information import measurement_information
+    from locsec.core.information import measurement_information
 
     robot = replace(robot, q=np.diag([1e-2, 2e-2, 1e-3, 5e-3]))
     net = Network(NODES)
@@ -427,7 +428,7 @@ def test_a_double_integrator_estimate_reaches_the_agent_as_a_vehicle_state():
 @pytest.mark.parametrize("robot", ROBOTS, ids=["unicycle", "bicycle"])
 def test_planner_closed_loop_sensitivities_match_finite_differences(robot, rng):
     from locsec.control.registry import make_controller
-    from locsec.vehicles import HeadingTracker
+    from locsec.models.vehicles import HeadingTracker
 
     policy = HeadingTracker(np.array([[6.0, 2.0], [14.0, -1.0]]), (6, 12), speed=1.2)
     plant = Plant(Network(NODES), robot, policy, 12)

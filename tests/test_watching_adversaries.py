@@ -8,11 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from locsec import experiments, metrics
+from locsec import studies as experiments
 from locsec.adversary import ParticleFilter
+from locsec.config.scenario import letter_scenario
 from locsec.errors import ValidationError
-from locsec.scenario import letter_scenario
-from locsec.simulate import observe, rollout
+from locsec.sim import metrics
+from locsec.sim.rollout import observe, rollout
 
 
 @pytest.fixture(scope="module")

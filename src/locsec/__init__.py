@@ -1,3 +1,5 @@
 """locsec: location secrecy by trajectory control."""
 
-__version__ = "0.4.0"
+from locsec.version import __version__
+
+__all__ = ["__version__"]

@@ -1,4 +1,4 @@
-"""The ``locsec`` command: a thin layer over :mod:`locsec.experiments`.
+"""The ``locsec`` command: a thin layer over :mod:`locsec.studies`.
 
 User errors (bad files, bad options) are printed on one line to stderr with exit code 2; a
 traceback is shown only with ``--debug``.
@@ -69,10 +69,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _bounded_int(name: str, kind: str) -> Any:
-    """An option type: an integer within ``limits.BOUNDS[kind]`` (no floats, no 10**400)."""
+    """An option type: an integer within ``checks.BOUNDS[kind]`` (no floats, no 10**400)."""
 
     def parse(text: str) -> int:
-        from locsec.limits import BOUNDS
+        from locsec.checks import BOUNDS
 
         bound = BOUNDS[kind]
         cleaned = text.strip().replace("_", "")
@@ -97,10 +97,10 @@ _seed = _bounded_int("seed", "seed")
 
 
 def _number_list(name: str, kind: str, integer: bool = False) -> Any:
-    """An option type: comma-separated numbers, each within ``limits.BOUNDS[kind]``."""
+    """An option type: comma-separated numbers, each within ``checks.BOUNDS[kind]``."""
 
     def parse(text: str) -> list[Any]:
-        from locsec.limits import BOUNDS
+        from locsec.checks import BOUNDS
 
         bound = BOUNDS[kind]
         parts = text.split(",")
@@ -134,10 +134,10 @@ _deviations = _number_list("deviations", "deviation")
 
 
 def _one_number(name: str, kind: str) -> Any:
-    """An option type: one number within ``limits.BOUNDS[kind]``."""
+    """An option type: one number within ``checks.BOUNDS[kind]``."""
 
     def parse(text: str) -> float:
-        from locsec.limits import BOUNDS
+        from locsec.checks import BOUNDS
 
         bound = BOUNDS[kind]
         try:
@@ -180,8 +180,8 @@ def _d_maxes(text: str) -> list[float]:
 
 
 def _alpha(text: str) -> float:
-    """``--alpha A``: one number within ``limits.BOUNDS["alpha"]``."""
-    from locsec.limits import BOUNDS
+    """``--alpha A``: one number within ``checks.BOUNDS["alpha"]``."""
+    from locsec.checks import BOUNDS
 
     bound = BOUNDS["alpha"]
     try:
@@ -542,8 +542,9 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     _check_out(args.out)  # first: a bad --out fails before the slow imports
     _check_format(args.format)
-    from locsec import experiments, report
-    from locsec.scenario import letter_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import letter_scenario
+    from locsec.output import report
 
     _preflight(letter_scenario(), args, experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS)
     total = experiments.experiment_size(
@@ -568,8 +569,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import experiments, report
-    from locsec.scenario import load_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import load_scenario
+    from locsec.output import report
 
     scenario = load_scenario(args.scenario)
     out = args.out or str(Path("results") / _safe_name(scenario.name))
@@ -598,8 +600,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import experiments, report
-    from locsec.scenario import load_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import load_scenario
+    from locsec.output import report
 
     scenario = load_scenario(args.scenario)
     controllers = args.controllers or experiments.DEFAULT_CONTROLLERS
@@ -671,7 +674,7 @@ def _warn(warnings: Sequence[str]) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     out = args.out or str(Path("results") / f"sweep-{_safe_name(Path(args.sweep).stem)}")
     _check_out(out, replace=False)  # first (resumed in place, not replaced)
-    from locsec.sweep import finished_points, load_sweep, run_sweep
+    from locsec.studies.sweep import finished_points, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
     with _progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
@@ -697,8 +700,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_bound(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import experiments, report
-    from locsec.scenario import load_scenario
+    from locsec import studies as experiments
+    from locsec.config.scenario import load_scenario
+    from locsec.output import report
 
     scenario = load_scenario(args.scenario)
     out = args.out or str(Path("results") / f"bound-{_safe_name(scenario.name)}")
@@ -757,7 +761,7 @@ def _safe_name(name: str) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from locsec.scenario import load_scenario
+    from locsec.config.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     estimate = _estimate(scenario, 3)  # nominal, random and the scenario's controller
@@ -773,12 +777,13 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     """The scenario of ``map``/``animate``, its controller (and ``--run``) checked and the
     memory of a rollout of ``runs`` runs estimated, before anything is computed (``--seed`` and
     ``--particles`` are passed to the rollout as they are). ``runs=None``: the blocks of 10 runs
-    up to ``--run`` (what :func:`locsec.animation.animation_data` rolls out)."""
-    from locsec import limits
+    up to ``--run`` (what :func:`locsec.output.animation.animation_data` rolls out)."""
+    from locsec import memory
+    from locsec.config.scenario import load_scenario
     from locsec.control.registry import CONTROLLERS, NO_ALPHA
+    from locsec.core.streams import RUN_BLOCK
     from locsec.errors import ValidationError
-    from locsec.scenario import load_scenario
-    from locsec.streams import RUN_BLOCK
+    from locsec.studies import estimate
 
     scenario = load_scenario(args.scenario)
     if runs is None:
@@ -801,8 +806,8 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     scenario.build_controller(name=args.controller, alpha=args.alpha)
     _Context.scenario = scenario
     what = f"{args.command} {scenario.name}"
-    limits.check_memory(
-        limits.estimate_rollouts(
+    memory.check_memory(
+        estimate.estimate_rollouts(
             1,
             runs,
             scenario.steps,
@@ -817,13 +822,13 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
 def _cmd_map(args: argparse.Namespace) -> int:
     import time
 
-    from locsec.maps import MAP_SUFFIXES, check_output_file
+    from locsec.output.maps import MAP_SUFFIXES, check_output_file
 
     check_output_file(args.out, MAP_SUFFIXES)  # first: a bad --out fails before the slow imports
     _check_stdout()
     tic = time.perf_counter()
     scenario = _picture_scenario(args, args.runs)
-    from locsec.maps import write_map
+    from locsec.output.maps import write_map
 
     path = write_map(
         scenario,
@@ -846,15 +851,15 @@ def _cmd_map(args: argparse.Namespace) -> int:
 def _cmd_animate(args: argparse.Namespace) -> int:
     import time
 
-    from locsec.animation import ANIMATION_SUFFIXES, check_writer
-    from locsec.maps import check_output_file
+    from locsec.output.animation import ANIMATION_SUFFIXES, check_writer
+    from locsec.output.maps import check_output_file
 
     check_output_file(args.out, ANIMATION_SUFFIXES)  # first, before the slow imports
     check_writer(args.out)  # an .mp4 without ffmpeg fails now, not after the rollout
     _check_stdout()
     tic = time.perf_counter()
     scenario = _picture_scenario(args, None)
-    from locsec.animation import animate
+    from locsec.output.animation import animate
 
     path = animate(
         scenario,
@@ -889,9 +894,9 @@ class _Context:
 
 
 def _estimate(scenario: Any, rollouts: int, what: str = "this run") -> Any:
-    from locsec import limits
+    from locsec.studies import estimate
 
-    return limits.estimate_rollouts(
+    return estimate.estimate_rollouts(
         rollouts,
         scenario.monte_carlo.runs,
         scenario.steps,
@@ -905,7 +910,8 @@ def _preflight(
     scenario: Any, args: argparse.Namespace, fig2: Sequence[float] | None, fig3: Sequence[float]
 ) -> None:
     """Check every option and the memory estimate of an experiment before anything starts."""
-    from locsec import experiments, limits
+    from locsec import memory
+    from locsec import studies as experiments
     from locsec.control.registry import NO_ALPHA
     from locsec.errors import ValidationError
 
@@ -923,7 +929,7 @@ def _preflight(
     for alpha in alphas:
         resolved.build_controller(alpha=float(alpha))
     _Context.scenario = resolved
-    limits.check_memory(_estimate(resolved, 2 + len(alphas), f"{args.command} {resolved.name}"))
+    memory.check_memory(_estimate(resolved, 2 + len(alphas), f"{args.command} {resolved.name}"))
 
 
 def _preflight_compare(
@@ -935,7 +941,8 @@ def _preflight_compare(
     d_maxes: Sequence[float],
 ) -> None:
     """Check every controller setting and the memory estimate of a comparison up front."""
-    from locsec import experiments, limits
+    from locsec import memory
+    from locsec import studies as experiments
     from locsec.control.registry import CONTROLLERS
     from locsec.errors import ValidationError
 
@@ -1000,11 +1007,11 @@ def _preflight_compare(
         )
         // runs
     )
-    limits.check_memory(_estimate(resolved, total, f"compare {resolved.name}"))
+    memory.check_memory(_estimate(resolved, total, f"compare {resolved.name}"))
 
 
 def _report(exp: Any, written: Sequence[Path]) -> None:
-    from locsec import metrics
+    from locsec.sim import metrics
 
     name = exp.scenario.controller.name
     print(
@@ -1117,14 +1124,14 @@ def _check_stdout() -> None:
 def _check_format(fmt: str) -> None:
     """``--format netcdf`` needs xarray (the 'xarray' extra): checked before computing."""
     if fmt == "netcdf":
-        from locsec.export import require_netcdf
+        from locsec.sim.labelled import require_netcdf
 
         require_netcdf()
 
 
 def _check_out(out: str, replace: bool = True) -> None:
     """Check the output folder and standard output before anything is computed (exit 2)."""
-    from locsec.io import check_output_folder
+    from locsec.store import check_output_folder
 
     check_output_folder(out, replace=replace)
     _check_stdout()
@@ -1149,7 +1156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             _say("locsec: interrupted")
             code = _Signals.code()
-        except OSError as exc:  # files are LocsecErrors (locsec.io): this is the report
+        except OSError as exc:  # files are LocsecErrors (locsec.store): this is the report
             if debug:
                 raise
             where = exc.filename or "standard output"
@@ -1207,9 +1214,9 @@ def _run(argv: Sequence[str] | None = None) -> int:
             parser.print_help()  # the usage on stdout; the one-line error on stderr, exit 2
             raise LocsecError("no command given (see the usage above)")
         args = parser.parse_args(argv)
-        from locsec import limits
+        from locsec import memory
 
-        limits.set_memory_limit(getattr(args, "max_memory", None))
+        memory.set_memory_limit(getattr(args, "max_memory", None))
         with warnings.catch_warnings():
             # Floating-point warnings of extreme inputs stay off stderr (one line per error):
             # every results file is checked for NaN and infinity before it is written.
@@ -1219,7 +1226,7 @@ def _run(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         message = str(exc)
-        from locsec.io import NonFiniteResult
+        from locsec.store import NonFiniteResult
 
         if isinstance(exc, NonFiniteResult) and _Context.scenario is not None:
             field, value = _Context.scenario.extreme_field()

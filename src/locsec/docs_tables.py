@@ -1,8 +1,8 @@
 """The README's option tables, generated from the code so that they cannot drift.
 
-Every scenario table (the pydantic models of :mod:`locsec.scenario`), the controller options
+Every scenario table (the pydantic models of :mod:`locsec.config.scenario`), the controller options
 (the fields of :class:`locsec.control.optimal.OptimalController`) and the sweep file
-(:class:`locsec.sweep.SweepSpec`) are listed with their defaults, read from the models and
+(:class:`locsec.studies.sweep.SweepSpec`) are listed with their defaults, read from the models and
 dataclasses, and their meaning, read from the numpydoc ``Parameters`` (or ``Attributes``) section
 of the class docstring. A scenario model may leave a field to the docstring of the library class
 it builds (e.g. ``[adversary]`` to :class:`locsec.adversary.ParticleFilter`).
@@ -163,12 +163,7 @@ def _model_rows(model: type[BaseModel], docs: dict[str, str]) -> list[tuple[str,
 def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
     """``(table, model, docs)`` for every table of a scenario file, in file order."""
     from locsec.adversary import ParticleFilter
-    from locsec.control.base import ControllerSettings
-    from locsec.control.baselines import RandomController
-    from locsec.dynamics import DoubleIntegrator
-    from locsec.network import Network
-    from locsec.policies import WaypointTracker
-    from locsec.scenario import (
+    from locsec.config.scenario import (
         AdversarySpec,
         ControllerSpec,
         DynamicsSpec,
@@ -183,6 +178,11 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         SegmentSpec,
         ZoneSpec,
     )
+    from locsec.control.base import ControllerSettings
+    from locsec.control.baselines import RandomController
+    from locsec.models.dynamics import DoubleIntegrator
+    from locsec.models.network import Network
+    from locsec.models.policies import WaypointTracker
 
     tables: list[tuple[str, type[BaseModel], Sequence[tuple[type, dict[str, str]]]]] = [
         ("top level", Scenario, ()),
@@ -244,7 +244,7 @@ def controller_options_table() -> str:
 
 def sweep_table() -> str:
     """The tables of a sweep file."""
-    from locsec.sweep import SweepSpec
+    from locsec.studies.sweep import SweepSpec
 
     return _table(
         ("field", "default", "meaning"), _model_rows(SweepSpec, _doc_sources(SweepSpec, ()))
@@ -254,7 +254,7 @@ def sweep_table() -> str:
 def undocumented() -> list[str]:
     """Fields that have no description (the test suite requires none)."""
     from locsec.control.optimal import OptimalController
-    from locsec.sweep import SweepSpec
+    from locsec.studies.sweep import SweepSpec
 
     missing = []
     for name, model, docs in [

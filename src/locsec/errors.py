@@ -7,7 +7,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["MISSING", "LocsecError", "ValidationError", "require_finite"]
+__all__ = ["MISSING", "LocsecError", "ValidationError", "os_reason", "require_finite"]
 
 #: Stands for the value of a required field that is absent.
 MISSING = object()
@@ -110,3 +110,8 @@ def require_finite(field: str, values: Iterable[float] | float) -> None:
         raise ValidationError(
             f"{field}{index}", float(arr[tuple(bad[0])]), "must be a finite number"
         )
+
+
+def os_reason(exc: OSError) -> str:
+    """The operating system's reason for ``exc`` (``"No space left on device"``), for messages."""
+    return exc.strerror or str(exc)

@@ -35,11 +35,11 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec import kernels
-from locsec.dynamics import DoubleIntegrator, psd_sqrt
+from locsec.adversary import kernels
+from locsec.core.resampling import RESAMPLERS, SCHEMES
 from locsec.errors import ValidationError, require_finite
-from locsec.network import Network
-from locsec.resampling import RESAMPLERS, SCHEMES
+from locsec.models.dynamics import DoubleIntegrator, psd_sqrt
+from locsec.models.network import Network
 
 __all__ = ["FilterState", "InputKnowledge", "ParticleFilter", "effective_sample_size"]
 
@@ -73,7 +73,7 @@ class ParticleFilter:
     ----------
     dynamics : DoubleIntegrator, Unicycle or KinematicBicycle
         The motion model, eq. (2), with its disturbance covariance ``Q``; or a nonlinear robot
-        of :mod:`locsec.vehicles`, whose particles move by its noise-free step plus
+        of :mod:`locsec.models.vehicles`, whose particles move by its noise-free step plus
         ``N(0, Q)`` noise (``input_knowledge="none"`` inflates the ``(theta, v)`` block).
     network : Network
         The range measurement model, eq. (1).
@@ -101,8 +101,8 @@ class ParticleFilter:
     kernel : {"numpy", "numba", "auto"}
         How :meth:`step` and :meth:`moments` compute: ``"numpy"`` (the reference), ``"numba"``
         (one compiled pass per run: prediction, the likelihood of every sensor model,
-        weights, effective sample size and systematic resampling; :mod:`locsec.kernels`, the
-        ``fast`` extra) with the same random numbers and results equal to rounding, or
+        weights, effective sample size and systematic resampling; :mod:`locsec.adversary.kernels`,
+        the ``fast`` extra) with the same random numbers and results equal to rounding, or
         ``"auto"``: numba where it is installed and the motion model is the double integrator,
         else numpy. Stored resolved (``"numpy"`` or ``"numba"``).
     """
@@ -197,7 +197,7 @@ class ParticleFilter:
         else:
             out = out @ self._noise_factor.T  # type: ignore[attr-defined]
         if not isinstance(self.dynamics, DoubleIntegrator):
-            # A nonlinear robot (locsec.vehicles): its noise-free step, then the same draws.
+            # A nonlinear robot (locsec.models.vehicles): its noise-free step, then the same draws.
             out += self.dynamics.step(x, u[:, None, :])
             return FilterState(out, state.log_weights)
         out += x @ self.dynamics.a.T
@@ -274,8 +274,8 @@ class ParticleFilter:
     ) -> FilterState:
         """Predict with input ``u``, update with ``ranges``, resample if needed.
 
-        With ``kernel="numba"`` one compiled pass (:func:`locsec.kernels.fused_step`), the same
-        random numbers in the same order.
+        With ``kernel="numba"`` one compiled pass (:func:`locsec.adversary.kernels.fused_step`),
+        the same random numbers in the same order.
         """
         if self.kernel == "numba":
             new, _, _ = self._step_compiled(state, u, ranges, rng, 0)
@@ -302,7 +302,7 @@ class ParticleFilter:
     def _step_compiled(
         self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: Any, moments: int
     ) -> tuple[FilterState, FloatArray, FloatArray]:
-        """The compiled step (and ``moments``: see :func:`locsec.kernels.fused_step`)."""
+        """The compiled step (and ``moments``: see :func:`locsec.adversary.kernels.fused_step`)."""
         noise_map = (
             np.diag(self._diagonal_noise)  # type: ignore[attr-defined]
             if self._diagonal_noise is not None  # type: ignore[attr-defined]
@@ -320,8 +320,8 @@ class ParticleFilter:
         rng: Any,
         moments: int,
     ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
-        """:func:`locsec.kernels.fused_step` with this filter's settings (systematic resampling
-        and roughening inside it; another scheme is the caller's)."""
+        """:func:`locsec.adversary.kernels.fused_step` with this filter's settings (systematic
+        resampling and roughening inside it; another scheme is the caller's)."""
         r = np.asarray(ranges, dtype=float)
         require_finite("ranges", r)
         n = state.log_weights.shape[1]
@@ -404,8 +404,9 @@ def check_prior(
 
 
 def check_kernel(kernel: str, dynamics: Any) -> str:
-    """The ``kernel`` setting checked and resolved (:func:`locsec.kernels.resolve`): ``"auto"``
-    becomes ``"numba"`` or ``"numpy"``; ``"numba"`` needs numba and the double integrator."""
+    """The ``kernel`` setting checked and resolved (:func:`locsec.adversary.kernels.resolve`):
+    ``"auto"`` becomes ``"numba"`` or ``"numpy"``; ``"numba"`` needs numba and the double
+    integrator."""
     if kernel not in kernels.KERNELS:
         raise ValidationError("kernel", kernel, "must be 'numpy', 'numba' or 'auto'")
     linear = isinstance(dynamics, DoubleIntegrator)
@@ -423,12 +424,12 @@ def check_kernel(kernel: str, dynamics: Any) -> str:
 
 def check_particle_memory(runs: int, n_particles: int) -> None:
     """Refuse (``LocsecError``) particle arrays of ``runs x n_particles`` beyond the memory limit
-    (:func:`locsec.limits.memory_limit`), before NumPy would fail on them."""
-    from locsec import limits
+    (:func:`locsec.memory.memory_limit`), before NumPy would fail on them."""
+    from locsec import memory
 
-    need = limits.BASE_BYTES + int(runs) * int(n_particles) * limits.PARTICLE_BYTES
-    estimate = limits.Estimate(need, 0, f"a filter of {runs} x {n_particles} particles")
-    limits.check_memory(estimate, option="locsec.limits.set_memory_limit(gib)")
+    need = memory.BASE_BYTES + int(runs) * int(n_particles) * memory.PARTICLE_BYTES
+    estimate = memory.Estimate(need, 0, f"a filter of {runs} x {n_particles} particles")
+    memory.check_memory(estimate, option="locsec.memory.set_memory_limit(gib)")
 
 
 def _normalise(log_w: FloatArray) -> FloatArray:

@@ -41,11 +41,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec import kernels
+from locsec.adversary import kernels
 from locsec.adversary.bootstrap import FilterState, ParticleFilter, check_particle_memory
 from locsec.adversary.smoother import motion_noise as _motion_noise
-from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
+from locsec.models.dynamics import DoubleIntegrator
 
 __all__ = ["RaoBlackwellisedFilter", "RaoBlackwellisedState"]
 
@@ -84,7 +84,7 @@ class RaoBlackwellisedFilter(ParticleFilter):
     - ``roughening`` must be 0 (the velocity needs none: it is not sampled).
 
     ``kernel="numba"`` (or ``"auto"`` with numba installed) runs :meth:`step` and
-    :meth:`moments` compiled (:func:`locsec.kernels.fused_step`), the same random numbers.
+    :meth:`moments` compiled (:func:`locsec.adversary.kernels.fused_step`), the same random numbers.
 
     ``input_knowledge`` ``"none"`` and ``"nominal"`` inflate the velocity block of ``Q`` by
     ``unknown_input_std^2`` as the bootstrap filter does
@@ -92,7 +92,7 @@ class RaoBlackwellisedFilter(ParticleFilter):
 
     It subclasses :class:`~locsec.adversary.ParticleFilter` (same fields, validation,
     ``filter_input`` and ``estimate``), so that code written for the bootstrap filter, such as
-    :func:`locsec.simulate.rollout`, takes it as it is. Its methods take and return
+    :func:`locsec.sim.rollout.rollout`, takes it as it is. Its methods take and return
     :class:`RaoBlackwellisedState`.
     """
 
@@ -240,8 +240,8 @@ class RaoBlackwellisedFilter(ParticleFilter):
     ) -> RaoBlackwellisedState:
         """Predict with input ``u``, update with ``ranges``, resample if needed.
 
-        With ``kernel="numba"`` one compiled pass (:func:`locsec.kernels.fused_step`), the same
-        random numbers in the same order.
+        With ``kernel="numba"`` one compiled pass (:func:`locsec.adversary.kernels.fused_step`),
+        the same random numbers in the same order.
         """
         if self.kernel == "numba":
             new, _, _ = self._step_compiled(state, u, ranges, rng, 0)

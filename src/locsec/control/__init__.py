@@ -1,6 +1,6 @@
 """Secrecy controllers behind one interface (:class:`~locsec.control.base.Controller`)."""
 
-from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.control.base import ControllerSettings, Decision
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.taylor import TaylorController, taylor_delta
 
@@ -8,7 +8,6 @@ __all__ = [
     "ControllerSettings",
     "Decision",
     "NominalController",
-    "Plant",
     "RandomController",
     "TaylorController",
     "taylor_delta",

@@ -18,54 +18,18 @@ from typing import Any, Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.dynamics import DoubleIntegrator
 from locsec.errors import ValidationError, require_finite
-from locsec.network import Network
-from locsec.policies import NominalPolicy
+from locsec.models.plant import Plant
 
 __all__ = [
     "CertaintyEquivalent",
     "Controller",
     "ControllerSettings",
     "Decision",
-    "Plant",
 ]
 
 FloatArray = NDArray[np.float64]
 CertaintyEquivalent = Literal["adversary", "own"]
-
-
-@dataclass(frozen=True)
-class Plant:
-    """What a controller knows of the world: the network, the dynamics, the nominal policy.
-
-    Parameters
-    ----------
-    network : Network
-    dynamics : DoubleIntegrator
-    policy : NominalPolicy
-    steps : int
-        Number of control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``).
-    safety : locsec.safety.Safety, optional
-        Keep-out zones, speed and input limits. The rollout applies them to every policy's
-        change as a safety filter (:func:`locsec.simulate.rollout`); None: none.
-    node_uncertainty : locsec.uncertain.NodeUncertainty, optional
-        How roughly the agent knows the nodes (footnote 1): ``network`` holds the nominal
-        positions, and every Monte Carlo run draws its true nodes from this description.
-        None: the nodes are known exactly (the letter).
-    mission : locsec.mission.Mission, optional
-        Where the mission must end (``arrive_within`` around ``goal``). The rollout keeps every
-        controller to it (:func:`locsec.mission.mission_filter`); None: no requirement (the
-        letter).
-    """
-
-    network: Network
-    dynamics: DoubleIntegrator
-    policy: NominalPolicy
-    steps: int
-    safety: Any = None
-    node_uncertainty: Any = None
-    mission: Any = None
 
 
 class Decision(NamedTuple):
@@ -118,7 +82,7 @@ class ControllerSettings:
     nodes : {"nominal", "expected", "worst"}
         With uncertain nodes (``Plant.node_uncertainty``): plan with the nominal positions, the
         mean ``det J`` over ``node_draws`` drawn node sets, or their smooth maximum (the power
-        mean of order ``worst_power``; :mod:`locsec.uncertain`). Without: no effect.
+        mean of order ``worst_power``; :mod:`locsec.models.uncertain`). Without: no effect.
     node_draws : int
         Node sets ``K`` drawn for ``"expected"`` and ``"worst"``.
     worst_power : float

@@ -8,8 +8,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.control.base import ControllerSettings, Decision
 from locsec.errors import ValidationError, require_finite
+from locsec.models.plant import Plant
 
 __all__ = ["NominalController", "RandomController"]
 

@@ -1,15 +1,15 @@
 r"""Safety constraints carried along the optimising controllers' plans.
 
-Without this module the keep-out zones, speed and input limits of :mod:`locsec.safety` act only
-on the change a controller applies, through the rollout's exact safety filter
-(:func:`locsec.simulate.rollout`): a horizon plan may run through a zone, and only its first
+Without this module the keep-out zones, speed and input limits of :mod:`locsec.models.safety` act
+only on the change a controller applies, through the rollout's exact safety filter
+(:func:`locsec.sim.rollout.rollout`): a horizon plan may run through a zone, and only its first
 step is corrected. :class:`PlanConstrainedObjective` adds every planned step's constraints to
 the windowed problem of :mod:`locsec.control.objective` (or :mod:`locsec.control.posterior`),
 so that the horizon, exact and expected controllers plan around the zones.
 
 The constraints of planned step ``k`` (``delta_{t+k}``, ``k = 0 .. W-1``)
 --------------------------------------------------------------------------
-- *Keep-out*: the exact discrete-time HO-CBF condition :eq:`hocbf` of :mod:`locsec.safety`
+- *Keep-out*: the exact discrete-time HO-CBF condition :eq:`hocbf` of :mod:`locsec.models.safety`
   at the planned positions,
 
   .. math:: c_{k,z}(\delta) = (2 - g_1 - g_2)\, h_z(p_{t+k+1})
@@ -72,8 +72,8 @@ from numpy.typing import NDArray
 
 from locsec.control.objective import WindowObjective
 from locsec.errors import ValidationError
-from locsec.policies import policy_jacobian
-from locsec.safety import Safety
+from locsec.models.policies import policy_jacobian
+from locsec.models.safety import Safety
 
 __all__ = ["PLAN_TOL", "PlanConstrainedObjective", "constrain_plan", "plan_violation"]
 
@@ -309,7 +309,7 @@ def constrain_plan(
     objective : WindowObjective
         The window problem built from the closed loop below.
     plant : Plant
-        With ``safety`` (a :class:`~locsec.safety.Safety`).
+        With ``safety`` (a :class:`~locsec.models.safety.Safety`).
     t : int
         The step.
     nominal : ndarray, shape (R, 2)
@@ -326,7 +326,7 @@ def constrain_plan(
     """
     safety = plant.safety
     if not isinstance(safety, Safety):
-        raise ValidationError("safety", safety, "must be a locsec.safety.Safety")
+        raise ValidationError("safety", safety, "must be a locsec.models.safety.Safety")
     runs, window = reference.shape[:2]
     # Velocities v_{t+1} .. v_{t+W}, linearised like the window's positions.
     vgain = sens[:, 1 : window + 1, :, 2:, :]

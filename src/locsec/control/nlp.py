@@ -48,11 +48,11 @@ def symbolic_range_fim(ca: Any, px: Any, py: Any, nodes: FloatArray, info: Float
 
 
 def symbolic_network_fim(ca: Any, px: Any, py: Any, network: Any) -> Any:
-    """Symbolic FIM of a network of sensor models (:mod:`locsec.sensing`), 2x2.
+    """Symbolic FIM of a network of sensor models (:mod:`locsec.core.sensing`), 2x2.
 
     ``J = sum_j a_j(d) u u^T + b_j(d) u_perp u_perp^T - sum_groups v v^T / W``, the same terms
-    as :meth:`locsec.network.Network.fim` (which is also the likelihood's information,
-    :meth:`~locsec.network.Network.measurement_fim`).
+    as :meth:`locsec.models.network.Network.fim` (which is also the likelihood's information,
+    :meth:`~locsec.models.network.Network.measurement_fim`).
     """
     c = network._coefficients
     jxx = jyy = jxy = 0

@@ -20,7 +20,7 @@ With ``H = 1`` and one sample this is the one-step problem P1 under certainty eq
 Constraints enter by an augmented Lagrangian: a bound on every planned speed, a terminal
 requirement, and a clearance from every node (``||p_{t+k} - q_j|| >= c`` for the planned
 positions). The clearance keeps the planner away from the point where ``det J`` drops a
-coinciding node and jumps (see :mod:`locsec.fisher`).
+coinciding node and jumps (see :mod:`locsec.core.fisher`).
 """
 
 from __future__ import annotations
@@ -30,13 +30,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.errors import ValidationError
-
 # Trusted inputs inside the solvers' loops: the unchecked kernels (the network checked its arrays).
-from locsec.fisher import _det_fim as det_fim
-from locsec.fisher import _grad_det_fim as grad_det_fim
-from locsec.fisher import _hess_det_fim as hess_det_fim
-from locsec.network import Network
+from locsec.core.fisher import _det_fim as det_fim
+from locsec.core.fisher import _grad_det_fim as grad_det_fim
+from locsec.core.fisher import _hess_det_fim as hess_det_fim
+from locsec.errors import ValidationError
+from locsec.models.network import Network
 
 __all__ = ["WindowObjective"]
 
@@ -99,7 +98,7 @@ class WindowObjective:
     clearance : float
         Every planned position at least this far from every node (0: no requirement).
     network : Network, optional
-        The network when its nodes carry sensor models (:mod:`locsec.sensing`): ``det J`` and
+        The network when its nodes carry sensor models (:mod:`locsec.core.sensing`): ``det J`` and
         its derivatives come from :meth:`Network.det_fim` and its kin (``rii`` is then None).
         A range network (``network.plain``) uses the range kernels with ``nodes`` and ``rii``.
     """
@@ -125,7 +124,7 @@ class WindowObjective:
     terminal_multipliers: FloatArray | None = None
     clearance_multipliers: FloatArray | None = None
 
-    #: The network, when its nodes carry sensor models (:mod:`locsec.sensing`): det J and its
+    #: The network, when its nodes carry sensor models (:mod:`locsec.core.sensing`): det J and its
     #: derivatives then come from it. None: the range kernels with ``nodes`` and ``rii``.
     network: Network | None = None
 
@@ -202,7 +201,7 @@ class WindowObjective:
         return self.plan_free[rows] + _apply(self.gain[rows], delta)
 
     def _worst(self) -> bool:
-        """Planning against the worst of the drawn node sets (:mod:`locsec.uncertain`)."""
+        """Planning against the worst of the drawn node sets (:mod:`locsec.models.uncertain`)."""
         return getattr(self.network, "mode", None) == "worst"
 
     def _worst_terms(self, delta: FloatArray, rows: NDArray[np.intp], order: int) -> tuple:

@@ -44,15 +44,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from locsec.adversary import FilterState, ParticleFilter
-from locsec.control.base import ControllerSettings, Decision, Plant
+from locsec.control.base import ControllerSettings, Decision
 from locsec.control.constrained import PLAN_TOL, constrain_plan, plan_violation
 from locsec.control.objective import WindowObjective
 from locsec.control.posterior import PosteriorObjective
 from locsec.control.solver import minimize_box, minimize_box_newton
-from locsec.dynamics import DoubleIntegrator
+from locsec.core.resampling import systematic_points
 from locsec.errors import ValidationError, require_finite
-from locsec.policies import policy_jacobian
-from locsec.resampling import systematic_points
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.plant import Plant
+from locsec.models.policies import policy_jacobian
 
 __all__ = ["DEFAULT_NODE_CLEARANCE", "Belief", "OptimalController"]
 
@@ -70,7 +71,7 @@ _FEASIBLE = 1e-6
 _CLEARANCE_SLACK = 2e-6
 #: Re-linearisations of a state-feedback policy's closed loop at most.
 _RELINEARISE = 4
-#: The same for a wheeled robot (:mod:`locsec.vehicles`), whose prediction is nonlinear.
+#: The same for a wheeled robot (:mod:`locsec.models.vehicles`), whose prediction is nonlinear.
 _RELINEARISE_ROBOT = 12
 #: Trust radius of the first Newton step of the trust-region starts (m/s^2).
 _TRUST_RADIUS = 0.5
@@ -183,7 +184,7 @@ class OptimalController:
     plan_constraints: bool = True
     name: str = "exact"
 
-    #: :func:`locsec.simulate.rollout` passes the agent's own state estimate (``own=``).
+    #: :func:`locsec.sim.rollout.rollout` passes the agent's own state estimate (``own=``).
     uses_own_state: ClassVar[bool] = True
 
     def __post_init__(self) -> None:

@@ -66,7 +66,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from locsec.control.objective import WindowObjective, _flat, _pull
-from locsec.information import (
+from locsec.core.information import (
     range_information,
     range_information_derivative,
     range_information_second_derivative,
@@ -194,7 +194,7 @@ class PosteriorObjective(WindowObjective):
     # -- the information and its derivatives -----------------------------------------------
     def _information(self, p: FloatArray) -> FloatArray:
         """``M(p)`` of the adversary's likelihood, ``(..., 2, 2)``: for sensor models
-        (``network`` set) the network's :meth:`~locsec.network.Network.measurement_fim`."""
+        (``network`` set) the network's :meth:`~locsec.models.network.Network.measurement_fim`."""
         if self.network is not None:
             return self.network.measurement_fim(p)
         return range_information(p, self.nodes, self.meas_info)

@@ -14,17 +14,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.control.base import ControllerSettings, Decision, Plant
-from locsec.dynamics import DoubleIntegrator
-from locsec.errors import ValidationError
-from locsec.fisher import (
+from locsec.checks import COORD_MAX, as_array, as_nonneg_scalar, as_points, check_coordinate
+from locsec.control.base import ControllerSettings, Decision
+from locsec.core.fisher import (
     FLOAT_MAX,
     _grad_det_fim,
     _grad_one_checked,
     _grad_one_trusted,
     grad_det_fim,
 )
-from locsec.validate import COORD_MAX, as_array, as_nonneg_scalar, as_points, check_coordinate
+from locsec.errors import ValidationError
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.plant import Plant
 
 __all__ = ["TaylorController", "taylor_delta"]
 
@@ -56,14 +57,15 @@ def taylor_delta(
     Returns
     -------
     ndarray, shape (..., 2)
-        Always finite: the gradient is finite at every position (see :mod:`locsec.fisher`), and
+        Always finite: the gradient is finite at every position (see :mod:`locsec.core.fisher`), and
         an unconstrained step beyond the float range saturates at ``+-FLOAT_MAX``.
 
     Raises
     ------
     ValidationError
         A ``ValueError`` naming the argument: ``predicted_position``, ``nodes`` and ``rii`` as
-        in :func:`locsec.fisher.fim`, ``alpha`` not finite or negative, ``d_max`` NaN or negative.
+        in :func:`locsec.core.fisher.fim`, ``alpha`` not finite or negative, ``d_max`` NaN or
+        negative.
     """
     if not (type(alpha) is float and 0.0 <= alpha <= FLOAT_MAX):  # the usual case, inlined
         alpha = as_nonneg_scalar("alpha", alpha)

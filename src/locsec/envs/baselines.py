@@ -2,7 +2,7 @@
 
 :class:`ControllerPolicy` maps an observation to an action with a controller of
 :mod:`locsec.control` (``taylor``, the letter's P2 (13); ``horizon``; ``exact``; ``expected``;
-``random``; ``nominal``), exactly as :func:`locsec.simulate.rollout` calls it::
+``random``; ``nominal``), exactly as :func:`locsec.sim.rollout.rollout` calls it::
 
     decision = controller.decide(plant, t, x_ce, pi_t, rng, memory, belief)
 
@@ -69,7 +69,7 @@ class ControllerPolicy:
             controller = base.setup.scenario.build_controller(name=controller, **options)
         elif options:
             raise ValidationError("options", options, "are only for a controller given by name")
-        from locsec.simulate import planning_plant
+        from locsec.sim.rollout import planning_plant
 
         # With uncertain nodes and controller.nodes = expected|worst: the rollout's node draws.
         self.plant = planning_plant(base.setup.plant, controller)

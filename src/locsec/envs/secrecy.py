@@ -1,6 +1,6 @@
 """The Gymnasium environment ``locsec/Secrecy-v0``: one agent evading a localisation network.
 
-The environment is :func:`locsec.simulate.rollout` taken apart one step at a time. It holds no
+The environment is :func:`locsec.sim.rollout.rollout` taken apart one step at a time. It holds no
 dynamics, measurement model or filter of its own: each :meth:`SecrecyEnv.step` runs the body of
 the rollout's loop (``_rollout_chunk``) with the scenario's pieces, in the same order:
 
@@ -16,12 +16,12 @@ the rollout's loop (``_rollout_chunk``) with the scenario's pieces, in the same 
    the filter, its own particles, on ranges it simulates from its own estimate of ``p_{t+1}``
    with its own noise (``emulation="oracle"``: the adversary's own filter state);
 6. ``det J(p_{t+1})`` by ``plant.network.det_fim`` at the true position, and the posterior
-   Cramer-Rao bound of the adversary along the true path (:mod:`locsec.information`).
+   Cramer-Rao bound of the adversary along the true path (:mod:`locsec.core.information`).
 
 An episode of ``T`` steps (the scenario's ``steps``) seeded with ``reset(seed=s)`` and driven by
 actions ``delta_0 .. delta_{T-1}`` is bit for bit the run of ``rollout(plant, C, adversary, start,
 runs=1, seed=s)`` for a controller ``C`` that returns the same deltas: the same random streams
-(:mod:`locsec.streams`, spawned from ``SeedSequence(s)``) are drawn in the same order.
+(:mod:`locsec.core.streams`, spawned from ``SeedSequence(s)``) are drawn in the same order.
 
 Spaces
 ------
@@ -52,7 +52,7 @@ Reward
 return ``-(sum_t ||delta_t||^2 + alpha sum_{t=1}^{T} det J(p_t))`` is what the agent controls.
 ``reward="posterior"``: ``r_t = -(||delta_t||^2 - alpha (b_{t+1} - b_t))`` with ``b_t`` the
 adversary's position PCRB ``sqrt(tr [J_t^{-1}]_pp)`` (m) along the true path
-(:func:`locsec.information.position_pcrb`; the return telescopes to
+(:func:`locsec.core.information.position_pcrb`; the return telescopes to
 ``-(sum ||delta||^2 - alpha (b_T - b_0))``). ``alpha`` defaults to the scenario's
 ``controller.alpha``.
 
@@ -66,8 +66,8 @@ added to) and ``delta`` (the change applied).
 
 Safety
 ------
-With ``[safety]`` (:mod:`locsec.safety`) the action is a controller's proposed change: it goes
-through the rollout's safety filter (the exact projection onto the step's safe set, from the
+With ``[safety]`` (:mod:`locsec.models.safety`) the action is a controller's proposed change: it
+goes through the rollout's safety filter (the exact projection onto the step's safe set, from the
 agent's own state estimate, with the scenario's ``controller.d_max`` as the box), so the episode
 is still the rollout's; ``info["delta"]`` is the change applied, ``info["infeasible"]`` flags a
 step whose constraints could not all hold, and the reward counts the applied change.
@@ -93,13 +93,13 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from locsec.adversary import FilterState, ParticleFilter
-from locsec.control.base import Plant
+from locsec.checks import as_array
+from locsec.config.scenario import Scenario, load_scenario
+from locsec.core.information import _covariance_recursion, _likelihood_info, _trace_pp
+from locsec.core.streams import RunStreams, block_sizes
 from locsec.errors import ValidationError
-from locsec.information import _covariance_recursion, _likelihood_info, _trace_pp
-from locsec.scenario import Scenario, load_scenario
-from locsec.simulate import EMULATIONS
-from locsec.streams import RunStreams, block_sizes
-from locsec.validate import as_array
+from locsec.models.plant import Plant
+from locsec.sim.rollout import EMULATIONS
 
 __all__ = [
     "DEFAULT_ACTION_BOUND",
@@ -299,13 +299,14 @@ def check_memory(setup: EnvSetup, episodes: int) -> None:
     """Refuse (before anything is drawn) a batch whose filters would not fit in memory.
 
     Every episode of a batch holds its filter (and the emulation's) at once, so the estimate is
-    :func:`locsec.limits.estimate_rollouts` with every chunk alive; the limit is
-    :func:`locsec.limits.memory_limit` (``locsec.limits.set_memory_limit`` raises it).
+    :func:`locsec.studies.estimate.estimate_rollouts` with every chunk alive; the limit is
+    :func:`locsec.memory.memory_limit` (``locsec.memory.set_memory_limit`` raises it).
     """
-    from locsec import limits
+    from locsec import memory
+    from locsec.studies import estimate
 
     filters = 2 if setup.emulation == "independent" else 1
-    estimate = limits.estimate_rollouts(
+    estimate = estimate.estimate_rollouts(
         filters,
         episodes,
         setup.steps,
@@ -314,7 +315,7 @@ def check_memory(setup: EnvSetup, episodes: int) -> None:
         workers=episodes,
         what=f"num_envs = {episodes} episode(s) of n_particles = {setup.adversary.n_particles}",
     )
-    limits.check_memory(estimate, option="locsec.limits.set_memory_limit(gib)")
+    memory.check_memory(estimate, option="locsec.memory.set_memory_limit(gib)")
 
 
 def check_reset_options(options: object, allowed: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -354,7 +355,7 @@ def check_actions(actions: object, runs: int, bound: float, name: str) -> FloatA
 class Episodes:
     """``R`` episodes stepped together: ``_rollout_chunk``'s loop body, one step per call.
 
-    The state of ``R`` runs of :func:`locsec.simulate.rollout` with seed ``seed`` between two
+    The state of ``R`` runs of :func:`locsec.sim.rollout.rollout` with seed ``seed`` between two
     decisions; the random streams are the rollout's (runs in blocks of 10, each block's draws
     from its own generators), drawn in the same order. Batched over runs: one particle filter of
     ``R`` runs, no per-episode loop (the streams loop over blocks, as the rollout does).
@@ -363,7 +364,7 @@ class Episodes:
     ----------
     setup : EnvSetup
     sizes : list of int
-        Runs of each random-stream block (:func:`locsec.streams.block_sizes`).
+        Runs of each random-stream block (:func:`locsec.core.streams.block_sizes`).
     seeds : list of numpy.random.SeedSequence
         The blocks' seeds: ``SeedSequence(seed).spawn(n_blocks)[k]`` for block ``k`` of the
         rollout with seed ``seed`` (see :meth:`from_seed`).
@@ -395,8 +396,8 @@ class Episodes:
         self.true_nodes = None
         uncertainty = plant.node_uncertainty
         if uncertainty is not None and not uncertainty.is_exact:
-            from locsec.simulate import _with_true_nodes
-            from locsec.uncertain import RunNetwork
+            from locsec.models.uncertain import RunNetwork
+            from locsec.sim.rollout import _with_true_nodes
 
             self.true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
             self.truth = RunNetwork(net, self.true_nodes)
@@ -471,7 +472,7 @@ class Episodes:
         pi_t = self.nominal
         self.infeasible = np.zeros(self.runs, dtype=bool)
         if self.safety is not None:  # the rollout's safety filter, from the agent's own estimate
-            from locsec.simulate import _safety_filter
+            from locsec.sim.rollout import _safety_filter
 
             delta, self.infeasible, _ = _safety_filter(
                 self.safety,

@@ -4,7 +4,7 @@
 as one batch of ``R = B`` runs: one particle filter over ``(B, N, 4)`` particles for the
 adversary and one for the agent's emulation, one call of the dynamics, the measurement model and
 ``det J`` per step; no per-episode Python loop (the random streams loop over blocks of 10 runs,
-as :func:`locsec.simulate.rollout` does). A batch seeded with ``reset(seed=s)`` and driven by
+as :func:`locsec.sim.rollout.rollout` does). A batch seeded with ``reset(seed=s)`` and driven by
 actions ``(B, T, 2)`` is bit for bit ``rollout(..., runs=B, seed=s)`` with those deltas.
 
 ``gymnasium.make_vec("locsec/Secrecy-v0", num_envs=B, vectorization_mode="vector_entry_point")``
@@ -13,7 +13,7 @@ builds it (after ``import locsec.envs``).
 Chunks and threads
 ------------------
 As in the rollout, the batch is split into chunks of whole blocks of at most
-:data:`locsec.simulate.PARTICLE_BUDGET` particles (``B N`` up to 2^19: one chunk; the filter's
+:data:`locsec.sim.rollout.PARTICLE_BUDGET` particles (``B N`` up to 2^19: one chunk; the filter's
 arrays of a larger batch fall out of cache: one step of 256 x 8000 bootstrap particles took 1.45
 times as long in one chunk as in four of 64 runs), stepped one after
 the other, or by ``workers`` threads (NumPy releases the GIL in its kernels; ``workers=2`` splits
@@ -52,6 +52,8 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from locsec.adversary import FilterState
+from locsec.config.scenario import Scenario
+from locsec.core.streams import RUN_BLOCK, RunStreams, block_sizes
 from locsec.envs.secrecy import (
     _SEED_HIGH,
     Episodes,
@@ -65,9 +67,7 @@ from locsec.envs.secrecy import (
     observation_space,
 )
 from locsec.errors import ValidationError
-from locsec.scenario import Scenario
-from locsec.simulate import PARTICLE_BUDGET
-from locsec.streams import RUN_BLOCK, RunStreams, block_sizes
+from locsec.sim.rollout import PARTICLE_BUDGET
 
 __all__ = ["SecrecyVectorEnv"]
 

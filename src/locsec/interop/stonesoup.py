@@ -2,11 +2,11 @@
 
 Three pieces (locsec issue 13, item 6):
 
-- **Models.** :class:`NetworkMeasurement` is a locsec :class:`~locsec.network.Network` as a
+- **Models.** :class:`NetworkMeasurement` is a locsec :class:`~locsec.models.network.Network` as a
   Stone Soup nonlinear Gaussian measurement model: the ``S`` noise-free measurements of
-  :meth:`Network.mean_measurement <locsec.network.Network.mean_measurement>` (the ranges of
+  :meth:`Network.mean_measurement <locsec.models.network.Network.mean_measurement>` (the ranges of
   eq. (1) for the letter's network) with covariance ``diag(sigma_j^2)``, and the likelihood of
-  :meth:`Network.log_likelihood <locsec.network.Network.log_likelihood>`.
+  :meth:`Network.log_likelihood <locsec.models.network.Network.log_likelihood>`.
   :func:`transition_model` and :func:`control_model` are the double integrator of eq. (2),
   ``x_{t+1} = A x_t + B u_t + w_t``, ``w_t ~ N(0, Q)``, as Stone Soup's own
   ``LinearGaussianTimeInvariantTransitionModel`` and ``LinearControlModel``.
@@ -14,12 +14,12 @@ Three pieces (locsec issue 13, item 6):
   (``ParticlePredictor`` + ``ParticleUpdater`` + an ESS-triggered systematic resampler) per
   Monte Carlo run behind the interface locsec's filters have in a rollout (``init``, ``step``,
   ``estimate``, ``covariance``, ``filter_input``), so that
-  ``locsec.simulate.observe(result, plant, StoneSoupAdversary.from_filter(adversary), seed)``
+  ``locsec.sim.rollout.observe(result, plant, StoneSoupAdversary.from_filter(adversary), seed)``
   re-filters a rollout's recorded ranges with a Stone Soup tracker. It can also be the
-  adversary of :func:`locsec.simulate.rollout` itself (the closed loop, with the agent's
+  adversary of :func:`locsec.sim.rollout.rollout` itself (the closed loop, with the agent's
   emulation of it), for controllers that use only its estimates (not its particles).
 - **Bound.** :func:`stonesoup_pcrb` runs Stone Soup's ``PCRBMetric`` along true paths, to set
-  beside locsec's ``Rollout.pcrb`` (:mod:`locsec.information`).
+  beside locsec's ``Rollout.pcrb`` (:mod:`locsec.core.information`).
 
 State ordering
 --------------
@@ -53,7 +53,7 @@ The prior particles are drawn exactly as :meth:`ParticleFilter.init
 <locsec.adversary.ParticleFilter.init>` draws them (the same standard normals from the same
 stream), so both filters start from the same particle clouds. At every step each run gets its
 own ``numpy.random.Generator`` spawned from the step's stream (one child per run, in run order;
-for :class:`~locsec.streams.RunStreams`, from each block's generator): it draws that run's
+for :class:`~locsec.core.streams.RunStreams`, from each block's generator): it draws that run's
 process noise (passed to Stone Soup's transition model as ``random_state``) and its systematic
 resampling offset. The same seed gives the same result; the draws differ from locsec's own
 filter's after the prior, so the two filters agree in distribution, not particle by particle.
@@ -91,10 +91,10 @@ from stonesoup.updater.particle import ParticleUpdater
 
 from locsec.adversary.bootstrap import check_prior
 from locsec.adversary.smoother import motion_noise
-from locsec.dynamics import DoubleIntegrator
+from locsec.core.sensing import RSS, Bearing, Range, wrap_angle
 from locsec.errors import ValidationError, require_finite
-from locsec.network import Network
-from locsec.sensing import RSS, Bearing, Range, wrap_angle
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
 
 __all__ = [
     "EPOCH",
@@ -148,14 +148,14 @@ def from_stonesoup(x: ArrayLike) -> FloatArray:
 def noise_std(network: Network) -> FloatArray:
     """Each node's measurement noise std ``(S,)``, for networks whose noise is constant.
 
-    The letter's range network: ``network.sigma``. Sensor models (:mod:`locsec.sensing`):
+    The letter's range network: ``network.sigma``. Sensor models (:mod:`locsec.core.sensing`):
     ``Range`` with ``exponent = 0``, ``Bearing`` (rad) and ``RSS`` (dB) have constant noise;
     a distance-dependent ``Range`` or a ``TDOA`` group (whose differences share their
     reference's noise) have no constant diagonal covariance and raise
     :class:`~locsec.errors.ValidationError`.
     """
     if not isinstance(network, Network):
-        raise ValidationError("network", network, "must be a locsec.network.Network")
+        raise ValidationError("network", network, "must be a locsec.models.network.Network")
     if network.plain:
         return np.array(network.sigma, dtype=float)
     std = np.empty(network.n_nodes)
@@ -179,12 +179,12 @@ class NetworkMeasurement(NonLinearGaussianMeasurement):
 
     .. math:: y = h(p) + v, \quad v \sim N(0, \mathrm{diag}(\sigma_j^2)),
 
-    with ``h(p)`` = :meth:`Network.mean_measurement <locsec.network.Network.mean_measurement>`
-    of the position ``p = x[mapping]``: the ranges ``||p - q_j||`` of eq. (1) for the letter's
-    network (bearings, received powers for the constant-noise sensor models of
-    :mod:`locsec.sensing`, see :func:`noise_std`). ``logpdf`` is
-    :meth:`Network.log_likelihood <locsec.network.Network.log_likelihood>` (bearing residuals
-    wrapped), vectorised over the particles of a ``ParticleState``; ``pdf``, ``covar`` and
+    with ``h(p)`` = :meth:`Network.mean_measurement
+    <locsec.models.network.Network.mean_measurement>` of the position ``p = x[mapping]``: the
+    ranges ``||p - q_j||`` of eq. (1) for the letter's network (bearings, received powers for the
+    constant-noise sensor models of :mod:`locsec.core.sensing`, see :func:`noise_std`). ``logpdf``
+    is :meth:`Network.log_likelihood <locsec.models.network.Network.log_likelihood>` (bearing
+    residuals wrapped), vectorised over the particles of a ``ParticleState``; ``pdf``, ``covar`` and
     ``rvs`` are Stone Soup's Gaussian ones on ``noise_covar = diag(sigma_j^2)``, which the
     network sets (do not pass it). The Jacobian is analytic for the range network (rows
     ``u_j^T = (p - q_j)^T / ||p - q_j||`` in the position columns), Stone Soup's numerical one

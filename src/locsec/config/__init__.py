@@ -1,0 +1,1 @@
+"""Configuration: scenario files, their schema and rules, the letter's scenario."""

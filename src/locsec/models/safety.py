@@ -1,0 +1,668 @@
+r"""Safety constraints on the secrecy change: keep-out zones, a speed limit and an input limit.
+
+Every constraint becomes a linear inequality ``a . delta_t <= b`` on the change ``delta_t`` of
+eq. (4), per run and step, so that the letter's P2 (13) stays a QP
+(:func:`locsec.core.qp.solve_p2` solves it exactly). The rows come from
+:meth:`Safety.constraints`; the QP knows nothing of zones.
+
+Timing (eq. (2)): with ``u_t = pi_t + delta_t``,
+
+.. math:: p_{t+1} = p_t + \Delta_s v_t, \qquad
+          p_{t+2} = p_t + 2\Delta_s v_t + \Delta_s(\pi_t + \delta_t), \qquad
+          v_{t+1} = v_t + \pi_t + \delta_t,
+
+so ``delta_t`` first moves the position two steps later (``d p_{t+2} / d delta_t = dt I``) and
+the velocity one step later.
+
+Keep-out zones: a discrete-time high-order control barrier function
+--------------------------------------------------------------------
+Each zone ``Z`` (a disc or a convex polygon) has the barrier
+
+.. math:: h(p) = \operatorname{sd}_Z(p) - m,
+
+the signed Euclidean distance to the zone (positive outside, minus the depth inside) less the
+``margin`` ``m``; ``h >= 0`` is the safe set. ``h(p_{t+2})`` is the first barrier value that
+``delta_t`` moves: relative degree 2. With ``psi_0 = h``,
+``psi_1(k) = h_{k+1} - (1 - g_1) h_k`` and the condition ``psi_1(k+1) >= (1 - g_2) psi_1(k)``
+(the discrete-time high-order CBF of Xiong, Zhai and Zhang, 2022; the MPC-DCBF of Zeng, Zhang
+and Sreenath, 2021), the step ``t`` must satisfy
+
+.. math:: h(p_{t+2}) \ge (2 - g_1 - g_2)\, h(p_{t+1}) - (1 - g_1)(1 - g_2)\, h(p_t).
+   :label: hocbf
+
+*Why it keeps the agent out.* If :eq:`hocbf` holds at every step (no noise), then
+``psi_1(k) >= (1 - g_2)^k psi_1(0)`` and ``h_{k+1} >= (1 - g_1) h_k + psi_1(k)``, so
+``h_0 >= 0`` and ``psi_1(0) = h_1 - (1 - g_1) h_0 >= 0`` give ``h_k >= 0`` for every ``k``,
+for gains ``0 < g_1, g_2 <= 1``. (``psi_1(0) >= 0`` asks that the position one step ahead, which
+no input can change any more, is not already too close.)
+
+*Linearisation.* The signed distance to a convex set is convex (the supremum of the affine
+functions ``n . p - sigma_Z(n)`` over unit ``n``), so with ``g`` a (sub)gradient of
+``sd_Z`` at the nominal prediction ``p^ = p_t + 2 dt v_t + dt pi_t``,
+
+.. math:: h(p^ + \Delta_s \delta) \ge h(p^) + \Delta_s\, g \cdot \delta .
+
+Requiring the right-hand side to satisfy :eq:`hocbf` is one linear row,
+``-g . delta <= (h(p^) - rhs) / dt``, and it implies the exact condition: the linearisation only
+makes the constraint conservative, by at most ``dt^2 ||delta||^2 / (2 d)`` for a disc (``d`` the
+distance from its centre), and not at all for a polygon's edge region. ``g`` is the unit vector
+from the zone's nearest point to ``p^`` outside the zone, and the outward normal of the nearest
+edge inside (for a disc, the radial unit vector): the supporting half-plane of the zone at the
+point nearest to the predicted position. The barrier values at ``p_t`` and ``p_{t+1}`` are exact.
+
+*Default gains* ``g_1 = g_2 = 0.5`` (:data:`DEFAULT_GAINS`). With ``g_1 = g_2 = g`` and the
+condition met with equality the barrier follows the critically damped recursion
+``Delta^2 h_k = -2 g Delta h_k - g^2 h_k``: a head-on approach at speed ``s`` towards a wall is
+first constrained at ``h < 2 s dt / g`` and needs a braking input of at most ``kappa(g) s`` per
+step, with ``kappa = 0.13, 0.25, 0.45, 1`` for ``g = 0.3, 0.5, 0.8, 1`` (``g = 1`` only asks
+``h(p_{t+2}) >= 0`` and may need the whole speed cancelled in one step). ``g = 0.5`` asks a
+quarter of the approach speed per step (1-1.5 at the letter's peak speeds of 4-6 m/s, within
+its own nominal inputs of up to 2) and starts braking four steps' travel away; smaller gains
+start earlier and brake more gently, which suits a tight input limit.
+
+Speed and input limits
+----------------------
+``||v_{t+1}|| <= speed_max`` is imposed directly (``delta_t`` moves ``v_{t+1}``), through the
+inscribed regular polygon of ``sides`` sides (outward normals at angles ``2 pi k / sides``,
+offset ``speed_max cos(pi / sides)``): it lies inside the disc, so the true speed never exceeds
+the limit, and it cuts at most the fraction ``1 - cos(pi / sides)`` off it (7.6 % for the
+default 8 sides, 1.9 % for 16). ``u_max`` bounds the total input ``pi_t + delta_t``: in the
+infinity norm it is a box on ``delta_t`` (:meth:`Safety.input_box`, merged with the letter's
+``|delta_i| <= D``), in the 2-norm the same inscribed polygon.
+
+Constraints hold at the sampling instants, for the state the rows are built from; use the
+agent's own state estimate (not the emulated adversary's), and a margin that covers its error
+and the two steps of disturbance before ``p_{t+2}``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from locsec.checks import COORD_MAX, as_nonneg_scalar, as_points
+from locsec.errors import ValidationError
+from locsec.models.dynamics import DoubleIntegrator
+
+__all__ = [
+    "DEFAULT_GAINS",
+    "DEFAULT_MARGIN",
+    "DEFAULT_SIDES",
+    "Constraints",
+    "Disc",
+    "PlanConstraints",
+    "Polygon",
+    "Safety",
+    "Zone",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Distance (m) the agent keeps from every zone: about 5 standard deviations of the two-step
+#: position disturbance of the letter's ``Q = 1e-4 I`` (0.017 m per coordinate).
+DEFAULT_MARGIN = 0.1
+#: HO-CBF gains ``(g_1, g_2)`` of :eq:`hocbf` (see the module docstring).
+DEFAULT_GAINS = (0.5, 0.5)
+#: Sides of the inscribed polygon of a 2-norm limit (speed, 2-norm input limit).
+DEFAULT_SIDES = 8
+#: Most sides accepted.
+MAX_SIDES = 1024
+
+
+def _derivatives_of_distance(gap: FloatArray, dist: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Unit gradient ``gap / dist`` and Hessian ``(I - g g^T) / dist`` of ``||gap||``; at
+    ``dist == 0`` the gradient is ``(1, 0)`` (a subgradient) and the Hessian 0."""
+    zero = dist == 0.0
+    safe = np.where(zero, 1.0, dist)
+    grad = gap / safe[..., None]
+    grad[zero] = (1.0, 0.0)
+    eye = np.eye(2)
+    hess = (eye - grad[..., :, None] * grad[..., None, :]) / safe[..., None, None]
+    hess[zero] = 0.0
+    return grad, hess
+
+
+@dataclass(frozen=True)
+class Disc:
+    """A circular keep-out zone.
+
+    Parameters
+    ----------
+    center : (float, float)
+        Centre in metres.
+    radius : float
+        Radius in metres, ``>= 0`` (0: a point, kept ``margin`` away).
+    """
+
+    center: tuple[float, float]
+    radius: float
+
+    def __post_init__(self) -> None:
+        centre = as_points("center", self.center, 2, ndim=1)
+        radius = as_nonneg_scalar("radius", self.radius)
+        if radius > COORD_MAX:
+            raise ValidationError("radius", radius, f"must be at most {COORD_MAX:g}")
+        object.__setattr__(self, "center", (float(centre[0]), float(centre[1])))
+        object.__setattr__(self, "radius", radius)
+
+    def signed_distance(self, p: FloatArray) -> FloatArray:
+        """``||p - center|| - radius`` for points ``(..., 2)``."""
+        gap = p - np.asarray(self.center)
+        return np.hypot(gap[..., 0], gap[..., 1]) - self.radius
+
+    def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Signed distance ``(...)``, its gradient ``(..., 2)`` and Hessian ``(..., 2, 2)``."""
+        gap = p - np.asarray(self.center)
+        dist = np.hypot(gap[..., 0], gap[..., 1])
+        grad, hess = _derivatives_of_distance(gap, dist)
+        return dist - self.radius, grad, hess
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """A convex polygonal keep-out zone.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (V, 2)
+        At least 3 vertices in order (either orientation; stored counter-clockwise), forming a
+        convex polygon of positive area; consecutive vertices distinct.
+    """
+
+    vertices: FloatArray
+    normals: FloatArray = field(init=False, repr=False, compare=False)
+    offsets: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        v = as_points("vertices", self.vertices, 2, ndim=2).copy()
+        if v.shape[0] < 3:
+            raise ValidationError("vertices", v, "needs at least 3 vertices")
+        scale = max(1.0, float(np.abs(v).max()))
+        edges = np.roll(v, -1, axis=0) - v
+        lengths = np.hypot(edges[:, 0], edges[:, 1])
+        if np.any(lengths <= 1e-12 * scale):
+            k = int(np.argmax(lengths <= 1e-12 * scale))
+            raise ValidationError(
+                f"vertices[{(k + 1) % len(v)}]",
+                v[(k + 1) % len(v)].tolist(),
+                f"repeats vertices[{k}]",
+            )
+        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        if abs(area) <= 1e-12 * scale**2:
+            raise ValidationError("vertices", v, "enclose no area (collinear points)")
+        given = v.tolist()
+        if area < 0:  # clockwise: reverse
+            v = v[::-1].copy()
+            edges = np.roll(v, -1, axis=0) - v
+            lengths = np.hypot(edges[:, 0], edges[:, 1])
+        turn = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+        tol = 1e-12 * scale**2
+        # Convex: no right turn, and the edge directions turn once around (no star polygon).
+        heading = np.arctan2(edges[:, 1], edges[:, 0])
+        bend = np.mod(np.roll(heading, -1) - heading + np.pi, 2 * np.pi) - np.pi
+        if np.any(turn < -tol):
+            k = (int(np.argmax(turn < -tol)) + 1) % len(v)  # the vertex after edge k
+            k = len(v) - 1 - k if area < 0 else k  # in the order given
+            raise ValidationError(
+                "vertices", given, f"must form a convex polygon (it bends inwards at [{k}])"
+            )
+        if abs(float(np.sum(bend)) - 2 * np.pi) > 1e-6:
+            raise ValidationError(
+                "vertices", given, "must form a convex polygon (its edges cross each other)"
+            )
+        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / lengths[:, None]
+        for name, arr in (("vertices", v), ("normals", normals)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        offsets = np.einsum("ek,ek->e", normals, v)
+        offsets.setflags(write=False)
+        object.__setattr__(self, "offsets", offsets)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Polygon) and np.array_equal(self.vertices, other.vertices)
+
+    def __hash__(self) -> int:
+        return hash(self.vertices.tobytes())
+
+    def signed_distance(self, p: FloatArray) -> FloatArray:
+        """Euclidean signed distance ``(...)`` of points ``(..., 2)`` (negative inside)."""
+        return self.derivatives(p)[0]
+
+    def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Signed distance ``(...)``, a (sub)gradient ``(..., 2)`` and the Hessian
+        ``(..., 2, 2)``.
+
+        Inside (and on the boundary) the signed distance is ``max_e n_e . p - o_e`` over the
+        edges, its gradient that edge's outward normal, its Hessian 0; outside it is the
+        distance to the nearest boundary point ``q``, with gradient ``(p - q) / ||p - q||`` and
+        Hessian 0 in an edge's region, ``(I - g g^T) / ||p - q||`` in a vertex's.
+        """
+        v, n = self.vertices, self.normals
+        edge = np.roll(v, -1, axis=0) - v
+        plane = np.einsum("...k,ek->...e", p, n) - self.offsets
+        deepest = np.argmax(plane, axis=-1)
+        inner = np.take_along_axis(plane, deepest[..., None], axis=-1)[..., 0]
+        rel = p[..., None, :] - v  # (..., V, 2)
+        tau = np.clip(np.einsum("...ek,ek->...e", rel, edge) / np.sum(edge * edge, axis=1), 0, 1)
+        gap = rel - tau[..., None] * edge
+        dist = np.hypot(gap[..., 0], gap[..., 1])
+        near = np.argmin(dist, axis=-1)
+        pick = near[..., None]
+        d_near = np.take_along_axis(dist, pick, axis=-1)[..., 0]
+        g_near = np.take_along_axis(gap, pick[..., None], axis=-2)[..., 0, :]
+        t_near = np.take_along_axis(tau, pick, axis=-1)[..., 0]
+        grad_out, hess_out = _derivatives_of_distance(g_near, d_near)
+        at_vertex = (t_near <= 0.0) | (t_near >= 1.0)
+        hess_out = np.where(at_vertex[..., None, None], hess_out, 0.0)
+        outside = (inner > 0.0) & (d_near > 0.0)
+        value = np.where(outside, d_near, inner)
+        grad = np.where(outside[..., None], grad_out, n[deepest])
+        hess = np.where(outside[..., None, None], hess_out, 0.0)
+        return value, grad, hess
+
+
+Zone = Disc | Polygon
+
+
+class Constraints(NamedTuple):
+    """The linear constraints of one step for every run (:meth:`Safety.constraints`).
+
+    Attributes
+    ----------
+    A : ndarray, shape (R, M, 2)
+        Rows of unit length; ``A[r] @ delta <= b[r]``.
+    b : ndarray, shape (R, M)
+    lower, upper : ndarray, shape (R, 2)
+        The box on ``delta``: the letter's ``|delta_i| <= D`` and, for ``u_norm = "inf"``,
+        ``|pi_i + delta_i| <= u_max``.
+    conflict : ndarray of bool, shape (R,)
+        Where the input limit and ``D`` leave no common value (the nominal input exceeds
+        ``u_max`` by more than ``D``); there the input limit wins (``lower = upper`` at the
+        change nearest to 0 that meets it). Count these runs as infeasible.
+    labels : tuple of str
+        What each of the ``M`` rows is: ``"keep_out[k]"``, ``"speed[k]"``, ``"u_max[k]"``.
+    scale : ndarray, shape (M,)
+        A row's violation (distance in ``delta``) times this is in the constraint's own unit:
+        metres of barrier for a zone (``dt``), m/s for the speed and the input limit (1).
+    """
+
+    A: FloatArray
+    b: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    conflict: BoolArray
+    labels: tuple[str, ...]
+    scale: FloatArray
+
+
+class PlanConstraints(NamedTuple):
+    """The constraints of every planned step, evaluated along a planned trajectory
+    (:meth:`Safety.plan_constraints`); every value ``<= 0`` where the constraint holds.
+
+    Attributes
+    ----------
+    zone : ndarray, shape (R, K, Z)
+        The exact HO-CBF condition :eq:`hocbf` of planned step ``k`` (the step whose change
+        first moves ``p_{t+k+2}``) for every zone, in metres of barrier:
+        ``(2 - g1 - g2) h(p_{t+k+1}) - (1 - g1)(1 - g2) h(p_{t+k}) - h(p_{t+k+2})``.
+    zone_grad : ndarray, shape (R, K, Z, 3, 2)
+        Its derivatives with respect to ``p_{t+k}``, ``p_{t+k+1}`` and ``p_{t+k+2}``.
+    zone_hess : ndarray, shape (R, K, Z, 3, 2, 2)
+        Its second derivatives with respect to each of the three positions (each term of the
+        condition depends on one position only, so there are no cross terms).
+    speed : ndarray, shape (R, L, M_v)
+        The speed rows ``n_i . v_{t+k+1} - speed_max cos(pi / sides)`` (m/s), the same
+        inscribed polygon as :meth:`Safety.constraints`; ``M_v = 0`` without a speed limit.
+    speed_normals : ndarray, shape (M_v, 2)
+    inputs : ndarray, shape (R, L, M_u)
+        The input rows ``n_i . u_{t+k} - bound`` (m/s per step): ``+-e_x, +-e_y`` with bound
+        ``u_max`` for ``u_norm = "inf"``, the inscribed polygon for ``"2"``; ``M_u = 0``
+        without an input limit.
+    input_normals : ndarray, shape (M_u, 2)
+    """
+
+    zone: FloatArray
+    zone_grad: FloatArray
+    zone_hess: FloatArray
+    speed: FloatArray
+    speed_normals: FloatArray
+    inputs: FloatArray
+    input_normals: FloatArray
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Keep-out zones, a speed limit and an input limit (see the module docstring).
+
+    Parameters
+    ----------
+    keep_out : tuple of Disc or Polygon
+        Keep-out zones.
+    speed_max : float
+        Bound on the speed ``||v_{t+1}||`` (m/s, ``>= 0``; ``inf``: none).
+    u_max : float
+        Bound on the total input ``||pi_t + delta_t||`` (``>= 0``; ``inf``: none).
+    u_norm : {"inf", "2"}
+        The norm of ``u_max``: per coordinate (a box), or Euclidean (the inscribed polygon).
+    margin : float
+        Distance in metres kept from every zone (``>= 0``).
+    gains : (float, float)
+        HO-CBF gains ``(g_1, g_2)``, each in ``(0, 1]``.
+    sides : int
+        Sides of the inscribed polygon of a 2-norm limit, 3 to 1024.
+    """
+
+    keep_out: tuple[Zone, ...] = ()
+    speed_max: float = math.inf
+    u_max: float = math.inf
+    u_norm: Literal["inf", "2"] = "inf"
+    margin: float = DEFAULT_MARGIN
+    gains: tuple[float, float] = DEFAULT_GAINS
+    sides: int = DEFAULT_SIDES
+
+    def __post_init__(self) -> None:
+        zones = tuple(self.keep_out)
+        for k, zone in enumerate(zones):
+            if not isinstance(zone, Disc | Polygon):
+                raise ValidationError(f"keep_out[{k}]", zone, "must be a Disc or a Polygon")
+        object.__setattr__(self, "keep_out", zones)
+        for name in ("speed_max", "u_max"):
+            object.__setattr__(
+                self, name, as_nonneg_scalar(name, getattr(self, name), allow_inf=True)
+            )
+        if self.u_norm not in ("inf", "2"):
+            raise ValidationError("u_norm", self.u_norm, "must be 'inf' or '2'")
+        margin = as_nonneg_scalar("margin", self.margin)
+        if margin > COORD_MAX:
+            raise ValidationError("margin", margin, f"must be at most {COORD_MAX:g}")
+        object.__setattr__(self, "margin", margin)
+        gains = tuple(self.gains)
+        if len(gains) != 2:
+            raise ValidationError("gains", self.gains, "must be two numbers (g1, g2)")
+        checked = []
+        for k, g in enumerate(gains):
+            g = as_nonneg_scalar(f"gains[{k}]", g)
+            if not 0.0 < g <= 1.0:
+                raise ValidationError(f"gains[{k}]", g, "must be in (0, 1]")
+            checked.append(g)
+        object.__setattr__(self, "gains", (checked[0], checked[1]))
+        sides = self.sides
+        if isinstance(sides, bool) or not isinstance(sides, int | np.integer):
+            raise ValidationError("sides", sides, "must be an integer")
+        if not 3 <= sides <= MAX_SIDES:
+            raise ValidationError("sides", sides, f"must be in [3, {MAX_SIDES}]")
+        object.__setattr__(self, "sides", int(sides))
+
+    # -- what it holds ----------------------------------------------------------------------
+    @property
+    def is_empty(self) -> bool:
+        """No zone and no limit: every step's constraints are just the letter's box."""
+        return not self.keep_out and math.isinf(self.speed_max) and math.isinf(self.u_max)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """What each row of :meth:`constraints` is, in order (zones, speed, 2-norm input)."""
+        out = [f"keep_out[{k}]" for k in range(len(self.keep_out))]
+        if math.isfinite(self.speed_max):
+            out += [f"speed[{k}]" for k in range(self.sides)]
+        if math.isfinite(self.u_max) and self.u_norm == "2":
+            out += [f"u_max[{k}]" for k in range(self.sides)]
+        return tuple(out)
+
+    @property
+    def n_rows(self) -> int:
+        """Number of rows ``M`` of :meth:`constraints`."""
+        return len(self.labels)
+
+    def polygon_normals(self) -> FloatArray:
+        """Outward unit normals ``(sides, 2)`` of the inscribed polygon of a 2-norm limit."""
+        angle = 2.0 * np.pi * np.arange(self.sides) / self.sides
+        return np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+    @property
+    def polygon_factor(self) -> float:
+        """``cos(pi / sides)``: the inscribed polygon's offset relative to the radius."""
+        return math.cos(math.pi / self.sides)
+
+    # -- barrier functions -------------------------------------------------------------------
+    def signed_distance(self, p: ArrayLike) -> FloatArray:
+        """Signed distance of positions ``(..., 2)`` to every zone, ``(..., Z)`` (no margin;
+        negative inside). Its minimum over time is a run's closest approach to each zone."""
+        pts = as_points("p", p, 2)
+        if not self.keep_out:
+            return np.zeros((*pts.shape[:-1], 0))
+        return np.stack([zone.signed_distance(pts) for zone in self.keep_out], axis=-1)
+
+    def barrier(self, p: ArrayLike) -> FloatArray:
+        """``h(p) = sd(p) - margin`` for every zone, ``(..., Z)``; ``h >= 0`` is safe."""
+        return self.signed_distance(p) - self.margin
+
+    def barrier_derivatives(self, p: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``h`` ``(..., Z)``, its (sub)gradient ``(..., Z, 2)`` and Hessian ``(..., Z, 2, 2)``
+        (for planners that carry the barrier along a predicted path)."""
+        pts = as_points("p", p, 2)
+        lead = pts.shape[:-1]
+        if not self.keep_out:
+            return np.zeros((*lead, 0)), np.zeros((*lead, 0, 2)), np.zeros((*lead, 0, 2, 2))
+        parts = [zone.derivatives(pts) for zone in self.keep_out]
+        h = np.stack([v for v, _, _ in parts], axis=-1) - self.margin
+        grad = np.stack([g for _, g, _ in parts], axis=-2)
+        hess = np.stack([hh for _, _, hh in parts], axis=-3)
+        return h, grad, hess
+
+    def hocbf_bound(self, h_now: ArrayLike, h_next: ArrayLike) -> FloatArray:
+        """The right-hand side of :eq:`hocbf`: the least ``h(p_{t+2})`` allowed,
+        ``(2 - g1 - g2) h(p_{t+1}) - (1 - g1)(1 - g2) h(p_t)``."""
+        g1, g2 = self.gains
+        return (2.0 - g1 - g2) * np.asarray(h_next) - (1.0 - g1) * (1.0 - g2) * np.asarray(h_now)
+
+    # -- limits ----------------------------------------------------------------------------
+    def input_box(
+        self, nominal: ArrayLike, d_max: float = math.inf
+    ) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """The box on ``delta`` ``(R, 2)`` twice, and where the input limit overrides ``D``.
+
+        ``[-D, D]`` intersected, for ``u_norm = "inf"``, with ``[-u_max - pi, u_max - pi]``;
+        where the two do not meet (``|pi_i| > u_max + D``) the box is the single change nearest
+        to 0 that meets the input limit, and ``conflict`` is True.
+        """
+        pi = as_points("nominal", nominal, 2, ndim=2)
+        d_max = as_nonneg_scalar("d_max", d_max, allow_inf=True)
+        lower = np.full(pi.shape, -d_max)
+        upper = np.full(pi.shape, d_max)
+        conflict = np.zeros(pi.shape[0], bool)
+        if math.isfinite(self.u_max) and self.u_norm == "inf":
+            lo_u, hi_u = -self.u_max - pi, self.u_max - pi
+            lower = np.maximum(lower, lo_u)
+            upper = np.minimum(upper, hi_u)
+            empty = lower > upper
+            if empty.any():
+                nearest = np.clip(0.0, lo_u, hi_u)
+                lower = np.where(empty, nearest, lower)
+                upper = np.where(empty, nearest, upper)
+                conflict = empty.any(axis=1)
+        return lower, upper, conflict
+
+    def speed_excess(self, v: ArrayLike) -> FloatArray:
+        """``||v|| - speed_max`` of velocities ``(..., 2)`` (``-inf`` without a limit)."""
+        vel = as_points("v", v, 2)
+        return np.hypot(vel[..., 0], vel[..., 1]) - self.speed_max
+
+    def input_excess(self, u: ArrayLike) -> FloatArray:
+        """``||u|| - u_max`` of inputs ``(..., 2)`` in the limit's norm (``-inf`` without)."""
+        inp = as_points("u", u, 2)
+        if self.u_norm == "inf":
+            size = np.max(np.abs(inp), axis=-1)
+        else:
+            size = np.hypot(inp[..., 0], inp[..., 1])
+        return size - self.u_max
+
+    # -- the rows of every planned step ------------------------------------------------------
+    def plan_constraints(
+        self, positions: ArrayLike, velocities: ArrayLike, inputs: ArrayLike
+    ) -> PlanConstraints:
+        r"""The constraints of every step of a planned trajectory, with their derivatives.
+
+        A planner that carries the constraints along its plan (:mod:`locsec.control.constrained`)
+        needs them at every planned step, not only the first. Along a plan the keep-out
+        condition :eq:`hocbf` of step ``k`` involves three planned positions,
+        ``p_{t+k}, p_{t+k+1}, p_{t+k+2}`` (the first two are fixed only at ``k = 0``), so it is
+        returned exactly (not linearised) with its first and second derivatives in each of
+        them: a planner linearises it about its own iterate. The speed and input rows are
+        those of :meth:`constraints` applied to every planned velocity and input (linear in
+        them).
+
+        Parameters
+        ----------
+        positions : array_like, shape (R, K + 2, 2)
+            Planned positions ``p_t .. p_{t+K+1}`` (``K >= 0`` planned keep-out steps).
+        velocities : array_like, shape (R, L, 2)
+            Planned velocities ``v_{t+1} .. v_{t+L}``.
+        inputs : array_like, shape (R, L, 2)
+            Planned total inputs ``u_t .. u_{t+L-1}`` (``pi + delta``).
+
+        Returns
+        -------
+        PlanConstraints
+        """
+        pos = as_points("positions", positions, 2, ndim=3)
+        vel = as_points("velocities", velocities, 2, ndim=3)
+        inp = as_points("inputs", inputs, 2, ndim=3)
+        if pos.shape[1] < 2:
+            raise ValidationError("positions", pos.shape, "needs p_t and p_{t+1} at least")
+        if vel.shape != inp.shape or vel.shape[0] != pos.shape[0]:
+            raise ValidationError(
+                "inputs", inp.shape, f"must match velocities {vel.shape} and the runs of positions"
+            )
+        return self._plan_constraints(pos, vel, inp)
+
+    def _plan_constraints(
+        self, pos: FloatArray, vel: FloatArray, inp: FloatArray
+    ) -> PlanConstraints:
+        """:meth:`plan_constraints` for trusted arrays (a planner's inner loop)."""
+        g1, g2 = self.gains
+        weights = np.array([-(1.0 - g1) * (1.0 - g2), 2.0 - g1 - g2, -1.0])
+        k = pos.shape[1] - 2
+        if self.keep_out:
+            parts = [zone.derivatives(pos) for zone in self.keep_out]
+            h = np.stack([v for v, _, _ in parts], axis=-1) - self.margin  # (R, K+2, Z)
+            grad = np.stack([g for _, g, _ in parts], axis=-2)  # (R, K+2, Z, 2)
+            hess = np.stack([hh for _, _, hh in parts], axis=-3)  # (R, K+2, Z, 2, 2)
+        else:
+            lead = pos.shape[:2]
+            h, grad, hess = (
+                np.zeros((*lead, 0)),
+                np.zeros((*lead, 0, 2)),
+                np.zeros((*lead, 0, 2, 2)),
+            )
+        window = np.stack([h[:, j : j + k] for j in range(3)], axis=-1)  # (R, K, Z, 3)
+        zone = window @ weights
+        zone_grad = np.stack([weights[j] * grad[:, j : j + k] for j in range(3)], axis=-2)
+        zone_hess = np.stack([weights[j] * hess[:, j : j + k] for j in range(3)], axis=-3)
+        normals = self.polygon_normals()
+        speed_normals = np.zeros((0, 2))
+        speed = np.zeros((*vel.shape[:2], 0))
+        if math.isfinite(self.speed_max):
+            speed_normals = normals
+            speed = vel @ normals.T - self.speed_max * self.polygon_factor
+        input_normals = np.zeros((0, 2))
+        excess = np.zeros((*inp.shape[:2], 0))
+        if math.isfinite(self.u_max):
+            if self.u_norm == "inf":
+                input_normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+                excess = inp @ input_normals.T - self.u_max
+            else:
+                input_normals = normals
+                excess = inp @ normals.T - self.u_max * self.polygon_factor
+        return PlanConstraints(
+            zone, zone_grad, zone_hess, speed, speed_normals, excess, input_normals
+        )
+
+    # -- the rows of one step -------------------------------------------------------------
+    def constraints(
+        self,
+        x: ArrayLike,
+        nominal: ArrayLike,
+        dynamics: DoubleIntegrator,
+        d_max: float = math.inf,
+        at: ArrayLike | None = None,
+    ) -> Constraints:
+        """Linear constraints ``A delta <= b`` and the box of step ``t`` for every run.
+
+        Parameters
+        ----------
+        x : array_like, shape (R, 4)
+            The state the constraints are built from (the agent's own estimate
+            ``(p_t, v_t)``; safety concerns the true position, not the adversary's view).
+        nominal : array_like, shape (R, 2)
+            The nominal input ``pi_t``.
+        dynamics : DoubleIntegrator
+            Eq. (2): the sampling period ``dt``.
+        d_max : float
+            The letter's box ``D`` on ``delta`` (``inf``: none).
+        at : array_like, shape (R, 2), optional
+            The change ``delta_0`` at whose position ``p^ + dt delta_0`` the zones' barriers are
+            linearised (default 0: the nominal prediction). Every tangent of the convex signed
+            distance lies below it, so the rows are sufficient conditions whatever ``at`` is.
+
+        Returns
+        -------
+        Constraints
+            Rows in the order of :attr:`labels`: one per zone (the linearised HO-CBF
+            :eq:`hocbf` at ``p^ + dt delta_0``, ``p^ = p_t + 2 dt v_t + dt pi_t``), then the
+            speed polygon on ``v_t + pi_t + delta``, then the 2-norm input polygon on
+            ``pi_t + delta``.
+        """
+        state = as_points("x", x, 4, ndim=2)
+        pi = as_points("nominal", nominal, 2, ndim=2)
+        if pi.shape[0] != state.shape[0]:
+            raise ValidationError(
+                "nominal", pi.shape, f"must have one row per state ({state.shape[0]})"
+            )
+        if not isinstance(dynamics, DoubleIntegrator):
+            raise ValidationError("dynamics", dynamics, "must be a DoubleIntegrator")
+        runs, dt = state.shape[0], dynamics.dt
+        lower, upper, conflict = self.input_box(pi, d_max)
+        rows_a: list[FloatArray] = []
+        rows_b: list[FloatArray] = []
+        scale: list[float] = []
+        p0, v0 = state[:, :2], state[:, 2:]
+        if self.keep_out:
+            p1 = p0 + dt * v0
+            p2 = p1 + dt * (v0 + pi)  # the nominal prediction p^ (delta = 0)
+            h0 = self.barrier(p0)
+            h1 = self.barrier(p1)
+            if at is None:
+                h2, grad, _ = self.barrier_derivatives(p2)
+                # h(p^ + dt delta) >= h(p^) + dt g . delta >= rhs, a unit row: -g . delta <= ...
+                rows_a.append(-grad)
+                rows_b.append((h2 - self.hocbf_bound(h0, h1)) / dt)
+            else:  # the tangent at p^ + dt delta_0: h >= h' + dt g' . (delta - delta_0)
+                d0 = as_points("at", at, 2, ndim=2)
+                h2, grad, _ = self.barrier_derivatives(p2 + dt * d0)
+                rows_a.append(-grad)
+                rows_b.append(
+                    (h2 - self.hocbf_bound(h0, h1)) / dt - np.einsum("rzi,ri->rz", grad, d0)
+                )
+            scale += [dt] * len(self.keep_out)
+        normals = self.polygon_normals()
+        if math.isfinite(self.speed_max):
+            v1 = v0 + pi  # v_{t+1} at delta = 0
+            rows_a.append(np.broadcast_to(normals, (runs, self.sides, 2)))
+            rows_b.append(self.speed_max * self.polygon_factor - v1 @ normals.T)
+            scale += [1.0] * self.sides
+        if math.isfinite(self.u_max) and self.u_norm == "2":
+            rows_a.append(np.broadcast_to(normals, (runs, self.sides, 2)))
+            rows_b.append(self.u_max * self.polygon_factor - pi @ normals.T)
+            scale += [1.0] * self.sides
+        if rows_a:
+            a = np.concatenate(rows_a, axis=1)
+            b = np.concatenate(rows_b, axis=1)
+        else:
+            a, b = np.zeros((runs, 0, 2)), np.zeros((runs, 0))
+        return Constraints(a, b, lower, upper, conflict, self.labels, np.array(scale))

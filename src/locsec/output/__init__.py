@@ -1,0 +1,1 @@
+"""Output: results folders and files, reports, figures, maps and animations."""

@@ -1,0 +1,600 @@
+"""Figures (the only module that imports matplotlib). Each function takes plain arrays or tables
+and returns a :class:`matplotlib.figure.Figure`; :func:`save` writes it as PNG and PDF."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no screen is needed
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.collections import PolyCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Ellipse, Patch
+from matplotlib.patches import Polygon as PolygonPatch
+from matplotlib.ticker import MaxNLocator, MultipleLocator
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "bound_figure",
+    "comparison_figure",
+    "det_j_figure",
+    "draw_bound_frontier",
+    "draw_keep_out",
+    "margin_outline",
+    "pareto_figure",
+    "save",
+    "secrecy_tradeoff_figure",
+    "trajectory_figure",
+]
+
+_NOMINAL_STYLE = {"color": "black", "linestyle": "--"}
+#: The unit of det J: the FIM of a position in metres is in m^-2, its 2x2 determinant in m^-4.
+DET_J_UNIT = r"m$^{-4}$"
+DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
+
+
+def _style(label: str, k: int) -> dict[str, object]:
+    if label == "nominal":
+        return dict(_NOMINAL_STYLE)
+    return {"color": f"C{k}", "linestyle": "-", "marker": "o", "markersize": 3}
+
+
+def _integer_ticks(ax: Axes, steps: int) -> None:
+    """One tick per time step (at most about a dozen), integers only."""
+    if steps <= 12:
+        ax.xaxis.set_major_locator(MultipleLocator(1))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlim(-0.3, steps + 0.3)
+
+
+def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
+    """The 1-sigma ellipse of a cloud of points ``(R, 2)`` (None for fewer than two points)."""
+    if xy.shape[0] < 2:
+        return None
+    cov = np.cov(xy, rowvar=False)
+    eigval, eigvec = np.linalg.eigh(cov)
+    eigval = np.clip(eigval, 0.0, None)
+    angle = float(np.degrees(np.arctan2(eigvec[1, 1], eigvec[0, 1])))
+    return Ellipse(
+        (float(xy[:, 0].mean()), float(xy[:, 1].mean())),
+        2.0 * float(np.sqrt(eigval[1])),
+        2.0 * float(np.sqrt(eigval[0])),
+        angle=angle,
+        facecolor=color,
+        edgecolor=color,
+        alpha=0.12,
+        linewidth=0.6,
+    )
+
+
+#: Keep-out zones: hatched light red, the margin a dashed outline around each.
+_ZONE_STYLE = {"facecolor": "#f6c9c9", "edgecolor": "#c0392b", "hatch": "///", "linewidth": 1.0}
+_MARGIN_STYLE = {"fill": False, "edgecolor": "#c0392b", "linestyle": "--", "linewidth": 0.9}
+
+
+def margin_outline(vertices: ArrayLike, margin: float, points_per_vertex: int = 16) -> FloatArray:
+    """The boundary ``(K, 2)`` of a convex polygon grown by ``margin``: the points at distance
+    ``margin`` from it (its edges moved out along their normals, joined by arcs about the
+    vertices). ``vertices`` counter-clockwise, as :class:`locsec.models.safety.Polygon` stores
+    them."""
+    v = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    edges = np.roll(v, -1, axis=0) - v
+    heading = np.arctan2(-edges[:, 0], edges[:, 1])  # outward normal of each edge (ccw)
+    out = []
+    for k in range(len(v)):
+        start, stop = heading[k - 1], heading[k]
+        stop = start + np.mod(stop - start, 2 * np.pi)  # turn counter-clockwise
+        angle = np.linspace(start, stop, points_per_vertex)
+        out.append(v[k] + margin * np.stack([np.cos(angle), np.sin(angle)], axis=1))
+    return np.concatenate(out)
+
+
+def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
+    """Draw the keep-out zones of ``safety`` (a :class:`locsec.models.safety.Safety`): each disc or
+    convex polygon hatched light red, its margin as a dashed outline (none for margin 0).
+    Returns the patches added (zones first)."""
+    from locsec.models.safety import Disc  # local: plotting takes plain values otherwise
+
+    zones, margins = [], []
+    margin = float(safety.margin)
+    for k, zone in enumerate(safety.keep_out):
+        label = "keep-out zone" if k == 0 else None
+        edge = f"margin {margin:g} m" if k == 0 else None
+        if isinstance(zone, Disc):
+            zones.append(Circle(zone.center, zone.radius, label=label, **_ZONE_STYLE))
+            if margin > 0:
+                margins.append(
+                    Circle(zone.center, zone.radius + margin, label=edge, **_MARGIN_STYLE)
+                )
+        else:
+            zones.append(PolygonPatch(zone.vertices, closed=True, label=label, **_ZONE_STYLE))
+            if margin > 0:
+                outline = margin_outline(zone.vertices, margin)
+                margins.append(PolygonPatch(outline, closed=True, label=edge, **_MARGIN_STYLE))
+    for patch in (*zones, *margins):
+        patch.set_zorder(1)
+        ax.add_patch(patch)
+    return [*zones, *margins]
+
+
+def trajectory_figure(
+    trajectories: Mapping[str, ArrayLike],
+    nodes: ArrayLike,
+    title: str = "",
+    runs: Mapping[str, ArrayLike] | None = None,
+    spread: Literal["ellipses", "runs"] = "ellipses",
+    safety: Any = None,
+) -> Figure:
+    """Mean trajectories, the nodes, start and end, and the spread of the runs (Fig. 2(a)).
+
+    Parameters
+    ----------
+    trajectories : mapping of str to array_like, shape (T+1, 2)
+        Mean position at each step, by label.
+    nodes : array_like, shape (S, 2)
+    title : str
+    runs : mapping of str to array_like, shape (R, T+1, 2), optional
+        Every run's positions, by label (the same labels): drawn as the 1-sigma ellipse of the
+        position at each step (``spread="ellipses"``) or as faint individual runs
+        (``spread="runs"``).
+    spread : {"ellipses", "runs"}
+    safety : locsec.models.safety.Safety, optional
+        The scenario's safety constraints: its keep-out zones are drawn (:func:`draw_keep_out`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = plt.subplots(figsize=(7.4, 4.8), layout="constrained")
+    if safety is not None and safety.keep_out:
+        draw_keep_out(ax, safety)
+    nodes = np.asarray(nodes, dtype=float).reshape(-1, 2)
+    ax.scatter(
+        nodes[:, 0],
+        nodes[:, 1],
+        marker="h",
+        s=140,
+        color="dimgrey",
+        edgecolor="black",
+        label="nodes",
+        zorder=4,
+    )
+    n_runs = 0
+    for k, (label, xy) in enumerate(trajectories.items()):
+        xy = np.asarray(xy, dtype=float)
+        style = _style(label, k)
+        ax.plot(xy[:, 0], xy[:, 1], label=label, zorder=3, **style)
+        if runs is not None and label in runs:
+            every = np.asarray(runs[label], dtype=float)
+            n_runs = max(n_runs, every.shape[0])
+            if spread == "runs":
+                for run in every:
+                    ax.plot(run[:, 0], run[:, 1], color=style["color"], alpha=0.08, lw=0.6)
+            else:
+                for t in range(every.shape[1]):
+                    patch = _sigma_ellipse(every[:, t], style["color"])
+                    if patch is not None:
+                        ax.add_patch(patch)
+    first = [np.asarray(xy, dtype=float) for xy in trajectories.values()]
+    if first:
+        start = first[0][0]
+        ends = np.array([xy[-1] for xy in first])
+        ax.plot(
+            *start,
+            linestyle="none",
+            marker="s",
+            markersize=9,
+            color="black",
+            markerfacecolor="white",
+            markeredgewidth=1.5,
+            label="start (t = 0)",
+            zorder=5,
+        )
+        ax.plot(
+            ends[:, 0],
+            ends[:, 1],
+            linestyle="none",
+            marker="X",
+            markersize=9,
+            color="black",
+            markerfacecolor="gold",
+            label=f"end (t = {first[0].shape[0] - 1})",
+            zorder=5,
+        )
+    handles, labels = ax.get_legend_handles_labels()
+    if n_runs:
+        what = "1σ ellipse of the position at each t" if spread == "ellipses" else "each run"
+        handles.append(Patch(facecolor="grey", alpha=0.25, edgecolor="grey"))
+        labels.append(f"shaded: {what}\n({n_runs} runs)")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.set_title(title or "Mean trajectories")
+    return fig
+
+
+def det_j_figure(
+    curves: Mapping[str, ArrayLike],
+    errors: Mapping[str, ArrayLike] | None = None,
+    title: str = "",
+    runs: int | None = None,
+) -> Figure:
+    """Mean ``det J`` against time (Fig. 2(b)), with a band of +-1 standard error if given.
+
+    Parameters
+    ----------
+    curves : mapping of str to array_like, shape (T+1,)
+        Mean ``det J(p_t)`` by label.
+    errors : mapping of str to array_like, shape (T+1,), optional
+        Standard error of each mean (a band of +-1 around it; give one for the nominal curve too).
+    title : str
+    runs : int, optional
+        Runs ``R`` behind the means, named in the legend's band entry.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = plt.subplots(figsize=(7.4, 3.8), layout="constrained")
+    steps = 0
+    banded = False
+    for k, (label, values) in enumerate(curves.items()):
+        values = np.asarray(values, dtype=float)
+        t = np.arange(values.size)
+        steps = max(steps, values.size - 1)
+        style = _style(label, k)
+        ax.plot(t, values, label=label, **style)
+        if errors is not None and label in errors:
+            err = np.asarray(errors[label], dtype=float)
+            ax.fill_between(t, values - err, values + err, alpha=0.15, color=style["color"], lw=0)
+            banded = True
+    handles, labels = ax.get_legend_handles_labels()
+    if banded:
+        handles.append(Patch(facecolor="grey", alpha=0.3))
+        over = f"over {runs} runs" if runs else "of the mean"
+        labels.append(f"band: ±1 standard error {over}")
+    ax.set_xlabel("time step t")
+    ax.set_ylabel(DET_J_LABEL)
+    _integer_ticks(ax, max(steps, 1))
+    ax.grid(alpha=0.3)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.set_title(title or "Adversary's Fisher information")
+    return fig
+
+
+def secrecy_tradeoff_figure(
+    alphas: Sequence[float], psi: Sequence[float], chi: Sequence[float]
+) -> Figure:
+    """psi (left axis, dashed red) and chi (right axis, solid blue) against alpha (Fig. 3)."""
+    fig, ax = plt.subplots(figsize=(5.6, 3.8), layout="constrained")
+    ax.plot(alphas, psi, "r--o", label=r"$\psi$")
+    ax.set_xticks(list(alphas))
+    ax.set_xlabel(r"secrecy parameter $\alpha$")
+    ax.set_ylabel(
+        r"$\psi$: largest reduction of mean $\det\,\mathbf{J}$ (" + DET_J_UNIT + ")",
+        color="tab:red",
+    )
+    ax.tick_params(axis="y", colors="tab:red")
+    right = ax.twinx()
+    right.plot(alphas, chi, "b-s", label=r"$\chi$")
+    right.set_ylabel(r"$\chi$: largest mean-trajectory change (m)", color="tab:blue")
+    right.tick_params(axis="y", colors="tab:blue")
+    ax.grid(alpha=0.3)
+    ax.set_title("Effect of the secrecy parameter")
+    return fig
+
+
+def pareto_figure(
+    curves: Mapping[str, tuple[ArrayLike, ArrayLike]],
+    points: Mapping[str, tuple[float, float]],
+    xlabel: str,
+    ylabel: str = r"$\sum_t$ mean $\det\,\mathbf{J}$ (" + DET_J_UNIT + ")",
+    ax: Axes | None = None,
+    alphas: Mapping[str, Sequence[float]] | None = None,
+) -> Figure:
+    """Secrecy against deviation: each controller's settings as points, labelled with alpha.
+
+    The points are not joined: the objectives are not monotone in alpha, so a line through them
+    would draw a zigzag that no setting attains.
+
+    Parameters
+    ----------
+    curves : mapping of str to (x, y)
+        Per controller, the deviation (x) and the secrecy cost (y) of each alpha.
+    points : mapping of str to (float, float)
+        Reference policies (``nominal``, ``random``), drawn as single markers.
+    xlabel, ylabel : str
+    ax : matplotlib.axes.Axes, optional
+        Draw into this axes (default: a new figure).
+    alphas : mapping of str to sequence of float, optional
+        Per controller, the alpha of each point, written next to it.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5.6, 4.4), layout="constrained")
+    else:
+        fig = ax.figure
+    markers = {"taylor": "o", "exact": "s", "horizon": "^", "expected": "D"}
+    for k, (label, (x, y)) in enumerate(curves.items()):
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        ax.scatter(
+            x,
+            y,
+            color=f"C{k % 10}",
+            marker=markers.get(label.split(" ")[0], "o"),
+            s=18,
+            label=label,
+            zorder=3,
+        )
+        if alphas is not None and label in alphas:
+            for xi, yi, a in zip(x, y, alphas[label], strict=True):
+                ax.annotate(
+                    f"{a:g}",
+                    (xi, yi),
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                    fontsize=5,
+                    color=f"C{k % 10}",
+                )
+    ref_markers = {"nominal": ("black", "*"), "random": ("grey", "X")}
+    for label, (x, y) in points.items():
+        color, marker = ref_markers.get(label, ("purple", "D"))
+        ax.scatter([x], [y], color=color, marker=marker, s=90, zorder=4, label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, title="numbers: α" if alphas else None, title_fontsize=7)
+    return fig
+
+
+#: The two panels of :func:`comparison_figure`: the column of the deviation and its axis label.
+PARETO_PANELS = (
+    ("chi", r"$\chi$: largest mean-trajectory change (m)"),
+    ("effort", r"effort: mean $\sum_t \|\delta_t\|^2$"),
+)
+
+
+def comparison_figure(
+    series: Mapping[str, Sequence[Mapping[str, float]]],
+    references: Mapping[str, Mapping[str, float]],
+) -> Figure:
+    """Secrecy (``sum_det_j``) against deviation (``chi``, ``effort``): the ``compare`` figure.
+
+    Parameters
+    ----------
+    series : mapping of str to sequence of mapping
+        Per controller setting (its label), one row per alpha with the keys ``alpha``,
+        ``sum_det_j``, ``chi`` and ``effort`` (the columns of ``compare.csv``).
+    references : mapping of str to mapping
+        The reference policies' rows (``nominal``, ``random``), without alpha.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two panels (against chi and against effort, symmetric-log x axes), each point labelled
+        with its alpha.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(13.0, 5.4), layout="constrained")
+    for ax, (column, xlabel) in zip(axes, PARETO_PANELS, strict=True):
+        curves = {
+            k: ([r[column] for r in rows], [r["sum_det_j"] for r in rows])
+            for k, rows in series.items()
+        }
+        alphas = {k: [r["alpha"] for r in rows] for k, rows in series.items()}
+        points = {k: (r[column], r["sum_det_j"]) for k, r in references.items()}
+        pareto_figure(curves, points, xlabel, ax=ax, alphas=alphas)
+        ax.set_xscale("symlog", linthresh=1.0)
+    fig.suptitle("Secrecy against deviation (lower left is better; numbers: α)")
+    return fig
+
+
+def secrecy_figure(
+    by_adversary: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]],
+    nominal: Mapping[str, Mapping[str, Any]],
+) -> Figure:
+    """The adversary's real error against deviation: final-position RMSE over ``chi``, one
+    panel per adversary, one curve per controller setting (its points labelled with alpha).
+
+    Parameters
+    ----------
+    by_adversary : mapping
+        ``adversary -> {setting label -> rows}``, rows with ``alpha``, ``chi``, ``final_rmse``
+        and ``final_rmse_se`` (the columns of ``compare.csv``).
+    nominal : mapping
+        ``adversary -> the nominal policy's row``, drawn as a dashed horizontal line.
+    """
+    n = max(1, len(by_adversary))
+    cols = min(3, n)
+    rows_ = -(-n // cols)
+    fig, axes = plt.subplots(
+        rows_, cols, figsize=(5.0 * cols + 1.0, 4.4 * rows_), layout="constrained", squeeze=False
+    )
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    for ax, (adversary, series) in zip(flat, by_adversary.items(), strict=False):
+        for label, rows in series.items():
+            rows = sorted(rows, key=lambda r: r["chi"])
+            chi = [r["chi"] for r in rows]
+            err = [r["final_rmse"] for r in rows]
+            se = [r.get("final_rmse_se") or 0.0 for r in rows]
+            line = ax.errorbar(chi, err, yerr=se, marker="o", ms=3, capsize=2, label=label)
+            for r in rows:
+                ax.annotate(
+                    f"{r['alpha']:g}",
+                    (r["chi"], r["final_rmse"]),
+                    fontsize=6,
+                    color=line[0].get_color(),
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                )
+        if adversary in nominal:
+            ax.axhline(nominal[adversary]["final_rmse"], color="k", ls="--", lw=1, label="nominal")
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(left=0.0)
+        ax.set_xlabel("χ: largest deviation of the mean path (m)")
+        ax.set_ylabel("adversary's final-position RMSE (m)")
+        ax.set_title(f"adversary: {adversary}")
+        ax.grid(True, alpha=0.3)
+    flat[0].legend(fontsize=7, loc="best")
+    fig.suptitle("The adversary's real error against deviation (upper left is better; numbers: α)")
+    return fig
+
+
+def _frontier(
+    bound: Any, target: str, arrive: bool
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """Budgets, ratios and bounds (m) of one frontier, and the nominal bound (m), from a
+    :class:`~locsec.studies.bound.MissionBound` or its :meth:`to_json` dict."""
+    data = bound if isinstance(bound, Mapping) else bound.to_json()
+    if target not in data["targets"]:
+        raise ValueError(f"target {target!r} was not solved (targets: {data['targets']})")
+    want = data["arrive_within"] if arrive else None
+    if arrive and want is None:
+        raise ValueError("the bound was solved without arrival only (no arrive_within)")
+    points = [p for p in data["points"] if p["target"] == target and p["arrive_within"] == want]
+    points.sort(key=lambda p: p["deviation"])
+    nominal = data["nominal_final_bound" if target == "final" else "nominal_mean_bound"]
+    return (
+        np.array([p["deviation"] for p in points], dtype=float),
+        np.array([p["ratio"] for p in points], dtype=float),
+        np.array([p["bound"] for p in points], dtype=float),
+        float(nominal),
+    )
+
+
+def draw_bound_frontier(
+    ax: Axes,
+    bound: Any,
+    target: Literal["final", "mean"] = "final",
+    arrive: bool = False,
+    value: Literal["ratio", "bound"] = "ratio",
+    label: str | None = None,
+    color: Any = "0.25",
+    shade: bool = True,
+) -> Any:
+    """Draw the open-loop frontier of :func:`locsec.studies.mission_bound` on ``ax``.
+
+    The line is the optimum of the adversary's posterior position bound at each per-run
+    deviation budget (x: the budget in m); above it, shaded, the region no path of the mission
+    reaches ("beyond reach"). Closed-loop points (a controller's final RMSE ratio against its
+    per-run deviation) drawn on the same axes sit below the line or, where the adversary's
+    filter does worse than its bound, above it.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    bound : MissionBound or dict
+        The result, or its :meth:`~locsec.studies.MissionBound.to_json` dict (e.g.
+        ``bound.json`` read back).
+    target : {"final", "mean"}
+        The final bound or the mean bound over ``t = 1..T``.
+    arrive : bool
+        The frontier with arrival (``arrive_within``) instead of the one without.
+    value : {"ratio", "bound"}
+        The y-axis: the ratio to the nominal path's bound, or the bound in metres.
+    label, color : optional
+        The line's legend label (default ``"bound, final, arrive within R m"`` or similar)
+        and colour.
+    shade : bool
+        Shade the region beyond reach.
+
+    Returns
+    -------
+    matplotlib.lines.Line2D
+        The frontier line.
+    """
+    budgets, ratios, bounds, _ = _frontier(bound, target, arrive)
+    y = ratios if value == "ratio" else bounds
+    data = bound if isinstance(bound, Mapping) else bound.to_json()
+    where = f"arrive within {data['arrive_within']:g} m" if arrive else "no arrival"
+    if label is None:
+        label = f"bound of what is possible ({target}, {where})"
+    (line,) = ax.plot(budgets, y, color=color, lw=1.6, marker=".", ms=4, label=label)
+    if shade:
+        # Up to far above any axis limit, without widening the data limits: the region beyond
+        # reach fills whatever y-range the points drawn on top of it need.
+        top = np.full_like(y, 1e3 * max(1.0, float(np.max(np.abs(y)))))
+        vertices = np.concatenate([np.stack([budgets, y], 1), np.stack([budgets, top], 1)[::-1]])
+        ax.add_collection(
+            PolyCollection(
+                [vertices],
+                facecolors=line.get_color(),
+                alpha=0.10,
+                lw=0,
+                label=f"beyond reach ({where})",
+            ),
+            autolim=False,
+        )
+    return line
+
+
+def bound_figure(bound: Any) -> Figure:
+    """``bound.png``: the frontier of each target, without and with arrival, as ratios to the
+    nominal path's bound against the per-run deviation budget (one panel per target)."""
+    data = bound if isinstance(bound, Mapping) else bound.to_json()
+    targets = list(data["targets"])
+    fig, axes = plt.subplots(
+        1,
+        len(targets),
+        figsize=(5.2 * len(targets) + 0.6, 4.2),
+        layout="constrained",
+        squeeze=False,
+    )
+    for ax, target in zip(axes[0], targets, strict=True):
+        modes = [False] + ([True] if data["arrive_within"] is not None else [])
+        for k, arrive in enumerate(modes):
+            draw_bound_frontier(ax, data, target, arrive, color=f"C{k}")
+        ax.axhline(1.0, **_NOMINAL_STYLE, lw=1, label="nominal path")
+        what = "final bound b_T" if target == "final" else "mean bound over t = 1..T"
+        ax.set_xlabel("per-run deviation budget max_t ||p_t - p_t^nom|| (m)")
+        ax.set_ylabel(f"{what} / nominal's")
+        ax.set_title(f"target: {target}")
+        ax.set_xlim(left=0.0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle(
+        f"{data['scenario']}: the open-loop optimum of the adversary's posterior bound "
+        "(drawn prior)"
+    )
+    return fig
+
+
+#: No creation date or software version in the files, so that the same figure gives the same
+#: bytes (the results folders are compared bit for bit).
+_METADATA: dict[str, dict[str, None]] = {
+    "png": {"Software": None},
+    "pdf": {"CreationDate": None, "Creator": None, "Producer": None},
+}
+
+
+def save(fig: Figure, out_dir: str | Path, stem: str) -> list[Path]:
+    """Write ``stem.png`` and ``stem.pdf`` into ``out_dir`` atomically and close the figure."""
+    from locsec.store import atomic_path, inside  # local: io imports nothing from here
+
+    paths = []
+    for ext in ("png", "pdf"):
+        target = inside(out_dir, f"{stem}.{ext}")
+        with atomic_path(target) as tmp:
+            fig.savefig(tmp, dpi=150, format=ext, metadata=_METADATA[ext])
+        paths.append(target)
+        # The layout was computed for the first file: keep it (a second constrained-layout
+        # pass costs as much as the drawing and gives the same positions).
+        fig.set_layout_engine("none")
+    plt.close(fig)
+    return paths

@@ -1,0 +1,859 @@
+"""Closed-loop Monte Carlo rollout: agent, adversary filter and controller, all runs at once.
+
+Timing (Section III): at step ``t`` the agent forms its own estimate ``x_hat_t`` and the
+certainty-equivalent state (the emulated adversary estimate ``x~_t`` or ``x_hat_t``), takes the
+nominal input ``pi_t = pi(t, x_hat_t)`` and the change ``delta_t`` from the controller, and applies
+``u_t = pi_t + delta_t`` (with ``Plant.safety``, after the safety filter: the exact projection
+of the controller's answer onto the step's safe set, built from the agent's own estimate). The
+state moves by eq. (2); the adversary predicts, measures
+``r_{t+1}`` by eq. (1) and updates its particle filter. ``det J`` is recorded at the true position
+for ``t = 0 .. T``.
+
+The agent's emulation of the adversary (footnote 3: it "replicates these estimators") is, by
+default, ``emulation="independent"``: the agent runs its own copy of the adversary's filter, with
+its own particles, on ranges it simulates from its own state estimate with its own noise; it does
+not see the adversary's noise realisations. ``emulation="oracle"`` uses the adversary's own filter
+state instead (an oracle the letter does not assume; locsec 0.1's only mode).
+
+Randomness (:mod:`locsec.core.streams`): runs are split into fixed blocks of 10; each block draws
+from its own generators spawned from ``SeedSequence(seed)``: disturbances, measurement noise, the
+filter (one child per step), the controller, the agent's self-localisation error, and the
+emulation's simulated range noise and filter. Every
+controller sees the same disturbance and measurement-noise draws for the same seed (common random
+numbers), whatever the particle count; the same seed gives bit-identical results, however the runs
+are chunked for memory or spread over threads.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
+from locsec.control.base import Controller, Decision
+from locsec.control.registry import controller_options
+from locsec.core.information import _psd_root, _rollout_pcrb
+from locsec.core.streams import RUN_BLOCK, RunStreams, block_sizes
+from locsec.errors import ValidationError, require_finite
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.mission import (
+    Mission,
+    mission_filter,
+    mission_rows,
+    nominal_path,
+    plans_arrival,
+    terminal_prediction,
+)
+from locsec.models.plant import Plant
+from locsec.models.vehicles import from_cartesian, linearised_pcrb
+
+__all__ = [
+    "EMULATIONS",
+    "Emulation",
+    "Rollout",
+    "adversary_label",
+    "default_chunk_runs",
+    "default_workers",
+    "filter_beliefs",
+    "nominal_path",
+    "observe",
+    "rollout",
+]
+
+FloatArray = NDArray[np.float64]
+Emulation = Literal["independent", "oracle"]
+EMULATIONS: tuple[str, ...] = ("independent", "oracle")
+
+#: Particles x runs per chunk by default: bounds the filter's memory (16 MiB a state array).
+PARTICLE_BUDGET = 2**19
+#: At most this many runs per chunk, so that a 100-run study has chunks for two cores.
+MAX_CHUNK_RUNS = 50
+
+
+def default_chunk_runs(runs: int, n_particles: int) -> int:
+    """Runs simulated together: whole random-stream blocks within ``PARTICLE_BUDGET`` particles.
+
+    Chunking only groups blocks of runs, so it never changes the results.
+    """
+    fit = min(MAX_CHUNK_RUNS, PARTICLE_BUDGET // max(1, n_particles))
+    return max(RUN_BLOCK, fit // RUN_BLOCK * RUN_BLOCK)
+
+
+def default_workers(n_chunks: int) -> int:
+    """Threads for the chunks: the machine's cores (NumPy releases the GIL in its kernels)."""
+    return max(1, min(n_chunks, os.cpu_count() or 1))
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """Everything a Monte Carlo rollout records, with axes runs ``R`` and time.
+
+    Attributes
+    ----------
+    states : ndarray, shape (R, T+1, 4)
+        True states ``(p_x, p_y, v_x, v_y)``.
+    nominal : ndarray, shape (R, T, 2)
+        Nominal inputs ``pi_t``.
+    deltas : ndarray, shape (R, T, 2)
+        Secrecy changes ``delta_t`` (eq. (4)).
+    estimates : ndarray, shape (R, T+1, 4)
+        Adversary MMSE estimates after the measurement of each step (``t = 0``: prior mean),
+        as the filter's :meth:`~locsec.adversary.ParticleFilter.moments` computes them (with
+        its kernel: the compiled one agrees with ``estimate`` to rounding).
+    emulated : ndarray, shape (R, T+1, 4), optional
+        The agent's emulation of those estimates (equal to ``estimates`` for the oracle
+        emulation, and for the baselines that never look at it: nominal and random).
+    det_j : ndarray, shape (R, T+1)
+        ``det J`` at the true position.
+    converged : ndarray of bool, shape (R, T)
+        False where the controller's solver did not meet its optimality measure (iteration
+        limit, or a stuck line search); True for closed-form controllers.
+    stuck : ndarray of bool, shape (R, T)
+        Where the controller's line search found no descent before meeting its tolerance.
+    plan_clearance : ndarray, shape (R, T)
+        Smallest distance from any node of the positions the controller planned at each step
+        (``inf`` for controllers without a plan, or when the plan moves no position).
+    decision_seconds : ndarray, shape (n_chunks, T)
+        Wall time of each batched control decision.
+    controller : str
+    alpha : float
+    ranges : ndarray, shape (R, T, S), optional
+        The adversary's measurements ``r_1 .. r_T`` (eq. (1)), so that other adversaries can
+        filter the same runs (:func:`observe`).
+    covariances : ndarray, shape (R, T+1, 4, 4), optional
+        The adversary filter's posterior covariance after each measurement.
+    smoothed : ndarray, shape (R, T+1, 4), optional
+        The adversary's track after the mission smoothed by Rauch-Tung-Striebel on the Gaussian
+        approximation of its filter (:func:`locsec.adversary.rts_smooth`).
+    infeasible : ndarray of bool, shape (R, T), optional
+        Where the safety constraints (``Plant.safety``) could not all hold at a decision: the
+        safety filter then applied its least-violation change (:mod:`locsec.core.qp`).
+    slack : ndarray, shape (R, T), optional
+        The smallest achievable largest violation at those decisions (0 where feasible), in the
+        units of the change ``delta`` (m/s^2).
+    zone_clearance : ndarray, shape (R, Z), optional
+        Each run's smallest signed distance of the true positions from each keep-out zone
+        (negative: inside), with ``Plant.safety``.
+    adversary : str
+        Which adversary filtered ``estimates``: its input knowledge (``"applied"``,
+        ``"nominal"``, ``"none"``), with ``"+rbpf"`` for the Rao-Blackwellised filter.
+    true_nodes : ndarray, shape (R, S, 2), optional
+        Each run's true node positions, drawn from ``Plant.node_uncertainty`` (the adversary
+        measures and filters with them; ``det_j`` and ``pcrb`` are evaluated at them). None:
+        the nodes are the plant network's, known exactly.
+    node_clearance : ndarray, shape (R, S), optional
+        Each run's closest approach to each node: the smallest distance of the true positions
+        ``p_0 .. p_T`` from node ``j`` (its true position, ``true_nodes`` when drawn). None for
+        hand-built rollouts.
+    twin : ndarray, shape (R, T+1, 4), optional
+        Each run's nominal twin: the true states of the nominal policy (no secrecy change, the
+        same safety filter) on the same disturbances and self-localisation errors, so that a
+        run's effort is measured against its own nominal path
+        (:func:`locsec.sim.metrics.deviation`). For the nominal controller it equals ``states``.
+        None for hand-built rollouts.
+    goal : ndarray, shape (2,), optional
+        The mission's end point (:class:`locsec.models.mission.Mission`; without a mission, the
+        nominal policy's noise-free end point from the start).
+    arrive_within : float
+        The mission's radius around ``goal`` (``inf``: no mission).
+    off_mission : ndarray of bool, shape (R, T), optional
+        With a mission: where the end could not be brought within the terminal-feasible radius
+        at a decision (:func:`locsec.models.mission.mission_filter`).
+    controller_options : dict
+        What the controller ran with beyond ``controller`` and ``alpha``
+        (:func:`locsec.control.registry.controller_options`: its non-default options, ``d_max``,
+        and ``objective``/``target`` where it has them).
+    pcrb : ndarray, shape (R, T+1), optional
+        Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
+        (:mod:`locsec.core.information`): the plant's network and dynamics, the adversary's
+        ``prior_std`` (a std of 0 is exact there, no floor: the recursion runs in covariance
+        form) and an adversary that knows the applied inputs. None for hand-built rollouts.
+        For a wheeled robot: the recursion linearised along the true path
+        (:func:`locsec.models.vehicles.linearised_pcrb`, ``prior_std`` read on ``(p, theta, v)``).
+
+    With a wheeled robot (:mod:`locsec.models.vehicles`) ``states`` are ``(p_x, p_y, theta, v)`` and
+    ``nominal``/``deltas`` are ``(a, omega)`` (bicycle: ``(a, delta_f)``); ``estimates``,
+    ``emulated`` and ``covariances`` are in the adversary filter's own coordinates (its motion
+    model's: ``(p, v)`` for a double-integrator adversary), whose position block ``[..., :2]``
+    is the same; the agent reads such an emulated estimate as ``(p, atan2(v), |v|)``.
+    """
+
+    states: FloatArray
+    nominal: FloatArray
+    deltas: FloatArray
+    estimates: FloatArray
+    det_j: FloatArray
+    converged: NDArray[np.bool_]
+    decision_seconds: FloatArray
+    controller: str
+    alpha: float
+    stuck: NDArray[np.bool_] | None = None
+    plan_clearance: FloatArray | None = None
+    emulated: FloatArray | None = None
+    emulation: str = "oracle"
+    pcrb: FloatArray | None = None
+    ranges: FloatArray | None = None
+    covariances: FloatArray | None = None
+    smoothed: FloatArray | None = None
+    adversary: str = "applied"
+    infeasible: NDArray[np.bool_] | None = None
+    slack: FloatArray | None = None
+    zone_clearance: FloatArray | None = None
+    true_nodes: FloatArray | None = None
+    node_clearance: FloatArray | None = None
+    twin: FloatArray | None = None
+    goal: FloatArray | None = None
+    arrive_within: float = np.inf
+    off_mission: NDArray[np.bool_] | None = None
+    controller_options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.stuck is None:
+            object.__setattr__(self, "stuck", np.zeros(self.converged.shape, dtype=bool))
+        if self.plan_clearance is None:
+            object.__setattr__(self, "plan_clearance", np.full(self.converged.shape, np.inf))
+
+    @property
+    def controls(self) -> FloatArray:
+        """Applied inputs ``u_t = pi_t + delta_t``, shape ``(R, T, 2)``."""
+        return self.nominal + self.deltas
+
+    @property
+    def runs(self) -> int:
+        return int(self.states.shape[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.deltas.shape[1])
+
+    def to_xarray(self, **metadata: Any) -> Any:
+        """This rollout as an ``xarray.Dataset`` with named axes (the ``xarray`` extra): see
+        :func:`locsec.sim.labelled.rollout_to_xarray` (``metadata``: scenario name, TOML text,
+        seed)."""
+        from locsec.sim.labelled import rollout_to_xarray
+
+        return rollout_to_xarray(self, **metadata)
+
+
+def rollout(
+    plant: Plant,
+    controller: Controller,
+    adversary: ParticleFilter,
+    start: ArrayLike,
+    runs: int = 100,
+    seed: int = 0,
+    self_localization_std: float = 0.0,
+    chunk_runs: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    workers: int | None = None,
+    emulation: Emulation = "independent",
+) -> Rollout:
+    """Run ``runs`` closed-loop Monte Carlo runs of one controller.
+
+    Parameters
+    ----------
+    plant : Plant
+        Network, dynamics, nominal policy and number of steps ``T``.
+    controller : Controller
+    adversary : ParticleFilter
+        The adversary's filter; the agent's emulation of it has the same settings (footnote 3).
+    start : array_like, shape (4,)
+        Initial state ``x_0`` (the letter: at rest at the origin).
+    runs : int
+        Monte Carlo runs ``R``.
+    seed : int
+        Root of every random stream (see the module docstring).
+    self_localization_std : float
+        Standard deviation of the agent's own state-estimate error (0: it knows its state).
+    chunk_runs : int, optional
+        Runs simulated together (default :func:`default_chunk_runs`; rounded to whole blocks of
+        10). Results do not depend on it.
+    progress : callable, optional
+        Called with the number of runs finished after each chunk.
+    workers : int, optional
+        Threads that run the chunks (default: the machine's cores). Results do not depend on it.
+    emulation : {"independent", "oracle"}
+        How the agent emulates the adversary's filter (see the module docstring).
+
+    Returns
+    -------
+    Rollout
+    """
+    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
+        raise ValidationError("runs", runs, "must be a positive integer")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValidationError("seed", seed, "must be a non-negative integer")
+    start = np.asarray(start, dtype=float).reshape(-1)
+    if start.shape != (4,):
+        raise ValidationError("start", start, "must have 4 entries (px, py, vx, vy)")
+    require_finite("start", start)
+    if emulation not in EMULATIONS:
+        raise ValidationError("emulation", emulation, "must be 'independent' or 'oracle'")
+    require_finite("self_localization_std", self_localization_std)
+    if self_localization_std < 0:
+        raise ValidationError("self_localization_std", self_localization_std, "must be >= 0")
+    sizes = block_sizes(runs)
+    seeds = np.random.SeedSequence(int(seed)).spawn(len(sizes))
+    plan_plant = planning_plant(plant, controller)
+    per_chunk = max(1, (chunk_runs or default_chunk_runs(runs, adversary.n_particles)) // RUN_BLOCK)
+    chunks = [range(k, min(k + per_chunk, len(sizes))) for k in range(0, len(sizes), per_chunk)]
+    workers = workers or default_workers(len(chunks))
+
+    def one(chunk: range) -> dict[str, FloatArray]:
+        return _rollout_chunk(
+            plant,
+            controller,
+            adversary,
+            start,
+            [sizes[b] for b in chunk],
+            [seeds[b] for b in chunk],
+            self_localization_std,
+            emulation,
+            plan_plant,
+        )
+
+    parts: list[dict[str, FloatArray]] = [{} for _ in chunks]
+    if workers == 1:
+        for k, chunk in enumerate(chunks):
+            parts[k] = one(chunk)
+            if progress is not None:
+                progress(sum(sizes[b] for b in chunk))
+    else:
+        pool = ThreadPoolExecutor(max_workers=workers)
+        try:
+            futures = {pool.submit(one, chunk): k for k, chunk in enumerate(chunks)}
+            for future in as_completed(futures):
+                k = futures[future]
+                parts[k] = future.result()
+                if progress is not None:
+                    progress(sum(sizes[b] for b in chunks[k]))
+        except BaseException:
+            # Ctrl-C (or an error): drop the queued chunks and do not wait for the running ones.
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
+    fields = {
+        name: np.concatenate([p[name] for p in parts])
+        for name in parts[0]
+        if name != "decision_seconds"
+    }
+    if "true_nodes" in fields:
+        fields["true_nodes"] = np.ascontiguousarray(fields["true_nodes"])
+    fields["smoothed"] = _smooth(adversary, plant, fields)
+    mission = active_mission(plant)
+    return Rollout(
+        decision_seconds=np.stack([p["decision_seconds"] for p in parts]),
+        controller=controller.name,
+        alpha=float(controller.settings.alpha),
+        emulation=emulation,
+        adversary=adversary_label(adversary),
+        goal=np.array(mission.goal) if mission else nominal_path(plant, start)[-1, :2],
+        arrive_within=mission.arrive_within if mission else np.inf,
+        controller_options=controller_options(controller),
+        **fields,
+    )
+
+
+def active_mission(plant: Plant) -> Mission | None:
+    """``plant.mission`` when it requires an arrival, else None."""
+    mission = getattr(plant, "mission", None)
+    return None if mission is None or mission.is_free else mission
+
+
+#: Where the zones' first rows leave no feasible change: the changes at whose positions the
+#: barriers are linearised again (radii in the units of delta, times as many angles).
+SAFETY_TRIAL_RADII = (0.5, 1.0, 2.0)
+SAFETY_TRIAL_ANGLES = 8
+
+
+def _applied_change(
+    plant: Plant,
+    safety: Any,
+    mission: Mission | None,
+    t: int,
+    own: FloatArray,
+    nominal: FloatArray,
+    decision: Any,
+    d_max: float,
+    planned: bool,
+    self_std: float,
+) -> tuple[FloatArray, Any, Any, Any]:
+    """The change the agent applies: the controller's answer kept to the mission
+    (:func:`locsec.models.mission.mission_filter`) and made safe (:func:`_safety_filter`), from its
+    own state estimate. Safety comes first: where the mission's rows and the safe set leave no
+    common change, the safe change alone is applied (and the mission flagged).
+
+    Returns the change, the safety filter's infeasible flags and slack (None without safety)
+    and the mission's off flags (None without a mission). Without either, the controller's
+    ``delta`` itself.
+    """
+    if mission is None and safety is None:
+        return decision.delta, None, None, None
+    if safety is None:
+        target = decision.delta if decision.target is None else decision.target
+        delta, off = mission_filter(
+            mission, plant, t, own, nominal, target, d_max, planned, self_std
+        )
+        return delta, None, None, off
+    delta, infeasible, slack = _safety_filter(safety, own, nominal, plant.dynamics, d_max, decision)
+    if mission is None:
+        return delta, infeasible, slack, None
+    pred = terminal_prediction(plant, t, own, nominal, self_std)
+    capped = mission
+    if np.isfinite(d_max) and d_max < mission.correction_max:
+        capped = Mission(mission.arrive_within, mission.goal, d_max)
+    rows = mission_rows(capped, pred, planned)
+    joint, bad, short = _safety_filter(safety, own, nominal, plant.dynamics, d_max, decision, rows)
+    both = ~bad & ~infeasible  # safe and kept to the mission: take it
+    delta[both], slack[both] = joint[both], short[both]
+    return delta, infeasible, slack, pred.off(capped, delta, planned)
+
+
+def _safety_filter(
+    safety: Any,
+    own: FloatArray,
+    nominal: FloatArray,
+    dynamics: Any,
+    d_max: float,
+    decision: Any,
+    extra: tuple[FloatArray, FloatArray] | None = None,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """The change applied under ``safety``: the projection of the controller's
+    ``Decision.target`` (else its ``delta``) onto the step's safe set (discrete-time HO-CBF
+    rows, speed and input limits and the box D; :mod:`locsec.models.safety`), exactly, for every run
+    (:func:`locsec.core.qp.solve_qp`). ``extra`` rows ``(A, b)`` (the mission's) join the
+    safe set. Rows that cannot all hold get the least-violation change, flagged. Returns the
+    change, the flags and the slack."""
+    from locsec.core.qp import solve_qp
+
+    def joined(cons: Any, runs: Any = slice(None)) -> Any:
+        if extra is None:
+            return cons
+        a = np.concatenate([cons.A, extra[0][runs]], axis=1)
+        return cons._replace(A=a, b=np.concatenate([cons.b, extra[1][runs]], axis=1))
+
+    cons = joined(safety.constraints(own, nominal, dynamics, d_max))
+    target = decision.delta if decision.target is None else decision.target
+    result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper)
+    delta, infeasible, slack = result.delta, result.infeasible.copy(), result.slack.copy()
+    # A zone's row is its barrier's tangent at the nominal prediction. Where those rows leave no
+    # feasible change (e.g. the prediction lies past a disc's centre, so the tangent points
+    # through it), the tangents at other changes are tried: the least-violation change, then a
+    # circle of changes (a symmetric approach keeps the least violation on the symmetry line).
+    # Any tangent is a sufficient condition (the signed distance is convex), so a feasible answer
+    # is safe; the one nearest to the controller's target is taken.
+    needs = np.flatnonzero(infeasible & ~cons.conflict)
+    if not safety.keep_out or needs.size == 0:
+        return delta, infeasible | cons.conflict, slack
+    x, pi, goal = own[needs], nominal[needs], target[needs]
+    best = np.full(needs.size, np.inf)
+    found = delta[needs].copy()
+    angles = 2.0 * np.pi * np.arange(SAFETY_TRIAL_ANGLES) / SAFETY_TRIAL_ANGLES
+    circle = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    trials = [delta[needs]] + [
+        np.broadcast_to(r * c, goal.shape) for r in SAFETY_TRIAL_RADII for c in circle
+    ]
+    for at in trials:
+        rows = joined(safety.constraints(x, pi, dynamics, d_max, at=at), needs)
+        second = solve_qp(goal, rows.A, rows.b, rows.lower, rows.upper)
+        distance = np.linalg.norm(second.delta - goal, axis=-1)
+        take = ~second.infeasible & (distance < best)
+        found[take], best[take] = second.delta[take], distance[take]
+    ok = np.isfinite(best)
+    delta[needs[ok]], slack[needs[ok]], infeasible[needs[ok]] = found[ok], 0.0, False
+    return delta, infeasible | cons.conflict, slack
+
+
+def adversary_label(adversary: Any) -> str:
+    """``"applied"``, ``"nominal"`` or ``"none"`` (the input knowledge), ``+rbpf`` for the
+    Rao-Blackwellised filter."""
+    label = str(adversary.input_knowledge)
+    return label + "+rbpf" if isinstance(adversary, RaoBlackwellisedFilter) else label
+
+
+def _smooth(adversary: Any, plant: Plant, fields: dict[str, FloatArray]) -> FloatArray | None:
+    """RTS-smoothed means of the adversary's track (see :attr:`Rollout.smoothed`), smoothed with
+    the adversary's own motion model; None for a nonlinear one (the smoother is linear)."""
+    if not isinstance(adversary.dynamics, DoubleIntegrator):
+        return None
+    inputs = adversary.filter_input(fields["nominal"] + fields["deltas"], fields["nominal"])
+    q = motion_noise(adversary.dynamics, adversary.input_knowledge, adversary.unknown_input_std)
+    # A particle covariance is PSD up to rounding of the squared coordinates (far from the origin
+    # with a collapsed cloud its smallest eigenvalue can be -1e-4): clip to the PSD cone.
+    root = _psd_root(fields["covariances"])
+    cov = root @ np.swapaxes(root, -1, -2)
+    return rts_smooth(fields["estimates"], cov, inputs, adversary.dynamics, q).means
+
+
+def observe(
+    result: Rollout, plant: Plant, adversary: Any, seed: int, smooth: bool = True
+) -> Rollout:
+    """The same runs as seen by another adversary: ``result`` with its ``estimates``,
+    ``covariances``, ``smoothed`` and ``adversary`` replaced.
+
+    The new adversary filters the recorded measurements ``result.ranges`` of the recorded
+    true paths with the inputs its knowledge gives it, drawing its particles from the same
+    random streams as the rollout's own adversary (common random numbers; the same filter and
+    seed give back ``result``'s estimates bit for bit). The agent's trajectory is not changed:
+    it planned against the rollout's adversary, and this one only watches.
+
+    Parameters
+    ----------
+    result : Rollout
+        A rollout made by :func:`rollout` (it records ``ranges``).
+    plant : Plant
+        The plant of that rollout.
+    adversary : ParticleFilter or RaoBlackwellisedFilter
+    seed : int
+        The rollout's seed.
+    smooth : bool
+        Also compute the smoothed track.
+    """
+    runs, steps = result.runs, result.steps
+    estimates = np.empty((runs, steps + 1, 4))
+    covariances = np.empty((runs, steps + 1, 4, 4))
+    for t, (_, mean, cov) in enumerate(_beliefs(result, adversary, seed, moments=True)):
+        estimates[:, t], covariances[:, t] = mean, cov
+    fields = {
+        "nominal": result.nominal,
+        "deltas": result.deltas,
+        "estimates": estimates,
+        "covariances": covariances,
+    }
+    smoothed = _smooth(adversary, plant, fields) if smooth else None
+    return replace(
+        result,
+        estimates=estimates,
+        covariances=covariances,
+        smoothed=smoothed,
+        adversary=adversary_label(adversary),
+    )
+
+
+def filter_beliefs(result: Rollout, adversary: Any, seed: int) -> Iterator[Any]:
+    """The adversary's filter belief at each step ``t = 0 .. T`` of ``result``'s runs.
+
+    The filter of :func:`observe`: ``adversary`` filters the recorded measurements
+    ``result.ranges`` with the inputs its knowledge gives it, drawing its particles from the
+    rollout's own random streams (stream 2 of each block, one child per step; the prior centres
+    from stream 7), so that the rollout's adversary and seed give back its beliefs bit for bit.
+    Yields the belief after ``init`` (``t = 0``), then after each step's measurement.
+
+    Parameters
+    ----------
+    result : Rollout
+        A rollout made by :func:`rollout` (it records ``ranges``).
+    adversary : ParticleFilter or RaoBlackwellisedFilter
+    seed : int
+        The rollout's seed.
+
+    Yields
+    ------
+    FilterState or RaoBlackwellisedState
+        Particles ``(R, N, 4)`` and log-weights ``(R, N)`` of every run.
+    """
+    for belief, _, _ in _beliefs(result, adversary, seed, moments=False):
+        yield belief
+
+
+def _beliefs(
+    result: Rollout, adversary: Any, seed: int, moments: bool
+) -> Iterator[tuple[Any, Any, Any]]:
+    """:func:`filter_beliefs`'s beliefs, each with its estimate and covariance if ``moments``
+    (a locsec filter's :meth:`~locsec.adversary.ParticleFilter.step_and_moments`: with the
+    compiled kernel, in the step's own pass; another adversary's ``estimate`` and
+    ``covariance``)."""
+    if result.ranges is None:
+        raise ValidationError("result.ranges", None, "is not recorded in this rollout")
+    runs, steps = result.runs, result.steps
+    sizes = block_sizes(runs)
+    children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
+    filter_rngs = _step_streams(children, 2, sizes, steps)
+    center = _prior_centres(adversary, children, sizes, runs)
+    measuring = adversary
+    if result.true_nodes is not None:  # the adversary filters with its own true nodes
+        measuring = _with_true_nodes(adversary, result.true_nodes)
+
+    belief = measuring.init(filter_rngs[0], runs, center)
+    yield (belief, *(_moments(adversary, belief) if moments else (None, None)))
+    for t in range(steps):
+        filter_input = adversary.filter_input(result.controls[:, t], result.nominal[:, t])
+        args = (belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
+        if moments:
+            belief, mean, cov = _step_and_moments(measuring, *args)
+            yield belief, mean, cov
+        else:
+            belief = measuring.step(*args)
+            yield belief, None, None
+
+
+def _moments(adversary: Any, belief: Any, covariance: bool = True) -> tuple[Any, Any]:
+    """Estimate (and covariance) of ``belief``: a locsec filter's ``moments`` (with its
+    kernel), another adversary's (Stone Soup's) ``estimate`` and ``covariance``."""
+    if isinstance(adversary, ParticleFilter):
+        return adversary.moments(belief, covariance)
+    return adversary.estimate(belief), (adversary.covariance(belief) if covariance else None)
+
+
+def _step_and_moments(
+    adversary: Any, belief: Any, u: Any, ranges: Any, rng: Any, covariance: bool = True
+) -> tuple[Any, Any, Any]:
+    """One step and the new belief's moments: a locsec filter's ``step_and_moments`` (the
+    compiled kernel computes them in the step's pass), else ``step`` then :func:`_moments`."""
+    if isinstance(adversary, ParticleFilter):
+        return adversary.step_and_moments(belief, u, ranges, rng, covariance)
+    new = adversary.step(belief, u, ranges, rng)
+    return (new, *_moments(adversary, new, covariance))
+
+
+def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
+    """The plant a controller decides with: ``plant`` with the network it plans against.
+
+    With uncertain nodes (``plant.node_uncertainty``) and ``controller.settings.nodes`` set to
+    ``"expected"`` or ``"worst"``, the network is a :class:`locsec.models.uncertain.NetworkEnsemble`
+    of ``node_draws`` node sets drawn from ``seed`` (0 for every rollout and for the
+    environment's controller policies: the agent's plan is a fixed design, independent of the
+    runs' true nodes); otherwise ``plant`` itself (the nominal positions).
+    """
+    settings = getattr(controller, "settings", None)
+    mode = getattr(settings, "nodes", "nominal")
+    if plant.node_uncertainty is None or mode == "nominal":
+        return plant
+    from locsec.models.uncertain import planning_network
+
+    network = planning_network(
+        plant.network,
+        plant.node_uncertainty,
+        mode,
+        settings.node_draws,  # type: ignore[union-attr]
+        settings.worst_power,  # type: ignore[union-attr]
+        seed,
+    )
+    return replace(plant, network=network)
+
+
+def _with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
+    """``adversary`` measuring with each run's true nodes ``(R, S, 2)``."""
+    from locsec.models.uncertain import RunNetwork
+
+    if not isinstance(adversary, ParticleFilter | RaoBlackwellisedFilter):
+        raise ValidationError(
+            "adversary",
+            type(adversary).__name__,
+            "filters with one node set; with uncertain nodes (a node set per run) use locsec's "
+            "ParticleFilter or RaoBlackwellisedFilter",
+        )
+    return replace(adversary, network=RunNetwork(adversary.network, true_nodes))
+
+
+def _step_streams(children: list, which: int, sizes: list[int], steps: int) -> list[RunStreams]:
+    """One stream per step ``t = 0..T`` over the blocks, from each block's child ``which``
+    (2: the adversary's filter, 6: the agent's emulation of it)."""
+    seeds = [c[which].spawn(steps + 1) for c in children]
+    return [
+        RunStreams([np.random.default_rng(f[t]) for f in seeds], sizes) for t in range(steps + 1)
+    ]
+
+
+def _prior_centres(
+    adversary: Any, children: list, sizes: list[int], runs: int
+) -> FloatArray | None:
+    """Each run's prior centre (``prior_center="drawn"``), from the rollout's stream 7."""
+    if adversary.prior_center != "drawn":
+        return None
+    stream = RunStreams([np.random.default_rng(c[7]) for c in children], sizes)
+    return adversary.prior_mean + stream.standard_normal((runs, 4)) * adversary.prior_std
+
+
+def _rollout_chunk(
+    plant: Plant,
+    controller: Controller,
+    adversary: ParticleFilter,
+    start: FloatArray,
+    sizes: list[int],
+    seeds: list[np.random.SeedSequence],
+    self_std: float,
+    emulation: Emulation = "independent",
+    plan_plant: Plant | None = None,
+) -> dict[str, FloatArray]:
+    steps = plant.steps
+    net, dyn = plant.network, plant.dynamics
+    plan_plant = plant if plan_plant is None else plan_plant
+    runs = sum(sizes)
+    # disturbance, measurement, filter, controller, self-localisation, emulated ranges and
+    # filter, prior centre, (8: unused here), true nodes. spawn(10)'s first 8 children are
+    # spawn(8)'s: spawning is by index, so adding a stream changes none of the others.
+    children = [s.spawn(10) for s in seeds]
+
+    def streams(which: int) -> RunStreams:
+        return RunStreams([np.random.default_rng(c[which]) for c in children], sizes)
+
+    disturbance = streams(0).standard_normal((runs, steps, 4))
+    meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
+    filter_rngs = _step_streams(children, 2, sizes, steps)
+    ctrl_rng = streams(3)
+    self_err = self_std * streams(4).standard_normal((runs, steps, 4))
+    independent = emulation == "independent" and getattr(controller, "uses_emulation", True)
+    uncertain = plant.node_uncertainty is not None and not plant.node_uncertainty.is_exact
+    if uncertain and emulation == "oracle" and getattr(controller, "uses_emulation", True):
+        raise ValidationError(
+            "emulation",
+            "oracle",
+            "is the adversary's own filter, which uses the true nodes: with uncertain nodes "
+            "the agent would see them; use 'independent'",
+        )
+    if independent:
+        emu_stream = streams(5)
+        emu_noise = emu_stream.standard_normal((runs, steps, net.n_nodes))
+        # The agent's own error at the final step (self_err covers the decision steps only).
+        last_err = self_std * emu_stream.standard_normal((runs, 4))
+        emu_rngs = _step_streams(children, 6, sizes, steps)
+
+    states = np.empty((runs, steps + 1, 4))
+    estimates = np.empty((runs, steps + 1, 4))
+    covariances = np.empty((runs, steps + 1, 4, 4))
+    measured = np.empty((runs, steps, net.n_nodes))
+    emulated = np.empty((runs, steps + 1, 4))
+    nominal = np.empty((runs, steps, 2))
+    deltas = np.empty((runs, steps, 2))
+    converged = np.ones((runs, steps), dtype=bool)
+    stuck = np.zeros((runs, steps), dtype=bool)
+    plan_clearance = np.full((runs, steps), np.inf)
+    decision_seconds = np.empty(steps)
+    safety = plant.safety if plant.safety is not None and not plant.safety.is_empty else None
+    # A double-integrator adversary of a wheeled robot (adversary.motion = "double_integrator").
+    mismatched = isinstance(adversary.dynamics, DoubleIntegrator) and not isinstance(
+        dyn, DoubleIntegrator
+    )
+    infeasible = np.zeros((runs, steps), dtype=bool)
+    slack = np.zeros((runs, steps))
+
+    # Each run's true nodes (the adversary's; the agent knows only their description).
+    truth: Any = net
+    true_nodes = None
+    uncertainty = plant.node_uncertainty
+    if uncertainty is not None and not uncertainty.is_exact:
+        from locsec.models.uncertain import RunNetwork
+
+        true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
+        truth = RunNetwork(net, true_nodes)
+    watcher = adversary if truth is net else _with_true_nodes(adversary, true_nodes)
+
+    mission = active_mission(plant)
+    off_mission = np.zeros((runs, steps), dtype=bool)
+    d_max = controller.settings.d_max
+    planned = plans_arrival(controller)
+    uses_own = getattr(controller, "uses_own_state", False)
+
+    def own_kw(own: FloatArray) -> dict[str, FloatArray]:
+        return {"own": own} if uses_own else {}
+
+    twin = np.empty((runs, steps + 1, 4))
+    twin[:, 0] = start
+    states[:, 0] = start
+    # Each run's prior centre (the agent knows the adversary's prior, not its noise).
+    center = _prior_centres(adversary, children, sizes, runs)
+    belief = adversary.init(filter_rngs[0], runs, center)
+    estimates[:, 0], covariances[:, 0] = _moments(adversary, belief)
+    emu_belief = adversary.init(emu_rngs[0], runs, center) if independent else belief
+    emulated[:, 0] = _moments(adversary, emu_belief, covariance=False)[0]
+    memory = None
+    for t in range(steps):
+        x = states[:, t]
+        own = x + self_err[:, t]
+        pi_t = plant.policy(t, own)
+        x_ce = emulated[:, t] if controller.settings.certainty_equivalent == "adversary" else own
+        if mismatched and x_ce is not own:  # a (p, v) estimate read as (p, theta, v)
+            x_ce = from_cartesian(x_ce)
+        tic = time.perf_counter()
+        decision = controller.decide(
+            plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief, **own_kw(own)
+        )
+        decision_seconds[t] = time.perf_counter() - tic
+        memory = decision.memory
+        if decision.converged is not None:
+            converged[:, t] = decision.converged
+        if decision.stuck is not None:
+            stuck[:, t] = decision.stuck
+        if decision.plan is not None and decision.plan.shape[1] > 0:
+            plan_clearance[:, t] = net.ranges(decision.plan).min(axis=(1, 2))
+        # The mission and the safety filter, from the agent's own state estimate.
+        delta, bad, short, off = _applied_change(
+            plant, safety, mission, t, own, pi_t, decision, d_max, planned, self_std
+        )
+        if bad is not None:
+            infeasible[:, t], slack[:, t] = bad, short
+        if off is not None:
+            off_mission[:, t] = off
+        nominal[:, t] = pi_t
+        deltas[:, t] = delta
+        u = pi_t + delta
+        states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
+        # The nominal twin: the same step with no secrecy change (and the same filters).
+        twin_own = twin[:, t] + self_err[:, t]
+        twin_pi = plant.policy(t, twin_own)
+        zero = Decision(np.zeros_like(twin_pi))
+        twin_delta = _applied_change(
+            plant, safety, mission, t, twin_own, twin_pi, zero, np.inf, False, self_std
+        )[0]
+        twin[:, t + 1] = dyn.step(twin[:, t], twin_pi + twin_delta, disturbance[:, t])
+        ranges = truth.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
+        filter_input = adversary.filter_input(u, pi_t)
+        belief, estimates[:, t + 1], covariances[:, t + 1] = _step_and_moments(
+            watcher, belief, filter_input, ranges, filter_rngs[t + 1]
+        )
+        measured[:, t] = ranges
+        if independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
+            err = self_err[:, t + 1, :2] if t + 1 < steps else last_err[:, :2]
+            emu_ranges = net.sample(states[:, t + 1, :2] + err, noise=emu_noise[:, t])
+            emu_belief, emulated[:, t + 1], _ = _step_and_moments(
+                adversary, emu_belief, filter_input, emu_ranges, emu_rngs[t + 1], False
+            )
+        else:
+            emu_belief = belief
+            emulated[:, t + 1] = estimates[:, t + 1]
+    det_j = truth.det_fim(states[..., :2])
+    safety_fields: dict[str, FloatArray] = {}
+    if safety is not None:
+        safety_fields = {
+            "infeasible": infeasible,
+            "slack": slack,
+            "zone_clearance": safety.signed_distance(states[..., :2]).min(axis=1)
+            if safety.keep_out
+            else np.empty((runs, 0)),
+        }
+    if true_nodes is not None:
+        safety_fields["true_nodes"] = true_nodes
+    if mission is not None:
+        safety_fields["off_mission"] = off_mission
+    if isinstance(dyn, DoubleIntegrator):
+        safety_fields["pcrb"] = _rollout_pcrb(states, truth, dyn, adversary.prior_std)
+    else:  # a wheeled robot: the recursion linearised along the true path
+        safety_fields["pcrb"] = linearised_pcrb(
+            states, nominal + deltas, truth, dyn, adversary.prior_std
+        )
+    return {
+        **safety_fields,
+        "states": states,
+        "nominal": nominal,
+        "deltas": deltas,
+        "estimates": estimates,
+        "covariances": covariances,
+        "ranges": measured,
+        "emulated": emulated,
+        "det_j": det_j,
+        "converged": converged,
+        "stuck": stuck,
+        "plan_clearance": plan_clearance,
+        # Closest approach of each run to each (true) node: min over t = 0..T.
+        "node_clearance": truth.ranges(states[..., :2]).min(axis=1),
+        "twin": twin,
+        "decision_seconds": decision_seconds,
+    }
