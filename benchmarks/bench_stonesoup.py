@@ -38,7 +38,8 @@ from common import median_seconds, write_results
 from locsec.adversary import ParticleFilter
 from locsec.config.scenario import letter_scenario
 from locsec.core import information
-from locsec.sim.rollout import Rollout, observe, rollout
+from locsec.sim.results import Rollout
+from locsec.sim.rollout import observe, rollout
 
 
 def paired_rmse_difference(a: Rollout, b: Rollout) -> dict[str, float]:

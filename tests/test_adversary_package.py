@@ -1,4 +1,4 @@
-"""``locsec.adversary`` is a package: every name the old module had still imports from it."""
+"""``locsec.adversary`` is a package whose top level gives every public name of its filters."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import locsec.adversary as adversary
 from locsec.adversary import bootstrap, rbpf, smoother
 
 
-def test_old_names_still_import():
+def test_the_package_gives_the_bootstrap_modules_public_names():
     for name in (
         "FilterState",
         "InputKnowledge",
@@ -17,7 +17,7 @@ def test_old_names_still_import():
         "effective_sample_size",
         "PriorCenter",
         "FloatArray",
-        "_normalise",
+        "normalise_log_weights",
     ):
         assert getattr(adversary, name) is getattr(bootstrap, name), name
     assert set(bootstrap.__all__) <= set(adversary.__all__)
@@ -35,5 +35,5 @@ def test_new_names_are_exported():
 
 def test_normalise_is_logsumexp_normalisation():
     log_w = np.array([[0.0, -1.0, -1000.0], [5.0, 5.0, 5.0]])
-    out = adversary._normalise(log_w.copy())
+    out = adversary.normalise_log_weights(log_w.copy())
     np.testing.assert_allclose(out, log_w - logsumexp(log_w, axis=1, keepdims=True))

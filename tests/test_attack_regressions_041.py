@@ -176,7 +176,7 @@ def _speed_only_rollout():
 def test_to_xarray_of_a_speed_limit_only_rollout_is_written_by_plain_to_netcdf(tmp_path):
     # was: to_xarray() kept zone_clearance (run, zone=0), which NetCDF-3 cannot read back
     xr = pytest.importorskip("xarray")
-    from locsec.sim.labelled import rollout_from_xarray
+    from locsec.sim.results import rollout_from_xarray
 
     result = _speed_only_rollout()
     assert result.zone_clearance.shape == (2, 0)
@@ -191,7 +191,7 @@ def test_a_damaged_dataset_is_refused_by_name():
     pytest.importorskip("xarray")
     import numpy as np
 
-    from locsec.sim.labelled import rollout_from_xarray
+    from locsec.sim.results import rollout_from_xarray
 
     ds = _speed_only_rollout().to_xarray()
     bad = ds.copy(deep=True)
@@ -366,7 +366,8 @@ def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, capsys):
 def test_a_rollout_read_without_timing_can_be_exported_and_read_again(tmp_path):
     # review: the reader's own "not timed" NaN marker was refused on the second read
     xr = pytest.importorskip("xarray")
-    from locsec.sim.labelled import rollout_from_xarray, rollout_to_xarray, write_netcdf
+    from locsec.sim.labelled import write_netcdf
+    from locsec.sim.results import rollout_from_xarray, rollout_to_xarray
 
     write_netcdf(tmp_path / "a.nc", rollout_to_xarray(_speed_only_rollout(), timing=False))
     once = rollout_from_xarray(xr.load_dataset(tmp_path / "a.nc", engine="scipy"))

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from locsec.core.linalg import psd_sqrt
 from locsec.errors import ValidationError
-from locsec.models.dynamics import DoubleIntegrator, psd_sqrt
+from locsec.models.dynamics import DoubleIntegrator
 
 
 def test_step_equals_matrix_form(rng):

@@ -15,9 +15,10 @@ import pytest
 from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
 from locsec.output.report import experiment_cases
+from locsec.sim import dataset, results
 from locsec.sim import labelled as export
 from locsec.sim.labelled import write_netcdf
-from locsec.sim.rollout import Rollout
+from locsec.sim.results import Rollout
 from locsec.studies import run_experiment, scenario_roller
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,7 +108,7 @@ def _present(optional: dict) -> dict:
 def test_every_rollout_field_is_exported():
     """A new Rollout field must get a variable (or be a scalar attribute): none is dropped."""
     names = {f.name for f in dataclasses.fields(Rollout)}
-    assert names == set(export.VARIABLES) | set(export.SCALARS)
+    assert names == set(dataset.VARIABLES) | set(dataset.SCALARS)
 
 
 def test_dataset_layout(letter_rollout):
@@ -160,8 +161,8 @@ def test_netcdf_round_trip_of_a_rollout(letter_rollout, tmp_path):
     scenario, result = letter_rollout
     meta = export.scenario_metadata(scenario)
     back = _netcdf(result.to_xarray(**meta), tmp_path / "one.nc")
-    _assert_same(export.rollout_from_xarray(back), result)
-    assert export.dataset_metadata(back) == meta
+    _assert_same(results.rollout_from_xarray(back), result)
+    assert dataset.dataset_metadata(back) == meta
     assert back.attrs["scenario_toml"] == scenario.to_toml()
     assert back["converged"].dtype == bool
 
@@ -176,17 +177,17 @@ def test_netcdf_round_trip_keeps_bools_none_fields_and_odd_numbers(tmp_path):
         "nothing": None,
         "ratio": 0.1,
     }
-    ds = export.rollout_to_xarray(result, **meta)
+    ds = results.rollout_to_xarray(result, **meta)
     for name in ("emulated", "pcrb", "covariances", "smoothed"):
         assert name not in ds
     back = _netcdf(ds, tmp_path / "odd.nc")
-    again = export.rollout_from_xarray(back)
+    again = results.rollout_from_xarray(back)
     _assert_same(again, result)
     for name in ("emulated", "pcrb", "covariances", "smoothed"):
         assert getattr(again, name) is None
     assert again.converged.any() and not again.converged.all()
     assert np.signbit(again.states[0, 0, 0])
-    assert export.dataset_metadata(back) == meta
+    assert dataset.dataset_metadata(back) == meta
     assert back.attrs["scenario"] == "α-test ✓"
 
 
@@ -196,7 +197,7 @@ def test_netcdf_round_trip_with_safety_fields(keep_out_rollout, tmp_path):
     ds = result.to_xarray(**export.scenario_metadata(scenario))
     assert ds["zone_clearance"].dims == ("run", "zone")
     assert ds["infeasible"].dims == ("run", "step")
-    _assert_same(export.rollout_from_xarray(_netcdf(ds, tmp_path / "safe.nc")), result)
+    _assert_same(results.rollout_from_xarray(_netcdf(ds, tmp_path / "safe.nc")), result)
 
 
 def test_netcdf_round_trip_with_an_empty_axis(tmp_path):
@@ -204,9 +205,9 @@ def test_netcdf_round_trip_with_an_empty_axis(tmp_path):
     # cannot store as an array (a 0-length dimension is its unlimited one).
     result = _hand_built(zones=0)
     assert result.zone_clearance.shape == (3, 0)
-    back = _netcdf(export.rollout_to_xarray(result), tmp_path / "nozones.nc")
-    assert "zone_clearance" not in back and back.attrs[export.EMPTY_VARIABLES]
-    _assert_same(export.rollout_from_xarray(back), result)
+    back = _netcdf(results.rollout_to_xarray(result), tmp_path / "nozones.nc")
+    assert "zone_clearance" not in back and back.attrs[dataset.EMPTY_VARIABLES]
+    _assert_same(results.rollout_from_xarray(back), result)
     other = dataclasses.replace(result, controller="exact")
     cases = export.case_rollouts(
         _netcdf(
@@ -236,9 +237,9 @@ def test_cli_netcdf_with_speed_limits_only_is_readable(tmp_path, capsys):
 
 def test_without_timing_the_decision_seconds_are_nan(letter_rollout, tmp_path):
     _, result = letter_rollout
-    back = _netcdf(export.rollout_to_xarray(result, timing=False), tmp_path / "nt.nc")
+    back = _netcdf(results.rollout_to_xarray(result, timing=False), tmp_path / "nt.nc")
     assert "decision_seconds" not in back
-    again = export.rollout_from_xarray(back)
+    again = results.rollout_from_xarray(back)
     assert again.decision_seconds.shape == (1, result.steps)
     assert np.isnan(again.decision_seconds).all()
     _assert_same(dataclasses.replace(again, decision_seconds=result.decision_seconds), result)
@@ -249,7 +250,7 @@ def test_cases_round_trip(letter_rollout, tmp_path):
     other = dataclasses.replace(result, states=result.states + 1.0, controller="exact", alpha=2.0)
     labelled = [("nominal", None, result), ("exact H=5", 2.0, other)]
     ds = export.cases_to_xarray(labelled, timing=True, **export.scenario_metadata(scenario))
-    assert ds.sizes["case"] == 2 and ds.attrs["format"] == export.CASES_FORMAT
+    assert ds.sizes["case"] == 2 and ds.attrs["format"] == dataset.CASES_FORMAT
     back = _netcdf(ds, tmp_path / "cases.nc")
     assert list(back["policy"].values) == ["nominal", "exact H=5"]
     assert list(back["controller"].values) == ["taylor", "exact"]
@@ -257,7 +258,7 @@ def test_cases_round_trip(letter_rollout, tmp_path):
     assert [(p, a) for p, a, _ in cases] == [("nominal", None), ("exact H=5", 2.0)]
     _assert_same(cases[0][2], result)
     _assert_same(cases[1][2], other)
-    assert export.dataset_metadata(back) == export.scenario_metadata(scenario)
+    assert dataset.dataset_metadata(back) == export.scenario_metadata(scenario)
 
 
 def test_cases_must_share_their_axes(letter_rollout):
@@ -279,26 +280,26 @@ def test_bad_input_is_refused(letter_rollout):
     pytest.importorskip("xarray")
     _, result = letter_rollout
     with pytest.raises(ValidationError, match="metadata"):
-        export.rollout_to_xarray(result, **{"bad key": 1})
+        results.rollout_to_xarray(result, **{"bad key": 1})
     with pytest.raises(ValidationError, match="reserved"):
-        export.rollout_to_xarray(result, controller="x")
+        results.rollout_to_xarray(result, controller="x")
     with pytest.raises(ValidationError, match=r"metadata\.seq"):
-        export.rollout_to_xarray(result, seq=[1, 2])
+        results.rollout_to_xarray(result, seq=[1, 2])
     with pytest.raises(ValidationError, match="Rollout"):
-        export.rollout_to_xarray("not a rollout")
+        results.rollout_to_xarray("not a rollout")
     cases = export.cases_to_xarray([("nominal", None, result)])
     with pytest.raises(ValidationError, match="format"):
-        export.rollout_from_xarray(cases)
+        results.rollout_from_xarray(cases)
     with pytest.raises(ValidationError, match="format"):
         export.case_rollouts(result.to_xarray())
     with pytest.raises(ValidationError, match="states"):
-        export.rollout_from_xarray(result.to_xarray().drop_vars("states"))
+        results.rollout_from_xarray(result.to_xarray().drop_vars("states"))
 
 
 def test_missing_xarray_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "xarray", None)  # import xarray -> ImportError
     with pytest.raises(LocsecError, match=r"'xarray' extra.*locsec\[xarray\]"):
-        export.require_netcdf()
+        dataset.require_netcdf()
 
 
 # -- trajectories.csv -------------------------------------------------------------------------
@@ -434,7 +435,7 @@ def test_cli_format_netcdf_writes_results_nc(argv, tmp_path, capsys):
     listed = {f["name"] for f in manifest["files"]}
     assert {"results.nc", "trajectories.csv"} <= listed
     ds = xr.load_dataset(out / "results.nc", engine="scipy")
-    assert ds.attrs["format"] == export.CASES_FORMAT
+    assert ds.attrs["format"] == dataset.CASES_FORMAT
     assert list(ds["policy"].values[:2]) == ["nominal", "random"]
     assert ds.sizes["run"] == 10
     assert "decision_seconds" not in ds  # wall times stay in timing.json
@@ -444,7 +445,7 @@ def test_cli_format_netcdf_writes_results_nc(argv, tmp_path, capsys):
     assert len(table) == len(rows)
     for got, want in zip(table[::97], rows[::97], strict=True):
         assert got[0] == want[0] and float(got[4]) == want[4] and float(got[5]) == want[5]
-    meta = export.dataset_metadata(ds)
+    meta = dataset.dataset_metadata(ds)
     assert meta["runs"] == 10 and meta["particles"] == 30 and meta["scenario"] == "letter"
 
 

@@ -17,7 +17,8 @@ from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.network import Network
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout, rollout
+from locsec.sim.results import Rollout
+from locsec.sim.rollout import rollout
 
 NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])  # Section IV of the letter
 SIGMA = np.array([0.5, 1.0, 2.0])
@@ -174,8 +175,8 @@ def test_singular_prior_in_the_rollout_kernel_is_the_limit(network, rng):
     positions = _paths(rng, runs=2)
     states = np.concatenate([positions, np.zeros_like(positions)], axis=-1)
     dyn = DoubleIntegrator(q=0.0)
-    exact = information._rollout_pcrb(states, network, dyn, np.array([1.0, 1.0, 0.0, 0.0]))
-    near = information._rollout_pcrb(states, network, dyn, np.array([1.0, 1.0, 1e-8, 1e-8]))
+    exact = information.rollout_pcrb(states, network, dyn, np.array([1.0, 1.0, 0.0, 0.0]))
+    near = information.rollout_pcrb(states, network, dyn, np.array([1.0, 1.0, 1e-8, 1e-8]))
     assert np.all(np.isfinite(exact))
     np.testing.assert_allclose(exact, near, rtol=1e-6)
 

@@ -112,10 +112,10 @@ def networks(adversary, plant, runs: int, seed: int = 5):
     if plant.node_uncertainty is None:
         return adversary, plant.network
     from locsec.models.uncertain import RunNetwork
-    from locsec.sim.rollout import _with_true_nodes
+    from locsec.sim.rollout import with_true_nodes
 
     true = plant.node_uncertainty.draw_runs(plant.network.nodes, streams(seed), runs)
-    return _with_true_nodes(adversary, true), RunNetwork(plant.network, true)
+    return with_true_nodes(adversary, true), RunNetwork(plant.network, true)
 
 
 def run_both(name, filter_name, steps=6, runs=20, **settings):

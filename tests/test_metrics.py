@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout
+from locsec.sim.results import Rollout
 
 
 def fake(det_j, xy, deltas=None, estimates=None):

@@ -8,7 +8,8 @@ import pytest
 from locsec.config.scenario import letter_scenario
 from locsec.core.information import position_pcrb
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout, rollout
+from locsec.sim.results import Rollout
+from locsec.sim.rollout import rollout
 
 
 def _synthetic(rng, runs=400, steps=5):

@@ -69,7 +69,7 @@ def test_filtered_taylor_step_is_the_exact_constrained_p2(keep_out, rng, d_max):
     # The Taylor controller hands the filter its unclipped step, so the applied change is the
     # solution of the constrained P2 (13) itself, solved independently here by solve_p2 with
     # the same rows (which tests/test_qp.py checks against DAQP).
-    from locsec.sim.rollout import _safety_filter
+    from locsec.sim.rollout import safety_filter
 
     scenario, plant = keep_out
     ctrl = scenario.with_updates({"controller.d_max": d_max}).build_controller(alpha=4.5)
@@ -79,7 +79,7 @@ def test_filtered_taylor_step_is_the_exact_constrained_p2(keep_out, rng, d_max):
     x[:, 2:] = rng.normal(0.5, 0.4, (runs, 2))
     pi = np.tile([0.5, 0.5], (runs, 1))
     decision = ctrl.decide(plant, 2, x, pi, rng)
-    applied, infeasible, _ = _safety_filter(
+    applied, infeasible, _ = safety_filter(
         plant.safety, x, pi, plant.dynamics, ctrl.settings.d_max, decision
     )
     cons = plant.safety.constraints(x, pi, plant.dynamics, ctrl.settings.d_max)

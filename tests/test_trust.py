@@ -14,7 +14,8 @@ import pytest
 from locsec.config.scenario import letter_scenario
 from locsec.core.fisher import det_fim, det_fim_pairwise
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout, rollout
+from locsec.sim.results import Rollout
+from locsec.sim.rollout import rollout
 
 
 @pytest.fixture(scope="module")

@@ -708,9 +708,9 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     out = args.out or str(Path("results") / f"bound-{_safe_name(scenario.name)}")
     _check_out(out)
     if args.ipopt:
-        from locsec.control.nlp import _casadi
+        from locsec.control.nlp import casadi_module
 
-        _casadi()  # a missing CasADi fails now, not after the first frontier
+        casadi_module()  # a missing CasADi fails now, not after the first frontier
     _Context.scenario = scenario
     result = experiments.mission_bound(
         scenario,
@@ -1124,7 +1124,7 @@ def _check_stdout() -> None:
 def _check_format(fmt: str) -> None:
     """``--format netcdf`` needs xarray (the 'xarray' extra): checked before computing."""
     if fmt == "netcdf":
-        from locsec.sim.labelled import require_netcdf
+        from locsec.sim.dataset import require_netcdf
 
         require_netcdf()
 

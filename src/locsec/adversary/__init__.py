@@ -18,10 +18,10 @@ from locsec.adversary.bootstrap import (
     InputKnowledge,
     ParticleFilter,
     effective_sample_size,
+    normalise_log_weights,
 )
 from locsec.adversary.bootstrap import FloatArray as FloatArray
 from locsec.adversary.bootstrap import PriorCenter as PriorCenter
-from locsec.adversary.bootstrap import _normalise as _normalise
 from locsec.adversary.rbpf import RaoBlackwellisedFilter, RaoBlackwellisedState
 from locsec.adversary.smoother import Smoothed, motion_noise, rts_smooth
 
@@ -39,5 +39,6 @@ __all__ = [
     "belief_covariance",
     "effective_sample_size",
     "motion_noise",
+    "normalise_log_weights",
     "rts_smooth",
 ]

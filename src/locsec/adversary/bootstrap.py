@@ -36,12 +36,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import kernels
+from locsec.core.linalg import psd_sqrt
 from locsec.core.resampling import RESAMPLERS, SCHEMES
 from locsec.errors import ValidationError, require_finite
-from locsec.models.dynamics import DoubleIntegrator, psd_sqrt
+from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.network import Network
 
-__all__ = ["FilterState", "InputKnowledge", "ParticleFilter", "effective_sample_size"]
+__all__ = [
+    "FilterState",
+    "InputKnowledge",
+    "ParticleFilter",
+    "effective_sample_size",
+    "normalise_log_weights",
+]
 
 InputKnowledge = Literal["applied", "nominal", "none"]
 #: Input knowledge whose motion model carries an unknown input (``unknown_input_std``): none of
@@ -217,7 +224,7 @@ class ParticleFilter:
         bad = ~np.isfinite(log_w.max(axis=1)) | np.isnan(log_w.sum(axis=1))
         if np.any(bad):
             log_w[bad] = state.log_weights[bad]
-        return FilterState(state.particles, _normalise(log_w))
+        return FilterState(state.particles, normalise_log_weights(log_w))
 
     def update(self, state: FilterState, ranges: ArrayLike) -> FilterState:
         """Bayes update with range measurements ``(R, S)``, eq. (1) (finite: a NaN measurement
@@ -432,7 +439,7 @@ def check_particle_memory(runs: int, n_particles: int) -> None:
     memory.check_memory(estimate, option="locsec.memory.set_memory_limit(gib)")
 
 
-def _normalise(log_w: FloatArray) -> FloatArray:
+def normalise_log_weights(log_w: FloatArray) -> FloatArray:
     """``log_w - logsumexp(log_w, axis=1)``, in place, shifting by the row maximum first."""
     top = log_w.max(axis=1, keepdims=True)
     log_w -= top

@@ -410,8 +410,8 @@ def _weigh_models(px, py, lw_old, lw_new, nodes, r, kind, group, params, group_r
 
 @njit(cache=True, nogil=True)
 def _normalise(lw_old, lw, scratch_w):
-    """Normalise one run's log-weights ``lw`` in place (``bootstrap._normalise``), keeping the
-    previous ones ``lw_old`` where every new one is ``-inf`` or any is NaN
+    """Normalise one run's log-weights ``lw`` in place (``bootstrap.normalise_log_weights``),
+    keeping the previous ones ``lw_old`` where every new one is ``-inf`` or any is NaN
     (``ParticleFilter.reweight``). Leaves ``e = exp(lw - max)`` in ``scratch_w`` and returns
     ``(sum e, sum e^2)``: the effective sample size is ``(sum e)^2 / sum e^2``."""
     n = lw.shape[0]

@@ -41,8 +41,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from locsec.core.linalg import psd_sqrt
 from locsec.errors import ValidationError, require_finite
-from locsec.models.dynamics import DoubleIntegrator, psd_sqrt
+from locsec.models.dynamics import DoubleIntegrator
 
 __all__ = ["Smoothed", "motion_noise", "rts_smooth"]
 

@@ -25,7 +25,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
-def _casadi():
+def casadi_module():
     try:
         import casadi
     except ImportError:  # pragma: no cover - exercised where casadi is missing
@@ -155,7 +155,7 @@ def solve_ipopt(
         The objective ``sum ||delta||^2 + alpha sum_m w_m sum_k det J``.
     success : ndarray of bool, shape (R,)
     """
-    ca = _casadi()
+    ca = casadi_module()
     n_starts, runs, window, _ = starts.shape
     n_samples, n_pos = objective.free_positions.shape[1:3]
     x = ca.SX.sym("delta", window * 2)

@@ -31,9 +31,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 # Trusted inputs inside the solvers' loops: the unchecked kernels (the network checked its arrays).
-from locsec.core.fisher import _det_fim as det_fim
-from locsec.core.fisher import _grad_det_fim as grad_det_fim
-from locsec.core.fisher import _hess_det_fim as hess_det_fim
+from locsec.core.fisher import det_fim_unchecked as det_fim
+from locsec.core.fisher import grad_det_fim_unchecked as grad_det_fim
+from locsec.core.fisher import hess_det_fim_unchecked as hess_det_fim
 from locsec.errors import ValidationError
 from locsec.models.network import Network
 
@@ -42,7 +42,7 @@ __all__ = ["WindowObjective"]
 FloatArray = NDArray[np.float64]
 
 
-def _flat(gain: FloatArray) -> FloatArray:
+def flatten_gain(gain: FloatArray) -> FloatArray:
     """Gains ``(r, K, W, 2, 2)`` as matrices ``(r, K, 2, 2W)`` acting on flat deltas."""
     r, k, w = gain.shape[:3]
     return gain.transpose(0, 1, 3, 2, 4).reshape(r, k, 2, 2 * w)
@@ -50,18 +50,18 @@ def _flat(gain: FloatArray) -> FloatArray:
 
 def _apply(gain: FloatArray, delta: FloatArray) -> FloatArray:
     """``sum_i G[k, i] delta_i`` for gains ``(r, K, W, 2, 2)`` and deltas ``(r, W, 2)``."""
-    return np.matmul(_flat(gain), delta.reshape(delta.shape[0], 1, -1, 1))[..., 0]
+    return np.matmul(flatten_gain(gain), delta.reshape(delta.shape[0], 1, -1, 1))[..., 0]
 
 
-def _pull(gain: FloatArray, g: FloatArray) -> FloatArray:
+def pull_back(gain: FloatArray, g: FloatArray) -> FloatArray:
     """``sum_k G[k, i]^T g_k``: the chain rule back to the deltas, ``(r, W, 2)``."""
-    flat = np.matmul(g[:, :, None, :], _flat(gain))[:, :, 0].sum(axis=1)
+    flat = np.matmul(g[:, :, None, :], flatten_gain(gain))[:, :, 0].sum(axis=1)
     return flat.reshape(gain.shape[0], gain.shape[2], 2)
 
 
 def _sandwich(gain: FloatArray, h: FloatArray) -> FloatArray:
     """``sum_k G[k, i]^T H_k G[k, j]``, shape ``(r, W, 2, W, 2)``."""
-    flat = _flat(gain)
+    flat = flatten_gain(gain)
     out = np.matmul(flat.transpose(0, 1, 3, 2), np.matmul(h, flat)).sum(axis=1)
     r, w = gain.shape[0], gain.shape[2]
     return out.reshape(r, w, 2, w, 2)
@@ -143,17 +143,17 @@ class WindowObjective:
 
     def _det(self, pos: FloatArray) -> FloatArray:
         if self.network is not None:
-            return self.network._det_fim(pos)
+            return self.network.det_fim_unchecked(pos)
         return det_fim(pos, self.nodes, self.rii)
 
     def _grad(self, pos: FloatArray) -> FloatArray:
         if self.network is not None:
-            return self.network._grad_det_fim(pos)
+            return self.network.grad_det_fim_unchecked(pos)
         return grad_det_fim(pos, self.nodes, self.rii)
 
     def _hess(self, pos: FloatArray) -> FloatArray:
         if self.network is not None:
-            return self.network._hess_det_fim(pos)
+            return self.network.hess_det_fim_unchecked(pos)
         return hess_det_fim(pos, self.nodes, self.rii)
 
     @property
@@ -213,20 +213,23 @@ class WindowObjective:
         weights, gain = self.sample_weights[rows], self.gain[rows]
         members = net.members
         totals = np.stack(
-            [np.einsum("rm,rm->r", weights, m._det_fim(pos).sum(axis=-1)) for m in members]
+            [np.einsum("rm,rm->r", weights, m.det_fim_unchecked(pos).sum(axis=-1)) for m in members]
         )
         value, c = net._weights(totals)  # (r,), (K, r)
         if order == 0:
             return (value,)
         grads = np.stack(
-            [_pull(gain, np.einsum("rm,rmkc->rkc", weights, m._grad_det_fim(pos))) for m in members]
+            [
+                pull_back(gain, np.einsum("rm,rmkc->rkc", weights, m.grad_det_fim_unchecked(pos)))
+                for m in members
+            ]
         )  # (K, r, W, 2)
         grad = np.einsum("kr,krwc->rwc", c, grads)
         if order == 1:
             return value, grad
         hess = sum(
             c[k][:, None, None, None, None]
-            * _sandwich(gain, np.einsum("rm,rmkcd->rkcd", weights, m._hess_det_fim(pos)))
+            * _sandwich(gain, np.einsum("rm,rmkcd->rkcd", weights, m.hess_det_fim_unchecked(pos)))
             for k, m in enumerate(members)
         )
         c_over_s, inv_mean = net._curvature(totals, value)  # the power mean's curvature
@@ -252,7 +255,7 @@ class WindowObjective:
         value = self.alpha * np.einsum("rm,rm->r", weights, det)
         grad_pos = self._grad(pos)  # (r, M, K, 2)
         weighted = np.einsum("rm,rmkc->rkc", weights, grad_pos)
-        return value, self.alpha * _pull(self.gain[rows], weighted)
+        return value, self.alpha * pull_back(self.gain[rows], weighted)
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """Hessian ``(r, W, 2, W, 2)`` of :meth:`secrecy`."""
@@ -348,7 +351,7 @@ class WindowObjective:
             c = np.sum(gap * gap, axis=-1) - self.radius**2
             hinge = np.maximum(0.0, c + self.terminal_multipliers[rows] / rho)
             on = rho * (hinge > 0)
-            dc = 2.0 * _pull(gain, gap[:, None])
+            dc = 2.0 * pull_back(gain, gap[:, None])
             hess += np.einsum("r,rid,rjf->ridjf", on, dc, dc)
             hess += 2.0 * _sandwich(gain, (rho * hinge)[:, None, None, None] * eye2)
         if self.has_clearance:
@@ -382,17 +385,19 @@ class WindowObjective:
             vel = self._velocity(delta, rows)
             c = np.sum(vel * vel, axis=-1) - self.speed_max**2
             weight = add(c, self.speed_multipliers[rows], (1,))
-            grad += _pull(self.velocity_gain[rows], 2.0 * weight[..., None] * vel)
+            grad += pull_back(self.velocity_gain[rows], 2.0 * weight[..., None] * vel)
         if self.has_terminal:
             gap = self._final_gap(delta, rows)
             c = np.sum(gap * gap, axis=-1) - self.radius**2
             weight = add(c[:, None], self.terminal_multipliers[rows][:, None], (1,))[:, 0]
-            grad += _pull(self.final_gain[rows][:, None], (2.0 * weight[:, None] * gap)[:, None])
+            grad += pull_back(
+                self.final_gain[rows][:, None], (2.0 * weight[:, None] * gap)[:, None]
+            )
         if self.has_clearance:
             gaps = self._node_gaps(delta, rows)
             c = self.clearance**2 - np.sum(gaps * gaps, axis=-1)
             weight = add(c, self.clearance_multipliers[rows], (1, 2))
-            grad -= _pull(self.gain[rows], 2.0 * np.einsum("rks,rksc->rkc", weight, gaps))
+            grad -= pull_back(self.gain[rows], 2.0 * np.einsum("rks,rksc->rkc", weight, gaps))
         return value, grad
 
     def complementarity(

@@ -65,7 +65,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective, _flat, _pull
+from locsec.control.objective import WindowObjective, flatten_gain, pull_back
 from locsec.core.information import (
     range_information,
     range_information_derivative,
@@ -310,7 +310,7 @@ class PosteriorObjective(WindowObjective):
 
     def _to_deltas(self, rows: NDArray[np.intp], hess: FloatArray) -> FloatArray:
         """``G^T H G`` ``(r, 2W, 2W)`` of a Hessian ``(r, 2K, 2K)`` in the planned positions."""
-        gain = _flat(self.gain[rows])
+        gain = flatten_gain(self.gain[rows])
         r, k, _, n = gain.shape
         gain = gain.reshape(r, 2 * k, n)
         out = np.swapaxes(gain, -1, -2) @ hess @ gain
@@ -331,7 +331,7 @@ class PosteriorObjective(WindowObjective):
         dpositions, _ = self._reverse(tape, weights, hessian=False)
         # The bounds' gradient in the planned positions, pulled back to the deltas (chain rule
         # through the linearised prediction p_k = p_k^free + sum_i G_{k,i} delta_i).
-        return value, -self.alpha * _pull(self.gain[rows], dpositions)
+        return value, -self.alpha * pull_back(self.gain[rows], dpositions)
 
     def secrecy_hessian(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         r, w = delta.shape[:2]
@@ -397,7 +397,7 @@ class PosteriorObjective(WindowObjective):
         # d value / d b_k = -sum_i lam_i W_ik s'(b_k): one adjoint sweep with these weights.
         weights = -(lam @ self.bound_weights) * slope
         dpositions, hess = self._reverse(tape, weights, hessian=order >= 2)
-        grad = _pull(self.gain[rows], dpositions)
+        grad = pull_back(self.gain[rows], dpositions)
         if order < 2:
             return value, grad, None
         jac = self._bound_jacobian(tape)  # (r, K, 2K)
@@ -462,7 +462,7 @@ class PosteriorObjective(WindowObjective):
         tape = self._forward(delta, rows, 1)
         root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))
         grads = [
-            _pull(self.gain[rows], self._reverse(tape, w * (0.5 / root), hessian=False)[0])
+            pull_back(self.gain[rows], self._reverse(tape, w * (0.5 / root), hessian=False)[0])
             for w in self.bound_weights
         ]
         return root @ self.bound_weights.T, np.stack(grads, axis=1)
@@ -479,7 +479,7 @@ class PosteriorObjective(WindowObjective):
         basis = grads.reshape(len(rows), grads.shape[1], -1)  # (R, G, 2W)
         if self.has_terminal:
             gap = self._final_gap(delta, rows)
-            dterm = 2.0 * _pull(self.final_gain[rows][:, None], gap[:, None])
+            dterm = 2.0 * pull_back(self.final_gain[rows][:, None], gap[:, None])
             basis = np.concatenate([basis, -dterm.reshape(len(rows), 1, -1)], axis=1)
         effort = 2.0 * delta.reshape(len(rows), -1)
         # Normal equations of the small least-squares problems, regularised for a basis that

@@ -18,10 +18,10 @@ from locsec.checks import COORD_MAX, as_array, as_nonneg_scalar, as_points, chec
 from locsec.control.base import ControllerSettings, Decision
 from locsec.core.fisher import (
     FLOAT_MAX,
-    _grad_det_fim,
-    _grad_one_checked,
-    _grad_one_trusted,
     grad_det_fim,
+    grad_det_fim_one_named,
+    grad_det_fim_one_unchecked,
+    grad_det_fim_unchecked,
 )
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
@@ -80,7 +80,7 @@ def taylor_delta(
     if p.size == 2 and p.shape[-1:] == (2,) and n_nodes <= 64:
         # One agent: plain floats; NumPy's per-call overhead would dominate a 2-vector.
         x, y = p.ravel().tolist()
-        gx, gy = _grad_one_checked(x, y, nodes, rii, _NAMES)
+        gx, gy = grad_det_fim_one_named(x, y, nodes, rii, _NAMES)
         step = [
             min(max(-0.5 * alpha * gx, -bound), bound),
             min(max(-0.5 * alpha * gy, -bound), bound),
@@ -120,13 +120,13 @@ def _taylor_delta(
         if not (-COORD_MAX <= x <= COORD_MAX and -COORD_MAX <= y <= COORD_MAX):  # NaN: False
             check_coordinate("predicted_position[0]", x)
             check_coordinate("predicted_position[1]", y)
-        gx, gy = _grad_one_trusted(x, y, nodes, rii)
+        gx, gy = grad_det_fim_one_unchecked(x, y, nodes, rii)
         step = [
             min(max(-0.5 * alpha * gx, -bound), bound),
             min(max(-0.5 * alpha * gy, -bound), bound),
         ]
         return np.array(step).reshape(p.shape)
-    z = _grad_det_fim(as_points("predicted_position", p), nodes, rii)
+    z = grad_det_fim_unchecked(as_points("predicted_position", p), nodes, rii)
     return _clipped_step(z, alpha, bound)
 
 
@@ -174,7 +174,7 @@ class TaylorController:
             delta = _clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX))
             return Decision(delta, target=(-0.5 * s.alpha * dt) * z)
         if not net.plain:  # sensor models: the network's gradient (the same step, P2 (13))
-            z = net._grad_det_fim(as_points("predicted_position", p_pred))
+            z = net.grad_det_fim_unchecked(as_points("predicted_position", p_pred))
             return Decision(_clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX)))
         delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)
         return Decision(delta)

@@ -22,8 +22,8 @@ Arguments (:mod:`locsec.checks`): the public functions check them and raise
 :class:`~locsec.errors.ValidationError` (a ``ValueError`` naming the argument) for NaN, infinite,
 non-numeric (``None``, strings, booleans) or misshapen input. Coordinates must lie within
 ``+-1e300`` (``COORD_MAX``), RIIs be ``>= 0`` and sum to at most 1e120 (``RII_SUM_MAX``). The
-private ``_fim``, ``_det_fim``, ``_grad_det_fim`` and ``_hess_det_fim`` skip the checks for
-trusted inputs inside solver loops.
+private ``fim_unchecked``, ``det_fim_unchecked``, ``grad_det_fim_unchecked`` and
+``hess_det_fim_unchecked`` skip the checks for trusted inputs inside solver loops.
 
 Scale: ``det J`` depends only on bearings, so every function works on offsets ``(q_j - p) / s``
 with ``s`` a power of two at or above the largest coordinate magnitude of the agent and the nodes
@@ -102,7 +102,7 @@ def _checked(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike) -> tuple[FloatArray
 
 
 # -- length scale ------------------------------------------------------------------------------
-def _inv_scale(p: FloatArray, nodes: FloatArray) -> FloatArray:
+def inverse_scale(p: FloatArray, nodes: FloatArray) -> FloatArray:
     """``1 / s`` per position: ``s`` the power of two at or above every coordinate magnitude.
 
     ``s >= max(|p|_inf, max_j |q_j|_inf)``, so the scaled offsets ``(q_j - p) / s`` lie in
@@ -143,7 +143,7 @@ def _scale(p: FloatArray, nodes: FloatArray, lead: tuple[int, ...] = (None,)) ->
     intermediate can overflow there (coordinates from ~1e-19 to ~1e19, the common case). Outside
     that range they scale, and :func:`_unscale` restores the units of the derivatives.
     """
-    inv_s = _inv_scale(p, nodes)
+    inv_s = inverse_scale(p, nodes)
     if inv_s.size == 0 or (
         float(inv_s.min()) >= _UNSCALED_MIN and float(inv_s.max()) <= _UNSCALED_MAX
     ):
@@ -152,7 +152,7 @@ def _scale(p: FloatArray, nodes: FloatArray, lead: tuple[int, ...] = (None,)) ->
 
 
 def _inv_scale_one(px: float, py: float, q_abs: float) -> float:
-    """:func:`_inv_scale` for one position, in floats (the same power of two)."""
+    """:func:`inverse_scale` for one position, in floats (the same power of two)."""
     a = max(abs(px), abs(py), q_abs)
     if a == 0.0:  # as the array path's exponent bits give: 2**-1022, raised to _MIN_SCALE
         return 1.0 / _MIN_SCALE
@@ -306,7 +306,7 @@ def _sums(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple[Fl
     return tuple(sum(part[i] for part in parts) for i in range(3))
 
 
-def _fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
+def fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`fim` on trusted inputs."""
     total, c_sum, s_sum = _sums(p, nodes, rii)
     out = np.empty((*total.shape, 2, 2))
@@ -366,7 +366,7 @@ def _principal(
     return det, _unscale(grad, sc.mult, 1)  # (sc.mult is (K, 1): it broadcasts over x, y)
 
 
-def _det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
+def det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`det_fim` on trusted inputs (the solvers' objective calls it in their loops)."""
     total, c_sum, s_sum = _sums(p, nodes, rii)
     bound = 0.25 * total * total
@@ -378,11 +378,11 @@ def _det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> Float
     return det
 
 
-def _grad_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
+def grad_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`grad_det_fim` on trusted inputs."""
     if p.size == 2 and nodes.shape[0] <= _LOOP_NODES:
         x, y = p.ravel().tolist()
-        return np.array(_grad_one_trusted(x, y, nodes, rii)).reshape(p.shape)
+        return np.array(grad_det_fim_one_unchecked(x, y, nodes, rii)).reshape(p.shape)
     looped = _looped(p, nodes, rii)
     if looped is not None:
         px, py, sc, total, c_sum, s_sum = _sums_looped(*looped)
@@ -460,7 +460,7 @@ def _grad_one(
     return _saturate(gx), _saturate(gy)
 
 
-def _grad_one_trusted(
+def grad_det_fim_one_unchecked(
     px: float, py: float, nodes: FloatArray, rii: float | FloatArray
 ) -> tuple[float, float]:
     """:func:`_grad_one` from a trusted ``(S, 2)`` float array and RII (float or ``(S,)``)."""
@@ -474,7 +474,7 @@ def _flat_abs_max(flat: list[float]) -> float:
     return max(max(flat), -min(flat)) if flat else 0.0
 
 
-def _grad_one_checked(
+def grad_det_fim_one_named(
     px: float, py: float, nodes: ArrayLike, rii: ArrayLike, names: tuple[str, str, str, str]
 ) -> tuple[float, float]:
     """Validate one position, nodes and RIIs with float screens, then :func:`_grad_one`.
@@ -509,7 +509,7 @@ def _grad_one_checked(
     return _grad_one(px, py, flat, lams, _inv_scale_one(px, py, q_abs))
 
 
-def _hess_det_fim(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
+def hess_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`hess_det_fim` on trusted inputs."""
     sc = _scale(p, nodes)
     _, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii, sc)
@@ -554,7 +554,7 @@ def fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     ValidationError
         A ``ValueError`` naming the argument (and entry) that is not in the ranges above.
     """
-    return _fim(*_checked(p, nodes, rii))
+    return fim_unchecked(*_checked(p, nodes, rii))
 
 
 def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
@@ -574,7 +574,7 @@ def det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     -------
     ndarray, shape (...)
     """
-    return _det_fim(*_checked(p, nodes, rii))
+    return det_fim_unchecked(*_checked(p, nodes, rii))
 
 
 #: Largest node count :func:`det_fim_bound` takes for a scalar RII (its float range's limit).
@@ -642,7 +642,7 @@ def grad_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
     ndarray, shape (..., 2)
     """
     p_arr, nodes_arr, lam = _checked(p, nodes, rii)
-    return _grad_det_fim(p_arr, nodes_arr, lam)
+    return grad_det_fim_unchecked(p_arr, nodes_arr, lam)
 
 
 def hess_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
@@ -660,7 +660,7 @@ def hess_det_fim(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatA
     and multiplied by ``1 / s**2`` at the end (saturating at ``+-FLOAT_MAX``); arguments are
     checked as in :func:`fim`.
     """
-    return _hess_det_fim(*_checked(p, nodes, rii))
+    return hess_det_fim_unchecked(*_checked(p, nodes, rii))
 
 
 def grad_det_fim_one(
@@ -675,7 +675,7 @@ def grad_det_fim_one(
     for name, value in (("px", px), ("py", py)):
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise ValidationError(name, value, "must be a real number")
-    return _grad_one_checked(float(px), float(py), nodes, rii, ("px", "py", "nodes", "rii"))
+    return grad_det_fim_one_named(float(px), float(py), nodes, rii, ("px", "py", "nodes", "rii"))
 
 
 def _eigenvalues(j: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -696,17 +696,17 @@ def _inverse_or_inf(numerator: FloatArray, denominator: FloatArray) -> FloatArra
 def a_criterion(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     """A-criterion ``tr(J^{-1})``: the position-error bound (``inf`` where J is singular)."""
     p, nodes, rii = _checked(p, nodes, rii)
-    j = _fim(p, nodes, rii)
-    return _inverse_or_inf(j[..., 0, 0] + j[..., 1, 1], _det_fim(p, nodes, rii))
+    j = fim_unchecked(p, nodes, rii)
+    return _inverse_or_inf(j[..., 0, 0] + j[..., 1, 1], det_fim_unchecked(p, nodes, rii))
 
 
 def d_criterion(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     """D-criterion ``det(J^{-1}) = 1 / det J`` (``inf`` where J is singular)."""
-    det = _det_fim(*_checked(p, nodes, rii))
+    det = det_fim_unchecked(*_checked(p, nodes, rii))
     return _inverse_or_inf(np.ones_like(det), det)
 
 
 def e_criterion(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> FloatArray:
     """E-criterion: the largest eigenvalue of ``J^{-1}`` (``inf`` where J is singular)."""
-    smallest, _ = _eigenvalues(_fim(*_checked(p, nodes, rii)))
+    smallest, _ = _eigenvalues(fim_unchecked(*_checked(p, nodes, rii)))
     return _inverse_or_inf(np.ones_like(smallest), smallest)

@@ -60,15 +60,20 @@ steps, vectorised over runs).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.linalg import LinAlgError
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.checks import as_array, as_points
-from locsec.core.fisher import _fim
+from locsec.core.fisher import fim_unchecked
+from locsec.core.linalg import psd_root, psd_sqrt, sqrt_2x2
 from locsec.errors import MISSING, ValidationError, require_finite
-from locsec.models.dynamics import DoubleIntegrator, psd_sqrt
-from locsec.models.network import Network
+
+if TYPE_CHECKING:  # the world's objects, read here by their attributes only (core is below)
+    from locsec.models.dynamics import DoubleIntegrator
+    from locsec.models.network import Network
 
 __all__ = [
     "expected_posterior_bound",
@@ -96,18 +101,25 @@ _MIN_DISTANCE = 1e-9
 
 
 # -- argument checks ---------------------------------------------------------------------------
+#: What the recursion reads of a network (a :class:`locsec.models.network.Network`) and of a
+#: motion model (a :class:`locsec.models.dynamics.DoubleIntegrator`): the numerical core reads the
+#: world's objects by these attributes, it does not import them.
+NETWORK_ATTRIBUTES = ("nodes", "sigma", "plain", "measurement_fim", "measurement_fim_derivative")
+DYNAMICS_ATTRIBUTES = ("a", "q", "dt")
+
+
 def _check_network(network: object) -> Network:
-    if not isinstance(network, Network):
+    if not all(hasattr(network, name) for name in NETWORK_ATTRIBUTES):
         raise ValidationError("network", type(network).__name__, "must be a locsec Network")
-    return network
+    return network  # type: ignore[return-value]  # checked by its attributes
 
 
 def _check_dynamics(dynamics: object) -> DoubleIntegrator:
-    if not isinstance(dynamics, DoubleIntegrator):
+    if not all(hasattr(dynamics, name) for name in DYNAMICS_ATTRIBUTES):
         raise ValidationError(
             "dynamics", type(dynamics).__name__, "must be a locsec DoubleIntegrator"
         )
-    return dynamics
+    return dynamics  # type: ignore[return-value]  # checked by its attributes
 
 
 def _check_positions(positions: ArrayLike) -> tuple[FloatArray, bool]:
@@ -195,28 +207,7 @@ def _check_measurement_info(info: ArrayLike) -> tuple[FloatArray, bool]:
 
 
 # -- kernels (trusted inputs) ------------------------------------------------------------------
-def _sqrt2(m: FloatArray) -> FloatArray:
-    """Symmetric square roots of symmetric PSD 2x2 matrices ``(..., 2, 2)``, in closed form.
-
-    ``sqrt(M) = (M + s I) / t`` with ``s = sqrt(det M)``, ``t = sqrt(tr M + 2 s)`` (zero where
-    ``M = 0``); exact for rank-one ``M`` (one node) too.
-    """
-    det = np.clip(m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0], 0.0, None)
-    s = np.sqrt(det)
-    t = np.sqrt(np.clip(m[..., 0, 0] + m[..., 1, 1] + 2.0 * s, 0.0, None))
-    out = m + s[..., None, None] * np.eye(N_POS)
-    inv_t = np.divide(1.0, t, out=np.zeros_like(t), where=t > 0.0)
-    return out * inv_t[..., None, None]
-
-
-def _psd_root(p: FloatArray) -> FloatArray:
-    """``S`` with ``S S^T = p`` for symmetric PSD ``p`` ``(..., n, n)`` (eigenvalues that
-    rounding made negative are clipped to 0)."""
-    w, v = np.linalg.eigh(p)
-    return v * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
-
-
-def _covariance_recursion(
+def covariance_recursion(
     meas: FloatArray, f: FloatArray, q: FloatArray, p0: FloatArray
 ) -> FloatArray:
     """``P_t = J_t^{-1}`` for ``t = 0..T``, shape ``(R, T+1, 4, 4)`` (module docstring).
@@ -237,10 +228,10 @@ def _covariance_recursion(
     out = np.empty((runs, steps + 1, N_STATE, N_STATE))
     p = np.broadcast_to(p0, (runs, N_STATE, N_STATE)).copy()
     out[:, 0] = p
-    roots = _sqrt2(meas)
+    roots = sqrt_2x2(meas)
     for t in range(steps):
         p = f @ p @ f.T + q  # predict, eq. (2)
-        root = _psd_root(0.5 * (p + p.swapaxes(-1, -2)))  # (R, 4, 4)
+        root = psd_root(0.5 * (p + p.swapaxes(-1, -2)))  # (R, 4, 4)
         g = roots[:, t] @ root[:, :N_POS, :]  # (R, 2, 4)
         _, sv, vt = np.linalg.svd(g, full_matrices=True)  # sv (R, 2), vt (R, 4, 4)
         scale = np.ones((runs, N_STATE))
@@ -263,12 +254,14 @@ def _spd_inverse(p: FloatArray, name: str) -> FloatArray:
     return 0.5 * (out + out.swapaxes(-1, -2))
 
 
-def _likelihood_info(positions: FloatArray, network: Network) -> FloatArray:
+def likelihood_information(positions: FloatArray, network: Network) -> FloatArray:
     """``J(p)`` of the filter's likelihood (range: information ``1 / sigma_j**2``; sensor
     models: :meth:`~locsec.models.network.Network.measurement_fim`)."""
     if not network.plain:
         return network.measurement_fim(positions)
-    return _fim(positions, network.nodes, 1.0 / np.asarray(network.sigma, dtype=float) ** 2)
+    return fim_unchecked(
+        positions, network.nodes, 1.0 / np.asarray(network.sigma, dtype=float) ** 2
+    )
 
 
 def range_information(p: FloatArray, nodes: FloatArray, info: FloatArray) -> FloatArray:
@@ -322,7 +315,7 @@ def range_information_second_derivative(
 
 
 def _likelihood_info_derivative(positions: FloatArray, network: Network) -> FloatArray:
-    """``d J(p) / d p_e`` of :func:`_likelihood_info`, shape ``(..., 2[e], 2, 2)``."""
+    """``d J(p) / d p_e`` of :func:`likelihood_information`, shape ``(..., 2[e], 2, 2)``."""
     if not network.plain:
         return network.measurement_fim_derivative(positions)
     return range_information_derivative(
@@ -335,7 +328,7 @@ def _bound_adjoint(
 ) -> FloatArray:
     """Gradient of ``sum_t w_t tr([P_t]_pp)`` in the positions ``p_1 .. p_T``, ``(R, T, 2)``.
 
-    ``cov`` ``(R, T+1, 4, 4)`` from :func:`_covariance_recursion` with the measurement
+    ``cov`` ``(R, T+1, 4, 4)`` from :func:`covariance_recursion` with the measurement
     information ``meas`` ``(R, T, 2, 2)`` and its derivatives ``dmeas`` ``(R, T, 2[e], 2, 2)``;
     ``weights`` ``(R, T+1)`` (``w_0`` moves nothing). The backward sweep of the module
     docstring ("Gradient along a path").
@@ -355,11 +348,11 @@ def _bound_adjoint(
     return grad
 
 
-def _trace_pp(p: FloatArray) -> FloatArray:
+def position_rmse(p: FloatArray) -> FloatArray:
     return np.sqrt(np.clip(p[..., 0, 0] + p[..., 1, 1], 0.0, None))
 
 
-def _rollout_pcrb(
+def rollout_pcrb(
     states: FloatArray, network: Network, dynamics: DoubleIntegrator, prior_std: FloatArray
 ) -> FloatArray:
     """Per-run position PCRB ``(R, T+1)`` along true states ``(R, T+1, 4)`` (trusted inputs).
@@ -368,9 +361,9 @@ def _rollout_pcrb(
     no inverse of ``P_0``, so the bound is the exact one of a prior that knows that component.
     """
     std = np.asarray(prior_std, dtype=float)
-    meas = _likelihood_info(states[:, 1:, :N_POS], network)
-    p = _covariance_recursion(meas, dynamics.a, dynamics.q, np.diag(std * std))
-    return _trace_pp(p)
+    meas = likelihood_information(states[:, 1:, :N_POS], network)
+    p = covariance_recursion(meas, dynamics.a, dynamics.q, np.diag(std * std))
+    return position_rmse(p)
 
 
 # -- public functions --------------------------------------------------------------------------
@@ -390,7 +383,7 @@ def measurement_information(positions: ArrayLike, network: Network) -> FloatArra
     ndarray, shape (..., 2, 2)
     """
     network = _check_network(network)
-    return _likelihood_info(as_points("positions", positions), network)
+    return likelihood_information(as_points("positions", positions), network)
 
 
 def information_recursion(
@@ -431,7 +424,7 @@ def information_recursion(
     p0 = _spd("prior_cov", prior_cov)
     if not isinstance(as_covariance, bool):
         raise ValidationError("as_covariance", as_covariance, "must be true or false")
-    out = _covariance_recursion(meas, f, q, p0)
+    out = covariance_recursion(meas, f, q, p0)
     if not as_covariance:
         out = _spd_inverse(out, "the bound")
     return out[0] if single else out
@@ -470,7 +463,9 @@ def posterior_bound(
     pos, single, network, dynamics, p0 = _path_inputs(
         positions, network, dynamics, prior_std, prior_cov
     )
-    out = _covariance_recursion(_likelihood_info(pos[:, 1:], network), dynamics.a, dynamics.q, p0)
+    out = covariance_recursion(
+        likelihood_information(pos[:, 1:], network), dynamics.a, dynamics.q, p0
+    )
     return out[0] if single else out
 
 
@@ -512,8 +507,8 @@ def expected_posterior_bound(
         ``J_t^{-1}`` for ``t = 0..T``.
     """
     pos, _, network, dynamics, p0 = _path_inputs(positions, network, dynamics, prior_std, prior_cov)
-    meas = _likelihood_info(pos[:, 1:], network).mean(axis=0)[None]
-    return _covariance_recursion(meas, dynamics.a, dynamics.q, p0)[0]
+    meas = likelihood_information(pos[:, 1:], network).mean(axis=0)[None]
+    return covariance_recursion(meas, dynamics.a, dynamics.q, p0)[0]
 
 
 def posterior_information(
@@ -558,7 +553,7 @@ def position_bound(info: ArrayLike) -> FloatArray:
         raise ValidationError("info", info, f"must have shape (..., 4, 4), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValidationError("info", info, "must be finite")
-    return _trace_pp(_spd_inverse(arr, "info"))
+    return position_rmse(_spd_inverse(arr, "info"))
 
 
 def mean_position_bound(info: ArrayLike) -> FloatArray:
@@ -586,7 +581,9 @@ def position_pcrb(
     Equal to ``position_bound(posterior_information(...))`` but read from the covariance form
     directly (no round trip through ``J_t``); arguments as in :func:`posterior_bound`.
     """
-    return _trace_pp(posterior_bound(positions, network, dynamics, prior_std, prior_cov=prior_cov))
+    return position_rmse(
+        posterior_bound(positions, network, dynamics, prior_std, prior_cov=prior_cov)
+    )
 
 
 def position_pcrb_gradient(
@@ -635,8 +632,8 @@ def position_pcrb_gradient(
     if w.shape != pos.shape[:2]:
         raise ValidationError("weights", weights, f"must have shape {pos.shape[:2]}, got {w.shape}")
     require_finite("weights", w)
-    meas = _likelihood_info(pos[:, 1:], network)
-    cov = _covariance_recursion(meas, dynamics.a, dynamics.q, p0)
+    meas = likelihood_information(pos[:, 1:], network)
+    cov = covariance_recursion(meas, dynamics.a, dynamics.q, p0)
     traces = np.clip(cov[..., 0, 0] + cov[..., 1, 1], 0.0, None)
     if squared:
         values, trace_weights = traces, w

@@ -246,7 +246,7 @@ class Range(_Model):
 
     def std(self, p: ArrayLike, node: ArrayLike) -> FloatArray:
         """Noise standard deviation ``sigma (d / d0)^(exponent/2)`` (distance floored)."""
-        return _range_std(_distance(p, node), self.sigma, self.exponent, self.d0)
+        return range_std(_distance(p, node), self.sigma, self.exponent, self.d0)
 
 
 @dataclass(frozen=True)
@@ -316,7 +316,7 @@ class RSS(_Model):
 
     def mean(self, p: ArrayLike, node: ArrayLike) -> FloatArray:
         """Noise-free received power (dBm), the distance floored at ``DISTANCE_FLOOR * d0``."""
-        return _rss_mean(_distance(p, node), self.p0_dbm, self.exponent, self.d0)
+        return rss_mean(_distance(p, node), self.p0_dbm, self.exponent, self.d0)
 
 
 @dataclass(frozen=True)
@@ -358,7 +358,7 @@ SensorModel = Range | Bearing | RSS | TDOA
 
 
 # -- measurement kernels shared by the models and the network (parameters broadcast) ---------
-def _range_std(d: FloatArray, sigma: ArrayLike, exponent: ArrayLike, d0: ArrayLike) -> FloatArray:
+def range_std(d: FloatArray, sigma: ArrayLike, exponent: ArrayLike, d0: ArrayLike) -> FloatArray:
     """``sigma (max(d / d0, floor))^(exponent / 2)``."""
     exponent = np.asarray(exponent, dtype=float)
     if np.all(exponent == 0.0):
@@ -367,7 +367,7 @@ def _range_std(d: FloatArray, sigma: ArrayLike, exponent: ArrayLike, d0: ArrayLi
     return sigma * ratio ** (0.5 * exponent)
 
 
-def _rss_mean(d: FloatArray, p0: ArrayLike, exponent: ArrayLike, d0: ArrayLike) -> FloatArray:
+def rss_mean(d: FloatArray, p0: ArrayLike, exponent: ArrayLike, d0: ArrayLike) -> FloatArray:
     """``p0 - 10 n log10(max(d / d0, floor))``."""
     return p0 - 10.0 * np.asarray(exponent) * np.log10(np.maximum(d / d0, DISTANCE_FLOOR))
 

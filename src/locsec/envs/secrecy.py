@@ -95,7 +95,7 @@ from numpy.typing import NDArray
 from locsec.adversary import FilterState, ParticleFilter
 from locsec.checks import as_array
 from locsec.config.scenario import Scenario, load_scenario
-from locsec.core.information import _covariance_recursion, _likelihood_info, _trace_pp
+from locsec.core.information import covariance_recursion, likelihood_information, position_rmse
 from locsec.core.streams import RunStreams, block_sizes
 from locsec.errors import ValidationError
 from locsec.models.plant import Plant
@@ -122,7 +122,7 @@ DEFAULT_ACTION_BOUND = 2.0
 #: environment's own (the agent's error at the last step when there is no emulation stream).
 _CHILDREN = 10
 #: Largest seed of an episode drawn from ``np_random`` (SeedSequence takes any non-negative int).
-_SEED_HIGH = 2**63 - 1
+SEED_HIGH = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -397,11 +397,11 @@ class Episodes:
         uncertainty = plant.node_uncertainty
         if uncertainty is not None and not uncertainty.is_exact:
             from locsec.models.uncertain import RunNetwork
-            from locsec.sim.rollout import _with_true_nodes
+            from locsec.sim.rollout import with_true_nodes
 
             self.true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
             self.truth = RunNetwork(net, self.true_nodes)
-            self.watcher = _with_true_nodes(adversary, self.true_nodes)
+            self.watcher = with_true_nodes(adversary, self.true_nodes)
         self.disturbance = streams(0).standard_normal((runs, steps, 4))
         self.meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
         self._filter_seeds = [c[2].spawn(steps + 1) for c in children]
@@ -432,7 +432,7 @@ class Episodes:
         # Covariance form of the posterior recursion (singular-prior safe), P_0 = diag(std^2).
         prior_var = np.asarray(adversary.prior_std, dtype=float) ** 2
         self.bound_cov = np.broadcast_to(np.diag(prior_var), (runs, 4, 4)).copy()
-        self.pcrb = _trace_pp(self.bound_cov) if setup.pcrb else None
+        self.pcrb = position_rmse(self.bound_cov) if setup.pcrb else None
         self.det_j = self.truth.det_fim(self.state[:, :2])
         self._decide_inputs()
 
@@ -472,9 +472,9 @@ class Episodes:
         pi_t = self.nominal
         self.infeasible = np.zeros(self.runs, dtype=bool)
         if self.safety is not None:  # the rollout's safety filter, from the agent's own estimate
-            from locsec.sim.rollout import _safety_filter
+            from locsec.sim.rollout import safety_filter
 
-            delta, self.infeasible, _ = _safety_filter(
+            delta, self.infeasible, _ = safety_filter(
                 self.safety,
                 self.own,
                 pi_t,
@@ -501,9 +501,9 @@ class Episodes:
         previous_pcrb = self.pcrb
         if setup.pcrb:  # one step of the posterior recursion along the true path (Tichavsky
             # et al., 1998), the rollout's
-            meas = _likelihood_info(x_next[:, None, :2], self.truth)
-            self.bound_cov = _covariance_recursion(meas, dyn.a, dyn.q, self.bound_cov)[:, 1]
-            self.pcrb = _trace_pp(self.bound_cov)
+            meas = likelihood_information(x_next[:, None, :2], self.truth)
+            self.bound_cov = covariance_recursion(meas, dyn.a, dyn.q, self.bound_cov)[:, 1]
+            self.pcrb = position_rmse(self.bound_cov)
         effort = np.einsum("ri,ri->r", delta, delta)
         if setup.reward == "det_j":  # P1 (5): ||delta||^2 + alpha det J(p_{t+1})
             reward = -(effort + setup.alpha * self.det_j)
@@ -623,7 +623,7 @@ class SecrecyEnv(gymnasium.Env[dict[str, Any], FloatArray]):
             seed = check_seed(seed)
         check_reset_options(options)
         super().reset(seed=seed)
-        episode_seed = seed if seed is not None else int(self.np_random.integers(_SEED_HIGH))
+        episode_seed = seed if seed is not None else int(self.np_random.integers(SEED_HIGH))
         self._episodes = Episodes.from_seed(self.setup, 1, episode_seed)
         return self._observation(), _single(self._episodes.info())
 

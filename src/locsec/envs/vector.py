@@ -55,7 +55,7 @@ from locsec.adversary import FilterState
 from locsec.config.scenario import Scenario
 from locsec.core.streams import RUN_BLOCK, RunStreams, block_sizes
 from locsec.envs.secrecy import (
-    _SEED_HIGH,
+    SEED_HIGH,
     Episodes,
     Reward,
     action_space,
@@ -200,7 +200,7 @@ class SecrecyVectorEnv(VectorEnv):
         return self._new_batch(seed)
 
     def _new_batch(self, seed: int | None) -> tuple[dict[str, Any], dict[str, Any]]:
-        batch_seed = seed if seed is not None else int(self.np_random.integers(_SEED_HIGH))
+        batch_seed = seed if seed is not None else int(self.np_random.integers(SEED_HIGH))
         seeds = np.random.SeedSequence(batch_seed).spawn(len(self._sizes))
 
         def build(group: list[int]) -> Episodes:

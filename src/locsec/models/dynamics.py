@@ -8,31 +8,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.checks import as_points
+from locsec.core.linalg import psd_sqrt
 from locsec.errors import ValidationError, require_finite
 
-__all__ = ["DoubleIntegrator", "psd_sqrt"]
-
-
-def psd_sqrt(cov: ArrayLike, name: str = "Q") -> NDArray[np.float64]:
-    """A matrix ``L`` with ``L @ L.T == cov`` for a symmetric positive semidefinite ``cov``.
-
-    Uses the eigendecomposition so that singular covariances (e.g. noise on the velocity only)
-    are accepted; raises :class:`~locsec.errors.ValidationError` if ``cov`` is not PSD.
-    """
-    cov = np.asarray(cov, dtype=float)
-    require_finite(name, cov)
-    if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-14):
-        raise ValidationError(name, cov, "must be symmetric")
-    if np.any(np.diag(cov) < 0):
-        i = int(np.argmax(np.diag(cov) < 0))
-        raise ValidationError(name, cov, f"has a negative variance at [{i}][{i}]")
-    eigval, eigvec = np.linalg.eigh(cov)
-    scale = max(1.0, float(np.abs(eigval).max()))
-    if eigval.min() < -1e-12 * scale:
-        raise ValidationError(
-            name, cov, f"must be positive semidefinite (smallest eigenvalue {eigval.min():.3g})"
-        )
-    return eigvec * np.sqrt(np.clip(eigval, 0.0, None))
+__all__ = ["DoubleIntegrator"]
 
 
 def noise_matrix(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -14,11 +14,11 @@ from locsec.checks import RII_SUM_MAX, as_array, as_nodes, as_points
 from locsec.core.fisher import (
     COINCIDENT,
     FLOAT_MAX,
-    _det_fim,
-    _fim,
-    _grad_det_fim,
-    _hess_det_fim,
-    _inv_scale,
+    det_fim_unchecked,
+    fim_unchecked,
+    grad_det_fim_unchecked,
+    hess_det_fim_unchecked,
+    inverse_scale,
 )
 from locsec.core.sensing import (
     RSS,
@@ -26,9 +26,9 @@ from locsec.core.sensing import (
     Bearing,
     Coefficients,
     Range,
-    _range_std,
-    _rss_mean,
     information_terms,
+    range_std,
+    rss_mean,
     wrap_angle,
 )
 from locsec.errors import ValidationError, require_finite
@@ -293,7 +293,7 @@ class Network:
         std = np.broadcast_to(self._std, d.shape).copy()
         rng_nodes = code == 0
         if np.any(rng_nodes & (self._expo != 0.0)):
-            std[..., rng_nodes] = _range_std(
+            std[..., rng_nodes] = range_std(
                 d[..., rng_nodes], self._std[rng_nodes], self._expo[rng_nodes], self._d0[rng_nodes]
             )
         brg = code == 1
@@ -302,7 +302,7 @@ class Network:
             mean[..., brg] = np.arctan2(p[..., 1, None] - q[..., 1], p[..., 0, None] - q[..., 0])
         rss = code == 2
         if np.any(rss):
-            mean[..., rss] = _rss_mean(d[..., rss], self._p0[rss], self._expo[rss], self._d0[rss])
+            mean[..., rss] = rss_mean(d[..., rss], self._p0[rss], self._expo[rss], self._d0[rss])
         for ref, idx in zip(self._groups.refs, self._groups.members, strict=True):
             mean[..., idx] = d[..., idx] - d[..., ref, None]
         return mean, std
@@ -425,12 +425,12 @@ class Network:
             else:
                 d = np.hypot(px - qx, py - qy)
                 if code == 2:
-                    resid = r_j - _rss_mean(d, self._p0[j], self._expo[j], self._d0[j])
+                    resid = r_j - rss_mean(d, self._p0[j], self._expo[j], self._d0[j])
                     std = self._std[j]
                 else:
                     resid = r_j - d
                     std = (
-                        _range_std(d, self._std[j], self._expo[j], self._d0[j])
+                        range_std(d, self._std[j], self._expo[j], self._d0[j])
                         if self._expo[j] != 0.0
                         else self._std[j]
                     )
@@ -464,7 +464,7 @@ class Network:
         groups' coupling for sensor models (:mod:`locsec.core.sensing`)."""
         p = as_points("p", p)
         if self.plain:
-            return _fim(p, self.nodes, self.rii)
+            return fim_unchecked(p, self.nodes, self.rii)
         return self._evaluate(p, 0)[0]
 
     def measurement_fim(self, p: ArrayLike) -> NDArray[np.float64]:
@@ -476,7 +476,7 @@ class Network:
         """
         p = as_points("p", p)
         if self.plain:
-            return _fim(p, self.nodes, 1.0 / self.sigma**2)
+            return fim_unchecked(p, self.nodes, 1.0 / self.sigma**2)
         return self._evaluate(p, 0)[0]
 
     def measurement_fim_derivative(self, p: ArrayLike) -> NDArray[np.float64]:
@@ -495,32 +495,32 @@ class Network:
 
     def det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """``det J(p)``, shape ``(...)`` (range network: :func:`locsec.core.fisher.det_fim`)."""
-        return self._det_fim(as_points("p", p))
+        return self.det_fim_unchecked(as_points("p", p))
 
     def grad_det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """Gradient of ``det J`` at ``p``, ``(..., 2)`` (see
         :func:`locsec.core.fisher.grad_det_fim`)."""
-        return self._grad_det_fim(as_points("p", p))
+        return self.grad_det_fim_unchecked(as_points("p", p))
 
     def hess_det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
         """Hessian of ``det J`` at ``p``, ``(..., 2, 2)``
         (:func:`locsec.core.fisher.hess_det_fim`)."""
-        return self._hess_det_fim(as_points("p", p))
+        return self.hess_det_fim_unchecked(as_points("p", p))
 
     # Trusted variants (a float array ``(..., 2)`` within the coordinate range): solver loops.
-    def _det_fim(self, p: FloatArray) -> FloatArray:
+    def det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         if self.plain:
-            return _det_fim(p, self.nodes, self.rii)
+            return det_fim_unchecked(p, self.nodes, self.rii)
         return self._evaluate(p, 0)[3]
 
-    def _grad_det_fim(self, p: FloatArray) -> FloatArray:
+    def grad_det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         if self.plain:
-            return _grad_det_fim(p, self.nodes, self.rii)
+            return grad_det_fim_unchecked(p, self.nodes, self.rii)
         return self._evaluate(p, 1)[4]
 
-    def _hess_det_fim(self, p: FloatArray) -> FloatArray:
+    def hess_det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         if self.plain:
-            return _hess_det_fim(p, self.nodes, self.rii)
+            return hess_det_fim_unchecked(p, self.nodes, self.rii)
         return self._evaluate(p, 2)[5]
 
     def _plain_engine(self, lam: FloatArray) -> Network:
@@ -579,7 +579,7 @@ class Network:
             )
         if nodes is None:
             nodes = self.nodes
-        thr = COINCIDENT / _inv_scale(
+        thr = COINCIDENT / inverse_scale(
             pf, nodes
         )  # per position (its own nodes): coincident ones dropped
         thr2 = (thr * thr)[:, None]

@@ -388,21 +388,21 @@ class NetworkEnsemble(Network):
         return mean, c
 
     def _combine(self, order: int, p: FloatArray) -> FloatArray:
-        f = np.stack([m._det_fim(p) for m in self.members])
+        f = np.stack([m.det_fim_unchecked(p) for m in self.members])
         if self.mode == "expected":
             if order == 0:
                 return f.mean(axis=0)
             if order == 1:
-                return np.mean([m._grad_det_fim(p) for m in self.members], axis=0)
-            return np.mean([m._hess_det_fim(p) for m in self.members], axis=0)
+                return np.mean([m.grad_det_fim_unchecked(p) for m in self.members], axis=0)
+            return np.mean([m.hess_det_fim_unchecked(p) for m in self.members], axis=0)
         mean, c = self._weights(f)
         if order == 0:
             return mean
-        g = np.stack([m._grad_det_fim(p) for m in self.members])
+        g = np.stack([m.grad_det_fim_unchecked(p) for m in self.members])
         grad = np.einsum("k...,k...e->...e", c, g)
         if order == 1:
             return grad
-        h = np.stack([m._hess_det_fim(p) for m in self.members])
+        h = np.stack([m.hess_det_fim_unchecked(p) for m in self.members])
         c_over_f, inv_mean = self._curvature(f, mean)
         outer = np.einsum("k...,k...a,k...b->...ab", c_over_f, g, g)
         correction = (float(self.power) - 1.0) * (
@@ -424,13 +424,13 @@ class NetworkEnsemble(Network):
         )
         return c_over_f, np.where(pos, 1.0 / m_safe, 0.0)
 
-    def _det_fim(self, p: FloatArray) -> FloatArray:
+    def det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         return self._combine(0, p)
 
-    def _grad_det_fim(self, p: FloatArray) -> FloatArray:
+    def grad_det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         return self._combine(1, p)
 
-    def _hess_det_fim(self, p: FloatArray) -> FloatArray:
+    def hess_det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         return self._combine(2, p)
 
     def fim(self, p: ArrayLike) -> FloatArray:

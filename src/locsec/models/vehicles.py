@@ -276,7 +276,8 @@ def linearised_pcrb(
     prior_std : array_like, shape (4,)
         Prior standard deviations on ``(p_x, p_y, theta, v)``.
     """
-    from locsec.core.information import N_POS, _likelihood_info, _psd_root, _sqrt2, _trace_pp
+    from locsec.core.information import N_POS, likelihood_information, position_rmse
+    from locsec.core.linalg import psd_root, sqrt_2x2
 
     x = np.asarray(states, dtype=float)
     u = np.asarray(inputs, dtype=float)
@@ -289,20 +290,20 @@ def linearised_pcrb(
     std = np.asarray(prior_std, dtype=float)
     runs, steps = u.shape[:2]
     f = dynamics.state_jacobian(x[:, :-1], u)  # (R, T, 4, 4)
-    roots = _sqrt2(_likelihood_info(x[:, 1:, :N_POS], network))  # (R, T, 2, 2)
+    roots = sqrt_2x2(likelihood_information(x[:, 1:, :N_POS], network))  # (R, T, 2, 2)
     p = np.broadcast_to(np.diag(std * std), (runs, 4, 4)).copy()
     out = np.empty((runs, steps + 1))
-    out[:, 0] = _trace_pp(p)
+    out[:, 0] = position_rmse(p)
     for t in range(steps):
         p = f[:, t] @ p @ f[:, t].swapaxes(-1, -2) + dynamics.q  # predict
-        root = _psd_root(0.5 * (p + p.swapaxes(-1, -2)))
+        root = psd_root(0.5 * (p + p.swapaxes(-1, -2)))
         g = roots[:, t] @ root[:, :N_POS, :]
         _, sv, vt = np.linalg.svd(g, full_matrices=True)
         scale = np.ones((runs, 4))
         scale[:, :N_POS] = 1.0 / np.sqrt(1.0 + sv * sv)
         root = (root @ vt.swapaxes(-1, -2)) * scale[:, None, :]
         p = root @ root.swapaxes(-1, -2)
-        out[:, t + 1] = _trace_pp(p)
+        out[:, t + 1] = position_rmse(p)
     return out
 
 

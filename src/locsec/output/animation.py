@@ -39,10 +39,9 @@ from locsec.errors import LocsecError, ValidationError
 from locsec.models.mission import nominal_path
 from locsec.output.maps import (
     DetJGrid,
-    _alpha,
-    _count,
-    _zone_points,
     check_output_file,
+    checked_alpha,
+    checked_count,
     controller_rollout,
     det_j_grid,
     draw_field,
@@ -51,6 +50,7 @@ from locsec.output.maps import (
     plot_bounds,
     resolve_scenario,
     save_figure,
+    zone_outline,
 )
 from locsec.store import atomic_path
 
@@ -196,11 +196,11 @@ def animation_data(
         raise ValidationError(
             "run", run, f"must be in 0..{total - 1} (the scenario's {total} Monte Carlo runs)"
         )
-    resolution = _count("resolution", resolution, 2, 2000)
+    resolution = checked_count("resolution", resolution, 2, 2000)
     # The blocks up to run K: the same random streams as the scenario's own study.
     needed = min(total, (int(run) // RUN_BLOCK + 1) * RUN_BLOCK)
     scenario, plant, adversary, result, seed_used = controller_rollout(
-        scenario, controller, _alpha(alpha), needed, seed, particles
+        scenario, controller, checked_alpha(alpha), needed, seed, particles
     )
     steps = result.steps
     n = adversary.n_particles
@@ -225,7 +225,7 @@ def animation_data(
     zones = () if plant.safety is None else tuple(plant.safety.keep_out)
     bounds = plot_bounds(
         np.concatenate(
-            [network.nodes, nominal, positions, estimates[:, :2], *map(_zone_points, zones)]
+            [network.nodes, nominal, positions, estimates[:, :2], *map(zone_outline, zones)]
         )
     )
     pcrb = np.full(steps + 1, np.nan) if result.pcrb is None else result.pcrb[run]
@@ -548,8 +548,8 @@ def animate(
     """
     target = check_output_file(out, ANIMATION_SUFFIXES, "out")
     kind = check_writer(target)
-    fps = _count("fps", fps, 1, 60)
-    dpi = _count("dpi", dpi, 10, 600)
+    fps = checked_count("fps", fps, 1, 60)
+    dpi = checked_count("dpi", dpi, 10, 600)
     data = (
         scenario
         if isinstance(scenario, AnimationData)
@@ -586,7 +586,7 @@ def write_frame(data: AnimationData, t: int, out: str | os.PathLike[str], dpi: i
     from locsec.output.maps import MAP_SUFFIXES
 
     target = check_output_file(out, MAP_SUFFIXES, "out")
-    t = _count("t", t, 0, data.steps)
+    t = checked_count("t", t, 0, data.steps)
     film = animation_figure(data)
     film.show(t)
-    return save_figure(film.figure, target, _count("dpi", dpi, 10, 600))
+    return save_figure(film.figure, target, checked_count("dpi", dpi, 10, 600))

@@ -15,7 +15,7 @@ on the lines through two range nodes and grows without bound near a bearing node
   run``);
 - optionally a second panel with the position PCRB against time (:mod:`locsec.core.information`):
   along the nominal path, and the mean over the runs of the rollout's own per-run bound
-  (:attr:`~locsec.sim.rollout.Rollout.pcrb`), so it costs one recursion.
+  (:attr:`~locsec.sim.results.Rollout.pcrb`), so it costs one recursion.
 
 Computing and drawing stay apart: :func:`map_data` returns a :class:`MapData`,
 :func:`map_figure` draws it, :func:`write_map` writes the file. matplotlib is imported only
@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from locsec.config.scenario import Scenario
     from locsec.models.network import Network
     from locsec.models.plant import Plant
-    from locsec.sim.rollout import Rollout
+    from locsec.sim.results import Rollout
 
 __all__ = [
     "MAP_SUFFIXES",
@@ -107,7 +107,7 @@ def resolve_scenario(scenario: Any) -> Scenario:
     )
 
 
-def _count(name: str, value: Any, low: int, high: int) -> int:
+def checked_count(name: str, value: Any, low: int, high: int) -> int:
     """An integer in ``[low, high]`` (no booleans, no floats)."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         raise ValidationError(name, value, "must be an integer")
@@ -116,7 +116,7 @@ def _count(name: str, value: Any, low: int, high: int) -> int:
     return int(value)
 
 
-def _alpha(alpha: Any) -> float | None:
+def checked_alpha(alpha: Any) -> float | None:
     if alpha is None:
         return None
     if isinstance(alpha, bool) or not isinstance(alpha, int | float | np.integer | np.floating):
@@ -256,7 +256,7 @@ def det_j_grid(
     -------
     DetJGrid
     """
-    resolution = _count("resolution", resolution, 2, MAX_RESOLUTION)
+    resolution = checked_count("resolution", resolution, 2, MAX_RESOLUTION)
     xmin, xmax, ymin, ymax = (float(b) for b in bounds)
     if not (np.isfinite([xmin, xmax, ymin, ymax]).all() and xmin < xmax and ymin < ymax):
         raise ValidationError("bounds", bounds, "must be finite with xmin < xmax, ymin < ymax")
@@ -272,12 +272,12 @@ def det_j_grid(
 
 def _nominal_bound(plant: Plant, states: FloatArray, prior_std: ArrayLike) -> FloatArray:
     """The position PCRB ``(T+1,)`` along one path ``(T+1, 4)`` (the rollout's recursion)."""
-    from locsec.core.information import _rollout_pcrb
+    from locsec.core.information import rollout_pcrb
     from locsec.models.dynamics import DoubleIntegrator
 
     if not isinstance(plant.dynamics, DoubleIntegrator):  # the recursion is eq. (2)'s
         return np.full(states.shape[0], np.nan)
-    return _rollout_pcrb(states[None], plant.network, plant.dynamics, np.asarray(prior_std))[0]
+    return rollout_pcrb(states[None], plant.network, plant.dynamics, np.asarray(prior_std))[0]
 
 
 @dataclass(frozen=True)
@@ -354,12 +354,12 @@ def controller_rollout(
     seed), with ``runs`` runs, and the seed and particle count replaced where given."""
     from locsec.sim.rollout import rollout
 
-    runs = _count("runs", runs, 1, 10**9)
+    runs = checked_count("runs", runs, 1, 10**9)
     mc = scenario.monte_carlo
-    seed = mc.seed if seed is None else _count("seed", seed, 0, 2**63 - 1)
+    seed = mc.seed if seed is None else checked_count("seed", seed, 0, 2**63 - 1)
     if particles is not None:
-        particles = _count("particles", particles, 1, 10**9)
-    ctrl = scenario.build_controller(name=controller, alpha=_alpha(alpha))
+        particles = checked_count("particles", particles, 1, 10**9)
+    ctrl = scenario.build_controller(name=controller, alpha=checked_alpha(alpha))
     plant = scenario.build_plant()
     adversary = scenario.build_adversary(plant, particles=particles)
     result = rollout(
@@ -408,7 +408,7 @@ def map_data(
     MapData
     """
     scenario = resolve_scenario(scenario)
-    resolution = _count("resolution", resolution, 2, MAX_RESOLUTION)
+    resolution = checked_count("resolution", resolution, 2, MAX_RESOLUTION)
     if isinstance(margin, bool) or not np.isfinite(margin) or margin < 0:
         raise ValidationError("margin", margin, "must be a finite number >= 0")
     scenario, plant, adversary, result, _ = controller_rollout(
@@ -419,7 +419,7 @@ def map_data(
     zones = () if plant.safety is None else tuple(plant.safety.keep_out)
     bounds = plot_bounds(
         np.concatenate(
-            [plant.network.nodes, nominal[:, :2], paths.mean(axis=0), *map(_zone_points, zones)]
+            [plant.network.nodes, nominal[:, :2], paths.mean(axis=0), *map(zone_outline, zones)]
         ),
         margin,
     )
@@ -443,7 +443,7 @@ def map_data(
     )
 
 
-def _zone_points(zone: Any) -> FloatArray:
+def zone_outline(zone: Any) -> FloatArray:
     """Points that bound a keep-out zone ``(M, 2)`` (a disc's bounding box, a polygon's
     vertices)."""
     if hasattr(zone, "vertices"):
@@ -665,6 +665,6 @@ def write_map(
     Arguments as in :func:`map_figure`; ``dpi`` for PNG. Returns the written path.
     """
     target = check_output_file(out, MAP_SUFFIXES, "out")
-    dpi = _count("dpi", dpi, 10, 1200)
+    dpi = checked_count("dpi", dpi, 10, 1200)
     fig = map_figure(scenario, controller, alpha, runs, seed, particles, resolution, bound)
     return save_figure(fig, target, dpi)

@@ -21,7 +21,7 @@ import numpy as np
 from locsec.config.scenario import Scenario
 from locsec.errors import ValidationError
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout
+from locsec.sim.results import Rollout
 from locsec.store import MANIFEST, inside, output_folder, write_csv, write_json
 from locsec.studies.bound import MissionBound
 from locsec.studies.compare import COMPARE_COLUMNS, Comparison, pareto_dominance
@@ -54,7 +54,7 @@ def _check_format(format: str) -> None:
     if format not in FORMATS:
         raise ValidationError("format", format, f"must be one of {', '.join(FORMATS)}")
     if format == "netcdf":
-        from locsec.sim.labelled import require_netcdf
+        from locsec.sim.dataset import require_netcdf
 
         require_netcdf()
 

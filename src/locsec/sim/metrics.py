@@ -12,7 +12,7 @@ from locsec.core import information
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.network import Network
-from locsec.sim.rollout import Rollout
+from locsec.sim.results import Rollout
 
 __all__ = [
     "FINAL_OFFSET_WARNING",
@@ -168,7 +168,7 @@ def deviation_per_run(result: Rollout, nominal: Rollout | None = None) -> FloatA
     """Each run's largest distance from its nominal twin, ``max_t ||p_t - p^n_t||``, ``(R,)``.
 
     The twin is the nominal policy's run on the same common random numbers
-    (:attr:`~locsec.sim.rollout.Rollout.twin`; or ``nominal``'s run of the same index). This is
+    (:attr:`~locsec.sim.results.Rollout.twin`; or ``nominal``'s run of the same index). This is
     the effort a run spends on secrecy, in metres: unlike the letter's :func:`chi` (a distance
     between *mean* paths), runs that scatter in different directions cannot hide it.
     """
@@ -184,7 +184,7 @@ def final_offset_per_run(result: Rollout, nominal: Rollout | None = None) -> Flo
 
 def goal_offset_per_run(result: Rollout) -> FloatArray:
     """Each run's final distance from the mission's end point ``||p_T - goal||``, ``(R,)``
-    (:attr:`~locsec.sim.rollout.Rollout.goal`)."""
+    (:attr:`~locsec.sim.results.Rollout.goal`)."""
     if result.goal is None:
         raise ValidationError("result.goal", None, "is not recorded in this rollout")
     return np.linalg.norm(result.states[:, -1, :2] - result.goal, axis=-1)
@@ -285,7 +285,7 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     standard error over the runs (NaN with a single run).
 
     Effort per run, each run against its nominal twin on the same common random numbers
-    (:attr:`~locsec.sim.rollout.Rollout.twin`, or ``nominal``'s runs): ``deviation`` (the mean over
+    (:attr:`~locsec.sim.results.Rollout.twin`, or ``nominal``'s runs): ``deviation`` (the mean over
     runs of a run's largest distance from its twin, :func:`deviation_per_run`) and its 90th
     percentile, ``final_offset`` (the mean final distance from the twin) and its 90th
     percentile; ``arrived`` (the fraction of runs ending within the mission's radius of its end

@@ -30,7 +30,7 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -39,7 +39,8 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
 from locsec.control.base import Controller, Decision
 from locsec.control.registry import controller_options
-from locsec.core.information import _psd_root, _rollout_pcrb
+from locsec.core.information import rollout_pcrb
+from locsec.core.linalg import psd_root
 from locsec.core.streams import RUN_BLOCK, RunStreams, block_sizes
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
@@ -53,11 +54,11 @@ from locsec.models.mission import (
 )
 from locsec.models.plant import Plant
 from locsec.models.vehicles import from_cartesian, linearised_pcrb
+from locsec.sim.results import Rollout
 
 __all__ = [
     "EMULATIONS",
     "Emulation",
-    "Rollout",
     "adversary_label",
     "default_chunk_runs",
     "default_workers",
@@ -89,157 +90,6 @@ def default_chunk_runs(runs: int, n_particles: int) -> int:
 def default_workers(n_chunks: int) -> int:
     """Threads for the chunks: the machine's cores (NumPy releases the GIL in its kernels)."""
     return max(1, min(n_chunks, os.cpu_count() or 1))
-
-
-@dataclass(frozen=True)
-class Rollout:
-    """Everything a Monte Carlo rollout records, with axes runs ``R`` and time.
-
-    Attributes
-    ----------
-    states : ndarray, shape (R, T+1, 4)
-        True states ``(p_x, p_y, v_x, v_y)``.
-    nominal : ndarray, shape (R, T, 2)
-        Nominal inputs ``pi_t``.
-    deltas : ndarray, shape (R, T, 2)
-        Secrecy changes ``delta_t`` (eq. (4)).
-    estimates : ndarray, shape (R, T+1, 4)
-        Adversary MMSE estimates after the measurement of each step (``t = 0``: prior mean),
-        as the filter's :meth:`~locsec.adversary.ParticleFilter.moments` computes them (with
-        its kernel: the compiled one agrees with ``estimate`` to rounding).
-    emulated : ndarray, shape (R, T+1, 4), optional
-        The agent's emulation of those estimates (equal to ``estimates`` for the oracle
-        emulation, and for the baselines that never look at it: nominal and random).
-    det_j : ndarray, shape (R, T+1)
-        ``det J`` at the true position.
-    converged : ndarray of bool, shape (R, T)
-        False where the controller's solver did not meet its optimality measure (iteration
-        limit, or a stuck line search); True for closed-form controllers.
-    stuck : ndarray of bool, shape (R, T)
-        Where the controller's line search found no descent before meeting its tolerance.
-    plan_clearance : ndarray, shape (R, T)
-        Smallest distance from any node of the positions the controller planned at each step
-        (``inf`` for controllers without a plan, or when the plan moves no position).
-    decision_seconds : ndarray, shape (n_chunks, T)
-        Wall time of each batched control decision.
-    controller : str
-    alpha : float
-    ranges : ndarray, shape (R, T, S), optional
-        The adversary's measurements ``r_1 .. r_T`` (eq. (1)), so that other adversaries can
-        filter the same runs (:func:`observe`).
-    covariances : ndarray, shape (R, T+1, 4, 4), optional
-        The adversary filter's posterior covariance after each measurement.
-    smoothed : ndarray, shape (R, T+1, 4), optional
-        The adversary's track after the mission smoothed by Rauch-Tung-Striebel on the Gaussian
-        approximation of its filter (:func:`locsec.adversary.rts_smooth`).
-    infeasible : ndarray of bool, shape (R, T), optional
-        Where the safety constraints (``Plant.safety``) could not all hold at a decision: the
-        safety filter then applied its least-violation change (:mod:`locsec.core.qp`).
-    slack : ndarray, shape (R, T), optional
-        The smallest achievable largest violation at those decisions (0 where feasible), in the
-        units of the change ``delta`` (m/s^2).
-    zone_clearance : ndarray, shape (R, Z), optional
-        Each run's smallest signed distance of the true positions from each keep-out zone
-        (negative: inside), with ``Plant.safety``.
-    adversary : str
-        Which adversary filtered ``estimates``: its input knowledge (``"applied"``,
-        ``"nominal"``, ``"none"``), with ``"+rbpf"`` for the Rao-Blackwellised filter.
-    true_nodes : ndarray, shape (R, S, 2), optional
-        Each run's true node positions, drawn from ``Plant.node_uncertainty`` (the adversary
-        measures and filters with them; ``det_j`` and ``pcrb`` are evaluated at them). None:
-        the nodes are the plant network's, known exactly.
-    node_clearance : ndarray, shape (R, S), optional
-        Each run's closest approach to each node: the smallest distance of the true positions
-        ``p_0 .. p_T`` from node ``j`` (its true position, ``true_nodes`` when drawn). None for
-        hand-built rollouts.
-    twin : ndarray, shape (R, T+1, 4), optional
-        Each run's nominal twin: the true states of the nominal policy (no secrecy change, the
-        same safety filter) on the same disturbances and self-localisation errors, so that a
-        run's effort is measured against its own nominal path
-        (:func:`locsec.sim.metrics.deviation`). For the nominal controller it equals ``states``.
-        None for hand-built rollouts.
-    goal : ndarray, shape (2,), optional
-        The mission's end point (:class:`locsec.models.mission.Mission`; without a mission, the
-        nominal policy's noise-free end point from the start).
-    arrive_within : float
-        The mission's radius around ``goal`` (``inf``: no mission).
-    off_mission : ndarray of bool, shape (R, T), optional
-        With a mission: where the end could not be brought within the terminal-feasible radius
-        at a decision (:func:`locsec.models.mission.mission_filter`).
-    controller_options : dict
-        What the controller ran with beyond ``controller`` and ``alpha``
-        (:func:`locsec.control.registry.controller_options`: its non-default options, ``d_max``,
-        and ``objective``/``target`` where it has them).
-    pcrb : ndarray, shape (R, T+1), optional
-        Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
-        (:mod:`locsec.core.information`): the plant's network and dynamics, the adversary's
-        ``prior_std`` (a std of 0 is exact there, no floor: the recursion runs in covariance
-        form) and an adversary that knows the applied inputs. None for hand-built rollouts.
-        For a wheeled robot: the recursion linearised along the true path
-        (:func:`locsec.models.vehicles.linearised_pcrb`, ``prior_std`` read on ``(p, theta, v)``).
-
-    With a wheeled robot (:mod:`locsec.models.vehicles`) ``states`` are ``(p_x, p_y, theta, v)`` and
-    ``nominal``/``deltas`` are ``(a, omega)`` (bicycle: ``(a, delta_f)``); ``estimates``,
-    ``emulated`` and ``covariances`` are in the adversary filter's own coordinates (its motion
-    model's: ``(p, v)`` for a double-integrator adversary), whose position block ``[..., :2]``
-    is the same; the agent reads such an emulated estimate as ``(p, atan2(v), |v|)``.
-    """
-
-    states: FloatArray
-    nominal: FloatArray
-    deltas: FloatArray
-    estimates: FloatArray
-    det_j: FloatArray
-    converged: NDArray[np.bool_]
-    decision_seconds: FloatArray
-    controller: str
-    alpha: float
-    stuck: NDArray[np.bool_] | None = None
-    plan_clearance: FloatArray | None = None
-    emulated: FloatArray | None = None
-    emulation: str = "oracle"
-    pcrb: FloatArray | None = None
-    ranges: FloatArray | None = None
-    covariances: FloatArray | None = None
-    smoothed: FloatArray | None = None
-    adversary: str = "applied"
-    infeasible: NDArray[np.bool_] | None = None
-    slack: FloatArray | None = None
-    zone_clearance: FloatArray | None = None
-    true_nodes: FloatArray | None = None
-    node_clearance: FloatArray | None = None
-    twin: FloatArray | None = None
-    goal: FloatArray | None = None
-    arrive_within: float = np.inf
-    off_mission: NDArray[np.bool_] | None = None
-    controller_options: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.stuck is None:
-            object.__setattr__(self, "stuck", np.zeros(self.converged.shape, dtype=bool))
-        if self.plan_clearance is None:
-            object.__setattr__(self, "plan_clearance", np.full(self.converged.shape, np.inf))
-
-    @property
-    def controls(self) -> FloatArray:
-        """Applied inputs ``u_t = pi_t + delta_t``, shape ``(R, T, 2)``."""
-        return self.nominal + self.deltas
-
-    @property
-    def runs(self) -> int:
-        return int(self.states.shape[0])
-
-    @property
-    def steps(self) -> int:
-        return int(self.deltas.shape[1])
-
-    def to_xarray(self, **metadata: Any) -> Any:
-        """This rollout as an ``xarray.Dataset`` with named axes (the ``xarray`` extra): see
-        :func:`locsec.sim.labelled.rollout_to_xarray` (``metadata``: scenario name, TOML text,
-        seed)."""
-        from locsec.sim.labelled import rollout_to_xarray
-
-        return rollout_to_xarray(self, **metadata)
 
 
 def rollout(
@@ -386,7 +236,7 @@ def _applied_change(
     self_std: float,
 ) -> tuple[FloatArray, Any, Any, Any]:
     """The change the agent applies: the controller's answer kept to the mission
-    (:func:`locsec.models.mission.mission_filter`) and made safe (:func:`_safety_filter`), from its
+    (:func:`locsec.models.mission.mission_filter`) and made safe (:func:`safety_filter`), from its
     own state estimate. Safety comes first: where the mission's rows and the safe set leave no
     common change, the safe change alone is applied (and the mission flagged).
 
@@ -402,7 +252,7 @@ def _applied_change(
             mission, plant, t, own, nominal, target, d_max, planned, self_std
         )
         return delta, None, None, off
-    delta, infeasible, slack = _safety_filter(safety, own, nominal, plant.dynamics, d_max, decision)
+    delta, infeasible, slack = safety_filter(safety, own, nominal, plant.dynamics, d_max, decision)
     if mission is None:
         return delta, infeasible, slack, None
     pred = terminal_prediction(plant, t, own, nominal, self_std)
@@ -410,13 +260,13 @@ def _applied_change(
     if np.isfinite(d_max) and d_max < mission.correction_max:
         capped = Mission(mission.arrive_within, mission.goal, d_max)
     rows = mission_rows(capped, pred, planned)
-    joint, bad, short = _safety_filter(safety, own, nominal, plant.dynamics, d_max, decision, rows)
+    joint, bad, short = safety_filter(safety, own, nominal, plant.dynamics, d_max, decision, rows)
     both = ~bad & ~infeasible  # safe and kept to the mission: take it
     delta[both], slack[both] = joint[both], short[both]
     return delta, infeasible, slack, pred.off(capped, delta, planned)
 
 
-def _safety_filter(
+def safety_filter(
     safety: Any,
     own: FloatArray,
     nominal: FloatArray,
@@ -487,7 +337,7 @@ def _smooth(adversary: Any, plant: Plant, fields: dict[str, FloatArray]) -> Floa
     q = motion_noise(adversary.dynamics, adversary.input_knowledge, adversary.unknown_input_std)
     # A particle covariance is PSD up to rounding of the squared coordinates (far from the origin
     # with a collapsed cloud its smallest eigenvalue can be -1e-4): clip to the PSD cone.
-    root = _psd_root(fields["covariances"])
+    root = psd_root(fields["covariances"])
     cov = root @ np.swapaxes(root, -1, -2)
     return rts_smooth(fields["estimates"], cov, inputs, adversary.dynamics, q).means
 
@@ -579,7 +429,7 @@ def _beliefs(
     center = _prior_centres(adversary, children, sizes, runs)
     measuring = adversary
     if result.true_nodes is not None:  # the adversary filters with its own true nodes
-        measuring = _with_true_nodes(adversary, result.true_nodes)
+        measuring = with_true_nodes(adversary, result.true_nodes)
 
     belief = measuring.init(filter_rngs[0], runs, center)
     yield (belief, *(_moments(adversary, belief) if moments else (None, None)))
@@ -639,7 +489,7 @@ def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
     return replace(plant, network=network)
 
 
-def _with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
+def with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
     """``adversary`` measuring with each run's true nodes ``(R, S, 2)``."""
     from locsec.models.uncertain import RunNetwork
 
@@ -744,7 +594,7 @@ def _rollout_chunk(
 
         true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
         truth = RunNetwork(net, true_nodes)
-    watcher = adversary if truth is net else _with_true_nodes(adversary, true_nodes)
+    watcher = adversary if truth is net else with_true_nodes(adversary, true_nodes)
 
     mission = active_mission(plant)
     off_mission = np.zeros((runs, steps), dtype=bool)
@@ -834,7 +684,7 @@ def _rollout_chunk(
     if mission is not None:
         safety_fields["off_mission"] = off_mission
     if isinstance(dyn, DoubleIntegrator):
-        safety_fields["pcrb"] = _rollout_pcrb(states, truth, dyn, adversary.prior_std)
+        safety_fields["pcrb"] = rollout_pcrb(states, truth, dyn, adversary.prior_std)
     else:  # a wheeled robot: the recursion linearised along the true path
         safety_fields["pcrb"] = linearised_pcrb(
             states, nominal + deltas, truth, dyn, adversary.prior_std

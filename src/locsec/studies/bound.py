@@ -1041,7 +1041,7 @@ class _IpoptReference:
     the budget, arrival and clearance as quadratic inequalities with the radii as parameters."""
 
     def __init__(self, mission: _Mission, reference: dict[str, float]) -> None:
-        from locsec.control.nlp import _casadi
+        from locsec.control.nlp import casadi_module
 
         if np.any(mission.prior_std <= 0):
             i = int(np.argmax(mission.prior_std <= 0))
@@ -1050,7 +1050,7 @@ class _IpoptReference:
                 float(mission.prior_std[i]),
                 "must be > 0 for the IPOPT reference (its information form inverts P_0)",
             )
-        self.ca = _casadi()
+        self.ca = casadi_module()
         self.mission = mission
         self.reference = reference
         self._solvers: dict[str, Any] = {}

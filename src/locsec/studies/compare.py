@@ -16,7 +16,7 @@ import numpy as np
 from locsec.config.scenario import Scenario
 from locsec.errors import ValidationError
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout
+from locsec.sim.results import Rollout
 from locsec.studies.letter import (
     Progress,
     convergence_warning,

@@ -18,7 +18,8 @@ import numpy as np
 from locsec.config.scenario import Scenario, letter_scenario
 from locsec.errors import ValidationError
 from locsec.sim import metrics
-from locsec.sim.rollout import Rollout, rollout
+from locsec.sim.results import Rollout
+from locsec.sim.rollout import rollout
 
 FIG2_ALPHAS = (1.0, 4.5)
 
