@@ -42,10 +42,31 @@ DET_J_UNIT = r"m$^{-4}$"
 DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
 
 
+#: Sixteen colours that stay apart (Paul Tol's "muted" and "bright" sets without grey and black,
+#: which the nominal and the references use) and the line styles and markers cycled beside them:
+#: any two of 16 series differ in colour, and any two of 64 in colour, line style or marker.
+SERIES_COLOURS = (
+    "#332288", "#88CCEE", "#44AA99", "#117733", "#999933", "#DDCC77", "#CC6677", "#882255",
+    "#AA4499", "#4477AA", "#66CCEE", "#228833", "#CCBB44", "#EE6677", "#AA3377", "#E67E22",
+)  # fmt: skip
+SERIES_LINES = ("-", "--", "-.", ":")
+SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+
+
+def series_style(k: int) -> dict[str, Any]:
+    """The colour, line style and marker of series ``k`` (:data:`SERIES_COLOURS`)."""
+    n = len(SERIES_COLOURS)
+    return {
+        "color": SERIES_COLOURS[k % n],
+        "linestyle": SERIES_LINES[(k // n) % len(SERIES_LINES)],
+        "marker": SERIES_MARKERS[(k + k // n) % len(SERIES_MARKERS)],
+    }
+
+
 def _style(label: str, k: int) -> dict[str, object]:
     if label == "nominal":
         return dict(_NOMINAL_STYLE)
-    return {"color": f"C{k}", "linestyle": "-", "marker": "o", "markersize": 3}
+    return {**series_style(k), "markersize": 3}
 
 
 def _integer_ticks(ax: Axes, steps: int) -> None:
@@ -85,7 +106,7 @@ _MARGIN_STYLE = {"fill": False, "edgecolor": "#c0392b", "linestyle": "--", "line
 def margin_outline(vertices: ArrayLike, margin: float, points_per_vertex: int = 16) -> FloatArray:
     """The boundary ``(K, 2)`` of a convex polygon grown by ``margin``: the points at distance
     ``margin`` from it (its edges moved out along their normals, joined by arcs about the
-    vertices). ``vertices`` counter-clockwise, as :class:`locsec.models.safety.Polygon` stores
+    vertices). ``vertices`` counter-clockwise, as :class:`locsec.models.zones.Polygon` stores
     them."""
     v = np.asarray(vertices, dtype=float).reshape(-1, 2)
     edges = np.roll(v, -1, axis=0) - v
@@ -103,7 +124,7 @@ def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
     """Draw the keep-out zones of ``safety`` (a :class:`locsec.models.safety.Safety`): each disc or
     convex polygon hatched light red, its margin as a dashed outline (none for margin 0).
     Returns the patches added (zones first)."""
-    from locsec.models.safety import Disc  # local: plotting takes plain values otherwise
+    from locsec.models.zones import Disc  # local: plotting takes plain values otherwise
 
     zones, margins = [], []
     margin = float(safety.margin)
@@ -329,18 +350,10 @@ def pareto_figure(
         fig, ax = plt.subplots(figsize=(5.6, 4.4), layout="constrained")
     else:
         fig = ax.figure
-    markers = {"taylor": "o", "exact": "s", "horizon": "^", "expected": "D"}
     for k, (label, (x, y)) in enumerate(curves.items()):
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-        ax.scatter(
-            x,
-            y,
-            color=f"C{k % 10}",
-            marker=markers.get(label.split(" ")[0], "o"),
-            s=18,
-            label=label,
-            zorder=3,
-        )
+        style = series_style(k)
+        ax.scatter(x, y, color=style["color"], marker=style["marker"], s=18, label=label, zorder=3)
         if alphas is not None and label in alphas:
             for xi, yi, a in zip(x, y, alphas[label], strict=True):
                 ax.annotate(
@@ -349,7 +362,7 @@ def pareto_figure(
                     xytext=(2, 2),
                     textcoords="offset points",
                     fontsize=5,
-                    color=f"C{k % 10}",
+                    color=series_style(k)["color"],
                 )
     ref_markers = {"nominal": ("black", "*"), "random": ("grey", "X")}
     for label, (x, y) in points.items():
@@ -364,7 +377,7 @@ def pareto_figure(
 
 #: The two panels of :func:`comparison_figure`: the column of the deviation and its axis label.
 PARETO_PANELS = (
-    ("chi", r"$\chi$: largest mean-trajectory change (m)"),
+    ("deviation", "per-run deviation from the nominal twin (m)"),
     ("effort", r"effort: mean $\sum_t \|\delta_t\|^2$"),
 )
 
@@ -373,21 +386,23 @@ def comparison_figure(
     series: Mapping[str, Sequence[Mapping[str, float]]],
     references: Mapping[str, Mapping[str, float]],
 ) -> Figure:
-    """Secrecy (``sum_det_j``) against deviation (``chi``, ``effort``): the ``compare`` figure.
+    """Secrecy (``sum_det_j``) against effort per run (``deviation``, ``effort``): the
+    ``compare`` figure (never against the letter's ``chi`` alone: a distance between mean
+    paths, which runs that scatter keep small).
 
     Parameters
     ----------
     series : mapping of str to sequence of mapping
         Per controller setting (its label), one row per alpha with the keys ``alpha``,
-        ``sum_det_j``, ``chi`` and ``effort`` (the columns of ``compare.csv``).
+        ``sum_det_j``, ``deviation`` and ``effort`` (the columns of ``compare.csv``).
     references : mapping of str to mapping
         The reference policies' rows (``nominal``, ``random``), without alpha.
 
     Returns
     -------
     matplotlib.figure.Figure
-        Two panels (against chi and against effort, symmetric-log x axes), each point labelled
-        with its alpha.
+        Two panels (against the per-run deviation and against effort, symmetric-log x axes),
+        each point labelled with its alpha.
     """
     fig, axes = plt.subplots(1, 2, figsize=(13.0, 5.4), layout="constrained")
     for ax, (column, xlabel) in zip(axes, PARETO_PANELS, strict=True):
@@ -406,53 +421,76 @@ def comparison_figure(
 def secrecy_figure(
     by_adversary: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]],
     nominal: Mapping[str, Mapping[str, Any]],
+    bound: Any = None,
+    arrive: bool = False,
+    arrival: float = 0.99,
 ) -> Figure:
-    """The adversary's real error against deviation: final-position RMSE over ``chi``, one
-    panel per adversary, one curve per controller setting (its points labelled with alpha).
+    """The adversary's real error against the effort per run, beside what is possible.
+
+    One panel per adversary: each controller setting's points (one per alpha, labelled with it)
+    at x = its per-run deviation (``deviation``: the mean over runs of a run's largest distance
+    from its nominal twin, m) and y = its final-position RMSE over the nominal policy's against
+    the same adversary; filled where at least ``arrival`` of the runs kept the mission
+    (``arrived``), hollow where they did not. Behind them, the open-loop frontier of the final
+    posterior bound at each deviation budget (:func:`draw_bound_frontier`; the bound is that of an
+    adversary that knows the applied inputs, so it is drawn on every panel as the same reference).
 
     Parameters
     ----------
     by_adversary : mapping
-        ``adversary -> {setting label -> rows}``, rows with ``alpha``, ``chi``, ``final_rmse``
-        and ``final_rmse_se`` (the columns of ``compare.csv``).
+        ``adversary -> {setting label -> rows}``, rows with ``alpha``, ``deviation``,
+        ``arrived``, ``final_rmse`` and ``final_rmse_se`` (the columns of ``compare.csv``).
     nominal : mapping
-        ``adversary -> the nominal policy's row``, drawn as a dashed horizontal line.
+        ``adversary -> the nominal policy's row`` (the ratios' denominators).
+    bound : MissionBound or dict, optional
+        The frontier (:func:`locsec.studies.compare.comparison_bound`); None: none drawn.
+    arrive : bool
+        Draw the frontier with arrival (the scenario has a mission) instead of without.
+    arrival : float
+        The arrival fraction from which a point is drawn filled.
     """
     n = max(1, len(by_adversary))
     cols = min(3, n)
     rows_ = -(-n // cols)
     fig, axes = plt.subplots(
-        rows_, cols, figsize=(5.0 * cols + 1.0, 4.4 * rows_), layout="constrained", squeeze=False
+        rows_, cols, figsize=(5.2 * cols + 1.0, 4.6 * rows_), layout="constrained", squeeze=False
     )
     flat = list(axes.ravel())
     for ax in flat[n:]:
         ax.set_visible(False)
     for ax, (adversary, series) in zip(flat, by_adversary.items(), strict=False):
-        for label, rows in series.items():
-            rows = sorted(rows, key=lambda r: r["chi"])
-            chi = [r["chi"] for r in rows]
-            err = [r["final_rmse"] for r in rows]
-            se = [r.get("final_rmse_se") or 0.0 for r in rows]
-            line = ax.errorbar(chi, err, yerr=se, marker="o", ms=3, capsize=2, label=label)
-            for r in rows:
-                ax.annotate(
-                    f"{r['alpha']:g}",
-                    (r["chi"], r["final_rmse"]),
-                    fontsize=6,
-                    color=line[0].get_color(),
-                    xytext=(2, 2),
-                    textcoords="offset points",
-                )
-        if adversary in nominal:
-            ax.axhline(nominal[adversary]["final_rmse"], color="k", ls="--", lw=1, label="nominal")
-        ax.set_xscale("symlog", linthresh=1.0)
+        base = nominal.get(adversary, {}).get("final_rmse")
+        for k, (label, rows) in enumerate(series.items()):
+            rows = sorted(rows, key=lambda r: r["deviation"])
+            if not rows or not base:
+                continue
+            style = series_style(k)
+            x = np.array([r["deviation"] for r in rows], dtype=float)
+            y = np.array([r["final_rmse"] for r in rows], dtype=float) / base
+            se = np.array([r.get("final_rmse_se") or 0.0 for r in rows], dtype=float) / base
+            kept = np.array([r.get("arrived", 1.0) >= arrival for r in rows])
+            ax.errorbar(x, y, yerr=np.nan_to_num(se), color=style["color"], ls=style["linestyle"],
+                        lw=0.8, capsize=2, label=label)  # fmt: skip
+            for mask, face in ((kept, style["color"]), (~kept, "white")):
+                ax.scatter(x[mask], y[mask], marker=style["marker"], s=26, zorder=4,
+                           facecolors=face, edgecolors=style["color"])  # fmt: skip
+            for xi, yi, r in zip(x, y, rows, strict=True):
+                ax.annotate(f"{r['alpha']:g}", (xi, yi), fontsize=6, color=style["color"],
+                            xytext=(3, 3), textcoords="offset points")  # fmt: skip
+        if bound is not None:
+            draw_bound_frontier(ax, bound, "final", arrive=arrive)
+        ax.axhline(1.0, color="k", ls="--", lw=1, label="nominal")
         ax.set_xlim(left=0.0)
-        ax.set_xlabel("χ: largest deviation of the mean path (m)")
-        ax.set_ylabel("adversary's final-position RMSE (m)")
+        ax.set_xlabel("per-run deviation from the nominal twin (m)")
+        ax.set_ylabel("final-position RMSE / nominal's")
         ax.set_title(f"adversary: {adversary}")
         ax.grid(True, alpha=0.3)
-    flat[0].legend(fontsize=7, loc="best")
-    fig.suptitle("The adversary's real error against deviation (upper left is better; numbers: α)")
+        ax.legend(fontsize=6, loc="best")
+    fig.suptitle(
+        f"Final error against each run's deviation\n(numbers: α; hollow: under {arrival:.0%} "
+        "of runs arrived)",
+        fontsize=9,
+    )
     return fig
 
 

@@ -11,6 +11,7 @@ tables (views of the rollouts: ``trajectories.csv`` comes from :mod:`locsec.sim.
 
 from __future__ import annotations
 
+import math
 import platform
 from collections.abc import Sequence
 from pathlib import Path
@@ -205,6 +206,13 @@ def _write_comparison_files(
             },
         )
     )
+    if cmp.bound is not None:  # the frontier the controllers are drawn against
+        written.append(
+            write_json(
+                inside(out, "bound.json"),
+                {"locsec_version": __version__, **cmp.bound.to_json()},
+            )
+        )
     written.append(write_json(inside(out, "timing.json"), {"wall_seconds": cmp.wall_seconds}))
     if figures:
         written += _write_comparison_figures(cmp, out, rows)
@@ -239,7 +247,9 @@ def _write_comparison_figures(
     paths = plotting.save(fig, out, "pareto")
     by_adversary = {a: series_of(a) for a in cmp.adversaries}
     nominal_rows = {c["adversary"]: c for c in columns if c["controller"] == "nominal"}
-    paths += plotting.save(plotting.secrecy_figure(by_adversary, nominal_rows), out, "secrecy")
+    arrive = math.isfinite(cmp.scenario.mission.arrive_within)
+    figure = plotting.secrecy_figure(by_adversary, nominal_rows, cmp.bound, arrive=arrive)
+    paths += plotting.save(figure, out, "secrecy")
     for key, by_alpha in cmp.results.items():
         label = cmp.label(*key)
         curves = {"nominal": metrics.mean_det_j(cmp.nominal)}

@@ -6,6 +6,7 @@ Computing only: :mod:`locsec.output.report` writes the table and the figures.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -116,6 +117,12 @@ class Comparison:
     watched : dict
         ``adversary -> {"nominal": Rollout, "random": Rollout, key: {alpha: Rollout}}``: the
         rollouts with that adversary's estimates (:func:`locsec.sim.rollout.observe`).
+    bound : MissionBound, optional
+        The open-loop optimum of the adversary's final posterior bound at each per-run deviation
+        budget (:func:`locsec.studies.bound.mission_bound`, with the scenario's
+        ``[mission] arrive_within`` when it has one): what any controller could reach, drawn
+        behind the controllers' points. None where the bound does not apply (``bound_note``
+        says why: a wheeled robot, ``[safety]`` constraints, uncertain nodes) or was not asked.
     """
 
     scenario: Scenario
@@ -125,6 +132,8 @@ class Comparison:
     wall_seconds: float = 0.0
     adversaries: tuple[str, ...] = ()
     watched: dict[str, dict[Any, Any]] = field(default_factory=dict)
+    bound: Any = None
+    bound_note: str = ""
 
     def watch(self, adversaries: Sequence[str]) -> None:
         """Filter every rollout again by each adversary of ``adversaries`` (same measurements,
@@ -257,6 +266,7 @@ def compare(
     adversaries: Sequence[str] = ("applied",),
     posterior_alphas: Sequence[float] = DEFAULT_POSTERIOR_ALPHAS,
     filter: str | None = None,
+    bound: bool = True,
 ) -> Comparison:
     """Every controller at every alpha (the horizon controller at every horizon and box bound,
     and also at the extra ``horizon_alphas``), for each objective, watched by each adversary.
@@ -274,6 +284,8 @@ def compare(
     and at ``posterior_alphas``). ``adversaries`` (:data:`ADVERSARIES`): every rollout is
     filtered again by each (:func:`locsec.sim.rollout.observe`) on the same measurements and
     filter random numbers; the agent always plans against the scenario's adversary.
+    ``bound``: also solve the open-loop frontier the controllers are drawn against
+    (:func:`comparison_bound`, a few seconds).
     """
     scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
     check_compare_grid(controllers, alphas, horizons, horizon_d_max, horizon_alphas)
@@ -308,8 +320,26 @@ def compare(
         }
     cmp = Comparison(scenario, nominal, random, results)
     cmp.watch(adversaries)
+    if bound:
+        cmp.bound, cmp.bound_note = comparison_bound(scenario)
     cmp.wall_seconds = time.perf_counter() - tic
     return cmp
+
+
+def comparison_bound(scenario: Scenario) -> tuple[Any, str]:
+    """The open-loop frontier a comparison is drawn against: the final posterior bound at each
+    per-run deviation budget (with the scenario's mission radius when it has one), or None and
+    the reason where the bound does not apply to the scenario."""
+    from locsec.studies.bound import mission_bound
+
+    mission = scenario.mission.arrive_within
+    try:
+        found = mission_bound(
+            scenario, arrive_within=None if math.isinf(mission) else mission, targets=("final",)
+        )
+    except ValidationError as exc:
+        return None, f"no bound: {exc}"
+    return found, ""
 
 
 def check_compare_grid(
@@ -516,9 +546,14 @@ def compare_size(
 
 
 def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, Any]:
-    """For each ``reference`` alpha: the rows with a lower ``sum_det_j`` at no larger ``chi``
-    (the letter's measure), and the rows that leave the adversary a larger final error at no
-    larger ``chi`` (the real error), against each adversary.
+    """For each ``reference`` alpha: the rows with a lower ``sum_det_j`` at no larger per-run
+    deviation and no lower arrival, and the rows that leave the adversary a larger final error at
+    no larger per-run deviation and no lower arrival (the real error), against each adversary.
+
+    Effort is per run (``deviation``: the mean over runs of a run's largest distance from its
+    nominal twin, :func:`locsec.sim.metrics.deviation_per_run`), never the letter's ``chi`` (a
+    distance between *mean* paths, which runs that scatter keep small): a setting "dominates"
+    only if each of its runs deviates no more, and it keeps the mission as often.
 
     ``det_j``: each ``reference`` row (rows of the first adversary) lists every dominating
     setting (``dominated_by``) and the dominating row with the lowest ``sum_det_j`` in full
@@ -532,6 +567,9 @@ def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, An
             f" α={o['alpha']:g}"
         )
 
+    def no_more_effort(o: dict[str, Any], r: dict[str, Any]) -> bool:
+        return o["deviation"] <= r["deviation"] and o["arrived"] >= r["arrived"]
+
     def frontier(adversary: str, better: Callable[[dict, dict], bool], key: str, sign: float):
         mine = [r for r in rows if r["adversary"] == adversary]
         ref = [r for r in mine if r["controller"] == reference]
@@ -539,11 +577,13 @@ def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, An
         out: dict[str, Any] = {}
         for r in ref:
             found = sorted(
-                (o for o in others if better(o, r) and o["chi"] <= r["chi"]),
+                (o for o in others if better(o, r) and no_more_effort(o, r)),
                 key=lambda o: sign * o[key],
             )
             out[f"{reference} α={r['alpha']:g}"] = {
                 key: r[key],
+                "deviation": r["deviation"],
+                "arrived": r["arrived"],
                 "chi": r["chi"],
                 "dominated_by": [named(o) for o in found],
                 "best": found[0] if found else None,

@@ -612,10 +612,39 @@ def _run_processes(
 
 def _run_dask(jobs: list[tuple[Any, ...]], scheduler: str, workers: int) -> Iterator[dict]:
     try:
-        from dask.distributed import Client, LocalCluster
-        from dask.distributed import as_completed as dask_completed
+        import dask.distributed  # noqa: F401 - only whether it is there
     except ImportError:
         raise LocsecError("--scheduler needs Dask: pip install 'locsec[distributed]'") from None
+    with _quiet_dask_logs():
+        yield from _dask_session(jobs, scheduler, workers)
+
+
+# Loggers of this process that Dask drives: an interrupted client's pending callbacks end in
+# tornado's "Exception in callback" tracebacks, which are not the user's business (the sweep's
+# own one-line message says what happened and how to resume).
+_DASK_LOGGERS = ("tornado", "tornado.application", "asyncio", "distributed")
+
+
+@contextlib.contextmanager
+def _quiet_dask_logs() -> Iterator[None]:
+    saved = {name: logging.getLogger(name).level for name in _DASK_LOGGERS}
+    for name in _DASK_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    yield
+    # Restored on a normal end only: after an interrupt, the loop's last callbacks may still run
+    # while the process exits.
+    for name, level in saved.items():
+        logging.getLogger(name).setLevel(level)
+
+
+def _dask_session(
+    jobs: list[tuple[Any, ...]],
+    scheduler: str,
+    workers: int,
+) -> Iterator[dict]:
+    from dask.distributed import Client, LocalCluster  # present: _run_dask checked
+    from dask.distributed import as_completed as dask_completed
+
     cluster = None
     try:
         if scheduler == "local":
@@ -627,7 +656,7 @@ def _run_dask(jobs: list[tuple[Any, ...]], scheduler: str, workers: int) -> Iter
                 # cluster, a notebook) would put dask's "port in use" warning on our stderr.
                 dashboard_address=":0",
                 # Workers' warnings (e.g. tasks cancelled by Ctrl-C) would reach our stderr.
-                silence_logs=logging.ERROR,
+                silence_logs=logging.CRITICAL,
             )
             client = Client(cluster)
         else:
