@@ -25,7 +25,8 @@ from locsec.control.constrained import (
 from locsec.control.objective import WindowObjective
 from locsec.core.qp import solve_qp
 from locsec.errors import ValidationError
-from locsec.models.safety import Disc, Polygon, Safety
+from locsec.models.safety import Safety
+from locsec.models.zones import Disc, Polygon
 
 KEEP_OUT = Path(__file__).resolve().parents[1] / "scenarios" / "keep_out.toml"
 

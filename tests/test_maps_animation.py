@@ -126,7 +126,7 @@ def test_zones_are_drawn_from_the_safety_table(tmp_path):
 
 
 def test_polygon_zone_and_node_kinds_are_drawn():
-    from locsec.models.safety import Disc, Polygon
+    from locsec.models.zones import Disc, Polygon
 
     scenario = load_scenario(SCENARIOS / "mixed.toml")
     network = scenario.build_network()

@@ -11,7 +11,8 @@ from locsec.config.scenario import load_scenario, parse_scenario
 from locsec.core.qp import row_violation, solve_p2, solve_qp
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
-from locsec.models.safety import Disc, Polygon, Safety
+from locsec.models.safety import Safety
+from locsec.models.zones import Disc, Polygon
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 PENTAGON = np.array([[0.0, 0.0], [2.0, -0.5], [3.0, 1.0], [1.5, 2.5], [-0.5, 1.5]])
@@ -103,7 +104,7 @@ def random_states(rng, n, zone_centre, distance=(2.0, 6.0), speed=(0.2, 2.0)):
 def test_rows_are_the_linearised_hocbf_condition(zone, dt, rng):
     """b - a . delta equals (h(p^) + dt g . delta - rhs) / dt, with g by finite differences."""
     g1, g2 = 0.3, 0.6
-    safety = Safety((zone,), margin=0.2, gains=(g1, g2))
+    safety = Safety((zone,), margin=0.2, gains=(g1, g2), segments=False)
     dyn = DoubleIntegrator(dt)
     centre = np.mean(zone.vertices, axis=0) if isinstance(zone, Polygon) else np.array(zone.center)
     x, pi = random_states(rng, 200, centre)
@@ -149,7 +150,7 @@ def test_linearisation_is_conservative(zone, rng):
 def test_linearisation_error_is_second_order(rng):
     """h(p^ + dt e d) - h(p^) - dt e g . d = dt^2 e^2 |d_perp|^2 / (2 dist) + O(e^3)."""
     disc = Disc((5.0, 5.0), 1.0)
-    safety = Safety((disc,), margin=0.0)
+    safety = Safety((disc,), margin=0.0, segments=False)
     dt = 0.5
     dyn = DoubleIntegrator(dt)
     x, pi = random_states(rng, 50, np.array([5.0, 5.0]), distance=(4.0, 6.0), speed=(0.1, 0.3))

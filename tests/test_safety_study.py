@@ -17,7 +17,8 @@ from matplotlib.patches import Polygon as PolygonPatch
 
 from locsec import studies as experiments
 from locsec.config.scenario import load_scenario
-from locsec.models.safety import Disc, Polygon, Safety
+from locsec.models.safety import Safety
+from locsec.models.zones import Disc, Polygon
 from locsec.output import plotting, report
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -78,7 +78,7 @@ and the two steps of disturbance before ``p_{t+2}``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -87,17 +87,15 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.checks import COORD_MAX, as_nonneg_scalar, as_points
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.zones import Disc, Polygon, Zone, segment_distance
 
 __all__ = [
     "DEFAULT_GAINS",
     "DEFAULT_MARGIN",
     "DEFAULT_SIDES",
     "Constraints",
-    "Disc",
     "PlanConstraints",
-    "Polygon",
     "Safety",
-    "Zone",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -112,161 +110,6 @@ DEFAULT_GAINS = (0.5, 0.5)
 DEFAULT_SIDES = 8
 #: Most sides accepted.
 MAX_SIDES = 1024
-
-
-def _derivatives_of_distance(gap: FloatArray, dist: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Unit gradient ``gap / dist`` and Hessian ``(I - g g^T) / dist`` of ``||gap||``; at
-    ``dist == 0`` the gradient is ``(1, 0)`` (a subgradient) and the Hessian 0."""
-    zero = dist == 0.0
-    safe = np.where(zero, 1.0, dist)
-    grad = gap / safe[..., None]
-    grad[zero] = (1.0, 0.0)
-    eye = np.eye(2)
-    hess = (eye - grad[..., :, None] * grad[..., None, :]) / safe[..., None, None]
-    hess[zero] = 0.0
-    return grad, hess
-
-
-@dataclass(frozen=True)
-class Disc:
-    """A circular keep-out zone.
-
-    Parameters
-    ----------
-    center : (float, float)
-        Centre in metres.
-    radius : float
-        Radius in metres, ``>= 0`` (0: a point, kept ``margin`` away).
-    """
-
-    center: tuple[float, float]
-    radius: float
-
-    def __post_init__(self) -> None:
-        centre = as_points("center", self.center, 2, ndim=1)
-        radius = as_nonneg_scalar("radius", self.radius)
-        if radius > COORD_MAX:
-            raise ValidationError("radius", radius, f"must be at most {COORD_MAX:g}")
-        object.__setattr__(self, "center", (float(centre[0]), float(centre[1])))
-        object.__setattr__(self, "radius", radius)
-
-    def signed_distance(self, p: FloatArray) -> FloatArray:
-        """``||p - center|| - radius`` for points ``(..., 2)``."""
-        gap = p - np.asarray(self.center)
-        return np.hypot(gap[..., 0], gap[..., 1]) - self.radius
-
-    def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Signed distance ``(...)``, its gradient ``(..., 2)`` and Hessian ``(..., 2, 2)``."""
-        gap = p - np.asarray(self.center)
-        dist = np.hypot(gap[..., 0], gap[..., 1])
-        grad, hess = _derivatives_of_distance(gap, dist)
-        return dist - self.radius, grad, hess
-
-
-@dataclass(frozen=True)
-class Polygon:
-    """A convex polygonal keep-out zone.
-
-    Parameters
-    ----------
-    vertices : array_like, shape (V, 2)
-        At least 3 vertices in order (either orientation; stored counter-clockwise), forming a
-        convex polygon of positive area; consecutive vertices distinct.
-    """
-
-    vertices: FloatArray
-    normals: FloatArray = field(init=False, repr=False, compare=False)
-    offsets: FloatArray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        v = as_points("vertices", self.vertices, 2, ndim=2).copy()
-        if v.shape[0] < 3:
-            raise ValidationError("vertices", v, "needs at least 3 vertices")
-        scale = max(1.0, float(np.abs(v).max()))
-        edges = np.roll(v, -1, axis=0) - v
-        lengths = np.hypot(edges[:, 0], edges[:, 1])
-        if np.any(lengths <= 1e-12 * scale):
-            k = int(np.argmax(lengths <= 1e-12 * scale))
-            raise ValidationError(
-                f"vertices[{(k + 1) % len(v)}]",
-                v[(k + 1) % len(v)].tolist(),
-                f"repeats vertices[{k}]",
-            )
-        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-        if abs(area) <= 1e-12 * scale**2:
-            raise ValidationError("vertices", v, "enclose no area (collinear points)")
-        given = v.tolist()
-        if area < 0:  # clockwise: reverse
-            v = v[::-1].copy()
-            edges = np.roll(v, -1, axis=0) - v
-            lengths = np.hypot(edges[:, 0], edges[:, 1])
-        turn = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
-        tol = 1e-12 * scale**2
-        # Convex: no right turn, and the edge directions turn once around (no star polygon).
-        heading = np.arctan2(edges[:, 1], edges[:, 0])
-        bend = np.mod(np.roll(heading, -1) - heading + np.pi, 2 * np.pi) - np.pi
-        if np.any(turn < -tol):
-            k = (int(np.argmax(turn < -tol)) + 1) % len(v)  # the vertex after edge k
-            k = len(v) - 1 - k if area < 0 else k  # in the order given
-            raise ValidationError(
-                "vertices", given, f"must form a convex polygon (it bends inwards at [{k}])"
-            )
-        if abs(float(np.sum(bend)) - 2 * np.pi) > 1e-6:
-            raise ValidationError(
-                "vertices", given, "must form a convex polygon (its edges cross each other)"
-            )
-        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / lengths[:, None]
-        for name, arr in (("vertices", v), ("normals", normals)):
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        offsets = np.einsum("ek,ek->e", normals, v)
-        offsets.setflags(write=False)
-        object.__setattr__(self, "offsets", offsets)
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, Polygon) and np.array_equal(self.vertices, other.vertices)
-
-    def __hash__(self) -> int:
-        return hash(self.vertices.tobytes())
-
-    def signed_distance(self, p: FloatArray) -> FloatArray:
-        """Euclidean signed distance ``(...)`` of points ``(..., 2)`` (negative inside)."""
-        return self.derivatives(p)[0]
-
-    def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Signed distance ``(...)``, a (sub)gradient ``(..., 2)`` and the Hessian
-        ``(..., 2, 2)``.
-
-        Inside (and on the boundary) the signed distance is ``max_e n_e . p - o_e`` over the
-        edges, its gradient that edge's outward normal, its Hessian 0; outside it is the
-        distance to the nearest boundary point ``q``, with gradient ``(p - q) / ||p - q||`` and
-        Hessian 0 in an edge's region, ``(I - g g^T) / ||p - q||`` in a vertex's.
-        """
-        v, n = self.vertices, self.normals
-        edge = np.roll(v, -1, axis=0) - v
-        plane = np.einsum("...k,ek->...e", p, n) - self.offsets
-        deepest = np.argmax(plane, axis=-1)
-        inner = np.take_along_axis(plane, deepest[..., None], axis=-1)[..., 0]
-        rel = p[..., None, :] - v  # (..., V, 2)
-        tau = np.clip(np.einsum("...ek,ek->...e", rel, edge) / np.sum(edge * edge, axis=1), 0, 1)
-        gap = rel - tau[..., None] * edge
-        dist = np.hypot(gap[..., 0], gap[..., 1])
-        near = np.argmin(dist, axis=-1)
-        pick = near[..., None]
-        d_near = np.take_along_axis(dist, pick, axis=-1)[..., 0]
-        g_near = np.take_along_axis(gap, pick[..., None], axis=-2)[..., 0, :]
-        t_near = np.take_along_axis(tau, pick, axis=-1)[..., 0]
-        grad_out, hess_out = _derivatives_of_distance(g_near, d_near)
-        at_vertex = (t_near <= 0.0) | (t_near >= 1.0)
-        hess_out = np.where(at_vertex[..., None, None], hess_out, 0.0)
-        outside = (inner > 0.0) & (d_near > 0.0)
-        value = np.where(outside, d_near, inner)
-        grad = np.where(outside[..., None], grad_out, n[deepest])
-        hess = np.where(outside[..., None, None], hess_out, 0.0)
-        return value, grad, hess
-
-
-Zone = Disc | Polygon
 
 
 class Constraints(NamedTuple):
@@ -355,6 +198,11 @@ class Safety:
         HO-CBF gains ``(g_1, g_2)``, each in ``(0, 1]``.
     sides : int
         Sides of the inscribed polygon of a 2-norm limit, 3 to 1024.
+    segments : bool
+        Keep the whole segment ``p_{t+1} -> p_{t+2}`` out of every zone, not only its end
+        (default): the zone row of step ``t`` holds ``p_{t+2}`` in the supporting half-plane of
+        the zone (shifted by the margin) at the point nearest ``p_{t+1}``, see
+        :meth:`constraints`. False: the samples only (the HO-CBF tangent at the prediction).
     """
 
     keep_out: tuple[Zone, ...] = ()
@@ -364,8 +212,12 @@ class Safety:
     margin: float = DEFAULT_MARGIN
     gains: tuple[float, float] = DEFAULT_GAINS
     sides: int = DEFAULT_SIDES
+    segments: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.segments, bool | np.bool_):
+            raise ValidationError("segments", self.segments, "must be true or false")
+        object.__setattr__(self, "segments", bool(self.segments))
         zones = tuple(self.keep_out)
         for k, zone in enumerate(zones):
             if not isinstance(zone, Disc | Polygon):
@@ -460,6 +312,73 @@ class Safety:
         ``(2 - g1 - g2) h(p_{t+1}) - (1 - g1)(1 - g2) h(p_t)``."""
         g1, g2 = self.gains
         return (2.0 - g1 - g2) * np.asarray(h_next) - (1.0 - g1) * (1.0 - g2) * np.asarray(h_now)
+
+    def segment_distance(self, a: ArrayLike, b: ArrayLike) -> FloatArray:
+        """The smallest signed distance of the segments ``a -> b`` (each ``(..., 2)``) to every
+        zone, ``(..., Z)`` (no margin; negative: the segment enters the zone that deep).
+
+        Under eq. (2) the position moves on the straight segment between samples, so a run's
+        closest approach to a zone is the minimum of this over its steps, never above the
+        samples' (:meth:`signed_distance`). Exact for a disc (the segment's nearest point to the
+        centre); for a polygon the signed distance along the segment is convex in the segment's
+        parameter and is minimised by golden-section search to ``1e-12`` of the segment.
+        """
+        start = as_points("a", a, 2)
+        end = as_points("b", b, 2)
+        if start.shape != end.shape:
+            raise ValidationError("b", end.shape, f"must have the shape of a {start.shape}")
+        if not self.keep_out:
+            return np.zeros((*start.shape[:-1], 0))
+        return np.stack([segment_distance(zone, start, end) for zone in self.keep_out], axis=-1)
+
+    def start_problem(self, x0: ArrayLike, dt: float) -> tuple[int, str] | None:
+        """Why no input keeps the agent out from the state ``x0 = (p_0, v_0)``, or None.
+
+        The first position a decision moves is ``p_2`` (eq. (2)), so ``p_1 = p_0 + dt v_0`` and
+        the segment ``p_0 -> p_1`` are fixed by the start. With :attr:`segments` (default) the
+        start needs ``h(p_0) >= 0`` and that fixed segment out of every zone by the margin: from
+        then on each step's row holds the next segment in a half-plane clear of the zone, so
+        with unbounded inputs every later step is feasible. Samples only, the HO-CBF
+        :eq:`hocbf` keeps the agent out from ``h(p_0) >= 0`` and ``psi_1(0) = h(p_1) -
+        (1 - g_1) h(p_0) >= 0`` (module docstring). Returns the zone's index and the reason of
+        the first violated condition. (With input or speed limits a zone may still be
+        unavoidable from an accepted start; the rollout's safety filter then flags the step
+        infeasible.)
+        """
+        state = as_points("x0", x0, 4, ndim=1)
+        if not self.keep_out:
+            return None
+        p0, p1 = state[:2], state[:2] + dt * state[2:]
+        h0, h1 = self.barrier(p0), self.barrier(p1)
+        sd0 = self.signed_distance(p0)
+        for k in range(len(self.keep_out)):
+            if sd0[k] < 0:
+                return k, "is inside the zone: no safe path starts there"
+            if h0[k] < 0:
+                return k, (
+                    f"is {sd0[k]:.6g} m from the zone, within safety.margin = {self.margin:g} m: "
+                    "the safe set starts at the margin; move the start out or lower the margin"
+                )
+        seg = self.segment_distance(p0, p1) - self.margin
+        psi = h1 - (1.0 - self.gains[0]) * h0
+        for k in range(len(self.keep_out)):
+            if self.segments and seg[k] < 0:
+                return k, (
+                    f"moves the agent to p_1 = p_0 + dt v_0 = ({p1[0]:.6g}, {p1[1]:.6g}) along "
+                    f"a segment that comes {seg[k] + self.margin:.6g} m from the zone, within "
+                    f"safety.margin = {self.margin:g} m, before any input acts: slow or turn the "
+                    "start"
+                )
+            # With segments each row keeps the next segment out of the half-plane whatever
+            # psi_1 is (its floor is 0); the samples-only HO-CBF needs psi_1(0) >= 0.
+            if not self.segments and psi[k] < 0:
+                return k, (
+                    f"leaves the HO-CBF no safe input: p_1 = p_0 + dt v_0 = ({p1[0]:.6g}, "
+                    f"{p1[1]:.6g}) is fixed by the start and psi_1(0) = h(p_1) - (1 - g1) h(p_0) "
+                    f"= {psi[k]:.6g} < 0 (safety.gains g1 = {self.gains[0]:g}): slow the start, "
+                    "move it out, or raise g1"
+                )
+        return None
 
     # -- limits ----------------------------------------------------------------------------
     def input_box(
@@ -636,13 +555,25 @@ class Safety:
             p1 = p0 + dt * v0
             p2 = p1 + dt * (v0 + pi)  # the nominal prediction p^ (delta = 0)
             h0 = self.barrier(p0)
-            h1 = self.barrier(p1)
-            if at is None:
+            if self.segments:
+                # The tangent of the convex signed distance at p_{t+1} is the distance to the
+                # zone's supporting half-plane at the point nearest p_{t+1}, shifted by the
+                # margin; it lies below h everywhere and equals it at p_{t+1}. Keeping p_{t+2}
+                # in that half-plane keeps the whole segment out (a half-plane is convex), and
+                # at the HO-CBF's bound it implies the samples' condition. Exact in delta.
+                h1, grad, _ = self.barrier_derivatives(p1)
+                floor = np.maximum(self.hocbf_bound(h0, h1), 0.0)
+                tangent = h1 + np.einsum("rzi,ri->rz", grad, p2 - p1)
+                rows_a.append(-grad)
+                rows_b.append((tangent - floor) / dt)
+            elif at is None:
+                h1 = self.barrier(p1)
                 h2, grad, _ = self.barrier_derivatives(p2)
                 # h(p^ + dt delta) >= h(p^) + dt g . delta >= rhs, a unit row: -g . delta <= ...
                 rows_a.append(-grad)
                 rows_b.append((h2 - self.hocbf_bound(h0, h1)) / dt)
             else:  # the tangent at p^ + dt delta_0: h >= h' + dt g' . (delta - delta_0)
+                h1 = self.barrier(p1)
                 d0 = as_points("at", at, 2, ndim=2)
                 h2, grad, _ = self.barrier_derivatives(p2 + dt * d0)
                 rows_a.append(-grad)

@@ -1,0 +1,204 @@
+"""Keep-out zones: discs and convex polygons, their signed distance and its derivatives.
+
+The signed Euclidean distance ``sd_Z(p)`` (positive outside, minus the depth inside) is convex
+for a convex zone; :mod:`locsec.models.safety` builds the HO-CBF rows on it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from locsec.checks import COORD_MAX, as_nonneg_scalar, as_points
+from locsec.errors import ValidationError
+
+__all__ = ["Disc", "Polygon", "Zone", "segment_distance"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _derivatives_of_distance(gap: FloatArray, dist: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Unit gradient ``gap / dist`` and Hessian ``(I - g g^T) / dist`` of ``||gap||``; at
+    ``dist == 0`` the gradient is ``(1, 0)`` (a subgradient) and the Hessian 0."""
+    zero = dist == 0.0
+    safe = np.where(zero, 1.0, dist)
+    grad = gap / safe[..., None]
+    grad[zero] = (1.0, 0.0)
+    eye = np.eye(2)
+    hess = (eye - grad[..., :, None] * grad[..., None, :]) / safe[..., None, None]
+    hess[zero] = 0.0
+    return grad, hess
+
+
+#: Golden-section iterations of a polygon's segment distance (``0.618^60 < 1e-12``).
+_GOLDEN_STEPS = 60
+
+
+def segment_distance(zone: Disc | Polygon, a: FloatArray, b: FloatArray) -> FloatArray:
+    """The minimum over ``s`` in [0, 1] of ``sd(a + s (b - a))`` for one zone and segments
+    ``a -> b`` (each ``(..., 2)``), ``(...)``: trusted arrays (see
+    :meth:`locsec.models.safety.Safety.segment_distance`)."""
+    d = b - a
+    if isinstance(zone, Disc):
+        rel = np.asarray(zone.center) - a
+        length2 = np.sum(d * d, axis=-1)
+        s = np.clip(np.sum(rel * d, axis=-1) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
+        return zone.signed_distance(a + s[..., None] * d)
+    # The signed distance to a convex set is convex, so its restriction to the segment is too:
+    # golden-section search brackets the minimiser, and the ends are compared at the close.
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    lo, hi = np.zeros(a.shape[:-1]), np.ones(a.shape[:-1])
+    for _ in range(_GOLDEN_STEPS):
+        left, right = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
+        f_left = zone.signed_distance(a + left[..., None] * d)
+        f_right = zone.signed_distance(a + right[..., None] * d)
+        lower = f_left <= f_right
+        hi = np.where(lower, right, hi)
+        lo = np.where(lower, lo, left)
+    inner = zone.signed_distance(a + (0.5 * (lo + hi))[..., None] * d)
+    return np.minimum(inner, np.minimum(zone.signed_distance(a), zone.signed_distance(b)))
+
+
+@dataclass(frozen=True)
+class Disc:
+    """A circular keep-out zone.
+
+    Parameters
+    ----------
+    center : (float, float)
+        Centre in metres.
+    radius : float
+        Radius in metres, ``>= 0`` (0: a point, kept ``margin`` away).
+    """
+
+    center: tuple[float, float]
+    radius: float
+
+    def __post_init__(self) -> None:
+        centre = as_points("center", self.center, 2, ndim=1)
+        radius = as_nonneg_scalar("radius", self.radius)
+        if radius > COORD_MAX:
+            raise ValidationError("radius", radius, f"must be at most {COORD_MAX:g}")
+        object.__setattr__(self, "center", (float(centre[0]), float(centre[1])))
+        object.__setattr__(self, "radius", radius)
+
+    def signed_distance(self, p: FloatArray) -> FloatArray:
+        """``||p - center|| - radius`` for points ``(..., 2)``."""
+        gap = p - np.asarray(self.center)
+        return np.hypot(gap[..., 0], gap[..., 1]) - self.radius
+
+    def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Signed distance ``(...)``, its gradient ``(..., 2)`` and Hessian ``(..., 2, 2)``."""
+        gap = p - np.asarray(self.center)
+        dist = np.hypot(gap[..., 0], gap[..., 1])
+        grad, hess = _derivatives_of_distance(gap, dist)
+        return dist - self.radius, grad, hess
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """A convex polygonal keep-out zone.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (V, 2)
+        At least 3 vertices in order (either orientation; stored counter-clockwise), forming a
+        convex polygon of positive area; consecutive vertices distinct.
+    """
+
+    vertices: FloatArray
+    normals: FloatArray = field(init=False, repr=False, compare=False)
+    offsets: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        v = as_points("vertices", self.vertices, 2, ndim=2).copy()
+        if v.shape[0] < 3:
+            raise ValidationError("vertices", v, "needs at least 3 vertices")
+        scale = max(1.0, float(np.abs(v).max()))
+        edges = np.roll(v, -1, axis=0) - v
+        lengths = np.hypot(edges[:, 0], edges[:, 1])
+        if np.any(lengths <= 1e-12 * scale):
+            k = int(np.argmax(lengths <= 1e-12 * scale))
+            raise ValidationError(
+                f"vertices[{(k + 1) % len(v)}]",
+                v[(k + 1) % len(v)].tolist(),
+                f"repeats vertices[{k}]",
+            )
+        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        if abs(area) <= 1e-12 * scale**2:
+            raise ValidationError("vertices", v, "enclose no area (collinear points)")
+        given = v.tolist()
+        if area < 0:  # clockwise: reverse
+            v = v[::-1].copy()
+            edges = np.roll(v, -1, axis=0) - v
+            lengths = np.hypot(edges[:, 0], edges[:, 1])
+        turn = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+        tol = 1e-12 * scale**2
+        # Convex: no right turn, and the edge directions turn once around (no star polygon).
+        heading = np.arctan2(edges[:, 1], edges[:, 0])
+        bend = np.mod(np.roll(heading, -1) - heading + np.pi, 2 * np.pi) - np.pi
+        if np.any(turn < -tol):
+            k = (int(np.argmax(turn < -tol)) + 1) % len(v)  # the vertex after edge k
+            k = len(v) - 1 - k if area < 0 else k  # in the order given
+            raise ValidationError(
+                "vertices", given, f"must form a convex polygon (it bends inwards at [{k}])"
+            )
+        if abs(float(np.sum(bend)) - 2 * np.pi) > 1e-6:
+            raise ValidationError(
+                "vertices", given, "must form a convex polygon (its edges cross each other)"
+            )
+        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / lengths[:, None]
+        for name, arr in (("vertices", v), ("normals", normals)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        offsets = np.einsum("ek,ek->e", normals, v)
+        offsets.setflags(write=False)
+        object.__setattr__(self, "offsets", offsets)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Polygon) and np.array_equal(self.vertices, other.vertices)
+
+    def __hash__(self) -> int:
+        return hash(self.vertices.tobytes())
+
+    def signed_distance(self, p: FloatArray) -> FloatArray:
+        """Euclidean signed distance ``(...)`` of points ``(..., 2)`` (negative inside)."""
+        return self.derivatives(p)[0]
+
+    def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Signed distance ``(...)``, a (sub)gradient ``(..., 2)`` and the Hessian
+        ``(..., 2, 2)``.
+
+        Inside (and on the boundary) the signed distance is ``max_e n_e . p - o_e`` over the
+        edges, its gradient that edge's outward normal, its Hessian 0; outside it is the
+        distance to the nearest boundary point ``q``, with gradient ``(p - q) / ||p - q||`` and
+        Hessian 0 in an edge's region, ``(I - g g^T) / ||p - q||`` in a vertex's.
+        """
+        v, n = self.vertices, self.normals
+        edge = np.roll(v, -1, axis=0) - v
+        plane = np.einsum("...k,ek->...e", p, n) - self.offsets
+        deepest = np.argmax(plane, axis=-1)
+        inner = np.take_along_axis(plane, deepest[..., None], axis=-1)[..., 0]
+        rel = p[..., None, :] - v  # (..., V, 2)
+        tau = np.clip(np.einsum("...ek,ek->...e", rel, edge) / np.sum(edge * edge, axis=1), 0, 1)
+        gap = rel - tau[..., None] * edge
+        dist = np.hypot(gap[..., 0], gap[..., 1])
+        near = np.argmin(dist, axis=-1)
+        pick = near[..., None]
+        d_near = np.take_along_axis(dist, pick, axis=-1)[..., 0]
+        g_near = np.take_along_axis(gap, pick[..., None], axis=-2)[..., 0, :]
+        t_near = np.take_along_axis(tau, pick, axis=-1)[..., 0]
+        grad_out, hess_out = _derivatives_of_distance(g_near, d_near)
+        at_vertex = (t_near <= 0.0) | (t_near >= 1.0)
+        hess_out = np.where(at_vertex[..., None, None], hess_out, 0.0)
+        outside = (inner > 0.0) & (d_near > 0.0)
+        value = np.where(outside, d_near, inner)
+        grad = np.where(outside[..., None], grad_out, n[deepest])
+        hess = np.where(outside[..., None, None], hess_out, 0.0)
+        return value, grad, hess
+
+
+Zone = Disc | Polygon
