@@ -23,7 +23,6 @@ STILL_LONG = {
     "locsec.control.optimal": 833,
     "locsec.core.fisher": 712,
     "locsec.models.network": 781,
-    "locsec.sim.rollout": 710,
     "locsec.studies.bound": 1181,
 }
 

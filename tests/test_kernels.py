@@ -112,7 +112,7 @@ def networks(adversary, plant, runs: int, seed: int = 5):
     if plant.node_uncertainty is None:
         return adversary, plant.network
     from locsec.models.uncertain import RunNetwork
-    from locsec.sim.rollout import with_true_nodes
+    from locsec.sim.step import with_true_nodes
 
     true = plant.node_uncertainty.draw_runs(plant.network.nodes, streams(seed), runs)
     return with_true_nodes(adversary, true), RunNetwork(plant.network, true)

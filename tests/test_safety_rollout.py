@@ -69,7 +69,7 @@ def test_filtered_taylor_step_is_the_exact_constrained_p2(keep_out, rng, d_max):
     # The Taylor controller hands the filter its unclipped step, so the applied change is the
     # solution of the constrained P2 (13) itself, solved independently here by solve_p2 with
     # the same rows (which tests/test_qp.py checks against DAQP).
-    from locsec.sim.rollout import safety_filter
+    from locsec.sim.step import safety_filter
 
     scenario, plant = keep_out
     ctrl = scenario.with_updates({"controller.d_max": d_max}).build_controller(alpha=4.5)

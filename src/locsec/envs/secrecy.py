@@ -1,13 +1,14 @@
 """The Gymnasium environment ``locsec/Secrecy-v0``: one agent evading a localisation network.
 
 The environment is :func:`locsec.sim.rollout.rollout` taken apart one step at a time. It holds no
-dynamics, measurement model or filter of its own: each :meth:`SecrecyEnv.step` runs the body of
-the rollout's loop (``_rollout_chunk``) with the scenario's pieces, in the same order:
+dynamics, measurement model or filter of its own: each :meth:`SecrecyEnv.step` is the rollout's
+transition, :meth:`locsec.sim.step.ClosedLoop.advance`, with the action as the decision:
 
 1. the agent's own estimate ``x_hat_t = x_t + e_t`` and the nominal input
    ``pi_t = plant.policy(t, x_hat_t)`` (both in the observation of step ``t``);
-2. the action is the secrecy change ``delta_t`` of eq. (4); ``u_t = pi_t + delta_t``;
-3. ``x_{t+1} = plant.dynamics.step(x_t, u_t, w_t)`` (eq. (2));
+2. the action is the secrecy change ``delta_t`` of eq. (4), kept to the mission and made safe
+   (below); ``u_t = pi_t + delta_t``;
+3. ``x_{t+1} = plant.dynamics.step(x_t, u_t, w_t)`` (eq. (2)), and the nominal twin's step;
 4. ranges ``r_{t+1} = plant.network.sample(p_{t+1})`` (eq. (1)); the adversary's particle filter
    (``scenario.build_adversary``: the bootstrap or the Rao-Blackwellised filter, by the
    scenario's ``adversary.filter``) ``adversary.step(belief, adversary.filter_input(u_t, pi_t),
@@ -64,13 +65,20 @@ estimate), ``pcrb`` (the position PCRB ``b_t``, when it is computed: ``pcrb=True
 for ``reward="posterior"``) and, after a step, ``nominal`` (``pi_t``, the input the change was
 added to) and ``delta`` (the change applied).
 
-Safety
-------
-With ``[safety]`` (:mod:`locsec.models.safety`) the action is a controller's proposed change: it
-goes through the rollout's safety filter (the exact projection onto the step's safe set, from the
-agent's own state estimate, with the scenario's ``controller.d_max`` as the box), so the episode
-is still the rollout's; ``info["delta"]`` is the change applied, ``info["infeasible"]`` flags a
-step whose constraints could not all hold, and the reward counts the applied change.
+Safety and mission
+------------------
+With ``[safety]`` (:mod:`locsec.models.safety`) or a mission (``[mission] arrive_within``,
+:mod:`locsec.models.mission`) the action is a controller's proposed change: it goes through the
+rollout's mission and safety filters (:func:`locsec.sim.step.applied_change`: the projections
+from the agent's own state estimate, with the scenario's ``controller.d_max`` as the box; the
+action is not taken for a plan of the arrival, so the mission is projected at every step), so
+the episode is still the rollout's; ``info["delta"]`` is the change applied,
+``info["infeasible"]`` flags a step whose safety constraints could not all hold, and the reward
+counts the applied change. With a mission, ``info`` also carries ``deviation`` (the episode's
+largest distance so far from its nominal twin, ``max_{s <= t} ||p_s - p^n_s||``, m: the twin
+is the nominal policy's run on the same disturbance, as :attr:`locsec.sim.results.Rollout.twin`
+and :func:`locsec.sim.metrics.deviation_per_run`) and ``arrived`` (True at the final step when
+``||p_T - goal|| <= arrive_within``, as :func:`locsec.sim.metrics.arrived`; False before it).
 
 Seeding
 -------
@@ -84,7 +92,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any, ClassVar, Literal
 
 import gymnasium
@@ -95,11 +102,13 @@ from numpy.typing import NDArray
 from locsec.adversary import FilterState, ParticleFilter
 from locsec.checks import as_array
 from locsec.config.scenario import Scenario, load_scenario
+from locsec.control.base import Decision
 from locsec.core.information import covariance_recursion, likelihood_information, position_rmse
 from locsec.core.streams import RunStreams, block_sizes
 from locsec.errors import ValidationError
 from locsec.models.plant import Plant
 from locsec.sim.rollout import EMULATIONS
+from locsec.sim.step import ClosedLoop
 
 __all__ = [
     "DEFAULT_ACTION_BOUND",
@@ -353,12 +362,12 @@ def check_actions(actions: object, runs: int, bound: float, name: str) -> FloatA
 
 
 class Episodes:
-    """``R`` episodes stepped together: ``_rollout_chunk``'s loop body, one step per call.
+    """``R`` episodes stepped together: :class:`locsec.sim.step.ClosedLoop`, one step per call.
 
     The state of ``R`` runs of :func:`locsec.sim.rollout.rollout` with seed ``seed`` between two
-    decisions; the random streams are the rollout's (runs in blocks of 10, each block's draws
-    from its own generators), drawn in the same order. Batched over runs: one particle filter of
-    ``R`` runs, no per-episode loop (the streams loop over blocks, as the rollout does).
+    decisions (the rollout's own transition, on its random streams); the action is the
+    decision. Adds what the environment reports: the reward, ``det J`` and the posterior bound
+    at each step, and the mission's deviation and arrival.
 
     Parameters
     ----------
@@ -381,80 +390,41 @@ class Episodes:
     ) -> None:
         self.setup = setup
         plant, adversary = setup.plant, setup.adversary
-        steps, net = plant.steps, plant.network
         self.sizes = list(sizes)
         self.runs = runs = sum(self.sizes)
-        # spawn(10)'s children are the rollout's (spawning is by index; child 8: the env's own).
-        children = [s.spawn(_CHILDREN) for s in seeds]
-
-        def streams(which: int) -> RunStreams:
-            return RunStreams([np.random.default_rng(c[which]) for c in children], self.sizes)
-
-        # Each episode's true nodes (child 9, as the rollout's) with uncertain nodes.
-        self.truth: Any = net
-        self.watcher = adversary
-        self.true_nodes = None
-        uncertainty = plant.node_uncertainty
-        if uncertainty is not None and not uncertainty.is_exact:
-            from locsec.models.uncertain import RunNetwork
-            from locsec.sim.rollout import with_true_nodes
-
-            self.true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
-            self.truth = RunNetwork(net, self.true_nodes)
-            self.watcher = with_true_nodes(adversary, self.true_nodes)
-        self.disturbance = streams(0).standard_normal((runs, steps, 4))
-        self.meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
-        self._filter_seeds = [c[2].spawn(steps + 1) for c in children]
-        #: The controller's stream of the rollout (for baseline policies; the env draws none).
-        self.controller_rng = streams(3)
-        std = setup.self_localization_std
-        self.self_err = std * streams(4).standard_normal((runs, steps, 4))
-        self.independent = setup.emulation == "independent"
-        if self.independent:
-            emu_stream = streams(5)
-            self.emu_noise = emu_stream.standard_normal((runs, steps, net.n_nodes))
-            self.last_err = std * emu_stream.standard_normal((runs, 4))
-            self._emu_seeds = [c[6].spawn(steps + 1) for c in children]
-        else:  # the agent's own error at the last step, from the environment's own child
-            self.last_err = std * streams(8).standard_normal((runs, 4))
-        center = None
-        if adversary.prior_center == "drawn":
-            offsets = streams(7).standard_normal((runs, 4))
-            center = adversary.prior_mean + offsets * adversary.prior_std
-        self.belief = adversary.init(self._filter_rng(0), runs, center)
-        self.emu_belief = (
-            adversary.init(self._emu_rng(0), runs, center) if self.independent else self.belief
+        independent = setup.emulation == "independent"
+        # The observation carries the emulation's covariance (the adversary's, for the oracle).
+        self.loop = ClosedLoop(
+            plant,
+            adversary,
+            setup.start,
+            self.sizes,
+            seeds,
+            setup.self_localization_std,
+            independent,
+            covariance=not independent,
+            emulated_covariance=True,
         )
-        self.t = 0
-        safety = plant.safety
-        self.safety = None if safety is None or safety.is_empty else safety
-        self.state = np.broadcast_to(setup.start, (runs, 4)).copy()
+        #: The controller's stream of the rollout (for baseline policies; the env draws none).
+        self.controller_rng = self.loop.controller_rng
+        self.d_max = setup.scenario.controller.d_max
         # Covariance form of the posterior recursion (singular-prior safe), P_0 = diag(std^2).
         prior_var = np.asarray(adversary.prior_std, dtype=float) ** 2
         self.bound_cov = np.broadcast_to(np.diag(prior_var), (runs, 4, 4)).copy()
         self.pcrb = position_rmse(self.bound_cov) if setup.pcrb else None
-        self.det_j = self.truth.det_fim(self.state[:, :2])
-        self._decide_inputs()
+        self.det_j = self.loop.truth.det_fim(self.loop.state[:, :2])
+        self.deviation = np.zeros(runs)  # the twin starts where the agent does
+        self.loop.head()
 
-    # -- the rollout's streams, per step ------------------------------------------------------
-    def _filter_rng(self, t: int) -> RunStreams:
-        gens = [np.random.default_rng(f[t]) for f in self._filter_seeds]
-        return RunStreams(gens, self.sizes)
-
-    def _emu_rng(self, t: int) -> RunStreams:
-        return RunStreams([np.random.default_rng(f[t]) for f in self._emu_seeds], self.sizes)
-
-    def _decide_inputs(self) -> None:
-        """The agent's estimate and the nominal input of the current step (the loop's head)."""
-        t = self.t
-        err = self.self_err[:, t] if t < self.setup.steps else self.last_err
-        self.own = self.state + err
-        self.nominal = self.setup.plant.policy(t, self.own)
+    @property
+    def emu_belief(self) -> Any:
+        """The agent's emulated filter state."""
+        return self.loop.emu_belief
 
     @property
     def done(self) -> bool:
         """Whether the ``T`` steps have been taken."""
-        return self.t >= self.setup.steps
+        return self.loop.done
 
     # -- one step -------------------------------------------------------------------------
     def step(self, delta: FloatArray) -> tuple[FloatArray, dict[str, FloatArray]]:
@@ -465,43 +435,19 @@ class Episodes:
         reward : ndarray, shape (R,)
         info : dict of arrays with leading axis R
         """
-        setup = self.setup
-        plant, adversary = setup.plant, setup.adversary
-        net, dyn = plant.network, plant.dynamics
-        t = self.t
-        pi_t = self.nominal
-        self.infeasible = np.zeros(self.runs, dtype=bool)
-        if self.safety is not None:  # the rollout's safety filter, from the agent's own estimate
-            from locsec.sim.rollout import safety_filter
-
-            delta, self.infeasible, _ = safety_filter(
-                self.safety,
-                self.own,
-                pi_t,
-                dyn,
-                setup.scenario.controller.d_max,
-                SimpleNamespace(delta=delta, target=None),
-            )
-        u = pi_t + delta
-        x_next = dyn.step(self.state, u, self.disturbance[:, t])
-        ranges = self.truth.sample(x_next[:, :2], noise=self.meas_noise[:, t])
-        filter_input = adversary.filter_input(u, pi_t)
-        self.belief = self.watcher.step(self.belief, filter_input, ranges, self._filter_rng(t + 1))
-        if self.independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
-            err = self.self_err[:, t + 1, :2] if t + 1 < setup.steps else self.last_err[:, :2]
-            emu_ranges = net.sample(x_next[:, :2] + err, noise=self.emu_noise[:, t])
-            self.emu_belief = adversary.step(
-                self.emu_belief, filter_input, emu_ranges, self._emu_rng(t + 1)
-            )
-        else:
-            self.emu_belief = self.belief
-        self.state = x_next
-        self.t = t + 1
-        self.det_j = self.truth.det_fim(x_next[:, :2])
+        setup, loop = self.setup, self.loop
+        # The action is the decision: kept to the mission and made safe as the rollout does.
+        step = loop.advance(Decision(delta), self.d_max)
+        delta = step.delta
+        x_next = loop.state
+        self.det_j = loop.truth.det_fim(x_next[:, :2])
+        gap = np.linalg.norm(x_next[:, :2] - loop.twin[:, :2], axis=-1)
+        self.deviation = np.maximum(self.deviation, gap)
         previous_pcrb = self.pcrb
         if setup.pcrb:  # one step of the posterior recursion along the true path (Tichavsky
             # et al., 1998), the rollout's
-            meas = likelihood_information(x_next[:, None, :2], self.truth)
+            dyn = setup.plant.dynamics
+            meas = likelihood_information(x_next[:, None, :2], loop.truth)
             self.bound_cov = covariance_recursion(meas, dyn.a, dyn.q, self.bound_cov)[:, 1]
             self.pcrb = position_rmse(self.bound_cov)
         effort = np.einsum("ri,ri->r", delta, delta)
@@ -509,38 +455,44 @@ class Episodes:
             reward = -(effort + setup.alpha * self.det_j)
         else:  # a larger bound is less adversary information
             reward = -(effort - setup.alpha * (self.pcrb - previous_pcrb))
-        self._decide_inputs()
+        loop.head()
         info = self.info()
-        info["nominal"] = pi_t
+        info["nominal"] = step.nominal
         info["delta"] = delta
-        if self.safety is not None:
-            info["infeasible"] = self.infeasible
+        if step.infeasible is not None:
+            info["infeasible"] = step.infeasible
         return reward, info
 
     # -- what the agent sees, what the evaluator sees ----------------------------------------
     def observation(self) -> dict[str, Any]:
         """Batched observation arrays (leading axis R; ``t`` an int64 array)."""
-        mean, cov = self.setup.adversary.moments(self.emu_belief)  # with the filter's kernel
+        loop = self.loop
         return {
-            "own": self.own.copy(),
-            "adversary": mean,
-            "covariance": cov,
-            "nominal": self.nominal.copy(),
-            "t": np.full(self.runs, self.t, dtype=np.int64),
+            "own": loop.own.copy(),
+            "adversary": loop.emulated.copy(),
+            "covariance": loop.emulated_covariance.copy(),
+            "nominal": loop.nominal.copy(),
+            "t": np.full(self.runs, loop.t, dtype=np.int64),
         }
 
     def info(self) -> dict[str, FloatArray]:
         """Batched evaluation quantities (see the module docstring)."""
-        estimate = self.setup.adversary.moments(self.belief, covariance=False)[0]
-        error = np.linalg.norm(estimate[:, :2] - self.state[:, :2], axis=-1)
+        loop = self.loop
+        estimate = loop.estimate.copy()
+        error = np.linalg.norm(estimate[:, :2] - loop.state[:, :2], axis=-1)
         info = {
             "det_j": self.det_j.copy(),
             "adversary_error": error,
-            "state": self.state.copy(),
+            "state": loop.state.copy(),
             "estimate": estimate,
         }
         if self.pcrb is not None:
             info["pcrb"] = self.pcrb.copy()
+        mission = loop.mission
+        if mission is not None:
+            info["deviation"] = self.deviation.copy()
+            offset = np.linalg.norm(loop.state[:, :2] - np.asarray(mission.goal), axis=-1)
+            info["arrived"] = (offset <= mission.arrive_within) & loop.done
         return info
 
 
@@ -647,5 +599,11 @@ class SecrecyEnv(gymnasium.Env[dict[str, Any], FloatArray]):
 
 
 def _single(info: dict[str, FloatArray]) -> dict[str, Any]:
-    """Run 0 of batched info arrays: floats for scalars, arrays otherwise."""
-    return {k: (float(v[0]) if v.ndim == 1 else v[0].copy()) for k, v in info.items()}
+    """Run 0 of batched info arrays: bools for flags, floats for scalars, arrays otherwise."""
+
+    def one(v: NDArray[Any]) -> Any:
+        if v.ndim > 1:
+            return v[0].copy()
+        return bool(v[0]) if v.dtype == np.bool_ else float(v[0])
+
+    return {k: one(v) for k, v in info.items()}

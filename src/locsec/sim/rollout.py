@@ -7,7 +7,8 @@ nominal input ``pi_t = pi(t, x_hat_t)`` and the change ``delta_t`` from the cont
 of the controller's answer onto the step's safe set, built from the agent's own estimate). The
 state moves by eq. (2); the adversary predicts, measures
 ``r_{t+1}`` by eq. (1) and updates its particle filter. ``det J`` is recorded at the true position
-for ``t = 0 .. T``.
+for ``t = 0 .. T``. The step itself is :class:`locsec.sim.step.ClosedLoop` (the Gymnasium
+environments take the same one); this module drives it with the controller and records it.
 
 The agent's emulation of the adversary (footnote 3: it "replicates these estimators") is, by
 default, ``emulation="independent"``: the agent runs its own copy of the adversary's filter, with
@@ -37,24 +38,25 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
-from locsec.control.base import Controller, Decision
+from locsec.control.base import Controller
 from locsec.control.registry import controller_options
 from locsec.core.information import rollout_pcrb
 from locsec.core.linalg import psd_root
 from locsec.core.streams import RUN_BLOCK, RunStreams, block_sizes
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
-from locsec.models.mission import (
-    Mission,
-    mission_filter,
-    mission_rows,
-    nominal_path,
-    plans_arrival,
-    terminal_prediction,
-)
+from locsec.models.mission import nominal_path, plans_arrival
 from locsec.models.plant import Plant
 from locsec.models.vehicles import from_cartesian, linearised_pcrb
 from locsec.sim.results import Rollout
+from locsec.sim.step import (
+    ClosedLoop,
+    active_mission,
+    prior_centres,
+    step_and_moments,
+    with_true_nodes,
+)
+from locsec.sim.step import moments as filter_moments
 
 __all__ = [
     "EMULATIONS",
@@ -211,116 +213,6 @@ def rollout(
     )
 
 
-def active_mission(plant: Plant) -> Mission | None:
-    """``plant.mission`` when it requires an arrival, else None."""
-    mission = getattr(plant, "mission", None)
-    return None if mission is None or mission.is_free else mission
-
-
-#: Where the zones' first rows leave no feasible change: the changes at whose positions the
-#: barriers are linearised again (radii in the units of delta, times as many angles).
-SAFETY_TRIAL_RADII = (0.5, 1.0, 2.0)
-SAFETY_TRIAL_ANGLES = 8
-
-
-def _applied_change(
-    plant: Plant,
-    safety: Any,
-    mission: Mission | None,
-    t: int,
-    own: FloatArray,
-    nominal: FloatArray,
-    decision: Any,
-    d_max: float,
-    planned: bool,
-    self_std: float,
-) -> tuple[FloatArray, Any, Any, Any]:
-    """The change the agent applies: the controller's answer kept to the mission
-    (:func:`locsec.models.mission.mission_filter`) and made safe (:func:`safety_filter`), from its
-    own state estimate. Safety comes first: where the mission's rows and the safe set leave no
-    common change, the safe change alone is applied (and the mission flagged).
-
-    Returns the change, the safety filter's infeasible flags and slack (None without safety)
-    and the mission's off flags (None without a mission). Without either, the controller's
-    ``delta`` itself.
-    """
-    if mission is None and safety is None:
-        return decision.delta, None, None, None
-    if safety is None:
-        target = decision.delta if decision.target is None else decision.target
-        delta, off = mission_filter(
-            mission, plant, t, own, nominal, target, d_max, planned, self_std
-        )
-        return delta, None, None, off
-    delta, infeasible, slack = safety_filter(safety, own, nominal, plant.dynamics, d_max, decision)
-    if mission is None:
-        return delta, infeasible, slack, None
-    pred = terminal_prediction(plant, t, own, nominal, self_std)
-    capped = mission
-    if np.isfinite(d_max) and d_max < mission.correction_max:
-        capped = Mission(mission.arrive_within, mission.goal, d_max)
-    rows = mission_rows(capped, pred, planned)
-    joint, bad, short = safety_filter(safety, own, nominal, plant.dynamics, d_max, decision, rows)
-    both = ~bad & ~infeasible  # safe and kept to the mission: take it
-    delta[both], slack[both] = joint[both], short[both]
-    return delta, infeasible, slack, pred.off(capped, delta, planned)
-
-
-def safety_filter(
-    safety: Any,
-    own: FloatArray,
-    nominal: FloatArray,
-    dynamics: Any,
-    d_max: float,
-    decision: Any,
-    extra: tuple[FloatArray, FloatArray] | None = None,
-) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
-    """The change applied under ``safety``: the projection of the controller's
-    ``Decision.target`` (else its ``delta``) onto the step's safe set (discrete-time HO-CBF
-    rows, speed and input limits and the box D; :mod:`locsec.models.safety`), exactly, for every run
-    (:func:`locsec.core.qp.solve_qp`). ``extra`` rows ``(A, b)`` (the mission's) join the
-    safe set. Rows that cannot all hold get the least-violation change, flagged. Returns the
-    change, the flags and the slack."""
-    from locsec.core.qp import solve_qp
-
-    def joined(cons: Any, runs: Any = slice(None)) -> Any:
-        if extra is None:
-            return cons
-        a = np.concatenate([cons.A, extra[0][runs]], axis=1)
-        return cons._replace(A=a, b=np.concatenate([cons.b, extra[1][runs]], axis=1))
-
-    cons = joined(safety.constraints(own, nominal, dynamics, d_max))
-    target = decision.delta if decision.target is None else decision.target
-    result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper)
-    delta, infeasible, slack = result.delta, result.infeasible.copy(), result.slack.copy()
-    # A zone's row is its barrier's tangent at the nominal prediction. Where those rows leave no
-    # feasible change (e.g. the prediction lies past a disc's centre, so the tangent points
-    # through it), the tangents at other changes are tried: the least-violation change, then a
-    # circle of changes (a symmetric approach keeps the least violation on the symmetry line).
-    # Any tangent is a sufficient condition (the signed distance is convex), so a feasible answer
-    # is safe; the one nearest to the controller's target is taken.
-    needs = np.flatnonzero(infeasible & ~cons.conflict)
-    if not safety.keep_out or needs.size == 0:
-        return delta, infeasible | cons.conflict, slack
-    x, pi, goal = own[needs], nominal[needs], target[needs]
-    best = np.full(needs.size, np.inf)
-    found = delta[needs].copy()
-    angles = 2.0 * np.pi * np.arange(SAFETY_TRIAL_ANGLES) / SAFETY_TRIAL_ANGLES
-    circle = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
-    trials = [delta[needs]] + [
-        np.broadcast_to(r * c, goal.shape) for r in SAFETY_TRIAL_RADII for c in circle
-    ]
-    for at in trials:
-        rows = joined(safety.constraints(x, pi, dynamics, d_max, at=at), needs)
-        second = solve_qp(goal, rows.A, rows.b, rows.lower, rows.upper)
-        distance = np.linalg.norm(second.delta - goal, axis=-1)
-        take = ~second.infeasible & (distance < best)
-        found[take], best[take] = second.delta[take], distance[take]
-    ok = np.isfinite(best)
-    delta[needs[ok]], slack[needs[ok]], infeasible[needs[ok]] = found[ok], 0.0, False
-    return delta, infeasible | cons.conflict, slack
-
-
 def adversary_label(adversary: Any) -> str:
     """``"applied"``, ``"nominal"`` or ``"none"`` (the input knowledge), ``+rbpf`` for the
     Rao-Blackwellised filter."""
@@ -426,41 +318,22 @@ def _beliefs(
     sizes = block_sizes(runs)
     children = [s.spawn(8) for s in np.random.SeedSequence(int(seed)).spawn(len(sizes))]
     filter_rngs = _step_streams(children, 2, sizes, steps)
-    center = _prior_centres(adversary, children, sizes, runs)
+    center = prior_centres(adversary, children, sizes, runs)
     measuring = adversary
     if result.true_nodes is not None:  # the adversary filters with its own true nodes
         measuring = with_true_nodes(adversary, result.true_nodes)
 
     belief = measuring.init(filter_rngs[0], runs, center)
-    yield (belief, *(_moments(adversary, belief) if moments else (None, None)))
+    yield (belief, *(filter_moments(adversary, belief) if moments else (None, None)))
     for t in range(steps):
         filter_input = adversary.filter_input(result.controls[:, t], result.nominal[:, t])
         args = (belief, filter_input, result.ranges[:, t], filter_rngs[t + 1])
         if moments:
-            belief, mean, cov = _step_and_moments(measuring, *args)
+            belief, mean, cov = step_and_moments(measuring, *args)
             yield belief, mean, cov
         else:
             belief = measuring.step(*args)
             yield belief, None, None
-
-
-def _moments(adversary: Any, belief: Any, covariance: bool = True) -> tuple[Any, Any]:
-    """Estimate (and covariance) of ``belief``: a locsec filter's ``moments`` (with its
-    kernel), another adversary's (Stone Soup's) ``estimate`` and ``covariance``."""
-    if isinstance(adversary, ParticleFilter):
-        return adversary.moments(belief, covariance)
-    return adversary.estimate(belief), (adversary.covariance(belief) if covariance else None)
-
-
-def _step_and_moments(
-    adversary: Any, belief: Any, u: Any, ranges: Any, rng: Any, covariance: bool = True
-) -> tuple[Any, Any, Any]:
-    """One step and the new belief's moments: a locsec filter's ``step_and_moments`` (the
-    compiled kernel computes them in the step's pass), else ``step`` then :func:`_moments`."""
-    if isinstance(adversary, ParticleFilter):
-        return adversary.step_and_moments(belief, u, ranges, rng, covariance)
-    new = adversary.step(belief, u, ranges, rng)
-    return (new, *_moments(adversary, new, covariance))
 
 
 def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
@@ -489,20 +362,6 @@ def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
     return replace(plant, network=network)
 
 
-def with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
-    """``adversary`` measuring with each run's true nodes ``(R, S, 2)``."""
-    from locsec.models.uncertain import RunNetwork
-
-    if not isinstance(adversary, ParticleFilter | RaoBlackwellisedFilter):
-        raise ValidationError(
-            "adversary",
-            type(adversary).__name__,
-            "filters with one node set; with uncertain nodes (a node set per run) use locsec's "
-            "ParticleFilter or RaoBlackwellisedFilter",
-        )
-    return replace(adversary, network=RunNetwork(adversary.network, true_nodes))
-
-
 def _step_streams(children: list, which: int, sizes: list[int], steps: int) -> list[RunStreams]:
     """One stream per step ``t = 0..T`` over the blocks, from each block's child ``which``
     (2: the adversary's filter, 6: the agent's emulation of it)."""
@@ -510,16 +369,6 @@ def _step_streams(children: list, which: int, sizes: list[int], steps: int) -> l
     return [
         RunStreams([np.random.default_rng(f[t]) for f in seeds], sizes) for t in range(steps + 1)
     ]
-
-
-def _prior_centres(
-    adversary: Any, children: list, sizes: list[int], runs: int
-) -> FloatArray | None:
-    """Each run's prior centre (``prior_center="drawn"``), from the rollout's stream 7."""
-    if adversary.prior_center != "drawn":
-        return None
-    stream = RunStreams([np.random.default_rng(c[7]) for c in children], sizes)
-    return adversary.prior_mean + stream.standard_normal((runs, 4)) * adversary.prior_std
 
 
 def _rollout_chunk(
@@ -533,39 +382,29 @@ def _rollout_chunk(
     emulation: Emulation = "independent",
     plan_plant: Plant | None = None,
 ) -> dict[str, FloatArray]:
+    """The runs of ``sizes`` (blocks seeded by ``seeds``): the closed loop of
+    :class:`locsec.sim.step.ClosedLoop` with ``controller`` deciding, recorded step by step."""
     steps = plant.steps
     net, dyn = plant.network, plant.dynamics
     plan_plant = plant if plan_plant is None else plan_plant
     runs = sum(sizes)
-    # disturbance, measurement, filter, controller, self-localisation, emulated ranges and
-    # filter, prior centre, (8: unused here), true nodes. spawn(10)'s first 8 children are
-    # spawn(8)'s: spawning is by index, so adding a stream changes none of the others.
-    children = [s.spawn(10) for s in seeds]
-
-    def streams(which: int) -> RunStreams:
-        return RunStreams([np.random.default_rng(c[which]) for c in children], sizes)
-
-    disturbance = streams(0).standard_normal((runs, steps, 4))
-    meas_noise = streams(1).standard_normal((runs, steps, net.n_nodes))
-    filter_rngs = _step_streams(children, 2, sizes, steps)
-    ctrl_rng = streams(3)
-    self_err = self_std * streams(4).standard_normal((runs, steps, 4))
-    independent = emulation == "independent" and getattr(controller, "uses_emulation", True)
-    uncertain = plant.node_uncertainty is not None and not plant.node_uncertainty.is_exact
-    if uncertain and emulation == "oracle" and getattr(controller, "uses_emulation", True):
+    uses_emulation = getattr(controller, "uses_emulation", True)
+    loop = ClosedLoop(
+        plant,
+        adversary,
+        start,
+        sizes,
+        seeds,
+        self_std,
+        emulation == "independent" and uses_emulation,
+    )
+    if loop.true_nodes is not None and emulation == "oracle" and uses_emulation:
         raise ValidationError(
             "emulation",
             "oracle",
             "is the adversary's own filter, which uses the true nodes: with uncertain nodes "
             "the agent would see them; use 'independent'",
         )
-    if independent:
-        emu_stream = streams(5)
-        emu_noise = emu_stream.standard_normal((runs, steps, net.n_nodes))
-        # The agent's own error at the final step (self_err covers the decision steps only).
-        last_err = self_std * emu_stream.standard_normal((runs, 4))
-        emu_rngs = _step_streams(children, 6, sizes, steps)
-
     states = np.empty((runs, steps + 1, 4))
     estimates = np.empty((runs, steps + 1, 4))
     covariances = np.empty((runs, steps + 1, 4, 4))
@@ -573,58 +412,43 @@ def _rollout_chunk(
     emulated = np.empty((runs, steps + 1, 4))
     nominal = np.empty((runs, steps, 2))
     deltas = np.empty((runs, steps, 2))
+    twin = np.empty((runs, steps + 1, 4))
     converged = np.ones((runs, steps), dtype=bool)
     stuck = np.zeros((runs, steps), dtype=bool)
     plan_clearance = np.full((runs, steps), np.inf)
+    infeasible = np.zeros((runs, steps), dtype=bool)
+    slack = np.zeros((runs, steps))
+    off_mission = np.zeros((runs, steps), dtype=bool)
     decision_seconds = np.empty(steps)
-    safety = plant.safety if plant.safety is not None and not plant.safety.is_empty else None
     # A double-integrator adversary of a wheeled robot (adversary.motion = "double_integrator").
     mismatched = isinstance(adversary.dynamics, DoubleIntegrator) and not isinstance(
         dyn, DoubleIntegrator
     )
-    infeasible = np.zeros((runs, steps), dtype=bool)
-    slack = np.zeros((runs, steps))
-
-    # Each run's true nodes (the adversary's; the agent knows only their description).
-    truth: Any = net
-    true_nodes = None
-    uncertainty = plant.node_uncertainty
-    if uncertainty is not None and not uncertainty.is_exact:
-        from locsec.models.uncertain import RunNetwork
-
-        true_nodes = uncertainty.draw_runs(net.nodes, streams(9), runs)
-        truth = RunNetwork(net, true_nodes)
-    watcher = adversary if truth is net else with_true_nodes(adversary, true_nodes)
-
-    mission = active_mission(plant)
-    off_mission = np.zeros((runs, steps), dtype=bool)
     d_max = controller.settings.d_max
     planned = plans_arrival(controller)
     uses_own = getattr(controller, "uses_own_state", False)
-
-    def own_kw(own: FloatArray) -> dict[str, FloatArray]:
-        return {"own": own} if uses_own else {}
-
-    twin = np.empty((runs, steps + 1, 4))
-    twin[:, 0] = start
-    states[:, 0] = start
-    # Each run's prior centre (the agent knows the adversary's prior, not its noise).
-    center = _prior_centres(adversary, children, sizes, runs)
-    belief = adversary.init(filter_rngs[0], runs, center)
-    estimates[:, 0], covariances[:, 0] = _moments(adversary, belief)
-    emu_belief = adversary.init(emu_rngs[0], runs, center) if independent else belief
-    emulated[:, 0] = _moments(adversary, emu_belief, covariance=False)[0]
+    adversary_ce = controller.settings.certainty_equivalent == "adversary"
     memory = None
-    for t in range(steps):
-        x = states[:, t]
-        own = x + self_err[:, t]
-        pi_t = plant.policy(t, own)
-        x_ce = emulated[:, t] if controller.settings.certainty_equivalent == "adversary" else own
-        if mismatched and x_ce is not own:  # a (p, v) estimate read as (p, theta, v)
+    for t in range(steps + 1):
+        states[:, t], twin[:, t] = loop.state, loop.twin
+        estimates[:, t], covariances[:, t] = loop.estimate, loop.covariance
+        emulated[:, t] = loop.emulated
+        if t == steps:
+            break
+        own, pi_t = loop.head()
+        x_ce = loop.emulated if adversary_ce else own
+        if mismatched and adversary_ce:  # a (p, v) estimate read as (p, theta, v)
             x_ce = from_cartesian(x_ce)
         tic = time.perf_counter()
         decision = controller.decide(
-            plan_plant, t, x_ce, pi_t, ctrl_rng, memory, emu_belief, **own_kw(own)
+            plan_plant,
+            t,
+            x_ce,
+            pi_t,
+            loop.controller_rng,
+            memory,
+            loop.emu_belief,
+            **({"own": own} if uses_own else {}),
         )
         decision_seconds[t] = time.perf_counter() - tic
         memory = decision.memory
@@ -634,41 +458,13 @@ def _rollout_chunk(
             stuck[:, t] = decision.stuck
         if decision.plan is not None and decision.plan.shape[1] > 0:
             plan_clearance[:, t] = net.ranges(decision.plan).min(axis=(1, 2))
-        # The mission and the safety filter, from the agent's own state estimate.
-        delta, bad, short, off = _applied_change(
-            plant, safety, mission, t, own, pi_t, decision, d_max, planned, self_std
-        )
-        if bad is not None:
-            infeasible[:, t], slack[:, t] = bad, short
-        if off is not None:
-            off_mission[:, t] = off
-        nominal[:, t] = pi_t
-        deltas[:, t] = delta
-        u = pi_t + delta
-        states[:, t + 1] = dyn.step(x, u, disturbance[:, t])
-        # The nominal twin: the same step with no secrecy change (and the same filters).
-        twin_own = twin[:, t] + self_err[:, t]
-        twin_pi = plant.policy(t, twin_own)
-        zero = Decision(np.zeros_like(twin_pi))
-        twin_delta = _applied_change(
-            plant, safety, mission, t, twin_own, twin_pi, zero, np.inf, False, self_std
-        )[0]
-        twin[:, t + 1] = dyn.step(twin[:, t], twin_pi + twin_delta, disturbance[:, t])
-        ranges = truth.sample(states[:, t + 1, :2], noise=meas_noise[:, t])
-        filter_input = adversary.filter_input(u, pi_t)
-        belief, estimates[:, t + 1], covariances[:, t + 1] = _step_and_moments(
-            watcher, belief, filter_input, ranges, filter_rngs[t + 1]
-        )
-        measured[:, t] = ranges
-        if independent:  # the agent simulates the ranges from its own estimate of p_{t+1}
-            err = self_err[:, t + 1, :2] if t + 1 < steps else last_err[:, :2]
-            emu_ranges = net.sample(states[:, t + 1, :2] + err, noise=emu_noise[:, t])
-            emu_belief, emulated[:, t + 1], _ = _step_and_moments(
-                adversary, emu_belief, filter_input, emu_ranges, emu_rngs[t + 1], False
-            )
-        else:
-            emu_belief = belief
-            emulated[:, t + 1] = estimates[:, t + 1]
+        step = loop.advance(decision, d_max, planned)
+        if step.infeasible is not None:
+            infeasible[:, t], slack[:, t] = step.infeasible, step.slack
+        if step.off_mission is not None:
+            off_mission[:, t] = step.off_mission
+        nominal[:, t], deltas[:, t], measured[:, t] = step.nominal, step.delta, step.ranges
+    truth, safety = loop.truth, loop.safety
     det_j = truth.det_fim(states[..., :2])
     safety_fields: dict[str, FloatArray] = {}
     if safety is not None:
@@ -679,9 +475,9 @@ def _rollout_chunk(
             if safety.keep_out
             else np.empty((runs, 0)),
         }
-    if true_nodes is not None:
-        safety_fields["true_nodes"] = true_nodes
-    if mission is not None:
+    if loop.true_nodes is not None:
+        safety_fields["true_nodes"] = loop.true_nodes
+    if loop.mission is not None:
         safety_fields["off_mission"] = off_mission
     if isinstance(dyn, DoubleIntegrator):
         safety_fields["pcrb"] = rollout_pcrb(states, truth, dyn, adversary.prior_std)
