@@ -108,6 +108,7 @@ VARIABLES: dict[str, tuple[str, ...]] = {
     "infeasible": ("run", "step"),
     "slack": ("run", "step"),
     "zone_clearance": ("run", "zone"),
+    "segment_clearance": ("run", "zone"),
     "node_clearance": ("run", "node"),
     "true_nodes": ("run", "node", "coord"),
     "twin": ("run", "t", "state"),
@@ -134,6 +135,8 @@ DESCRIPTIONS: dict[str, str] = {
     "infeasible": "the safety constraints could not all hold at the decision",
     "slack": "smallest achievable largest violation of the safety constraints (m/s^2)",
     "zone_clearance": "smallest signed distance of the true positions from each keep-out zone",
+    "segment_clearance": "smallest signed distance of the true path's segments between samples "
+    "from each keep-out zone",
     "node_clearance": "closest approach: smallest distance of the true positions from each node",
     "true_nodes": "each run's true node positions",
     "twin": "each run's nominal twin: the nominal policy's true state on the same random numbers",

@@ -254,7 +254,8 @@ SUMMARY_FIELDS = (
     "min_plan_clearance (only with plans)",
     "smoothed_rmse (only with a smoothed track)",
     "infeasible_fraction, max_slack (only with safety constraints)",
-    "min_zone_clearance, zone_entries (only with keep-out zones)",
+    "min_zone_clearance, zone_entries, min_segment_clearance, segment_entries (only with "
+    "keep-out zones)",
     "smoothed_rmse_se (only with a smoothed track)",
     "final_pcrb (only with pcrb)",
     "final_pcrb_se (only with pcrb)",
@@ -279,7 +280,8 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     rollout recorded a smoothed track). With safety constraints: ``infeasible_fraction`` (of
     decisions whose constraints could not all hold), ``max_slack`` (their largest violation,
     m/s^2), ``min_zone_clearance`` (the smallest signed distance of any true position from any
-    keep-out zone, m) and ``zone_entries`` (runs that entered a zone).
+    keep-out zone, m) and ``zone_entries`` (runs that entered a zone at a sample), and the
+    same over the segments between samples, ``min_segment_clearance`` and ``segment_entries``.
     ``final_pcrb`` and ``mean_pcrb`` (over ``t = 1..T``) are :func:`pcrb` at the last step and
     on average, present when the rollout recorded ``pcrb``. Every ``*_se`` is a Monte Carlo
     standard error over the runs (NaN with a single run).
@@ -317,6 +319,10 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
         if result.zone_clearance is not None and result.zone_clearance.size:
             out["min_zone_clearance"] = float(result.zone_clearance.min())
             out["zone_entries"] = int(np.sum(result.zone_clearance.min(axis=1) < 0))
+        segments = result.segment_clearance
+        if segments is not None and segments.size:
+            out["min_segment_clearance"] = float(segments.min())
+            out["segment_entries"] = int(np.sum(segments.min(axis=1) < 0))
     if result.smoothed is not None:
         out["smoothed_rmse"] = float(smoothed_rmse(result)[1:].mean())
         out["smoothed_rmse_se"] = mean_rmse_se(result, result.smoothed)

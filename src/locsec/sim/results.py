@@ -97,6 +97,10 @@ class Rollout:
     zone_clearance : ndarray, shape (R, Z), optional
         Each run's smallest signed distance of the true positions from each keep-out zone
         (negative: inside), with ``Plant.safety``.
+    segment_clearance : ndarray, shape (R, Z), optional
+        The same over the straight segments the positions move on between samples
+        (:meth:`locsec.models.safety.Safety.segment_distance`): never above ``zone_clearance``,
+        and below it where a run crosses a corner of a zone between two samples outside.
     adversary : str
         Which adversary filtered ``estimates``: its input knowledge (``"applied"``,
         ``"nominal"``, ``"none"``), with ``"+rbpf"`` for the Rao-Blackwellised filter.
@@ -162,6 +166,7 @@ class Rollout:
     infeasible: NDArray[np.bool_] | None = None
     slack: FloatArray | None = None
     zone_clearance: FloatArray | None = None
+    segment_clearance: FloatArray | None = None
     true_nodes: FloatArray | None = None
     node_clearance: FloatArray | None = None
     twin: FloatArray | None = None

@@ -474,6 +474,12 @@ def _rollout_chunk(
             "zone_clearance": safety.signed_distance(states[..., :2]).min(axis=1)
             if safety.keep_out
             else np.empty((runs, 0)),
+            # Between samples the agent moves on straight segments (eq. (2)).
+            "segment_clearance": safety.segment_distance(states[:, :-1, :2], states[:, 1:, :2]).min(
+                axis=1
+            )
+            if safety.keep_out
+            else np.empty((runs, 0)),
         }
     if loop.true_nodes is not None:
         safety_fields["true_nodes"] = loop.true_nodes

@@ -316,9 +316,15 @@ def safety_warning(labelled: Mapping[str, Rollout]) -> str | None:
     for label, result in labelled.items():
         if result.infeasible is None:
             continue
+        # Over the segments between samples where recorded (they include the samples).
+        clearance = (
+            result.segment_clearance
+            if result.segment_clearance is not None
+            else result.zone_clearance
+        )
         entries = (
-            int(np.sum(result.zone_clearance.min(axis=1) < 0))
-            if result.zone_clearance is not None and result.zone_clearance.size
+            int(np.sum(clearance.min(axis=1) < 0))
+            if clearance is not None and clearance.size
             else 0
         )
         infeasible = float(result.infeasible.mean())
