@@ -25,6 +25,9 @@ equals that rendering, so no number in these blocks is typed by hand.
 - ``safety``: the keep-out scenario's zone entries over 1000 runs, the smallest margin with no
   entry over a grid, and secrecy with against without the constraints
   (``docs/safety_study.py``, about 10 min on 2 cores).
+
+The blocks are rewritten wherever their markers are: in ``README.md`` and in every page of the
+docs site (``docs/**/*.md``); each block lives in one file.
 """
 
 from __future__ import annotations
@@ -372,7 +375,7 @@ def render_compare(data: dict[str, Any]) -> str:
     lines = [
         f"`locsec compare` at its defaults ({data['runs']} runs, {data['particles']} particles, "
         f"{data['wall_seconds'] / 60:.0f} min on 2 cores); the full table is "
-        "[`docs/compare-letter.csv`](docs/compare-letter.csv). **Bold**: the best row dominating "
+        "`docs/compare-letter.csv`. **Bold**: the best row dominating "
         "a taylor row (lower Σ det J at no larger χ).",
         "",
         "| controller | α | final RMSE ± SE (m) | final PCRB (m) | Σ mean det J | χ (m) | "
@@ -733,8 +736,14 @@ def block(name: str) -> tuple[str, str]:
     return f"<!-- results:{name}:begin -->", f"<!-- results:{name}:end -->"
 
 
+def pages() -> list[Path]:
+    """The files whose results blocks are rendered: the README and every docs page."""
+    return [README, *sorted(DOCS.glob("**/*.md"))]
+
+
 def rendered_readme(text: str) -> str:
-    """The README with every results block rendered from the stored JSON."""
+    """``text`` (the README or a docs page) with every results block it holds rendered from the
+    stored JSON."""
     sources = {name: (RESULTS / f"{name}.json", RENDER[name]) for name in STUDIES} | EXTERNAL
     for name, (path, render) in sources.items():
         begin, end = block(name)
@@ -760,7 +769,11 @@ def main(argv: Sequence[str] | None = None) -> None:
             print(f"running {name} ...", file=sys.stderr)
             data = _jsonable(RUN[name]())
             (RESULTS / f"{name}.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
-    README.write_text(rendered_readme(README.read_text(encoding="utf-8")), encoding="utf-8")
+    for page in pages():
+        text = page.read_text(encoding="utf-8")
+        new = rendered_readme(text)
+        if new != text:
+            page.write_text(new, encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -498,14 +498,14 @@ def test_numbers_within_the_bounds_give_finite_results(doc, alpha):
 
 # -- the README ------------------------------------------------------------------------------------
 def test_readme_lists_the_limits_of_the_code():
-    assert checks.readme_table() in (ROOT / "README.md").read_text(encoding="utf-8")
+    assert checks.readme_table() in (ROOT / "docs/reference.md").read_text(encoding="utf-8")
 
 
 def test_readme_synopsis_lists_every_option_of_the_help():
     from locsec.cli import _build_parser
 
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = readme.split("## Command line", 1)[1].split("```text", 1)[1].split("```", 1)[0]
+    page = (ROOT / "docs/guide/cli.md").read_text(encoding="utf-8")
+    section = page.split("# Command line", 1)[1].split("```text", 1)[1].split("```", 1)[0]
     lines: dict[str, str] = {}
     current = ""
     for line in section.splitlines():

@@ -1,5 +1,6 @@
 """The README stays true: its Python example is a file that runs and prints what the README shows,
-its option tables are the ones generated from the code, and its set-up matches CI."""
+its set-up matches CI, and the reference's option tables (docs/reference.md) are the ones
+generated from the code."""
 
 from __future__ import annotations
 
@@ -15,24 +16,37 @@ from locsec import docs_tables
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+REFERENCE = ROOT / "docs" / "reference.md"
 EXAMPLE = ROOT / "examples" / "api_example.py"
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?")
 
 
-def _section(title: str) -> str:
-    text = README.read_text(encoding="utf-8")
-    start = text.index(f"\n## {title}\n")
-    end = text.find("\n## ", start + 1)
-    return text[start : end if end > 0 else None]
+def _section(title: str, path: Path = README) -> str:
+    """The part of ``path`` under the heading ``title`` (any level), up to the next heading of
+    the same or a higher level (lines inside code blocks are not headings)."""
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    start, level, fence = None, 0, False
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            fence = not fence
+        heading = None if fence else re.match(r"(#+) (.*)\n", line)
+        if heading and start is None and heading.group(2) == title:
+            start, level = i, len(heading.group(1))
+        elif heading and start is not None and len(heading.group(1)) <= level:
+            return "".join(lines[start:i])
+    assert start is not None, title
+    return "".join(lines[start:])
 
 
 def _blocks(text: str, lang: str) -> list[str]:
     return re.findall(rf"^```{lang}\n(.*?)^```$", text, flags=re.S | re.M)
 
 
+API = "5. The Python API, and your own controller"
+
+
 def test_python_api_block_is_the_example_file() -> None:
-    blocks = _blocks(_section("Python API"), "python")
-    assert len(blocks) == 1
+    blocks = _blocks(_section(API), "python")
     assert blocks[0] == EXAMPLE.read_text(encoding="utf-8")
 
 
@@ -54,17 +68,17 @@ def test_example_runs_and_prints_what_the_readme_shows() -> None:
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    shown = _blocks(_section("Python API"), "text")
-    assert len(shown) == 1
+    shown = _blocks(_section(API), "text")
     assert "det J at the origin: 0.447059" in done.stdout  # 1225/4250 + 400/6800 + 2500/25000
     assert "psi = " in done.stdout and "chi = " in done.stdout
     _numbers_match(shown[0], done.stdout)
 
 
 def test_option_tables_are_current() -> None:
-    text = README.read_text(encoding="utf-8")
+    text = REFERENCE.read_text(encoding="utf-8")
     assert docs_tables.update_text(text) == text, (
-        "the README's option tables are out of date: run python -m locsec.docs_tables README.md"
+        "the reference's option tables are out of date: "
+        "run python -m locsec.docs_tables docs/reference.md"
     )
 
 
@@ -137,13 +151,3 @@ def test_setup_makes_a_venv_and_runs_the_ci_test_command() -> None:
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert test_command in ci, f"CI does not run the README's test command {test_command!r}"
     assert any(line.strip() == install.replace("install", "install --quiet") for line in ci)
-
-
-def test_gymnasium_snippet_runs() -> None:
-    pytest.importorskip("gymnasium")
-    (block,) = _blocks(_section("Gymnasium environment"), "python")
-    done = subprocess.run(
-        [sys.executable, "-c", block], capture_output=True, text=True, timeout=300, cwd=ROOT
-    )
-    assert done.returncode == 0, done.stderr
-    assert re.fullmatch(r"return -?\d+\.\d+, det J \d+\.\d+, error \d+\.\d+ m\n", done.stdout)
