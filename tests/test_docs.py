@@ -127,6 +127,37 @@ def test_readme_scenario_check_fails_on_a_bad_field():
         parse_scenario(_readme_scenario().replace("sigma = 2.0", "sigma = -2.0"))
 
 
+def test_guide_walk_through_is_the_readme_scenario():
+    text = (ROOT / "docs/guide/scenarios.md").read_text(encoding="utf-8")
+    pieces = [body for lang, body in FENCE.findall(text) if lang == "toml"]
+    assert len(pieces) >= 4
+    walked = parse_scenario("\n".join(pieces))
+    assert walked.model_dump() == parse_scenario(_readme_scenario()).model_dump()
+
+
+def test_readme_error_example_is_what_validate_prints(tmp_path):
+    (shown,) = [
+        body
+        for lang, body in FENCE.findall(README.read_text(encoding="utf-8"))
+        if lang == "text" and body.startswith("$ locsec validate bad.toml")
+    ]
+    (tmp_path / "bad.toml").write_text(
+        "[network]\nnodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]\nsigma = [1.0, -1.0, 1.0]\n"
+        "[controller]\nalpha = true\n",
+        encoding="utf-8",
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "locsec", "validate", "bad.toml"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert done.stderr == shown.split("\n", 1)[1]
+
+
 # -- code blocks that run ---------------------------------------------------------------------
 def _python_blocks() -> list[tuple[str, int, str, str | None]]:
     """``(page, index, code, printed)`` of every ``python`` block of the README (but the API
