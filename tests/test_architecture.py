@@ -19,7 +19,6 @@ MAX_LINES = 700
 #: may only shrink, and this table must end empty (issue 20).
 STILL_LONG = {
     "locsec.cli": 1259,
-    "locsec.config.scenario": 1856,
     "locsec.control.optimal": 833,
     "locsec.core.fisher": 712,
     "locsec.models.network": 781,

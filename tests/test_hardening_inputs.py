@@ -21,7 +21,8 @@ from hypothesis import strategies as st
 from locsec import checks, memory
 from locsec import store as io
 from locsec import studies as experiments
-from locsec.config.scenario import _key_text, load_scenario, parse_scenario, parse_scenario_data
+from locsec.config.messages import key_text
+from locsec.config.scenario import load_scenario, parse_scenario, parse_scenario_data
 from locsec.errors import LocsecError, ValidationError
 from locsec.output import report
 from locsec.studies import estimate
@@ -89,7 +90,7 @@ INT_FIELDS = [
 def _path_text(path: tuple) -> str:
     out = ""
     for part in path:
-        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + _key_text(part)
+        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + key_text(part)
     return out
 
 
@@ -173,7 +174,7 @@ def test_unknown_keys_are_named_as_written_with_their_path(table, key):
         return
     with pytest.raises(ValidationError) as err:
         parse_scenario(text)
-    expected = (f"{table}." if table else "") + _key_text(key)
+    expected = (f"{table}." if table else "") + key_text(key)
     assert expected in _problems(err.value), str(err.value)
     assert "not a known field" in _problems(err.value)[expected].reason
     assert "\n" not in str(err.value) and "\r" not in str(err.value)

@@ -1,6 +1,6 @@
 """The README's option tables, generated from the code so that they cannot drift.
 
-Every scenario table (the pydantic models of :mod:`locsec.config.scenario`), the controller options
+Every scenario table (the pydantic models of :mod:`locsec.config.schema`), the controller options
 (the fields of :class:`locsec.control.optimal.OptimalController`) and the sweep file
 (:class:`locsec.studies.sweep.SweepSpec`) are listed with their defaults, read from the models and
 dataclasses, and their meaning, read from the numpydoc ``Parameters`` (or ``Attributes``) section
@@ -163,7 +163,8 @@ def _model_rows(model: type[BaseModel], docs: dict[str, str]) -> list[tuple[str,
 def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
     """``(table, model, docs)`` for every table of a scenario file, in file order."""
     from locsec.adversary import ParticleFilter
-    from locsec.config.scenario import (
+    from locsec.config.scenario import Scenario
+    from locsec.config.schema import (
         AdversarySpec,
         ControllerSpec,
         DynamicsSpec,
@@ -174,7 +175,6 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         NominalSpec,
         RandomSpec,
         SafetySpec,
-        Scenario,
         SegmentSpec,
         ZoneSpec,
     )

@@ -4,13 +4,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from typing import Literal
 
 import numpy as np
 
-__all__ = ["MISSING", "LocsecError", "ValidationError", "os_reason", "require_finite"]
+__all__ = [
+    "MISSING",
+    "LocsecError",
+    "ProblemKind",
+    "ValidationError",
+    "os_reason",
+    "require_finite",
+]
 
 #: Stands for the value of a required field that is absent.
 MISSING = object()
+
+#: What kind of problem a :class:`ValidationError` is: a bad ``"value"``, a setting that has
+#: ``"no_effect"`` (another setting leaves it unread), or a ``"conflict"`` of two settings that
+#: cannot both hold.
+ProblemKind = Literal["value", "no_effect", "conflict"]
+_KINDS = ("value", "no_effect", "conflict")
 
 
 class LocsecError(Exception):
@@ -28,6 +42,12 @@ class ValidationError(LocsecError, ValueError):
         The offending value (shown with ``repr``).
     reason : str
         What is wrong with it, e.g. ``"must be positive"``.
+    others : sequence of ValidationError
+        Further problems of the same input.
+    kind : {"value", "no_effect", "conflict"}
+        What kind of problem this is (:data:`ProblemKind`): a bad value (the default), a setting
+        another setting leaves unread, or two settings that contradict each other. A sweep
+        tells the idle settings of its points by it (never by the message's text).
     """
 
     def __init__(
@@ -36,10 +56,14 @@ class ValidationError(LocsecError, ValueError):
         value: object,
         reason: str,
         others: Sequence[ValidationError] = (),
+        kind: ProblemKind = "value",
     ) -> None:
+        if kind not in _KINDS:
+            raise ValueError(f"kind must be one of {_KINDS}, not {kind!r}")
         self.field = field
         self.value = value
         self.reason = reason
+        self.kind: ProblemKind = kind
         #: Further problems of the same input (all of them are in the message, "; "-separated).
         self.others = tuple(others)
         super().__init__("; ".join(p.describe() for p in self.problems))
@@ -57,7 +81,11 @@ class ValidationError(LocsecError, ValueError):
 
     def prefixed(self, prefix: str) -> ValidationError:
         """The same problems with ``prefix`` (e.g. a file name and ``": "``) before the first."""
-        return ValidationError(prefix + self.field, self.value, self.reason, self.others)
+        return ValidationError(prefix + self.field, self.value, self.reason, self.others, self.kind)
+
+    def renamed(self, field: str) -> ValidationError:
+        """This problem alone (without :attr:`others`) under another ``field``, of the same kind."""
+        return ValidationError(field, self.value, self.reason, kind=self.kind)
 
     @classmethod
     def collect(cls, problems: Sequence[ValidationError]) -> ValidationError:
@@ -73,7 +101,7 @@ class ValidationError(LocsecError, ValueError):
                 seen.add(p.describe())
                 flat.append(p)
         first = flat[0]
-        return cls(first.field, first.value, first.reason, flat[1:])
+        return cls(first.field, first.value, first.reason, flat[1:], first.kind)
 
 
 def _short_repr(value: object, limit: int = 80) -> str:

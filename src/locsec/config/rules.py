@@ -1,0 +1,438 @@
+"""The cross-field rules of a scenario: settings another setting leaves unread (a silent
+no-op, refused: ``kind = "no_effect"``), settings that contradict each other
+(``kind = "conflict"``), and combinations a model does not support.
+
+Each rule reads the whole :class:`locsec.config.scenario.Scenario` and returns its problems (an
+empty list: none); :meth:`~locsec.config.scenario.Scenario.problems` runs them all.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from locsec.config.schema import (
+    KIND_FIELDS,
+    NOMINAL_FIELDS,
+    WAYPOINT_FIELDS,
+    AdversarySpec,
+    ControllerSpec,
+    SafetySpec,
+)
+from locsec.errors import MISSING, ValidationError
+
+if TYPE_CHECKING:
+    from locsec.config.scenario import Scenario
+    from locsec.models.network import Network
+
+__all__ = [
+    "dynamics_problems",
+    "mission_problems",
+    "network_problems",
+    "no_effect_problems",
+    "nominal_problems",
+    "option_dependency_problems",
+    "robot_controller_problems",
+    "safety_setting_problems",
+    "uncertainty_problems",
+]
+
+
+def option_dependency_problems(name: str, options: dict[str, Any]) -> list[ValidationError]:
+    """Controller options that another option's value leaves unread (a silent no-op).
+
+    ``samples`` is read only with ``belief = "particles"`` (the default of ``expected`` alone),
+    ``target`` only with ``objective = "posterior"`` and ``terminal_goal`` only with a finite
+    ``terminal_radius``. An option of the wrong type is left to the type check's message.
+    """
+    belief = options.get("belief", "particles" if name == "expected" else "point")
+    objective = options.get("objective", "det_j")
+    radius = options.get("terminal_radius", math.inf)
+    needs = []
+    if isinstance(belief, str):
+        why = f"with belief = {belief!r} (it sizes belief = 'particles')"
+        needs.append(("samples", belief != "particles", why))
+    if isinstance(objective, str):
+        needs.append(("target", objective != "posterior", "without objective = 'posterior'"))
+    if isinstance(radius, int | float) and not isinstance(radius, bool) and radius == radius:
+        needs.append(("terminal_goal", math.isinf(radius), "without a finite terminal_radius"))
+    return [
+        ValidationError(
+            f"controller.options.{key}", options[key], f"has no effect {why}", kind="no_effect"
+        )
+        for key, idle, why in needs
+        if key in options and idle
+    ]
+
+
+def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationError]:
+    """Settings that would be silently ignored: node planning without uncertain nodes, its
+    parameters where the planning does not read them, plan constraints without [safety] or
+    with the IPOPT reference, [safety] settings no constraint reads, controller options
+    another option leaves unread; and a start inside a keep-out zone or its margin. (A
+    nominal or random controller's alpha is read: it weighs the Gymnasium reward.)"""
+    found = []
+    ctrl = scenario.controller
+    # (a value other than the default: a copy made by with_updates sets every field)
+    defaults = {k: f.default for k, f in ControllerSpec.model_fields.items()}
+    given = {k for k in ("node_draws", "worst_power") if getattr(ctrl, k) != defaults[k]}
+    if ctrl.nodes != "nominal" and not uncertain:
+        found.append(
+            ValidationError(
+                "controller.nodes",
+                ctrl.nodes,
+                "has no effect: no node has position_std or candidates (the nodes are known)",
+                kind="no_effect",
+            )
+        )
+    for key, modes in (("node_draws", ("expected", "worst")), ("worst_power", ("worst",))):
+        if key in given and ctrl.nodes not in modes:
+            found.append(
+                ValidationError(
+                    f"controller.{key}",
+                    getattr(ctrl, key),
+                    f"has no effect with controller.nodes = {ctrl.nodes!r}",
+                    kind="no_effect",
+                )
+            )
+    plan_constraints = ctrl.options.get("plan_constraints")
+    if isinstance(plan_constraints, bool) and scenario.build_safety_or_none() is None:
+        # (false as well: the default without [safety] already)
+        found.append(
+            ValidationError(
+                "controller.options.plan_constraints",
+                plan_constraints,
+                "has no effect without a [safety] table",
+                kind="no_effect",
+            )
+        )
+    adv = scenario.adversary
+    if adv.ess_threshold == 0:  # the effective sample size is never below 0: no resampling
+        adv_defaults = {k: f.default for k, f in AdversarySpec.model_fields.items()}
+        for key in ("resampling", "roughening"):
+            if getattr(adv, key) != adv_defaults[key]:
+                found.append(
+                    ValidationError(
+                        f"adversary.{key}",
+                        getattr(adv, key),
+                        "has no effect with ess_threshold = 0 (the filter never resamples)",
+                        kind="no_effect",
+                    )
+                )
+    safety = scenario.build_safety_or_none()
+    if plan_constraints is True and safety is not None and ctrl.options.get("solver") == "ipopt":
+        found.append(
+            ValidationError(
+                "controller.options.plan_constraints",
+                True,
+                "is not carried by the IPOPT reference (solver = 'ipopt' plans without "
+                "the constraints; the first step is still filtered): remove one",
+                kind="conflict",
+            )
+        )
+    if safety is not None and safety.keep_out and len(scenario.start) == 4:
+        distance = safety.signed_distance(np.array(scenario.start[:2], dtype=float))
+        k = int(np.argmin(distance))
+        if distance[k] < 0:
+            found.append(
+                ValidationError(
+                    "start",
+                    scenario.start,
+                    f"is inside keep-out zone {k} (safety.keep_out[{k}]): no safe path "
+                    "starts there",
+                )
+            )
+        elif distance[k] < safety.margin:  # h(p_0) < 0: the barrier's guarantee needs h >= 0
+            found.append(
+                ValidationError(
+                    "start",
+                    scenario.start,
+                    f"is {distance[k]:.6g} m from keep-out zone {k} (safety.keep_out[{k}]), "
+                    f"within safety.margin = {safety.margin:g} m: the safe set starts at "
+                    "the margin; move the start out or lower the margin",
+                )
+            )
+    found += safety_setting_problems(scenario)
+    found += mission_problems(scenario)
+    found += option_dependency_problems(ctrl.name, ctrl.options)
+    return found
+
+
+def mission_problems(scenario: Scenario) -> list[ValidationError]:
+    """``[mission]`` settings read only with a finite ``arrive_within``, and a controller's
+    own ``terminal_radius`` beside a mission (the mission sets it: two would disagree)."""
+    spec = scenario.mission
+    found = []
+    if math.isinf(spec.arrive_within):
+        for key in ("goal", "correction_max"):
+            if getattr(spec, key) is not None:
+                found.append(
+                    ValidationError(
+                        f"mission.{key}",
+                        getattr(spec, key),
+                        "has no effect without a finite mission.arrive_within",
+                        kind="no_effect",
+                    )
+                )
+    elif "terminal_radius" in scenario.controller.options:
+        found.append(
+            ValidationError(
+                "controller.options.terminal_radius",
+                scenario.controller.options["terminal_radius"],
+                f"conflicts with mission.arrive_within = {spec.arrive_within:g}: the "
+                "mission sets every controller's arrival; remove one",
+                kind="conflict",
+            )
+        )
+    return found
+
+
+def safety_setting_problems(scenario: Scenario) -> list[ValidationError]:
+    """``[safety]`` settings (other than their defaults) that no constraint would read."""
+    spec = scenario.safety
+    defaults = {k: f.default for k, f in SafetySpec.model_fields.items()}
+    changed = {k for k in ("margin", "gains", "u_norm", "sides") if getattr(spec, k) != defaults[k]}
+    polygon = math.isfinite(spec.speed_max) or (math.isfinite(spec.u_max) and spec.u_norm == "2")
+    unread = {
+        "margin": (not spec.keep_out, "without a keep-out zone ([[safety.keep_out]])"),
+        "gains": (not spec.keep_out, "without a keep-out zone ([[safety.keep_out]])"),
+        "u_norm": (not math.isfinite(spec.u_max), "without an input limit (safety.u_max)"),
+        "sides": (
+            not polygon,
+            "without a 2-norm limit (safety.speed_max, or safety.u_max with u_norm = '2')",
+        ),
+    }
+    return [
+        ValidationError(
+            f"safety.{name}", getattr(spec, name), f"has no effect {why}", kind="no_effect"
+        )
+        for name, (idle, why) in unread.items()
+        if name in changed and idle
+    ]
+
+
+def network_problems(scenario: Scenario, network: Network) -> list[ValidationError]:
+    """Settings that a network of sensor models (not range-only) does not support."""
+    if network.plain:
+        return []
+    found = []
+    options = scenario.controller.options
+    if options.get("objective") == "posterior" and options.get("solver") == "ipopt":
+        found.append(
+            ValidationError(
+                "controller.options.solver",
+                "ipopt",
+                "the IPOPT reference of the posterior objective supports range-only "
+                "networks; use solver = 'newton' for sensor models",
+            )
+        )
+    return found
+
+
+def uncertainty_problems(scenario: Scenario) -> list[ValidationError]:
+    """Settings that uncertain node positions (footnote 1) do not support."""
+    found = []
+    if scenario.adversary.emulation == "oracle":
+        found.append(
+            ValidationError(
+                "adversary.emulation",
+                "oracle",
+                "is the adversary's own filter, which measures with the true nodes: the "
+                "agent would see them; use emulation = 'independent' with uncertain nodes",
+            )
+        )
+    if scenario.controller.nodes != "nominal":
+        options = scenario.controller.options
+        if options.get("objective") == "posterior":
+            found.append(
+                ValidationError(
+                    "controller.nodes",
+                    scenario.controller.nodes,
+                    "planning against node draws supports the det_j objective only; use "
+                    "nodes = 'nominal' with objective = 'posterior'",
+                )
+            )
+        if options.get("solver") == "ipopt":
+            found.append(
+                ValidationError(
+                    "controller.options.solver",
+                    "ipopt",
+                    "the IPOPT reference plans with one node set; use solver = 'newton' "
+                    "with controller.nodes = 'expected' or 'worst'",
+                )
+            )
+    return found
+
+
+def dynamics_problems(scenario: Scenario) -> list[ValidationError]:
+    """Settings that the chosen ``dynamics.kind`` does not support
+    (:mod:`locsec.models.vehicles`)."""
+    dyn, found = scenario.dynamics, []
+    for key in ("wheelbase", "max_steer"):
+        if dyn.kind != "bicycle" and getattr(dyn, key) is not None:
+            found.append(
+                ValidationError(
+                    f"dynamics.{key}", getattr(dyn, key), 'is for kind = "bicycle" only'
+                )
+            )
+    if dyn.kind == "double_integrator":
+        if scenario.adversary.motion == "double_integrator":
+            found.append(
+                ValidationError(
+                    "adversary.motion",
+                    "double_integrator",
+                    "has no effect: the agent is the double integrator (motion is for a "
+                    "wheeled robot's mismatched adversary)",
+                    kind="no_effect",
+                )
+            )
+        if scenario.nominal.kind == "heading":
+            found.append(
+                ValidationError(
+                    "nominal.kind",
+                    "heading",
+                    "steers a unicycle or bicycle (dynamics.kind); the double integrator "
+                    'tracks waypoints with kind = "waypoints"',
+                )
+            )
+        return found
+    robot = f"dynamics.kind = {dyn.kind!r}"
+    if scenario.nominal.kind == "waypoints":
+        found.append(
+            ValidationError(
+                "nominal.kind",
+                "waypoints",
+                f'is the double integrator\'s PD law; with {robot} use kind = "heading"',
+            )
+        )
+    found += robot_controller_problems(
+        scenario, scenario.controller.name, scenario.controller.options
+    )
+    spec = scenario.safety
+    if spec.keep_out or math.isfinite(spec.speed_max) or math.isfinite(spec.u_max):
+        found.append(
+            ValidationError(
+                "safety",
+                MISSING,
+                f"the safety constraints are for the double integrator; not with {robot}",
+            )
+        )
+    adv = scenario.adversary
+    if adv.motion == "double_integrator" and adv.input_knowledge != "none":
+        found.append(
+            ValidationError(
+                "adversary.input_knowledge",
+                adv.input_knowledge,
+                f"a double-integrator adversary cannot use the inputs of {robot}: set "
+                "input_knowledge = 'none' (a constant-velocity model) with motion = "
+                "'double_integrator'",
+            )
+        )
+    return found
+
+
+def robot_controller_problems(
+    scenario: Scenario, name: str, options: dict[str, Any]
+) -> list[ValidationError]:
+    """What the planner ``name`` with ``options`` cannot do on this wheeled robot."""
+    if scenario.dynamics.kind == "double_integrator":
+        return []
+    robot = f"dynamics.kind = {scenario.dynamics.kind!r}"
+    found: list[ValidationError] = []
+    if name in ("exact", "horizon", "expected"):
+        if options.get("objective") == "posterior":
+            found.append(
+                ValidationError(
+                    "controller.options.objective",
+                    "posterior",
+                    f"the posterior recursion is written for eq. (2); not with {robot}",
+                )
+            )
+        if options.get("speed_max") is not None:
+            found.append(
+                ValidationError(
+                    "controller.options.speed_max",
+                    options["speed_max"],
+                    f"bounds the double integrator's velocity; not with {robot}",
+                )
+            )
+        default = "particles" if name == "expected" else "point"
+        samples_belief = options.get("belief", default) != "point"
+        if samples_belief and scenario.adversary.motion == "double_integrator":
+            found.append(
+                ValidationError(
+                    "controller.name",
+                    name,
+                    "averages over the emulated filter's particles, which a "
+                    "double-integrator adversary keeps in other coordinates than "
+                    f"{robot}: use adversary.motion = 'true' or belief = 'point'",
+                )
+            )
+    return found
+
+
+def nominal_problems(scenario: Scenario) -> list[ValidationError]:
+    """Settings of ``[nominal]`` that are missing for its kind, or that its kind ignores."""
+    spec, given = scenario.nominal, scenario.nominal.model_fields_set
+    out = []
+    defaults = {k: f.get_default(call_default_factory=True) for k, f in NOMINAL_FIELDS}
+    if spec.kind == "schedule":
+        if "schedule" not in given:
+            out.append(
+                ValidationError(
+                    "nominal.schedule",
+                    MISSING,
+                    'is missing: kind = "schedule" needs schedule = [{start = 0, u = [ux, '
+                    "uy]}, ...] (only a file without a [nominal] table gets the letter's)",
+                )
+            )
+        for key in WAYPOINT_FIELDS:
+            if key in given and getattr(spec, key) != defaults[key]:
+                out.append(
+                    ValidationError(
+                        f"nominal.{key}",
+                        getattr(spec, key),
+                        'is a waypoint setting: it has no effect with kind = "schedule" '
+                        '(remove it, or set kind = "waypoints")',
+                        kind="no_effect",
+                    )
+                )
+        return out
+    if "schedule" in given and spec.schedule != defaults["schedule"]:
+        out.append(
+            ValidationError(
+                "nominal.schedule",
+                [seg.model_dump() for seg in spec.schedule],
+                'has no effect with kind = "waypoints" (remove it, or set kind = "schedule")',
+                kind="no_effect",
+            )
+        )
+    if "waypoints" not in given or not spec.waypoints:
+        out.append(
+            ValidationError("nominal.waypoints", MISSING, "is missing: needs at least one waypoint")
+        )
+    own = KIND_FIELDS[spec.kind]
+    for key in WAYPOINT_FIELDS:
+        if key not in own and key in given and getattr(spec, key) != defaults[key]:
+            other = "heading" if spec.kind == "waypoints" else "waypoints"
+            out.append(
+                ValidationError(
+                    f"nominal.{key}",
+                    getattr(spec, key),
+                    f"has no effect with kind = {spec.kind!r} (a setting of kind = "
+                    f"{other!r}; remove it)",
+                    kind="no_effect",
+                )
+            )
+    for k, step in enumerate(spec.arrive_by):
+        if step > scenario.steps:
+            out.append(
+                ValidationError(
+                    f"nominal.arrive_by[{k}]",
+                    step,
+                    f"is beyond the horizon (steps = {scenario.steps})",
+                )
+            )
+    return out
