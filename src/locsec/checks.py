@@ -71,6 +71,7 @@ __all__ = [
     "check_rii_value",
     "count_points",
     "readme_table",
+    "require_positive_integer",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -253,6 +254,12 @@ def as_nonneg_scalar(name: str, value: object, *, allow_inf: bool = False) -> fl
     if x < 0.0:
         raise ValidationError(name, x, "must be >= 0")
     raise ValidationError(name, x, "must be finite")
+
+
+def require_positive_integer(name: str, value: object) -> None:
+    """Raise :class:`ValidationError` unless ``value`` is an integer ``>= 1`` (not a boolean)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValidationError(name, value, "must be a positive integer")
 
 
 # -- bounds of inputs ---------------------------------------------------------------------

@@ -3,9 +3,10 @@
 Every scenario table (the pydantic models of :mod:`locsec.config.schema`), the controller options
 (the fields of :class:`locsec.control.optimal.OptimalController`) and the sweep file
 (:class:`locsec.studies.sweep.SweepSpec`) are listed with their defaults, read from the models and
-dataclasses, and their meaning, read from the numpydoc ``Parameters`` (or ``Attributes``) section
-of the class docstring. A scenario model may leave a field to the docstring of the library class
-it builds (e.g. ``[adversary]`` to :class:`locsec.adversary.ParticleFilter`).
+dataclasses, and their meaning: a declared setting's doc line (:mod:`locsec.config.settings`),
+else the numpydoc ``Parameters`` (or ``Attributes``) section of the class docstring. A scenario
+model may leave a field to the docstring of the library class it builds (e.g. ``[random]`` to
+:class:`locsec.control.baselines.RandomController`).
 
 Refresh the README with ``python -m locsec.docs_tables README.md``; ``--check`` exits 1 if the
 README differs (the test suite does the same).
@@ -156,7 +157,9 @@ def _model_rows(model: type[BaseModel], docs: dict[str, str]) -> list[tuple[str,
         else:
             value = info.default_factory() if info.default_factory else info.default  # type: ignore[call-arg]
             default = _code(_format(value))
-        rows.append((f"`{name}`", default, docs.get(name) or info.description or UNDOCUMENTED))
+        # A declared setting's own doc line first (locsec.config.settings), then the docstrings.
+        meaning = info.description or docs.get(name) or UNDOCUMENTED
+        rows.append((f"`{name}`", default, meaning))
     return rows
 
 

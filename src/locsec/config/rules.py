@@ -13,14 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from locsec.config.schema import (
-    KIND_FIELDS,
-    NOMINAL_FIELDS,
-    WAYPOINT_FIELDS,
-    AdversarySpec,
-    ControllerSpec,
-    SafetySpec,
-)
+from locsec.config.schema import letter_nominal
+from locsec.config.settings import Facts, no_effect, unread_settings
 from locsec.errors import MISSING, ValidationError
 
 if TYPE_CHECKING:
@@ -59,9 +53,7 @@ def option_dependency_problems(name: str, options: dict[str, Any]) -> list[Valid
     if isinstance(radius, int | float) and not isinstance(radius, bool) and radius == radius:
         needs.append(("terminal_goal", math.isinf(radius), "without a finite terminal_radius"))
     return [
-        ValidationError(
-            f"controller.options.{key}", options[key], f"has no effect {why}", kind="no_effect"
-        )
+        ValidationError(f"controller.options.{key}", options[key], no_effect(why), kind="no_effect")
         for key, idle, why in needs
         if key in options and idle
     ]
@@ -73,30 +65,10 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
     with the IPOPT reference, [safety] settings no constraint reads, controller options
     another option leaves unread; and a start inside a keep-out zone or its margin. (A
     nominal or random controller's alpha is read: it weighs the Gymnasium reward.)"""
-    found = []
+    facts = Facts(scenario, uncertain)
     ctrl = scenario.controller
     # (a value other than the default: a copy made by with_updates sets every field)
-    defaults = {k: f.default for k, f in ControllerSpec.model_fields.items()}
-    given = {k for k in ("node_draws", "worst_power") if getattr(ctrl, k) != defaults[k]}
-    if ctrl.nodes != "nominal" and not uncertain:
-        found.append(
-            ValidationError(
-                "controller.nodes",
-                ctrl.nodes,
-                "has no effect: no node has position_std or candidates (the nodes are known)",
-                kind="no_effect",
-            )
-        )
-    for key, modes in (("node_draws", ("expected", "worst")), ("worst_power", ("worst",))):
-        if key in given and ctrl.nodes not in modes:
-            found.append(
-                ValidationError(
-                    f"controller.{key}",
-                    getattr(ctrl, key),
-                    f"has no effect with controller.nodes = {ctrl.nodes!r}",
-                    kind="no_effect",
-                )
-            )
+    found = unread_settings(facts, "controller")  # nodes, node_draws, worst_power
     plan_constraints = ctrl.options.get("plan_constraints")
     if isinstance(plan_constraints, bool) and scenario.build_safety_or_none() is None:
         # (false as well: the default without [safety] already)
@@ -104,23 +76,11 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
             ValidationError(
                 "controller.options.plan_constraints",
                 plan_constraints,
-                "has no effect without a [safety] table",
+                no_effect("without a [safety] table"),
                 kind="no_effect",
             )
         )
-    adv = scenario.adversary
-    if adv.ess_threshold == 0:  # the effective sample size is never below 0: no resampling
-        adv_defaults = {k: f.default for k, f in AdversarySpec.model_fields.items()}
-        for key in ("resampling", "roughening"):
-            if getattr(adv, key) != adv_defaults[key]:
-                found.append(
-                    ValidationError(
-                        f"adversary.{key}",
-                        getattr(adv, key),
-                        "has no effect with ess_threshold = 0 (the filter never resamples)",
-                        kind="no_effect",
-                    )
-                )
+    found += unread_settings(facts, ("adversary.resampling", "adversary.roughening"))
     safety = scenario.build_safety_or_none()
     if plan_constraints is True and safety is not None and ctrl.options.get("solver") == "ipopt":
         found.append(
@@ -164,19 +124,8 @@ def mission_problems(scenario: Scenario) -> list[ValidationError]:
     """``[mission]`` settings read only with a finite ``arrive_within``, and a controller's
     own ``terminal_radius`` beside a mission (the mission sets it: two would disagree)."""
     spec = scenario.mission
-    found = []
-    if math.isinf(spec.arrive_within):
-        for key in ("goal", "correction_max"):
-            if getattr(spec, key) is not None:
-                found.append(
-                    ValidationError(
-                        f"mission.{key}",
-                        getattr(spec, key),
-                        "has no effect without a finite mission.arrive_within",
-                        kind="no_effect",
-                    )
-                )
-    elif "terminal_radius" in scenario.controller.options:
+    found = unread_settings(Facts(scenario), "mission")  # goal, correction_max
+    if math.isfinite(spec.arrive_within) and "terminal_radius" in scenario.controller.options:
         found.append(
             ValidationError(
                 "controller.options.terminal_radius",
@@ -191,26 +140,11 @@ def mission_problems(scenario: Scenario) -> list[ValidationError]:
 
 def safety_setting_problems(scenario: Scenario) -> list[ValidationError]:
     """``[safety]`` settings (other than their defaults) that no constraint would read."""
-    spec = scenario.safety
-    defaults = {k: f.default for k, f in SafetySpec.model_fields.items()}
-    changed = {k for k in ("margin", "gains", "u_norm", "sides") if getattr(spec, k) != defaults[k]}
-    polygon = math.isfinite(spec.speed_max) or (math.isfinite(spec.u_max) and spec.u_norm == "2")
-    unread = {
-        "margin": (not spec.keep_out, "without a keep-out zone ([[safety.keep_out]])"),
-        "gains": (not spec.keep_out, "without a keep-out zone ([[safety.keep_out]])"),
-        "u_norm": (not math.isfinite(spec.u_max), "without an input limit (safety.u_max)"),
-        "sides": (
-            not polygon,
-            "without a 2-norm limit (safety.speed_max, or safety.u_max with u_norm = '2')",
-        ),
-    }
-    return [
-        ValidationError(
-            f"safety.{name}", getattr(spec, name), f"has no effect {why}", kind="no_effect"
-        )
-        for name, (idle, why) in unread.items()
-        if name in changed and idle
-    ]
+    return unread_settings(Facts(scenario), _SAFETY_READ_BY_CONSTRAINTS)
+
+
+#: The ``[safety]`` settings only some constraint reads (in the order they are reported).
+_SAFETY_READ_BY_CONSTRAINTS = ("safety.margin", "safety.gains", "safety.u_norm", "safety.sides")
 
 
 def network_problems(scenario: Scenario, network: Network) -> list[ValidationError]:
@@ -278,16 +212,7 @@ def dynamics_problems(scenario: Scenario) -> list[ValidationError]:
                 )
             )
     if dyn.kind == "double_integrator":
-        if scenario.adversary.motion == "double_integrator":
-            found.append(
-                ValidationError(
-                    "adversary.motion",
-                    "double_integrator",
-                    "has no effect: the agent is the double integrator (motion is for a "
-                    "wheeled robot's mismatched adversary)",
-                    kind="no_effect",
-                )
-            )
+        found += unread_settings(Facts(scenario), ("adversary.motion",))
         if scenario.nominal.kind == "heading":
             found.append(
                 ValidationError(
@@ -377,7 +302,6 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
     """Settings of ``[nominal]`` that are missing for its kind, or that its kind ignores."""
     spec, given = scenario.nominal, scenario.nominal.model_fields_set
     out = []
-    defaults = {k: f.get_default(call_default_factory=True) for k, f in NOMINAL_FIELDS}
     if spec.kind == "schedule":
         if "schedule" not in given:
             out.append(
@@ -388,19 +312,8 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
                     "uy]}, ...] (only a file without a [nominal] table gets the letter's)",
                 )
             )
-        for key in WAYPOINT_FIELDS:
-            if key in given and getattr(spec, key) != defaults[key]:
-                out.append(
-                    ValidationError(
-                        f"nominal.{key}",
-                        getattr(spec, key),
-                        'is a waypoint setting: it has no effect with kind = "schedule" '
-                        '(remove it, or set kind = "waypoints")',
-                        kind="no_effect",
-                    )
-                )
-        return out
-    if "schedule" in given and spec.schedule != defaults["schedule"]:
+        return out + unread_settings(Facts(scenario), "nominal")
+    if "schedule" in given and spec.schedule != letter_nominal().schedule:
         out.append(
             ValidationError(
                 "nominal.schedule",
@@ -413,19 +326,7 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
         out.append(
             ValidationError("nominal.waypoints", MISSING, "is missing: needs at least one waypoint")
         )
-    own = KIND_FIELDS[spec.kind]
-    for key in WAYPOINT_FIELDS:
-        if key not in own and key in given and getattr(spec, key) != defaults[key]:
-            other = "heading" if spec.kind == "waypoints" else "waypoints"
-            out.append(
-                ValidationError(
-                    f"nominal.{key}",
-                    getattr(spec, key),
-                    f"has no effect with kind = {spec.kind!r} (a setting of kind = "
-                    f"{other!r}; remove it)",
-                    kind="no_effect",
-                )
-            )
+    out += unread_settings(Facts(scenario), "nominal")
     for k, step in enumerate(spec.arrive_by):
         if step > scenario.steps:
             out.append(

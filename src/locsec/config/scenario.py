@@ -63,6 +63,7 @@ import tomli_w
 from pydantic import BaseModel, Field
 
 from locsec.adversary import ParticleFilter
+from locsec.checks import require_positive_integer
 from locsec.config import build, rules
 from locsec.config.fields import Coord, bounded_integer, bounded_number
 from locsec.config.files import check_input_path, parse_toml, read_input_file
@@ -183,8 +184,7 @@ class Scenario(SpecModel):
 
     def build_plant(self) -> Plant:
         """Network, dynamics and nominal policy for :func:`locsec.sim.rollout.rollout`."""
-        if self.steps < 1:
-            raise ValidationError("steps", self.steps, "must be a positive integer")
+        require_positive_integer("steps", self.steps)  # (a copy made without validation)
         safety = self.build_safety()
         network = self.build_network()
         uncertainty = self.build_node_uncertainty()

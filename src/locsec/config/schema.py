@@ -1,9 +1,11 @@
 """The scenario file's schema: one pydantic model per table (``[network]``, ``[dynamics]``, ...).
 
-The models check each table's own types and bounds (strict numbers,
-:mod:`locsec.config.fields`); the settings that depend on other tables are checked by the rules
-of :mod:`locsec.config.rules` once the whole scenario is read, and the objects are built by
-:mod:`locsec.config.build`. The whole scenario is :class:`locsec.config.scenario.Scenario`.
+The models check each table's own types and bounds (strict numbers, :mod:`locsec.config.fields`);
+a table's settings declared in :mod:`locsec.config.settings` (type, bounds or choices, default,
+doc line, when it is read) are its fields by :func:`~locsec.config.settings.declared`. The
+settings that depend on other tables are checked by the rules of :mod:`locsec.config.rules` once
+the whole scenario is read, and the objects are built by :mod:`locsec.config.build`. The whole
+scenario is :class:`locsec.config.scenario.Scenario`.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ from pydantic_core import PydanticCustomError
 
 from locsec.config.fields import (
     Coord,
-    Gain,
     Input,
     Std,
     Step,
@@ -26,16 +27,14 @@ from locsec.config.fields import (
     bounded_integer,
     bounded_number,
 )
-from locsec.config.letter import LETTER_SCHEDULE, RANDOM_MEAN, RANDOM_VARIANCE
+from locsec.config.letter import LETTER_SCHEDULE
+from locsec.config.settings import declared
 from locsec.control.registry import CONTROLLERS
 from locsec.errors import ValidationError
-from locsec.models.safety import DEFAULT_GAINS, DEFAULT_MARGIN, DEFAULT_SIDES, MAX_SIDES, Polygon
+from locsec.models.safety import MAX_SIDES, Polygon
 
 __all__ = [
-    "KIND_FIELDS",
     "NODE_PARAMETERS",
-    "NOMINAL_FIELDS",
-    "WAYPOINT_FIELDS",
     "AdversarySpec",
     "ControllerSpec",
     "DynamicsSpec",
@@ -175,28 +174,14 @@ class NetworkSpec(SpecModel):
 class DynamicsSpec(SpecModel):
     """``[dynamics]``: the agent's motion model, eq. (2) or a wheeled robot.
 
-    Parameters
-    ----------
-    kind : {"double_integrator", "unicycle", "bicycle"}
-        ``"double_integrator"``: eq. (2), state ``(p_x, p_y, v_x, v_y)``, input an acceleration
-        ``(u_x, u_y)``; ``"unicycle"``: state ``(p_x, p_y, theta, v)``, inputs ``(a, omega)``;
-        ``"bicycle"``: the kinematic bicycle, inputs ``(a, delta_f)``
-        (:mod:`locsec.models.vehicles`).
-    dt : float
-        Sampling period (s).
-    q : float, list of 4 or 4x4
-        Disturbance covariance ``Q`` on the state (in the state's own coordinates).
-    wheelbase : float
-        Bicycle only: ``L`` in metres (default 1).
-    max_steer : float
-        Bicycle only: steering saturation in radians, in ``(0, pi/2)`` (default ``pi/3``).
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    kind: Literal["double_integrator", "unicycle", "bicycle"] = "double_integrator"
-    dt: bounded_number("dt") = 1.0
-    q: bounded_number("q") | list[bounded_number("q")] | list[list[bounded_number("q")]] = 1e-4
-    wheelbase: bounded_number("u_max") | None = None
-    max_steer: bounded_number("u_max") | None = None
+    kind: declared("dynamics.kind")
+    dt: declared("dynamics.dt")
+    q: declared("dynamics.q")
+    wheelbase: declared("dynamics.wheelbase")
+    max_steer: declared("dynamics.max_steer")
 
     @field_validator("q")
     @classmethod
@@ -235,107 +220,55 @@ class SegmentSpec(SpecModel):
 class NominalSpec(SpecModel):
     """``[nominal]``: a time schedule (the letter) or waypoint-tracking state feedback.
 
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`, but for:
+
     Parameters
     ----------
-    kind : {"schedule", "waypoints"}
-        ``"schedule"``: the open-loop piecewise-constant ``schedule``; ``"waypoints"``: PD tracking
-        of ``waypoints`` (the fields below it), a function of the agent's own estimate.
     schedule : list of {start, u}
         Segments of the open-loop input, required with ``kind = "schedule"`` (a file without a
         ``[nominal]`` table gets the letter's).
-    waypoints : list of [x, y]
-        Waypoints in metres, targeted in order (``kind = "waypoints"``).
-    gain : float
-        Position gain of the PD law ``u = clip(gain (w - p_hat) - damping v_hat, -u_max, u_max)``
-        towards the current waypoint ``w``, from the agent's estimate ``(p_hat, v_hat)``.
-    damping : float
-        Velocity gain of the same law.
-    speed, heading_gain, speed_gain, turn_max : float
-        ``kind = "heading"`` (a unicycle or bicycle,
-        :class:`locsec.models.vehicles.HeadingTracker`): ``a = clip(speed_gain (speed - v),
-        +-u_max)`` and ``u_1 = clip(heading_gain wrap(bearing to w - theta), +-turn_max)`` (turn
-        rate or steering angle). Defaults 1, 1, 0.5, 1.
     """
 
-    kind: Literal["schedule", "waypoints", "heading"] = "schedule"
+    kind: declared("nominal.kind")
     schedule: list[SegmentSpec] = Field(
         default_factory=lambda: [SegmentSpec(start=s, u=u) for s, u in LETTER_SCHEDULE]
     )
-    waypoints: list[Vec2] = Field(default_factory=list)
-    arrive_by: list[Step] = Field(default_factory=list)
-    gain: bounded_number("gain") = 0.3
-    damping: bounded_number("gain") = 0.8
-    u_max: bounded_number("u_max") = 2.0
-    speed: Std = 1.0
-    heading_gain: bounded_number("gain") = 1.0
-    speed_gain: bounded_number("gain") = 0.5
-    turn_max: bounded_number("u_max") = 1.0
+    waypoints: declared("nominal.waypoints")
+    arrive_by: declared("nominal.arrive_by")
+    gain: declared("nominal.gain")
+    damping: declared("nominal.damping")
+    u_max: declared("nominal.u_max")
+    speed: declared("nominal.speed")
+    heading_gain: declared("nominal.heading_gain")
+    speed_gain: declared("nominal.speed_gain")
+    turn_max: declared("nominal.turn_max")
 
 
 class AdversarySpec(SpecModel):
     """``[adversary]``: the particle filter's settings (see :mod:`locsec.adversary`).
 
-    Parameters
-    ----------
-    prior_mean : list of 4 float, optional
-        Mean of the Gaussian prior over ``(p_x, p_y, v_x, v_y)``; default: the true ``start``.
-    input_knowledge : {"applied", "nominal", "none"}
-        What the adversary's motion model knows of the agent's input: ``"applied"`` (the input
-        actually applied, nominal plus secrecy change; the letter's stance, favourable to the
-        adversary), ``"nominal"`` (the nominal policy's input only; the secrecy change is an
-        unknown input, its velocity noise inflated by ``unknown_input_std``) or ``"none"``
-        (constant velocity, its noise inflated by ``unknown_input_std``).
-    resampling : {"systematic", "multinomial", "residual"}
-        Resampling scheme (:mod:`locsec.core.resampling`).
-    prior_center : {"drawn", "truth"}
-        Where each run's prior is centred: ``"drawn"`` (default) on a draw from
-        ``N(prior_mean, prior_std^2)``, so the true start is a draw from the adversary's prior
-        (the Bayesian setting of the posterior bound); ``"truth"`` on ``prior_mean`` itself
-        (locsec 0.1's only mode: an adversary that starts out knowing the truth).
-    filter : {"bootstrap", "rbpf"}
-        The particle filter: the bootstrap filter over ``(p, v)`` (locsec 0.1's), or the
-        Rao-Blackwellised (marginalised) filter, particles for the position and a Kalman
-        filter for the velocity given each particle's path (Schön, Gustafsson and Nordlund
-        2005; :class:`~locsec.adversary.RaoBlackwellisedFilter`), which needs fewer particles
-        for the same accuracy and has no roughening.
-    kernel : {"auto", "numpy", "numba"}
-        How the filter steps: ``"numpy"`` (the reference), ``"numba"`` (one compiled pass per
-        run, :mod:`locsec.adversary.kernels`, the ``fast`` extra: both filters, every sensor model,
-        uncertain nodes; the same random numbers, results equal to rounding) or ``"auto"``
-        (default): numba where it is installed and the filter's motion model is the double
-        integrator, else numpy.
-    emulation : {"independent", "oracle"}
-        How the agent emulates this filter (footnote 3): ``"independent"`` (its own copy of
-        the filter, its own particles, on ranges it simulates from its own state estimate with
-        its own noise; the default) or ``"oracle"`` (the adversary's own filter state, as if the
-        agent saw the adversary's noise; locsec 0.1's only mode).
-    motion : {"true", "double_integrator"}
-        The filter's motion model: the agent's own dynamics (``"true"``; for a unicycle or
-        bicycle the bootstrap filter moves its particles by the robot's step plus ``N(0, Q)``;
-        the Rao-Blackwellised filter needs the double integrator) or, for a wheeled robot, a
-        mismatched adversary that filters ``(p, v)`` with the double integrator (a nearly
-        constant-velocity model: needs ``input_knowledge = "none"``; its prior mean, by default,
-        is ``start`` read as ``(p, v cos theta, v sin theta)``). No effect for the double
-        integrator.
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    particles: bounded_integer("particles") = 2000
-    prior_mean: list[Coord] | None = None
-    prior_std: list[Std] = Field(default_factory=lambda: [1.0, 1.0, 0.1, 0.1])
-    input_knowledge: Literal["applied", "nominal", "none"] = "applied"
-    unknown_input_std: Std = 0.5
-    resampling: Literal["systematic", "multinomial", "residual"] = "systematic"
-    ess_threshold: bounded_number("fraction") = 0.5
-    roughening: Std = 0.0
-    kernel: Literal["auto", "numpy", "numba"] = "auto"
-    emulation: Literal["independent", "oracle"] = "independent"
-    prior_center: Literal["drawn", "truth"] = "drawn"
-    filter: Literal["bootstrap", "rbpf"] = "rbpf"
-    motion: Literal["true", "double_integrator"] = "true"
+    particles: declared("adversary.particles")
+    prior_mean: declared("adversary.prior_mean")
+    prior_std: declared("adversary.prior_std")
+    input_knowledge: declared("adversary.input_knowledge")
+    unknown_input_std: declared("adversary.unknown_input_std")
+    resampling: declared("adversary.resampling")
+    ess_threshold: declared("adversary.ess_threshold")
+    roughening: declared("adversary.roughening")
+    kernel: declared("adversary.kernel")
+    emulation: declared("adversary.emulation")
+    prior_center: declared("adversary.prior_center")
+    filter: declared("adversary.filter")
+    motion: declared("adversary.motion")
 
 
 class ControllerSpec(SpecModel):
     """``[controller]``: which secrecy controller, and its settings.
+
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`, but for:
 
     Parameters
     ----------
@@ -345,23 +278,15 @@ class ControllerSpec(SpecModel):
     options : dict
         The controller's own options (see the controller options below), e.g.
         ``{horizon = 10, speed_max = 2.0}``.
-    nodes : {"nominal", "expected", "worst"}
-        With uncertain nodes (``position_std`` or ``candidates``): plan with the nominal
-        positions, the mean ``det J`` of ``node_draws`` drawn node sets, or their smooth maximum
-        (power mean of order ``worst_power``). :mod:`locsec.models.uncertain`.
-    node_draws : int
-        Node sets drawn for ``"expected"`` and ``"worst"`` (default 16).
-    worst_power : float
-        Order of the power mean of ``"worst"`` (default 16; larger: closer to the maximum).
     """
 
     name: str = "taylor"
-    alpha: bounded_number("alpha") = 1.0
-    d_max: bounded_number("d_max") = math.inf
-    certainty_equivalent: Literal["adversary", "own"] = "adversary"
-    nodes: Literal["nominal", "expected", "worst"] = "nominal"
-    node_draws: bounded_integer("node_draws") = 16
-    worst_power: bounded_number("worst_power") = 16.0
+    alpha: declared("controller.alpha")
+    d_max: declared("controller.d_max")
+    certainty_equivalent: declared("controller.certainty_equivalent")
+    nodes: declared("controller.nodes")
+    node_draws: declared("controller.node_draws")
+    worst_power: declared("controller.worst_power")
     options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("name")
@@ -382,28 +307,19 @@ class ControllerSpec(SpecModel):
 class RandomSpec(SpecModel):
     """``[random]``: the letter's random baseline (mean and variance of the change)."""
 
-    mean: tuple[Input, Input] = RANDOM_MEAN
-    variance: tuple[bounded_number("variance"), bounded_number("variance")] = RANDOM_VARIANCE
+    mean: declared("random.mean")
+    variance: declared("random.variance")
 
 
 class MonteCarloSpec(SpecModel):
     """``[monte_carlo]``: runs, seed and the agent's own localisation error.
 
-    Parameters
-    ----------
-    runs : int
-        Monte Carlo runs ``R`` (at least 1), all simulated at once.
-    seed : int
-        Root seed (>= 0); every policy of a study gets the same disturbance and noise draws.
-    self_localization_std : float
-        Standard deviation of the agent's own state-estimate error (0: it knows its state); the
-        agent's estimate is what a state-feedback nominal policy and ``certainty_equivalent =
-        "own"`` use.
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    runs: bounded_integer("runs") = 100
-    seed: bounded_integer("seed") = 0
-    self_localization_std: Std = 0.0
+    runs: declared("monte_carlo.runs")
+    seed: declared("monte_carlo.seed")
+    self_localization_std: declared("monte_carlo.self_localization_std")
 
 
 class ZoneSpec(SpecModel):
@@ -458,33 +374,22 @@ class SafetySpec(SpecModel):
     """``[safety]``: keep-out zones, a speed limit and an input limit, enforced on the secrecy
     change as discrete-time high-order control barrier functions (:mod:`locsec.models.safety`).
 
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`, but for:
+
     Parameters
     ----------
     keep_out : list of zones
         ``[[safety.keep_out]]`` tables, each a disc (``center``, ``radius``) or a convex polygon
         (``vertices``).
-    speed_max : float
-        Bound on the agent's speed (m/s; ``inf``: none).
-    u_max : float
-        Bound on the total input ``pi + delta`` (``inf``: none).
-    u_norm : {"inf", "2"}
-        The norm of ``u_max``: per coordinate, or Euclidean (an inscribed polygon).
-    margin : float
-        Distance in metres kept from every zone.
-    gains : [float, float]
-        HO-CBF gains ``(g1, g2)`` in ``(0, 1]``: ``h(p_{t+2}) >= (2 - g1 - g2) h(p_{t+1}) -
-        (1 - g1)(1 - g2) h(p_t)``.
-    sides : int
-        Sides of the inscribed polygon of a 2-norm limit (speed, 2-norm input limit).
     """
 
     keep_out: list[ZoneSpec] = Field(default_factory=list)
-    speed_max: bounded_number("option_bound") = math.inf
-    u_max: bounded_number("option_bound") = math.inf
-    u_norm: Literal["inf", "2"] = "inf"
-    margin: Std = DEFAULT_MARGIN
-    gains: tuple[Gain, Gain] = DEFAULT_GAINS
-    sides: bounded_integer("iterations") = DEFAULT_SIDES
+    speed_max: declared("safety.speed_max")
+    u_max: declared("safety.u_max")
+    u_norm: declared("safety.u_norm")
+    margin: declared("safety.margin")
+    gains: declared("safety.gains")
+    sides: declared("safety.sides")
 
     @field_validator("sides")
     @classmethod
@@ -497,22 +402,12 @@ class SafetySpec(SpecModel):
 class MissionSpec(SpecModel):
     """``[mission]``: where the mission must end (:mod:`locsec.models.mission`).
 
-    Parameters
-    ----------
-    arrive_within : float
-        The final position must lie within this distance (metres) of ``goal``; every
-        controller is kept to it (``inf``: no requirement, the letter's scenario).
-    goal : [x, y], optional
-        The end point; default: the nominal policy's noise-free end point from ``start``.
-    correction_max : float, optional
-        The largest change norm each later decision may spend on correcting the end, which the
-        terminal-feasible set of the non-planning controllers (taylor, random, your own)
-        counts on; default: the nominal policy's largest input norm along its noise-free path.
+    Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    arrive_within: bounded_number("arrive_within") = math.inf
-    goal: Vec2 | None = None
-    correction_max: bounded_number("correction") | None = None
+    arrive_within: declared("mission.arrive_within")
+    goal: declared("mission.goal")
+    correction_max: declared("mission.correction_max")
 
 
 def letter_nominal() -> NominalSpec:
@@ -521,33 +416,6 @@ def letter_nominal() -> NominalSpec:
         kind="schedule",
         schedule=NominalSpec.model_fields["schedule"].get_default(call_default_factory=True),
     )
-
-
-NOMINAL_FIELDS = tuple(NominalSpec.model_fields.items())
-#: The fields each tracker kind of ``[nominal]`` reads (the others have no effect on it).
-KIND_FIELDS = {
-    "waypoints": ("waypoints", "arrive_by", "gain", "damping", "u_max"),
-    "heading": (
-        "waypoints",
-        "arrive_by",
-        "speed",
-        "heading_gain",
-        "speed_gain",
-        "u_max",
-        "turn_max",
-    ),
-}
-WAYPOINT_FIELDS = (
-    "waypoints",
-    "arrive_by",
-    "gain",
-    "damping",
-    "u_max",
-    "speed",
-    "heading_gain",
-    "speed_gain",
-    "turn_max",
-)
 
 
 def controller_option_types() -> dict[str, Any]:
