@@ -15,6 +15,7 @@ from locsec.config.settings import SETTINGS
 from locsec.errors import ValidationError
 
 MODELS = {
+    "": Scenario,
     "dynamics": schema.DynamicsSpec,
     "nominal": schema.NominalSpec,
     "adversary": schema.AdversarySpec,
@@ -26,6 +27,9 @@ MODELS = {
 }
 #: The fields of those tables declared in the schema itself (sub-tables, a registry's names).
 SCHEMA_FIELDS = {"nominal.schedule", "controller.name", "controller.options", "safety.keep_out"}
+SCHEMA_FIELDS |= {
+    name for name, info in Scenario.model_fields.items() if name in MODELS or name == "network"
+}
 
 UNICYCLE = {"dynamics.kind": "unicycle", "adversary.filter": "bootstrap"}
 HEADING = {**UNICYCLE, "nominal.kind": "heading", "nominal.waypoints": [[5.0, 5.0]]}
@@ -77,7 +81,7 @@ def _problems(updates: dict) -> list[ValidationError]:
 
 def test_every_field_of_a_declared_table_is_declared_once():
     for table, model in MODELS.items():
-        fields = {f"{table}.{name}" for name in model.model_fields}
+        fields = {f"{table}.{name}".lstrip(".") for name in model.model_fields}
         declared = {p for p, s in SETTINGS.items() if s.table == table}
         assert fields - SCHEMA_FIELDS == declared, table
 

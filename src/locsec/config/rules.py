@@ -67,7 +67,6 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
     nominal or random controller's alpha is read: it weighs the Gymnasium reward.)"""
     facts = Facts(scenario, uncertain)
     ctrl = scenario.controller
-    # (a value other than the default: a copy made by with_updates sets every field)
     found = unread_settings(facts, "controller")  # nodes, node_draws, worst_power
     plan_constraints = ctrl.options.get("plan_constraints")
     if isinstance(plan_constraints, bool) and scenario.build_safety_or_none() is None:
@@ -318,7 +317,7 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
             ValidationError(
                 "nominal.schedule",
                 [seg.model_dump() for seg in spec.schedule],
-                'has no effect with kind = "waypoints" (remove it, or set kind = "schedule")',
+                no_effect('with kind = "waypoints" (remove it, or set kind = "schedule")'),
                 kind="no_effect",
             )
         )

@@ -65,7 +65,7 @@ from pydantic import BaseModel, Field
 from locsec.adversary import ParticleFilter
 from locsec.checks import require_positive_integer
 from locsec.config import build, rules
-from locsec.config.fields import Coord, bounded_integer, bounded_number
+from locsec.config.fields import bounded_number
 from locsec.config.files import check_input_path, parse_toml, read_input_file
 from locsec.config.letter import letter_text
 from locsec.config.messages import (
@@ -88,6 +88,7 @@ from locsec.config.schema import (
     SpecModel,
     letter_nominal,
 )
+from locsec.config.settings import declared
 from locsec.control.base import Controller, ControllerSettings
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import PLANNING_CONTROLLERS, make_controller
@@ -142,23 +143,14 @@ def collect_idle_settings() -> Iterator[list[ValidationError]]:
 class Scenario(SpecModel):
     """A whole scenario: the network, the agent, the adversary, the controller, the runs.
 
-    Parameters
-    ----------
-    name : str
-        Name of the scenario (in the results' ``summary.json``).
-    description : str
-        Free text.
-    steps : int
-        Control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``; positions ``p_0 .. p_T``).
-    start : list of 4 float
-        True initial state ``(p_x, p_y, v_x, v_y)``; for a unicycle or bicycle
-        ``(p_x, p_y, theta, v)``.
+    Its top-level settings (``name``, ``description``, ``steps``, ``start``) are declared in
+    :data:`locsec.config.settings.SETTINGS`, its tables in :mod:`locsec.config.schema`.
     """
 
-    name: str = "scenario"
-    description: str = ""
-    steps: bounded_integer("steps") = 10
-    start: list[Coord] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    name: declared("name")
+    description: declared("description")
+    steps: declared("steps")
+    start: declared("start")
     network: NetworkSpec
     dynamics: DynamicsSpec = Field(default_factory=DynamicsSpec)
     nominal: NominalSpec = Field(default_factory=letter_nominal)

@@ -111,8 +111,8 @@ class Setting:
 
     @property
     def table(self) -> str:
-        """The table of the setting (``"safety"``)."""
-        return self.path.rsplit(".", 1)[0]
+        """The table of the setting (``"safety"``; ``""`` at the top level)."""
+        return self.path.rpartition(".")[0]
 
     @property
     def name(self) -> str:
@@ -145,7 +145,8 @@ class Setting:
 
     def value_in(self, scenario: Scenario) -> Any:
         """The setting's value in ``scenario``."""
-        return getattr(getattr(scenario, self.table), self.name)
+        table = getattr(scenario, self.table) if self.table else scenario
+        return getattr(table, self.name)
 
 
 # -- "read only when" conditions ------------------------------------------------------------------
@@ -199,6 +200,24 @@ _RESAMPLES = Unread(
 _MISSION = Unread(_mission, no_effect("without a finite mission.arrive_within"))
 
 _DECLARATIONS = (
+    # the top level (the tables are declared in locsec.config.scenario)
+    Setting(
+        "name", "Name of the scenario (in the results' ``summary.json``).", "scenario", type=str
+    ),
+    Setting("description", "Free text.", "", type=str),
+    Setting(
+        "steps",
+        "Control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``; positions ``p_0 .. p_T``).",
+        10,
+        integer="steps",
+    ),
+    Setting(
+        "start",
+        "True initial state ``(p_x, p_y, v_x, v_y)``; for a unicycle or bicycle ``(p_x, p_y, "
+        "theta, v)``.",
+        factory=lambda: [0.0, 0.0, 0.0, 0.0],
+        type=list[Coord],
+    ),
     # [dynamics]
     Setting(
         "dynamics.kind",
@@ -545,7 +564,11 @@ def declared(path: str) -> Any:
 
 def unread_settings(facts: Facts, where: str | Iterable[str]) -> list[ValidationError]:
     """The declared settings of ``where`` (a table, or paths) set, other than their defaults,
-    where the scenario of ``facts`` does not read them: refused, ``kind = "no_effect"``."""
+    where the scenario of ``facts`` does not read them: refused, ``kind = "no_effect"``.
+
+    A value equal to the default is never refused: a copy made by ``with_updates`` sets every
+    field, so whether a field was written cannot tell.
+    """
     if isinstance(where, str):
         paths = [p for p, s in SETTINGS.items() if s.table == where]
     else:
