@@ -1,11 +1,12 @@
 """The reference's option tables (``docs/reference.md``), generated from the code.
 
-Every scenario table (the pydantic models of :mod:`locsec.config.scenario`), the controller options
+Every scenario table (the pydantic models of :mod:`locsec.config.schema`), the controller options
 (the fields of :class:`locsec.control.optimal.OptimalController`) and the sweep file
 (:class:`locsec.studies.sweep.SweepSpec`) are listed with their defaults, read from the models and
-dataclasses, and their meaning, read from the numpydoc ``Parameters`` (or ``Attributes``) section
-of the class docstring. A scenario model may leave a field to the docstring of the library class
-it builds (e.g. ``[adversary]`` to :class:`locsec.adversary.ParticleFilter`).
+dataclasses, and their meaning: a declared setting's doc line (:mod:`locsec.config.settings`),
+else the numpydoc ``Parameters`` (or ``Attributes``) section of the class docstring. A scenario
+model may leave a field to the docstring of the library class it builds (e.g. ``[random]`` to
+:class:`locsec.control.baselines.RandomController`).
 
 Refresh them with ``python -m locsec.docs_tables docs/reference.md``; ``--check`` exits 1 if the
 page differs (the test suite does the same).
@@ -156,14 +157,17 @@ def _model_rows(model: type[BaseModel], docs: dict[str, str]) -> list[tuple[str,
         else:
             value = info.default_factory() if info.default_factory else info.default  # type: ignore[call-arg]
             default = _code(_format(value))
-        rows.append((f"`{name}`", default, docs.get(name) or info.description or UNDOCUMENTED))
+        # A declared setting's own doc line first (locsec.config.settings), then the docstrings.
+        meaning = info.description or docs.get(name) or UNDOCUMENTED
+        rows.append((f"`{name}`", default, meaning))
     return rows
 
 
 def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
     """``(table, model, docs)`` for every table of a scenario file, in file order."""
     from locsec.adversary import ParticleFilter
-    from locsec.config.scenario import (
+    from locsec.config.scenario import Scenario
+    from locsec.config.schema import (
         AdversarySpec,
         ControllerSpec,
         DynamicsSpec,
@@ -174,7 +178,6 @@ def _scenario_models() -> list[tuple[str, type[BaseModel], dict[str, str]]]:
         NominalSpec,
         RandomSpec,
         SafetySpec,
-        Scenario,
         SegmentSpec,
         ZoneSpec,
     )
