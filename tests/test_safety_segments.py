@@ -6,6 +6,8 @@ points of each), and noise-free closed loops of the constrained step checked on 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -147,3 +149,23 @@ def test_segment_row_is_the_supporting_half_plane_at_the_next_position(dt, rng):
     expected = (np.einsum("rk,rk->r", n, p2 - centre) - 1.0 - margin - floor) / dt
     room = cons.b[:, 0] - np.einsum("rk,rk->r", cons.A[:, 0], delta)
     np.testing.assert_allclose(room, expected, atol=1e-9)
+
+
+def test_scenario_refuses_a_moving_start_whose_first_segment_enters(tmp_path):
+    """The issue's case: ``start = [3, 5, 2, 0]`` puts p_1 on the disc's centre; the check
+    names the start, the zone and the segment. ``segments = false`` is read (samples only),
+    and then the HO-CBF's psi_1(0) >= 0 refuses it."""
+    from locsec.config.scenario import load_scenario
+    from locsec.errors import ValidationError
+
+    text = (Path(__file__).resolve().parents[1] / "scenarios" / "keep_out.toml").read_text()
+    moving = text.replace("start = [0.0, 0.0, 0.0, 0.0]", "start = [3.0, 5.0, 2.0, 0.0]")
+    path = tmp_path / "moving.toml"
+    path.write_text(moving)
+    with pytest.raises(ValidationError, match=r"start.*keep_out\[0\].*enters the zone 1 m deep"):
+        load_scenario(path)
+    path.write_text(moving.replace("[safety]", "[safety]\nsegments = false"))
+    with pytest.raises(ValidationError, match=r"psi_1\(0\)"):
+        load_scenario(path)
+    path.write_text(text.replace("[safety]", "[safety]\nsegments = false"))
+    assert load_scenario(path).build_safety_or_none().segments is False

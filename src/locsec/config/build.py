@@ -230,6 +230,7 @@ def safety(spec: SafetySpec) -> Safety:
             margin=spec.margin,
             gains=spec.gains,
             sides=spec.sides,
+            segments=spec.segments,
         )
 
 

@@ -113,6 +113,17 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
                     "the margin; move the start out or lower the margin",
                 )
             )
+        elif scenario.dynamics.kind == "double_integrator":  # p_1 = p_0 + dt v_0: eq. (2)
+            problem = safety.start_problem(np.array(scenario.start, float), scenario.dynamics.dt)
+            if problem is not None:
+                k, reason = problem
+                found.append(
+                    ValidationError(
+                        "start",
+                        scenario.start,
+                        f"with keep-out zone {k} (safety.keep_out[{k}]) " + reason,
+                    )
+                )
     found += safety_setting_problems(scenario)
     found += mission_problems(scenario)
     found += option_dependency_problems(ctrl.name, ctrl.options)
@@ -138,12 +149,9 @@ def mission_problems(scenario: Scenario) -> list[ValidationError]:
 
 
 def safety_setting_problems(scenario: Scenario) -> list[ValidationError]:
-    """``[safety]`` settings (other than their defaults) that no constraint would read."""
-    return unread_settings(Facts(scenario), _SAFETY_READ_BY_CONSTRAINTS)
-
-
-#: The ``[safety]`` settings only some constraint reads (in the order they are reported).
-_SAFETY_READ_BY_CONSTRAINTS = ("safety.margin", "safety.gains", "safety.u_norm", "safety.sides")
+    """``[safety]`` settings (other than their defaults) that no constraint would read: every
+    ``[safety]`` setting declared with a "read only when" condition, in declaration order."""
+    return unread_settings(Facts(scenario), "safety")
 
 
 def network_problems(scenario: Scenario, network: Network) -> list[ValidationError]:

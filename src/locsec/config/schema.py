@@ -390,6 +390,7 @@ class SafetySpec(SpecModel):
     margin: declared("safety.margin")
     gains: declared("safety.gains")
     sides: declared("safety.sides")
+    segments: declared("safety.segments")
 
     @field_validator("sides")
     @classmethod

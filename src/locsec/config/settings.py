@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import Field, StrictBool
 
 from locsec.config.fields import (
     Coord,
@@ -513,6 +513,16 @@ _DECLARATIONS = (
         "(1 - g1)(1 - g2) h(p_t)``.",
         DEFAULT_GAINS,
         type=tuple[Gain, Gain],
+        unread=_KEEP_OUT,
+    ),
+    Setting(
+        "safety.segments",
+        "Keep the whole segment between two samples out of every zone (eq. (2): the agent "
+        "moves on a straight line between them), not only the samples: each step holds the "
+        "next position in the zone's supporting half-plane at the point nearest the current "
+        "one. false: the samples only.",
+        True,
+        type=StrictBool,
         unread=_KEEP_OUT,
     ),
     Setting(

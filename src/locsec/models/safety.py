@@ -363,11 +363,16 @@ class Safety:
         psi = h1 - (1.0 - self.gains[0]) * h0
         for k in range(len(self.keep_out)):
             if self.segments and seg[k] < 0:
+                closest = seg[k] + self.margin
+                how = (
+                    f"enters the zone {-closest:.6g} m deep"
+                    if closest < 0
+                    else f"comes {closest:.6g} m from the zone, within safety.margin = "
+                    f"{self.margin:g} m"
+                )
                 return k, (
                     f"moves the agent to p_1 = p_0 + dt v_0 = ({p1[0]:.6g}, {p1[1]:.6g}) along "
-                    f"a segment that comes {seg[k] + self.margin:.6g} m from the zone, within "
-                    f"safety.margin = {self.margin:g} m, before any input acts: slow or turn the "
-                    "start"
+                    f"a segment that {how}, before any input acts: slow or turn the start"
                 )
             # With segments each row keeps the next segment out of the half-plane whatever
             # psi_1 is (its floor is 0); the samples-only HO-CBF needs psi_1(0) >= 0.
