@@ -18,7 +18,6 @@ MAX_LINES = 700
 #: Modules still over the limit while the house is rebuilt, with their size at that time: they
 #: may only shrink, and this table must end empty (issue 20).
 STILL_LONG = {
-    "locsec.cli": 1259,
     "locsec.config.scenario": 1856,
     "locsec.control.optimal": 833,
     "locsec.core.fisher": 712,

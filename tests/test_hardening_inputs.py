@@ -336,10 +336,10 @@ BAD_SCHEDULERS = ["", "tcp://", "tcp://:::", "host", "host:0", "host:99999", "ht
 def test_scheduler_addresses_are_checked_before_connecting(text):
     import argparse
 
-    from locsec.cli import _scheduler
+    from locsec.cli.options import scheduler
 
     try:
-        value = _scheduler(text)
+        value = scheduler(text)
     except argparse.ArgumentTypeError as exc:
         assert text not in GOOD_SCHEDULERS
         assert "\n" not in str(exc).replace(repr(text), "")
@@ -502,7 +502,7 @@ def test_readme_lists_the_limits_of_the_code():
 
 
 def test_readme_synopsis_lists_every_option_of_the_help():
-    from locsec.cli import _build_parser
+    from locsec.cli.parser import build_parser
 
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     section = readme.split("## Command line", 1)[1].split("```text", 1)[1].split("```", 1)[0]
@@ -513,7 +513,7 @@ def test_readme_synopsis_lists_every_option_of_the_help():
         if words[:1] == ["locsec"]:
             current = words[1] if len(words) > 1 and not words[1].startswith("[") else ""
         lines[current] = lines.get(current, "") + " " + line
-    parser = _build_parser()
+    parser = build_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
     commands = {"": parser, **sub.choices}
     for name, command in commands.items():

@@ -305,9 +305,9 @@ def test_signal_after_the_command_is_over_is_one_line_exit_130():
     """Once the files are written and the report flushed, a signal still gives one line."""
     script = (
         "import os, signal, time\n"
-        "from locsec import cli\n"
-        "cli._Signals.install()\n"
-        "cli._Signals.late = True\n"
+        "from locsec.cli.signals import Signals\n"
+        "Signals.install()\n"
+        "Signals.late = True\n"
         "os.kill(os.getpid(), signal.SIGINT)\n"
         "time.sleep(5)\n"
     )
@@ -321,14 +321,15 @@ def test_signal_swallowed_by_a_finalizer_still_exits_130(monkeypatch, capsys):
     # recorded signal must still give one line and exit 130, and the finalizer report nothing.
     import signal
 
-    from locsec import cli
+    from locsec.cli import program
+    from locsec.cli.signals import Signals
 
     def swallowed(argv):
-        cli._Signals.received = signal.SIGINT
+        Signals.received = signal.SIGINT
         sys.unraisablehook(type("Info", (), {"exc_type": KeyboardInterrupt, "exc_value": None})())
         return 0
 
-    monkeypatch.setattr(cli, "_run", swallowed)
-    assert cli.main(["validate", "letter"]) == 130
+    monkeypatch.setattr(program, "run", swallowed)
+    assert program.main(["validate", "letter"]) == 130
     err = capsys.readouterr().err
     assert err == "locsec: interrupted\n"

@@ -1,0 +1,271 @@
+"""The commands that compute studies: ``reproduce``, ``run``, ``compare``, ``sweep``, ``bound``
+and ``validate``; each checks its inputs and outputs first, computes, writes and reports."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from locsec.cli.common import check_format, check_out, progress_bar, safe_name, warn
+from locsec.cli.preflight import Context, estimate_experiment, preflight, preflight_compare
+from locsec.cli.signals import Signals, say
+
+__all__ = [
+    "bound_command",
+    "compare_command",
+    "reproduce_command",
+    "run_command",
+    "sweep_command",
+    "validate_command",
+]
+
+
+def reproduce_command(args: argparse.Namespace) -> int:
+    check_out(args.out)  # first: a bad --out fails before the slow imports
+    check_format(args.format)
+    from locsec import studies as experiments
+    from locsec.config.scenario import letter_scenario
+    from locsec.output import report
+
+    preflight(letter_scenario(), args, experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS)
+    total = experiments.experiment_size(
+        letter_scenario(), experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS, args.runs
+    )
+    with progress_bar(total, not args.no_progress, "reproduce") as bar:
+        exp = experiments.reproduce(
+            args.runs,
+            args.seed,
+            args.particles,
+            progress=bar.update,
+            kernel=args.kernel,
+            filter=args.filter,
+        )
+    written = report.write_experiment(
+        exp, args.out, figures=not args.no_figures, format=args.format
+    )
+    report_experiment(exp, written)
+    return 0
+
+
+def run_command(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        check_out(args.out)  # first: a bad --out fails before the slow imports
+    from locsec import studies as experiments
+    from locsec.config.scenario import load_scenario
+    from locsec.output import report
+
+    scenario = load_scenario(args.scenario)
+    out = args.out or str(Path("results") / safe_name(scenario.name))
+    check_out(out)
+    check_format(args.format)
+    fig3 = args.alphas or ()
+    preflight(scenario, args, None, fig3)
+    total = experiments.experiment_size(scenario, None, fig3, args.runs)
+    with progress_bar(total, not args.no_progress, scenario.name) as bar:
+        exp = experiments.run_experiment(
+            scenario,
+            None,
+            fig3,
+            args.runs,
+            args.seed,
+            args.particles,
+            progress=bar.update,
+            kernel=args.kernel,
+            filter=args.filter,
+        )
+    written = report.write_experiment(exp, out, figures=not args.no_figures, format=args.format)
+    report_experiment(exp, written)
+    return 0
+
+
+def compare_command(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        check_out(args.out)  # first: a bad --out fails before the slow imports
+    from locsec import studies as experiments
+    from locsec.config.scenario import load_scenario
+    from locsec.output import report
+
+    scenario = load_scenario(args.scenario)
+    controllers = args.controllers or experiments.DEFAULT_CONTROLLERS
+    alphas = args.alphas or experiments.DEFAULT_ALPHAS
+    horizons = args.horizons or experiments.DEFAULT_HORIZONS
+    d_maxes = args.horizon_d_max or experiments.DEFAULT_HORIZON_D_MAX
+    extra = (
+        experiments.DEFAULT_HORIZON_ALPHAS if args.horizon_alphas is None else args.horizon_alphas
+    )
+    objectives = args.objectives or ("det_j",)
+    adversaries = args.adversaries or (scenario.adversary.input_knowledge,)
+    posterior = (
+        experiments.DEFAULT_POSTERIOR_ALPHAS
+        if args.posterior_alphas is None
+        else args.posterior_alphas
+    )
+    runs = args.runs or scenario.monte_carlo.runs
+    out = args.out or str(Path("results") / f"compare-{safe_name(scenario.name)}")
+    check_out(out)
+    check_format(args.format)
+    preflight_compare(scenario, args, controllers, alphas, horizons, d_maxes)
+    total = experiments.compare_size(
+        controllers, alphas, horizons, runs, d_maxes, extra, objectives, posterior
+    )
+    with progress_bar(total, not args.no_progress, "compare") as bar:
+        cmp = experiments.compare(
+            scenario,
+            controllers,
+            alphas,
+            horizons,
+            d_maxes,
+            args.runs,
+            args.seed,
+            args.particles,
+            progress=bar.update,
+            kernel=args.kernel,
+            filter=args.filter,
+            horizon_alphas=extra,
+            objectives=objectives,
+            adversaries=adversaries,
+            posterior_alphas=posterior,
+        )
+    written = report.write_comparison(cmp, out, figures=not args.no_figures, format=args.format)
+    print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
+    print(
+        f"  {'controller':24s} {'alpha':>6s} {'adversary':>9s} {'rmse_T':>7s} {'rmse':>6s} "
+        f"{'sum_det_j':>9s} {'chi':>7s} {'effort':>7s} {'us':>8s} {'offset_T':>8s}"
+    )
+    for row in cmp.rows():
+        c = dict(zip(experiments.COMPARE_COLUMNS, row, strict=True))
+        label = cmp.label(c["controller"], c["horizon"], c["d_max"], c["objective"] or "det_j")
+        alpha = "" if c["alpha"] is None else f"{c['alpha']:g}"
+        print(
+            f"  {label:24s} {alpha:>6s} {c['adversary']:>9s} {c['final_rmse']:7.3f} "
+            f"{c['mean_rmse']:6.3f} {c['sum_det_j']:9.3f} {c['chi']:7.2f} "
+            f"{c['effort']:7.2f} {c['decision_us']:8.1f} {c['final_offset']:8.2f}"
+        )
+    print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
+    warn(cmp.warnings())
+    return 0
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+    out = args.out or str(Path("results") / f"sweep-{safe_name(Path(args.sweep).stem)}")
+    check_out(out, replace=False)  # first (resumed in place, not replaced)
+    from locsec.studies.sweep import finished_points, load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    with progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
+        bar.unit = "point"
+        try:
+            table, computed = run_sweep(
+                sweep, out, args.workers, args.scheduler, bar.update, notice=say
+            )
+        except KeyboardInterrupt:
+            bar.close()
+            say(
+                f"locsec: interrupted: {finished_points(out, sweep)} of {len(sweep.points)} "
+                f"points are finished and kept in {out}; run the same command to resume"
+            )
+            return Signals.code()
+    print(
+        f"{args.sweep}: {len(sweep.points)} points ({computed} computed now, "
+        f"{len(sweep.points) - computed} already done); table {table}"
+    )
+    return 0
+
+
+def bound_command(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        check_out(args.out)  # first: a bad --out fails before the slow imports
+    from locsec import studies as experiments
+    from locsec.config.scenario import load_scenario
+    from locsec.output import report
+
+    scenario = load_scenario(args.scenario)
+    out = args.out or str(Path("results") / f"bound-{safe_name(scenario.name)}")
+    check_out(out)
+    if args.ipopt:
+        from locsec.control.nlp import casadi_module
+
+        casadi_module()  # a missing CasADi fails now, not after the first frontier
+    Context.scenario = scenario
+    result = experiments.mission_bound(
+        scenario,
+        experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations,
+        arrive_within=args.arrive_within,
+        targets=args.targets or experiments.TARGETS,
+        starts=args.starts,
+        seed=args.seed,
+        ipopt=args.ipopt,
+    )
+    written = report.write_bound(result, scenario, out, figures=not args.no_figures)
+    print(
+        f"{scenario.name}: {len(result.points)} problems, {result.wall_seconds:.1f} s, "
+        f"nominal bound final {result.nominal_final:.3f} m, mean {result.nominal_mean:.3f} m"
+    )
+    modes = [None] if result.arrive_within is None else [None, result.arrive_within]
+    header = "  deviation (m)"
+    for target in result.targets:
+        for mode in modes:
+            header += f" {target + ('' if mode is None else f' R={mode:g}'):>13s}"
+    print(header)
+    for d in result.deviations:
+        line = f"  {d:13g}"
+        for target in result.targets:
+            for mode in modes:
+                (p,) = [
+                    q
+                    for q in result.points
+                    if q.target == target and q.arrive_within == mode and q.deviation == d
+                ]
+                line += f" {'x' + format(p.ratio, '.3f') + ('' if p.converged else '*'):>13s}"
+        print(line)
+    if not result.converged:
+        print("  *: not converged (KKT residual above the tolerance; see bound.json)")
+    if result.ipopt and result.ipopt_agreement() is not None:
+        print(
+            "  IPOPT from the same starts: largest relative difference "
+            f"{result.ipopt_agreement():.2e}; started at these optima: "
+            f"{result.ipopt_confirmation():.2e}"
+        )
+    print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
+    return 0
+
+
+def validate_command(args: argparse.Namespace) -> int:
+    from locsec.config.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    estimate = estimate_experiment(scenario, 3)  # nominal, random and the scenario's controller
+    print(
+        f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
+        f"{scenario.steps} steps, controller {scenario.controller.name}, "
+        f"{scenario.monte_carlo.runs} runs; `locsec run` needs {estimate.describe()})"
+    )
+    return 0
+
+
+def report_experiment(exp: Any, written: Sequence[Path]) -> None:
+    from locsec.sim import metrics
+
+    name = exp.scenario.controller.name
+    print(
+        f"{exp.scenario.name}: {exp.scenario.monte_carlo.runs} runs, "
+        f"{exp.scenario.adversary.particles} particles, seed {exp.scenario.monte_carlo.seed}, "
+        f"{exp.wall_seconds:.2f} s"
+    )
+    print(
+        f"  sum_t mean det J: nominal {metrics.mean_det_j(exp.nominal).sum():.3f}, "
+        f"random {metrics.mean_det_j(exp.random).sum():.3f}, "
+        + ", ".join(
+            f"{name} α={a:g} {metrics.mean_det_j(r).sum():.3f}" for a, r in exp.secrecy.items()
+        )
+    )
+    for alpha, psi_value, chi_value, _, deviation, _, arrived in exp.fig3_rows():
+        print(
+            f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m; per run: deviation "
+            f"{deviation:.3f} m, arrived {arrived:.0%}"
+        )
+    folder = Path(written[0]).parent if written else Path(".")
+    print(f"  wrote {len(written)} files to {folder}")
+    warn(exp.warnings())

@@ -1,0 +1,59 @@
+"""What the commands share: the output checks made before computing, the progress bar, the
+folder names, and the warnings on stderr."""
+
+from __future__ import annotations
+
+import os
+import stat
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from locsec.cli.signals import say
+from locsec.errors import LocsecError
+
+__all__ = ["check_format", "check_out", "check_stdout", "progress_bar", "safe_name", "warn"]
+
+
+def progress_bar(total: int, enabled: bool, desc: str) -> Any:
+    from tqdm import tqdm
+
+    enabled = enabled and sys.stderr is not None  # stderr closed (`2>&-`): no bar
+    return tqdm(total=total, unit="run", desc=desc, disable=not enabled, leave=False)
+
+
+def warn(warnings: Sequence[str]) -> None:
+    """Each warning on its own line of stderr (``locsec: warning: ...``)."""
+    for text in warnings:
+        say(f"locsec: warning: {text}")
+
+
+def safe_name(name: str) -> str:
+    cleaned = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip(".")
+    return cleaned or "scenario"
+
+
+def check_format(fmt: str) -> None:
+    """``--format netcdf`` needs xarray (the 'xarray' extra): checked before computing."""
+    if fmt == "netcdf":
+        from locsec.sim.dataset import require_netcdf
+
+        require_netcdf()
+
+
+def check_out(out: str, replace: bool = True) -> None:
+    """Check the output folder and standard output before anything is computed (exit 2)."""
+    from locsec.store import check_output_folder
+
+    check_output_folder(out, replace=replace)
+    check_stdout()
+
+
+def check_stdout() -> None:
+    """Refuse, before computing, a standard output that cannot take the report (/dev/full)."""
+    try:
+        info = os.fstat(sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # captured or closed: nothing to check
+        return
+    if stat.S_ISCHR(info.st_mode) and info.st_rdev == os.makedev(1, 7):
+        raise LocsecError("standard output is /dev/full: the report cannot be written")

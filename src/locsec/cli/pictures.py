@@ -1,0 +1,126 @@
+"""The commands that draw: ``map`` (det J over the plane and the paths) and ``animate`` (one
+run as a film)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from locsec.cli.common import check_stdout
+from locsec.cli.preflight import Context
+
+__all__ = ["animate_command", "map_command"]
+
+
+def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
+    """The scenario of ``map``/``animate``, its controller (and ``--run``) checked and the
+    memory of a rollout of ``runs`` runs estimated, before anything is computed (``--seed`` and
+    ``--particles`` are passed to the rollout as they are). ``runs=None``: the blocks of 10 runs
+    up to ``--run`` (what :func:`locsec.output.animation.animation_data` rolls out)."""
+    from locsec import memory
+    from locsec.config.scenario import load_scenario
+    from locsec.control.registry import CONTROLLERS, NO_ALPHA
+    from locsec.core.streams import RUN_BLOCK
+    from locsec.errors import ValidationError
+    from locsec.studies import estimate
+
+    scenario = load_scenario(args.scenario)
+    if runs is None:
+        total = scenario.monte_carlo.runs
+        if args.run >= total:
+            raise ValidationError(
+                "--run", args.run, f"must be in 0..{total - 1} (the scenario's {total} runs)"
+            )
+        runs = min(total, (args.run // RUN_BLOCK + 1) * RUN_BLOCK)
+    if args.controller is not None and args.controller not in CONTROLLERS:
+        choices = sorted(CONTROLLERS)
+        raise ValidationError(
+            "--controller", args.controller, f"unknown controller; choose one of {choices}"
+        )
+    name = args.controller or scenario.controller.name
+    if args.alpha is not None and name in NO_ALPHA:
+        raise ValidationError(
+            "--alpha", args.alpha, f"has no effect on the {name} controller (no secrecy parameter)"
+        )
+    scenario.build_controller(name=args.controller, alpha=args.alpha)
+    Context.scenario = scenario
+    what = f"{args.command} {scenario.name}"
+    memory.check_memory(
+        estimate.estimate_rollouts(
+            1,
+            runs,
+            scenario.steps,
+            args.particles or scenario.adversary.particles,
+            len(scenario.network.nodes),
+            what=what,
+        )
+    )
+    return scenario
+
+
+def map_command(args: argparse.Namespace) -> int:
+    import time
+
+    from locsec.output.maps import MAP_SUFFIXES, check_output_file
+
+    check_output_file(args.out, MAP_SUFFIXES)  # first: a bad --out fails before the slow imports
+    check_stdout()
+    tic = time.perf_counter()
+    scenario = _picture_scenario(args, args.runs)
+    from locsec.output.maps import write_map
+
+    path = write_map(
+        scenario,
+        args.out,
+        args.controller,
+        args.alpha,
+        args.runs,
+        args.seed,
+        args.particles,
+        resolution=args.resolution,
+        bound=not args.no_bound,
+    )
+    print(
+        f"{scenario.name}: wrote {path} ({_policy_label(scenario, args)}, {args.runs} runs, "
+        f"{time.perf_counter() - tic:.1f} s)"
+    )
+    return 0
+
+
+def animate_command(args: argparse.Namespace) -> int:
+    import time
+
+    from locsec.output.animation import ANIMATION_SUFFIXES, check_writer
+    from locsec.output.maps import check_output_file
+
+    check_output_file(args.out, ANIMATION_SUFFIXES)  # first, before the slow imports
+    check_writer(args.out)  # an .mp4 without ffmpeg fails now, not after the rollout
+    check_stdout()
+    tic = time.perf_counter()
+    scenario = _picture_scenario(args, None)
+    from locsec.output.animation import animate
+
+    path = animate(
+        scenario,
+        args.out,
+        args.controller,
+        args.alpha,
+        args.run,
+        args.fps,
+        args.seed,
+        args.particles,
+        resolution=args.resolution,
+    )
+    print(
+        f"{scenario.name}: wrote {path} ({scenario.steps + 1} frames of run {args.run}, "
+        f"{_policy_label(scenario, args)}, {time.perf_counter() - tic:.1f} s)"
+    )
+    return 0
+
+
+def _policy_label(scenario: Any, args: argparse.Namespace) -> str:
+    """``"taylor α=4.5"``, or the bare name of a controller without a secrecy parameter."""
+    from locsec.control.registry import policy_label
+
+    alpha = scenario.controller.alpha if args.alpha is None else args.alpha
+    return policy_label(args.controller or scenario.controller.name, alpha)
