@@ -8,8 +8,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from locsec.cli.common import check_format, check_out, progress_bar, safe_name, warn
-from locsec.cli.preflight import Context, estimate_experiment, preflight, preflight_compare
+from locsec.cli.common import (
+    check_format,
+    check_out,
+    extreme_input_named,
+    progress_bar,
+    safe_name,
+    warn,
+)
 from locsec.cli.signals import Signals, say
 
 __all__ = [
@@ -28,23 +34,22 @@ def reproduce_command(args: argparse.Namespace) -> int:
     from locsec import studies as experiments
     from locsec.config.scenario import letter_scenario
     from locsec.output import report
+    from locsec.studies.plan import plan_run
 
-    preflight(letter_scenario(), args, experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS)
-    total = experiments.experiment_size(
-        letter_scenario(), experiments.FIG2_ALPHAS, experiments.FIG3_ALPHAS, args.runs
+    scenario = letter_scenario()
+    plan = plan_run(
+        scenario,
+        experiments.FIG2_ALPHAS,
+        experiments.FIG3_ALPHAS,
+        *_overrides(args),
+        what=f"reproduce {scenario.name}",
     )
-    with progress_bar(total, not args.no_progress, "reproduce") as bar:
-        exp = experiments.reproduce(
-            args.runs,
-            args.seed,
-            args.particles,
-            progress=bar.update,
-            kernel=args.kernel,
-            filter=args.filter,
+    with extreme_input_named(plan.scenario):
+        with progress_bar(plan.total_runs, not args.no_progress, "reproduce") as bar:
+            exp = plan.run(progress=bar.update)
+        written = report.write_experiment(
+            exp, args.out, figures=not args.no_figures, format=args.format
         )
-    written = report.write_experiment(
-        exp, args.out, figures=not args.no_figures, format=args.format
-    )
     report_experiment(exp, written)
     return 0
 
@@ -52,32 +57,28 @@ def reproduce_command(args: argparse.Namespace) -> int:
 def run_command(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_out(args.out)  # first: a bad --out fails before the slow imports
-    from locsec import studies as experiments
     from locsec.config.scenario import load_scenario
     from locsec.output import report
+    from locsec.studies.plan import plan_run
 
     scenario = load_scenario(args.scenario)
     out = args.out or str(Path("results") / safe_name(scenario.name))
     check_out(out)
     check_format(args.format)
-    fig3 = args.alphas or ()
-    preflight(scenario, args, None, fig3)
-    total = experiments.experiment_size(scenario, None, fig3, args.runs)
-    with progress_bar(total, not args.no_progress, scenario.name) as bar:
-        exp = experiments.run_experiment(
-            scenario,
-            None,
-            fig3,
-            args.runs,
-            args.seed,
-            args.particles,
-            progress=bar.update,
-            kernel=args.kernel,
-            filter=args.filter,
-        )
-    written = report.write_experiment(exp, out, figures=not args.no_figures, format=args.format)
+    plan = plan_run(
+        scenario, None, args.alphas or (), *_overrides(args), what=f"run {scenario.name}"
+    )
+    with extreme_input_named(plan.scenario):
+        with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
+            exp = plan.run(progress=bar.update)
+        written = report.write_experiment(exp, out, figures=not args.no_figures, format=args.format)
     report_experiment(exp, written)
     return 0
+
+
+def _overrides(args: argparse.Namespace) -> tuple[Any, ...]:
+    """``(runs, seed, particles, kernel, filter)`` as given on the command line (None: not)."""
+    return args.runs, args.seed, args.particles, args.kernel, args.filter
 
 
 def compare_command(args: argparse.Namespace) -> int:
@@ -86,49 +87,33 @@ def compare_command(args: argparse.Namespace) -> int:
     from locsec import studies as experiments
     from locsec.config.scenario import load_scenario
     from locsec.output import report
+    from locsec.studies.plan import plan_compare
 
     scenario = load_scenario(args.scenario)
-    controllers = args.controllers or experiments.DEFAULT_CONTROLLERS
-    alphas = args.alphas or experiments.DEFAULT_ALPHAS
-    horizons = args.horizons or experiments.DEFAULT_HORIZONS
-    d_maxes = args.horizon_d_max or experiments.DEFAULT_HORIZON_D_MAX
-    extra = (
-        experiments.DEFAULT_HORIZON_ALPHAS if args.horizon_alphas is None else args.horizon_alphas
-    )
-    objectives = args.objectives or ("det_j",)
-    adversaries = args.adversaries or (scenario.adversary.input_knowledge,)
-    posterior = (
-        experiments.DEFAULT_POSTERIOR_ALPHAS
-        if args.posterior_alphas is None
-        else args.posterior_alphas
-    )
-    runs = args.runs or scenario.monte_carlo.runs
     out = args.out or str(Path("results") / f"compare-{safe_name(scenario.name)}")
     check_out(out)
     check_format(args.format)
-    preflight_compare(scenario, args, controllers, alphas, horizons, d_maxes)
-    total = experiments.compare_size(
-        controllers, alphas, horizons, runs, d_maxes, extra, objectives, posterior
+    plan = plan_compare(
+        scenario,
+        args.controllers,
+        args.alphas,
+        args.horizons,
+        args.horizon_d_max,
+        args.runs,
+        args.seed,
+        args.particles,
+        args.kernel,
+        horizon_alphas=args.horizon_alphas,
+        objectives=args.objectives,
+        adversaries=args.adversaries,
+        posterior_alphas=args.posterior_alphas,
+        filter=args.filter,
     )
-    with progress_bar(total, not args.no_progress, "compare") as bar:
-        cmp = experiments.compare(
-            scenario,
-            controllers,
-            alphas,
-            horizons,
-            d_maxes,
-            args.runs,
-            args.seed,
-            args.particles,
-            progress=bar.update,
-            kernel=args.kernel,
-            filter=args.filter,
-            horizon_alphas=extra,
-            objectives=objectives,
-            adversaries=adversaries,
-            posterior_alphas=posterior,
-        )
-    written = report.write_comparison(cmp, out, figures=not args.no_figures, format=args.format)
+    with extreme_input_named(plan.scenario):
+        with progress_bar(plan.total_runs, not args.no_progress, "compare") as bar:
+            cmp = plan.run(progress=bar.update)
+        written = report.write_comparison(cmp, out, figures=not args.no_figures, format=args.format)
+    runs = plan.scenario.monte_carlo.runs
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
     print(
         f"  {'controller':24s} {'alpha':>6s} {'adversary':>9s} {'rmse_T':>7s} {'rmse':>6s} "
@@ -188,17 +173,17 @@ def bound_command(args: argparse.Namespace) -> int:
         from locsec.control.nlp import casadi_module
 
         casadi_module()  # a missing CasADi fails now, not after the first frontier
-    Context.scenario = scenario
-    result = experiments.mission_bound(
-        scenario,
-        experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations,
-        arrive_within=args.arrive_within,
-        targets=args.targets or experiments.TARGETS,
-        starts=args.starts,
-        seed=args.seed,
-        ipopt=args.ipopt,
-    )
-    written = report.write_bound(result, scenario, out, figures=not args.no_figures)
+    with extreme_input_named(scenario):
+        result = experiments.mission_bound(
+            scenario,
+            experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations,
+            arrive_within=args.arrive_within,
+            targets=args.targets or experiments.TARGETS,
+            starts=args.starts,
+            seed=args.seed,
+            ipopt=args.ipopt,
+        )
+        written = report.write_bound(result, scenario, out, figures=not args.no_figures)
     print(
         f"{scenario.name}: {len(result.points)} problems, {result.wall_seconds:.1f} s, "
         f"nominal bound final {result.nominal_final:.3f} m, mean {result.nominal_mean:.3f} m"
@@ -234,6 +219,7 @@ def bound_command(args: argparse.Namespace) -> int:
 
 def validate_command(args: argparse.Namespace) -> int:
     from locsec.config.scenario import load_scenario
+    from locsec.studies.plan import estimate_experiment
 
     scenario = load_scenario(args.scenario)
     estimate = estimate_experiment(scenario, 3)  # nominal, random and the scenario's controller

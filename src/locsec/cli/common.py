@@ -6,13 +6,22 @@ from __future__ import annotations
 import os
 import stat
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 from locsec.cli.signals import say
 from locsec.errors import LocsecError
 
-__all__ = ["check_format", "check_out", "check_stdout", "progress_bar", "safe_name", "warn"]
+__all__ = [
+    "check_format",
+    "check_out",
+    "check_stdout",
+    "extreme_input_named",
+    "progress_bar",
+    "safe_name",
+    "warn",
+]
 
 
 def progress_bar(total: int, enabled: bool, desc: str) -> Any:
@@ -57,3 +66,18 @@ def check_stdout() -> None:
         return
     if stat.S_ISCHR(info.st_mode) and info.st_rdev == os.makedev(1, 7):
         raise LocsecError("standard output is /dev/full: the report cannot be written")
+
+
+@contextmanager
+def extreme_input_named(scenario: Any) -> Iterator[None]:
+    """A results file refused for a non-finite number (:class:`locsec.store.NonFiniteResult`)
+    names the scenario's most extreme input, its likely cause, in a note the error line adds."""
+    from locsec.store import NonFiniteResult
+
+    try:
+        yield
+    except NonFiniteResult as exc:
+        field, value = scenario.extreme_field()
+        if field:
+            exc.add_note(f"the most extreme input is {field} = {value!r}")
+        raise

@@ -6,8 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from locsec.cli.common import check_stdout
-from locsec.cli.preflight import Context
+from locsec.cli.common import check_stdout, extreme_input_named
 
 __all__ = ["animate_command", "map_command"]
 
@@ -43,7 +42,6 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
             "--alpha", args.alpha, f"has no effect on the {name} controller (no secrecy parameter)"
         )
     scenario.build_controller(name=args.controller, alpha=args.alpha)
-    Context.scenario = scenario
     what = f"{args.command} {scenario.name}"
     memory.check_memory(
         estimate.estimate_rollouts(
@@ -69,17 +67,18 @@ def map_command(args: argparse.Namespace) -> int:
     scenario = _picture_scenario(args, args.runs)
     from locsec.output.maps import write_map
 
-    path = write_map(
-        scenario,
-        args.out,
-        args.controller,
-        args.alpha,
-        args.runs,
-        args.seed,
-        args.particles,
-        resolution=args.resolution,
-        bound=not args.no_bound,
-    )
+    with extreme_input_named(scenario):
+        path = write_map(
+            scenario,
+            args.out,
+            args.controller,
+            args.alpha,
+            args.runs,
+            args.seed,
+            args.particles,
+            resolution=args.resolution,
+            bound=not args.no_bound,
+        )
     print(
         f"{scenario.name}: wrote {path} ({_policy_label(scenario, args)}, {args.runs} runs, "
         f"{time.perf_counter() - tic:.1f} s)"
@@ -100,17 +99,18 @@ def animate_command(args: argparse.Namespace) -> int:
     scenario = _picture_scenario(args, None)
     from locsec.output.animation import animate
 
-    path = animate(
-        scenario,
-        args.out,
-        args.controller,
-        args.alpha,
-        args.run,
-        args.fps,
-        args.seed,
-        args.particles,
-        resolution=args.resolution,
-    )
+    with extreme_input_named(scenario):
+        path = animate(
+            scenario,
+            args.out,
+            args.controller,
+            args.alpha,
+            args.run,
+            args.fps,
+            args.seed,
+            args.particles,
+            resolution=args.resolution,
+        )
     print(
         f"{scenario.name}: wrote {path} ({scenario.steps + 1} frames of run {args.run}, "
         f"{_policy_label(scenario, args)}, {time.perf_counter() - tic:.1f} s)"

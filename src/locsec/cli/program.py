@@ -23,7 +23,6 @@ from locsec.cli.commands import (
 )
 from locsec.cli.parser import build_parser
 from locsec.cli.pictures import animate_command, map_command
-from locsec.cli.preflight import Context
 from locsec.cli.signals import Signals, say, say_flush, tolerant_streams
 from locsec.errors import LocsecError
 
@@ -126,14 +125,8 @@ def run(argv: Sequence[str] | None = None) -> int:
     except LocsecError as exc:
         if debug:
             raise
-        message = str(exc)
-        from locsec.store import NonFiniteResult
-
-        if isinstance(exc, NonFiniteResult) and Context.scenario is not None:
-            field, value = Context.scenario.extreme_field()
-            if field:
-                message += f"; the most extreme input is {field} = {value!r}"
-        error_line(message)
+        # Notes: what the command knows of the cause (cli.common.extreme_input_named).
+        error_line("; ".join([str(exc), *getattr(exc, "__notes__", ())]))
         return EXIT_USAGE
     except MemoryError:
         if debug:
