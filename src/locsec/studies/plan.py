@@ -79,7 +79,9 @@ class RunPlan:
     fig3_alphas : tuple of float
         Alphas of the psi/chi trade-off (empty: no Fig. 3).
     controllers : mapping of float to Controller
-        The scenario's secrecy controller built at each alpha the experiment runs.
+        The scenario's secrecy controller at each alpha the experiment runs, built here so that
+        a bad setting fails before anything runs (:meth:`run` rolls out controllers built
+        from the same settings).
     estimate : Estimate
         Its memory and time (within the memory limit when the plan was made).
     """
