@@ -41,7 +41,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
         scenario,
         experiments.FIG2_ALPHAS,
         experiments.FIG3_ALPHAS,
-        *_overrides(args),
+        **_overrides(args),
         what=f"reproduce {scenario.name}",
     )
     with extreme_input_named(plan.scenario):
@@ -66,7 +66,7 @@ def run_command(args: argparse.Namespace) -> int:
     check_out(out)
     check_format(args.format)
     plan = plan_run(
-        scenario, None, args.alphas or (), *_overrides(args), what=f"run {scenario.name}"
+        scenario, None, args.alphas or (), **_overrides(args), what=f"run {scenario.name}"
     )
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
@@ -76,9 +76,10 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _overrides(args: argparse.Namespace) -> tuple[Any, ...]:
-    """``(runs, seed, particles, kernel, filter)`` as given on the command line (None: not)."""
-    return args.runs, args.seed, args.particles, args.kernel, args.filter
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The runs, seed, particles, kernel and filter given on the command line (None: not)."""
+    keys = ("runs", "seed", "particles", "kernel", "filter")
+    return {key: getattr(args, key) for key in keys}
 
 
 def compare_command(args: argparse.Namespace) -> int:

@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     def sub_parser(name: str, **kwargs: Any) -> argparse.ArgumentParser:
         return add_parser(name, parents=[common], **kwargs)
 
-    sub.add_parser = sub_parser  # type: ignore[method-assign]
+    sub.add_parser = sub_parser  # type: ignore[method-assign,assignment]
 
     def memory_option(p: argparse.ArgumentParser) -> None:
         p.add_argument(

@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 #: Exit codes of an interrupted command: 128 + the signal (SIGINT 130, SIGTERM 143).
-INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}
+INTERRUPTED: dict[int, int] = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 def _interrupted_while_starting(signum: int, frame: object) -> None:

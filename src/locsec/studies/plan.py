@@ -300,7 +300,7 @@ def plan_compare(
         for d_max in d_maxes if name == "horizon" else (resolved.controller.d_max,):
             variant = compare_variant(resolved, name, d_max)
             for horizon in lengths if name == "horizon" else (None,):
-                options = {} if horizon is None else {"horizon": horizon}
+                options: dict[str, Any] = {} if horizon is None else {"horizon": horizon}
                 variant.build_controller(name=name, alpha=float(grid[0]), **options)
     check_posterior_controllers(goals, names)
     check_node_planning(resolved, goals)
@@ -309,7 +309,7 @@ def plan_compare(
         resolved, names, grid, lengths, d_maxes, (), goals, posterior
     ):
         if objective != "det_j":
-            options = {"objective": objective} | ({} if horizon is None else {"horizon": horizon})
+            options = {"objective": objective, **({} if horizon is None else {"horizon": horizon})}
             compare_variant(resolved, name, d_max).build_controller(
                 name=name, alpha=alpha_grid[0], **options
             )
