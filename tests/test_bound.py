@@ -20,14 +20,9 @@ from locsec.control.optimal import DEFAULT_NODE_CLEARANCE
 from locsec.core.information import position_pcrb, position_pcrb_gradient
 from locsec.errors import ValidationError
 from locsec.studies import MissionBound, mission_bound
-from locsec.studies.bound import (
-    KKT_TOL,
-    _mission,
-    _Polar,
-    _Problem,
-    _sweep,
-    _target_value,
-)
+from locsec.studies.bound import KKT_TOL
+from locsec.studies.bound_problem import BoundProblem, build_mission, target_value
+from locsec.studies.bound_solve import Polar, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = {
@@ -116,13 +111,13 @@ def test_scaled_and_polar_objectives_match_finite_differences(target, arrive):
     """The solver's objective in the scaled offsets and in polar coordinates (with the
     clearance's augmented-Lagrangian terms switched on) against central differences."""
     scenario = letter_scenario()
-    mission = _mission(scenario, DEFAULT_NODE_CLEARANCE)
+    mission = build_mission(scenario, DEFAULT_NODE_CLEARANCE)
     steps = mission.steps
     radii = np.full(steps - 1, 6.0)
     if arrive is not None:
         radii[-1] = arrive
-    ref = float(_target_value(mission.bounds(np.zeros((1, steps - 1, 2)))[0], target))
-    problem = _Problem(mission, target, radii, 6.0, ref)
+    ref = float(target_value(mission.bounds(np.zeros((1, steps - 1, 2)))[0], target))
+    problem = BoundProblem(mission, target, radii, 6.0, ref)
     rng = np.random.default_rng(5)
     z = rng.uniform(-0.5, 0.5, 2 * problem.free.sum()) * np.repeat(radii / 6.0, 2)
     f, g = problem.objective(z)
@@ -135,7 +130,7 @@ def test_scaled_and_polar_objectives_match_finite_differences(target, arrive):
     np.testing.assert_allclose(g, numeric, rtol=1e-6, atol=1e-9)
     assert f == pytest.approx(-problem.value(z[None])[0] / ref, rel=1e-14)
     # Polar coordinates, a point 0.1 m inside a node's clearance and a multiplier on it.
-    polar = _Polar(problem)
+    polar = Polar(problem)
     zz = z.reshape(-1, 2).copy()
     node = mission.network.nodes[0]
     zz[3] = (node + np.array([0.1, 0.05]) - mission.nominal[5]) / 6.0  # p_5 near node (5, 3)
@@ -208,10 +203,10 @@ def test_converged_with_a_small_kkt_residual_that_is_large_elsewhere(letter_boun
         assert p.converged and p.kkt_residual <= KKT_TOL
     # The measure is not small everywhere: at the nominal path (z = 0) and at a point on the
     # budget's circles that is no optimum it is far above the tolerance.
-    mission = _mission(letter_scenario(), DEFAULT_NODE_CLEARANCE)
+    mission = build_mission(letter_scenario(), DEFAULT_NODE_CLEARANCE)
     radii = np.full(mission.steps - 1, 5.0)
-    ref = float(_target_value(mission.bounds(np.zeros((1, mission.steps - 1, 2)))[0], "final"))
-    problem = _Problem(mission, "final", radii, 5.0, ref)
+    ref = float(target_value(mission.bounds(np.zeros((1, mission.steps - 1, 2)))[0], "final"))
+    problem = BoundProblem(mission, "final", radii, 5.0, ref)
     assert problem.kkt_residual(np.zeros(2 * radii.size)) > 1e-2
     assert problem.kkt_residual(np.tile([1.0, 0.0], radii.size)) > 1e-3
 
@@ -258,7 +253,7 @@ def test_brute_force_grid_on_a_three_step_mission():
     )
     d = 3.0
     result = mission_bound(scenario, [d], arrive_within=1.0)
-    mission = _mission(scenario, DEFAULT_NODE_CLEARANCE)
+    mission = build_mission(scenario, DEFAULT_NODE_CLEARANCE)
     radii = np.linspace(0.0, 1.0, 9)
     angles = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
     ring = np.concatenate(
@@ -279,7 +274,7 @@ def test_brute_force_grid_on_a_three_step_mission():
         bounds = mission.bounds(grid[keep])
         for target in ("final", "mean"):
             (point,) = [q for q in result.frontier(target, arrive) if q.deviation == d]
-            values = _target_value(bounds, target)
+            values = target_value(bounds, target)
             assert values.max() <= point.bound * (1 + 1e-12)
             assert values.max() >= point.bound * (1 - 0.02)
 
@@ -309,15 +304,15 @@ def test_the_sweep_moves_a_start_out_of_the_clearance_and_keeps_it():
     """The global step-by-step search: from the nominal path, which comes within 3 m of the
     nodes at t = 4, 5 and 7, a 3 m budget and a 3 m clearance, it ends outside every node's
     clearance and better than where it started among the paths that keep it."""
-    mission = _mission(letter_scenario(), 3.0)
+    mission = build_mission(letter_scenario(), 3.0)
     radii = np.full(mission.steps - 1, 3.0)
-    ref = float(_target_value(mission.bounds(np.zeros((1, mission.steps - 1, 2)))[0], "final"))
-    problem = _Problem(mission, "final", radii, 3.0, ref)
+    ref = float(target_value(mission.bounds(np.zeros((1, mission.steps - 1, 2)))[0], "final"))
+    problem = BoundProblem(mission, "final", radii, 3.0, ref)
     z0 = np.zeros(2 * radii.size)
     assert problem.shortfall(z0[None])[0] > 1.0
-    z = _sweep(problem, z0)
+    z = sweep(problem, z0)
     assert problem.shortfall(z[None])[0] == 0.0 and problem.violation(z) == 0.0
-    again = _sweep(problem, z)  # from a point that keeps it: never worse, never inside
+    again = sweep(problem, z)  # from a point that keeps it: never worse, never inside
     assert problem.shortfall(again[None])[0] == 0.0
     assert problem.value(again[None])[0] >= problem.value(z[None])[0]
 

@@ -111,16 +111,25 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import nnls
 
 from locsec.config.scenario import Scenario
 from locsec.control.optimal import DEFAULT_NODE_CLEARANCE
-from locsec.control.solver import minimize_box_newton
-from locsec.core.information import position_pcrb, position_pcrb_gradient
 from locsec.errors import ValidationError
-from locsec.models.dynamics import DoubleIntegrator
-from locsec.models.mission import nominal_path
-from locsec.models.network import Network
+from locsec.studies.bound_ipopt import IpoptAnswer, IpoptReference
+from locsec.studies.bound_problem import (
+    KKT_TOL,
+    BoundMission,
+    BoundProblem,
+    build_mission,
+    target_value,
+)
+from locsec.studies.bound_solve import (
+    Solved,
+    from_offsets,
+    problem_starts,
+    solve_problem,
+    unreachable,
+)
 
 __all__ = [
     "DEFAULT_DEVIATIONS",
@@ -142,23 +151,6 @@ DEFAULT_DEVIATIONS = (0.0, 2.5, 5.0, 6.5, 10.0, 16.0, 20.0, 25.0, 30.0, 40.0, 61
 #: Random starts per problem besides the structured ones (on the letter's default grid with
 #: arrival within 1 m, 8 changed no optimum by more than 2e-15 and took 5.7 times the CPU time).
 DEFAULT_STARTS = 0
-#: ``converged`` needs the KKT residual (scaled variables, ratio units) below this.
-KKT_TOL = 1e-6
-#: A point is feasible within this violation of a constraint (metres).
-FEASIBLE = 1e-7
-#: A constraint is active within this fraction of the budget from its bound.
-_ACTIVE = 1e-6
-#: Directions per ring of the step-by-step sweep that improves the swept starts
-#: (:func:`_sweep`), and its passes at most.
-_SWEEP_ANGLES = 16
-_SWEEP_CYCLES = 3
-#: The local solver: projected-gradient tolerance of the Newton solver (polar coordinates,
-#: ratio units), forward-difference step of its Hessian, and the augmented Lagrangian's first
-#: penalty (per m^2) and rounds at most.
-_NEWTON_TOL = 1e-10
-_HESSIAN_STEP = 1e-5
-_AL_PENALTY = 10.0
-_AL_ROUNDS = 8
 
 
 # -- the result ------------------------------------------------------------------------------
@@ -326,417 +318,6 @@ class MissionBound:
         }
 
 
-# -- the mission -----------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Mission:
-    """The checked plant and nominal path of one scenario, with the objective's evaluation."""
-
-    network: Network
-    dynamics: DoubleIntegrator
-    prior_std: FloatArray
-    start: FloatArray
-    nominal_states: FloatArray  # (T+1, 4)
-    nominal_inputs: FloatArray  # (T, 2)
-    clearance: float
-
-    @property
-    def steps(self) -> int:
-        return self.nominal_inputs.shape[0]
-
-    @property
-    def nominal(self) -> FloatArray:
-        return self.nominal_states[:, :2]
-
-    def positions(self, offsets: FloatArray) -> FloatArray:
-        """Paths ``(R, T+1, 2)`` from offsets ``(R, T-1, 2)`` of ``p_2 .. p_T``."""
-        pos = np.repeat(self.nominal[None], offsets.shape[0], axis=0)
-        pos[:, 2:] += offsets
-        return pos
-
-    def bounds(self, offsets: FloatArray) -> FloatArray:
-        """``b_t`` ``(R, T+1)`` along the paths of ``offsets`` ``(R, T-1, 2)``."""
-        return position_pcrb(self.positions(offsets), self.network, self.dynamics, self.prior_std)
-
-    def evaluate(self, offsets: FloatArray, target: str) -> tuple[FloatArray, FloatArray]:
-        """The target's value ``(R,)`` and its gradient in the offsets ``(R, T-1, 2)``."""
-        weights = np.zeros((offsets.shape[0], self.steps + 1))
-        if target == "final":
-            weights[:, -1] = 1.0
-        else:
-            weights[:, 1:] = 1.0 / self.steps
-        bounds, grad = position_pcrb_gradient(
-            self.positions(offsets), self.network, self.dynamics, weights, self.prior_std
-        )
-        return (bounds * weights).sum(axis=1), grad[:, 2:]
-
-    def deltas(self, offsets: FloatArray) -> FloatArray:
-        """The input changes ``(T, 2)`` of offsets ``(T-1, 2)``: the module docstring's inverse."""
-        y = np.concatenate([np.zeros((2, 2)), offsets])  # y_0 .. y_T
-        out = np.zeros((self.steps, 2))
-        out[:-1] = (y[2:] - 2.0 * y[1:-1] + y[:-2]) / self.dynamics.dt
-        return out
-
-
-def _target_value(bounds: FloatArray, target: str) -> FloatArray:
-    """The target from bounds ``(..., T+1)``."""
-    return bounds[..., -1] if target == "final" else bounds[..., 1:].mean(axis=-1)
-
-
-# -- one problem -----------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Problem:
-    """One target at one budget: the free steps' radii and the scaled constraints."""
-
-    mission: _Mission
-    target: str
-    radii: FloatArray  # (T-1,) of p_2 .. p_T
-    scale: float  # the budget d > 0
-    reference: float  # the nominal path's target value
-
-    @property
-    def free(self) -> NDArray[np.bool_]:
-        return self.radii > 0.0
-
-    def offsets(self, z: FloatArray) -> FloatArray:
-        """Offsets ``(T-1, 2)`` of the free steps' scaled offsets ``z`` (flat)."""
-        y = np.zeros((self.radii.size, 2))
-        y[self.free] = self.scale * z.reshape(-1, 2)
-        return y
-
-    def value(self, z: FloatArray) -> FloatArray:
-        """The target's value (m) of scaled offsets ``(K, 2 n_free)``, batched: ``(K,)``."""
-        y = np.zeros((z.shape[0], self.radii.size, 2))
-        y[:, self.free] = self.scale * z.reshape(z.shape[0], -1, 2)
-        return _target_value(self.mission.bounds(y), self.target)
-
-    def shortfall(self, z: FloatArray) -> FloatArray:
-        """How far each of scaled offsets ``(K, 2 n_free)`` comes inside the nodes' clearance,
-        summed over steps and nodes (m, 0 where it keeps it), ``(K,)``."""
-        if self.mission.clearance <= 0:
-            return np.zeros(z.shape[0])
-        p = self.mission.nominal[2:][self.free] + self.scale * z.reshape(z.shape[0], -1, 2)
-        dist = np.linalg.norm(p[:, :, None, :] - self.mission.network.nodes, axis=-1)
-        return np.maximum(0.0, self.mission.clearance - dist).sum(axis=(1, 2))
-
-    def objective(self, z: FloatArray) -> tuple[float, FloatArray]:
-        """``F(z) = -b / b_nominal`` and its gradient."""
-        value, grad = self.mission.evaluate(self.offsets(z)[None], self.target)
-        g = -self.scale * grad[0, self.free] / self.reference
-        return -float(value[0]) / self.reference, g.ravel()
-
-    def _node_offsets(self, zz: FloatArray) -> FloatArray:
-        """``p_t - q_j`` ``(k, S, 2)`` of the free steps."""
-        p = self.mission.nominal[2:][self.free] + self.scale * zz
-        return p[:, None, :] - self.mission.network.nodes[None]
-
-    def violation(self, z: FloatArray) -> float:
-        """The largest constraint violation (m)."""
-        zz = z.reshape(-1, 2)
-        worst = np.max(self.scale * np.linalg.norm(zz, axis=1) - self.radii[self.free])
-        if self.mission.clearance > 0:
-            dist = np.linalg.norm(self._node_offsets(zz), axis=-1)
-            worst = max(worst, float(np.max(self.mission.clearance - dist)))
-        return max(0.0, float(worst))
-
-    def project(self, z: FloatArray) -> FloatArray:
-        """``z`` with each step pulled radially into its disc (rounding of the solver)."""
-        zz = z.reshape(-1, 2).copy()
-        rho = self.radii[self.free] / self.scale
-        norm = np.linalg.norm(zz, axis=1)
-        over = norm > rho
-        zz[over] *= (rho[over] / norm[over])[:, None]
-        return zz.ravel()
-
-    def kkt_residual(self, z: FloatArray) -> float:
-        """Stationarity of the Lagrangian with NNLS multipliers on the active constraints
-        (scaled variables, ratio units), or the violation over ``d`` if larger."""
-        _, g = self.objective(z)
-        zz = z.reshape(-1, 2)
-        k = zz.shape[0]
-        columns = []
-        rho = self.radii[self.free] / self.scale
-        norm = np.linalg.norm(zz, axis=1)
-        for i in np.flatnonzero(norm >= rho - _ACTIVE * rho):
-            col = np.zeros((k, 2))
-            col[i] = zz[i] / norm[i]  # d/dz of ||z_i|| - rho_i
-            columns.append(col.ravel())
-        if self.mission.clearance > 0:
-            diff = self._node_offsets(zz)
-            dist = np.linalg.norm(diff, axis=-1)
-            for i, j in np.argwhere(dist <= self.mission.clearance + _ACTIVE * self.scale):
-                col = np.zeros((k, 2))
-                col[i] = -diff[i, j] / dist[i, j]  # d/dz of (c - ||p - q||) / d
-                columns.append(col.ravel())
-        stationarity = float(np.max(np.abs(g)))
-        if columns:
-            a = np.stack(columns, axis=1)
-            lam, _ = nnls(a, -g)
-            stationarity = float(np.max(np.abs(g + a @ lam)))
-        return max(stationarity, self.violation(z) / self.scale)
-
-
-@dataclass(frozen=True)
-class _Solved:
-    z: FloatArray
-    value: float
-    converged: bool
-    kkt: float
-    start: str
-
-
-def _ring(angles: int) -> FloatArray:
-    """The sweep's candidate points in the unit disc ``(K, 2)``: ``angles`` directions at
-    radii 1 and 1/2, and the centre."""
-    a = 2.0 * np.pi * np.arange(angles) / angles
-    circle = np.stack([np.cos(a), np.sin(a)], axis=-1)
-    return np.concatenate([circle, 0.5 * circle, np.zeros((1, 2))])
-
-
-def _sweep(problem: _Problem, z0: FloatArray, cycles: int = _SWEEP_CYCLES) -> FloatArray:
-    """A global search one step at a time: each moved position in turn goes to the best of its
-    :func:`_sweep_candidates` with the others held (:func:`_sweep_score`: paths that keep the
-    nodes' clearance first), one batched evaluation per step, for ``cycles`` passes
-    (alternating direction) or until a pass gains nothing. Its answer starts the local
-    solver."""
-    candidates = _sweep_candidates(problem)
-    z = z0.reshape(-1, 2).copy()
-    current = _sweep_score(problem, z.ravel()[None])[0]
-    for cycle in range(cycles):
-        before = current
-        order = range(z.shape[0]) if cycle % 2 == 0 else range(z.shape[0] - 1, -1, -1)
-        for k in order:
-            trial = np.repeat(z[None], candidates[k].shape[0], axis=0)
-            trial[:, k] = candidates[k]
-            scores = _sweep_score(problem, trial.reshape(trial.shape[0], -1))
-            best = int(np.argmax(scores))
-            if scores[best] > current:
-                current, z = scores[best], trial[best]
-        if current <= before + 1e-9 * abs(before):
-            break
-    return z.ravel()
-
-
-def _sweep_candidates(problem: _Problem) -> list[FloatArray]:
-    """Each moved step's candidates (scaled offsets ``(K_k, 2)``): :func:`_ring` in its disc,
-    and points just outside the clearance of every node within reach, in 16 directions around
-    it, that lie in the disc (the bound grows towards a node, where the range information is
-    singular: at small budgets optima hug a node's clearance)."""
-    ring = _ring(_SWEEP_ANGLES)
-    rho = problem.radii[problem.free] / problem.scale
-    out = [r * ring for r in rho]
-    c = problem.mission.clearance
-    if c <= 0:
-        return out
-    a = 2.0 * np.pi * np.arange(_SWEEP_ANGLES) / _SWEEP_ANGLES
-    around = (c + FEASIBLE) * np.stack([np.cos(a), np.sin(a)], axis=-1)  # (A, 2) m
-    nominal = problem.mission.nominal[2:][problem.free]
-    for k, (p, r) in enumerate(zip(nominal, problem.radii[problem.free], strict=True)):
-        points = (problem.mission.network.nodes[:, None] + around - p).reshape(-1, 2)
-        inside = np.linalg.norm(points, axis=1) <= r
-        out[k] = np.concatenate([out[k], points[inside] / problem.scale])
-    return out
-
-
-def _sweep_score(problem: _Problem, z: FloatArray) -> FloatArray:
-    """The target's value where the clearance is kept; below every such value, minus the
-    shortfall elsewhere (so that a start too close to a node is first moved out)."""
-    short = problem.shortfall(z)
-    return np.where(short > 0, -1e9 - short, problem.value(z))
-
-
-def _solve(
-    problem: _Problem, swept: dict[str, FloatArray], warm: dict[str, FloatArray], max_iter: int
-) -> tuple[_Solved, dict[str, FloatArray]]:
-    """The local solver from every start (the ``swept`` ones after :func:`_sweep`, the
-    ``warm`` ones as they are); the best feasible point, the starts themselves included (so
-    the frontier never decreases with the budget). Returns it and the starts the local solver
-    was given (for IPOPT)."""
-    starts = {name: _sweep(problem, z0) for name, z0 in swept.items()} | warm
-    names = list(starts)
-    z0 = np.stack([starts[k] for k in names])
-    z, ok = _polish(problem, z0, max_iter)
-    z = np.stack([problem.project(row) for row in z])
-    best: _Solved | None = None
-    polished = zip(z, ok, names, strict=True)
-    unchanged = zip(z0, [False] * len(names), names, strict=True)
-    for point, success, name in [*polished, *unchanged]:
-        if problem.violation(point) > FEASIBLE:
-            continue
-        value = float(problem.value(point[None])[0])
-        if best is None or value > best.value:
-            best = _Solved(point, value, bool(success), math.nan, name)
-    if best is None:
-        raise ValidationError(
-            "node_clearance",
-            problem.mission.clearance,
-            f"no start led to a path that keeps it from every node (budget {problem.scale:g} m)",
-        )
-    kkt = problem.kkt_residual(best.z)
-    return _Solved(best.z, best.value, best.converged and kkt <= KKT_TOL, kkt, best.start), starts
-
-
-def _unreachable(problem: _Problem) -> str | None:
-    """Why no path of the problem keeps the clearance, if a step's whole disc lies inside a
-    node's clearance (checked before solving); None otherwise."""
-    mission = problem.mission
-    dist = np.linalg.norm(mission.nominal[2:, None] - mission.network.nodes, axis=-1)  # (T-1, S)
-    inside = dist + problem.radii[:, None] < mission.clearance
-    if not inside.any():
-        return None
-    k, j = (int(i) for i in np.argwhere(inside)[0])
-    return (
-        f"no path within the budget keeps it from every node: at t = {k + 2} the nominal "
-        f"position is {dist[k, j]:.3g} m from node {j}, and the budget there is "
-        f"{problem.radii[k]:g} m"
-    )
-
-
-def _polish(
-    problem: _Problem, z0: FloatArray, max_iter: int
-) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Local optima from starts ``z0`` ``(K, 2 n_free)``, all at once: an augmented Lagrangian
-    on the nodes' clearance around the batched projected Newton solver of
-    :func:`locsec.control.solver.minimize_box_newton` in polar coordinates of each disc,
-    ``z_k = rho_k s_k (cos theta_k, sin theta_k)`` with ``0 <= s_k <= 1`` (the discs become a
-    box; the Hessian is the forward difference of the exact gradient). Returns the points and
-    whether each met the solver's tolerance with the clearance kept (``FEASIBLE``)."""
-    polar = _Polar(problem)
-    x = polar.from_cartesian(z0)
-    # At a disc's centre the angle is free: point it along the steepest ascent there (the
-    # default angle 0 would send every such step east first).
-    centre = np.linalg.norm(z0.reshape(z0.shape[0], -1, 2), axis=-1) == 0.0
-    if centre.any():
-        y = np.zeros((z0.shape[0], problem.radii.size, 2))
-        y[:, problem.free] = problem.scale * z0.reshape(z0.shape[0], -1, 2)
-        _, grad = problem.mission.evaluate(y, problem.target)
-        ascent = np.arctan2(grad[:, problem.free, 1], grad[:, problem.free, 0])
-        x[:, polar.n :][centre] = ascent[centre]
-    lam = np.zeros((x.shape[0], polar.n_clearance))
-    mu = _AL_PENALTY
-    ok = np.zeros(x.shape[0], dtype=bool)
-    violation = np.inf
-    for _ in range(_AL_ROUNDS):
-        polar.multipliers, polar.penalty = lam, mu
-        res = minimize_box_newton(
-            polar.fun, polar.hess, x, polar.lower, polar.upper, max_iter=max_iter, tol=_NEWTON_TOL
-        )
-        x = res.x
-        c = polar.clearance(polar.to_cartesian(x))  # (K, m), <= 0 where kept
-        worst = np.max(c, axis=1, initial=0.0)
-        # Complementarity: a positive multiplier on a constraint the point has left.
-        slack = np.max(np.where(lam > 0, -c, 0.0), axis=1, initial=0.0)
-        ok = res.converged & (worst <= FEASIBLE) & (slack <= FEASIBLE)
-        if np.all((worst <= FEASIBLE) & (slack <= FEASIBLE)):
-            break
-        lam = np.maximum(0.0, lam + mu * c)
-        if worst.max() > 0.25 * violation:  # too slow a decrease: a stiffer penalty
-            mu *= 10.0
-        violation = worst.max()
-    return polar.to_cartesian(x), ok
-
-
-class _Polar:
-    """The problem in polar coordinates ``x = (s_1 .. s_n, theta_1 .. theta_n)`` with the
-    clearance's augmented-Lagrangian terms, batched over rows (see :func:`_polish`)."""
-
-    def __init__(self, problem: _Problem) -> None:
-        self.problem = problem
-        self.rho = problem.radii[problem.free] / problem.scale
-        self.n = self.rho.size
-        self.lower = np.concatenate([np.zeros(self.n), np.full(self.n, -np.inf)])
-        self.upper = np.concatenate([np.ones(self.n), np.full(self.n, np.inf)])
-        nodes = problem.mission.network.nodes.shape[0]
-        self.n_clearance = self.n * nodes if problem.mission.clearance > 0 else 0
-        self.multipliers = np.zeros((0, self.n_clearance))
-        self.penalty = _AL_PENALTY
-
-    def to_cartesian(self, x: FloatArray) -> FloatArray:
-        s, theta = x[:, : self.n], x[:, self.n :]
-        r = self.rho * s
-        return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1).reshape(x.shape[0], -1)
-
-    def from_cartesian(self, z: FloatArray) -> FloatArray:
-        zz = z.reshape(z.shape[0], -1, 2)
-        s = np.clip(np.linalg.norm(zz, axis=-1) / self.rho, 0.0, 1.0)
-        return np.concatenate([s, np.arctan2(zz[..., 1], zz[..., 0])], axis=1)
-
-    def clearance(self, z: FloatArray) -> FloatArray:
-        """``c - ||p_k - q_j||`` (m) of every moved step and node, ``(K, m)``."""
-        if self.n_clearance == 0:
-            return np.zeros((z.shape[0], 0))
-        dist = np.linalg.norm(self._node_offsets(z), axis=-1)
-        return self.problem.mission.clearance - dist.reshape(z.shape[0], -1)
-
-    def _node_offsets(self, z: FloatArray) -> FloatArray:
-        """``p_k - q_j`` ``(K, n, S, 2)``."""
-        problem = self.problem
-        p = problem.mission.nominal[2:][problem.free] + problem.scale * z.reshape(z.shape[0], -1, 2)
-        return p[:, :, None, :] - problem.mission.network.nodes
-
-    def fun(self, x: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
-        """``F = -b / b_nominal`` plus the clearance terms, and the gradient in ``x``."""
-        problem = self.problem
-        z = self.to_cartesian(x)
-        y = np.zeros((x.shape[0], problem.radii.size, 2))
-        y[:, problem.free] = problem.scale * z.reshape(x.shape[0], -1, 2)
-        value, grad = problem.mission.evaluate(y, problem.target)
-        f = -value / problem.reference
-        gz = -problem.scale * grad[:, problem.free] / problem.reference  # (K, n, 2)
-        if self.n_clearance:
-            diff = self._node_offsets(z)  # (K, n, S, 2)
-            dist = np.maximum(np.linalg.norm(diff, axis=-1), 1e-12)
-            c = (problem.mission.clearance - dist).reshape(x.shape[0], -1)
-            push = np.maximum(0.0, c + self.multipliers[rows] / self.penalty)  # (K, m)
-            f = f + 0.5 * self.penalty * np.sum(push * push, axis=1)
-            dc = -problem.scale * diff / dist[..., None]  # d c / d z_k
-            weight = (self.penalty * push).reshape(dist.shape)
-            gz = gz + np.einsum("kns,knsc->knc", weight, dc)
-        s, theta = x[:, : self.n], x[:, self.n :]
-        cos, sin = np.cos(theta), np.sin(theta)
-        g_s = self.rho * (cos * gz[..., 0] + sin * gz[..., 1])
-        g_theta = self.rho * s * (-sin * gz[..., 0] + cos * gz[..., 1])
-        return f, np.concatenate([g_s, g_theta], axis=1)
-
-    def hess(self, x: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        """Forward differences of the exact gradient (symmetrised), one batched evaluation
-        (central ones cost twice as much and changed no optimum of the letter's grid)."""
-        r, n = x.shape
-        trial = x[:, None, :] + np.concatenate([np.zeros((1, n)), _HESSIAN_STEP * np.eye(n)])
-        _, g = self.fun(trial.reshape(r * (n + 1), n), np.repeat(rows, n + 1))
-        g = g.reshape(r, n + 1, n)
-        h = (g[:, 1:] - g[:, :1]) / _HESSIAN_STEP
-        return 0.5 * (h + h.transpose(0, 2, 1))
-
-
-def _starts(
-    problem: _Problem,
-    random_z: FloatArray,
-    previous: tuple[float, FloatArray] | None,
-    related: dict[str, FloatArray],
-) -> tuple[dict[str, FloatArray], dict[str, FloatArray]]:
-    """The starts of one problem (module docstring): those swept first (the nominal path, the
-    random draws) and the warm ones (the previous budget's optimum as it is and stretched to
-    this budget; ``related``: other problems' optima at this budget, by name), all as scaled
-    offsets inside the discs."""
-    rho = problem.radii[problem.free] / problem.scale
-    swept = {"nominal": np.zeros(2 * rho.size)}
-    for i, z in enumerate(random_z):
-        swept[f"random {i}"] = (rho[:, None] * z[problem.free]).ravel()
-    warm = {}
-    if previous is not None:
-        d_prev, y_prev = previous
-        warm["previous budget"] = _from_offsets(problem, y_prev)
-        if d_prev > 0:
-            warm["stretched"] = _from_offsets(problem, y_prev, problem.scale / d_prev)
-    warm |= {name: _from_offsets(problem, y) for name, y in related.items()}
-    return swept, warm
-
-
-def _from_offsets(problem: _Problem, offsets: FloatArray, stretch: float = 1.0) -> FloatArray:
-    """Scaled start from known offsets ``(T-1, 2)`` (times ``stretch``), projected."""
-    return problem.project(stretch * offsets[problem.free].ravel() / problem.scale)
-
-
 # -- checks ----------------------------------------------------------------------------------
 def _check_scenario(scenario: Any) -> None:
     if not isinstance(scenario, Scenario):
@@ -809,21 +390,6 @@ def _check_targets(targets: Any) -> tuple[str, ...]:
     return tuple(t for t in TARGETS if t in targets)
 
 
-def _mission(scenario: Scenario, clearance: float) -> _Mission:
-    plant = scenario.build_plant()
-    states = nominal_path(plant, scenario.build_start())
-    inputs = np.stack([plant.policy(t, states[t][None])[0] for t in range(plant.steps)])
-    return _Mission(
-        plant.network,
-        plant.dynamics,
-        np.asarray(scenario.adversary.prior_std, dtype=float),
-        states[0],
-        states,
-        inputs,
-        clearance,
-    )
-
-
 # -- the study -------------------------------------------------------------------------------
 def mission_bound(
     scenario: Scenario,
@@ -879,12 +445,12 @@ def mission_bound(
     max_iter = _check_count("max_iter", max_iter, 1, 100_000)
     if not isinstance(ipopt, bool):
         raise ValidationError("ipopt", ipopt, "must be true or false")
-    mission = _mission(scenario, clearance)
+    mission = build_mission(scenario, clearance)
     steps = mission.steps
     if steps < 2:
         raise ValidationError("steps", steps, "must be at least 2 (the deltas first move p_2)")
     nominal_bounds = mission.bounds(np.zeros((1, steps - 1, 2)))[0]
-    reference = {t: float(_target_value(nominal_bounds, t)) for t in TARGETS}
+    reference = {t: float(target_value(nominal_bounds, t)) for t in TARGETS}
     if min(reference.values()) <= 0:
         raise ValidationError(
             "adversary.prior_std",
@@ -908,22 +474,22 @@ def mission_bound(
         if d == 0.0 or not np.any(radii > 0):
             answers[key] = _Answer(np.zeros((steps - 1, 2)), None, {})
             return
-        problem = _Problem(mission, target, radii, d, reference[target])
-        why = _unreachable(problem) if clearance > 0 else None
+        problem = BoundProblem(mission, target, radii, d, reference[target])
+        why = unreachable(problem) if clearance > 0 else None
         if why is not None:
             raise ValidationError("node_clearance", clearance, why)
         earlier = answers.get(key)
         if earlier is None:  # first solve: sweeps, continuation, related optima
             lower = [b for b in budgets if b < d]
             previous = (lower[-1], answers[(target, mode, lower[-1])].offsets) if lower else None
-            swept, warm = _starts(problem, random_z, previous, related)
+            swept, warm = problem_starts(problem, random_z, previous, related)
             starts: dict[str, FloatArray] = {}
         else:  # again: the earlier answer and the new warm starts only
             swept = {}
-            warm = {"earlier answer": _from_offsets(problem, earlier.offsets)}
-            warm |= {k: _from_offsets(problem, y) for k, y in related.items()}
+            warm = {"earlier answer": from_offsets(problem, earlier.offsets)}
+            warm |= {k: from_offsets(problem, y) for k, y in related.items()}
             starts = earlier.starts
-        solved, used = _solve(problem, swept, warm, max_iter)
+        solved, used = solve_problem(problem, swept, warm, max_iter)
         answers[key] = _Answer(problem.offsets(solved.z), solved, starts | used, problem)
 
     for d in budgets:
@@ -950,7 +516,7 @@ def mission_bound(
             if not improved:
                 break
 
-    reference_solver = _IpoptReference(mission, reference) if ipopt else None
+    reference_solver = IpoptReference(mission, reference) if ipopt else None
     points = []
     for mode in modes:
         for d in budgets:
@@ -991,14 +557,14 @@ def mission_bound(
 
 
 def _point(
-    mission: _Mission,
+    mission: BoundMission,
     target: str,
     d: float,
     mode: float | None,
     offsets: FloatArray,
-    solved: _Solved | None,
+    solved: Solved | None,
     reference: dict[str, float],
-    ipopt_result: _IpoptAnswer | None,
+    ipopt_result: IpoptAnswer | None,
 ) -> BoundPoint:
     bounds = mission.bounds(offsets[None])[0]
     final, mean = float(bounds[-1]), float(bounds[1:].mean())
@@ -1033,111 +599,6 @@ def _point(
     )
 
 
-# -- the IPOPT reference ---------------------------------------------------------------------
-class _IpoptReference:
-    """Every problem solved by IPOPT (CasADi) from given starts, formulated independently:
-    the deltas ``delta_0 .. delta_{T-2}`` as variables, the path by eq. (2) from the start
-    state, the recursion in information form (:func:`locsec.control.nlp.symbolic_information_step`),
-    the budget, arrival and clearance as quadratic inequalities with the radii as parameters."""
-
-    def __init__(self, mission: _Mission, reference: dict[str, float]) -> None:
-        from locsec.control.nlp import casadi_module
-
-        if np.any(mission.prior_std <= 0):
-            i = int(np.argmax(mission.prior_std <= 0))
-            raise ValidationError(
-                f"adversary.prior_std[{i}]",
-                float(mission.prior_std[i]),
-                "must be > 0 for the IPOPT reference (its information form inverts P_0)",
-            )
-        self.ca = casadi_module()
-        self.mission = mission
-        self.reference = reference
-        self._solvers: dict[str, Any] = {}
-
-    def _build(self, target: str) -> Any:
-        from locsec.control.nlp import (
-            symbolic_information_step,
-            symbolic_network_fim,
-            symbolic_range_fim,
-        )
-
-        ca, m = self.ca, self.mission
-        steps, net = m.steps, m.network
-        x = ca.SX.sym("delta", 2 * (steps - 1))
-        radii = ca.SX.sym("radii", steps - 1)
-        a, b = ca.DM(m.dynamics.a), ca.DM(m.dynamics.b)
-        f, q = a, ca.DM(m.dynamics.q)
-        state = ca.DM(m.start)
-        j = ca.DM(np.diag(1.0 / m.prior_std**2))
-        bounds, g = [], []
-        info = 1.0 / np.asarray(net.sigma, dtype=float) ** 2 if net.plain else None
-        for t in range(steps):
-            delta = x[2 * t : 2 * t + 2] if t < steps - 1 else ca.DM.zeros(2)
-            state = a @ state + b @ (ca.DM(m.nominal_inputs[t]) + delta)
-            px, py = state[0], state[1]
-            fim = (
-                symbolic_range_fim(ca, px, py, net.nodes, info)
-                if net.plain
-                else symbolic_network_fim(ca, px, py, net)
-            )
-            j = symbolic_information_step(ca, j, f, q, fim)
-            cov = ca.inv(j)
-            bounds.append(ca.sqrt(cov[0, 0] + cov[1, 1]))
-            if t >= 1:  # p_{t+1}, t + 1 = 2 .. T
-                dx, dy = px - m.nominal[t + 1, 0], py - m.nominal[t + 1, 1]
-                g.append(dx * dx + dy * dy - radii[t - 1] ** 2)
-                if m.clearance > 0:
-                    for qx, qy in net.nodes.tolist():
-                        g.append(m.clearance**2 - (px - qx) ** 2 - (py - qy) ** 2)
-        value = bounds[-1] if target == "final" else sum(bounds) / steps
-        problem = {"x": x, "p": radii, "f": -value / self.reference[target], "g": ca.vertcat(*g)}
-        options = {
-            "ipopt.print_level": 0,
-            "print_time": False,
-            "ipopt.tol": 1e-12,
-            "ipopt.max_iter": 1000,
-            "ipopt.sb": "yes",
-            # The starts are near optima: a small first barrier parameter keeps IPOPT from
-            # pushing them deep into the interior first (with the default 0.1 it often ends
-            # in another local optimum).
-            "ipopt.mu_init": 1e-6,
-        }
-        return ca.nlpsol(f"bound_{target}", "ipopt", problem, options)
-
-    def solve(
-        self, problem: _Problem, starts: dict[str, FloatArray], optimum: FloatArray
-    ) -> _IpoptAnswer:
-        """IPOPT's best feasible value from the same starts, and its value started at our
-        ``optimum`` (scaled offsets): it stays there if that is a local optimum."""
-        target = problem.target
-        if target not in self._solvers:
-            self._solvers[target] = self._build(target)
-        best, success = -math.inf, False
-        for z0 in starts.values():
-            value, ok = self._run(problem, z0)
-            if value > best:
-                best, success = value, ok
-        at_optimum, _ = self._run(problem, optimum)
-        return _IpoptAnswer(best, success, at_optimum)
-
-    def _run(self, problem: _Problem, z0: FloatArray) -> tuple[float, bool]:
-        """One IPOPT solve from scaled offsets ``z0``: the value (m) of its answer evaluated
-        by :func:`locsec.core.information.position_pcrb` (``-inf`` if infeasible) and its flag."""
-        m, solver = self.mission, self._solvers[problem.target]
-        x0 = m.deltas(problem.offsets(z0))[:-1].ravel()
-        sol = solver(x0=x0, p=problem.radii, lbg=-self.ca.inf, ubg=0.0)
-        deltas = np.zeros((m.steps, 2))
-        deltas[:-1] = np.asarray(sol["x"]).reshape(-1, 2)
-        offsets = _offsets_of_deltas(m, deltas)
-        fixed = np.linalg.norm(offsets[~problem.free], axis=1)
-        z = offsets[problem.free].ravel() / problem.scale
-        if problem.violation(z) > FEASIBLE or np.max(fixed, initial=0.0) > FEASIBLE:
-            return -math.inf, False
-        value = float(_target_value(m.bounds(offsets[None])[0], problem.target))
-        return value, bool(solver.stats()["success"])
-
-
 def _better_paths(
     answers: dict[tuple[str, float | None, float], _Answer], key: tuple[str, float | None, float]
 ) -> dict[str, FloatArray]:
@@ -1148,7 +609,7 @@ def _better_paths(
     for (target, mode, d), answer in answers.items():
         if d != key[2] or (target, mode) == key[:2]:
             continue
-        z = _from_offsets(own.problem, answer.offsets)
+        z = from_offsets(own.problem, answer.offsets)
         if own.problem.value(z[None])[0] > own.solved.value * (1.0 + 1e-12):
             out[f"{target} optimum" + ("" if mode is None else " with arrival")] = answer.offsets
     return out
@@ -1159,23 +620,6 @@ class _Answer(NamedTuple):
     the local solver was given (for IPOPT) and the problem."""
 
     offsets: FloatArray
-    solved: _Solved | None
+    solved: Solved | None
     starts: dict[str, FloatArray]
-    problem: _Problem | None = None
-
-
-class _IpoptAnswer(NamedTuple):
-    best: float  # from the same starts (m)
-    success: bool
-    at_optimum: float  # started at our optimum (m)
-
-
-def _offsets_of_deltas(mission: _Mission, deltas: FloatArray) -> FloatArray:
-    """Offsets ``(T-1, 2)`` of ``p_2 .. p_T`` of the path of eq. (2) with ``u = pi^nom + delta``
-    (rolled out from the start, independently of :meth:`_Mission.deltas`)."""
-    x = mission.start.copy()
-    path = [x[:2]]
-    for t in range(mission.steps):
-        x = mission.dynamics.step(x, mission.nominal_inputs[t] + deltas[t])
-        path.append(x[:2])
-    return np.array(path)[2:] - mission.nominal[2:]
+    problem: BoundProblem | None = None
