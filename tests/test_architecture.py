@@ -21,8 +21,6 @@ STILL_LONG = {
     "locsec.cli": 1259,
     "locsec.config.scenario": 1856,
     "locsec.control.optimal": 833,
-    "locsec.core.fisher": 712,
-    "locsec.models.network": 781,
     "locsec.sim.rollout": 710,
     "locsec.studies.bound": 1181,
 }

@@ -41,7 +41,6 @@ derivatives never return an infinite value; the criteria are ``inf`` where ``J``
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,10 +54,20 @@ from locsec.checks import (
     as_rii,
     check_coordinate,
 )
+from locsec.core.fisher_scale import (
+    COINCIDENT2,
+    FLOAT_MAX,
+    UNSCALED_MAX,
+    UNSCALED_MIN,
+    Scale,
+    inverse_scale_one,
+    length_scale,
+    saturate,
+    unscale,
+)
 from locsec.errors import ValidationError
 
 __all__ = [
-    "COINCIDENT",
     "FLOAT_MAX",
     "a_criterion",
     "d_criterion",
@@ -74,22 +83,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Relative distance under which a node counts as coinciding with the agent and is left out: the
-#: node's offset is below ``COINCIDENT`` times the length scale ``s`` (see the module docstring).
-COINCIDENT = 1e-12
-#: Derivatives whose exact value is beyond the float range are returned as ``+-FLOAT_MAX``.
-FLOAT_MAX = float(np.finfo(np.float64).max)
-_COINCIDENT2 = COINCIDENT * COINCIDENT
-_EXPONENT_BITS = np.int64(0x7FF0000000000000)
-_ONE_ULP_EXPONENT = np.int64(1 << 52)  # adds one to the exponent field
 _F64 = np.dtype(np.float64)
-#: Smallest length scale: ``1 / s`` stays a finite power of two.
-_MIN_SCALE = 2.0**-1000
-#: Up to this ``1 / s`` the scaled derivative sums (< ~1e265) times ``(1/s)**2`` cannot overflow.
-_SAFE_INV_SCALE = 2.0**40
-#: Within this range of ``1 / s`` the one-position float path may skip the (exact) scaling.
-_UNSCALED_MIN = 2.0**-64
-_UNSCALED_MAX = 2.0**64
 
 
 # -- argument checks (public boundary) -------------------------------------------------------
@@ -101,89 +95,9 @@ def _checked(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike) -> tuple[FloatArray
     return p_arr, nodes_arr, lam
 
 
-# -- length scale ------------------------------------------------------------------------------
-def inverse_scale(p: FloatArray, nodes: FloatArray) -> FloatArray:
-    """``1 / s`` per position: ``s`` the power of two at or above every coordinate magnitude.
-
-    ``s >= max(|p|_inf, max_j |q_j|_inf)``, so the scaled offsets ``(q_j - p) / s`` lie in
-    ``[-2, 2]``: their squares neither overflow nor (above the coincidence radius) underflow.
-    ``nodes`` is ``(S, 2)``, or ``(..., S, 2)`` with each position's own nodes.
-    """
-    if nodes.ndim > 2:  # per position: the largest of its own nodes
-        q_abs: Any = np.abs(nodes).max(axis=(-2, -1), initial=0.0)
-    else:
-        q_abs = float(np.abs(nodes).max()) if nodes.size else 0.0
-    a = np.asarray(np.maximum(np.abs(p[..., 0]), np.abs(p[..., 1])))  # 0-d for one position
-    np.maximum(a, q_abs, out=a)
-    # 2**(floor(log2 a) + 1), as frexp would give, from the exponent bits (two integer ops).
-    bits = a.view(np.int64)
-    bits &= _EXPONENT_BITS
-    bits += _ONE_ULP_EXPONENT
-    np.maximum(a, _MIN_SCALE, out=a)
-    return np.divide(1.0, a, out=a)
-
-
-class _Scale(NamedTuple):
-    """How the kernels treat lengths for a batch of positions (see :func:`_scale`).
-
-    ``mult`` is ``1 / s`` per position when the offsets are scaled, None when they are used as
-    they are; ``thr2`` is the squared coincidence radius in the units the kernels compute in
-    (``COINCIDENT**2``, or ``(COINCIDENT s)**2`` per position, shaped to broadcast).
-    """
-
-    mult: FloatArray | None
-    thr2: float | FloatArray
-
-
-def _scale(p: FloatArray, nodes: FloatArray, lead: tuple[int, ...] = (None,)) -> _Scale:
-    """The length scale of each position; ``lead`` indexes ``1 / s`` to broadcast over nodes.
-
-    When every ``1 / s`` lies in ``[2**-64, 2**64]`` the kernels skip the scaling: multiplying by
-    a power of two commutes with rounding, so the unscaled arithmetic gives the same bits and no
-    intermediate can overflow there (coordinates from ~1e-19 to ~1e19, the common case). Outside
-    that range they scale, and :func:`_unscale` restores the units of the derivatives.
-    """
-    inv_s = inverse_scale(p, nodes)
-    if inv_s.size == 0 or (
-        float(inv_s.min()) >= _UNSCALED_MIN and float(inv_s.max()) <= _UNSCALED_MAX
-    ):
-        return _Scale(None, (_COINCIDENT2 / (inv_s * inv_s))[(..., *lead)])
-    return _Scale(inv_s[(..., *lead)], _COINCIDENT2)
-
-
-def _inv_scale_one(px: float, py: float, q_abs: float) -> float:
-    """:func:`inverse_scale` for one position, in floats (the same power of two)."""
-    a = max(abs(px), abs(py), q_abs)
-    if a == 0.0:  # as the array path's exponent bits give: 2**-1022, raised to _MIN_SCALE
-        return 1.0 / _MIN_SCALE
-    _, exponent = math.frexp(a)
-    return 1.0 / max(math.ldexp(1.0, exponent), _MIN_SCALE)
-
-
-def _unscale(values: FloatArray, inv_s: FloatArray | None, power: int) -> FloatArray:
-    """``values * inv_s**power`` in place, saturated at ``+-FLOAT_MAX`` (never inf or NaN).
-
-    ``inv_s`` None: the values are already in the units of the inputs.
-    """
-    if power == 0 or inv_s is None:
-        return values
-    if inv_s.size == 0 or float(inv_s.max()) <= _SAFE_INV_SCALE:
-        for _ in range(power):
-            values *= inv_s
-        return values
-    with np.errstate(over="ignore"):
-        for _ in range(power):
-            values *= inv_s
-    return np.clip(values, -FLOAT_MAX, FLOAT_MAX, out=values)
-
-
-def _saturate(x: float) -> float:
-    return min(max(x, -FLOAT_MAX), FLOAT_MAX)
-
-
 # -- unchecked kernels (trusted inputs: float arrays of the documented shapes and ranges) -------
 def _geometry(
-    p: FloatArray, nodes: FloatArray, rii: float | FloatArray, sc: _Scale
+    p: FloatArray, nodes: FloatArray, rii: float | FloatArray, sc: Scale
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Offsets ``q_j - p`` (scaled by ``1 / s`` if ``sc`` says so), squared norms, RIIs.
 
@@ -212,7 +126,7 @@ _LOOP_POSITIONS = 2048
 
 
 def _double_angle_sums(
-    p: FloatArray, nodes: FloatArray, rii: float | FloatArray, sc: _Scale
+    p: FloatArray, nodes: FloatArray, rii: float | FloatArray, sc: Scale
 ) -> tuple[FloatArray, FloatArray, FloatArray, tuple[FloatArray, ...]]:
     """``Lambda, C, S`` (see the module docstring) and the per-node terms the gradient reuses."""
     dx, dy, d2, lam = _geometry(p, nodes, rii, sc)
@@ -247,7 +161,7 @@ def _looped(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple 
 
 
 def _node_terms(
-    px: FloatArray, py: FloatArray, sc: _Scale, qx: float, qy: float, lam: float
+    px: FloatArray, py: FloatArray, sc: Scale, qx: float, qy: float, lam: float
 ) -> tuple[FloatArray, ...]:
     """One node's ``dx, dy, d2, lam_eff`` over contiguous position arrays (on-node: weight 0)."""
     dx = qx - px
@@ -267,7 +181,7 @@ def _sums_looped(p: FloatArray, nodes: list, lam: list) -> tuple[FloatArray, ...
     px = p[..., 0].reshape(-1).copy()
     py = p[..., 1].reshape(-1).copy()
     q_abs = max((abs(v) for q in nodes for v in q), default=0.0)
-    sc = _scale(np.stack([px, py], axis=-1), np.array([[q_abs, 0.0]]), ())
+    sc = length_scale(np.stack([px, py], axis=-1), np.array([[q_abs, 0.0]]), ())
     total = np.zeros(px.shape)
     c_sum = np.zeros(px.shape)
     s_sum = np.zeros(px.shape)
@@ -299,7 +213,7 @@ def _sums(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple[Fl
     if looped is not None:
         lead = looped[0].shape[:-1]
         return tuple(a.reshape(lead) for a in _sums_looped(*looped)[3:])
-    sc = _scale(p, nodes)
+    sc = length_scale(p, nodes)
     if nodes.shape[0] <= _NODE_BLOCK:
         return _double_angle_sums(p, nodes, rii, sc)[:3]
     parts = [_double_angle_sums(p, q, lam, sc)[:3] for q, lam in _node_blocks(nodes, rii)]
@@ -340,7 +254,7 @@ def _principal(
     ``grad a_j = -(e - a_j u_j) / d_j`` (``e`` the major axis; ``b`` likewise, ``f`` the minor),
     the gradient is ``J_bb grad J_aa + J_aa grad J_bb - 2 J_ab grad J_ab``.
     """
-    sc = _scale(p, nodes)
+    sc = length_scale(p, nodes)
     dx, dy, d2, lam = _geometry(p, nodes, rii, sc)
     d = np.sqrt(d2)
     ux, uy = dx / d, dy / d
@@ -363,7 +277,7 @@ def _principal(
     g_bb = np.sum(2.0 * lam3 * b[..., None] * grad_b, axis=-2)
     g_ab = np.sum(lam3 * (b[..., None] * grad_a + a[..., None] * grad_b), axis=-2)
     grad = j_bb[..., None] * g_aa + j_aa[..., None] * g_bb - 2.0 * j_ab[..., None] * g_ab
-    return det, _unscale(grad, sc.mult, 1)  # (sc.mult is (K, 1): it broadcasts over x, y)
+    return det, unscale(grad, sc.mult, 1)  # (sc.mult is (K, 1): it broadcasts over x, y)
 
 
 def det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
@@ -397,13 +311,13 @@ def grad_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatA
             gy -= coef * dx
         out = np.stack([gx, gy], axis=-1)
         mult = None if sc.mult is None else sc.mult[:, None]
-        out = _unscale(out, mult, 1)
+        out = unscale(out, mult, 1)
         bad = _cancelled(total, c_sum, s_sum)
         if np.any(bad):
             out[bad] = _principal(np.stack([px, py], axis=-1)[bad], nodes, rii, True)[1]
         return out.reshape(*looped[0].shape[:-1], 2)
     total, c_sum, s_sum = _sums(p, nodes, rii)
-    sc = _scale(p, nodes)
+    sc = length_scale(p, nodes)
     out = np.zeros((*c_sum.shape, 2))
     for block, lam_block in _node_blocks(nodes, rii):
         dx, dy, d2, lam = _geometry(p, block, lam_block, sc)
@@ -412,7 +326,7 @@ def grad_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatA
         coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
         out[..., 0] += _node_sum(coef * dy)
         out[..., 1] -= _node_sum(coef * dx)
-    out = _unscale(out, sc.mult, 1)
+    out = unscale(out, sc.mult, 1)
     bad = _cancelled(total, c_sum, s_sum)
     if np.any(bad):
         out[bad] = _principal(p[bad], nodes, rii, True)[1]
@@ -423,13 +337,13 @@ def _grad_one(
     px: float, py: float, flat: list[float], lams: list[float], inv_s: float
 ) -> tuple[float, float]:
     """The gradient for one position in plain floats (trusted inputs; ``flat``: x0, y0, x1, ...)."""
-    if _UNSCALED_MIN <= inv_s <= _UNSCALED_MAX:
+    if UNSCALED_MIN <= inv_s <= UNSCALED_MAX:
         # Power-of-two scaling commutes with rounding: skipping it here (a factor of 1.0 is
         # exact) gives the same bits as the array path's scaled arithmetic; no intermediate can
         # overflow in this range.
-        mult, thr2 = 1.0, _COINCIDENT2 / (inv_s * inv_s)
+        mult, thr2 = 1.0, COINCIDENT2 / (inv_s * inv_s)
     else:
-        mult, thr2 = inv_s, _COINCIDENT2
+        mult, thr2 = inv_s, COINCIDENT2
     terms = []
     total = c_sum = s_sum = 0.0
     it = iter(flat)
@@ -457,7 +371,7 @@ def _grad_one(
     gy *= mult
     if -FLOAT_MAX <= gx <= FLOAT_MAX and -FLOAT_MAX <= gy <= FLOAT_MAX:
         return gx, gy
-    return _saturate(gx), _saturate(gy)
+    return saturate(gx), saturate(gy)
 
 
 def grad_det_fim_one_unchecked(
@@ -466,7 +380,7 @@ def grad_det_fim_one_unchecked(
     """:func:`_grad_one` from a trusted ``(S, 2)`` float array and RII (float or ``(S,)``)."""
     lams = [rii] * nodes.shape[0] if isinstance(rii, float) else np.asarray(rii, float).tolist()
     flat = nodes.ravel().tolist()
-    return _grad_one(px, py, flat, lams, _inv_scale_one(px, py, _flat_abs_max(flat)))
+    return _grad_one(px, py, flat, lams, inverse_scale_one(px, py, _flat_abs_max(flat)))
 
 
 def _flat_abs_max(flat: list[float]) -> float:
@@ -506,12 +420,12 @@ def grad_det_fim_one_named(
     else:
         lam_arr = as_rii(rii_name, rii, n)
         lams = [lam_arr] * n if isinstance(lam_arr, float) else lam_arr.tolist()
-    return _grad_one(px, py, flat, lams, _inv_scale_one(px, py, q_abs))
+    return _grad_one(px, py, flat, lams, inverse_scale_one(px, py, q_abs))
 
 
 def hess_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`hess_det_fim` on trusted inputs."""
-    sc = _scale(p, nodes)
+    sc = length_scale(p, nodes)
     _, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii, sc)
     ax, ay = dy / d2, -dx / d2
     grad_c = np.stack([(-2 * lam * sin2 * ax).sum(-1), (-2 * lam * sin2 * ay).sum(-1)], -1)
@@ -527,7 +441,7 @@ def hess_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatA
         grad_c[..., :, None] * grad_c[..., None, :] + grad_s[..., :, None] * grad_s[..., None, :]
     )
     out = -0.5 * (outer + second)
-    return _unscale(out, None if sc.mult is None else sc.mult[..., None], 2)
+    return unscale(out, None if sc.mult is None else sc.mult[..., None], 2)
 
 
 # -- public, checked functions -----------------------------------------------------------------
@@ -609,7 +523,7 @@ def det_fim_pairwise(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike = 1.0) -> Fl
     Arguments are checked as in :func:`fim`.
     """
     p_arr, nodes_arr, lam = _checked(p, nodes, rii)
-    dx, dy, _, lam = _geometry(p_arr, nodes_arr, lam, _scale(p_arr, nodes_arr))
+    dx, dy, _, lam = _geometry(p_arr, nodes_arr, lam, length_scale(p_arr, nodes_arr))
     phi = np.arctan2(dy, dx)
     diff = phi[..., None, :] - phi[..., :, None]
     weight = lam[..., None, :] * lam[..., :, None]
