@@ -20,7 +20,6 @@ MAX_LINES = 700
 STILL_LONG = {
     "locsec.cli": 1259,
     "locsec.config.scenario": 1856,
-    "locsec.control.optimal": 833,
     "locsec.sim.rollout": 710,
     "locsec.studies.bound": 1181,
 }

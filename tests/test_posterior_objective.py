@@ -410,7 +410,7 @@ def test_taylor_starts_are_pulled_back_to_the_goal_least_change():
     # Random gains (a state-feedback policy's blocks are not multiples of I).
     from types import SimpleNamespace
 
-    from locsec.control.optimal import START_PULL, _pull_to_goal
+    from locsec.control.multistart import START_PULL, pull_to_goal
 
     rng = np.random.default_rng(3)
     runs, w = 6, 5
@@ -423,7 +423,7 @@ def test_taylor_starts_are_pulled_back_to_the_goal_least_change():
     far = rng.normal(0, 5.0, (runs, w, 2))
     far[0] *= 1e-3  # this one stays within the reach
     objective.final_free[0] = 0.0
-    pulled = _pull_to_goal(objective, far)
+    pulled = pull_to_goal(objective, far)
 
     def end(d):
         return objective.final_free + np.einsum("ricd,rid->rc", objective.final_gain, d)

@@ -20,7 +20,8 @@ With the posterior objective (:mod:`locsec.control.posterior`) a decision after 
 warm-started: from the previous decision's shifted plan alone (solved once, without a trust
 radius) and its augmented-Lagrangian multipliers, with a stiffer initial penalty
 (:data:`POSTERIOR_PENALTY`); the first decision keeps the multi-start, with the Taylor starts'
-predicted end pulled back to within :data:`START_PULL` terminal radii of the goal.
+predicted end pulled back to within :data:`~locsec.control.multistart.START_PULL` terminal radii
+of the goal (:mod:`locsec.control.multistart`; the prediction: :mod:`locsec.control.prediction`).
 
 Arrival from the agent's own state: given ``own`` (the agent's own state estimate; the rollout
 passes it, :attr:`OptimalController.uses_own_state`), the terminal requirement and its default
@@ -43,17 +44,22 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.adversary import FilterState, ParticleFilter
+from locsec.adversary import FilterState
 from locsec.control.base import ControllerSettings, Decision
 from locsec.control.constrained import PLAN_TOL, constrain_plan, plan_violation
+from locsec.control.multistart import (
+    FEASIBLE,
+    plan_starts,
+    saved_multipliers,
+    solve_from_starts,
+    warm_multipliers,
+)
 from locsec.control.objective import WindowObjective
 from locsec.control.posterior import PosteriorObjective
-from locsec.control.solver import minimize_box, minimize_box_newton
-from locsec.core.resampling import systematic_points
+from locsec.control.prediction import belief_information, belief_samples, closed_loop
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.plant import Plant
-from locsec.models.policies import policy_jacobian
 
 __all__ = ["DEFAULT_NODE_CLEARANCE", "Belief", "OptimalController"]
 
@@ -62,34 +68,19 @@ Belief = Literal["point", "particles", "unscented"]
 Objective = Literal["det_j", "posterior"]
 Target = Literal["final", "mean"]
 
-#: Unscented transform in 4-D with kappa = 1/2: 9 sigma points of equal weight 1/9.
-_UT_KAPPA = 0.5
-#: A constraint counts as met within this violation (metres, m/s).
-_FEASIBLE = 1e-6
-#: Added to the clearance the optimiser enforces, so that a plan met to ``_FEASIBLE`` is still
+#: Added to the clearance the optimiser enforces, so that a plan met to ``FEASIBLE`` is still
 #: at least ``node_clearance`` from every node.
 _CLEARANCE_SLACK = 2e-6
 #: Re-linearisations of a state-feedback policy's closed loop at most.
 _RELINEARISE = 4
 #: The same for a wheeled robot (:mod:`locsec.models.vehicles`), whose prediction is nonlinear.
 _RELINEARISE_ROBOT = 12
-#: Trust radius of the first Newton step of the trust-region starts (m/s^2).
-_TRUST_RADIUS = 0.5
 #: Default clearance from every node of a planned position, metres.
 DEFAULT_NODE_CLEARANCE = 0.25
 #: The posterior objective's initial augmented-Lagrangian penalty (det J's: the objective's
 #: default 10). With its exact Hessian the stiffer start costs the Newton solver little and
 #: meets the terminal requirement in 3-4 multiplier rounds instead of 8-10.
 POSTERIOR_PENALTY = 100.0
-#: With the posterior objective and a terminal requirement, a Taylor start whose predicted end is
-#: farther than this many terminal radii from the goal is pulled back to that distance by the
-#: least change of the deltas. (From far out, the Newton steps first shrink the quartic terminal
-#: penalty by a third each, for some ten iterations; the pulled-back starts reach the same
-#: optima on the letter's runs, see benchmarks/bench_posterior.py.)
-START_PULL = 3.0
-#: With a secrecy target, the first decision's starts besides the origin: the least-norm step
-#: that meets the linearised targets times these (then pulled back to the goal).
-TARGET_START_SCALES = (3.0, 10.0, 30.0, 100.0)
 #: With ``own`` given, the terminal radius is planned less this many standard deviations of the
 #: disturbance after the last decision that moves ``p_T`` (see :meth:`terminal_margin`).
 ARRIVAL_SIGMAS = 3.0
@@ -240,71 +231,14 @@ class OptimalController:
     def _closed_loop(
         self, plant: Plant, t: int, x_ce: FloatArray, nominal: FloatArray, deltas: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """The closed loop ``u_k = pi(x_k) + delta_k`` predicted from ``x_ce`` to the mission end.
-
-        ``u_t = nominal + delta_t`` (the nominal input of this step is given); later inputs are
-        the policy's reaction to the predicted state. Returns the states ``(R, L+1, 4)``, their
-        sensitivities ``d x_{t+k} / d delta_{t+i}`` ``(R, L+1, W, 4, 2)`` and the transitions
-        ``d x_{t+k} / d x_t`` ``(R, L+1, 4, 4)``, linearised along this path (exact for an
-        open-loop or affine policy).
-        """
-        dyn, runs = plant.dynamics, x_ce.shape[0]
-        linear = isinstance(dyn, DoubleIntegrator)
-        if not linear and not hasattr(dyn, "input_jacobian"):
-            raise ValidationError(
-                "dynamics",
-                type(dyn).__name__,
-                f"the {self.name!r} controller needs the dynamics' state and input Jacobians",
-            )
-        steps_left, window = plant.steps - t, deltas.shape[1]
-        states = np.empty((runs, steps_left + 1, 4))
-        sens = np.zeros((runs, steps_left + 1, window, 4, 2))
-        trans = np.empty((runs, steps_left + 1, 4, 4))
-        states[:, 0] = x_ce
-        trans[:, 0] = np.eye(4)
-        for k in range(steps_left):
-            x_k = states[:, k]
-            pi = nominal if k == 0 else plant.policy(t + k, x_k)
-            u = pi + deltas[:, k] if k < window else pi
-            if linear:  # eq. (2): a and b are constant
-                a, b = np.broadcast_to(dyn.a, (runs, 4, 4)), dyn.b
-            else:  # a wheeled robot (footnote 2): linearised along this path
-                a, b = dyn.state_jacobian(x_k, u), dyn.input_jacobian(x_k, u)
-            # The policy reacts to the predicted state from the next step on.
-            phi = a if k == 0 else a + b @ policy_jacobian(plant.policy, t + k, x_k)
-            states[:, k + 1] = dyn.step(x_k, u)
-            sens[:, k + 1] = np.einsum("rab,rwbc->rwac", phi, sens[:, k])
-            if k < window:
-                sens[:, k + 1, k] += b
-            trans[:, k + 1] = phi @ trans[:, k]
-        return states, sens, trans
+        """:func:`locsec.control.prediction.closed_loop` for this controller."""
+        return closed_loop(plant, t, x_ce, nominal, deltas, self.name)
 
     def _samples(
         self, x_ce: FloatArray, belief: FilterState | None, rng: np.random.Generator
     ) -> tuple[FloatArray, FloatArray]:
-        """Belief samples ``(R, M, 4)`` and their weights ``(R, M)``."""
-        runs = x_ce.shape[0]
-        if self.belief == "point":
-            return x_ce[:, None, :], np.ones((runs, 1))
-        if belief is None:
-            raise ValidationError("belief", self.belief, "needs the emulated filter's particles")
-        weights = np.exp(belief.log_weights)
-        mean = np.matmul(weights[:, None, :], belief.particles)[:, 0]
-        if self.belief == "particles":
-            if weights.shape[1] <= self.samples:
-                samples, sample_w = belief.particles, weights
-            else:
-                idx = systematic_points(weights, self.samples, rng)
-                samples = np.take_along_axis(belief.particles, idx[..., None], axis=1)
-                sample_w = np.full(idx.shape, 1.0 / self.samples)
-            return samples + (x_ce - mean)[:, None, :], sample_w
-        cov = ParticleFilter.covariance(belief)  # with an RBPF's shared velocity covariance
-        eigval, eigvec = np.linalg.eigh(cov)
-        root = eigvec * np.sqrt(np.clip(eigval, 0.0, None) * (4 + _UT_KAPPA))[:, None, :]
-        offsets = np.concatenate(
-            [np.zeros((runs, 1, 4)), root.transpose(0, 2, 1), -root.transpose(0, 2, 1)], axis=1
-        )
-        return x_ce[:, None, :] + offsets, np.full((runs, 9), 1.0 / 9.0)
+        """:func:`locsec.control.prediction.belief_samples` of this controller's belief."""
+        return belief_samples(self.belief, self.samples, x_ce, belief, rng)
 
     def build_objective(
         self,
@@ -374,7 +308,7 @@ class OptimalController:
             objective = PosteriorObjective(
                 *args,
                 **common,
-                info0=_belief_information(belief),
+                info0=belief_information(belief),
                 first_position=states[:, 1, :2],
                 transition=plant.dynamics.a,
                 process_noise=np.asarray(plant.dynamics.q, dtype=float),
@@ -566,11 +500,11 @@ class OptimalController:
         warm = self.objective == "posterior" and previous is not None and self.solver != "ipopt"
         if warm:
             starts = starts[:1]
-            _warm_multipliers(objective, memory.get("multipliers"))
+            warm_multipliers(objective, memory.get("multipliers"))
         found: dict[str, Any] = {}
         delta, _, converged, stuck = self.solve(objective, starts, single=warm, found=found)
         if self.objective == "posterior" and "objective" in found:
-            memory["multipliers"] = _multipliers(found["objective"])
+            memory["multipliers"] = saved_multipliers(found["objective"])
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
@@ -619,44 +553,17 @@ class OptimalController:
             met = np.ones(runs, bool)
             if getattr(objective, "has_targets", False):
                 gap = objective.target_constraints(delta, np.arange(runs))
-                met = gap.max(axis=1) <= _FEASIBLE
+                met = gap.max(axis=1) <= FEASIBLE
             memory["target_met"] = met
         return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 
     def _starts(
         self, objective: WindowObjective, previous: FloatArray | None, runs: int, window: int
     ) -> FloatArray:
-        """Starting points ``(5, R, W, 2)``: the shifted previous solution, the origin, and the
-        Taylor step (the minimiser of the linearised objective in the box) scaled by 1, 1/2, 2.
-
-        The problem is not convex; a few starts, solved together, find better local optima.
-        With the posterior objective: no shifted start without a previous solution (it would be
-        the origin again), and with a terminal requirement the Taylor starts' ends pulled back
-        to within :data:`START_PULL` radii of the goal.
-        """
-        zero = np.zeros((runs, window, 2))
-        _, grad0 = objective(zero.reshape(runs, -1), np.arange(runs))
-        d_max = self.settings.d_max
-        taylor = -0.5 * grad0.reshape(runs, window, 2)
-        shifted = zero.copy()
-        if previous is not None and previous.shape[1] > 1:
-            keep = min(window, previous.shape[1] - 1)
-            shifted[:, :keep] = previous[:, 1 : keep + 1]
-        scaled = [np.clip(f * taylor, -d_max, d_max) for f in (1.0, 0.5, 2.0)]
-        if self.objective != "posterior":
-            return np.stack([shifted, zero, *scaled])
-        if getattr(objective, "has_targets", False):
-            # Least effort: along the targeted bounds' gradients, from the least-norm step that
-            # meets the linearised targets to far beyond it (the far starts, pulled back to
-            # the goal, find the basins the alpha controller's long Taylor steps find).
-            value, grads = objective.target_gradients(zero, np.arange(runs))
-            short = np.maximum(objective.bound_targets - value, 0.0)
-            norm = np.maximum(np.sum(grads * grads, axis=(2, 3)), 1e-300)
-            step = np.einsum("rg,rgwc->rwc", short / norm, grads)
-            scaled = [np.clip(f * step, -d_max, d_max) for f in TARGET_START_SCALES]
-        if objective.has_terminal:
-            scaled = [np.clip(_pull_to_goal(objective, s), -d_max, d_max) for s in scaled]
-        return np.stack([*([] if previous is None else [shifted]), zero, *scaled])
+        """:func:`locsec.control.multistart.plan_starts` for this controller."""
+        return plan_starts(
+            objective, previous, runs, window, self.settings.d_max, self.objective == "posterior"
+        )
 
     def solve(
         self,
@@ -665,169 +572,17 @@ class OptimalController:
         single: bool = False,
         found: dict[str, Any] | None = None,
     ) -> tuple[FloatArray, ...]:
-        """Solve from every start (all runs at once); keep each run's best feasible point.
-
-        Returns the deltas ``(R, W, 2)``, the objective values, and per run whether the kept
-        point converged (optimality measure below ``tol`` and every constraint met to 1e-6)
-        and whether its line search got stuck. The Newton solver solves every start twice,
-        with a trust radius on its first step and without; ``single``: once, without (a warm
-        start near its optimum). With constraints, ``found["objective"]`` is set to the
-        problem of the kept points (their multipliers and penalties).
+        """Solve from every start (all runs at once) with this controller's solver and limits;
+        keep each run's best feasible point (:func:`locsec.control.multistart.solve_from_starts`).
         """
-        if self.solver == "newton" and not single:
-            # Every start twice: with a trust radius on the Newton step and without. Neither
-            # finds the better local optimum everywhere (a far first step can jump basins).
-            starts = np.concatenate([starts, starts])
-        n_starts, runs, window, _ = starts.shape
-        if self.solver == "ipopt":
-            from locsec.control.nlp import solve_ipopt
-
-            delta, value, ok = solve_ipopt(
-                objective, starts, self.settings.d_max, max_iter=self.max_iter * 5
-            )
-            # IPOPT's own success is not enough: the constraints must hold to our tolerance.
-            ok = ok & (objective.violation(delta) <= _FEASIBLE)
-            return delta, value, ok, np.zeros(runs, bool)
-        stacked = objective.tile(n_starts)
-        x = starts.reshape(n_starts * runs, window * 2).copy()
-        if not single and getattr(stacked, "has_targets", False):
-            # A cold least-effort problem: each start's first-order target multipliers.
-            stacked.estimate_target_multipliers(starts.reshape(-1, window, 2))
-        d_max = self.settings.d_max
-        # Newton: the first half of the (doubled) starts with a trust radius, the second without.
-        trust = np.repeat([_TRUST_RADIUS, np.inf], x.shape[0] // 2)
-        if single:
-            trust = np.full(x.shape[0], np.inf)
-        converged = np.zeros(x.shape[0], bool)
-        stuck = np.zeros(x.shape[0], bool)
-
-        def run(rows: NDArray[np.intp]) -> None:
-            """Solve the given rows from their current points; every row on its own."""
-            if self.solver == "newton":
-                result = minimize_box_newton(
-                    stacked,
-                    stacked.hessian,
-                    x[rows],
-                    -d_max,
-                    d_max,
-                    self.max_iter,
-                    self.tol,
-                    trust=trust[rows],
-                    rows=rows,
-                )
-            else:
-                result = minimize_box(
-                    stacked, x[rows], -d_max, d_max, self.max_iter, self.tol, rows=rows
-                )
-            x[rows], converged[rows], stuck[rows] = result.x, result.converged, result.stuck
-
-        run(np.arange(x.shape[0]))
-        complementarity = np.zeros(x.shape[0])
-        if stacked.has_constraints:
-            complementarity = stacked.complementarity(x.reshape(-1, window, 2))
-            previous = np.full(x.shape[0], np.inf)
-            done = np.zeros(x.shape[0], bool)
-            for _ in range(self.max_rounds):
-                violation = stacked.update_multipliers(x.reshape(-1, window, 2))
-                measure = np.maximum(violation, complementarity)
-                # A row that meets the measure is finished: it is not solved again, so its
-                # result does not depend on the other rows of the batch.
-                done |= measure <= _FEASIBLE
-                if done.all():
-                    break
-                # Raise the penalty only of the rows whose measure did not fall enough.
-                slow = ~done & (measure > 0.25 * previous)
-                stacked.penalty = np.where(slow, 4.0 * stacked.penalty, stacked.penalty)
-                previous = measure
-                pending = np.flatnonzero(~done)
-                run(pending)
-                complementarity[pending] = stacked.complementarity(
-                    x[pending].reshape(-1, window, 2), pending
-                )
-        violation = stacked.violation(x.reshape(-1, window, 2))
-        delta = x.reshape(n_starts, runs, window, 2)
-        rows = np.arange(n_starts * runs)
-        value = stacked.value(delta.reshape(-1, window, 2), rows)
-        # Rank: feasible first, then by objective.
-        score = np.where(violation > _FEASIBLE, np.inf, value).reshape(n_starts, runs)
-        score = np.where(np.isinf(score).all(axis=0), violation.reshape(n_starts, runs), score)
-        best = np.argmin(score, axis=0)
-        pick = (best, np.arange(runs))
-        kkt = np.maximum(violation, complementarity) <= _FEASIBLE
-        ok = (converged & kkt).reshape(n_starts, runs)[pick]
-        if found is not None and stacked.has_constraints:
-            found["objective"] = stacked.take(best * runs + np.arange(runs))
-        return (
-            delta[pick],
-            value.reshape(n_starts, runs)[pick],
-            ok,
-            stuck.reshape(n_starts, runs)[pick],
+        return solve_from_starts(
+            objective,
+            starts,
+            self.solver,
+            self.settings.d_max,
+            self.max_iter,
+            self.tol,
+            self.max_rounds,
+            single,
+            found,
         )
-
-
-def _pull_to_goal(objective: Any, delta: FloatArray) -> FloatArray:
-    """``delta`` ``(R, W, 2)`` changed least (in norm) so that its linearised final position is
-    within :data:`START_PULL` terminal radii of the goal (unchanged where it is, or where the
-    window does not move the final position)."""
-    runs = delta.shape[0]
-    gain = objective.final_gain.transpose(0, 2, 1, 3).reshape(runs, 2, -1)  # (R, 2, 2W)
-    flat = delta.reshape(runs, -1)
-    goal = np.broadcast_to(objective.goal, objective.final_free.shape)
-    end = objective.final_free - goal + np.einsum("rcn,rn->rc", gain, flat)
-    norm = np.linalg.norm(end, axis=-1, keepdims=True)
-    reach = START_PULL * objective.radius
-    want = np.where(norm > reach, end * (reach / np.maximum(norm, 1e-300)), end)
-    gram = gain @ gain.transpose(0, 2, 1)
-    det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] * gram[:, 1, 0]
-    ok = det > 1e-12 * np.maximum(1.0, np.trace(gram, axis1=1, axis2=2)) ** 2
-    gram[~ok] = np.eye(2)
-    step = np.linalg.solve(gram, (want - end)[..., None])
-    flat = flat + np.where(ok[:, None], (gain.transpose(0, 2, 1) @ step)[..., 0], 0.0)
-    return flat.reshape(delta.shape)
-
-
-#: The window objective's multiplier fields a posterior decision carries to the next one.
-_MULTIPLIERS = (
-    "speed_multipliers",
-    "terminal_multipliers",
-    "clearance_multipliers",
-    "bound_multipliers",
-)
-
-
-def _multipliers(objective: Any) -> dict[str, FloatArray]:
-    """The kept points' multipliers (of the window objective's own constraints)."""
-    base = getattr(objective, "base", objective)  # a plan-constrained problem: its base's
-    saved = {k: getattr(base, k, None) for k in _MULTIPLIERS}
-    return {k: np.array(v) for k, v in saved.items() if v is not None}
-
-
-def _warm_multipliers(objective: Any, saved: dict[str, FloatArray] | None) -> None:
-    """Start ``objective``'s multipliers from the previous decision's: one step on, the
-    per-step ones shifted like the plan (the window's new last step starts at zero)."""
-    base = getattr(objective, "base", objective)
-    for key, value in (saved or {}).items():
-        current = getattr(base, key, None)
-        if current is None:
-            continue
-        if key in ("speed_multipliers", "clearance_multipliers"):  # one entry per planned step
-            shifted = np.zeros_like(current)
-            keep = min(current.shape[1], value.shape[1] - 1)
-            shifted[:, :keep] = value[:, 1 : keep + 1]
-            value = shifted
-        if value.shape == current.shape:
-            setattr(base, key, value.copy())
-
-
-def _belief_information(belief: FilterState | None) -> FloatArray:
-    """The agent's belief of the adversary's information ``J_t``: the inverse covariance of the
-    emulated filter's weighted particles ``(R, 4, 4)`` (regularised where they collapse; a
-    Rao-Blackwellised belief adds its velocity covariance, see ``ParticleFilter.covariance``)."""
-    if belief is None:
-        raise ValidationError(
-            "objective", "posterior", "needs the emulated filter's particles (a belief)"
-        )
-    cov = ParticleFilter.covariance(belief)
-    floor = 1e-12 * np.maximum(1.0, np.trace(cov, axis1=1, axis2=2))
-    cov = cov + floor[:, None, None] * np.eye(4)
-    return np.linalg.inv(cov)
