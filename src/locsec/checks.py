@@ -86,7 +86,7 @@ _REAL_TYPES = (int, float, np.integer, np.floating)
 _F64 = np.dtype(np.float64)
 
 
-def _first_bad(arr: NDArray[Any], bad: NDArray[np.bool_]) -> tuple[str, object]:
+def _first_bad(arr: NDArray[Any], bad: NDArray[np.bool_]) -> tuple[str, Any]:
     """Index suffix ``"[i][j]"`` and value of the first True entry of ``bad``."""
     where = tuple(int(i) for i in np.argwhere(bad)[0])
     return "".join(f"[{i}]" for i in where), arr[where].item()

@@ -123,8 +123,12 @@ class ControllerSettings:
 class Controller(Protocol):
     """A secrecy controller: ``delta_t`` from the certainty-equivalent state, batched over runs."""
 
-    name: str
-    settings: ControllerSettings
+    # Read-only in the protocol: the controllers are frozen dataclasses.
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def settings(self) -> ControllerSettings: ...
 
     def decide(
         self,

@@ -65,7 +65,7 @@ where it exceeds :data:`PLAN_TOL`. (The polygon rows imply the exact norm bounds
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -129,7 +129,12 @@ class PlanConstrainedObjective:
     multipliers: FloatArray | None = None
 
     #: Fields with one entry per run (besides ``base``'s).
-    PER_RUN = ("fixed", "linear_offset", "linear_jacobian", "multipliers")
+    PER_RUN: ClassVar[tuple[str, ...]] = (
+        "fixed",
+        "linear_offset",
+        "linear_jacobian",
+        "multipliers",
+    )
 
     def __post_init__(self) -> None:
         if self.multipliers is None:
@@ -157,7 +162,7 @@ class PlanConstrainedObjective:
         return bool(self.base.has_constraints or self.n_plan_constraints > 0)
 
     @property
-    def penalty(self) -> FloatArray:
+    def penalty(self) -> float | FloatArray:
         return self.base.penalty
 
     @penalty.setter
@@ -215,7 +220,7 @@ class PlanConstrainedObjective:
         gain = pos_gain[sel]
         # A zone row of step k: the sum over the three positions p_{t+k+j}, j = 0, 1, 2.
         zone_grad = cons.zone_grad[sel]
-        zone_jac = sum(np.matmul(zone_grad[..., j, :], gain[:, j : j + k]) for j in range(3))
+        zone_jac: Any = sum(np.matmul(zone_grad[..., j, :], gain[:, j : j + k]) for j in range(3))
         jac = np.concatenate(
             [zone_jac.reshape(sel.size, n_zone, n), self.linear_jacobian[rows[sel]]], axis=1
         )
@@ -280,7 +285,9 @@ class PlanConstrainedObjective:
 
     def tile(self, copies: int) -> PlanConstrainedObjective:
         """The same problem repeated ``copies`` times along the run axis."""
-        fields = {k: np.concatenate([getattr(self, k)] * copies) for k in self.PER_RUN}
+        fields: dict[str, Any] = {
+            k: np.concatenate([getattr(self, k)] * copies) for k in self.PER_RUN
+        }
         return replace(self, base=self.base.tile(copies), **fields)
 
 

@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective
 from locsec.control.solver import minimize_box, minimize_box_newton
 
 __all__ = [
@@ -47,7 +46,7 @@ TARGET_START_SCALES = (3.0, 10.0, 30.0, 100.0)
 
 
 def plan_starts(
-    objective: WindowObjective,
+    objective: Any,  # a WindowObjective, PosteriorObjective or PlanConstrainedObjective
     previous: FloatArray | None,
     runs: int,
     window: int,
@@ -87,7 +86,7 @@ def plan_starts(
 
 
 def solve_from_starts(
-    objective: WindowObjective,
+    objective: Any,  # as plan_starts'
     starts: FloatArray,
     solver: str = "newton",
     d_max: float = 1.0,
@@ -96,7 +95,7 @@ def solve_from_starts(
     max_rounds: int = 12,
     single: bool = False,
     found: dict[str, Any] | None = None,
-) -> tuple[FloatArray, ...]:
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
     """Solve from every start (all runs at once); keep each run's best feasible point.
 
     Returns the deltas ``(R, W, 2)``, the objective values, and per run whether the kept

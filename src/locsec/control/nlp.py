@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective
 from locsec.errors import LocsecError
 
 __all__ = [
@@ -131,7 +130,7 @@ def _posterior_term(
 
 
 def solve_ipopt(
-    objective: WindowObjective,
+    objective: Any,  # a WindowObjective or PosteriorObjective (duck-typed)
     starts: FloatArray,
     d_max: float = np.inf,
     tol: float = 1e-10,

@@ -26,6 +26,7 @@ coinciding node and jumps (see :mod:`locsec.core.fisher`).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -208,7 +209,7 @@ class WindowObjective:
         """The worst node set's window cost ``M_q(S_1 .. S_K)``, ``S_k = sum_m w_m sum_t
         det J_k(p_t)`` (one true node set for the whole window: the power mean of the members'
         window costs, not of each position's), with its gradient (and Hessian) in the deltas."""
-        net = self.network
+        net: Any = self.network  # a NetworkEnsemble in worst mode (see _worst)
         pos = self.positions(delta, rows)
         weights, gain = self.sample_weights[rows], self.gain[rows]
         members = net.members
@@ -424,7 +425,7 @@ class WindowObjective:
             out = np.maximum(out, gap.max(axis=1, initial=0.0))
         return out
 
-    def update_multipliers(self, delta: FloatArray) -> float:
+    def update_multipliers(self, delta: FloatArray) -> FloatArray:
         """One augmented-Lagrangian multiplier update; returns each row's violation."""
         rows = np.arange(delta.shape[0])
         speed, terminal, clear = self.constraint_values(delta, rows)
@@ -444,7 +445,7 @@ class WindowObjective:
         return np.broadcast_to(np.asarray(self.penalty, dtype=float), (self.gain.shape[0],))[rows]
 
     #: Fields with one entry per run (tiled by :meth:`tile`).
-    PER_RUN = (
+    PER_RUN: ClassVar[tuple[str, ...]] = (
         "free_positions",
         "sample_weights",
         "gain",
@@ -460,7 +461,7 @@ class WindowObjective:
         "clearance_multipliers",
     )
 
-    def _per_run_arrays(self) -> dict[str, FloatArray]:
+    def _per_run_arrays(self) -> dict[str, Any]:
         """Every per-run field as an array with one leading entry per run."""
         n = self.free_positions.shape[0]
         arrays = {}
@@ -483,4 +484,5 @@ class WindowObjective:
     def tile(self, copies: int) -> WindowObjective:
         """The same problem repeated ``copies`` times along the run axis (one copy per start)."""
         arrays = self._per_run_arrays()
-        return replace(self, **{k: np.concatenate([v] * copies) for k, v in arrays.items()})
+        tiled: dict[str, Any] = {k: np.concatenate([v] * copies) for k, v in arrays.items()}
+        return replace(self, **tiled)

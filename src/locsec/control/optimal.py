@@ -39,7 +39,7 @@ target, an inequality constraint of the augmented Lagrangian (:mod:`locsec.contr
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -253,8 +253,10 @@ class OptimalController:
         samples: tuple[FloatArray, FloatArray] | None = None,
         own: FloatArray | None = None,
         bound_reference: FloatArray | None = None,
-    ) -> WindowObjective:
-        """The windowed problem of step ``t`` for every run (see :mod:`.objective`).
+    ) -> Any:
+        """The windowed problem of step ``t`` for every run (see :mod:`.objective`): a
+        :class:`WindowObjective`, a :class:`PosteriorObjective`, or either inside a
+        :class:`~locsec.control.constrained.PlanConstrainedObjective` (the safety constraints).
 
         The closed-loop prediction is linearised along the path of the ``reference`` deltas
         ``(R, W, 2)`` (default: zero, the nominal prediction). ``samples`` (the belief samples
@@ -291,20 +293,28 @@ class OptimalController:
             "plan_free": plan_free,
             "clearance": self.node_clearance + _CLEARANCE_SLACK if self.node_clearance > 0 else 0.0,
         }
+        # (rii as Any: objective.py and posterior.py are checked without strict Optional)
         args = (
             plan_free[:, None] + offsets,
             weights,
             gain,
             plant.network.nodes,
-            plant.network.rii,
+            cast(Any, plant.network.rii),
             0.0 if self.has_target else float(self.settings.alpha),  # a target: least effort
         )
+        objective: WindowObjective
         if self.objective == "posterior":
             n_pos = plan_free.shape[1]
             target = np.zeros(n_pos)
             if n_pos:
                 target[:] = 1.0 / n_pos if self.target == "mean" else 0.0
                 target[-1] = 1.0 if self.target == "final" else target[-1]
+            # (Any as above)
+            meas_info: Any = (
+                None
+                if plant.network.sigma is None
+                else 1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2
+            )
             objective = PosteriorObjective(
                 *args,
                 **common,
@@ -312,9 +322,7 @@ class OptimalController:
                 first_position=states[:, 1, :2],
                 transition=plant.dynamics.a,
                 process_noise=np.asarray(plant.dynamics.q, dtype=float),
-                meas_info=None
-                if plant.network.sigma is None
-                else 1.0 / np.asarray(plant.network.sigma, dtype=float) ** 2,
+                meas_info=meas_info,
                 target_weights=target,
             )
             if self.has_target and n_pos:
@@ -540,8 +548,8 @@ class OptimalController:
             starts = self._starts(
                 part, None if previous is None else previous[sub], sub.size, window
             )
-            found = self.solve(part, np.concatenate([delta[sub][None], starts]))
-            delta[sub], converged[sub], stuck[sub] = found[0], found[2], found[3]
+            again = self.solve(part, np.concatenate([delta[sub][None], starts]))
+            delta[sub], converged[sub], stuck[sub] = again[0], again[2], again[3]
         if self._plans_safety(plant):
             # The independent check: every planned step's exact constraints on the closed loop.
             broken = plan_violation(
@@ -558,7 +566,7 @@ class OptimalController:
         return Decision(delta[:, 0].copy(), memory, converged, plan, stuck)
 
     def _starts(
-        self, objective: WindowObjective, previous: FloatArray | None, runs: int, window: int
+        self, objective: Any, previous: FloatArray | None, runs: int, window: int
     ) -> FloatArray:
         """:func:`locsec.control.multistart.plan_starts` for this controller."""
         return plan_starts(
@@ -567,11 +575,11 @@ class OptimalController:
 
     def solve(
         self,
-        objective: WindowObjective,
+        objective: Any,
         starts: FloatArray,
         single: bool = False,
         found: dict[str, Any] | None = None,
-    ) -> tuple[FloatArray, ...]:
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
         """Solve from every start (all runs at once) with this controller's solver and limits;
         keep each run's best feasible point (:func:`locsec.control.multistart.solve_from_starts`).
         """

@@ -60,7 +60,7 @@ instead: best effort, ``min effort - TARGET_PRICE_MAX g``, and not converged.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -170,7 +170,7 @@ class PosteriorObjective(WindowObjective):
     bound_multipliers: FloatArray | None = None
     bound_priced: NDArray[np.bool_] | None = None
 
-    PER_RUN = (
+    PER_RUN: ClassVar[tuple[str, ...]] = (
         *WindowObjective.PER_RUN,
         "info0",
         "first_position",

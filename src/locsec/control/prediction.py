@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -45,7 +47,8 @@ def closed_loop(
     ``d x_{t+k} / d x_t`` ``(R, L+1, 4, 4)``, linearised along this path (exact for an
     open-loop or affine policy).
     """
-    dyn, runs = plant.dynamics, x_ce.shape[0]
+    dyn: Any = plant.dynamics  # eq. (2), or a wheeled robot with its Jacobians
+    runs = x_ce.shape[0]
     linear = isinstance(dyn, DoubleIntegrator)
     if not linear and not hasattr(dyn, "input_jacobian"):
         raise ValidationError(

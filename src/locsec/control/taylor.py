@@ -176,7 +176,8 @@ class TaylorController:
         if not net.plain:  # sensor models: the network's gradient (the same step, P2 (13))
             z = net.grad_det_fim_unchecked(as_points("predicted_position", p_pred))
             return Decision(_clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX)))
-        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)
+        # (a range network's rii is set: Network.plain)
+        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)  # type: ignore[arg-type]
         return Decision(delta)
 
     def _decide_through_jacobian(

@@ -41,6 +41,7 @@ derivatives never return an infinite value; the criteria are ``inf`` where ``J``
 from __future__ import annotations
 
 import math
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -87,7 +88,9 @@ _F64 = np.dtype(np.float64)
 
 
 # -- argument checks (public boundary) -------------------------------------------------------
-def _checked(p: ArrayLike, nodes: ArrayLike, rii: ArrayLike) -> tuple[FloatArray, ...]:
+def _checked(
+    p: ArrayLike, nodes: ArrayLike, rii: ArrayLike
+) -> tuple[FloatArray, FloatArray, float | FloatArray]:
     """Validated ``p (..., 2)``, ``nodes (S, 2)`` and ``rii`` (float or ``(S,)``)."""
     nodes_arr = as_nodes("nodes", nodes)
     p_arr = as_points("p", p)
@@ -162,7 +165,7 @@ def _looped(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple 
 
 def _node_terms(
     px: FloatArray, py: FloatArray, sc: Scale, qx: float, qy: float, lam: float
-) -> tuple[FloatArray, ...]:
+) -> tuple[Any, ...]:
     """One node's ``dx, dy, d2, lam_eff`` over contiguous position arrays (on-node: weight 0)."""
     dx = qx - px
     dy = qy - py
@@ -176,7 +179,7 @@ def _node_terms(
     return dx, dy, d2, weight
 
 
-def _sums_looped(p: FloatArray, nodes: list, lam: list) -> tuple[FloatArray, ...]:
+def _sums_looped(p: FloatArray, nodes: list, lam: list) -> tuple[Any, ...]:
     # Flat contiguous copies: at least 1-d, whatever the leading shape (restored by callers).
     px = p[..., 0].reshape(-1).copy()
     py = p[..., 1].reshape(-1).copy()
@@ -207,7 +210,7 @@ def _node_blocks(nodes: FloatArray, rii: float | FloatArray) -> list[tuple[Float
     ]
 
 
-def _sums(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple[FloatArray, ...]:
+def _sums(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple[Any, ...]:
     """``Lambda, C, S`` by the fastest path: node by node, one broadcast, or node blocks."""
     looped = _looped(p, nodes, rii)
     if looped is not None:
@@ -358,9 +361,12 @@ def _grad_one(
         s_sum += lam * sin2
         terms.append((dx, dy, d2, cos2, sin2, lam))
     if total > 0.0 and total * total - (c_sum * c_sum + s_sum * s_sum) < _CANCEL * total * total:
-        grad = _principal(
-            np.array([[px, py]]), np.array(flat).reshape(-1, 2), np.array(lams), True
-        )[1]
+        grad = cast(
+            FloatArray,
+            _principal(np.array([[px, py]]), np.array(flat).reshape(-1, 2), np.array(lams), True)[
+                1
+            ],
+        )
         return float(grad[0, 0]), float(grad[0, 1])
     gx = gy = 0.0
     for dx, dy, d2, cos2, sin2, lam in terms:
@@ -507,12 +513,12 @@ def det_fim_bound(rii: ArrayLike, n_nodes: int | None = None) -> float:
             raise ValidationError("n_nodes", n_nodes, "must be an integer >= 0")
         if n_nodes > _MAX_BOUND_NODES:  # (10**400 nodes overflowed the float conversion)
             raise ValidationError("n_nodes", n_nodes, f"must be at most {_MAX_BOUND_NODES:g}")
-        total = as_rii("rii", rii, int(n_nodes)) * int(n_nodes)
+        total = float(as_rii("rii", rii, int(n_nodes))) * int(n_nodes)
     else:
         lam = as_array("rii", rii)
         if lam.ndim != 1:
             raise ValidationError("rii", rii, f"must have shape (S,), got {lam.shape}")
-        total = float(as_rii("rii", lam, lam.shape[0]).sum())
+        total = float(np.sum(as_rii("rii", lam, lam.shape[0])))
     return 0.25 * total * total
 
 

@@ -83,7 +83,7 @@ class Scale(NamedTuple):
     thr2: float | FloatArray
 
 
-def length_scale(p: FloatArray, nodes: FloatArray, lead: tuple[int, ...] = (None,)) -> Scale:
+def length_scale(p: FloatArray, nodes: FloatArray, lead: tuple[None, ...] = (None,)) -> Scale:
     """The length scale of each position; ``lead`` indexes ``1 / s`` to broadcast over nodes.
 
     When every ``1 / s`` lies in ``[2**-64, 2**64]`` the kernels skip the scaling: multiplying by
@@ -95,8 +95,9 @@ def length_scale(p: FloatArray, nodes: FloatArray, lead: tuple[int, ...] = (None
     if inv_s.size == 0 or (
         float(inv_s.min()) >= UNSCALED_MIN and float(inv_s.max()) <= UNSCALED_MAX
     ):
-        return Scale(None, (COINCIDENT2 / (inv_s * inv_s))[(..., *lead)])
-    return Scale(inv_s[(..., *lead)], COINCIDENT2)
+        # (NumPy's stubs reject an (Ellipsis, None) index: hence the two ignores)
+        return Scale(None, (COINCIDENT2 / (inv_s * inv_s))[(..., *lead)])  # type: ignore[arg-type]
+    return Scale(inv_s[(..., *lead)], COINCIDENT2)  # type: ignore[arg-type]
 
 
 def inverse_scale_one(px: float, py: float, q_abs: float) -> float:

@@ -60,7 +60,7 @@ steps, vectorised over runs).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from numpy.linalg import LinAlgError
@@ -151,7 +151,7 @@ def _prior_covariance(prior_std: ArrayLike | None, prior_cov: ArrayLike | None) 
             why = "must be a finite number" if not np.isfinite(std[i]) else "must be > 0"
             raise ValidationError(f"prior_std[{i}]", float(std[i]), why)
         return np.diag(std * std)
-    return _spd("prior_cov", prior_cov)
+    return _spd("prior_cov", cast(ArrayLike, prior_cov))  # given: exactly one is (above)
 
 
 def _spd(name: str, value: ArrayLike) -> FloatArray:

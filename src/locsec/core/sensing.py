@@ -363,16 +363,17 @@ def range_std(d: FloatArray, sigma: ArrayLike, exponent: ArrayLike, d0: ArrayLik
     exponent = np.asarray(exponent, dtype=float)
     if np.all(exponent == 0.0):
         return np.broadcast_to(np.asarray(sigma, dtype=float), d.shape).copy()
-    ratio = np.maximum(d / d0, DISTANCE_FLOOR)
+    ratio = np.maximum(d / np.asarray(d0, dtype=float), DISTANCE_FLOOR)
     return sigma * ratio ** (0.5 * exponent)
 
 
 def rss_mean(d: FloatArray, p0: ArrayLike, exponent: ArrayLike, d0: ArrayLike) -> FloatArray:
     """``p0 - 10 n log10(max(d / d0, floor))``."""
-    return p0 - 10.0 * np.asarray(exponent) * np.log10(np.maximum(d / d0, DISTANCE_FLOOR))
+    ratio = np.maximum(d / np.asarray(d0, dtype=float), DISTANCE_FLOOR)
+    return p0 - 10.0 * np.asarray(exponent) * np.log10(ratio)
 
 
 def gaussian_logpdf(resid: FloatArray, std: ArrayLike) -> FloatArray:
     """``log N(resid; 0, std^2)``."""
-    z = resid / std
+    z = resid / np.asarray(std, dtype=float)
     return -0.5 * z * z - np.log(std) - 0.5 * _LOG_2PI

@@ -108,8 +108,9 @@ def sensor_fim(
     if order >= 2:
         h_t, h_c, h_s = (np.zeros((n_pos, 2, 2)) for _ in range(3))
     v = np.zeros((n_groups, n_pos, 2))
-    dv = np.zeros((n_groups, n_pos, 2, 2)) if order >= 1 else None  # [c, e]
-    d2v = np.zeros((n_groups, n_pos, 2, 2, 2)) if order >= 2 else None  # [c, e, f]
+    # (Any: None where ``order`` does not ask for them, used only where it does)
+    dv: Any = np.zeros((n_groups, n_pos, 2, 2)) if order >= 1 else None  # [c, e]
+    d2v: Any = np.zeros((n_groups, n_pos, 2, 2, 2)) if order >= 2 else None  # [c, e, f]
     group_w = np.zeros((n_groups, n_nodes))
     for k, (idx, w) in enumerate(zip(groups.members, groups.weights, strict=True)):
         group_w[k, idx] = w
@@ -171,7 +172,7 @@ def sensor_fim(
             kxx, kxy, kyy = s2 * inv_d * inv_d, -c2 * inv_d * inv_d, -s2 * inv_d * inv_d
 
             geo = (ux, uy, gx, gy, kxx, kxy, kyy)
-            for h, parts in (
+            for h, sums in (
                 (h_t, _outer_sum(geo, d2t, dt * d, 0.0, 0.0)),
                 (
                     h_c,
@@ -186,10 +187,10 @@ def sensor_fim(
                     ),
                 ),
             ):
-                h[:, 0, 0] += parts[0]
-                h[:, 0, 1] += parts[1]
-                h[:, 1, 0] += parts[1]
-                h[:, 1, 1] += parts[2]
+                h[:, 0, 0] += sums[0]
+                h[:, 0, 1] += sums[1]
+                h[:, 1, 0] += sums[1]
+                h[:, 1, 1] += sums[2]
             if n_groups:
                 # d2v_c / dp_e dp_f
                 #   = -sum w (d_cf u_e + d_ef u_c + d_ce u_f - 3 u_c u_e u_f) / d^2

@@ -209,7 +209,8 @@ class NetworkMeasurement(NonLinearGaussianMeasurement):
     )
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
-        network = kwargs["network"] if "network" in kwargs else (args[0] if args else None)
+        # (Any: noise_std refuses what is not a Network, None included)
+        network: Any = kwargs["network"] if "network" in kwargs else (args[0] if args else None)
         if len(args) > 3 or kwargs.get("noise_covar") is not None:
             raise ValidationError("noise_covar", kwargs.get("noise_covar"), "is set by the network")
         # Stone Soup checks noise_covar in its __init__: derive it from the network first.

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -113,6 +113,19 @@ class Network:
     rii: NDArray[np.float64] | None = None
     sensors: Any = None
     plain: bool = field(init=False, default=True)
+
+    if TYPE_CHECKING:  # sensor networks' arrays, set by __post_init__ (not dataclass fields)
+        _a1: FloatArray = field(init=False, repr=False, compare=False)
+        _m: FloatArray = field(init=False, repr=False, compare=False)
+        _d0: FloatArray = field(init=False, repr=False, compare=False)
+        _a2: FloatArray = field(init=False, repr=False, compare=False)
+        _b2: FloatArray = field(init=False, repr=False, compare=False)
+        _code: NDArray[np.intp] = field(init=False, repr=False, compare=False)
+        _std: FloatArray = field(init=False, repr=False, compare=False)
+        _expo: FloatArray = field(init=False, repr=False, compare=False)
+        _p0: FloatArray = field(init=False, repr=False, compare=False)
+        _groups: TdoaGroups = field(init=False, repr=False, compare=False)
+        _coefficients: Coefficients = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         nodes = np.array(as_array("nodes", self.nodes))  # a strict conversion, then a copy

@@ -522,11 +522,12 @@ def mission_bound(
         for d in budgets:
             for target in goals:
                 answer = answers[(target, mode, d)]
-                ipopt_result = (
-                    reference_solver.solve(answer.problem, answer.starts, answer.solved.z)
-                    if reference_solver is not None and answer.problem is not None
-                    else None
-                )
+                ipopt_result = None
+                if reference_solver is not None and answer.problem is not None:
+                    assert answer.solved is not None  # every problem's answer was solved
+                    ipopt_result = reference_solver.solve(
+                        answer.problem, answer.starts, answer.solved.z
+                    )
                 points.append(
                     _point(
                         mission,
@@ -604,13 +605,14 @@ def _better_paths(
 ) -> dict[str, FloatArray]:
     """The other answers at ``key``'s budget whose paths (projected into its discs) do better
     on ``key``'s problem than its own answer, by name."""
-    own = answers[key]
+    problem, solved = answers[key].problem, answers[key].solved
+    assert problem is not None and solved is not None  # called for solved problems only
     out = {}
     for (target, mode, d), answer in answers.items():
         if d != key[2] or (target, mode) == key[:2]:
             continue
-        z = from_offsets(own.problem, answer.offsets)
-        if own.problem.value(z[None])[0] > own.solved.value * (1.0 + 1e-12):
+        z = from_offsets(problem, answer.offsets)
+        if problem.value(z[None])[0] > solved.value * (1.0 + 1e-12):
             out[f"{target} optimum" + ("" if mode is None else " with arrival")] = answer.offsets
     return out
 

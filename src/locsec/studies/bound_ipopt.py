@@ -62,7 +62,7 @@ class IpoptReference:
             px, py = state[0], state[1]
             fim = (
                 symbolic_range_fim(ca, px, py, net.nodes, info)
-                if net.plain
+                if info is not None  # a range network (net.plain)
                 else symbolic_network_fim(ca, px, py, net)
             )
             j = symbolic_information_step(ca, j, f, q, fim)
