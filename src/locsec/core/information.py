@@ -213,6 +213,8 @@ def covariance_recursion(
     """``P_t = J_t^{-1}`` for ``t = 0..T``, shape ``(R, T+1, 4, 4)`` (module docstring).
 
     ``meas`` ``(R, T, 2, 2)``: the position information of the measurements at ``t = 1..T``.
+    ``f`` is eq. (2)'s ``(4, 4)`` transition, or one ``(R, T, 4, 4)`` per run and step (a
+    wheeled robot linearised along its path: :func:`locsec.models.vehicles.linearised_pcrb`).
     ``p0`` may be singular (a prior std of 0), as may ``q``.
 
     The measurement update is done on a square root ``P = S S^T`` (a square-root information
@@ -230,7 +232,10 @@ def covariance_recursion(
     out[:, 0] = p
     roots = sqrt_2x2(meas)
     for t in range(steps):
-        p = f @ p @ f.T + q  # predict, eq. (2)
+        if f.ndim == 2:
+            p = f @ p @ f.T + q  # predict, eq. (2)
+        else:
+            p = f[:, t] @ p @ f[:, t].swapaxes(-1, -2) + q  # linearised along the path
         root = psd_root(0.5 * (p + p.swapaxes(-1, -2)))  # (R, 4, 4)
         g = roots[:, t] @ root[:, :N_POS, :]  # (R, 2, 4)
         _, sv, vt = np.linalg.svd(g, full_matrices=True)  # sv (R, 2), vt (R, 4, 4)

@@ -276,8 +276,12 @@ def linearised_pcrb(
     prior_std : array_like, shape (4,)
         Prior standard deviations on ``(p_x, p_y, theta, v)``.
     """
-    from locsec.core.information import N_POS, likelihood_information, position_rmse
-    from locsec.core.linalg import psd_root, sqrt_2x2
+    from locsec.core.information import (
+        N_POS,
+        covariance_recursion,
+        likelihood_information,
+        position_rmse,
+    )
 
     x = np.asarray(states, dtype=float)
     u = np.asarray(inputs, dtype=float)
@@ -288,23 +292,10 @@ def linearised_pcrb(
             "inputs", u.shape, f"must have shape {(x.shape[0], x.shape[1] - 1, 2)}"
         )
     std = np.asarray(prior_std, dtype=float)
-    runs, steps = u.shape[:2]
     f = dynamics.state_jacobian(x[:, :-1], u)  # (R, T, 4, 4)
-    roots = sqrt_2x2(likelihood_information(x[:, 1:, :N_POS], network))  # (R, T, 2, 2)
-    p = np.broadcast_to(np.diag(std * std), (runs, 4, 4)).copy()
-    out = np.empty((runs, steps + 1))
-    out[:, 0] = position_rmse(p)
-    for t in range(steps):
-        p = f[:, t] @ p @ f[:, t].swapaxes(-1, -2) + dynamics.q  # predict
-        root = psd_root(0.5 * (p + p.swapaxes(-1, -2)))
-        g = roots[:, t] @ root[:, :N_POS, :]
-        _, sv, vt = np.linalg.svd(g, full_matrices=True)
-        scale = np.ones((runs, 4))
-        scale[:, :N_POS] = 1.0 / np.sqrt(1.0 + sv * sv)
-        root = (root @ vt.swapaxes(-1, -2)) * scale[:, None, :]
-        p = root @ root.swapaxes(-1, -2)
-        out[:, t + 1] = position_rmse(p)
-    return out
+    meas = likelihood_information(x[:, 1:, :N_POS], network)  # (R, T, 2, 2)
+    # The posterior recursion of core.information, with the Jacobian of each step.
+    return position_rmse(covariance_recursion(meas, f, dynamics.q, np.diag(std * std)))
 
 
 @dataclass(frozen=True)
