@@ -21,7 +21,6 @@ STILL_LONG = {
     "locsec.cli": 1259,
     "locsec.config.scenario": 1856,
     "locsec.sim.rollout": 710,
-    "locsec.studies.bound": 1181,
 }
 
 
