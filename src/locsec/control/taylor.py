@@ -74,7 +74,7 @@ def taylor_delta(
     bound = min(d_max, FLOAT_MAX)
     p = as_array("predicted_position", predicted_position)
     try:
-        n_nodes = len(nodes)  # type: ignore[arg-type]
+        n_nodes = len(nodes)  # type: ignore[arg-type]  # any input: the except words it
     except TypeError:  # not a sequence: the node check below words the error
         n_nodes = 0
     if p.size == 2 and p.shape[-1:] == (2,) and n_nodes <= 64:

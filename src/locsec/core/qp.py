@@ -300,7 +300,7 @@ _Problem = tuple[
 
 def _take(prob: _Problem, idx: NDArray[np.intp]) -> _Problem:
     """The sub-problem of the runs ``idx``."""
-    return tuple(x[..., idx] for x in prob)  # type: ignore[return-value]
+    return tuple(x[..., idx] for x in prob)  # type: ignore[return-value]  # same 9 fields
 
 
 def _solve(c: FloatArray, a: FloatArray, b: FloatArray, lo: FloatArray, hi: FloatArray) -> QPResult:
@@ -317,7 +317,7 @@ def _solve(c: FloatArray, a: FloatArray, b: FloatArray, lo: FloatArray, hi: Floa
     for part in _chunks(runs, 4 * m + 8):
         ax, ay, b_unit = _unit_rows(a[part], b[part], part.start)
         prob = (c[part, 0], c[part, 1], ax, ay, b_unit, *near_lo[part].T, *near_hi[part].T)
-        dx, dy, bad, s_bad, act = _solve_chunk(prob)  # type: ignore[arg-type]
+        dx, dy, bad, s_bad, act = _solve_chunk(prob)  # type: ignore[arg-type]  # a _Problem
         delta[part, 0], delta[part, 1] = dx, dy
         infeasible[part], slack[part], active[part] = bad, s_bad, act.T
     bound = np.where(delta <= lo, -1, np.where(delta >= hi, 1, 0)).astype(np.int8)
@@ -455,7 +455,7 @@ def _nearest(
     dist[~valid] = np.inf
     least = dist.min(axis=0)
     bx, by, found = _first(valid & (dist == least), px, py)
-    return bx, by, found  # type: ignore[return-value]
+    return bx, by, found  # type: ignore[return-value]  # _first: a tuple of unions
 
 
 def _one_active(prob: _Problem, violated: BoolArray) -> tuple[FloatArray, FloatArray, BoolArray]:
@@ -671,7 +671,7 @@ def _minimax(
     worst[~ok] = np.inf
     least = worst.min(axis=0)
     bx, by, _ = _first(worst == least, px, py)
-    return bx, by, least  # type: ignore[return-value]
+    return bx, by, least  # type: ignore[return-value]  # _first: a tuple of unions
 
 
 def row_violation(delta: ArrayLike, A: ArrayLike, b: ArrayLike) -> FloatArray:
