@@ -17,12 +17,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "locsec"
 MAX_LINES = 700
 #: Modules still over the limit while the house is rebuilt, with their size at that time: they
 #: may only shrink, and this table must end empty (issue 20).
-STILL_LONG = {
-    "locsec.control.optimal": 833,
-    "locsec.core.fisher": 712,
-    "locsec.models.network": 781,
-    "locsec.studies.bound": 1181,
-}
+STILL_LONG: dict[str, int] = {}
 
 
 def _modules() -> dict[str, Path]:

@@ -74,7 +74,7 @@ def taylor_delta(
     bound = min(d_max, FLOAT_MAX)
     p = as_array("predicted_position", predicted_position)
     try:
-        n_nodes = len(nodes)  # type: ignore[arg-type]
+        n_nodes = len(nodes)  # type: ignore[arg-type]  # any input: the except words it
     except TypeError:  # not a sequence: the node check below words the error
         n_nodes = 0
     if p.size == 2 and p.shape[-1:] == (2,) and n_nodes <= 64:
@@ -176,7 +176,8 @@ class TaylorController:
         if not net.plain:  # sensor models: the network's gradient (the same step, P2 (13))
             z = net.grad_det_fim_unchecked(as_points("predicted_position", p_pred))
             return Decision(_clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX)))
-        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)
+        # (a range network's rii is set: Network.plain)
+        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)  # type: ignore[arg-type]
         return Decision(delta)
 
     def _decide_through_jacobian(
