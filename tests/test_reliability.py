@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import resource
@@ -252,15 +253,36 @@ def test_reproduce_is_byte_identical_for_the_same_seed(tmp_path):
 # -- signals --------------------------------------------------------------------------------
 
 
+def _wait_until_caught(pid: int, timeout: float = 60.0) -> None:
+    """Wait until process ``pid`` catches SIGTERM (its ``SigCgt`` mask in /proc): the moment
+    locsec's start-up handlers are in place (SIGINT's, then SIGTERM's; Python itself catches
+    SIGINT from the start, so that bit says nothing). Before it, the interpreter and the
+    package's first imports run, which no program can make answer a signal; a fixed delay
+    reached that moment only on an idle machine (a loaded 2-core machine took over 0.4 s to
+    get there, failing CI on noise)."""
+    sig = signal.SIGTERM
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                if line.startswith("SigCgt:") and int(line.split()[1], 16) >> (sig - 1) & 1:
+                    return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} did not install a handler for {sig} in {timeout} s")
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-@pytest.mark.parametrize("delay", [0.4, 2.5])
+@pytest.mark.parametrize("delay", [0.0, 2.5])
 def test_interrupt_at_start_up_or_while_computing_is_one_line(tmp_path, sig, code, delay):
+    """The signal as soon as locsec's code runs (0 s: while it still imports), or while it
+    computes (2.5 s later)."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "locsec", "reproduce", *LONG, "--out", str(tmp_path / "o")],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    _wait_until_caught(proc.pid)
     time.sleep(delay)
     proc.send_signal(sig)
     tic = time.perf_counter()

@@ -242,7 +242,7 @@ class Scenario(SpecModel):
                     [p.renamed(p.field.removeprefix("controller.")) for p in robot]
                 )
             settings = ControllerSettings(
-                alpha=spec.alpha if alpha is None else alpha,
+                alpha=self.controller_alpha(spec.alpha if alpha is None else alpha, name, merged),
                 d_max=spec.d_max,
                 certainty_equivalent=spec.certainty_equivalent,
                 nodes=spec.nodes,
@@ -260,6 +260,35 @@ class Scenario(SpecModel):
                 return make_controller(name, settings, **merged)
             except ValidationError as exc:
                 raise option_error(exc, name, merged) from None
+
+    def controller_alpha(
+        self, alpha: float, name: str | None = None, options: dict[str, Any] | None = None
+    ) -> float:
+        """The alpha a controller gets (m^4): ``alpha`` itself, or with ``controller.alpha_scale
+        = "nominal"`` ``alpha / mean_t det J(p^n_t)`` over the nominal policy's noise-free path
+        (t = 1..T, :func:`locsec.models.mission.nominal_path`), which makes ``alpha`` free of
+        the network's scale (``det J`` goes with sigma^-4). Not for the nominal and random
+        policies, nor the posterior objective, whose term is not ``det J``."""
+        name = name or self.controller.name
+        options = self.controller.options if options is None else options
+        if (
+            self.controller.alpha_scale != "nominal"
+            or name in ("nominal", "random")
+            or options.get("objective", "det_j") != "det_j"
+        ):
+            return alpha
+        from locsec.models.mission import nominal_path
+
+        plant = self.build_plant()
+        path = nominal_path(plant, self.build_start())
+        mean = float(np.mean(plant.network.det_fim(path[1:, :2])))
+        if not mean > 0.0:
+            raise ValidationError(
+                "controller.alpha_scale",
+                "nominal",
+                f"needs det J > 0 on the nominal path (its mean is {mean:g})",
+            )
+        return alpha / mean
 
     def build_random(self) -> RandomController:
         """The letter's random baseline of ``[random]``."""

@@ -282,6 +282,7 @@ class ControllerSpec(SpecModel):
 
     name: str = "taylor"
     alpha: declared("controller.alpha")
+    alpha_scale: declared("controller.alpha_scale")
     d_max: declared("controller.d_max")
     certainty_equivalent: declared("controller.certainty_equivalent")
     nodes: declared("controller.nodes")

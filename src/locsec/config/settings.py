@@ -403,6 +403,25 @@ _DECLARATIONS = (
         number="alpha",
     ),
     Setting(
+        "controller.alpha_scale",
+        '``"absolute"``: ``alpha`` in m^4, as in the letter (``det J`` scales with sigma^-4, so '
+        'one alpha means different things on different networks); ``"nominal"``: ``alpha`` is '
+        "scale-free, the controller's is ``alpha / mean_t det J(p^n_t)`` over the nominal "
+        "policy's noise-free path (t = 1..T), so that one alpha means the same on every network.",
+        "absolute",
+        choices=("absolute", "nominal"),
+        unread=Unread(
+            lambda f: (
+                f.scenario.controller.name not in ("nominal", "random")
+                and f.scenario.controller.options.get("objective", "det_j") == "det_j"
+            ),
+            no_effect(
+                "for the nominal and random policies or the posterior objective (its term is a "
+                "bound in m^2: set a target with final_bound or bound_ratio instead)"
+            ),
+        ),
+    ),
+    Setting(
         "controller.d_max",
         "Box bound ``D`` on each component of ``delta`` (``inf``: none, the letter's choice).",
         math.inf,
