@@ -258,8 +258,19 @@ def as_nonneg_scalar(name: str, value: object, *, allow_inf: bool = False) -> fl
 
 def require_positive_integer(name: str, value: object) -> None:
     """Raise :class:`ValidationError` unless ``value`` is an integer ``>= 1`` (not a boolean)."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValidationError(name, value, "must be a positive integer")
+    require_integer(name, value, 1)
+
+
+def require_integer(name: str, value: object, low: int = 0, optional: bool = False) -> None:
+    """Raise :class:`ValidationError` unless ``value`` is an integer ``>= low`` (not a boolean,
+    not a float; ``None`` too where ``optional``: "the default", never 0 for it)."""
+    if optional and value is None:
+        return
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < low:
+        kind = {0: "a non-negative integer", 1: "a positive integer"}.get(
+            low, f"an integer >= {low}"
+        )
+        raise ValidationError(name, value, f"must be {kind}" + (" or None" if optional else ""))
 
 
 # -- bounds of inputs ---------------------------------------------------------------------

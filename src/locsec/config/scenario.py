@@ -491,7 +491,15 @@ def parse_scenario_data(data: Any) -> Scenario:
 
 
 def parse_scenario(text: str) -> Scenario:
-    """Parse and validate TOML text into a :class:`Scenario`."""
+    """Parse and validate TOML text into a :class:`Scenario` (``str``; bytes are decoded as
+    UTF-8, as a file is)."""
+    if isinstance(text, bytes | bytearray):
+        try:
+            text = bytes(text).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValidationError("text", f"<{len(text)} bytes>", f"is not UTF-8: {exc}") from None
+    if not isinstance(text, str):
+        raise ValidationError("text", type(text).__name__, "must be TOML text (a str)")
     return parse_scenario_data(parse_toml(text))
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
+from locsec.checks import require_integer
 from locsec.control.base import Controller
 from locsec.control.registry import controller_options
 from locsec.core.information import rollout_pcrb
@@ -138,10 +139,11 @@ def rollout(
     -------
     Rollout
     """
-    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
-        raise ValidationError("runs", runs, "must be a positive integer")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValidationError("seed", seed, "must be a non-negative integer")
+    require_integer("runs", runs, 1)
+    require_integer("seed", seed, 0)
+    # 0 never means "the default": None does.
+    require_integer("chunk_runs", chunk_runs, 1, optional=True)
+    require_integer("workers", workers, 1, optional=True)
     start = np.asarray(start, dtype=float).reshape(-1)
     if start.shape != (4,):
         raise ValidationError("start", start, "must have 4 entries (px, py, vx, vy)")
