@@ -7,6 +7,9 @@ rewrites the README's blocks between ``<!-- results:NAME:begin -->`` and
 stored JSON without running anything; ``tests/test_readme_results.py`` checks that the README
 equals that rendering, so no number in these blocks is typed by hand.
 
+- ``mission``: secrecy that keeps the mission (``[mission] arrive_within = 1``): per-run
+  deviation, arrival, final/mean/smoother RMSE, beside the open-loop bound at that deviation
+  (``docs/mission_study.py``, about 10 min on 2 cores).
 - ``letter``: ``locsec reproduce`` at its defaults (Figs. 2 and 3, the letter's claims).
 - ``emulation``: the agent's emulated adversary, independent (default) against oracle, on common
   random numbers (sum of mean det J and the adversary's final RMSE with standard errors).
@@ -25,6 +28,8 @@ equals that rendering, so no number in these blocks is typed by hand.
 - ``safety``: the keep-out scenario's zone entries over 1000 runs, the smallest margin with no
   entry over a grid, and secrecy with against without the constraints
   (``docs/safety_study.py``, about 10 min on 2 cores).
+- ``segments``: zone entries at the samples and on the segments between them, with the segment
+  rows against the samples-only rows (``docs/segment_study.py``).
 
 The blocks are rewritten wherever their markers are: in ``README.md`` and in every page of the
 docs site (``docs/**/*.md``); each block lives in one file.
@@ -45,14 +50,17 @@ import numpy as np
 
 DOCS = Path(__file__).resolve().parent
 sys.path.insert(0, str(DOCS))
+from mission_study import render_mission, run_mission  # noqa: E402
 from safety_study import jsonable as _jsonable  # noqa: E402
 from safety_study import render_safety, run_safety  # noqa: E402
+from segment_study import render_segments, run_segments  # noqa: E402
 from sensing_study import render_sensing, run_sensing  # noqa: E402
 from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
 
 RESULTS = DOCS / "results"
 README = DOCS.parent / "README.md"
 STUDIES = (
+    "mission",
     "letter",
     "emulation",
     "compare",
@@ -61,6 +69,7 @@ STUDIES = (
     "uncertain",
     "sensing",
     "safety",
+    "segments",
 )
 #: The adversaries of the secrecy study (``locsec compare --adversaries``).
 SECRECY_ADVERSARIES = ("applied", "nominal", "none", "smoother", "bootstrap")
@@ -580,12 +589,15 @@ def render_secrecy(data: dict[str, Any]) -> str:
         within = best["chi"] <= taylor["chi"]
         lines += [
             "",
-            f"Against the `applied` adversary, the posterior objective at α = {best['alpha']:g} "
-            f"raises the final RMSE to ×{gain:.2f} of nominal and the mean RMSE to "
-            f"×{mean_gain:.2f} at χ = {best['chi']:.1f} m "
+            "χ is a distance between *mean* paths; runs that scatter keep it small while each "
+            "leaves its mission. Against the `applied` adversary, the posterior objective at "
+            f"α = {best['alpha']:g} raises the final RMSE to ×{gain:.2f} of nominal and the mean "
+            f"RMSE to ×{mean_gain:.2f} at χ = {best['chi']:.1f} m "
             + ("within" if within else "**beyond**")
-            + f" the χ = {taylor['chi']:.1f} m of the letter's controller at α = 4.5, which "
-            f"reaches ×{letter:.2f} on the same runs.",
+            + f" the χ = {taylor['chi']:.1f} m of the letter's controller at α = 4.5 (×"
+            f"{letter:.2f}), but its runs end {best['final_offset']:.1f} m from where their "
+            f"nominal twins end, the letter's {taylor['final_offset']:.1f} m: neither keeps the "
+            "mission. Secrecy that keeps it is the table of the mission-keeping study.",
         ]
     ratios = data["rmse_over_pcrb"]
     low = min(min(v) for v in ratios.values())
@@ -602,6 +614,7 @@ def render_secrecy(data: dict[str, Any]) -> str:
 
 
 RENDER = {
+    "mission": render_mission,
     "letter": render_letter,
     "emulation": render_emulation,
     "compare": render_compare,
@@ -610,8 +623,10 @@ RENDER = {
     "uncertain": render_uncertain,
     "sensing": render_sensing,
     "safety": render_safety,
+    "segments": render_segments,
 }
 RUN = {
+    "mission": run_mission,
     "letter": run_letter,
     "emulation": run_emulation,
     "compare": run_compare,
@@ -620,6 +635,7 @@ RUN = {
     "uncertain": run_uncertain,
     "sensing": run_sensing,
     "safety": run_safety,
+    "segments": run_segments,
 }
 
 

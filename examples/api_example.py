@@ -1,9 +1,6 @@
 import numpy as np
 
-from locsec.config.scenario import letter_scenario
-from locsec.core import fisher
-from locsec.sim import metrics
-from locsec.sim.rollout import rollout
+from locsec import fisher, letter_scenario, metrics, rollout
 
 np.set_printoptions(precision=3)
 

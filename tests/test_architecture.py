@@ -93,3 +93,23 @@ def test_no_import_cycle():
         if module not in index:
             visit(module)
     assert cycles == []
+
+
+def test_the_package_gives_the_names_a_user_needs():
+    """``import locsec`` gives the curated names (issue 20), each the object of its home module,
+    loaded on first use: importing the package alone loads none of the layers above it."""
+    import subprocess
+
+    import locsec
+
+    code = "import sys, locsec; print(sorted(m for m in sys.modules if m.startswith('locsec.')))"
+    loaded = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert loaded.stdout.strip() == "['locsec.version']"
+    assert set(locsec.__all__) == set(locsec._PUBLIC) | {"__version__"}
+    for name, (module, attribute) in locsec._PUBLIC.items():
+        home = __import__(module, fromlist=["_"])
+        assert getattr(locsec, name) is (home if attribute is None else getattr(home, attribute))
+    with pytest.raises(AttributeError):
+        locsec.no_such_name  # noqa: B018

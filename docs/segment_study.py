@@ -1,0 +1,102 @@
+"""Segment safety measured (issue 21): zone entries at the samples and on the segments between
+them, with segment rows (the default) against the samples-only rows, on the same runs.
+
+``python docs/make_results.py segments`` runs it and writes ``docs/results/segments.json``; the
+block ``segments`` of ``docs/results/safety.md`` is rendered from it.
+
+``scenarios/keep_out.toml`` (a 1 m disc on the nominal path, 5 m/s, input limit 3, the default
+margin 0.1 m, the letter's noise), from its start at rest and from a moving start that the
+scenario check accepts; nominal, taylor at alpha 1 and 4.5 and horizon H = 10 at alpha 1, every
+policy on the same seed. A run enters a zone at a sample when ``Rollout.zone_clearance < 0``,
+on a segment when ``Rollout.segment_clearance < 0`` (the straight path between two samples,
+eq. (2)).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "keep_out.toml"
+RUNS = 1000
+#: The horizon controller carries the constraints along its plans: fewer runs.
+HORIZON_RUNS = 200
+STARTS = {
+    "at rest (0, 0)": [0.0, 0.0, 0.0, 0.0],
+    "moving (3, 3) at (0.6, 0.6)": [3.0, 3.0, 0.6, 0.6],
+}
+POLICIES = (
+    ("nominal", "nominal", None, {}),
+    ("taylor α = 1", "taylor", 1.0, {}),
+    ("taylor α = 4.5", "taylor", 4.5, {}),
+    ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10}),
+)
+
+
+def run_segments() -> dict[str, Any]:
+    from locsec.config.scenario import load_scenario
+    from locsec.studies.letter import scenario_roller
+
+    tic = time.perf_counter()
+    rows = []
+    for start_label, start in STARTS.items():
+        for segments in (True, False):
+            base = load_scenario(SCENARIO).with_updates(
+                {"start": start, "safety.segments": segments}
+            )
+            for label, name, alpha, options in POLICIES:
+                runs = HORIZON_RUNS if name == "horizon" else RUNS
+                scenario = base.with_updates({"monte_carlo.runs": runs})
+                controller = (
+                    scenario.build_nominal()
+                    if alpha is None
+                    else scenario.build_controller(name, alpha, **options)
+                )
+                t0 = time.perf_counter()
+                r = scenario_roller(scenario)(controller)
+                samples = r.zone_clearance.min(axis=1)
+                between = r.segment_clearance.min(axis=1)
+                rows.append(
+                    {
+                        "start": start_label,
+                        "segments": segments,
+                        "policy": label,
+                        "runs": runs,
+                        "sample_entries": int(np.sum(samples < 0)),
+                        "segment_entries": int(np.sum(between < 0)),
+                        "margin_band_segments": int(np.sum(between < scenario.safety.margin)),
+                        "min_sample_clearance": float(samples.min()),
+                        "min_segment_clearance": float(between.min()),
+                        "infeasible_fraction": float(r.infeasible.mean()),
+                        "seconds": time.perf_counter() - t0,
+                    }
+                )
+                print(f"  {start_label}, segments={segments}, {label}: "
+                      f"{rows[-1]['seconds']:.0f} s", flush=True)  # fmt: skip
+    return {"wall_seconds": time.perf_counter() - tic, "rows": rows}
+
+
+def render_segments(data: dict[str, Any]) -> str:
+    lines = [
+        f"`scenarios/keep_out.toml`, the letter's noise, margin 0.1 m, seed 0 (`python "
+        f"docs/make_results.py segments`, {data['wall_seconds'] / 60:.0f} min on 2 cores): runs "
+        "whose true path enters the zone at a sample and on a segment between samples, with the "
+        "segment rows (`[safety] segments = true`, the default) and with the samples-only rows "
+        "(`false`), on the same runs.",
+        "",
+        "| start | rows | policy | runs | entries at samples | entries on segments | "
+        "segments within the margin | closest approach on segments (m) | infeasible decisions |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in data["rows"]:
+        rows = "segments" if r["segments"] else "samples only"
+        lines.append(
+            f"| {r['start']} | {rows} | {r['policy']} | {r['runs']} | {r['sample_entries']} | "
+            f"{r['segment_entries']} | {r['margin_band_segments']} | "
+            f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
+        )
+    return "\n".join(lines)
