@@ -381,9 +381,10 @@ def render_safety(data: dict[str, Any]) -> str:
         f"seed {s['seed']} for every policy, "
         f"{s['particles']} particles, Q = {s['q']:g} I, margin {s['margin']:g} m, gains "
         f"{s['gains'][0]:g}/{s['gains'][1]:g}; `python docs/safety_study.py`, "
-        f"{s['wall_seconds'] / 60:.0f} min on 2 cores). Runs whose true path enters the disc "
-        "(clearance < 0) or its margin band (clearance < margin), with the safety filter and on "
-        "the same runs without the `[safety]` table:",
+        f"{s['wall_seconds'] / 60:.0f} min on 2 cores; measured before the segment rows, with "
+        "the samples-only rows, `segments = false`). Runs whose true path enters the disc at a "
+        "sample (clearance < 0) or its margin band (clearance < margin), with the safety filter "
+        "and on the same runs without the `[safety]` table; between the samples, see below:",
         "",
         "| policy | enter the zone | enter the band | closest approach (m) | infeasible "
         "| without [safety]: enter | without: closest (m) |",
@@ -402,7 +403,7 @@ def render_safety(data: dict[str, Any]) -> str:
     lines += [
         "",
         f"- **Entries:** {total} of the {sum(e['runs'] for e in data['entries'].values())} "
-        f"constrained runs enter the zone and {band} its margin band"
+        f"constrained runs enter the zone at a sample and {band} its margin band"
         + (
             f" (no entry in n runs bounds a policy's per-run entry probability by 3/n at 95 % "
             f"confidence: {3 / runs:.3f} for {runs} runs"
