@@ -54,7 +54,13 @@ def test_safety_settings_no_constraint_reads_are_refused(extra, field):
     ],
 )
 def test_safety_settings_that_are_read_are_accepted(extra):
-    assert parse_scenario(LETTER + extra).safety is not None
+    """Each setting is read, so it is accepted and carried into the constraints (a scenario
+    always has a safety table, so ``is not None`` would hold whatever was parsed)."""
+    safety = parse_scenario(LETTER + extra).build_safety()
+    for line in extra.splitlines():
+        key, _, value = line.partition(" = ")
+        if key in ("u_max", "speed_max", "margin", "sides"):
+            assert getattr(safety, key) == float(value)
 
 
 @pytest.mark.parametrize(
@@ -109,7 +115,13 @@ def test_options_another_option_leaves_unread_are_refused(options, field):
     ],
 )
 def test_options_that_are_read_are_accepted(options):
-    assert parse_scenario(LETTER + f"[controller]\n{options}\n") is not None
+    """Accepted, and the controller built from them carries every option given."""
+    scenario = parse_scenario(LETTER + f"[controller]\n{options}\n")
+    given = scenario.controller.options
+    assert given  # the options were read from the file, not dropped
+    controller = scenario.build_controller()
+    for key, value in given.items():
+        assert getattr(controller, key) == (tuple(value) if isinstance(value, list) else value)
 
 
 def test_a_bad_option_type_is_said_once_and_not_as_a_traceback():

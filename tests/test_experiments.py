@@ -9,6 +9,7 @@ import pytest
 
 from locsec import studies as experiments
 from locsec.config.scenario import letter_scenario
+from locsec.errors import ValidationError
 from locsec.output import report
 from locsec.sim import metrics
 
@@ -54,7 +55,8 @@ def test_written_files(small, tmp_path):
 
 
 def test_overrides_are_validated():
-    with pytest.raises(Exception, match="particles"):
+    """One ValidationError naming the field (``Exception`` would also pass on a crash)."""
+    with pytest.raises(ValidationError, match=r"^adversary\.particles = 0"):
         experiments.run_experiment(letter_scenario(), particles=0)
 
 

@@ -321,12 +321,13 @@ def test_trajectory_rows_are_the_states(letter_rollout, tmp_path):
                 assert rows[k] == want
                 assert all(type(a) is type(b) for a, b in zip(rows[k], want, strict=True))
                 k += 1
-    if pytest.importorskip("xarray"):  # the same rows from the Dataset and from the file
-        ds = export.cases_to_xarray(labelled)
-        assert export.trajectory_rows(ds) == rows
-        assert export.trajectory_rows(_netcdf(ds, tmp_path / "c.nc")) == rows
-        one = export.trajectory_rows(other.to_xarray())
-        assert one == [("taylor", other.alpha, *row[2:]) for row in rows[runs * times :]]
+    pytest.importorskip("xarray")  # (the test extra has it: no skip in CI)
+    # The same rows from the Dataset and from the file.
+    ds = export.cases_to_xarray(labelled)
+    assert export.trajectory_rows(ds) == rows
+    assert export.trajectory_rows(_netcdf(ds, tmp_path / "c.nc")) == rows
+    one = export.trajectory_rows(other.to_xarray())
+    assert one == [("taylor", other.alpha, *row[2:]) for row in rows[runs * times :]]
 
 
 def test_trajectories_csv_written_by_experiments(tmp_path):
@@ -403,9 +404,9 @@ def test_node_clearance_counts_the_start():
 def test_node_clearance_uses_the_true_nodes():
     scenario = _scenario("uncertain_nodes.toml", runs=10, particles=30)
     result = scenario_roller(scenario, workers=1)(scenario.build_controller())
-    true_nodes = getattr(result, "true_nodes", None)
-    if true_nodes is None:
-        pytest.skip("this scenario draws no true nodes")
+    true_nodes = result.true_nodes
+    # The scenario draws each run's true nodes: a skip here would hide the case this test is for.
+    assert true_nodes is not None and true_nodes.shape[0] == result.runs
     want = np.stack(
         [_brute_clearance(result.states[r : r + 1], true_nodes[r])[0] for r in range(result.runs)]
     )
