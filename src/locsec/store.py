@@ -321,7 +321,28 @@ def expand_user_path(text: str, option: str) -> Path:
         ) from None
 
 
-def check_output_folder(target: str | Path, replace: bool = True) -> Path:
+def _recorded_origin(folder: Path) -> dict[str, str] | None:
+    """The ``origin`` a folder's ``manifest.json`` records (None: none, or no manifest)."""
+    try:
+        data = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
+        return None
+    origin = data.get("origin") if isinstance(data, dict) else None
+    return origin if isinstance(origin, dict) else None
+
+
+def _describe(origin: dict[str, str] | None) -> str:
+    if not origin:
+        return "a run that recorded no command (an older locsec, or the Python API)"
+    return f"`locsec {origin.get('command')}` on {origin.get('source')}"
+
+
+def check_output_folder(
+    target: str | Path,
+    replace: bool = True,
+    origin: dict[str, str] | None = None,
+    force: bool = False,
+) -> Path:
     """Check, before anything is computed, that results can be written to the folder ``target``.
 
     Parameters
@@ -333,6 +354,13 @@ def check_output_folder(target: str | Path, replace: bool = True) -> Path:
         existing folder must hold locsec results (a ``manifest.json``, or only results files),
         and must not be the working folder or one of its parents. False (``sweep``): the folder
         is resumed in place.
+    origin : dict, optional
+        What writes the folder, ``{"command": ..., "source": ...}`` (the command and its
+        scenario's source, recorded in ``manifest.json``): an existing non-empty folder is then
+        replaced only if its manifest records the same origin, unless ``force``. None (the
+        Python API): any locsec result may be replaced.
+    force : bool
+        Replace a locsec result of another origin.
 
     Returns
     -------
@@ -366,6 +394,13 @@ def check_output_folder(target: str | Path, replace: bool = True) -> Path:
         except OSError as exc:
             raise LocsecError(f"{where}: cannot list its files: {os_reason(exc)}") from None
         _refuse_foreign(where, foreign, f"a locsec result (listed in its {MANIFEST})")
+        if origin is not None and not force and any(real.iterdir()):
+            recorded = _recorded_origin(real)
+            if recorded != origin:
+                raise LocsecError(
+                    f"{where} holds the results of {_describe(recorded)}, not of "
+                    f"{_describe(origin)}: give another --out, or --force to replace them"
+                )
     elif info is not None:
         try:
             foreign = _not_sweep(real, text.rstrip("/") or text)
@@ -421,7 +456,9 @@ def _signals_deferred() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def _write_manifest(stage: Path, volatile: Sequence[str]) -> None:
+def _write_manifest(
+    stage: Path, volatile: Sequence[str], origin: dict[str, str] | None = None
+) -> None:
     files = []
     for path in sorted(p for p in stage.rglob("*") if p.is_file()):
         name = path.relative_to(stage).as_posix()
@@ -433,6 +470,7 @@ def _write_manifest(stage: Path, volatile: Sequence[str]) -> None:
     manifest = {
         "format": "locsec-results/1",
         "locsec_version": __version__,
+        **({"origin": dict(origin)} if origin is not None else {}),
         "files": files,
         "not_hashed": {
             name: "wall-clock times: differ from run to run"
@@ -444,7 +482,12 @@ def _write_manifest(stage: Path, volatile: Sequence[str]) -> None:
 
 
 @contextlib.contextmanager
-def output_folder(target: str | Path, volatile: Sequence[str] = VOLATILE) -> Iterator[Path]:
+def output_folder(
+    target: str | Path,
+    volatile: Sequence[str] = VOLATILE,
+    origin: dict[str, str] | None = None,
+    force: bool = False,
+) -> Iterator[Path]:
     """Write one complete run into the folder ``target``, or leave it as it was.
 
     Yields a hidden staging folder beside ``target`` to write every file into. On success the
@@ -461,7 +504,7 @@ def output_folder(target: str | Path, volatile: Sequence[str] = VOLATILE) -> Ite
         If the folder fails :func:`check_output_folder`, or a write fails (full disk, file-size
         limit, ...): one line, and ``target`` left as it was.
     """
-    real = check_output_folder(target)
+    real = check_output_folder(target, origin=origin, force=force)
     where = os.fspath(target)
     parent = real.parent
     try:
@@ -485,7 +528,7 @@ def output_folder(target: str | Path, volatile: Sequence[str] = VOLATILE) -> Ite
             shutil.rmtree(path, ignore_errors=True)
         stage.mkdir()
         yield stage
-        _write_manifest(stage, volatile)
+        _write_manifest(stage, volatile, origin)
         _fsync_dir(stage)
         old = parent / f"{prefix}{uuid.uuid4().hex[:12]}.old"
         with _signals_deferred():

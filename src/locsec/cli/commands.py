@@ -28,8 +28,17 @@ __all__ = [
 ]
 
 
+def origin(command: str, scenario: str) -> dict[str, str]:
+    """What writes a results folder: the command and its scenario's source (``letter``, or the
+    scenario file's absolute path), recorded in its manifest
+    (:func:`locsec.store.output_folder`)."""
+    source = scenario if scenario == "letter" else str(Path(scenario).expanduser().resolve())
+    return {"command": command, "source": source}
+
+
 def reproduce_command(args: argparse.Namespace) -> int:
-    check_out(args.out)  # first: a bad --out fails before the slow imports
+    made = origin("reproduce", "letter")
+    check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     check_format(args.format)
     from locsec import studies as experiments
     from locsec.config.scenario import letter_scenario
@@ -48,22 +57,31 @@ def reproduce_command(args: argparse.Namespace) -> int:
         with progress_bar(plan.total_runs, not args.no_progress, "reproduce") as bar:
             exp = plan.run(progress=bar.update)
         written = report.write_experiment(
-            exp, args.out, figures=not args.no_figures, format=args.format
+            exp,
+            args.out,
+            figures=not args.no_figures,
+            format=args.format,
+            origin=made,
+            force=args.force,
         )
     report_experiment(exp, written)
     return 0
 
 
 def run_command(args: argparse.Namespace) -> int:
+    made = origin("run", args.scenario)
     if args.out is not None:
-        check_out(args.out)  # first: a bad --out fails before the slow imports
+        check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec.config.scenario import load_scenario
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
     scenario = load_scenario(args.scenario)
-    out = args.out or str(Path("results") / safe_name(scenario.name))
-    check_out(out)
+    # Named after the file, not the scenario's name: a copy of letter.toml keeps name = "letter"
+    # and would land on reproduce's results/letter.
+    stem = "letter" if args.scenario == "letter" else Path(args.scenario).stem
+    out = args.out or str(Path("results") / safe_name(stem))
+    check_out(out, origin=made, force=args.force)
     check_format(args.format)
     plan = plan_run(
         scenario, None, args.alphas or (), **_overrides(args), what=f"run {scenario.name}"
@@ -71,7 +89,9 @@ def run_command(args: argparse.Namespace) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
             exp = plan.run(progress=bar.update)
-        written = report.write_experiment(exp, out, figures=not args.no_figures, format=args.format)
+        written = report.write_experiment(
+            exp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
+        )
     report_experiment(exp, written)
     return 0
 
@@ -83,8 +103,9 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def compare_command(args: argparse.Namespace) -> int:
+    made = origin("compare", args.scenario)
     if args.out is not None:
-        check_out(args.out)  # first: a bad --out fails before the slow imports
+        check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
     from locsec.config.scenario import load_scenario
     from locsec.output import report
@@ -92,7 +113,7 @@ def compare_command(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     out = args.out or str(Path("results") / f"compare-{safe_name(scenario.name)}")
-    check_out(out)
+    check_out(out, origin=made, force=args.force)
     check_format(args.format)
     plan = plan_compare(
         scenario,
@@ -113,7 +134,9 @@ def compare_command(args: argparse.Namespace) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "compare") as bar:
             cmp = plan.run(progress=bar.update)
-        written = report.write_comparison(cmp, out, figures=not args.no_figures, format=args.format)
+        written = report.write_comparison(
+            cmp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
+        )
     runs = plan.scenario.monte_carlo.runs
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
     print(
@@ -161,15 +184,16 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 def bound_command(args: argparse.Namespace) -> int:
+    made = origin("bound", args.scenario)
     if args.out is not None:
-        check_out(args.out)  # first: a bad --out fails before the slow imports
+        check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
     from locsec.config.scenario import load_scenario
     from locsec.output import report
 
     scenario = load_scenario(args.scenario)
     out = args.out or str(Path("results") / f"bound-{safe_name(scenario.name)}")
-    check_out(out)
+    check_out(out, origin=made, force=args.force)
     if args.ipopt:
         from locsec.control.nlp import casadi_module
 
@@ -184,7 +208,9 @@ def bound_command(args: argparse.Namespace) -> int:
             seed=args.seed,
             ipopt=args.ipopt,
         )
-        written = report.write_bound(result, scenario, out, figures=not args.no_figures)
+        written = report.write_bound(
+            result, scenario, out, figures=not args.no_figures, origin=made, force=args.force
+        )
     print(
         f"{scenario.name}: {len(result.points)} problems, {result.wall_seconds:.1f} s, "
         f"nominal bound final {result.nominal_final:.3f} m, mean {result.nominal_mean:.3f} m"

@@ -50,11 +50,14 @@ def check_format(fmt: str) -> None:
         require_netcdf()
 
 
-def check_out(out: str, replace: bool = True) -> None:
-    """Check the output folder and standard output before anything is computed (exit 2)."""
+def check_out(
+    out: str, replace: bool = True, origin: dict[str, str] | None = None, force: bool = False
+) -> None:
+    """Check the output folder and standard output before anything is computed (exit 2);
+    ``origin``, ``force``: :func:`locsec.store.check_output_folder`."""
     from locsec.store import check_output_folder
 
-    check_output_folder(out, replace=replace)
+    check_output_folder(out, replace=replace, origin=origin, force=force)
     check_stdout()
 
 

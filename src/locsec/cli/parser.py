@@ -111,11 +111,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="regenerate the letter's Figs. 2 and 3")
     rep.add_argument("--out", default="results/letter", help="output folder (default %(default)s)")
+    rep.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an output folder that another command or scenario wrote",
+    )
     mc_options(rep, 100)
 
     run = sub.add_parser("run", help="run one scenario file (or 'letter')")
     run.add_argument("scenario", help="scenario TOML file, or 'letter' for the built-in one")
-    run.add_argument("--out", default=None, help="output folder (default results/<name>)")
+    run.add_argument(
+        "--out", default=None, help="output folder (default results/<scenario file name>)"
+    )
+    run.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an output folder that another command or scenario wrote",
+    )
     run.add_argument(
         "--alphas",
         type=options.alphas,
@@ -182,6 +194,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(Rao-Blackwellised), bootstrap (the bootstrap filter); default: the scenario's own",
     )
     cmp.add_argument("--out", default=None, help="output folder (default results/compare-<name>)")
+    cmp.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an output folder that another command or scenario wrote",
+    )
     mc_options(cmp, None)
 
     swp = sub.add_parser("sweep", help="run a sweep file (grid of settings), resumable")
@@ -244,6 +261,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="solve every problem with IPOPT from the same starts too (the 'nlp' extra)",
     )
     bnd.add_argument("--out", default=None, help="output folder (default results/bound-<name>)")
+    bnd.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an output folder that another command or scenario wrote",
+    )
     bnd.add_argument("--no-figures", action="store_true", help="write the data only")
 
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")

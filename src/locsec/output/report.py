@@ -31,17 +31,23 @@ from locsec.version import __version__
 
 
 def write_experiment(
-    exp: Experiment, out_dir: str | Path, figures: bool = True, format: str = "csv"
+    exp: Experiment,
+    out_dir: str | Path,
+    figures: bool = True,
+    format: str = "csv",
+    origin: dict[str, str] | None = None,
+    force: bool = False,
 ) -> list[Path]:
     """Write ``fig2.csv``, ``fig3.csv`` (if any), ``trajectories.csv``, ``summary.json``,
     ``timing.json``, the figures, ``results.nc`` (``format="netcdf"``) and ``manifest.json`` to
     ``out_dir``, as one complete run (see :func:`locsec.store.output_folder`).
 
     Every file but ``timing.json`` (the wall time) is the same, bit for bit, for the same seed.
-    Returns the paths of the files written (in ``out_dir``).
+    Returns the paths of the files written (in ``out_dir``). ``origin``, ``force``: who writes
+    the folder, and whether to replace another's (:func:`locsec.store.check_output_folder`).
     """
     _check_format(format)
-    with output_folder(out_dir) as stage:
+    with output_folder(out_dir, origin=origin, force=force) as stage:
         written = _write_experiment_files(exp, stage, figures, format)
     return _moved(written, stage, out_dir)
 
@@ -161,7 +167,12 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
 
 
 def write_comparison(
-    cmp: Comparison, out_dir: str | Path, figures: bool = True, format: str = "csv"
+    cmp: Comparison,
+    out_dir: str | Path,
+    figures: bool = True,
+    format: str = "csv",
+    origin: dict[str, str] | None = None,
+    force: bool = False,
 ) -> list[Path]:
     """Write ``compare.csv``, ``compare.json``, ``trajectories.csv``, ``timing.json``,
     ``pareto.png``, det J figures, ``results.nc`` (``format="netcdf"``) and ``manifest.json`` to
@@ -172,7 +183,7 @@ def write_comparison(
     scenario's own adversary's estimates (the other adversaries' rows are in ``compare.csv``).
     """
     _check_format(format)
-    with output_folder(out_dir) as stage:
+    with output_folder(out_dir, origin=origin, force=force) as stage:
         written = _write_comparison_files(cmp, stage, figures, format)
     return _moved(written, stage, out_dir)
 
@@ -268,7 +279,12 @@ def _write_comparison_figures(
 
 
 def write_bound(
-    result: MissionBound, scenario: Scenario, out_dir: str | Path, figures: bool = True
+    result: MissionBound,
+    scenario: Scenario,
+    out_dir: str | Path,
+    figures: bool = True,
+    origin: dict[str, str] | None = None,
+    force: bool = False,
 ) -> list[Path]:
     """Write ``bound.json`` (:meth:`MissionBound.to_json`, the scenario and the versions),
     ``timing.json``, ``bound.png``/``bound.pdf`` (the frontiers, :func:`plotting.bound_figure`)
@@ -277,7 +293,7 @@ def write_bound(
 
     Every file but ``timing.json`` is the same, bit for bit, for the same arguments.
     """
-    with output_folder(out_dir) as stage:
+    with output_folder(out_dir, origin=origin, force=force) as stage:
         data = {
             "locsec_version": __version__,
             "scenario_file": scenario.model_dump(),
