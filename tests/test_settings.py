@@ -66,6 +66,7 @@ UNREAD = {
     "safety.margin": (0.5, {}, ZONE),
     "safety.gains": ([0.3, 0.6], {}, ZONE),
     "safety.segments": (False, {}, ZONE),
+    "controller.alpha_scale": ("nominal", {"controller.name": "nominal"}, {}),
     "safety.sides": (16, {"safety.u_max": 3.0}, {"safety.speed_max": 5.0}),
     "mission.goal": ([1.0, 1.0], {}, {"mission.arrive_within": 100.0}),
     "mission.correction_max": (1.0, {}, {"mission.arrive_within": 100.0}),

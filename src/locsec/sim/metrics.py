@@ -228,12 +228,12 @@ def mission_warning(
     far = {k: v for k, v in offsets.items() if v > FINAL_OFFSET_WARNING * length}
     if not far:
         return None
-    listed = ", ".join(f"{k} ({v:.2f} m)" for k, v in far.items())
+    listed = ", ".join(f"{k} {v:.1f} m" for k, v in far.items())
+    # One short line: leaving the mission is what the letter's controller does where no mission
+    # is asked (its summary says so too), a property to know, not an alarm.
     return (
-        f"{listed} end{'s' if len(far) == 1 else ''} farther from the nominal end point on "
-        f"average than {FINAL_OFFSET_WARNING:.0%} of the nominal path length ({length:.2f} m): "
-        "the mission is abandoned; require arrival with controller.options.terminal_radius "
-        "(horizon controller) or bound the deviation with d_max"
+        f"mean end offset from the nominal end over {FINAL_OFFSET_WARNING:.0%} of its "
+        f"{length:.1f} m path: {listed} ([mission] arrive_within requires arrival)"
     )
 
 
