@@ -256,7 +256,13 @@ def _claims(data: dict[str, Any], nominal: dict[str, Any]) -> list[str]:
         "Keeping the mission, the best final RMSE at each per-run deviation budget: "
         + "; ".join(parts)
         + f'. The mean RMSE with `target = "mean"` within {BUDGETS[1]:g} m: {mean_text}. '
-        + "The letter's controller, made to arrive: "
+        + "Wall time of a 100-run study with the mission, on 2 cores: "
+        + ", ".join(
+            f"α = {r['alpha']:g} {r['seconds']:.0f} s"
+            for r in kept
+            if r["label"].startswith("horizon H=10, posterior final")
+        )
+        + ". The letter's controller, made to arrive: "
         + ", ".join(f"×{ratio(r):.2f} at {r['deviation']:.1f} m" for r in letter)
         + "."
     ]
