@@ -4,6 +4,7 @@ and ``validate``; each checks its inputs and outputs first, computes, writes and
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -274,10 +275,13 @@ def report_experiment(exp: Any, written: Sequence[Path]) -> None:
             f"{name} α={a:g} {metrics.mean_det_j(r).sum():.3f}" for a, r in exp.secrecy.items()
         )
     )
-    for alpha, psi_value, chi_value, _, deviation, _, arrived in exp.fig3_rows():
+    radius = exp.scenario.mission.arrive_within
+    for alpha, psi_value, chi_value, offset, deviation, _, arrived in exp.fig3_rows():
+        # Without a mission every run "arrives" (the radius is infinite): say where it ends.
+        kept = f", arrived {arrived:.0%} (within {radius:g} m)" if math.isfinite(radius) else ""
         print(
             f"  α={alpha:g}: psi {psi_value:.3f}, chi {chi_value:.3f} m; per run: deviation "
-            f"{deviation:.3f} m, arrived {arrived:.0%}"
+            f"{deviation:.3f} m, end offset {offset:.3f} m{kept}"
         )
     folder = Path(written[0]).parent if written else Path(".")
     print(f"  wrote {len(written)} files to {folder}")
