@@ -200,7 +200,7 @@ def test_mission_warning_threshold():
     assert metrics.FINAL_OFFSET_WARNING == 0.25
     assert metrics.mission_warning("near", near, nominal) is None
     text = metrics.mission_warning("far", far, nominal)
-    assert "far" in text and "terminal_radius" in text
+    assert "far" in text and "arrive_within" in text
 
 
 def test_run_reports_final_offset_everywhere_and_warns(tmp_path):
@@ -229,7 +229,7 @@ def test_run_reports_final_offset_everywhere_and_warns(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     warnings = [line for line in proc.stderr.splitlines() if "warning" in line]
-    assert len(warnings) == 1 and "α=4.5" in warnings[0] and "terminal_radius" in warnings[0]
+    assert len(warnings) == 1 and "α=4.5" in warnings[0] and "arrive_within" in warnings[0]
     assert "α=0.05" not in warnings[0]
     with open(out / "fig2.csv") as fh:
         rows = list(csv.DictReader(fh))
