@@ -385,7 +385,17 @@ def render_compare(data: dict[str, Any]) -> str:
         f"`locsec compare` at its defaults ({data['runs']} runs, {data['particles']} particles, "
         f"{data['wall_seconds'] / 60:.0f} min on 2 cores); the full table is "
         "`docs/compare-letter.csv`. **Bold**: the best row dominating "
-        "a taylor row (lower Σ det J at no larger χ).",
+        "a taylor row (lower Σ det J at no larger χ)."
+        + (
+            ""
+            if all("deviation" in r for r in data["rows"])
+            else " These rows predate the per-run effort: χ is the letter's distance between "
+            "*mean* paths, not what each run spends, no mission is required (see each row's final "
+            "offset), and no bound is drawn, so the dominance below is the letter's view only; "
+            "secrecy at the same per-run effort, keeping the mission and beside the bound, is the "
+            "README's mission table. Rerun `python docs/make_results.py compare` for the per-run "
+            "dominance."
+        ),
         "",
         "| controller | α | final RMSE ± SE (m) | final PCRB (m) | Σ mean det J | χ (m) | "
         "final offset (m) | effort mean / median / p90 | converged | µs / decision / agent |",
