@@ -72,10 +72,10 @@ def test_det_j_rows_run_det_j_although_the_scenario_says_posterior(comparison, p
 def test_per_run_effort_columns(comparison):
     rows = _rows(comparison)
     nominal = next(r for r in rows if r["controller"] == "nominal")
-    assert nominal["deviation"] == 0.0 and nominal["arrived"] == 1.0
+    assert nominal["deviation"] == 0.0
     for r in rows:
         assert r["deviation"] >= r["final_offset"] - 1e-12 or r["deviation"] >= 0
-        assert 0.0 <= r["arrived"] <= 1.0
+        assert math.isnan(r["arrived"])  # the letter's scenario has no mission radius
         assert r["deviation_p90"] >= 0.0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ def test_tables(small):
         assert offset == pytest.approx(np.mean(gap[:, -1]))
         assert deviation == pytest.approx(np.mean(gap.max(axis=1)))
         assert deviation_p90 == pytest.approx(np.percentile(gap.max(axis=1), 90))
-        assert arrived == 1.0  # the letter has no mission: every run is within an infinite radius
+        assert math.isnan(arrived)  # the letter has no mission radius: arrival is undefined
 
 
 def test_written_files(small, tmp_path):

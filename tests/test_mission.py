@@ -184,7 +184,7 @@ def test_per_run_effort_in_the_summary():
     assert s["goal_offset"] == pytest.approx(
         np.linalg.norm(result.states[:, -1, :2] - goal, axis=1).mean()
     )
-    assert s["arrived"] == 1.0 and result.arrive_within == np.inf
+    assert np.isnan(s["arrived"]) and result.arrive_within == np.inf  # no radius, no arrival
     # The letter's controller at 4.5 abandons the mission: the per-run deviation says so, and
     # chi (of the mean paths) is not larger than it.
     assert s["deviation"] > 20.0 and metrics.chi(result, result) == 0.0

@@ -36,6 +36,7 @@ from locsec.errors import LocsecError, os_reason
 __all__ = [
     "INFINITE_OK",
     "MANIFEST",
+    "NAN_OK",
     "VOLATILE",
     "NonFiniteResult",
     "atomic_path",
@@ -561,7 +562,9 @@ def _glob_escape(text: str) -> str:
 INFINITE_OK = frozenset(
     {"d_max", "horizon_d_max", "speed_max", "terminal_radius", "u_max", "arrive_within"}
 )
-#: Standard errors (``*_se``, ``sem_*``) may be NaN: undefined with a single run.
+#: Standard errors (``*_se``, ``sem_*``) may be NaN: undefined with a single run. So may the
+#: columns below: ``arrived`` is undefined without a mission radius.
+NAN_OK = frozenset({"arrived"})
 
 
 class NonFiniteResult(LocsecError):
@@ -590,9 +593,10 @@ def _infinite_ok(name: str) -> bool:
 
 
 def _nan_ok(name: str) -> bool:
-    """A standard error, undefined (NaN) with a single run."""
+    """A standard error, undefined (NaN) with a single run, or ``arrived``, undefined without a
+    mission radius (:func:`locsec.sim.metrics.arrived`)."""
     key = name.rsplit(".", 1)[-1]
-    return key.endswith("_se") or key.startswith("sem_")
+    return key.endswith("_se") or key.startswith("sem_") or key in NAN_OK
 
 
 def _nonfinite(value: Any) -> bool:

@@ -468,7 +468,7 @@ def secrecy_figure(
             x = np.array([r["deviation"] for r in rows], dtype=float)
             y = np.array([r["final_rmse"] for r in rows], dtype=float) / base
             se = np.array([r.get("final_rmse_se") or 0.0 for r in rows], dtype=float) / base
-            kept = np.array([r.get("arrived", 1.0) >= arrival for r in rows])
+            kept = np.array([not r.get("arrived", 1.0) < arrival for r in rows])  # NaN: no mission
             ax.errorbar(x, y, yerr=np.nan_to_num(se), color=style["color"], ls=style["linestyle"],
                         lw=0.8, capsize=2, label=label)  # fmt: skip
             for mask, face in ((kept, style["color"]), (~kept, "white")):

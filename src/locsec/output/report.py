@@ -15,7 +15,7 @@ import math
 import platform
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,10 +24,12 @@ from locsec.errors import ValidationError
 from locsec.sim import metrics
 from locsec.sim.results import Rollout
 from locsec.store import MANIFEST, inside, output_folder, write_csv, write_json
-from locsec.studies.bound import MissionBound
 from locsec.studies.compare import COMPARE_COLUMNS, Comparison, pareto_dominance
 from locsec.studies.letter import FIG2_COLUMNS, FIG3_COLUMNS, Experiment
 from locsec.version import __version__
+
+if TYPE_CHECKING:  # the bound's module imports SciPy's optimisers: only when a bound is written
+    from locsec.studies.bound import MissionBound
 
 
 def write_experiment(

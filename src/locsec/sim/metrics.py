@@ -192,7 +192,14 @@ def goal_offset_per_run(result: Rollout) -> FloatArray:
 
 def arrived(result: Rollout) -> float:
     """Fraction of runs whose final position lies within the mission's radius of its end point
-    (:class:`locsec.models.mission.Mission`; 1 without a mission, whose radius is infinite)."""
+    (:class:`locsec.models.mission.Mission`).
+
+    NaN without a mission radius (``arrive_within = inf``, the letter's scenario): every run
+    would "arrive" within an infinite radius, however far it ends, so the share says nothing;
+    read the per-run ``final_offset`` there.
+    """
+    if not np.isfinite(result.arrive_within):
+        return float("nan")
     return float(np.mean(goal_offset_per_run(result) <= result.arrive_within))
 
 

@@ -9,18 +9,15 @@ mission bound).
   against).
 
 They return result objects (:class:`Experiment`, :class:`Comparison`, :class:`MissionBound`);
-:mod:`locsec.output.report` turns them into files.
+:mod:`locsec.output.report` turns them into files. The bound's names load :mod:`.bound` on
+first use (PEP 562): it imports SciPy's optimisers, which ``locsec reproduce`` does not need.
 """
 
 from __future__ import annotations
 
-from locsec.studies.bound import (
-    DEFAULT_DEVIATIONS,
-    TARGETS,
-    BoundPoint,
-    MissionBound,
-    mission_bound,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from locsec.studies.compare import (
     ADVERSARIES,
     COMPARE_COLUMNS,
@@ -111,3 +108,24 @@ __all__ = [
     "watching_adversary",
     "with_overrides",
 ]
+
+#: The bound's public names, loaded with their module on first use.
+_BOUND = ("DEFAULT_DEVIATIONS", "TARGETS", "BoundPoint", "MissionBound", "mission_bound")
+
+if TYPE_CHECKING:  # what type checkers see; at run time, __getattr__ loads them
+    from locsec.studies.bound import (
+        DEFAULT_DEVIATIONS,
+        TARGETS,
+        BoundPoint,
+        MissionBound,
+        mission_bound,
+    )
+
+
+def __getattr__(name: str) -> Any:
+    """Load the bound's names on first use (PEP 562)."""
+    if name not in _BOUND:
+        raise AttributeError(f"module 'locsec.studies' has no attribute {name!r}")
+    value = getattr(importlib.import_module("locsec.studies.bound"), name)
+    globals()[name] = value
+    return value

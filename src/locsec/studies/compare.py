@@ -568,7 +568,8 @@ def pareto_dominance(cmp: Comparison, reference: str = "taylor") -> dict[str, An
         )
 
     def no_more_effort(o: dict[str, Any], r: dict[str, Any]) -> bool:
-        return o["deviation"] <= r["deviation"] and o["arrived"] >= r["arrived"]
+        # ``arrived`` is NaN without a mission radius: then only the deviation counts.
+        return o["deviation"] <= r["deviation"] and not o["arrived"] < r["arrived"]
 
     def frontier(adversary: str, better: Callable[[dict, dict], bool], key: str, sign: float):
         mine = [r for r in rows if r["adversary"] == adversary]

@@ -69,6 +69,7 @@ from locsec.config.scenario import (
 from locsec.errors import LocsecError, ValidationError
 from locsec.sim import metrics
 from locsec.store import (
+    NAN_OK,
     atomic_path,
     check_output_folder,
     inside,
@@ -362,6 +363,9 @@ def verified_point(out_dir: str | Path, sweep: Sweep, index: int) -> dict[str, A
             return None
         for column in RESULT_COLUMNS:
             value = row.get(column)
+            if column in NAN_OK and value == "nan":  # undefined (no mission radius), JSON text
+                row[column] = math.nan  # the same cell as a freshly computed point's
+                continue
             if isinstance(value, bool) or not isinstance(value, int | float):
                 return None
             if not math.isfinite(value):
