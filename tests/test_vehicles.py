@@ -357,7 +357,7 @@ def test_rbpf_needs_the_double_integrator():
         ({"dynamics.wheelbase": 2.0}, "dynamics.wheelbase"),
         ({"dynamics.kind": "double_integrator"}, "nominal.kind"),
         ({"adversary.kernel": "numba"}, "adversary.kernel"),
-        ({"safety.speed_max": 2.0}, "safety"),
+        ({"safety.u_max": 2.0}, "safety.u_max"),  # speed_max and keep-out zones hold for robots
     ],
 )
 def test_unsupported_settings_name_the_field(updates, field):

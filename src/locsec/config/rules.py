@@ -113,8 +113,12 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
                     "the margin; move the start out or lower the margin",
                 )
             )
-        elif scenario.dynamics.kind == "double_integrator":  # p_1 = p_0 + dt v_0: eq. (2)
-            problem = safety.start_problem(np.array(scenario.start, float), scenario.dynamics.dt)
+        else:  # p_1 is fixed by the start: p_0 + dt v_0 (eq. (2)), a robot's p_0 + dt v e(theta)
+            start, dt = np.array(scenario.start, float), scenario.dynamics.dt
+            p1 = None
+            if scenario.dynamics.kind != "double_integrator":
+                p1 = start[:2] + dt * start[3] * np.array([np.cos(start[2]), np.sin(start[2])])
+            problem = safety.start_problem(start, dt, p1)
             if problem is not None:
                 k, reason = problem
                 found.append(
@@ -243,12 +247,14 @@ def dynamics_problems(scenario: Scenario) -> list[ValidationError]:
         scenario, scenario.controller.name, scenario.controller.options
     )
     spec = scenario.safety
-    if spec.keep_out or math.isfinite(spec.speed_max) or math.isfinite(spec.u_max):
+    if math.isfinite(spec.u_max):  # keep-out zones and the speed limit hold for robots
         found.append(
             ValidationError(
-                "safety",
-                MISSING,
-                f"the safety constraints are for the double integrator; not with {robot}",
+                "safety.u_max",
+                spec.u_max,
+                "bounds the double integrator's acceleration vector; with "
+                f"{robot} the inputs (acceleration, turn) are bounded by controller.d_max "
+                "and the nominal's u_max/turn_max",
             )
         )
     adv = scenario.adversary

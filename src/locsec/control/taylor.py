@@ -191,14 +191,13 @@ class TaylorController:
         the step above (which :meth:`decide` keeps for it, bit for bit).
         """
         dyn, net, s = plant.dynamics, plant.network, self.settings
-        if plant.safety is not None and not plant.safety.is_empty:
-            raise ValidationError(
-                "safety",
-                type(dyn).__name__,
-                "the safety constraints are for the double integrator; remove [safety]",
-            )
         p_pred = dyn.predict_position(x_ce, nominal, steps=2)
         z = net.grad_det_fim(p_pred)
         jac = dyn.position_jacobian(x_ce, nominal)  # (R, 2, 2)
         g = np.einsum("rij,ri->rj", jac, z)  # B^T z
-        return Decision(_clipped_step(g, s.alpha, min(s.d_max, FLOAT_MAX)))
+        delta = _clipped_step(g, s.alpha, min(s.d_max, FLOAT_MAX))
+        if plant.safety is not None and not plant.safety.is_empty:
+            # The rollout's robot safety filter takes the safe change nearest the unclipped
+            # step within the box (locsec.models.robot_safety), as for eq. (2) above.
+            return Decision(delta, target=(-0.5 * s.alpha) * g)
+        return Decision(delta)

@@ -331,7 +331,9 @@ class Safety:
             return np.zeros((*start.shape[:-1], 0))
         return np.stack([segment_distance(zone, start, end) for zone in self.keep_out], axis=-1)
 
-    def start_problem(self, x0: ArrayLike, dt: float) -> tuple[int, str] | None:
+    def start_problem(
+        self, x0: ArrayLike, dt: float, p1: ArrayLike | None = None
+    ) -> tuple[int, str] | None:
         """Why no input keeps the agent out from the state ``x0 = (p_0, v_0)``, or None.
 
         The first position a decision moves is ``p_2`` (eq. (2)), so ``p_1 = p_0 + dt v_0`` and
@@ -343,12 +345,14 @@ class Safety:
         (1 - g_1) h(p_0) >= 0`` (module docstring). Returns the zone's index and the reason of
         the first violated condition. (With input or speed limits a zone may still be
         unavoidable from an accepted start; the rollout's safety filter then flags the step
-        infeasible.)
+        infeasible.) ``p1``: the first position when the motion model is not eq. (2) (a robot's
+        ``p_0 + dt v_0 e(theta_0)``, :func:`locsec.models.robot_safety.first_position`).
         """
         state = as_points("x0", x0, 4, ndim=1)
         if not self.keep_out:
             return None
-        p0, p1 = state[:2], state[:2] + dt * state[2:]
+        p0 = state[:2]
+        p1 = p0 + dt * state[2:] if p1 is None else as_points("p1", p1, 2, ndim=1)
         h0, h1 = self.barrier(p0), self.barrier(p1)
         sd0 = self.signed_distance(p0)
         for k in range(len(self.keep_out)):
@@ -371,7 +375,7 @@ class Safety:
                     f"{self.margin:g} m"
                 )
                 return k, (
-                    f"moves the agent to p_1 = p_0 + dt v_0 = ({p1[0]:.6g}, {p1[1]:.6g}) along "
+                    f"moves the agent to p_1 = ({p1[0]:.6g}, {p1[1]:.6g}) along "
                     f"a segment that {how}, before any input acts: slow or turn the start"
                 )
             # With segments each row keeps the next segment out of the half-plane whatever

@@ -41,6 +41,8 @@ from locsec.core.streams import RunStreams
 from locsec.errors import ValidationError
 from locsec.models.mission import Mission, mission_filter, mission_rows, terminal_prediction
 from locsec.models.plant import Plant
+from locsec.models.robot_safety import robot_safety_filter
+from locsec.models.vehicles import Unicycle
 
 __all__ = [
     "CHILDREN",
@@ -370,6 +372,10 @@ def safety_filter(
     safe set. Rows that cannot all hold get the least-violation change, flagged. Returns the
     change, the flags and the slack."""
     from locsec.core.qp import solve_qp
+
+    if isinstance(dynamics, Unicycle):  # the robots' nonlinear step: exact per turn input
+        target = decision.delta if decision.target is None else decision.target
+        return robot_safety_filter(safety, dynamics, own, nominal, target, d_max, extra)
 
     def joined(cons: Any, runs: Any = slice(None)) -> Any:
         if extra is None:
