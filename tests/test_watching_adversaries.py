@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from locsec import studies as experiments
-from locsec.adversary import ParticleFilter
+from locsec.adversary import AdversaryFilter, ParticleFilter
 from locsec.config.scenario import letter_scenario
 from locsec.errors import ValidationError
 from locsec.sim import metrics
@@ -138,7 +138,7 @@ def test_watching_adversary_kinds():
     scenario = letter_scenario()
     for name in ("applied", "nominal", "none"):
         watcher = experiments.watching_adversary(scenario, name)
-        assert isinstance(watcher, ParticleFilter) and watcher.input_knowledge == name
+        assert isinstance(watcher, AdversaryFilter) and watcher.input_knowledge == name
     assert experiments.watching_adversary(scenario, "smoother").input_knowledge == "applied"
     assert type(experiments.watching_adversary(scenario, "rbpf")).__name__ == (
         "RaoBlackwellisedFilter"

@@ -1,11 +1,15 @@
 """The adversary's filters and smoother (Section IV; issue 10).
 
+- :mod:`locsec.adversary.base`: :class:`AdversaryFilter`, what both particle filters share (the
+  settings and their checks, the update, the step, the moments), generic in the filter's state
+  (a :class:`Belief`: particles and log-weights); ``isinstance(x, AdversaryFilter)`` tells a
+  locsec filter from another adversary.
 - :mod:`locsec.adversary.bootstrap`: :class:`ParticleFilter`, the bootstrap particle filter over
   ``(p, v)`` (the letter's adversary), its :class:`FilterState`, and the settings the letter
   leaves open with their defaults.
 - :mod:`locsec.adversary.rbpf`: :class:`RaoBlackwellisedFilter`, the marginalised particle filter
-  (particles for the position, a Kalman filter for the velocity), with the same settings and
-  methods, the stronger adversary per particle.
+  (particles for the position, a Kalman filter for the velocity), the bootstrap filter's sibling
+  with the same settings and methods, the stronger adversary per particle.
 - :mod:`locsec.adversary.smoother`: :func:`rts_smooth`, a Rauch-Tung-Striebel smoother on either
   filter's Gaussian approximation, the smoothing adversary.
 
@@ -13,6 +17,7 @@
 ``(R, 4, 4)`` of either filter's state.
 """
 
+from locsec.adversary.base import AdversaryFilter, Belief
 from locsec.adversary.bootstrap import (
     FilterState,
     InputKnowledge,
@@ -30,6 +35,8 @@ from locsec.adversary.smoother import Smoothed, motion_noise, rts_smooth
 belief_covariance = ParticleFilter.covariance
 
 __all__ = [
+    "AdversaryFilter",
+    "Belief",
     "FilterState",
     "InputKnowledge",
     "ParticleFilter",

@@ -29,19 +29,29 @@ Settings the letter leaves open, with their defaults (see the README for which r
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import kernels
-from locsec.core.linalg import psd_sqrt
-from locsec.core.resampling import RESAMPLERS, SCHEMES
-from locsec.errors import ValidationError, require_finite
+from locsec.adversary.base import UNKNOWN_INPUT as UNKNOWN_INPUT
+from locsec.adversary.base import (
+    AdversaryFilter,
+    InputKnowledge,
+    check_particle_memory,
+    effective_sample_size,
+    normalise_log_weights,
+    resampled,
+    reweighted_log_weights,
+)
+from locsec.adversary.base import PriorCenter as PriorCenter
+from locsec.adversary.base import check_kernel as check_kernel
+from locsec.adversary.base import check_prior as check_prior
 from locsec.models.dynamics import DoubleIntegrator
-from locsec.models.network import Network
 
+# check_prior, check_kernel, check_particle_memory, PriorCenter and UNKNOWN_INPUT (now in
+# locsec.adversary.base) stay importable from here.
 __all__ = [
     "FilterState",
     "InputKnowledge",
@@ -50,11 +60,6 @@ __all__ = [
     "normalise_log_weights",
 ]
 
-InputKnowledge = Literal["applied", "nominal", "none"]
-#: Input knowledge whose motion model carries an unknown input (``unknown_input_std``): none of
-#: it (``"none"``), or all of it but the secrecy change (``"nominal"``).
-UNKNOWN_INPUT = ("none", "nominal")
-PriorCenter = Literal["drawn", "truth"]
 FloatArray = NDArray[np.float64]
 
 
@@ -72,98 +77,17 @@ class FilterState(NamedTuple):
     log_weights: FloatArray
 
 
-@dataclass(frozen=True)
-class ParticleFilter:
+class ParticleFilter(AdversaryFilter[FilterState]):
     """Bootstrap particle filter of the adversary, batched over runs.
 
-    Parameters
-    ----------
-    dynamics : DoubleIntegrator, Unicycle or KinematicBicycle
-        The motion model, eq. (2), with its disturbance covariance ``Q``; or a nonlinear robot
-        of :mod:`locsec.models.vehicles`, whose particles move by its noise-free step plus
-        ``N(0, Q)`` noise (``input_knowledge="none"`` inflates the ``(theta, v)`` block).
-    network : Network
-        The range measurement model, eq. (1).
-    n_particles : int
-        Particles per run ``N``.
-    prior_mean : array_like, shape (4,)
-        Mean of the Gaussian prior over ``(p_x, p_y, v_x, v_y)``.
-    prior_std : array_like, shape (4,)
-        Standard deviations of the prior (independent components; zero is allowed).
-    prior_center : {"drawn", "truth"}
-        Where each run's prior is centred: a draw from ``N(prior_mean, prior_std^2)`` made by
-        the rollout (``"drawn"``: the true start is a draw from the adversary's prior), or
-        ``prior_mean`` itself (``"truth"`` when ``prior_mean`` is the true start).
-    input_knowledge : {"applied", "nominal", "none"}
-        What the adversary knows of the agent's input (see the module docstring).
-    unknown_input_std : float
-        Extra velocity noise standard deviation for ``input_knowledge="none"`` and
-        ``"nominal"`` (the input the adversary does not know).
-    resampling : {"systematic", "multinomial", "residual"}
-    ess_threshold : float
-        Resample a run when its effective sample size is below ``ess_threshold * N``
-        (``1.0``: every step; ``0.0``: never).
-    roughening : float
-        Roughening constant ``K`` (0 turns it off).
-    kernel : {"numpy", "numba", "auto"}
-        How :meth:`step` and :meth:`moments` compute: ``"numpy"`` (the reference), ``"numba"``
-        (one compiled pass per run: prediction, the likelihood of every sensor model,
-        weights, effective sample size and systematic resampling; :mod:`locsec.adversary.kernels`,
-        the ``fast`` extra) with the same random numbers and results equal to rounding, or
-        ``"auto"``: numba where it is installed and the motion model is the double integrator,
-        else numpy. Stored resolved (``"numpy"`` or ``"numba"``).
+    The settings (parameters) are :class:`~locsec.adversary.base.AdversaryFilter`'s, shared with
+    the Rao-Blackwellised filter; so are :meth:`update`, :meth:`step`, :meth:`step_and_moments`,
+    :meth:`moments`, :meth:`estimate` and :meth:`covariance`. Its methods take and return
+    :class:`FilterState`: particles over the full state ``(p, v)``, each moved by eq. (2) with
+    its own noise draw.
     """
 
-    dynamics: DoubleIntegrator
-    network: Network
-    n_particles: int = 8000
-    prior_mean: FloatArray = field(default_factory=lambda: np.zeros(4))
-    prior_std: FloatArray = field(default_factory=lambda: np.array([1.0, 1.0, 0.1, 0.1]))
-    prior_center: PriorCenter = "drawn"
-    input_knowledge: InputKnowledge = "applied"
-    unknown_input_std: float = 0.5
-    resampling: str = "systematic"
-    ess_threshold: float = 0.5
-    roughening: float = 0.0
-    kernel: Literal["numpy", "numba", "auto"] = "numpy"
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.n_particles, int | np.integer) or self.n_particles < 1:
-            raise ValidationError("particles", self.n_particles, "must be a positive integer")
-        mean, std = check_prior(
-            self.prior_mean, self.prior_std, self.prior_center, self.input_knowledge
-        )
-        if self.resampling not in RESAMPLERS:
-            raise ValidationError(
-                "resampling", self.resampling, f"must be one of {sorted(RESAMPLERS)}"
-            )
-        for name in ("unknown_input_std", "ess_threshold", "roughening"):
-            value = getattr(self, name)
-            require_finite(name, value)
-            if value < 0:
-                raise ValidationError(name, value, "must be non-negative")
-        if self.ess_threshold > 1:
-            raise ValidationError("ess_threshold", self.ess_threshold, "must be in [0, 1]")
-        object.__setattr__(self, "kernel", check_kernel(self.kernel, self.dynamics))
-        q = np.array(self.dynamics.q)
-        if self.input_knowledge in UNKNOWN_INPUT:
-            q[2:, 2:] += self.unknown_input_std**2 * np.eye(2)
-        object.__setattr__(self, "prior_mean", mean)
-        object.__setattr__(self, "prior_std", std)
-        object.__setattr__(self, "n_particles", int(self.n_particles))
-        factor = psd_sqrt(q, "Q")
-        diagonal = (
-            np.sqrt(np.clip(np.diag(q), 0.0, None))
-            if np.count_nonzero(q - np.diag(np.diag(q))) == 0
-            else None
-        )
-        object.__setattr__(self, "_noise_factor", factor)
-        object.__setattr__(self, "_diagonal_noise", diagonal)
-        object.__setattr__(
-            self, "_table", kernels.sensor_table(self.network) if self.kernel == "numba" else None
-        )
-
-    # -- the four steps --------------------------------------------------------------------
+    # -- the moves -------------------------------------------------------------------------
     def init(
         self, rng: np.random.Generator, runs: int, center: ArrayLike | None = None
     ) -> FilterState:
@@ -184,14 +108,6 @@ class ParticleFilter:
         particles = mean + z * self.prior_std
         return FilterState(particles, log_w)
 
-    def filter_input(self, applied: ArrayLike, nominal: ArrayLike) -> FloatArray:
-        """The input the adversary's motion model uses, by ``input_knowledge``."""
-        if self.input_knowledge == "applied":
-            return np.asarray(applied, dtype=float)
-        if self.input_knowledge == "nominal":
-            return np.asarray(nominal, dtype=float)
-        return np.zeros_like(np.asarray(applied, dtype=float))
-
     def predict(self, state: FilterState, u: ArrayLike, rng: np.random.Generator) -> FilterState:
         """Propagate every particle through eq. (2) with input ``u`` of shape ``(R, 2)``."""
         x = state.particles
@@ -199,10 +115,10 @@ class ParticleFilter:
         # The noise buffer becomes the new particle array; x @ A^T is one BLAS call, far faster
         # than strided slice updates on the (R, N, 4) array.
         out = rng.standard_normal(x.shape)
-        if self._diagonal_noise is not None:  # type: ignore[attr-defined]
-            out *= self._diagonal_noise  # type: ignore[attr-defined]
+        if self._diagonal_noise is not None:
+            out *= self._diagonal_noise
         else:
-            out = out @ self._noise_factor.T  # type: ignore[attr-defined]
+            out = out @ self._noise_factor.T
         if not isinstance(self.dynamics, DoubleIntegrator):
             # A nonlinear robot (locsec.models.vehicles): its noise-free step, then the same draws.
             out += self.dynamics.step(x, u[:, None, :])
@@ -220,234 +136,21 @@ class ParticleFilter:
         differences matter. A run whose log-likelihoods are all ``-inf`` or NaN keeps its
         previous weights instead of turning into NaN.
         """
-        log_w = state.log_weights + np.asarray(log_likelihood, dtype=float)
-        bad = ~np.isfinite(log_w.max(axis=1)) | np.isnan(log_w.sum(axis=1))
-        if np.any(bad):
-            log_w[bad] = state.log_weights[bad]
-        return FilterState(state.particles, normalise_log_weights(log_w))
-
-    def update(self, state: FilterState, ranges: ArrayLike) -> FilterState:
-        """Bayes update with range measurements ``(R, S)``, eq. (1) (finite: a NaN measurement
-        would leave the weights as they were, unseen)."""
-        r = np.asarray(ranges, dtype=float)
-        require_finite("ranges", r)
-        loglik = self.network.particle_log_likelihood(r, state.particles)
-        return self.reweight(state, loglik)
-
-    def resample(
-        self, state: FilterState, rng: np.random.Generator, force: bool = False
-    ) -> FilterState:
-        """Resample the runs whose ESS is below the threshold (all runs if ``force``), then roughen.
-
-        The uniforms (and jitter) of every run are drawn whether or not it resamples, so that a
-        run's draws do not depend on which other runs resample; the O(N) work is done only for
-        the runs that do.
-        """
-        return self._resample(state, rng, force, in_place=False)
+        return FilterState(
+            state.particles, reweighted_log_weights(state.log_weights, log_likelihood)
+        )
 
     def _resample(
         self, state: FilterState, rng: np.random.Generator, force: bool, in_place: bool
     ) -> FilterState:
-        runs, n = state.log_weights.shape
-        scheme = SCHEMES[self.resampling]
-        uniforms = rng.random((runs, scheme.uniforms_per_run(n)))
-        jitter = rng.standard_normal(state.particles.shape) if self.roughening > 0 else None
-        weights = np.exp(state.log_weights)
-        if force:
-            todo = np.ones(runs, bool)
-        else:
-            todo = effective_sample_size(weights) < self.ess_threshold * n
-        rows = np.flatnonzero(todo)
-        if rows.size == 0:
-            return state
-        idx = scheme.ancestors(weights[rows], uniforms[rows])
-        idx += (rows * n)[:, None]
-        chosen = np.take(state.particles.reshape(runs * n, 4), idx, axis=0)
-        if jitter is not None:
-            # Gordon et al. (1993): jitter of std K * (range of each component) * N^(-1/d).
-            spread = chosen.max(axis=1, keepdims=True) - chosen.min(axis=1, keepdims=True)
-            spread *= self.roughening * n ** (-1.0 / 4.0)
-            chosen += spread * jitter[rows]
-        if rows.size == runs:
-            return FilterState(chosen, np.full((runs, n), -np.log(n)))
-        particles = state.particles if in_place else state.particles.copy()
-        log_w = state.log_weights if in_place else state.log_weights.copy()
-        particles[rows] = chosen
-        log_w[rows] = -np.log(n)
-        return FilterState(particles, log_w)
-
-    def step(
-        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: np.random.Generator
-    ) -> FilterState:
-        """Predict with input ``u``, update with ``ranges``, resample if needed.
-
-        With ``kernel="numba"`` one compiled pass (:func:`locsec.adversary.kernels.fused_step`),
-        the same random numbers in the same order.
-        """
-        if self.kernel == "numba":
-            new, _, _ = self._step_compiled(state, u, ranges, rng, 0)
-            if self.resampling == "systematic":
-                return new
-            return self._resample(new, rng, force=False, in_place=True)
-        state = self.predict(state, u, rng)
-        state = self.update(state, ranges)
-        # The predicted arrays are this step's own: resampling may overwrite them.
-        return self._resample(state, rng, force=False, in_place=True)
-
-    def step_and_moments(
-        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: Any, covariance: bool = True
-    ) -> tuple[FilterState, FloatArray, FloatArray | None]:
-        """:meth:`step`, then :meth:`moments` of the new state: ``(state, estimate,
-        covariance)`` (None without ``covariance``). The compiled kernel (systematic
-        resampling) computes the moments in the same pass, each run while it is in the cache.
-        """
-        if self.kernel == "numba" and self.resampling == "systematic":
-            return self._step_compiled(state, u, ranges, rng, 2 if covariance else 1)
-        new = self.step(state, u, ranges, rng)
-        return (new, *self.moments(new, covariance))
+        out = resampled(self, state.particles, state.log_weights, rng, force, in_place)
+        return state if out is None else FilterState(*out)
 
     def _step_compiled(
         self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: Any, moments: int
-    ) -> tuple[FilterState, FloatArray, FloatArray]:
+    ) -> tuple[FilterState, FloatArray | None, FloatArray | None]:
         """The compiled step (and ``moments``: see :func:`locsec.adversary.kernels.fused_step`)."""
-        noise_map = (
-            np.diag(self._diagonal_noise)  # type: ignore[attr-defined]
-            if self._diagonal_noise is not None  # type: ignore[attr-defined]
-            else self._noise_factor.T  # type: ignore[attr-defined]
-        )
+        diagonal = self._diagonal_noise
+        noise_map = np.diag(diagonal) if diagonal is not None else self._noise_factor.T
         x, log_w, mean, cov = self._fused(state, noise_map[None], u, ranges, rng, moments)
-        return FilterState(x, log_w), mean, cov  # type: ignore[return-value]
-
-    def _fused(
-        self,
-        state: Any,
-        noise_map: FloatArray,
-        u: ArrayLike,
-        ranges: ArrayLike,
-        rng: Any,
-        moments: int,
-    ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
-        """:func:`locsec.adversary.kernels.fused_step` with this filter's settings (systematic
-        resampling and roughening inside it; another scheme is the caller's)."""
-        r = np.asarray(ranges, dtype=float)
-        require_finite("ranges", r)
-        n = state.log_weights.shape[1]
-        systematic = self.resampling == "systematic"
-        return kernels.fused_step(
-            state.particles,
-            state.log_weights,
-            noise_map,
-            self.dynamics.dt,  # type: ignore[attr-defined]
-            np.asarray(u, dtype=float),
-            r,
-            self._table,  # type: ignore[attr-defined]
-            rng,
-            threshold=self.ess_threshold * n,
-            systematic=systematic,
-            roughening=self.roughening * n ** (-1.0 / 4.0) if systematic else 0.0,
-            moments=moments,
-        )
-
-    def moments(
-        self, state: FilterState, covariance: bool = True
-    ) -> tuple[FloatArray, FloatArray | None]:
-        """:meth:`estimate` and :meth:`covariance` of ``state`` (None without
-        ``covariance``), by the compiled kernel with ``kernel="numba"`` (equal to rounding,
-        with no temporary of the particle count)."""
-        if self.kernel != "numba":
-            return self.estimate(state), (self.covariance(state) if covariance else None)
-        mean, cov = kernels.weighted_moments(state.particles, state.log_weights, covariance)
-        conditional = getattr(state, "velocity_covariance", None)
-        if cov is not None and conditional is not None:
-            cov[:, 2:, 2:] += conditional
-        return mean, cov
-
-    @staticmethod
-    def estimate(state: FilterState) -> FloatArray:
-        """MMSE estimate ``sum_n w_n x_n`` of each run, shape ``(R, 4)`` (Section IV)."""
-        return np.matmul(np.exp(state.log_weights)[:, None, :], state.particles)[:, 0]
-
-    @staticmethod
-    def covariance(state: FilterState) -> FloatArray:
-        """Weighted posterior covariance of each run, shape ``(R, 4, 4)``.
-
-        The one way to get a belief's covariance, for either filter: a Rao-Blackwellised state
-        (:class:`~locsec.adversary.rbpf.RaoBlackwellisedState`, whose velocity columns are
-        conditional means) adds its shared velocity covariance to the velocity block (the law
-        of total covariance).
-        """
-        w = np.exp(state.log_weights)
-        centred = state.particles - ParticleFilter.estimate(state)[:, None, :]
-        # (w x)^T x by batched matmul: a three-operand einsum is several times slower.
-        cov = np.swapaxes(w[..., None] * centred, 1, 2) @ centred
-        conditional = getattr(state, "velocity_covariance", None)
-        if conditional is not None:
-            cov[:, 2:, 2:] += conditional
-        return cov
-
-
-def check_prior(
-    prior_mean: ArrayLike, prior_std: ArrayLike, prior_center: str, input_knowledge: str
-) -> tuple[FloatArray, FloatArray]:
-    """The prior ``(mean, std)`` as 4-vectors, checked with the prior centre and the input
-    knowledge (every filter of the adversary takes these settings)."""
-    mean = np.array(prior_mean, dtype=float).reshape(-1)
-    std = np.array(prior_std, dtype=float).reshape(-1)
-    if mean.shape != (4,):
-        raise ValidationError("prior_mean", mean, "must have 4 entries (px, py, vx, vy)")
-    if std.shape != (4,):
-        raise ValidationError("prior_std", std, "must have 4 entries (px, py, vx, vy)")
-    require_finite("prior_mean", mean)
-    require_finite("prior_std", std)
-    if np.any(std < 0):
-        raise ValidationError("prior_std", std, "must be non-negative")
-    if prior_center not in ("drawn", "truth"):
-        raise ValidationError("prior_center", prior_center, "must be 'drawn' or 'truth'")
-    if input_knowledge not in ("applied", "nominal", "none"):
-        raise ValidationError(
-            "input_knowledge", input_knowledge, "must be 'applied', 'nominal' or 'none'"
-        )
-    return mean, std
-
-
-def check_kernel(kernel: str, dynamics: Any) -> str:
-    """The ``kernel`` setting checked and resolved (:func:`locsec.adversary.kernels.resolve`):
-    ``"auto"`` becomes ``"numba"`` or ``"numpy"``; ``"numba"`` needs numba and the double
-    integrator."""
-    if kernel not in kernels.KERNELS:
-        raise ValidationError("kernel", kernel, "must be 'numpy', 'numba' or 'auto'")
-    linear = isinstance(dynamics, DoubleIntegrator)
-    if kernel == "numba" and not kernels.available():
-        raise ValidationError("kernel", kernel, "needs numba: pip install 'locsec[fast]'")
-    if kernel == "numba" and not linear:
-        raise ValidationError(
-            "kernel",
-            kernel,
-            "the numba kernel is for the double-integrator motion model; use kernel = "
-            f"'numpy' or 'auto' with the {type(dynamics).__name__} motion model",
-        )
-    return kernels.resolve(kernel, linear)
-
-
-def check_particle_memory(runs: int, n_particles: int) -> None:
-    """Refuse (``LocsecError``) particle arrays of ``runs x n_particles`` beyond the memory limit
-    (:func:`locsec.memory.memory_limit`), before NumPy would fail on them."""
-    from locsec import memory
-
-    need = memory.BASE_BYTES + int(runs) * int(n_particles) * memory.PARTICLE_BYTES
-    estimate = memory.Estimate(need, 0, f"a filter of {runs} x {n_particles} particles")
-    memory.check_memory(estimate, option="locsec.memory.set_memory_limit(gib)")
-
-
-def normalise_log_weights(log_w: FloatArray) -> FloatArray:
-    """``log_w - logsumexp(log_w, axis=1)``, in place, shifting by the row maximum first."""
-    top = log_w.max(axis=1, keepdims=True)
-    log_w -= top
-    log_w -= np.log(np.exp(log_w).sum(axis=1, keepdims=True))
-    return log_w
-
-
-def effective_sample_size(weights: ArrayLike) -> FloatArray:
-    """``1 / sum_n w_n^2`` of normalised weights ``(R, N)``, shape ``(R,)``."""
-    w = np.asarray(weights, dtype=float)
-    return 1.0 / np.einsum("rn,rn->r", w, w)
+        return FilterState(x, log_w), mean, cov

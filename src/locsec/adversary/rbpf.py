@@ -30,20 +30,32 @@ the nonlinear state's dynamics act as a measurement of the linear state).
 The state keeps the bootstrap filter's layout, so that everything that reads a belief's
 ``particles`` ``(R, N, 4)`` and ``log_weights`` ``(R, N)`` works unchanged: the velocity columns
 hold the conditional means ``m``, and the extra field ``velocity_covariance`` ``(R, 2, 2)`` holds
-``P``. :meth:`~locsec.adversary.ParticleFilter.covariance` adds it to the velocity block.
+``P``. :meth:`~locsec.adversary.base.AdversaryFilter.covariance` adds it to the velocity block.
+
+The filter is a sibling of the bootstrap filter: both are
+:class:`~locsec.adversary.base.AdversaryFilter` s (the settings, their checks, the update, the
+step and the moments written once), each with its own state type.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import kernels
-from locsec.adversary.bootstrap import FilterState, ParticleFilter, check_particle_memory
-from locsec.adversary.smoother import motion_noise as _motion_noise
+from locsec.adversary.base import (
+    AdversaryFilter,
+    check_particle_memory,
+    resampled,
+    reweighted_log_weights,
+)
+from locsec.adversary.bootstrap import FilterState
+from locsec.adversary.smoother import motion_noise as smoother_motion_noise
+from locsec.core.linalg import psd_root
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
 
@@ -75,7 +87,7 @@ class RaoBlackwellisedState(NamedTuple):
 
 
 @dataclass(frozen=True)
-class RaoBlackwellisedFilter(ParticleFilter):
+class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
     """Rao-Blackwellised particle filter of the adversary, batched over runs (see module doc).
 
     The settings are :class:`~locsec.adversary.ParticleFilter`'s, with the same meanings and
@@ -90,10 +102,10 @@ class RaoBlackwellisedFilter(ParticleFilter):
     ``unknown_input_std^2`` as the bootstrap filter does
     (:func:`~locsec.adversary.smoother.motion_noise`).
 
-    It subclasses :class:`~locsec.adversary.ParticleFilter` (same fields, validation,
-    ``filter_input`` and ``estimate``), so that code written for the bootstrap filter, such as
-    :func:`locsec.sim.rollout.rollout`, takes it as it is. Its methods take and return
-    :class:`RaoBlackwellisedState`.
+    It shares :class:`~locsec.adversary.base.AdversaryFilter` with the bootstrap filter (same
+    fields, validation, ``filter_input``, ``update``, ``step``, ``moments`` and ``estimate``),
+    so that code written for either filter, such as :func:`locsec.sim.rollout.rollout`, takes
+    it as it is. Its methods take and return :class:`RaoBlackwellisedState`.
     """
 
     def __post_init__(self) -> None:
@@ -110,19 +122,19 @@ class RaoBlackwellisedFilter(ParticleFilter):
             raise ValidationError(
                 "roughening", self.roughening, "must be 0 for the Rao-Blackwellised filter"
             )
-        q = _motion_noise(self.dynamics, self.input_knowledge, self.unknown_input_std)
-        q.setflags(write=False)
-        object.__setattr__(self, "_q", q)
+        _ = self.motion_noise
 
-    @property
+    @cached_property
     def motion_noise(self) -> FloatArray:
         """The disturbance covariance of this filter's motion model ``(4, 4)`` (``Q``, inflated
-        for ``input_knowledge`` ``"none"`` and ``"nominal"``): the ``q`` of
+        for ``input_knowledge`` ``"none"`` and ``"nominal"``), read-only: the ``q`` of
         :func:`~locsec.adversary.rts_smooth`."""
-        return self._q  # type: ignore[attr-defined]
+        q = smoother_motion_noise(self.dynamics, self.input_knowledge, self.unknown_input_std)
+        q.setflags(write=False)
+        return q
 
     # -- the steps -------------------------------------------------------------------------
-    def init(  # type: ignore[override]
+    def init(
         self, rng: np.random.Generator, runs: int, center: ArrayLike | None = None
     ) -> RaoBlackwellisedState:
         """Draw ``N`` positions per run from the prior, with equal weights.
@@ -151,7 +163,7 @@ class RaoBlackwellisedFilter(ParticleFilter):
         log_w = np.full((runs, n), -np.log(n))
         return RaoBlackwellisedState(particles, log_w, cov)
 
-    def predict(  # type: ignore[override]
+    def predict(
         self, state: RaoBlackwellisedState, u: ArrayLike, rng: np.random.Generator
     ) -> RaoBlackwellisedState:
         """Draw ``p_{t+1}`` from its marginal and condition the velocity on it (module doc).
@@ -175,7 +187,7 @@ class RaoBlackwellisedFilter(ParticleFilter):
         2)``, from ``P`` (module docstring): the same for every particle of a run."""
         runs = cov.shape[0]
         dt = self.dynamics.dt
-        q = self._q  # type: ignore[attr-defined]
+        q = self.motion_noise
         c_pp = dt * dt * cov + q[:2, :2]
         c_vp = dt * cov + q[2:, :2]
         c_vv = cov + q[2:, 2:]
@@ -195,77 +207,41 @@ class RaoBlackwellisedFilter(ParticleFilter):
         new_cov = 0.5 * (new_cov + np.swapaxes(new_cov, 1, 2))
         return noise_map, new_cov
 
-    def reweight(  # type: ignore[override]
+    def reweight(
         self, state: RaoBlackwellisedState, log_likelihood: ArrayLike
     ) -> RaoBlackwellisedState:
         """Bayes update with any per-particle log-likelihood of the positions ``(R, N)``.
 
-        As :meth:`ParticleFilter.reweight` (underflow-safe; a run whose log-likelihoods are all
-        ``-inf`` or NaN keeps its weights); the velocity covariance is unchanged.
+        As :meth:`ParticleFilter.reweight <locsec.adversary.ParticleFilter.reweight>`
+        (underflow-safe; a run whose log-likelihoods are all ``-inf`` or NaN keeps its
+        weights); the velocity covariance is unchanged.
         """
-        out = super().reweight(FilterState(state.particles, state.log_weights), log_likelihood)
-        return RaoBlackwellisedState(out.particles, out.log_weights, state.velocity_covariance)
+        log_w = reweighted_log_weights(state.log_weights, log_likelihood)
+        return RaoBlackwellisedState(state.particles, log_w, state.velocity_covariance)
 
-    def update(  # type: ignore[override]
-        self, state: RaoBlackwellisedState, ranges: ArrayLike
-    ) -> RaoBlackwellisedState:
-        """Bayes update with range measurements ``(R, S)`` of the positions, eq. (1) (finite)."""
-        r = np.asarray(ranges, dtype=float)
-        require_finite("ranges", r)
-        return self.reweight(state, self.network.particle_log_likelihood(r, state.particles))
-
-    def resample(  # type: ignore[override]
-        self, state: RaoBlackwellisedState, rng: np.random.Generator, force: bool = False
-    ) -> RaoBlackwellisedState:
-        """Resample the runs whose ESS is below the threshold (all runs if ``force``).
-
-        Positions and velocity means are resampled together; the uniforms of every run are
-        drawn whether or not it resamples (see :meth:`ParticleFilter.resample`).
-        """
-        return self._resample(state, rng, force, in_place=False)
-
-    def _resample(  # type: ignore[override]
+    def _resample(
         self, state: RaoBlackwellisedState, rng: np.random.Generator, force: bool, in_place: bool
     ) -> RaoBlackwellisedState:
-        plain = FilterState(state.particles, state.log_weights)
-        out = super()._resample(plain, rng, force, in_place)
-        return RaoBlackwellisedState(out.particles, out.log_weights, state.velocity_covariance)
+        """Positions and velocity means resampled together (no roughening: it is 0)."""
+        out = resampled(self, state.particles, state.log_weights, rng, force, in_place)
+        if out is None:
+            return state
+        return RaoBlackwellisedState(*out, state.velocity_covariance)
 
-    def step(  # type: ignore[override]
-        self,
-        state: RaoBlackwellisedState,
-        u: ArrayLike,
-        ranges: ArrayLike,
-        rng: np.random.Generator,
-    ) -> RaoBlackwellisedState:
-        """Predict with input ``u``, update with ``ranges``, resample if needed.
-
-        With ``kernel="numba"`` one compiled pass (:func:`locsec.adversary.kernels.fused_step`),
-        the same random numbers in the same order.
-        """
-        if self.kernel == "numba":
-            new, _, _ = self._step_compiled(state, u, ranges, rng, 0)
-            if self.resampling == "systematic":
-                return new
-            return self._resample(new, rng, force=False, in_place=True)
-        state = self.update(self.predict(state, u, rng), ranges)
-        # The predicted arrays are this step's own: resampling may overwrite them.
-        return self._resample(state, rng, force=False, in_place=True)
-
-    def _step_compiled(  # type: ignore[override]
+    def _step_compiled(
         self,
         state: RaoBlackwellisedState,
         u: ArrayLike,
         ranges: ArrayLike,
         rng: Any,
         moments: int,
-    ) -> tuple[RaoBlackwellisedState, FloatArray, FloatArray]:
+    ) -> tuple[RaoBlackwellisedState, FloatArray | None, FloatArray | None]:
         """The compiled step (and ``moments``; the covariance with ``P'`` added)."""
         noise_map, new_cov = self._transition(state.velocity_covariance)
         x, log_w, mean, cov = self._fused(state, noise_map, u, ranges, rng, moments)
         if cov is not None:
             cov[:, 2:, 2:] += new_cov
-        return RaoBlackwellisedState(x, log_w, new_cov), mean, cov  # type: ignore[return-value]
+        return RaoBlackwellisedState(x, log_w, new_cov), mean, cov
 
     @staticmethod
     def sample_states(state: RaoBlackwellisedState, rng: np.random.Generator) -> FilterState:
@@ -275,14 +251,8 @@ class RaoBlackwellisedFilter(ParticleFilter):
         needs samples of the velocity rather than its conditional means (e.g. a controller
         averaging over the belief's particles). Draws ``(R, N, 2)`` standard normals.
         """
-        factor = _psd_factor(state.velocity_covariance)
+        factor = psd_root(state.velocity_covariance)
         z = rng.standard_normal((*state.particles.shape[:2], 2))
         out = state.particles.copy()
         out[..., 2:] += np.matmul(z, np.swapaxes(factor, 1, 2))
         return FilterState(out, state.log_weights.copy())
-
-
-def _psd_factor(cov: FloatArray) -> FloatArray:
-    """``L`` with ``L L^T = cov`` for PSD ``cov`` ``(R, d, d)`` (negative rounding clipped)."""
-    eigval, eigvec = np.linalg.eigh(cov)
-    return eigvec * np.sqrt(np.clip(eigval, 0.0, None))[:, None, :]

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
+from locsec.adversary import AdversaryFilter
 from locsec.control.base import Decision
 from locsec.core.streams import RunStreams
 from locsec.errors import ValidationError
@@ -414,7 +414,7 @@ def with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
     """``adversary`` measuring with each run's true nodes ``(R, S, 2)``."""
     from locsec.models.uncertain import RunNetwork
 
-    if not isinstance(adversary, ParticleFilter | RaoBlackwellisedFilter):
+    if not isinstance(adversary, AdversaryFilter):
         raise ValidationError(
             "adversary",
             type(adversary).__name__,
@@ -435,7 +435,7 @@ def prior_centres(adversary: Any, children: list, sizes: list[int], runs: int) -
 def moments(adversary: Any, belief: Any, covariance: bool = True) -> tuple[Any, Any]:
     """Estimate (and covariance) of ``belief``: a locsec filter's ``moments`` (with its
     kernel), another adversary's (Stone Soup's) ``estimate`` and ``covariance``."""
-    if isinstance(adversary, ParticleFilter):
+    if isinstance(adversary, AdversaryFilter):
         return adversary.moments(belief, covariance)
     return adversary.estimate(belief), (adversary.covariance(belief) if covariance else None)
 
@@ -445,7 +445,7 @@ def step_and_moments(
 ) -> tuple[Any, Any, Any]:
     """One step and the new belief's moments: a locsec filter's ``step_and_moments`` (the
     compiled kernel computes them in the step's pass), else ``step`` then :func:`moments`."""
-    if isinstance(adversary, ParticleFilter):
+    if isinstance(adversary, AdversaryFilter):
         return adversary.step_and_moments(belief, u, ranges, rng, covariance)
     new = adversary.step(belief, u, ranges, rng)
     return (new, *moments(adversary, new, covariance))
