@@ -5,6 +5,7 @@ generated from the code."""
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import re
 import subprocess
 import sys
@@ -12,13 +13,24 @@ from pathlib import Path
 
 import pytest
 
-from locsec import docs_tables
-
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 REFERENCE = ROOT / "docs" / "reference.md"
 EXAMPLE = ROOT / "examples" / "api_example.py"
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?")
+
+
+def _load_docs_tables():
+    """docs/docs_tables.py, the reference's table tool (docs tooling, not in the package)."""
+    path = Path(__file__).resolve().parents[1] / "docs" / "docs_tables.py"
+    spec = importlib.util.spec_from_file_location("docs_tables", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+docs_tables = _load_docs_tables()
 
 
 def _section(title: str, path: Path = README) -> str:
@@ -78,7 +90,7 @@ def test_option_tables_are_current() -> None:
     text = REFERENCE.read_text(encoding="utf-8")
     assert docs_tables.update_text(text) == text, (
         "the reference's option tables are out of date: "
-        "run python -m locsec.docs_tables docs/reference.md"
+        "run python docs/docs_tables.py docs/reference.md"
     )
 
 

@@ -3,16 +3,31 @@ field, its bounds, its README row and its "no effect" refusal derived from the d
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import re
+from pathlib import Path
 
 import pytest
 
-from locsec import checks, docs_tables
+from locsec import checks
 from locsec.config import schema
 from locsec.config.scenario import Scenario, letter_scenario
 from locsec.config.settings import SETTINGS
 from locsec.errors import ValidationError
+
+
+def _load_docs_tables():
+    """docs/docs_tables.py, the reference's table tool (docs tooling, not in the package)."""
+    path = Path(__file__).resolve().parents[1] / "docs" / "docs_tables.py"
+    spec = importlib.util.spec_from_file_location("docs_tables", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+docs_tables = _load_docs_tables()
 
 MODELS = {
     "": Scenario,
