@@ -200,10 +200,12 @@ _WORD = (1 << 64) - 1
 def _open_source(gen: np.random.Generator) -> tuple[Any, NDArray[np.uint64], dict | None]:
     """The kernel's source for ``gen``: ``None`` and its PCG64 words (``hi, lo, inc_hi,
     inc_lo``), or ``gen`` itself for another bit generator (see
-    :mod:`locsec.adversary.numba_filter`)."""
+    :mod:`locsec.adversary.numba_filter`); with the bit generator's state dict to write back."""
     bit = gen.bit_generator
     if type(bit) is np.random.PCG64:
-        saved = bit.state
+        # NumPy's stubs type PCG64.state as a TypedDict; it is a plain dict, and the words go
+        # back into it (_close_source).
+        saved: dict[str, Any] = dict(bit.state)
         s, inc = saved["state"]["state"], saved["state"]["inc"]
         words = np.array([s >> 64, s & _WORD, inc >> 64, inc & _WORD], dtype=np.uint64)
         return None, words, saved

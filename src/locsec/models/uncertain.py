@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -128,8 +128,9 @@ class NodeUncertainty:
             raise ValidationError("nodes", nodes.shape, f"must be ({self.n_nodes}, 2)")
         places: list[tuple[int, FloatArray]] = []
         for i in range(self.n_nodes):
-            if self.candidates[i] is not None:
-                places += [(i, c) for c in self.candidates[i]]
+            node_candidates = self.candidates[i]
+            if node_candidates is not None:
+                places += [(i, c) for c in node_candidates]
             elif self.std[i] == 0:
                 places.append((i, nodes[i]))
         for j, cands in enumerate(self.candidates):
@@ -285,7 +286,9 @@ class RunNetwork:
         """``det J`` at positions ``(R, ..., 2)``, each run with its own nodes."""
         p = self._points(p)
         if self.network.plain:
-            j = self._range_fim(p, self.network.rii)
+            rii = self.network.rii
+            assert rii is not None  # a range network's (Network sets it when plain)
+            j = self._range_fim(p, rii)
             return np.maximum(j[..., 0, 0] * j[..., 1, 1] - j[..., 0, 1] * j[..., 1, 0], 0.0)
         return self.network._evaluate(p, 0, self._nodes_at(p))[3]
 
@@ -293,7 +296,9 @@ class RunNetwork:
         """The likelihood's information ``(R, ..., 2, 2)`` at positions ``(R, ..., 2)``."""
         p = self._points(p)
         if self.network.plain:
-            return self._range_fim(p, 1.0 / self.network.sigma**2)
+            sigma = self.network.sigma
+            assert sigma is not None  # a range network's (Network sets it when plain)
+            return self._range_fim(p, 1.0 / sigma**2)
         return self.network._evaluate(p, 0, self._nodes_at(p))[0]
 
     def _points(self, p: ArrayLike) -> FloatArray:
@@ -336,6 +341,9 @@ class NetworkEnsemble(Network):
     power: float = 16.0
     plain: bool = field(init=False, default=False)
 
+    if TYPE_CHECKING:  # the nominal network, set by __post_init__ (not a dataclass field)
+        _nominal: Network = field(init=False, repr=False, compare=False)
+
     def __post_init__(self) -> None:
         super().__post_init__()
         if not self.members:
@@ -349,13 +357,17 @@ class NetworkEnsemble(Network):
             raise ValidationError("worst_power", self.power, "must be >= 1")
         object.__setattr__(self, "members", tuple(self.members))
         # What the agent would measure with: the nominal positions (for the measurement methods).
-        plain = self.sensors is None
-        nominal = Network(
-            self.nodes, self.sigma if plain else None, self.rii if plain else None, self.sensors
-        )
-        object.__setattr__(self, "_nominal", nominal)
+        object.__setattr__(self, "_nominal", self._nominal_network())
         # Not the range fast path: every caller goes through the combined det J below.
         object.__setattr__(self, "plain", False)
+
+    def _nominal_network(self) -> Network:
+        """The network of the nominal positions, with this one's sensor models."""
+        if self.sensors is not None:
+            return Network(self.nodes, sensors=self.sensors)
+        # Without models, Network.__post_init__ has set sigma and rii (one per node).
+        assert self.sigma is not None and self.rii is not None
+        return Network(self.nodes, self.sigma, self.rii)
 
     # Measurements: the nominal network's (an ensemble plans; it measures nothing itself).
     def mean_measurement(self, p: ArrayLike) -> FloatArray:
@@ -477,7 +489,7 @@ def planning_network(
         network.rii if network.sensors is None else None,
         network.sensors,
         members=members,
-        mode=mode,  # type: ignore[arg-type]
+        mode=cast('Literal["expected", "worst"]', mode),  # checked above: not "nominal"
         power=power,
     )
 

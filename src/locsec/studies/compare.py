@@ -10,7 +10,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from locsec.studies.letter import (
     scenario_roller,
     with_overrides,
 )
+
+if TYPE_CHECKING:
+    from locsec.adversary import InputKnowledge
 
 # -- compare: every controller over an alpha grid ------------------------------------------------
 COMPARE_COLUMNS = (
@@ -153,6 +156,8 @@ class Comparison:
             def see(result: Rollout, name: str = name, watcher: Any = watcher, reuse=reuse):
                 seen = result if reuse else observe(result, plant, watcher, seed)
                 if name == "smoother":  # its estimates: the track smoothed after the mission
+                    # Set for a linear motion model, the only one check_watchers lets it watch.
+                    assert seen.smoothed is not None
                     seen = replace(seen, estimates=seen.smoothed)
                 return replace(seen, adversary=name)
 
@@ -482,7 +487,7 @@ def watching_adversary(scenario: Scenario, name: str, plant: Any = None) -> Any:
 
     base = scenario.build_adversary(plant)
     if name in ("applied", "nominal", "none"):
-        return replace(base, input_knowledge=name)
+        return replace(base, input_knowledge=cast("InputKnowledge", name))  # one of those three
     if name == "smoother":
         return replace(base, input_knowledge="applied")
     kind = RaoBlackwellisedFilter if name == "rbpf" else ParticleFilter
@@ -507,13 +512,40 @@ def compare_options(scenario: Scenario, name: str) -> dict[str, Any]:
     return dict(scenario.controller.options) if name == scenario.controller.name else {}
 
 
+#: The comparison variants built so far: ``id(scenario) -> (scenario, {key: variant})`` for
+#: the last :data:`_VARIANT_SCENARIOS` scenarios. Each entry holds its scenario, so that its id
+#: is not reused while it is cached; scenarios are frozen, so a variant stays what it was.
+_VARIANTS: dict[int, tuple[Scenario, dict[tuple[float, str], Scenario]]] = {}
+_VARIANT_SCENARIOS = 8
+
+
 def compare_variant(scenario: Scenario, name: str, d_max: float) -> Scenario:
     """The scenario whose controller ``name`` runs at box bound ``d_max`` in a comparison:
     the shared settings kept, ``controller.options`` only if ``name`` is the scenario's own
-    controller (:func:`compare_options`), so no controller is given another's options."""
-    return scenario.with_updates(
-        {"controller.d_max": d_max, "controller.options": compare_options(scenario, name)}
-    )
+    controller (:func:`compare_options`), so no controller is given another's options.
+
+    Validated once (:meth:`~locsec.config.scenario.Scenario.with_updates`), then reused: the
+    plan (:func:`locsec.studies.plan.plan_compare`) builds every variant, and :func:`compare`
+    runs the same ones on the plan's scenario without validating them again; a variant that
+    changes nothing is the scenario itself.
+    """
+    options = compare_options(scenario, name)
+    own = scenario.controller
+    if d_max == own.d_max and options == dict(own.options):
+        return scenario  # the updates change nothing: the scenario is its own variant
+    key = (float(d_max), repr(options))
+    entry = _VARIANTS.get(id(scenario))
+    if entry is None or entry[0] is not scenario:
+        entry = (scenario, {})
+    found = entry[1].get(key)
+    if found is None:
+        found = scenario.with_updates({"controller.d_max": d_max, "controller.options": options})
+        entry[1][key] = found
+    _VARIANTS.pop(id(scenario), None)  # most recent last
+    _VARIANTS[id(scenario)] = entry
+    while len(_VARIANTS) > _VARIANT_SCENARIOS:
+        del _VARIANTS[next(iter(_VARIANTS))]
+    return found
 
 
 def _alpha_grid(name: str, alphas: Sequence[float], horizon_alphas: Sequence[float]) -> list[float]:

@@ -87,7 +87,10 @@ class Experiment:
         percentile, against each run's nominal twin, and the fraction ``arrived``;
         :func:`locsec.sim.metrics.summary`), one value per policy, is repeated on each of its
         rows."""
-        labelled = [("nominal", None, self.nominal), ("random", None, self.random)]
+        labelled: list[tuple[str, float | None, Rollout]] = [
+            ("nominal", None, self.nominal),
+            ("random", None, self.random),
+        ]
         name = self.scenario.controller.name
         labelled += [(name, a, self.secrecy[a]) for a in self.fig2_alphas]
         rows = []
