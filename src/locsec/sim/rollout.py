@@ -37,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
+from locsec.adversary import AdversaryFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
 from locsec.checks import require_integer
 from locsec.control.base import Controller
 from locsec.control.registry import controller_options
@@ -98,7 +98,7 @@ def default_workers(n_chunks: int) -> int:
 def rollout(
     plant: Plant,
     controller: Controller,
-    adversary: ParticleFilter,
+    adversary: AdversaryFilter,
     start: ArrayLike,
     runs: int = 100,
     seed: int = 0,
@@ -115,7 +115,7 @@ def rollout(
     plant : Plant
         Network, dynamics, nominal policy and number of steps ``T``.
     controller : Controller
-    adversary : ParticleFilter
+    adversary : ParticleFilter or RaoBlackwellisedFilter (an AdversaryFilter)
         The adversary's filter; the agent's emulation of it has the same settings (footnote 3).
     start : array_like, shape (4,)
         Initial state ``x_0`` (the letter: at rest at the origin).
@@ -376,7 +376,7 @@ def _step_streams(children: list, which: int, sizes: list[int], steps: int) -> l
 def _rollout_chunk(
     plant: Plant,
     controller: Controller,
-    adversary: ParticleFilter,
+    adversary: AdversaryFilter,
     start: FloatArray,
     sizes: list[int],
     seeds: list[np.random.SeedSequence],
