@@ -21,6 +21,7 @@ from locsec.cli.signals import Signals, say
 
 __all__ = [
     "bound_command",
+    "command_scenario",
     "compare_command",
     "reproduce_command",
     "run_command",
@@ -37,6 +38,51 @@ def origin(command: str, scenario: str) -> dict[str, str]:
     return {"command": command, "source": source}
 
 
+def command_scenario(args: argparse.Namespace, scenario: Any = None) -> Any:
+    """The scenario a command reads (``args.scenario``, or ``scenario``), with the command
+    line's ``--controller`` and ``--alpha`` (where the command has them) and then every
+    ``--set`` applied, validated as the file is (:func:`locsec.cli.overrides.apply_settings`)."""
+    from locsec.cli.overrides import apply_settings
+    from locsec.config.scenario import load_scenario
+
+    if scenario is None:
+        scenario = load_scenario(args.scenario)
+    scenario = with_controller(scenario, getattr(args, "controller", None), None)
+    scenario = apply_settings(scenario, getattr(args, "settings", None))
+    return with_controller(scenario, None, getattr(args, "alpha", None))
+
+
+def with_controller(scenario: Any, name: str | None, alpha: float | None) -> Any:
+    """``run --controller NAME --alpha A``: the scenario's controller and its alpha replaced
+    (another controller: without the file's ``controller.options``, which are its own)."""
+    from locsec.control.registry import NO_ALPHA, check_controller_name
+    from locsec.errors import ValidationError
+
+    updates: dict[str, Any] = {}
+    if name is not None:
+        check_controller_name(name, "--controller")
+        if name != scenario.controller.name:
+            updates |= {"controller.name": name, "controller.options": {}}
+    if alpha is not None:
+        if scenario.controller.name in NO_ALPHA:
+            raise ValidationError(
+                "--alpha",
+                alpha,
+                f"has no effect on the {scenario.controller.name} controller (no secrecy "
+                "parameter)",
+            )
+        updates["controller.alpha"] = alpha
+    return scenario.with_updates(updates) if updates else scenario
+
+
+def recorded_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The command line's ``--set`` as ``{field: value}`` (JSON), for ``summary.json``."""
+    import json
+
+    pairs = getattr(args, "settings", None) or ()
+    return {field: json.loads(json.dumps(value, default=str)) for field, value in pairs}
+
+
 def reproduce_command(args: argparse.Namespace) -> int:
     made = origin("reproduce", "letter")
     check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
@@ -46,7 +92,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
-    scenario = letter_scenario()
+    scenario = command_scenario(args, letter_scenario())
     plan = plan_run(
         scenario,
         experiments.FIG2_ALPHAS,
@@ -57,6 +103,8 @@ def reproduce_command(args: argparse.Namespace) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "reproduce") as bar:
             exp = plan.run(progress=bar.update)
+        if args.settings:  # beside the resolved scenario in summary.json
+            exp.extra["set"] = recorded_settings(args)
         written = report.write_experiment(
             exp,
             args.out,
@@ -73,11 +121,10 @@ def run_command(args: argparse.Namespace) -> int:
     made = origin("run", args.scenario)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
-    from locsec.config.scenario import load_scenario
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     # Named after the file, not the scenario's name: a copy of letter.toml keeps name = "letter"
     # and would land on reproduce's results/letter.
     stem = "letter" if args.scenario == "letter" else Path(args.scenario).stem
@@ -90,6 +137,8 @@ def run_command(args: argparse.Namespace) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
             exp = plan.run(progress=bar.update)
+        if args.settings:  # beside the resolved scenario in summary.json
+            exp.extra["set"] = recorded_settings(args)
         written = report.write_experiment(
             exp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
         )
@@ -108,11 +157,10 @@ def compare_command(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
-    from locsec.config.scenario import load_scenario
     from locsec.output import report
     from locsec.studies.plan import plan_compare
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     out = args.out or str(Path("results") / f"compare-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     check_format(args.format)
@@ -161,9 +209,13 @@ def compare_command(args: argparse.Namespace) -> int:
 def sweep_command(args: argparse.Namespace) -> int:
     out = args.out or str(Path("results") / f"sweep-{safe_name(Path(args.sweep).stem)}")
     check_out(out, replace=False)  # first (resumed in place, not replaced)
+    from locsec.cli.overrides import sweep_settings
     from locsec.studies.sweep import finished_points, load_sweep, run_sweep
 
-    sweep = load_sweep(args.sweep)
+    fixed = sweep_settings(args.settings)
+    if args.runs is not None:
+        fixed["monte_carlo.runs"] = args.runs
+    sweep = load_sweep(args.sweep, fixed)
     with progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
         bar.unit = "point"
         try:
@@ -189,10 +241,9 @@ def bound_command(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
-    from locsec.config.scenario import load_scenario
     from locsec.output import report
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     out = args.out or str(Path("results") / f"bound-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     if args.ipopt:
@@ -246,13 +297,13 @@ def bound_command(args: argparse.Namespace) -> int:
 
 
 def validate_command(args: argparse.Namespace) -> int:
-    from locsec.config.scenario import load_scenario
     from locsec.studies.plan import estimate_experiment
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     estimate = estimate_experiment(scenario, 3)  # nominal, random and the scenario's controller
     print(
-        f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
+        f"{args.scenario}{' with ' + str(len(args.settings)) + ' --set' if args.settings else ''}"
+        f": OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
         f"{scenario.steps} steps, controller {scenario.controller.name}, "
         f"{scenario.monte_carlo.runs} runs; `locsec run` needs {estimate.describe()})"
     )

@@ -10,6 +10,8 @@ import re
 from collections.abc import Sequence
 from typing import Any
 
+from locsec.cli.overrides import setting
+
 __all__ = [
     "alphas",
     "arrive_within",
@@ -21,14 +23,18 @@ __all__ = [
     "horizon_alphas",
     "horizons",
     "int_in",
+    "kernels_missing",
     "memory_gib",
     "number_list",
+    "offered",
     "one_alpha",
     "one_number",
     "positive_int",
     "posterior_alphas",
     "scheduler",
     "seed",
+    "setting",
+    "setting_choice",
 ]
 
 
@@ -229,3 +235,31 @@ def _scheduler_file(path: str) -> None:
     address = data.get("address") if isinstance(data, dict) else None
     if not isinstance(address, str) or not address.strip():
         raise argparse.ArgumentTypeError(f'{bad} (no "address" string in it)')
+
+
+def offered(path: str, missing: dict[str, str] | None = None) -> tuple[str, ...]:
+    """The choices an option offers for the scenario setting ``path``: its declaration's
+    (:data:`locsec.config.settings.SETTINGS`), but for those this installation cannot run
+    (``missing``: choice -> why), so that the synopsis offers only what can work."""
+    from locsec.config.settings import SETTINGS
+
+    return tuple(c for c in SETTINGS[path].choices if c not in (missing or {}))
+
+
+def setting_choice(option: str, path: str, missing: dict[str, str] | None = None) -> Any:
+    """An option type for the scenario setting ``path``: a choice this installation cannot run
+    is refused with its reason (argparse's ``choices`` then checks the others)."""
+
+    def parse(text: str) -> str:
+        if text in (missing or {}):
+            raise argparse.ArgumentTypeError(f"--{option} = {text!r}: {(missing or {})[text]}")
+        return text
+
+    return parse
+
+
+def kernels_missing() -> dict[str, str]:
+    """The filter kernels this installation cannot run (numba not installed)."""
+    from locsec.adversary import kernels
+
+    return {} if kernels.available() else {"numba": "needs numba (the 'fast' extra)"}

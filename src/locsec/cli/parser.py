@@ -62,7 +62,35 @@ def build_parser() -> argparse.ArgumentParser:
             "machine's memory)",
         )
 
+    def set_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--set",
+            type=options.setting,
+            action="append",
+            default=None,
+            metavar="FIELD=VALUE",
+            dest="settings",
+            help="set one scenario field (repeatable), checked as in the file: a dotted field "
+            '(network.sigma, safety.keep_out[0].radius) and a TOML value (2, "posterior", '
+            '[1, 2], {objective = "posterior"}; a bare word is a string)',
+        )
+
+    def controller_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--controller",
+            default=None,
+            help="controller: a built-in one, a plugin's name (entry points "
+            "'locsec.controllers') or package.module:Class (default: the scenario's)",
+        )
+        p.add_argument(
+            "--alpha",
+            type=options.one_alpha,
+            default=None,
+            help="secrecy parameter (default: the scenario's)",
+        )
+
     def mc_options(p: argparse.ArgumentParser, runs_default: int | None) -> None:
+        set_option(p)
         p.add_argument(
             "--runs",
             type=options.positive_int("runs"),
@@ -86,14 +114,17 @@ def build_parser() -> argparse.ArgumentParser:
         )
         p.add_argument(
             "--kernel",
-            choices=("auto", "numpy", "numba"),
+            type=options.setting_choice("kernel", "adversary.kernel", options.kernels_missing()),
+            choices=options.offered("adversary.kernel", options.kernels_missing()),
             default=None,
-            help="adversary filter kernel (numba: the 'fast' extra, compiled, both filters; auto: "
-            "numba where installed; default: the scenario's, auto)",
+            help="adversary filter kernel (numba: the 'fast' extra, compiled, both filters, the "
+            "double-integrator motion model; auto: numba where installed; default: the "
+            "scenario's, auto)",
         )
         p.add_argument(
             "--filter",
-            choices=("bootstrap", "rbpf"),
+            type=options.setting_choice("filter", "adversary.filter"),
+            choices=options.offered("adversary.filter"),
             default=None,
             help="adversary particle filter: rbpf (Rao-Blackwellised) or bootstrap (default: "
             "the scenario's)",
@@ -134,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma-separated alphas for the psi/chi trade-off (Fig. 3)",
     )
+    controller_options(run)
     mc_options(run, None)
 
     cmp = sub.add_parser("compare", help="every controller over an alpha grid (Pareto figure)")
@@ -216,6 +248,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="Dask scheduler address, or 'local' to start a LocalCluster",
     )
+    swp.add_argument(
+        "--runs",
+        type=options.positive_int("runs"),
+        default=None,
+        help="Monte Carlo runs of every point (monte_carlo.runs; default: the sweep's)",
+    )
+    set_option(swp)
     swp.add_argument("--no-progress", action="store_true", help="no progress bar")
     memory_option(swp)
 
@@ -267,19 +306,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace an output folder that another command or scenario wrote",
     )
     bnd.add_argument("--no-figures", action="store_true", help="write the data only")
+    set_option(bnd)
 
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
     val.add_argument("scenario")
+    set_option(val)
 
     def picture_options(p: argparse.ArgumentParser, resolution: int) -> None:
         p.add_argument("scenario", help="scenario TOML file, or 'letter' for the built-in one")
-        p.add_argument("--controller", default=None, help="controller (default: the scenario's)")
-        p.add_argument(
-            "--alpha",
-            type=options.one_alpha,
-            default=None,
-            help="secrecy parameter (default: the scenario's)",
-        )
+        controller_options(p)
+        set_option(p)
         p.add_argument(
             "--seed",
             type=options.seed,

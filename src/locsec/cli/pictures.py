@@ -17,13 +17,14 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     ``--particles`` are passed to the rollout as they are). ``runs=None``: the blocks of 10 runs
     up to ``--run`` (what :func:`locsec.output.animation.animation_data` rolls out)."""
     from locsec import memory
+    from locsec.cli.overrides import apply_settings
     from locsec.config.scenario import load_scenario
-    from locsec.control.registry import CONTROLLERS, NO_ALPHA
+    from locsec.control.registry import NO_ALPHA, check_controller_name
     from locsec.core.streams import RUN_BLOCK
     from locsec.errors import ValidationError
     from locsec.studies import estimate
 
-    scenario = load_scenario(args.scenario)
+    scenario = apply_settings(load_scenario(args.scenario), args.settings)
     if runs is None:
         total = scenario.monte_carlo.runs
         if args.run >= total:
@@ -31,11 +32,8 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
                 "--run", args.run, f"must be in 0..{total - 1} (the scenario's {total} runs)"
             )
         runs = min(total, (args.run // RUN_BLOCK + 1) * RUN_BLOCK)
-    if args.controller is not None and args.controller not in CONTROLLERS:
-        choices = sorted(CONTROLLERS)
-        raise ValidationError(
-            "--controller", args.controller, f"unknown controller; choose one of {choices}"
-        )
+    if args.controller is not None:
+        check_controller_name(args.controller, "--controller")  # built in, or a plugin
     name = args.controller or scenario.controller.name
     if args.alpha is not None and name in NO_ALPHA:
         raise ValidationError(

@@ -29,7 +29,7 @@ from locsec.config.fields import (
 )
 from locsec.config.letter import LETTER_SCHEDULE
 from locsec.config.settings import declared
-from locsec.control.registry import CONTROLLERS
+from locsec.control.registry import CONTROLLERS, controller_factory
 from locsec.errors import ValidationError
 from locsec.models.safety import MAX_SIDES, Polygon
 
@@ -293,8 +293,11 @@ class ControllerSpec(SpecModel):
     @field_validator("name")
     @classmethod
     def _known(cls, name: str) -> str:
-        if name not in CONTROLLERS:
-            raise ValueError(f"unknown controller; choose one of {sorted(CONTROLLERS)}")
+        if name not in CONTROLLERS:  # a plugin (locsec.control.registry): resolved now
+            try:
+                controller_factory(name)
+            except ValidationError as exc:
+                raise ValueError(exc.reason) from None
         return name
 
     @field_validator("d_max")

@@ -350,15 +350,10 @@ def check_compare_grid(
     horizon_alphas: Sequence[float],
 ) -> None:
     """Raise :class:`~locsec.errors.ValidationError` for a bad comparison grid."""
-    from locsec.control.registry import CONTROLLERS
+    from locsec.control.registry import check_controller_name
 
     for k, name in enumerate(controllers):
-        if name not in CONTROLLERS:
-            raise ValidationError(
-                f"controllers[{k}]",
-                name,
-                f"unknown controller; choose one of {sorted(CONTROLLERS)}",
-            )
+        check_controller_name(name, f"controllers[{k}]")  # built in, or a plugin
     for field_name, values in (("alphas", alphas), ("horizon_alphas", horizon_alphas)):
         for k, a in enumerate(values):
             if not np.isfinite(a) or a < 0:

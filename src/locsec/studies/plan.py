@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from locsec import memory
-from locsec.control.registry import CONTROLLERS, NO_ALPHA
+from locsec.control.registry import NO_ALPHA, check_controller_name
 from locsec.errors import ValidationError
 from locsec.memory import Estimate
 from locsec.studies.compare import (
@@ -292,11 +292,7 @@ def plan_compare(
     }
     _idle_options(names, objectives, given)
     for k, name in enumerate(names):
-        if name not in CONTROLLERS:
-            choices = sorted(CONTROLLERS)
-            raise ValidationError(
-                f"--controllers[{k}]", name, f"unknown controller; choose one of {choices}"
-            )
+        check_controller_name(name, f"--controllers[{k}]")  # built in, or a plugin
         for d_max in d_maxes if name == "horizon" else (resolved.controller.d_max,):
             variant = compare_variant(resolved, name, d_max)
             for horizon in lengths if name == "horizon" else (None,):

@@ -229,8 +229,9 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
     return Sweep(spec, base, tuple(points), tuple(values))
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep file."""
+def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Sweep:
+    """Read and validate a sweep file; ``settings``: dotted fields added to its ``[set]`` (the
+    command's ``--set`` and ``--runs``), replacing the file's own."""
     check_input_path(path, "sweep")
     path = Path(path)
     try:  # a regular file of at most 1 MiB, TOML nested at most 32 levels (locsec.studies.estimate)
@@ -248,6 +249,8 @@ def load_sweep(path: str | Path) -> Sweep:
         err = exc.errors()[0]
         field = ".".join(str(p) for p in err["loc"]) or "(file)"
         raise ValidationError(f"{path}: {field}", err.get("input"), err["msg"].lower()) from None
+    if settings:
+        spec = spec.model_copy(update={"set": {**spec.set, **settings}})
     try:
         return build_sweep(spec, path.parent)
     except ValidationError as exc:

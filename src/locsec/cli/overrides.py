@@ -1,0 +1,180 @@
+"""``--set FIELD=VALUE``: one scenario field from the command line, checked like the file.
+
+``FIELD`` is a dotted scenario field (``network.sigma``, ``controller.options.horizon``), with
+list elements by index (``safety.keep_out[0].radius``); ``VALUE`` is a TOML value (``2``,
+``2.5``, ``"posterior"``, ``[1, 2]``, ``{objective = "posterior"}``), a bare word being read as a
+string (``posterior``, ``mypackage.module:MyController``). An inline table sets the keys it names
+and keeps the others of its table. The scenario with every ``--set`` applied is validated once,
+as a file is (:meth:`locsec.config.scenario.Scenario.with_updates`): a bad value is one line
+naming the field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import re
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+from locsec.errors import ValidationError
+
+if TYPE_CHECKING:
+    from locsec.config.scenario import Scenario
+
+__all__ = ["apply_settings", "setting", "sweep_settings"]
+
+#: A dotted field, each part a name with optional list indices: ``safety.keep_out[0].radius``.
+_PART = r"[A-Za-z_][A-Za-z0-9_]*(\[\d{1,6}\])*"
+_FIELD = re.compile(rf"{_PART}(\.{_PART})*")
+#: A bare word read as a string when it is not TOML (no spaces, quotes, brackets or '=').
+_WORD = re.compile(r"[^\s\"'\[\]{}=#,]+")
+
+
+def setting(text: str) -> tuple[str, Any]:
+    """The ``--set`` option type: ``FIELD=VALUE`` as ``(field, value)``."""
+    field, sep, raw = text.partition("=")
+    field = field.strip()
+    if not sep or not field:
+        raise argparse.ArgumentTypeError(
+            f"--set {text[:60]!r}: give FIELD=VALUE, e.g. --set network.sigma=2"
+        )
+    if not _FIELD.fullmatch(field):
+        raise argparse.ArgumentTypeError(
+            f"--set {field[:60]!r}: not a dotted scenario field (e.g. network.sigma, "
+            "safety.keep_out[0].radius)"
+        )
+    return field, toml_value(field, raw)
+
+
+def toml_value(field: str, raw: str) -> Any:
+    """``raw`` read as a TOML value; a bare word that is not TOML is the string itself."""
+    import tomllib
+
+    text = raw.strip()
+    try:
+        parsed = tomllib.loads(f"value = {text}")
+    except tomllib.TOMLDecodeError as exc:
+        if _WORD.fullmatch(text):
+            return text
+        reason = str(exc).split(" (at ")[0]
+        raise argparse.ArgumentTypeError(
+            f"--set {field} = {raw[:60]!r}: not a TOML value ({reason}); quote a string: "
+            f"--set '{field}=\"...\"'"
+        ) from None
+    if set(parsed) != {"value"}:  # e.g. a line break and another key in the value
+        raise argparse.ArgumentTypeError(f"--set {field} = {raw[:60]!r}: give one TOML value")
+    return parsed["value"]
+
+
+def _parts(field: str) -> list[str | int]:
+    """``"safety.keep_out[0].radius"`` as ``["safety", "keep_out", 0, "radius"]``."""
+    out: list[str | int] = []
+    for name in field.split("."):
+        key, *indices = name.replace("]", "").split("[")
+        out += [key, *(int(i) for i in indices)]
+    return out
+
+
+def _shown(parts: Sequence[str | int]) -> str:
+    return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in parts).lstrip(".")
+
+
+def _merge(target: dict[str, Any], value: dict[str, Any]) -> None:
+    """An inline table sets the keys it names (recursively), keeping the others."""
+    for key, item in value.items():
+        if isinstance(item, dict) and isinstance(target.get(key), dict):
+            _merge(target[key], item)
+        else:
+            target[key] = copy.deepcopy(item)
+
+
+def _assign(data: dict[str, Any], field: str, value: Any) -> str:
+    """Set ``field`` in the scenario's data; returns its top-level table."""
+    parts = _parts(field)
+    node: Any = data
+    for k, part in enumerate(parts[:-1]):
+        if isinstance(part, int):
+            if not isinstance(node, list):
+                raise ValidationError(f"--set {field}", value, f"{_shown(parts[:k])} is not a list")
+            if part >= len(node):
+                raise ValidationError(
+                    f"--set {field}",
+                    value,
+                    f"no such element: {_shown(parts[:k])} has {len(node)}",
+                )
+            node = node[part]
+        else:
+            if not isinstance(node, dict):
+                raise ValidationError(
+                    f"--set {field}", value, f"{_shown(parts[:k])} is not a table"
+                )
+            node = node.setdefault(part, {})
+    leaf = parts[-1]
+    if isinstance(leaf, int):
+        if not isinstance(node, list) or leaf >= len(node):
+            size = len(node) if isinstance(node, list) else 0
+            raise ValidationError(
+                f"--set {field}", value, f"no such element: {_shown(parts[:-1])} has {size}"
+            )
+        node[leaf] = copy.deepcopy(value)
+    elif not isinstance(node, dict):
+        raise ValidationError(f"--set {field}", value, f"{_shown(parts[:-1])} is not a table")
+    elif isinstance(value, dict) and isinstance(node.get(leaf), dict):
+        _merge(node[leaf], value)
+    else:
+        node[leaf] = copy.deepcopy(value)
+    return str(parts[0])
+
+
+def apply_settings(scenario: Scenario, settings: Sequence[tuple[str, Any]] | None) -> Scenario:
+    """The scenario with every ``--set`` applied (in order: a later one wins), validated once as
+    the file is.
+
+    Raises
+    ------
+    ValidationError
+        A bad value or an unknown field, named (``--set network.sigma = -1: must be ...``).
+    """
+    if not settings:
+        return scenario
+    exclude = {"network": {"sigma"}} if scenario.network.node is not None else None
+    data = scenario.model_dump(exclude_none=True, exclude=exclude)
+    known = type(scenario).model_fields
+    for field, value in settings:
+        top = _parts(field)[0]
+        if top not in known:
+            raise ValidationError(
+                f"--set {field}",
+                value,
+                f"{top!r} is not a scenario field; the tables and fields are: " + ", ".join(known),
+            )
+    touched = dict.fromkeys(_assign(data, field, value) for field, value in settings)
+    try:
+        return scenario.with_updates({top: data[top] for top in touched})
+    except ValidationError as exc:
+        raise exc.prefixed("--set ") from None
+
+
+def sweep_settings(settings: Sequence[tuple[str, Any]] | None) -> dict[str, Any]:
+    """The ``--set`` of ``sweep`` as entries of its ``[set]`` table (dotted fields; an inline
+    table as the dotted fields it names). List elements by index are not fields there."""
+    out: dict[str, Any] = {}
+
+    def add(field: str, value: Any) -> None:
+        if isinstance(value, dict) and value:
+            for key, item in value.items():
+                add(f"{field}.{key}", item)
+        else:
+            out[field] = value
+
+    for field, value in settings or ():
+        if "[" in field:
+            raise ValidationError(
+                f"--set {field}",
+                value,
+                "sweep sets whole fields (its [set] table): give the whole list, e.g. "
+                f"--set '{field.split('[')[0]}=[...]'",
+            )
+        add(field, value)
+    return out
