@@ -75,6 +75,18 @@ def with_controller(scenario: Any, name: str | None, alpha: float | None) -> Any
     return scenario.with_updates(updates) if updates else scenario
 
 
+def probe_plugins(scenario: Any, controllers: Sequence[Any]) -> None:
+    """One decision of every plugin controller before the study starts
+    (:func:`locsec.control.registry.probe_controller`)."""
+    from locsec.control.registry import PluginController, probe_controller
+
+    plugins = [c for c in controllers if isinstance(c, PluginController)]
+    if plugins:
+        plant, start = scenario.build_plant(), scenario.build_start()
+        for controller in plugins:
+            probe_controller(controller, plant, start)
+
+
 def recorded_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The command line's ``--set`` as ``{field: value}`` (JSON), for ``summary.json``."""
     import json
@@ -134,6 +146,7 @@ def run_command(args: argparse.Namespace) -> int:
     plan = plan_run(
         scenario, None, args.alphas or (), **_overrides(args), what=f"run {scenario.name}"
     )
+    probe_plugins(plan.scenario, list(plan.controllers.values()))
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
             exp = plan.run(progress=bar.update)
@@ -157,6 +170,7 @@ def compare_command(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
+    from locsec.control.registry import CONTROLLERS
     from locsec.output import report
     from locsec.studies.plan import plan_compare
 
@@ -179,6 +193,14 @@ def compare_command(args: argparse.Namespace) -> int:
         adversaries=args.adversaries,
         posterior_alphas=args.posterior_alphas,
         filter=args.filter,
+    )
+    probe_plugins(
+        plan.scenario,
+        [
+            plan.scenario.build_controller(name=name, alpha=plan.alphas[0])
+            for name in plan.controllers
+            if name not in CONTROLLERS
+        ],
     )
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "compare") as bar:

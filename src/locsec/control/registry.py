@@ -38,6 +38,7 @@ __all__ = [
     "make_controller",
     "plugin_names",
     "policy_label",
+    "probe_controller",
 ]
 
 #: The entry-point group of controller plugins (``[project.entry-points."locsec.controllers"]``).
@@ -137,9 +138,9 @@ def controller_factory(name: str) -> Callable[..., Any]:
         raise ValidationError(
             "name",
             name,
-            f"{getattr(found, '__name__', type(found).__name__)} is not a controller class "
-            "(called as Class(settings, **options); with name, settings and a method "
-            "decide(plant, t, x_ce, nominal, rng, memory, belief) -> Decision)",
+            f"not a controller class: {getattr(found, '__name__', type(found).__name__)} has "
+            "no decide method (a plugin is called as Class(settings, **options) and has name, "
+            "settings and decide(plant, t, x_ce, nominal, rng, memory, belief) -> Decision)",
         )
     return found
 
@@ -274,3 +275,14 @@ def controller_options(controller: Any) -> dict[str, Any]:
     if settings is not None:
         out["d_max"] = float(settings.d_max)
     return out
+
+
+def probe_controller(controller: Any, plant: Any, state: Any, runs: int = 3) -> None:
+    """One decision of a plugin's controller at ``t = 0`` from ``state`` (for ``runs`` runs at
+    once), before a study starts: a decision of the wrong shape fails now (the
+    :class:`PluginController` check), not after the other controllers' rollouts. The built-in
+    controllers are not probed."""
+    if not isinstance(controller, PluginController):
+        return
+    x_ce = np.repeat(np.asarray(state, dtype=float).reshape(1, -1), runs, axis=0)
+    controller.decide(plant, 0, x_ce, np.zeros((runs, 2)), np.random.default_rng(0))
