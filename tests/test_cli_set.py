@@ -67,10 +67,9 @@ def test_set_applies_like_the_file():
         {"safety.keep_out": [{"center": [5.0, 5.0], "radius": 2.0}]}
     )
     # An inline table sets the keys it names; a later --set wins.
-    merged = apply_settings(
-        letter_scenario(), [setting("controller={alpha = 3}"), setting("controller.alpha=4")]
-    )
-    assert merged.controller.name == "taylor" and merged.controller.alpha == 4.0
+    given = ["controller.name=exact", "controller={alpha = 3}", "controller.alpha=4"]
+    merged = apply_settings(letter_scenario(), [setting(g) for g in given])
+    assert merged.controller.name == "exact" and merged.controller.alpha == 4.0
 
 
 @pytest.mark.parametrize(
