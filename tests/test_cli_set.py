@@ -206,3 +206,38 @@ def test_the_api_error_for_a_bad_set_is_a_validation_error():
     with pytest.raises(ValidationError) as info:
         apply_settings(letter_scenario(), [("network.sigma", -1)])
     assert info.value.field == "--set network.sigma"
+
+
+@pytest.mark.parametrize(
+    ("argv", "module", "name"),
+    [
+        (["compare", "letter", "--objectives", "nope"], "locsec.studies.compare", "OBJECTIVES"),
+        (["compare", "letter", "--adversaries", "nope"], "locsec.studies.compare", "ADVERSARIES"),
+        (["bound", "letter", "--targets", "nope"], "locsec.studies.bound", "TARGETS"),
+    ],
+)
+def test_listed_choices_are_read_from_their_declaration(argv, module, name, monkeypatch, capsys):
+    import importlib
+
+    declared = (*getattr(importlib.import_module(module), name), "declared_here")
+    monkeypatch.setattr(importlib.import_module(module), name, declared)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.rstrip().endswith("= 'nope': must be one of " + ", ".join(declared)), err
+
+
+def test_a_run_with_other_set_fields_does_not_replace_the_results(tmp_path, capsys):
+    out = tmp_path / "o"
+    plain = ["run", "letter", "--out", str(out), *SMALL]
+    assert main(plain) == 0
+    before = _fig2(out)
+    assert main([*plain, "--set", "network.sigma=2"]) == 2
+    err = capsys.readouterr().err
+    assert "with --set network.sigma=2" in err and "--force" in err, err
+    assert _fig2(out) == before  # untouched
+    assert main([*plain, "--set", "network.sigma=2", "--force"]) == 0
+    changed = _fig2(out)
+    assert changed != before
+    assert main([*plain, "--set", "network.sigma=2"]) == 0  # the same --set: replaced
+    origin = json.loads((out / "manifest.json").read_text())["origin"]
+    assert origin["source"] == "letter with --set network.sigma=2"

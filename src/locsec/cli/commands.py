@@ -30,11 +30,19 @@ __all__ = [
 ]
 
 
-def origin(command: str, scenario: str) -> dict[str, str]:
+def origin(
+    command: str, scenario: str, settings: Sequence[tuple[str, Any]] | None = None
+) -> dict[str, str]:
     """What writes a results folder: the command and its scenario's source (``letter``, or the
-    scenario file's absolute path), recorded in its manifest
-    (:func:`locsec.store.output_folder`)."""
+    scenario file's absolute path, and the command line's ``--set`` fields, which change the
+    scenario), recorded in its manifest (:func:`locsec.store.output_folder`): a run with other
+    ``--set`` fields does not replace the folder without ``--force``."""
+    import json
+
     source = scenario if scenario == "letter" else str(Path(scenario).expanduser().resolve())
+    if settings:
+        given = " ".join(f"{f}={json.dumps(v, default=str)}" for f, v in settings)
+        source += f" with --set {given}"
     return {"command": command, "source": source}
 
 
@@ -96,7 +104,7 @@ def recorded_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def reproduce_command(args: argparse.Namespace) -> int:
-    made = origin("reproduce", "letter")
+    made = origin("reproduce", "letter", args.settings)
     check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     check_format(args.format)
     from locsec import studies as experiments
@@ -130,7 +138,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    made = origin("run", args.scenario)
+    made = origin("run", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec.output import report
@@ -166,7 +174,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def compare_command(args: argparse.Namespace) -> int:
-    made = origin("compare", args.scenario)
+    made = origin("compare", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
@@ -259,7 +267,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 def bound_command(args: argparse.Namespace) -> int:
-    made = origin("bound", args.scenario)
+    made = origin("bound", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments

@@ -7,7 +7,7 @@ import argparse
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from locsec.cli.overrides import setting
@@ -19,6 +19,9 @@ __all__ = [
     "choices",
     "controller_names",
     "d_maxes",
+    "declared_adversaries",
+    "declared_objectives",
+    "declared_targets",
     "deviations",
     "horizon_alphas",
     "horizons",
@@ -126,10 +129,15 @@ def one_number(name: str, kind: str) -> Any:
 arrive_within = one_number("arrive-within", "deviation")
 
 
-def choices(option: str, known: Sequence[str]) -> Any:
-    """An option type: comma-separated names, each one of ``known``."""
+def choices(option: str, known: Sequence[str] | Callable[[], Sequence[str]]) -> Any:
+    """An option type: comma-separated names, each one of ``known`` (or of ``known()``: the
+    declaration, read when the option is given, so that a list declared in a module that is slow
+    to import is not written a second time here)."""
 
     def parse(text: str) -> list[str]:
+        nonlocal known
+        if callable(known):
+            known = tuple(known())
         names = [part.strip() for part in text.split(",")]
         for k, name in enumerate(names):
             if name not in known:
@@ -263,3 +271,24 @@ def kernels_missing() -> dict[str, str]:
     from locsec.adversary import kernels
 
     return {} if kernels.available() else {"numba": "needs numba (the 'fast' extra)"}
+
+
+def declared_objectives() -> tuple[str, ...]:
+    """``compare --objectives``: :data:`locsec.studies.compare.OBJECTIVES`."""
+    from locsec.studies.compare import OBJECTIVES
+
+    return OBJECTIVES
+
+
+def declared_adversaries() -> tuple[str, ...]:
+    """``compare --adversaries``: :data:`locsec.studies.compare.ADVERSARIES`."""
+    from locsec.studies.compare import ADVERSARIES
+
+    return ADVERSARIES
+
+
+def declared_targets() -> tuple[str, ...]:
+    """``bound --targets``: :data:`locsec.studies.bound.TARGETS`."""
+    from locsec.studies.bound import TARGETS
+
+    return TARGETS

@@ -204,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp.add_argument(
         "--objectives",
-        type=options.choices("objectives", ("det_j", "posterior")),
+        type=options.choices("objectives", options.declared_objectives),
         default=None,
         help="comma-separated secrecy objectives: det_j (the letter's, default), posterior "
         "(the predicted posterior bound; exact and horizon controllers)",
@@ -217,9 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp.add_argument(
         "--adversaries",
-        type=options.choices(
-            "adversaries", ("applied", "nominal", "none", "smoother", "rbpf", "bootstrap")
-        ),
+        type=options.choices("adversaries", options.declared_adversaries),
         default=None,
         help="comma-separated adversaries that watch every run: applied, nominal, none (input "
         "knowledge), smoother (applied, RTS-smoothed after the mission), rbpf "
@@ -280,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bnd.add_argument(
         "--targets",
-        type=options.choices("targets", ("final", "mean")),
+        type=options.choices("targets", options.declared_targets),
         default=None,
         help="comma-separated objectives: final (the bound at the end), mean (its mean over "
         "t = 1..T); default both",
