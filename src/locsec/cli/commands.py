@@ -21,6 +21,7 @@ from locsec.cli.signals import Signals, say
 
 __all__ = [
     "bound_command",
+    "command_scenario",
     "compare_command",
     "reproduce_command",
     "run_command",
@@ -29,16 +30,81 @@ __all__ = [
 ]
 
 
-def origin(command: str, scenario: str) -> dict[str, str]:
+def origin(
+    command: str, scenario: str, settings: Sequence[tuple[str, Any]] | None = None
+) -> dict[str, str]:
     """What writes a results folder: the command and its scenario's source (``letter``, or the
-    scenario file's absolute path), recorded in its manifest
-    (:func:`locsec.store.output_folder`)."""
+    scenario file's absolute path, and the command line's ``--set`` fields, which change the
+    scenario), recorded in its manifest (:func:`locsec.store.output_folder`): a run with other
+    ``--set`` fields does not replace the folder without ``--force``."""
+    import json
+
     source = scenario if scenario == "letter" else str(Path(scenario).expanduser().resolve())
+    if settings:
+        given = " ".join(f"{f}={json.dumps(v, default=str)}" for f, v in settings)
+        source += f" with --set {given}"
     return {"command": command, "source": source}
 
 
+def command_scenario(args: argparse.Namespace, scenario: Any = None) -> Any:
+    """The scenario a command reads (``args.scenario``, or ``scenario``), with the command
+    line's ``--controller`` and ``--alpha`` (where the command has them) and then every
+    ``--set`` applied, validated as the file is (:func:`locsec.cli.overrides.apply_settings`)."""
+    from locsec.cli.overrides import apply_settings
+    from locsec.config.scenario import load_scenario
+
+    if scenario is None:
+        scenario = load_scenario(args.scenario)
+    scenario = with_controller(scenario, getattr(args, "controller", None), None)
+    scenario = apply_settings(scenario, getattr(args, "settings", None))
+    return with_controller(scenario, None, getattr(args, "alpha", None))
+
+
+def with_controller(scenario: Any, name: str | None, alpha: float | None) -> Any:
+    """``run --controller NAME --alpha A``: the scenario's controller and its alpha replaced
+    (another controller: without the file's ``controller.options``, which are its own)."""
+    from locsec.control.registry import NO_ALPHA, check_controller_name
+    from locsec.errors import ValidationError
+
+    updates: dict[str, Any] = {}
+    if name is not None:
+        check_controller_name(name, "--controller")
+        if name != scenario.controller.name:
+            updates |= {"controller.name": name, "controller.options": {}}
+    if alpha is not None:
+        if scenario.controller.name in NO_ALPHA:
+            raise ValidationError(
+                "--alpha",
+                alpha,
+                f"has no effect on the {scenario.controller.name} controller (no secrecy "
+                "parameter)",
+            )
+        updates["controller.alpha"] = alpha
+    return scenario.with_updates(updates) if updates else scenario
+
+
+def probe_plugins(scenario: Any, controllers: Sequence[Any]) -> None:
+    """One decision of every plugin controller before the study starts
+    (:func:`locsec.control.registry.probe_controller`)."""
+    from locsec.control.registry import PluginController, probe_controller
+
+    plugins = [c for c in controllers if isinstance(c, PluginController)]
+    if plugins:
+        plant, start = scenario.build_plant(), scenario.build_start()
+        for controller in plugins:
+            probe_controller(controller, plant, start)
+
+
+def recorded_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The command line's ``--set`` as ``{field: value}`` (JSON), for ``summary.json``."""
+    import json
+
+    pairs = getattr(args, "settings", None) or ()
+    return {field: json.loads(json.dumps(value, default=str)) for field, value in pairs}
+
+
 def reproduce_command(args: argparse.Namespace) -> int:
-    made = origin("reproduce", "letter")
+    made = origin("reproduce", "letter", args.settings)
     check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     check_format(args.format)
     from locsec import studies as experiments
@@ -46,7 +112,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
-    scenario = letter_scenario()
+    scenario = command_scenario(args, letter_scenario())
     plan = plan_run(
         scenario,
         experiments.FIG2_ALPHAS,
@@ -57,6 +123,8 @@ def reproduce_command(args: argparse.Namespace) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "reproduce") as bar:
             exp = plan.run(progress=bar.update)
+        if args.settings:  # beside the resolved scenario in summary.json
+            exp.extra["set"] = recorded_settings(args)
         written = report.write_experiment(
             exp,
             args.out,
@@ -70,14 +138,13 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    made = origin("run", args.scenario)
+    made = origin("run", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
-    from locsec.config.scenario import load_scenario
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     # Named after the file, not the scenario's name: a copy of letter.toml keeps name = "letter"
     # and would land on reproduce's results/letter.
     stem = "letter" if args.scenario == "letter" else Path(args.scenario).stem
@@ -87,9 +154,12 @@ def run_command(args: argparse.Namespace) -> int:
     plan = plan_run(
         scenario, None, args.alphas or (), **_overrides(args), what=f"run {scenario.name}"
     )
+    probe_plugins(plan.scenario, list(plan.controllers.values()))
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
             exp = plan.run(progress=bar.update)
+        if args.settings:  # beside the resolved scenario in summary.json
+            exp.extra["set"] = recorded_settings(args)
         written = report.write_experiment(
             exp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
         )
@@ -104,15 +174,15 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def compare_command(args: argparse.Namespace) -> int:
-    made = origin("compare", args.scenario)
+    made = origin("compare", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
-    from locsec.config.scenario import load_scenario
+    from locsec.control.registry import CONTROLLERS
     from locsec.output import report
     from locsec.studies.plan import plan_compare
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     out = args.out or str(Path("results") / f"compare-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     check_format(args.format)
@@ -131,6 +201,14 @@ def compare_command(args: argparse.Namespace) -> int:
         adversaries=args.adversaries,
         posterior_alphas=args.posterior_alphas,
         filter=args.filter,
+    )
+    probe_plugins(
+        plan.scenario,
+        [
+            plan.scenario.build_controller(name=name, alpha=plan.alphas[0])
+            for name in plan.controllers
+            if name not in CONTROLLERS
+        ],
     )
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "compare") as bar:
@@ -161,9 +239,13 @@ def compare_command(args: argparse.Namespace) -> int:
 def sweep_command(args: argparse.Namespace) -> int:
     out = args.out or str(Path("results") / f"sweep-{safe_name(Path(args.sweep).stem)}")
     check_out(out, replace=False)  # first (resumed in place, not replaced)
+    from locsec.cli.overrides import sweep_settings
     from locsec.studies.sweep import finished_points, load_sweep, run_sweep
 
-    sweep = load_sweep(args.sweep)
+    fixed = sweep_settings(args.settings)
+    if args.runs is not None:
+        fixed["monte_carlo.runs"] = args.runs
+    sweep = load_sweep(args.sweep, fixed)
     with progress_bar(len(sweep.points), not args.no_progress, "sweep") as bar:
         bar.unit = "point"
         try:
@@ -185,14 +267,13 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 def bound_command(args: argparse.Namespace) -> int:
-    made = origin("bound", args.scenario)
+    made = origin("bound", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
-    from locsec.config.scenario import load_scenario
     from locsec.output import report
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     out = args.out or str(Path("results") / f"bound-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     if args.ipopt:
@@ -246,13 +327,13 @@ def bound_command(args: argparse.Namespace) -> int:
 
 
 def validate_command(args: argparse.Namespace) -> int:
-    from locsec.config.scenario import load_scenario
     from locsec.studies.plan import estimate_experiment
 
-    scenario = load_scenario(args.scenario)
+    scenario = command_scenario(args)
     estimate = estimate_experiment(scenario, 3)  # nominal, random and the scenario's controller
     print(
-        f"{args.scenario}: OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
+        f"{args.scenario}{' with ' + str(len(args.settings)) + ' --set' if args.settings else ''}"
+        f": OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
         f"{scenario.steps} steps, controller {scenario.controller.name}, "
         f"{scenario.monte_carlo.runs} runs; `locsec run` needs {estimate.describe()})"
     )

@@ -7,8 +7,10 @@ import argparse
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
+
+from locsec.cli.overrides import setting
 
 __all__ = [
     "alphas",
@@ -17,18 +19,25 @@ __all__ = [
     "choices",
     "controller_names",
     "d_maxes",
+    "declared_adversaries",
+    "declared_objectives",
+    "declared_targets",
     "deviations",
     "horizon_alphas",
     "horizons",
     "int_in",
+    "kernels_missing",
     "memory_gib",
     "number_list",
+    "offered",
     "one_alpha",
     "one_number",
     "positive_int",
     "posterior_alphas",
     "scheduler",
     "seed",
+    "setting",
+    "setting_choice",
 ]
 
 
@@ -120,10 +129,15 @@ def one_number(name: str, kind: str) -> Any:
 arrive_within = one_number("arrive-within", "deviation")
 
 
-def choices(option: str, known: Sequence[str]) -> Any:
-    """An option type: comma-separated names, each one of ``known``."""
+def choices(option: str, known: Sequence[str] | Callable[[], Sequence[str]]) -> Any:
+    """An option type: comma-separated names, each one of ``known`` (or of ``known()``: the
+    declaration, read when the option is given, so that a list declared in a module that is slow
+    to import is not written a second time here)."""
 
     def parse(text: str) -> list[str]:
+        nonlocal known
+        if callable(known):
+            known = tuple(known())
         names = [part.strip() for part in text.split(",")]
         for k, name in enumerate(names):
             if name not in known:
@@ -229,3 +243,52 @@ def _scheduler_file(path: str) -> None:
     address = data.get("address") if isinstance(data, dict) else None
     if not isinstance(address, str) or not address.strip():
         raise argparse.ArgumentTypeError(f'{bad} (no "address" string in it)')
+
+
+def offered(path: str, missing: dict[str, str] | None = None) -> tuple[str, ...]:
+    """The choices an option offers for the scenario setting ``path``: its declaration's
+    (:data:`locsec.config.settings.SETTINGS`), but for those this installation cannot run
+    (``missing``: choice -> why), so that the synopsis offers only what can work."""
+    from locsec.config.settings import SETTINGS
+
+    return tuple(c for c in SETTINGS[path].choices if c not in (missing or {}))
+
+
+def setting_choice(option: str, path: str, missing: dict[str, str] | None = None) -> Any:
+    """An option type for the scenario setting ``path``: a choice this installation cannot run
+    is refused with its reason (argparse's ``choices`` then checks the others)."""
+
+    def parse(text: str) -> str:
+        if text in (missing or {}):
+            raise argparse.ArgumentTypeError(f"--{option} = {text!r}: {(missing or {})[text]}")
+        return text
+
+    return parse
+
+
+def kernels_missing() -> dict[str, str]:
+    """The filter kernels this installation cannot run (numba not installed)."""
+    from locsec.adversary import kernels
+
+    return {} if kernels.available() else {"numba": "needs numba (the 'fast' extra)"}
+
+
+def declared_objectives() -> tuple[str, ...]:
+    """``compare --objectives``: :data:`locsec.studies.compare.OBJECTIVES`."""
+    from locsec.studies.compare import OBJECTIVES
+
+    return OBJECTIVES
+
+
+def declared_adversaries() -> tuple[str, ...]:
+    """``compare --adversaries``: :data:`locsec.studies.compare.ADVERSARIES`."""
+    from locsec.studies.compare import ADVERSARIES
+
+    return ADVERSARIES
+
+
+def declared_targets() -> tuple[str, ...]:
+    """``bound --targets``: :data:`locsec.studies.bound.TARGETS`."""
+    from locsec.studies.bound import TARGETS
+
+    return TARGETS
