@@ -162,7 +162,8 @@ def test_netcdf_round_trip_of_a_rollout(letter_rollout, tmp_path):
     meta = export.scenario_metadata(scenario)
     back = _netcdf(result.to_xarray(**meta), tmp_path / "one.nc")
     _assert_same(results.rollout_from_xarray(back), result)
-    assert dataset.dataset_metadata(back) == meta
+    # The rollout's own record (seed, runs, robot, ...) is the default metadata.
+    assert dataset.dataset_metadata(back) == result.provenance | meta
     assert back.attrs["scenario_toml"] == scenario.to_toml()
     assert back["converged"].dtype == bool
 
@@ -258,7 +259,7 @@ def test_cases_round_trip(letter_rollout, tmp_path):
     assert [(p, a) for p, a, _ in cases] == [("nominal", None), ("exact H=5", 2.0)]
     _assert_same(cases[0][2], result)
     _assert_same(cases[1][2], other)
-    assert dataset.dataset_metadata(back) == export.scenario_metadata(scenario)
+    assert dataset.dataset_metadata(back) == result.provenance | export.scenario_metadata(scenario)
 
 
 def test_cases_must_share_their_axes(letter_rollout):

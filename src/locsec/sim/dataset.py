@@ -19,21 +19,36 @@ Dimensions:
     from ``t = k`` to ``t = k+1`` (eq. (2)), and ``ranges`` of step ``k`` are measured at
     ``t = k+1`` (eq. (1)). Two time dimensions, not one NaN-padded axis: no value is invented,
     and a round trip gives back the same arrays.
-``coord`` (2), ``state`` and ``state2`` (4)
-    Components, indexed 0, 1 (, 2, 3): positions ``(x, y)``; inputs ``(a_x, a_y)`` (a wheeled
-    robot's ``(a, omega)``); states ``(p_x, p_y, v_x, v_y)`` (a wheeled robot's ``(p_x, p_y,
-    theta, v)``). ``state2`` is the second axis of the 4x4 covariances. Each variable's
-    ``description`` attribute says what it holds.
-``node`` (S), ``zone`` (Z), ``chunk``
-    Nodes, keep-out zones and the rollout's chunks of runs (for ``decision_seconds``).
+``coord`` (2)
+    Position components, labelled ``x``, ``y`` (``goal``, ``true_nodes``), and the double
+    integrator's inputs ``(a_x, a_y)`` (``nominal``, ``deltas``, ``controls``).
+``state`` (4)
+    Components of the true state, named by the robot's motion model
+    (:func:`locsec.sim.results.component_names`): ``x, y, vx, vy`` for the double integrator
+    of eq. (2), ``x, y, theta, v`` for a wheeled robot.
+``state2`` (4)
+    The second axis of the 4x4 ``covariances``, with the same labels as ``state``.
+``input`` (2), ``filter_state`` and ``filter_state2`` (4): only where they differ
+    A wheeled robot's inputs ``a, omega`` (bicycle ``a, delta_f``) take the place of ``coord``
+    on the input variables; an adversary filter whose coordinates are not the robot's (a
+    double-integrator filter on a wheeled robot) has ``estimates``, ``emulated``,
+    ``smoothed`` and ``covariances`` on ``filter_state`` (and ``filter_state2``). Each
+    variable's ``description`` attribute says what it holds, each axis's what it is.
+``node`` (S), ``zone`` (Z)
+    Nodes (``ranges``, ``node_clearance``, ``true_nodes``) and keep-out zones.
+``chunk``
+    The rollout's chunks of runs: the runs simulated together (whole blocks of 10 runs,
+    :func:`locsec.sim.rollout.default_chunk_runs`), one row of ``decision_seconds`` each.
 
 Variables: every array field of the rollout under its own name (:data:`VARIABLES`), the
 optional ones only when recorded (a None field has no variable), plus the derived
 ``controls = nominal + deltas`` and ``adversary_error = ||estimate_pos - true_pos||``
 (:data:`DERIVED`). Attributes: ``format``, ``locsec_version``, ``controller``, ``alpha``,
-``emulation``, ``adversary``, and the caller's metadata (scenario name, its TOML text, seed,
-...): each as a plain attribute where NetCDF can hold it, and all of them exactly in the JSON
-attribute ``locsec_metadata``.
+``emulation``, ``adversary``, and the metadata: the rollout's
+:attr:`~locsec.sim.results.Rollout.provenance` (seed, runs, robot, sensing, ..., and a
+scenario's name and TOML text) updated with the caller's; each as a plain attribute where NetCDF
+can hold it, and all of them exactly in the JSON attribute ``locsec_metadata``
+(:func:`dataset_metadata`). The provenance alone is kept in ``locsec_provenance``.
 
 Several labelled rollouts (``results.nc``, format ``locsec-cases/1``, :func:`cases_to_xarray`)
 are stacked along a ``case`` dimension whose coordinates say what each case is: ``policy`` (the
@@ -63,12 +78,16 @@ if TYPE_CHECKING:  # xarray is an optional extra: imported only where a Dataset 
     import xarray as xr
 
 __all__ = [
+    "AXIS_DESCRIPTIONS",
     "BOOL_FIELDS",
     "CASES_FORMAT",
     "CASE_COORDS",
     "DERIVED",
     "DESCRIPTIONS",
     "EMPTY_VARIABLES",
+    "FILTER_FIELDS",
+    "INPUT_FIELDS",
+    "PROVENANCE",
     "REQUIRED_FIELDS",
     "RESERVED",
     "ROLLOUT_FORMAT",
@@ -77,9 +96,12 @@ __all__ = [
     "check_format",
     "check_metadata",
     "check_read",
+    "component_axes",
     "dataset_attrs",
     "dataset_metadata",
     "exact_encoding",
+    "field_dims",
+    "read_component_names",
     "require_netcdf",
     "restore_empty_variables",
     "without_empty_variables",
@@ -151,7 +173,9 @@ DESCRIPTIONS: dict[str, str] = {
 BOOL_FIELDS = frozenset({"converged", "stuck", "infeasible", "off_mission"})
 #: Fields that are never None on a Rollout.
 REQUIRED_FIELDS = ("states", "nominal", "deltas", "estimates", "det_j", "converged")
-#: Scalar fields, stored as attributes (as ``case`` coordinates in a cases Dataset).
+#: Fields that are not arrays: stored as attributes (as ``case`` coordinates in a cases
+#: Dataset; ``provenance`` as the JSON attribute :data:`PROVENANCE`), and the component names,
+#: stored as the labels of the component axes (:func:`component_axes`).
 SCALARS = (
     "controller",
     "alpha",
@@ -159,6 +183,10 @@ SCALARS = (
     "adversary",
     "arrive_within",
     "controller_options",
+    "provenance",
+    "state_names",
+    "input_names",
+    "filter_names",
 )
 #: Variables computed from the fields: written for the reader, ignored when read back.
 DERIVED: dict[str, tuple[str, ...]] = {
@@ -178,7 +206,76 @@ CASE_COORDS = (
     "controller_options",
 )
 
-RESERVED = frozenset({"format", "locsec_version", "locsec_metadata", *SCALARS})
+#: Attribute holding the rollout's own :attr:`~locsec.sim.results.Rollout.provenance` (JSON).
+PROVENANCE = "locsec_provenance"
+RESERVED = frozenset({"format", "locsec_version", "locsec_metadata", PROVENANCE, *SCALARS})
+
+#: Fields in the inputs' components, and in the adversary filter's coordinates.
+INPUT_FIELDS = frozenset({"nominal", "deltas", "controls"})
+FILTER_FIELDS = frozenset({"estimates", "emulated", "covariances", "smoothed"})
+#: What each component axis is (its coordinate's ``description``).
+AXIS_DESCRIPTIONS: dict[str, str] = {
+    "coord": "position components (inputs too, for the double integrator: a_x, a_y)",
+    "state": "components of the true state, named by the robot's motion model",
+    "state2": "second axis of the 4x4 covariances (the same components as its first)",
+    "input": "components of a wheeled robot's inputs (a, omega) or (a, delta_f)",
+    "filter_state": "components of the adversary filter's coordinates, when they are not the "
+    "robot's (a double-integrator filter on a wheeled robot)",
+    "filter_state2": "second axis of the covariances in the filter's coordinates",
+}
+_POSITION = ("x", "y")
+
+
+def component_axes(
+    state_names: Sequence[str], input_names: Sequence[str], filter_names: Sequence[str]
+) -> dict[str, tuple[str, ...]]:
+    """The component axes of a rollout's Dataset and their labels.
+
+    ``coord`` (``x, y``), ``state`` and ``state2`` always; ``input`` only where the inputs
+    are not ``(x, y)`` components (a wheeled robot), and ``filter_state``/``filter_state2``
+    only where the adversary filter's coordinates are not the robot's: the double
+    integrator's layout is that of the files locsec wrote before the axes had names.
+    """
+    states, inputs, filters = tuple(state_names), tuple(input_names), tuple(filter_names)
+    axes = {"coord": _POSITION, "state": states, "state2": states}
+    if inputs != _POSITION:
+        axes["input"] = inputs
+    if filters != states:
+        axes["filter_state"] = axes["filter_state2"] = filters
+    return axes
+
+
+def field_dims(
+    name: str, dims: tuple[str, ...], axes: Mapping[str, Sequence[str]]
+) -> tuple[str, ...]:
+    """The dimensions of variable ``name`` (layout ``dims`` of :data:`VARIABLES`) with the
+    model's own axes of :func:`component_axes`."""
+    rename: dict[str, str] = {}
+    if name in INPUT_FIELDS and "input" in axes:
+        rename["coord"] = "input"
+    if name in FILTER_FIELDS and "filter_state" in axes:
+        rename |= {"state": "filter_state", "state2": "filter_state2"}
+    return tuple(rename.get(d, d) for d in dims)
+
+
+def read_component_names(ds: Any) -> dict[str, tuple[str, ...]]:
+    """``state_names``, ``input_names`` and ``filter_names`` from a Dataset's coordinate
+    labels; a file written before the axes had names (labels 0, 1, ...) reads as the double
+    integrator's."""
+
+    def labels(dim: str) -> tuple[str, ...] | None:
+        if dim not in ds.coords or ds[dim].dtype.kind not in ("U", "S", "O"):
+            return None
+        return tuple(str(v) for v in ds[dim].values)
+
+    states = labels("state") or ("x", "y", "vx", "vy")
+    return {
+        "state_names": states,
+        "input_names": labels("input") or _POSITION,
+        "filter_names": labels("filter_state") or states,
+    }
+
+
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT32 = (-(2**31), 2**31 - 1)
 

@@ -26,6 +26,7 @@ from locsec.errors import ValidationError
 from locsec.sim.dataset import (
     CASE_COORDS,
     CASES_FORMAT,
+    PROVENANCE,
     ROLLOUT_FORMAT,
     check_format,
     check_metadata,
@@ -69,6 +70,17 @@ def scenario_metadata(scenario: Any) -> dict[str, Any]:
 
 
 # -- several labelled rollouts ----------------------------------------------------------------
+
+
+def _shared_provenance(rollouts: Sequence[Rollout]) -> dict[str, Any]:
+    """The provenance entries every rollout has with the same value: the default metadata of
+    their cases Dataset (each case keeps its own in its ``provenance`` coordinate)."""
+    first = rollouts[0].provenance
+    return {
+        k: v
+        for k, v in first.items()
+        if all(k in r.provenance and r.provenance[k] == v for r in rollouts)
+    }
 
 
 def _check_labelled(labelled: Sequence[Labelled]) -> list[Labelled]:
@@ -115,7 +127,7 @@ def cases_to_xarray(
         As for :func:`rollout_to_xarray`.
     """
     items = _check_labelled(labelled)
-    meta = check_metadata(metadata)
+    meta = check_metadata(_shared_provenance([r for _, _, r in items]) | metadata)
     xr = require_netcdf()
     parts = []
     for k, (policy, alpha, result) in enumerate(items):
@@ -131,6 +143,7 @@ def cases_to_xarray(
             adversary=("case", [str(result.adversary)]),
             arrive_within=("case", [float(result.arrive_within)]),
             controller_options=("case", [json.dumps(result.controller_options, sort_keys=True)]),
+            provenance=("case", [json.dumps(result.provenance, sort_keys=True)]),
         )
         parts.append(ds)
     try:
@@ -173,6 +186,7 @@ def case_rollouts(ds: xr.Dataset) -> list[Labelled]:
             "controller_options": str(one["controller_options"].values)
             if "controller_options" in one.coords
             else "{}",
+            PROVENANCE: str(one["provenance"].values) if "provenance" in one.coords else "{}",
         }
         policy = str(one["policy"].values)
         one = one.drop_vars([c for c in (*CASE_COORDS, "case") if c in one.coords])

@@ -17,17 +17,22 @@ from numpy.typing import NDArray
 
 from locsec.errors import ValidationError
 from locsec.sim.dataset import (
+    AXIS_DESCRIPTIONS,
     BOOL_FIELDS,
     DERIVED,
     DESCRIPTIONS,
+    PROVENANCE,
     REQUIRED_FIELDS,
     ROLLOUT_FORMAT,
     VARIABLES,
     check_format,
     check_metadata,
     check_read,
+    component_axes,
     dataset_attrs,
     exact_encoding,
+    field_dims,
+    read_component_names,
     require_netcdf,
     restore_empty_variables,
     without_empty_variables,
@@ -39,12 +44,34 @@ if TYPE_CHECKING:  # xarray is an optional extra: imported only where a Dataset 
 __all__ = [
     "Rollout",
     "adversary_error",
+    "component_names",
+    "made_with",
     "rollout_dataset",
     "rollout_from_xarray",
     "rollout_to_xarray",
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: Names of the state and input components of each motion model (its ``kind``; the double
+#: integrator of eq. (2) has none): the coordinate labels of the Dataset's component axes.
+MODEL_COMPONENTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "double_integrator": (("x", "y", "vx", "vy"), ("x", "y")),
+    "unicycle": (("x", "y", "theta", "v"), ("a", "omega")),
+    "bicycle": (("x", "y", "theta", "v"), ("a", "delta_f")),
+}
+DOUBLE_INTEGRATOR = MODEL_COMPONENTS["double_integrator"]
+
+
+def component_names(model: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(state names, input names)`` of a motion model (:data:`MODEL_COMPONENTS`).
+
+    The double integrator's are ``("x", "y", "vx", "vy")`` and ``("x", "y")`` (its input
+    ``(a_x, a_y)`` has the position's axes); a unicycle's ``("x", "y", "theta", "v")`` and
+    ``("a", "omega")``; a bicycle's inputs ``("a", "delta_f")``. An unknown model: the
+    double integrator's.
+    """
+    return MODEL_COMPONENTS.get(str(getattr(model, "kind", "")), DOUBLE_INTEGRATOR)
 
 
 @dataclass(frozen=True)
@@ -130,6 +157,16 @@ class Rollout:
         What the controller ran with beyond ``controller`` and ``alpha``
         (:func:`locsec.control.registry.controller_options`: its non-default options, ``d_max``,
         and ``objective``/``target`` where it has them).
+    state_names, input_names, filter_names : tuple of str
+        Names of the components of ``states`` (the robot's model: :func:`component_names`),
+        of the inputs ``nominal``/``deltas``, and of the adversary filter's coordinates
+        (``estimates``, ``emulated``, ``covariances``, ``smoothed``). Default: the double
+        integrator's ``(x, y, vx, vy)`` and ``(x, y)``. They label the Dataset's axes.
+    provenance : dict
+        What :func:`locsec.sim.rollout.rollout` was called with (seed, runs, steps, robot,
+        sensing, nodes, particles, ...; plain values) and, for a scenario's rollout, the
+        scenario's name and text (:func:`locsec.sim.labelled.scenario_metadata`): the default
+        metadata of :meth:`to_xarray`. Empty for hand-built rollouts.
     pcrb : ndarray, shape (R, T+1), optional
         Per-run position PCRB ``sqrt(trace([J_t^{-1}]_pp))`` along the true path
         (:mod:`locsec.core.information`): the plant's network and dynamics, the adversary's
@@ -174,6 +211,10 @@ class Rollout:
     arrive_within: float = np.inf
     off_mission: NDArray[np.bool_] | None = None
     controller_options: dict[str, Any] = field(default_factory=dict)
+    state_names: tuple[str, ...] = DOUBLE_INTEGRATOR[0]
+    input_names: tuple[str, ...] = DOUBLE_INTEGRATOR[1]
+    filter_names: tuple[str, ...] = DOUBLE_INTEGRATOR[0]
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.stuck is None:
@@ -196,9 +237,37 @@ class Rollout:
 
     def to_xarray(self, **metadata: Any) -> Any:
         """This rollout as an ``xarray.Dataset`` with named axes (the ``xarray`` extra): see
-        :func:`rollout_to_xarray` (``metadata``: scenario name, TOML text,
-        seed)."""
+        :func:`rollout_to_xarray`. Its metadata is :attr:`provenance` (the scenario, seed,
+        runs, ... it was made with) updated with ``metadata``; the attribute
+        ``locsec_version`` is always written."""
         return rollout_to_xarray(self, **metadata)
+
+
+def made_with(
+    plant: Any, adversary: Any, runs: int, seed: int, self_localization_std: float
+) -> dict[str, Any]:
+    """The fields a :func:`locsec.sim.rollout.rollout` records about its call: the component
+    names of the robot's and of the adversary filter's models (:func:`component_names`) and
+    its :attr:`Rollout.provenance`: seed, runs, steps, robot, sensing (the node kinds, joined
+    by ``+`` when mixed), nodes, particles, filter and the agent's self-localisation std."""
+    states, inputs = component_names(plant.dynamics)
+    kinds = sorted(set(plant.network.kinds))
+    return {
+        "state_names": states,
+        "input_names": inputs,
+        "filter_names": component_names(getattr(adversary, "dynamics", None))[0],
+        "provenance": {
+            "seed": int(seed),
+            "runs": int(runs),
+            "steps": int(plant.steps),
+            "robot": str(getattr(plant.dynamics, "kind", "double_integrator")),
+            "sensing": "+".join(kinds),
+            "nodes": int(plant.network.n_nodes),
+            "particles": int(getattr(adversary, "n_particles", 0)),
+            "filter": type(adversary).__name__,
+            "self_localization_std": float(self_localization_std),
+        },
+    }
 
 
 def adversary_error(result: Rollout) -> NDArray[np.float64]:
@@ -222,7 +291,8 @@ def rollout_to_xarray(result: Rollout, timing: bool = True, **metadata: Any) -> 
         experiments' ``results.nc`` leaves them out to stay the same bit for bit).
     **metadata
         Attributes to record (str, int, float, bool or None; e.g. ``scenario``,
-        ``scenario_toml``, ``seed``: see :func:`scenario_metadata`).
+        ``scenario_toml``, ``seed``: see :func:`scenario_metadata`), added to (and replacing
+        keys of) the rollout's :attr:`~Rollout.provenance`.
 
     Returns
     -------
@@ -245,8 +315,10 @@ def rollout_dataset(result: Rollout, timing: bool, keep_empty: bool, **metadata:
         raise ValidationError("result", result, "must be a locsec.sim.rollout.Rollout")
     if not isinstance(timing, bool | np.bool_):
         raise ValidationError("timing", timing, "must be True or False")
-    meta = check_metadata(metadata)
+    meta = check_metadata(result.provenance | metadata)
+    provenance = check_metadata(result.provenance)
     xr = require_netcdf()
+    axes = component_axes(result.state_names, result.input_names, result.filter_names)
     data: dict[str, tuple[tuple[str, ...], Any]] = {}
     for name, dims in VARIABLES.items():
         value = getattr(result, name)
@@ -257,8 +329,11 @@ def rollout_dataset(result: Rollout, timing: bool, keep_empty: bool, **metadata:
             raise ValidationError(
                 f"result.{name}", array.shape, f"must have {len(dims)} axes {dims}"
             )
-        data[name] = (dims, array)
-    data["controls"] = (DERIVED["controls"], result.nominal + result.deltas)
+        data[name] = (field_dims(name, dims, axes), array)
+    data["controls"] = (
+        field_dims("controls", DERIVED["controls"], axes),
+        result.nominal + result.deltas,
+    )
     data["adversary_error"] = (DERIVED["adversary_error"], adversary_error(result))
     if result.twin is not None:
         gap = result.states[..., :2] - result.twin[..., :2]
@@ -273,15 +348,23 @@ def rollout_dataset(result: Rollout, timing: bool, keep_empty: bool, **metadata:
                     f"axis {dim!r} has {size} entries, not {sizes[dim]} as in the other fields",
                 )
     # Components fixed by the model: a mismatch would mislabel them.
-    for dim, size in (("coord", 2), ("state", 4), ("state2", 4)):
-        if sizes.get(dim, size) != size:
-            raise ValidationError("result", sizes[dim], f"axis {dim!r} must have {size} entries")
+    for dim, labels in axes.items():
+        if sizes.get(dim, len(labels)) != len(labels):
+            raise ValidationError(
+                "result", sizes[dim], f"axis {dim!r} must have {len(labels)} entries {labels}"
+            )
     if sizes.get("t", 1) != sizes.get("step", 0) + 1:
         raise ValidationError("result.states", result.states.shape, "must have T+1 times")
-    coords = {dim: np.arange(size, dtype=np.int32) for dim, size in sizes.items()}
+    coords: dict[str, Any] = {
+        dim: np.array(axes[dim]) if dim in axes else np.arange(size, dtype=np.int32)
+        for dim, size in sizes.items()
+    }
     ds = xr.Dataset(data, coords=coords)
     for name in ds.data_vars:
         ds[name].attrs["description"] = DESCRIPTIONS[str(name)]
+    for dim in axes:
+        if dim in ds.coords:
+            ds[dim].attrs["description"] = AXIS_DESCRIPTIONS[dim]
     ds.attrs = dataset_attrs(ROLLOUT_FORMAT, meta) | {
         "controller": str(result.controller),
         "alpha": float(result.alpha),
@@ -289,6 +372,7 @@ def rollout_dataset(result: Rollout, timing: bool, keep_empty: bool, **metadata:
         "adversary": str(result.adversary),
         "arrive_within": float(result.arrive_within),
         "controller_options": json.dumps(result.controller_options, sort_keys=True),
+        PROVENANCE: json.dumps(provenance, sort_keys=True),
     }
     exact_encoding(ds)
     return ds if keep_empty else without_empty_variables(ds)
@@ -313,10 +397,13 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
     for name in REQUIRED_FIELDS:
         if name not in ds.data_vars:
             raise ValidationError(f"ds.{name}", None, "is missing (a required variable)")
+    names = read_component_names(ds)
+    axes = component_axes(**names)
     fields: dict[str, Any] = {}
-    for name, dims in VARIABLES.items():
+    for name, layout in VARIABLES.items():
         if name not in ds.data_vars:
             continue
+        dims = field_dims(name, layout, axes)
         var = ds[name]
         if tuple(var.dims) != dims:
             raise ValidationError(f"ds.{name}", tuple(var.dims), f"must have dimensions {dims}")
@@ -334,4 +421,6 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
         adversary=str(attrs.get("adversary", "applied")),
         arrive_within=float(attrs.get("arrive_within", math.inf)),
         controller_options=json.loads(str(attrs.get("controller_options", "{}"))),
+        provenance=json.loads(str(attrs.get(PROVENANCE, "{}"))),
+        **names,
     )

@@ -49,7 +49,7 @@ from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.mission import nominal_path, plans_arrival
 from locsec.models.plant import Plant
 from locsec.models.vehicles import from_cartesian, linearised_pcrb
-from locsec.sim.results import Rollout
+from locsec.sim.results import Rollout, component_names, made_with
 from locsec.sim.step import (
     ClosedLoop,
     active_mission,
@@ -211,6 +211,7 @@ def rollout(
         goal=np.array(mission.goal) if mission else nominal_path(plant, start)[-1, :2],
         arrive_within=mission.arrive_within if mission else np.inf,
         controller_options=controller_options(controller),
+        **made_with(plant, adversary, runs, seed, self_localization_std),
         **fields,
     )
 
@@ -278,6 +279,7 @@ def observe(
         covariances=covariances,
         smoothed=smoothed,
         adversary=adversary_label(adversary),
+        filter_names=component_names(getattr(adversary, "dynamics", None))[0],
     )
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -213,8 +213,10 @@ def scenario_roller(
     start = scenario.build_start()
     mc = scenario.monte_carlo
 
+    named = {"scenario": scenario.name, "scenario_toml": scenario.to_toml()}
+
     def roll(controller: Any) -> Rollout:
-        return rollout(
+        result = rollout(
             plant,
             controller,
             adversary,
@@ -226,6 +228,7 @@ def scenario_roller(
             workers=workers,
             emulation=scenario.adversary.emulation,
         )
+        return replace(result, provenance=result.provenance | named)
 
     return roll
 
