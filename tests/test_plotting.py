@@ -146,7 +146,7 @@ def test_reproduce_figures_get_the_runs_and_the_nominal_band(
     exp = experiments.run_experiment(letter_scenario(), (1.0,), (1.0, 2.0), runs=4, particles=64)
     figures = _capture(monkeypatch)
     report._write_figures(exp, tmp_path)
-    assert set(figures) == {"fig2a", "fig2b", "fig3"}
+    assert set(figures) == {"fig2a", "fig2b", "error", "fig3"}
     ax = figures["fig2a"].axes[0]
     assert len([p for p in ax.patches if isinstance(p, Ellipse)]) == 3 * (T + 1)
     assert any("4 runs" in t for t in _legend_texts(ax))

@@ -91,7 +91,13 @@ def run_command(args: argparse.Namespace) -> int:
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
             exp = plan.run(progress=bar.update)
         written = report.write_experiment(
-            exp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
+            exp,
+            out,
+            figures=not args.no_figures,
+            format=args.format,
+            origin=made,
+            force=args.force,
+            names="run",  # figures named for what they show; reproduce keeps the letter's
         )
     report_experiment(exp, written)
     return 0

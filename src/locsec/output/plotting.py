@@ -29,6 +29,7 @@ __all__ = [
     "det_j_figure",
     "draw_bound_frontier",
     "draw_keep_out",
+    "error_figure",
     "margin_outline",
     "pareto_figure",
     "save",
@@ -148,6 +149,41 @@ def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
     return [*zones, *margins]
 
 
+def bulk_limits(
+    points: ArrayLike, keep: ArrayLike, reach: float = 3.0, pad: float = 0.06
+) -> tuple[FloatArray, FloatArray]:
+    """Axis limits ``(lo, hi)`` (each shape ``(2,)``) that follow the bulk of ``points``.
+
+    Per axis: the points' extent, cut at Tukey's "far out" fences ``q1 - reach * s`` and
+    ``q3 + reach * s`` (``q1``, ``q3``: the axis's quartiles; ``s``: the larger of the two axes'
+    interquartile ranges, one scale for the equal-aspect map), then widened to hold every point of
+    ``keep`` (the nodes, the mean paths: always visible). Quartiles rather than the 1st and 99th
+    percentiles: one far run is 1 % of the points of 100 runs but 3 % of 30, and the quartiles
+    ignore it either way. Both ends are padded by ``pad`` of the span (at least 1 m).
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    held = np.asarray(keep, dtype=float).reshape(-1, 2)
+    held = held[np.isfinite(held).all(axis=1)]
+    if pts.size == 0:
+        pts = held
+    q1, q3 = np.percentile(pts, 25, axis=0), np.percentile(pts, 75, axis=0)
+    scale = float(np.max(q3 - q1))
+    lo = np.maximum(pts.min(axis=0), q1 - reach * scale)
+    hi = np.minimum(pts.max(axis=0), q3 + reach * scale)
+    if held.size:
+        lo, hi = np.minimum(lo, held.min(axis=0)), np.maximum(hi, held.max(axis=0))
+    margin = np.maximum(pad * (hi - lo), 1.0)
+    return lo - margin, hi + margin
+
+
+def runs_outside(runs: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> int:
+    """How many runs ``(R, T+1, 2)`` have a position outside the box ``[lo, hi]``."""
+    xy = np.asarray(runs, dtype=float)
+    out = (xy < np.asarray(lo)) | (xy > np.asarray(hi)) | ~np.isfinite(xy)
+    return int(np.any(out, axis=(1, 2)).sum())
+
+
 def trajectory_figure(
     trajectories: Mapping[str, ArrayLike],
     nodes: ArrayLike,
@@ -239,11 +275,45 @@ def trajectory_figure(
         labels.append(f"shaded: {what}\n({n_runs} runs)")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_aspect("equal", adjustable="datalim")
+    if runs:
+        # Limits that follow the bulk of the runs, every node and the means kept in view; the
+        # runs that leave them are counted on the figure rather than shrinking the rest.
+        every = [np.asarray(r, dtype=float) for k, r in runs.items() if k in trajectories]
+        held = np.concatenate([nodes, *first]) if first else nodes
+        lo, hi = bulk_limits(np.concatenate([r.reshape(-1, 2) for r in every]), held)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
+        outside = sum(runs_outside(r, lo, hi) for r in every)
+        if outside:
+            total = sum(r.shape[0] for r in every)
+            handles.append(Patch(facecolor="none", edgecolor="none"))
+            labels.append(
+                f"{outside} of {total} runs leave these axes\n(limits: the bulk of the runs "
+                "and every node)"
+            )
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
     ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Mean trajectories")
     return fig
+
+
+#: Opacity of an uncertainty band's fill; its edges are drawn as thin lines of the series' colour
+#: so that a band narrower than a line is still seen as a pair of lines.
+BAND_ALPHA = 0.3
+
+
+def draw_band(ax: Axes, t: ArrayLike, centre: ArrayLike, half: ArrayLike, color: Any) -> None:
+    """A band ``centre +- half`` (NaN half-widths: no band there), filled and edged."""
+    t, centre = np.asarray(t, dtype=float), np.asarray(centre, dtype=float)
+    half = np.asarray(half, dtype=float)
+    fill = "0.55" if color == "black" else color
+    lower, upper = centre - half, centre + half
+    ax.fill_between(t, lower, upper, alpha=BAND_ALPHA, color=fill, lw=0)
+    for edge in (lower, upper):
+        ax.plot(t, edge, color=fill, lw=0.6, alpha=0.8)
 
 
 def det_j_figure(
@@ -278,12 +348,11 @@ def det_j_figure(
         style = _style(label, k)
         ax.plot(t, values, label=label, **style)
         if errors is not None and label in errors:
-            err = np.asarray(errors[label], dtype=float)
-            ax.fill_between(t, values - err, values + err, alpha=0.15, color=style["color"], lw=0)
+            draw_band(ax, t, values, np.asarray(errors[label], dtype=float), style["color"])
             banded = True
     handles, labels = ax.get_legend_handles_labels()
     if banded:
-        handles.append(Patch(facecolor="grey", alpha=0.3))
+        handles.append(Patch(facecolor="grey", alpha=BAND_ALPHA, edgecolor="grey", lw=0.6))
         over = f"over {runs} runs" if runs else "of the mean"
         labels.append(f"band: ±1 standard error {over}")
     ax.set_xlabel("time step t")
@@ -292,6 +361,63 @@ def det_j_figure(
     ax.grid(alpha=0.3)
     ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Adversary's Fisher information")
+    return fig
+
+
+def error_figure(
+    rmse: Mapping[str, ArrayLike],
+    rmse_se: Mapping[str, ArrayLike] | None = None,
+    bound: Mapping[str, ArrayLike] | None = None,
+    bound_se: Mapping[str, ArrayLike] | None = None,
+    title: str = "",
+    runs: int | None = None,
+) -> Figure:
+    """The adversary's position RMSE against time, per policy, beside its posterior bound.
+
+    Each policy is one colour (:func:`series_style`): its RMSE a solid line with a band of
+    +-1 standard error, its PCRB (:func:`locsec.sim.metrics.pcrb`, the bound the filter's error
+    approaches) a dotted line of the same colour with its own band. Higher is better for the
+    agent.
+
+    Parameters
+    ----------
+    rmse : mapping of str to array_like, shape (T+1,)
+        :func:`locsec.sim.metrics.adversary_rmse` by label.
+    rmse_se : mapping, optional
+        Its standard error (:func:`locsec.sim.metrics.rmse_se`).
+    bound, bound_se : mapping, optional
+        The mean PCRB per step and its standard error, by label (labels without one: no bound).
+    title : str
+    runs : int, optional
+        Runs ``R`` behind the means, named in the legend.
+    """
+    fig, ax = plt.subplots(figsize=(7.4, 3.8), layout="constrained")
+    steps = 0
+    for k, (label, values) in enumerate(rmse.items()):
+        values = np.asarray(values, dtype=float)
+        t = np.arange(values.size)
+        steps = max(steps, values.size - 1)
+        style = _style(label, k)
+        style["linestyle"] = "-"
+        ax.plot(t, values, label=f"{label}: RMSE", **style)
+        if rmse_se is not None and label in rmse_se:
+            draw_band(ax, t, values, np.asarray(rmse_se[label], dtype=float), style["color"])
+        if bound is not None and label in bound:
+            b = np.asarray(bound[label], dtype=float)
+            ax.plot(t, b, color=style["color"], ls=":", lw=1.4, label=f"{label}: PCRB")
+            if bound_se is not None and label in bound_se:
+                draw_band(ax, t, b, np.asarray(bound_se[label], dtype=float), style["color"])
+    handles, labels = ax.get_legend_handles_labels()
+    handles.append(Patch(facecolor="grey", alpha=BAND_ALPHA, edgecolor="grey", lw=0.6))
+    over = f"over {runs} runs" if runs else "of the mean"
+    labels.append(f"bands: ±1 standard error {over}")
+    ax.set_xlabel("time step t")
+    ax.set_ylabel("adversary's position error (m)")
+    _integer_ticks(ax, max(steps, 1))
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.set_title(title or "Adversary's error: RMSE (solid) and its posterior bound (dotted)")
     return fig
 
 
@@ -313,6 +439,15 @@ def secrecy_tradeoff_figure(
     right.set_ylabel(r"$\chi$: largest mean-trajectory change (m)", color="tab:blue")
     right.tick_params(axis="y", colors="tab:blue")
     ax.grid(alpha=0.3)
+    # One legend for the two axes' series.
+    handles = ax.get_legend_handles_labels()[0] + right.get_legend_handles_labels()[0]
+    ax.legend(
+        handles,
+        [r"$\psi$ (left axis)", r"$\chi$ (right axis)"],
+        fontsize=7,
+        loc="best",
+        framealpha=0.85,
+    )
     ax.set_title("Effect of the secrecy parameter")
     return fig
 
@@ -597,7 +732,7 @@ def bound_figure(bound: Any) -> Figure:
     for ax, target in zip(axes[0], targets, strict=True):
         modes = [False] + ([True] if data["arrive_within"] is not None else [])
         for k, arrive in enumerate(modes):
-            draw_bound_frontier(ax, data, target, arrive, color=f"C{k}")
+            draw_bound_frontier(ax, data, target, arrive, color=series_style(k)["color"])
         ax.axhline(1.0, **_NOMINAL_STYLE, lw=1, label="nominal path")
         what = "final bound b_T" if target == "final" else "mean bound over t = 1..T"
         ax.set_xlabel("per-run deviation budget max_t ||p_t - p_t^nom|| (m)")

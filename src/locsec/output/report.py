@@ -29,6 +29,14 @@ from locsec.studies.compare import COMPARE_COLUMNS, Comparison, pareto_dominance
 from locsec.studies.letter import FIG2_COLUMNS, FIG3_COLUMNS, Experiment
 from locsec.version import __version__
 
+#: The figure files of an experiment, by what they show: ``"letter"`` (``reproduce``: the
+#: letter's Fig. 2(a), 2(b) and 3) and ``"run"`` (``run``: named for what they show). Both write
+#: ``error``: the adversary's RMSE and its PCRB against time.
+FIGURE_NAMES: dict[str, dict[str, str]] = {
+    "letter": {"paths": "fig2a", "det_j": "fig2b", "error": "error", "tradeoff": "fig3"},
+    "run": {"paths": "paths", "det_j": "det_j", "error": "error", "tradeoff": "tradeoff"},
+}
+
 
 def write_experiment(
     exp: Experiment,
@@ -37,6 +45,7 @@ def write_experiment(
     format: str = "csv",
     origin: dict[str, str] | None = None,
     force: bool = False,
+    names: str = "letter",
 ) -> list[Path]:
     """Write ``fig2.csv``, ``fig3.csv`` (if any), ``trajectories.csv``, ``summary.json``,
     ``timing.json``, the figures, ``results.nc`` (``format="netcdf"``) and ``manifest.json`` to
@@ -45,10 +54,14 @@ def write_experiment(
     Every file but ``timing.json`` (the wall time) is the same, bit for bit, for the same seed.
     Returns the paths of the files written (in ``out_dir``). ``origin``, ``force``: who writes
     the folder, and whether to replace another's (:func:`locsec.store.check_output_folder`).
+    ``names``: the figure files' names (:data:`FIGURE_NAMES`: ``"letter"``'s ``fig2a``,
+    ``fig2b``, ``fig3``, or ``"run"``'s ``paths``, ``det_j``, ``tradeoff``; ``error`` in both).
     """
     _check_format(format)
+    if names not in FIGURE_NAMES:
+        raise ValidationError("names", names, f"must be one of {', '.join(FIGURE_NAMES)}")
     with output_folder(out_dir, origin=origin, force=force) as stage:
-        written = _write_experiment_files(exp, stage, figures, format)
+        written = _write_experiment_files(exp, stage, figures, format, names)
     return _moved(written, stage, out_dir)
 
 
@@ -100,7 +113,7 @@ def _moved(written: Sequence[Path], stage: Path, out_dir: str | Path) -> list[Pa
 
 
 def _write_experiment_files(
-    exp: Experiment, out: Path, figures: bool, format: str = "csv"
+    exp: Experiment, out: Path, figures: bool, format: str = "csv", names: str = "letter"
 ) -> list[Path]:
     written = [write_csv(inside(out, "fig2.csv"), FIG2_COLUMNS, exp.fig2_rows())]
     if exp.fig3_alphas:
@@ -124,13 +137,14 @@ def _write_experiment_files(
     written.append(write_json(inside(out, "summary.json"), summary))
     written.append(write_json(inside(out, "timing.json"), {"wall_seconds": exp.wall_seconds}))
     if figures:
-        written += _write_figures(exp, out)
+        written += _write_figures(exp, out, names)
     return written
 
 
-def _write_figures(exp: Experiment, out: Path) -> list[Path]:
+def _write_figures(exp: Experiment, out: Path, names: str = "letter") -> list[Path]:
     from locsec.output import plotting  # matplotlib only when figures are wanted
 
+    stem = FIGURE_NAMES[names]
     name = exp.scenario.controller.name
     labelled = {"nominal": exp.nominal, "random": exp.random}
     labelled |= {f"{name} α={a:g}": exp.secrecy[a] for a in exp.fig2_alphas}
@@ -143,7 +157,7 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
             safety=exp.scenario.build_safety(),
         ),
         out,
-        "fig2a",
+        stem["paths"],
     )
     paths += plotting.save(
         plotting.det_j_figure(
@@ -152,7 +166,19 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
             runs=exp.nominal.runs,
         ),
         out,
-        "fig2b",
+        stem["det_j"],
+    )
+    with_bound = {k: r for k, r in labelled.items() if r.pcrb is not None}
+    paths += plotting.save(
+        plotting.error_figure(
+            {k: metrics.adversary_rmse(r) for k, r in labelled.items()},
+            {k: metrics.rmse_se(r) for k, r in labelled.items()},
+            {k: metrics.pcrb(r) for k, r in with_bound.items()},
+            {k: metrics.pcrb_se(r) for k, r in with_bound.items()},
+            runs=exp.nominal.runs,
+        ),
+        out,
+        stem["error"],
     )
     if exp.fig3_alphas:
         rows = exp.fig3_rows()
@@ -161,7 +187,7 @@ def _write_figures(exp: Experiment, out: Path) -> list[Path]:
                 [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
             ),
             out,
-            "fig3",
+            stem["tradeoff"],
         )
     return paths
 
