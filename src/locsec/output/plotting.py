@@ -18,65 +18,53 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Ellipse, Patch
 from matplotlib.patches import Polygon as PolygonPatch
-from matplotlib.ticker import MaxNLocator, MultipleLocator
 from numpy.typing import ArrayLike, NDArray
+
+from locsec.output.figure_style import (
+    BAND_ALPHA,
+    DET_J_LABEL,
+    DET_J_UNIT,
+    NOMINAL_STYLE,
+    SERIES_COLOURS,
+    SERIES_LINES,
+    SERIES_MARKERS,
+    bulk_limits,
+    draw_band,
+    integer_ticks,
+    margin_outline,
+    policy_style,
+    runs_outside,
+    series_style,
+)
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "BAND_ALPHA",
+    "DET_J_LABEL",
+    "DET_J_UNIT",
+    "NOMINAL_STYLE",
+    "SERIES_COLOURS",
+    "SERIES_LINES",
+    "SERIES_MARKERS",
     "bound_figure",
+    "bulk_limits",
     "comparison_figure",
     "det_j_figure",
+    "draw_band",
     "draw_bound_frontier",
     "draw_keep_out",
     "error_figure",
+    "integer_ticks",
     "margin_outline",
     "pareto_figure",
+    "policy_style",
+    "runs_outside",
     "save",
     "secrecy_tradeoff_figure",
+    "series_style",
     "trajectory_figure",
 ]
-
-_NOMINAL_STYLE = {"color": "black", "linestyle": "--"}
-#: The unit of det J: the FIM of a position in metres is in m^-2, its 2x2 determinant in m^-4.
-DET_J_UNIT = r"m$^{-4}$"
-DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
-
-
-#: Sixteen colours that stay apart (Paul Tol's "muted" and "bright" sets without grey and black,
-#: which the nominal and the references use) and the line styles and markers cycled beside them:
-#: any two of 16 series differ in colour, and any two of 64 in colour, line style or marker.
-SERIES_COLOURS = (
-    "#332288", "#88CCEE", "#44AA99", "#117733", "#999933", "#DDCC77", "#CC6677", "#882255",
-    "#AA4499", "#4477AA", "#66CCEE", "#228833", "#CCBB44", "#EE6677", "#AA3377", "#E67E22",
-)  # fmt: skip
-SERIES_LINES = ("-", "--", "-.", ":")
-SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
-
-
-def series_style(k: int) -> dict[str, Any]:
-    """The colour, line style and marker of series ``k`` (:data:`SERIES_COLOURS`)."""
-    n = len(SERIES_COLOURS)
-    return {
-        "color": SERIES_COLOURS[k % n],
-        "linestyle": SERIES_LINES[(k // n) % len(SERIES_LINES)],
-        "marker": SERIES_MARKERS[(k + k // n) % len(SERIES_MARKERS)],
-    }
-
-
-def _style(label: str, k: int) -> dict[str, object]:
-    if label == "nominal":
-        return dict(_NOMINAL_STYLE)
-    return {**series_style(k), "markersize": 3}
-
-
-def _integer_ticks(ax: Axes, steps: int) -> None:
-    """One tick per time step (at most about a dozen), integers only."""
-    if steps <= 12:
-        ax.xaxis.set_major_locator(MultipleLocator(1))
-    else:
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlim(-0.3, steps + 0.3)
 
 
 def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
@@ -102,23 +90,6 @@ def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
 #: Keep-out zones: hatched light red, the margin a dashed outline around each.
 _ZONE_STYLE = {"facecolor": "#f6c9c9", "edgecolor": "#c0392b", "hatch": "///", "linewidth": 1.0}
 _MARGIN_STYLE = {"fill": False, "edgecolor": "#c0392b", "linestyle": "--", "linewidth": 0.9}
-
-
-def margin_outline(vertices: ArrayLike, margin: float, points_per_vertex: int = 16) -> FloatArray:
-    """The boundary ``(K, 2)`` of a convex polygon grown by ``margin``: the points at distance
-    ``margin`` from it (its edges moved out along their normals, joined by arcs about the
-    vertices). ``vertices`` counter-clockwise, as :class:`locsec.models.zones.Polygon` stores
-    them."""
-    v = np.asarray(vertices, dtype=float).reshape(-1, 2)
-    edges = np.roll(v, -1, axis=0) - v
-    heading = np.arctan2(-edges[:, 0], edges[:, 1])  # outward normal of each edge (ccw)
-    out = []
-    for k in range(len(v)):
-        start, stop = heading[k - 1], heading[k]
-        stop = start + np.mod(stop - start, 2 * np.pi)  # turn counter-clockwise
-        angle = np.linspace(start, stop, points_per_vertex)
-        out.append(v[k] + margin * np.stack([np.cos(angle), np.sin(angle)], axis=1))
-    return np.concatenate(out)
 
 
 def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
@@ -147,41 +118,6 @@ def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
         patch.set_zorder(1)
         ax.add_patch(patch)
     return [*zones, *margins]
-
-
-def bulk_limits(
-    points: ArrayLike, keep: ArrayLike, reach: float = 3.0, pad: float = 0.06
-) -> tuple[FloatArray, FloatArray]:
-    """Axis limits ``(lo, hi)`` (each shape ``(2,)``) that follow the bulk of ``points``.
-
-    Per axis: the points' extent, cut at Tukey's "far out" fences ``q1 - reach * s`` and
-    ``q3 + reach * s`` (``q1``, ``q3``: the axis's quartiles; ``s``: the larger of the two axes'
-    interquartile ranges, one scale for the equal-aspect map), then widened to hold every point of
-    ``keep`` (the nodes, the mean paths: always visible). Quartiles rather than the 1st and 99th
-    percentiles: one far run is 1 % of the points of 100 runs but 3 % of 30, and the quartiles
-    ignore it either way. Both ends are padded by ``pad`` of the span (at least 1 m).
-    """
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    held = np.asarray(keep, dtype=float).reshape(-1, 2)
-    held = held[np.isfinite(held).all(axis=1)]
-    if pts.size == 0:
-        pts = held
-    q1, q3 = np.percentile(pts, 25, axis=0), np.percentile(pts, 75, axis=0)
-    scale = float(np.max(q3 - q1))
-    lo = np.maximum(pts.min(axis=0), q1 - reach * scale)
-    hi = np.minimum(pts.max(axis=0), q3 + reach * scale)
-    if held.size:
-        lo, hi = np.minimum(lo, held.min(axis=0)), np.maximum(hi, held.max(axis=0))
-    margin = np.maximum(pad * (hi - lo), 1.0)
-    return lo - margin, hi + margin
-
-
-def runs_outside(runs: ArrayLike, lo: ArrayLike, hi: ArrayLike) -> int:
-    """How many runs ``(R, T+1, 2)`` have a position outside the box ``[lo, hi]``."""
-    xy = np.asarray(runs, dtype=float)
-    out = (xy < np.asarray(lo)) | (xy > np.asarray(hi)) | ~np.isfinite(xy)
-    return int(np.any(out, axis=(1, 2)).sum())
 
 
 def trajectory_figure(
@@ -229,7 +165,7 @@ def trajectory_figure(
     n_runs = 0
     for k, (label, xy) in enumerate(trajectories.items()):
         xy = np.asarray(xy, dtype=float)
-        style = _style(label, k)
+        style = policy_style(label, k)
         ax.plot(xy[:, 0], xy[:, 1], label=label, zorder=3, **style)
         if runs is not None and label in runs:
             every = np.asarray(runs[label], dtype=float)
@@ -300,22 +236,6 @@ def trajectory_figure(
     return fig
 
 
-#: Opacity of an uncertainty band's fill; its edges are drawn as thin lines of the series' colour
-#: so that a band narrower than a line is still seen as a pair of lines.
-BAND_ALPHA = 0.3
-
-
-def draw_band(ax: Axes, t: ArrayLike, centre: ArrayLike, half: ArrayLike, color: Any) -> None:
-    """A band ``centre +- half`` (NaN half-widths: no band there), filled and edged."""
-    t, centre = np.asarray(t, dtype=float), np.asarray(centre, dtype=float)
-    half = np.asarray(half, dtype=float)
-    fill = "0.55" if color == "black" else color
-    lower, upper = centre - half, centre + half
-    ax.fill_between(t, lower, upper, alpha=BAND_ALPHA, color=fill, lw=0)
-    for edge in (lower, upper):
-        ax.plot(t, edge, color=fill, lw=0.6, alpha=0.8)
-
-
 def det_j_figure(
     curves: Mapping[str, ArrayLike],
     errors: Mapping[str, ArrayLike] | None = None,
@@ -345,7 +265,7 @@ def det_j_figure(
         values = np.asarray(values, dtype=float)
         t = np.arange(values.size)
         steps = max(steps, values.size - 1)
-        style = _style(label, k)
+        style = policy_style(label, k)
         ax.plot(t, values, label=label, **style)
         if errors is not None and label in errors:
             draw_band(ax, t, values, np.asarray(errors[label], dtype=float), style["color"])
@@ -357,7 +277,7 @@ def det_j_figure(
         labels.append(f"band: ±1 standard error {over}")
     ax.set_xlabel("time step t")
     ax.set_ylabel(DET_J_LABEL)
-    _integer_ticks(ax, max(steps, 1))
+    integer_ticks(ax, max(steps, 1))
     ax.grid(alpha=0.3)
     ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Adversary's Fisher information")
@@ -397,7 +317,7 @@ def error_figure(
         values = np.asarray(values, dtype=float)
         t = np.arange(values.size)
         steps = max(steps, values.size - 1)
-        style = _style(label, k)
+        style = policy_style(label, k)
         style["linestyle"] = "-"
         ax.plot(t, values, label=f"{label}: RMSE", **style)
         if rmse_se is not None and label in rmse_se:
@@ -413,7 +333,7 @@ def error_figure(
     labels.append(f"bands: ±1 standard error {over}")
     ax.set_xlabel("time step t")
     ax.set_ylabel("adversary's position error (m)")
-    _integer_ticks(ax, max(steps, 1))
+    integer_ticks(ax, max(steps, 1))
     ax.set_ylim(bottom=0.0)
     ax.grid(alpha=0.3)
     ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
@@ -733,7 +653,7 @@ def bound_figure(bound: Any) -> Figure:
         modes = [False] + ([True] if data["arrive_within"] is not None else [])
         for k, arrive in enumerate(modes):
             draw_bound_frontier(ax, data, target, arrive, color=series_style(k)["color"])
-        ax.axhline(1.0, **_NOMINAL_STYLE, lw=1, label="nominal path")
+        ax.axhline(1.0, **NOMINAL_STYLE, lw=1, label="nominal path")
         what = "final bound b_T" if target == "final" else "mean bound over t = 1..T"
         ax.set_xlabel("per-run deviation budget max_t ||p_t - p_t^nom|| (m)")
         ax.set_ylabel(f"{what} / nominal's")
