@@ -39,11 +39,13 @@ DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
 
 
 #: Sixteen colours that stay apart (Paul Tol's "muted" and "bright" sets without grey and black,
-#: which the nominal and the references use) and the line styles and markers cycled beside them:
-#: any two of 16 series differ in colour, and any two of 64 in colour, line style or marker.
+#: which the nominal and the references use), ordered so that neighbours differ in hue and
+#: lightness (the first series of a figure are the ones most often side by side), and the line
+#: styles and markers cycled beside them: any two of 16 series differ in colour, and any two of
+#: 64 in colour, line style or marker.
 SERIES_COLOURS = (
-    "#332288", "#88CCEE", "#44AA99", "#117733", "#999933", "#DDCC77", "#CC6677", "#882255",
-    "#AA4499", "#4477AA", "#66CCEE", "#228833", "#CCBB44", "#EE6677", "#AA3377", "#E67E22",
+    "#332288", "#E67E22", "#44AA99", "#CC6677", "#88CCEE", "#117733", "#DDCC77", "#AA4499",
+    "#4477AA", "#999933", "#EE6677", "#66CCEE", "#882255", "#228833", "#CCBB44", "#AA3377",
 )  # fmt: skip
 SERIES_LINES = ("-", "--", "-.", ":")
 SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
@@ -80,15 +82,25 @@ def integer_ticks(ax: Axes, steps: int) -> None:
 BAND_ALPHA = 0.3
 
 
-def draw_band(ax: Axes, t: ArrayLike, centre: ArrayLike, half: ArrayLike, color: Any) -> None:
-    """A band ``centre +- half`` (NaN half-widths: no band there), filled and edged."""
+def draw_band(
+    ax: Axes,
+    t: ArrayLike,
+    centre: ArrayLike,
+    half: ArrayLike,
+    color: Any,
+    alpha: float = BAND_ALPHA,
+    edges: bool = True,
+) -> None:
+    """A band ``centre +- half`` (NaN half-widths: no band there), filled and, with ``edges``,
+    edged (a band beside another, a bound's beside its estimate's, is drawn lighter, unedged)."""
     t, centre = np.asarray(t, dtype=float), np.asarray(centre, dtype=float)
     half = np.asarray(half, dtype=float)
     fill = "0.55" if color == "black" else color
     lower, upper = centre - half, centre + half
-    ax.fill_between(t, lower, upper, alpha=BAND_ALPHA, color=fill, lw=0)
-    for edge in (lower, upper):
-        ax.plot(t, edge, color=fill, lw=0.6, alpha=0.8)
+    ax.fill_between(t, lower, upper, alpha=alpha, color=fill, lw=0)
+    if edges:
+        for edge in (lower, upper):
+            ax.plot(t, edge, color=fill, lw=0.6, alpha=0.8)
 
 
 def bulk_limits(

@@ -296,8 +296,8 @@ def error_figure(
 
     Each policy is one colour (:func:`series_style`): its RMSE a solid line with a band of
     +-1 standard error, its PCRB (:func:`locsec.sim.metrics.pcrb`, the bound the filter's error
-    approaches) a dotted line of the same colour with its own band. Higher is better for the
-    agent.
+    approaches) a dotted line of the same colour with its own, lighter band. Higher is better
+    for the agent.
 
     Parameters
     ----------
@@ -326,7 +326,8 @@ def error_figure(
             b = np.asarray(bound[label], dtype=float)
             ax.plot(t, b, color=style["color"], ls=":", lw=1.4, label=f"{label}: PCRB")
             if bound_se is not None and label in bound_se:
-                draw_band(ax, t, b, np.asarray(bound_se[label], dtype=float), style["color"])
+                half = np.asarray(bound_se[label], dtype=float)
+                draw_band(ax, t, b, half, style["color"], alpha=0.12, edges=False)
     handles, labels = ax.get_legend_handles_labels()
     handles.append(Patch(facecolor="grey", alpha=BAND_ALPHA, edgecolor="grey", lw=0.6))
     over = f"over {runs} runs" if runs else "of the mean"
