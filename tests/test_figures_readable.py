@@ -202,6 +202,26 @@ def test_sixteen_series_get_sixteen_colours() -> None:
     assert len(set(_colours(frontier))) == 2
 
 
+def _cielab(hexes: tuple[str, ...]) -> np.ndarray:
+    """CIELAB (D65) of sRGB colours, by the CIE formulas (not matplotlib's)."""
+    rgb = np.array([[int(h[i : i + 2], 16) / 255 for i in (1, 3, 5)] for h in hexes])
+    lin = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = lin @ m.T / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.stack([116 * f[:, 1] - 16, 500 * (f[:, 0] - f[:, 1]), 200 * (f[:, 1] - f[:, 2])], 1)
+
+
+def test_the_sixteen_colours_are_far_apart() -> None:
+    lab = _cielab(plotting.SERIES_COLOURS)
+    gaps = np.linalg.norm(lab[:, None] - lab[None], axis=-1)[np.triu_indices(16, 1)]
+    assert len(plotting.SERIES_COLOURS) == 16 and gaps.min() > 20.0  # Delta E 1976
+    # Series k and k + 8 share a marker: their colours are the most different.
+    pairs = np.linalg.norm(lab[:8] - lab[8:], axis=-1)
+    assert pairs.min() > 50.0
+    assert to_hex("black") not in {c.lower() for c in plotting.SERIES_COLOURS}  # the nominal's
+
+
 @pytest.fixture(scope="module")
 def small_experiment():
     return experiments.run_experiment(letter_scenario(), (2.0,), (), runs=6, particles=64)

@@ -38,14 +38,14 @@ DET_J_UNIT = r"m$^{-4}$"
 DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
 
 
-#: Sixteen colours that stay apart (Paul Tol's "muted" and "bright" sets without grey and black,
-#: which the nominal and the references use), ordered so that neighbours differ in hue and
-#: lightness (the first series of a figure are the ones most often side by side), and the line
-#: styles and markers cycled beside them: any two of 16 series differ in colour, and any two of
-#: 64 in colour, line style or marker.
+#: Sixteen colours that stay apart: Paul Tol's "muted" set without its grey (the references'),
+#: with orange, steel blue, lime, brown, magenta, lilac and amber; any two at least 22 CIELAB
+#: units apart (Delta E 1976; Tol's muted and bright sets together: 7.9, two cyans). Series ``k``
+#: and ``k + 8`` share their marker, so those pairs are the most different colours. Ordered so
+#: that neighbours differ in hue and lightness (a figure's first series are side by side most).
 SERIES_COLOURS = (
     "#332288", "#E67E22", "#44AA99", "#CC6677", "#88CCEE", "#117733", "#DDCC77", "#AA4499",
-    "#4477AA", "#999933", "#EE6677", "#66CCEE", "#882255", "#228833", "#CCBB44", "#AA3377",
+    "#999933", "#4477AA", "#882255", "#66A61E", "#8C564B", "#E7298A", "#BC80BD", "#FFB000",
 )  # fmt: skip
 SERIES_LINES = ("-", "--", "-.", ":")
 SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
