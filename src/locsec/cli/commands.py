@@ -161,7 +161,13 @@ def run_command(args: argparse.Namespace) -> int:
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
         written = report.write_experiment(
-            exp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
+            exp,
+            out,
+            figures=not args.no_figures,
+            format=args.format,
+            origin=made,
+            force=args.force,
+            names="run",  # figures named for what they show; reproduce keeps the letter's
         )
     report_experiment(exp, written)
     return 0

@@ -18,64 +18,53 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Ellipse, Patch
 from matplotlib.patches import Polygon as PolygonPatch
-from matplotlib.ticker import MaxNLocator, MultipleLocator
 from numpy.typing import ArrayLike, NDArray
+
+from locsec.output.figure_style import (
+    BAND_ALPHA,
+    DET_J_LABEL,
+    DET_J_UNIT,
+    NOMINAL_STYLE,
+    SERIES_COLOURS,
+    SERIES_LINES,
+    SERIES_MARKERS,
+    bulk_limits,
+    draw_band,
+    integer_ticks,
+    margin_outline,
+    policy_style,
+    runs_outside,
+    series_style,
+)
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "BAND_ALPHA",
+    "DET_J_LABEL",
+    "DET_J_UNIT",
+    "NOMINAL_STYLE",
+    "SERIES_COLOURS",
+    "SERIES_LINES",
+    "SERIES_MARKERS",
     "bound_figure",
+    "bulk_limits",
     "comparison_figure",
     "det_j_figure",
+    "draw_band",
     "draw_bound_frontier",
     "draw_keep_out",
+    "error_figure",
+    "integer_ticks",
     "margin_outline",
     "pareto_figure",
+    "policy_style",
+    "runs_outside",
     "save",
     "secrecy_tradeoff_figure",
+    "series_style",
     "trajectory_figure",
 ]
-
-_NOMINAL_STYLE = {"color": "black", "linestyle": "--"}
-#: The unit of det J: the FIM of a position in metres is in m^-2, its 2x2 determinant in m^-4.
-DET_J_UNIT = r"m$^{-4}$"
-DET_J_LABEL = r"mean $\det\,\mathbf{J}(\mathbf{p}_t)$ (" + DET_J_UNIT + ")"
-
-
-#: Sixteen colours that stay apart (Paul Tol's "muted" and "bright" sets without grey and black,
-#: which the nominal and the references use) and the line styles and markers cycled beside them:
-#: any two of 16 series differ in colour, and any two of 64 in colour, line style or marker.
-SERIES_COLOURS = (
-    "#332288", "#88CCEE", "#44AA99", "#117733", "#999933", "#DDCC77", "#CC6677", "#882255",
-    "#AA4499", "#4477AA", "#66CCEE", "#228833", "#CCBB44", "#EE6677", "#AA3377", "#E67E22",
-)  # fmt: skip
-SERIES_LINES = ("-", "--", "-.", ":")
-SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
-
-
-def series_style(k: int) -> dict[str, Any]:
-    """The colour, line style and marker of series ``k`` (:data:`SERIES_COLOURS`)."""
-    n = len(SERIES_COLOURS)
-    return {
-        "color": SERIES_COLOURS[k % n],
-        "linestyle": SERIES_LINES[(k // n) % len(SERIES_LINES)],
-        "marker": SERIES_MARKERS[(k + k // n) % len(SERIES_MARKERS)],
-    }
-
-
-def _style(label: str, k: int) -> dict[str, object]:
-    if label == "nominal":
-        return dict(_NOMINAL_STYLE)
-    return {**series_style(k), "markersize": 3}
-
-
-def _integer_ticks(ax: Axes, steps: int) -> None:
-    """One tick per time step (at most about a dozen), integers only."""
-    if steps <= 12:
-        ax.xaxis.set_major_locator(MultipleLocator(1))
-    else:
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlim(-0.3, steps + 0.3)
 
 
 def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
@@ -101,23 +90,6 @@ def _sigma_ellipse(xy: FloatArray, color: object) -> Ellipse | None:
 #: Keep-out zones: hatched light red, the margin a dashed outline around each.
 _ZONE_STYLE = {"facecolor": "#f6c9c9", "edgecolor": "#c0392b", "hatch": "///", "linewidth": 1.0}
 _MARGIN_STYLE = {"fill": False, "edgecolor": "#c0392b", "linestyle": "--", "linewidth": 0.9}
-
-
-def margin_outline(vertices: ArrayLike, margin: float, points_per_vertex: int = 16) -> FloatArray:
-    """The boundary ``(K, 2)`` of a convex polygon grown by ``margin``: the points at distance
-    ``margin`` from it (its edges moved out along their normals, joined by arcs about the
-    vertices). ``vertices`` counter-clockwise, as :class:`locsec.models.zones.Polygon` stores
-    them."""
-    v = np.asarray(vertices, dtype=float).reshape(-1, 2)
-    edges = np.roll(v, -1, axis=0) - v
-    heading = np.arctan2(-edges[:, 0], edges[:, 1])  # outward normal of each edge (ccw)
-    out = []
-    for k in range(len(v)):
-        start, stop = heading[k - 1], heading[k]
-        stop = start + np.mod(stop - start, 2 * np.pi)  # turn counter-clockwise
-        angle = np.linspace(start, stop, points_per_vertex)
-        out.append(v[k] + margin * np.stack([np.cos(angle), np.sin(angle)], axis=1))
-    return np.concatenate(out)
 
 
 def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
@@ -193,7 +165,7 @@ def trajectory_figure(
     n_runs = 0
     for k, (label, xy) in enumerate(trajectories.items()):
         xy = np.asarray(xy, dtype=float)
-        style = _style(label, k)
+        style = policy_style(label, k)
         ax.plot(xy[:, 0], xy[:, 1], label=label, zorder=3, **style)
         if runs is not None and label in runs:
             every = np.asarray(runs[label], dtype=float)
@@ -239,7 +211,25 @@ def trajectory_figure(
         labels.append(f"shaded: {what}\n({n_runs} runs)")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_aspect("equal", adjustable="datalim")
+    if runs:
+        # Limits that follow the bulk of the runs, every node and the means kept in view; the
+        # runs that leave them are counted on the figure rather than shrinking the rest.
+        every = [np.asarray(r, dtype=float) for k, r in runs.items() if k in trajectories]
+        held = np.concatenate([nodes, *first]) if first else nodes
+        lo, hi = bulk_limits(np.concatenate([r.reshape(-1, 2) for r in every]), held)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
+        outside = sum(runs_outside(r, lo, hi) for r in every)
+        if outside:
+            total = sum(r.shape[0] for r in every)
+            handles.append(Patch(facecolor="none", edgecolor="none"))
+            labels.append(
+                f"{outside} of {total} runs leave these axes\n(limits: the bulk of the runs "
+                "and every node)"
+            )
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
     ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Mean trajectories")
@@ -275,23 +265,80 @@ def det_j_figure(
         values = np.asarray(values, dtype=float)
         t = np.arange(values.size)
         steps = max(steps, values.size - 1)
-        style = _style(label, k)
+        style = policy_style(label, k)
         ax.plot(t, values, label=label, **style)
         if errors is not None and label in errors:
-            err = np.asarray(errors[label], dtype=float)
-            ax.fill_between(t, values - err, values + err, alpha=0.15, color=style["color"], lw=0)
+            draw_band(ax, t, values, np.asarray(errors[label], dtype=float), style["color"])
             banded = True
     handles, labels = ax.get_legend_handles_labels()
     if banded:
-        handles.append(Patch(facecolor="grey", alpha=0.3))
+        handles.append(Patch(facecolor="grey", alpha=BAND_ALPHA, edgecolor="grey", lw=0.6))
         over = f"over {runs} runs" if runs else "of the mean"
         labels.append(f"band: ±1 standard error {over}")
     ax.set_xlabel("time step t")
     ax.set_ylabel(DET_J_LABEL)
-    _integer_ticks(ax, max(steps, 1))
+    integer_ticks(ax, max(steps, 1))
     ax.grid(alpha=0.3)
     ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Adversary's Fisher information")
+    return fig
+
+
+def error_figure(
+    rmse: Mapping[str, ArrayLike],
+    rmse_se: Mapping[str, ArrayLike] | None = None,
+    bound: Mapping[str, ArrayLike] | None = None,
+    bound_se: Mapping[str, ArrayLike] | None = None,
+    title: str = "",
+    runs: int | None = None,
+) -> Figure:
+    """The adversary's position RMSE against time, per policy, beside its posterior bound.
+
+    Each policy is one colour (:func:`series_style`): its RMSE a solid line with a band of
+    +-1 standard error, its PCRB (:func:`locsec.sim.metrics.pcrb`, the bound the filter's error
+    approaches) a dotted line of the same colour with its own, lighter band. Higher is better
+    for the agent.
+
+    Parameters
+    ----------
+    rmse : mapping of str to array_like, shape (T+1,)
+        :func:`locsec.sim.metrics.adversary_rmse` by label.
+    rmse_se : mapping, optional
+        Its standard error (:func:`locsec.sim.metrics.rmse_se`).
+    bound, bound_se : mapping, optional
+        The mean PCRB per step and its standard error, by label (labels without one: no bound).
+    title : str
+    runs : int, optional
+        Runs ``R`` behind the means, named in the legend.
+    """
+    fig, ax = plt.subplots(figsize=(7.4, 3.8), layout="constrained")
+    steps = 0
+    for k, (label, values) in enumerate(rmse.items()):
+        values = np.asarray(values, dtype=float)
+        t = np.arange(values.size)
+        steps = max(steps, values.size - 1)
+        style = policy_style(label, k)
+        style["linestyle"] = "-"
+        ax.plot(t, values, label=f"{label}: RMSE", **style)
+        if rmse_se is not None and label in rmse_se:
+            draw_band(ax, t, values, np.asarray(rmse_se[label], dtype=float), style["color"])
+        if bound is not None and label in bound:
+            b = np.asarray(bound[label], dtype=float)
+            ax.plot(t, b, color=style["color"], ls=":", lw=1.4, label=f"{label}: PCRB")
+            if bound_se is not None and label in bound_se:
+                half = np.asarray(bound_se[label], dtype=float)
+                draw_band(ax, t, b, half, style["color"], alpha=0.12, edges=False)
+    handles, labels = ax.get_legend_handles_labels()
+    handles.append(Patch(facecolor="grey", alpha=BAND_ALPHA, edgecolor="grey", lw=0.6))
+    over = f"over {runs} runs" if runs else "of the mean"
+    labels.append(f"bands: ±1 standard error {over}")
+    ax.set_xlabel("time step t")
+    ax.set_ylabel("adversary's position error (m)")
+    integer_ticks(ax, max(steps, 1))
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.set_title(title or "Adversary's error: RMSE (solid) and its posterior bound (dotted)")
     return fig
 
 
@@ -313,6 +360,15 @@ def secrecy_tradeoff_figure(
     right.set_ylabel(r"$\chi$: largest mean-trajectory change (m)", color="tab:blue")
     right.tick_params(axis="y", colors="tab:blue")
     ax.grid(alpha=0.3)
+    # One legend for the two axes' series.
+    handles = ax.get_legend_handles_labels()[0] + right.get_legend_handles_labels()[0]
+    ax.legend(
+        handles,
+        [r"$\psi$ (left axis)", r"$\chi$ (right axis)"],
+        fontsize=7,
+        loc="best",
+        framealpha=0.85,
+    )
     ax.set_title("Effect of the secrecy parameter")
     return fig
 
@@ -597,8 +653,8 @@ def bound_figure(bound: Any) -> Figure:
     for ax, target in zip(axes[0], targets, strict=True):
         modes = [False] + ([True] if data["arrive_within"] is not None else [])
         for k, arrive in enumerate(modes):
-            draw_bound_frontier(ax, data, target, arrive, color=f"C{k}")
-        ax.axhline(1.0, **_NOMINAL_STYLE, lw=1, label="nominal path")
+            draw_bound_frontier(ax, data, target, arrive, color=series_style(k)["color"])
+        ax.axhline(1.0, **NOMINAL_STYLE, lw=1, label="nominal path")
         what = "final bound b_T" if target == "final" else "mean bound over t = 1..T"
         ax.set_xlabel("per-run deviation budget max_t ||p_t - p_t^nom|| (m)")
         ax.set_ylabel(f"{what} / nominal's")
