@@ -30,6 +30,8 @@ equals that rendering, so no number in these blocks is typed by hand.
   (``docs/safety_study.py``, about 10 min on 2 cores).
 - ``segments``: zone entries at the samples and on the segments between them, with the segment
   rows against the samples-only rows (``docs/segment_study.py``).
+- ``robots``: the same on the unicycle and the bicycle keep-out example, with the robots'
+  safety filter and without ``[safety]`` (``docs/segment_study.py``).
 
 The blocks are rewritten wherever their markers are: in ``README.md`` and in every page of the
 docs site (``docs/**/*.md``); each block lives in one file.
@@ -53,7 +55,7 @@ sys.path.insert(0, str(DOCS))
 from mission_study import render_mission, run_mission  # noqa: E402
 from safety_study import jsonable as _jsonable  # noqa: E402
 from safety_study import render_safety, run_safety  # noqa: E402
-from segment_study import render_segments, run_segments  # noqa: E402
+from segment_study import render_robots, render_segments, run_robots, run_segments  # noqa: E402
 from sensing_study import render_sensing, run_sensing  # noqa: E402
 from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
 
@@ -70,6 +72,7 @@ STUDIES = (
     "sensing",
     "safety",
     "segments",
+    "robots",
 )
 #: The adversaries of the secrecy study (``locsec compare --adversaries``).
 SECRECY_ADVERSARIES = ("applied", "nominal", "none", "smoother", "bootstrap")
@@ -634,6 +637,7 @@ RENDER = {
     "sensing": render_sensing,
     "safety": render_safety,
     "segments": render_segments,
+    "robots": render_robots,
 }
 RUN = {
     "mission": run_mission,
@@ -646,6 +650,7 @@ RUN = {
     "sensing": run_sensing,
     "safety": run_safety,
     "segments": run_segments,
+    "robots": run_robots,
 }
 
 

@@ -100,3 +100,94 @@ def render_segments(data: dict[str, Any]) -> str:
             f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
         )
     return "\n".join(lines)
+
+
+# -- the robots ------------------------------------------------------------------------------
+ROBOT_SCENARIO = ROOT / "scenarios" / "unicycle_keep_out.toml"
+ROBOT_POLICIES = (
+    ("nominal", "nominal", None, {}),
+    ("taylor α = 1", "taylor", 1.0, {}),
+    ("taylor α = 2 (the example's)", "taylor", 2.0, {}),
+    ("taylor α = 4.5", "taylor", 4.5, {}),
+    ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10}),
+)
+#: The horizon planner on a robot plans without the zone rows (the rollout's filter keeps the
+#: applied step safe) and is slow there: fewer runs.
+ROBOT_HORIZON_RUNS = 20
+
+
+def run_robots() -> dict[str, Any]:
+    """``scenarios/unicycle_keep_out.toml`` (and the same with a bicycle) with the robots'
+    safety filter and without the ``[safety]`` table, on the same runs."""
+    from locsec.config.scenario import load_scenario, parse_scenario
+    from locsec.studies.letter import scenario_roller
+
+    tic = time.perf_counter()
+    rows = []
+    for robot in ("unicycle", "bicycle"):
+        for safe in (True, False):
+            text = ROBOT_SCENARIO.read_text(encoding="utf-8")
+            if not safe:  # the example's [safety] tables are its last lines
+                text = text[: text.index("[safety]")]
+            base = parse_scenario(text).with_updates({"dynamics.kind": robot})
+            for label, name, alpha, options in ROBOT_POLICIES:
+                if name == "horizon" and (robot != "unicycle" or not safe):
+                    continue
+                runs = ROBOT_HORIZON_RUNS if name == "horizon" else RUNS
+                scenario = base.with_updates({"monte_carlo.runs": runs})
+                controller = (
+                    scenario.build_nominal()
+                    if alpha is None
+                    else scenario.build_controller(name, alpha, **options)
+                )
+                t0 = time.perf_counter()
+                r = scenario_roller(scenario)(controller)
+                zones = load_scenario(ROBOT_SCENARIO).build_safety_or_none()
+                path = r.states[..., :2]
+                samples = zones.signed_distance(path).min(axis=(1, 2))
+                between = zones.segment_distance(path[:, :-1], path[:, 1:]).min(axis=(1, 2))
+                rows.append(
+                    {
+                        "robot": robot,
+                        "safety": safe,
+                        "policy": label,
+                        "runs": runs,
+                        "sample_entries": int(np.sum(samples < 0)),
+                        "segment_entries": int(np.sum(between < 0)),
+                        "min_segment_clearance": float(between.min()),
+                        "infeasible_fraction": (
+                            float(r.infeasible.mean()) if r.infeasible is not None else 0.0
+                        ),
+                        "final_offset": float(
+                            np.linalg.norm(r.states[:, -1, :2] - r.goal, axis=-1).mean()
+                        )
+                        if r.goal is not None
+                        else None,
+                        "seconds": time.perf_counter() - t0,
+                    }
+                )
+                print(f"  {robot}, safety={safe}, {label}: "
+                      f"{rows[-1]['seconds']:.0f} s", flush=True)  # fmt: skip
+    return {"wall_seconds": time.perf_counter() - tic, "rows": rows}
+
+
+def render_robots(data: dict[str, Any]) -> str:
+    lines = [
+        "`scenarios/unicycle_keep_out.toml` (a unicycle on a heading tracker, a 1 m disc on its "
+        "path at (12.4, 2.4), 1.5 m/s, margin 0.1 m, box 0.5 per input, Q = 1e-4 I) and the same with "
+        "`dynamics.kind = \"bicycle\"`, seed 0 (`python docs/make_results.py robots`, "
+        f"{data['wall_seconds'] / 60:.0f} min on 2 cores): runs whose true path enters the disc "
+        "at a sample and on a segment, with the robots' safety filter and without the "
+        "`[safety]` table, on the same runs.",
+        "",
+        "| robot | [safety] | policy | runs | entries at samples | entries on segments | "
+        "closest approach on segments (m) | infeasible decisions |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in data["rows"]:
+        lines.append(
+            f"| {r['robot']} | {'yes' if r['safety'] else 'no'} | {r['policy']} | {r['runs']} | "
+            f"{r['sample_entries']} | {r['segment_entries']} | "
+            f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
+        )
+    return "\n".join(lines)
