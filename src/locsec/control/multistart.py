@@ -218,6 +218,7 @@ _MULTIPLIERS = (
     "terminal_multipliers",
     "clearance_multipliers",
     "bound_multipliers",
+    "deviation_multipliers",
 )
 
 
@@ -236,7 +237,8 @@ def warm_multipliers(objective: Any, saved: dict[str, FloatArray] | None) -> Non
         current = getattr(base, key, None)
         if current is None:
             continue
-        if key in ("speed_multipliers", "clearance_multipliers"):  # one entry per planned step
+        if key in ("speed_multipliers", "clearance_multipliers", "deviation_multipliers"):
+            # One entry per planned step.
             shifted = np.zeros_like(current)
             keep = min(current.shape[1], value.shape[1] - 1)
             shifted[:, :keep] = value[:, 1 : keep + 1]

@@ -34,6 +34,14 @@ emulated belief.
 A secrecy target (``final_bound``, ``mean_bound``, ``bound_ratio``; posterior objective only)
 replaces ``alpha``: the plan is the least-effort one whose predicted position bound reaches the
 target, an inequality constraint of the augmented Lagrangian (:mod:`locsec.control.posterior`).
+
+A deviation budget (``deviation_max = d``; posterior objective only) keeps every planned position
+within ``d`` of the nominal twin's, the per-run deviation the open-loop bound
+(:mod:`locsec.studies.bound`) limits: the controller carries the offset ``e_t = x_t - x^twin_t``
+of its state from the twin's in its memory (``e_0 = 0``; ``e_{t+1} = d x_{t+1}/d x_t e_t +
+d x_{t+1}/d delta_t delta_t`` along the predicted closed loop: exact for eq. (2) with an
+open-loop nominal, where the twin's noise cancels), and the twin's planned positions are the
+no-change plan's less ``[d x_{t+k}/d x_t]_p e_t``.
 """
 
 from __future__ import annotations
@@ -144,6 +152,13 @@ class OptimalController:
         (the same recursion along the nominal path, predicted at the first decision for the
         whole mission), of the bound ``target`` names, at the window's positions. Not with
         ``final_bound`` or ``mean_bound``. 0: none.
+    deviation_max : float
+        For ``objective="posterior"``: a per-run deviation budget, metres: every planned
+        position within this distance of the nominal twin's (the run of the nominal policy on
+        the same random numbers; predicted from the offset this controller's changes made, see
+        the module docstring), a constraint of the augmented Lagrangian, as the open-loop bound
+        (``locsec bound``) limits it. With a large ``alpha`` the plan then spends the budget on
+        the bound as the open-loop optimum does (``inf``: none). Not with ``solver = "ipopt"``.
     solver : {"newton", "spg", "ipopt"}
         Batched projected Newton with the analytic Hessian (default), the first-order spectral
         projected gradient, or CasADi/IPOPT run by run (the slow reference; ``locsec[nlp]``).
@@ -168,6 +183,7 @@ class OptimalController:
     final_bound: float = 0.0
     mean_bound: float = 0.0
     bound_ratio: float = 0.0
+    deviation_max: float = np.inf
     max_iter: int = 100
     tol: float = 1e-7
     max_rounds: int = 12
@@ -201,6 +217,14 @@ class OptimalController:
             value = float(getattr(self, key))
             if np.isnan(value) or value < 0:
                 raise ValidationError(key, value, "must be >= 0 (inf for none)")
+        deviation = self.deviation_max
+        if isinstance(deviation, bool) or np.isnan(deviation) or deviation <= 0:
+            raise ValidationError("deviation_max", deviation, "must be > 0 (inf for none)")
+        object.__setattr__(self, "deviation_max", float(deviation))
+        if np.isfinite(self.deviation_max) and self.objective != "posterior":
+            raise ValidationError("deviation_max", deviation, "is for objective = 'posterior' only")
+        if np.isfinite(self.deviation_max) and self.solver == "ipopt":
+            raise ValidationError("deviation_max", deviation, "is not with solver = 'ipopt'")
         if not np.isfinite(self.node_clearance):
             raise ValidationError("node_clearance", self.node_clearance, "must be finite")
         for key in ("final_bound", "mean_bound", "bound_ratio"):
@@ -253,6 +277,7 @@ class OptimalController:
         samples: tuple[FloatArray, FloatArray] | None = None,
         own: FloatArray | None = None,
         bound_reference: FloatArray | None = None,
+        twin_offset: FloatArray | None = None,
     ) -> Any:
         """The windowed problem of step ``t`` for every run (see :mod:`.objective`): a
         :class:`WindowObjective`, a :class:`PosteriorObjective`, or either inside a
@@ -263,7 +288,8 @@ class OptimalController:
         and weights) are drawn from ``belief`` when not given. ``own`` ``(R, 4)``: predict the
         terminal requirement from the agent's own state (see :meth:`decide`).
         ``bound_reference`` ``(R, T+1)``: the nominal's predicted bounds (metres) by step, which
-        ``bound_ratio`` multiplies (:meth:`bound_reference`).
+        ``bound_ratio`` multiplies (:meth:`bound_reference`). ``twin_offset`` ``(R, 4)``: the
+        offset of the state from the nominal twin's, for ``deviation_max`` (default zero).
         """
         runs = x_ce.shape[0]
         if not isinstance(plant.dynamics, DoubleIntegrator):
@@ -329,6 +355,12 @@ class OptimalController:
                 objective.bound_weights, objective.bound_targets = self._bound_targets(
                     t, n_pos, runs, bound_reference
                 )
+            if np.isfinite(self.deviation_max) and n_pos:
+                offset = np.zeros((runs, 4)) if twin_offset is None else twin_offset
+                # The twin's planned positions: the no-change plan less the offset's effect.
+                moved = np.einsum("rkcd,rd->rkc", trans[:, cost, :2, :], offset)
+                objective.twin_positions = plan_free - moved
+                objective.deviation_max = self.deviation_max
         else:
             objective = WindowObjective(*args, **common)
         if np.isfinite(self.speed_max):
@@ -478,6 +510,7 @@ class OptimalController:
         if self.bound_ratio > 0 and "bound_reference" not in memory:
             memory["bound_reference"] = self.bound_reference(plant, t, x_ce, nominal, rng, belief)
         reference = memory.get("bound_reference")
+        twin_offset = memory.get("twin_offset")
         objective = self.build_objective(
             plant,
             t,
@@ -489,6 +522,7 @@ class OptimalController:
             samples=samples,
             own=own,
             bound_reference=reference,
+            twin_offset=twin_offset,
         )
         if objective.n_positions == 0 and not objective.has_constraints:
             memory["previous"] = np.zeros((runs, window, 2))
@@ -521,7 +555,7 @@ class OptimalController:
         robot = not isinstance(plant.dynamics, DoubleIntegrator)
         rounds, plan_tol = (_RELINEARISE_ROBOT, 1e-6) if robot else (_RELINEARISE, 1e-9)
         for attempt in range(rounds + 1):
-            states = self._closed_loop(plant, t, x_ce, nominal, delta)[0]
+            states, sens, trans = self._closed_loop(plant, t, x_ce, nominal, delta)
             plan = states[:, 2 : objective.n_positions + 2, :2]
             linear = objective.plan_positions(delta, np.arange(runs))
             off = np.max(np.abs(plan - linear), axis=(1, 2), initial=0.0) > plan_tol
@@ -543,6 +577,7 @@ class OptimalController:
                 samples,
                 own,
                 reference,
+                twin_offset,
             )
             part = objective.take(sub)
             starts = self._starts(
@@ -557,6 +592,11 @@ class OptimalController:
             )
             converged = converged & (broken <= PLAN_TOL)
         memory["previous"] = delta
+        if np.isfinite(self.deviation_max):
+            # e_{t+1} = d x_{t+1}/d x_t e_t + d x_{t+1}/d delta_t delta_t (module docstring).
+            offset = np.zeros((runs, 4)) if twin_offset is None else twin_offset
+            step = np.einsum("rab,rb->ra", sens[:, 1, 0], delta[:, 0])
+            memory["twin_offset"] = np.einsum("rab,rb->ra", trans[:, 1], offset) + step
         if self.has_target:
             met = np.ones(runs, bool)
             if getattr(objective, "has_targets", False):

@@ -55,6 +55,16 @@ forward tangents). A cold start's target multipliers are its first-order (least-
 estimate (:meth:`PosteriorObjective.estimate_target_multipliers`). A target whose multiplier,
 the price of a metre of bound in effort, would exceed :data:`TARGET_PRICE_MAX` is priced
 instead: best effort, ``min effort - TARGET_PRICE_MAX g``, and not converged.
+
+A deviation budget
+------------------
+The per-run deviation ``max_t ||p_t - p^nom_t||`` from the nominal twin (the run of the nominal
+policy on the same random numbers) may be bounded in the plan, as the open-loop bound
+(:mod:`locsec.studies.bound`) bounds it: ``||p_k - p^twin_k||^2 <= d^2`` at every planned
+position, inequality constraints ``c_k`` of the same augmented Lagrangian
+(``deviation_max``). The twin's planned positions ``p^twin_k`` are given: the planned offset is
+``p_k - p^twin_k = (plan_free_k - p^twin_k) + sum_i G_{k,i} delta_i``, so
+``grad c_k = 2 G_k^T (p_k - p^twin_k)`` and ``hess c_k = 2 G_k^T G_k``.
 """
 
 from __future__ import annotations
@@ -156,6 +166,13 @@ class PosteriorObjective(WindowObjective):
         :data:`TARGET_PRICE_MAX`.
     bound_priced : ndarray of bool, shape (R, G), optional
         Targets at the capped price (best effort, see :data:`TARGET_PRICE_MAX`).
+    twin_positions : ndarray, shape (R, K, 2), optional
+        The nominal twin's positions at ``p_{t+2} .. p_{t+K+1}`` (deviation budget).
+    deviation_max : float
+        The deviation budget ``d`` (m): every planned position within ``d`` of the twin's
+        (``inf``: none; module docstring).
+    deviation_multipliers : ndarray, shape (R, K), optional
+        Their augmented-Lagrangian multipliers.
     """
 
     info0: FloatArray | None = None
@@ -169,6 +186,9 @@ class PosteriorObjective(WindowObjective):
     bound_targets: FloatArray | None = None
     bound_multipliers: FloatArray | None = None
     bound_priced: NDArray[np.bool_] | None = None
+    twin_positions: FloatArray | None = None
+    deviation_max: float = np.inf
+    deviation_multipliers: FloatArray | None = None
 
     PER_RUN: ClassVar[tuple[str, ...]] = (
         *WindowObjective.PER_RUN,
@@ -178,6 +198,8 @@ class PosteriorObjective(WindowObjective):
         "bound_targets",
         "bound_multipliers",
         "bound_priced",
+        "twin_positions",
+        "deviation_multipliers",
     )
 
     def __post_init__(self) -> None:
@@ -354,13 +376,57 @@ class PosteriorObjective(WindowObjective):
 
     @property
     def has_constraints(self) -> bool:
-        return super().has_constraints or self.has_targets
+        return super().has_constraints or self.has_targets or self.has_deviation
+
+    @property
+    def has_deviation(self) -> bool:
+        """Whether a deviation budget bounds the planned positions (module docstring)."""
+        return bool(
+            np.isfinite(self.deviation_max)
+            and self.twin_positions is not None
+            and self.n_positions > 0
+        )
+
+    def deviations(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """Planned offsets from the nominal twin, ``p_k - p^twin_k`` ``(r, K, 2)``."""
+        return self.plan_positions(delta, rows) - self.twin_positions[rows]
+
+    def deviation_constraints(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
+        """``||p_k - p^twin_k||^2 - d^2`` ``(r, K)`` (``<= 0``: within the budget)."""
+        dev = self.deviations(delta, rows)
+        return np.sum(dev * dev, axis=-1) - self.deviation_max**2
+
+    def _deviation_terms(
+        self, delta: FloatArray, rows: NDArray[np.intp], order: int
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+        """The budget's augmented-Lagrangian term, its gradient ``(r, W, 2)`` (order >= 1) and
+        Hessian ``(r, 2W, 2W)`` (order 2), as :meth:`_target_terms`."""
+        dev = self.deviations(delta, rows)
+        c = np.sum(dev * dev, axis=-1) - self.deviation_max**2
+        rho = self._rho(rows)[:, None]
+        mu = self.deviation_multipliers[rows]
+        hinge = np.maximum(0.0, c + mu / rho)
+        value = 0.5 * rho[:, 0] * np.sum(hinge**2 - (mu / rho) ** 2, axis=1)
+        if order < 1:
+            return value, None, None
+        lam = rho * hinge  # (r, K): d value / d c_k
+        grad = pull_back(self.gain[rows], 2.0 * lam[..., None] * dev)
+        if order < 2:
+            return value, grad, None
+        flat = flatten_gain(self.gain[rows])  # (r, K, 2, 2W)
+        dc = 2.0 * np.einsum("rkc,rkcn->rkn", dev, flat)
+        on = rho * (hinge > 0)
+        hess = np.einsum("rk,rkn,rkm->rnm", on, dc, dc)
+        hess += 2.0 * np.einsum("rk,rkcn,rkcm->rnm", lam, flat, flat)
+        return value, grad, 0.5 * (hess + np.swapaxes(hess, -1, -2))
 
     def init_multipliers(self) -> None:
         super().init_multipliers()
         if self.has_targets:
             self.bound_multipliers = np.zeros(self.bound_targets.shape)
             self.bound_priced = np.zeros(self.bound_targets.shape, dtype=bool)
+        if self.has_deviation:
+            self.deviation_multipliers = np.zeros(self.twin_positions.shape[:2])
 
     def target_values(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """The targeted bounds ``g_i`` ``(r, G)`` (metres) of the plan ``delta``."""
@@ -425,27 +491,50 @@ class PosteriorObjective(WindowObjective):
             extra, extra_grad, _ = self._target_terms(flat.reshape(grad.shape[0], -1, 2), rows, 1)
             value = value + extra
             grad = grad + extra_grad.reshape(grad.shape)
+        if self.has_deviation:
+            extra, extra_grad, _ = self._deviation_terms(
+                flat.reshape(grad.shape[0], -1, 2), rows, 1
+            )
+            value = value + extra
+            grad = grad + extra_grad.reshape(grad.shape)
         return value, grad
 
     def hessian(self, flat: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         hess = super().hessian(flat, rows)
         if self.has_targets:
             hess = hess + self._target_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
+        if self.has_deviation:
+            hess = hess + self._deviation_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
         return hess
 
     def violation(self, delta: FloatArray) -> FloatArray:
-        """Largest violation per row, a target's shortfall (metres) included."""
-        out = super().violation(delta)
+        """Largest violation per row, a target's shortfall and the deviation budget's excess
+        (metres) included."""
+        out = self._deviation_violation(delta, super().violation(delta))
         if self.has_targets:
             rows = np.arange(delta.shape[0])
             own = self.target_constraints(delta, rows).max(axis=1)
             out = np.maximum(out, np.maximum(own, 0.0))
         return out
 
+    def _deviation_violation(self, delta: FloatArray, out: FloatArray) -> FloatArray:
+        """``out`` raised to the deviation budget's excess ``max_k ||p_k - p^twin_k|| - d``."""
+        if not self.has_deviation:
+            return out
+        dev = self.deviations(delta, np.arange(delta.shape[0]))
+        excess = np.linalg.norm(dev, axis=-1).max(axis=1) - self.deviation_max
+        return np.maximum(out, excess)
+
     def complementarity(
         self, delta: FloatArray, rows: NDArray[np.intp] | None = None
     ) -> FloatArray:
         out = super().complementarity(delta, rows)
+        if self.has_deviation:
+            rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
+            c = self.deviation_constraints(delta, rows)
+            mu = self.deviation_multipliers[rows]
+            gap = np.abs(np.maximum(c, -mu / self._rho(rows)[:, None]))
+            out = np.maximum(out, gap.max(axis=1))
         if self.has_targets:
             rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
             c = self.target_constraints(delta, rows)
@@ -499,6 +588,11 @@ class PosteriorObjective(WindowObjective):
         was solved so, and stays in :meth:`violation`); one met under its price is not any more.
         """
         base = WindowObjective.update_multipliers(self, delta)  # self.violation: with targets
+        if self.has_deviation:
+            rows = np.arange(delta.shape[0])
+            c = self.deviation_constraints(delta, rows)
+            step = self._rho(rows)[:, None] * c
+            self.deviation_multipliers = np.maximum(0.0, self.deviation_multipliers + step)
         if not self.has_targets:
             return base
         rows = np.arange(delta.shape[0])
@@ -507,6 +601,6 @@ class PosteriorObjective(WindowObjective):
         mu = np.clip(self.bound_multipliers + self._target_rho(rows) * c, 0.0, TARGET_PRICE_MAX)
         self.bound_multipliers = np.where(was, TARGET_PRICE_MAX, mu)
         self.bound_priced = np.where(was, c > 0, (mu >= TARGET_PRICE_MAX) & (c > 0))
-        others = WindowObjective.violation(self, delta)
+        others = self._deviation_violation(delta, WindowObjective.violation(self, delta))
         shortfall = np.where(was & self.bound_priced, 0.0, np.maximum(c, 0.0)).max(axis=1)
         return np.maximum(others, shortfall)
