@@ -153,3 +153,33 @@ def test_bad_budgets_are_refused_naming_the_field(options, match):
     with pytest.raises(ValidationError, match=match) as err:
         scenario.build_controller("horizon", 1.0, horizon=4, **options)
     assert err.value.field.endswith("deviation_max")
+
+
+def test_carried_offset_is_the_state_difference_from_the_twin():
+    # The offset in the controller's memory against the true states of the run and of its
+    # nominal twin driven by the same disturbances (eq. (2), the letter's open-loop nominal).
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    adversary = scenario.build_adversary(plant, particles=200)
+    rng = np.random.default_rng(3)
+    runs = 2
+    ctrl = scenario.build_controller(
+        "horizon", 2000.0, horizon=10, objective="posterior", deviation_max=4.0
+    )
+    x = np.tile(scenario.build_start(), (runs, 1))
+    twin = x.copy()
+    belief = adversary.init(rng, runs)
+    memory = None
+    for t in range(3):
+        x_ce = adversary.estimate(belief)
+        nominal = plant.policy(t, x_ce)
+        decision = ctrl.decide(plant, t, x_ce, nominal, rng, memory, belief)
+        memory = decision.memory
+        noise = rng.standard_normal((runs, 4))
+        u = nominal + decision.delta
+        x = plant.dynamics.step(x, u, noise)
+        twin = plant.dynamics.step(twin, nominal, noise)
+        np.testing.assert_allclose(memory["twin_offset"], x - twin, atol=1e-10)
+        ranges = plant.network.sample(x[:, :2], rng)
+        belief = adversary.step(belief, adversary.filter_input(u, nominal), ranges, rng)
+    assert np.abs(x - twin).max() > 0.5  # the changes moved the run
