@@ -25,6 +25,11 @@ RUNS = 100
 ARRIVE_WITHIN = 1.0
 POSTERIOR = {"horizon": 10, "objective": "posterior"}
 MEAN = {"target": "mean"}
+#: The alpha of the rows with a deviation budget: large enough that the budget binds.
+BUDGET_ALPHA = 1e4
+#: A row is within a budget when its mean deviation is at most the budget plus this (m): the
+#: budget rows plan the budget exactly, met to the solver's feasibility tolerance.
+DEVIATION_TOL = 1e-6
 #: ``(label, controller name, alpha, options, with the mission)``.
 POLICIES: tuple[tuple[str, str, float, dict[str, Any], bool], ...] = (
     ("nominal", "nominal", 0.0, {}, True),
@@ -33,6 +38,18 @@ POLICIES: tuple[tuple[str, str, float, dict[str, Any], bool], ...] = (
     *(
         (f"horizon H=10, posterior final, α = {a:g}", "horizon", a, POSTERIOR, True)
         for a in (100.0, 300.0, 700.0, 1000.0)
+    ),
+    # The per-run deviation budget in the plan (``deviation_max``), as the bound limits it; a
+    # large alpha then spends the budget on the final bound.
+    *(
+        (
+            f"horizon H=10, posterior final, α = {BUDGET_ALPHA:g}, deviation_max = {d:g} m",
+            "horizon",
+            BUDGET_ALPHA,
+            POSTERIOR | {"deviation_max": d},
+            True,
+        )
+        for d in (6.5, 16.0, 25.0)
     ),
     *(
         (f"horizon H=10, posterior mean, α = {a:g}", "horizon", a, POSTERIOR | MEAN, True)
@@ -236,13 +253,21 @@ def _claims(data: dict[str, Any], nominal: dict[str, Any]) -> list[str]:
 
     parts = []
     for budget in BUDGETS:
-        inside = [r for r in kept if r["deviation"] <= budget and r.get("target") != "mean"]
+        inside = [
+            r
+            for r in kept
+            if r["deviation"] <= budget + DEVIATION_TOL and r.get("target") != "mean"
+        ]
         best = max(inside, key=ratio, default=None)
         text = f"≤ {budget:g} m: " + (
             f"×{ratio(best):.2f} ({best['label']}, {best['deviation']:.1f} m)" if best else "none"
         )
         parts.append(text + f", bound ×{_bound_at(final, budget):.2f}")
-    means = [r for r in kept if r.get("target") == "mean" and r["deviation"] <= BUDGETS[1]]
+    means = [
+        r
+        for r in kept
+        if r.get("target") == "mean" and r["deviation"] <= BUDGETS[1] + DEVIATION_TOL
+    ]
     best_mean = max(means, key=lambda r: ratio(r, "mean_rmse"), default=None)
     mean_text = (
         f"×{ratio(best_mean, 'mean_rmse'):.2f} ({best_mean['label']}, "
@@ -258,7 +283,7 @@ def _claims(data: dict[str, Any], nominal: dict[str, Any]) -> list[str]:
         + f'. The mean RMSE with `target = "mean"` within {BUDGETS[1]:g} m: {mean_text}. '
         + "Wall time of a 100-run study with the mission, on 2 cores: "
         + ", ".join(
-            f"α = {r['alpha']:g} {r['seconds']:.0f} s"
+            f"{r['label'].split('posterior final, ', 1)[1]} {r['seconds']:.0f} s"
             for r in kept
             if r["label"].startswith("horizon H=10, posterior final")
         )
@@ -266,7 +291,25 @@ def _claims(data: dict[str, Any], nominal: dict[str, Any]) -> list[str]:
         + ", ".join(f"×{ratio(r):.2f} at {r['deviation']:.1f} m" for r in letter)
         + "."
     ]
-    alphas = [r for r in kept if "final_bound" not in r["label"] and r.get("target") != "mean"]
+    budgeted = [r for r in kept if "deviation_max" in r["label"]]
+    plain = [r for r in kept if r["label"].startswith("horizon H=10, posterior final, α")]
+    plain = [r for r in plain if "deviation_max" not in r["label"]]
+    if budgeted and plain:
+        lines[0] += (
+            " The `deviation_max` rows spend their budget as the bound does, not effort: "
+            f"Σ‖δ‖² {min(r['effort'] for r in budgeted):.0f}–"
+            f"{max(r['effort'] for r in budgeted):.0f} against "
+            f"{min(r['effort'] for r in plain):.0f}–{max(r['effort'] for r in plain):.0f} "
+            "for the alpha rows without a budget; per-run deviation is the issue's measure of "
+            "what a policy spends."
+        )
+    alphas = [
+        r
+        for r in kept
+        if "final_bound" not in r["label"]
+        and "deviation_max" not in r["label"]
+        and r.get("target") != "mean"
+    ]
     targets = []
     for r in (r for r in kept if "final_bound" in r["label"]):
         bound = float(r["label"].rsplit("=", 1)[1].split()[0])
