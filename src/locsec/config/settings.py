@@ -3,7 +3,7 @@ when it is read.
 
 A :class:`Setting` gives the pydantic field of its table (:meth:`Setting.annotation`: the strict,
 bounded type of :mod:`locsec.config.fields` with the default and the doc line, which the README's
-option tables show, :mod:`locsec.docs_tables`) and, when another setting can leave it unread, the
+option tables show, ``docs/docs_tables.py``) and, when another setting can leave it unread, the
 refusal of a value that would have no effect (:class:`Unread`, applied by
 :func:`unread_settings`). A table of :mod:`locsec.config.schema` names its declared fields with
 :func:`declared`, e.g. ``margin: declared("safety.margin")``.
