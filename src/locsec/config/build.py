@@ -38,6 +38,7 @@ from locsec.models.vehicles import HeadingTracker, KinematicBicycle, Unicycle, t
 
 __all__ = [
     "adversary",
+    "declares_uncertainty",
     "dynamics",
     "mission",
     "network",
@@ -56,6 +57,9 @@ def network(spec: NetworkSpec) -> Network:
         if spec.node is not None:
             return table_network(spec)
         nodes = np.array(spec.nodes, dtype=float).reshape(-1, 2)
+        repeated = _repeated_nodes(nodes, "nodes[{}]")
+        if repeated:
+            raise ValidationError.collect(repeated)
         rii = spec.rii
         if rii == "max":  # Section II-A: every node as informative as the best one
             sigma = np.broadcast_to(np.asarray(spec.sigma, dtype=float), len(nodes))
@@ -163,6 +167,14 @@ def node_uncertainty(spec: NetworkSpec) -> NodeUncertainty | None:
                 "position_std", spec.position_std, f"must be one value or one per node ({n})"
             )
         return NodeUncertainty(np.broadcast_to(values, (n,)).copy())
+
+
+def declares_uncertainty(spec: NetworkSpec) -> bool:
+    """Whether a node has a ``position_std`` above 0 or ``candidates`` (footnote 1), as the
+    file says (whether or not the uncertainty then builds)."""
+    if spec.node is not None:
+        return any(n.candidates is not None or (n.position_std or 0.0) > 0 for n in spec.node)
+    return spec.position_std is not None and bool(np.any(np.asarray(spec.position_std) > 0))
 
 
 def start(values: list[float]) -> np.ndarray:
@@ -278,9 +290,11 @@ def table_network(spec: NetworkSpec) -> Network:
             models.append(KINDS[node.kind](**kwargs))
         except ValidationError as exc:
             problems.append(exc.renamed(f"node[{j}].{exc.field}"))
+    nodes = np.array([n.position for n in spec.node], dtype=float).reshape(-1, 2)
+    # Checks across the nodes, whatever each node's own problems (every one is named).
+    problems += _repeated_nodes(nodes, "node[{}].position") + _tdoa_problems(spec)
     if problems:
         raise ValidationError.collect(problems)
-    nodes = np.array([n.position for n in spec.node], dtype=float).reshape(-1, 2)
     rii = spec.rii
     if rii == "max":
         if not all(m.kind == "range" and m.exponent == 0.0 for m in models):
@@ -292,3 +306,54 @@ def table_network(spec: NetworkSpec) -> Network:
         field = re.sub(r"^sensors\[(\d+)\]", r"node[\1]", exc.field)
         field = re.sub(r"^nodes\[(\d+)\]", r"node[\1].position", field)
         raise exc.renamed(field) from None
+
+
+def _repeated_nodes(nodes: np.ndarray, name: str) -> list[ValidationError]:
+    """Every node at the position of an earlier one (``name``: the field, ``{}`` the index)."""
+    first: dict[tuple[float, float], int] = {}
+    found = []
+    for k, q in enumerate(map(tuple, nodes.tolist())):
+        if q in first:
+            found.append(
+                ValidationError(name.format(k), list(q), f"duplicates {name.format(first[q])}")
+            )
+        else:
+            first[q] = k
+    return found
+
+
+def _tdoa_problems(spec: NetworkSpec) -> list[ValidationError]:
+    """Every TDOA node whose ``reference`` is not a group's reference (a TDOA node that is its
+    own reference), and every reference without another node of its group."""
+    assert spec.node is not None
+    n, found = len(spec.node), []
+    groups: dict[int, list[int]] = {}
+    for j, node in enumerate(spec.node):
+        r = node.reference
+        if node.kind != "tdoa" or r is None:
+            continue
+        if r >= n:
+            found.append(
+                ValidationError(f"node[{j}].reference", r, f"must be a node index below {n}")
+            )
+        elif spec.node[r].kind != "tdoa" or spec.node[r].reference != r:
+            found.append(
+                ValidationError(
+                    f"node[{j}].reference",
+                    r,
+                    f"node {r} must be a TDOA node with reference = {r} (the group's reference)",
+                )
+            )
+        else:
+            groups.setdefault(r, []).append(j)
+    for r, group in groups.items():
+        if len(group) < 2:  # a reference alone: a difference with nothing, no information
+            found.append(
+                ValidationError(
+                    f"node[{r}].reference",
+                    r,
+                    "a TDOA reference needs at least one other TDOA node with reference = "
+                    f"{r} (alone it measures nothing)",
+                )
+            )
+    return found

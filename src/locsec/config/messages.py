@@ -20,6 +20,7 @@ from locsec.errors import MISSING, ValidationError
 __all__ = [
     "check_options",
     "check_value",
+    "error_path",
     "field_prefix",
     "format_errors",
     "key_text",
@@ -81,6 +82,11 @@ def _real_path(loc: tuple[Any, ...], data: Any, missing: bool = False) -> list[s
             parts.append(part)
             node = None
     return parts
+
+
+def error_path(error: Any, data: Any) -> list[str | int]:
+    """The keys and indices in ``data`` of one of pydantic's ``error`` (a missing key last)."""
+    return _real_path(tuple(error["loc"]), data, error["type"] == "missing")
 
 
 def _is_type_error(error: Any) -> bool:

@@ -9,12 +9,14 @@ empty list: none); :meth:`~locsec.config.scenario.Scenario.problems` runs them a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from locsec.config.schema import letter_nominal
 from locsec.config.settings import Facts, no_effect, unread_settings
+from locsec.config.stages import UNCERTAINTY_FIELDS, Stage
 from locsec.errors import MISSING, ValidationError
 
 if TYPE_CHECKING:
@@ -22,6 +24,8 @@ if TYPE_CHECKING:
     from locsec.models.network import Network
 
 __all__ = [
+    "STAGES",
+    "arrive_by_problems",
     "dynamics_problems",
     "mission_problems",
     "network_problems",
@@ -30,6 +34,8 @@ __all__ = [
     "option_dependency_problems",
     "robot_controller_problems",
     "safety_setting_problems",
+    "start_problems",
+    "terminal_radius_problems",
     "uncertainty_problems",
 ]
 
@@ -66,10 +72,16 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
     another option leaves unread; and a start inside a keep-out zone or its margin. (A
     nominal or random controller's alpha is read: it weighs the Gymnasium reward.)"""
     facts = Facts(scenario, uncertain)
+    return [p for stage in _NO_EFFECT for p in stage.run(scenario, facts, {})]
+
+
+def _plan_constraints_problems(scenario: Scenario) -> list[ValidationError]:
+    """``controller.options.plan_constraints`` without [safety], or with the IPOPT reference."""
+    found = []
     ctrl = scenario.controller
-    found = unread_settings(facts, "controller")  # nodes, node_draws, worst_power
     plan_constraints = ctrl.options.get("plan_constraints")
-    if isinstance(plan_constraints, bool) and scenario.build_safety_or_none() is None:
+    safety = scenario.build_safety_or_none()
+    if isinstance(plan_constraints, bool) and safety is None:
         # (false as well: the default without [safety] already)
         found.append(
             ValidationError(
@@ -79,8 +91,6 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
                 kind="no_effect",
             )
         )
-    found += unread_settings(facts, ("adversary.resampling", "adversary.roughening"))
-    safety = scenario.build_safety_or_none()
     if plan_constraints is True and safety is not None and ctrl.options.get("solver") == "ipopt":
         found.append(
             ValidationError(
@@ -91,6 +101,13 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
                 kind="conflict",
             )
         )
+    return found
+
+
+def start_problems(scenario: Scenario) -> list[ValidationError]:
+    """A start inside a keep-out zone or its margin, or one the first step cannot leave safely."""
+    found = []
+    safety = scenario.build_safety_or_none()
     if safety is not None and safety.keep_out and len(scenario.start) == 4:
         distance = safety.signed_distance(np.array(scenario.start[:2], dtype=float))
         k = int(np.argmin(distance))
@@ -124,17 +141,18 @@ def no_effect_problems(scenario: Scenario, uncertain: bool) -> list[ValidationEr
                         f"with keep-out zone {k} (safety.keep_out[{k}]) " + reason,
                     )
                 )
-    found += safety_setting_problems(scenario)
-    found += mission_problems(scenario)
-    found += option_dependency_problems(ctrl.name, ctrl.options)
     return found
 
 
 def mission_problems(scenario: Scenario) -> list[ValidationError]:
     """``[mission]`` settings read only with a finite ``arrive_within``, and a controller's
     own ``terminal_radius`` beside a mission (the mission sets it: two would disagree)."""
-    spec = scenario.mission
-    found = unread_settings(Facts(scenario), "mission")  # goal, correction_max
+    return unread_settings(Facts(scenario), "mission") + terminal_radius_problems(scenario)
+
+
+def terminal_radius_problems(scenario: Scenario) -> list[ValidationError]:
+    """A controller's own ``terminal_radius`` beside a mission's (two would disagree)."""
+    spec, found = scenario.mission, []
     if math.isfinite(spec.arrive_within) and "terminal_radius" in scenario.controller.options:
         found.append(
             ValidationError(
@@ -333,8 +351,15 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
         out.append(
             ValidationError("nominal.waypoints", MISSING, "is missing: needs at least one waypoint")
         )
-    out += unread_settings(Facts(scenario), "nominal")
-    for k, step in enumerate(spec.arrive_by):
+    return out + unread_settings(Facts(scenario), "nominal")
+
+
+def arrive_by_problems(scenario: Scenario) -> list[ValidationError]:
+    """Waypoint arrival steps beyond the mission's ``steps``."""
+    out = []
+    if scenario.nominal.kind == "schedule":
+        return out
+    for k, step in enumerate(scenario.nominal.arrive_by):
         if step > scenario.steps:
             out.append(
                 ValidationError(
@@ -344,3 +369,92 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
                 )
             )
     return out
+
+
+# -- the stages of Scenario.problems, in order ----------------------------------------------------
+def _attempt(
+    name: str, build: Callable[[Scenario, dict[str, Any]], Any]
+) -> Callable[[Scenario, Facts, dict[str, Any]], list[ValidationError]]:
+    """A stage that builds an object (kept in ``built[name]`` for later stages) or says why not."""
+
+    def run(scenario: Scenario, facts: Facts, built: dict[str, Any]) -> list[ValidationError]:
+        try:
+            built[name] = build(scenario, built)
+        except ValidationError as exc:
+            built[name] = None
+            return [exc]
+        return []
+
+    return run
+
+
+def _plant(scenario: Scenario, built: dict[str, Any]) -> Any:
+    from locsec.models.plant import Plant
+
+    return Plant(built["network"], built["dynamics"], built["policy"], scenario.steps)
+
+
+def _rule(
+    rule: Callable[[Scenario], list[ValidationError]],
+) -> Callable[[Scenario, Facts, dict[str, Any]], list[ValidationError]]:
+    return lambda scenario, facts, built: rule(scenario)
+
+
+def _unread(where: str | tuple[str, ...]) -> Stage:
+    """The declared "read only when" refusals of ``where`` (their conditions' reads are
+    recorded: :func:`locsec.config.stages.run_stages`)."""
+    return Stage((), lambda scenario, facts, built: unread_settings(facts, where))
+
+
+_OPTIONS = "controller.options."
+_NO_EFFECT = (
+    _unread("controller"),  # nodes, node_draws, worst_power
+    Stage(
+        ("safety", _OPTIONS + "plan_constraints", _OPTIONS + "solver"),
+        _rule(_plan_constraints_problems),
+    ),
+    _unread(("adversary.resampling", "adversary.roughening")),
+    Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_problems)),
+    _unread("safety"),
+    _unread("mission"),
+    Stage(("mission.arrive_within", _OPTIONS + "terminal_radius"), _rule(terminal_radius_problems)),
+    Stage(
+        ("controller.name", *(_OPTIONS + k for k in ("belief", "objective", "terminal_radius"))),
+        lambda scenario, facts, built: option_dependency_problems(
+            scenario.controller.name, scenario.controller.options
+        ),
+    ),
+)
+
+#: The checks of a scenario after its schema, in order (:meth:`Scenario.problems`).
+STAGES: tuple[Stage, ...] = (
+    Stage((), _rule(nominal_problems)),
+    Stage(("steps",), _rule(arrive_by_problems)),
+    Stage((), _attempt("network", lambda s, built: s.build_network())),
+    Stage((), _attempt("dynamics", lambda s, built: s.build_dynamics())),
+    Stage(
+        ("steps", "nominal.kind", "nominal.schedule", "nominal.waypoints", "nominal.arrive_by"),
+        _attempt("policy", lambda s, built: s.build_policy()),
+    ),
+    Stage((), _attempt("start", lambda s, built: s.build_start())),
+    Stage(
+        ("start", "dynamics.kind"),
+        _attempt("adversary", lambda s, built: s.build_adversary(_plant(s, built))),
+        needs=("network", "dynamics", "policy"),
+    ),
+    Stage((), _attempt("controller", lambda s, built: s.build_controller())),
+    Stage((), _attempt("random", lambda s, built: s.build_random())),
+    Stage((), _attempt("safety", lambda s, built: s.build_safety())),
+    Stage(("dynamics.kind",), _rule(dynamics_problems)),
+    Stage((), _attempt("uncertainty", lambda s, built: s.build_node_uncertainty())),
+    Stage(
+        UNCERTAINTY_FIELDS,
+        lambda s, facts, built: uncertainty_problems(s) if facts.uncertain_nodes else [],
+    ),
+    *_NO_EFFECT,
+    Stage(
+        (_OPTIONS + "objective", _OPTIONS + "solver"),
+        lambda s, facts, built: network_problems(s, built["network"]),
+        needs=("network",),
+    ),
+)

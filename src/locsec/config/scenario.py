@@ -52,7 +52,7 @@ import contextlib
 import contextvars
 import math
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -88,7 +88,8 @@ from locsec.config.schema import (
     SpecModel,
     letter_nominal,
 )
-from locsec.config.settings import declared
+from locsec.config.settings import Facts, declared
+from locsec.config.stages import readable_part, run_stages
 from locsec.control.base import Controller, ControllerSettings
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import PLANNING_CONTROLLERS, make_controller
@@ -228,7 +229,11 @@ class Scenario(SpecModel):
         with field_prefix("controller"):
             if alpha is not None:
                 check_value(bounded_number("alpha"), alpha, ("alpha",))
-            check_options(name, merged)
+            problems: list[ValidationError] = []
+            try:
+                check_options(name, merged)
+            except ValidationError as exc:
+                problems.append(exc)
             robot = rules.robot_controller_problems(self, name, merged)
             # The options passed here (the file's own were checked when it loaded).
             robot += [
@@ -236,11 +241,8 @@ class Scenario(SpecModel):
                 for p in rules.option_dependency_problems(name, merged)
                 if p.field.rsplit(".", 1)[-1] in options
             ]
-            if robot:
-                # (inside the "controller" prefix: the fields without it)
-                raise ValidationError.collect(
-                    [p.renamed(p.field.removeprefix("controller.")) for p in robot]
-                )
+            # (inside the "controller" prefix: the fields without it)
+            problems += [p.renamed(p.field.removeprefix("controller.")) for p in robot]
             settings = ControllerSettings(
                 alpha=self.controller_alpha(spec.alpha if alpha is None else alpha, name, merged),
                 d_max=spec.d_max,
@@ -256,10 +258,28 @@ class Scenario(SpecModel):
                 if mission is not None and "terminal_radius" not in merged:
                     merged["terminal_radius"] = mission.arrive_within
                     merged["terminal_goal"] = mission.goal
-            try:
-                return make_controller(name, settings, **merged)
-            except ValidationError as exc:
-                raise option_error(exc, name, merged) from None
+            # The options whose values were refused are left out: the controller names the
+            # unknown ones among the others, each (one TypeError at a time).
+            refused = {
+                p.field.removeprefix("options.").split(".")[0].split("[")[0]
+                for problem in problems
+                for p in problem.problems
+            }
+            rest = {k: v for k, v in merged.items() if k not in refused}
+            for _ in range(len(rest) + 1):
+                try:
+                    controller = make_controller(name, settings, **rest)
+                    break
+                except ValidationError as exc:
+                    problem = option_error(exc, name, rest)
+                    problems.append(problem)
+                    key = problem.field.removeprefix("options.")
+                    if not problem.field.startswith("options.") or key not in rest:
+                        break
+                    del rest[key]
+            if problems:
+                raise ValidationError.collect(problems)
+            return controller
 
     def controller_alpha(
         self, alpha: float, name: str | None = None, options: dict[str, Any] | None = None
@@ -317,41 +337,16 @@ class Scenario(SpecModel):
         if problems:
             raise ValidationError.collect(problems)
 
-    def problems(self) -> list[ValidationError]:
-        """Every problem found by building the library objects (empty: the scenario is valid)."""
-        problems: list[ValidationError] = []
-
-        def attempt(build: Any) -> Any:
-            try:
-                return build()
-            except ValidationError as exc:
-                problems.append(exc)
-                return None
-
-        nominal = rules.nominal_problems(self)
-        problems += nominal
-        network = attempt(self.build_network)
-        dynamics = attempt(self.build_dynamics)
-        policy = None if nominal else attempt(self.build_policy)
-        attempt(self.build_start)
-        if network is not None and dynamics is not None and policy is not None:
-            plant = Plant(network, dynamics, policy, self.steps)
-            attempt(lambda: self.build_adversary(plant))
-        attempt(self.build_controller)
-        attempt(self.build_random)
-        attempt(self.build_safety)
-        problems += rules.dynamics_problems(self)
-        uncertainty = attempt(self.build_node_uncertainty)
-        if uncertainty is not None and not uncertainty.is_exact:
-            problems += rules.uncertainty_problems(self)
-        problems += rules.no_effect_problems(
-            self, uncertainty is not None and not uncertainty.is_exact
-        )
-        if network is not None:
-            problems += rules.network_problems(self, network)
+    def problems(self, unreadable: Collection[str] = ()) -> list[ValidationError]:
+        """Every problem found by building the library objects and applying the rules across
+        fields (empty: the scenario is valid), stage after stage (:data:`rules.STAGES`); a
+        stage skips what an earlier one could not read, and ``unreadable`` (the fields the
+        schema refused, :func:`locsec.config.stages.readable_part`)."""
+        facts = Facts(self, build.declares_uncertainty(self.network))
+        found = run_stages(self, rules.STAGES, facts, unreadable)
         seen: set[tuple[str, str]] = set()
         unique = []
-        for problem in (p for group in problems for p in group.problems):
+        for problem in found:
             if (problem.field, problem.reason) not in seen:
                 seen.add((problem.field, problem.reason))
                 unique.append(problem)
@@ -483,7 +478,12 @@ def parse_scenario_data(data: Any) -> Scenario:
     try:
         scenario = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
-        raise ValidationError.collect(format_errors(exc.errors(), data)) from None
+        # Every stage runs: the later ones on the fields the schema could read.
+        problems = format_errors(exc.errors(), data)
+        readable, unreadable = readable_part(data, exc.errors(), Scenario.model_validate)
+        if readable is not None:
+            problems += readable.problems(unreadable)
+        raise ValidationError.collect(problems) from None
     except RecursionError:
         raise ValidationError("(file)", MISSING, "is nested too deeply") from None
     scenario.check()

@@ -1,0 +1,204 @@
+"""Every stage of a scenario's checks runs, and a later stage skips only what an earlier one
+could not read.
+
+The checks come in stages: the tables' types and bounds (:mod:`locsec.config.schema`), then the
+objects built from them (:mod:`locsec.config.build`), then the rules across fields
+(:mod:`locsec.config.rules`, :mod:`locsec.config.settings`). A file with several mistakes gets
+them all in one message: where the schema refuses a field, the field is taken out of the file
+(:func:`readable_part`; a later stage sees its default) and called *unreadable*; a later check
+then skips
+
+- a problem of an unreadable field, or of a field inside one (its own stage said it already);
+- every problem of a table whose ``kind`` or ``name`` is unreadable (what its other fields mean
+  depends on it, e.g. ``nominal.kind``, ``controller.name``, ``network.node[j].kind``);
+- a "read only when" refusal (:class:`~locsec.config.settings.Unread`) whose condition reads an
+  unreadable field (the fields a condition reads are recorded while it runs);
+- a check (:class:`Stage`) that reads an unreadable field, e.g. the start's clearance of the
+  keep-out zones when a zone could not be read.
+
+A field whose check fails in a stage is unreadable for the stages after it.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from collections.abc import Callable, Collection, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import pydantic
+from pydantic import BaseModel
+
+from locsec.config.messages import error_path, path_text
+from locsec.config.settings import SETTINGS, Facts
+from locsec.errors import ValidationError
+
+__all__ = ["Stage", "overlaps", "readable_part", "run_stages", "skipped"]
+
+#: Fields whose value gives the other fields of their table their meaning.
+_SWITCHES = ("kind", "name")
+_TOKEN = re.compile(r'"(?:[^"\\]|\\.)*"|\[[^\]]*\]|[^.\[]+')
+
+
+def _tokens(path: str) -> list[str]:
+    return _TOKEN.findall(path)
+
+
+def overlaps(a: str, b: str) -> bool:
+    """Whether field ``a`` is ``b``, inside it or holds it (``[*]`` matches any index)."""
+    ta, tb = _tokens(a), _tokens(b)
+    return all(x == y or "[*]" in (x, y) for x, y in zip(ta, tb, strict=False))
+
+
+def skipped(field: str, unreadable: Iterable[str]) -> bool:
+    """Whether a later stage's problem of ``field`` is left out: ``field`` overlaps an unreadable
+    field, or lies in a table whose ``kind`` or ``name`` is unreadable."""
+    for u in unreadable:
+        if overlaps(field, u):
+            return True
+        tokens = _tokens(u)
+        if (
+            len(tokens) > 1
+            and tokens[-1] in _SWITCHES
+            and overlaps(field, "".join(_join(tokens[:-1])))
+        ):
+            return True
+    return False
+
+
+def _join(tokens: list[str]) -> list[str]:
+    return [t if t.startswith("[") or k == 0 else "." + t for k, t in enumerate(tokens)]
+
+
+# -- the schema stage: the readable part of a file ---------------------------------------------
+def readable_part(
+    data: dict[str, Any], errors: list[Any], validate: Callable[[Any], Any]
+) -> tuple[Any, list[str]]:
+    """The scenario of ``data`` without the fields the schema refused (``errors``, pydantic's),
+    and those fields' paths; ``(None, paths)`` when a required table could not be read.
+
+    A refused field is removed (its default applies); a refused field that is required, or an
+    entry of a list, takes its table with it, up to the first key that can be removed.
+    """
+    data = copy.deepcopy(data)
+    removed: list[str] = []
+    for _ in range(8):  # each round removes at least one key; few files need more than two
+        targets = [_removable(data, error_path(error, data)) for error in errors]
+        if any(target is None for target in targets):
+            return None, removed
+        for target in targets:  # (found before any is removed: two errors may share one)
+            assert target is not None
+            container = _walk(data, target[:-1])
+            if isinstance(container, dict):
+                container.pop(target[-1], None)
+            if path_text(target) not in removed:
+                removed.append(path_text(target))
+        try:
+            return validate(data), removed
+        except pydantic.ValidationError as exc:
+            errors = exc.errors()
+        except ValidationError:
+            return None, removed
+    return None, removed
+
+
+def _walk(data: Any, parts: list[str | int]) -> Any:
+    for part in parts:
+        data = data[part]
+    return data
+
+
+def _removable(data: Any, parts: list[str | int]) -> list[str | int] | None:
+    """The deepest key of ``parts`` present in a table (not a top-level required table)."""
+    for end in range(len(parts), 0, -1):
+        key = parts[end - 1]
+        try:
+            container = _walk(data, parts[: end - 1])
+        except (KeyError, IndexError, TypeError):
+            continue
+        if isinstance(key, str) and isinstance(container, dict) and key in container:
+            if end == 1 and key == "network":  # the one required table: nothing to check
+                return None
+            return list(parts[:end])
+    return None
+
+
+# -- the later stages -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Stage:
+    """One later check: ``run(scenario, facts, built)`` returns its problems, and it is skipped
+    where a field of ``reads`` is unreadable (``built``: the objects of the stages before)."""
+
+    reads: tuple[str, ...]
+    run: Callable[[Any, Facts, dict[str, Any]], list[ValidationError]]
+    needs: tuple[str, ...] = ()
+
+
+def run_stages(
+    scenario: Any, stages: Iterable[Stage], facts: Facts, unreadable: Collection[str] = ()
+) -> list[ValidationError]:
+    """Every problem of ``stages`` in order, without the ones :func:`skipped` leaves out; the
+    fields of a stage's problems are unreadable for the stages after it."""
+    gone = list(unreadable)
+    built: dict[str, Any] = {}
+    found: list[ValidationError] = []
+    for stage in stages:
+        if any(overlaps(r, u) for r in stage.reads for u in gone):
+            continue
+        if any(built.get(name) is None for name in stage.needs):
+            continue
+        kept = [
+            p
+            for problem in stage.run(scenario, facts, built)
+            for p in problem.problems
+            if not skipped(p.field, gone) and not _condition_unreadable(p, facts, gone)
+        ]
+        found += kept
+        gone += [p.field for p in kept]
+    return found
+
+
+def _condition_unreadable(problem: ValidationError, facts: Facts, gone: list[str]) -> bool:
+    """Whether ``problem`` is a "read only when" refusal whose condition reads a field of
+    ``gone`` (the fields are recorded while the condition runs)."""
+    setting = SETTINGS.get(problem.field)
+    if setting is None or setting.unread is None or problem.kind != "no_effect":
+        return False
+    log: set[str] = set()
+    recorded = _RecordingFacts(_Recorder(facts.scenario, "", log), facts.uncertain_nodes, log)
+    setting.unread.read(recorded)  # type: ignore[arg-type]
+    return any(overlaps(r, u) for r in log for u in gone)
+
+
+class _Recorder:
+    """A scenario (or one of its tables) that records the dotted path of every field read."""
+
+    def __init__(self, obj: Any, path: str, log: set[str]) -> None:
+        self._obj, self._path, self._log = obj, path, log
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self._obj, name)
+        path = f"{self._path}.{name}" if self._path else name
+        if isinstance(value, BaseModel):
+            return _Recorder(value, path, self._log)
+        self._log.add(path if not callable(value) else self._path or "network")
+        return value
+
+
+class _RecordingFacts:
+    def __init__(self, scenario: _Recorder, uncertain: bool, log: set[str]) -> None:
+        self.scenario, self._uncertain, self._log = scenario, uncertain, log
+
+    @property
+    def uncertain_nodes(self) -> bool:
+        self._log.update(UNCERTAINTY_FIELDS)
+        return self._uncertain
+
+
+#: The fields that make the nodes uncertain (the letter's footnote 1).
+UNCERTAINTY_FIELDS = (
+    "network.position_std",
+    "network.node[*].position_std",
+    "network.node[*].candidates",
+)
