@@ -60,6 +60,7 @@ __all__ = [
     "MAX_FILE_BYTES",
     "MAX_SWEEP_POINTS",
     "MAX_TOML_DEPTH",
+    "NODE_BOUNDS",
     "RII_SUM_MAX",
     "Bound",
     "as_array",
@@ -300,16 +301,18 @@ class Bound:
     hi: float
     what: str
     inf_ok: bool = False
+    #: ``lo`` itself is not allowed (``(lo, hi]``).
+    open_lo: bool = False
 
     def contains(self, value: float) -> bool:
         """Whether ``value`` is allowed."""
         if self.inf_ok and value == math.inf:
             return True
-        return self.lo <= value <= self.hi
+        return (self.lo < value if self.open_lo else self.lo <= value) and value <= self.hi
 
     def describe(self) -> str:
         """``"in [1e-06, 1e+06]"`` (with ``" or inf"`` when ``inf`` is allowed)."""
-        text = f"in [{_fmt(self.lo)}, {_fmt(self.hi)}]"
+        text = f"in {'(' if self.open_lo else '['}{_fmt(self.lo)}, {_fmt(self.hi)}]"
         return text + (" or inf" if self.inf_ok else "")
 
 
@@ -350,6 +353,7 @@ BOUNDS: dict[str, Bound] = {
     "seed": Bound(0, 10**18, "monte_carlo.seed, --seed"),
     "workers": Bound(1, 1024, "--workers"),
     "iterations": Bound(1, 100_000, "options horizon, samples, max_iter, max_rounds"),
+    "sides": Bound(3, 1024, "safety.sides (locsec.models.safety.MAX_SIDES)"),
     "position_std": Bound(0.0, 1e4, "network position_std, node position_std (m)"),
     "node_draws": Bound(1, 4096, "controller.node_draws"),
     "worst_power": Bound(1.0, 1024.0, "controller.worst_power"),
@@ -357,10 +361,30 @@ BOUNDS: dict[str, Bound] = {
 }
 
 
+#: The bound of each parameter of a node table's node (``[[network.node]]``), by its kind: the
+#: one the file is checked against and its message quotes (within the sensor model's own range,
+#: :mod:`locsec.core.sensing`).
+NODE_BOUNDS: dict[str, dict[str, Bound]] = {
+    "range": {
+        "sigma": Bound(1e-9, 1e6, "range node sigma (m, at d0)"),
+        "exponent": Bound(0.0, 8.0, "range node exponent"),
+        "d0": Bound(1e-9, 1e6, "range node d0 (m)"),
+    },
+    "bearing": {"sigma": Bound(1e-9, 1.0, "bearing node sigma (rad)")},
+    "rss": {
+        "sigma_db": Bound(1e-6, 100.0, "RSS node sigma_db (dB)"),
+        "exponent": Bound(0.0, 10.0, "RSS node exponent (path loss)", open_lo=True),
+        "p0_dbm": Bound(-300.0, 300.0, "RSS node p0_dbm (dBm)"),
+        "d0": Bound(1e-9, 1e6, "RSS node d0 (m)"),
+    },
+    "tdoa": {"sigma": Bound(1e-9, 1e6, "TDOA node sigma (m)")},
+}
+
+
 def readme_table() -> str:
     """The README's "Limits of inputs" table (a test checks that the README has it verbatim)."""
     rows = ["| input | allowed |", "| --- | --- |"]
-    for bound in BOUNDS.values():
+    for bound in (*BOUNDS.values(), *(b for kind in NODE_BOUNDS.values() for b in kind.values())):
         rows.append(f"| {bound.what} | {bound.describe()} |")
     rows.append(f"| a scenario or sweep file | a regular file of at most {MAX_FILE_BYTES} bytes |")
     rows.append(f"| nesting of TOML tables and arrays | at most {MAX_TOML_DEPTH} levels |")

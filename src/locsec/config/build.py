@@ -14,6 +14,7 @@ import re
 import numpy as np
 
 from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
+from locsec.checks import NODE_BOUNDS
 from locsec.config.messages import field_prefix
 from locsec.config.schema import (
     NODE_PARAMETERS,
@@ -283,6 +284,16 @@ def table_network(spec: NetworkSpec) -> Network:
                     f"node[{j}].{name}", MISSING, f"is missing (required for a {node.kind} node)"
                 )
             )
+        for name, value in given.items():  # the kind's bound, declared once (NODE_BOUNDS)
+            bound = NODE_BOUNDS[node.kind].get(name)
+            if bound is not None and not bound.contains(value):
+                problems.append(
+                    ValidationError(
+                        f"node[{j}].{name}",
+                        value,
+                        f"must be {bound.describe()} (a {node.kind} node's {name})",
+                    )
+                )
         if len(problems) > found:  # this node's own problems; later nodes are still checked
             continue
         kwargs = {name: given[name] for name in (*required, *optional) if name in given}

@@ -19,6 +19,7 @@ from locsec.checks import BOUNDS
 __all__ = [
     "Coord",
     "Finite",
+    "FiniteNumber",
     "Gain",
     "Input",
     "Std",
@@ -50,23 +51,33 @@ def bounded_number(kind: str) -> Any:
     bound = BOUNDS[kind]
 
     def check(value: Any) -> float:
-        if isinstance(value, bool | np.bool_) or not isinstance(
-            value, int | float | np.integer | np.floating
-        ):
-            raise PydanticCustomError(
-                "number_type", "must be a number, not {kind}", {"kind": type_name(value)}
-            )
-        try:
-            number = float(value)
-        except OverflowError:
-            number = math.copysign(math.inf, value)
-        if math.isnan(number):
-            raise PydanticCustomError("value_error", "must be a number, not nan")
+        number = _strict_float(value)
         if not bound.contains(number):
             raise PydanticCustomError("value_error", f"must be {bound.describe()}")
         return number
 
     return Annotated[float, Field(allow_inf_nan=bound.inf_ok), BeforeValidator(check)]
+
+
+def _strict_float(value: Any) -> float:
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        raise PydanticCustomError(
+            "number_type", "must be a number, not {kind}", {"kind": type_name(value)}
+        )
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.copysign(math.inf, value)
+    if math.isnan(number):
+        raise PydanticCustomError("value_error", "must be a number, not nan")
+    return number
+
+
+#: A finite number, strict, whose bound depends on another field (a node's parameters, bounded
+#: by :data:`locsec.checks.NODE_BOUNDS` for the node's kind).
+FiniteNumber = Annotated[float, Field(allow_inf_nan=False), BeforeValidator(_strict_float)]
 
 
 def bounded_integer(kind: str) -> Any:

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import copy
 import math
 import os
 from collections.abc import Collection, Iterator, Mapping
@@ -390,13 +391,7 @@ class Scenario(SpecModel):
         for path, value in updates.items():
             if not isinstance(path, str) or not all(path.split(".")):
                 raise ValidationError("updates", path, "keys must be dotted field paths (str)")
-            node = data
-            *parents, leaf = path.split(".")
-            for key in parents:
-                node = node.setdefault(key, {})
-                if not isinstance(node, dict):
-                    raise ValidationError(path, value, "is not a scenario field")
-            node[leaf] = value
+            _set_path(data, path, value)
         return parse_scenario_data(data)
 
     def check_field(self, path: str, value: Any) -> None:
@@ -413,7 +408,8 @@ class Scenario(SpecModel):
         """
         *parents, leaf = path.split(".")
         model: Any = type(self)
-        data: Any = self.model_dump(exclude_none=True)
+        exclude = {"network": {"sigma"}} if self.network.node is not None else None
+        data: Any = self.model_dump(exclude_none=True, exclude=exclude)
         depth = 0
         for key in parents:
             field = model.model_fields.get(key)
@@ -423,19 +419,41 @@ class Scenario(SpecModel):
             model, data, depth = kind, data.get(key, {}), depth + 1
             if not isinstance(data, dict):
                 return
-        node = data = dict(data)
-        for key in parents[depth:]:
-            inner = node.get(key)
-            node[key] = inner = dict(inner) if isinstance(inner, dict) else {}
-            node = inner
-        node[leaf] = value
+        data = copy.deepcopy(data)
+        _set_path(data, ".".join([*parents[depth:], leaf]), value, path)
         try:
-            model.model_validate(data)
+            spec = model.model_validate(data)
+            if isinstance(spec, NetworkSpec):  # a node's bounds depend on its kind: built
+                build.network(spec)
         except pydantic.ValidationError as exc:
             problems = format_errors(exc.errors(), data, tuple(parents[:depth]))
             raise ValidationError.collect(problems) from None
         except RecursionError:
             raise ValidationError(path, MISSING, "is nested too deeply") from None
+
+
+def _set_path(data: dict[str, Any], path: str, value: Any, full: str | None = None) -> None:
+    """Set the dotted ``path`` of ``data`` (``name[i]`` an entry of an existing list, e.g.
+    ``network.node[0].sigma``) to ``value``; ``full``: the path to name in an error."""
+    full = full or path
+    node: Any = data
+    *parents, leaf = path.split(".")
+    for key in parents:
+        name, _, index = key.partition("[")
+        if index:
+            entries = node.get(name) if isinstance(node, dict) else None
+            k = index.rstrip("]")
+            if not isinstance(entries, list) or not k.isdigit() or int(k) >= len(entries):
+                count = len(entries) if isinstance(entries, list) else 0
+                raise ValidationError(
+                    full, value, f"is not a scenario field ({name} has {count} entries)"
+                )
+            node = entries[int(k)]
+        else:
+            node = node.setdefault(key, {})
+        if not isinstance(node, dict):
+            raise ValidationError(full, value, "is not a scenario field")
+    node[leaf] = value
 
 
 def _plain(value: Any) -> Any:

@@ -20,6 +20,7 @@ from pydantic_core import PydanticCustomError
 
 from locsec.config.fields import (
     Coord,
+    FiniteNumber,
     Input,
     Std,
     Step,
@@ -31,7 +32,7 @@ from locsec.config.letter import LETTER_SCHEDULE
 from locsec.config.settings import declared
 from locsec.control.registry import CONTROLLERS
 from locsec.errors import ValidationError
-from locsec.models.safety import MAX_SIDES, Polygon
+from locsec.models.safety import Polygon
 
 __all__ = [
     "NODE_PARAMETERS",
@@ -96,11 +97,12 @@ class NodeSpec(SpecModel):
 
     position: Vec2
     kind: Literal["range", "bearing", "rss", "tdoa"] = "range"
-    sigma: bounded_number("q") | None = None
-    exponent: bounded_number("q") | None = None
-    d0: bounded_number("q") | None = None
-    sigma_db: bounded_number("q") | None = None
-    p0_dbm: bounded_number("q") | None = None
+    # (bounded by the node's kind: locsec.checks.NODE_BOUNDS, checked when the node is built)
+    sigma: FiniteNumber | None = None
+    exponent: FiniteNumber | None = None
+    d0: FiniteNumber | None = None
+    sigma_db: FiniteNumber | None = None
+    p0_dbm: FiniteNumber | None = None
     reference: bounded_integer("step") | None = None
     position_std: bounded_number("position_std") | None = None
     candidates: list[Vec2] | None = Field(default=None, min_length=1)
@@ -392,13 +394,6 @@ class SafetySpec(SpecModel):
     gains: declared("safety.gains")
     sides: declared("safety.sides")
     segments: declared("safety.segments")
-
-    @field_validator("sides")
-    @classmethod
-    def _sides(cls, value: int) -> int:
-        if not 3 <= value <= MAX_SIDES:
-            raise PydanticCustomError("value_error", f"must be an integer in [3, {MAX_SIDES}]")
-        return value
 
 
 class MissionSpec(SpecModel):

@@ -548,7 +548,7 @@ _DECLARATIONS = (
         "safety.sides",
         "Sides of the inscribed polygon of a 2-norm limit (speed, 2-norm input limit).",
         DEFAULT_SIDES,
-        integer="iterations",
+        integer="sides",
         unread=Unread(
             _polygon,
             no_effect(
