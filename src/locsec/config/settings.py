@@ -29,13 +29,23 @@ from locsec.config.fields import (
     bounded_number,
 )
 from locsec.config.letter import RANDOM_MEAN, RANDOM_VARIANCE
+from locsec.control.registry import NO_ALPHA
 from locsec.errors import ValidationError
 from locsec.models.safety import DEFAULT_GAINS, DEFAULT_MARGIN, DEFAULT_SIDES
 
 if TYPE_CHECKING:
     from locsec.config.scenario import Scenario
 
-__all__ = ["SETTINGS", "Facts", "Setting", "Unread", "declared", "no_effect", "unread_settings"]
+__all__ = [
+    "SETTINGS",
+    "Facts",
+    "Setting",
+    "Unread",
+    "declared",
+    "no_effect",
+    "study_conditions",
+    "unread_settings",
+]
 
 
 @dataclass(frozen=True)
@@ -96,6 +106,10 @@ class Setting:
         ``None`` is allowed too (for a default computed from other settings).
     unread : Unread, optional
         When the setting is read; a value other than the default is refused when it is not.
+    study_unread : Unread, optional
+        When a study's rows (``compare --controllers``, a sweep's ``[grid]`` and ``[set]``)
+        read it, where that is narrower than ``unread`` (a scenario file may still set it:
+        e.g. the nominal's alpha weighs the Gymnasium reward, which no study computes).
     """
 
     path: str
@@ -108,6 +122,7 @@ class Setting:
     type: Any = None
     optional: bool = False
     unread: Unread | None = None
+    study_unread: Unread | None = None
 
     @property
     def table(self) -> str:
@@ -401,6 +416,13 @@ _DECLARATIONS = (
         "Secrecy parameter ``alpha >= 0`` of P1 (5) / P2 (13).",
         1.0,
         number="alpha",
+        study_unread=Unread(
+            lambda f: f.scenario.controller.name not in NO_ALPHA,
+            no_effect(
+                "for the nominal and random policies (no secrecy term to weigh; every "
+                "comparison has their rows already)"
+            ),
+        ),
     ),
     Setting(
         "controller.alpha_scale",
@@ -589,6 +611,15 @@ SETTINGS: dict[str, Setting] = {s.path: s for s in _DECLARATIONS}
 def declared(path: str) -> Any:
     """The pydantic field of the declared setting ``path`` (:meth:`Setting.annotation`)."""
     return SETTINGS[path].annotation()
+
+
+def study_conditions(path: str) -> tuple[Unread, ...]:
+    """The "read only when" conditions of setting ``path`` in a study (its ``unread`` and its
+    ``study_unread``); none for a path that is not a declared setting."""
+    setting = SETTINGS.get(path)
+    if setting is None:
+        return ()
+    return tuple(u for u in (setting.unread, setting.study_unread) if u is not None)
 
 
 def unread_settings(facts: Facts, where: str | Iterable[str]) -> list[ValidationError]:

@@ -230,6 +230,24 @@ def _idle_options(
             raise ValidationError(option, list(value), f"has no effect: {why} in this comparison")
 
 
+def _check_alpha_read(scenario: Scenario, k: int, name: str) -> None:
+    """Refuse a compare row of controller ``name`` whose alphas nothing reads (by the declared
+    "read only when" conditions of ``controller.alpha``): its rows would repeat the reference
+    rows every comparison has."""
+    from locsec.config.settings import Facts, study_conditions
+
+    ctrl = scenario.controller.model_copy(update={"name": name})
+    facts = Facts(scenario.model_copy(update={"controller": ctrl}))
+    for condition in study_conditions("controller.alpha"):
+        if not condition.read(facts):
+            raise ValidationError(
+                f"--controllers[{k}]",
+                name,
+                f"is not a row to compare: controller.alpha {condition.reason_for(facts)}",
+                kind="no_effect",
+            )
+
+
 def plan_compare(
     scenario: Scenario,
     controllers: Sequence[str] | None = None,
@@ -297,6 +315,7 @@ def plan_compare(
             raise ValidationError(
                 f"--controllers[{k}]", name, f"unknown controller; choose one of {choices}"
             )
+        _check_alpha_read(resolved, k, name)
         for d_max in d_maxes if name == "horizon" else (resolved.controller.d_max,):
             variant = compare_variant(resolved, name, d_max)
             for horizon in lengths if name == "horizon" else (None,):

@@ -57,6 +57,7 @@ import pydantic
 from pydantic import BaseModel, ConfigDict, Field
 
 from locsec import checks, memory
+from locsec.config import build
 from locsec.config.files import check_input_path, parse_toml, read_input_file
 from locsec.config.scenario import (
     Scenario,
@@ -66,6 +67,7 @@ from locsec.config.scenario import (
     load_scenario,
     parse_scenario_data,
 )
+from locsec.config.settings import Facts, study_conditions
 from locsec.errors import LocsecError, ValidationError
 from locsec.sim import metrics
 from locsec.store import (
@@ -208,6 +210,7 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
     if never_read:
         first = idle[0][sorted(never_read)[0]]
         raise ValidationError(f"every grid point: {first.field}", first.value, first.reason)
+    _check_read(spec, points)
     # The largest point (nominal and the point's controller), before anything runs.
     if points:
         biggest = max(
@@ -227,6 +230,23 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         )
         memory.check_memory(biggest)
     return Sweep(spec, base, tuple(points), tuple(values))
+
+
+def _check_read(spec: SweepSpec, points: list[Scenario]) -> None:
+    """Refuse a ``[grid]`` or ``[set]`` field that no point reads, whatever its values (by
+    its declared "read only when" conditions, :func:`locsec.config.settings.study_conditions`):
+    a grid over ``safety.margin`` without a zone would run the same point again and again."""
+    facts = [Facts(p, build.declares_uncertainty(p.network)) for p in points]
+    for table, fields in (("grid", spec.grid), ("set", spec.set)):
+        for key, value in fields.items():
+            for condition in study_conditions(key):
+                if facts and not any(condition.read(f) for f in facts):
+                    raise ValidationError(
+                        f"{table}.{key}",
+                        value,
+                        condition.reason_for(facts[0]) + " at every point",
+                        kind="no_effect",
+                    )
 
 
 def load_sweep(path: str | Path) -> Sweep:
