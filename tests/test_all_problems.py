@@ -268,3 +268,27 @@ def test_a_failed_uncertainty_is_not_called_known_nodes():
     with pytest.raises(ValidationError) as info:
         parse_scenario_data(data)
     assert [p.field for p in info.value.problems] == ["network.node[1].candidates"]
+
+
+@pytest.mark.parametrize(
+    ("updates", "message"),
+    [
+        # values echoed as the file wrote them, not as validated (4, not 4.0; -4, not a matrix)
+        ({"start": [4, 0, 0]}, "start = [4, 0, 0]: must have 4 entries"),
+        ({"dynamics.q": -4}, "dynamics.q = -4: has a negative variance"),
+        ({"network.nodes": [[5, 3], [5, 3], [10, 10]]}, "network.nodes[1] = [5, 3]: duplicates"),
+        # an empty node table is the table the user wrote
+        ({"network": {"node": []}}, "network.node = []: needs at least one node"),
+        # a list's least length is "at least"
+        (
+            {"network": {"node": [{"position": [1, 1], "sigma": 1.0, "candidates": []}]}},
+            "network.node[0].candidates = []: must have at least 1 entry",
+        ),
+    ],
+)
+def test_messages_say_what_the_file_wrote(updates, message):
+    data = copy.deepcopy(BASES["letter"])
+    _apply(data, updates)
+    with pytest.raises(ValidationError) as info:
+        parse_scenario_data(data)
+    assert str(info.value).startswith(message), str(info.value)

@@ -252,6 +252,8 @@ def table_network(spec: NetworkSpec) -> Network:
     from locsec.core.sensing import KINDS
 
     assert spec.node is not None
+    if not spec.node:  # (not the range form's nodes: the user wrote the table)
+        raise ValidationError("node", [], "needs at least one node ([[network.node]])")
     models = []
     problems: list[ValidationError] = []
     if "sigma" in spec.model_fields_set:

@@ -113,7 +113,10 @@ def _reason(error: Any, parts: Sequence[str | int]) -> str:
     if kind in ("too_short", "too_long"):
         ctx = error.get("ctx") or {}
         size = ctx.get("max_length") if kind == "too_long" else ctx.get("min_length")
-        return f"must have {size} entries" if size is not None else msg.lower()
+        if size is None:
+            return msg.lower()
+        bound = "at most" if kind == "too_long" else "at least"
+        return f"must have {bound} {size} {'entry' if size == 1 else 'entries'}"
     msg = msg.removeprefix("Value error, ")
     msg = msg.replace("Input should be", "must be")
     return msg[:1].lower() + msg[1:]

@@ -90,7 +90,7 @@ from locsec.config.schema import (
     letter_nominal,
 )
 from locsec.config.settings import Facts, declared
-from locsec.config.stages import readable_part, run_stages
+from locsec.config.stages import as_written, readable_part, run_stages
 from locsec.control.base import Controller, ControllerSettings
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import PLANNING_CONTROLLERS, make_controller
@@ -500,11 +500,13 @@ def parse_scenario_data(data: Any) -> Scenario:
         problems = format_errors(exc.errors(), data)
         readable, unreadable = readable_part(data, exc.errors(), Scenario.model_validate)
         if readable is not None:
-            problems += readable.problems(unreadable)
+            problems += as_written(readable.problems(unreadable), data)
         raise ValidationError.collect(problems) from None
     except RecursionError:
         raise ValidationError("(file)", MISSING, "is nested too deeply") from None
-    scenario.check()
+    problems = scenario.problems()
+    if problems:
+        raise ValidationError.collect(as_written(problems, data))
     return scenario
 
 

@@ -22,6 +22,7 @@ A field whose check fails in a stage is unreadable for the stages after it.
 from __future__ import annotations
 
 import copy
+import json
 import re
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
@@ -32,9 +33,9 @@ from pydantic import BaseModel
 
 from locsec.config.messages import error_path, path_text
 from locsec.config.settings import SETTINGS, Facts
-from locsec.errors import ValidationError
+from locsec.errors import MISSING, ValidationError
 
-__all__ = ["Stage", "overlaps", "readable_part", "run_stages", "skipped"]
+__all__ = ["Stage", "as_written", "overlaps", "readable_part", "run_stages", "skipped"]
 
 #: Fields whose value gives the other fields of their table their meaning.
 _SWITCHES = ("kind", "name")
@@ -202,3 +203,32 @@ UNCERTAINTY_FIELDS = (
     "network.node[*].position_std",
     "network.node[*].candidates",
 )
+
+
+def as_written(problems: Iterable[ValidationError], data: Any) -> list[ValidationError]:
+    """``problems`` with each value as the file wrote it (``start = [4, 0, 0]``, not the
+    validated ``[4.0, 0.0, 0.0]``; ``q = -4``, not the matrix it stands for), where the
+    problem's field is a path of ``data``."""
+    out = []
+    for problem in (p for group in problems for p in group.problems):
+        found, value = _lookup(data, problem.field)
+        if found and problem.value is not MISSING and value is not problem.value:
+            problem = ValidationError(problem.field, value, problem.reason, kind=problem.kind)
+        out.append(problem)
+    return out
+
+
+def _lookup(data: Any, path: str) -> tuple[bool, Any]:
+    node = data
+    for token in _tokens(path):
+        if token.startswith("["):
+            index = token[1:-1]
+            if not (index.isdigit() and isinstance(node, list) and int(index) < len(node)):
+                return False, None
+            node = node[int(index)]
+            continue
+        key = json.loads(token) if token.startswith('"') else token
+        if not isinstance(node, dict) or key not in node:
+            return False, None
+        node = node[key]
+    return True, node
