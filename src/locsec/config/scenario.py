@@ -504,9 +504,10 @@ def parse_scenario_data(data: Any) -> Scenario:
         raise ValidationError.collect(problems) from None
     except RecursionError:
         raise ValidationError("(file)", MISSING, "is nested too deeply") from None
-    problems = scenario.problems()
-    if problems:
-        raise ValidationError.collect(as_written(problems, data))
+    try:
+        scenario.check()
+    except ValidationError as exc:
+        raise ValidationError.collect(as_written([exc], data)) from None
     return scenario
 
 
