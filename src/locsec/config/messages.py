@@ -20,6 +20,7 @@ from locsec.errors import MISSING, ValidationError
 __all__ = [
     "check_options",
     "check_value",
+    "error_path",
     "field_prefix",
     "format_errors",
     "key_text",
@@ -83,6 +84,11 @@ def _real_path(loc: tuple[Any, ...], data: Any, missing: bool = False) -> list[s
     return parts
 
 
+def error_path(error: Any, data: Any) -> list[str | int]:
+    """The keys and indices in ``data`` of one of pydantic's ``error`` (a missing key last)."""
+    return _real_path(tuple(error["loc"]), data, error["type"] == "missing")
+
+
 def _is_type_error(error: Any) -> bool:
     return error["type"] in _EXPECTED or error["type"] in ("none_required", "literal_error")
 
@@ -107,7 +113,10 @@ def _reason(error: Any, parts: Sequence[str | int]) -> str:
     if kind in ("too_short", "too_long"):
         ctx = error.get("ctx") or {}
         size = ctx.get("max_length") if kind == "too_long" else ctx.get("min_length")
-        return f"must have {size} entries" if size is not None else msg.lower()
+        if size is None:
+            return msg.lower()
+        bound = "at most" if kind == "too_long" else "at least"
+        return f"must have {bound} {size} {'entry' if size == 1 else 'entries'}"
     msg = msg.removeprefix("Value error, ")
     msg = msg.replace("Input should be", "must be")
     return msg[:1].lower() + msg[1:]

@@ -66,6 +66,7 @@ from locsec.config.scenario import (
     load_scenario,
     parse_scenario_data,
 )
+from locsec.config.stages import unread_study_fields
 from locsec.errors import LocsecError, ValidationError
 from locsec.sim import metrics
 from locsec.store import (
@@ -209,6 +210,7 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
     if never_read:
         first = idle[0][sorted(never_read)[0]]
         raise ValidationError(f"every grid point: {first.field}", first.value, first.reason)
+    unread_study_fields({"grid": spec.grid, "set": spec.set}, points)
     # The largest point (nominal and the point's controller), before anything runs.
     if points:
         biggest = max(
