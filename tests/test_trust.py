@@ -228,9 +228,12 @@ def test_run_reports_final_offset_everywhere_and_warns(tmp_path):
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    warnings = [line for line in proc.stderr.splitlines() if "warning" in line]
-    assert len(warnings) == 1 and "α=4.5" in warnings[0] and "arrive_within" in warnings[0]
-    assert "α=0.05" not in warnings[0]
+    # Without a mission, leaving it is a known property of the letter: one summary note on
+    # stdout, not a warning.
+    assert "warning" not in proc.stderr
+    notes = [line for line in proc.stdout.splitlines() if "note:" in line]
+    assert len(notes) == 1 and "α=4.5" in notes[0] and "arrive_within" in notes[0]
+    assert "α=0.05" not in notes[0]
     with open(out / "fig2.csv") as fh:
         rows = list(csv.DictReader(fh))
     offsets = {r["policy"] + (r["alpha"] or ""): float(r["final_offset"]) for r in rows}
@@ -240,4 +243,4 @@ def test_run_reports_final_offset_everywhere_and_warns(tmp_path):
     assert findings["nominal"]["final_offset"] == pytest.approx(offsets["nominal"])
     small = findings["taylor_alpha_0.05"]["final_offset"]
     assert offsets["taylor4.5"] > 0.25 * findings["nominal_path_length"] > small
-    assert len(findings["warnings"]) == 1
+    assert findings["warnings"] == [] and len(findings["notes"]) == 1

@@ -238,6 +238,8 @@ def compare_command(args: argparse.Namespace) -> int:
             f"{c['effort']:7.2f} {c['decision_us']:8.1f} {c['final_offset']:8.2f}"
         )
     print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
+    for note in cmp.notes():
+        print(f"  note: {note}")
     warn(cmp.warnings())
     return 0
 
@@ -372,4 +374,6 @@ def report_experiment(exp: Any, written: Sequence[Path]) -> None:
         )
     folder = Path(written[0]).parent if written else Path(".")
     print(f"  wrote {len(written)} files to {folder}")
+    for note in exp.notes():  # the letter's controller leaving the mission: known, not an alarm
+        print(f"  note: {note}")
     warn(exp.warnings())

@@ -221,13 +221,29 @@ class Comparison:
                 out.append(tuple(fields[c] if c in fields else s.get(c) for c in COMPARE_COLUMNS))
         return out
 
+    def notes(self) -> list[str]:
+        """Without a mission radius, the rows that end far from the nominal end
+        (:func:`locsec.sim.metrics.mission_warning`): a property of those settings, said once in
+        the summary (with ``[mission]`` they are :meth:`warnings`)."""
+        if math.isfinite(self.scenario.mission.arrive_within):
+            return []
+        found = [
+            metrics.mission_warning(
+                {f"{self.label(*key)} α={a:g}": r for a, r in by_alpha.items()}, None, self.nominal
+            )
+            for key, by_alpha in self.results.items()
+        ]
+        return [w for w in found if w is not None]
+
     def warnings(self) -> list[str]:
-        """Mission warnings (:func:`locsec.sim.metrics.mission_warning`) and convergence warnings
-        (:func:`convergence_warning`) of every row."""
+        """Mission warnings (:func:`locsec.sim.metrics.mission_warning`, with ``[mission]``),
+        convergence and safety warnings of every row."""
         found = []
+        missed = math.isfinite(self.scenario.mission.arrive_within)
         for key, by_alpha in self.results.items():
             labelled = {f"{self.label(*key)} α={a:g}": r for a, r in by_alpha.items()}
-            found.append(metrics.mission_warning(labelled, None, self.nominal))
+            if missed:
+                found.append(metrics.mission_warning(labelled, None, self.nominal))
             found.append(convergence_warning(labelled))
             found.append(safety_warning(labelled))
         found.append(safety_warning({"nominal": self.nominal, "random": self.random}))

@@ -159,16 +159,32 @@ class Experiment:
         out["nominal"] = metrics.summary(self.nominal, self.nominal)
         out["nominal_path_length"] = metrics.nominal_path_length(self.nominal)
         out["warnings"] = self.warnings()
+        out["notes"] = self.notes()
         return out
 
-    def warnings(self) -> list[str]:
-        """A :func:`locsec.sim.metrics.mission_warning` for each secrecy policy that abandons the
-        mission (its final offset above the documented fraction of the nominal path), and a
-        :func:`convergence_warning` for those whose optimiser rarely converged."""
+    def _labelled(self) -> dict[str, Rollout]:
         name = self.scenario.controller.name
-        labelled = {f"{name} α={a:g}": r for a, r in self.secrecy.items()}
+        return {f"{name} α={a:g}": r for a, r in self.secrecy.items()}
+
+    def notes(self) -> list[str]:
+        """Known properties, said once in the summary: without a mission radius
+        (``arrive_within = inf``, the letter's scenario), the secrecy policies whose final offset
+        is above the documented fraction of the nominal path (the letter's controller leaves
+        the mission where none is asked: a property of the letter, not an alarm)."""
+        if math.isfinite(self.scenario.mission.arrive_within):
+            return []
+        note = metrics.mission_warning(self._labelled(), None, self.nominal)
+        return [] if note is None else [note]
+
+    def warnings(self) -> list[str]:
+        """A :func:`locsec.sim.metrics.mission_warning` for each secrecy policy that ends far
+        from the nominal end although the scenario asks arrival (with ``[mission]``; without
+        one it is a :meth:`notes` line), and a :func:`convergence_warning` for those whose
+        optimiser rarely converged."""
+        labelled = self._labelled()
+        missed = math.isfinite(self.scenario.mission.arrive_within)
         found = [
-            metrics.mission_warning(labelled, None, self.nominal),
+            metrics.mission_warning(labelled, None, self.nominal) if missed else None,
             convergence_warning(labelled),
             safety_warning({"nominal": self.nominal, "random": self.random, **labelled}),
         ]
