@@ -154,6 +154,12 @@ def run_robots() -> dict[str, Any]:
                         "runs": runs,
                         "sample_entries": int(np.sum(samples < 0)),
                         "segment_entries": int(np.sum(between < 0)),
+                        # entries in runs where no decision was flagged infeasible
+                        "unflagged_entries": int(
+                            np.sum((between < 0) & ~r.infeasible.any(axis=1))
+                        )
+                        if r.infeasible is not None
+                        else int(np.sum(between < 0)),
                         "min_segment_clearance": float(between.min()),
                         "infeasible_fraction": (
                             float(r.infeasible.mean()) if r.infeasible is not None else 0.0
@@ -190,4 +196,21 @@ def render_robots(data: dict[str, Any]) -> str:
             f"{r['sample_entries']} | {r['segment_entries']} | "
             f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
         )
+    entered = [r for r in data["rows"] if r["safety"] and r["segment_entries"]]
+    if entered:
+        listed = "; ".join(
+            f"{r['robot']} {r['policy']}: {r['segment_entries']} of {r['runs']} runs, with "
+            f"{r['infeasible_fraction']:.2%} of its decisions flagged infeasible"
+            for r in entered
+        )
+        lines += [
+            "",
+            f"Entries with the filter ({listed}) follow flagged decisions: the box `d_max` on "
+            "each input bounds how fast the robot can turn (the bicycle turns at "
+            "v tan(delta_f) / L, slowly at low speed) and brake, and the one-step filter does "
+            "not look ahead, so a secrecy step can bring the robot where no admissible input "
+            "avoids the zone. Entries in runs without any flagged decision: "
+            + ", ".join(str(r.get("unflagged_entries", "not recorded")) for r in entered)
+            + ".",
+        ]
     return "\n".join(lines)
