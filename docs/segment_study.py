@@ -155,9 +155,7 @@ def run_robots() -> dict[str, Any]:
                         "sample_entries": int(np.sum(samples < 0)),
                         "segment_entries": int(np.sum(between < 0)),
                         # entries in runs where no decision was flagged infeasible
-                        "unflagged_entries": int(
-                            np.sum((between < 0) & ~r.infeasible.any(axis=1))
-                        )
+                        "unflagged_entries": int(np.sum((between < 0) & ~r.infeasible.any(axis=1)))
                         if r.infeasible is not None
                         else int(np.sum(between < 0)),
                         "min_segment_clearance": float(between.min()),
@@ -180,8 +178,9 @@ def run_robots() -> dict[str, Any]:
 def render_robots(data: dict[str, Any]) -> str:
     lines = [
         "`scenarios/unicycle_keep_out.toml` (a unicycle on a heading tracker, a 1 m disc on its "
-        "path at (12.4, 2.4), 1.5 m/s, margin 0.1 m, box 0.5 per input, Q = 1e-4 I) and the same with "
-        "`dynamics.kind = \"bicycle\"`, seed 0 (`python docs/make_results.py robots`, "
+        "path at (12.4, 2.4), 1.5 m/s, margin 0.1 m, box 0.5 per input, Q = 1e-4 I) and the "
+        "same with "
+        '`dynamics.kind = "bicycle"`, seed 0 (`python docs/make_results.py robots`, '
         f"{data['wall_seconds'] / 60:.0f} min on 2 cores): runs whose true path enters the disc "
         "at a sample and on a segment, with the robots' safety filter and without the "
         "`[safety]` table, on the same runs.",
