@@ -15,10 +15,11 @@ and streams, which gives back the rollout's beliefs bit for bit; the particles o
 kept at every step.
 
 The frames are drawn by blitting (:func:`frames`: the field, the axes and the colour bar once,
-the moving artists per frame). GIF files are written by Pillow (one palette for every frame:
-no flicker), MP4 files by ffmpeg through matplotlib's ``FFMpegWriter`` (the ffmpeg on the
-``PATH``, else the one of ``imageio-ffmpeg`` if that is installed; without either, a clear
-error before anything is computed).
+the moving artists per frame). Each frame goes to the file as it is drawn (memory does not grow
+with the frames): GIF files through :class:`locsec.output.gif.GifStream` (Pillow's encoder, one
+palette for every frame: no flicker), MP4 files by ffmpeg through matplotlib's
+``FFMpegWriter`` (the ffmpeg on the ``PATH``, else the one of ``imageio-ffmpeg`` if that is
+installed; without either, a clear error before anything is computed).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -37,6 +38,7 @@ from numpy.typing import NDArray
 from locsec.control.registry import policy_label
 from locsec.errors import LocsecError, ValidationError
 from locsec.models.mission import nominal_path
+from locsec.output.gif import GifStream
 from locsec.output.maps import (
     DetJGrid,
     check_output_file,
@@ -436,14 +438,19 @@ def frames(film: Film, steps: int, dpi: int = 100) -> Iterator[Any]:
             artist.set_animated(False)
 
 
-def _palette(images: list[Any]) -> list[Any]:
+def _palette(images: Iterable[Any]) -> Iterator[Any]:
     """The frames in one 256-colour palette, that of the first frame (fast octree, no
-    dithering): the colours do not flicker from frame to frame, and Pillow's GIF writer does
-    not quantise every frame again (most of its time otherwise)."""
+    dithering), one at a time: the colours do not flicker from frame to frame, and the GIF
+    writer does not quantise every frame again (most of its time otherwise)."""
     from PIL import Image
 
-    first = images[0].quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
-    return [first] + [im.quantize(palette=first, dither=Image.Dither.NONE) for im in images[1:]]
+    first = None
+    for im in images:
+        if first is None:
+            first = im.quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+            yield first
+        else:
+            yield im.quantize(palette=first, dither=Image.Dither.NONE)
 
 
 def check_writer(target: str | os.PathLike[str]) -> str:
@@ -561,15 +568,13 @@ def animate(
     try:
         with atomic_path(target, keep_suffix=True) as tmp:
             if kind == "pillow":
-                images = _palette(list(frames(film, data.steps, dpi)))
-                images[0].save(
-                    tmp,
-                    format="GIF",
-                    save_all=True,
-                    append_images=images[1:],
-                    duration=round(1000 / fps),
-                    loop=0,
-                )
+                # one frame at a time, from the drawing to the file: memory does not grow
+                # with the frames (locsec.output.gif)
+                with open(tmp, "wb") as fh:
+                    stream = GifStream(fh, duration=round(1000 / fps), loop=0)
+                    for image in _palette(frames(film, data.steps, dpi)):
+                        stream.append(image)
+                    stream.close()
             else:
                 writer = _movie_writer(fps)
                 # setup first: it may round the figure's size to even pixels (H.264)
