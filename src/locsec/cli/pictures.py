@@ -43,14 +43,16 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
         )
     scenario.build_controller(name=args.controller, alpha=args.alpha)
     what = f"{args.command} {scenario.name}"
+    particles = args.particles or scenario.adversary.particles
     memory.check_memory(
-        estimate.estimate_rollouts(
-            1,
+        estimate.estimate_picture(
+            scenario,
+            args.command,
             runs,
-            scenario.steps,
-            args.particles or scenario.adversary.particles,
-            len(scenario.network.nodes),
-            what=what,
+            particles,
+            args.resolution,
+            what,
+            controller=args.controller,
         )
     )
     return scenario

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from locsec.memory import BASE_BYTES, PARTICLE_BYTES, Estimate
 
@@ -16,8 +18,16 @@ __all__ = [
     "RUN_STEP_BYTES",
     "STEP_SECONDS",
     "SWEEP_POINT_BYTES",
+    "controller_cost",
+    "estimate_film",
+    "estimate_grid",
+    "estimate_picture",
     "estimate_rollouts",
+    "estimate_study",
     "estimate_sweep_points",
+    "least_violation_candidates",
+    "safety_cost",
+    "safety_rows",
 ]
 
 #: Bytes per run and step of a stored rollout (states, estimates, inputs, det J) and of a
@@ -81,3 +91,231 @@ def estimate_rollouts(
 def estimate_sweep_points(points: int) -> Estimate:
     """Memory of resolving ``points`` sweep points (before any runs)."""
     return Estimate(BASE_BYTES + points * SWEEP_POINT_BYTES, 0, f"{points} sweep points")
+
+
+# -- what the controllers, the safety filter, the map and the film add (issue 24) ----------------
+#: Starts every planning decision is solved from (:func:`locsec.control.multistart.plan_starts`).
+PLAN_STARTS = 5
+#: Bytes per entry of a planning decision's largest temporaries: the Hessian sandwich
+#: ``(rows, K, 2W, 2W)`` of :func:`locsec.control.objective._sandwich` and its sum (2 x 8 bytes).
+PLAN_ENTRY_BYTES = 16
+#: Bytes per (row, belief sample, window position, node) of the objective's node terms
+#: (gaps, ranges, gradients and Hessians per node, about 10 doubles).
+NODE_TERM_BYTES = 80
+#: Seconds of one planning decision whatever its size (its solver iterations' Python work):
+#: fitted to `locsec run` of the letter at 40 steps, 2 runs, 50 particles with the horizon
+#: controller at H = 5, 10, 20 (9.4, 12.5 and 72 s on the loaded 2-core development machine;
+#: ``benchmarks/estimate_calibration.py`` measures the ratios on every shipped scenario).
+DECISION_SECONDS = 0.15
+#: Seconds per unit of a decision's window work ``rows K (2W)^2 + rows M K S`` (its typical
+#: iterations included), fitted to the same runs.
+PLAN_UNIT_SECONDS = 7e-6
+#: Seconds per (run, node set, node) of a Taylor decision planned against drawn node sets.
+TAYLOR_NODE_SECONDS = 2e-7
+#: Bytes per (run, candidate) of the safety filter's least-violation search: a run whose rows
+#: contradict each other enumerates ``4 + 2m(m-1) + m(m-1)(m-2)/6`` candidate points (box
+#: corners, row pairs on box edges, row triples; :mod:`locsec.core.qp`), about 12 arrays of them.
+LEAST_VIOLATION_BYTES = 96
+#: Bytes per grid point and node of the ``det J`` field (:func:`locsec.output.maps.det_j_grid`,
+#: one batched call: gaps, ranges and the Fisher entries per node).
+GRID_POINT_NODE_BYTES = 96
+#: Bytes per pixel of a film's frame in flight (the canvas RGBA, its RGB copy, the palette frame,
+#: the saved background and the GIF writer's previous frame and delta).
+FRAME_PIXEL_BYTES = 16
+#: Seconds per pixel of a frame (blitting, the RGB copy, quantising, LZW): 550 x 280 frames took
+#: about 0.08 s each in ``benchmarks/animation_memory.py``.
+FRAME_PIXEL_SECONDS = 5e-7
+#: Bytes per particle and step that a film keeps (positions and weight, :class:`AnimationData`).
+FILM_PARTICLE_BYTES = 24
+
+
+def least_violation_candidates(rows: int) -> int:
+    """Candidate points of the least-violation search over ``rows`` safety rows."""
+    m = int(rows)
+    return 4 + 2 * m * (m - 1) + m * (m - 1) * (m - 2) // 6
+
+
+def safety_rows(scenario: Any) -> int:
+    """Rows ``m`` of the safety filter per decision (zones, speed and input polygon sides)."""
+    safety = scenario.build_safety_or_none()
+    return 0 if safety is None else int(safety.n_rows)
+
+
+def safety_cost(scenario: Any, runs: int) -> tuple[int, float]:
+    """Peak bytes and seconds of the safety filter's least-violation search at one step.
+
+    The search runs only where a run's rows contradict each other; it is counted at its worst
+    (every run of a chunk of :func:`locsec.core.qp` at once) so that a request whose search
+    cannot fit is refused before it starts.
+    """
+    m = safety_rows(scenario)
+    if m < 3:
+        return 0, 0.0
+    chunk = min(int(runs), max(1, 2**18 // (4 * m + 8)))
+    candidates = least_violation_candidates(m)
+    return chunk * candidates * LEAST_VIOLATION_BYTES, 0.0
+
+
+def _window_units(steps: int, horizon: int, rows: int, samples: int, nodes: int) -> list[int]:
+    """The window work ``rows K (2W)^2 + rows M K S`` of each decision ``t = 0 .. T-1``."""
+    out = []
+    for t in range(int(steps)):
+        w = min(int(horizon), steps - t)
+        k = max(1, min(w, steps - t - 1))
+        out.append(rows * k * 4 * w * w + rows * samples * k * nodes)
+    return out
+
+
+def controller_cost(
+    scenario: Any, name: str | None = None, options: Mapping[str, Any] | None = None
+) -> tuple[int, float, str]:
+    """Peak bytes (one chunk of runs), seconds (one rollout) and a phrase of a controller's
+    decisions: the planning window ``W`` (its Hessian over ``K x 2W x 2W`` per start), the
+    belief samples ``M``, the nodes times the drawn node sets of ``nodes = "expected"/"worst"``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    name : str, optional
+        The controller (default: the scenario's); its ``options`` (default: the scenario's own
+        when ``name`` is the scenario's).
+    """
+    from locsec.control.registry import PLANNING_CONTROLLERS
+    from locsec.sim.rollout import default_chunk_runs
+
+    spec = scenario.controller
+    name = name or spec.name
+    opts = dict(spec.options if name == spec.name else {})
+    opts.update(options or {})
+    runs, steps = int(scenario.monte_carlo.runs), int(scenario.steps)
+    particles = int(scenario.adversary.particles)
+    chunk = min(runs, default_chunk_runs(runs, particles))
+    chunks = max(1, math.ceil(runs / max(1, chunk)))
+    draws = int(spec.node_draws) if spec.nodes in ("expected", "worst") else 1
+    nodes = len(scenario.network.nodes) * draws
+    if name in PLANNING_CONTROLLERS:
+        horizon = int(opts.get("horizon", {"horizon": 5}.get(name, 1)))
+        belief = opts.get("belief", "particles" if name == "expected" else "point")
+        samples = {"point": 1, "unscented": 9}.get(
+            belief, min(int(opts.get("samples", 64)), particles)
+        )
+        rows = PLAN_STARTS * chunk
+        units = _window_units(steps, horizon, rows, samples, nodes)
+        peak = max(units, default=0)
+        w0 = min(horizon, steps)
+        k0 = max(1, min(w0, steps - 1))
+        memory = rows * k0 * (4 * w0 * w0 * PLAN_ENTRY_BYTES + samples * nodes * NODE_TERM_BYTES)
+        seconds = chunks * (steps * DECISION_SECONDS + sum(units) * PLAN_UNIT_SECONDS)
+        phrase = (
+            f"{name}: window {min(horizon, steps)} x {steps} decisions, {samples} belief "
+            f"samples, {nodes} nodes, {peak:.2g} units per decision"
+        )
+        return memory, seconds, phrase
+    if name == "taylor" and draws > 1:
+        memory = chunk * nodes * NODE_TERM_BYTES
+        seconds = runs * steps * nodes * TAYLOR_NODE_SECONDS
+        return memory, seconds, f"taylor: {draws} node sets x {len(scenario.network.nodes)} nodes"
+    return 0, 0.0, ""
+
+
+def estimate_study(
+    scenario: Any,
+    rollouts: int,
+    controlled: Sequence[tuple[str, Mapping[str, Any]]] = (),
+    what: str = "this run",
+) -> Estimate:
+    """Memory and time of ``rollouts`` rollouts of the scenario, ``controlled`` of them by the
+    controllers named (with their options): :func:`estimate_rollouts` plus each controller's
+    decisions (:func:`controller_cost`) and the safety filter's least-violation search
+    (:func:`safety_cost`), the largest chunk of each counted once per worker.
+    """
+    from locsec.sim.rollout import default_chunk_runs
+
+    runs = int(scenario.monte_carlo.runs)
+    base = estimate_rollouts(
+        rollouts,
+        runs,
+        scenario.steps,
+        scenario.adversary.particles,
+        len(scenario.network.nodes),
+        what=what,
+    )
+    chunk = min(runs, default_chunk_runs(runs, int(scenario.adversary.particles)))
+    workers = max(1, min(math.ceil(runs / max(1, chunk)), os.cpu_count() or 1))
+    extra_bytes, seconds, phrases = 0, 0.0, []
+    for name, options in controlled:
+        b, s, phrase = controller_cost(scenario, name, options)
+        extra_bytes = max(extra_bytes, b)
+        seconds += s
+        if phrase and phrase not in phrases:
+            phrases.append(phrase)
+    search, _ = safety_cost(scenario, chunk)
+    if search:
+        phrases.append(
+            f"safety: {safety_rows(scenario)} rows, "
+            f"{least_violation_candidates(safety_rows(scenario)):.3g} least-violation candidates"
+        )
+    memory = base.memory + workers * max(extra_bytes, search)
+    label = what if not phrases else f"{what} ({'; '.join(phrases)})"
+    return Estimate(memory, base.particle_steps, label, base.step_seconds + seconds)
+
+
+def estimate_grid(points: int, nodes: int, what: str) -> Estimate:
+    """Memory of the ``det J`` field on ``points`` grid points over ``nodes`` nodes."""
+    return Estimate(
+        BASE_BYTES + int(points) * int(nodes) * GRID_POINT_NODE_BYTES,
+        0,
+        f"{what} ({points} grid points x {nodes} nodes)",
+    )
+
+
+def estimate_film(steps: int, particles: int, pixels: int, what: str) -> Estimate:
+    """Memory and time of a film of ``steps + 1`` frames of ``pixels`` pixels: the frames are
+    streamed (:mod:`locsec.output.gif`), so only the particles of every step grow with them."""
+    frames = int(steps) + 1
+    memory = BASE_BYTES + frames * int(particles) * FILM_PARTICLE_BYTES
+    memory += int(pixels) * FRAME_PIXEL_BYTES
+    return Estimate(
+        memory,
+        0,
+        f"{what} ({frames} frames x {pixels} pixels)",
+        frames * int(pixels) * FRAME_PIXEL_SECONDS,
+    )
+
+
+#: Pixels of a film's frame at the default 100 dpi (11 x 5.6 inches).
+FILM_PIXELS = 1100 * 560
+
+
+def estimate_picture(
+    scenario: Any,
+    command: str,
+    runs: int,
+    particles: int,
+    resolution: int,
+    what: str,
+    pixels: int = FILM_PIXELS,
+    controller: str | None = None,
+) -> Estimate:
+    """Memory and time of ``locsec map`` (``command = "map"``) or ``animate``: the rollout of
+    ``runs`` runs with the scenario's controller (:func:`estimate_study`), the ``det J`` grid of
+    up to ``resolution^2`` points over the nodes (:func:`estimate_grid`) and, for a film, its
+    ``T + 1`` frames of ``pixels`` pixels (:func:`estimate_film`), the largest part counted on
+    top of the rollout's."""
+    study = estimate_study(
+        scenario.with_updates(
+            {"monte_carlo.runs": int(runs), "adversary.particles": int(particles)}
+        ),
+        1,
+        [(controller or scenario.controller.name, {})],
+        what,
+    )
+    nodes = len(scenario.network.nodes)
+    grid = estimate_grid(int(resolution) ** 2, nodes, what)
+    parts = [grid]
+    if command == "animate":
+        parts.append(estimate_film(scenario.steps, particles, pixels, what))
+    memory = study.memory + sum(p.memory - BASE_BYTES for p in parts)
+    labels = [study.what] + [p.what.removeprefix(what).strip(" ()") for p in parts]
+    seconds = study.step_seconds + sum(p.step_seconds for p in parts)
+    return Estimate(memory, study.particle_steps, f"{labels[0]} ({'; '.join(labels[1:])})", seconds)

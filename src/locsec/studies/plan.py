@@ -37,7 +37,7 @@ from locsec.studies.compare import (
     compare_size,
     compare_variant,
 )
-from locsec.studies.estimate import estimate_rollouts
+from locsec.studies.estimate import estimate_study
 from locsec.studies.letter import (
     Experiment,
     Progress,
@@ -53,17 +53,18 @@ if TYPE_CHECKING:
 __all__ = ["ComparePlan", "RunPlan", "estimate_experiment", "plan_compare", "plan_run"]
 
 
-def estimate_experiment(scenario: Scenario, rollouts: int, what: str = "this run") -> Estimate:
+def estimate_experiment(
+    scenario: Scenario,
+    rollouts: int,
+    what: str = "this run",
+    controlled: Sequence[tuple[str, Mapping[str, Any]]] | None = None,
+) -> Estimate:
     """Memory and time of ``rollouts`` rollouts of the scenario's Monte Carlo settings, kept in
-    memory together (:func:`locsec.studies.estimate.estimate_rollouts`)."""
-    return estimate_rollouts(
-        rollouts,
-        scenario.monte_carlo.runs,
-        scenario.steps,
-        scenario.adversary.particles,
-        len(scenario.network.nodes),
-        what=what,
-    )
+    memory together, ``controlled`` of them by the controllers named (default: all but the
+    nominal and random ones by the scenario's; :func:`locsec.studies.estimate.estimate_study`)."""
+    if controlled is None:
+        controlled = [(scenario.controller.name, {})] * max(0, rollouts - 2)
+    return estimate_study(scenario, rollouts, controlled, what)
 
 
 @dataclass(frozen=True)
@@ -305,9 +306,11 @@ def plan_compare(
     check_posterior_controllers(goals, names)
     check_node_planning(resolved, goals)
     check_watchers(resolved, adversaries or ())
+    controlled: list[tuple[str, Mapping[str, Any]]] = []
     for name, horizon, d_max, objective, alpha_grid in compare_settings(
         resolved, names, grid, lengths, d_maxes, (), goals, posterior
     ):
+        controlled += [(name, {} if horizon is None else {"horizon": horizon})] * len(alpha_grid)
         if objective != "det_j":
             options = {"objective": objective, **({} if horizon is None else {"horizon": horizon})}
             compare_variant(resolved, name, d_max).build_controller(
@@ -317,7 +320,7 @@ def plan_compare(
         names, grid, lengths, resolved.monte_carlo.runs, d_maxes, extra, goals, posterior
     )
     estimate = estimate_experiment(
-        resolved, total // resolved.monte_carlo.runs, f"compare {resolved.name}"
+        resolved, total // resolved.monte_carlo.runs, f"compare {resolved.name}", controlled
     )
     memory.check_memory(estimate)
     return ComparePlan(
