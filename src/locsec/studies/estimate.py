@@ -15,6 +15,7 @@ from locsec.memory import BASE_BYTES, PARTICLE_BYTES, Estimate
 
 __all__ = [
     "GENERATOR_BYTES",
+    "ROLLOUT_SECONDS",
     "RUN_STEP_BYTES",
     "STEP_SECONDS",
     "SWEEP_POINT_BYTES",
@@ -42,6 +43,11 @@ SWEEP_POINT_BYTES = 20_000
 #: run` of the letter scenario at 3000 steps, 2 runs and 1 particle took 4.2 s for its
 #: 3 x 3000 chunk-steps (0.46 ms each) on the 2-core development machine.
 STEP_SECONDS = 5e-4
+#: Seconds of each rollout whatever its size (setting up the filter and its streams, the
+#: smoother and the bound after the steps): ``benchmarks/estimate_calibration.py`` measured
+#: 0.2 to 6.7 s for the 3 rollouts of the nominal, random and Taylor runs of the shipped
+#: scenarios at 2 runs and 50 particles (median about 3 s, on a loaded 2-core machine).
+ROLLOUT_SECONDS = 0.7
 
 
 def estimate_rollouts(
@@ -257,6 +263,7 @@ def estimate_study(
         )
     memory = base.memory + workers * max(extra_bytes, search)
     label = what if not phrases else f"{what} ({'; '.join(phrases)})"
+    seconds += int(rollouts) * ROLLOUT_SECONDS
     return Estimate(memory, base.particle_steps, label, base.step_seconds + seconds)
 
 
