@@ -154,3 +154,20 @@ def test_least_violation_candidates_are_counted():
         pairs = m * (m - 1) // 2
         triples = m * (m - 1) * (m - 2) // 6
         assert estimate.least_violation_candidates(m) == 4 + 4 * pairs + triples
+
+
+@pytest.mark.parametrize(("command", "suffix"), [("map", ".png"), ("animate", ".gif")])
+def test_a_too_long_output_name_is_refused_before_computing(
+    command, suffix, tmp_path, capsys, traps
+):
+    # was: refused after computing, naming the hidden temporary file (issue 24)
+    name = "m" * (250 - len(suffix)) + suffix
+    assert main([command, "letter", "--out", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the file name is too long" in err, err
+    assert ".tmp" not in err
+    assert not list(tmp_path.iterdir())
+    ok = "m" * 100 + suffix  # a name that fits, temporary included, is not refused by the check
+    from locsec.output.maps import check_output_file
+
+    assert check_output_file(tmp_path / ok, (suffix,)).name == ok

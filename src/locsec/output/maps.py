@@ -176,6 +176,18 @@ def check_output_file(
         os.rmdir(tempfile.mkdtemp(prefix=".locsec-probe-", dir=base))
     except OSError as exc:
         raise LocsecError(f"{where}: cannot write in {base}: {exc.strerror or exc}") from None
+    # locsec.store.atomic_path writes ".<name>.<32 hex>.tmp<suffix>" beside the file first:
+    # a name too long for it fails now, naming the file, not after computing.
+    try:
+        name_max = int(os.pathconf(base, "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        name_max = 255
+    extra = len(os.fsencode(f"..{'0' * 32}.tmp{path.suffix}"))
+    if len(os.fsencode(path.name)) + extra > name_max:
+        raise LocsecError(
+            f"{where}: the file name is too long ({len(os.fsencode(path.name))} bytes; at most "
+            f"{name_max - extra} in {base}, which also holds the temporary file written first)"
+        )
     return path
 
 
