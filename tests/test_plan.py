@@ -99,7 +99,7 @@ DOTTED = {
 
 
 def test_plan_run_applies_the_overrides_builds_every_controller_and_estimates():
-    from locsec.studies.estimate import estimate_rollouts
+    from locsec.studies.estimate import ROLLOUT_SECONDS, estimate_rollouts
     from locsec.studies.plan import plan_run
 
     letter = config.letter_scenario()
@@ -110,7 +110,11 @@ def test_plan_run_applies_the_overrides_builds_every_controller_and_estimates():
     assert [c.settings.alpha for c in plan.controllers.values()] == [alpha, 1.0, 2.0]
     assert plan.total_runs == (2 + 3) * 3  # nominal, random and three alphas, 3 runs each
     nodes = len(letter.network.nodes)
-    assert plan.estimate == estimate_rollouts(5, 3, letter.steps, 40, nodes, what="run letter")
+    base = estimate_rollouts(5, 3, letter.steps, 40, nodes, what="run letter")
+    # the rollouts' memory and work, and a fixed time per rollout (Taylor adds nothing more)
+    assert (plan.estimate.memory, plan.estimate.what) == (base.memory, base.what)
+    assert plan.estimate.particle_steps == base.particle_steps
+    assert plan.estimate.step_seconds == pytest.approx(base.step_seconds + 5 * ROLLOUT_SECONDS)
 
 
 def test_a_plan_runs_the_experiment_the_direct_call_runs():
