@@ -22,6 +22,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: IPOPT's return status when CasADi caught an exception inside the solve: the only one a
+#: solve of these symbolic problems (no Python callbacks) can raise is a KeyboardInterrupt.
+_INTERRUPTED = frozenset({"NonIpopt_Exception_Thrown", "User_Requested_Stop"})
 
 
 def casadi_module():
@@ -262,6 +265,10 @@ def solve_ipopt(
             if constraints:
                 kwargs |= {"lbg": -ca.inf, "ubg": 0.0}
             sol = solver(**kwargs)
+            if solver.stats()["return_status"] in _INTERRUPTED:
+                # CasADi catches a KeyboardInterrupt raised inside IPOPT (Ctrl-C, SIGTERM) and
+                # returns as if the solve had failed: raise it again, or the run goes on.
+                raise KeyboardInterrupt
             f = float(sol["f"])
             if f < best_value[r]:
                 best_value[r] = f
