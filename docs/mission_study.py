@@ -300,8 +300,8 @@ def _claims(data: dict[str, Any], nominal: dict[str, Any]) -> list[str]:
             f"Σ‖δ‖² {min(r['effort'] for r in budgeted):.0f}–"
             f"{max(r['effort'] for r in budgeted):.0f} against "
             f"{min(r['effort'] for r in plain):.0f}–{max(r['effort'] for r in plain):.0f} "
-            "for the alpha rows without a budget; per-run deviation is the issue's measure of "
-            "what a policy spends."
+            "for the alpha rows without a budget: at the same per-run deviation they move the "
+            "agent more often and harder."
         )
     alphas = [
         r

@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from locsec.errors import LocsecError, ValidationError
@@ -309,7 +310,8 @@ def test_compare_other_controllers_ignore_the_scenarios_options():
         timed = experiments.COMPARE_COLUMNS.index("decision_us")  # a measured time
         rows[name] = [r[:timed] + r[timed + 1 :] for r in cmp.rows() if r[0] == "exact"]
         assert cmp.label("exact", None) == "exact"
-    assert rows["horizon"] == rows["taylor"]  # "exact" ran with its defaults both times
+    # "exact" ran with its defaults both times (NaN-aware: arrival is NaN without a mission)
+    np.testing.assert_equal(rows["horizon"], rows["taylor"])
 
 
 # -- D: messages --------------------------------------------------------------------------------
