@@ -183,7 +183,6 @@ def compare_command(args: argparse.Namespace) -> int:
     made = origin("compare", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
-    from locsec import studies as experiments
     from locsec.control.registry import CONTROLLERS
     from locsec.output import report
     from locsec.studies.plan import plan_compare
@@ -224,24 +223,56 @@ def compare_command(args: argparse.Namespace) -> int:
         )
     runs = plan.scenario.monte_carlo.runs
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
-    print(
-        f"  {'controller':24s} {'alpha':>6s} {'adversary':>9s} {'rmse_T':>7s} {'rmse':>6s} "
-        f"{'sum_det_j':>9s} {'chi':>7s} {'effort':>7s} {'us':>8s} {'offset_T':>8s}"
-    )
+    print_compare_summary(cmp, written)
+    warn(cmp.warnings())
+    return 0
+
+
+#: At most this many settings are listed on the console (the rest: compare.csv).
+SUMMARY_SETTINGS = 30
+
+
+def print_compare_summary(cmp: Any, written: list[Path]) -> None:
+    """A short console summary of a comparison (at most about 40 lines): one line per setting
+    and adversary, at the row with the largest final RMSE, with its per-run deviation and end
+    offset (what that secrecy cost); every row is in ``compare.csv``."""
+    from locsec import studies as experiments
+    from locsec.sim.metrics import FINAL_OFFSET_WARNING
+
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for row in cmp.rows():
         c = dict(zip(experiments.COMPARE_COLUMNS, row, strict=True))
         label = cmp.label(c["controller"], c["horizon"], c["d_max"], c["objective"] or "det_j")
-        alpha = "" if c["alpha"] is None else f"{c['alpha']:g}"
+        groups.setdefault((label, c["adversary"]), []).append(c)
+    mission = math.isfinite(cmp.scenario.mission.arrive_within)
+    print(
+        f"  {'setting':26s} {'adversary':>9s} {'alphas':>9s} {'at alpha':>8s} {'rmse_T':>7s} "
+        f"{'x nom':>6s} {'dev/run':>7s} {'offset_T':>8s}" + (f" {'arrived':>7s}" if mission else "")
+    )
+    nominal = {a: g[0]["final_rmse"] for (label, a), g in groups.items() if label == "nominal"}
+    for k, ((label, adversary), rows) in enumerate(groups.items()):
+        if k == SUMMARY_SETTINGS:
+            print(f"  ... {len(groups) - k} more settings: every row is in compare.csv")
+            break
+        top = max(rows, key=lambda c: c["final_rmse"])
+        alphas = [c["alpha"] for c in rows if c["alpha"] is not None]
+        span = f"{min(alphas):g}-{max(alphas):g}" if len(alphas) > 1 else ""
+        at = "" if top["alpha"] is None else f"{top['alpha']:g}"
+        base = nominal.get(adversary)
+        ratio = f"{top['final_rmse'] / base:6.2f}" if base else f"{'':6s}"
+        arrived = f" {top['arrived']:7.0%}" if mission else ""
         print(
-            f"  {label:24s} {alpha:>6s} {c['adversary']:>9s} {c['final_rmse']:7.3f} "
-            f"{c['mean_rmse']:6.3f} {c['sum_det_j']:9.3f} {c['chi']:7.2f} "
-            f"{c['effort']:7.2f} {c['decision_us']:8.1f} {c['final_offset']:8.2f}"
+            f"  {label[:26]:26s} {adversary:>9s} {span:>9s} {at:>8s} {top['final_rmse']:7.3f} "
+            f"{ratio} {top['deviation']:7.2f} {top['final_offset']:8.2f}{arrived}"
         )
-    print(f"  wrote {len(written)} files to {Path(written[0]).parent}")
-    for note in cmp.notes():
-        print(f"  note: {note}")
-    warn(cmp.warnings())
-    return 0
+    print(f"  wrote {len(written)} files to {Path(written[0]).parent} (every row: compare.csv)")
+    notes = cmp.notes()
+    if notes:
+        print(
+            f"  note: without a mission radius, {len(notes)} setting(s) end over "
+            f"{FINAL_OFFSET_WARNING:.0%} of the nominal path from its end at some alpha (see "
+            "final_offset in compare.csv; [mission] arrive_within requires arrival)"
+        )
 
 
 def sweep_command(args: argparse.Namespace) -> int:
