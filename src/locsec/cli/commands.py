@@ -16,6 +16,7 @@ from locsec.cli.common import (
     progress_bar,
     safe_name,
     warn,
+    writing,
 )
 from locsec.cli.signals import Signals, say
 
@@ -125,14 +126,15 @@ def reproduce_command(args: argparse.Namespace) -> int:
             exp = plan.run(progress=bar.update)
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
-        written = report.write_experiment(
-            exp,
-            args.out,
-            figures=not args.no_figures,
-            format=args.format,
-            origin=made,
-            force=args.force,
-        )
+        with writing(not args.no_progress, "reproduce", not args.no_figures):
+            written = report.write_experiment(
+                exp,
+                args.out,
+                figures=not args.no_figures,
+                format=args.format,
+                origin=made,
+                force=args.force,
+            )
     report_experiment(exp, written)
     return 0
 
@@ -160,15 +162,16 @@ def run_command(args: argparse.Namespace) -> int:
             exp = plan.run(progress=bar.update)
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
-        written = report.write_experiment(
-            exp,
-            out,
-            figures=not args.no_figures,
-            format=args.format,
-            origin=made,
-            force=args.force,
-            names="run",  # figures named for what they show; reproduce keeps the letter's
-        )
+        with writing(not args.no_progress, scenario.name, not args.no_figures):
+            written = report.write_experiment(
+                exp,
+                out,
+                figures=not args.no_figures,
+                format=args.format,
+                origin=made,
+                force=args.force,
+                names="run",  # figures named for what they show; reproduce keeps the letter's
+            )
     report_experiment(exp, written)
     return 0
 
@@ -218,9 +221,11 @@ def compare_command(args: argparse.Namespace) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "compare") as bar:
             cmp = plan.run(progress=bar.update)
-        written = report.write_comparison(
-            cmp, out, figures=not args.no_figures, format=args.format, origin=made, force=args.force
-        )
+        with writing(not args.no_progress, "compare", not args.no_figures):
+            written = report.write_comparison(
+                cmp, out, figures=not args.no_figures, format=args.format, origin=made,
+                force=args.force,
+            )  # fmt: skip
     runs = plan.scenario.monte_carlo.runs
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")
     print_compare_summary(cmp, written)

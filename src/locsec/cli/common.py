@@ -31,6 +31,25 @@ def progress_bar(total: int, enabled: bool, desc: str) -> Any:
     return tqdm(total=total, unit="run", desc=desc, disable=not enabled, leave=False)
 
 
+@contextmanager
+def writing(enabled: bool, desc: str, figures: bool) -> Iterator[None]:
+    """A status line on stderr while the results files (and figures) are written, after the
+    progress bar is gone, so that no command is silent for the seconds matplotlib takes; on a
+    terminal it is erased when done."""
+    enabled = enabled and sys.stderr is not None
+    if enabled:
+        what = "files and figures (PNG and PDF)" if figures else "files"
+        end = "\r" if sys.stderr.isatty() else "\n"
+        sys.stderr.write(f"{desc}: writing the results {what} ...{end}")
+        sys.stderr.flush()
+    try:
+        yield
+    finally:
+        if enabled and sys.stderr.isatty():
+            sys.stderr.write("\r\033[K")
+            sys.stderr.flush()
+
+
 def warn(warnings: Sequence[str]) -> None:
     """Each warning on its own line of stderr (``locsec: warning: ...``)."""
     for text in warnings:
