@@ -384,15 +384,23 @@ def render_compare(data: dict[str, Any]) -> str:
         or (r["controller"] in ("exact", "expected") and r["alpha"] in (1.0, 5.0))
         or (r["controller"] == "horizon" and r["d_max"] == float("inf") and r["alpha"] == 1.0)
     ]
+    # Rows with the per-run effort: dominance is at no larger per-run deviation (and no lower
+    # arrival), pareto_dominance's rule; older rows only had the letter's chi.
+    per_run = all("deviation" in r for r in data["rows"])
+    effort, key = ("per-run deviation", "deviation") if per_run else ("χ", "chi")
+    short = "dev" if per_run else "χ"
     lines = [
         f"`locsec compare` at its defaults ({data['runs']} runs, {data['particles']} particles, "
         f"{data['wall_seconds'] / 60:.0f} min on 2 cores); the full table is "
         "`docs/compare-letter.csv`. **Bold**: the best row dominating "
-        "a taylor row (lower Σ det J at no larger χ)."
+        f"a taylor row (lower Σ det J at no larger {effort}"
         + (
-            ""
-            if all("deviation" in r for r in data["rows"])
-            else " These rows predate the per-run effort: χ is the letter's distance between "
+            ", each run paired with its nominal twin; χ, the letter's distance between mean "
+            "paths, is shown beside it). No mission is required here: see each row's final "
+            "offset, and the README's mission table for secrecy that keeps the mission, beside "
+            "the bound."
+            if per_run
+            else "). These rows predate the per-run effort: χ is the letter's distance between "
             "*mean* paths, not what each run spends, no mission is required (see each row's final "
             "offset), and no bound is drawn, so the dominance below is the letter's view only; "
             "secrecy at the same per-run effort, keeping the mission and beside the bound, is the "
@@ -401,8 +409,10 @@ def render_compare(data: dict[str, Any]) -> str:
         ),
         "",
         "| controller | α | final RMSE ± SE (m) | final PCRB (m) | Σ mean det J | χ (m) | "
-        "final offset (m) | effort mean / median / p90 | converged | µs / decision / agent |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        + ("deviation per run (m) | " if per_run else "")
+        + "final offset (m) | effort mean / median / p90 | converged | µs / decision / agent |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        + (" --- |" if per_run else ""),
     ]
     for r in keep:
         mark = "**" if (_label(r), r["alpha"]) in dominating else ""
@@ -413,7 +423,9 @@ def render_compare(data: dict[str, Any]) -> str:
         bound = f"{r['final_pcrb']:.3f}" if "final_pcrb" in r else "–"
         lines.append(
             f"| {_label(r)} | {alpha} | {rmse} | {bound} | {mark}{r['sum_det_j']:.3f}{mark} | "
-            f"{mark}{r['chi']:.2f}{mark} | {r['final_offset']:.2f} | {r['effort']:.2f} / "
+            + (f"{r['chi']:.2f} | {mark}{r['deviation']:.2f}{mark} | " if per_run else "")
+            + ("" if per_run else f"{mark}{r['chi']:.2f}{mark} | ")
+            + f"{r['final_offset']:.2f} | {r['effort']:.2f} / "
             f"{r['effort_median']:.2f} / {r['effort_p90']:.2f} | "
             f"{r['converged_fraction']:.3f} | {r['decision_us']:.1f} |"
         )
@@ -433,8 +445,9 @@ def render_compare(data: dict[str, Any]) -> str:
         + (f"; not dominated: {', '.join(missing)}" if missing else "")
         + ". The best dominating row for each ("
         + "; ".join(
-            f"{k} ({v['sum_det_j']:.2f}, χ {v['chi']:.2f}) by {_label(v['best'])} "
-            f"α={v['best']['alpha']:g} ({v['best']['sum_det_j']:.2f}, χ {v['best']['chi']:.2f})"
+            f"{k} ({v['sum_det_j']:.2f}, {short} {v[key]:.2f}) by {_label(v['best'])} "
+            f"α={v['best']['alpha']:g} ({v['best']['sum_det_j']:.2f}, {short} "
+            f"{v['best'][key]:.2f})"
             for k, v in data["pareto"].items()
             if v["best"]
         )
@@ -445,14 +458,14 @@ def render_compare(data: dict[str, Any]) -> str:
         lines.append(
             f"- **Real error ({adversary} adversary):** for {len(beaten)} of the "
             f"{len(frontier)} taylor rows another setting leaves the adversary a larger final "
-            "RMSE at no larger χ (the final RMSE's standard error is about 0.035-0.05 m: small "
-            "differences are noise)"
+            f"RMSE at no larger {effort} (the final RMSE's standard error is about 0.035-0.05 "
+            "m: small differences are noise)"
             + (
                 "; the largest for each: "
                 + "; ".join(
-                    f"{k} ({v['final_rmse']:.3f} m, χ {v['chi']:.2f}) by {_label(v['best'])} "
-                    f"α={v['best']['alpha']:g} ({v['best']['final_rmse']:.3f} m, "
-                    f"χ {v['best']['chi']:.2f})"
+                    f"{k} ({v['final_rmse']:.3f} m, {short} {v[key]:.2f}) by "
+                    f"{_label(v['best'])} α={v['best']['alpha']:g} "
+                    f"({v['best']['final_rmse']:.3f} m, {short} {v['best'][key]:.2f})"
                     for k, v in frontier.items()
                     if v["best"]
                 )
