@@ -5,7 +5,6 @@ generated from the code."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import re
 import subprocess
 import sys
@@ -13,24 +12,13 @@ from pathlib import Path
 
 import pytest
 
+from test_settings import docs_tables  # docs/docs_tables.py, loaded once there
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 REFERENCE = ROOT / "docs" / "reference.md"
 EXAMPLE = ROOT / "examples" / "api_example.py"
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?")
-
-
-def _load_docs_tables():
-    """docs/docs_tables.py, the reference's table tool (docs tooling, not in the package)."""
-    path = Path(__file__).resolve().parents[1] / "docs" / "docs_tables.py"
-    spec = importlib.util.spec_from_file_location("docs_tables", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-docs_tables = _load_docs_tables()
 
 
 def _section(title: str, path: Path = README) -> str:
