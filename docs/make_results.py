@@ -4,7 +4,7 @@
 defaults (all three without arguments), stores their numbers in ``docs/results/*.json`` and
 rewrites the README's blocks between ``<!-- results:NAME:begin -->`` and
 ``<!-- results:NAME:end -->`` from those files. ``--render-only`` rewrites the README from the
-stored JSON without running anything; ``tests/test_readme_results.py`` checks that the README
+stored JSON without running anything; ``tests/project/test_readme_results.py`` checks that the README
 equals that rendering, so no number in these blocks is typed by hand.
 
 - ``mission``: secrecy that keeps the mission (``[mission] arrive_within = 1``): per-run

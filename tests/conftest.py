@@ -2,10 +2,29 @@
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from locsec.config.scenario import letter_scenario
+
+#: The repository's root (the tests live in tests/<layer>/, one folder per package layer).
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _load_docs_tables():
+    """docs/docs_tables.py, the reference's table tool (docs tooling, not in the package)."""
+    spec = importlib.util.spec_from_file_location("docs_tables", ROOT / "docs" / "docs_tables.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+#: docs/docs_tables.py, loaded once for the tests that check the reference's tables.
+docs_tables = _load_docs_tables()
 
 #: Section IV of the letter.
 LETTER_NODES = np.array([[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]])

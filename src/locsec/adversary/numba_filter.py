@@ -14,7 +14,7 @@ both paths use the same numbers. The source ``src`` of a kernel is either
 - a ``Generator`` (any other bit generator): numba's ``Generator.standard_normal`` and
   ``random``, which call it number by number.
 
-Both give NumPy's streams bit for bit (``tests/test_kernels.py``).
+Both give NumPy's streams bit for bit (``tests/adversary/test_kernels.py``).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ until it writes the file (its GIF writer compares each frame with the previous o
 identical frames' durations before writing): a 20 000-step film held gigabytes. The stream here
 makes the same decisions one frame late: it keeps only the last frame written (to take the
 difference with) and the one waiting for its duration, so memory does not grow with the frames,
-and it writes the same bytes as Pillow's writer (``tests/test_animation_stream.py`` compares
+and it writes the same bytes as Pillow's writer (``tests/output/test_animation_stream.py`` compares
 them). It uses the frame-level helpers of Pillow's ``GifImagePlugin`` (the same ones its
 ``save_all`` calls) in the order that function does.
 """

@@ -1,0 +1,294 @@
+"""A file with several independent mistakes is answered with every one of them, in one message,
+and with nothing else (issue 24, item 2): every stage of the checks runs, a later stage skipping
+only the fields an earlier one could not read (:mod:`locsec.config.stages`)."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from locsec.config.scenario import parse_scenario_data
+from locsec.config.stages import overlaps
+from locsec.errors import ValidationError
+
+ROOT = Path(__file__).resolve().parents[2]
+BASES = {
+    "letter": tomllib.loads((ROOT / "src/locsec/scenarios/letter.toml").read_text()),
+    "mixed": tomllib.loads((ROOT / "scenarios/mixed.toml").read_text()),  # a node table
+}
+
+
+@dataclass(frozen=True)
+class Mistake:
+    """One mistake: the fields it sets, the fields the message must name, and the other fields
+    whose values it relies on (a mistake is independent of another that sets none of them)."""
+
+    updates: dict
+    names: tuple[str, ...]
+    reads: tuple[str, ...] = field(default=())
+
+    @property
+    def touches(self) -> tuple[str, ...]:
+        return (*self.updates, *self.reads)
+
+
+def _zone(center, radius=1.0):
+    return [{"center": center, "radius": radius}]
+
+
+_Q_NOT_PSD = [[1e-4, 1.0, 0, 0], [1.0, 1e-4, 0, 0], [0, 0, 1e-4, 0], [0, 0, 0, 1e-4]]
+
+#: Mistakes valid in either base (every table but [network]).
+COMMON = [
+    # the top level
+    Mistake({"steps": 0}, ("steps",)),
+    Mistake({"start": [0.0, 0.0, 0.0]}, ("start",)),
+    Mistake({"name": 3}, ("name",)),
+    Mistake({"bogus": 1}, ("bogus",)),
+    Mistake({"steps": 5}, ("nominal.schedule[1].start",), ("nominal.schedule",)),  # beyond T
+    # [dynamics]
+    Mistake({"dynamics.dt": 0.0}, ("dynamics.dt",)),
+    Mistake({"dynamics.q": -1e-4}, ("dynamics.q",)),
+    Mistake({"dynamics.q": _Q_NOT_PSD}, ("dynamics.q",)),
+    Mistake({"dynamics.wheelbase": 1.0}, ("dynamics.wheelbase",), ("dynamics.kind",)),
+    # [nominal]
+    Mistake(
+        {"nominal.schedule": [{"start": 1, "u": [0.5, 0.5]}]},
+        ("nominal.schedule[0].start",),
+        ("steps",),
+    ),
+    Mistake({"nominal.gain": 0.5}, ("nominal.gain",), ("nominal.kind",)),
+    Mistake({"nominal.kind": "bogus"}, ("nominal.kind",), ("nominal", "dynamics.kind")),
+    Mistake(  # a misspelt kind: its waypoint settings are not called unread by the schedule
+        {
+            "nominal.kind": "waypoint",
+            "nominal.waypoints": [[10.0, 10.0]],
+            "nominal.arrive_by": [8],
+            "nominal.gain": 0.5,
+        },
+        ("nominal.kind",),
+        ("nominal", "dynamics.kind", "steps"),
+    ),
+    # [adversary]
+    Mistake({"adversary.particles": 0}, ("adversary.particles",)),
+    Mistake({"adversary.prior_std": [-1.0, 1.0, 0.1, 0.1]}, ("adversary.prior_std[0]",)),
+    Mistake({"adversary.filter": "kalman"}, ("adversary.filter",)),
+    Mistake(
+        {"adversary.roughening": 0.1, "adversary.ess_threshold": 0.0}, ("adversary.roughening",)
+    ),
+    # [controller]
+    Mistake({"controller.alpha": -1.0}, ("controller.alpha",)),
+    Mistake({"controller.d_max": -1.0}, ("controller.d_max",)),
+    Mistake({"controller.options.bogus": 1}, ("controller.options.bogus",), ("controller.name",)),
+    Mistake({"controller.options.horizon": 0}, ("controller.options.horizon",)),
+    Mistake({"controller.worst_power": 2.0}, ("controller.worst_power",), ("controller.nodes",)),
+    Mistake({"controller.name": "bogus"}, ("controller.name",), ("controller",)),
+    Mistake(  # a misspelt name: its options are not called unknown to the default taylor
+        {"controller.name": "horizn", "controller.options.horizon": 5},
+        ("controller.name",),
+        ("controller",),
+    ),
+    # [random]
+    Mistake({"random.variance": [-1.0, 0.01]}, ("random.variance[0]",)),
+    Mistake({"random.mean": [1e7, 0.0]}, ("random.mean[0]",)),
+    # [monte_carlo]
+    Mistake({"monte_carlo.runs": 0}, ("monte_carlo.runs",)),
+    Mistake({"monte_carlo.seed": -1}, ("monte_carlo.seed",)),
+    # [safety]
+    Mistake({"safety.margin": 0.5}, ("safety.margin",), ("safety.keep_out",)),
+    Mistake({"safety.speed_max": -1.0}, ("safety.speed_max",)),
+    Mistake({"safety.sides": 2}, ("safety.sides",)),
+    Mistake({"safety.keep_out": [{"center": [50.0, 50.0]}]}, ("safety.keep_out[0].radius",)),
+    Mistake(  # a zone that cannot be read: its margin is not called unread
+        {"safety.keep_out": [{"center": [50.0, 50.0]}], "safety.margin": 0.5},
+        ("safety.keep_out[0].radius",),
+    ),
+    Mistake(  # a start inside a zone
+        {"safety.keep_out": _zone([0.0, 0.0])}, ("start",), ("start", "safety", "dynamics")
+    ),
+    # [mission]
+    Mistake({"mission.arrive_within": 0.0}, ("mission.arrive_within",)),
+    Mistake({"mission.goal": [1.0, 1.0]}, ("mission.goal",), ("mission.arrive_within",)),
+    Mistake(  # an arrival radius that cannot be read: its goal is not called unread
+        {"mission.arrive_within": 0.0, "mission.goal": [1.0, 1.0]}, ("mission.arrive_within",)
+    ),
+    Mistake(  # a misspelt robot: its mismatched adversary is not called unread
+        {
+            "dynamics.kind": "unicyle",
+            "adversary.motion": "double_integrator",
+            "adversary.input_knowledge": "none",
+            "adversary.filter": "bootstrap",
+        },
+        ("dynamics.kind",),
+        ("dynamics", "nominal", "adversary", "start", "controller", "safety"),
+    ),
+]
+
+#: The range form's [network] (the letter).
+RANGE = [
+    Mistake({"network.sigma": -1.0}, ("network.sigma",)),
+    Mistake({"network.nodes": [[5.0, 3.0], [5.0, 3.0], [10.0, 10.0]]}, ("network.nodes[1]",)),
+    Mistake({"network.rii": -1.0}, ("network.rii",)),
+    Mistake({"network.position_std": -1.0}, ("network.position_std",)),
+    Mistake({"network.bogus": 1}, ("network.bogus",)),
+    Mistake(  # node planning without uncertain nodes
+        {"controller.nodes": "expected"},
+        ("controller.nodes",),
+        ("network", "controller.worst_power", "controller.node_draws"),
+    ),
+]
+
+#: A node table's [network] (mixed.toml: range, bearing, RSS and a TDOA group of 3, 4).
+TABLE = [
+    Mistake({"network.node[0].sigma": 0.0}, ("network.node[0].sigma",)),
+    Mistake({"network.node[0].d0": 1e7}, ("network.node[0].d0",)),
+    Mistake({"network.node[0].exponent": 9.0}, ("network.node[0].exponent",), ("network.node[0]",)),
+    Mistake({"network.node[1].sigma": 2.0}, ("network.node[1].sigma",), ("network.node[1].kind",)),
+    Mistake({"network.node[1].d0": 2.0}, ("network.node[1].d0",), ("network.node[1].kind",)),
+    Mistake({"network.node[2].sigma_db": -1.0}, ("network.node[2].sigma_db",)),
+    Mistake({"network.node[2].p0_dbm": 1e4}, ("network.node[2].p0_dbm",)),
+    Mistake(
+        {"network.node[2].position": [5.0, 3.0]},
+        ("network.node[2].position",),
+        ("network.node[0].position",),
+    ),
+    Mistake(  # the TDOA group's reference moved to a bearing node: both members named
+        {"network.node[3].reference": 1, "network.node[4].reference": 1},
+        ("network.node[3].reference", "network.node[4].reference"),
+        ("network.node[1].kind", "network.node[3]", "network.node[4]"),
+    ),
+    Mistake({"network.sigma": 1.0}, ("network.sigma",)),
+    Mistake(  # candidates and a std on one node (and nothing about uncertain nodes besides)
+        {"network.node[1].candidates": [[5.0, 11.0]], "network.node[1].position_std": 0.5},
+        ("network.node[1].candidates",),
+    ),
+]
+
+CATALOGUE = {"letter": COMMON + RANGE, "mixed": COMMON + TABLE}
+
+
+def _apply(data: dict, updates: dict) -> None:
+    for path, value in updates.items():
+        node = data
+        *parents, leaf = path.split(".")
+        for part in parents:
+            if "[" in part:
+                name, index = part[:-1].split("[")
+                node = node[name][int(index)]
+            else:
+                node = node.setdefault(part, {})
+        node[leaf] = value
+
+
+def _named(base: str, mistakes: list[Mistake]) -> list[str]:
+    data = copy.deepcopy(BASES[base])
+    for mistake in mistakes:
+        _apply(data, mistake.updates)
+    with pytest.raises(ValidationError) as info:
+        parse_scenario_data(data)
+    return [p.field for p in info.value.problems]
+
+
+def _independent(mistakes: list[Mistake]) -> bool:
+    return all(
+        not any(overlaps(a, b) for a in m.touches for b in n.touches)
+        for i, m in enumerate(mistakes)
+        for n in mistakes[i + 1 :]
+    )
+
+
+def test_the_bases_are_valid():
+    for data in BASES.values():
+        parse_scenario_data(copy.deepcopy(data))
+
+
+@pytest.mark.parametrize(
+    ("base", "mistake"),
+    [(base, m) for base, ms in CATALOGUE.items() for m in ms],
+    ids=lambda x: x if isinstance(x, str) else ",".join(x.updates),
+)
+def test_each_mistake_alone_is_refused_naming_its_fields(base, mistake):
+    assert sorted(_named(base, [mistake])) == sorted(mistake.names)
+
+
+@st.composite
+def _mistakes(draw):
+    base = draw(st.sampled_from(sorted(CATALOGUE)))
+    k = draw(st.integers(2, 5))
+    chosen: list[Mistake] = []
+    for m in draw(st.permutations(CATALOGUE[base])):
+        if len(chosen) == k:
+            break
+        if _independent([*chosen, m]):
+            chosen.append(m)
+    return base, chosen
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_mistakes())
+def test_k_independent_mistakes_are_all_named_and_nothing_else(case):
+    base, mistakes = case
+    named = _named(base, mistakes)
+    expected = {f for m in mistakes for f in m.names}
+    assert expected <= set(named), f"missing {expected - set(named)}"
+    assert set(named) <= expected, f"false extras {set(named) - expected}"
+
+
+def test_the_known_hidden_cases_are_named_together():
+    # The issue's cases: a bad alpha hid a negative q, a start in a zone, a schedule beyond
+    # the mission; a bad sigma hid an unknown controller option.
+    letter = {m.names[0]: m for m in CATALOGUE["letter"]}
+    cases = [
+        ["controller.alpha", "dynamics.q", "nominal.schedule[1].start"],
+        ["network.sigma", "controller.options.bogus"],
+        ["controller.alpha", "network.nodes[1]"],
+    ]
+    for fields in cases:
+        assert sorted(_named("letter", [letter[f] for f in fields])) == sorted(fields)
+
+
+def test_a_failed_uncertainty_is_not_called_known_nodes():
+    # Candidates on one node, which also has a std: the refusal of the pair, and no claim that
+    # "no node has position_std or candidates" for the node planning.
+    data = copy.deepcopy(BASES["mixed"])
+    _apply(
+        data,
+        {
+            "network.node[1].candidates": [[5.0, 11.0]],
+            "network.node[1].position_std": 0.5,
+            "controller.nodes": "expected",
+        },
+    )
+    with pytest.raises(ValidationError) as info:
+        parse_scenario_data(data)
+    assert [p.field for p in info.value.problems] == ["network.node[1].candidates"]
+
+
+@pytest.mark.parametrize(
+    ("updates", "message"),
+    [
+        # values echoed as the file wrote them, not as validated (4, not 4.0; -4, not a matrix)
+        ({"start": [4, 0, 0]}, "start = [4, 0, 0]: must have 4 entries"),
+        ({"dynamics.q": -4}, "dynamics.q = -4: has a negative variance"),
+        ({"network.nodes": [[5, 3], [5, 3], [10, 10]]}, "network.nodes[1] = [5, 3]: duplicates"),
+        # an empty node table is the table the user wrote
+        ({"network": {"node": []}}, "network.node = []: needs at least one node"),
+        # a list's least length is "at least"
+        (
+            {"network": {"node": [{"position": [1, 1], "sigma": 1.0, "candidates": []}]}},
+            "network.node[0].candidates = []: must have at least 1 entry",
+        ),
+    ],
+)
+def test_messages_say_what_the_file_wrote(updates, message):
+    data = copy.deepcopy(BASES["letter"])
+    _apply(data, updates)
+    with pytest.raises(ValidationError) as info:
+        parse_scenario_data(data)
+    assert str(info.value).startswith(message), str(info.value)

@@ -1,0 +1,172 @@
+"""Plans (locsec.studies.plan): a study's settings checked once, before anything runs, and the
+command validating each scenario it runs exactly once ("validate once, then trust")."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from locsec.cli import main
+from locsec.config import scenario as config
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = ["--no-progress", "--no-figures"]
+
+
+@pytest.fixture
+def validated(monkeypatch):
+    """The scenarios validated, in order (as their settings): :meth:`Scenario.check` runs once
+    per Scenario built from a file, the built-in letter or :meth:`Scenario.with_updates`."""
+    seen: list[str] = []
+    check = config.Scenario.check
+
+    def counted(self):
+        seen.append(repr(self.model_dump()))
+        return check(self)
+
+    monkeypatch.setattr(config.Scenario, "check", counted)
+    return seen
+
+
+def test_run_file_validates_its_scenario_once(tmp_path, validated):
+    file = ROOT / "scenarios" / "keep_out.toml"
+    assert main(["run", str(file), *SMALL, "--runs", "2", "--out", str(tmp_path / "a")]) == 0
+    # The file, then the file with --runs: two scenarios, each validated once.
+    assert len(validated) == 2 and validated[0] != validated[1]
+    validated.clear()
+    assert main(["run", str(file), *SMALL, "--out", str(tmp_path / "b")]) == 0
+    assert len(validated) == 1  # no override: the file's scenario is the one that runs
+
+
+def test_run_with_every_override_validates_once_each(tmp_path, validated):
+    argv = ["run", str(ROOT / "scenarios" / "letter.toml"), *SMALL, "--alphas", "1,2"]
+    argv += ["--runs", "2", "--seed", "3", "--particles", "50", "--kernel", "numpy"]
+    argv += ["--filter", "bootstrap", "--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    assert len(validated) == 2 and validated[0] != validated[1]
+
+
+def test_reproduce_validates_the_letter_once_and_its_overrides_once(tmp_path, validated):
+    argv = ["reproduce", "--runs", "2", "--particles", "20", *SMALL, "--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    assert len(validated) == 2 and validated[0] != validated[1]
+
+
+def _nan_in_det_j(monkeypatch):
+    """Every experiment the plan runs comes back with one NaN in the nominal det J."""
+    from locsec.studies import plan
+
+    real = plan.run_experiment
+
+    def broken(*args, **kwargs):
+        exp = real(*args, **kwargs)
+        exp.nominal.det_j[0, 1] = float("nan")
+        return exp
+
+    monkeypatch.setattr(plan, "run_experiment", broken)
+
+
+def test_a_non_finite_result_names_the_planned_scenarios_extreme_input(
+    tmp_path, monkeypatch, capsys
+):
+    from locsec.studies.plan import plan_run
+
+    _nan_in_det_j(monkeypatch)
+    file = ROOT / "scenarios" / "keep_out.toml"
+    argv = ["run", str(file), *SMALL, "--runs", "2", "--particles", "30"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    planned = plan_run(config.load_scenario(file), runs=2, particles=30).scenario
+    field, value = planned.extreme_field()
+    assert field is not None
+    assert err.count("\n") == 1 and err.startswith("locsec: error: ")
+    assert "a result left the range of floating-point numbers" in err
+    assert err.endswith(f"; the most extreme input is {field} = {value!r}\n")
+
+
+# -- the library: plan_run and plan_compare ---------------------------------------------------
+
+
+OVERRIDES = {"runs": 3, "seed": 7, "particles": 40, "kernel": "numpy", "filter": "bootstrap"}
+DOTTED = {
+    "monte_carlo.runs": 3,
+    "monte_carlo.seed": 7,
+    "adversary.particles": 40,
+    "adversary.kernel": "numpy",
+    "adversary.filter": "bootstrap",
+}
+
+
+def test_plan_run_applies_the_overrides_builds_every_controller_and_estimates():
+    from locsec.studies.estimate import ROLLOUT_SECONDS, estimate_rollouts
+    from locsec.studies.plan import plan_run
+
+    letter = config.letter_scenario()
+    plan = plan_run(letter, None, (1.0, 2.0), **OVERRIDES)
+    assert plan.scenario == letter.with_updates(DOTTED)
+    alpha = letter.controller.alpha
+    assert list(plan.controllers) == [alpha, 1.0, 2.0]
+    assert [c.settings.alpha for c in plan.controllers.values()] == [alpha, 1.0, 2.0]
+    assert plan.total_runs == (2 + 3) * 3  # nominal, random and three alphas, 3 runs each
+    nodes = len(letter.network.nodes)
+    base = estimate_rollouts(5, 3, letter.steps, 40, nodes, what="run letter")
+    # the rollouts' memory and work, and a fixed time per rollout (Taylor adds nothing more)
+    assert (plan.estimate.memory, plan.estimate.what) == (base.memory, base.what)
+    assert plan.estimate.particle_steps == base.particle_steps
+    assert plan.estimate.step_seconds == pytest.approx(base.step_seconds + 5 * ROLLOUT_SECONDS)
+
+
+def test_a_plan_runs_the_experiment_the_direct_call_runs():
+    from locsec.studies import run_experiment
+    from locsec.studies.plan import plan_run
+
+    letter = config.letter_scenario()
+    planned = plan_run(letter, None, (1.0, 2.0), **OVERRIDES).run()
+    direct = run_experiment(letter, None, (1.0, 2.0), **OVERRIDES)
+    assert planned.scenario == direct.scenario
+    assert planned.secrecy.keys() == direct.secrecy.keys()
+    for a in direct.secrecy:
+        assert (planned.secrecy[a].det_j == direct.secrecy[a].det_j).all()
+        assert (planned.secrecy[a].states == direct.secrecy[a].states).all()
+        assert (planned.secrecy[a].estimates == direct.secrecy[a].estimates).all()
+    assert (planned.nominal.states == direct.nominal.states).all()
+
+
+def test_plan_run_refuses_idle_alphas_and_work_over_the_memory_limit():
+    from locsec import memory
+    from locsec.errors import LocsecError, ValidationError
+    from locsec.studies.plan import plan_run
+
+    nominal = config.letter_scenario().with_updates({"controller.name": "nominal"})
+    with pytest.raises(ValidationError, match="has no effect") as info:
+        plan_run(nominal, None, (1.0,))
+    assert info.value.field == "--alphas"
+    plan_run(nominal)  # no alphas asked for: fine
+    memory.set_memory_limit(0.01)
+    try:
+        with pytest.raises(LocsecError, match="run letter needs about"):
+            plan_run(config.letter_scenario(), runs=2000)
+    finally:
+        memory.set_memory_limit(None)
+
+
+def test_plan_compare_resolves_the_defaults_and_refuses_idle_options():
+    from locsec.errors import ValidationError
+    from locsec.studies.compare import DEFAULT_HORIZONS
+    from locsec.studies.plan import plan_compare
+
+    letter = config.letter_scenario()
+    plan = plan_compare(letter, ["taylor"], [1.0, 2.0], runs=2)
+    assert plan.scenario == letter.with_updates({"monte_carlo.runs": 2})
+    assert plan.horizons == tuple(DEFAULT_HORIZONS)
+    assert plan.adversaries == (letter.adversary.input_knowledge,)
+    assert plan.objectives == ("det_j",)
+    assert plan.total_runs == (2 + 2) * 2  # nominal, random, taylor at two alphas
+    for given, field in (({"horizons": [3]}, "--horizons"), ({"posterior_alphas": [5.0]}, None)):
+        with pytest.raises(ValidationError, match="has no effect") as info:
+            plan_compare(letter, ["taylor"], [1.0], **given)
+        assert info.value.field == (field or "--posterior-alphas")
+    with pytest.raises(ValidationError, match="unknown controller") as info:
+        plan_compare(letter, ["taylor", "nope"], [1.0])
+    assert info.value.field == "--controllers[1]"
