@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from locsec.config.scenario import letter_scenario
+
+# One hypothesis profile for every property test: no per-example deadline (the machines are shared
+# and loaded, so a deadline is noise) and no "too slow" health check (each example runs NumPy
+# batches on purpose). The examples per test stay each test's own choice (max_examples).
+settings.register_profile("locsec", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "locsec"))
 
 #: The repository's root (the tests live in tests/<layer>/, one folder per package layer).
 ROOT = Path(__file__).resolve().parent.parent

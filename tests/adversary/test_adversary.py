@@ -130,7 +130,7 @@ def test_non_finite_likelihood_keeps_previous_weights(boot, letter_plant, rng):
     np.testing.assert_array_equal(new.log_weights, state.log_weights)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(st.integers(1, 40), st.integers(1, 5), st.floats(-300, 300), st.integers(0, 2**32 - 1))
 def test_weights_stay_normalised(n, runs, offset, seed):
     rng = np.random.default_rng(seed)

@@ -133,7 +133,7 @@ def _check_against_batch(seed, steps, kind):
     return err, eig / np.maximum(eig[..., -1:], 1e-300)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100)
 @given(
     st.integers(0, 2**32 - 1),
     st.integers(1, 6),

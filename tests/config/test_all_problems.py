@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from locsec.config.scenario import parse_scenario_data
@@ -230,7 +230,7 @@ def _mistakes(draw):
     return base, chosen
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100)
 @given(_mistakes())
 def test_k_independent_mistakes_are_all_named_and_nothing_else(case):
     base, mistakes = case

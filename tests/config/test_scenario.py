@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomli_w
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from locsec.config.scenario import Scenario, letter_scenario, load_scenario, parse_scenario
@@ -143,14 +143,14 @@ def scenarios(draw):
     return data
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60)
 @given(scenarios())
 def test_written_and_read_back_is_the_same(data):
     s = parse_scenario(tomli_w.dumps(data))
     assert parse_scenario(s.to_toml()) == s
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(st.binary(max_size=300))
 def test_fuzz_random_bytes(blob):
     try:
@@ -170,7 +170,7 @@ JUNK = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     st.sampled_from(sorted(k for k, v in LETTER_DATA.items() if isinstance(v, dict))),
     st.data(),

@@ -286,7 +286,7 @@ def test_bad_options(kwargs, field):
     assert err.value.field == field
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(
     arrays(np.float64, (3, 4), elements=st.floats(-1e3, 1e3)),
     st.floats(0, 1e4),

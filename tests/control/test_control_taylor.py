@@ -64,7 +64,7 @@ def test_extreme_alpha_stays_finite():
     assert np.all(np.isfinite(taylor_delta(LETTER_NODES[0], LETTER_NODES, 1e6)))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     arrays(np.float64, (2,), elements=st.floats(-1e6, 1e6)),
     st.floats(0, 1e6),

@@ -6,7 +6,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import LETTER_NODES
@@ -16,7 +16,7 @@ from locsec.core import fisher
 from locsec.errors import ValidationError
 from locsec.models.network import Network
 
-FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=25)
 
 #: Every checked (p, nodes, rii) function of locsec.core.fisher, with the name it gives ``p``.
 FUNCTIONS = {

@@ -185,7 +185,7 @@ def _clear(p, nodes, gap=1e-3):
     return np.min(np.linalg.norm(nodes - p, axis=1)) > gap
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(layouts, points, points, st.floats(0, 2 * np.pi))
 def test_invariant_to_translation_and_rotation(nodes, p, shift, angle):
     assume(_clear(p, nodes))
@@ -195,7 +195,7 @@ def test_invariant_to_translation_and_rotation(nodes, p, shift, angle):
     assert moved == pytest.approx(base, abs=1e-7 * max(1.0, len(nodes) ** 2))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(layouts, points, st.randoms(use_true_random=False))
 def test_invariant_to_node_order(nodes, p, random):
     assume(_clear(p, nodes))
@@ -205,7 +205,7 @@ def test_invariant_to_node_order(nodes, p, random):
     np.testing.assert_allclose(grad_det_fim(p, nodes[order]), grad_det_fim(p, nodes), atol=1e-9)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(layouts, points, st.floats(0.01, 100))
 def test_det_bounds_and_psd(nodes, p, lam):
     rii = np.full(len(nodes), lam)
@@ -248,7 +248,7 @@ def _rot(angle):
     return np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(layouts, points, points, st.floats(0, 2 * np.pi), st.data())
 def test_fim_and_gradient_rotate_with_the_frame(nodes, p, shift, angle, data):
     # J(R (p + s); R (q + s)) = R J(p; q) R^T and grad det J rotates with R, per-node RIIs
@@ -265,7 +265,7 @@ def test_fim_and_gradient_rotate_with_the_frame(nodes, p, shift, angle, data):
     np.testing.assert_allclose(g2, rot @ g, atol=1e-8 * gscale)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30)
 @given(layouts, points, st.randoms(use_true_random=False), st.data())
 def test_node_permutation_with_their_riis(nodes, p, random, data):
     assume(_clear(p, nodes))
@@ -281,7 +281,7 @@ def test_node_permutation_with_their_riis(nodes, p, random, data):
     )
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=50)
 @given(layouts, points, st.data())
 def test_det_between_zero_and_the_rii_bound_and_equal_to_eq3(nodes, p, data):
     # 0 <= det J <= (sum_j lambda_j)^2 / 4, and det J is eq. (3) with per-node RIIs,
@@ -300,7 +300,7 @@ def test_det_between_zero_and_the_rii_bound_and_equal_to_eq3(nodes, p, data):
     assert det == pytest.approx(eq3, rel=1e-9, abs=1e-9 * rii.sum() ** 2)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30)
 @given(layouts, points, st.floats(1e-3, 1e3))
 def test_scaling_the_plane(nodes, p, k):
     # Bearings do not change when the plane is scaled by k: det J is the same, its gradient

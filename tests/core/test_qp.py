@@ -300,7 +300,7 @@ def strictly(c, a, b, lo, hi):
 finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300)
 @given(
     c=st.tuples(finite, finite),
     rows=st.lists(st.tuples(finite, finite, finite), min_size=0, max_size=5),

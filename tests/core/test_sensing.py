@@ -340,7 +340,7 @@ def test_particle_log_likelihood_equals_general_form_and_dense_gaussian(kinds):
 coords = st.floats(-30, 30, allow_nan=False)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(
     seed=st.integers(0, 10**6),
     n=st.integers(2, 8),

@@ -206,7 +206,7 @@ def test_ensemble_derivatives_match_finite_differences(mode: str, kind: str) -> 
     np.testing.assert_allclose(h, h_fd, rtol=1e-4, atol=1e-6 * np.abs(h).max())
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25)
 @given(
     st.lists(st.floats(0.0, 50.0), min_size=4, max_size=4),
     st.floats(1.0, 64.0),

@@ -55,7 +55,7 @@ def test_entry_counts_count_runs_not_zones_and_the_band_includes_entries():
     assert got == {"runs": 5, "entries": 2, "in_band": 3, "min_clearance": -0.3}
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
     st.lists(
         st.lists(st.floats(-2, 2, allow_nan=False), min_size=2, max_size=2),
@@ -100,7 +100,7 @@ def test_smallest_safe_margin_on_a_grid():
         study.smallest_safe_margin([0.1], [1, 2])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(st.lists(st.integers(0, 3), min_size=1, max_size=8))
 def test_smallest_safe_margin_against_brute_force(counts):
     grid = [0.05 * k for k in range(len(counts))]
@@ -209,7 +209,7 @@ def test_trajectory_figure_draws_a_polygon_and_its_grown_outline():
     assert outline[0].get_linestyle() == "--"
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30)
 @given(st.integers(3, 9), st.floats(0.01, 2.0), st.integers(0, 10_000))
 def test_margin_outline_is_at_the_margin_and_closes_around(n, margin, seed):
     rng = np.random.default_rng(seed)
