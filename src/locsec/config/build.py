@@ -130,7 +130,8 @@ def mission(spec: MissionSpec, plant: Plant, initial: np.ndarray) -> Mission | N
     if correction is None:
         correction = float(np.linalg.norm(inputs, axis=-1).max(initial=0.0))
     with field_prefix("mission"):
-        return Mission(spec.arrive_within, tuple(goal), correction)
+        goal_x, goal_y = goal  # the nominal's end point or a validated [x, y]
+        return Mission(spec.arrive_within, (goal_x, goal_y), correction)
 
 
 def node_uncertainty(spec: NetworkSpec) -> NodeUncertainty | None:
@@ -187,7 +188,7 @@ def start(values: list[float]) -> np.ndarray:
 
 def adversary(
     spec: AdversarySpec, plant: Plant, initial: np.ndarray, particles: int | None = None
-) -> ParticleFilter:
+) -> ParticleFilter | RaoBlackwellisedFilter:
     """The adversary's particle filter of ``[adversary]`` (prior mean: ``initial``, the true
     start, unless given)."""
     mean = initial if spec.prior_mean is None else spec.prior_mean
@@ -249,7 +250,7 @@ def safety(spec: SafetySpec) -> Safety:
 
 def table_network(spec: NetworkSpec) -> Network:
     """The network of a node table ``[[network.node]]`` (fields named ``node[j].NAME``)."""
-    from locsec.core.sensing import KINDS
+    from locsec.core.sensing import KINDS, Range
 
     assert spec.node is not None
     if not spec.node:  # (not the range form's nodes: the user wrote the table)
@@ -310,9 +311,10 @@ def table_network(spec: NetworkSpec) -> Network:
         raise ValidationError.collect(problems)
     rii = spec.rii
     if rii == "max":
-        if not all(m.kind == "range" and m.exponent == 0.0 for m in models):
+        ranges = [m for m in models if isinstance(m, Range) and m.exponent == 0.0]
+        if len(ranges) != len(models):
             raise ValidationError("rii", rii, "applies to range nodes only (exponent 0)")
-        rii = float(max(1.0 / m.sigma**2 for m in models))
+        rii = float(max(1.0 / m.sigma**2 for m in ranges))
     try:
         return Network(nodes, rii=rii, sensors=models)
     except ValidationError as exc:

@@ -8,7 +8,7 @@ A number is strict (a boolean or a string is not a number; an integer is a float
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import BeforeValidator, Field
@@ -89,17 +89,23 @@ def bounded_integer(kind: str) -> Any:
             raise PydanticCustomError(
                 "integer_type", "must be an integer, not {kind}", {"kind": type_name(value)}
             )
-        if not bound.contains(value):
+        if not bound.contains(int(value)):  # (a numpy integer as an int: the same comparison)
             raise PydanticCustomError("value_error", f"must be an integer {bound.describe()}")
         return int(value)
 
     return Annotated[int, BeforeValidator(check)]
 
 
-Coord = bounded_number("coordinate")
-Input = bounded_number("input")
-Std = bounded_number("std")
-Step = bounded_integer("step")
+if TYPE_CHECKING:  # what a field holds (a type checker cannot evaluate the calls below)
+    Coord = float
+    Input = float
+    Std = float
+    Step = int
+else:
+    Coord = bounded_number("coordinate")
+    Input = bounded_number("input")
+    Std = bounded_number("std")
+    Step = bounded_integer("step")
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[Coord, Coord]
 

@@ -362,7 +362,7 @@ def nominal_problems(scenario: Scenario) -> list[ValidationError]:
 
 def arrive_by_problems(scenario: Scenario) -> list[ValidationError]:
     """Waypoint arrival steps beyond the mission's ``steps``."""
-    out = []
+    out: list[ValidationError] = []
     if scenario.nominal.kind == "schedule":
         return out
     for k, step in enumerate(scenario.nominal.arrive_by):

@@ -56,14 +56,14 @@ import os
 from collections.abc import Collection, Iterator, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pydantic
 import tomli_w
 from pydantic import BaseModel, Field
 
-from locsec.adversary import ParticleFilter
+from locsec.adversary import ParticleFilter, RaoBlackwellisedFilter
 from locsec.checks import require_positive_integer
 from locsec.config import build, rules
 from locsec.config.fields import bounded_number
@@ -149,10 +149,16 @@ class Scenario(SpecModel):
     :data:`locsec.config.settings.SETTINGS`, its tables in :mod:`locsec.config.schema`.
     """
 
-    name: declared("name")
-    description: declared("description")
-    steps: declared("steps")
-    start: declared("start")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        name: str = declared("name")
+        description: str = declared("description")
+        steps: int = declared("steps")
+        start: list[float] = declared("start")
+    else:
+        name: declared("name")
+        description: declared("description")
+        steps: declared("steps")
+        start: declared("start")
     network: NetworkSpec
     dynamics: DynamicsSpec = Field(default_factory=DynamicsSpec)
     nominal: NominalSpec = Field(default_factory=letter_nominal)
@@ -184,7 +190,9 @@ class Scenario(SpecModel):
         uncertainty = self.build_node_uncertainty()
         plant = Plant(
             network,
-            self.build_dynamics(),
+            # Plant.dynamics is typed as the double integrator its controllers assume; a wheeled
+            # robot passes through it (the filters and controllers check the kind they need).
+            self.build_dynamics(),  # type: ignore[arg-type]
             self.build_policy(),
             self.steps,
             None if safety.is_empty else safety,
@@ -210,7 +218,7 @@ class Scenario(SpecModel):
 
     def build_adversary(
         self, plant: Plant | None = None, particles: int | None = None
-    ) -> ParticleFilter:
+    ) -> ParticleFilter | RaoBlackwellisedFilter:
         """The adversary's particle filter (prior mean: the true start unless given)."""
         plant = plant or self.build_plant()
         return build.adversary(self.adversary, plant, self.build_start(), particles)

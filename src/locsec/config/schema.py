@@ -11,7 +11,7 @@ scenario is :class:`locsec.config.scenario.Scenario`.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import pydantic
@@ -33,6 +33,15 @@ from locsec.config.settings import declared
 from locsec.control.registry import CONTROLLERS, controller_factory
 from locsec.errors import ValidationError
 from locsec.models.safety import Polygon
+
+if TYPE_CHECKING:  # what the fields hold: a type checker cannot evaluate the calls below
+    _PositionStd = float
+    _Sigma = float
+    _Rii = float
+else:
+    _PositionStd = bounded_number("position_std")
+    _Sigma = bounded_number("sigma")
+    _Rii = bounded_number("rii")
 
 __all__ = [
     "NODE_PARAMETERS",
@@ -103,8 +112,8 @@ class NodeSpec(SpecModel):
     d0: FiniteNumber | None = None
     sigma_db: FiniteNumber | None = None
     p0_dbm: FiniteNumber | None = None
-    reference: bounded_integer("step") | None = None
-    position_std: bounded_number("position_std") | None = None
+    reference: Step | None = None
+    position_std: _PositionStd | None = None
     candidates: list[Vec2] | None = Field(default=None, min_length=1)
 
 
@@ -146,11 +155,9 @@ class NetworkSpec(SpecModel):
 
     node: list[NodeSpec] | None = None
     nodes: list[Vec2]
-    sigma: bounded_number("sigma") | list[bounded_number("sigma")] = 1.0
-    rii: bounded_number("rii") | list[bounded_number("rii")] | Literal["max"] | None = None
-    position_std: bounded_number("position_std") | list[bounded_number("position_std")] | None = (
-        None
-    )
+    sigma: _Sigma | list[_Sigma] = 1.0
+    rii: _Rii | list[_Rii] | Literal["max"] | None = None
+    position_std: _PositionStd | list[_PositionStd] | None = None
 
     @model_validator(mode="wrap")
     @classmethod
@@ -179,11 +186,18 @@ class DynamicsSpec(SpecModel):
     Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    kind: declared("dynamics.kind")
-    dt: declared("dynamics.dt")
-    q: declared("dynamics.q")
-    wheelbase: declared("dynamics.wheelbase")
-    max_steer: declared("dynamics.max_steer")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        kind: Literal["double_integrator", "unicycle", "bicycle"] = declared("dynamics.kind")
+        dt: float = declared("dynamics.dt")
+        q: float | list[float] | list[list[float]] = declared("dynamics.q")
+        wheelbase: float | None = declared("dynamics.wheelbase")
+        max_steer: float | None = declared("dynamics.max_steer")
+    else:
+        kind: declared("dynamics.kind")
+        dt: declared("dynamics.dt")
+        q: declared("dynamics.q")
+        wheelbase: declared("dynamics.wheelbase")
+        max_steer: declared("dynamics.max_steer")
 
     @field_validator("q")
     @classmethod
@@ -231,19 +245,33 @@ class NominalSpec(SpecModel):
         ``[nominal]`` table gets the letter's).
     """
 
-    kind: declared("nominal.kind")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        kind: Literal["schedule", "waypoints", "heading"] = declared("nominal.kind")
+    else:
+        kind: declared("nominal.kind")
     schedule: list[SegmentSpec] = Field(
         default_factory=lambda: [SegmentSpec(start=s, u=u) for s, u in LETTER_SCHEDULE]
     )
-    waypoints: declared("nominal.waypoints")
-    arrive_by: declared("nominal.arrive_by")
-    gain: declared("nominal.gain")
-    damping: declared("nominal.damping")
-    u_max: declared("nominal.u_max")
-    speed: declared("nominal.speed")
-    heading_gain: declared("nominal.heading_gain")
-    speed_gain: declared("nominal.speed_gain")
-    turn_max: declared("nominal.turn_max")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        waypoints: list[tuple[float, float]] = declared("nominal.waypoints")
+        arrive_by: list[int] = declared("nominal.arrive_by")
+        gain: float = declared("nominal.gain")
+        damping: float = declared("nominal.damping")
+        u_max: float = declared("nominal.u_max")
+        speed: float = declared("nominal.speed")
+        heading_gain: float = declared("nominal.heading_gain")
+        speed_gain: float = declared("nominal.speed_gain")
+        turn_max: float = declared("nominal.turn_max")
+    else:
+        waypoints: declared("nominal.waypoints")
+        arrive_by: declared("nominal.arrive_by")
+        gain: declared("nominal.gain")
+        damping: declared("nominal.damping")
+        u_max: declared("nominal.u_max")
+        speed: declared("nominal.speed")
+        heading_gain: declared("nominal.heading_gain")
+        speed_gain: declared("nominal.speed_gain")
+        turn_max: declared("nominal.turn_max")
 
 
 class AdversarySpec(SpecModel):
@@ -252,19 +280,38 @@ class AdversarySpec(SpecModel):
     Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    particles: declared("adversary.particles")
-    prior_mean: declared("adversary.prior_mean")
-    prior_std: declared("adversary.prior_std")
-    input_knowledge: declared("adversary.input_knowledge")
-    unknown_input_std: declared("adversary.unknown_input_std")
-    resampling: declared("adversary.resampling")
-    ess_threshold: declared("adversary.ess_threshold")
-    roughening: declared("adversary.roughening")
-    kernel: declared("adversary.kernel")
-    emulation: declared("adversary.emulation")
-    prior_center: declared("adversary.prior_center")
-    filter: declared("adversary.filter")
-    motion: declared("adversary.motion")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        particles: int = declared("adversary.particles")
+        prior_mean: list[float] | None = declared("adversary.prior_mean")
+        prior_std: list[float] = declared("adversary.prior_std")
+        input_knowledge: Literal["applied", "nominal", "none"] = declared(
+            "adversary.input_knowledge"
+        )
+        unknown_input_std: float = declared("adversary.unknown_input_std")
+        resampling: Literal["systematic", "multinomial", "residual"] = declared(
+            "adversary.resampling"
+        )
+        ess_threshold: float = declared("adversary.ess_threshold")
+        roughening: float = declared("adversary.roughening")
+        kernel: Literal["auto", "numpy", "numba"] = declared("adversary.kernel")
+        emulation: Literal["independent", "oracle"] = declared("adversary.emulation")
+        prior_center: Literal["drawn", "truth"] = declared("adversary.prior_center")
+        filter: Literal["bootstrap", "rbpf"] = declared("adversary.filter")
+        motion: Literal["true", "double_integrator"] = declared("adversary.motion")
+    else:
+        particles: declared("adversary.particles")
+        prior_mean: declared("adversary.prior_mean")
+        prior_std: declared("adversary.prior_std")
+        input_knowledge: declared("adversary.input_knowledge")
+        unknown_input_std: declared("adversary.unknown_input_std")
+        resampling: declared("adversary.resampling")
+        ess_threshold: declared("adversary.ess_threshold")
+        roughening: declared("adversary.roughening")
+        kernel: declared("adversary.kernel")
+        emulation: declared("adversary.emulation")
+        prior_center: declared("adversary.prior_center")
+        filter: declared("adversary.filter")
+        motion: declared("adversary.motion")
 
 
 class ControllerSpec(SpecModel):
@@ -283,13 +330,24 @@ class ControllerSpec(SpecModel):
     """
 
     name: str = "taylor"
-    alpha: declared("controller.alpha")
-    alpha_scale: declared("controller.alpha_scale")
-    d_max: declared("controller.d_max")
-    certainty_equivalent: declared("controller.certainty_equivalent")
-    nodes: declared("controller.nodes")
-    node_draws: declared("controller.node_draws")
-    worst_power: declared("controller.worst_power")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        alpha: float = declared("controller.alpha")
+        alpha_scale: Literal["absolute", "nominal"] = declared("controller.alpha_scale")
+        d_max: float = declared("controller.d_max")
+        certainty_equivalent: Literal["adversary", "own"] = declared(
+            "controller.certainty_equivalent"
+        )
+        nodes: Literal["nominal", "expected", "worst"] = declared("controller.nodes")
+        node_draws: int = declared("controller.node_draws")
+        worst_power: float = declared("controller.worst_power")
+    else:
+        alpha: declared("controller.alpha")
+        alpha_scale: declared("controller.alpha_scale")
+        d_max: declared("controller.d_max")
+        certainty_equivalent: declared("controller.certainty_equivalent")
+        nodes: declared("controller.nodes")
+        node_draws: declared("controller.node_draws")
+        worst_power: declared("controller.worst_power")
     options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("name")
@@ -313,8 +371,12 @@ class ControllerSpec(SpecModel):
 class RandomSpec(SpecModel):
     """``[random]``: the letter's random baseline (mean and variance of the change)."""
 
-    mean: declared("random.mean")
-    variance: declared("random.variance")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        mean: tuple[float, float] = declared("random.mean")
+        variance: tuple[float, float] = declared("random.variance")
+    else:
+        mean: declared("random.mean")
+        variance: declared("random.variance")
 
 
 class MonteCarloSpec(SpecModel):
@@ -323,9 +385,14 @@ class MonteCarloSpec(SpecModel):
     Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    runs: declared("monte_carlo.runs")
-    seed: declared("monte_carlo.seed")
-    self_localization_std: declared("monte_carlo.self_localization_std")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        runs: int = declared("monte_carlo.runs")
+        seed: int = declared("monte_carlo.seed")
+        self_localization_std: float = declared("monte_carlo.self_localization_std")
+    else:
+        runs: declared("monte_carlo.runs")
+        seed: declared("monte_carlo.seed")
+        self_localization_std: declared("monte_carlo.self_localization_std")
 
 
 class ZoneSpec(SpecModel):
@@ -390,13 +457,22 @@ class SafetySpec(SpecModel):
     """
 
     keep_out: list[ZoneSpec] = Field(default_factory=list)
-    speed_max: declared("safety.speed_max")
-    u_max: declared("safety.u_max")
-    u_norm: declared("safety.u_norm")
-    margin: declared("safety.margin")
-    gains: declared("safety.gains")
-    sides: declared("safety.sides")
-    segments: declared("safety.segments")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        speed_max: float = declared("safety.speed_max")
+        u_max: float = declared("safety.u_max")
+        u_norm: Literal["inf", "2"] = declared("safety.u_norm")
+        margin: float = declared("safety.margin")
+        gains: tuple[float, float] = declared("safety.gains")
+        sides: int = declared("safety.sides")
+        segments: bool = declared("safety.segments")
+    else:
+        speed_max: declared("safety.speed_max")
+        u_max: declared("safety.u_max")
+        u_norm: declared("safety.u_norm")
+        margin: declared("safety.margin")
+        gains: declared("safety.gains")
+        sides: declared("safety.sides")
+        segments: declared("safety.segments")
 
 
 class MissionSpec(SpecModel):
@@ -405,9 +481,14 @@ class MissionSpec(SpecModel):
     Its settings are declared in :data:`locsec.config.settings.SETTINGS`.
     """
 
-    arrive_within: declared("mission.arrive_within")
-    goal: declared("mission.goal")
-    correction_max: declared("mission.correction_max")
+    if TYPE_CHECKING:  # the declared value types: a type checker cannot evaluate declared()
+        arrive_within: float = declared("mission.arrive_within")
+        goal: tuple[float, float] | None = declared("mission.goal")
+        correction_max: float | None = declared("mission.correction_max")
+    else:
+        arrive_within: declared("mission.arrive_within")
+        goal: declared("mission.goal")
+        correction_max: declared("mission.correction_max")
 
 
 def letter_nominal() -> NominalSpec:

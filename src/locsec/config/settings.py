@@ -214,6 +214,10 @@ _RESAMPLES = Unread(
 )
 _MISSION = Unread(_mission, no_effect("without a finite mission.arrive_within"))
 
+# (values, not type aliases: the pydantic types of a covariance entry and of a variance)
+_Q: Any = bounded_number("q")
+_VARIANCE: Any = bounded_number("variance")
+
 _DECLARATIONS = (
     # the top level (the tables are declared in locsec.config.scenario)
     Setting(
@@ -248,7 +252,7 @@ _DECLARATIONS = (
         "dynamics.q",
         "Disturbance covariance ``Q`` on the state (in the state's own coordinates).",
         1e-4,
-        type=bounded_number("q") | list[bounded_number("q")] | list[list[bounded_number("q")]],
+        type=_Q | list[_Q] | list[list[_Q]],
     ),
     Setting(
         "dynamics.wheelbase",
@@ -495,7 +499,7 @@ _DECLARATIONS = (
         "random.variance",
         "Variances of the change in x and y (the letter: ``(0.25, 0.01)``).",
         RANDOM_VARIANCE,
-        type=tuple[bounded_number("variance"), bounded_number("variance")],
+        type=tuple[_VARIANCE, _VARIANCE],
     ),
     # [monte_carlo]
     Setting(

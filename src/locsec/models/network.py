@@ -127,6 +127,14 @@ class Network:
         _groups: TdoaGroups = field(init=False, repr=False, compare=False)
         _coefficients: Coefficients = field(init=False, repr=False, compare=False)
 
+        def __init__(  # what the constructor takes (the fields hold the checked arrays)
+            self,
+            nodes: ArrayLike,
+            sigma: ArrayLike | None = None,
+            rii: ArrayLike | None = None,
+            sensors: Any = None,
+        ) -> None: ...
+
     def __post_init__(self) -> None:
         nodes = np.array(as_array("nodes", self.nodes))  # a strict conversion, then a copy
         if nodes.ndim != 2 or nodes.shape[1] != 2:
@@ -250,6 +258,18 @@ class Network:
         )
 
     @property
+    def _range_sigma(self) -> FloatArray:
+        """``sigma`` of a range network (``plain``)."""
+        assert self.sigma is not None  # plain: __post_init__ sets it to an array
+        return self.sigma
+
+    @property
+    def _range_rii(self) -> FloatArray:
+        """``rii`` of a range network (``plain``)."""
+        assert self.rii is not None  # plain: __post_init__ sets it to an array
+        return self.rii
+
+    @property
     def n_nodes(self) -> int:
         """Number of nodes ``S``."""
         return int(self.nodes.shape[-2])
@@ -323,7 +343,7 @@ class Network:
                 if rng is None:
                     raise ValueError("sample needs rng or noise")
                 noise = rng.standard_normal(d.shape)
-            return d + self.sigma * np.asarray(noise, dtype=float)
+            return d + self._range_sigma * np.asarray(noise, dtype=float)
         p = as_points("p", p)
         mean, std = self._mean_and_std(p)
         if noise is None:
@@ -349,8 +369,9 @@ class Network:
         with the shared reference noise, covariance ``diag(sigma_j^2) + sigma_r^2 1 1^T``.
         """
         if self.plain:
-            resid = (np.asarray(r, dtype=float) - self.ranges(p)) / self.sigma
-            const = -np.log(self.sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
+            sigma = self._range_sigma
+            resid = (np.asarray(r, dtype=float) - self.ranges(p)) / sigma
+            const = -np.log(sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
             return const - 0.5 * np.einsum("...s,...s->...", resid, resid)
         r = np.asarray(r, dtype=float)
         p = as_points("p", p)
@@ -368,6 +389,7 @@ class Network:
         py = np.ascontiguousarray(particles[..., 1])
         if not self.plain:
             return self._loglik(lambda j: r[:, j, None], px, py)
+        sigma = self._range_sigma
         acc = np.zeros(px.shape)
         dx = np.empty_like(px)
         dy = np.empty_like(px)
@@ -379,11 +401,11 @@ class Network:
             dx += dy
             np.sqrt(dx, out=dx)
             np.subtract(r[:, j, None], dx, out=dx)
-            dx *= 1.0 / self.sigma[j]
+            dx *= 1.0 / sigma[j]
             dx *= dx
             acc += dx
         acc *= -0.5
-        acc += -np.log(self.sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
+        acc += -np.log(sigma).sum() - 0.5 * self.n_nodes * _LOG_2PI
         return acc
 
     def _loglik(
@@ -459,7 +481,7 @@ class Network:
         groups' coupling for sensor models (:mod:`locsec.core.sensing`)."""
         p = as_points("p", p)
         if self.plain:
-            return fim_unchecked(p, self.nodes, self.rii)
+            return fim_unchecked(p, self.nodes, self._range_rii)
         return self._evaluate(p, 0)[0]
 
     def measurement_fim(self, p: ArrayLike) -> NDArray[np.float64]:
@@ -471,21 +493,21 @@ class Network:
         """
         p = as_points("p", p)
         if self.plain:
-            return fim_unchecked(p, self.nodes, 1.0 / self.sigma**2)
+            return fim_unchecked(p, self.nodes, 1.0 / self._range_sigma**2)
         return self._evaluate(p, 0)[0]
 
     def measurement_fim_derivative(self, p: ArrayLike) -> NDArray[np.float64]:
         """``d M / d p_e`` of :meth:`measurement_fim`, shape ``(..., 2[e], 2, 2)``."""
         p = as_points("p", p)
         if self.plain:
-            return self._plain_engine(1.0 / self.sigma**2)._evaluate(p, 1)[1]
+            return self._plain_engine(1.0 / self._range_sigma**2)._evaluate(p, 1)[1]
         return self._evaluate(p, 1)[1]
 
     def fim_derivative(self, p: ArrayLike) -> NDArray[np.float64]:
         """``d J / d p_e`` of :meth:`fim`, shape ``(..., 2[e], 2, 2)``."""
         p = as_points("p", p)
         if self.plain:
-            return self._plain_engine(self.rii)._evaluate(p, 1)[1]
+            return self._plain_engine(self._range_rii)._evaluate(p, 1)[1]
         return self._evaluate(p, 1)[1]
 
     def det_fim(self, p: ArrayLike) -> NDArray[np.float64]:
@@ -505,17 +527,17 @@ class Network:
     # Trusted variants (a float array ``(..., 2)`` within the coordinate range): solver loops.
     def det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         if self.plain:
-            return det_fim_unchecked(p, self.nodes, self.rii)
+            return det_fim_unchecked(p, self.nodes, self._range_rii)
         return self._evaluate(p, 0)[3]
 
     def grad_det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         if self.plain:
-            return grad_det_fim_unchecked(p, self.nodes, self.rii)
+            return grad_det_fim_unchecked(p, self.nodes, self._range_rii)
         return self._evaluate(p, 1)[4]
 
     def hess_det_fim_unchecked(self, p: FloatArray) -> FloatArray:
         if self.plain:
-            return hess_det_fim_unchecked(p, self.nodes, self.rii)
+            return hess_det_fim_unchecked(p, self.nodes, self._range_rii)
         return self._evaluate(p, 2)[5]
 
     def _plain_engine(self, lam: FloatArray) -> Network:

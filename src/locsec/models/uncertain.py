@@ -35,6 +35,7 @@ Three objects carry this through a Monte Carlo study:
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal, cast
 
@@ -76,6 +77,12 @@ class NodeUncertainty:
 
     std: FloatArray
     candidates: tuple[FloatArray | None, ...] = ()
+
+    if TYPE_CHECKING:
+
+        def __init__(  # what the constructor takes (the fields hold the checked arrays)
+            self, std: ArrayLike, candidates: Sequence[ArrayLike | None] = ()
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         std = np.array(self.std, dtype=float).reshape(-1)
