@@ -70,7 +70,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective
+from locsec.control.objective import WindowObjective, given
 from locsec.errors import ValidationError
 from locsec.models.policies import policy_jacobian
 from locsec.models.safety import Safety
@@ -208,7 +208,7 @@ class PlanConstrainedObjective:
         cons, pos_gain = self._zones(delta, rows)
         c = np.concatenate([cons.zone.reshape(r, -1), self._linear(delta, rows)], axis=1)
         rho = self._rho(rows)
-        mu = self.multipliers[rows]
+        mu = given(self.multipliers)[rows]  # set by __post_init__
         hinge = np.maximum(0.0, c + mu / rho)
         value = 0.5 * rho[:, 0] * np.sum(hinge**2 - (mu / rho) ** 2, axis=1)
         grad = np.zeros((r, n))
@@ -244,11 +244,11 @@ class PlanConstrainedObjective:
         """Objective (augmented Lagrangian) and gradient for flat deltas ``(r, 2W)``."""
         value, grad = self.base(flat, rows)
         extra, extra_grad, _ = self._terms(flat, rows, hessian=False)
-        return value + extra, grad + extra_grad
+        return value + extra, grad + given(extra_grad)
 
     def hessian(self, flat: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """Hessian ``(r, 2W, 2W)`` of :meth:`__call__`."""
-        return self.base.hessian(flat, rows) + self._terms(flat, rows, hessian=True)[2]
+        return self.base.hessian(flat, rows) + given(self._terms(flat, rows, hessian=True)[2])
 
     def value(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """The objective without constraint terms (the base problem's), ``(r,)``."""
@@ -267,7 +267,7 @@ class PlanConstrainedObjective:
         rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
         c = self.plan_constraint_values(delta, rows)
         rho = self._rho(rows)
-        own = np.abs(np.maximum(c, -self.multipliers[rows] / rho)).max(axis=1, initial=0.0)
+        own = np.abs(np.maximum(c, -given(self.multipliers)[rows] / rho)).max(axis=1, initial=0.0)
         return np.maximum(self.base.complementarity(delta, rows), own)
 
     def update_multipliers(self, delta: FloatArray) -> FloatArray:
@@ -275,7 +275,7 @@ class PlanConstrainedObjective:
         base_violation = self.base.update_multipliers(delta)
         rows = np.arange(delta.shape[0])
         c = self.plan_constraint_values(delta, rows)
-        self.multipliers = np.maximum(0.0, self.multipliers + self._rho(rows) * c)
+        self.multipliers = np.maximum(0.0, given(self.multipliers) + self._rho(rows) * c)
         return np.maximum(base_violation, c.max(axis=1, initial=0.0))
 
     def take(self, runs: NDArray[np.intp]) -> PlanConstrainedObjective:

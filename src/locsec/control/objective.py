@@ -26,7 +26,7 @@ coinciding node and jumps (see :mod:`locsec.core.fisher`).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +38,20 @@ from locsec.core.fisher import hess_det_fim_unchecked as hess_det_fim
 from locsec.errors import ValidationError
 from locsec.models.network import Network
 
-__all__ = ["WindowObjective"]
+__all__ = ["WindowObjective", "given"]
+
+_T = TypeVar("_T")
+
+
+def given(value: _T | None) -> _T:
+    """``value``, an optional field or result of a window objective where its use implies it is
+    set (narrowed for the type checker): a constraint's data wherever the constraint is present
+    (``has_speed``: ``free_velocities``, ``velocity_gain``; ``has_terminal``: ``final_free``,
+    ``final_gain``, ``goal``), its multipliers once :meth:`WindowObjective.init_multipliers`
+    ran, ``plan_free`` after ``__post_init__``, a derivative asked for by its order."""
+    assert value is not None, "an objective field its constraint needs is not set"
+    return value
+
 
 FloatArray = NDArray[np.float64]
 
@@ -186,7 +199,7 @@ class WindowObjective:
         runs = self.free_positions.shape[0]
         self.penalty = np.broadcast_to(np.asarray(self.penalty, dtype=float), (runs,)).copy()
         if self.has_speed:
-            self.speed_multipliers = np.zeros((runs, self.free_velocities.shape[1]))
+            self.speed_multipliers = np.zeros((runs, given(self.free_velocities).shape[1]))
         if self.has_terminal:
             self.terminal_multipliers = np.zeros(runs)
         if self.has_clearance:
@@ -199,7 +212,7 @@ class WindowObjective:
 
     def plan_positions(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """Planned (certainty-equivalent) positions ``(r, K, 2)``."""
-        return self.plan_free[rows] + _apply(self.gain[rows], delta)
+        return given(self.plan_free)[rows] + _apply(self.gain[rows], delta)
 
     def _worst(self) -> bool:
         """Planning against the worst of the drawn node sets (:mod:`locsec.models.uncertain`)."""
@@ -271,11 +284,14 @@ class WindowObjective:
         return np.sum(delta * delta, axis=(1, 2)) + self.secrecy(delta, rows)[0]
 
     def _velocity(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        return self.free_velocities[rows] + _apply(self.velocity_gain[rows], delta)
+        return given(self.free_velocities)[rows] + _apply(given(self.velocity_gain)[rows], delta)
 
     def _final_gap(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        final = self.final_free[rows] + _apply(self.final_gain[rows][:, None], delta)[:, 0]
-        return final - np.broadcast_to(self.goal, self.final_free.shape)[rows]
+        final = (
+            given(self.final_free)[rows]
+            + _apply(given(self.final_gain)[rows][:, None], delta)[:, 0]
+        )
+        return final - np.broadcast_to(given(self.goal), given(self.final_free).shape)[rows]
 
     def _node_gaps(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``p_{t+k} - q_j`` for the planned positions, ``(r, K, S, 2)``."""
@@ -340,17 +356,17 @@ class WindowObjective:
         if self.has_speed:
             vel = self._velocity(delta, rows)
             c = np.sum(vel * vel, axis=-1) - self.speed_max**2
-            hinge = np.maximum(0.0, c + self.speed_multipliers[rows] / rho[:, None])
+            hinge = np.maximum(0.0, c + given(self.speed_multipliers)[rows] / rho[:, None])
             on = rho[:, None] * (hinge > 0)
-            dc = 2.0 * np.einsum("rlicd,rlc->rlid", self.velocity_gain[rows], vel)
+            dc = 2.0 * np.einsum("rlicd,rlc->rlid", given(self.velocity_gain)[rows], vel)
             hess += np.einsum("rl,rlid,rljf->ridjf", on, dc, dc)
             weight = rho[:, None] * hinge
-            hess += 2.0 * _sandwich(self.velocity_gain[rows], weight[..., None, None] * eye2)
+            hess += 2.0 * _sandwich(given(self.velocity_gain)[rows], weight[..., None, None] * eye2)
         if self.has_terminal:
-            gain = self.final_gain[rows][:, None]
+            gain = given(self.final_gain)[rows][:, None]
             gap = self._final_gap(delta, rows)
             c = np.sum(gap * gap, axis=-1) - self.radius**2
-            hinge = np.maximum(0.0, c + self.terminal_multipliers[rows] / rho)
+            hinge = np.maximum(0.0, c + given(self.terminal_multipliers)[rows] / rho)
             on = rho * (hinge > 0)
             dc = 2.0 * pull_back(gain, gap[:, None])
             hess += np.einsum("r,rid,rjf->ridjf", on, dc, dc)
@@ -359,7 +375,9 @@ class WindowObjective:
             gain = self.gain[rows]
             gaps = self._node_gaps(delta, rows)  # (r, K, S, 2)
             c = self.clearance**2 - np.sum(gaps * gaps, axis=-1)
-            hinge = np.maximum(0.0, c + self.clearance_multipliers[rows] / rho[:, None, None])
+            hinge = np.maximum(
+                0.0, c + given(self.clearance_multipliers)[rows] / rho[:, None, None]
+            )
             on = rho[:, None, None] * (hinge > 0)
             # d c_kj / d delta = -2 G_k^T (p_k - q_j); second derivative -2 G_k^T G_k.
             outer = np.einsum("rks,rksc,rkse->rkce", on, gaps, gaps)
@@ -385,19 +403,19 @@ class WindowObjective:
         if self.has_speed:
             vel = self._velocity(delta, rows)
             c = np.sum(vel * vel, axis=-1) - self.speed_max**2
-            weight = add(c, self.speed_multipliers[rows], (1,))
-            grad += pull_back(self.velocity_gain[rows], 2.0 * weight[..., None] * vel)
+            weight = add(c, given(self.speed_multipliers)[rows], (1,))
+            grad += pull_back(given(self.velocity_gain)[rows], 2.0 * weight[..., None] * vel)
         if self.has_terminal:
             gap = self._final_gap(delta, rows)
             c = np.sum(gap * gap, axis=-1) - self.radius**2
-            weight = add(c[:, None], self.terminal_multipliers[rows][:, None], (1,))[:, 0]
+            weight = add(c[:, None], given(self.terminal_multipliers)[rows][:, None], (1,))[:, 0]
             grad += pull_back(
-                self.final_gain[rows][:, None], (2.0 * weight[:, None] * gap)[:, None]
+                given(self.final_gain)[rows][:, None], (2.0 * weight[:, None] * gap)[:, None]
             )
         if self.has_clearance:
             gaps = self._node_gaps(delta, rows)
             c = self.clearance**2 - np.sum(gaps * gaps, axis=-1)
-            weight = add(c, self.clearance_multipliers[rows], (1, 2))
+            weight = add(c, given(self.clearance_multipliers)[rows], (1, 2))
             grad -= pull_back(self.gain[rows], 2.0 * np.einsum("rks,rksc->rkc", weight, gaps))
         return value, grad
 
@@ -421,7 +439,7 @@ class WindowObjective:
             if c is None:
                 continue
             scale = rho.reshape(-1, *[1] * (c.ndim - 1))
-            gap = np.abs(np.maximum(c, -mu[rows] / scale)).reshape(len(rows), -1)
+            gap = np.abs(np.maximum(c, -given(mu)[rows] / scale)).reshape(len(rows), -1)
             out = np.maximum(out, gap.max(axis=1, initial=0.0))
         return out
 
@@ -431,12 +449,16 @@ class WindowObjective:
         speed, terminal, clear = self.constraint_values(delta, rows)
         rho = self._rho(rows)
         if speed is not None:
-            self.speed_multipliers = np.maximum(0.0, self.speed_multipliers + rho[:, None] * speed)
+            self.speed_multipliers = np.maximum(
+                0.0, given(self.speed_multipliers) + rho[:, None] * speed
+            )
         if terminal is not None:
-            self.terminal_multipliers = np.maximum(0.0, self.terminal_multipliers + rho * terminal)
+            self.terminal_multipliers = np.maximum(
+                0.0, given(self.terminal_multipliers) + rho * terminal
+            )
         if clear is not None:
             self.clearance_multipliers = np.maximum(
-                0.0, self.clearance_multipliers + rho[:, None, None] * clear
+                0.0, given(self.clearance_multipliers) + rho[:, None, None] * clear
             )
         return self.violation(delta)
 

@@ -75,7 +75,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from locsec.control.objective import WindowObjective, flatten_gain, pull_back
+from locsec.control.objective import WindowObjective, flatten_gain, given, pull_back
 from locsec.core.information import (
     range_information,
     range_information_derivative,
@@ -208,10 +208,10 @@ class PosteriorObjective(WindowObjective):
             self.bound_priced = np.asarray(self.bound_priced, dtype=bool)
         if self.start_covariance is None and self.info0 is not None:
             # The first position p_{t+1} is fixed: its update is done once.
-            f, q = self.transition, self.process_noise
+            f, q = given(self.transition), given(self.process_noise)
             pred = f @ np.linalg.inv(self.info0) @ f.T + q
             pred = 0.5 * (pred + np.swapaxes(pred, -1, -2))
-            self.start_covariance = _update(pred, self._information(self.first_position))
+            self.start_covariance = _update(pred, self._information(given(self.first_position)))
 
     # -- the information and its derivatives -----------------------------------------------
     def _information(self, p: FloatArray) -> FloatArray:
@@ -219,18 +219,18 @@ class PosteriorObjective(WindowObjective):
         (``network`` set) the network's :meth:`~locsec.models.network.Network.measurement_fim`."""
         if self.network is not None:
             return self.network.measurement_fim(p)
-        return range_information(p, self.nodes, self.meas_info)
+        return range_information(p, self.nodes, given(self.meas_info))
 
     def _information_derivative(self, p: FloatArray) -> FloatArray:
         """``d M / d p_e``, ``(..., 2[e], 2, 2)``."""
         if self.network is not None:
             return self.network.measurement_fim_derivative(p)
-        return range_information_derivative(p, self.nodes, self.meas_info)
+        return range_information_derivative(p, self.nodes, given(self.meas_info))
 
     def _information_second_derivative(self, p: FloatArray) -> FloatArray:
         """``d^2 M / d p_e d p_f``, ``(..., 2[e], 2[f], 2, 2)``."""
         if self.network is None:
-            return range_information_second_derivative(p, self.nodes, self.meas_info)
+            return range_information_second_derivative(p, self.nodes, given(self.meas_info))
         h = _SECOND_STEP
         cols = [
             (self._information_derivative(p + h * e) - self._information_derivative(p - h * e))
@@ -252,7 +252,7 @@ class PosteriorObjective(WindowObjective):
         return self._sweep(positions, rows, 0).bounds
 
     def _sweep(self, positions: FloatArray, rows: NDArray[np.intp], order: int) -> _Tape:
-        f, q = self.transition, self.process_noise
+        f, q = given(self.transition), given(self.process_noise)
         r, steps = positions.shape[:2]
         info = self._information(positions)
         covs = np.empty((r, steps, 4, 4))
@@ -260,7 +260,7 @@ class PosteriorObjective(WindowObjective):
         tangents: list[FloatArray] | None = [] if order >= 2 else None
         dinfo = self._information_derivative(positions) if order >= 1 else None
         d2info = self._information_second_derivative(positions) if order >= 2 else None
-        cov = self.start_covariance[rows]
+        cov = given(self.start_covariance)[rows]
         tangent = np.empty((r, 0, 4, 4))
         for k in range(steps):
             pred = f @ cov @ f.T + q
@@ -270,14 +270,14 @@ class PosteriorObjective(WindowObjective):
                 continue
             z = cov[:, :, :2]
             phi = f - z @ info[:, k] @ f[:2]
-            phis[:, k] = phi
+            given(phis)[:, k] = phi
             if order < 2:
                 continue
             # dC_k = Phi_k dC_{k-1} Phi_k^T - Z_k dM_k Z_k^T (the new directions: p_k's own).
             moved = phi[:, None] @ tangent @ np.swapaxes(phi, -1, -2)[:, None]
-            own = -(z[:, None] @ dinfo[:, k] @ np.swapaxes(z, -1, -2)[:, None])
+            own = -(z[:, None] @ given(dinfo)[:, k] @ np.swapaxes(z, -1, -2)[:, None])
             tangent = np.concatenate([moved, own], axis=1)
-            tangents.append(tangent)
+            given(tangents).append(tangent)
         bounds = covs[..., 0, 0] + covs[..., 1, 1]
         return _Tape(bounds, covs, phis, info, dinfo, d2info, tangents)
 
@@ -286,10 +286,10 @@ class PosteriorObjective(WindowObjective):
     ) -> tuple[FloatArray, FloatArray | None]:
         """Gradient ``(r, K, 2)`` and (with ``hessian``) Hessian ``(r, 2K, 2K)`` of
         ``sum_k w_k tr([C_k]_pp)`` in the planned positions, for weights ``(r, K)``."""
-        covs, phis, dinfo = tape.covs, tape.phis, tape.dinfo
+        covs, phis, dinfo = tape.covs, given(tape.phis), given(tape.dinfo)  # order >= 1
         r, steps = covs.shape[:2]
         n = 2 * steps
-        f_top_t = self.transition[:2].T  # (E^T F)^T
+        f_top_t = given(self.transition)[:2].T  # (E^T F)^T
         grad = np.empty((r, steps, 2))
         adjoint = np.zeros((r, 4, 4))
         hess = np.zeros((r, n, n)) if hessian else None
@@ -304,15 +304,21 @@ class PosteriorObjective(WindowObjective):
             grad[:, k] = -np.einsum("rcd,recd->re", nk, dinfo[:, k])
             if hessian:
                 dirs = 2 * (k + 1)
-                dz = tape.tangents[k][..., :2]  # dZ_k (r, D, 4, 2)
+                dz = given(tape.tangents)[k][..., :2]  # dZ_k (r, D, 4, 2)
                 x = np.swapaxes(dz, -1, -2) @ az[:, None]
-                dn = x + np.swapaxes(x, -1, -2) + z_t[:, None] @ d_adjoint[:, :dirs] @ z[:, None]
+                dn = (
+                    x
+                    + np.swapaxes(x, -1, -2)
+                    + z_t[:, None] @ given(d_adjoint)[:, :dirs] @ z[:, None]
+                )
                 row = -np.einsum("rdcg,recg->red", dn, dinfo[:, k])  # (r, 2[e], D)
-                row[:, :, 2 * k :] -= np.einsum("rcd,refcd->ref", nk, tape.d2info[:, k])
+                row[:, :, 2 * k :] -= np.einsum("rcd,refcd->ref", nk, given(tape.d2info)[:, k])
                 block = row[:, :, 2 * k :]
-                hess[:, 2 * k : dirs, 2 * k : dirs] = 0.5 * (block + np.swapaxes(block, -1, -2))
-                hess[:, 2 * k : dirs, : 2 * k] = row[:, :, : 2 * k]
-                hess[:, : 2 * k, 2 * k : dirs] = np.swapaxes(row[:, :, : 2 * k], -1, -2)
+                given(hess)[:, 2 * k : dirs, 2 * k : dirs] = 0.5 * (
+                    block + np.swapaxes(block, -1, -2)
+                )
+                given(hess)[:, 2 * k : dirs, : 2 * k] = row[:, :, : 2 * k]
+                given(hess)[:, : 2 * k, 2 * k : dirs] = np.swapaxes(row[:, :, : 2 * k], -1, -2)
             if k == 0:
                 break
             phi = phis[:, k]
@@ -324,9 +330,9 @@ class PosteriorObjective(WindowObjective):
                 prev = 2 * k
                 aphi = (adjoint @ phi)[:, None]
                 y = np.swapaxes(dz[:, :prev], -1, -2) @ aphi
-                y = -(f_top_t @ (tape.info[:, k][:, None] @ y))
-                moved = phi_t[:, None] @ d_adjoint[:, :prev] @ phi[:, None]
-                d_adjoint[:, :prev] = moved + y + np.swapaxes(y, -1, -2)
+                y = -(f_top_t @ (given(tape.info)[:, k][:, None] @ y))
+                moved = phi_t[:, None] @ given(d_adjoint)[:, :prev] @ phi[:, None]
+                given(d_adjoint)[:, :prev] = moved + y + np.swapaxes(y, -1, -2)
             adjoint = phi_t @ adjoint @ phi
         return grad, hess
 
@@ -348,8 +354,8 @@ class PosteriorObjective(WindowObjective):
         if self.alpha == 0 or self.n_positions == 0:
             return np.zeros(r), np.zeros_like(delta)
         tape = self._forward(delta, rows, 1)
-        weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
-        value = -self.alpha * tape.bounds @ self.target_weights
+        weights = np.broadcast_to(given(self.target_weights), tape.bounds.shape)
+        value = -self.alpha * tape.bounds @ given(self.target_weights)
         dpositions, _ = self._reverse(tape, weights, hessian=False)
         # The bounds' gradient in the planned positions, pulled back to the deltas (chain rule
         # through the linearised prediction p_k = p_k^free + sum_i G_{k,i} delta_i).
@@ -360,8 +366,8 @@ class PosteriorObjective(WindowObjective):
         if self.alpha == 0 or self.n_positions == 0:
             return np.zeros((r, w, 2, w, 2))
         tape = self._forward(delta, rows, 2)
-        weights = np.broadcast_to(self.target_weights, tape.bounds.shape)
-        hess = self._reverse(tape, weights, hessian=True)[1]
+        weights = np.broadcast_to(given(self.target_weights), tape.bounds.shape)
+        hess = given(self._reverse(tape, weights, hessian=True)[1])
         return (-self.alpha * self._to_deltas(rows, hess)).reshape(r, w, 2, w, 2)
 
     # -- secrecy targets -------------------------------------------------------------------
@@ -370,7 +376,7 @@ class PosteriorObjective(WindowObjective):
         return bool(
             self.bound_targets is not None
             and self.bound_weights is not None
-            and self.bound_weights.shape[0] > 0
+            and given(self.bound_weights).shape[0] > 0
             and self.n_positions > 0
         )
 
@@ -389,7 +395,7 @@ class PosteriorObjective(WindowObjective):
 
     def deviations(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """Planned offsets from the nominal twin, ``p_k - p^twin_k`` ``(r, K, 2)``."""
-        return self.plan_positions(delta, rows) - self.twin_positions[rows]
+        return self.plan_positions(delta, rows) - given(self.twin_positions)[rows]
 
     def deviation_constraints(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``||p_k - p^twin_k||^2 - d^2`` ``(r, K)`` (``<= 0``: within the budget)."""
@@ -404,7 +410,7 @@ class PosteriorObjective(WindowObjective):
         dev = self.deviations(delta, rows)
         c = np.sum(dev * dev, axis=-1) - self.deviation_max**2
         rho = self._rho(rows)[:, None]
-        mu = self.deviation_multipliers[rows]
+        mu = given(self.deviation_multipliers)[rows]
         hinge = np.maximum(0.0, c + mu / rho)
         value = 0.5 * rho[:, 0] * np.sum(hinge**2 - (mu / rho) ** 2, axis=1)
         if order < 1:
@@ -423,19 +429,19 @@ class PosteriorObjective(WindowObjective):
     def init_multipliers(self) -> None:
         super().init_multipliers()
         if self.has_targets:
-            self.bound_multipliers = np.zeros(self.bound_targets.shape)
-            self.bound_priced = np.zeros(self.bound_targets.shape, dtype=bool)
+            self.bound_multipliers = np.zeros(given(self.bound_targets).shape)
+            self.bound_priced = np.zeros(given(self.bound_targets).shape, dtype=bool)
         if self.has_deviation:
-            self.deviation_multipliers = np.zeros(self.twin_positions.shape[:2])
+            self.deviation_multipliers = np.zeros(given(self.twin_positions).shape[:2])
 
     def target_values(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """The targeted bounds ``g_i`` ``(r, G)`` (metres) of the plan ``delta``."""
         bounds = self._forward(delta, rows, 0).bounds
-        return np.sqrt(np.maximum(bounds, _MIN_BOUND)) @ self.bound_weights.T
+        return np.sqrt(np.maximum(bounds, _MIN_BOUND)) @ given(self.bound_weights).T
 
     def target_constraints(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """``B_i - g_i`` ``(r, G)`` (``<= 0``: the target is reached)."""
-        return self.bound_targets[rows] - self.target_values(delta, rows)
+        return given(self.bound_targets)[rows] - self.target_values(delta, rows)
 
     def _target_rho(self, rows: NDArray[np.intp]) -> FloatArray:
         return TARGET_PENALTY * self._rho(rows)[:, None]
@@ -448,10 +454,10 @@ class PosteriorObjective(WindowObjective):
         (order 2)."""
         tape = self._forward(delta, rows, order)
         root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))  # (r, K)
-        c = self.bound_targets[rows] - root @ self.bound_weights.T  # (r, G)
+        c = given(self.bound_targets)[rows] - root @ given(self.bound_weights).T  # (r, G)
         rho = self._target_rho(rows)
-        mu = self.bound_multipliers[rows]
-        priced = self.bound_priced[rows]
+        mu = given(self.bound_multipliers)[rows]
+        priced = given(self.bound_priced)[rows]
         hinge = np.maximum(0.0, c + mu / rho)
         # A target at the capped price: the linear term TARGET_PRICE_MAX * c (best effort).
         terms = np.where(priced, TARGET_PRICE_MAX * c, 0.5 * rho * (hinge**2 - (mu / rho) ** 2))
@@ -461,7 +467,7 @@ class PosteriorObjective(WindowObjective):
         lam = np.where(priced, TARGET_PRICE_MAX, rho * hinge)  # (r, G): d value / d c
         slope = 0.5 / root  # s'(b)
         # d value / d b_k = -sum_i lam_i W_ik s'(b_k): one adjoint sweep with these weights.
-        weights = -(lam @ self.bound_weights) * slope
+        weights = -(lam @ given(self.bound_weights)) * slope
         dpositions, hess = self._reverse(tape, weights, hessian=order >= 2)
         grad = pull_back(self.gain[rows], dpositions)
         if order < 2:
@@ -469,10 +475,10 @@ class PosteriorObjective(WindowObjective):
         jac = self._bound_jacobian(tape)  # (r, K, 2K)
         # grad c_i = -sum_k W_ik s'(b_k) grad b_k, and the curvature of the square roots:
         # -sum_i lam_i sum_k W_ik s''(b_k) grad b_k grad b_k^T with s'' = -1 / (4 b^(3/2)).
-        dc = -np.einsum("gk,rk,rkn->rgn", self.bound_weights, slope, jac)
+        dc = -np.einsum("gk,rk,rkn->rgn", given(self.bound_weights), slope, jac)
         on = np.where(priced, 0.0, rho * (hinge > 0))
         hess = hess + np.einsum("rg,rgn,rgm->rnm", on, dc, dc)
-        curvature = (lam @ self.bound_weights) * (0.25 / root**3)
+        curvature = (lam @ given(self.bound_weights)) * (0.25 / root**3)
         hess = hess + np.einsum("rk,rkn,rkm->rnm", curvature, jac, jac)
         return value, grad, self._to_deltas(rows, hess)
 
@@ -481,7 +487,7 @@ class PosteriorObjective(WindowObjective):
         """``d tr([C_k]_pp) / d p_{j,f}`` ``(r, K, 2K)``: the traces of the forward tangents."""
         r, steps = tape.bounds.shape
         jac = np.zeros((r, steps, 2 * steps))
-        for k, tangent in enumerate(tape.tangents):
+        for k, tangent in enumerate(given(tape.tangents)):  # order >= 2
             jac[:, k, : 2 * (k + 1)] = tangent[..., 0, 0] + tangent[..., 1, 1]
         return jac
 
@@ -490,21 +496,23 @@ class PosteriorObjective(WindowObjective):
         if self.has_targets:
             extra, extra_grad, _ = self._target_terms(flat.reshape(grad.shape[0], -1, 2), rows, 1)
             value = value + extra
-            grad = grad + extra_grad.reshape(grad.shape)
+            grad = grad + given(extra_grad).reshape(grad.shape)
         if self.has_deviation:
             extra, extra_grad, _ = self._deviation_terms(
                 flat.reshape(grad.shape[0], -1, 2), rows, 1
             )
             value = value + extra
-            grad = grad + extra_grad.reshape(grad.shape)
+            grad = grad + given(extra_grad).reshape(grad.shape)
         return value, grad
 
     def hessian(self, flat: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         hess = super().hessian(flat, rows)
         if self.has_targets:
-            hess = hess + self._target_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
+            hess = hess + given(self._target_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2])
         if self.has_deviation:
-            hess = hess + self._deviation_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
+            hess = hess + given(
+                self._deviation_terms(flat.reshape(flat.shape[0], -1, 2), rows, 2)[2]
+            )
         return hess
 
     def violation(self, delta: FloatArray) -> FloatArray:
@@ -532,14 +540,16 @@ class PosteriorObjective(WindowObjective):
         if self.has_deviation:
             rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
             c = self.deviation_constraints(delta, rows)
-            mu = self.deviation_multipliers[rows]
+            mu = given(self.deviation_multipliers)[rows]
             gap = np.abs(np.maximum(c, -mu / self._rho(rows)[:, None]))
             out = np.maximum(out, gap.max(axis=1))
         if self.has_targets:
             rows = np.arange(delta.shape[0]) if rows is None else np.asarray(rows)
             c = self.target_constraints(delta, rows)
-            gap = np.abs(np.maximum(c, -self.bound_multipliers[rows] / self._target_rho(rows)))
-            gap = np.where(self.bound_priced[rows], 0.0, gap)  # best effort: no multiplier
+            gap = np.abs(
+                np.maximum(c, -given(self.bound_multipliers)[rows] / self._target_rho(rows))
+            )
+            gap = np.where(given(self.bound_priced)[rows], 0.0, gap)  # best effort: no multiplier
             out = np.maximum(out, gap.max(axis=1))
         return out
 
@@ -552,9 +562,9 @@ class PosteriorObjective(WindowObjective):
         root = np.sqrt(np.maximum(tape.bounds, _MIN_BOUND))
         grads = [
             pull_back(self.gain[rows], self._reverse(tape, w * (0.5 / root), hessian=False)[0])
-            for w in self.bound_weights
+            for w in given(self.bound_weights)
         ]
-        return root @ self.bound_weights.T, np.stack(grads, axis=1)
+        return root @ given(self.bound_weights).T, np.stack(grads, axis=1)
 
     def estimate_target_multipliers(self, delta: FloatArray) -> None:
         """Start the targets' multipliers at each row's first-order estimate for the point
@@ -568,7 +578,7 @@ class PosteriorObjective(WindowObjective):
         basis = grads.reshape(len(rows), grads.shape[1], -1)  # (R, G, 2W)
         if self.has_terminal:
             gap = self._final_gap(delta, rows)
-            dterm = 2.0 * pull_back(self.final_gain[rows][:, None], gap[:, None])
+            dterm = 2.0 * pull_back(given(self.final_gain)[rows][:, None], gap[:, None])
             basis = np.concatenate([basis, -dterm.reshape(len(rows), 1, -1)], axis=1)
         effort = 2.0 * delta.reshape(len(rows), -1)
         # Normal equations of the small least-squares problems, regularised for a basis that
@@ -592,15 +602,17 @@ class PosteriorObjective(WindowObjective):
             rows = np.arange(delta.shape[0])
             c = self.deviation_constraints(delta, rows)
             step = self._rho(rows)[:, None] * c
-            self.deviation_multipliers = np.maximum(0.0, self.deviation_multipliers + step)
+            self.deviation_multipliers = np.maximum(0.0, given(self.deviation_multipliers) + step)
         if not self.has_targets:
             return base
         rows = np.arange(delta.shape[0])
         c = self.target_constraints(delta, rows)
-        was = self.bound_priced.copy()
-        mu = np.clip(self.bound_multipliers + self._target_rho(rows) * c, 0.0, TARGET_PRICE_MAX)
+        was = given(self.bound_priced).copy()
+        mu = np.clip(
+            given(self.bound_multipliers) + self._target_rho(rows) * c, 0.0, TARGET_PRICE_MAX
+        )
         self.bound_multipliers = np.where(was, TARGET_PRICE_MAX, mu)
         self.bound_priced = np.where(was, c > 0, (mu >= TARGET_PRICE_MAX) & (c > 0))
         others = self._deviation_violation(delta, WindowObjective.violation(self, delta))
-        shortfall = np.where(was & self.bound_priced, 0.0, np.maximum(c, 0.0)).max(axis=1)
+        shortfall = np.where(was & given(self.bound_priced), 0.0, np.maximum(c, 0.0)).max(axis=1)
         return np.maximum(others, shortfall)
