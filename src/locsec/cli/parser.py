@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import re
-from typing import Any
+from typing import Any, NoReturn
 
 from locsec import __version__
 from locsec.cli import options
@@ -22,7 +22,7 @@ class Parser(argparse.ArgumentParser):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
 
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         # argparse writes "argument --runs: <the type's message>"; the type's messages already
         # start with the option ("--runs = 'x': ..."), so the prefix would say it twice.
         match = re.match(r"argument (\S+?)(?:/\S+)?: (.*)$", message, re.S)
@@ -50,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     def sub_parser(name: str, **kwargs: Any) -> argparse.ArgumentParser:
         return add_parser(name, parents=[common], **kwargs)
 
+    # (every sub-command gets the common options: a bound method replaced on this one object)
     sub.add_parser = sub_parser  # type: ignore[method-assign,assignment]
 
     def memory_option(p: argparse.ArgumentParser) -> None:

@@ -104,7 +104,7 @@ def tolerant_streams() -> None:
     printed escaped, never a UnicodeEncodeError after the results are written."""
     for stream in (sys.stdout, sys.stderr):
         try:
-            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
+            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]  # TextIOWrapper
         except (AttributeError, ValueError, OSError):  # None, closed, or not a TextIOWrapper
             pass
 

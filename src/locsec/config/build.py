@@ -233,6 +233,7 @@ def safety(spec: SafetySpec) -> Safety:
                 if zone.vertices is not None:
                     zones.append(Polygon(np.array(zone.vertices, dtype=float)))
                 else:
+                    # (a ZoneSpec without vertices has both; Disc refuses a None itself)
                     zones.append(Disc(zone.center, zone.radius))  # type: ignore[arg-type]
             except ValidationError as exc:
                 raise exc.prefixed(f"keep_out[{k}].") from None

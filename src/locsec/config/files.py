@@ -20,7 +20,7 @@ from locsec.errors import LocsecError, ValidationError, os_reason
 __all__ = ["check_input_path", "parse_toml", "read_input_file"]
 
 
-def check_input_path(path: str | Path, what: str) -> None:
+def check_input_path(path: str | os.PathLike[str], what: str) -> None:
     """Refuse an empty file name (``''`` would read as the working folder ``.``)."""
     if not os.fspath(path).strip():
         raise LocsecError(f"{os.fspath(path)!r}: the {what} file name is empty; give a {what} file")

@@ -532,7 +532,7 @@ def parse_scenario(text: str) -> Scenario:
     return parse_scenario_data(parse_toml(text))
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Read and validate a scenario file; ``"letter"`` names the built-in scenario.
 
     The file must be a regular UTF-8 file of at most :data:`locsec.checks.MAX_FILE_BYTES`.

@@ -141,7 +141,7 @@ class Setting:
         elif self.integer is not None:
             kind = bounded_integer(self.integer)
         elif self.choices:
-            kind = Literal[self.choices]  # type: ignore[valid-type]
+            kind = Literal[self.choices]
         else:
             kind = self.type
         return kind | None if self.optional else kind

@@ -169,7 +169,7 @@ def _condition_unreadable(problem: ValidationError, facts: Facts, gone: list[str
         return False
     log: set[str] = set()
     recorded = _RecordingFacts(_Recorder(facts.scenario, "", log), facts.uncertain_nodes, log)
-    setting.unread.read(recorded)  # type: ignore[arg-type]
+    setting.unread.read(recorded)  # type: ignore[arg-type]  # a Facts look-alike that records
     return any(overlaps(r, u) for r in log for u in gone)
 
 

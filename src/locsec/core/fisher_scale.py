@@ -95,9 +95,8 @@ def length_scale(p: FloatArray, nodes: FloatArray, lead: tuple[None, ...] = (Non
     if inv_s.size == 0 or (
         float(inv_s.min()) >= UNSCALED_MIN and float(inv_s.max()) <= UNSCALED_MAX
     ):
-        # (NumPy's stubs reject an (Ellipsis, None) index: hence the two ignores)
-        return Scale(None, (COINCIDENT2 / (inv_s * inv_s))[(..., *lead)])  # type: ignore[arg-type]
-    return Scale(inv_s[(..., *lead)], COINCIDENT2)  # type: ignore[arg-type]
+        return Scale(None, (COINCIDENT2 / (inv_s * inv_s))[(..., *lead)])
+    return Scale(inv_s[(..., *lead)], COINCIDENT2)
 
 
 def inverse_scale_one(px: float, py: float, q_abs: float) -> float:

@@ -24,6 +24,7 @@
 
 from __future__ import annotations
 
+from types import ModuleType
 from typing import Any
 
 __all__ = ["ENV_ID", "ControllerPolicy", "SecrecyEnv", "SecrecyVectorEnv"]
@@ -31,6 +32,7 @@ __all__ = ["ENV_ID", "ControllerPolicy", "SecrecyEnv", "SecrecyVectorEnv"]
 #: The registered environment id.
 ENV_ID = "locsec/Secrecy-v0"
 
+gymnasium: ModuleType | None
 try:
     import gymnasium
 except ImportError:  # the gym extra is not installed: the names below explain how to get it

@@ -101,7 +101,13 @@ class ControllerPolicy:
         nominal = np.asarray(observation["nominal"], dtype=float).reshape(runs, 2)
         rng = self._rng if self._rng is not None else self.env.controller_rng
         decision = self.controller.decide(
-            self.plant, t, x_ce, nominal, rng, self._memory, self.env.emulated_belief
+            self.plant,
+            t,
+            x_ce,
+            nominal,
+            rng,  # type: ignore[arg-type]  # or RunStreams: the Generator draws the controllers use
+            self._memory,
+            self.env.emulated_belief,
         )
         self._memory = decision.memory
         delta = np.asarray(decision.delta, dtype=float)

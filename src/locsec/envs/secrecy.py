@@ -92,14 +92,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, Literal
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from locsec.adversary import FilterState, ParticleFilter
+from locsec.adversary import FilterState, ParticleFilter, RaoBlackwellisedFilter
 from locsec.checks import as_array
 from locsec.config.scenario import Scenario, load_scenario
 from locsec.control.base import Decision
@@ -144,7 +144,7 @@ class EnvSetup:
         The scenario with the constructor's overrides applied.
     plant : Plant
         ``scenario.build_plant()``: network, dynamics (2), nominal policy, ``T``.
-    adversary : ParticleFilter
+    adversary : ParticleFilter or RaoBlackwellisedFilter
         ``scenario.build_adversary(plant)``; the agent's emulation has the same settings.
     start : ndarray, shape (4,)
     alpha : float
@@ -160,7 +160,7 @@ class EnvSetup:
 
     scenario: Scenario
     plant: Plant
-    adversary: ParticleFilter
+    adversary: ParticleFilter | RaoBlackwellisedFilter
     start: FloatArray
     alpha: float
     reward: Reward
@@ -315,7 +315,7 @@ def check_memory(setup: EnvSetup, episodes: int) -> None:
     from locsec.studies import estimate
 
     filters = 2 if setup.emulation == "independent" else 1
-    estimate = estimate.estimate_rollouts(
+    estimated = estimate.estimate_rollouts(
         filters,
         episodes,
         setup.steps,
@@ -324,7 +324,7 @@ def check_memory(setup: EnvSetup, episodes: int) -> None:
         workers=episodes,
         what=f"num_envs = {episodes} episode(s) of n_particles = {setup.adversary.n_particles}",
     )
-    memory.check_memory(estimate, option="locsec.memory.set_memory_limit(gib)")
+    memory.check_memory(estimated, option="locsec.memory.set_memory_limit(gib)")
 
 
 def check_reset_options(options: object, allowed: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -454,6 +454,8 @@ class Episodes:
         if setup.reward == "det_j":  # P1 (5): ||delta||^2 + alpha det J(p_{t+1})
             reward = -(effort + setup.alpha * self.det_j)
         else:  # a larger bound is less adversary information
+            # (reward "posterior" runs the recursion: make_setup refuses it with pcrb=False)
+            assert self.pcrb is not None and previous_pcrb is not None
             reward = -(effort - setup.alpha * (self.pcrb - previous_pcrb))
         loop.head()
         info = self.info()
@@ -475,12 +477,12 @@ class Episodes:
             "t": np.full(self.runs, loop.t, dtype=np.int64),
         }
 
-    def info(self) -> dict[str, FloatArray]:
+    def info(self) -> dict[str, NDArray[Any]]:
         """Batched evaluation quantities (see the module docstring)."""
         loop = self.loop
         estimate = loop.estimate.copy()
         error = np.linalg.norm(estimate[:, :2] - loop.state[:, :2], axis=-1)
-        info = {
+        info: dict[str, NDArray[Any]] = {
             "det_j": self.det_j.copy(),
             "adversary_error": error,
             "state": loop.state.copy(),
@@ -517,7 +519,7 @@ class SecrecyEnv(gymnasium.Env[dict[str, Any], FloatArray]):
         The scenario's plant (for controllers acting as policies).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (as gymnasium.Env declares it)
 
     def __init__(
         self,
@@ -547,7 +549,8 @@ class SecrecyEnv(gymnasium.Env[dict[str, Any], FloatArray]):
         check_memory(self.setup, 1)
         self.plant = self.setup.plant
         self.observation_space = observation_space(self.setup)
-        self.action_space = action_space(self.setup)
+        # (gymnasium types a Box as Box[floating | integer] whatever its dtype: float64 here)
+        self.action_space = action_space(self.setup)  # type: ignore[assignment]
         self.render_mode = None
         self._episodes: Episodes | None = None
 

@@ -68,7 +68,7 @@ from __future__ import annotations
 import datetime
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -396,6 +396,10 @@ class StoneSoupAdversary:
     unknown_input_std: float = 0.5
     ess_threshold: float = 0.5
 
+    if TYPE_CHECKING:  # the Stone Soup models, set by __post_init__ (not dataclass fields)
+        _measurement: NetworkMeasurement = field(init=False, repr=False, compare=False)
+        _predictor: ParticlePredictor = field(init=False, repr=False, compare=False)
+
     def __post_init__(self) -> None:
         n = self.n_particles
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
@@ -452,12 +456,12 @@ class StoneSoupAdversary:
     @property
     def measurement_model(self) -> NetworkMeasurement:
         """The Stone Soup measurement model of :attr:`network`."""
-        return self._measurement  # type: ignore[attr-defined]
+        return self._measurement
 
     @property
     def predictor(self) -> ParticlePredictor:
         """The Stone Soup particle predictor (transition and control models)."""
-        return self._predictor  # type: ignore[attr-defined]
+        return self._predictor
 
     def init(self, rng: Any, runs: int, center: ArrayLike | None = None) -> StoneSoupBelief:
         """``N`` particles per run from the prior, equal weights, at time :data:`EPOCH`.

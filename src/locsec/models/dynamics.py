@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +39,8 @@ class SampledModel:
 
     dt: float
     q: NDArray[np.float64]
+    if TYPE_CHECKING:  # set by __post_init__ (not a dataclass field)
+        _noise_factor: NDArray[np.float64]
 
     def __post_init__(self) -> None:
         require_finite("dt", self.dt)
@@ -51,7 +54,7 @@ class SampledModel:
     @property
     def noise_factor(self) -> NDArray[np.float64]:
         """``L`` with ``L L^T = Q``; ``w = z @ L.T`` for standard-normal ``z``."""
-        return self._noise_factor  # type: ignore[attr-defined]
+        return self._noise_factor
 
 
 @dataclass(frozen=True)

@@ -385,7 +385,8 @@ def animation_figure(data: AnimationData) -> Film:
         colours = np.tile(base, (keep.size, 1))
         colours[:, 3] = 0.15 + 0.85 * w / w.max()  # opacity follows the weight
         cloud.set_offsets(data.particles[t, keep])
-        cloud.set_facecolors(colours)
+        # (an (N, 4) RGBA array, which matplotlib's stubs do not list; set_facecolors: its alias)
+        cloud.set_facecolor(colours)  # type: ignore[arg-type]
         path.set_data(data.positions[: t + 1, 0], data.positions[: t + 1, 1])
         agent.set_data(data.positions[t : t + 1, 0], data.positions[t : t + 1, 1])
         estimate.set_data(data.estimates[t : t + 1, 0], data.estimates[t : t + 1, 1])
@@ -416,7 +417,8 @@ def frames(film: Film, steps: int, dpi: int = 100) -> Iterator[Any]:
 
     fig = film.figure
     fig.set_dpi(dpi)
-    canvas = fig.canvas
+    # The backend's canvas, Agg-based (copy_from_bbox, buffer_rgba: not FigureCanvasBase's)
+    canvas: Any = fig.canvas
     canvas.draw()  # the layout, at step 0
     fig.set_layout_engine("none")
     moving = sorted(film.moving, key=lambda a: a.get_zorder())
@@ -503,7 +505,7 @@ def _movie_writer(fps: int) -> Any:
     if program is None:  # pragma: no cover (check_writer came first)
         raise LocsecError("writing .mp4 needs ffmpeg")
 
-    class _FFMpeg(animation.FFMpegWriter):  # type: ignore[misc]
+    class _FFMpeg(animation.FFMpegWriter):
         """The ffmpeg found (matplotlib's global settings unchanged), fed frames drawn by
         :func:`frames` (blitted) instead of drawing the whole figure for every frame."""
 
@@ -515,7 +517,7 @@ def _movie_writer(fps: int) -> Any:
             rgba = image.convert("RGBA")
             if rgba.size != tuple(self.frame_size):  # rounding of inches x dpi
                 rgba = rgba.resize(tuple(self.frame_size))
-            self._proc.stdin.write(rgba.tobytes())
+            self._proc.stdin.write(rgba.tobytes())  # type: ignore[attr-defined]  # MovieWriter's pipe
 
     return _FFMpeg(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-f", "mp4"])
 

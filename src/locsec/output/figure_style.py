@@ -61,7 +61,7 @@ def series_style(k: int) -> dict[str, Any]:
     }
 
 
-def policy_style(label: str, k: int) -> dict[str, object]:
+def policy_style(label: str, k: int) -> dict[str, Any]:
     """The nominal's black dashes, or series ``k``'s style with small markers."""
     if label == "nominal":
         return dict(NOMINAL_STYLE)

@@ -73,7 +73,9 @@ class GifStream:
             if info.get("optimize") and im_frame.mode != "1":
                 if "transparency" not in info:
                     try:
-                        info["transparency"] = im_frame.palette._new_color_index(im_frame)
+                        palette = im_frame.palette
+                        # (a "P" frame: RGB frames are quantised by _normalize_mode)
+                        info["transparency"] = palette._new_color_index(im_frame)  # type: ignore[union-attr]
                     except ValueError:
                         pass
                 if "transparency" in info:  # unchanged pixels become transparent

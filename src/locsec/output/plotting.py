@@ -98,7 +98,8 @@ def draw_keep_out(ax: Axes, safety: Any) -> list[Patch]:
     Returns the patches added (zones first)."""
     from locsec.models.zones import Disc  # local: plotting takes plain values otherwise
 
-    zones, margins = [], []
+    zones: list[Patch] = []
+    margins: list[Patch] = []
     margin = float(safety.margin)
     for k, zone in enumerate(safety.keep_out):
         label = "keep-out zone" if k == 0 else None
@@ -214,15 +215,15 @@ def trajectory_figure(
     if runs:
         # Limits that follow the bulk of the runs, every node and the means kept in view; the
         # runs that leave them are counted on the figure rather than shrinking the rest.
-        every = [np.asarray(r, dtype=float) for k, r in runs.items() if k in trajectories]
+        bulk = [np.asarray(r, dtype=float) for k, r in runs.items() if k in trajectories]
         held = np.concatenate([nodes, *first]) if first else nodes
-        lo, hi = bulk_limits(np.concatenate([r.reshape(-1, 2) for r in every]), held)
+        lo, hi = bulk_limits(np.concatenate([r.reshape(-1, 2) for r in bulk]), held)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal", adjustable="box")
-        outside = sum(runs_outside(r, lo, hi) for r in every)
+        outside = sum(runs_outside(r, lo, hi) for r in bulk)
         if outside:
-            total = sum(r.shape[0] for r in every)
+            total = sum(r.shape[0] for r in bulk)
             handles.append(Patch(facecolor="none", edgecolor="none"))
             labels.append(
                 f"{outside} of {total} runs leave these axes\n(limits: the bulk of the runs "
@@ -405,7 +406,7 @@ def pareto_figure(
     if ax is None:
         fig, ax = plt.subplots(figsize=(5.6, 4.4), layout="constrained")
     else:
-        fig = ax.figure
+        fig = ax.figure  # type: ignore[assignment]  # a SubFigure's axes: returned as they are
     for k, (label, (x, y)) in enumerate(curves.items()):
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         style = series_style(k)

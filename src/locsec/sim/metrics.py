@@ -229,7 +229,11 @@ def mission_warning(
     ``label`` and ``result`` name one policy; or ``label`` is a dict ``{label: Rollout}`` (and
     ``result`` None) and the one warning lists every policy of it that abandons the mission.
     """
-    policies = label if isinstance(label, dict) else {label: result}
+    if isinstance(label, dict):
+        policies = label
+    else:
+        assert result is not None  # one policy: its label and its result
+        policies = {label: result}
     length = nominal_path_length(nominal)
     offsets = {k: final_offset(r, nominal) for k, r in policies.items()}
     far = {k: v for k, v in offsets.items() if v > FINAL_OFFSET_WARNING * length}
@@ -303,6 +307,8 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     """
     det = mean_det_j(result)
     effort = effort_per_run(result)
+    stuck, plan_clearance = result.stuck, result.plan_clearance
+    assert stuck is not None and plan_clearance is not None  # Rollout.__post_init__ fills both
     out = {
         "sum_det_j": float(det.sum()),
         "mean_det_j": float(det.mean()),
@@ -315,14 +321,16 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
         "mean_rmse": float(adversary_rmse(result)[1:].mean()),
         "mean_rmse_se": mean_rmse_se(result),
         "converged_fraction": float(result.converged.mean()),
-        "stuck_fraction": float(result.stuck.mean()),
+        "stuck_fraction": float(stuck.mean()),
     }
-    clearance = result.plan_clearance[np.isfinite(result.plan_clearance)]
+    clearance = plan_clearance[np.isfinite(plan_clearance)]
     if clearance.size:
         out["min_plan_clearance"] = float(clearance.min())
     if result.infeasible is not None:
+        slack = result.slack
+        assert slack is not None  # recorded with infeasible (the safety filter's)
         out["infeasible_fraction"] = float(result.infeasible.mean())
-        out["max_slack"] = float(result.slack.max()) if result.slack.size else 0.0
+        out["max_slack"] = float(slack.max()) if slack.size else 0.0
         if result.zone_clearance is not None and result.zone_clearance.size:
             out["min_zone_clearance"] = float(result.zone_clearance.min())
             out["zone_entries"] = int(np.sum(result.zone_clearance.min(axis=1) < 0))

@@ -397,7 +397,7 @@ def rollout_from_xarray(ds: xr.Dataset) -> Rollout:
     for name in REQUIRED_FIELDS:
         if name not in ds.data_vars:
             raise ValidationError(f"ds.{name}", None, "is missing (a required variable)")
-    names = read_component_names(ds)
+    names: dict[str, Any] = read_component_names(ds)  # (keyword arguments of Rollout)
     axes = component_axes(**names)
     fields: dict[str, Any] = {}
     for name, layout in VARIABLES.items():

@@ -193,7 +193,7 @@ def rollout(
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown()
-    fields = {
+    fields: dict[str, Any] = {  # (keyword arguments of Rollout)
         name: np.concatenate([p[name] for p in parts])
         for name in parts[0]
         if name != "decision_seconds"
@@ -355,12 +355,13 @@ def planning_plant(plant: Plant, controller: Any, seed: int = 0) -> Plant:
         return plant
     from locsec.models.uncertain import planning_network
 
+    assert settings is not None  # (its nodes are not "nominal")
     network = planning_network(
         plant.network,
         plant.node_uncertainty,
         mode,
-        settings.node_draws,  # type: ignore[union-attr]
-        settings.worst_power,  # type: ignore[union-attr]
+        settings.node_draws,
+        settings.worst_power,
         seed,
     )
     return replace(plant, network=network)
@@ -449,7 +450,7 @@ def _rollout_chunk(
             t,
             x_ce,
             pi_t,
-            loop.controller_rng,
+            loop.controller_rng,  # type: ignore[arg-type]  # RunStreams: the Generator draws used
             memory,
             loop.emu_belief,
             **({"own": own} if uses_own else {}),

@@ -337,6 +337,7 @@ def applied_change(
     if mission is None and safety is None:
         return decision.delta, None, None, None
     if safety is None:
+        assert mission is not None  # (not both None: returned above)
         target = decision.delta if decision.target is None else decision.target
         delta, off = mission_filter(
             mission, plant, t, own, nominal, target, d_max, planned, self_std
@@ -427,7 +428,8 @@ def with_true_nodes(adversary: Any, true_nodes: FloatArray) -> Any:
             "filters with one node set; with uncertain nodes (a node set per run) use locsec's "
             "ParticleFilter or RaoBlackwellisedFilter",
         )
-    return replace(adversary, network=RunNetwork(adversary.network, true_nodes))
+    # RunNetwork: one node set per run, the filters' Network interface (not a subclass of it)
+    return replace(adversary, network=RunNetwork(adversary.network, true_nodes))  # type: ignore[arg-type]
 
 
 def prior_centres(adversary: Any, children: list, sizes: list[int], runs: int) -> FloatArray | None:
