@@ -152,6 +152,15 @@ class OptimalController:
         (the same recursion along the nominal path, predicted at the first decision for the
         whole mission), of the bound ``target`` names, at the window's positions. Not with
         ``final_bound`` or ``mean_bound``. 0: none.
+    price_hold : float
+        With a secrecy target: hold each run's later decisions to at most ``price_hold`` times
+        the price (effort per metre of bound, the target's multiplier) its first decision set
+        for the target; a later decision that the target would cost more is best effort at
+        that price, as an ``alpha`` plan is. Without it (0, the default), each decision reaches
+        the target again at whatever price, up to ``TARGET_PRICE_MAX``: in closed loop the
+        last decisions, short of the target with few steps left, pay 10-40 times the first
+        price (measured on the letter), which makes the target dearer in effort than the
+        ``alpha`` whose plans reach the same bound. 1: the first price held.
     deviation_max : float
         For ``objective="posterior"``: a per-run deviation budget, metres: every planned
         position within this distance of the nominal twin's (the run of the nominal policy on
@@ -183,6 +192,7 @@ class OptimalController:
     final_bound: float = 0.0
     mean_bound: float = 0.0
     bound_ratio: float = 0.0
+    price_hold: float = 0.0
     deviation_max: float = np.inf
     max_iter: int = 100
     tol: float = 1e-7
@@ -234,6 +244,14 @@ class OptimalController:
             object.__setattr__(self, key, float(value))
             if value > 0 and self.objective != "posterior":
                 raise ValidationError(key, value, "is for objective = 'posterior' only")
+        hold = self.price_hold
+        if isinstance(hold, bool) or not np.isfinite(hold) or (hold != 0 and hold < 1):
+            raise ValidationError("price_hold", hold, "must be 0 (no hold) or a number >= 1")
+        object.__setattr__(self, "price_hold", float(hold))
+        if hold > 0 and not self.has_target:
+            raise ValidationError(
+                "price_hold", hold, "needs a secrecy target (final_bound, mean_bound, bound_ratio)"
+            )
         if self.bound_ratio > 0 and (self.final_bound > 0 or self.mean_bound > 0):
             raise ValidationError(
                 "bound_ratio", self.bound_ratio, "give either bound_ratio or final/mean_bound"
@@ -278,6 +296,7 @@ class OptimalController:
         own: FloatArray | None = None,
         bound_reference: FloatArray | None = None,
         twin_offset: FloatArray | None = None,
+        target_price: FloatArray | None = None,
     ) -> Any:
         """The windowed problem of step ``t`` for every run (see :mod:`.objective`): a
         :class:`WindowObjective`, a :class:`PosteriorObjective`, or either inside a
@@ -290,6 +309,8 @@ class OptimalController:
         ``bound_reference`` ``(R, T+1)``: the nominal's predicted bounds (metres) by step, which
         ``bound_ratio`` multiplies (:meth:`bound_reference`). ``twin_offset`` ``(R, 4)``: the
         offset of the state from the nominal twin's, for ``deviation_max`` (default zero).
+        ``target_price`` ``(R, G)``: the targets' price caps (``price_hold``; default
+        ``TARGET_PRICE_MAX``).
         """
         runs = x_ce.shape[0]
         if not isinstance(plant.dynamics, DoubleIntegrator):
@@ -355,6 +376,7 @@ class OptimalController:
                 objective.bound_weights, objective.bound_targets = self._bound_targets(
                     t, n_pos, runs, bound_reference
                 )
+                objective.bound_price_max = target_price
             if np.isfinite(self.deviation_max) and n_pos:
                 offset = np.zeros((runs, 4)) if twin_offset is None else twin_offset
                 # The twin's planned positions: the no-change plan less the offset's effect.
@@ -526,6 +548,7 @@ class OptimalController:
             own=own,
             bound_reference=reference,
             twin_offset=twin_offset,
+            target_price=memory.get("target_price"),
         )
         if objective.n_positions == 0 and not objective.has_constraints:
             memory["previous"] = np.zeros((runs, window, 2))
@@ -546,10 +569,17 @@ class OptimalController:
         if warm:
             starts = starts[:1]
             warm_multipliers(objective, memory.get("multipliers"))
+            base = getattr(objective, "base", objective)
+            if getattr(base, "bound_price_max", None) is not None:  # held: not above the cap
+                base.bound_multipliers = np.minimum(base.bound_multipliers, base.bound_price_max)
         found: dict[str, Any] = {}
         delta, _, converged, stuck = self.solve(objective, starts, single=warm, found=found)
         if self.objective == "posterior" and "objective" in found:
             memory["multipliers"] = saved_multipliers(found["objective"])
+            held = memory["multipliers"].get("bound_multipliers")
+            if self.price_hold > 0 and "target_price" not in memory and held is not None:
+                # The first decision's price of each target, held for the later ones.
+                memory["target_price"] = self.price_hold * held
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
@@ -581,6 +611,7 @@ class OptimalController:
                 own,
                 reference,
                 twin_offset,
+                memory.get("target_price"),
             )
             part = objective.take(sub)
             starts = self._starts(

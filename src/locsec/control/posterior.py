@@ -166,6 +166,10 @@ class PosteriorObjective(WindowObjective):
         :data:`TARGET_PRICE_MAX`.
     bound_priced : ndarray of bool, shape (R, G), optional
         Targets at the capped price (best effort, see :data:`TARGET_PRICE_MAX`).
+    bound_price_max : ndarray, shape (R, G), optional
+        Each target's price cap (effort per metre of bound), at most :data:`TARGET_PRICE_MAX`
+        (the default): the controller's ``price_hold`` holds later decisions to the price the
+        first one set.
     twin_positions : ndarray, shape (R, K, 2), optional
         The nominal twin's positions at ``p_{t+2} .. p_{t+K+1}`` (deviation budget).
     deviation_max : float
@@ -186,6 +190,7 @@ class PosteriorObjective(WindowObjective):
     bound_targets: FloatArray | None = None
     bound_multipliers: FloatArray | None = None
     bound_priced: NDArray[np.bool_] | None = None
+    bound_price_max: FloatArray | None = None
     twin_positions: FloatArray | None = None
     deviation_max: float = np.inf
     deviation_multipliers: FloatArray | None = None
@@ -198,6 +203,7 @@ class PosteriorObjective(WindowObjective):
         "bound_targets",
         "bound_multipliers",
         "bound_priced",
+        "bound_price_max",
         "twin_positions",
         "deviation_multipliers",
     )
@@ -446,6 +452,13 @@ class PosteriorObjective(WindowObjective):
     def _target_rho(self, rows: NDArray[np.intp]) -> FloatArray:
         return TARGET_PENALTY * self._rho(rows)[:, None]
 
+    def _price_max(self, rows: NDArray[np.intp]) -> FloatArray:
+        """Each target's price cap ``(r, G)`` (:data:`TARGET_PRICE_MAX` unless held lower)."""
+        shape = (len(rows), given(self.bound_weights).shape[0])
+        if self.bound_price_max is None:
+            return np.full(shape, TARGET_PRICE_MAX)
+        return np.minimum(np.asarray(self.bound_price_max)[rows], TARGET_PRICE_MAX)
+
     def _target_terms(
         self, delta: FloatArray, rows: NDArray[np.intp], order: int
     ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
@@ -458,13 +471,14 @@ class PosteriorObjective(WindowObjective):
         rho = self._target_rho(rows)
         mu = given(self.bound_multipliers)[rows]
         priced = given(self.bound_priced)[rows]
+        cap = self._price_max(rows)
         hinge = np.maximum(0.0, c + mu / rho)
-        # A target at the capped price: the linear term TARGET_PRICE_MAX * c (best effort).
-        terms = np.where(priced, TARGET_PRICE_MAX * c, 0.5 * rho * (hinge**2 - (mu / rho) ** 2))
+        # A target at the capped price: the linear term cap * c (best effort).
+        terms = np.where(priced, cap * c, 0.5 * rho * (hinge**2 - (mu / rho) ** 2))
         value = terms.sum(axis=1)
         if order < 1:
             return value, None, None
-        lam = np.where(priced, TARGET_PRICE_MAX, rho * hinge)  # (r, G): d value / d c
+        lam = np.where(priced, cap, rho * hinge)  # (r, G): d value / d c
         slope = 0.5 / root  # s'(b)
         # d value / d b_k = -sum_i lam_i W_ik s'(b_k): one adjoint sweep with these weights.
         weights = -(lam @ given(self.bound_weights)) * slope
@@ -521,7 +535,13 @@ class PosteriorObjective(WindowObjective):
         out = self._deviation_violation(delta, super().violation(delta))
         if self.has_targets:
             rows = np.arange(delta.shape[0])
-            own = self.target_constraints(delta, rows).max(axis=1)
+            own = self.target_constraints(delta, rows)
+            # A target at a price the controller held (price_hold) is best effort by design, as
+            # an alpha plan is: its shortfall is no violation (memory["target_met"] still says).
+            if self.bound_priced is not None:
+                held = self.bound_priced[rows] & (self._price_max(rows) < TARGET_PRICE_MAX)
+                own = np.where(held, 0.0, own)
+            own = own.max(axis=1)
             out = np.maximum(out, np.maximum(own, 0.0))
         return out
 
@@ -588,7 +608,7 @@ class PosteriorObjective(WindowObjective):
             1e-12 * (1.0 + np.trace(gram, axis1=1, axis2=2))[:, None, None] * np.eye(gram.shape[-1])
         )
         mu = np.linalg.solve(gram, (basis @ effort[..., None]))[..., 0]
-        self.bound_multipliers = np.clip(mu[:, : grads.shape[1]], 0.0, TARGET_PRICE_MAX)
+        self.bound_multipliers = np.clip(mu[:, : grads.shape[1]], 0.0, self._price_max(rows))
 
     def update_multipliers(self, delta: FloatArray) -> FloatArray:
         """One multiplier update; returns each row's violation for the AL's stopping test.
@@ -608,11 +628,10 @@ class PosteriorObjective(WindowObjective):
         rows = np.arange(delta.shape[0])
         c = self.target_constraints(delta, rows)
         was = given(self.bound_priced).copy()
-        mu = np.clip(
-            given(self.bound_multipliers) + self._target_rho(rows) * c, 0.0, TARGET_PRICE_MAX
-        )
-        self.bound_multipliers = np.where(was, TARGET_PRICE_MAX, mu)
-        self.bound_priced = np.where(was, c > 0, (mu >= TARGET_PRICE_MAX) & (c > 0))
+        cap = self._price_max(rows)
+        mu = np.clip(given(self.bound_multipliers) + self._target_rho(rows) * c, 0.0, cap)
+        self.bound_multipliers = np.where(was, cap, mu)
+        self.bound_priced = np.where(was, c > 0, (mu >= cap) & (c > 0))
         others = self._deviation_violation(delta, WindowObjective.violation(self, delta))
         shortfall = np.where(was & given(self.bound_priced), 0.0, np.maximum(c, 0.0)).max(axis=1)
         return np.maximum(others, shortfall)
