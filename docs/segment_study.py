@@ -72,12 +72,22 @@ def run_segments() -> dict[str, Any]:
                         "min_sample_clearance": float(samples.min()),
                         "min_segment_clearance": float(between.min()),
                         "infeasible_fraction": float(r.infeasible.mean()),
+                        "unsafe_state_fraction": float(r.unsafe_state.mean()),
                         "seconds": time.perf_counter() - t0,
                     }
                 )
                 print(f"  {start_label}, segments={segments}, {label}: "
                       f"{rows[-1]['seconds']:.0f} s", flush=True)  # fmt: skip
     return {"wall_seconds": time.perf_counter() - tic, "rows": rows}
+
+
+def unsafe_header(data: dict[str, Any], text: str = "decisions in an unsafe state") -> str:
+    """The ``unsafe_state`` column's header, where the stored study recorded it."""
+    return f" {text} |" if all("unsafe_state_fraction" in r for r in data["rows"]) else ""
+
+
+def unsafe_cell(data: dict[str, Any], row: dict[str, Any]) -> str:
+    return f" {row['unsafe_state_fraction']:.2%} |" if unsafe_header(data) else ""
 
 
 def render_segments(data: dict[str, Any]) -> str:
@@ -89,8 +99,9 @@ def render_segments(data: dict[str, Any]) -> str:
         "(`false`), on the same runs.",
         "",
         "| start | rows | policy | runs | entries at samples | entries on segments | "
-        "segments within the margin | closest approach on segments (m) | infeasible decisions |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "segments within the margin | closest approach on segments (m) | infeasible decisions |"
+        + unsafe_header(data),
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |" + unsafe_header(data, "---"),
     ]
     for r in data["rows"]:
         rows = "segments" if r["segments"] else "samples only"
@@ -98,6 +109,7 @@ def render_segments(data: dict[str, Any]) -> str:
             f"| {r['start']} | {rows} | {r['policy']} | {r['runs']} | {r['sample_entries']} | "
             f"{r['segment_entries']} | {r['margin_band_segments']} | "
             f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
+            + unsafe_cell(data, r)
         )
     return "\n".join(lines)
 
@@ -162,6 +174,9 @@ def run_robots() -> dict[str, Any]:
                         "infeasible_fraction": (
                             float(r.infeasible.mean()) if r.infeasible is not None else 0.0
                         ),
+                        "unsafe_state_fraction": (
+                            float(r.unsafe_state.mean()) if r.unsafe_state is not None else 0.0
+                        ),
                         "final_offset": float(
                             np.linalg.norm(r.states[:, -1, :2] - r.goal, axis=-1).mean()
                         )
@@ -186,14 +201,15 @@ def render_robots(data: dict[str, Any]) -> str:
         "`[safety]` table, on the same runs.",
         "",
         "| robot | [safety] | policy | runs | entries at samples | entries on segments | "
-        "closest approach on segments (m) | infeasible decisions |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "closest approach on segments (m) | infeasible decisions |" + unsafe_header(data),
+        "| --- | --- | --- | --- | --- | --- | --- | --- |" + unsafe_header(data, "---"),
     ]
     for r in data["rows"]:
         lines.append(
             f"| {r['robot']} | {'yes' if r['safety'] else 'no'} | {r['policy']} | {r['runs']} | "
             f"{r['sample_entries']} | {r['segment_entries']} | "
             f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
+            + unsafe_cell(data, r)
         )
     entered = [r for r in data["rows"] if r["safety"] and r["segment_entries"]]
     if entered:

@@ -73,7 +73,9 @@ rollout's mission and safety filters (:func:`locsec.sim.step.applied_change`: th
 from the agent's own state estimate, with the scenario's ``controller.d_max`` as the box; the
 action is not taken for a plan of the arrival, so the mission is projected at every step), so
 the episode is still the rollout's; ``info["delta"]`` is the change applied,
-``info["infeasible"]`` flags a step whose safety constraints could not all hold, and the reward
+``info["infeasible"]`` flags a step whose safety constraints could not all hold,
+``info["unsafe_state"]`` one taken in a true state outside the filter's invariant set
+(:attr:`locsec.sim.results.Rollout.unsafe_state`), and the reward
 counts the applied change. With a mission, ``info`` also carries ``deviation`` (the episode's
 largest distance so far from its nominal twin, ``max_{s <= t} ||p_s - p^n_s||``, m: the twin
 is the nominal policy's run on the same disturbance, as :attr:`locsec.sim.results.Rollout.twin`
@@ -461,6 +463,8 @@ class Episodes:
         info["delta"] = delta
         if step.infeasible is not None:
             info["infeasible"] = step.infeasible
+        if step.unsafe_state is not None:
+            info["unsafe_state"] = step.unsafe_state
         return reward, info
 
     # -- what the agent sees, what the evaluator sees ----------------------------------------

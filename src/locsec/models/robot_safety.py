@@ -36,7 +36,13 @@ from numpy.typing import NDArray
 from locsec.models.safety import Safety
 from locsec.models.vehicles import KinematicBicycle, Unicycle
 
-__all__ = ["TURN_CANDIDATES", "first_position", "robot_change_check", "robot_safety_filter"]
+__all__ = [
+    "TURN_CANDIDATES",
+    "first_position",
+    "robot_change_check",
+    "robot_safety_filter",
+    "robot_unsafe_state",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -49,6 +55,13 @@ def first_position(model: Unicycle, x: FloatArray) -> FloatArray:
     x = np.asarray(x, dtype=float)
     step = model.dt * x[..., 3]
     return x[..., :2] + step[..., None] * np.stack([np.cos(x[..., 2]), np.sin(x[..., 2])], -1)
+
+
+def robot_unsafe_state(safety: Safety, model: Unicycle, x: FloatArray) -> NDArray[np.bool_]:
+    """Where a robot's state ``(R, 4)`` is outside the set its filter keeps invariant, ``(R,)``:
+    its fixed segment ``p_t -> p_{t+1}`` (:func:`first_position`) within the margin of a zone
+    (:meth:`Safety.unsafe_state` with segments: the robot's filter is the segment rule)."""
+    return safety.unsafe_state(x, model.dt, first_position(model, x), segments=True)
 
 
 def _turn_range(

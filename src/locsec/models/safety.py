@@ -93,6 +93,7 @@ __all__ = [
     "DEFAULT_GAINS",
     "DEFAULT_MARGIN",
     "DEFAULT_SIDES",
+    "UNSAFE_TOL",
     "Constraints",
     "PlanConstraints",
     "Safety",
@@ -110,6 +111,10 @@ DEFAULT_GAINS = (0.5, 0.5)
 DEFAULT_SIDES = 8
 #: Most sides accepted.
 MAX_SIDES = 1024
+#: A state counts as outside the safe set (:meth:`Safety.unsafe_state`) when its condition is
+#: below ``-UNSAFE_TOL`` metres of barrier: the safety filter meets its rows to a relative
+#: ``1e-10`` (:data:`locsec.core.qp.FEASIBILITY_RTOL`), so a state it left on the boundary is safe.
+UNSAFE_TOL = 1e-8
 
 
 class Constraints(NamedTuple):
@@ -388,6 +393,54 @@ class Safety:
                     "move it out, or raise g1"
                 )
         return None
+
+    def safe_set_value(
+        self,
+        x: ArrayLike,
+        dt: float,
+        p1: ArrayLike | None = None,
+        segments: bool | None = None,
+    ) -> FloatArray:
+        """How far the states ``x`` ``(R, 4)`` are inside the set the filter keeps invariant,
+        ``(R,)`` in metres of barrier (negative: outside; ``inf`` without zones).
+
+        ``p_{t+1}`` is fixed by the state (eq. (2): ``p_t + dt v_t``; ``p1`` ``(R, 2)`` for
+        another motion model, a robot's ``p_t + dt v_t e(theta_t)``). With segments (the
+        default :attr:`segments`; ``segments`` overrides it) the value is the smallest over the
+        zones of the fixed segment's clearance less the margin,
+        ``min_s sd(p_t + s (p_{t+1} - p_t)) - m`` (it includes ``h(p_t)`` and ``h(p_{t+1})``):
+        from a state where it is ``>= 0`` each step's row keeps the next segment out, so with
+        unbounded inputs and no noise it stays ``>= 0``. Samples only, the HO-CBF's safe set
+        ``min(h(p_t), psi_1(t))`` with ``psi_1(t) = h(p_{t+1}) - (1 - g_1) h(p_t)``
+        (:eq:`hocbf` keeps both ``>= 0``). The conditions of :meth:`start_problem` at ``t = 0``.
+        """
+        state = as_points("x", x, 4, ndim=2)
+        if not self.keep_out:
+            return np.full(state.shape[0], np.inf)
+        p0 = state[:, :2]
+        p_next = p0 + dt * state[:, 2:] if p1 is None else as_points("p1", p1, 2, ndim=2)
+        if p_next.shape != p0.shape:
+            raise ValidationError("p1", p_next.shape, f"must have the shape {p0.shape}")
+        if self.segments if segments is None else segments:
+            value = self.segment_distance(p0, p_next) - self.margin
+        else:
+            h0 = self.barrier(p0)
+            value = np.minimum(h0, self.barrier(p_next) - (1.0 - self.gains[0]) * h0)
+        return value.min(axis=1)
+
+    def unsafe_state(
+        self,
+        x: ArrayLike,
+        dt: float,
+        p1: ArrayLike | None = None,
+        segments: bool | None = None,
+    ) -> BoolArray:
+        """Where a decision is taken outside the safe set, ``(R,)``: :meth:`safe_set_value`
+        below ``-UNSAFE_TOL`` (:data:`UNSAFE_TOL`). A disturbance (or the agent's own
+        estimate error, or an infeasible step) can put the true state there; no input then
+        restores the filter's guarantee for the next segment (with segments) or the HO-CBF's
+        invariance (samples only)."""
+        return self.safe_set_value(x, dt, p1, segments) < -UNSAFE_TOL
 
     # -- limits ----------------------------------------------------------------------------
     def input_box(

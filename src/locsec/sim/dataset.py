@@ -129,6 +129,7 @@ VARIABLES: dict[str, tuple[str, ...]] = {
     "smoothed": ("run", "t", "state"),
     "infeasible": ("run", "step"),
     "slack": ("run", "step"),
+    "unsafe_state": ("run", "step"),
     "zone_clearance": ("run", "zone"),
     "segment_clearance": ("run", "zone"),
     "node_clearance": ("run", "node"),
@@ -156,6 +157,9 @@ DESCRIPTIONS: dict[str, str] = {
     "smoothed": "adversary track smoothed by Rauch-Tung-Striebel after the mission",
     "infeasible": "the safety constraints could not all hold at the decision",
     "slack": "smallest achievable largest violation of the safety constraints (m/s^2)",
+    "unsafe_state": "the decision was taken in a true state outside the safety filter's "
+    "invariant set (the fixed segment p_t -> p_t+1 within a zone's margin; samples only: "
+    "h(p_t) < 0 or psi_1(t) < 0)",
     "zone_clearance": "smallest signed distance of the true positions from each keep-out zone",
     "segment_clearance": "smallest signed distance of the true path's segments between samples "
     "from each keep-out zone",
@@ -170,7 +174,7 @@ DESCRIPTIONS: dict[str, str] = {
     "adversary_error": "adversary position error ||estimate_pos - true_pos||",
 }
 #: Boolean fields (the others are float64).
-BOOL_FIELDS = frozenset({"converged", "stuck", "infeasible", "off_mission"})
+BOOL_FIELDS = frozenset({"converged", "stuck", "infeasible", "unsafe_state", "off_mission"})
 #: Fields that are never None on a Rollout.
 REQUIRED_FIELDS = ("states", "nominal", "deltas", "estimates", "det_j", "converged")
 #: Fields that are not arrays: stored as attributes (as ``case`` coordinates in a cases

@@ -260,7 +260,7 @@ SUMMARY_FIELDS = (
     "stuck_fraction",
     "min_plan_clearance (only with plans)",
     "smoothed_rmse (only with a smoothed track)",
-    "infeasible_fraction, max_slack (only with safety constraints)",
+    "infeasible_fraction, unsafe_state_fraction, max_slack (only with safety constraints)",
     "min_zone_clearance, zone_entries, min_segment_clearance, segment_entries (only with "
     "keep-out zones)",
     "smoothed_rmse_se (only with a smoothed track)",
@@ -285,8 +285,10 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     the smallest distance from a node of any planned position (``inf``: no plans).
     ``smoothed_rmse`` is the mean over ``t = 1..T`` of :func:`smoothed_rmse` (present when the
     rollout recorded a smoothed track). With safety constraints: ``infeasible_fraction`` (of
-    decisions whose constraints could not all hold), ``max_slack`` (their largest violation,
-    m/s^2), ``min_zone_clearance`` (the smallest signed distance of any true position from any
+    decisions whose constraints could not all hold), ``unsafe_state_fraction`` (of decisions
+    taken in a true state outside the filter's invariant set, ``Rollout.unsafe_state``, where
+    recorded), ``max_slack`` (the infeasible decisions' largest violation, m/s^2),
+    ``min_zone_clearance`` (the smallest signed distance of any true position from any
     keep-out zone, m) and ``zone_entries`` (runs that entered a zone at a sample), and the
     same over the segments between samples, ``min_segment_clearance`` and ``segment_entries``.
     ``final_pcrb`` and ``mean_pcrb`` (over ``t = 1..T``) are :func:`pcrb` at the last step and
@@ -322,6 +324,8 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
         out["min_plan_clearance"] = float(clearance.min())
     if result.infeasible is not None:
         out["infeasible_fraction"] = float(result.infeasible.mean())
+        if result.unsafe_state is not None:
+            out["unsafe_state_fraction"] = float(result.unsafe_state.mean())
         out["max_slack"] = float(result.slack.max()) if result.slack.size else 0.0
         if result.zone_clearance is not None and result.zone_clearance.size:
             out["min_zone_clearance"] = float(result.zone_clearance.min())

@@ -118,6 +118,13 @@ class Rollout:
     infeasible : ndarray of bool, shape (R, T), optional
         Where the safety constraints (``Plant.safety``) could not all hold at a decision: the
         safety filter then applied its least-violation change (:mod:`locsec.core.qp`).
+    unsafe_state : ndarray of bool, shape (R, T), optional
+        Where a decision was taken in a true state outside the set the safety filter keeps
+        invariant (:meth:`locsec.models.safety.Safety.unsafe_state`: the fixed segment
+        ``p_t -> p_{t+1}`` within the margin of a zone; samples only, ``h(p_t) < 0`` or
+        ``psi_1(t) < 0``): a disturbance or an infeasible step put it there, and the filter's
+        guarantee no longer holds from it. Never set in a noise-free run from an accepted start
+        with unbounded inputs.
     slack : ndarray, shape (R, T), optional
         The smallest achievable largest violation at those decisions (0 where feasible), in the
         units of the change ``delta`` (m/s^2).
@@ -202,6 +209,7 @@ class Rollout:
     adversary: str = "applied"
     infeasible: NDArray[np.bool_] | None = None
     slack: FloatArray | None = None
+    unsafe_state: NDArray[np.bool_] | None = None
     zone_clearance: FloatArray | None = None
     segment_clearance: FloatArray | None = None
     true_nodes: FloatArray | None = None

@@ -421,6 +421,7 @@ def _rollout_chunk(
     stuck = np.zeros((runs, steps), dtype=bool)
     plan_clearance = np.full((runs, steps), np.inf)
     infeasible = np.zeros((runs, steps), dtype=bool)
+    unsafe = np.zeros((runs, steps), dtype=bool)
     slack = np.zeros((runs, steps))
     off_mission = np.zeros((runs, steps), dtype=bool)
     decision_seconds = np.empty(steps)
@@ -465,6 +466,8 @@ def _rollout_chunk(
         step = loop.advance(decision, d_max, planned)
         if step.infeasible is not None:
             infeasible[:, t], slack[:, t] = step.infeasible, step.slack
+        if step.unsafe_state is not None:
+            unsafe[:, t] = step.unsafe_state
         if step.off_mission is not None:
             off_mission[:, t] = step.off_mission
         nominal[:, t], deltas[:, t], measured[:, t] = step.nominal, step.delta, step.ranges
@@ -474,6 +477,7 @@ def _rollout_chunk(
     if safety is not None:
         safety_fields = {
             "infeasible": infeasible,
+            "unsafe_state": unsafe,
             "slack": slack,
             "zone_clearance": safety.signed_distance(states[..., :2]).min(axis=1)
             if safety.keep_out

@@ -41,7 +41,7 @@ from locsec.core.streams import RunStreams
 from locsec.errors import ValidationError
 from locsec.models.mission import Mission, mission_filter, mission_rows, terminal_prediction
 from locsec.models.plant import Plant
-from locsec.models.robot_safety import robot_safety_filter
+from locsec.models.robot_safety import robot_safety_filter, robot_unsafe_state
 from locsec.models.vehicles import Unicycle
 
 __all__ = [
@@ -55,6 +55,7 @@ __all__ = [
     "prior_centres",
     "safety_filter",
     "step_and_moments",
+    "unsafe_state",
     "with_true_nodes",
 ]
 
@@ -85,6 +86,9 @@ class Transition:
         The safety filter's flags and slack (None without safety).
     off_mission : ndarray of bool, shape (R,), or None
         Steps the mission's rows could not be kept (None without a mission).
+    unsafe_state : ndarray of bool, shape (R,), or None
+        Decisions taken in a true state outside the set the safety filter keeps invariant
+        (:func:`unsafe_state`; None without safety).
     """
 
     nominal: FloatArray
@@ -93,6 +97,7 @@ class Transition:
     infeasible: BoolArray | None
     slack: FloatArray | None
     off_mission: BoolArray | None
+    unsafe_state: BoolArray | None = None
 
 
 def active_mission(plant: Plant) -> Mission | None:
@@ -266,6 +271,7 @@ class ClosedLoop:
             plant, self.safety, self.mission, t, own, pi_t, decision, d_max, planned, self.self_std
         )
         u = pi_t + delta
+        unsafe = None if self.safety is None else unsafe_state(self.safety, dyn, self.state)
         x_next = dyn.step(self.state, u, self.disturbance[:, t])
         # The nominal twin: the same step with no secrecy change (and the same filters).
         twin_own = self.twin + self.self_err[:, t]
@@ -309,7 +315,7 @@ class ClosedLoop:
             self._read_adversary()
         self.state = x_next
         self.t = t + 1
-        return Transition(pi_t, delta, ranges, bad, short, off)
+        return Transition(pi_t, delta, ranges, bad, short, off, unsafe)
 
 
 # -- the mission and the safety filter -----------------------------------------------------------
@@ -413,6 +419,17 @@ def safety_filter(
     ok = np.isfinite(best)
     delta[needs[ok]], slack[needs[ok]], infeasible[needs[ok]] = found[ok], 0.0, False
     return delta, infeasible | cons.conflict, slack
+
+
+def unsafe_state(safety: Any, dynamics: Any, state: FloatArray) -> BoolArray:
+    """Where the true state ``x_t`` ``(R, 4)`` of a decision lies outside the set the safety
+    filter keeps invariant, ``(R,)`` (:meth:`locsec.models.safety.Safety.unsafe_state`): the
+    position ``p_{t+1}`` no input can move any more is fixed by the state (eq. (2), or the
+    robot's own Euler step, :func:`locsec.models.robot_safety.robot_unsafe_state`), so a
+    disturbance that pushed the agent there has broken the guarantee, whatever the decision."""
+    if isinstance(dynamics, Unicycle):
+        return robot_unsafe_state(safety, dynamics, state)
+    return safety.unsafe_state(state, dynamics.dt)
 
 
 # -- the filters -------------------------------------------------------------------------------

@@ -333,7 +333,8 @@ def reproduce(
 
 def safety_warning(labelled: Mapping[str, Rollout]) -> str | None:
     """A warning naming the rollouts whose safety constraints could not all hold at some
-    decision, or whose true path entered a keep-out zone (None: all safe, or no constraints)."""
+    decision, that took a decision in an unsafe state (``Rollout.unsafe_state``), or whose
+    true path entered a keep-out zone (None: all safe, or no constraints)."""
     bad = []
     for label, result in labelled.items():
         if result.infeasible is None:
@@ -350,18 +351,20 @@ def safety_warning(labelled: Mapping[str, Rollout]) -> str | None:
             else 0
         )
         infeasible = float(result.infeasible.mean())
-        if entries or infeasible > 0:
+        unsafe = 0.0 if result.unsafe_state is None else float(result.unsafe_state.mean())
+        if entries or infeasible > 0 or unsafe > 0:
             bad.append(
-                f"{label} ({infeasible:.1%} of decisions infeasible, {entries} of "
-                f"{result.runs} runs inside a keep-out zone)"
+                f"{label} ({infeasible:.1%} of decisions infeasible, {unsafe:.1%} taken in an "
+                f"unsafe state, {entries} of {result.runs} runs inside a keep-out zone)"
             )
     if not bad:
         return None
     return (
         "the safety constraints did not hold everywhere: "
         + ", ".join(bad)
-        + "; a start inside a zone, a speed or input limit below the nominal's, or a box d_max "
-        "too small to brake can cause it (see infeasible_fraction, zone_entries in the results)"
+        + "; a start inside a zone, a speed or input limit below the nominal's, a box d_max "
+        "too small to brake, or a disturbance larger than safety.margin can cause it (see "
+        "infeasible_fraction, unsafe_state_fraction, segment_entries in the results)"
     )
 
 
