@@ -348,15 +348,19 @@ class Safety:
         with unbounded inputs every later step is feasible. Samples only, the HO-CBF
         :eq:`hocbf` keeps the agent out from ``h(p_0) >= 0`` and ``psi_1(0) = h(p_1) -
         (1 - g_1) h(p_0) >= 0`` (module docstring). Returns the zone's index and the reason of
-        the first violated condition. (With input or speed limits a zone may still be
-        unavoidable from an accepted start; the rollout's safety filter then flags the step
-        infeasible.) ``p1``: the first position when the motion model is not eq. (2) (a robot's
-        ``p_0 + dt v_0 e(theta_0)``, :func:`locsec.models.robot_safety.first_position`).
+        the first violated condition. Under an input limit ``u_max`` (with segments, eq. (2)) the
+        start must also be savable: some admissible input sequence keeps every segment out
+        (:func:`locsec.models.savable.can_be_kept_out`: a lattice search, then braking at the
+        limit); a speed limit alone never makes a zone unavoidable (``u_0 = -v_0`` stops the
+        agent at ``p_1``). ``p1``: the first position when the motion model is not eq. (2) (a
+        robot's ``p_0 + dt v_0 e(theta_0)``, :func:`locsec.models.robot_safety.first_position`;
+        its start check covers the first segment only).
         """
         state = as_points("x0", x0, 4, ndim=1)
         if not self.keep_out:
             return None
         p0 = state[:2]
+        eq2 = p1 is None  # the double integrator's first position (else a robot's)
         p1 = p0 + dt * state[2:] if p1 is None else as_points("p1", p1, 2, ndim=1)
         h0, h1 = self.barrier(p0), self.barrier(p1)
         sd0 = self.signed_distance(p0)
@@ -391,6 +395,24 @@ class Safety:
                     f"{p1[1]:.6g}) is fixed by the start and psi_1(0) = h(p_1) - (1 - g1) h(p_0) "
                     f"= {psi[k]:.6g} < 0 (safety.gains g1 = {self.gains[0]:g}): slow the start, "
                     "move it out, or raise g1"
+                )
+        if self.segments and eq2 and math.isfinite(self.u_max):
+            from locsec.models.savable import SAVE_DEPTH, SAVE_GRID, can_be_kept_out
+
+            if not can_be_kept_out(self, state, dt):
+                k = int(np.argmin(h1))
+                return k, (
+                    f"cannot be kept out under safety.u_max = {self.u_max:g} ({self.u_norm}-norm)"
+                    + (
+                        f" and safety.speed_max = {self.speed_max:g}"
+                        if math.isfinite(self.speed_max)
+                        else ""
+                    )
+                    + f": from p_1 = p_0 + dt v_0 = ({p1[0]:.6g}, {p1[1]:.6g}), fixed by the "
+                    f"start, no admissible input sequence ({SAVE_DEPTH} steps on a "
+                    f"{SAVE_GRID} x {SAVE_GRID} grid of inputs, then braking at the limit) keeps "
+                    "every segment clear of the zones by the margin: slow the start, move it "
+                    "out, or raise safety.u_max"
                 )
         return None
 
