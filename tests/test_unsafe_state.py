@@ -108,9 +108,10 @@ def _roll(scenario, runs, seed=3, controller=None):
 
 @pytest.mark.parametrize("segments", [True, False])
 def test_large_disturbance_flags_exactly_where_the_condition_fails(keep_out, segments):
-    # Q = 0.05 I: 0.22 m per coordinate and step, twice the margin.
-    scenario = keep_out.with_updates({"dynamics.q": 0.05, "safety.segments": segments})
-    plant, result = _roll(scenario, 200)
+    # Q = 0.1 I: 0.32 m per coordinate and step, three times the margin.
+    scenario = keep_out.with_updates({"dynamics.q": 0.1, "safety.segments": segments})
+    # The secrecy controller (its path is not the nominal twin's: the flag is the true state's).
+    plant, result = _roll(scenario, 200, controller=scenario.build_controller(alpha=1.0))
     flags, _ = hand_flags(result.states[:, :-1], plant.dynamics.dt, segments)
     assert flags.sum() >= 3
     np.testing.assert_array_equal(result.unsafe_state, flags)

@@ -68,6 +68,10 @@ CHILDREN = 10
 #: barriers are linearised again (radii in the units of delta, times as many angles).
 SAFETY_TRIAL_RADII = (0.5, 1.0, 2.0)
 SAFETY_TRIAL_ANGLES = 8
+#: Samples-only zone rows (``[safety] segments = false``) are linearised again at the change
+#: applied, at most this many times, until it moves less than ``FIXED_POINT_TOL`` (m/s^2).
+FIXED_POINT_ITERATIONS = 100
+FIXED_POINT_TOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -401,6 +405,7 @@ def safety_filter(
     # is safe; the one nearest to the controller's target is taken.
     needs = np.flatnonzero(infeasible & ~cons.conflict)
     if not safety.keep_out or needs.size == 0:
+        relinearised(safety, own, nominal, dynamics, d_max, target, delta, ~infeasible, joined)
         return delta, infeasible | cons.conflict, slack
     x, pi, goal = own[needs], nominal[needs], target[needs]
     best = np.full(needs.size, np.inf)
@@ -418,7 +423,55 @@ def safety_filter(
         found[take], best[take] = second.delta[take], distance[take]
     ok = np.isfinite(best)
     delta[needs[ok]], slack[needs[ok]], infeasible[needs[ok]] = found[ok], 0.0, False
+    relinearised(safety, own, nominal, dynamics, d_max, target, delta, ~infeasible, joined)
     return delta, infeasible | cons.conflict, slack
+
+
+def relinearised(
+    safety: Any,
+    own: FloatArray,
+    nominal: FloatArray,
+    dynamics: Any,
+    d_max: float,
+    target: FloatArray,
+    delta: FloatArray,
+    feasible: BoolArray,
+    joined: Any,
+) -> None:
+    """The samples-only zone rows linearised at the position the change leads to, to a fixed
+    point: ``delta`` ``(R, 2)`` is overwritten, on the ``feasible`` runs, by the projection of
+    ``target`` onto the rows' tangents at ``p^ + dt delta``, again until it moves less than
+    ``FIXED_POINT_TOL`` (at most ``FIXED_POINT_ITERATIONS`` times). Each tangent lies below the
+    convex signed distance and is exact at ``delta``, so ``delta`` stays feasible for the next
+    rows and every iterate is safe and no farther from the target (sequential convex
+    projection); the fixed point meets the exact barrier condition's first-order optimality
+    (``tests/test_fixed_point.py``). The segment rows are exact in ``delta``: nothing to do."""
+    from locsec.core.qp import solve_qp
+
+    if not safety.keep_out or safety.segments:
+        return
+    run = np.flatnonzero(feasible)
+    if run.size:  # first at the target's own position (for a disc alone: the exact answer)
+        rows = joined(
+            safety.constraints(own[run], nominal[run], dynamics, d_max, at=target[run]), run
+        )
+        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper)
+        closer = ~new.infeasible & (
+            np.linalg.norm(new.delta - target[run], axis=-1)
+            < np.linalg.norm(delta[run] - target[run], axis=-1)
+        )
+        delta[run[closer]] = new.delta[closer]
+    for _ in range(FIXED_POINT_ITERATIONS):
+        if run.size == 0:
+            return
+        rows = joined(
+            safety.constraints(own[run], nominal[run], dynamics, d_max, at=delta[run]), run
+        )
+        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper)
+        good = ~new.infeasible
+        move = np.linalg.norm(new.delta - delta[run], axis=-1)
+        delta[run[good]] = new.delta[good]
+        run = run[good & (move > FIXED_POINT_TOL)]
 
 
 def unsafe_state(safety: Any, dynamics: Any, state: FloatArray) -> BoolArray:
