@@ -93,6 +93,7 @@ __all__ = [
     "DEFAULT_GAINS",
     "DEFAULT_MARGIN",
     "DEFAULT_SIDES",
+    "UNSAFE_TOL",
     "Constraints",
     "PlanConstraints",
     "Safety",
@@ -110,6 +111,10 @@ DEFAULT_GAINS = (0.5, 0.5)
 DEFAULT_SIDES = 8
 #: Most sides accepted.
 MAX_SIDES = 1024
+#: A state counts as outside the safe set (:meth:`Safety.unsafe_state`) when its condition is
+#: below ``-UNSAFE_TOL`` metres of barrier: the safety filter meets its rows to a relative
+#: ``1e-10`` (:data:`locsec.core.qp.FEASIBILITY_RTOL`), so a state it left on the boundary is safe.
+UNSAFE_TOL = 1e-8
 
 
 class Constraints(NamedTuple):
@@ -343,15 +348,19 @@ class Safety:
         with unbounded inputs every later step is feasible. Samples only, the HO-CBF
         :eq:`hocbf` keeps the agent out from ``h(p_0) >= 0`` and ``psi_1(0) = h(p_1) -
         (1 - g_1) h(p_0) >= 0`` (module docstring). Returns the zone's index and the reason of
-        the first violated condition. (With input or speed limits a zone may still be
-        unavoidable from an accepted start; the rollout's safety filter then flags the step
-        infeasible.) ``p1``: the first position when the motion model is not eq. (2) (a robot's
-        ``p_0 + dt v_0 e(theta_0)``, :func:`locsec.models.robot_safety.first_position`).
+        the first violated condition. Under an input limit ``u_max`` (with segments, eq. (2)) the
+        start must also be savable: some admissible input sequence keeps every segment out
+        (:func:`locsec.models.savable.can_be_kept_out`: a lattice search, then braking at the
+        limit); a speed limit alone never makes a zone unavoidable (``u_0 = -v_0`` stops the
+        agent at ``p_1``). ``p1``: the first position when the motion model is not eq. (2) (a
+        robot's ``p_0 + dt v_0 e(theta_0)``, :func:`locsec.models.robot_safety.first_position`;
+        its start check covers the first segment only).
         """
         state = as_points("x0", x0, 4, ndim=1)
         if not self.keep_out:
             return None
         p0 = state[:2]
+        eq2 = p1 is None  # the double integrator's first position (else a robot's)
         p1 = p0 + dt * state[2:] if p1 is None else as_points("p1", p1, 2, ndim=1)
         h0, h1 = self.barrier(p0), self.barrier(p1)
         sd0 = self.signed_distance(p0)
@@ -387,7 +396,73 @@ class Safety:
                     f"= {psi[k]:.6g} < 0 (safety.gains g1 = {self.gains[0]:g}): slow the start, "
                     "move it out, or raise g1"
                 )
+        if self.segments and eq2 and math.isfinite(self.u_max):
+            from locsec.models.savable import SAVE_DEPTH, SAVE_GRID, can_be_kept_out
+
+            if not can_be_kept_out(self, state, dt):
+                k = int(np.argmin(h1))
+                return k, (
+                    f"cannot be kept out under safety.u_max = {self.u_max:g} ({self.u_norm}-norm)"
+                    + (
+                        f" and safety.speed_max = {self.speed_max:g}"
+                        if math.isfinite(self.speed_max)
+                        else ""
+                    )
+                    + f": from p_1 = p_0 + dt v_0 = ({p1[0]:.6g}, {p1[1]:.6g}), fixed by the "
+                    f"start, no admissible input sequence ({SAVE_DEPTH} steps on a "
+                    f"{SAVE_GRID} x {SAVE_GRID} grid of inputs, then braking at the limit) keeps "
+                    "every segment clear of the zones by the margin: slow the start, move it "
+                    "out, or raise safety.u_max"
+                )
         return None
+
+    def safe_set_value(
+        self,
+        x: ArrayLike,
+        dt: float,
+        p1: ArrayLike | None = None,
+        segments: bool | None = None,
+    ) -> FloatArray:
+        """How far the states ``x`` ``(R, 4)`` are inside the set the filter keeps invariant,
+        ``(R,)`` in metres of barrier (negative: outside; ``inf`` without zones).
+
+        ``p_{t+1}`` is fixed by the state (eq. (2): ``p_t + dt v_t``; ``p1`` ``(R, 2)`` for
+        another motion model, a robot's ``p_t + dt v_t e(theta_t)``). With segments (the
+        default :attr:`segments`; ``segments`` overrides it) the value is the smallest over the
+        zones of the fixed segment's clearance less the margin,
+        ``min_s sd(p_t + s (p_{t+1} - p_t)) - m`` (it includes ``h(p_t)`` and ``h(p_{t+1})``):
+        from a state where it is ``>= 0`` each step's row keeps the next segment out, so with
+        unbounded inputs and no noise it stays ``>= 0``. Samples only, the HO-CBF's safe set
+        ``min(h(p_t), psi_1(t))`` with ``psi_1(t) = h(p_{t+1}) - (1 - g_1) h(p_t)``
+        (:eq:`hocbf` keeps both ``>= 0``). The conditions of :meth:`start_problem` at ``t = 0``.
+        """
+        state = as_points("x", x, 4, ndim=2)
+        if not self.keep_out:
+            return np.full(state.shape[0], np.inf)
+        p0 = state[:, :2]
+        p_next = p0 + dt * state[:, 2:] if p1 is None else as_points("p1", p1, 2, ndim=2)
+        if p_next.shape != p0.shape:
+            raise ValidationError("p1", p_next.shape, f"must have the shape {p0.shape}")
+        if self.segments if segments is None else segments:
+            value = self.segment_distance(p0, p_next) - self.margin
+        else:
+            h0 = self.barrier(p0)
+            value = np.minimum(h0, self.barrier(p_next) - (1.0 - self.gains[0]) * h0)
+        return value.min(axis=1)
+
+    def unsafe_state(
+        self,
+        x: ArrayLike,
+        dt: float,
+        p1: ArrayLike | None = None,
+        segments: bool | None = None,
+    ) -> BoolArray:
+        """Where a decision is taken outside the safe set, ``(R,)``: :meth:`safe_set_value`
+        below ``-UNSAFE_TOL`` (:data:`UNSAFE_TOL`). A disturbance (or the agent's own
+        estimate error, or an infeasible step) can put the true state there; no input then
+        restores the filter's guarantee for the next segment (with segments) or the HO-CBF's
+        invariance (samples only)."""
+        return self.safe_set_value(x, dt, p1, segments) < -UNSAFE_TOL
 
     # -- limits ----------------------------------------------------------------------------
     def input_box(

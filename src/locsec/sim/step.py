@@ -41,7 +41,7 @@ from locsec.core.streams import RunStreams
 from locsec.errors import ValidationError
 from locsec.models.mission import Mission, mission_filter, mission_rows, terminal_prediction
 from locsec.models.plant import Plant
-from locsec.models.robot_safety import robot_safety_filter
+from locsec.models.robot_safety import robot_safety_filter, robot_unsafe_state
 from locsec.models.vehicles import Unicycle
 
 __all__ = [
@@ -55,6 +55,7 @@ __all__ = [
     "prior_centres",
     "safety_filter",
     "step_and_moments",
+    "unsafe_state",
     "with_true_nodes",
 ]
 
@@ -67,6 +68,10 @@ CHILDREN = 10
 #: barriers are linearised again (radii in the units of delta, times as many angles).
 SAFETY_TRIAL_RADII = (0.5, 1.0, 2.0)
 SAFETY_TRIAL_ANGLES = 8
+#: Samples-only zone rows (``[safety] segments = false``) are linearised again at the change
+#: applied, at most this many times, until it moves less than ``FIXED_POINT_TOL`` (m/s^2).
+FIXED_POINT_ITERATIONS = 100
+FIXED_POINT_TOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,9 @@ class Transition:
         The safety filter's flags and slack (None without safety).
     off_mission : ndarray of bool, shape (R,), or None
         Steps the mission's rows could not be kept (None without a mission).
+    unsafe_state : ndarray of bool, shape (R,), or None
+        Decisions taken in a true state outside the set the safety filter keeps invariant
+        (:func:`unsafe_state`; None without safety).
     """
 
     nominal: FloatArray
@@ -93,6 +101,7 @@ class Transition:
     infeasible: BoolArray | None
     slack: FloatArray | None
     off_mission: BoolArray | None
+    unsafe_state: BoolArray | None = None
 
 
 def active_mission(plant: Plant) -> Mission | None:
@@ -266,6 +275,7 @@ class ClosedLoop:
             plant, self.safety, self.mission, t, own, pi_t, decision, d_max, planned, self.self_std
         )
         u = pi_t + delta
+        unsafe = None if self.safety is None else unsafe_state(self.safety, dyn, self.state)
         x_next = dyn.step(self.state, u, self.disturbance[:, t])
         # The nominal twin: the same step with no secrecy change (and the same filters).
         twin_own = self.twin + self.self_err[:, t]
@@ -309,7 +319,7 @@ class ClosedLoop:
             self._read_adversary()
         self.state = x_next
         self.t = t + 1
-        return Transition(pi_t, delta, ranges, bad, short, off)
+        return Transition(pi_t, delta, ranges, bad, short, off, unsafe)
 
 
 # -- the mission and the safety filter -----------------------------------------------------------
@@ -396,6 +406,7 @@ def safety_filter(
     # is safe; the one nearest to the controller's target is taken.
     needs = np.flatnonzero(infeasible & ~cons.conflict)
     if not safety.keep_out or needs.size == 0:
+        relinearised(safety, own, nominal, dynamics, d_max, target, delta, ~infeasible, joined)
         return delta, infeasible | cons.conflict, slack
     x, pi, goal = own[needs], nominal[needs], target[needs]
     best = np.full(needs.size, np.inf)
@@ -413,7 +424,66 @@ def safety_filter(
         found[take], best[take] = second.delta[take], distance[take]
     ok = np.isfinite(best)
     delta[needs[ok]], slack[needs[ok]], infeasible[needs[ok]] = found[ok], 0.0, False
+    relinearised(safety, own, nominal, dynamics, d_max, target, delta, ~infeasible, joined)
     return delta, infeasible | cons.conflict, slack
+
+
+def relinearised(
+    safety: Any,
+    own: FloatArray,
+    nominal: FloatArray,
+    dynamics: Any,
+    d_max: float,
+    target: FloatArray,
+    delta: FloatArray,
+    feasible: BoolArray,
+    joined: Any,
+) -> None:
+    """The samples-only zone rows linearised at the position the change leads to, to a fixed
+    point: ``delta`` ``(R, 2)`` is overwritten, on the ``feasible`` runs, by the projection of
+    ``target`` onto the rows' tangents at ``p^ + dt delta``, again until it moves less than
+    ``FIXED_POINT_TOL`` (at most ``FIXED_POINT_ITERATIONS`` times). Each tangent lies below the
+    convex signed distance and is exact at ``delta``, so ``delta`` stays feasible for the next
+    rows and every iterate is safe and no farther from the target (sequential convex
+    projection); the fixed point meets the exact barrier condition's first-order optimality
+    (``tests/sim/test_fixed_point.py``). The segment rows are exact in ``delta``: nothing to do."""
+    from locsec.core.qp import solve_qp
+
+    if not safety.keep_out or safety.segments:
+        return
+    run = np.flatnonzero(feasible)
+    if run.size:  # first at the target's own position (for a disc alone: the exact answer)
+        rows = joined(
+            safety.constraints(own[run], nominal[run], dynamics, d_max, at=target[run]), run
+        )
+        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper)
+        closer = ~new.infeasible & (
+            np.linalg.norm(new.delta - target[run], axis=-1)
+            < np.linalg.norm(delta[run] - target[run], axis=-1)
+        )
+        delta[run[closer]] = new.delta[closer]
+    for _ in range(FIXED_POINT_ITERATIONS):
+        if run.size == 0:
+            return
+        rows = joined(
+            safety.constraints(own[run], nominal[run], dynamics, d_max, at=delta[run]), run
+        )
+        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper)
+        good = ~new.infeasible
+        move = np.linalg.norm(new.delta - delta[run], axis=-1)
+        delta[run[good]] = new.delta[good]
+        run = run[good & (move > FIXED_POINT_TOL)]
+
+
+def unsafe_state(safety: Any, dynamics: Any, state: FloatArray) -> BoolArray:
+    """Where the true state ``x_t`` ``(R, 4)`` of a decision lies outside the set the safety
+    filter keeps invariant, ``(R,)`` (:meth:`locsec.models.safety.Safety.unsafe_state`): the
+    position ``p_{t+1}`` no input can move any more is fixed by the state (eq. (2), or the
+    robot's own Euler step, :func:`locsec.models.robot_safety.robot_unsafe_state`), so a
+    disturbance that pushed the agent there has broken the guarantee, whatever the decision."""
+    if isinstance(dynamics, Unicycle):
+        return robot_unsafe_state(safety, dynamics, state)
+    return safety.unsafe_state(state, dynamics.dt)
 
 
 # -- the filters -------------------------------------------------------------------------------
