@@ -23,6 +23,13 @@ FloatArray = NDArray[np.float64]
 _TRUST = 0.5
 #: Relative rounding level of an objective value (a few hundred ulps).
 _ROUNDING = 1e-13
+#: Objective evaluations a row may spend per iteration of its limit (its work budget): the
+#: line searches of a badly scaled problem otherwise spend up to ``2 max_halvings`` each.
+EVALS_PER_ITERATION = 4
+#: The scale-relative stop: a row whose optimality measure is below ``RELATIVE_TOL`` times the
+#: objective's own gradient scale ``max(1, |f_0|, |f|) / max(1, ||x||_inf)`` (its rounding
+#: noise, about 1e-16 times that scale) makes no more relative progress; it stops, not converged.
+RELATIVE_TOL = 1e-10
 #: ``fun(x, rows) -> (f, grad)`` for ``x`` of shape ``(len(rows), n)``: values ``(len(rows),)``.
 Objective = Callable[[FloatArray, NDArray[np.intp]], tuple[FloatArray, FloatArray]]
 #: ``hess(x, rows) -> (len(rows), n, n)``.
@@ -42,6 +49,11 @@ class SolverResult(NamedTuple):
     converged: NDArray[np.bool_]
     iterations: NDArray[np.intp]
     stuck: NDArray[np.bool_]
+    #: Rows stopped by a scale-aware stop before the absolute test held (not converged): the
+    #: scale-relative optimality test (:data:`RELATIVE_TOL`) or the work budget.
+    stalled: NDArray[np.bool_] | None = None
+    #: Objective evaluations per row (the work budget counts them).
+    evaluations: NDArray[np.intp] | None = None
 
 
 def minimize_box(
@@ -183,12 +195,23 @@ def _descend(
         start(x, g, lo, hi)
     converged = np.zeros(runs, dtype=bool)
     stuck = np.zeros(runs, dtype=bool)
+    stalled = np.zeros(runs, dtype=bool)
     iterations = np.zeros(runs, dtype=np.intp)
+    evaluations = np.ones(runs, dtype=np.intp)
+    budget = max_iter * EVALS_PER_ITERATION
+    f_start = np.abs(f)
     active = np.arange(runs)
     for _ in range(max_iter):
         pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
         done = pg <= tol
         converged[active[done]] = True
+        # The scale-aware stops, only where the absolute test failed: the optimality measure
+        # at the rounding noise of this objective's own scale, or the row's work spent.
+        scale = np.maximum(1.0, np.maximum(f_start[active], np.abs(f[active])))
+        scale /= np.maximum(1.0, np.abs(x[active]).max(axis=1))
+        tired = ~done & ((pg <= RELATIVE_TOL * scale) | (evaluations[active] >= budget))
+        stalled[active[tired]] = True
+        done |= tired
         active, pg = active[~done], pg[~done]
         if active.size == 0:
             break
@@ -214,6 +237,7 @@ def _descend(
                     xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending]
                 )
                 ft, gt = fun(trial, index[active[pending]])
+                evaluations[active[pending]] += 1
                 decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
                 ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
                 # Near a minimum the decrease falls below the rounding of f: accept a step
@@ -242,7 +266,7 @@ def _descend(
         active = active[~failed]
         if active.size == 0:
             break
-    return SolverResult(x, f, converged, iterations, stuck)
+    return SolverResult(x, f, converged, iterations, stuck, stalled, evaluations)
 
 
 def projected_gradient_norm(
