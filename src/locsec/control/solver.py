@@ -220,6 +220,7 @@ def _descend(
         d = direction(active, xa, ga, pg, la, ha)
         x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
         pending = np.arange(active.size)
+        accepted = np.zeros(active.size, dtype=bool)
         # Along the method's direction first; where that finds no decrease, once more along
         # the projected steepest-descent step (a safeguard against a poor direction or step
         # length; the optimality measure is still above the tolerance there).
@@ -232,28 +233,34 @@ def _descend(
                     xa[pending], ga[pending], scale[:, None], la[pending], ha[pending]
                 )
             t = np.ones(active.size)
+            searching = pending
             for _ in range(max_halvings):
                 trial = np.clip(
-                    xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending]
+                    xa[searching] + t[searching, None] * d[searching], la[searching], ha[searching]
                 )
-                ft, gt = fun(trial, index[active[pending]])
-                evaluations[active[pending]] += 1
-                decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
-                ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
+                ft, gt = fun(trial, index[active[searching]])
+                evaluations[active[searching]] += 1
+                decrease = np.einsum("ij,ij->i", ga[searching], trial - xa[searching])
+                ok = (decrease < 0) & (ft <= fa[searching] + armijo * decrease)
                 # Near a minimum the decrease falls below the rounding of f: accept a step
                 # that keeps f within rounding and halves the optimality measure (the
                 # approximate Armijo test of Hager and Zhang, 2005).
-                level = _ROUNDING * np.maximum(1.0, np.abs(fa[pending]))
-                pg_trial = np.abs(_projected_step(trial, gt, 1.0, la[pending], ha[pending])).max(
-                    axis=1
-                )
-                ok |= (ft <= fa[pending] + level) & (pg_trial <= 0.5 * pg[pending])
-                idx = pending[ok]
+                level = _ROUNDING * np.maximum(1.0, np.abs(fa[searching]))
+                pg_trial = np.abs(
+                    _projected_step(trial, gt, 1.0, la[searching], ha[searching])
+                ).max(axis=1)
+                ok |= (ft <= fa[searching] + level) & (pg_trial <= 0.5 * pg[searching])
+                idx = searching[ok]
                 x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
-                pending = pending[~ok]
-                if pending.size == 0:
+                accepted[idx] = True
+                # A shorter step cannot pass: its predicted decrease is already below the
+                # rounding of f (a badly scaled objective's noise), so the search gives up.
+                hopeless = ~ok & (np.abs(decrease) < level)
+                searching = searching[~ok & ~hopeless]
+                if searching.size == 0:
                     break
-                t[pending] *= 0.5
+                t[searching] *= 0.5
+            pending = pending[~accepted[pending]]
         if update is not None:
             update(active, x_new - xa, g_new - ga)
         x[active], f[active], g[active] = x_new, f_new, g_new

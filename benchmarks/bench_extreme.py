@@ -1,0 +1,129 @@
+"""Extreme but valid inputs against the pre-run estimate (issue 24: within 10x, or refused).
+
+What is measured
+----------------
+The cases of issue 24 where the optimisers used to spend every iteration limit: the letter with
+``network.sigma = 1e-6`` and ``controller.alpha = 1e6`` under each optimising controller
+(``exact``, ``horizon``, ``expected``, ``taylor``), and the keep-out scenario with a 1e6 m disc
+(radius ``999999`` m, its edge 1 m from the start) and ``speed_max = u_max = 1e-6``. Each case is
+planned as ``locsec run`` plans it (:func:`locsec.studies.plan.plan_run`) in a fresh
+interpreter, which reports the estimate (time: particle-steps / 1e7 + the per-step and
+per-decision seconds) and the wall time of ``plan.run()`` (bounded by ``--timeout``: a case
+that runs longer is stored as timed out). Stored: the ratio measured / estimate (target <= 10),
+the converged fraction of the controller's decisions, or the refusal's message.
+
+The machine is shared: the load average is stored with the results.
+
+Run: ``PYTHONPATH=src python benchmarks/bench_extreme.py`` (writes
+``benchmarks/results/extreme.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from common import write_results
+
+ROOT = Path(__file__).resolve().parents[1]
+SCALE = {"network.sigma": [1e-6, 1e-6, 1e-6], "controller.alpha": 1e6}
+DISC = {
+    "safety.keep_out": [{"center": [1e6, 0.0], "radius": 999999.0}],
+    "safety.speed_max": 1e-6,
+    "safety.u_max": 1e-6,
+}
+#: name -> (scenario, updates)
+CASES: dict[str, tuple[str, dict[str, Any]]] = {
+    **{
+        f"letter sigma 1e-6 alpha 1e6 {name}": ("letter", {**SCALE, "controller.name": name})
+        for name in ("exact", "horizon", "expected", "taylor")
+    },
+    **{
+        f"keep_out 1e6 m disc, limits 1e-6, {name}": (
+            "keep_out",
+            {**DISC, "controller.name": name},
+        )
+        for name in ("exact", "taylor")
+    },
+}
+
+
+def child(case: str, runs: int, particles: int) -> dict[str, Any]:
+    import time
+
+    import numpy as np
+
+    from locsec.config.scenario import load_scenario
+    from locsec.errors import LocsecError
+    from locsec.studies.plan import plan_run
+
+    name, updates = CASES[case]
+    path = str(ROOT / "scenarios" / f"{name}.toml")
+    try:
+        scenario = load_scenario(path).with_updates(updates)
+        plan = plan_run(scenario, runs=runs, particles=particles)
+    except LocsecError as exc:
+        return {"refused": str(exc)}
+    est = plan.estimate
+    est_seconds = est.particle_steps / 1e7 + est.step_seconds
+    tic = time.perf_counter()
+    experiment = plan.run()
+    seconds = time.perf_counter() - tic
+    fractions = {}
+    for alpha, rollout in experiment.secrecy.items():
+        conv = getattr(rollout, "converged", None)
+        if conv is not None:
+            fractions[f"{alpha:g}"] = float(np.mean(conv))
+    return {
+        "estimate_seconds": est_seconds,
+        "measured_seconds": seconds,
+        "ratio_measured_to_estimate": seconds / est_seconds,
+        "estimate": est.describe(),
+        "converged_fraction": fractions,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--child", nargs=3, metavar=("CASE", "RUNS", "PARTICLES"))
+    parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--particles", type=int, default=100)
+    parser.add_argument("--timeout", type=float, default=600.0)
+    parser.add_argument("--cases", nargs="*", default=None)
+    parser.add_argument("--name", default="extreme", help="results/<name>.json")
+    args = parser.parse_args()
+    if args.child:
+        case, runs, particles = args.child
+        print(json.dumps(child(case, int(runs), int(particles))))
+        return
+    cases = []
+    for case in args.cases or list(CASES):
+        command = [sys.executable, __file__, "--child", case, str(args.runs), str(args.particles)]
+        try:
+            done = subprocess.run(command, capture_output=True, text=True, timeout=args.timeout)
+            lines = done.stdout.strip().splitlines()
+            result = json.loads(lines[-1]) if lines else {"failed": done.stderr[-500:]}
+        except subprocess.TimeoutExpired:
+            result = {"timed_out_seconds": args.timeout}
+        if "ratio_measured_to_estimate" in result:
+            result["within_10x"] = result["ratio_measured_to_estimate"] <= 10
+        cases.append({"case": case, **result})
+        print(case, json.dumps(result), flush=True)
+    write_results(
+        args.name,
+        {
+            "runs": args.runs,
+            "particles": args.particles,
+            "cases": cases,
+            "load_average_1min": os.getloadavg()[0],
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
