@@ -26,10 +26,12 @@ _ROUNDING = 1e-13
 #: Objective evaluations a row may spend per iteration of its limit (its work budget): the
 #: line searches of a badly scaled problem otherwise spend up to ``2 max_halvings`` each.
 EVALS_PER_ITERATION = 4
-#: The scale-relative stop: a row whose optimality measure is below ``RELATIVE_TOL`` times the
-#: objective's own gradient scale ``max(1, |f_0|, |f|) / max(1, ||x||_inf)`` (its rounding
-#: noise, about 1e-16 times that scale) makes no more relative progress; it stops, not converged.
-RELATIVE_TOL = 1e-10
+#: The scale-relative stop, for a row whose tolerance is below its objective's rounding: where
+#: ``_ROUNDING max(1, |f|) / max(1, ||x||_inf)`` (the gradient's rounding noise, for values at
+#: 1e14 and deltas at 1e6 about 1e-5) exceeds ``tol``, a row whose last iteration lowered ``f``
+#: by at most ``RELATIVE_DROP max(1, |f|)`` makes no more relative progress; it stops, not
+#: converged. At the letter's scales (``|f| / ||x|| < 1e6``) it never acts.
+RELATIVE_DROP = 1e-12
 #: ``fun(x, rows) -> (f, grad)`` for ``x`` of shape ``(len(rows), n)``: values ``(len(rows),)``.
 Objective = Callable[[FloatArray, NDArray[np.intp]], tuple[FloatArray, FloatArray]]
 #: ``hess(x, rows) -> (len(rows), n, n)``.
@@ -50,7 +52,7 @@ class SolverResult(NamedTuple):
     iterations: NDArray[np.intp]
     stuck: NDArray[np.bool_]
     #: Rows stopped by a scale-aware stop before the absolute test held (not converged): the
-    #: scale-relative optimality test (:data:`RELATIVE_TOL`) or the work budget.
+    #: scale-relative test (:data:`RELATIVE_DROP`) or the work budget.
     stalled: NDArray[np.bool_] | None = None
     #: Objective evaluations per row (the work budget counts them).
     evaluations: NDArray[np.intp] | None = None
@@ -199,7 +201,7 @@ def _descend(
     iterations = np.zeros(runs, dtype=np.intp)
     evaluations = np.ones(runs, dtype=np.intp)
     budget = max_iter * EVALS_PER_ITERATION
-    f_start = np.abs(f)
+    drop = np.full(runs, np.inf)  # each row's decrease of f in its last iteration
     active = np.arange(runs)
     for _ in range(max_iter):
         pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
@@ -207,9 +209,10 @@ def _descend(
         converged[active[done]] = True
         # The scale-aware stops, only where the absolute test failed: the optimality measure
         # at the rounding noise of this objective's own scale, or the row's work spent.
-        scale = np.maximum(1.0, np.maximum(f_start[active], np.abs(f[active])))
-        scale /= np.maximum(1.0, np.abs(x[active]).max(axis=1))
-        tired = ~done & ((pg <= RELATIVE_TOL * scale) | (evaluations[active] >= budget))
+        level = np.maximum(1.0, np.abs(f[active]))
+        unresolvable = _ROUNDING * level / np.maximum(1.0, np.abs(x[active]).max(axis=1)) > tol
+        flat = unresolvable & (drop[active] <= RELATIVE_DROP * level)
+        tired = ~done & (flat | (evaluations[active] >= budget))
         stalled[active[tired]] = True
         done |= tired
         active, pg = active[~done], pg[~done]
@@ -263,6 +266,7 @@ def _descend(
             pending = pending[~accepted[pending]]
         if update is not None:
             update(active, x_new - xa, g_new - ga)
+        drop[active] = fa - f_new
         x[active], f[active], g[active] = x_new, f_new, g_new
         # Rows whose line search failed cannot descend along their direction: they keep their
         # (best) point and stop, reported stuck, not converged (their optimality measure is

@@ -1,0 +1,156 @@
+"""The optimisers at extreme but valid scales (issue 24, item 7): they stop when they stop making
+relative progress, report such rows not converged, and spend a bounded work per decision.
+
+Every ``converged`` flag is checked against an independent optimality measure: the box-KKT
+residual computed here from the test's own gradient (interior ``|g_i|``; at a lower bound
+``max(0, -g_i)``; at an upper bound ``max(0, g_i)``). Liveness bounds only, no wall clock.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import LETTER_NODES
+from locsec.control import ControllerSettings
+from locsec.control.optimal import OptimalController
+from locsec.control.solver import (
+    EVALS_PER_ITERATION,
+    minimize_box,
+    minimize_box_newton,
+)
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.network import Network
+from locsec.models.plant import Plant
+from locsec.models.policies import Schedule
+
+
+def kkt_residual(x, g, lo, hi):
+    """The box-KKT residual per row, from the gradient ``g`` at ``x`` (not the solver's)."""
+    lo, hi = np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape)
+    at_lo, at_hi = x <= lo, x >= hi
+    r = np.where(at_lo, np.maximum(0.0, -g), np.where(at_hi, np.maximum(0.0, g), np.abs(g)))
+    return r.max(axis=1)
+
+
+A = np.array([[2.0, 0.3, 0.1, 0.0], [0.3, 1.5, 0.2, 0.1], [0.1, 0.2, 1.0, 0.3], [0, 0.1, 0.3, 1.2]])
+
+
+def scaled_quadratic(scale, centre, offset):
+    """``f_r(x) = s_r (x - c_r)' A (x - c_r) + F_r`` (``A`` SPD, not diagonal) and its Hessian,
+    the gradient formed as ``2 s (A x - A c)``: badly scaled where ``s_r`` and ``|c_r|`` are huge
+    (its rounding noise, ~1e-16 s |A| |c|, is then far above 1e-7), like the letter's window
+    problems at ``sigma = 1e-6``."""
+    a = np.array(
+        [[2.0, 0.3, 0.1, 0.0], [0.3, 1.5, 0.2, 0.1], [0.1, 0.2, 1.0, 0.3], [0, 0.1, 0.3, 1.2]]
+    )
+    ac = centre @ a
+
+    def fun(x, rows):
+        ax = x @ a
+        value = np.einsum("ij,ij->i", x, ax) - 2 * np.einsum("ij,ij->i", ac[rows], x)
+        value += np.einsum("ij,ij->i", ac[rows], centre[rows])
+        return scale[rows] * value + offset[rows], 2 * scale[rows, None] * (ax - ac[rows])
+
+    def hess(x, rows):
+        return 2 * scale[rows, None, None] * np.broadcast_to(a, (len(rows), 4, 4))
+
+    return fun, hess
+
+
+def _mixed_batch(rng, rows=40):
+    """Half the rows at the letter's scale, half at ``sigma = 1e-6, alpha = 1e6``'s (values
+    ~5e14, deltas ~2e6, as that case's window problems)."""
+    bad = np.arange(rows) % 2 == 1
+    scale = np.where(bad, 1e8, 1.0)
+    centre = np.where(bad[:, None], rng.uniform(1e6, 2e6, (rows, 4)), rng.normal(0, 1, (rows, 4)))
+    offset = np.where(bad, 5e14, 0.0)
+    return bad, scale, centre, offset
+
+
+@pytest.mark.parametrize("method", ["spg", "newton"])
+def test_badly_scaled_rows_stop_not_converged_and_normal_rows_converge(rng, method):
+    bad, scale, centre, offset = _mixed_batch(rng)
+    fun, hess = scaled_quadratic(scale, centre, offset)
+    x0 = np.zeros((bad.size, 4))
+    lo, hi = -5.0, 3e6
+    max_iter = 300
+    if method == "spg":
+        res = minimize_box(fun, x0, lo, hi, max_iter=max_iter)
+    else:
+        res = minimize_box_newton(fun, hess, x0, lo, hi, max_iter=max_iter)
+    _, g = fun(res.x, np.arange(bad.size))
+    kkt = kkt_residual(res.x, g, lo, hi)
+    # The flag agrees with the independent measure, row by row.
+    assert np.all(kkt[res.converged] <= 1e-7)
+    assert np.all(kkt[~res.converged] > 1e-7)
+    assert res.converged[~bad].all() and not res.stalled[~bad].any()
+    # The badly scaled rows: at their optimum to the rounding of their scale, stopped by the
+    # scale-relative test long before the iteration limit, not converged.
+    # (a row whose gradient happens to round to zero is converged: the flag says so rightly).
+    assert (~res.converged[bad]).sum() >= bad.sum() // 2
+    assert np.all(res.converged[bad] | res.stalled[bad] | res.stuck[bad])
+    # f - f* (formed here without cancellation) within a few thousand ulps of f's terms.
+    gap = res.x[bad] - centre[bad]
+    excess = scale[bad] * np.einsum("ij,jk,ik->i", gap, A, gap)
+    assert np.all(
+        excess <= 1e-12 * scale[bad] * np.einsum("ij,jk,ik->i", centre[bad], A, centre[bad])
+    )
+    assert res.iterations[bad].max() <= 30, res.iterations[bad]
+
+
+def test_work_budget_bounds_every_row():
+    # A Newton whose Hessian is 1e6 times too small: every step overshoots by 1e6 and the line
+    # search halves ~20 times per iteration; the budget stops the row (not converged).
+    rows = 6
+    centre = np.linspace(-1.0, 1.0, rows * 4).reshape(rows, 4)
+    fun, _ = scaled_quadratic(np.ones(rows), centre, np.zeros(rows))
+
+    def weak_hess(x, r):
+        return 2e-6 * np.broadcast_to(np.eye(4), (len(r), 4, 4)).copy()
+
+    max_iter, max_halvings = 60, 40
+    res = minimize_box_newton(
+        fun, weak_hess, np.zeros((rows, 4)), max_iter=max_iter, trust=np.inf, tol=1e-14
+    )
+    budget = max_iter * EVALS_PER_ITERATION
+    assert np.all(res.evaluations <= budget + 2 * max_halvings + 1), res.evaluations
+    assert np.all(res.evaluations >= budget), res.evaluations  # the budget, not the limit
+    assert np.all(res.iterations < max_iter)
+    _, g = fun(res.x, np.arange(rows))
+    kkt = kkt_residual(res.x, g, -np.inf, np.inf)
+    assert np.all(kkt[res.converged] <= 1e-14) and np.all(kkt[~res.converged] > 1e-14)
+    assert np.all(res.stalled[~res.converged] | res.stuck[~res.converged])
+
+
+def test_rows_do_not_depend_on_the_batch(rng):
+    bad, scale, centre, offset = _mixed_batch(rng, 10)
+    fun, hess = scaled_quadratic(scale, centre, offset)
+    x0 = np.zeros((10, 4))
+    whole = minimize_box_newton(fun, hess, x0, -5.0, 3e6)
+    part = minimize_box_newton(fun, hess, x0[bad], -5.0, 3e6, rows=np.flatnonzero(bad))
+    np.testing.assert_array_equal(part.x, whole.x[bad])
+    np.testing.assert_array_equal(part.evaluations, whole.evaluations[bad])
+
+
+def test_exact_controller_at_sigma_1e_6_alpha_1e6(rng):
+    """The window problem of the issue's case: bounded work, flags against the KKT residual."""
+    plant = Plant(
+        Network(LETTER_NODES, sigma=1e-6),
+        DoubleIntegrator(),
+        Schedule((0, 6), [(0.5, 0.5), (0.9, -1.8)]),
+        10,
+    )
+    ctrl = OptimalController(ControllerSettings(alpha=1e6, d_max=np.inf), horizon=1)
+    runs = 4
+    x = np.column_stack([rng.normal(1, 0.3, (runs, 2)), np.full((runs, 2), 0.5)])
+    pi = np.tile([0.5, 0.5], (runs, 1))
+    objective = ctrl.build_objective(plant, 2, x, pi, rng)
+    starts = ctrl._starts(objective, None, runs, objective.n_deltas)
+    delta, _, converged, _ = ctrl.solve(objective, starts)
+    flat = delta.reshape(runs, -1)
+    _, g = objective(flat, np.arange(runs))
+    kkt = kkt_residual(flat, g, -np.inf, np.inf)
+    assert np.all(kkt[converged] <= ctrl.tol)
+    assert np.all(kkt[~converged] > ctrl.tol)
+    assert np.all(np.isfinite(delta))
