@@ -84,6 +84,7 @@ def test_badly_scaled_rows_stop_not_converged_and_normal_rows_converge(rng, meth
     # The flag agrees with the independent measure, row by row.
     assert np.all(kkt[res.converged] <= 1e-7)
     assert np.all(kkt[~res.converged] > 1e-7)
+    assert not (res.converged & (res.stalled | res.stuck)).any()
     assert res.converged[~bad].all() and not res.stalled[~bad].any()
     # The badly scaled rows: at their optimum to the rounding of their scale, stopped by the
     # scale-relative test long before the iteration limit, not converged.
