@@ -4,10 +4,11 @@ What is measured
 ----------------
 The cases of issue 24 where the optimisers used to spend every iteration limit: the letter with
 ``network.sigma = 1e-6`` and ``controller.alpha = 1e6`` under each optimising controller
-(``exact``, ``horizon``, ``expected``, ``taylor``), and the keep-out scenario with a 1e6 m disc
-(radius ``999999`` m, its edge 1 m from the start) and ``speed_max = u_max = 1e-6``. Each case is
-planned as ``locsec run`` plans it (:func:`locsec.studies.plan.plan_run`) in a fresh
-interpreter, which reports the estimate (time: particle-steps / 1e7 + the per-step and
+(``exact``, ``horizon``, ``expected``, ``taylor``); the keep-out scenario with a 1e6 m disc
+(radius ``999999`` m, its edge 1 m from the start) and ``speed_max = u_max = 1e-6``; the
+keep-out scenario with 100 discs over the path (the safety filter's least-violation search).
+Each case is planned as ``locsec run`` plans it (:func:`locsec.studies.plan.plan_run`) in a
+fresh interpreter, which reports the estimate (time: particle-steps / 1e7 + the per-step and
 per-decision seconds) and the wall time of ``plan.run()`` (bounded by ``--timeout``: a case
 that runs longer is stored as timed out). Stored: the ratio measured / estimate (target <= 10),
 the converged fraction of the controller's decisions, or the refusal's message.
@@ -37,6 +38,13 @@ DISC = {
     "safety.speed_max": 1e-6,
     "safety.u_max": 1e-6,
 }
+#: 100 discs of radius 0.3 m on a 2 m grid over the letter's path (issue 24: about a minute per
+#: 10-step run, the least-violation search's ``m^4``).
+DISCS = {
+    "safety.keep_out": [
+        {"center": [1.0 + 2 * i, 1.0 + 2 * j], "radius": 0.3} for i in range(10) for j in range(10)
+    ]
+}
 #: name -> (scenario, updates)
 CASES: dict[str, tuple[str, dict[str, Any]]] = {
     **{
@@ -50,6 +58,7 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
         )
         for name in ("exact", "taylor")
     },
+    "keep_out 100 discs, taylor": ("keep_out", {**DISCS, "controller.name": "taylor"}),
 }
 
 

@@ -155,3 +155,30 @@ def test_exact_controller_at_sigma_1e_6_alpha_1e6(rng):
     assert np.all(kkt[converged] <= ctrl.tol)
     assert np.all(kkt[~converged] > ctrl.tol)
     assert np.all(np.isfinite(delta))
+
+
+def _zones(k):
+    from locsec.config.scenario import load_scenario
+
+    zones = [{"center": [1.0 + 2 * (i % 10), 1.0 + 2 * (i // 10)], "radius": 0.3} for i in range(k)]
+    return load_scenario("scenarios/keep_out.toml").with_updates({"safety.keep_out": zones})
+
+
+def test_least_violation_time_is_in_the_estimate(monkeypatch):
+    from locsec.studies import estimate
+    from locsec.studies.plan import plan_run
+
+    small, large = _zones(20), _zones(40)
+    m_small, m_large = estimate.safety_rows(small), estimate.safety_rows(large)
+    t_small = estimate.safety_cost(small, 3)[1]
+    t_large = estimate.safety_cost(large, 3)[1]
+    # Candidates (~m^3 / 6) times rows: the m^4 growth, and linear in the runs.
+    expected = estimate.least_violation_candidates(m_large) * m_large
+    expected /= estimate.least_violation_candidates(m_small) * m_small
+    assert t_large / t_small == pytest.approx(expected, rel=1e-12)
+    assert estimate.safety_cost(large, 6)[1] == pytest.approx(2 * t_large, rel=1e-12)
+    # The run's estimate counts it for every step of every rollout (nominal, random, taylor).
+    with_search = plan_run(large, runs=3, particles=50).estimate.step_seconds
+    monkeypatch.setattr(estimate, "LEAST_VIOLATION_SECONDS", 0.0)
+    without = plan_run(large, runs=3, particles=50).estimate.step_seconds
+    assert with_search - without == pytest.approx(3 * large.steps * t_large, rel=1e-9)

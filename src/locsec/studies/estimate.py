@@ -122,6 +122,10 @@ TAYLOR_NODE_SECONDS = 2e-7
 #: contradict each other enumerates ``4 + 2m(m-1) + m(m-1)(m-2)/6`` candidate points (box
 #: corners, row pairs on box edges, row triples; :mod:`locsec.core.qp`), about 12 arrays of them.
 LEAST_VIOLATION_BYTES = 96
+#: Seconds per (run, candidate, row) of the least-violation search (each candidate's violation of
+#: every row): 4.9e-8 to 7.2e-8 measured at m = 60 .. 120 rows (0.7 s and 7.3 s for 4 runs of
+#: contradicting rows, ``core.qp.solve_qp``), so its time grows as ``m^4``.
+LEAST_VIOLATION_SECONDS = 7e-8
 #: Bytes per grid point and node of the ``det J`` field (:func:`locsec.output.maps.det_j_grid`,
 #: one batched call: gaps, ranges and the Fisher entries per node).
 GRID_POINT_NODE_BYTES = 96
@@ -148,18 +152,21 @@ def safety_rows(scenario: Any) -> int:
 
 
 def safety_cost(scenario: Any, runs: int) -> tuple[int, float]:
-    """Peak bytes and seconds of the safety filter's least-violation search at one step.
+    """Peak bytes and seconds of the safety filter's least-violation search at one step of
+    ``runs`` runs.
 
     The search runs only where a run's rows contradict each other; it is counted at its worst
-    (every run of a chunk of :func:`locsec.core.qp` at once) so that a request whose search
-    cannot fit is refused before it starts.
+    (every run of a chunk of :func:`locsec.core.qp` at once, every run searching) so that a
+    request whose search cannot fit is refused before it starts, and its time (``m^4``: the
+    candidates times the rows) is in the estimate.
     """
     m = safety_rows(scenario)
     if m < 3:
         return 0, 0.0
     chunk = min(int(runs), max(1, 2**18 // (4 * m + 8)))
     candidates = least_violation_candidates(m)
-    return chunk * candidates * LEAST_VIOLATION_BYTES, 0.0
+    seconds = int(runs) * candidates * m * LEAST_VIOLATION_SECONDS
+    return chunk * candidates * LEAST_VIOLATION_BYTES, seconds
 
 
 def _window_units(steps: int, horizon: int, rows: int, samples: int, nodes: int) -> list[int]:
@@ -256,6 +263,8 @@ def estimate_study(
         if phrase and phrase not in phrases:
             phrases.append(phrase)
     search, _ = safety_cost(scenario, chunk)
+    # Every rollout (the nominal and random ones too) filters every step of every run.
+    seconds += int(rollouts) * int(scenario.steps) * safety_cost(scenario, runs)[1]
     if search:
         phrases.append(
             f"safety: {safety_rows(scenario)} rows, "
