@@ -5,7 +5,8 @@ What is measured
 The cases of issue 24 where the optimisers used to spend every iteration limit: the letter with
 ``network.sigma = 1e-6`` and ``controller.alpha = 1e6`` under each optimising controller
 (``exact``, ``horizon``, ``expected``, ``taylor``); the keep-out scenario with a 1e6 m disc
-(radius ``999999`` m, its edge 1 m from the start) and ``speed_max = u_max = 1e-6``; the
+(radius ``999998`` m, its edge 2 m ahead of a start moving at 0.5 m/s towards it) and
+``speed_max = u_max = 1e-6`` (the agent cannot brake: it enters the zone in every run); the
 keep-out scenario with 100 discs over the path (the safety filter's least-violation search).
 Each case is planned as ``locsec run`` plans it (:func:`locsec.studies.plan.plan_run`) in a
 fresh interpreter, which reports the estimate (time: particle-steps / 1e7 + the per-step and
@@ -34,7 +35,8 @@ from common import write_results
 ROOT = Path(__file__).resolve().parents[1]
 SCALE = {"network.sigma": [1e-6, 1e-6, 1e-6], "controller.alpha": 1e6}
 DISC = {
-    "safety.keep_out": [{"center": [1e6, 0.0], "radius": 999999.0}],
+    "start": [0.0, 0.0, 0.5, 0.0],
+    "safety.keep_out": [{"center": [1e6, 0.0], "radius": 999998.0}],
     "safety.speed_max": 1e-6,
     "safety.u_max": 1e-6,
 }
@@ -56,7 +58,7 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
             "keep_out",
             {**DISC, "controller.name": name},
         )
-        for name in ("exact", "taylor")
+        for name in ("exact", "horizon", "taylor")
     },
     "keep_out 100 discs, taylor": ("keep_out", {**DISCS, "controller.name": "taylor"}),
 }

@@ -182,3 +182,21 @@ def test_least_violation_time_is_in_the_estimate(monkeypatch):
     monkeypatch.setattr(estimate, "LEAST_VIOLATION_SECONDS", 0.0)
     without = plan_run(large, runs=3, particles=50).estimate.step_seconds
     assert with_search - without == pytest.approx(3 * large.steps * t_large, rel=1e-9)
+
+
+def test_the_estimate_counts_the_solver_budget():
+    from locsec.config.scenario import load_scenario
+    from locsec.control.solver import EVALS_PER_ITERATION
+    from locsec.studies import estimate
+    from locsec.studies.plan import plan_run
+
+    assert OptimalController(ControllerSettings(alpha=1.0)).max_iter == estimate.DEFAULT_MAX_ITER
+    assert estimate.solver_budget(100) == 100 * EVALS_PER_ITERATION + 81
+    letter = load_scenario("letter").with_updates({"controller.name": "exact"})
+    base = estimate.controller_cost(letter)[1]
+    more = estimate.controller_cost(letter, "exact", {"max_iter": 1000})[1]
+    ratio = estimate.solver_budget(1000) / estimate.solver_budget(100)
+    assert more == pytest.approx(base * ratio, rel=1e-12)
+    fewer = estimate.controller_cost(letter, "exact", {"max_iter": 10})[1]
+    assert fewer == pytest.approx(base, rel=1e-12)  # the fit's typical work is the floor
+    assert "481 objective evaluations" in plan_run(letter, runs=2, particles=50).estimate.what

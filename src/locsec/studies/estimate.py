@@ -29,6 +29,7 @@ __all__ = [
     "least_violation_candidates",
     "safety_cost",
     "safety_rows",
+    "solver_budget",
 ]
 
 #: Bytes per run and step of a stored rollout (states, estimates, inputs, det J) and of a
@@ -139,6 +140,20 @@ FRAME_PIXEL_SECONDS = 5e-7
 FILM_PARTICLE_BYTES = 24
 
 
+#: The planning controllers' default iteration limit
+#: (:class:`locsec.control.optimal.OptimalController`, ``max_iter``).
+DEFAULT_MAX_ITER = 100
+
+
+def solver_budget(max_iter: int, max_halvings: int = 40) -> int:
+    """Objective evaluations one row of :mod:`locsec.control.solver` may spend in one solve: its
+    work budget (``max_iter`` times :data:`~locsec.control.solver.EVALS_PER_ITERATION`) plus
+    the two line searches of the iteration that crosses it, and the first evaluation."""
+    from locsec.control.solver import EVALS_PER_ITERATION
+
+    return int(max_iter) * EVALS_PER_ITERATION + 2 * int(max_halvings) + 1
+
+
 def least_violation_candidates(rows: int) -> int:
     """Candidate points of the least-violation search over ``rows`` safety rows."""
     m = int(rows)
@@ -219,9 +234,14 @@ def controller_cost(
         k0 = max(1, min(w0, steps - 1))
         memory = rows * k0 * (4 * w0 * w0 * PLAN_ENTRY_BYTES + samples * nodes * NODE_TERM_BYTES)
         seconds = chunks * (steps * DECISION_SECONDS + sum(units) * PLAN_UNIT_SECONDS)
+        # The solver's work budget per start (locsec.control.solver): the fit above is at the
+        # default iteration limit; a larger limit allows that much more work per decision.
+        budget = solver_budget(int(opts.get("max_iter", DEFAULT_MAX_ITER)))
+        seconds *= max(1.0, budget / solver_budget(DEFAULT_MAX_ITER))
         phrase = (
             f"{name}: window {min(horizon, steps)} x {steps} decisions, {samples} belief "
-            f"samples, {nodes} nodes, {peak:.2g} units per decision"
+            f"samples, {nodes} nodes, {peak:.2g} units per decision, at most {budget} "
+            "objective evaluations per start and solve"
         )
         return memory, seconds, phrase
     if name == "taylor" and draws > 1:
