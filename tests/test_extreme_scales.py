@@ -200,3 +200,71 @@ def test_the_estimate_counts_the_solver_budget():
     fewer = estimate.controller_cost(letter, "exact", {"max_iter": 10})[1]
     assert fewer == pytest.approx(base, rel=1e-12)  # the fit's typical work is the floor
     assert "481 objective evaluations" in plan_run(letter, runs=2, particles=50).estimate.what
+
+
+# -- the extreme cases, end to end: each finishes with bounded work per solve -----------
+SCALE = {"network.sigma": [1e-6, 1e-6, 1e-6], "controller.alpha": 1e6}
+DISC = {
+    "start": [0.0, 0.0, 0.5, 0.0],
+    "safety.keep_out": [{"center": [1e6, 0.0], "radius": 999998.0}],
+    "safety.speed_max": 1e-6,
+    "safety.u_max": 1e-6,
+}
+EXTREME = [
+    pytest.param("letter", {**SCALE, "controller.name": "exact"}, id="sigma-exact"),
+    pytest.param(
+        "letter",
+        {**SCALE, "controller.name": "horizon"},
+        id="sigma-horizon",
+        marks=pytest.mark.slow,
+    ),
+    pytest.param(
+        "letter",
+        {**SCALE, "controller.name": "expected"},
+        id="sigma-expected",
+        marks=pytest.mark.slow,
+    ),
+    pytest.param(
+        "letter", {**SCALE, "controller.name": "taylor"}, id="sigma-taylor", marks=pytest.mark.slow
+    ),
+    pytest.param(
+        "keep_out", {**DISC, "controller.name": "exact"}, id="disc-exact", marks=pytest.mark.slow
+    ),
+    pytest.param(
+        "keep_out",
+        {**DISC, "controller.name": "horizon"},
+        id="disc-horizon",
+        marks=pytest.mark.slow,
+    ),
+]
+
+
+@pytest.mark.parametrize(("name", "updates"), EXTREME)
+def test_extreme_case_finishes_with_bounded_work(monkeypatch, name, updates):
+    import faulthandler
+
+    import locsec.control.solver as solver
+    from locsec.config.scenario import load_scenario
+    from locsec.studies.estimate import solver_budget
+    from locsec.studies.plan import plan_run
+
+    spent = []
+    descend = solver._descend
+
+    def counted(*args, **kwargs):
+        result = descend(*args, **kwargs)
+        spent.append((int(result.evaluations.max()), int(args[4])))  # evaluations, max_iter
+        return result
+
+    monkeypatch.setattr(solver, "_descend", counted)
+    path = "letter" if name == "letter" else f"scenarios/{name}.toml"
+    plan = plan_run(load_scenario(path).with_updates(updates), runs=2, particles=50)
+    faulthandler.dump_traceback_later(900, exit=True)  # a liveness bound, not a speed test
+    try:
+        experiment = plan.run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    for rollout in experiment.secrecy.values():
+        assert np.all(np.isfinite(rollout.deltas))
+    # Every solve's rows within their work budget (the estimate's count).
+    assert all(used <= solver_budget(limit) for used, limit in spent), max(spent)
