@@ -5,6 +5,15 @@ Martínez and Raydan, 2000): projected gradient steps with Barzilai-Borwein step
 monotone Armijo backtracking line search. Each row keeps its own step length, line search and
 stopping test; the objective is evaluated only on the rows still running. No per-row Python
 loop: the loops are over iterations and backtracking halvings.
+
+Stopping (issue 24): a row is converged when its projected-gradient measure is below ``tol``.
+Where that absolute test fails, three scale-aware stops end a row not converged, so that a
+badly scaled problem (values near 1e14, deltas near 1e6) stops when it stops making relative
+progress instead of spending every limit: no relative decrease in its last iteration where
+``tol`` is below the objective's rounding (:data:`RELATIVE_DROP`), a line search whose predicted
+decrease fell below the rounding of ``f`` (reported ``stuck``), and a work budget of
+``max_iter`` x :data:`EVALS_PER_ITERATION` objective evaluations per row (the pre-run estimate
+counts it: :func:`locsec.studies.estimate.solver_budget`). At normal scales none of them acts.
 """
 
 from __future__ import annotations
