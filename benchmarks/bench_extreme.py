@@ -4,7 +4,8 @@ What is measured
 ----------------
 The cases of issue 24 where the optimisers used to spend every iteration limit: the letter with
 ``network.sigma = 1e-6`` and ``controller.alpha = 1e6`` under each optimising controller
-(``exact``, ``horizon``, ``expected``, ``taylor``); the keep-out scenario with a 1e6 m disc
+(``exact``, ``horizon``, ``expected``, ``taylor``), and ``network.rii = 1e12`` with the exact
+controller; the keep-out scenario with a 1e6 m disc
 (radius ``999998`` m, its edge 2 m ahead of a start moving at 0.5 m/s towards it) and
 ``speed_max = u_max = 1e-6`` (the agent cannot brake: it enters the zone in every run); the
 keep-out scenario with 100 discs over the path (the safety filter's least-violation search).
@@ -60,6 +61,10 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
         )
         for name in ("exact", "horizon", "taylor")
     },
+    "letter rii 1e12 alpha 1e6 exact": (
+        "letter",
+        {"network.rii": 1e12, "controller.alpha": 1e6, "controller.name": "exact"},
+    ),
     "keep_out 100 discs, taylor": ("keep_out", {**DISCS, "controller.name": "taylor"}),
 }
 

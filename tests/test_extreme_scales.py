@@ -228,6 +228,12 @@ EXTREME = [
         "letter", {**SCALE, "controller.name": "taylor"}, id="sigma-taylor", marks=pytest.mark.slow
     ),
     pytest.param(
+        "letter",
+        {"network.rii": 1e12, "controller.alpha": 1e6, "controller.name": "exact"},
+        id="rii-exact",
+        marks=pytest.mark.slow,
+    ),
+    pytest.param(
         "keep_out", {**DISC, "controller.name": "exact"}, id="disc-exact", marks=pytest.mark.slow
     ),
     pytest.param(

@@ -13,7 +13,8 @@ progress instead of spending every limit: no relative decrease in its last itera
 ``tol`` is below the objective's rounding (:data:`RELATIVE_DROP`), a line search whose predicted
 decrease fell below the rounding of ``f`` (reported ``stuck``), and a work budget of
 ``max_iter`` x :data:`EVALS_PER_ITERATION` objective evaluations per row (the pre-run estimate
-counts it: :func:`locsec.studies.estimate.solver_budget`). At normal scales none of them acts.
+counts it: :func:`locsec.studies.estimate.solver_budget`). Results at normal scales are
+unchanged by them (byte-identical reproduce, compare, sweep and keep-out outputs).
 """
 
 from __future__ import annotations
