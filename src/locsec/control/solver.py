@@ -5,6 +5,16 @@ Martínez and Raydan, 2000): projected gradient steps with Barzilai-Borwein step
 monotone Armijo backtracking line search. Each row keeps its own step length, line search and
 stopping test; the objective is evaluated only on the rows still running. No per-row Python
 loop: the loops are over iterations and backtracking halvings.
+
+Stopping (issue 24): a row is converged when its projected-gradient measure is below ``tol``.
+Where that absolute test fails, three scale-aware stops end a row not converged, so that a
+badly scaled problem (values near 1e14, deltas near 1e6) stops when it stops making relative
+progress instead of spending every limit: no relative decrease in its last iteration where
+``tol`` is below the objective's rounding (:data:`RELATIVE_DROP`), a line search whose predicted
+decrease fell below the rounding of ``f`` (reported ``stuck``), and a work budget of
+``max_iter`` x :data:`EVALS_PER_ITERATION` objective evaluations per row (the pre-run estimate
+counts it: :func:`locsec.studies.estimate.solver_budget`). Results at normal scales are
+unchanged by them (byte-identical reproduce, compare, sweep and keep-out outputs).
 """
 
 from __future__ import annotations
@@ -23,6 +33,15 @@ FloatArray = NDArray[np.float64]
 _TRUST = 0.5
 #: Relative rounding level of an objective value (a few hundred ulps).
 _ROUNDING = 1e-13
+#: Objective evaluations a row may spend per iteration of its limit (its work budget): the
+#: line searches of a badly scaled problem otherwise spend up to ``2 max_halvings`` each.
+EVALS_PER_ITERATION = 4
+#: The scale-relative stop, for a row whose tolerance is below its objective's rounding: where
+#: ``_ROUNDING max(1, |f|) / max(1, ||x||_inf)`` (the gradient's rounding noise, for values at
+#: 1e14 and deltas at 1e6 about 1e-5) exceeds ``tol``, a row whose last iteration lowered ``f``
+#: by at most ``RELATIVE_DROP max(1, |f|)`` makes no more relative progress; it stops, not
+#: converged. At the letter's scales (``|f| / ||x|| < 1e6``) it never acts.
+RELATIVE_DROP = 1e-12
 #: ``fun(x, rows) -> (f, grad)`` for ``x`` of shape ``(len(rows), n)``: values ``(len(rows),)``.
 Objective = Callable[[FloatArray, NDArray[np.intp]], tuple[FloatArray, FloatArray]]
 #: ``hess(x, rows) -> (len(rows), n, n)``.
@@ -42,6 +61,11 @@ class SolverResult(NamedTuple):
     converged: NDArray[np.bool_]
     iterations: NDArray[np.intp]
     stuck: NDArray[np.bool_]
+    #: Rows stopped by a scale-aware stop before the absolute test held (not converged): the
+    #: scale-relative test (:data:`RELATIVE_DROP`) or the work budget.
+    stalled: NDArray[np.bool_] | None = None
+    #: Objective evaluations per row (the work budget counts them).
+    evaluations: NDArray[np.intp] | None = None
 
 
 def minimize_box(
@@ -183,12 +207,24 @@ def _descend(
         start(x, g, lo, hi)
     converged = np.zeros(runs, dtype=bool)
     stuck = np.zeros(runs, dtype=bool)
+    stalled = np.zeros(runs, dtype=bool)
     iterations = np.zeros(runs, dtype=np.intp)
+    evaluations = np.ones(runs, dtype=np.intp)
+    budget = max_iter * EVALS_PER_ITERATION
+    drop = np.full(runs, np.inf)  # each row's decrease of f in its last iteration
     active = np.arange(runs)
     for _ in range(max_iter):
         pg = np.abs(_projected_step(x[active], g[active], 1.0, lo[active], hi[active])).max(axis=1)
         done = pg <= tol
         converged[active[done]] = True
+        # The scale-aware stops, only where the absolute test failed: the optimality measure
+        # at the rounding noise of this objective's own scale, or the row's work spent.
+        level = np.maximum(1.0, np.abs(f[active]))
+        unresolvable = _ROUNDING * level / np.maximum(1.0, np.abs(x[active]).max(axis=1)) > tol
+        flat = unresolvable & (drop[active] <= RELATIVE_DROP * level)
+        tired = ~done & (flat | (evaluations[active] >= budget))
+        stalled[active[tired]] = True
+        done |= tired
         active, pg = active[~done], pg[~done]
         if active.size == 0:
             break
@@ -197,6 +233,7 @@ def _descend(
         d = direction(active, xa, ga, pg, la, ha)
         x_new, f_new, g_new = xa.copy(), fa.copy(), ga.copy()
         pending = np.arange(active.size)
+        accepted = np.zeros(active.size, dtype=bool)
         # Along the method's direction first; where that finds no decrease, once more along
         # the projected steepest-descent step (a safeguard against a poor direction or step
         # length; the optimality measure is still above the tolerance there).
@@ -209,29 +246,37 @@ def _descend(
                     xa[pending], ga[pending], scale[:, None], la[pending], ha[pending]
                 )
             t = np.ones(active.size)
+            searching = pending
             for _ in range(max_halvings):
                 trial = np.clip(
-                    xa[pending] + t[pending, None] * d[pending], la[pending], ha[pending]
+                    xa[searching] + t[searching, None] * d[searching], la[searching], ha[searching]
                 )
-                ft, gt = fun(trial, index[active[pending]])
-                decrease = np.einsum("ij,ij->i", ga[pending], trial - xa[pending])
-                ok = (decrease < 0) & (ft <= fa[pending] + armijo * decrease)
+                ft, gt = fun(trial, index[active[searching]])
+                evaluations[active[searching]] += 1
+                decrease = np.einsum("ij,ij->i", ga[searching], trial - xa[searching])
+                ok = (decrease < 0) & (ft <= fa[searching] + armijo * decrease)
                 # Near a minimum the decrease falls below the rounding of f: accept a step
                 # that keeps f within rounding and halves the optimality measure (the
                 # approximate Armijo test of Hager and Zhang, 2005).
-                level = _ROUNDING * np.maximum(1.0, np.abs(fa[pending]))
-                pg_trial = np.abs(_projected_step(trial, gt, 1.0, la[pending], ha[pending])).max(
-                    axis=1
-                )
-                ok |= (ft <= fa[pending] + level) & (pg_trial <= 0.5 * pg[pending])
-                idx = pending[ok]
+                level = _ROUNDING * np.maximum(1.0, np.abs(fa[searching]))
+                pg_trial = np.abs(
+                    _projected_step(trial, gt, 1.0, la[searching], ha[searching])
+                ).max(axis=1)
+                ok |= (ft <= fa[searching] + level) & (pg_trial <= 0.5 * pg[searching])
+                idx = searching[ok]
                 x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
-                pending = pending[~ok]
-                if pending.size == 0:
+                accepted[idx] = True
+                # A shorter step cannot pass: its predicted decrease is already below the
+                # rounding of f (a badly scaled objective's noise), so the search gives up.
+                hopeless = ~ok & (np.abs(decrease) < level)
+                searching = searching[~ok & ~hopeless]
+                if searching.size == 0:
                     break
-                t[pending] *= 0.5
+                t[searching] *= 0.5
+            pending = pending[~accepted[pending]]
         if update is not None:
             update(active, x_new - xa, g_new - ga)
+        drop[active] = fa - f_new
         x[active], f[active], g[active] = x_new, f_new, g_new
         # Rows whose line search failed cannot descend along their direction: they keep their
         # (best) point and stop, reported stuck, not converged (their optimality measure is
@@ -242,7 +287,7 @@ def _descend(
         active = active[~failed]
         if active.size == 0:
             break
-    return SolverResult(x, f, converged, iterations, stuck)
+    return SolverResult(x, f, converged, iterations, stuck, stalled, evaluations)
 
 
 def projected_gradient_norm(

@@ -29,6 +29,7 @@ __all__ = [
     "least_violation_candidates",
     "safety_cost",
     "safety_rows",
+    "solver_budget",
 ]
 
 #: Bytes per run and step of a stored rollout (states, estimates, inputs, det J) and of a
@@ -122,6 +123,10 @@ TAYLOR_NODE_SECONDS = 2e-7
 #: contradict each other enumerates ``4 + 2m(m-1) + m(m-1)(m-2)/6`` candidate points (box
 #: corners, row pairs on box edges, row triples; :mod:`locsec.core.qp`), about 12 arrays of them.
 LEAST_VIOLATION_BYTES = 96
+#: Seconds per (run, candidate, row) of the least-violation search (each candidate's violation of
+#: every row): 4.9e-8 to 7.2e-8 measured at m = 60 .. 120 rows (0.7 s and 7.3 s for 4 runs of
+#: contradicting rows, ``core.qp.solve_qp``), so its time grows as ``m^4``.
+LEAST_VIOLATION_SECONDS = 7e-8
 #: Bytes per grid point and node of the ``det J`` field (:func:`locsec.output.maps.det_j_grid`,
 #: one batched call: gaps, ranges and the Fisher entries per node).
 GRID_POINT_NODE_BYTES = 96
@@ -133,6 +138,20 @@ FRAME_PIXEL_BYTES = 16
 FRAME_PIXEL_SECONDS = 5e-7
 #: Bytes per particle and step that a film keeps (positions and weight, :class:`AnimationData`).
 FILM_PARTICLE_BYTES = 24
+
+
+#: The planning controllers' default iteration limit
+#: (:class:`locsec.control.optimal.OptimalController`, ``max_iter``).
+DEFAULT_MAX_ITER = 100
+
+
+def solver_budget(max_iter: int, max_halvings: int = 40) -> int:
+    """Objective evaluations one row of :mod:`locsec.control.solver` may spend in one solve: its
+    work budget (``max_iter`` times :data:`~locsec.control.solver.EVALS_PER_ITERATION`) plus
+    the two line searches of the iteration that crosses it, and the first evaluation."""
+    from locsec.control.solver import EVALS_PER_ITERATION
+
+    return int(max_iter) * EVALS_PER_ITERATION + 2 * int(max_halvings) + 1
 
 
 def least_violation_candidates(rows: int) -> int:
@@ -148,18 +167,21 @@ def safety_rows(scenario: Any) -> int:
 
 
 def safety_cost(scenario: Any, runs: int) -> tuple[int, float]:
-    """Peak bytes and seconds of the safety filter's least-violation search at one step.
+    """Peak bytes and seconds of the safety filter's least-violation search at one step of
+    ``runs`` runs.
 
     The search runs only where a run's rows contradict each other; it is counted at its worst
-    (every run of a chunk of :func:`locsec.core.qp` at once) so that a request whose search
-    cannot fit is refused before it starts.
+    (every run of a chunk of :func:`locsec.core.qp` at once, every run searching) so that a
+    request whose search cannot fit is refused before it starts, and its time (``m^4``: the
+    candidates times the rows) is in the estimate.
     """
     m = safety_rows(scenario)
     if m < 3:
         return 0, 0.0
     chunk = min(int(runs), max(1, 2**18 // (4 * m + 8)))
     candidates = least_violation_candidates(m)
-    return chunk * candidates * LEAST_VIOLATION_BYTES, 0.0
+    seconds = int(runs) * candidates * m * LEAST_VIOLATION_SECONDS
+    return chunk * candidates * LEAST_VIOLATION_BYTES, seconds
 
 
 def _window_units(steps: int, horizon: int, rows: int, samples: int, nodes: int) -> list[int]:
@@ -212,9 +234,14 @@ def controller_cost(
         k0 = max(1, min(w0, steps - 1))
         memory = rows * k0 * (4 * w0 * w0 * PLAN_ENTRY_BYTES + samples * nodes * NODE_TERM_BYTES)
         seconds = chunks * (steps * DECISION_SECONDS + sum(units) * PLAN_UNIT_SECONDS)
+        # The solver's work budget per start (locsec.control.solver): the fit above is at the
+        # default iteration limit; a larger limit allows that much more work per decision.
+        budget = solver_budget(int(opts.get("max_iter", DEFAULT_MAX_ITER)))
+        seconds *= max(1.0, budget / solver_budget(DEFAULT_MAX_ITER))
         phrase = (
             f"{name}: window {min(horizon, steps)} x {steps} decisions, {samples} belief "
-            f"samples, {nodes} nodes, {peak:.2g} units per decision"
+            f"samples, {nodes} nodes, {peak:.2g} units per decision, at most {budget} "
+            "objective evaluations per start and solve"
         )
         return memory, seconds, phrase
     if name == "taylor" and draws > 1:
@@ -256,6 +283,8 @@ def estimate_study(
         if phrase and phrase not in phrases:
             phrases.append(phrase)
     search, _ = safety_cost(scenario, chunk)
+    # Every rollout (the nominal and random ones too) filters every step of every run.
+    seconds += int(rollouts) * int(scenario.steps) * safety_cost(scenario, runs)[1]
     if search:
         phrases.append(
             f"safety: {safety_rows(scenario)} rows, "
