@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
@@ -301,6 +301,8 @@ finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=300)
+# Found by hypothesis: a row whose edge is 1e6 m away, met to rounding at that scale.
+@example(c=(1e-05, 0.0), rows=[(0.0, 1.0, 0.0), (1e-05, 0.0, -10.0)], box=None)
 @given(
     c=st.tuples(finite, finite),
     rows=st.lists(st.tuples(finite, finite, finite), min_size=0, max_size=5),
@@ -317,8 +319,13 @@ def test_output_is_finite_and_feasible_when_the_problem_is(c, rows, box):
     assert np.all(np.isfinite(res.delta)) and np.isfinite(res.slack).all()
     assert np.all(res.delta >= lo) and np.all(res.delta <= hi)
     margin = strictly(np.array(c), a, b, lo, hi)
-    if margin > 1e-7:
+    # Rounding scales with the problem's magnitude in metres: the rows' offsets |b| / ||a||
+    # (a row 1e-5 x <= -10 puts its edge 1e6 away) and the answer's size. A margin inside that
+    # band is undecidable in floating point (the LP reference's own tolerance), so not tested.
+    norm = np.linalg.norm(a, axis=1)
+    scale = 1.0 + np.max(np.abs(b) / norm, initial=0.0) + np.abs(res.delta[0]).max()
+    if margin > 1e-7 * scale:
         assert not res.infeasible[0]
-        assert np.all(a @ res.delta[0] <= b + 1e-9 * (1 + np.abs(b)) * np.linalg.norm(a, axis=1))
-    elif margin < -1e-7:
+        assert np.all((a @ res.delta[0] - b) / norm <= 1e-9 * scale)
+    elif margin < -1e-7 * scale:
         assert res.infeasible[0] and res.slack[0] > 0
