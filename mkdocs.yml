@@ -58,6 +58,7 @@ nav:
       - The letter's case study: results/letter.md
       - The adversary's real error: results/real-error.md
       - The bound of what is possible: results/bound.md
+      - A secrecy target at alpha's price: results/target.md
       - Controllers that beat the letter's: results/controllers.md
       - Particle count: results/convergence.md
       - Sensor models: results/sensing.md

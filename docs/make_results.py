@@ -4,12 +4,14 @@
 defaults (all three without arguments), stores their numbers in ``docs/results/*.json`` and
 rewrites the README's blocks between ``<!-- results:NAME:begin -->`` and
 ``<!-- results:NAME:end -->`` from those files. ``--render-only`` rewrites the README from the
-stored JSON without running anything; ``tests/project/test_readme_results.py`` checks that the README
-equals that rendering, so no number in these blocks is typed by hand.
+stored JSON without running anything; ``tests/project/test_readme_results.py`` checks that the
+README equals that rendering, so no number in these blocks is typed by hand.
 
 - ``mission``: secrecy that keeps the mission (``[mission] arrive_within = 1``): per-run
   deviation, arrival, final/mean/smoother RMSE, beside the open-loop bound at that deviation
   (``docs/mission_study.py``, about 10 min on 2 cores).
+- ``target``: the secrecy target's effort against alpha's at the same reached bound and RMSE,
+  with and without ``price_hold`` (``docs/target_study.py``, about 15 min on 2 cores).
 - ``letter``: ``locsec reproduce`` at its defaults (Figs. 2 and 3, the letter's claims).
 - ``emulation``: the agent's emulated adversary, independent (default) against oracle, on common
   random numbers (sum of mean det J and the adversary's final RMSE with standard errors).
@@ -57,12 +59,14 @@ from safety_study import jsonable as _jsonable  # noqa: E402
 from safety_study import render_safety, run_safety  # noqa: E402
 from segment_study import render_robots, render_segments, run_robots, run_segments  # noqa: E402
 from sensing_study import render_sensing, run_sensing  # noqa: E402
+from target_study import render_target, run_target  # noqa: E402
 from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
 
 RESULTS = DOCS / "results"
 README = DOCS.parent / "README.md"
 STUDIES = (
     "mission",
+    "target",
     "letter",
     "emulation",
     "compare",
@@ -641,6 +645,7 @@ def render_secrecy(data: dict[str, Any]) -> str:
 
 RENDER = {
     "mission": render_mission,
+    "target": render_target,
     "letter": render_letter,
     "emulation": render_emulation,
     "compare": render_compare,
@@ -654,6 +659,7 @@ RENDER = {
 }
 RUN = {
     "mission": run_mission,
+    "target": run_target,
     "letter": run_letter,
     "emulation": run_emulation,
     "compare": run_compare,
