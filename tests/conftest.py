@@ -51,3 +51,81 @@ def letter_plant(letter):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+#: A small letter scenario (Section IV's nodes, 6 steps, 100 particles, 10 runs): the text the
+#: scenario-file tests start from, with their own tables appended.
+LETTER_TEXT = """
+steps = 6
+[network]
+nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
+[nominal]
+kind = "schedule"
+schedule = [{start = 0, u = [0.5, 0.5]}]
+[adversary]
+particles = 100
+[monte_carlo]
+runs = 10
+"""
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    """``scenario_file(extra="", name="s.toml")``: :data:`LETTER_TEXT` plus ``extra`` written to a
+    file in the test's tmp folder; returns its path."""
+
+    def write(extra: str = "", name: str = "s.toml") -> Path:
+        path = tmp_path / name
+        path.write_text(LETTER_TEXT + extra)
+        return path
+
+    return write
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
+    """Run ``locsec argv`` in this process: (exit code, stdout, stderr); a ``SystemExit``
+    (argparse's
+    ``--help``, say) is caught and its code returned."""
+    from locsec.cli import main
+
+    capsys.readouterr()  # what the test printed before is not the command's output
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.fixture
+def cli(capsys):
+    """``cli(*argv)``: the command line run in-process, see :func:`run_cli`."""
+    return lambda *argv: run_cli(list(argv), capsys)
+
+
+def cli_env(**extra: str) -> dict[str, str]:
+    """The environment of a ``python -m locsec`` child: this one's, with PYTHONPATH kept (so the
+    child imports the same source tree) and ``extra`` added."""
+    env = {**os.environ, **extra}
+    src = str(ROOT / "src")
+    paths = env.get("PYTHONPATH", "").split(os.pathsep)
+    if src not in paths:
+        env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, paths)])
+    return env
+
+
+def cli_subprocess(*argv, timeout: float = 300, env: dict | None = None, **kwargs):
+    """Run ``python -m locsec argv`` in a child process; returns the ``CompletedProcess`` (text
+    output captured, no exception on a non-zero exit code)."""
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "locsec", *map(str, argv)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        env=cli_env() if env is None else env,
+        **kwargs,
+    )

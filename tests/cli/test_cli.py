@@ -134,3 +134,20 @@ def test_every_example_scenario_runs_from_the_cli(scenario, tmp_path, capsys):
     argv = ["run", str(scenario), "--runs", "10", "--particles", "100", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
     assert (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["compare", "--objective", "posterior", "--runs", "1"],
+        ["reproduce", "--part", "5", "--runs", "1"],
+    ],
+)
+def test_abbreviated_options_are_unknown_not_another_option(argv, capsys):
+    """argparse once accepted ``--objective`` for ``--objectives`` and ``--part`` for ``--parts``
+    (allow_abbrev), so a typo could mean another option."""
+    from locsec.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments" in err and len(err.strip().splitlines()) == 1

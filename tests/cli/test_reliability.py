@@ -355,3 +355,27 @@ def test_signal_swallowed_by_a_finalizer_still_exits_130(monkeypatch, capsys):
     assert program.main(["validate", "letter"]) == 130
     err = capsys.readouterr().err
     assert err == "locsec: interrupted\n"
+
+
+def test_floating_point_warnings_of_extreme_inputs_stay_off_stderr(tmp_path):
+    """Extreme but valid node settings once printed NumPy RuntimeWarnings (overflow in the
+    path-loss power) to standard error."""
+    scenario = tmp_path / "ext.toml"
+    scenario.write_text(
+        "[[network.node]]\nposition = [5.0, 3.0]\nsigma = 1e-6\nexponent = 8.0\nd0 = 1e6\n"
+        "[adversary]\nparticles = 100\n[monte_carlo]\nruns = 10\n"
+    )
+    done = subprocess.run(
+        [
+            *(sys.executable, "-m", "locsec", "run", str(scenario)),
+            *("--out", str(tmp_path / "o"), "--no-figures", "--no-progress"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert "RuntimeWarning" not in done.stderr
+    assert done.returncode in (0, 2)
+    assert done.returncode == 0 or len(lines) == 1, done.stderr

@@ -13,7 +13,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from locsec.config.scenario import parse_scenario_data
+from conftest import LETTER_TEXT
+from locsec.config.messages import key_text
+from locsec.config.scenario import parse_scenario, parse_scenario_data
 from locsec.config.stages import overlaps
 from locsec.errors import ValidationError
 
@@ -292,3 +294,97 @@ def test_messages_say_what_the_file_wrote(updates, message):
     with pytest.raises(ValidationError) as info:
         parse_scenario_data(data)
     assert str(info.value).startswith(message), str(info.value)
+
+
+def test_every_bad_node_of_a_table_is_named():
+    """0.3.0 stopped at the first bad node of a ``[[network.node]]`` table; every one is named."""
+    text = """
+[[network.node]]
+position = [0.0, 0.0]
+sigma = -1.0
+[[network.node]]
+position = [9.0, 0.0]
+kind = "bearing"
+sigma = 5.0
+"""
+    with pytest.raises(ValidationError) as err:
+        parse_scenario(text)
+    message = str(err.value)
+    assert "network.node[0].sigma" in message and "network.node[1].sigma" in message
+
+
+def _refused(extra: str) -> list[ValidationError]:
+    with pytest.raises(ValidationError) as err:
+        parse_scenario(LETTER_TEXT + extra)
+    return err.value.problems
+
+
+def test_a_bad_option_type_is_said_once_and_not_as_a_traceback():
+    """A bad option type was once a ValueError from float('abc'), and one bad belief was said
+    twice."""
+    problems = _refused(
+        '[controller]\nname = "horizon"\noptions = {terminal_goal = [1.0, 0.0], '
+        'terminal_radius = "abc", belief = 3}\n'
+    )
+    described = [p.describe() for p in problems]
+    assert len(described) == len(set(described)) == 2, described
+    assert {p.field for p in problems} == {
+        "controller.options.terminal_radius",
+        "controller.options.belief",
+    }
+
+
+LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
+
+
+def _doc(base: dict = LETTER_DOC) -> dict:
+    return copy.deepcopy(base)
+
+
+def _set(doc: dict, path: tuple, value: object) -> dict:
+    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
+    node = doc
+    for part in path[:-1]:
+        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
+    node[path[-1]] = value
+    return doc
+
+
+def _problems(exc: ValidationError) -> dict[str, ValidationError]:
+    return {p.field: p for p in exc.problems}
+
+
+def _path_text(path: tuple) -> str:
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + key_text(part)
+    return out
+
+
+MISTAKES = [
+    (("network", "sigma"), -1.0),
+    (("dynamics", "dt"), 1e300),
+    (("controller", "alpha"), True),
+    (("adversary", "particles"), 0),
+    (("random", "mean", 0), "x"),
+    (("monte_carlo", "seed"), -3),
+    (("start", 1), 1e200),
+    (("network", "d max"), 0.5),
+    (("float",), 3.0),
+    (("monte_carlo", "self-localization"), 1),
+]
+
+
+@settings(max_examples=40)
+@given(st.sets(st.integers(0, len(MISTAKES) - 1), min_size=2, max_size=len(MISTAKES)))
+def test_every_problem_of_a_file_is_listed_on_one_line(chosen):
+    """A file with several mistakes once reported only the first (pydantic stopped per table)."""
+    doc = _doc()
+    for k in chosen:
+        _set(doc, *MISTAKES[k])
+    with pytest.raises(ValidationError) as err:
+        parse_scenario_data(doc)
+    message = str(err.value)
+    assert "\n" not in message and "more problem" not in message
+    for k in chosen:
+        assert _path_text(MISTAKES[k][0]) in _problems(err.value), message

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import tomllib
 from pathlib import Path
 
@@ -11,6 +12,8 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import LETTER_TEXT
+from locsec import checks
 from locsec.config.scenario import Scenario, letter_scenario, load_scenario, parse_scenario
 from locsec.errors import LocsecError, ValidationError
 
@@ -204,3 +207,213 @@ def test_bad_files_through_the_cli(tmp_path, text, field, capsys):
     err = capsys.readouterr().err
     assert err.startswith(f"locsec: error: {path}: {field}")
     assert err.count("\n") == 1 and "Traceback" not in err
+
+
+SMALL = """\
+name = "t"
+steps = 4
+start = [0.0, 0.0, 0.0, 0.0]
+
+[network]
+nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
+
+[nominal]
+kind = "schedule"
+schedule = [{start = 0, u = [0.5, 0.5]}]
+
+[adversary]
+particles = 20
+
+[monte_carlo]
+runs = 2
+"""
+
+
+TAYLOR = SMALL + '\n[controller]\nname = "taylor"\nalpha = 1.0\n'
+
+
+@pytest.mark.parametrize(
+    "q",
+    [
+        "[[1.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]",
+        "[[1.0, 0.0], [0.0, 1.0, 0.0, 0.0]]",
+        "[1.0, 2.0]",
+        "[1.0, [1.0, 1.0, 1.0, 1.0], 1.0, 1.0]",
+    ],
+)
+def test_ragged_or_misshaped_q_is_refused_by_the_model(q):
+    """A ragged or misshaped ``dynamics.q`` once passed the schema and failed in NumPy when the
+    plant was built; the model refuses it naming ``dynamics.q``."""
+    from locsec.config.scenario import parse_scenario
+
+    with pytest.raises(ValidationError, match=r"dynamics\.q"):
+        parse_scenario(TAYLOR + f"\n[dynamics]\nq = {q}\n")
+
+
+@pytest.mark.parametrize("q", ["2.0", "[1, 2, 3, 4]", "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]"])
+def test_well_shaped_q_is_accepted(q):
+    """The shapes ``dynamics.q`` allows (scalar, diagonal, full) stay accepted after the
+    ragged-``q``
+    fix."""
+    from locsec.config.scenario import parse_scenario
+
+    parse_scenario(TAYLOR + f"\n[dynamics]\nq = {q}\n")
+
+
+def test_scenario_file_with_a_byte_order_mark_is_accepted(tmp_path):
+    """A UTF-8 file with a byte order mark (as some editors save) was once refused by the TOML
+    parser."""
+    from locsec.config.scenario import load_scenario
+
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + TAYLOR.encode())
+    assert load_scenario(path).name == "t"
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        ("\n[controller]\nalpha = 2.0\n", "controller: is given twice"),
+        ("", "controller.alpha: is given twice"),
+    ],
+)
+def test_key_given_twice_is_named(tmp_path, extra, field):
+    """A key or table given twice was once a raw TOML decoder message without the field's path."""
+    from locsec.config.scenario import load_scenario
+
+    path = tmp_path / "twice.toml"
+    text = TAYLOR + extra if extra else TAYLOR.replace("alpha = 1.0", "alpha = 1.0\nalpha = 2.0")
+    path.write_text(text)
+    with pytest.raises(ValidationError, match=field):
+        load_scenario(path)
+
+
+BEARING = """
+[[network.node]]
+position = [5.0, 3.0]
+kind = "bearing"
+sigma = 0.1
+[[network.node]]
+position = [5.0, 10.0]
+kind = "bearing"
+sigma = 0.1
+"""
+
+
+def test_a_range_sigma_beside_a_node_table_is_an_error_even_at_its_default():
+    """``network.sigma`` beside a node table was once silently ignored when equal to its default
+    (the check compared with the default, not with what the file wrote)."""
+    with pytest.raises(ValidationError, match=r"network\.sigma"):
+        parse_scenario("[network]\nsigma = 1\n" + BEARING)
+    # The round trip of a node-table scenario does not write that sigma.
+    scenario = parse_scenario(BEARING)
+    assert parse_scenario(scenario.to_toml()) == scenario
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        (
+            '[controller]\nname = "horizon"\n'
+            'options = { horizon = 3, objective = "posterior", solver = "ipopt" }\n',
+            "controller.options.solver",
+        ),
+    ],
+)
+def test_validation_finds_what_a_sensor_network_does_not_support(extra, field):
+    """Options a bearing network cannot use (the IPOPT solver of the posterior objective) were once
+    found only at run time; validation names them."""
+    with pytest.raises(ValidationError, match=field.replace(".", r"\.")):
+        parse_scenario(BEARING + extra)
+
+
+def test_a_start_inside_a_keep_out_zone_is_refused():
+    """0.3.0 warned after the run that the start was inside a keep-out zone; no safe path starts
+    there, so the file is refused."""
+    with pytest.raises(ValidationError, match="inside keep-out zone 0"):
+        letter_scenario().with_updates({"safety.keep_out": [{"center": [0.0, 0.0], "radius": 1.0}]})
+
+
+def _refused(extra: str) -> list[ValidationError]:
+    with pytest.raises(ValidationError) as err:
+        parse_scenario(LETTER_TEXT + extra)
+    return err.value.problems
+
+
+@pytest.mark.parametrize(
+    ("zone", "margin", "refused"),
+    [
+        ("center = [1.2, 0.0]\nradius = 1.0", 0.5, True),  # 0.2 m away, margin 0.5
+        ("center = [1.2, 0.0]\nradius = 1.0", 0.1, False),
+        ("vertices = [[0.3, -1.0], [2.0, -1.0], [2.0, 1.0], [0.3, 1.0]]", 0.5, True),
+    ],
+)
+def test_a_start_within_the_margin_is_refused(zone, margin, refused):
+    """A start within ``safety.margin`` of a zone was once accepted; the barrier's guarantee needs
+    h(p_0) = sd(p_0) - margin >= 0."""
+    extra = f"[safety]\nmargin = {margin}\n[[safety.keep_out]]\n{zone}\n"
+    if not refused:
+        parse_scenario(LETTER_TEXT + extra)
+        return
+    problems = _refused(extra)
+    assert [p.field for p in problems] == ["start"]
+    assert "within safety.margin" in problems[0].reason
+
+
+def test_api_arguments_of_the_scenario_are_checked():
+    """Bad arguments to ``with_updates``, ``load_scenario`` and ``build_controller`` once failed
+    with
+    AttributeError or TypeError from deep inside."""
+    from locsec.config.scenario import letter_scenario, load_scenario
+
+    scenario = letter_scenario()
+    for updates in ({3: 1.0}, {"a..b": 1.0}, [("steps", 3)]):
+        with pytest.raises(ValidationError) as err:
+            scenario.with_updates(updates)
+        assert err.value.field == "updates"
+    with pytest.raises(ValidationError) as err:
+        load_scenario({"steps": 3})
+    assert err.value.field == "path"
+    with pytest.raises(ValidationError) as err:
+        scenario.build_controller(name="horizon", samples=8)
+    assert err.value.field == "controller.options.samples"
+
+
+def test_another_controller_does_not_inherit_the_files_options():
+    """``map --controller horizon`` on an "expected" file with samples = 32 was once refused
+    (the file controller's options were given to the other controller)."""
+    scenario = parse_scenario(
+        LETTER_TEXT + '[controller]\nname = "expected"\noptions = {samples = 32}\n'
+    )
+    assert scenario.build_controller().samples == 32
+    horizon = scenario.build_controller(name="horizon")
+    assert horizon.samples == type(horizon)().samples and horizon.horizon == 5
+
+
+def test_files_that_are_not_regular_or_too_large(tmp_path):
+    """A FIFO or /dev/zero was once read forever, a huge file into memory, Latin-1 bytes as a
+    UnicodeDecodeError, and a sweep file as a scenario with unknown keys."""
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.toml"
+    big.write_text("# " + "x" * checks.MAX_FILE_BYTES + "\n")
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b"name = '\xe9'\n")
+    cases = {
+        fifo: "not a regular file",
+        Path("/dev/zero"): "not a regular file",
+        tmp_path: "is a folder",
+        big: "more than the limit",
+        latin: "not UTF-8",
+        tmp_path / "missing.toml": "no such scenario file",
+        ROOT / "scenarios" / "sweep_alpha.toml": "is a sweep file",
+    }
+    for path, words in cases.items():
+        with pytest.raises(LocsecError, match=words):
+            load_scenario(path)
+    from locsec.studies.sweep import load_sweep
+
+    with pytest.raises(LocsecError, match="is a scenario file"):
+        load_sweep(ROOT / "scenarios" / "letter.toml")
+    with pytest.raises(LocsecError, match="not a regular file"):
+        load_sweep(fifo)

@@ -20,6 +20,7 @@ from locsec.core.fisher import (
     grad_det_fim,
     hess_det_fim,
 )
+from locsec.errors import ValidationError
 
 
 def fim_by_loop(p, nodes, rii):
@@ -419,3 +420,13 @@ def test_det_and_gradient_of_a_near_singular_fim_match_exact_arithmetic(p, nodes
 
     delta = taylor_delta(P, N, 1.0, np.inf, L)
     np.testing.assert_allclose(delta, -0.5 * grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+
+
+def test_det_fim_bound_refuses_a_node_count_beyond_floats():
+    """``det_fim_bound`` once raised a raw OverflowError for 10**400 nodes."""
+    from locsec.core import fisher
+
+    with pytest.raises(ValidationError) as err:
+        fisher.det_fim_bound(1.0, 10**400)
+    assert err.value.field == "n_nodes"
+    assert fisher.det_fim_bound(1.0, 3) == 2.25

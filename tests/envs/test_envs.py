@@ -14,7 +14,8 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 import locsec.envs  # noqa: E402  (registers locsec/Secrecy-v0)
-from locsec.config.scenario import letter_scenario  # noqa: E402
+from conftest import LETTER_TEXT  # noqa: E402
+from locsec.config.scenario import letter_scenario, parse_scenario  # noqa: E402
 from locsec.control.base import ControllerSettings, Decision  # noqa: E402
 from locsec.core import fisher  # noqa: E402
 from locsec.envs import ControllerPolicy, SecrecyEnv, SecrecyVectorEnv  # noqa: E402
@@ -535,3 +536,34 @@ def test_keep_out_episodes_are_the_rollouts_with_the_safety_filter(scale):
         setup.plant, Replay(np.zeros((1, setup.steps, 2))), setup.adversary, setup.start, 1, 3
     )
     np.testing.assert_array_equal(got["state"], zero.states[0])
+
+
+def test_an_alpha_for_nominal_is_kept_for_the_gymnasium_reward():
+    """The "no effect" rules must not refuse ``controller.alpha`` for the nominal controller: the
+    environment's reward reads it."""
+    pytest.importorskip("gymnasium")
+    from locsec.envs.secrecy import make_setup
+
+    scenario = parse_scenario(LETTER_TEXT + '[controller]\nname = "nominal"\nalpha = 4.5\n')
+    assert make_setup(scenario, n_particles=20).alpha == 4.5
+
+
+def test_environments_refuse_a_batch_beyond_memory_and_unknown_reset_options():
+    """A batch beyond memory was once a MemoryError on reset, and unknown reset options were
+    ignored."""
+    pytest.importorskip("gymnasium")
+    from locsec.envs import SecrecyEnv, SecrecyVectorEnv
+    from locsec.errors import LocsecError
+
+    with pytest.raises(LocsecError, match="memory limit"):
+        SecrecyVectorEnv(10**9, "letter", n_particles=20)  # was: MemoryError on reset
+    with pytest.raises(LocsecError, match="memory limit"):
+        SecrecyEnv("letter", n_particles=10**9)
+    with pytest.raises(ValidationError) as err:  # was: ignored
+        SecrecyEnv("letter", n_particles=20).reset(seed=0, options={"start": [9.0, 9.0, 0, 0]})
+    assert err.value.field == "options.start"
+    vec = SecrecyVectorEnv(2, "letter", n_particles=20)
+    with pytest.raises(ValidationError) as err:
+        vec.reset(seed=0, options={"frobnicate": 1})
+    assert err.value.field == "options.frobnicate"
+    vec.reset(seed=0, options={"reset_mask": [True, True]})

@@ -65,3 +65,15 @@ def test_bad_networks_name_the_field(kwargs, field):
     with pytest.raises(ValidationError) as err:
         Network(**kwargs)
     assert err.value.field == field
+
+
+def test_a_tdoa_reference_alone_is_refused():
+    """A TDOA reference without partners was once accepted; it measures nothing (det J = 0
+    everywhere)."""
+    from locsec.core.sensing import TDOA, Range
+    from locsec.models.network import Network
+
+    with pytest.raises(ValidationError) as err:
+        Network([[0.0, 0.0], [3.0, 1.0]], sensors=[TDOA(0.3, 0), Range(1.0)])
+    assert err.value.field == "sensors[0].reference"
+    Network([[0.0, 0.0], [3.0, 1.0]], sensors=[TDOA(0.3, 0), TDOA(0.3, 0)])

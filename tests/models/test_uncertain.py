@@ -494,3 +494,37 @@ def test_a_foreign_filter_cannot_watch_uncertain_nodes() -> None:
     result = rollout(plant, scenario.build_nominal(), adversary, start, runs=10, seed=0)
     with pytest.raises(ValidationError, match="uncertain nodes"):
         observe(result, plant, StoneSoupAdversary.from_filter(adversary), seed=0)
+
+
+def test_node_draws_and_filters_check_their_arguments():
+    """Node draws and filters once gave raw ValueError/TypeError, NaN nodes, the last candidate
+    for a
+    negative uniform, a raw MemoryError, and left the weights as they were on a NaN measurement."""
+    import numpy as np
+
+    from locsec.config.scenario import letter_scenario
+    from locsec.errors import LocsecError
+    from locsec.models.uncertain import NodeUncertainty
+
+    scenario = letter_scenario()
+    plant = scenario.build_plant()
+    nodes = plant.network.nodes
+    cands = (None, np.array([[5.0, 10.0], [6.0, 10.0]]), None)
+    draws = NodeUncertainty(np.array([0.5, 0.0, 0.5]), cands)
+    for count in (-1, 2.5, True):
+        with pytest.raises(ValidationError) as err:
+            draws.sample(nodes, np.random.default_rng(0), count)
+        assert err.value.field == "count"
+    with pytest.raises(ValidationError, match="normal"):
+        draws.draw(nodes, np.full((3, 2), np.nan), np.zeros(3))
+    with pytest.raises(ValidationError, match="uniform"):
+        draws.draw(nodes, np.zeros((3, 2)), np.array([0.0, -0.5, 0.0]))
+    for name in ("rbpf", "bootstrap"):
+        variant = scenario.with_updates({"adversary.filter": name})
+        with pytest.raises(LocsecError, match="memory limit"):
+            variant.build_adversary(plant, particles=10**12).init(np.random.default_rng(0), 1)
+        adv = variant.build_adversary(plant, particles=50)
+        state = adv.init(np.random.default_rng(0), 2)
+        with pytest.raises(ValidationError) as err:
+            adv.step(state, np.zeros((2, 2)), np.full((2, 3), np.nan), np.random.default_rng(1))
+        assert err.value.field.startswith("ranges")

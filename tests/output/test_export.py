@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import LETTER_TEXT
+from locsec.cli import main
 from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
 from locsec.output.report import experiment_cases
@@ -523,3 +525,27 @@ def test_a_results_folder_with_results_nc_can_be_replaced(tmp_path):
     with pytest.raises(ValidationError, match="format"):
         write_experiment(exp, tmp_path / "bad", figures=False, format="hdf5")
     assert not (tmp_path / "bad").exists()
+
+
+def _run(argv: list[str], capsys) -> tuple[int, str]:
+    code = main(argv)
+    return code, capsys.readouterr().err
+
+
+def test_the_netcdf_file_names_its_only_non_finite_markers(tmp_path, capsys):
+    """The NetCDF file once held NaN and infinity without saying which variables use them as
+    markers."""
+    xr = pytest.importorskip("xarray")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(LETTER_TEXT)
+    code, err = _run(
+        ["run", str(scenario), "--format", "netcdf", "--no-figures", "--out", str(tmp_path / "o")],
+        capsys,
+    )
+    assert code == 0, err
+    with xr.open_dataset(tmp_path / "o" / "results.nc") as ds:
+        assert "NaN" in ds["alpha"].attrs["description"]
+        assert "inf" in ds["plan_clearance"].attrs["description"]
+        for name, var in ds.data_vars.items():
+            if name != "plan_clearance" and np.issubdtype(var.dtype, np.floating):
+                assert np.all(np.isfinite(var.values)), name

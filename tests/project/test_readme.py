@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from conftest import docs_tables  # docs/docs_tables.py, loaded once there
+from locsec import checks
 
 ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
@@ -151,3 +152,36 @@ def test_setup_makes_a_venv_and_runs_the_ci_test_command() -> None:
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert test_command in ci, f"CI does not run the README's test command {test_command!r}"
     assert any(line.strip() == install.replace("install", "install --quiet") for line in ci)
+
+
+def test_readme_lists_the_limits_of_the_code():
+    """The reference's table of limits once drifted from the bounds the code checks."""
+    assert checks.readme_table() in (ROOT / "docs/reference.md").read_text(encoding="utf-8")
+
+
+def test_readme_synopsis_lists_every_option_of_the_help():
+    """The CLI guide's synopsis once missed options that ``--help`` lists (and listed gone ones)."""
+    from locsec.cli.parser import build_parser
+
+    page = (ROOT / "docs/guide/cli.md").read_text(encoding="utf-8")
+    section = page.split("# Command line", 1)[1].split("```text", 1)[1].split("```", 1)[0]
+    lines: dict[str, str] = {}
+    current = ""
+    for line in section.splitlines():
+        words = line.split()
+        if words[:1] == ["locsec"]:
+            current = words[1] if len(words) > 1 and not words[1].startswith("[") else ""
+        lines[current] = lines.get(current, "") + " " + line
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    commands = {"": parser, **sub.choices}
+    for name, command in commands.items():
+        shown = {
+            opt
+            for action in command._actions
+            for opt in action.option_strings
+            if opt.startswith("--") and opt != "--help"
+        }
+        listed = set(re.findall(r"--[a-z][a-z-]*", lines.get(name, "")))
+        assert shown <= listed, (name, shown - listed)
+        assert listed <= shown, (name, listed - shown)

@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import LETTER_TEXT
 from locsec import __version__
-from locsec.config.scenario import load_scenario
+from locsec.config.scenario import load_scenario, parse_scenario
+from locsec.errors import ValidationError
 from locsec.sim import dataset
 from locsec.sim.labelled import case_rollouts, cases_to_xarray, write_netcdf
 from locsec.sim.results import rollout_from_xarray
@@ -147,3 +149,79 @@ def test_a_file_without_labels_still_reads(letter, tmp_path):
     again = rollout_from_xarray(_netcdf(ds, tmp_path / "old.nc"))
     assert again.state_names == ("x", "y", "vx", "vy") and again.provenance == {}
     np.testing.assert_array_equal(again.states, result.states)
+
+
+def _speed_only_rollout():
+    from locsec.studies import scenario_roller
+
+    scenario = parse_scenario(LETTER_TEXT + "[safety]\nspeed_max = 5.0\n")
+    scenario = scenario.with_updates({"monte_carlo.runs": 2, "adversary.particles": 20})
+    return scenario_roller(scenario, workers=1)(scenario.build_controller())
+
+
+def test_to_xarray_of_a_speed_limit_only_rollout_is_written_by_plain_to_netcdf(tmp_path):
+    """``to_xarray()`` once kept ``zone_clearance`` with a zero-length zone dimension, which
+    NetCDF-3 cannot read back."""
+    xr = pytest.importorskip("xarray")
+    from locsec.sim.results import rollout_from_xarray
+
+    result = _speed_only_rollout()
+    assert result.zone_clearance.shape == (2, 0)
+    result.to_xarray().to_netcdf(tmp_path / "r.nc", engine="scipy")
+    back = rollout_from_xarray(xr.load_dataset(tmp_path / "r.nc", engine="scipy"))
+    assert back.zone_clearance.shape == (2, 0)
+    assert back.states.tobytes() == result.states.tobytes()
+
+
+def test_a_damaged_dataset_is_refused_by_name():
+    """A NaN in states, or states cut to 3 times for 10 steps, was once read without a word."""
+    pytest.importorskip("xarray")
+    import numpy as np
+
+    from locsec.sim.results import rollout_from_xarray
+
+    ds = _speed_only_rollout().to_xarray()
+    bad = ds.copy(deep=True)
+    bad["states"].values[1, 2, 0] = np.nan
+    with pytest.raises(ValidationError) as err:
+        rollout_from_xarray(bad)
+    assert err.value.field == "ds.states[1, 2, 0]"
+    with pytest.raises(ValidationError) as err:
+        rollout_from_xarray(ds.isel(t=slice(0, 3)))
+    assert err.value.field == "ds.t"
+    minus = ds.copy(deep=True)
+    minus["plan_clearance"].values[0, 0] = -np.inf
+    with pytest.raises(ValidationError, match="plan_clearance"):
+        rollout_from_xarray(minus)
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda r, e: r.to_xarray(note=float("nan")), "metadata.note"),
+        (lambda r, e: r.to_xarray(timing="yes"), "timing"),
+        (lambda r, e: e.cases_to_xarray(None), "labelled"),
+        (lambda r, e: e.cases_to_xarray([("taylor", float("nan"), r)]), "labelled[0].alpha"),
+    ],
+)
+def test_export_arguments_are_checked(call, field):
+    """Bad export arguments (a NaN note, a non-bool timing, no cases) once failed inside xarray."""
+    pytest.importorskip("xarray")
+    from locsec.sim import labelled as export
+
+    with pytest.raises(ValidationError) as err:
+        call(_speed_only_rollout(), export)
+    assert err.value.field == field
+
+
+def test_a_rollout_read_without_timing_can_be_exported_and_read_again(tmp_path):
+    """The reader's own "not timed" NaN marker was once refused on the second read."""
+    xr = pytest.importorskip("xarray")
+    from locsec.sim.labelled import write_netcdf
+    from locsec.sim.results import rollout_from_xarray, rollout_to_xarray
+
+    write_netcdf(tmp_path / "a.nc", rollout_to_xarray(_speed_only_rollout(), timing=False))
+    once = rollout_from_xarray(xr.load_dataset(tmp_path / "a.nc", engine="scipy"))
+    twice = rollout_from_xarray(once.to_xarray())
+    assert twice.decision_seconds.shape == once.decision_seconds.shape
+    assert twice.states.tobytes() == once.states.tobytes()

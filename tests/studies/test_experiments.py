@@ -7,9 +7,16 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from locsec import checks
+from locsec import store as io
 from locsec import studies as experiments
-from locsec.config.scenario import letter_scenario
+from locsec.config.scenario import (
+    letter_scenario,
+    parse_scenario_data,
+)
 from locsec.errors import ValidationError
 from locsec.output import report
 from locsec.sim import metrics
@@ -118,3 +125,64 @@ def test_default_particle_count_has_converged():
             assert rows[2]["max_change_over_sem"] < 1.0, (seed, alpha, rows[2])
             from_half.append(rows[1]["max_change_over_sem"])
     assert max(from_half) >= 1.0, from_half
+
+
+@st.composite
+def extreme_scenarios(draw):
+    """Scenarios whose numbers sit at the corners of their bounds."""
+
+    def corner(kind, typical):
+        bound = checks.BOUNDS[kind]
+        return draw(st.sampled_from([bound.lo, bound.hi, typical]))
+
+    n = draw(st.integers(1, 3))
+    nodes = [[corner("coordinate", 1.0 + k), corner("coordinate", 2.0 * k)] for k in range(n)]
+    if len({tuple(q) for q in nodes}) < n:
+        nodes = [[float(k), 3.0 * k] for k in range(n)]
+    doc = {
+        "steps": draw(st.integers(1, 4)),
+        "start": [corner("coordinate", 0.0) for _ in range(4)],
+        "network": {"nodes": nodes, "sigma": corner("sigma", 1.0)},
+        "dynamics": {"dt": corner("dt", 1.0), "q": draw(st.sampled_from([0.0, 1e-4, 1e6]))},
+        "adversary": {
+            "particles": 16,
+            "prior_std": [corner("std", 1.0)] * 4,
+            "roughening": corner("std", 0.0),
+            "input_knowledge": draw(st.sampled_from(["applied", "nominal", "none"])),
+            "filter": draw(st.sampled_from(["rbpf", "bootstrap"])),
+            "unknown_input_std": corner("std", 0.5),
+        },
+        "controller": {
+            "name": draw(st.sampled_from(["taylor", "exact", "horizon"])),
+            "alpha": corner("alpha", 1.0),
+            "d_max": corner("d_max", math.inf),
+        },
+        "random": {"mean": [corner("input", 0.0)] * 2, "variance": [corner("variance", 0.1)] * 2},
+        "monte_carlo": {"runs": 2, "self_localization_std": corner("std", 0.0)},
+    }
+    if doc["adversary"]["roughening"] != 0:  # roughening is a bootstrap-filter setting
+        doc["adversary"]["filter"] = "bootstrap"
+    if draw(st.booleans()):
+        doc["nominal"] = {"schedule": [{"start": 0, "u": [corner("input", 0.5)] * 2}]}
+    else:
+        doc["nominal"] = {
+            "kind": "waypoints",
+            "waypoints": [[corner("coordinate", 5.0)] * 2],
+            "arrive_by": [1],
+            "gain": corner("gain", 0.3),
+            "damping": corner("gain", 0.8),
+            "u_max": corner("u_max", 2.0),
+        }
+    return doc
+
+
+@settings(max_examples=30)
+@given(extreme_scenarios(), st.sampled_from([0.0, 1.0, 1e6]))
+def test_numbers_within_the_bounds_give_finite_results(doc, alpha):
+    """Numbers at the corners of their bounds once gave NaN or infinity in the results: the bounds
+    are set so that every accepted value gives finite numbers."""
+    scenario = parse_scenario_data(doc)
+    exp = experiments.run_experiment(scenario, None, (alpha,))
+    io.check_finite_rows("fig2.csv", experiments.FIG2_COLUMNS, exp.fig2_rows())
+    io.check_finite_rows("fig3.csv", experiments.FIG3_COLUMNS, exp.fig3_rows())
+    io.check_finite_data("summary.json", exp.findings())

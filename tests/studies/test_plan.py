@@ -3,12 +3,21 @@ command validating each scenario it runs exactly once ("validate once, then trus
 
 from __future__ import annotations
 
+import copy
+import tomllib
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from locsec import memory
+from locsec import studies as experiments
 from locsec.cli import main
 from locsec.config import scenario as config
+from locsec.config.scenario import parse_scenario_data
+from locsec.errors import LocsecError, ValidationError
+from locsec.studies import estimate
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--no-progress", "--no-figures"]
@@ -135,7 +144,7 @@ def test_a_plan_runs_the_experiment_the_direct_call_runs():
 
 def test_plan_run_refuses_idle_alphas_and_work_over_the_memory_limit():
     from locsec import memory
-    from locsec.errors import LocsecError, ValidationError
+    from locsec.errors import LocsecError
     from locsec.studies.plan import plan_run
 
     nominal = config.letter_scenario().with_updates({"controller.name": "nominal"})
@@ -152,7 +161,6 @@ def test_plan_run_refuses_idle_alphas_and_work_over_the_memory_limit():
 
 
 def test_plan_compare_resolves_the_defaults_and_refuses_idle_options():
-    from locsec.errors import ValidationError
     from locsec.studies.compare import DEFAULT_HORIZONS
     from locsec.studies.plan import plan_compare
 
@@ -163,10 +171,93 @@ def test_plan_compare_resolves_the_defaults_and_refuses_idle_options():
     assert plan.adversaries == (letter.adversary.input_knowledge,)
     assert plan.objectives == ("det_j",)
     assert plan.total_runs == (2 + 2) * 2  # nominal, random, taylor at two alphas
-    for given, field in (({"horizons": [3]}, "--horizons"), ({"posterior_alphas": [5.0]}, None)):
+    for updates, field in (({"horizons": [3]}, "--horizons"), ({"posterior_alphas": [5.0]}, None)):
         with pytest.raises(ValidationError, match="has no effect") as info:
-            plan_compare(letter, ["taylor"], [1.0], **given)
+            plan_compare(letter, ["taylor"], [1.0], **updates)
         assert info.value.field == (field or "--posterior-alphas")
     with pytest.raises(ValidationError, match="unknown controller") as info:
         plan_compare(letter, ["taylor", "nope"], [1.0])
     assert info.value.field == "--controllers[1]"
+
+
+def test_the_time_estimate_counts_the_steps_not_only_the_particles():
+    """3 x 1e5 steps with 1 particle were once estimated at "~0 s" (the estimate counted
+    particle-steps only; it takes minutes)."""
+    from locsec.studies import estimate
+
+    long = estimate.estimate_rollouts(3, 2, 100_000, 1, 3, workers=1)
+    assert long.step_seconds == pytest.approx(3 * 100_000 * estimate.STEP_SECONDS)
+    assert "~2 min" in long.describe() or "~3 min" in long.describe(), long.describe()
+    assert "particle-steps" not in estimate.estimate_sweep_points(4).describe()
+
+
+LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
+
+
+def _doc(base: dict = LETTER_DOC) -> dict:
+    return copy.deepcopy(base)
+
+
+def _set(doc: dict, path: tuple, value: object) -> dict:
+    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
+    node = doc
+    for part in path[:-1]:
+        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
+    node[path[-1]] = value
+    return doc
+
+
+@settings(max_examples=60)
+@given(
+    st.integers(1, 10**9),
+    st.integers(1, 10**5),
+    st.integers(1, 10**9),
+    st.integers(1, 1000),
+)
+def test_memory_estimate_grows_with_the_request(runs, steps, particles, nodes):
+    """The memory estimate once ignored some dimensions, so a bigger request could pass the
+    limit."""
+    small = estimate.estimate_rollouts(3, runs, steps, particles, nodes)
+    for bigger in (
+        estimate.estimate_rollouts(3, runs * 2, steps, particles, nodes),
+        estimate.estimate_rollouts(3, runs, steps * 2, particles, nodes),
+        estimate.estimate_rollouts(3, runs, steps, particles, nodes * 2),
+    ):
+        assert bigger.memory >= small.memory
+    assert estimate.estimate_rollouts(3, runs, steps, particles * 2, nodes).particle_steps > (
+        small.particle_steps
+    )
+    # More particles may mean smaller chunks (simulate's particle budget), but never less than
+    # one block of runs with all its particles, nor than the stored rollouts.
+    block = min(runs, 10)
+    assert small.memory >= block * particles * memory.PARTICLE_BYTES
+    assert small.memory >= 3 * runs * (steps + 1) * estimate.RUN_STEP_BYTES
+
+
+def test_memory_limit_refuses_and_can_be_raised():
+    """A request beyond memory was once a MemoryError (or the machine swapping) mid-run."""
+    huge = estimate.estimate_rollouts(7, 10**9, 10, 8000, 3, what="run letter")
+    with pytest.raises(LocsecError, match=r"run letter needs about .* GiB .* memory limit"):
+        memory.check_memory(huge)
+    small = estimate.estimate_rollouts(3, 10, 10, 100, 3)
+    memory.check_memory(small)
+    try:
+        memory.set_memory_limit(1e-6)
+        with pytest.raises(LocsecError, match="--max-memory"):
+            memory.check_memory(small)
+        memory.set_memory_limit(1e9)
+        memory.check_memory(huge)
+    finally:
+        memory.set_memory_limit(None)
+
+
+def test_memory_estimate_is_not_too_low():
+    """The estimate is at least the arrays a rollout really keeps (measured)."""
+    scenario = parse_scenario_data(_set(_doc(), ("monte_carlo", "runs"), 40))
+    exp = experiments.run_experiment(scenario, None, (), particles=200)
+    stored = sum(
+        sum(getattr(r, a).nbytes for a in ("states", "nominal", "deltas", "estimates", "det_j"))
+        for r in (exp.nominal, exp.random, *exp.secrecy.values())
+    )
+    guess = estimate.estimate_rollouts(3, 40, scenario.steps, 200, 3)
+    assert guess.memory - memory.BASE_BYTES >= stored

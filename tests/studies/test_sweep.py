@@ -7,6 +7,7 @@ import csv
 import fcntl
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -15,7 +16,11 @@ import time
 from pathlib import Path
 
 import pytest
+import tomli_w
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from conftest import LETTER_TEXT
 from locsec.cli import main
 from locsec.errors import LocsecError, ValidationError
 from locsec.studies.sweep import load_sweep, run_sweep, verified_point
@@ -395,3 +400,120 @@ def test_a_local_cluster_says_nothing_when_the_dashboard_port_is_taken(tmp_path)
         holder.close()
     assert done.returncode == 0, done.stderr
     assert done.stderr == "", done.stderr
+
+
+def test_sweep_point_limit_message_gives_the_exact_count(tmp_path):
+    """The point-limit message once said "more than 100000 points" without the count the grid
+    makes."""
+    from locsec.studies.sweep import load_sweep
+
+    path = tmp_path / "sw.toml"
+    path.write_text(f'scenario = "letter"\n[grid]\n"monte_carlo.seed" = {list(range(100001))}\n')
+    with pytest.raises(ValidationError, match="makes 100001 points"):
+        load_sweep(path)
+
+
+def test_bad_last_grid_value_is_found_before_building_points(tmp_path, monkeypatch):
+    """A bad last grid value was once found only after every point's scenario had been built (the
+    Cartesian product first, minutes for a large grid); values are checked before."""
+    from locsec.config.scenario import Scenario
+    from locsec.studies.sweep import load_sweep
+
+    built = []
+    original = Scenario.with_updates
+    monkeypatch.setattr(
+        Scenario, "with_updates", lambda self, u: built.append(u) or original(self, u)
+    )
+    values = [*range(20000), -1]
+    path = tmp_path / "sw.toml"
+    path.write_text(f'scenario = "letter"\n[grid]\n"monte_carlo.seed" = {values}\n')
+    tic = time.perf_counter()
+    with pytest.raises(ValidationError, match=r"grid\.monte_carlo\.seed\[20000\]"):
+        load_sweep(path)
+    assert len(built) <= 1  # the [set] only: no grid point was built
+    assert time.perf_counter() - tic < 10
+
+
+def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, capsys):
+    """The grid once overrode a [set] value of the same field without a word."""
+    from locsec.cli import main
+
+    (tmp_path / "s.toml").write_text(LETTER_TEXT)
+    sweep = tmp_path / "w.sweep.toml"
+    sweep.write_text(
+        'scenario = "s.toml"\n[set]\n"monte_carlo.runs" = 2\n[grid]\n"monte_carlo.runs" = [2, 3]\n'
+    )
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o")]) == 2
+    assert "set.monte_carlo.runs" in capsys.readouterr().err
+
+
+def _sweep(tmp_path, body: str, capsys) -> tuple[int, str]:
+    from locsec.cli import main
+
+    (tmp_path / "s.toml").write_text(LETTER_TEXT.replace("runs = 10", "runs = 2"))
+    sweep = tmp_path / "w.sweep.toml"
+    sweep.write_text('scenario = "s.toml"\n' + body)
+    code = main(["sweep", str(sweep), "--out", str(tmp_path / "o"), "--no-progress"])
+    return code, capsys.readouterr().err
+
+
+def test_a_sweep_setting_idle_at_some_points_is_accepted(tmp_path, capsys):
+    """A [set] resampling with ess_threshold swept over 0 was once refused at point 0, and a [set]
+    field read only with a grid value was refused on [set] alone."""
+    body = (
+        '[set]\n"adversary.particles" = 20\n"adversary.filter" = "bootstrap"\n'
+        '"adversary.resampling" = "multinomial"\n[grid]\n"adversary.ess_threshold" = [0.0, 0.5]\n'
+    )
+    code, err = _sweep(tmp_path, body, capsys)
+    assert code == 0, err
+
+
+def test_a_sweep_setting_idle_at_every_point_is_refused(tmp_path, capsys):
+    """The per-point fix must still refuse a setting that no grid point reads."""
+    body = (
+        '[set]\n"adversary.particles" = 20\n"adversary.filter" = "bootstrap"\n'
+        '"adversary.resampling" = "multinomial"\n"adversary.ess_threshold" = 0.0\n'
+        '[grid]\n"controller.alpha" = [1.0, 2.0]\n'
+    )
+    code, err = _sweep(tmp_path, body, capsys)
+    assert code == 2 and "every grid point: adversary.resampling" in err, err
+
+
+def test_sweep_points_are_counted_before_they_are_built(tmp_path):
+    """A million-point grid was once built before the point limit was checked."""
+    from locsec.studies.sweep import load_sweep
+
+    sweep = tmp_path / "huge.toml"
+    grid = {
+        "controller.alpha": [float(k) for k in range(100)],
+        "monte_carlo.seed": list(range(100)),
+        "adversary.particles": list(range(1, 101)),
+    }
+    sweep.write_text(tomli_w.dumps({"scenario": "letter", "grid": grid}))
+    with pytest.raises(ValidationError, match=r"makes 1000000 points"):
+        load_sweep(sweep)
+
+
+GOOD_SCHEDULERS = ["local", "127.0.0.1:8786", "tcp://scheduler:8786", "tls://a.b.c:1", "[::1]:8786"]
+
+
+BAD_SCHEDULERS = ["", "tcp://", "tcp://:::", "host", "host:0", "host:99999", "http://h:1", "a b:1"]
+
+
+@settings(max_examples=200)
+@given(st.one_of(st.text(max_size=30), st.sampled_from(GOOD_SCHEDULERS + BAD_SCHEDULERS)))
+def test_scheduler_addresses_are_checked_before_connecting(text):
+    """A malformed scheduler address once failed inside Dask after a connection timeout."""
+    import argparse
+
+    from locsec.cli.options import scheduler
+
+    try:
+        value = scheduler(text)
+    except argparse.ArgumentTypeError as exc:
+        assert text not in GOOD_SCHEDULERS
+        assert "\n" not in str(exc).replace(repr(text), "")
+        return
+    assert text not in BAD_SCHEDULERS
+    assert value == text
+    assert value == "local" or os.path.isfile(value) or re.search(r":\d{1,5}/?$", value)
