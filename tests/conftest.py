@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import importlib.util
 import os
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -115,17 +117,71 @@ def cli_env(**extra: str) -> dict[str, str]:
 
 
 def cli_subprocess(*argv, timeout: float = 300, env: dict | None = None, **kwargs):
-    """Run ``python -m locsec argv`` in a child process; returns the ``CompletedProcess`` (text
-    output captured, no exception on a non-zero exit code)."""
+    """Run ``python -m locsec argv`` in a child process (``kwargs`` go to :func:`subprocess.run`:
+    ``cwd``, ``stdout``, ...); returns the ``CompletedProcess``, with standard output and error
+    captured as text unless redirected, and no exception on a non-zero exit code."""
     import subprocess
     import sys
 
+    kwargs.setdefault("stdout", subprocess.PIPE)
+    kwargs.setdefault("stderr", subprocess.PIPE)
     return subprocess.run(
         [sys.executable, "-m", "locsec", *map(str, argv)],
-        capture_output=True,
         text=True,
         timeout=timeout,
         check=False,
         env=cli_env() if env is None else env,
         **kwargs,
     )
+
+
+#: The letter's scenario file (scenarios/letter.toml) as a TOML document: read only, take a copy
+#: with :func:`letter_doc` to edit it.
+LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
+
+
+def letter_doc(base: dict = LETTER_DOC) -> dict:
+    """A deep copy of ``base`` (the letter's document unless given), free to edit."""
+    return copy.deepcopy(base)
+
+
+def set_path(doc: dict, path: tuple, value: object) -> dict:
+    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
+    node = doc
+    for part in path[:-1]:
+        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
+    node[path[-1]] = value
+    return doc
+
+
+#: A four-step letter scenario with 20 particles and 2 runs (no controller table), and the same
+#: with a taylor or a horizon controller at alpha = 1.
+SMALL_TEXT = """\
+name = "t"
+steps = 4
+start = [0.0, 0.0, 0.0, 0.0]
+
+[network]
+nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
+
+[nominal]
+kind = "schedule"
+schedule = [{start = 0, u = [0.5, 0.5]}]
+
+[adversary]
+particles = 20
+
+[monte_carlo]
+runs = 2
+"""
+TAYLOR_TEXT = SMALL_TEXT + '\n[controller]\nname = "taylor"\nalpha = 1.0\n'
+HORIZON_TEXT = SMALL_TEXT + (
+    '\n[controller]\nname = "horizon"\noptions = {horizon = 3, speed_max = 2.0}\nalpha = 1.0\n'
+)
+
+
+def folder_bytes(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` (relative POSIX path -> bytes): to check it was not touched."""
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    }

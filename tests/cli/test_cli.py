@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import cli_subprocess
 from locsec.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -106,16 +105,10 @@ def test_user_errors_one_line_exit_2(argv, capsys):
 def test_bad_file_through_the_cli(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[network]\nnodes = [[0.0, 0.0]]\nsigma = -1.0\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "locsec", "validate", str(bad)], capture_output=True, text=True
-    )
+    proc = cli_subprocess("validate", bad)
     assert proc.returncode == 2
     assert proc.stderr == f"locsec: error: {bad}: network.sigma = -1.0: must be in [1e-06, 1e+06]\n"
-    debug = subprocess.run(
-        [sys.executable, "-m", "locsec", "--debug", "validate", str(bad)],
-        capture_output=True,
-        text=True,
-    )
+    debug = cli_subprocess("--debug", "validate", bad)
     assert debug.returncode != 0 and "Traceback" in debug.stderr
 
 

@@ -16,38 +16,9 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-from conftest import LETTER_TEXT, ROOT
-from locsec.cli import main
+from conftest import HORIZON_TEXT, ROOT, SMALL_TEXT, TAYLOR_TEXT, cli_subprocess, folder_bytes
 
-SMALL = """\
-name = "t"
-steps = 4
-start = [0.0, 0.0, 0.0, 0.0]
-
-[network]
-nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
-
-[nominal]
-kind = "schedule"
-schedule = [{start = 0, u = [0.5, 0.5]}]
-
-[adversary]
-particles = 20
-
-[monte_carlo]
-runs = 2
-"""
-
-
-TAYLOR = SMALL + '\n[controller]\nname = "taylor"\nalpha = 1.0\n'
-
-
-HORIZON = SMALL + (
-    '\n[controller]\nname = "horizon"\noptions = {horizon = 3, speed_max = 2.0}\nalpha = 1.0\n'
-)
-
-
-INFEASIBLE = SMALL + (
+INFEASIBLE = SMALL_TEXT + (
     '\n[controller]\nname = "horizon"\nd_max = 0.0\n'
     "options = {horizon = 3, terminal_radius = 0.0, terminal_goal = [100.0, 100.0]}\n"
     "alpha = 1.0\n"
@@ -68,18 +39,14 @@ COMPARE = ("--runs", "2", "--alphas", "1", "--horizons", "2", "--horizon-d-max",
 COMPARE += ("--horizon-alphas", "0.01")
 
 
-def _files(folder: Path) -> dict[str, bytes]:
-    return {
-        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
-    }
-
-
 def _setup(root: Path) -> dict[str, tuple[list[str], dict]]:
     """Write the inputs; return each case's command (``sh -c`` text or argv) and options."""
-    (root / "s.toml").write_text(TAYLOR)
-    (root / "h.toml").write_text(HORIZON)
+    (root / "s.toml").write_text(TAYLOR_TEXT)
+    (root / "h.toml").write_text(HORIZON_TEXT)
     (root / "inf.toml").write_text(INFEASIBLE)
-    (root / "ragged.toml").write_text(TAYLOR + "\n[dynamics]\nq = [[1.0, 0.0], [0.0, 1.0, 0.0]]\n")
+    (root / "ragged.toml").write_text(
+        TAYLOR_TEXT + "\n[dynamics]\nq = [[1.0, 0.0], [0.0, 1.0, 0.0]]\n"
+    )
     (root / "sw.toml").write_text(SWEEP)
     (root / "hostname").write_text("myhost\n")
     (root / "empty.json").write_text("{}")
@@ -120,7 +87,9 @@ def batch(tmp_path_factory):
     """Every command-line case run once, four at a time: name -> (exit code, stdout, stderr)."""
     root = tmp_path_factory.mktemp("attack")
     cases = _setup(root)
-    before = {name: _files(root / name) for name in ("dotfiles", "userdata", "site", "dirmanifest")}
+    before = {
+        name: folder_bytes(root / name) for name in ("dotfiles", "userdata", "site", "dirmanifest")
+    }
     results: dict[str, tuple[int, str, str]] = {}
     pending = list(cases.items())
     running: list[tuple[str, subprocess.Popen]] = []
@@ -207,14 +176,14 @@ def test_out_folder_of_other_files_is_refused_and_untouched(batch, name):
     untouched."""
     root, results, before = batch
     _one_error(results[f"out_{name}"], "not a locsec result", "choose another --out")
-    assert _files(root / name) == before[name]
+    assert folder_bytes(root / name) == before[name]
 
 
 def test_sweep_into_a_folder_of_other_files_is_refused(batch):
     """A sweep once wrote its points into any folder; a folder that is not a sweep is refused."""
     root, results, before = batch
     _one_error(results["sweep_foreign"], "not a locsec sweep")
-    assert _files(root / "userdata") == before["userdata"]
+    assert folder_bytes(root / "userdata") == before["userdata"]
 
 
 def test_compare_of_a_horizon_scenario_runs_every_default_controller(batch):
@@ -284,35 +253,30 @@ runs = 10
 """
 
 
-def _run(argv: list[str], capsys) -> tuple[int, str]:
-    code = main(argv)
-    return code, capsys.readouterr().err
-
-
-def test_watchers_a_robot_model_does_not_allow_are_refused(tmp_path, capsys):
+def test_watchers_a_robot_model_does_not_allow_are_refused(tmp_path, cli):
     """A smoother adversary on a unicycle was once a traceback (no smoothed track for a nonlinear
     adversary); compare refuses it in its checks."""
     argv = ["compare", str(ROOT / "scenarios/unicycle.toml"), "--controllers", "taylor"]
     argv += ["--alphas", "1", "--adversaries", "smoother", "--runs", "10", "--particles", "50"]
-    code, err = _run([*argv, "--out", str(tmp_path / "o")], capsys)
+    code, _, err = cli(*argv, "--out", tmp_path / "o")
     assert code == 2 and "adversaries = 'smoother'" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("command", ["compare", "map"])
-def test_a_controller_named_on_the_command_line_is_checked_on_the_robot(tmp_path, capsys, command):
+def test_a_controller_named_on_the_command_line_is_checked_on_the_robot(tmp_path, cli, command):
     """A controller named on the command line was once planned in the wrong coordinates on a robot
     (only the scenario's own controller was checked)."""
     scenario = tmp_path / "r.toml"
     scenario.write_text(MISMATCHED_ROBOT)
     option = "--controllers" if command == "compare" else "--controller"
     out = tmp_path / ("o" if command == "compare" else "m.png")
-    code, err = _run([command, str(scenario), option, "expected", "--out", str(out)], capsys)
+    code, _, err = cli(command, scenario, option, "expected", "--out", out)
     assert code == 2 and "controller.name = 'expected'" in err
 
 
-def test_an_out_path_naming_a_folder_is_refused(tmp_path, capsys):
+def test_an_out_path_naming_a_folder_is_refused(tmp_path, cli):
     """``map --out t.png/`` once wrote a file named like a folder (or failed with an OSError)."""
-    code, err = _run(["map", "letter", "--out", str(tmp_path / "t.png") + "/"], capsys)
+    code, _, err = cli("map", "letter", "--out", str(tmp_path / "t.png") + "/")
     assert code == 2 and "names a folder" in err
     assert not (tmp_path / "t.png").exists()
 
@@ -324,29 +288,24 @@ def test_an_out_path_naming_a_folder_is_refused(tmp_path, capsys):
         ["animate", "--controller", "random", "--alpha", "2", "--out", "a.gif"],
     ],
 )
-def test_cli_alpha_for_a_controller_without_one_is_refused(argv, tmp_path, capsys):
+def test_cli_alpha_for_a_controller_without_one_is_refused(argv, tmp_path, cli, scenario_file):
     """``--alpha`` for a controller without a secrecy parameter was once accepted and ignored."""
-    from locsec.cli import main
-
-    path = tmp_path / "s.toml"
-    path.write_text(LETTER_TEXT)
+    path = scenario_file()
     argv = [argv[0], str(path), *argv[1:-1], str(tmp_path / argv[-1])]
-    assert main(argv) == 2
-    err = capsys.readouterr().err
+    code, _, err = cli(*argv)
+    assert code == 2
     assert "--alpha" in err and "no secrecy parameter" in err and "Traceback" not in err
     assert not list(tmp_path.glob("[ma].*"))
 
 
-def test_cli_alphas_for_a_scenario_controller_without_one_is_refused(tmp_path, capsys):
+def test_cli_alphas_for_a_scenario_controller_without_one_is_refused(tmp_path, cli, scenario_file):
     """``run --alphas`` for a scenario whose controller has no alpha was once accepted and
     ignored."""
-    from locsec.cli import main
-
-    path = tmp_path / "s.toml"
-    path.write_text(LETTER_TEXT + '[controller]\nname = "nominal"\nalpha = 4.5\n')
+    path = scenario_file('[controller]\nname = "nominal"\nalpha = 4.5\n')
     out = tmp_path / "o"
-    assert main(["run", str(path), "--alphas", "1,2", "--out", str(out), "--no-figures"]) == 2
-    assert "--alphas" in capsys.readouterr().err and not out.exists()
+    code, _, err = cli("run", path, "--alphas", "1,2", "--out", out, "--no-figures")
+    assert code == 2
+    assert "--alphas" in err and not out.exists()
 
 
 @pytest.mark.parametrize(
@@ -358,31 +317,28 @@ def test_cli_alphas_for_a_scenario_controller_without_one_is_refused(tmp_path, c
         ["--posterior-alphas", "5"],
     ],
 )
-def test_compare_options_for_rows_that_do_not_run_are_refused(extra, tmp_path, capsys):
+def test_compare_options_for_rows_that_do_not_run_are_refused(extra, tmp_path, cli, scenario_file):
     """compare's horizon and posterior options were once accepted and ignored with ``--controllers
     taylor`` (or without ``--objectives posterior``)."""
-    from locsec.cli import main
-
-    path = tmp_path / "s.toml"
-    path.write_text(LETTER_TEXT)
+    path = scenario_file()
     out = tmp_path / "o"
     argv = ["compare", str(path), "--controllers", "taylor", "--alphas", "1", *extra]
-    assert main([*argv, "--runs", "2", "--no-figures", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
+    code, _, err = cli(*argv, "--runs", "2", "--no-figures", "--out", out)
+    assert code == 2
     assert extra[0] in err and "has no effect" in err and not out.exists()
 
 
 @pytest.mark.parametrize("extra", [["--alphas", "1"], ["--horizon-d-max", "0.3"]])
-def test_compare_det_j_options_without_the_det_j_objective_are_refused(extra, tmp_path, capsys):
+def test_compare_det_j_options_without_the_det_j_objective_are_refused(
+    extra, tmp_path, cli, scenario_file
+):
     """With ``--objectives posterior`` only, the det_j rows' options were once ignored."""
-    from locsec.cli import main
-
-    path = tmp_path / "s.toml"
-    path.write_text(LETTER_TEXT)
+    path = scenario_file()
     argv = ["compare", str(path), "--controllers", "horizon", "--objectives", "posterior"]
     argv += ["--horizons", "2", "--posterior-alphas", "10", *extra, "--runs", "2"]
-    assert main([*argv, "--no-figures", "--out", str(tmp_path / "o")]) == 2
-    assert extra[0] in capsys.readouterr().err
+    code, _, err = cli(*argv, "--no-figures", "--out", tmp_path / "o")
+    assert code == 2
+    assert extra[0] in err
 
 
 def _write(folder: Path, name: str, text: str) -> str:
@@ -459,9 +415,5 @@ def test_cli_bad_inputs_one_line_exit_2(tmp_path):
 def test_cli_debug_after_the_command():
     """``--debug`` after the command name was once an unknown argument (it was a top-level
     option only)."""
-    proc = subprocess.run(
-        [sys.executable, "-m", "locsec", "validate", "letter", "--debug"],
-        capture_output=True,
-        text=True,
-    )
+    proc = cli_subprocess("validate", "letter", "--debug")
     assert proc.returncode == 0 and "OK" in proc.stdout and "needs about" in proc.stdout

@@ -7,20 +7,15 @@ import csv
 
 import pytest
 
-from locsec.cli import main
 
-
-def test_compare_prints_one_short_line_per_setting(tmp_path, capsys):
+def test_compare_prints_one_short_line_per_setting(tmp_path, cli):
     out = tmp_path / "cmp"
     argv = ["compare", "letter", "--controllers", "taylor,horizon", "--alphas", "1,3",
             "--horizons", "3", "--horizon-alphas", "1,3", "--runs", "2", "--particles", "20",
             "--no-figures", "--no-progress", "--out", str(out)]  # fmt: skip
-    try:
-        code = main(argv)
-    except SystemExit as done:
-        code = done.code
+    code, out, _ = cli(*argv)
     assert code in (0, None)
-    lines = capsys.readouterr().out.strip().splitlines()
+    lines = out.strip().splitlines()
     assert len(lines) <= 40
     with open(out / "compare.csv") as fh:
         rows = list(csv.DictReader(fh))

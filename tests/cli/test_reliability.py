@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import cli_subprocess
 from locsec.cli import main
 from locsec.errors import LocsecError
 from locsec.output import report
@@ -32,16 +33,6 @@ SMALL = ["--runs", "2", "--particles", "20", "--no-progress"]
 HEAVY = ["--runs", "300", "--particles", "4000", "--no-progress"]
 #: Many chunks of runs queued: an interrupt must drop them, not wait for them.
 LONG = ["--runs", "3000", "--particles", "4000", "--no-progress"]
-
-
-def _locsec(*args: str, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "locsec", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        **kwargs,
-    )
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
@@ -91,7 +82,7 @@ def test_bad_out_targets_fail_fast_one_line_exit_2(tmp_path, previous):
 
     def attempt(out: str) -> tuple[subprocess.CompletedProcess, float]:
         tic = time.perf_counter()
-        proc = _locsec("reproduce", *HEAVY, "--out", out, cwd=tmp_path)
+        proc = cli_subprocess("reproduce", *HEAVY, "--out", out, cwd=tmp_path)
         return proc, time.perf_counter() - tic
 
     with ThreadPoolExecutor(4) as pool:
@@ -121,7 +112,7 @@ def test_every_writing_command_checks_out_first(tmp_path, command):
     command = [str(sweep) if c == "SWEEP" else c for c in command]
     for out in (afile, afile / "sub", "/dev/null"):
         tic = time.perf_counter()
-        proc = _locsec(*command, "--out", str(out), "--no-progress")
+        proc = cli_subprocess(*command, "--out", str(out), "--no-progress")
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.startswith("locsec: error: output folder ")
         assert proc.stderr.count("\n") == 1
@@ -131,12 +122,8 @@ def test_every_writing_command_checks_out_first(tmp_path, command):
 def test_stdout_at_dev_full_is_refused_before_computing(tmp_path):
     with open("/dev/full", "w") as full:
         tic = time.perf_counter()
-        proc = subprocess.run(
-            [sys.executable, "-m", "locsec", "reproduce", *HEAVY, "--out", str(tmp_path / "o")],
-            stdout=full,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
+        proc = cli_subprocess(
+            "reproduce", *HEAVY, "--out", tmp_path / "o", stdout=full, timeout=120
         )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1
     assert proc.stderr.startswith("locsec: error: standard output")
@@ -154,7 +141,9 @@ def _file_size_limit(limit: int):
 
 def test_failed_write_leaves_previous_results_as_they_were(previous):
     before = _snapshot(previous)
-    proc = _locsec("reproduce", *SMALL, "--out", str(previous), preexec_fn=_file_size_limit(20_000))
+    proc = cli_subprocess(
+        "reproduce", *SMALL, "--out", str(previous), preexec_fn=_file_size_limit(20_000)
+    )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.startswith("locsec: error: cannot write the results to ")
     assert proc.stderr.count("\n") == 1 and "left as it was" in proc.stderr
@@ -229,7 +218,7 @@ def test_reproduce_is_byte_identical_for_the_same_seed(tmp_path):
     with ThreadPoolExecutor(2) as pool:
         procs = list(
             pool.map(
-                lambda out: _locsec(
+                lambda out: cli_subprocess(
                     "reproduce",
                     "--runs",
                     "3",
@@ -300,20 +289,9 @@ def test_report_that_cannot_be_written_is_one_line_exit_2(tmp_path):
     report = tmp_path / "report.txt"
     report.write_bytes(b"x" * 19_990)
     with open(report, "a") as stdout:
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "locsec",
-                "reproduce",
-                *SMALL,
-                "--no-figures",
-                "--out",
-                str(tmp_path / "o"),
-            ],
+        proc = cli_subprocess(
+            *("reproduce", *SMALL, "--no-figures", "--out", tmp_path / "o"),
             stdout=stdout,
-            stderr=subprocess.PIPE,
-            text=True,
             timeout=120,
             preexec_fn=_file_size_limit(20_000),
         )
@@ -365,15 +343,8 @@ def test_floating_point_warnings_of_extreme_inputs_stay_off_stderr(tmp_path):
         "[[network.node]]\nposition = [5.0, 3.0]\nsigma = 1e-6\nexponent = 8.0\nd0 = 1e6\n"
         "[adversary]\nparticles = 100\n[monte_carlo]\nruns = 10\n"
     )
-    done = subprocess.run(
-        [
-            *(sys.executable, "-m", "locsec", "run", str(scenario)),
-            *("--out", str(tmp_path / "o"), "--no-figures", "--no-progress"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
+    done = cli_subprocess(
+        "run", scenario, "--out", tmp_path / "o", "--no-figures", "--no-progress", timeout=300
     )
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert "RuntimeWarning" not in done.stderr

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import LETTER_TEXT
+from conftest import LETTER_TEXT, letter_doc, set_path
 from locsec.config.messages import key_text
 from locsec.config.scenario import parse_scenario, parse_scenario_data
 from locsec.config.stages import overlaps
@@ -334,22 +334,6 @@ def test_a_bad_option_type_is_said_once_and_not_as_a_traceback():
     }
 
 
-LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
-
-
-def _doc(base: dict = LETTER_DOC) -> dict:
-    return copy.deepcopy(base)
-
-
-def _set(doc: dict, path: tuple, value: object) -> dict:
-    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
-    node = doc
-    for part in path[:-1]:
-        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
-    node[path[-1]] = value
-    return doc
-
-
 def _problems(exc: ValidationError) -> dict[str, ValidationError]:
     return {p.field: p for p in exc.problems}
 
@@ -379,9 +363,9 @@ MISTAKES = [
 @given(st.sets(st.integers(0, len(MISTAKES) - 1), min_size=2, max_size=len(MISTAKES)))
 def test_every_problem_of_a_file_is_listed_on_one_line(chosen):
     """A file with several mistakes once reported only the first (pydantic stopped per table)."""
-    doc = _doc()
+    doc = letter_doc()
     for k in chosen:
-        _set(doc, *MISTAKES[k])
+        set_path(doc, *MISTAKES[k])
     with pytest.raises(ValidationError) as err:
         parse_scenario_data(doc)
     message = str(err.value)

@@ -3,7 +3,6 @@ field, through the loader, for generated inputs."""
 
 from __future__ import annotations
 
-import copy
 import math
 import tomllib
 
@@ -12,29 +11,13 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT
+from conftest import LETTER_DOC, ROOT, letter_doc, set_path
 from locsec import checks
 from locsec.config.messages import key_text
 from locsec.config.scenario import load_scenario, parse_scenario, parse_scenario_data
 from locsec.errors import ValidationError
 
-LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
-
-
 WAYPOINTS_DOC = tomllib.loads((ROOT / "scenarios" / "waypoints.toml").read_text())
-
-
-def _doc(base: dict = LETTER_DOC) -> dict:
-    return copy.deepcopy(base)
-
-
-def _set(doc: dict, path: tuple, value: object) -> dict:
-    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
-    node = doc
-    for part in path[:-1]:
-        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
-    node[path[-1]] = value
-    return doc
 
 
 def _problems(exc: ValidationError) -> dict[str, ValidationError]:
@@ -100,7 +83,7 @@ def test_large_or_tiny_numbers_are_refused_naming_the_field(case):
     """Out-of-range floats (1e300 for dt, 1e-45 for sigma) were once accepted and overflowed or
     divided by zero deep in the rollout."""
     base, path, value, is_out = case
-    doc = _set(_doc(base), path, value)
+    doc = set_path(letter_doc(base), path, value)
     if not is_out:
         return
     with pytest.raises(ValidationError) as err:
@@ -117,7 +100,7 @@ def test_integers_out_of_range_are_refused(field, value):
     if checks.BOUNDS[kind].contains(value):
         return
     with pytest.raises(ValidationError) as err:
-        parse_scenario_data(_set(_doc(base), path, value))
+        parse_scenario_data(set_path(letter_doc(base), path, value))
     assert _path_text(path) in _problems(err.value), str(err.value)
     assert len(str(err.value)) < 2000
 
@@ -139,7 +122,7 @@ def test_booleans_and_strings_are_not_numbers(field, junk):
     if isinstance(junk, list) and path[-1] in ("sigma", "q"):  # a list is allowed there
         return
     with pytest.raises(ValidationError) as err:
-        parse_scenario_data(_set(_doc(base), path, junk))
+        parse_scenario_data(set_path(letter_doc(base), path, junk))
     problem = _problems(err.value).get(_path_text(path))
     assert problem is not None, str(err.value)
     assert "must be a number" in problem.reason or "must be an integer" in problem.reason
@@ -154,7 +137,7 @@ def test_unknown_keys_are_named_as_written_with_their_path(table, key):
     """An unknown key was once named without its table path, or as pydantic's alias."""
     from locsec.config.scenario import Scenario
 
-    doc = _doc()
+    doc = letter_doc()
     known = doc if not table else doc[table]
     model = Scenario if not table else Scenario.model_fields[table].annotation
     fields = set(model.model_fields) | {f.alias for f in model.model_fields.values() if f.alias}

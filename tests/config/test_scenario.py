@@ -12,7 +12,7 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import LETTER_TEXT
+from conftest import LETTER_TEXT, TAYLOR_TEXT
 from locsec import checks
 from locsec.config.scenario import Scenario, letter_scenario, load_scenario, parse_scenario
 from locsec.errors import LocsecError, ValidationError
@@ -209,29 +209,6 @@ def test_bad_files_through_the_cli(tmp_path, text, field, capsys):
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
-SMALL = """\
-name = "t"
-steps = 4
-start = [0.0, 0.0, 0.0, 0.0]
-
-[network]
-nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
-
-[nominal]
-kind = "schedule"
-schedule = [{start = 0, u = [0.5, 0.5]}]
-
-[adversary]
-particles = 20
-
-[monte_carlo]
-runs = 2
-"""
-
-
-TAYLOR = SMALL + '\n[controller]\nname = "taylor"\nalpha = 1.0\n'
-
-
 @pytest.mark.parametrize(
     "q",
     [
@@ -247,7 +224,7 @@ def test_ragged_or_misshaped_q_is_refused_by_the_model(q):
     from locsec.config.scenario import parse_scenario
 
     with pytest.raises(ValidationError, match=r"dynamics\.q"):
-        parse_scenario(TAYLOR + f"\n[dynamics]\nq = {q}\n")
+        parse_scenario(TAYLOR_TEXT + f"\n[dynamics]\nq = {q}\n")
 
 
 @pytest.mark.parametrize("q", ["2.0", "[1, 2, 3, 4]", "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]"])
@@ -257,7 +234,7 @@ def test_well_shaped_q_is_accepted(q):
     fix."""
     from locsec.config.scenario import parse_scenario
 
-    parse_scenario(TAYLOR + f"\n[dynamics]\nq = {q}\n")
+    parse_scenario(TAYLOR_TEXT + f"\n[dynamics]\nq = {q}\n")
 
 
 def test_scenario_file_with_a_byte_order_mark_is_accepted(tmp_path):
@@ -266,7 +243,7 @@ def test_scenario_file_with_a_byte_order_mark_is_accepted(tmp_path):
     from locsec.config.scenario import load_scenario
 
     path = tmp_path / "bom.toml"
-    path.write_bytes(b"\xef\xbb\xbf" + TAYLOR.encode())
+    path.write_bytes(b"\xef\xbb\xbf" + TAYLOR_TEXT.encode())
     assert load_scenario(path).name == "t"
 
 
@@ -282,7 +259,11 @@ def test_key_given_twice_is_named(tmp_path, extra, field):
     from locsec.config.scenario import load_scenario
 
     path = tmp_path / "twice.toml"
-    text = TAYLOR + extra if extra else TAYLOR.replace("alpha = 1.0", "alpha = 1.0\nalpha = 2.0")
+    text = (
+        TAYLOR_TEXT + extra
+        if extra
+        else TAYLOR_TEXT.replace("alpha = 1.0", "alpha = 1.0\nalpha = 2.0")
+    )
     path.write_text(text)
     with pytest.raises(ValidationError, match=field):
         load_scenario(path)

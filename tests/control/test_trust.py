@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from conftest import cli_subprocess
 from locsec.config.scenario import letter_scenario
 from locsec.core.fisher import det_fim, det_fim_pairwise
 from locsec.sim import metrics
@@ -205,26 +204,9 @@ def test_mission_warning_threshold():
 
 def test_run_reports_final_offset_everywhere_and_warns(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "locsec",
-            "run",
-            "letter",
-            "--alphas",
-            "0.05,4.5",
-            "--runs",
-            "10",
-            "--particles",
-            "100",
-            "--no-figures",
-            "--no-progress",
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
+    proc = cli_subprocess(
+        *("run", "letter", "--alphas", "0.05,4.5", "--runs", "10", "--particles", "100"),
+        *("--no-figures", "--no-progress", "--out", out),
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import LETTER_TEXT
 from locsec.cli import main
 from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
@@ -224,7 +223,6 @@ def test_netcdf_round_trip_with_an_empty_axis(tmp_path):
 
 def test_cli_netcdf_with_speed_limits_only_is_readable(tmp_path, capsys):
     xr = pytest.importorskip("xarray")
-    from locsec.cli import main
 
     text = (ROOT / "scenarios" / "keep_out.toml").read_text()
     text = text[: text.index("[safety]")] + "[safety]\nspeed_max = 5.0\n"
@@ -430,7 +428,6 @@ def test_node_clearance_uses_the_true_nodes():
 )
 def test_cli_format_netcdf_writes_results_nc(argv, tmp_path, capsys):
     xr = pytest.importorskip("xarray")
-    from locsec.cli import main
 
     out = tmp_path / "out"
     small = ["--runs", "10", "--particles", "30", "--no-progress", "--no-figures"]
@@ -468,7 +465,6 @@ def test_results_nc_is_the_same_for_the_same_seed(tmp_path):
 @pytest.mark.parametrize("command", [["reproduce"], ["run", "letter"], ["compare"]])
 def test_cli_without_xarray_says_which_extra(command, tmp_path, capsys, monkeypatch):
     from locsec import studies as experiments
-    from locsec.cli import main
 
     def no_computing(*args, **kwargs):
         raise AssertionError("computed before the format was checked")
@@ -488,7 +484,6 @@ def test_cli_without_xarray_says_which_extra(command, tmp_path, capsys, monkeypa
 
 
 def test_cli_csv_is_the_default(tmp_path, capsys):
-    from locsec.cli import main
 
     out = tmp_path / "out"
     assert (
@@ -527,20 +522,13 @@ def test_a_results_folder_with_results_nc_can_be_replaced(tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
-def _run(argv: list[str], capsys) -> tuple[int, str]:
-    code = main(argv)
-    return code, capsys.readouterr().err
-
-
-def test_the_netcdf_file_names_its_only_non_finite_markers(tmp_path, capsys):
+def test_the_netcdf_file_names_its_only_non_finite_markers(tmp_path, cli, scenario_file):
     """The NetCDF file once held NaN and infinity without saying which variables use them as
     markers."""
     xr = pytest.importorskip("xarray")
-    scenario = tmp_path / "s.toml"
-    scenario.write_text(LETTER_TEXT)
-    code, err = _run(
-        ["run", str(scenario), "--format", "netcdf", "--no-figures", "--out", str(tmp_path / "o")],
-        capsys,
+    scenario = scenario_file()
+    code, _, err = cli(
+        "run", scenario, "--format", "netcdf", "--no-figures", "--out", tmp_path / "o"
     )
     assert code == 0, err
     with xr.open_dataset(tmp_path / "o" / "results.nc") as ds:

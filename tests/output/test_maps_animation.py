@@ -11,13 +11,13 @@ from __future__ import annotations
 import itertools
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from conftest import cli_subprocess
 from locsec.cli import main
 from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
@@ -340,11 +340,7 @@ def test_cli_mp4_without_ffmpeg_names_it(tmp_path, capsys, monkeypatch):
 
 
 def test_cli_errors_have_no_traceback(tmp_path):
-    done = subprocess.run(
-        [sys.executable, "-m", "locsec", "animate", "letter", "--out", str(tmp_path / "a.gif"),
-         "--run", "-3"],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
+    done = cli_subprocess("animate", "letter", "--out", tmp_path / "a.gif", "--run", "-3")
     assert done.returncode == 2
     assert "Traceback" not in done.stderr and done.stderr.count("\n") == 1
 

@@ -7,20 +7,14 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import cli_subprocess
+
 ROOT = Path(__file__).resolve().parents[2]
 FAST = ["--runs", "2", "--particles", "20", "--no-figures", "--no-progress"]
-
-
-def locsec(cwd, *args):
-    return subprocess.run(
-        [sys.executable, "-m", "locsec", *args], cwd=cwd, capture_output=True, text=True
-    )
 
 
 def snapshot(folder: Path) -> dict[str, bytes]:
@@ -35,9 +29,9 @@ def work(tmp_path):
 
 
 def test_run_writes_under_the_file_stem_and_never_over_reproduce(work):
-    assert locsec(work, "reproduce", *FAST).returncode == 0
+    assert cli_subprocess("reproduce", *FAST, cwd=work).returncode == 0
     kept = snapshot(work / "results" / "letter")
-    done = locsec(work, "run", "copy.toml", *FAST)
+    done = cli_subprocess("run", "copy.toml", *FAST, cwd=work)
     assert done.returncode == 0, done.stderr
     assert (work / "results" / "copy" / "manifest.json").is_file()
     assert snapshot(work / "results" / "letter") == kept
@@ -55,22 +49,22 @@ def test_run_writes_under_the_file_stem_and_never_over_reproduce(work):
 )
 def test_another_command_or_source_is_refused_and_leaves_the_bytes(work, first, second):
     out = ["--out", "res"]
-    assert locsec(work, *first, *FAST, *out).returncode == 0
+    assert cli_subprocess(*first, *FAST, *out, cwd=work).returncode == 0
     kept = snapshot(work / "res")
-    refused = locsec(work, *second, *FAST, *out)
+    refused = cli_subprocess(*second, *FAST, *out, cwd=work)
     assert refused.returncode == 2
     assert refused.stderr.startswith("locsec: error: output folder res holds the results of")
     assert "--force" in refused.stderr and refused.stderr.count("\n") == 1
     assert snapshot(work / "res") == kept
-    forced = locsec(work, *second, *FAST, *out, "--force")
+    forced = cli_subprocess(*second, *FAST, *out, "--force", cwd=work)
     assert forced.returncode == 0, forced.stderr
     assert snapshot(work / "res") != kept
 
 
 def test_the_same_command_and_source_replaces_its_own_results(work):
     out = ["--out", "res"]
-    assert locsec(work, "run", "copy.toml", *FAST, *out).returncode == 0
-    again = locsec(work, "run", str(work / "copy.toml"), *FAST, *out, "--seed", "1")
+    assert cli_subprocess("run", "copy.toml", *FAST, *out, cwd=work).returncode == 0
+    again = cli_subprocess("run", str(work / "copy.toml"), *FAST, *out, "--seed", "1", cwd=work)
     assert again.returncode == 0, again.stderr  # the same file, by another path: the same source
     summary = json.loads((work / "res" / "summary.json").read_text())
     assert summary["seed"] == 1

@@ -3,11 +3,9 @@ no NaN or infinity in a results file."""
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -15,18 +13,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT
+from conftest import folder_bytes, letter_doc, set_path
 from locsec import store as io
 from locsec import studies as experiments
 from locsec.config.scenario import parse_scenario_data
 from locsec.errors import LocsecError
 from locsec.output import report
-
-
-def _files(folder: Path) -> dict[str, bytes]:
-    return {
-        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
-    }
 
 
 def _results_folder(tmp_path: Path) -> Path:
@@ -84,10 +76,10 @@ def test_results_folder_with_unlisted_files_or_bad_manifest_is_refused(tmp_path,
     else:
         del data["format"]
         manifest.write_text(json.dumps(data))
-    kept = _files(out)
+    kept = folder_bytes(out)
     with pytest.raises(LocsecError, match="not a locsec result"):
         check_output_folder(out)
-    assert _files(out) == kept
+    assert folder_bytes(out) == kept
 
 
 def test_sweep_folder_layout_errors_name_the_entry(tmp_path):
@@ -125,22 +117,6 @@ def test_a_failed_replace_names_the_target_not_the_temporary(tmp_path, monkeypat
     assert os.listdir(tmp_path) == []  # the temporary file is gone
 
 
-LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
-
-
-def _doc(base: dict = LETTER_DOC) -> dict:
-    return copy.deepcopy(base)
-
-
-def _set(doc: dict, path: tuple, value: object) -> dict:
-    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
-    node = doc
-    for part in path[:-1]:
-        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
-    node[path[-1]] = value
-    return doc
-
-
 NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf, np.float64("nan"), np.float32("inf")])
 
 
@@ -170,7 +146,10 @@ def test_results_with_nan_or_inf_are_never_written(tmp_path_factory, data, bad, 
 def test_an_experiment_with_nan_writes_no_folder(tmp_path):
     """A NaN in a rollout once left a half-written results folder behind."""
     exp = experiments.run_experiment(
-        parse_scenario_data(_set(_doc(), ("monte_carlo", "runs"), 10)), None, (), particles=50
+        parse_scenario_data(set_path(letter_doc(), ("monte_carlo", "runs"), 10)),
+        None,
+        (),
+        particles=50,
     )
     exp.nominal.det_j[3, 4] = math.nan
     with pytest.raises(io.NonFiniteResult, match=r"summary\.json|fig2\.csv"):

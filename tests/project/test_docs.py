@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import cli_subprocess
 from locsec.config.scenario import parse_scenario
 from locsec.sim.rollout import rollout
 
@@ -146,14 +147,7 @@ def test_readme_error_example_is_what_validate_prints(tmp_path):
         "[controller]\nalpha = true\n",
         encoding="utf-8",
     )
-    done = subprocess.run(
-        [sys.executable, "-m", "locsec", "validate", "bad.toml"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=tmp_path,
-        check=False,
-    )
+    done = cli_subprocess("validate", "bad.toml", timeout=120, cwd=tmp_path)
     assert done.returncode == 2
     assert done.stderr == shown.split("\n", 1)[1]
 

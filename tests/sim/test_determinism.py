@@ -3,29 +3,16 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+
+from conftest import cli_subprocess
 
 
 def _reproduce(out):
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "locsec",
-            "reproduce",
-            "--runs",
-            "6",
-            "--particles",
-            "100",
-            "--out",
-            str(out),
-            "--no-progress",
-            "--no-figures",
-        ],
-        check=True,
-        capture_output=True,
+    done = cli_subprocess(
+        *("reproduce", "--runs", "6", "--particles", "100", "--out", out),
+        *("--no-progress", "--no-figures"),
     )
+    assert done.returncode == 0, done.stderr
 
 
 def test_two_processes_write_identical_files(tmp_path):

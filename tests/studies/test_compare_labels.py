@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import HORIZON_TEXT, TAYLOR_TEXT
 from locsec import studies as experiments
 from locsec.config.scenario import letter_scenario, parse_scenario
 from locsec.errors import ValidationError
@@ -115,34 +116,6 @@ def test_a_row_reports_the_rollouts_own_options_not_its_key(comparison):
     assert row["horizon"] == 7
 
 
-SMALL = """\
-name = "t"
-steps = 4
-start = [0.0, 0.0, 0.0, 0.0]
-
-[network]
-nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
-
-[nominal]
-kind = "schedule"
-schedule = [{start = 0, u = [0.5, 0.5]}]
-
-[adversary]
-particles = 20
-
-[monte_carlo]
-runs = 2
-"""
-
-
-TAYLOR = SMALL + '\n[controller]\nname = "taylor"\nalpha = 1.0\n'
-
-
-HORIZON = SMALL + (
-    '\n[controller]\nname = "horizon"\noptions = {horizon = 3, speed_max = 2.0}\nalpha = 1.0\n'
-)
-
-
 def test_compare_other_controllers_ignore_the_scenarios_options():
     """compare once passed the scenario's controller options to every controller, so "exact" of a
     horizon scenario ran with other settings than "exact" of a taylor scenario."""
@@ -150,7 +123,7 @@ def test_compare_other_controllers_ignore_the_scenarios_options():
 
     args = (["exact"], [1.0], [2], [float("inf")])
     rows = {}
-    for name, text in (("horizon", HORIZON), ("taylor", TAYLOR)):
+    for name, text in (("horizon", HORIZON_TEXT), ("taylor", TAYLOR_TEXT)):
         cmp = experiments.compare(parse_scenario(text), *args, horizon_alphas=())
         timed = experiments.COMPARE_COLUMNS.index("decision_us")  # a measured time
         rows[name] = [r[:timed] + r[timed + 1 :] for r in cmp.rows() if r[0] == "exact"]

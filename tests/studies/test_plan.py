@@ -3,14 +3,13 @@ command validating each scenario it runs exactly once ("validate once, then trus
 
 from __future__ import annotations
 
-import copy
-import tomllib
 from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import letter_doc, set_path
 from locsec import memory
 from locsec import studies as experiments
 from locsec.cli import main
@@ -191,22 +190,6 @@ def test_the_time_estimate_counts_the_steps_not_only_the_particles():
     assert "particle-steps" not in estimate.estimate_sweep_points(4).describe()
 
 
-LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
-
-
-def _doc(base: dict = LETTER_DOC) -> dict:
-    return copy.deepcopy(base)
-
-
-def _set(doc: dict, path: tuple, value: object) -> dict:
-    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
-    node = doc
-    for part in path[:-1]:
-        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
-    node[path[-1]] = value
-    return doc
-
-
 @settings(max_examples=60)
 @given(
     st.integers(1, 10**9),
@@ -253,7 +236,7 @@ def test_memory_limit_refuses_and_can_be_raised():
 
 def test_memory_estimate_is_not_too_low():
     """The estimate is at least the arrays a rollout really keeps (measured)."""
-    scenario = parse_scenario_data(_set(_doc(), ("monte_carlo", "runs"), 40))
+    scenario = parse_scenario_data(set_path(letter_doc(), ("monte_carlo", "runs"), 40))
     exp = experiments.run_experiment(scenario, None, (), particles=200)
     stored = sum(
         sum(getattr(r, a).nbytes for a in ("states", "nominal", "deltas", "estimates", "det_j"))

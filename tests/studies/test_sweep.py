@@ -20,7 +20,7 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import LETTER_TEXT
+from conftest import LETTER_TEXT, cli_subprocess
 from locsec.cli import main
 from locsec.errors import LocsecError, ValidationError
 from locsec.studies.sweep import load_sweep, run_sweep, verified_point
@@ -386,14 +386,9 @@ def test_a_local_cluster_says_nothing_when_the_dashboard_port_is_taken(tmp_path)
     holder.listen()
     try:
         spec = _write(tmp_path, SMALL)
-        done = subprocess.run(
-            [
-                *(sys.executable, "-m", "locsec", "sweep", str(spec)),
-                *("--out", str(tmp_path / "o"), "--workers", "2"),
-                *("--scheduler", "local", "--no-progress"),
-            ],
-            capture_output=True,
-            text=True,
+        done = cli_subprocess(
+            *("sweep", spec, "--out", tmp_path / "o", "--workers", "2"),
+            *("--scheduler", "local", "--no-progress"),
             timeout=600,
         )
     finally:
@@ -434,48 +429,45 @@ def test_bad_last_grid_value_is_found_before_building_points(tmp_path, monkeypat
     assert time.perf_counter() - tic < 10
 
 
-def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, capsys):
+def test_a_sweep_field_both_set_and_swept_is_refused(tmp_path, cli, scenario_file):
     """The grid once overrode a [set] value of the same field without a word."""
-    from locsec.cli import main
-
-    (tmp_path / "s.toml").write_text(LETTER_TEXT)
+    scenario_file()
     sweep = tmp_path / "w.sweep.toml"
     sweep.write_text(
         'scenario = "s.toml"\n[set]\n"monte_carlo.runs" = 2\n[grid]\n"monte_carlo.runs" = [2, 3]\n'
     )
-    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o")]) == 2
-    assert "set.monte_carlo.runs" in capsys.readouterr().err
+    code, _, err = cli("sweep", sweep, "--out", tmp_path / "o")
+    assert code == 2
+    assert "set.monte_carlo.runs" in err
 
 
-def _sweep(tmp_path, body: str, capsys) -> tuple[int, str]:
-    from locsec.cli import main
-
+def _sweep(tmp_path, body: str, cli) -> tuple[int, str]:
     (tmp_path / "s.toml").write_text(LETTER_TEXT.replace("runs = 10", "runs = 2"))
     sweep = tmp_path / "w.sweep.toml"
     sweep.write_text('scenario = "s.toml"\n' + body)
-    code = main(["sweep", str(sweep), "--out", str(tmp_path / "o"), "--no-progress"])
-    return code, capsys.readouterr().err
+    code, _, err = cli("sweep", sweep, "--out", tmp_path / "o", "--no-progress")
+    return code, err
 
 
-def test_a_sweep_setting_idle_at_some_points_is_accepted(tmp_path, capsys):
+def test_a_sweep_setting_idle_at_some_points_is_accepted(tmp_path, cli):
     """A [set] resampling with ess_threshold swept over 0 was once refused at point 0, and a [set]
     field read only with a grid value was refused on [set] alone."""
     body = (
         '[set]\n"adversary.particles" = 20\n"adversary.filter" = "bootstrap"\n'
         '"adversary.resampling" = "multinomial"\n[grid]\n"adversary.ess_threshold" = [0.0, 0.5]\n'
     )
-    code, err = _sweep(tmp_path, body, capsys)
+    code, err = _sweep(tmp_path, body, cli)
     assert code == 0, err
 
 
-def test_a_sweep_setting_idle_at_every_point_is_refused(tmp_path, capsys):
+def test_a_sweep_setting_idle_at_every_point_is_refused(tmp_path, cli):
     """The per-point fix must still refuse a setting that no grid point reads."""
     body = (
         '[set]\n"adversary.particles" = 20\n"adversary.filter" = "bootstrap"\n'
         '"adversary.resampling" = "multinomial"\n"adversary.ess_threshold" = 0.0\n'
         '[grid]\n"controller.alpha" = [1.0, 2.0]\n'
     )
-    code, err = _sweep(tmp_path, body, capsys)
+    code, err = _sweep(tmp_path, body, cli)
     assert code == 2 and "every grid point: adversary.resampling" in err, err
 
 
