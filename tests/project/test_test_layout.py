@@ -3,6 +3,9 @@ the top, and every test file name unique (pytest's default import mode needs it)
 
 from __future__ import annotations
 
+import ast
+import itertools
+import re
 from collections import Counter
 
 from conftest import ROOT
@@ -31,3 +34,47 @@ def test_the_layer_folders_match_the_package() -> None:
 def test_test_file_names_are_unique_across_folders() -> None:
     names = Counter(p.name for p in (ROOT / "tests").rglob("test_*.py"))
     assert [n for n, k in names.items() if k > 1] == []
+
+
+#: Words of a file named after its history (an attack, a release, a hardening round) rather than
+#: after the behaviour its tests guard.
+HISTORY = re.compile(r"regression|attack|hardening|_\d{3}\b|_v\d")
+
+
+def test_no_test_file_is_named_after_its_history() -> None:
+    """A regression test lives beside the behaviour it guards (its docstring says the root
+    cause); files named after an attack or a release once held a quarter of the test lines."""
+    named = sorted(
+        p.relative_to(ROOT).as_posix()
+        for p in (ROOT / "tests").rglob("test_*.py")
+        if HISTORY.search(p.stem)
+    )
+    assert named == [], f"test files named after their history: {named}"
+
+
+def _runs_locsec_itself(call: ast.Call) -> bool:
+    """``subprocess.run([... "-m", "locsec" ...])``: a copy of conftest's ``cli_subprocess``."""
+    func = call.func
+    if not (isinstance(func, ast.Attribute) and func.attr == "run"):
+        return False
+    words = [n.value for n in ast.walk(call) if isinstance(n, ast.Constant)]
+    return any(a == "-m" and b == "locsec" for a, b in itertools.pairwise(words))
+
+
+def test_the_cli_is_called_through_the_shared_helpers() -> None:
+    """One in-process helper (``cli``, catching SystemExit) and one subprocess helper
+    (``cli_subprocess``) in tests/conftest.py, where five hand-written ways to call the CLI once
+    differed (two caught SystemExit, the others not; one subprocess copy had a timeout, the others
+    none). Tests that need the live process (signals, a batch started at once) use Popen."""
+    copies = []
+    for path in sorted((ROOT / "tests").rglob("test_*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and _runs_locsec_itself(node):
+                copies.append(f"{path.relative_to(ROOT)}:{node.lineno} subprocess.run")
+            caught = (
+                ast.unparse(node.type) if isinstance(node, ast.ExceptHandler) and node.type else ""
+            )
+            if "SystemExit" in caught:
+                copies.append(f"{path.relative_to(ROOT)}:{node.lineno} except SystemExit")
+    assert copies == [], copies
