@@ -13,9 +13,9 @@ def test_compare_prints_one_short_line_per_setting(tmp_path, cli):
     argv = ["compare", "letter", "--controllers", "taylor,horizon", "--alphas", "1,3",
             "--horizons", "3", "--horizon-alphas", "1,3", "--runs", "2", "--particles", "20",
             "--no-figures", "--no-progress", "--out", str(out)]  # fmt: skip
-    code, out, _ = cli(*argv)
+    code, stdout, _ = cli(*argv)
     assert code in (0, None)
-    lines = out.strip().splitlines()
+    lines = stdout.strip().splitlines()
     assert len(lines) <= 40
     with open(out / "compare.csv") as fh:
         rows = list(csv.DictReader(fh))

@@ -172,7 +172,9 @@ def test_deep_nesting_is_one_error(depth, brackets):
 
 
 def test_deep_table_headers_are_one_error():
-    """Deep table headers once hit the recursion limit too."""
+    """A header 3000 keys deep is valid TOML (tomllib reads it) but nests the document 3000
+    tables deep, past what the recursive checks walk: one error naming the depth, no
+    RecursionError."""
     text = "[" + ".".join(["a"] * 3000) + "]\nx = 1\n"
     with pytest.raises(ValidationError, match="levels deep"):
         parse_scenario(text)
