@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import importlib.util
 import os
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -51,3 +53,135 @@ def letter_plant(letter):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+#: A small letter scenario (Section IV's nodes, 6 steps, 100 particles, 10 runs): the text the
+#: scenario-file tests start from, with their own tables appended.
+LETTER_TEXT = """
+steps = 6
+[network]
+nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
+[nominal]
+kind = "schedule"
+schedule = [{start = 0, u = [0.5, 0.5]}]
+[adversary]
+particles = 100
+[monte_carlo]
+runs = 10
+"""
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    """``scenario_file(extra="", name="s.toml")``: :data:`LETTER_TEXT` plus ``extra`` written to a
+    file in the test's tmp folder; returns its path."""
+
+    def write(extra: str = "", name: str = "s.toml") -> Path:
+        path = tmp_path / name
+        path.write_text(LETTER_TEXT + extra)
+        return path
+
+    return write
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
+    """Run ``locsec argv`` in this process: (exit code, stdout, stderr); a ``SystemExit``
+    (argparse's
+    ``--help``, say) is caught and its code returned."""
+    from locsec.cli import main
+
+    capsys.readouterr()  # what the test printed before is not the command's output
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.fixture
+def cli(capsys):
+    """``cli(*argv)``: the command line run in-process, see :func:`run_cli`."""
+    return lambda *argv: run_cli(list(argv), capsys)
+
+
+def cli_env(**extra: str) -> dict[str, str]:
+    """The environment of a ``python -m locsec`` child: this one's, with PYTHONPATH kept (so the
+    child imports the same source tree) and ``extra`` added."""
+    env = {**os.environ, **extra}
+    src = str(ROOT / "src")
+    paths = env.get("PYTHONPATH", "").split(os.pathsep)
+    if src not in paths:
+        env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, paths)])
+    return env
+
+
+def cli_subprocess(*argv, timeout: float = 300, env: dict | None = None, **kwargs):
+    """Run ``python -m locsec argv`` in a child process (``kwargs`` go to :func:`subprocess.run`:
+    ``cwd``, ``stdout``, ...); returns the ``CompletedProcess``, with standard output and error
+    captured as text unless redirected, and no exception on a non-zero exit code."""
+    import subprocess
+    import sys
+
+    kwargs.setdefault("stdout", subprocess.PIPE)
+    kwargs.setdefault("stderr", subprocess.PIPE)
+    return subprocess.run(
+        [sys.executable, "-m", "locsec", *map(str, argv)],
+        text=True,
+        timeout=timeout,
+        check=False,
+        env=cli_env() if env is None else env,
+        **kwargs,
+    )
+
+
+#: The letter's scenario file (scenarios/letter.toml) as a TOML document: read only, take a copy
+#: with :func:`letter_doc` to edit it.
+LETTER_DOC = tomllib.loads((ROOT / "scenarios" / "letter.toml").read_text())
+
+
+def letter_doc(base: dict = LETTER_DOC) -> dict:
+    """A deep copy of ``base`` (the letter's document unless given), free to edit."""
+    return copy.deepcopy(base)
+
+
+def set_path(doc: dict, path: tuple, value: object) -> dict:
+    """Set ``doc[path]`` (keys and list indices), creating tables on the way."""
+    node = doc
+    for part in path[:-1]:
+        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
+    node[path[-1]] = value
+    return doc
+
+
+#: A four-step letter scenario with 20 particles and 2 runs (no controller table), and the same
+#: with a taylor or a horizon controller at alpha = 1.
+SMALL_TEXT = """\
+name = "t"
+steps = 4
+start = [0.0, 0.0, 0.0, 0.0]
+
+[network]
+nodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]
+
+[nominal]
+kind = "schedule"
+schedule = [{start = 0, u = [0.5, 0.5]}]
+
+[adversary]
+particles = 20
+
+[monte_carlo]
+runs = 2
+"""
+TAYLOR_TEXT = SMALL_TEXT + '\n[controller]\nname = "taylor"\nalpha = 1.0\n'
+HORIZON_TEXT = SMALL_TEXT + (
+    '\n[controller]\nname = "horizon"\noptions = {horizon = 3, speed_max = 2.0}\nalpha = 1.0\n'
+)
+
+
+def folder_bytes(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` (relative POSIX path -> bytes): to check it was not touched."""
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    }

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import cli_subprocess
 from locsec.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -106,16 +105,10 @@ def test_user_errors_one_line_exit_2(argv, capsys):
 def test_bad_file_through_the_cli(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[network]\nnodes = [[0.0, 0.0]]\nsigma = -1.0\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "locsec", "validate", str(bad)], capture_output=True, text=True
-    )
+    proc = cli_subprocess("validate", bad)
     assert proc.returncode == 2
     assert proc.stderr == f"locsec: error: {bad}: network.sigma = -1.0: must be in [1e-06, 1e+06]\n"
-    debug = subprocess.run(
-        [sys.executable, "-m", "locsec", "--debug", "validate", str(bad)],
-        capture_output=True,
-        text=True,
-    )
+    debug = cli_subprocess("--debug", "validate", bad)
     assert debug.returncode != 0 and "Traceback" in debug.stderr
 
 
@@ -134,3 +127,20 @@ def test_every_example_scenario_runs_from_the_cli(scenario, tmp_path, capsys):
     argv = ["run", str(scenario), "--runs", "10", "--particles", "100", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
     assert (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["compare", "--objective", "posterior", "--runs", "1"],
+        ["reproduce", "--part", "5", "--runs", "1"],
+    ],
+)
+def test_abbreviated_options_are_unknown_not_another_option(argv, capsys):
+    """argparse once accepted ``--objective`` for ``--objectives`` and ``--part`` for ``--parts``
+    (allow_abbrev), so a typo could mean another option."""
+    from locsec.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments" in err and len(err.strip().splitlines()) == 1

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from locsec.cli import main
 from locsec.config.scenario import letter_scenario, load_scenario
 from locsec.errors import LocsecError, ValidationError
 from locsec.output.report import experiment_cases
@@ -222,7 +223,6 @@ def test_netcdf_round_trip_with_an_empty_axis(tmp_path):
 
 def test_cli_netcdf_with_speed_limits_only_is_readable(tmp_path, capsys):
     xr = pytest.importorskip("xarray")
-    from locsec.cli import main
 
     text = (ROOT / "scenarios" / "keep_out.toml").read_text()
     text = text[: text.index("[safety]")] + "[safety]\nspeed_max = 5.0\n"
@@ -428,7 +428,6 @@ def test_node_clearance_uses_the_true_nodes():
 )
 def test_cli_format_netcdf_writes_results_nc(argv, tmp_path, capsys):
     xr = pytest.importorskip("xarray")
-    from locsec.cli import main
 
     out = tmp_path / "out"
     small = ["--runs", "10", "--particles", "30", "--no-progress", "--no-figures"]
@@ -466,7 +465,6 @@ def test_results_nc_is_the_same_for_the_same_seed(tmp_path):
 @pytest.mark.parametrize("command", [["reproduce"], ["run", "letter"], ["compare"]])
 def test_cli_without_xarray_says_which_extra(command, tmp_path, capsys, monkeypatch):
     from locsec import studies as experiments
-    from locsec.cli import main
 
     def no_computing(*args, **kwargs):
         raise AssertionError("computed before the format was checked")
@@ -486,7 +484,6 @@ def test_cli_without_xarray_says_which_extra(command, tmp_path, capsys, monkeypa
 
 
 def test_cli_csv_is_the_default(tmp_path, capsys):
-    from locsec.cli import main
 
     out = tmp_path / "out"
     assert (
@@ -523,3 +520,20 @@ def test_a_results_folder_with_results_nc_can_be_replaced(tmp_path):
     with pytest.raises(ValidationError, match="format"):
         write_experiment(exp, tmp_path / "bad", figures=False, format="hdf5")
     assert not (tmp_path / "bad").exists()
+
+
+def test_the_netcdf_file_names_its_only_non_finite_markers(tmp_path, cli, scenario_file):
+    """The NetCDF file once held NaN and infinity without saying which variables use them as
+    markers."""
+    xr = pytest.importorskip("xarray")
+    scenario = scenario_file()
+    code, _, err = cli(
+        "run", scenario, "--format", "netcdf", "--no-figures", "--out", tmp_path / "o"
+    )
+    assert code == 0, err
+    with xr.open_dataset(tmp_path / "o" / "results.nc") as ds:
+        assert "NaN" in ds["alpha"].attrs["description"]
+        assert "inf" in ds["plan_clearance"].attrs["description"]
+        for name, var in ds.data_vars.items():
+            if name != "plan_clearance" and np.issubdtype(var.dtype, np.floating):
+                assert np.all(np.isfinite(var.values)), name

@@ -8,8 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from conftest import HORIZON_TEXT, TAYLOR_TEXT
 from locsec import studies as experiments
-from locsec.config.scenario import letter_scenario
+from locsec.config.scenario import letter_scenario, parse_scenario
+from locsec.errors import ValidationError
 from locsec.sim import metrics
 from locsec.studies import COMPARE_COLUMNS
 
@@ -112,3 +114,26 @@ def test_a_row_reports_the_rollouts_own_options_not_its_key(comparison):
     )
     (row,) = [r for r in _rows(cmp) if r["controller"] == "horizon"]
     assert row["horizon"] == 7
+
+
+def test_compare_other_controllers_ignore_the_scenarios_options():
+    """compare once passed the scenario's controller options to every controller, so "exact" of a
+    horizon scenario ran with other settings than "exact" of a taylor scenario."""
+    from locsec import studies as experiments
+
+    args = (["exact"], [1.0], [2], [float("inf")])
+    rows = {}
+    for name, text in (("horizon", HORIZON_TEXT), ("taylor", TAYLOR_TEXT)):
+        cmp = experiments.compare(parse_scenario(text), *args, horizon_alphas=())
+        timed = experiments.COMPARE_COLUMNS.index("decision_us")  # a measured time
+        rows[name] = [r[:timed] + r[timed + 1 :] for r in cmp.rows() if r[0] == "exact"]
+        assert cmp.label("exact", None) == "exact"
+    # "exact" ran with its defaults both times (NaN-aware: arrival is NaN without a mission)
+    np.testing.assert_equal(rows["horizon"], rows["taylor"])
+
+
+def test_compare_refuses_a_posterior_objective_no_listed_controller_has():
+    """compare once skipped a posterior objective silently when no listed controller had one."""
+    with pytest.raises(ValidationError) as err:
+        experiments.compare(letter_scenario(), controllers=("taylor",), objectives=("posterior",))
+    assert err.value.field == "objectives"
