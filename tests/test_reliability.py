@@ -185,9 +185,9 @@ def test_folder_holds_one_complete_run_or_is_left_as_it_was(tmp_path, monkeypatc
     first = _snapshot(out)
 
     # Ctrl-C while the figures are written: the first run stays, whole.
-    from locsec.output import plotting
+    from locsec.output import figure_files
 
-    real_save, calls = plotting.save, []
+    real_save, calls = figure_files.write_rendered, []
 
     def interrupted_save(*args, **kwargs):
         calls.append(1)
@@ -195,7 +195,7 @@ def test_folder_holds_one_complete_run_or_is_left_as_it_was(tmp_path, monkeypatc
             raise KeyboardInterrupt
         return real_save(*args, **kwargs)
 
-    monkeypatch.setattr(plotting, "save", interrupted_save)
+    monkeypatch.setattr(figure_files, "write_rendered", interrupted_save)
     assert main(["reproduce", *SMALL, "--seed", "1", "--out", str(out)]) == 130
     monkeypatch.undo()
     assert _snapshot(out) == first

@@ -13,6 +13,7 @@ from locsec.cli.common import (
     check_format,
     check_out,
     extreme_input_named,
+    figure_pool,
     progress_bar,
     safe_name,
     warn,
@@ -108,6 +109,11 @@ def reproduce_command(args: argparse.Namespace) -> int:
     made = origin("reproduce", "letter", args.settings)
     check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     check_format(args.format)
+    with figure_pool(not args.no_figures) as pool:  # its workers import matplotlib meanwhile
+        return _reproduce(args, made, pool)
+
+
+def _reproduce(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     from locsec import studies as experiments
     from locsec.config.scenario import letter_scenario
     from locsec.output import report
@@ -134,6 +140,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
                 format=args.format,
                 origin=made,
                 force=args.force,
+                pool=pool,
             )
     report_experiment(exp, written)
     return 0
@@ -143,6 +150,11 @@ def run_command(args: argparse.Namespace) -> int:
     made = origin("run", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
+    with figure_pool(not args.no_figures) as pool:  # its workers import matplotlib meanwhile
+        return _run(args, made, pool)
+
+
+def _run(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
@@ -171,6 +183,7 @@ def run_command(args: argparse.Namespace) -> int:
                 origin=made,
                 force=args.force,
                 names="run",  # figures named for what they show; reproduce keeps the letter's
+                pool=pool,
             )
     report_experiment(exp, written)
     return 0
@@ -186,6 +199,11 @@ def compare_command(args: argparse.Namespace) -> int:
     made = origin("compare", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
+    with figure_pool(not args.no_figures) as pool:  # its workers import matplotlib meanwhile
+        return _compare(args, made, pool)
+
+
+def _compare(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     from locsec.control.registry import CONTROLLERS
     from locsec.output import report
     from locsec.studies.plan import plan_compare
@@ -224,7 +242,7 @@ def compare_command(args: argparse.Namespace) -> int:
         with writing(not args.no_progress, "compare", not args.no_figures):
             written = report.write_comparison(
                 cmp, out, figures=not args.no_figures, format=args.format, origin=made,
-                force=args.force,
+                force=args.force, pool=pool,
             )  # fmt: skip
     runs = plan.scenario.monte_carlo.runs
     print(f"{scenario.name}: {runs} runs, {cmp.wall_seconds:.1f} s")

@@ -18,6 +18,7 @@ __all__ = [
     "check_out",
     "check_stdout",
     "extreme_input_named",
+    "figure_pool",
     "progress_bar",
     "safe_name",
     "warn",
@@ -48,6 +49,14 @@ def writing(enabled: bool, desc: str, figures: bool) -> Iterator[None]:
         if enabled and sys.stderr.isatty():
             sys.stderr.write("\r\033[K")
             sys.stderr.flush()
+
+
+def figure_pool(figures: bool) -> Any:
+    """The :class:`locsec.output.figure_pool.FigurePool` of a command that writes ``figures``
+    (its workers forked now, before the computing's threads; none without figures)."""
+    from locsec.output.figure_pool import FigurePool
+
+    return FigurePool() if figures else FigurePool(workers=0)
 
 
 def warn(warnings: Sequence[str]) -> None:

@@ -4,7 +4,6 @@ and returns a :class:`matplotlib.figure.Figure`; :func:`save` writes it as PNG a
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any, Literal
 
 import matplotlib
@@ -20,6 +19,7 @@ from matplotlib.patches import Circle, Ellipse, Patch
 from matplotlib.patches import Polygon as PolygonPatch
 from numpy.typing import ArrayLike, NDArray
 
+from locsec.output.figure_files import render, save, write_rendered
 from locsec.output.figure_style import (
     BAND_ALPHA,
     DET_J_LABEL,
@@ -59,11 +59,13 @@ __all__ = [
     "margin_outline",
     "pareto_figure",
     "policy_style",
+    "render",
     "runs_outside",
     "save",
     "secrecy_tradeoff_figure",
     "series_style",
     "trajectory_figure",
+    "write_rendered",
 ]
 
 
@@ -667,28 +669,3 @@ def bound_figure(bound: Any) -> Figure:
         "(drawn prior)"
     )
     return fig
-
-
-#: No creation date or software version in the files, so that the same figure gives the same
-#: bytes (the results folders are compared bit for bit).
-_METADATA: dict[str, dict[str, None]] = {
-    "png": {"Software": None},
-    "pdf": {"CreationDate": None, "Creator": None, "Producer": None},
-}
-
-
-def save(fig: Figure, out_dir: str | Path, stem: str) -> list[Path]:
-    """Write ``stem.png`` and ``stem.pdf`` into ``out_dir`` atomically and close the figure."""
-    from locsec.store import atomic_path, inside  # local: io imports nothing from here
-
-    paths = []
-    for ext in ("png", "pdf"):
-        target = inside(out_dir, f"{stem}.{ext}")
-        with atomic_path(target) as tmp:
-            fig.savefig(tmp, dpi=150, format=ext, metadata=_METADATA[ext])
-        paths.append(target)
-        # The layout was computed for the first file: keep it (a second constrained-layout
-        # pass costs as much as the drawing and gives the same positions).
-        fig.set_layout_engine("none")
-    plt.close(fig)
-    return paths

@@ -21,6 +21,7 @@ import numpy as np
 
 from locsec.config.scenario import Scenario
 from locsec.errors import ValidationError
+from locsec.output.figure_pool import FigureJob, FigurePool
 from locsec.sim import metrics
 from locsec.sim.results import Rollout
 from locsec.store import MANIFEST, inside, output_folder, write_csv, write_json
@@ -48,6 +49,7 @@ def write_experiment(
     origin: dict[str, str] | None = None,
     force: bool = False,
     names: str = "letter",
+    pool: FigurePool | None = None,
 ) -> list[Path]:
     """Write ``fig2.csv``, ``fig3.csv`` (if any), ``trajectories.csv``, ``summary.json``,
     ``timing.json``, the figures, ``results.nc`` (``format="netcdf"``) and ``manifest.json`` to
@@ -58,12 +60,14 @@ def write_experiment(
     the folder, and whether to replace another's (:func:`locsec.store.check_output_folder`).
     ``names``: the figure files' names (:data:`FIGURE_NAMES`: ``"letter"``'s ``fig2a``,
     ``fig2b``, ``fig3``, or ``"run"``'s ``paths``, ``det_j``, ``tradeoff``; ``error`` in both).
+    ``pool``: draws the figures in its workers while the tables are written (default: here,
+    one after the other; the same bytes).
     """
     _check_format(format)
     if names not in FIGURE_NAMES:
         raise ValidationError("names", names, f"must be one of {', '.join(FIGURE_NAMES)}")
     with output_folder(out_dir, origin=origin, force=force) as stage:
-        written = _write_experiment_files(exp, stage, figures, format, names)
+        written = _write_experiment_files(exp, stage, figures, format, names, pool)
     return _moved(written, stage, out_dir)
 
 
@@ -115,8 +119,15 @@ def _moved(written: Sequence[Path], stage: Path, out_dir: str | Path) -> list[Pa
 
 
 def _write_experiment_files(
-    exp: Experiment, out: Path, figures: bool, format: str = "csv", names: str = "letter"
+    exp: Experiment,
+    out: Path,
+    figures: bool,
+    format: str = "csv",
+    names: str = "letter",
+    pool: FigurePool | None = None,
 ) -> list[Path]:
+    if figures and pool is not None:  # first: the workers draw them while tables are written
+        pool.submit(experiment_figures(exp, names))
     written = [write_csv(inside(out, "fig2.csv"), FIG2_COLUMNS, exp.fig2_rows())]
     if exp.fig3_alphas:
         written.append(write_csv(inside(out, "fig3.csv"), FIG3_COLUMNS, exp.fig3_rows()))
@@ -139,59 +150,75 @@ def _write_experiment_files(
     written.append(write_json(inside(out, "summary.json"), summary))
     written.append(write_json(inside(out, "timing.json"), {"wall_seconds": exp.wall_seconds}))
     if figures:
-        written += _write_figures(exp, out, names)
+        written += pool.write(out) if pool is not None else _write_figures(exp, out, names)
     return written
 
 
-def _write_figures(exp: Experiment, out: Path, names: str = "letter") -> list[Path]:
+def _draw(jobs: Sequence[FigureJob], out: Path) -> list[Path]:
+    """Draw and write ``jobs`` here, one after the other (:func:`plotting.save`)."""
     from locsec.output import plotting  # matplotlib only when figures are wanted
 
+    paths = []
+    for job in jobs:
+        fig = getattr(plotting, job.builder)(*job.args, **dict(job.kwargs))
+        paths += plotting.save(fig, out, job.stem)
+    return paths
+
+
+def _write_figures(exp: Experiment, out: Path, names: str = "letter") -> list[Path]:
+    return _draw(experiment_figures(exp, names), out)
+
+
+def experiment_figures(exp: Experiment, names: str = "letter") -> list[FigureJob]:
+    """The figures of an experiment, as jobs for a :class:`FigurePool` (plain arrays: the
+    means, bands and every run's path, computed here)."""
     stem = FIGURE_NAMES[names]
     name = exp.scenario.controller.name
     labelled = {"nominal": exp.nominal, "random": exp.random}
     labelled |= {f"{name} α={a:g}": exp.secrecy[a] for a in exp.fig2_alphas}
     nodes = exp.scenario.build_network().nodes
-    paths = plotting.save(
-        plotting.trajectory_figure(
-            {k: metrics.mean_trajectory(r) for k, r in labelled.items()},
-            nodes,
-            runs={k: r.states[:, :, :2] for k, r in labelled.items()},
-            safety=exp.scenario.build_safety(),
-        ),
-        out,
-        stem["paths"],
-    )
-    paths += plotting.save(
-        plotting.det_j_figure(
-            {k: metrics.mean_det_j(r) for k, r in labelled.items()},
-            {k: metrics.sem_det_j(r) for k, r in labelled.items()},
-            runs=exp.nominal.runs,
-        ),
-        out,
-        stem["det_j"],
-    )
     with_bound = {k: r for k, r in labelled.items() if r.pcrb is not None}
-    paths += plotting.save(
-        plotting.error_figure(
-            {k: metrics.adversary_rmse(r) for k, r in labelled.items()},
-            {k: metrics.rmse_se(r) for k, r in labelled.items()},
-            {k: metrics.pcrb(r) for k, r in with_bound.items()},
-            {k: metrics.pcrb_se(r) for k, r in with_bound.items()},
-            runs=exp.nominal.runs,
+    jobs = [
+        FigureJob(
+            stem["paths"],
+            "trajectory_figure",
+            ({k: metrics.mean_trajectory(r) for k, r in labelled.items()}, nodes),
+            {
+                "runs": {k: r.states[:, :, :2] for k, r in labelled.items()},
+                "safety": exp.scenario.build_safety(),
+            },
         ),
-        out,
-        stem["error"],
-    )
+        FigureJob(
+            stem["det_j"],
+            "det_j_figure",
+            (
+                {k: metrics.mean_det_j(r) for k, r in labelled.items()},
+                {k: metrics.sem_det_j(r) for k, r in labelled.items()},
+            ),
+            {"runs": exp.nominal.runs},
+        ),
+        FigureJob(
+            stem["error"],
+            "error_figure",
+            (
+                {k: metrics.adversary_rmse(r) for k, r in labelled.items()},
+                {k: metrics.rmse_se(r) for k, r in labelled.items()},
+                {k: metrics.pcrb(r) for k, r in with_bound.items()},
+                {k: metrics.pcrb_se(r) for k, r in with_bound.items()},
+            ),
+            {"runs": exp.nominal.runs},
+        ),
+    ]
     if exp.fig3_alphas:
         rows = exp.fig3_rows()
-        paths += plotting.save(
-            plotting.secrecy_tradeoff_figure(
-                [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
-            ),
-            out,
-            stem["tradeoff"],
+        jobs.append(
+            FigureJob(
+                stem["tradeoff"],
+                "secrecy_tradeoff_figure",
+                ([r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]),
+            )
         )
-    return paths
+    return jobs
 
 
 def write_comparison(
@@ -201,6 +228,7 @@ def write_comparison(
     format: str = "csv",
     origin: dict[str, str] | None = None,
     force: bool = False,
+    pool: FigurePool | None = None,
 ) -> list[Path]:
     """Write ``compare.csv``, ``compare.json``, ``trajectories.csv``, ``timing.json``,
     ``pareto.png``, det J figures, ``results.nc`` (``format="netcdf"``) and ``manifest.json`` to
@@ -209,10 +237,11 @@ def write_comparison(
 
     ``trajectories.csv`` and ``results.nc`` hold the rollouts as the agent flew them, with the
     scenario's own adversary's estimates (the other adversaries' rows are in ``compare.csv``).
+    ``pool``: as in :func:`write_experiment`.
     """
     _check_format(format)
     with output_folder(out_dir, origin=origin, force=force) as stage:
-        written = _write_comparison_files(cmp, stage, figures, format)
+        written = _write_comparison_files(cmp, stage, figures, format, pool)
     return _moved(written, stage, out_dir)
 
 
@@ -229,9 +258,15 @@ def comparison_cases(cmp: Comparison) -> list[tuple[str, float | None, Rollout]]
 
 
 def _write_comparison_files(
-    cmp: Comparison, out: Path, figures: bool, format: str = "csv"
+    cmp: Comparison,
+    out: Path,
+    figures: bool,
+    format: str = "csv",
+    pool: FigurePool | None = None,
 ) -> list[Path]:
     rows = cmp.rows()
+    if figures and pool is not None:  # first: the workers draw them while tables are written
+        pool.submit(comparison_figures(cmp, rows))
     written = [write_csv(inside(out, "compare.csv"), COMPARE_COLUMNS, rows)]
     written += _write_cases(comparison_cases(cmp), cmp.scenario, out, format)
     written.append(
@@ -254,15 +289,21 @@ def _write_comparison_files(
         )
     written.append(write_json(inside(out, "timing.json"), {"wall_seconds": cmp.wall_seconds}))
     if figures:
-        written += _write_comparison_figures(cmp, out, rows)
+        written += (
+            pool.write(out) if pool is not None else _write_comparison_figures(cmp, out, rows)
+        )
     return written
 
 
 def _write_comparison_figures(
     cmp: Comparison, out: Path, rows: list[tuple[Any, ...]]
 ) -> list[Path]:
-    from locsec.output import plotting
+    return _draw(comparison_figures(cmp, rows), out)
 
+
+def comparison_figures(cmp: Comparison, rows: list[tuple[Any, ...]]) -> list[FigureJob]:
+    """The figures of a comparison (``pareto``, ``secrecy``, one ``det_j_*`` per setting), as
+    jobs for a :class:`FigurePool`; ``rows``: :meth:`Comparison.rows`."""
     columns = [dict(zip(COMPARE_COLUMNS, r, strict=True)) for r in rows]
 
     def series_of(adversary: str) -> dict[str, list[dict[str, Any]]]:
@@ -282,13 +323,16 @@ def _write_comparison_figures(
         for c in columns
         if c["controller"] in ("nominal", "random") and c["adversary"] == first
     }
-    fig = plotting.comparison_figure(series_of(first), references)
-    paths = plotting.save(fig, out, "pareto")
     by_adversary = {a: series_of(a) for a in cmp.adversaries}
     nominal_rows = {c["adversary"]: c for c in columns if c["controller"] == "nominal"}
     arrive = math.isfinite(cmp.scenario.mission.arrive_within)
-    figure = plotting.secrecy_figure(by_adversary, nominal_rows, cmp.bound, arrive=arrive)
-    paths += plotting.save(figure, out, "secrecy")
+    bound = None if cmp.bound is None else cmp.bound.to_json()  # plain values for a worker
+    jobs = [
+        FigureJob("pareto", "comparison_figure", (series_of(first), references)),
+        FigureJob(
+            "secrecy", "secrecy_figure", (by_adversary, nominal_rows, bound), {"arrive": arrive}
+        ),
+    ]
     for key, by_alpha in cmp.results.items():
         label = cmp.label(*key)
         curves = {"nominal": metrics.mean_det_j(cmp.nominal)}
@@ -296,14 +340,15 @@ def _write_comparison_figures(
         errors = {"nominal": metrics.sem_det_j(cmp.nominal)}
         errors |= {f"α={a:g}": metrics.sem_det_j(r) for a, r in by_alpha.items()}
         stem = "det_j_" + label.replace(" ", "").replace("=", "")
-        paths += plotting.save(
-            plotting.det_j_figure(
-                curves, errors, title=f"{label}: mean det J", runs=cmp.nominal.runs
-            ),
-            out,
-            stem,
+        jobs.append(
+            FigureJob(
+                stem,
+                "det_j_figure",
+                (curves, errors),
+                {"title": f"{label}: mean det J", "runs": cmp.nominal.runs},
+            )
         )
-    return paths
+    return jobs
 
 
 def write_bound(

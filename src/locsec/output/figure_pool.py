@@ -1,0 +1,143 @@
+"""Figures drawn in other processes while the main one computes and writes its tables.
+
+Importing matplotlib and drawing a figure are pure CPU work in one thread (about 1 s and 0.5 s a
+figure, PNG and PDF), which the main process would otherwise do after the computing, one figure
+after the other. A :class:`FigurePool` forks its workers when a command starts (before the
+computing's threads, while the main process is still importing on one core), imports matplotlib
+in each of them at once, and draws each figure (:func:`render`: its PNG and PDF bytes) in a worker
+while the main process writes the CSV and JSON files; the bytes are then written into the results
+folder by the main process (:meth:`FigurePool.write`), atomically, as :func:`plotting.save` does.
+
+The bytes are those :func:`locsec.output.plotting.save` writes (the same library draws the same
+figure from the same arrays). Where ``fork`` is not available (or ``workers=0``), every figure is
+drawn in the main process when it is asked for: the same files, later.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["FigureJob", "FigurePool", "render", "warm_up"]
+
+
+@dataclass(frozen=True)
+class FigureJob:
+    """One figure file pair: ``stem.png`` and ``stem.pdf``, drawn by the function ``builder``
+    of :mod:`locsec.output.plotting` from plain arrays and values (sent to a worker by pickle)."""
+
+    stem: str
+    builder: str
+    args: tuple[Any, ...] = ()
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+
+def render(job: FigureJob) -> dict[str, bytes]:
+    """The PNG and PDF bytes of one figure (:func:`locsec.output.plotting.render`)."""
+    from locsec.output import plotting
+
+    fig = getattr(plotting, job.builder)(*job.args, **dict(job.kwargs))
+    return plotting.render(fig)
+
+
+def warm_up() -> None:
+    """A worker's start: interrupts are the main process's (which stops the workers), then
+    matplotlib imported and one small figure with text, mathtext and a legend drawn into PNG and
+    PDF (fonts, the mathtext parser, the PDF font subsetter: loaded once per process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    render(FigureJob("warm", "secrecy_tradeoff_figure", ([1.0, 2.0], [0.5, 1.0], [1.0, 2.0])))
+
+
+def _fork_available() -> bool:
+    return "fork" in multiprocessing.get_all_start_methods()
+
+
+class FigurePool:
+    """Draw figures in ``workers`` forked processes (0: in the main process, on demand).
+
+    Parameters
+    ----------
+    workers : int
+        Processes (default: 2 where the machine has at least 2 cores and ``fork`` exists,
+        else 0). Each imports matplotlib as soon as the pool is made.
+    """
+
+    def __init__(self, workers: int | None = None) -> None:
+        if workers is None:
+            workers = min(2, os.cpu_count() or 1) if _fork_available() else 0
+            workers = workers if workers >= 2 else 0  # one core: nothing to overlap with
+        self._jobs: dict[str, FigureJob] = {}
+        self._futures: dict[str, Future[dict[str, bytes]]] = {}
+        self._executor: ProcessPoolExecutor | None = None
+        if workers > 0 and _fork_available():
+            context = multiprocessing.get_context("fork")
+            self._executor = ProcessPoolExecutor(
+                max_workers=workers, mp_context=context, initializer=warm_up
+            )
+            # Start the workers now (their first task; each runs the initializer first).
+            self._executor.submit(int)
+
+    @property
+    def parallel(self) -> bool:
+        """True when the figures are drawn in other processes."""
+        return self._executor is not None
+
+    def submit(self, jobs: Sequence[FigureJob]) -> None:
+        """Queue ``jobs`` (drawn now in a worker, or at :meth:`write` without workers)."""
+        for job in jobs:
+            self._jobs[job.stem] = job
+            if self._executor is not None:
+                try:
+                    self._futures[job.stem] = self._executor.submit(render, job)
+                except BrokenProcessPool:  # a worker died: the rest are drawn here
+                    self.close(wait=False)
+
+    def write(
+        self, out_dir: str | Path, on_figure: Callable[[str], None] | None = None
+    ) -> list[Path]:
+        """Write every queued figure's ``stem.png`` and ``stem.pdf`` into ``out_dir``
+        (atomically; in the order queued), waiting for the workers; returns the paths."""
+        from locsec.output.figure_files import write_rendered
+
+        paths: list[Path] = []
+        for stem, job in self._jobs.items():
+            data = self._result(stem, job)
+            paths += write_rendered(data, out_dir, stem)
+            if on_figure is not None:
+                on_figure(stem)
+        self._jobs.clear()
+        self._futures.clear()
+        return paths
+
+    def _result(self, stem: str, job: FigureJob) -> dict[str, bytes]:
+        future = self._futures.get(stem)
+        if future is None:
+            return render(job)
+        try:
+            return future.result()
+        except BrokenProcessPool:  # a worker died (killed, out of memory): draw it here
+            return render(job)
+
+    def close(self, wait: bool = True) -> None:
+        """Stop the workers: once idle (``wait``), or at once, dropping queued figures."""
+        executor, self._executor = self._executor, None
+        if executor is None:
+            return
+        if not wait:
+            for process in list(getattr(executor, "_processes", {}).values()):
+                process.terminate()  # an interrupt or error: do not wait for a drawing
+        executor.shutdown(wait=wait, cancel_futures=True)
+
+    def __enter__(self) -> FigurePool:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, *exc: object) -> None:
+        self.close(wait=kind is None)

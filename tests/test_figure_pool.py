@@ -1,0 +1,89 @@
+"""Figures drawn in forked workers (locsec.output.figure_pool): the same bytes as drawn here."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from locsec import studies as experiments
+from locsec.config.scenario import letter_scenario
+from locsec.output import report
+from locsec.output.figure_pool import FigurePool
+
+pytestmark = pytest.mark.skipif(
+    not hasattr(os, "fork"), reason="the workers are forked (no fork here: drawn in-process)"
+)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return experiments.run_experiment(letter_scenario(), (1.0,), (1.0, 2.0), runs=3, particles=32)
+
+
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_workers_write_the_bytes_drawn_here(small, tmp_path):
+    here, there = tmp_path / "here", tmp_path / "there"
+    report._write_figures(small, here)  # in this process, plotting.save
+    with FigurePool(workers=2) as pool:
+        assert pool.parallel
+        pool.submit(report.experiment_figures(small))
+        seen: list[str] = []
+        paths = pool.write(there, on_figure=seen.append)
+    assert seen == ["fig2a", "fig2b", "error", "fig3"]  # in the order queued
+    assert [p.name for p in paths] == [f"{s}.{e}" for s in seen for e in ("png", "pdf")]
+    assert _files(there) == _files(here)
+    assert len(_files(here)) == 8
+
+
+def test_a_dead_worker_is_replaced_by_drawing_here(small, tmp_path):
+    with FigurePool(workers=1) as pool:
+        pool.submit(report.experiment_figures(small)[:1])
+        pool.write(tmp_path / "warm")  # the worker is up
+        for process in list(pool._executor._processes.values()):
+            os.kill(process.pid, signal.SIGKILL)
+            process.join()
+        pool.submit(report.experiment_figures(small)[3:])
+        paths = pool.write(tmp_path / "after")
+    assert [p.name for p in paths] == ["fig3.png", "fig3.pdf"]
+    report._write_figures(small, tmp_path / "here")
+    assert (tmp_path / "after/fig3.png").read_bytes() == (tmp_path / "here/fig3.png").read_bytes()
+
+
+def test_a_figure_whose_worker_died_is_drawn_here(small, tmp_path):
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = FigurePool(workers=0)
+    job = report.experiment_figures(small)[3]
+    pool._jobs[job.stem] = job
+    died: Future = Future()
+    died.set_exception(BrokenProcessPool("killed"))
+    pool._futures[job.stem] = died  # as the pool leaves a queued figure when its worker dies
+    assert [p.name for p in pool.write(tmp_path)] == ["fig3.png", "fig3.pdf"]
+
+
+def test_no_workers_draws_here_on_write(small, tmp_path):
+    pool = FigurePool(workers=0)
+    assert not pool.parallel
+    pool.submit(report.experiment_figures(small)[3:])
+    assert not list(tmp_path.iterdir())  # nothing drawn before write
+    assert [p.name for p in pool.write(tmp_path)] == ["fig3.png", "fig3.pdf"]
+    pool.close()
+
+
+def test_the_cli_with_workers_writes_the_same_results(tmp_path, capsys):
+    from locsec.cli import main
+
+    argv = ["reproduce", "--runs", "2", "--particles", "24", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    exp = experiments.reproduce(runs=2, particles=24)
+    report.write_experiment(exp, tmp_path / "b", origin=None)  # drawn here
+    a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
+    for name in ("fig2a.png", "fig2b.pdf", "error.png", "fig3.pdf", "fig2.csv"):
+        assert a[name] == b[name], name
+    capsys.readouterr()
