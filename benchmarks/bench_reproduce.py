@@ -13,6 +13,12 @@ child's CPU time (user + system: the work, whatever the load) and the largest pe
 - ``particles_1e5``: ``--particles 100000`` (default kernel; ``--repeats-1e5`` runs).
 
 The compiled kernels are compiled and cached before the timings (one untimed run).
+
+``--before SRC`` (another tree's ``src``, e.g. a clone of an older commit) times instead the
+default ``locsec reproduce`` of this tree and of that one side by side (:mod:`speed_runs`:
+interleaved, medians, the ratio, the CPU seconds of the command and its figure workers), the
+same without figures, the longest silence of a run with progress on, and the ceilings (the
+imports of NumPy and matplotlib alone), into ``results/reproduce_speed.json``.
 """
 
 from __future__ import annotations
@@ -70,7 +76,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--repeats-1e5", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="defaults only, one repeat")
+    parser.add_argument("--before", help="another tree's src: time the defaults side by side")
     args = parser.parse_args(argv)
+    if args.before:
+        return before_after(args.before, args.repeats)
     repeats = 1 if args.quick else args.repeats
     configs: dict[str, tuple] = {
         "defaults": (None, None, None),
@@ -99,6 +108,23 @@ def main(argv: list[str] | None = None) -> dict:
         "particles_1e5_peak_gib": 2.0,
     }
     write_results("reproduce", results)
+    return results
+
+
+def before_after(before: str, repeats: int) -> dict:
+    """The default ``locsec reproduce`` of this tree against ``before``'s (see the module)."""
+    import speed_runs
+
+    argv = ["reproduce", "--no-progress"]
+    results: dict[str, Any] = {
+        "defaults": speed_runs.side_by_side(argv, before, repeats),
+        "no_figures": speed_runs.side_by_side([*argv, "--no-figures"], before, repeats, 0),
+        "silence_after": speed_runs.silences(speed_runs.HERE_SRC, ["reproduce"]),
+        "silence_before": speed_runs.silences(before, ["reproduce"]),
+        "ceilings": speed_runs.import_ceiling(speed_runs.HERE_SRC, repeats),
+        "targets": {"defaults_seconds": 2.5, "longest_silence_seconds": 2.0},
+    }
+    write_results("reproduce_speed", results)
     return results
 
 

@@ -87,3 +87,15 @@ def test_the_cli_with_workers_writes_the_same_results(tmp_path, capsys):
     for name in ("fig2a.png", "fig2b.pdf", "error.png", "fig3.pdf", "fig2.csv"):
         assert a[name] == b[name], name
     capsys.readouterr()
+
+
+def test_writing_says_each_figure_as_it_is_written(tmp_path, capsys):
+    from locsec.cli import main
+
+    argv = ["reproduce", "--runs", "2", "--particles", "24", "--out", str(tmp_path / "a")]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "reproduce: writing the results files and figures (PNG and PDF) ..." in err
+    assert "reproduce: figure 4 of 4 written (fig3)" in err  # the last is always said
+    assert main([*argv, "--no-progress"]) == 0
+    assert "written" not in capsys.readouterr().err

@@ -132,7 +132,7 @@ def _reproduce(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int
             exp = plan.run(progress=bar.update)
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
-        with writing(not args.no_progress, "reproduce", not args.no_figures):
+        with writing(not args.no_progress, "reproduce", not args.no_figures, pool):
             written = report.write_experiment(
                 exp,
                 args.out,
@@ -174,7 +174,7 @@ def _run(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
             exp = plan.run(progress=bar.update)
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
-        with writing(not args.no_progress, scenario.name, not args.no_figures):
+        with writing(not args.no_progress, scenario.name, not args.no_figures, pool):
             written = report.write_experiment(
                 exp,
                 out,
@@ -239,7 +239,7 @@ def _compare(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     with extreme_input_named(plan.scenario):
         with progress_bar(plan.total_runs, not args.no_progress, "compare") as bar:
             cmp = plan.run(progress=bar.update)
-        with writing(not args.no_progress, "compare", not args.no_figures):
+        with writing(not args.no_progress, "compare", not args.no_figures, pool):
             written = report.write_comparison(
                 cmp, out, figures=not args.no_figures, format=args.format, origin=made,
                 force=args.force, pool=pool,

@@ -6,7 +6,8 @@ from __future__ import annotations
 import os
 import stat
 import sys
-from collections.abc import Iterator, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -33,20 +34,40 @@ def progress_bar(total: int, enabled: bool, desc: str) -> Any:
 
 
 @contextmanager
-def writing(enabled: bool, desc: str, figures: bool) -> Iterator[None]:
+def writing(
+    enabled: bool, desc: str, figures: bool, pool: Any = None
+) -> Iterator[Callable[[str, int, int], None]]:
     """A status line on stderr while the results files (and figures) are written, after the
     progress bar is gone, so that no command is silent for the seconds matplotlib takes; on a
-    terminal it is erased when done."""
+    terminal it is erased when done. With a figure ``pool``
+    (:class:`locsec.output.figure_pool.FigurePool`), each figure written is said too (on a
+    terminal the line is updated; otherwise a line when a second has passed since the last)."""
     enabled = enabled and sys.stderr is not None
-    if enabled:
-        what = "files and figures (PNG and PDF)" if figures else "files"
-        end = "\r" if sys.stderr.isatty() else "\n"
-        sys.stderr.write(f"{desc}: writing the results {what} ...{end}")
+    tty = enabled and sys.stderr.isatty()
+    what = "files and figures (PNG and PDF)" if figures else "files"
+    line = f"{desc}: writing the results {what} ..."
+    last = [time.perf_counter()]
+
+    def step(stem: str, k: int, n: int) -> None:
+        now = time.perf_counter()
+        if not enabled or (not tty and now - last[0] < 1.0 and k < n):
+            return
+        last[0] = now
+        sys.stderr.write(f"\r\033[K{line} figure {k} of {n} ({stem})" if tty else
+                         f"{desc}: figure {k} of {n} written ({stem})\n")  # fmt: skip
         sys.stderr.flush()
+
+    if enabled:
+        sys.stderr.write(line + ("\r" if tty else "\n"))
+        sys.stderr.flush()
+    if pool is not None:
+        pool.progress = step
     try:
-        yield
+        yield step
     finally:
-        if enabled and sys.stderr.isatty():
+        if pool is not None:
+            pool.progress = None
+        if tty:
             sys.stderr.write("\r\033[K")
             sys.stderr.flush()
 
