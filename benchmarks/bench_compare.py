@@ -20,8 +20,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--before", help="another tree's src, timed side by side")
     args = parser.parse_args(argv)
     command = ["compare", "letter", "--runs", "5", "--no-progress"]
+    for src in [speed_runs.HERE_SRC] + ([args.before] if args.before else []):
+        speed_runs.timed(src, ["compare", "letter", "--runs", "1", "--no-figures"])  # numba cache
     results: dict[str, Any] = {
-        "runs_5": speed_runs.side_by_side(command, args.before, args.repeats),
+        "runs_5": speed_runs.side_by_side(command, args.before, args.repeats, warmup=0),
         "runs_5_no_figures": speed_runs.side_by_side([*command, "--no-figures"], args.before, 1, 0),
         "silence_after": speed_runs.silences(
             speed_runs.HERE_SRC, ["compare", "letter", "--runs", "5"]

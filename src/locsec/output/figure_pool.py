@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FigureJob", "FigurePool", "render", "warm_up"]
+__all__ = ["FigureJob", "FigurePool", "quiet", "render", "warm_up"]
 
 
 @dataclass(frozen=True)
@@ -47,13 +47,16 @@ def render(job: FigureJob) -> dict[str, bytes]:
     return plotting.render(fig)
 
 
-def warm_up() -> None:
-    """A worker's start: interrupts are the main process's (which stops the workers), then
-    matplotlib imported and one small figure with text, mathtext and a legend drawn into PNG and
-    PDF (fonts, the mathtext parser, the PDF font subsetter: loaded once per process)."""
+def quiet() -> None:
+    """A worker's start: interrupts are the main process's (which stops the workers)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    render(FigureJob("warm", "secrecy_tradeoff_figure", ([1.0, 2.0], [0.5, 1.0], [1.0, 2.0])))
+
+
+def warm_up() -> None:
+    """Import matplotlib and the figures' module (about 0.5 s of CPU), nothing drawn: a figure
+    drawn ahead saves the next one only about 0.1 s of the 0.5 s it costs."""
+    import locsec.output.plotting  # noqa: F401
 
 
 def _fork_available() -> bool:
@@ -67,7 +70,9 @@ class FigurePool:
     ----------
     workers : int
         Processes (default: 2 where the machine has at least 2 cores and ``fork`` exists,
-        else 0). Each imports matplotlib as soon as the pool is made.
+        else 0). One imports matplotlib as soon as the pool is made (while the main process
+        imports and computes), the others at their first figure: an import done ahead in each
+        would take that CPU from the computing.
     """
 
     def __init__(self, workers: int | None = None) -> None:
@@ -82,10 +87,9 @@ class FigurePool:
         if workers > 0 and _fork_available():
             context = multiprocessing.get_context("fork")
             self._executor = ProcessPoolExecutor(
-                max_workers=workers, mp_context=context, initializer=warm_up
+                max_workers=workers, mp_context=context, initializer=quiet
             )
-            # Start the workers now (their first task; each runs the initializer first).
-            self._executor.submit(int)
+            self._executor.submit(warm_up)  # forks every worker now; one of them imports
 
     @property
     def parallel(self) -> bool:
