@@ -99,3 +99,24 @@ def test_writing_says_each_figure_as_it_is_written(tmp_path, capsys):
     assert "reproduce: figure 4 of 4 written (fig3)" in err  # the last is always said
     assert main([*argv, "--no-progress"]) == 0
     assert "written" not in capsys.readouterr().err
+
+
+def test_a_figure_still_drawn_is_said_at_each_heartbeat(small, tmp_path, monkeypatch):
+    # Root cause: compare sat silent for 14 s while the workers drew its first figure.
+    from locsec.output import figure_pool
+
+    monkeypatch.setattr(figure_pool, "HEARTBEAT", 0.01)
+    events: list[tuple[str, str, int, int]] = []
+    with FigurePool(workers=2) as pool:
+        pool.waiting = lambda stem, k, n: events.append(("drawing", stem, k, n))
+        pool.progress = lambda stem, k, n: events.append(("written", stem, k, n))
+        pool.submit(report.experiment_figures(small))
+        pool.write(tmp_path)
+    assert events[0][:3] == ("drawing", "fig2a", 1)  # the first is awaited, and said
+    written = [e for e in events if e[0] == "written"]
+    assert [e[1] for e in written] == ["fig2a", "fig2b", "error", "fig3"]
+    for drawing in (e for e in events if e[0] == "drawing"):
+        # said only while that figure is awaited: before it is written, after the one before
+        k = drawing[2]
+        assert events.index(drawing) < events.index(written[k - 1])
+        assert k == 1 or events.index(drawing) > events.index(written[k - 2])

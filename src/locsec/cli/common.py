@@ -57,16 +57,25 @@ def writing(
                          f"{desc}: figure {k} of {n} written ({stem})\n")  # fmt: skip
         sys.stderr.flush()
 
+    def drawing(stem: str, k: int, n: int) -> None:
+        """A figure still drawn by a worker: said at each heartbeat (no silent wait)."""
+        if not enabled:
+            return
+        last[0] = time.perf_counter()
+        sys.stderr.write(f"\r\033[K{line} drawing figure {k} of {n} ({stem})" if tty else
+                         f"{desc}: drawing figure {k} of {n} ({stem}) ...\n")  # fmt: skip
+        sys.stderr.flush()
+
     if enabled:
         sys.stderr.write(line + ("\r" if tty else "\n"))
         sys.stderr.flush()
     if pool is not None:
-        pool.progress = step
+        pool.progress, pool.waiting = step, drawing
     try:
         yield step
     finally:
         if pool is not None:
-            pool.progress = None
+            pool.progress = pool.waiting = None
         if tty:
             sys.stderr.write("\r\033[K")
             sys.stderr.flush()

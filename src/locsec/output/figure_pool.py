@@ -20,12 +20,16 @@ import os
 import signal
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FigureJob", "FigurePool", "quiet", "render", "warm_up"]
+__all__ = ["HEARTBEAT", "FigureJob", "FigurePool", "quiet", "render", "warm_up"]
+
+#: Seconds between two "still drawing" calls while a figure is awaited from a worker.
+HEARTBEAT = 1.5
 
 
 @dataclass(frozen=True)
@@ -84,6 +88,9 @@ class FigurePool:
         self._executor: ProcessPoolExecutor | None = None
         #: Called with ``(stem, k, n)`` after the ``k``-th of ``n`` figures is written.
         self.progress: Callable[[str, int, int], None] | None = None
+        #: Called with ``(stem, k, n)`` every :data:`HEARTBEAT` seconds while the ``k``-th of
+        #: ``n`` figures is still being drawn by a worker (no silent wait).
+        self.waiting: Callable[[str, int, int], None] | None = None
         if workers > 0 and _fork_available():
             context = multiprocessing.get_context("fork")
             self._executor = ProcessPoolExecutor(
@@ -115,7 +122,7 @@ class FigurePool:
 
         paths: list[Path] = []
         for k, (stem, job) in enumerate(self._jobs.items(), 1):
-            data = self._result(stem, job)
+            data = self._result(stem, job, k, len(self._jobs))
             paths += write_rendered(data, out_dir, stem)
             if on_figure is not None:
                 on_figure(stem)
@@ -125,12 +132,17 @@ class FigurePool:
         self._futures.clear()
         return paths
 
-    def _result(self, stem: str, job: FigureJob) -> dict[str, bytes]:
+    def _result(self, stem: str, job: FigureJob, k: int, n: int) -> dict[str, bytes]:
         future = self._futures.get(stem)
         if future is None:
             return render(job)
         try:
-            return future.result()
+            while True:
+                try:
+                    return future.result(timeout=HEARTBEAT)
+                except FutureTimeout:  # still drawing: say so, then wait on
+                    if self.waiting is not None:
+                        self.waiting(stem, k, n)
         except BrokenProcessPool:  # a worker died (killed, out of memory): draw it here
             return render(job)
 
