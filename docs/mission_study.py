@@ -325,5 +325,26 @@ def _claims(data: dict[str, Any], nominal: dict[str, Any]) -> list[str]:
             "The secrecy target against the alpha row of the nearest final RMSE: "
             + "; ".join(targets)
             + "."
+            + _held_price_claim()
         )
     return lines
+
+
+def _held_price_claim() -> str:
+    """The held-price target's effort against alpha's, from ``docs/results/target.json``
+    (``python docs/make_results.py target``), if it has run."""
+    path = Path(__file__).resolve().parent / "results" / "target.json"
+    if not path.exists():
+        return ""
+    from target_study import held_price_ratios
+
+    ratios = held_price_ratios(json.loads(path.read_text(encoding="utf-8")))
+    if not ratios:
+        return ""
+    free, held = ratios[0.0], ratios[1.0]
+    return (
+        " Re-bought at every decision, the target costs "
+        f"{min(free):.2f}–{max(free):.2f} times the effort of the alpha that reaches the same "
+        "bound; held at its first decision's price (`price_hold = 1`), "
+        f"{min(held):.2f}–{max(held):.2f} times ([the target study](docs/results/target.md))."
+    )

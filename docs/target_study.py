@@ -29,14 +29,14 @@ BOUNDS = (0.8, 0.9, 1.0)
 HOLDS = (0.0, 1.0)
 
 
-def _row(result: Any, twin: Any) -> dict[str, Any]:
+def _row(result: Any, twin: Any, goal: np.ndarray) -> dict[str, Any]:
     from locsec.sim import metrics
 
     final = result.pcrb[:, -1]
     err = result.estimates[:, -1, :2] - result.states[:, -1, :2]
     sq = np.sum(err * err, axis=-1)
     rmse = float(np.sqrt(sq.mean()))
-    offset = np.linalg.norm(result.states[:, -1, :2] - twin.states[:, -1, :2], axis=-1)
+    offset = np.linalg.norm(result.states[:, -1, :2] - goal, axis=-1)  # from the mission's end
     return {
         "effort": float(metrics.effort_per_run(result).mean()),
         "deviation": float(metrics.deviation_per_run(result, twin).mean()),
@@ -56,8 +56,9 @@ def run_target() -> dict[str, Any]:
         {"monte_carlo": {"runs": RUNS}, "mission": {"arrive_within": ARRIVE_WITHIN}}
     )
     roll = scenario_roller(scenario)
+    goal = scenario.build_mission().goal
     twin = roll(scenario.build_controller("nominal"))
-    rows: list[dict[str, Any]] = [{"kind": "nominal", "seconds": 0.0, **_row(twin, twin)}]
+    rows: list[dict[str, Any]] = [{"kind": "nominal", "seconds": 0.0, **_row(twin, twin, goal)}]
     settings = [("alpha", a, 0.0, {}) for a in ALPHAS] + [
         ("target", 1.0, b, {"final_bound": b, "price_hold": h} if h else {"final_bound": b})
         for h in HOLDS
@@ -67,7 +68,7 @@ def run_target() -> dict[str, Any]:
         started = time.perf_counter()
         result = roll(scenario.build_controller("horizon", alpha, **POSTERIOR, **options))
         row = {"kind": kind, "alpha": alpha, "final_bound": bound, **options}
-        rows.append({**row, "seconds": time.perf_counter() - started, **_row(result, twin)})
+        rows.append({**row, "seconds": time.perf_counter() - started, **_row(result, twin, goal)})
         print(f"  {kind} {options or alpha}: {rows[-1]['seconds']:.0f} s", flush=True)
     return {
         "runs": RUNS,
@@ -134,15 +135,23 @@ def render_target(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def held_price_ratios(data: dict[str, Any]) -> dict[float, list[float]]:
+    """By ``price_hold``: each target row's effort over alpha's at the same reached bound."""
+    ladder = [r for r in data["rows"] if r["kind"] == "alpha"]
+    out: dict[float, list[float]] = {}
+    for r in (r for r in data["rows"] if r["kind"] == "target"):
+        found = _alpha_effort_at(ladder, "bound", r["bound"])
+        if found is not None and found > 0:
+            out.setdefault(r.get("price_hold", 0.0), []).append(r["effort"] / found)
+    return out if set(out) == set(HOLDS) else {}
+
+
 def _claims(rows: list[dict[str, Any]], ladder: list[dict[str, Any]]) -> list[str]:
     out = []
+    ratio_by_hold = held_price_ratios({"rows": rows})
     for hold in HOLDS:
         kept = [r for r in rows if r["kind"] == "target" and r.get("price_hold", 0.0) == hold]
-        ratios = [
-            r["effort"] / found
-            for r in kept
-            if (found := _alpha_effort_at(ladder, "bound", r["bound"])) is not None
-        ]
+        ratios = ratio_by_hold.get(hold, [])
         misses = [abs(r["final_rmse"][0] / r["final_bound"] - 1) for r in kept]
         name = f"price_hold = {hold:g}" if hold else "without price_hold"
         effort = (
@@ -150,8 +159,19 @@ def _claims(rows: list[dict[str, Any]], ladder: list[dict[str, Any]]) -> list[st
             if ratios
             else "no row falls inside the alpha ladder"
         )
+        at_rmse = [
+            r["effort"] / found
+            for r in kept
+            if (found := _alpha_effort_at(ladder, "final_rmse", r["final_rmse"][0])) is not None
+        ]
+        rmse = (
+            f" ({min(at_rmse):.2f}–{max(at_rmse):.2f} times alpha's at the same measured RMSE, "
+            "whose standard error of about 0.05 m makes that comparison the noisier)"
+            if at_rmse
+            else ""
+        )
         out.append(
-            f"- {name}: {effort}; the adversary's final RMSE is within "
+            f"- {name}: {effort}{rmse}; the adversary's final RMSE is within "
             f"{max(misses):.0%} of B (mean {np.mean(misses):.0%})."
         )
     return out
