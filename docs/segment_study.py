@@ -87,7 +87,11 @@ def unsafe_header(data: dict[str, Any], text: str = "decisions in an unsafe stat
 
 
 def unsafe_cell(data: dict[str, Any], row: dict[str, Any]) -> str:
-    return f" {row['unsafe_state_fraction']:.2%} |" if unsafe_header(data) else ""
+    if not unsafe_header(data):
+        return ""
+    if row.get("safety") is False:  # no safety filter: nothing is flagged
+        return " – |"
+    return f" {row['unsafe_state_fraction']:.2%} |"
 
 
 def render_segments(data: dict[str, Any]) -> str:
@@ -208,7 +212,8 @@ def render_robots(data: dict[str, Any]) -> str:
         lines.append(
             f"| {r['robot']} | {'yes' if r['safety'] else 'no'} | {r['policy']} | {r['runs']} | "
             f"{r['sample_entries']} | {r['segment_entries']} | "
-            f"{r['min_segment_clearance']:.3f} | {r['infeasible_fraction']:.2%} |"
+            f"{r['min_segment_clearance']:.3f} | "
+            + (f"{r['infeasible_fraction']:.2%} |" if r["safety"] else "– |")
             + unsafe_cell(data, r)
         )
     entered = [r for r in data["rows"] if r["safety"] and r["segment_entries"]]

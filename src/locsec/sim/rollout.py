@@ -129,7 +129,9 @@ def rollout(
         Runs simulated together (default :func:`default_chunk_runs`; rounded to whole blocks of
         10). Results do not depend on it.
     progress : callable, optional
-        Called with the number of runs finished after each chunk.
+        Called with a number of runs' worth of work done: after each decision of a chunk, its
+        share of the chunk's runs (whole numbers that add up to the runs), so that a bar moves
+        with every decision, not only when a chunk of slow decisions ends.
     workers : int, optional
         Threads that run the chunks (default: the machine's cores). Results do not depend on it.
     emulation : {"independent", "oracle"}
@@ -161,7 +163,16 @@ def rollout(
     workers = workers or default_workers(len(chunks))
 
     def one(chunk: range) -> dict[str, FloatArray]:
-        return _rollout_chunk(
+        n = sum(sizes[b] for b in chunk)
+        said = [0]
+
+        def tick(t: int) -> None:  # after decision t of plant.steps: its share of n runs
+            done = n * (t + 1) // plant.steps
+            if progress is not None and done > said[0]:
+                progress(done - said[0])
+                said[0] = done
+
+        part = _rollout_chunk(
             plant,
             controller,
             adversary,
@@ -171,14 +182,16 @@ def rollout(
             self_localization_std,
             emulation,
             plan_plant,
+            tick,
         )
+        if progress is not None and said[0] < n:  # no decision at all (steps = 0)
+            progress(n - said[0])
+        return part
 
     parts: list[dict[str, FloatArray]] = [{} for _ in chunks]
     if workers == 1:
         for k, chunk in enumerate(chunks):
             parts[k] = one(chunk)
-            if progress is not None:
-                progress(sum(sizes[b] for b in chunk))
     else:
         pool = ThreadPoolExecutor(max_workers=workers)
         try:
@@ -186,8 +199,6 @@ def rollout(
             for future in as_completed(futures):
                 k = futures[future]
                 parts[k] = future.result()
-                if progress is not None:
-                    progress(sum(sizes[b] for b in chunks[k]))
         except BaseException:
             # Ctrl-C (or an error): drop the queued chunks and do not wait for the running ones.
             pool.shutdown(wait=False, cancel_futures=True)
@@ -386,9 +397,11 @@ def _rollout_chunk(
     self_std: float,
     emulation: Emulation = "independent",
     plan_plant: Plant | None = None,
+    tick: Callable[[int], None] | None = None,
 ) -> dict[str, FloatArray]:
     """The runs of ``sizes`` (blocks seeded by ``seeds``): the closed loop of
-    :class:`locsec.sim.step.ClosedLoop` with ``controller`` deciding, recorded step by step."""
+    :class:`locsec.sim.step.ClosedLoop` with ``controller`` deciding, recorded step by step;
+    ``tick(t)`` after decision ``t``."""
     steps = plant.steps
     net, dyn = plant.network, plant.dynamics
     plan_plant = plant if plan_plant is None else plan_plant
@@ -472,6 +485,8 @@ def _rollout_chunk(
         if step.off_mission is not None:
             off_mission[:, t] = step.off_mission
         nominal[:, t], deltas[:, t], measured[:, t] = step.nominal, step.delta, step.ranges
+        if tick is not None:
+            tick(t)
     truth, safety = loop.truth, loop.safety
     det_j = truth.det_fim(states[..., :2])
     safety_fields: dict[str, FloatArray] = {}
