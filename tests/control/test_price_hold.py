@@ -86,3 +86,25 @@ def test_bad_price_holds_are_refused(options, words):
     with pytest.raises(ValidationError, match="price_hold") as err:
         _target_controller(**options)
     assert words in str(err.value)
+
+
+def test_a_run_whose_target_cost_nothing_yet_sets_its_price_when_it_first_pays():
+    # Root cause (review): a first decision that met the target at no cost held the price at 0,
+    # which dropped the target for the rest of the run (a short window: H = 3 of T = 10).
+    ctrl = _target_controller(price_hold=1.0, horizon=3, final_bound=0.7)
+    _, steps = _letter_decisions(ctrl, RUNS, STEPS, seed=1)
+    prices = _prices(steps)  # (decisions, runs): each decision's multiplier
+    held = np.array([d.memory["target_price"][:, 0] for *_, d in steps])
+    assert np.any(prices[0] == 0)  # some run's first decision paid nothing (the case)
+    for r in range(RUNS):
+        paying = np.flatnonzero((prices[:, r] > 0) & (prices[:, r] < TARGET_PRICE_MAX))
+        first = paying[0] if paying.size else len(steps)
+        assert np.all(held[:first, r] == TARGET_PRICE_MAX)  # no price held before it pays
+        assert np.all(held[first:, r] == prices[first, r] if paying.size else True)
+
+
+def test_price_hold_is_refused_with_the_ipopt_reference():
+    with pytest.raises(ValidationError, match="price_hold"):
+        _target_controller(price_hold=1.0, solver="ipopt")
+    with pytest.raises(ValidationError, match="price_hold"):
+        _target_controller(price_hold="2")

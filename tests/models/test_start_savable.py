@@ -166,3 +166,15 @@ def test_the_refusal_names_the_start_and_the_limit():
     assert "p_1 = p_0 + dt v_0 = (5, 3)" in message
     # The same start with the scenario's own limit (3) brakes in time.
     parse_scenario(KEEP_OUT.read_text().replace("[0.0, 0.0, 0.0, 0.0]", "[5.0, 0.0, 0.0, 3.0]"))
+
+
+def test_a_start_not_shown_to_stop_within_the_braking_steps_is_not_called_savable():
+    # Review: runs still moving after MAX_BRAKING_STEPS kept ok = True, unproved. At 1e-5 m/s^2
+    # from 4 m/s the agent needs 4e5 steps to stop, far beyond the 1e4 steps braked.
+    from locsec.models import savable
+
+    safety, _ = limited(1e-5)
+    p, v = np.array([[-100.0, -100.0]]), np.array([[-4.0, 0.0]])  # moving away from the zone
+    assert not savable._brakes_out(safety, p.copy(), v.copy(), 0.1)[0]
+    p, v = np.array([[-100.0, -100.0]]), np.array([[-4e-4, 0.0]])  # stops in 40 steps: proved
+    assert savable._brakes_out(safety, p.copy(), v.copy(), 0.1)[0]

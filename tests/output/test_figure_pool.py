@@ -120,3 +120,27 @@ def test_a_figure_still_drawn_is_said_at_each_heartbeat(small, tmp_path, monkeyp
         k = drawing[2]
         assert events.index(drawing) < events.index(written[k - 1])
         assert k == 1 or events.index(drawing) > events.index(written[k - 2])
+
+
+def test_a_figure_past_its_deadline_is_drawn_here(small, tmp_path, monkeypatch):
+    # Review: a worker that hangs (not dead) would be awaited for ever; past the deadline the
+    # workers are stopped and the figure is drawn in this process, the same bytes.
+    from locsec.output import figure_pool
+
+    monkeypatch.setattr(figure_pool, "HEARTBEAT", 0.001)
+    monkeypatch.setattr(figure_pool, "FIGURE_DEADLINE", 0.0)
+    with FigurePool(workers=1) as pool:
+        pool.submit(report.experiment_figures(small))
+        paths = pool.write(tmp_path / "late")
+        assert not pool.parallel  # stopped
+    assert len(paths) == 8
+    report._write_figures(small, tmp_path / "here")
+    assert _files(tmp_path / "late") == _files(tmp_path / "here")
+
+
+@pytest.mark.parametrize("workers", [-1, 1.5, True, "2"])
+def test_bad_worker_counts_are_refused(workers):
+    from locsec.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="workers"):
+        FigurePool(workers=workers)

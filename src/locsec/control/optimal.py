@@ -63,7 +63,7 @@ from locsec.control.multistart import (
     warm_multipliers,
 )
 from locsec.control.objective import WindowObjective
-from locsec.control.posterior import PosteriorObjective
+from locsec.control.posterior import TARGET_PRICE_MAX, PosteriorObjective
 from locsec.control.prediction import belief_information, belief_samples, closed_loop
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
@@ -154,9 +154,13 @@ class OptimalController:
         ``final_bound`` or ``mean_bound``. 0: none.
     price_hold : float
         With a secrecy target: hold each run's later decisions to at most ``price_hold`` times
-        the price (effort per metre of bound, the target's multiplier) its first decision set
-        for the target; a later decision that the target would cost more is best effort at
-        that price, as an ``alpha`` plan is. Without it (0, the default), each decision reaches
+        the price (effort per metre of bound, the target's multiplier) its first decision
+        that paid for the target set (a decision that met it at no cost sets no price); a
+        later decision that the target would cost more is best effort at that price, as an
+        ``alpha`` plan is. Such a decision counts as converged, and ``memory["target_met"]``
+        is False. Meant for windows that reach the mission's end (``horizon >= T - 1``): a
+        shorter window's first price is that of the bound at its own last position. Not with
+        ``solver = "ipopt"``. Without it (0, the default), each decision reaches
         the target again at whatever price, up to ``TARGET_PRICE_MAX``: in closed loop the
         last decisions, short of the target with few steps left, pay 10-40 times the first
         price (measured on the letter), which makes the target dearer in effort than the
@@ -245,13 +249,20 @@ class OptimalController:
             if value > 0 and self.objective != "posterior":
                 raise ValidationError(key, value, "is for objective = 'posterior' only")
         hold = self.price_hold
-        if isinstance(hold, bool) or not np.isfinite(hold) or (hold != 0 and hold < 1):
+        if (
+            isinstance(hold, bool)
+            or not isinstance(hold, int | float | np.integer | np.floating)
+            or not np.isfinite(hold)
+            or (hold != 0 and hold < 1)
+        ):
             raise ValidationError("price_hold", hold, "must be 0 (no hold) or a number >= 1")
         object.__setattr__(self, "price_hold", float(hold))
         if hold > 0 and not self.has_target:
             raise ValidationError(
                 "price_hold", hold, "needs a secrecy target (final_bound, mean_bound, bound_ratio)"
             )
+        if hold > 0 and self.solver == "ipopt":
+            raise ValidationError("price_hold", hold, "is not with solver = 'ipopt'")
         if self.bound_ratio > 0 and (self.final_bound > 0 or self.mean_bound > 0):
             raise ValidationError(
                 "bound_ratio", self.bound_ratio, "give either bound_ratio or final/mean_bound"
@@ -577,9 +588,8 @@ class OptimalController:
         if self.objective == "posterior" and "objective" in found:
             memory["multipliers"] = saved_multipliers(found["objective"])
             held = memory["multipliers"].get("bound_multipliers")
-            if self.price_hold > 0 and "target_price" not in memory and held is not None:
-                # The first decision's price of each target, held for the later ones.
-                memory["target_price"] = self.price_hold * held
+            if self.price_hold > 0 and held is not None:
+                memory["target_price"] = held_prices(memory.get("target_price"), held, self)
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
@@ -668,3 +678,13 @@ class OptimalController:
             single,
             found,
         )
+
+
+def held_prices(previous: FloatArray | None, multipliers: FloatArray, ctrl: Any) -> FloatArray:
+    """The targets' held price caps ``(R, G)`` after a decision (``price_hold``): a run keeps
+    the cap its first paying decision set; a run whose target cost nothing so far (multiplier
+    0) or was priced at the global cap sets none yet (``TARGET_PRICE_MAX``)."""
+    caps = np.full(multipliers.shape, TARGET_PRICE_MAX) if previous is None else previous
+    unset = caps >= TARGET_PRICE_MAX
+    paying = (multipliers > 0) & (multipliers < TARGET_PRICE_MAX)
+    return np.where(unset & paying, ctrl.price_hold * multipliers, caps)

@@ -75,6 +75,7 @@ def _brakes_out(safety: Any, p: FloatArray, v: FloatArray, dt: float) -> NDArray
         ok[live] &= _clear(safety, p[live], p_next)
         p[live], v[live] = p_next, v_next
         live = live[ok[live] & (np.abs(v_next).max(axis=1) > 0)]
+    ok[live] = False  # still moving after MAX_BRAKING_STEPS: not shown to stop clear
     return ok
 
 

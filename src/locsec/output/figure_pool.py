@@ -18,18 +18,22 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["HEARTBEAT", "FigureJob", "FigurePool", "quiet", "render", "warm_up"]
+__all__ = ["FIGURE_DEADLINE", "HEARTBEAT", "FigureJob", "FigurePool", "quiet", "render", "warm_up"]
 
 #: Seconds between two "still drawing" calls while a figure is awaited from a worker.
 HEARTBEAT = 1.5
+#: Seconds a figure may take in a worker before the workers are stopped and it is drawn here (a
+#: worker that hangs, e.g. forked while another thread held a lock, is not a dead one).
+FIGURE_DEADLINE = 300.0
 
 
 @dataclass(frozen=True)
@@ -80,8 +84,15 @@ class FigurePool:
     """
 
     def __init__(self, workers: int | None = None) -> None:
+        if workers is not None and (
+            isinstance(workers, bool) or not isinstance(workers, int) or workers < 0
+        ):
+            from locsec.errors import ValidationError
+
+            raise ValidationError("workers", workers, "must be a whole number >= 0 (0: here)")
         if workers is None:
-            workers = min(2, os.cpu_count() or 1) if _fork_available() else 0
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+            workers = min(2, cores or os.cpu_count() or 1) if _fork_available() else 0
             workers = workers if workers >= 2 else 0  # one core: nothing to overlap with
         self._jobs: dict[str, FigureJob] = {}
         self._futures: dict[str, Future[dict[str, bytes]]] = {}
@@ -136,14 +147,18 @@ class FigurePool:
         future = self._futures.get(stem)
         if future is None:
             return render(job)
+        started = time.perf_counter()
         try:
             while True:
                 try:
                     return future.result(timeout=HEARTBEAT)
                 except FutureTimeout:  # still drawing: say so, then wait on
+                    if time.perf_counter() - started > FIGURE_DEADLINE:
+                        self.close(wait=False)  # a hung worker: stop them, draw the rest here
+                        return render(job)
                     if self.waiting is not None:
                         self.waiting(stem, k, n)
-        except BrokenProcessPool:  # a worker died (killed, out of memory): draw it here
+        except (BrokenProcessPool, CancelledError):  # a worker died, or the pool was closed
             return render(job)
 
     def close(self, wait: bool = True) -> None:

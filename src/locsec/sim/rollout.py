@@ -28,6 +28,7 @@ are chunked for memory or spread over threads.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -131,7 +132,8 @@ def rollout(
     progress : callable, optional
         Called with a number of runs' worth of work done: after each decision of a chunk, its
         share of the chunk's runs (whole numbers that add up to the runs), so that a bar moves
-        with every decision, not only when a chunk of slow decisions ends.
+        with every decision, not only when a chunk of slow decisions ends. With several
+        ``workers`` it is called from their threads, one call at a time (a lock).
     workers : int, optional
         Threads that run the chunks (default: the machine's cores). Results do not depend on it.
     emulation : {"independent", "oracle"}
@@ -162,14 +164,21 @@ def rollout(
     chunks = [range(k, min(k + per_chunk, len(sizes))) for k in range(0, len(sizes), per_chunk)]
     workers = workers or default_workers(len(chunks))
 
+    said_lock = threading.Lock()  # the chunks' threads report to one callback
+
+    def say(done: int) -> None:
+        if progress is not None:
+            with said_lock:
+                progress(done)
+
     def one(chunk: range) -> dict[str, FloatArray]:
         n = sum(sizes[b] for b in chunk)
         said = [0]
 
         def tick(t: int) -> None:  # after decision t of plant.steps: its share of n runs
             done = n * (t + 1) // plant.steps
-            if progress is not None and done > said[0]:
-                progress(done - said[0])
+            if done > said[0]:
+                say(done - said[0])
                 said[0] = done
 
         part = _rollout_chunk(
@@ -184,8 +193,8 @@ def rollout(
             plan_plant,
             tick,
         )
-        if progress is not None and said[0] < n:  # no decision at all (steps = 0)
-            progress(n - said[0])
+        if said[0] < n:  # no decision at all (steps = 0)
+            say(n - said[0])
         return part
 
     parts: list[dict[str, FloatArray]] = [{} for _ in chunks]
