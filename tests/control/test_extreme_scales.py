@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import LETTER_NODES
+from conftest import LETTER_NODES, ROOT
 from locsec.control import ControllerSettings
 from locsec.control.optimal import OptimalController
 from locsec.control.solver import (
@@ -233,16 +233,22 @@ EXTREME = [
         id="rii-exact",
         marks=pytest.mark.slow,
     ),
-    pytest.param(
-        "keep_out", {**DISC, "controller.name": "exact"}, id="disc-exact", marks=pytest.mark.slow
-    ),
-    pytest.param(
-        "keep_out",
-        {**DISC, "controller.name": "horizon"},
-        id="disc-horizon",
-        marks=pytest.mark.slow,
-    ),
 ]
+
+
+@pytest.mark.parametrize("controller", ["exact", "horizon", "taylor"])
+def test_the_disc_no_input_can_brake_for_is_refused_before_computing(controller):
+    # The 1e6 m disc 2 m ahead of a start at 0.5 m/s under speed and input limits of 1e-6: it
+    # ran (slowly) and entered the zone in every run; the start check under input limits
+    # (locsec.models.savable) now refuses it, naming the limits, before anything is computed.
+    from locsec.config.scenario import load_scenario
+    from locsec.errors import ValidationError
+
+    with pytest.raises(ValidationError, match=r"safety\.u_max") as err:
+        load_scenario(ROOT / "scenarios" / "keep_out.toml").with_updates(
+            {**DISC, "controller.name": controller}
+        )
+    assert "cannot be kept out" in str(err.value)
 
 
 @pytest.mark.parametrize(("name", "updates"), EXTREME)
