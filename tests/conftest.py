@@ -185,3 +185,20 @@ def folder_bytes(folder: Path) -> dict[str, bytes]:
     return {
         p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
     }
+
+
+@pytest.fixture
+def validated(monkeypatch):
+    """The scenarios validated, in order (as their settings): :meth:`Scenario.check` runs once
+    per Scenario built from a file, the built-in letter or :meth:`Scenario.with_updates`."""
+    from locsec.config import scenario as config
+
+    seen: list[str] = []
+    check = config.Scenario.check
+
+    def counted(self):
+        seen.append(repr(self.model_dump()))
+        return check(self)
+
+    monkeypatch.setattr(config.Scenario, "check", counted)
+    return seen

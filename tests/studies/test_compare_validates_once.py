@@ -4,28 +4,11 @@ variants instead of validating them again (:func:`locsec.studies.compare.compare
 
 from __future__ import annotations
 
-import pytest
-
 from locsec.cli import main
 from locsec.config import scenario as config
 from locsec.studies.compare import compare, compare_options, compare_variant
 
 SMALL = ["--no-progress", "--no-figures", "--runs", "2", "--particles", "20"]
-
-
-@pytest.fixture
-def validated(monkeypatch):
-    """The scenarios validated, in order (as their settings): :meth:`Scenario.check` runs once
-    per Scenario built from a file, the built-in letter or :meth:`Scenario.with_updates`."""
-    seen: list[str] = []
-    check = config.Scenario.check
-
-    def counted(self):
-        seen.append(repr(self.model_dump()))
-        return check(self)
-
-    monkeypatch.setattr(config.Scenario, "check", counted)
-    return seen
 
 
 def test_a_two_controller_compare_validates_each_scenario_once(tmp_path, validated):

@@ -22,21 +22,6 @@ ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--no-progress", "--no-figures"]
 
 
-@pytest.fixture
-def validated(monkeypatch):
-    """The scenarios validated, in order (as their settings): :meth:`Scenario.check` runs once
-    per Scenario built from a file, the built-in letter or :meth:`Scenario.with_updates`."""
-    seen: list[str] = []
-    check = config.Scenario.check
-
-    def counted(self):
-        seen.append(repr(self.model_dump()))
-        return check(self)
-
-    monkeypatch.setattr(config.Scenario, "check", counted)
-    return seen
-
-
 def test_run_file_validates_its_scenario_once(tmp_path, validated):
     file = ROOT / "scenarios" / "keep_out.toml"
     assert main(["run", str(file), *SMALL, "--runs", "2", "--out", str(tmp_path / "a")]) == 0
