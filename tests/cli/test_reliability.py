@@ -284,6 +284,35 @@ def test_interrupt_at_start_up_or_while_computing_is_one_line(tmp_path, sig, cod
     assert not (tmp_path / "o").exists() and not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize(
+    "failure", [RuntimeError("half-done"), LocsecError("cut short"), MemoryError()]
+)
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_failure_after_a_signal_is_reported_as_the_interrupt(monkeypatch, cli, failure, sig, code):
+    """A command whose clean-up, after the signal, fails in another way (the signal cut a step
+    short) ends as interrupted: one line and 128 + the signal, not a traceback, exit 1 or 2."""
+    from locsec.cli import program
+    from locsec.cli.signals import Signals
+
+    def interrupted_then_failing(args):
+        Signals.received = sig  # what the handler records before it raises
+        raise failure
+
+    monkeypatch.setitem(program.COMMANDS, "validate", interrupted_then_failing)
+    assert cli("validate", "letter") == (code, "", "locsec: interrupted\n")
+
+
+def test_failure_without_a_signal_is_not_called_an_interrupt(monkeypatch, cli):
+    from locsec.cli import program
+
+    def failing(args):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setitem(program.COMMANDS, "validate", failing)
+    with pytest.raises(RuntimeError, match="a bug"):
+        cli("validate", "letter")
+
+
 def test_report_that_cannot_be_written_is_one_line_exit_2(tmp_path):
     """Standard output fails at the end (a file at its size limit): one line, exit 2."""
     report = tmp_path / "report.txt"

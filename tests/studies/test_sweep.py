@@ -99,7 +99,7 @@ def test_killed_sweep_resumes_without_losing_or_redoing_points(tmp_path, sig):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "resume" in err
+        assert (proc.returncode, "resume" in err) == (130, True), err
     finished = sorted((out / "points").glob("*.json"))
     assert 3 <= len(finished) < 12, "the sweep should have been stopped mid-way"
     stamps = {p.name: p.stat().st_mtime_ns for p in finished}

@@ -316,9 +316,13 @@ def sweep_command(args: argparse.Namespace) -> int:
             )
         except KeyboardInterrupt:
             bar.close()
+            try:
+                kept = f"{finished_points(out, sweep)} of {len(sweep.points)} points are"
+            except Exception:  # the folder as the interrupt left it: say what is sure
+                kept = "the points finished are"
             say(
-                f"locsec: interrupted: {finished_points(out, sweep)} of {len(sweep.points)} "
-                f"points are finished and kept in {out}; run the same command to resume"
+                f"locsec: interrupted: {kept} finished and kept in {out}; "
+                "run the same command to resume"
             )
             return Signals.code()
     print(

@@ -63,12 +63,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             say("locsec: interrupted")
             code = Signals.code()
-        except OSError as exc:  # files are LocsecErrors (locsec.store): this is the report
+        except Exception as exc:
             if debug:
                 raise
-            where = exc.filename or "standard output"
-            say(f"locsec: error: cannot write to {where}: {exc.strerror or exc}")
-            code = EXIT_USAGE
+            if Signals.received is not None:  # a failure after the signal is its consequence
+                say("locsec: interrupted")
+                code = Signals.code()
+            elif isinstance(exc, OSError):  # files are LocsecErrors (locsec.store): the report
+                where = exc.filename or "standard output"
+                say(f"locsec: error: cannot write to {where}: {exc.strerror or exc}")
+                code = EXIT_USAGE
+            else:
+                raise
         if as_program:
             Signals.late = True
     except KeyboardInterrupt:  # between the command's end and the line above
@@ -125,12 +131,18 @@ def run(argv: Sequence[str] | None = None) -> int:
     except LocsecError as exc:
         if debug:
             raise
+        if Signals.received is not None:  # e.g. a file left half-read by the interrupt
+            say("locsec: interrupted")
+            return Signals.code()
         # Notes: what the command knows of the cause (cli.common.extreme_input_named).
         error_line("; ".join([str(exc), *getattr(exc, "__notes__", ())]))
         return EXIT_USAGE
     except MemoryError:
         if debug:
             raise
+        if Signals.received is not None:
+            say("locsec: interrupted")
+            return Signals.code()
         error_line(
             "ran out of memory (the estimate was too low); use fewer runs, steps or particles"
         )
