@@ -29,3 +29,33 @@ def test_a_figure_still_drawn_is_said_not_waited_for_in_silence(capsys):
     assert pool.waiting is None and pool.progress is None  # unhooked after writing
     lines = capsys.readouterr().err.splitlines()
     assert lines[1:] == ["compare: drawing figure 1 of 11 (pareto) ..."] * 2
+
+
+def test_the_time_left_is_the_pace_measured_so_far(monkeypatch, capsys):
+    """After k of n figures in t seconds, about t / k x (n - k) s are left; none is said before
+    the first figure or after the last."""
+    from types import SimpleNamespace
+
+    from locsec.cli import common
+
+    clock = [100.0]
+    monkeypatch.setattr(common.time, "perf_counter", lambda: clock[0])
+    pool = SimpleNamespace(progress=None, waiting=None)
+    with common.writing(True, "run", True, pool):
+        pool.waiting("paths", 1, 5)
+        clock[0] += 4.0
+        pool.progress("paths", 1, 5)  # 4 s a figure: 16 s for the 4 left
+        clock[0] += 2.0
+        pool.waiting("det_j", 2, 5)  # 6 s for 1: 24 s for the 4 left
+        clock[0] += 2.0
+        pool.progress("det_j", 2, 5)  # 8 s for 2: 12 s for the 3 left
+        clock[0] += 9.0
+        pool.progress("error", 5, 5)
+    lines = capsys.readouterr().err.splitlines()[1:]
+    assert lines == [
+        "run: drawing figure 1 of 5 (paths) ...",
+        "run: figure 1 of 5 written (paths), ~16 s left",
+        "run: drawing figure 2 of 5 (det_j), ~24 s left ...",
+        "run: figure 2 of 5 written (det_j), ~12 s left",
+        "run: figure 5 of 5 written (error)",
+    ]

@@ -41,20 +41,32 @@ def writing(
     progress bar is gone, so that no command is silent for the seconds matplotlib takes; on a
     terminal it is erased when done. With a figure ``pool``
     (:class:`locsec.output.figure_pool.FigurePool`), each figure written is said too (on a
-    terminal the line is updated; otherwise a line when a second has passed since the last)."""
+    terminal the line is updated; otherwise a line when a second has passed since the last),
+    with the time left at the pace measured so far (``~T s left``), and each heartbeat of a
+    figure still drawn in a worker."""
     enabled = enabled and sys.stderr is not None
     tty = enabled and sys.stderr.isatty()
     what = "files and figures (PNG and PDF)" if figures else "files"
     line = f"{desc}: writing the results {what} ..."
-    last = [time.perf_counter()]
+    started = time.perf_counter()
+    last = [started]
+    written = [0]  # figures written so far: the measured pace of the ETA
+
+    def left(n: int) -> str:
+        """``, ~T s left`` from the pace of the figures written so far (none yet: nothing)."""
+        if not written[0] or written[0] >= n:
+            return ""
+        pace = (time.perf_counter() - started) / written[0]
+        return f", ~{max(1, round(pace * (n - written[0])))} s left"
 
     def step(stem: str, k: int, n: int) -> None:
+        written[0] = k
         now = time.perf_counter()
         if not enabled or (not tty and now - last[0] < 1.0 and k < n):
             return
         last[0] = now
-        sys.stderr.write(f"\r\033[K{line} figure {k} of {n} ({stem})" if tty else
-                         f"{desc}: figure {k} of {n} written ({stem})\n")  # fmt: skip
+        sys.stderr.write(f"\r\033[K{line} figure {k} of {n} ({stem}){left(n)}" if tty else
+                         f"{desc}: figure {k} of {n} written ({stem}){left(n)}\n")  # fmt: skip
         sys.stderr.flush()
 
     def drawing(stem: str, k: int, n: int) -> None:
@@ -62,8 +74,9 @@ def writing(
         if not enabled:
             return
         last[0] = time.perf_counter()
-        sys.stderr.write(f"\r\033[K{line} drawing figure {k} of {n} ({stem})" if tty else
-                         f"{desc}: drawing figure {k} of {n} ({stem}) ...\n")  # fmt: skip
+        sys.stderr.write(f"\r\033[K{line} drawing figure {k} of {n} ({stem}){left(n)}"
+                         if tty else
+                         f"{desc}: drawing figure {k} of {n} ({stem}){left(n)} ...\n")  # fmt: skip
         sys.stderr.flush()
 
     if enabled:
