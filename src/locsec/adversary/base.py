@@ -32,7 +32,7 @@ from locsec.adversary import kernels
 from locsec.core.linalg import psd_sqrt
 from locsec.core.resampling import RESAMPLERS, SCHEMES
 from locsec.errors import ValidationError, require_finite
-from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.dynamics import DoubleIntegrator, MotionModel
 from locsec.models.network import Network
 
 __all__ = [
@@ -117,7 +117,7 @@ class AdversaryFilter(ABC, Generic[S]):
         else numpy. Stored resolved (``"numpy"`` or ``"numba"``).
     """
 
-    dynamics: DoubleIntegrator
+    dynamics: MotionModel
     network: Network
     n_particles: int = 8000
     prior_mean: FloatArray = field(default_factory=lambda: np.zeros(4))
@@ -418,7 +418,7 @@ def check_prior(
     return mean, std
 
 
-def check_kernel(kernel: str, dynamics: Any) -> str:
+def check_kernel(kernel: str, dynamics: MotionModel) -> str:
     """The ``kernel`` setting checked and resolved (:func:`locsec.adversary.kernels.resolve`):
     ``"auto"`` becomes ``"numba"`` or ``"numpy"``; ``"numba"`` needs numba and the double
     integrator."""

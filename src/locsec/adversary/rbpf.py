@@ -110,6 +110,17 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        _ = self._linear_dynamics
+        if self.roughening != 0:
+            raise ValidationError(
+                "roughening", self.roughening, "must be 0 for the Rao-Blackwellised filter"
+            )
+        _ = self.motion_noise
+
+    @cached_property
+    def _linear_dynamics(self) -> DoubleIntegrator:
+        """``dynamics`` as the double integrator of eq. (2) that this filter needs (its ``A``),
+        checked when the filter is built."""
         if not isinstance(self.dynamics, DoubleIntegrator):
             raise ValidationError(
                 "filter",
@@ -118,11 +129,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
                 f"not a {type(self.dynamics).__name__}: use filter = 'bootstrap' (or motion = "
                 "'double_integrator')",
             )
-        if self.roughening != 0:
-            raise ValidationError(
-                "roughening", self.roughening, "must be 0 for the Rao-Blackwellised filter"
-            )
-        _ = self.motion_noise
+        return self.dynamics
 
     @cached_property
     def motion_noise(self) -> FloatArray:
@@ -175,7 +182,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
         u = np.asarray(u, dtype=float)
         noise_map, new_cov = self._transition(state.velocity_covariance)
         out = np.matmul(rng.standard_normal((runs, n, 2)), noise_map)
-        out += x @ self.dynamics.a.T
+        out += x @ self._linear_dynamics.a.T
         input_term = np.zeros((runs, 1, 4))
         input_term[:, 0, 2:] = u
         out += input_term

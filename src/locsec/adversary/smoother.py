@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from locsec.core.linalg import psd_sqrt
 from locsec.errors import ValidationError, require_finite
-from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.dynamics import DoubleIntegrator, MotionModel
 
 __all__ = ["Smoothed", "motion_noise", "rts_smooth"]
 
@@ -72,7 +72,7 @@ class Smoothed(NamedTuple):
 
 
 def motion_noise(
-    dynamics: DoubleIntegrator, input_knowledge: str = "applied", unknown_input_std: float = 0.5
+    dynamics: MotionModel, input_knowledge: str = "applied", unknown_input_std: float = 0.5
 ) -> FloatArray:
     """The disturbance covariance of the adversary's motion model, shape ``(4, 4)``.
 

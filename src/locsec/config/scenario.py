@@ -190,9 +190,7 @@ class Scenario(SpecModel):
         uncertainty = self.build_node_uncertainty()
         plant = Plant(
             network,
-            # Plant.dynamics is typed as the double integrator its controllers assume; a wheeled
-            # robot passes through it (the filters and controllers check the kind they need).
-            self.build_dynamics(),  # type: ignore[arg-type]
+            self.build_dynamics(),
             self.build_policy(),
             self.steps,
             None if safety.is_empty else safety,

@@ -18,6 +18,7 @@ from typing import Any, Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError, require_finite
 from locsec.models.plant import Plant
 
@@ -136,7 +137,7 @@ class Controller(Protocol):
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         memory: Any = None,
         belief: Any = None,
     ) -> Decision:

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from locsec.control.base import ControllerSettings, Decision
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError, require_finite
 from locsec.models.plant import Plant
 
@@ -32,7 +33,7 @@ class NominalController:
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         memory: Any = None,
         belief: Any = None,
     ) -> Decision:
@@ -75,7 +76,7 @@ class RandomController:
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         memory: Any = None,
         belief: Any = None,
     ) -> Decision:

@@ -65,9 +65,11 @@ from locsec.control.multistart import (
 from locsec.control.objective import WindowObjective
 from locsec.control.posterior import TARGET_PRICE_MAX, PosteriorObjective
 from locsec.control.prediction import belief_information, belief_samples, closed_loop
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.plant import Plant
+from locsec.models.vehicles import Unicycle
 
 __all__ = ["DEFAULT_NODE_CLEARANCE", "Belief", "OptimalController"]
 
@@ -288,7 +290,7 @@ class OptimalController:
         return closed_loop(plant, t, x_ce, nominal, deltas, self.name)
 
     def _samples(
-        self, x_ce: FloatArray, belief: FilterState | None, rng: np.random.Generator
+        self, x_ce: FloatArray, belief: FilterState | None, rng: RandomSource
     ) -> tuple[FloatArray, FloatArray]:
         """:func:`locsec.control.prediction.belief_samples` of this controller's belief."""
         return belief_samples(self.belief, self.samples, x_ce, belief, rng)
@@ -299,7 +301,7 @@ class OptimalController:
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         belief: FilterState | None = None,
         goal: FloatArray | None = None,
         reference: FloatArray | None = None,
@@ -362,6 +364,7 @@ class OptimalController:
         )
         objective: WindowObjective
         if self.objective == "posterior":
+            assert isinstance(plant.dynamics, DoubleIntegrator)  # a robot's is refused above
             n_pos = plan_free.shape[1]
             target = np.zeros(n_pos)
             if n_pos:
@@ -456,7 +459,7 @@ class OptimalController:
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         belief: FilterState | None,
     ) -> FloatArray:
         """The no-change plan's predicted position bounds ``sqrt(tr([J^{-1}]_pp))`` (metres)
@@ -494,6 +497,7 @@ class OptimalController:
         if isinstance(dyn, DoubleIntegrator):
             a = dyn.a
         else:
+            assert isinstance(dyn, Unicycle)  # the robots (the bicycle is a Unicycle)
             a = dyn.state_jacobian(np.zeros(4), np.zeros(2))
         cov = (a @ q @ a.T + q)[:2, :2]
         return float(ARRIVAL_SIGMAS * np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0)))
@@ -513,7 +517,7 @@ class OptimalController:
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         memory: Any = None,
         belief: Any = None,
         own: FloatArray | None = None,

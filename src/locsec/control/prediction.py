@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from locsec.adversary import FilterState, ParticleFilter
 from locsec.core.resampling import systematic_points
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.plant import Plant
@@ -85,7 +86,7 @@ def belief_samples(
     count: int,
     x_ce: FloatArray,
     belief: FilterState | None,
-    rng: np.random.Generator,
+    rng: RandomSource,
 ) -> tuple[FloatArray, FloatArray]:
     """Belief samples ``(R, M, 4)`` and their weights ``(R, M)``."""
     runs = x_ce.shape[0]

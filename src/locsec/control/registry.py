@@ -24,6 +24,7 @@ from locsec.control.base import Controller, ControllerSettings, Decision
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.optimal import OptimalController
 from locsec.control.taylor import TaylorController
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError
 
 __all__ = [
@@ -209,7 +210,7 @@ class PluginController:
         t: int,
         x_ce: Any,
         nominal: Any,
-        rng: np.random.Generator,
+        rng: RandomSource,
         memory: Any = None,
         belief: Any = None,
         **extra: Any,

@@ -23,6 +23,7 @@ from locsec.core.fisher import (
     grad_det_fim_one_unchecked,
     grad_det_fim_unchecked,
 )
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.plant import Plant
@@ -148,7 +149,7 @@ class TaylorController:
         t: int,
         x_ce: FloatArray,
         nominal: FloatArray,
-        rng: np.random.Generator,
+        rng: RandomSource,
         memory: Any = None,
         belief: Any = None,
     ) -> Decision:
@@ -176,8 +177,9 @@ class TaylorController:
         if not net.plain:  # sensor models: the network's gradient (the same step, P2 (13))
             z = net.grad_det_fim_unchecked(as_points("predicted_position", p_pred))
             return Decision(_clipped_step(z, s.alpha * dt, min(s.d_max, FLOAT_MAX)))
-        # (a range network's rii is set: Network.plain)
-        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, net.rii)  # type: ignore[arg-type]
+        rii = net.rii
+        assert rii is not None  # a range network's rii is set (Network.plain)
+        delta = _taylor_delta(p_pred, net.nodes, s.alpha * dt, s.d_max, rii)
         return Decision(delta)
 
     def _decide_through_jacobian(

@@ -16,6 +16,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from locsec.core.streams import RandomSource
+
 __all__ = [
     "RESAMPLERS",
     "SCHEMES",
@@ -63,7 +65,7 @@ def _systematic_from(weights: NDArray[np.float64], uniforms: NDArray[np.float64]
     return flat.reshape(runs, n) - (np.arange(runs) * n)[:, None]
 
 
-def systematic_points(weights: NDArray[np.float64], m: int, rng: np.random.Generator) -> IntArray:
+def systematic_points(weights: NDArray[np.float64], m: int, rng: RandomSource) -> IntArray:
     """``m`` systematic draws per run (points ``(u + k) / m``), indices of shape ``(R, m)``."""
     uniforms = (rng.random((weights.shape[0], 1)) + np.arange(m)) / m
     return _inverse_cdf(weights, uniforms)

@@ -10,11 +10,12 @@ alone, in a chunk of 50 runs, in a thread or in another process, and for any par
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RUN_BLOCK", "RunStreams", "block_sizes"]
+__all__ = ["RUN_BLOCK", "RandomSource", "RunStreams", "block_sizes"]
 
 #: Runs per random-stream block.
 RUN_BLOCK = 10
@@ -23,6 +24,32 @@ RUN_BLOCK = 10
 def block_sizes(runs: int, block: int = RUN_BLOCK) -> list[int]:
     """Sizes of the consecutive blocks that make up ``runs`` runs."""
     return [min(block, runs - start) for start in range(0, runs, block)]
+
+
+@runtime_checkable
+class RandomSource(Protocol):
+    """The draws a controller takes from its random source: a ``numpy.random.Generator`` or a
+    :class:`RunStreams` (the rollout's and the environments' controller stream).
+
+    Both give arrays of the requested shape; a :class:`RunStreams` needs the runs as its
+    leading axis (every controller draws per run: the random baseline's input noise, the
+    systematic belief samples of :func:`locsec.core.resampling.systematic_points`).
+
+    Methods
+    -------
+    standard_normal(size)
+        Standard-normal draws of shape ``size``.
+    random(size)
+        Uniform draws on ``[0, 1)`` of shape ``size``.
+    """
+
+    def standard_normal(self, size: int | tuple[int, ...]) -> NDArray[np.float64]:
+        """Standard-normal draws of shape ``size``."""
+        ...
+
+    def random(self, size: int | tuple[int, ...]) -> NDArray[np.float64]:
+        """Uniform draws on ``[0, 1)`` of shape ``size``."""
+        ...
 
 
 class RunStreams:

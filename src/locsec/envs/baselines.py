@@ -105,7 +105,7 @@ class ControllerPolicy:
             t,
             x_ce,
             nominal,
-            rng,  # type: ignore[arg-type]  # or RunStreams: the Generator draws the controllers use
+            rng,
             self._memory,
             self.env.emulated_belief,
         )

@@ -108,6 +108,7 @@ from locsec.control.base import Decision
 from locsec.core.information import covariance_recursion, likelihood_information, position_rmse
 from locsec.core.streams import RunStreams, block_sizes
 from locsec.errors import ValidationError
+from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.plant import Plant
 from locsec.sim.rollout import EMULATIONS
 from locsec.sim.step import ClosedLoop
@@ -449,6 +450,7 @@ class Episodes:
         if setup.pcrb:  # one step of the posterior recursion along the true path (Tichavsky
             # et al., 1998), the rollout's
             dyn = setup.plant.dynamics
+            assert isinstance(dyn, DoubleIntegrator)  # make_setup refuses the bound for a robot
             meas = likelihood_information(x_next[:, None, :2], loop.truth)
             self.bound_cov = covariance_recursion(meas, dyn.a, dyn.q, self.bound_cov)[:, 1]
             self.pcrb = position_rmse(self.bound_cov)

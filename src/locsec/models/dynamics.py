@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -12,7 +12,7 @@ from locsec.checks import as_points
 from locsec.core.linalg import psd_sqrt
 from locsec.errors import ValidationError, require_finite
 
-__all__ = ["DoubleIntegrator"]
+__all__ = ["DoubleIntegrator", "MotionModel"]
 
 
 def noise_matrix(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -30,6 +30,52 @@ def noise_matrix(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]
     q.setflags(write=False)
     chol.setflags(write=False)
     return q, chol
+
+
+@runtime_checkable
+class MotionModel(Protocol):
+    """What the plant, the adversary's filters and the controllers use of a motion model.
+
+    The double integrator of eq. (2) (:class:`DoubleIntegrator`) and the wheeled robots of
+    :mod:`locsec.models.vehicles` (:class:`~locsec.models.vehicles.Unicycle`,
+    :class:`~locsec.models.vehicles.KinematicBicycle`) all provide it: a 4-vector state whose
+    position is ``x[..., :2]``, 2 inputs, and an additive disturbance ``w ~ N(0, Q)``. What only
+    eq. (2) has (the matrices ``A`` and ``B`` of the posterior recursion, the RTS smoother and the
+    planners) is read after narrowing with ``isinstance(dynamics, DoubleIntegrator)``.
+
+    Attributes
+    ----------
+    dt : float
+        Sampling period in seconds.
+    q : ndarray, shape (4, 4)
+        Disturbance covariance ``Q``.
+    noise_factor : ndarray, shape (4, 4)
+        ``L`` with ``L L^T = Q``.
+    """
+
+    @property
+    def dt(self) -> float: ...
+
+    @property
+    def q(self) -> NDArray[np.float64]: ...
+
+    @property
+    def noise_factor(self) -> NDArray[np.float64]: ...
+
+    def step(
+        self, x: ArrayLike, u: ArrayLike, noise: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """One step ``x_{t+1}`` from ``x_t`` ``(..., 4)`` and ``u_t`` ``(..., 2)``, batched;
+        ``noise`` ``(..., 4)``: standard-normal draws (the disturbance ``noise @ L.T``)."""
+        ...
+
+    def predict_position(self, x: ArrayLike, u: ArrayLike, steps: int = 2) -> NDArray[np.float64]:
+        """The noise-free position ``steps`` ahead when ``u`` is applied now and nothing after."""
+        ...
+
+    def position_jacobian(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+        """``d p_{t+2} / d u_t``, shape ``(..., 2, 2)``: the Taylor step of P2 (13) uses it."""
+        ...
 
 
 class SampledModel:

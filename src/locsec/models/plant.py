@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.dynamics import MotionModel
 from locsec.models.network import Network
 from locsec.models.policies import NominalPolicy
 
@@ -20,7 +20,9 @@ class Plant:
     Parameters
     ----------
     network : Network
-    dynamics : DoubleIntegrator
+    dynamics : locsec.models.dynamics.MotionModel
+        The agent's motion model: the double integrator of eq. (2) or a wheeled robot of
+        :mod:`locsec.models.vehicles`.
     policy : NominalPolicy
     steps : int
         Number of control steps ``T`` of the mission (inputs ``u_0 .. u_{T-1}``).
@@ -38,7 +40,7 @@ class Plant:
     """
 
     network: Network
-    dynamics: DoubleIntegrator
+    dynamics: MotionModel
     policy: NominalPolicy
     steps: int
     safety: Any = None

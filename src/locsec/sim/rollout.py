@@ -49,7 +49,7 @@ from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.mission import nominal_path, plans_arrival
 from locsec.models.plant import Plant
-from locsec.models.vehicles import from_cartesian, linearised_pcrb
+from locsec.models.vehicles import Unicycle, from_cartesian, linearised_pcrb
 from locsec.sim.results import Rollout, component_names, made_with
 from locsec.sim.step import (
     ClosedLoop,
@@ -473,7 +473,7 @@ def _rollout_chunk(
             t,
             x_ce,
             pi_t,
-            loop.controller_rng,  # type: ignore[arg-type]  # RunStreams: the Generator draws used
+            loop.controller_rng,
             memory,
             loop.emu_belief,
             **({"own": own} if uses_own else {}),
@@ -521,6 +521,7 @@ def _rollout_chunk(
     if isinstance(dyn, DoubleIntegrator):
         safety_fields["pcrb"] = rollout_pcrb(states, truth, dyn, adversary.prior_std)
     else:  # a wheeled robot: the recursion linearised along the true path
+        assert isinstance(dyn, Unicycle)  # (the bicycle is a Unicycle)
         safety_fields["pcrb"] = linearised_pcrb(
             states, nominal + deltas, truth, dyn, adversary.prior_std
         )

@@ -189,9 +189,11 @@ def build_mission(scenario: Scenario, clearance: float) -> BoundMission:
     plant = scenario.build_plant()
     states = nominal_path(plant, scenario.build_start())
     inputs = np.stack([plant.policy(t, states[t][None])[0] for t in range(plant.steps)])
+    dynamics = plant.dynamics
+    assert isinstance(dynamics, DoubleIntegrator)  # a robot's scenario is refused by bound.py
     return BoundMission(
         plant.network,
-        plant.dynamics,
+        dynamics,
         np.asarray(scenario.adversary.prior_std, dtype=float),
         states[0],
         states,
