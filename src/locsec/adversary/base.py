@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.adversary import kernels
 from locsec.core.linalg import psd_sqrt
 from locsec.core.resampling import RESAMPLERS, SCHEMES
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator, MotionModel
 from locsec.models.network import Network
@@ -183,12 +184,12 @@ class AdversaryFilter(ABC, Generic[S]):
 
     # -- the moves each filter defines on its state -----------------------------------------
     @abstractmethod
-    def init(self, rng: np.random.Generator, runs: int, center: ArrayLike | None = None) -> S:
+    def init(self, rng: RandomSource, runs: int, center: ArrayLike | None = None) -> S:
         """Draw ``N`` particles per run from the prior, with equal weights (``center``
         ``(R, 4)``: each run's prior mean, default ``prior_mean``)."""
 
     @abstractmethod
-    def predict(self, state: S, u: ArrayLike, rng: np.random.Generator) -> S:
+    def predict(self, state: S, u: ArrayLike, rng: RandomSource) -> S:
         """Propagate every particle through eq. (2) with input ``u`` of shape ``(R, 2)``."""
 
     @abstractmethod
@@ -197,12 +198,12 @@ class AdversaryFilter(ABC, Generic[S]):
         (:func:`reweighted_log_weights`)."""
 
     @abstractmethod
-    def _resample(self, state: S, rng: np.random.Generator, force: bool, in_place: bool) -> S:
+    def _resample(self, state: S, rng: RandomSource, force: bool, in_place: bool) -> S:
         """:meth:`resample`; ``in_place``: the state's arrays may be overwritten."""
 
     @abstractmethod
     def _step_compiled(
-        self, state: S, u: ArrayLike, ranges: ArrayLike, rng: Any, moments: int
+        self, state: S, u: ArrayLike, ranges: ArrayLike, rng: RandomSource, moments: int
     ) -> tuple[S, FloatArray | None, FloatArray | None]:
         """The compiled step and ``moments`` (:func:`locsec.adversary.kernels.fused_step`): the
         estimate for ``moments >= 1``, the covariance for ``moments == 2``, else None."""
@@ -224,7 +225,7 @@ class AdversaryFilter(ABC, Generic[S]):
         loglik = self.network.particle_log_likelihood(r, state.particles)
         return self.reweight(state, loglik)
 
-    def resample(self, state: S, rng: np.random.Generator, force: bool = False) -> S:
+    def resample(self, state: S, rng: RandomSource, force: bool = False) -> S:
         """Resample the runs whose ESS is below the threshold (all runs if ``force``), then roughen.
 
         The uniforms (and jitter) of every run are drawn whether or not it resamples, so that a
@@ -233,7 +234,7 @@ class AdversaryFilter(ABC, Generic[S]):
         """
         return self._resample(state, rng, force, in_place=False)
 
-    def step(self, state: S, u: ArrayLike, ranges: ArrayLike, rng: np.random.Generator) -> S:
+    def step(self, state: S, u: ArrayLike, ranges: ArrayLike, rng: RandomSource) -> S:
         """Predict with input ``u``, update with ``ranges``, resample if needed.
 
         With ``kernel="numba"`` one compiled pass (:func:`locsec.adversary.kernels.fused_step`),
@@ -250,7 +251,7 @@ class AdversaryFilter(ABC, Generic[S]):
         return self._resample(state, rng, force=False, in_place=True)
 
     def step_and_moments(
-        self, state: S, u: ArrayLike, ranges: ArrayLike, rng: Any, covariance: bool = True
+        self, state: S, u: ArrayLike, ranges: ArrayLike, rng: RandomSource, covariance: bool = True
     ) -> tuple[S, FloatArray, FloatArray | None]:
         """:meth:`step`, then :meth:`moments` of the new state: ``(state, estimate,
         covariance)`` (None without ``covariance``). The compiled kernel (systematic
@@ -269,7 +270,7 @@ class AdversaryFilter(ABC, Generic[S]):
         noise_map: FloatArray,
         u: ArrayLike,
         ranges: ArrayLike,
-        rng: Any,
+        rng: RandomSource,
         moments: int,
     ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
         """:func:`locsec.adversary.kernels.fused_step` with this filter's settings (systematic
@@ -353,7 +354,7 @@ def resampled(
     settings: AdversaryFilter[Any],
     particles: FloatArray,
     log_weights: FloatArray,
-    rng: np.random.Generator,
+    rng: RandomSource,
     force: bool,
     in_place: bool,
 ) -> tuple[FloatArray, FloatArray] | None:

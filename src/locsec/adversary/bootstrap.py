@@ -29,7 +29,7 @@ Settings the letter leaves open, with their defaults (see the README for which r
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,6 +48,7 @@ from locsec.adversary.base import (
 from locsec.adversary.base import PriorCenter as PriorCenter
 from locsec.adversary.base import check_kernel as check_kernel
 from locsec.adversary.base import check_prior as check_prior
+from locsec.core.streams import RandomSource
 from locsec.models.dynamics import DoubleIntegrator
 
 # check_prior, check_kernel, check_particle_memory, PriorCenter and UNKNOWN_INPUT (now in
@@ -88,9 +89,7 @@ class ParticleFilter(AdversaryFilter[FilterState]):
     """
 
     # -- the moves -------------------------------------------------------------------------
-    def init(
-        self, rng: np.random.Generator, runs: int, center: ArrayLike | None = None
-    ) -> FilterState:
+    def init(self, rng: RandomSource, runs: int, center: ArrayLike | None = None) -> FilterState:
         """Draw ``N`` particles per run from the prior, with equal weights.
 
         ``center`` ``(R, 4)`` gives each run's prior mean (default ``prior_mean``).
@@ -108,7 +107,7 @@ class ParticleFilter(AdversaryFilter[FilterState]):
         particles = mean + z * self.prior_std
         return FilterState(particles, log_w)
 
-    def predict(self, state: FilterState, u: ArrayLike, rng: np.random.Generator) -> FilterState:
+    def predict(self, state: FilterState, u: ArrayLike, rng: RandomSource) -> FilterState:
         """Propagate every particle through eq. (2) with input ``u`` of shape ``(R, 2)``."""
         x = state.particles
         u = np.asarray(u, dtype=float)
@@ -141,13 +140,13 @@ class ParticleFilter(AdversaryFilter[FilterState]):
         )
 
     def _resample(
-        self, state: FilterState, rng: np.random.Generator, force: bool, in_place: bool
+        self, state: FilterState, rng: RandomSource, force: bool, in_place: bool
     ) -> FilterState:
         out = resampled(self, state.particles, state.log_weights, rng, force, in_place)
         return state if out is None else FilterState(*out)
 
     def _step_compiled(
-        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: Any, moments: int
+        self, state: FilterState, u: ArrayLike, ranges: ArrayLike, rng: RandomSource, moments: int
     ) -> tuple[FilterState, FloatArray | None, FloatArray | None]:
         """The compiled step (and ``moments``: see :func:`locsec.adversary.kernels.fused_step`)."""
         diagonal = self._diagonal_noise

@@ -25,12 +25,15 @@ from __future__ import annotations
 import importlib.util
 import math
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from locsec.errors import LocsecError, ValidationError
+
+if TYPE_CHECKING:  # (RunStreams itself is imported where it is needed)
+    from locsec.core.streams import RandomSource
 
 __all__ = [
     "KERNELS",
@@ -175,7 +178,7 @@ def sensor_table(network: Any) -> SensorTable:
     )
 
 
-def _sources(rng: Any, runs: int) -> list[tuple[Any, int, int]]:
+def _sources(rng: RandomSource, runs: int) -> list[tuple[Any, int, int]]:
     """``(generator, first run, end run)`` of each block of ``rng`` (a ``Generator``: one)."""
     from locsec.core.streams import RunStreams
 
@@ -228,7 +231,7 @@ def fused_step(
     u: FloatArray,
     ranges: FloatArray,
     table: SensorTable,
-    rng: Any,
+    rng: RandomSource,
     threshold: float,
     systematic: bool,
     roughening: float = 0.0,
@@ -309,7 +312,7 @@ def fused_step(
 
 
 def prior_particles(
-    rng: Any, runs: int, n: int, mean: FloatArray, std: FloatArray, drawn: int
+    rng: RandomSource, runs: int, n: int, mean: FloatArray, std: FloatArray, drawn: int
 ) -> FloatArray:
     """Particles ``(R, N, 4)`` of a Gaussian prior, compiled: ``mean + z * std`` in the first
     ``drawn`` columns (``z`` standard normals drawn as NumPy's ``rng.standard_normal((R, N,

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -56,6 +56,7 @@ from locsec.adversary.base import (
 from locsec.adversary.bootstrap import FilterState
 from locsec.adversary.smoother import motion_noise as smoother_motion_noise
 from locsec.core.linalg import psd_root
+from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
 
@@ -142,7 +143,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
 
     # -- the steps -------------------------------------------------------------------------
     def init(
-        self, rng: np.random.Generator, runs: int, center: ArrayLike | None = None
+        self, rng: RandomSource, runs: int, center: ArrayLike | None = None
     ) -> RaoBlackwellisedState:
         """Draw ``N`` positions per run from the prior, with equal weights.
 
@@ -171,7 +172,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
         return RaoBlackwellisedState(particles, log_w, cov)
 
     def predict(
-        self, state: RaoBlackwellisedState, u: ArrayLike, rng: np.random.Generator
+        self, state: RaoBlackwellisedState, u: ArrayLike, rng: RandomSource
     ) -> RaoBlackwellisedState:
         """Draw ``p_{t+1}`` from its marginal and condition the velocity on it (module doc).
 
@@ -227,7 +228,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
         return RaoBlackwellisedState(state.particles, log_w, state.velocity_covariance)
 
     def _resample(
-        self, state: RaoBlackwellisedState, rng: np.random.Generator, force: bool, in_place: bool
+        self, state: RaoBlackwellisedState, rng: RandomSource, force: bool, in_place: bool
     ) -> RaoBlackwellisedState:
         """Positions and velocity means resampled together (no roughening: it is 0)."""
         out = resampled(self, state.particles, state.log_weights, rng, force, in_place)
@@ -240,7 +241,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
         state: RaoBlackwellisedState,
         u: ArrayLike,
         ranges: ArrayLike,
-        rng: Any,
+        rng: RandomSource,
         moments: int,
     ) -> tuple[RaoBlackwellisedState, FloatArray | None, FloatArray | None]:
         """The compiled step (and ``moments``; the covariance with ``P'`` added)."""
@@ -251,7 +252,7 @@ class RaoBlackwellisedFilter(AdversaryFilter[RaoBlackwellisedState]):
         return RaoBlackwellisedState(x, log_w, new_cov), mean, cov
 
     @staticmethod
-    def sample_states(state: RaoBlackwellisedState, rng: np.random.Generator) -> FilterState:
+    def sample_states(state: RaoBlackwellisedState, rng: RandomSource) -> FilterState:
         """Full-state particles ``(R, N, 4)``: each velocity drawn from its ``N(m, P)``.
 
         A bootstrap-style particle set of the same posterior (same weights), for code that

@@ -43,7 +43,7 @@ def _inverse_cdf(weights: NDArray[np.float64], uniforms: NDArray[np.float64]) ->
     return np.minimum(idx, n - 1, out=idx)
 
 
-def systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
+def systematic(weights: NDArray[np.float64], rng: RandomSource) -> IntArray:
     """Systematic resampling: one uniform ``u`` per run, points ``(u + k) / N``, ``k < N``."""
     return _systematic_from(weights, rng.random((weights.shape[0], 1)))
 
@@ -71,12 +71,12 @@ def systematic_points(weights: NDArray[np.float64], m: int, rng: RandomSource) -
     return _inverse_cdf(weights, uniforms)
 
 
-def multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
+def multinomial(weights: NDArray[np.float64], rng: RandomSource) -> IntArray:
     """Multinomial resampling: ``N`` IID draws from the weighted particles."""
     return _inverse_cdf(weights, rng.random(weights.shape))
 
 
-def residual(weights: NDArray[np.float64], rng: np.random.Generator) -> IntArray:
+def residual(weights: NDArray[np.float64], rng: RandomSource) -> IntArray:
     """Residual resampling: ``floor(N w_i)`` copies of each particle, the rest multinomial."""
     return _residual_from(weights, rng.random(weights.shape))
 

@@ -28,12 +28,16 @@ def block_sizes(runs: int, block: int = RUN_BLOCK) -> list[int]:
 
 @runtime_checkable
 class RandomSource(Protocol):
-    """The draws a controller takes from its random source: a ``numpy.random.Generator`` or a
-    :class:`RunStreams` (the rollout's and the environments' controller stream).
+    """The draws the controllers and the adversary's filters take from their random source: a
+    ``numpy.random.Generator`` or a :class:`RunStreams` (the rollout's and the environments'
+    streams).
 
     Both give arrays of the requested shape; a :class:`RunStreams` needs the runs as its
-    leading axis (every controller draws per run: the random baseline's input noise, the
-    systematic belief samples of :func:`locsec.core.resampling.systematic_points`).
+    leading axis (every draw is per run: the random baseline's input noise, the systematic
+    belief samples of :func:`locsec.core.resampling.systematic_points`, a filter's particles,
+    disturbances and resampling uniforms). The compiled filter step
+    (:func:`locsec.adversary.kernels.fused_step`) draws from the generators themselves, so it
+    takes one of these two classes and refuses any other source.
 
     Methods
     -------
