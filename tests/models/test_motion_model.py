@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from locsec.config.scenario import letter_scenario, load_scenario
-from locsec.models.dynamics import DoubleIntegrator, MotionModel
+from locsec.models.dynamics import DoubleIntegrator, JacobianModel, MotionModel
 from locsec.models.vehicles import KinematicBicycle, Unicycle
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -69,3 +69,9 @@ def test_the_plant_and_the_filter_hold_a_motion_model(name):
     assert type(plant.dynamics) is kind
     assert isinstance(plant.dynamics, MotionModel)
     assert isinstance(scenario.build_adversary(plant).dynamics, MotionModel)
+
+
+def test_the_robots_give_their_jacobians_and_eq2_its_matrices():
+    assert isinstance(Unicycle(), JacobianModel)
+    assert isinstance(KinematicBicycle(), JacobianModel)
+    assert not isinstance(DoubleIntegrator(), JacobianModel)

@@ -11,8 +11,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -20,7 +18,7 @@ from locsec.adversary import FilterState, ParticleFilter
 from locsec.core.resampling import systematic_points
 from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError
-from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.dynamics import DoubleIntegrator, JacobianModel
 from locsec.models.plant import Plant
 from locsec.models.policies import policy_jacobian
 
@@ -48,10 +46,9 @@ def closed_loop(
     ``d x_{t+k} / d x_t`` ``(R, L+1, 4, 4)``, linearised along this path (exact for an
     open-loop or affine policy).
     """
-    dyn: Any = plant.dynamics  # eq. (2), or a wheeled robot with its Jacobians
+    dyn = plant.dynamics  # eq. (2), or a wheeled robot with its Jacobians
     runs = x_ce.shape[0]
-    linear = isinstance(dyn, DoubleIntegrator)
-    if not linear and not hasattr(dyn, "input_jacobian"):
+    if not isinstance(dyn, DoubleIntegrator | JacobianModel):
         raise ValidationError(
             "dynamics",
             type(dyn).__name__,
@@ -67,7 +64,7 @@ def closed_loop(
         x_k = states[:, k]
         pi = nominal if k == 0 else plant.policy(t + k, x_k)
         u = pi + deltas[:, k] if k < window else pi
-        if linear:  # eq. (2): a and b are constant
+        if isinstance(dyn, DoubleIntegrator):  # eq. (2): a and b are constant
             a, b = np.broadcast_to(dyn.a, (runs, 4, 4)), dyn.b
         else:  # a wheeled robot (footnote 2): linearised along this path
             a, b = dyn.state_jacobian(x_k, u), dyn.input_jacobian(x_k, u)

@@ -12,7 +12,7 @@ from locsec.checks import as_points
 from locsec.core.linalg import psd_sqrt
 from locsec.errors import ValidationError, require_finite
 
-__all__ = ["DoubleIntegrator", "MotionModel"]
+__all__ = ["DoubleIntegrator", "JacobianModel", "MotionModel"]
 
 
 def noise_matrix(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -75,6 +75,30 @@ class MotionModel(Protocol):
 
     def position_jacobian(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
         """``d p_{t+2} / d u_t``, shape ``(..., 2, 2)``: the Taylor step of P2 (13) uses it."""
+        ...
+
+
+@runtime_checkable
+class JacobianModel(MotionModel, Protocol):
+    """A motion model that gives the Jacobians of its noise-free step: what the optimal
+    controllers' closed-loop prediction (:func:`locsec.control.prediction.closed_loop`)
+    linearises a nonlinear model with. The wheeled robots of :mod:`locsec.models.vehicles`
+    provide it; the double integrator has its constant ``A`` and ``B`` instead.
+
+    Methods
+    -------
+    state_jacobian(x, u)
+        ``F = d x_{t+1} / d x_t``, shape ``(..., 4, 4)``.
+    input_jacobian(x, u)
+        ``G = d x_{t+1} / d u_t``, shape ``(..., 4, 2)``.
+    """
+
+    def state_jacobian(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+        """``F = d x_{t+1} / d x_t`` of the noise-free step, shape ``(..., 4, 4)``."""
+        ...
+
+    def input_jacobian(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+        """``G = d x_{t+1} / d u_t`` of the noise-free step, shape ``(..., 4, 2)``."""
         ...
 
 
