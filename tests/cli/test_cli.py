@@ -104,7 +104,7 @@ def test_user_errors_one_line_exit_2(argv, capsys):
 
 def test_bad_file_through_the_cli(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text("[network]\nnodes = [[0.0, 0.0]]\nsigma = -1.0\n")
+    bad.write_text("[network]\nnodes = [[1.0, 0.0]]\nsigma = -1.0\n")
     proc = cli_subprocess("validate", bad)
     assert proc.returncode == 2
     assert proc.stderr == f"locsec: error: {bad}: network.sigma = -1.0: must be in [1e-06, 1e+06]\n"

@@ -335,15 +335,15 @@ def test_scenario_files_describe_uncertain_nodes() -> None:
     assert u.candidates[0] is None and u.candidates[2] is None
     settings = scenario.build_controller().settings
     assert (settings.nodes, settings.node_draws) == ("worst", 4)
-    plain = parse_scenario("[network]\nnodes = [[0, 0], [4, 0]]\nposition_std = [1.0, 0.0]\n")
+    plain = parse_scenario("[network]\nnodes = [[0, 1], [4, 0]]\nposition_std = [1.0, 0.0]\n")
     np.testing.assert_array_equal(plain.build_plant().node_uncertainty.std, [1.0, 0.0])
 
 
 @pytest.mark.parametrize(
     ("text", "field"),
     [
-        ("[network]\nnodes = [[0, 0], [4, 0]]\nposition_std = -1.0\n", "network.position_std"),
-        ("[network]\nnodes = [[0, 0], [4, 0]]\nposition_std = [1, 2, 3]\n", "network.position_std"),
+        ("[network]\nnodes = [[0, 1], [4, 0]]\nposition_std = -1.0\n", "network.position_std"),
+        ("[network]\nnodes = [[0, 1], [4, 0]]\nposition_std = [1, 2, 3]\n", "network.position_std"),
         (
             _TABLE.replace("position_std = 0.5", "position_std = 0.5\ncandidates = [[1, 1]]"),
             "network.node[0].candidates",

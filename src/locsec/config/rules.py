@@ -34,6 +34,7 @@ __all__ = [
     "option_dependency_problems",
     "robot_controller_problems",
     "safety_setting_problems",
+    "start_on_node_problems",
     "start_problems",
     "terminal_radius_problems",
     "uncertainty_problems",
@@ -146,6 +147,30 @@ def start_problems(scenario: Scenario) -> list[ValidationError]:
                     )
                 )
     return found
+
+
+def start_on_node_problems(start: Any, network: Any) -> list[ValidationError]:
+    """A start exactly on a node (within :data:`locsec.core.fisher_scale.COINCIDENT` of the
+    layout's scale): the range of eq. (1) is 0 there and its unit vector undefined, so the
+    node's measurement carries no bearing at the first step. The agent may pass a node later
+    (the information stays finite); it may not be placed on one."""
+    from locsec.core.fisher_scale import COINCIDENT, inverse_scale
+
+    nodes = np.asarray(network.nodes, dtype=float)
+    p0 = np.asarray(start, dtype=float)[:2]
+    if not len(nodes):
+        return []
+    scale = 1.0 / float(inverse_scale(p0[None], nodes)[0])
+    distance = np.hypot(*(nodes - p0).T)
+    return [
+        ValidationError(
+            "start",
+            [float(v) for v in start],
+            f"is on network node {j} at ({nodes[j, 0]:g}, {nodes[j, 1]:g}): a range of 0 "
+            "carries no bearing (eq. (1)); move the start or the node",
+        )
+        for j in np.flatnonzero(distance <= COINCIDENT * scale)[:1]
+    ]
 
 
 def mission_problems(scenario: Scenario) -> list[ValidationError]:
@@ -443,6 +468,11 @@ STAGES: tuple[Stage, ...] = (
         _attempt("policy", lambda s, built: s.build_policy()),
     ),
     Stage((), _attempt("start", lambda s, built: s.build_start())),
+    Stage(
+        (),
+        lambda s, facts, built: start_on_node_problems(built["start"], built["network"]),
+        needs=("network", "start"),
+    ),
     Stage(
         ("start", "dynamics.kind"),
         _attempt("adversary", lambda s, built: s.build_adversary(_plant(s, built))),
