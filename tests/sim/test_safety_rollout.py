@@ -69,7 +69,7 @@ def test_filtered_taylor_step_is_the_exact_constrained_p2(keep_out, rng, d_max):
     # The Taylor controller hands the filter its unclipped step, so the applied change is the
     # solution of the constrained P2 (13) itself, solved independently here by solve_p2 with
     # the same rows (which tests/core/test_qp.py checks against DAQP).
-    from locsec.sim.step import safety_filter
+    from locsec.sim.step import filtered_change
 
     scenario, plant = keep_out
     ctrl = scenario.with_updates({"controller.d_max": d_max}).build_controller(alpha=4.5)
@@ -79,13 +79,15 @@ def test_filtered_taylor_step_is_the_exact_constrained_p2(keep_out, rng, d_max):
     x[:, 2:] = rng.normal(0.5, 0.4, (runs, 2))
     pi = np.tile([0.5, 0.5], (runs, 1))
     decision = ctrl.decide(plant, 2, x, pi, rng)
-    applied, infeasible, _ = safety_filter(
+    applied, infeasible, _, replaced = filtered_change(
         plant.safety, x, pi, plant.dynamics, ctrl.settings.d_max, decision
     )
     cons = plant.safety.constraints(x, pi, plant.dynamics, ctrl.settings.d_max)
     z = plant.network.grad_det_fim(plant.dynamics.predict_position(x, pi, steps=2))
     reference = solve_p2(z, 4.5, cons.A, cons.b, ctrl.settings.d_max, cons.lower, cons.upper)
-    np.testing.assert_allclose(applied, reference.delta, atol=1e-10)
+    # The look-ahead (tests/sim/test_lookahead.py) replaces only infeasible answers here (D).
+    assert not (replaced & ~infeasible).any() and (d_max < np.inf or not replaced.any())
+    np.testing.assert_allclose(applied[~replaced], reference.delta[~replaced], atol=1e-10)
     np.testing.assert_array_equal(infeasible, reference.infeasible | cons.conflict)
     # The filter changed something (some rows bind), and the rows hold where they can.
     assert np.any(np.abs(applied - decision.delta) > 1e-6)

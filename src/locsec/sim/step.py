@@ -39,6 +39,7 @@ from locsec.adversary import AdversaryFilter
 from locsec.control.base import Decision
 from locsec.core.streams import RunStreams
 from locsec.errors import ValidationError
+from locsec.models import savable
 from locsec.models.mission import Mission, mission_filter, mission_rows, terminal_prediction
 from locsec.models.plant import Plant
 from locsec.models.robot_safety import robot_safety_filter, robot_unsafe_state
@@ -51,6 +52,7 @@ __all__ = [
     "active_mission",
     "active_safety",
     "applied_change",
+    "filtered_change",
     "moments",
     "prior_centres",
     "safety_filter",
@@ -93,6 +95,9 @@ class Transition:
     unsafe_state : ndarray of bool, shape (R,), or None
         Decisions taken in a true state outside the set the safety filter keeps invariant
         (:func:`unsafe_state`; None without safety).
+    looked_ahead : ndarray of bool, shape (R,), or None
+        Changes the safety filter's look-ahead replaced (the one-step answer's next state was
+        not savable, :func:`locsec.models.savable.look_ahead`; None without safety).
     """
 
     nominal: FloatArray
@@ -102,6 +107,7 @@ class Transition:
     slack: FloatArray | None
     off_mission: BoolArray | None
     unsafe_state: BoolArray | None = None
+    looked_ahead: BoolArray | None = None
 
 
 def active_mission(plant: Plant) -> Mission | None:
@@ -271,7 +277,7 @@ class ClosedLoop:
         plant, adversary = self.plant, self.adversary
         dyn, t = plant.dynamics, self.t
         pi_t, own = self.nominal, self.own
-        delta, bad, short, off = applied_change(
+        delta, bad, short, off, ahead = _applied(
             plant, self.safety, self.mission, t, own, pi_t, decision, d_max, planned, self.self_std
         )
         u = pi_t + delta
@@ -319,7 +325,7 @@ class ClosedLoop:
             self._read_adversary()
         self.state = x_next
         self.t = t + 1
-        return Transition(pi_t, delta, ranges, bad, short, off, unsafe)
+        return Transition(pi_t, delta, ranges, bad, short, off, unsafe, ahead)
 
 
 # -- the mission and the safety filter -----------------------------------------------------------
@@ -344,27 +350,47 @@ def applied_change(
     and the mission's off flags (None without a mission). Without either, the controller's
     ``delta`` itself.
     """
+    return _applied(plant, safety, mission, t, own, nominal, decision, d_max, planned, self_std)[:4]
+
+
+def _applied(
+    plant: Plant,
+    safety: Any,
+    mission: Mission | None,
+    t: int,
+    own: FloatArray,
+    nominal: FloatArray,
+    decision: Any,
+    d_max: float,
+    planned: bool,
+    self_std: float,
+) -> tuple[FloatArray, Any, Any, Any, Any]:
+    """:func:`applied_change` and where the safety filter's look-ahead replaced the change
+    (None without safety)."""
     if mission is None and safety is None:
-        return decision.delta, None, None, None
+        return decision.delta, None, None, None, None
     if safety is None:
         assert mission is not None  # (not both None: returned above)
         target = decision.delta if decision.target is None else decision.target
         delta, off = mission_filter(
             mission, plant, t, own, nominal, target, d_max, planned, self_std
         )
-        return delta, None, None, off
-    delta, infeasible, slack = safety_filter(safety, own, nominal, plant.dynamics, d_max, decision)
+        return delta, None, None, off, None
+    dyn = plant.dynamics
+    delta, infeasible, slack, ahead = filtered_change(safety, own, nominal, dyn, d_max, decision)
     if mission is None:
-        return delta, infeasible, slack, None
+        return delta, infeasible, slack, None, ahead
     pred = terminal_prediction(plant, t, own, nominal, self_std)
     capped = mission
     if np.isfinite(d_max) and d_max < mission.correction_max:
         capped = Mission(mission.arrive_within, mission.goal, d_max)
     rows = mission_rows(capped, pred, planned)
-    joint, bad, short = safety_filter(safety, own, nominal, plant.dynamics, d_max, decision, rows)
+    joint, bad, short, joint_ahead = filtered_change(
+        safety, own, nominal, dyn, d_max, decision, rows
+    )
     both = ~bad & ~infeasible  # safe and kept to the mission: take it
-    delta[both], slack[both] = joint[both], short[both]
-    return delta, infeasible, slack, pred.off(capped, delta, planned)
+    delta[both], slack[both], ahead[both] = joint[both], short[both], joint_ahead[both]
+    return delta, infeasible, slack, pred.off(capped, delta, planned), ahead
 
 
 def safety_filter(
@@ -375,18 +401,61 @@ def safety_filter(
     d_max: float,
     decision: Any,
     extra: tuple[FloatArray, FloatArray] | None = None,
+    *,
+    look_ahead: bool = True,
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
     """The change applied under ``safety``: the projection of the controller's
     ``Decision.target`` (else its ``delta``) onto the step's safe set (discrete-time HO-CBF
     rows, speed and input limits and the box D; :mod:`locsec.models.safety`), exactly, for every run
     (:func:`locsec.core.qp.solve_qp`). ``extra`` rows ``(A, b)`` (the mission's) join the
-    safe set. Rows that cannot all hold get the least-violation change, flagged. Returns the
-    change, the flags and the slack."""
-    from locsec.core.qp import solve_qp
+    safe set. Rows that cannot all hold get the least-violation change, flagged. Under an input
+    limit the answer then passes the look-ahead (``look_ahead``, default on;
+    :func:`locsec.models.savable.look_ahead`): where its next state could no longer be kept out,
+    the nearest input that keeps it savable replaces it. Returns the change, the flags and the
+    slack (:func:`filtered_change` also says where the look-ahead replaced the change)."""
+    return filtered_change(
+        safety, own, nominal, dynamics, d_max, decision, extra, look_ahead=look_ahead
+    )[:3]
 
+
+def filtered_change(
+    safety: Any,
+    own: FloatArray,
+    nominal: FloatArray,
+    dynamics: Any,
+    d_max: float,
+    decision: Any,
+    extra: tuple[FloatArray, FloatArray] | None = None,
+    *,
+    look_ahead: bool = True,
+) -> tuple[FloatArray, BoolArray, FloatArray, BoolArray]:
+    """:func:`safety_filter`, and where its look-ahead replaced the one-step answer ``(R,)``
+    (never for the robots, whose filter has its own rows)."""
     if isinstance(dynamics, Unicycle):  # the robots' nonlinear step: exact per turn input
         target = decision.delta if decision.target is None else decision.target
-        return robot_safety_filter(safety, dynamics, own, nominal, target, d_max, extra)
+        delta, infeasible, slack = robot_safety_filter(
+            safety, dynamics, own, nominal, target, d_max, extra
+        )
+        return delta, infeasible, slack, np.zeros(len(delta), bool)
+    delta, infeasible, slack = _projected(safety, own, nominal, dynamics, d_max, decision, extra)
+    if not look_ahead:
+        return delta, infeasible, slack, np.zeros(len(delta), bool)
+    lower, upper, _ = safety.input_box(nominal, d_max)
+    delta, replaced = savable.look_ahead(safety, own, nominal, delta, dynamics.dt, (lower, upper))
+    return delta, infeasible, slack, replaced
+
+
+def _projected(
+    safety: Any,
+    own: FloatArray,
+    nominal: FloatArray,
+    dynamics: Any,
+    d_max: float,
+    decision: Any,
+    extra: tuple[FloatArray, FloatArray] | None,
+) -> tuple[FloatArray, BoolArray, FloatArray]:
+    """The one-step projection of :func:`safety_filter` (no look-ahead)."""
+    from locsec.core.qp import solve_qp
 
     def joined(cons: Any, runs: Any = slice(None)) -> Any:
         if extra is None:
