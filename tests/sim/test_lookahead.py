@@ -17,6 +17,9 @@ import pytest
 from locsec.config.scenario import load_scenario
 from locsec.control.base import Decision
 from locsec.models import savable
+from locsec.models.dynamics import DoubleIntegrator
+from locsec.models.safety import Safety
+from locsec.models.zones import Polygon
 from locsec.sim.step import filtered_change, safety_filter
 
 KEEP_OUT = Path(__file__).resolve().parents[2] / "scenarios" / "keep_out.toml"
@@ -132,6 +135,19 @@ def test_the_batched_search_is_the_per_start_search(monkeypatch, u_max, u_norm):
     assert 20 <= batched.sum() <= len(x) - 20, batched.sum()  # both answers occur
 
 
+def test_the_second_lattice_step_of_the_batched_search():
+    # At u_max 0.5 some aimed states are saved only by two lattice steps before braking: there
+    # the batched search agrees with the per-start one, and one step fewer refuses them.
+    safety, dyn = limited(0.5)
+    x = aimed(6, 3000, 0.3)
+    two, one = (savable.savable_states(safety, x, dyn.dt, k) for k in (2, 1))
+    assert not (one & ~two).any()
+    deep = x[two & ~one]
+    assert len(deep) >= 5, len(deep)
+    assert all(old_can_be_kept_out(safety, s, dyn.dt) for s in deep)
+    assert not any(old_can_be_kept_out(safety, s, dyn.dt, depth=1) for s in deep)
+
+
 def test_the_cheap_braking_test_is_sound():
     safety, dyn = limited(1.0)
     x = near_states(7, 4000)
@@ -174,8 +190,8 @@ def test_the_look_ahead_keeps_a_savable_answer_and_else_takes_the_nearest_saving
     delta, _, _, replaced = filtered_change(safety, x, pi, dyn, d_max, decision)
     p1 = x[:, :2] + dyn.dt * x[:, 2:]
     next_of = np.hstack([p1, x[:, 2:] + (pi + one_step)])
-    kept = savable.savable_states(safety, next_of, dyn.dt)
-    # The one-step answer wherever its next state is savable, bit for bit.
+    kept = savable.savable_states(safety, next_of, dyn.dt) & admissible(safety, x, pi + one_step)
+    # The one-step answer wherever it is admissible and its next state savable, bit for bit.
     np.testing.assert_array_equal(replaced, ~kept)
     np.testing.assert_array_equal(delta[kept], one_step[kept])
     assert 5 <= replaced.sum() <= len(x) - 5, replaced.sum()
@@ -195,7 +211,6 @@ def test_the_look_ahead_keeps_a_savable_answer_and_else_takes_the_nearest_saving
                 for uc in u_all
             ]
         )
-        ok[0] = savable.can_be_kept_out(safety, np.r_[p1[r], x[r, 2:] + u_all[0]], dyn.dt, 1)
         distance = np.linalg.norm(u_all - (pi[r] + one_step[r]), axis=1)
         assert ok.any()
         chosen = np.linalg.norm(u[runs == r][0] - (pi[r] + one_step[r]))
@@ -243,3 +258,33 @@ def test_without_an_input_limit_nothing_is_replaced():
     np.testing.assert_array_equal(
         delta, safety_filter(safety, x, pi, dyn, np.inf, Decision(pulled(x)), look_ahead=False)[0]
     )
+
+
+def test_a_state_only_braking_saves_gets_the_braking_input():
+    # Head-on along +x at twice the braking reach r = 1.5 cos(pi / 8) towards a long wall at
+    # x = 5 (margin 0.1), 2-norm limit 1.5: braking (to r, then 0) stops 0.05 m short of the
+    # margin; no lattice input decelerates by r along x (the polygon's face), so no other
+    # first input saves it. The one-step filter's rows cannot hold: its least-violation change
+    # breaks the input limit. The look-ahead takes the braking input, within the limit.
+    wall = Polygon(np.array([[5.0, -100.0], [6.0, -100.0], [6.0, 100.0], [5.0, 100.0]]))
+    safety = Safety(keep_out=(wall,), u_max=1.5, u_norm="2", speed_max=5.0)
+    dyn = DoubleIntegrator(dt=1.0)
+    r = 1.5 * np.cos(np.pi / 8)
+    x = np.array([[4.9 - 3.0 * r - 0.05, 0.0, 2.0 * r, 0.0]])
+    p1 = x[:, :2] + x[:, 2:]
+    lattice = savable._admissible(safety, savable.SAVE_GRID)
+    after = np.hstack([np.repeat(p1, len(lattice), 0), x[:, 2:] + lattice])
+    assert not savable.savable_states(safety, after, dyn.dt, 1).any()
+    assert savable.savable_states(safety, x, dyn.dt, depth=0)[0]
+    pi, push = np.zeros((1, 2)), Decision(np.array([[3.0, 0.0]]))
+    one_step, infeasible, _ = safety_filter(safety, x, pi, dyn, np.inf, push, look_ahead=False)
+    assert infeasible[0] and not admissible(safety, x, one_step)[0]
+    delta, _, _, replaced = filtered_change(safety, x, pi, dyn, np.inf, push)
+    assert replaced[0]
+    np.testing.assert_allclose(delta[0], [-r, 0.0], rtol=1e-12)
+    for _ in range(10):  # and it stays clear, every input within the limit
+        delta = filtered_change(safety, x, pi, dyn, np.inf, push)[0]
+        assert admissible(safety, x, delta).all()
+        x_next = dyn.step(x, delta)
+        assert safety.segment_distance(x[:, :2], x_next[:, :2]).min() >= safety.margin
+        x = x_next

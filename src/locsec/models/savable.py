@@ -33,7 +33,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SAVE_DEPTH", "SAVE_GRID", "can_be_kept_out", "look_ahead", "savable_states"]
+__all__ = [
+    "SAVE_DEPTH",
+    "SAVE_GRID",
+    "can_be_kept_out",
+    "look_ahead",
+    "savable_states",
+    "within_limits",
+]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -66,6 +73,23 @@ def _speed_ok(safety: Any, v: FloatArray) -> BoolArray:
         return np.ones(len(v), bool)
     bound = safety.speed_max * safety.polygon_factor
     return (v @ safety.polygon_normals().T <= bound + 1e-12).all(axis=1)
+
+
+def within_limits(safety: Any, v: FloatArray, u: FloatArray) -> BoolArray:
+    """Whether the inputs ``u`` ``(N, 2)`` at the velocities ``v`` keep the filter's input and
+    speed rows (the box or inscribed polygon of ``u_max``, the speed polygon on ``v + u``) to
+    the QP's feasibility tolerance (relative 1e-9), ``(N,)``."""
+    ok = np.ones(len(u), bool)
+    if math.isfinite(safety.u_max):
+        if safety.u_norm == "inf":
+            ok &= np.abs(u).max(axis=1) <= safety.u_max * (1.0 + 1e-9) + 1e-12
+        else:
+            bound = safety.u_max * safety.polygon_factor
+            ok &= (u @ safety.polygon_normals().T <= bound * (1.0 + 1e-9) + 1e-12).all(axis=1)
+    if math.isfinite(safety.speed_max):
+        bound = safety.speed_max * safety.polygon_factor
+        ok &= ((v + u) @ safety.polygon_normals().T <= bound * (1.0 + 1e-9) + 1e-12).all(axis=1)
+    return ok
 
 
 def _clear(safety: Any, a: FloatArray, b: FloatArray) -> BoolArray:
@@ -213,10 +237,11 @@ def look_ahead(
 ) -> tuple[FloatArray, BoolArray]:
     """The safety filter's look-ahead (module docstring): the changes ``delta`` ``(R, 2)`` at
     the states ``x`` ``(R, 4)``, kept where the next state ``(p_t + dt v_t, v_t + pi_t +
-    delta_t)`` of eq. (2) is savable (:func:`savable_states`), replaced elsewhere by the change
-    to the admissible input nearest (2-norm) to ``pi_t + delta_t`` among the first inputs of
-    saving sequences. The replacement keeps the input and speed limits (the lattice and the
-    braking input lie within them), and the box ``box = (lower, upper)`` on the change (the
+    delta_t)`` of eq. (2) is savable (:func:`savable_states`) and the input within the input
+    and speed limits (:func:`within_limits`; an infeasible step's least-violation change may
+    break them), replaced elsewhere by the change to the admissible input nearest (2-norm) to
+    ``pi_t + delta_t`` among the first inputs of saving sequences. The replacement keeps the
+    input and speed limits, and the box ``box = (lower, upper)`` on the change (the
     letter's ``D``) where a candidate within it saves the state; else the nearest outside it
     (safety first, as where the input limit and ``D`` conflict), and never a mission's rows
     (:func:`locsec.sim.step.applied_change` keeps the safe change). Where no candidate saves
@@ -229,18 +254,21 @@ def look_ahead(
         return out, replaced
     p, v = x[:, :2], x[:, 2:]
     p1 = p + dt * v
-    bad = np.flatnonzero(~savable_states(safety, np.hstack([p1, v + (nominal + out)]), dt, depth))
+    good = within_limits(safety, v, nominal + out)
+    good[good] = savable_states(safety, np.hstack([p1, v + (nominal + out)])[good], dt, depth)
+    bad = np.flatnonzero(~good)
     if bad.size == 0:
         return out, replaced
-    # Candidate inputs, (B, C, 2): the braking input, then the lattice (speed rows kept).
+    # Candidate inputs, (B, C, 2): the braking input, then the lattice, within the limits.
     pb, vb, pi, u = p1[bad], v[bad], nominal[bad], nominal[bad] + out[bad]
     lattice = _admissible(safety, grid)
     grid_inputs = np.broadcast_to(lattice, (len(bad), *lattice.shape))
     cands = np.concatenate([(_brake(safety, vb) - vb)[:, None], grid_inputs], axis=1)
     change = cands - pi[:, None]  # the change each candidate asks (applied as pi + change)
     v_next = vb[:, None] + (pi[:, None] + change)
-    allowed = _speed_ok(safety, v_next.reshape(-1, 2)).reshape(v_next.shape[:2])
-    allowed[:, 0] = True  # braking shrinks v_t along itself: inside the speed polygon if it is
+    allowed = within_limits(
+        safety, np.repeat(vb, cands.shape[1], axis=0), (pi[:, None] + change).reshape(-1, 2)
+    ).reshape(cands.shape[:2])
     distance = np.where(allowed, np.linalg.norm(cands - u[:, None], axis=-1), np.inf)
     if box is not None:  # the candidates outside the box after every one within it
         lower, upper = box[0][bad][:, None], box[1][bad][:, None]
