@@ -288,3 +288,32 @@ def test_a_state_only_braking_saves_gets_the_braking_input():
         x_next = dyn.step(x, delta)
         assert safety.segment_distance(x[:, :2], x_next[:, :2]).min() >= safety.margin
         x = x_next
+
+
+def test_the_closed_loop_applies_the_look_ahead_and_reports_it():
+    # The transition every driver takes (ClosedLoop.advance: rollouts and environments), from an
+    # accepted start that the one-step filter loses to a target pulling at the zone.
+    from locsec.core.streams import block_sizes
+    from locsec.sim.step import ClosedLoop
+
+    scenario = load_scenario(KEEP_OUT).with_updates(
+        {"safety.u_max": 1.0, "dynamics.q": 0.0, "adversary.particles": 200}
+    )
+    plant = scenario.build_plant()
+    safety, dyn = plant.safety, plant.dynamics
+    starts = aimed(5, 400)
+    starts = starts[[safety.start_problem(x, dyn.dt) is None for x in starts]]
+    lost = closed_loop(safety, dyn, starts, steps=10, look_ahead=False)[0] < 0
+    start = starts[np.argmax(lost)]
+    assert lost.any()
+    sizes = block_sizes(1)
+    seeds = np.random.SeedSequence(0).spawn(len(sizes))
+    loop = ClosedLoop(plant, scenario.build_adversary(plant), start, sizes, seeds, 0.0, False)
+    looked, closest = 0, np.inf
+    while not loop.done:
+        own, pi = loop.head()
+        before = loop.state[:, :2]
+        step = loop.advance(Decision(pulled(own) - pi), np.inf)
+        looked += int(step.looked_ahead.sum())
+        closest = min(closest, safety.segment_distance(before, loop.state[:, :2]).min())
+    assert looked >= 1 and closest >= safety.margin - 1e-9, (looked, closest)
