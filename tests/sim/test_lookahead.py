@@ -69,6 +69,13 @@ def closed_loop(safety, dyn, x, steps=20, look_ahead=True):
     return segment, sample, replaced
 
 
+def uniform(seed, n):
+    """Random moving starts in [0, 10]^2 at up to 5 m/s in any direction (the study's)."""
+    rng = np.random.default_rng(seed)
+    x = np.column_stack([rng.uniform(0, 10, (3 * n, 2)), rng.uniform(-5, 5, (3 * n, 2))])
+    return x[np.linalg.norm(x[:, 2:], axis=1) <= 5.0][:n]
+
+
 @pytest.mark.parametrize(
     ("u_max", "u_norm"),
     [(1.0, "inf"), (2.0, "inf"), pytest.param(1.5, "2", marks=pytest.mark.slow)],
@@ -87,6 +94,17 @@ def test_every_accepted_start_is_kept_out_by_the_filter(u_max, u_norm):
     # The contrast: the one-step filter loses some of these very starts.
     segment, _, _ = closed_loop(safety, dyn, x, look_ahead=False)
     assert np.sum(segment < 0) >= 1
+
+
+@pytest.mark.parametrize("u_max", [1.0, 2.0])
+def test_every_accepted_start_of_any_heading_is_kept_out(u_max):
+    # The same on starts of any heading (few of them need the look-ahead).
+    safety, dyn = limited(u_max)
+    starts = uniform(12, 2300)
+    x = starts[[safety.start_problem(s, dyn.dt) is None for s in starts]][:2000]
+    assert len(x) == 2000
+    segment, sample, _ = closed_loop(safety, dyn, x)
+    assert segment.min() >= safety.margin - 1e-9 and sample.min() >= safety.margin - 1e-9
 
 
 def old_can_be_kept_out(safety, x0, dt, depth=savable.SAVE_DEPTH, grid=savable.SAVE_GRID):
