@@ -6,8 +6,10 @@ agent's inputs of step ``t`` and :meth:`ClosedLoop.advance` applies a decision (
 1. the agent's own estimate ``x_hat_t = x_t + e_t`` and the nominal input
    ``pi_t = pi(t, x_hat_t)`` (:meth:`~ClosedLoop.head`);
 2. the controller's change (its ``Decision``) kept to the mission
-   (:func:`locsec.models.mission.mission_filter`) and made safe (:func:`safety_filter`), from the
-   agent's own estimate (:func:`applied_change`); ``u_t = pi_t + delta_t``;
+   (:func:`locsec.models.mission.mission_filter`) and made safe (:func:`safety_filter`: the
+   one-step projection, then the look-ahead that keeps the next state savable under an input
+   limit, :func:`locsec.models.savable.look_ahead`), from the agent's own estimate
+   (:func:`applied_change`); ``u_t = pi_t + delta_t``;
 3. ``x_{t+1}`` by eq. (2), and the nominal twin (the same step with no secrecy change, on the
    same disturbance);
 4. ranges ``r_{t+1}`` by eq. (1) at the true position (each run's true nodes, with uncertain
