@@ -62,6 +62,7 @@ def test_a_start_on_a_node_is_named_with_the_file_s_other_mistakes(cli, tmp_path
 
 
 def test_a_robot_start_on_a_node_is_refused():
-    text = TABLE.format(x=5.0, y=10.0).replace("[nominal]", '[dynamics]\nkind = "unicycle"\n[nominal]')
+    robot = '[dynamics]\nkind = "unicycle"\n[nominal]'
+    text = TABLE.format(x=5.0, y=10.0).replace("[nominal]", robot)
     text = text.replace("start = [5.0, 10.0, 0.0, 0.0]", "start = [5.0, 10.0, 0.3, 1.0]")
     assert [p.field for p in _problems(text)] == ["start"]
