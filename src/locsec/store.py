@@ -562,9 +562,11 @@ def _glob_escape(text: str) -> str:
 INFINITE_OK = frozenset(
     {"d_max", "horizon_d_max", "speed_max", "terminal_radius", "u_max", "arrive_within"}
 )
-#: Standard errors (``*_se``, ``sem_*``) may be NaN: undefined with a single run. So may the
-#: columns below: ``arrived`` is undefined without a mission radius.
+#: Standard errors (a name with the word ``se`` or ``sem``: ``final_rmse_se``,
+#: ``nominal_sem_det_j_per_step``) may be NaN: undefined with a single run. So may the columns
+#: below: ``arrived`` is undefined without a mission radius.
 NAN_OK = frozenset({"arrived"})
+STANDARD_ERROR_WORDS = frozenset({"se", "sem"})
 
 
 class NonFiniteResult(LocsecError):
@@ -595,8 +597,9 @@ def _infinite_ok(name: str) -> bool:
 def _nan_ok(name: str) -> bool:
     """A standard error, undefined (NaN) with a single run, or ``arrived``, undefined without a
     mission radius (:func:`locsec.sim.metrics.arrived`)."""
-    key = name.rsplit(".", 1)[-1]
-    return key.endswith("_se") or key.startswith("sem_") or key in NAN_OK
+    key = name.rsplit(".", 1)[-1].split("[", 1)[0]
+    words = set(key.split("_"))  # nominal_sem_det_j_per_step, final_rmse_se, se_mean_det_j
+    return bool(words & STANDARD_ERROR_WORDS) or key in NAN_OK
 
 
 def _nonfinite(value: Any) -> bool:
