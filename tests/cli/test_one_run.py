@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from locsec.store import _nan_ok  # noqa: PLC2701 - the rule itself, beside the commands
+from locsec.store import _nan_ok
 
 
 @pytest.mark.parametrize(
