@@ -381,17 +381,23 @@ class Scenario(SpecModel):
         return (best[1], best[2]) if best else (None, None)
 
     # -- files ---------------------------------------------------------------------------------
+    def data(self, exclude_none: bool = True) -> dict[str, Any]:
+        """The scenario's fields as data that parse back to it (``parse_scenario_data``).
+
+        With a node table the nodes carry their own sigma: the range form's default ``sigma``
+        is left out (given beside a table it is refused). Every copy of a scenario (the TOML
+        text, :meth:`with_updates`, a sweep's points) is made from this.
+        """
+        exclude = {"network": {"sigma"}} if self.network.node is not None else None
+        return self.model_dump(exclude_none=exclude_none, exclude=exclude)
+
     def to_toml(self) -> str:
         """The scenario as TOML text (``parse_scenario(s.to_toml()) == s``)."""
-        # With a node table the nodes carry their own sigma: the range form's is not written.
-        exclude = {"network": {"sigma"}} if self.network.node is not None else None
-        return tomli_w.dumps(_plain(self.model_dump(exclude_none=True, exclude=exclude)))
+        return tomli_w.dumps(_plain(self.data()))
 
     def with_updates(self, updates: dict[str, Any]) -> Scenario:
         """A validated copy with dotted-path fields replaced, e.g. ``{"controller.alpha": 2}``."""
-        # With a node table the nodes carry their own sigma (as in to_toml): not passed back.
-        exclude = {"network": {"sigma"}} if self.network.node is not None else None
-        data = self.model_dump(exclude_none=True, exclude=exclude)
+        data = self.data()
         if not isinstance(updates, Mapping):
             raise ValidationError("updates", updates, "must be a mapping of dotted field paths")
         for path, value in updates.items():
@@ -414,8 +420,7 @@ class Scenario(SpecModel):
         """
         *parents, leaf = path.split(".")
         model: Any = type(self)
-        exclude = {"network": {"sigma"}} if self.network.node is not None else None
-        data: Any = self.model_dump(exclude_none=True, exclude=exclude)
+        data: Any = self.data()
         depth = 0
         for key in parents:
             field = model.model_fields.get(key)

@@ -359,7 +359,7 @@ def verified_point(out_dir: str | Path, sweep: Sweep, index: int) -> dict[str, A
             or data.get("point") != index
             or not isinstance(row, dict)
             or row.get("point") != index
-            or data.get("scenario") != _as_json(sweep.points[index].model_dump())
+            or data.get("scenario") != _as_json(sweep.points[index].data(exclude_none=False))
             or data.get("values") != _as_json(sweep.values[index])
         ):
             return None
@@ -530,7 +530,7 @@ def run_sweep(
         if progress is not None and done:
             progress(len(done))
         jobs = [
-            (k, sweep.points[k].model_dump(), sweep.values[k], str(out), sweep.fingerprint)
+            (k, sweep.points[k].data(exclude_none=False), sweep.values[k], str(out), sweep.fingerprint)
             for k in todo
         ]
 
