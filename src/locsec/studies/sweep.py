@@ -530,8 +530,8 @@ def run_sweep(
         if progress is not None and done:
             progress(len(done))
         jobs = [
-            (k, sweep.points[k].data(exclude_none=False), sweep.values[k], str(out), sweep.fingerprint)
-            for k in todo
+            (k, point.data(exclude_none=False), sweep.values[k], str(out), sweep.fingerprint)
+            for k, point in ((k, sweep.points[k]) for k in todo)
         ]
 
         def finished(row: dict[str, Any]) -> None:
