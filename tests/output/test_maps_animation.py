@@ -291,6 +291,18 @@ def test_cli_map_writes_a_png(tmp_path, capsys):
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temporaries
 
 
+@pytest.mark.parametrize("suffix", [".svg", ".pdf", ".png"])
+def test_cli_map_same_seed_same_bytes(tmp_path, suffix, cli):
+    """Root cause guarded: the SVG writer salts its clip-path ids at random unless
+    ``svg.hashsalt`` is fixed, so two maps of the same seed differed."""
+    files = [tmp_path / f"m{k}{suffix}" for k in range(2)]
+    for out in files:
+        code, _, err = cli("map", "letter", "--out", out, "--runs", "2", "--particles", "20",
+                           "--resolution", "10")  # fmt: skip
+        assert code == 0, err
+    assert files[0].read_bytes() == files[1].read_bytes()
+
+
 def test_cli_animate_writes_one_frame_per_step(tmp_path, capsys):
     out = tmp_path / "run.gif"
     scen = SCENARIOS / "keep_out.toml"

@@ -649,11 +649,15 @@ def map_figure(
 
 def save_figure(fig: Figure, target: Path, dpi: int = 150) -> Path:
     """Write ``fig`` to ``target`` atomically (format from its extension) and close it."""
+    import matplotlib
     import matplotlib.pyplot as plt
 
     suffix = target.suffix.lower()
     try:
-        with atomic_path(target, keep_suffix=True) as tmp:
+        # The SVG writer's ids (clip paths) are salted at random unless the salt is fixed.
+        with atomic_path(target, keep_suffix=True) as tmp, matplotlib.rc_context(
+            {"svg.hashsalt": "locsec"}
+        ):
             fig.savefig(tmp, dpi=dpi, format=suffix[1:], metadata=METADATA.get(suffix))
     finally:
         plt.close(fig)
