@@ -14,6 +14,7 @@ from locsec.cli.common import (
     check_out,
     extreme_input_named,
     figure_pool,
+    out_folder,
     progress_bar,
     safe_name,
     warn,
@@ -162,7 +163,7 @@ def _run(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     # Named after the file, not the scenario's name: a copy of letter.toml keeps name = "letter"
     # and would land on reproduce's results/letter.
     stem = "letter" if args.scenario == "letter" else Path(args.scenario).stem
-    out = args.out or str(Path("results") / safe_name(stem))
+    out = out_folder(args, safe_name(stem))
     check_out(out, origin=made, force=args.force)
     check_format(args.format)
     plan = plan_run(
@@ -209,7 +210,7 @@ def _compare(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     from locsec.studies.plan import plan_compare
 
     scenario = command_scenario(args)
-    out = args.out or str(Path("results") / f"compare-{safe_name(scenario.name)}")
+    out = out_folder(args, f"compare-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     check_format(args.format)
     plan = plan_compare(
@@ -299,7 +300,7 @@ def print_compare_summary(cmp: Any, written: list[Path]) -> None:
 
 
 def sweep_command(args: argparse.Namespace) -> int:
-    out = args.out or str(Path("results") / f"sweep-{safe_name(Path(args.sweep).stem)}")
+    out = out_folder(args, f"sweep-{safe_name(Path(args.sweep).stem)}")
     check_out(out, replace=False)  # first (resumed in place, not replaced)
     from locsec.cli.overrides import sweep_settings
     from locsec.studies.sweep import finished_points, load_sweep, run_sweep
@@ -340,7 +341,7 @@ def bound_command(args: argparse.Namespace) -> int:
     from locsec.output import report
 
     scenario = command_scenario(args)
-    out = args.out or str(Path("results") / f"bound-{safe_name(scenario.name)}")
+    out = out_folder(args, f"bound-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     if args.ipopt:
         from locsec.control.nlp import casadi_module

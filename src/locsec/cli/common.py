@@ -9,6 +9,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from locsec.cli.signals import say
@@ -20,6 +21,7 @@ __all__ = [
     "check_stdout",
     "extreme_input_named",
     "figure_pool",
+    "out_folder",
     "progress_bar",
     "safe_name",
     "warn",
@@ -106,6 +108,12 @@ def warn(warnings: Sequence[str]) -> None:
     """Each warning on its own line of stderr (``locsec: warning: ...``)."""
     for text in warnings:
         say(f"locsec: warning: {text}")
+
+
+def out_folder(args: Any, default: str) -> str:
+    """``--out`` as given (an empty name is refused by the output checks, never taken for the
+    default), else ``results/<default>``."""
+    return args.out if args.out is not None else str(Path("results") / default)
 
 
 def safe_name(name: str) -> str:

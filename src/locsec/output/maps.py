@@ -655,8 +655,9 @@ def save_figure(fig: Figure, target: Path, dpi: int = 150) -> Path:
     suffix = target.suffix.lower()
     try:
         # The SVG writer's ids (clip paths) are salted at random unless the salt is fixed.
-        with atomic_path(target, keep_suffix=True) as tmp, matplotlib.rc_context(
-            {"svg.hashsalt": "locsec"}
+        with (
+            atomic_path(target, keep_suffix=True) as tmp,
+            matplotlib.rc_context({"svg.hashsalt": "locsec"}),
         ):
             fig.savefig(tmp, dpi=dpi, format=suffix[1:], metadata=METADATA.get(suffix))
     finally:
