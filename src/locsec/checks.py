@@ -73,6 +73,7 @@ __all__ = [
     "count_points",
     "readme_table",
     "require_positive_integer",
+    "require_within",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -379,6 +380,14 @@ NODE_BOUNDS: dict[str, dict[str, Bound]] = {
     },
     "tdoa": {"sigma": Bound(1e-9, 1e6, "TDOA node sigma (m)")},
 }
+
+
+def require_within(name: str, value: float, kind: str) -> None:
+    """Raise :class:`ValidationError` naming ``name`` unless ``value`` (a number, already
+    type-checked) is within ``BOUNDS[kind]``: the same bound as the file's and the CLI's."""
+    bound = BOUNDS[kind]
+    if not bound.contains(value):
+        raise ValidationError(name, value, f"must be {bound.describe()}")
 
 
 def readme_table() -> str:

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.adversary import AdversaryFilter, RaoBlackwellisedFilter, motion_noise, rts_smooth
-from locsec.checks import require_integer
+from locsec.checks import as_nonneg_scalar, require_integer, require_within
 from locsec.control.base import Controller
 from locsec.control.registry import controller_options
 from locsec.core.information import rollout_pcrb
@@ -143,20 +143,26 @@ def rollout(
     -------
     Rollout
     """
+    _require_parts(plant=plant, adversary=adversary, controller=controller)
     require_integer("runs", runs, 1)
+    require_within("runs", runs, "runs")
     require_integer("seed", seed, 0)
+    require_within("seed", seed, "seed")
     # 0 never means "the default": None does.
     require_integer("chunk_runs", chunk_runs, 1, optional=True)
     require_integer("workers", workers, 1, optional=True)
+    if workers is not None:
+        require_within("workers", workers, "workers")
+    if progress is not None and not callable(progress):
+        raise ValidationError("progress", progress, "must be a callable (or None)")
+    self_localization_std = as_nonneg_scalar("self_localization_std", self_localization_std)
+    require_within("self_localization_std", self_localization_std, "std")
     start = np.asarray(start, dtype=float).reshape(-1)
     if start.shape != (4,):
         raise ValidationError("start", start, "must have 4 entries (px, py, vx, vy)")
     require_finite("start", start)
     if emulation not in EMULATIONS:
         raise ValidationError("emulation", emulation, "must be 'independent' or 'oracle'")
-    require_finite("self_localization_std", self_localization_std)
-    if self_localization_std < 0:
-        raise ValidationError("self_localization_std", self_localization_std, "must be >= 0")
     sizes = block_sizes(runs)
     seeds = np.random.SeedSequence(int(seed)).spawn(len(sizes))
     plan_plant = planning_plant(plant, controller)
@@ -281,6 +287,14 @@ def observe(
     smooth : bool
         Also compute the smoothed track.
     """
+    if not isinstance(result, Rollout):
+        raise ValidationError("result", type(result).__name__, "must be a Rollout (of rollout())")
+    _require_parts(plant=plant, adversary=adversary)
+    require_integer("seed", seed, 0)
+    require_within("seed", seed, "seed")
+    if not isinstance(smooth, bool | np.bool_):
+        raise ValidationError("smooth", smooth, "must be True or False")
+    _require_same_world(result, plant, adversary)
     runs, steps = result.runs, result.steps
     estimates = np.empty((runs, steps + 1, 4))
     covariances = np.empty((runs, steps + 1, 4, 4))
@@ -301,6 +315,47 @@ def observe(
         adversary=adversary_label(adversary),
         filter_names=component_names(getattr(adversary, "dynamics", None))[0],
     )
+
+
+def _require_parts(**parts: Any) -> None:
+    """The rollout's objects are locsec's (a name or None is not one): ValidationError naming
+    the argument, never an AttributeError deep inside."""
+    kinds = {
+        "plant": (Plant, "a Plant (Scenario.build_plant())"),
+        "adversary": (AdversaryFilter, "a locsec filter (Scenario.build_adversary())"),
+    }
+    for name, value in parts.items():
+        if name == "controller":
+            if not callable(getattr(value, "decide", None)) or not hasattr(value, "settings"):
+                raise ValidationError(
+                    name, type(value).__name__, "must be a controller (Scenario.build_controller())"
+                )
+            continue
+        kind, what = kinds[name]
+        if not isinstance(value, kind):
+            raise ValidationError(name, type(value).__name__, f"must be {what}")
+
+
+def _require_same_world(result: Rollout, plant: Plant, adversary: Any) -> None:
+    """``observe``'s plant and filter describe the world ``result`` was recorded in: its
+    steps, time step and nodes (a filter of other nodes would weigh the ranges of others)."""
+    made = result.provenance
+    if plant.steps != result.steps:
+        raise ValidationError(
+            "plant", plant.steps, f"has other steps than the result's {result.steps}"
+        )
+    nodes = np.shape(result.ranges)[-1] if result.ranges is not None else made.get("nodes")
+    for name, net in (("plant", plant.network), ("adversary", adversary.network)):
+        if nodes is not None and net.n_nodes != nodes:
+            raise ValidationError(
+                name, net.n_nodes, f"has other nodes than the result's ranges ({nodes} nodes)"
+            )
+    if not np.isclose(adversary.dynamics.dt, plant.dynamics.dt, rtol=0, atol=0):
+        raise ValidationError(
+            "adversary",
+            adversary.dynamics.dt,
+            f"has another dt than the plant's {plant.dynamics.dt}",
+        )
 
 
 def filter_beliefs(result: Rollout, adversary: Any, seed: int) -> Iterator[Any]:
