@@ -130,7 +130,9 @@ finite = st.floats(-50, 50, allow_nan=False, allow_infinity=False)
 @st.composite
 def scenarios(draw):
     n = draw(st.integers(1, 6))
-    nodes = draw(st.lists(st.tuples(finite, finite), min_size=n, max_size=n, unique=True))
+    # (not on the default start, the origin: a start on a node is refused)
+    node = st.tuples(finite, finite).filter(lambda q: abs(q[0]) + abs(q[1]) > 1e-6)
+    nodes = draw(st.lists(node, min_size=n, max_size=n, unique=True))
     data = {
         "name": draw(st.text("abc_-", min_size=1, max_size=8)),
         "steps": draw(st.integers(1, 20)),

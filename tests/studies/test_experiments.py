@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from locsec import checks
@@ -139,9 +139,11 @@ def extreme_scenarios(draw):
     nodes = [[corner("coordinate", 1.0 + k), corner("coordinate", 2.0 * k)] for k in range(n)]
     if len({tuple(q) for q in nodes}) < n:
         nodes = [[float(k), 3.0 * k] for k in range(n)]
+    start = [corner("coordinate", 0.0) for _ in range(4)]
+    assume(start[:2] not in nodes)  # a start on a node is refused (tests/config/test_start_on_node)
     doc = {
         "steps": draw(st.integers(1, 4)),
-        "start": [corner("coordinate", 0.0) for _ in range(4)],
+        "start": start,
         "network": {"nodes": nodes, "sigma": corner("sigma", 1.0)},
         "dynamics": {"dt": corner("dt", 1.0), "q": draw(st.sampled_from([0.0, 1e-4, 1e6]))},
         "adversary": {
