@@ -112,7 +112,7 @@ COMMON = [
         ("safety.keep_out[0].radius",),
     ),
     Mistake(  # a start inside a zone
-        {"safety.keep_out": _zone([0.0, 0.0])}, ("start",), ("start", "safety", "dynamics")
+        {"safety.keep_out": _zone([0.0, 0.0])}, ("start",), ("start", "safety")
     ),
     # [mission]
     Mistake({"mission.arrive_within": 0.0}, ("mission.arrive_within",)),
@@ -250,6 +250,7 @@ def test_the_known_hidden_cases_are_named_together():
         ["controller.alpha", "dynamics.q", "nominal.schedule[1].start"],
         ["network.sigma", "controller.options.bogus"],
         ["controller.alpha", "network.nodes[1]"],
+        ["dynamics.dt", "start"],  # a start in a zone needs no dynamics to be refused
     ]
     for fields in cases:
         assert sorted(_named("letter", [letter[f] for f in fields])) == sorted(fields)

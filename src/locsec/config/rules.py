@@ -36,6 +36,8 @@ __all__ = [
     "safety_setting_problems",
     "start_on_node_problems",
     "start_problems",
+    "start_step_problems",
+    "start_zone_problems",
     "terminal_radius_problems",
     "uncertainty_problems",
 ]
@@ -106,47 +108,48 @@ def _plan_constraints_problems(scenario: Scenario) -> list[ValidationError]:
 
 
 def start_problems(scenario: Scenario) -> list[ValidationError]:
-    """A start inside a keep-out zone or its margin, or one the first step cannot leave safely."""
-    found = []
+    """A start inside a keep-out zone or its margin (:func:`start_zone_problems`), or one the
+    first step cannot leave safely (:func:`start_step_problems`)."""
+    return start_zone_problems(scenario) or start_step_problems(scenario)
+
+
+def start_zone_problems(scenario: Scenario) -> list[ValidationError]:
+    """A start inside a keep-out zone or its margin (needs only ``safety`` and ``start``)."""
     safety = scenario.build_safety_or_none()
-    if safety is not None and safety.keep_out and len(scenario.start) == 4:
-        distance = safety.signed_distance(np.array(scenario.start[:2], dtype=float))
-        k = int(np.argmin(distance))
-        if distance[k] < 0:
-            found.append(
-                ValidationError(
-                    "start",
-                    scenario.start,
-                    f"is inside keep-out zone {k} (safety.keep_out[{k}]): no safe path "
-                    "starts there",
-                )
-            )
-        elif distance[k] < safety.margin:  # h(p_0) < 0: the barrier's guarantee needs h >= 0
-            found.append(
-                ValidationError(
-                    "start",
-                    scenario.start,
-                    f"is {distance[k]:.6g} m from keep-out zone {k} (safety.keep_out[{k}]), "
-                    f"within safety.margin = {safety.margin:g} m: the safe set starts at "
-                    "the margin; move the start out or lower the margin",
-                )
-            )
-        else:  # p_1 is fixed by the start: p_0 + dt v_0 (eq. (2)), a robot's p_0 + dt v e(theta)
-            start, dt = np.array(scenario.start, float), scenario.dynamics.dt
-            p1 = None
-            if scenario.dynamics.kind != "double_integrator":
-                p1 = start[:2] + dt * start[3] * np.array([np.cos(start[2]), np.sin(start[2])])
-            problem = safety.start_problem(start, dt, p1)
-            if problem is not None:
-                k, reason = problem
-                found.append(
-                    ValidationError(
-                        "start",
-                        scenario.start,
-                        f"with keep-out zone {k} (safety.keep_out[{k}]) " + reason,
-                    )
-                )
-    return found
+    if safety is None or not safety.keep_out or len(scenario.start) != 4:
+        return []
+    distance = safety.signed_distance(np.array(scenario.start[:2], dtype=float))
+    k = int(np.argmin(distance))
+    if distance[k] < 0:
+        why = f"is inside keep-out zone {k} (safety.keep_out[{k}]): no safe path starts there"
+        return [ValidationError("start", scenario.start, why)]
+    if distance[k] < safety.margin:  # h(p_0) < 0: the barrier's guarantee needs h >= 0
+        why = (
+            f"is {distance[k]:.6g} m from keep-out zone {k} (safety.keep_out[{k}]), "
+            f"within safety.margin = {safety.margin:g} m: the safe set starts at "
+            "the margin; move the start out or lower the margin"
+        )
+        return [ValidationError("start", scenario.start, why)]
+    return []
+
+
+def start_step_problems(scenario: Scenario) -> list[ValidationError]:
+    """A start outside every zone whose first step cannot be kept safe (it also reads the
+    dynamics: ``p_1`` is fixed by the start, ``p_0 + dt v_0`` by eq. (2), a robot's
+    ``p_0 + dt v e(theta)``)."""
+    safety = scenario.build_safety_or_none()
+    if safety is None or not safety.keep_out or len(scenario.start) != 4:
+        return []
+    start, dt = np.array(scenario.start, float), scenario.dynamics.dt
+    p1 = None
+    if scenario.dynamics.kind != "double_integrator":
+        p1 = start[:2] + dt * start[3] * np.array([np.cos(start[2]), np.sin(start[2])])
+    problem = safety.start_problem(start, dt, p1)
+    if problem is None:
+        return []
+    k, reason = problem
+    why = f"with keep-out zone {k} (safety.keep_out[{k}]) " + reason
+    return [ValidationError("start", scenario.start, why)]
 
 
 def start_on_node_problems(start: Any, network: Any) -> list[ValidationError]:
@@ -445,7 +448,9 @@ _NO_EFFECT = (
         _rule(_plan_constraints_problems),
     ),
     _unread(("adversary.resampling", "adversary.roughening")),
-    Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_problems)),
+    # Inside a zone needs only the zone and the start; the first step also the dynamics.
+    Stage(("safety", "start"), _rule(start_zone_problems)),
+    Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_step_problems)),
     _unread("safety"),
     _unread("mission"),
     Stage(("mission.arrive_within", _OPTIONS + "terminal_radius"), _rule(terminal_radius_problems)),
