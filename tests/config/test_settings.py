@@ -68,6 +68,12 @@ UNREAD = {
     "safety.gains": ([0.3, 0.6], {}, ZONE),
     "safety.segments": (False, {}, ZONE),
     "controller.alpha_scale": ("nominal", {"controller.name": "nominal"}, {}),
+    "controller.d_max": (
+        0.5,
+        {"controller.name": "nominal"},
+        {"controller.name": "nominal", "safety.speed_max": 5.0},
+    ),
+    "controller.certainty_equivalent": ("own", {"controller.name": "random"}, {}),
     "safety.sides": (16, {"safety.u_max": 3.0}, {"safety.speed_max": 5.0}),
     "mission.goal": ([1.0, 1.0], {}, {"mission.arrive_within": 100.0}),
     "mission.correction_max": (1.0, {}, {"mission.arrive_within": 100.0}),

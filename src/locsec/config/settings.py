@@ -174,6 +174,17 @@ def _polygon(f: Facts) -> bool:
     return math.isfinite(s.speed_max) or (math.isfinite(s.u_max) and s.u_norm == "2")
 
 
+def _optimising(f: Facts) -> bool:
+    """A controller that predicts and bounds its own change (not the nominal or random)."""
+    return f.scenario.controller.name not in ("nominal", "random")
+
+
+def _keep_out_or_limits(f: Facts) -> bool:
+    """A [safety] table whose filter runs (zones, a speed or an input limit)."""
+    spec = f.scenario.safety
+    return bool(spec.keep_out) or math.isfinite(spec.speed_max) or math.isfinite(spec.u_max)
+
+
 def _mission(f: Facts) -> bool:
     return not math.isinf(f.scenario.mission.arrive_within)
 
@@ -452,6 +463,14 @@ _DECLARATIONS = (
         "Box bound ``D`` on each component of ``delta`` (``inf``: none, the letter's choice).",
         math.inf,
         number="d_max",
+        # A baseline's change is bounded only by the safety and mission filters' box.
+        unread=Unread(
+            lambda f: _optimising(f) or _keep_out_or_limits(f) or _mission(f),
+            no_effect(
+                "for the nominal and random policies without [safety] or a mission (their "
+                "change is bounded by D only in those filters)"
+            ),
+        ),
     ),
     Setting(
         "controller.certainty_equivalent",
@@ -459,6 +478,10 @@ _DECLARATIONS = (
         "filter estimate (the letter) or the agent's own state estimate.",
         "adversary",
         choices=("adversary", "own"),
+        unread=Unread(
+            _optimising,
+            no_effect("for the nominal and random policies (they predict nothing)"),
+        ),
     ),
     Setting(
         "controller.nodes",
