@@ -180,11 +180,14 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
     else:
         path = Path(spec.scenario)
         base = load_scenario(path if path.is_absolute() or base_dir is None else base_dir / path)
+    # Every problem of [set] and of the grid's values at once (as a scenario file's): the grid
+    # values are checked on the base scenario when [set] cannot be applied.
+    problems: list[ValidationError] = []
     try:
         with collect_idle_settings():  # [set] alone: its fields may be read only with the grid
             base = base.with_updates(dict(spec.set))
     except ValidationError as exc:
-        raise ValidationError(f"set: {exc.field}", exc.value, exc.reason) from None
+        problems += [p.renamed(f"set: {p.field}") for p in exc.problems]
     # Each grid value alone, cheaply (its field's type and bounds), before the product is built:
     # a bad last value of a long list is found at once, not after every point is built.
     for key, grid_values in spec.grid.items():
@@ -192,9 +195,9 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
             try:
                 base.check_field(key, value)
             except ValidationError as exc:
-                raise ValidationError(
-                    f"grid.{key}[{i}]: {exc.field}", exc.value, exc.reason
-                ) from None
+                problems += [p.renamed(f"grid.{key}[{i}]: {p.field}") for p in exc.problems]
+    if problems:
+        raise ValidationError.collect(problems)
     points, values, idle = [], [], []
     for k, update in enumerate(_grid_points(spec.grid)):
         try:
@@ -257,7 +260,7 @@ def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Swee
     try:
         return build_sweep(spec, path.parent)
     except ValidationError as exc:
-        raise ValidationError(f"{path}: {exc.field}", exc.value, exc.reason) from None
+        raise exc.prefixed(f"{path}: ") from None  # every problem, the file named once
 
 
 def _plain(value: Any) -> Any:
