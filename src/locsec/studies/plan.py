@@ -231,6 +231,21 @@ def _idle_options(
             raise ValidationError(option, list(value), f"has no effect: {why} in this comparison")
 
 
+def _check_own_options_read(scenario: Scenario, names: Sequence[str]) -> None:
+    """Refuse the scenario's own ``controller.options`` when no row of the comparison is of
+    its controller: they apply to that controller's rows only, so nothing would read them."""
+    own = scenario.controller
+    if own.options and own.name not in names:
+        raise ValidationError(
+            "controller.options",
+            dict(own.options),
+            f"has no effect in this comparison: they are options of the scenario's controller "
+            f"{own.name!r}, which is not among its rows ({', '.join(names)}); add it to "
+            "--controllers or remove the options",
+            kind="no_effect",
+        )
+
+
 def _check_alpha_read(scenario: Scenario, k: int, name: str) -> None:
     """Refuse a compare row of controller ``name`` whose alphas nothing reads (by the declared
     "read only when" conditions of ``controller.alpha``): its rows would repeat the reference
@@ -310,6 +325,7 @@ def plan_compare(
         "--posterior-alphas": posterior_alphas,
     }
     _idle_options(names, objectives, given)
+    _check_own_options_read(resolved, names)
     for k, name in enumerate(names):
         check_controller_name(name, f"--controllers[{k}]")  # built in, or a plugin
         _check_alpha_read(resolved, k, name)
