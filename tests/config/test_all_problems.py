@@ -373,3 +373,30 @@ def test_every_problem_of_a_file_is_listed_on_one_line(chosen):
     assert "\n" not in message and "more problem" not in message
     for k in chosen:
         assert _path_text(MISTAKES[k][0]) in _problems(err.value), message
+
+
+@pytest.mark.parametrize(
+    ("text", "fields"),
+    [
+        (  # a non-PSD q beside a bad node: q was said twice (as floats and as written)
+            "[dynamics]\nq = [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,3,1]]\n"
+            "[[network.node]]\nposition = [5.0, 3.0]\nsigma = -1.0\n"
+            "[[network.node]]\nposition = [5.0, 10.0]\nsigma = 1.0\n",
+            ["network.node[0].sigma", "dynamics.q"],
+        ),
+        (  # a NaN sigma the schema refused was then also called missing
+            "[[network.node]]\nposition = [5.0, 3.0]\nsigma = -1.0\n"
+            '[[network.node]]\nposition = [12.0, 1.0]\nkind = "tdoa"\nsigma = 1.0\nreference = 1\n'
+            '[[network.node]]\nposition = [14.0, 4.0]\nkind = "tdoa"\nsigma = nan\nreference = 1\n',
+            ["network.node[2].sigma", "network.node[0].sigma"],
+        ),
+    ],
+)
+def test_each_problem_is_said_once_and_no_removed_field_is_called_missing(text, fields):
+    """Root causes guarded: as_written kept each group's first problem with its others, so
+    collect listed the others twice; a field the schema refused, removed to read the rest, was
+    then reported missing by the node table's own check."""
+    head = "steps = 3\n[nominal]\nschedule = [{ start = 0, u = [0.5, 0.5] }]\n"
+    with pytest.raises(ValidationError) as info:
+        parse_scenario_data(tomllib.loads(head + text))
+    assert [p.field for p in info.value.problems] == fields

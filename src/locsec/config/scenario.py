@@ -508,10 +508,16 @@ def parse_scenario_data(data: Any) -> Scenario:
         scenario = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
         # Every stage runs: the later ones on the fields the schema could read.
-        problems = format_errors(exc.errors(), data)
+        problems = as_written(format_errors(exc.errors(), data), data)
         readable, unreadable = readable_part(data, exc.errors(), Scenario.model_validate)
         if readable is not None:
-            problems += as_written(readable.problems(unreadable), data)
+            # A field the schema refused was removed to read the rest: a later check that
+            # finds it missing says nothing new.
+            problems += [
+                p
+                for p in as_written(readable.problems(unreadable), data)
+                if not any(p.field == u or p.field.startswith(u + ".") for u in unreadable)
+            ]
         raise ValidationError.collect(problems) from None
     except RecursionError:
         raise ValidationError("(file)", MISSING, "is nested too deeply") from None

@@ -215,7 +215,8 @@ def as_written(problems: Iterable[ValidationError], data: Any) -> list[Validatio
         found, value = _lookup(data, problem.field)
         if found and problem.value is not MISSING and value is not problem.value:
             problem = ValidationError(problem.field, value, problem.reason, kind=problem.kind)
-        out.append(problem)
+        # Each problem alone: its group's others are listed in turn (kept, they were said twice).
+        out.append(problem.renamed(problem.field))
     return out
 
 
