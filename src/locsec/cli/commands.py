@@ -333,7 +333,26 @@ def sweep_command(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Scenario fields the open-loop bound never reads (no Monte Carlo runs, no particle filter).
+BOUND_UNREAD = ("monte_carlo.", "adversary.particles", "adversary.filter", "adversary.kernel",
+                "adversary.resampling", "adversary.roughening", "adversary.ess_threshold")  # fmt: skip
+
+
+def _bound_unread(args: argparse.Namespace) -> None:
+    """``bound``'s options and ``--set`` fields it would not read, refused (issue 24, item 5)."""
+    from locsec.errors import ValidationError
+
+    if args.seed is not None and not args.starts:
+        raise ValidationError("--seed", args.seed, "has no effect without --starts")
+    for field, value in args.settings or ():
+        if any(field == u or field.startswith(u) for u in BOUND_UNREAD):
+            raise ValidationError(
+                f"--set {field}", value, "has no effect on bound (an open-loop optimum: no runs)"
+            )
+
+
 def bound_command(args: argparse.Namespace) -> int:
+    _bound_unread(args)
     made = origin("bound", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
@@ -354,7 +373,7 @@ def bound_command(args: argparse.Namespace) -> int:
             arrive_within=args.arrive_within,
             targets=args.targets or experiments.TARGETS,
             starts=args.starts,
-            seed=args.seed,
+            seed=0 if args.seed is None else args.seed,
             ipopt=args.ipopt,
         )
         written = report.write_bound(

@@ -291,7 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="random starts per problem besides the structured ones (default 0)",
     )
     bnd.add_argument(
-        "--seed", type=options.seed, default=0, help="seed of the random starts (default 0)"
+        "--seed",
+        type=options.seed,
+        default=None,
+        help="seed of the random starts (default 0; read only with --starts)",
     )
     bnd.add_argument(
         "--ipopt",
