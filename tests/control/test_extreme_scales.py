@@ -170,18 +170,28 @@ def test_least_violation_time_is_in_the_estimate(monkeypatch):
 
     small, large = _zones(20), _zones(40)
     m_small, m_large = estimate.safety_rows(small), estimate.safety_rows(large)
-    t_small = estimate.safety_cost(small, 3)[1]
-    t_large = estimate.safety_cost(large, 3)[1]
-    # Candidates (~m^3 / 6) times rows: the m^4 growth, and linear in the runs.
+    t_small = estimate.least_violation_seconds(small, 3)
+    t_large = estimate.least_violation_seconds(large, 3)
+    # Its worst case: candidates (~m^3 / 6) times rows, the m^4 growth, and linear in the runs.
     expected = estimate.least_violation_candidates(m_large) * m_large
     expected /= estimate.least_violation_candidates(m_small) * m_small
     assert t_large / t_small == pytest.approx(expected, rel=1e-12)
-    assert estimate.safety_cost(large, 6)[1] == pytest.approx(2 * t_large, rel=1e-12)
-    # The run's estimate counts it for every step of every rollout (nominal, random, taylor).
-    with_search = plan_run(large, runs=3, particles=50).estimate.step_seconds
-    monkeypatch.setattr(estimate, "LEAST_VIOLATION_SECONDS", 0.0)
+    assert estimate.least_violation_seconds(large, 6) == pytest.approx(2 * t_large, rel=1e-12)
+    # The run's estimate names it, and counts the safety filter's time at every step of every
+    # rollout (nominal, random, taylor; tests/studies/test_estimate_model.py).
+    plan = plan_run(large, runs=3, particles=50)
+    assert "least-violation candidates, up to" in plan.estimate.what
+    with_filter = plan.estimate.step_seconds
+    for name in ("SAFETY_STEP_SECONDS", "SAFETY_STEP_ROW_SECONDS", "SAFETY_RUN_ROW_SECONDS"):
+        monkeypatch.setattr(estimate, name, 0.0)
+    monkeypatch.setattr(estimate, "SAFETY_RUN_PAIR_SECONDS", 0.0)
     without = plan_run(large, runs=3, particles=50).estimate.step_seconds
-    assert with_search - without == pytest.approx(3 * large.steps * t_large, rel=1e-9)
+    per_step = estimate.safety_cost(large, 3)[1]
+    monkeypatch.undo()
+    assert per_step == 0.0
+    assert with_filter - without == pytest.approx(
+        3 * large.steps * estimate.safety_cost(large, 3)[1], rel=1e-9
+    )
 
 
 def test_the_estimate_counts_the_solver_budget():

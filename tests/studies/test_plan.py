@@ -92,6 +92,7 @@ DOTTED = {
 
 
 def test_plan_run_applies_the_overrides_builds_every_controller_and_estimates():
+    from locsec.studies import estimate
     from locsec.studies.estimate import ROLLOUT_SECONDS, estimate_rollouts
     from locsec.studies.plan import plan_run
 
@@ -104,10 +105,14 @@ def test_plan_run_applies_the_overrides_builds_every_controller_and_estimates():
     assert plan.total_runs == (2 + 3) * 3  # nominal, random and three alphas, 3 runs each
     nodes = len(letter.network.nodes)
     base = estimate_rollouts(5, 3, letter.steps, 40, nodes, what="run letter")
-    # the rollouts' memory and work, and a fixed time per rollout (Taylor adds nothing more)
-    assert (plan.estimate.memory, plan.estimate.what) == (base.memory, base.what)
-    assert plan.estimate.particle_steps == base.particle_steps
-    assert plan.estimate.step_seconds == pytest.approx(base.step_seconds + 5 * ROLLOUT_SECONDS)
+    # the rollouts' memory and work and a fixed time per rollout (Taylor adds nothing more), in
+    # a process without numba (kernel numpy: its particle rate)
+    assert plan.estimate.memory == base.memory - estimate.COMPILED_BYTES
+    assert (plan.estimate.what, plan.estimate.particle_steps) == (base.what, base.particle_steps)
+    numpy = base.particle_steps * estimate.NUMPY_PARTICLE_SECONDS
+    assert plan.estimate.step_seconds == pytest.approx(
+        base.step_seconds + 5 * ROLLOUT_SECONDS + numpy
+    )
 
 
 def test_a_plan_runs_the_experiment_the_direct_call_runs():

@@ -11,14 +11,18 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from locsec.memory import BASE_BYTES, PARTICLE_BYTES, Estimate
+from locsec.memory import BASE_BYTES, PARTICLE_BYTES, Estimate, duration_text
 
 __all__ = [
+    "COMPILED_BYTES",
+    "COMPILE_SECONDS",
+    "FIRST_CALL_SECONDS",
     "GENERATOR_BYTES",
     "ROLLOUT_SECONDS",
     "RUN_STEP_BYTES",
     "STEP_SECONDS",
     "SWEEP_POINT_BYTES",
+    "compiled_cache_missing",
     "controller_cost",
     "estimate_film",
     "estimate_grid",
@@ -26,7 +30,11 @@ __all__ = [
     "estimate_rollouts",
     "estimate_study",
     "estimate_sweep_points",
+    "filter_kernel",
     "least_violation_candidates",
+    "least_violation_seconds",
+    "one_off_seconds",
+    "planning_solves",
     "safety_cost",
     "safety_rows",
     "solver_budget",
@@ -44,11 +52,33 @@ SWEEP_POINT_BYTES = 20_000
 #: run` of the letter scenario at 3000 steps, 2 runs and 1 particle took 4.2 s for its
 #: 3 x 3000 chunk-steps (0.46 ms each) on the 2-core development machine.
 STEP_SECONDS = 5e-4
-#: Seconds of each rollout whatever its size (setting up the filter and its streams, the
-#: smoother and the bound after the steps): ``benchmarks/estimate_calibration.py`` measured
-#: 0.2 to 6.7 s for the 3 rollouts of the nominal, random and Taylor runs of the shipped
-#: scenarios at 2 runs and 50 particles (median about 3 s, on a loaded 2-core machine).
-ROLLOUT_SECONDS = 0.7
+#: Seconds of each rollout whatever its size (setting up the plant, the filter and its streams,
+#: the smoother and the bound after the steps): ``benchmarks/estimate_calibration.py`` measured
+#: the second ``plan.run()`` of a process (the one-off costs of :data:`FIRST_CALL_SECONDS` paid)
+#: of the letter's nominal, random and Taylor runs at 2 runs and 50 particles, 10 steps: about
+#: 0.04 s CPU for the 3 rollouts, their 30 chunk-steps (:data:`STEP_SECONDS`) included.
+ROLLOUT_SECONDS = 0.01
+#: Seconds paid once per process by the first step of the compiled filter (``kernel`` numba,
+#: :mod:`locsec.adversary.numba_filter`): importing numba (and the scipy.linalg it checks for
+#: BLAS) and loading the cached kernels. The letter's nominal run at 2 runs and 50 particles,
+#: in a fresh process: 0.65 to 0.85 s CPU for the first ``plan.run()`` against 0.04 to 0.07 s for
+#: the second (``benchmarks/estimate_calibration.py``, every double-integrator scenario); the
+#: unicycle's NumPy bootstrap filter has no such cost (0.05 s both).
+FIRST_CALL_SECONDS = 0.7
+#: Seconds of compiling the filter's kernels when numba's cache of them is missing (the first run
+#: after installing or changing :mod:`locsec.adversary.numba_filter`): 26 s for the letter's
+#: first nominal run in a fresh worktree, then 1.5 s with the cache (2-core machine, load 2).
+COMPILE_SECONDS = 25.0
+#: Seconds per particle-step of the NumPy filter kernel beyond the 1e-7 s that
+#: :meth:`locsec.memory.Estimate.describe` counts (the compiled kernel's rate): the unicycle's
+#: bootstrap filter at 100 runs x 2000 particles, 20 steps, took 3.8 s for 1.2e7 particle-steps
+#: (3.1e-7 s each; the compiled Rao-Blackwellised letter, 6e6 in 0.35 s).
+NUMPY_PARTICLE_SECONDS = 2e-7
+#: Bytes the compiled kernel's process holds beyond one that never loads it (numba, llvmlite,
+#: scipy.linalg and the kernels), counted in :data:`~locsec.memory.BASE_BYTES`: peak RSS 176 MiB
+#: for the letter's run at 2 runs x 50 particles, 52 MiB for the unicycle's
+#: (``benchmarks/estimate_calibration.py``).
+COMPILED_BYTES = 100 * 2**20
 
 
 def estimate_rollouts(
@@ -109,14 +139,40 @@ PLAN_ENTRY_BYTES = 16
 #: Bytes per (row, belief sample, window position, node) of the objective's node terms
 #: (gaps, ranges, gradients and Hessians per node, about 10 doubles).
 NODE_TERM_BYTES = 80
-#: Seconds of one planning decision whatever its size (its solver iterations' Python work):
-#: fitted to `locsec run` of the letter at 40 steps, 2 runs, 50 particles with the horizon
-#: controller at H = 5, 10, 20 (9.4, 12.5 and 72 s on the loaded 2-core development machine;
-#: ``benchmarks/estimate_calibration.py`` measures the ratios on every shipped scenario).
-DECISION_SECONDS = 0.15
-#: Seconds per unit of a decision's window work ``rows K (2W)^2 + rows M K S`` (its typical
-#: iterations included), fitted to the same runs.
-PLAN_UNIT_SECONDS = 7e-6
+#: CPU seconds of one solve of a planning decision whatever its size (its solver iterations'
+#: Python work): fitted with :data:`PLAN_UNIT_SECONDS` to the horizon controller on the letter
+#: at 40 steps, 2 runs, 50 particles, H = 5, 10, 20 (0.74, 1.24 and 8.1 s CPU for the run's
+#: 3 rollouts; 17, 30 and 200 ms per decision).
+DECISION_SECONDS = 0.012
+#: Seconds per unit of a decision's window work ``rows K (2W)^2`` (its typical iterations
+#: included), fitted to the same runs.
+PLAN_UNIT_SECONDS = 1e-6
+#: Seconds per unit of the node terms' work ``rows M K S`` (belief samples times nodes): the
+#: expected controller on the bearing scenario at 100 runs x 1000 particles (2 chunks of 250
+#: rows, 64 samples, 3 nodes: 4.8e4 units per decision) took 9.1 s CPU, about 0.38 s per
+#: decision and chunk (``benchmarks/estimate_calibration.py``).
+NODE_UNIT_SECONDS = 8e-6
+#: Seconds per solve and drawn node set beyond the first (``nodes = "expected"/"worst"``):
+#: the uncertain-nodes scenario (16 draws) at 2 runs x 50 particles, exact controller: 0.1 s
+#: CPU per decision against the letter's 0.012 s.
+NODE_SET_SECONDS = 6e-3
+#: Solves of a decision whose nominal is a state feedback (``waypoints``, ``heading``) over a
+#: window of more than one step: the plan is re-linearised along the solution until it is the
+#: closed loop's (:meth:`locsec.control.optimal.OptimalController.decide`, at most 4 more
+#: rounds). The waypoints scenario at 2 runs x 50 particles
+#: (``benchmarks/estimate_calibration.py``): the horizon controller took 180 ms CPU per decision
+#: against the letter's 25 ms (the exact controller, one step: 21 ms against 18 ms).
+FEEDBACK_SOLVES = 6.0
+#: Solves of a wheeled robot's decision (its prediction is nonlinear everywhere: at most 12 more
+#: rounds): the unicycle scenario, same runs, 56, 82 and 75 ms CPU per decision of the exact,
+#: horizon and expected controllers against the letter's 18, 25 and 20 ms.
+ROBOT_SOLVES = 3.5
+#: Seconds per safety row and decision of a plan that carries the safety filter's rows
+#: (``plan_constraints``, the double integrator), and per row, decision and window position:
+#: the keep-out scenario (9 rows) against the letter, exact (W = 1) and horizon (W = 5) at
+#: 2 runs x 50 particles: +0.07 s and +0.12 s CPU per decision.
+PLAN_ROW_SECONDS = 6e-3
+PLAN_ROW_STEP_SECONDS = 1.4e-3
 #: Seconds per (run, node set, node) of a Taylor decision planned against drawn node sets.
 TAYLOR_NODE_SECONDS = 2e-7
 #: Bytes per (run, candidate) of the safety filter's least-violation search: a run whose rows
@@ -125,8 +181,23 @@ TAYLOR_NODE_SECONDS = 2e-7
 LEAST_VIOLATION_BYTES = 96
 #: Seconds per (run, candidate, row) of the least-violation search (each candidate's violation of
 #: every row): 4.9e-8 to 7.2e-8 measured at m = 60 .. 120 rows (0.7 s and 7.3 s for 4 runs of
-#: contradicting rows, ``core.qp.solve_qp``), so its time grows as ``m^4``.
+#: contradicting rows, ``core.qp.solve_qp``), so its time grows as ``m^4``. It runs only for the
+#: runs whose rows contradict each other at a step; the estimate names this worst case, and
+#: counts the projection that runs at every step (:data:`SAFETY_STEP_SECONDS`).
 LEAST_VIOLATION_SECONDS = 7e-8
+#: Seconds of the safety filter per step of one chunk of runs (building the rows, the exact
+#: projection of :mod:`locsec.core.qp`, the fixed point of ``sim.step.relinearised``), and per row
+#: at that step: the keep-out scenario's nominal run with 1, 10, 30 and 100 discs on a 2 m grid
+#: over the path (9, 18, 38 and 108 rows) at 2, 20 and 100 runs, 20 particles, CPU time of the
+#: second ``plan.run()`` less the letter's: 1.7, 5, 6.3 and 17.5 ms per step at 2 runs
+#: (``a + b runs``), so about 1 ms + 0.15 ms per row.
+SAFETY_STEP_SECONDS = 1e-3
+SAFETY_STEP_ROW_SECONDS = 1.5e-4
+#: Seconds per run, step and row, and per run, step and row squared (the candidates of the
+#: projection: the rows the box projection violates times the rows, each checked against every
+#: row): the same runs' ``b`` = 2.7e-5, 1e-4, 3e-4 and 1.3e-3 s per run and step at 9 .. 108 rows.
+SAFETY_RUN_ROW_SECONDS = 2.2e-6
+SAFETY_RUN_PAIR_SECONDS = 9e-8
 #: Bytes per grid point and node of the ``det J`` field (:func:`locsec.output.maps.det_j_grid`,
 #: one batched call: gaps, ranges and the Fisher entries per node).
 GRID_POINT_NODE_BYTES = 96
@@ -166,32 +237,97 @@ def safety_rows(scenario: Any) -> int:
     return 0 if safety is None else int(safety.n_rows)
 
 
-def safety_cost(scenario: Any, runs: int) -> tuple[int, float]:
-    """Peak bytes and seconds of the safety filter's least-violation search at one step of
-    ``runs`` runs.
-
-    The search runs only where a run's rows contradict each other; it is counted at its worst
-    (every run of a chunk of :func:`locsec.core.qp` at once, every run searching) so that a
-    request whose search cannot fit is refused before it starts, and its time (``m^4``: the
-    candidates times the rows) is in the estimate.
-    """
+def least_violation_seconds(scenario: Any, runs: int) -> float:
+    """Seconds of the least-violation search at one step of ``runs`` runs if every run's rows
+    contradicted each other (its worst case: the candidates times the rows, ``m^4``)."""
     m = safety_rows(scenario)
     if m < 3:
+        return 0.0
+    return int(runs) * least_violation_candidates(m) * m * LEAST_VIOLATION_SECONDS
+
+
+def safety_cost(scenario: Any, runs: int, chunks: int = 1) -> tuple[int, float]:
+    """Peak bytes of the safety filter's least-violation search, and seconds of the safety
+    filter, at one step of ``runs`` runs in ``chunks`` chunks.
+
+    The search runs only where a run's rows contradict each other; its memory is counted at its
+    worst (every run of a chunk of :func:`locsec.core.qp` at once, every run searching) so that
+    a request whose search cannot fit is refused before it starts. The time is what runs at
+    every step: per chunk, the rows built and the projection's Python work
+    (:data:`SAFETY_STEP_SECONDS`, :data:`SAFETY_STEP_ROW_SECONDS` per row), and per run, the
+    rows checked and the candidates of the exact projection (:data:`SAFETY_RUN_ROW_SECONDS`,
+    :data:`SAFETY_RUN_PAIR_SECONDS` per row squared). The search's worst case
+    (:func:`least_violation_seconds`) is named in :func:`estimate_study`'s message.
+    """
+    m = safety_rows(scenario)
+    if m == 0:
         return 0, 0.0
+    seconds = int(chunks) * (SAFETY_STEP_SECONDS + m * SAFETY_STEP_ROW_SECONDS)
+    seconds += int(runs) * (m * SAFETY_RUN_ROW_SECONDS + m * m * SAFETY_RUN_PAIR_SECONDS)
+    if m < 3:
+        return 0, seconds
     chunk = min(int(runs), max(1, 2**18 // (4 * m + 8)))
-    candidates = least_violation_candidates(m)
-    seconds = int(runs) * candidates * m * LEAST_VIOLATION_SECONDS
-    return chunk * candidates * LEAST_VIOLATION_BYTES, seconds
+    return chunk * least_violation_candidates(m) * LEAST_VIOLATION_BYTES, seconds
 
 
-def _window_units(steps: int, horizon: int, rows: int, samples: int, nodes: int) -> list[int]:
-    """The window work ``rows K (2W)^2 + rows M K S`` of each decision ``t = 0 .. T-1``."""
+def filter_kernel(scenario: Any) -> str:
+    """The kernel the scenario's filter steps with, ``"numba"`` or ``"numpy"``
+    (:func:`locsec.adversary.base.check_kernel`, without building the filter): ``"auto"`` is
+    numba where it is installed and the filter's motion model is the double integrator."""
+    from locsec.adversary import kernels
+
+    linear = scenario.dynamics.kind == "double_integrator"
+    linear = linear or scenario.adversary.motion == "double_integrator"
+    return kernels.resolve(scenario.adversary.kernel, linear)
+
+
+def compiled_cache_missing() -> bool:
+    """Whether numba will compile the filter's kernels in this process: its cache of
+    :mod:`locsec.adversary.numba_filter` in the source tree's ``__pycache__`` (numba's cache
+    when that folder is writable and ``NUMBA_CACHE_DIR`` is not set) holds no index. Elsewhere
+    (a read-only install, a cache folder of one's own) the cache is taken to be there."""
+    import importlib.util
+    from pathlib import Path
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    spec = importlib.util.find_spec("locsec.adversary.numba_filter")
+    if spec is None or spec.origin is None:
+        return False
+    folder = Path(spec.origin).parent / "__pycache__"
+    writable = os.access(folder if folder.is_dir() else folder.parent, os.W_OK)
+    return writable and not any(folder.glob("numba_filter.*.nbi"))
+
+
+def one_off_seconds(scenario: Any) -> float:
+    """Seconds a process pays once, whatever its rollouts: the compiled filter's first call
+    (:data:`FIRST_CALL_SECONDS`, and :data:`COMPILE_SECONDS` without numba's cache)."""
+    if filter_kernel(scenario) != "numba":
+        return 0.0
+    return FIRST_CALL_SECONDS + (COMPILE_SECONDS if compiled_cache_missing() else 0.0)
+
+
+def _window_units(
+    steps: int, horizon: int, rows: int, samples: int, nodes: int
+) -> list[tuple[int, int]]:
+    """The window work ``rows K (2W)^2`` and the node terms' work ``rows M K S`` of each
+    decision ``t = 0 .. T-1``."""
     out = []
     for t in range(int(steps)):
         w = min(int(horizon), steps - t)
         k = max(1, min(w, steps - t - 1))
-        out.append(rows * k * 4 * w * w + rows * samples * k * nodes)
+        out.append((rows * k * 4 * w * w, rows * samples * k * nodes))
     return out
+
+
+def planning_solves(scenario: Any, horizon: int = 1) -> float:
+    """Solves per planning decision of a window of ``horizon``: 1, or the typical
+    re-linearisation rounds of a wheeled robot (:data:`ROBOT_SOLVES`) and of a state feedback
+    nominal over a window of more than one step (:data:`FEEDBACK_SOLVES`; one step plans
+    ``p_{t+2}``, which the feedback does not reach)."""
+    if scenario.dynamics.kind != "double_integrator":
+        return ROBOT_SOLVES
+    return 1.0 if scenario.nominal.kind == "schedule" or int(horizon) <= 1 else FEEDBACK_SOLVES
 
 
 def controller_cost(
@@ -199,7 +335,8 @@ def controller_cost(
 ) -> tuple[int, float, str]:
     """Peak bytes (one chunk of runs), seconds (one rollout) and a phrase of a controller's
     decisions: the planning window ``W`` (its Hessian over ``K x 2W x 2W`` per start), the
-    belief samples ``M``, the nodes times the drawn node sets of ``nodes = "expected"/"worst"``.
+    belief samples ``M``, the nodes times the drawn node sets of ``nodes = "expected"/"worst"``,
+    the solves per decision (:func:`planning_solves`) and the safety rows a plan carries.
 
     Parameters
     ----------
@@ -229,11 +366,19 @@ def controller_cost(
         )
         rows = PLAN_STARTS * chunk
         units = _window_units(steps, horizon, rows, samples, nodes)
-        peak = max(units, default=0)
+        peak = max((a + b for a, b in units), default=0)
         w0 = min(horizon, steps)
         k0 = max(1, min(w0, steps - 1))
         memory = rows * k0 * (4 * w0 * w0 * PLAN_ENTRY_BYTES + samples * nodes * NODE_TERM_BYTES)
-        seconds = chunks * (steps * DECISION_SECONDS + sum(units) * PLAN_UNIT_SECONDS)
+        solves = planning_solves(scenario, horizon)
+        per_solve = DECISION_SECONDS + (draws - 1) * NODE_SET_SECONDS
+        seconds = steps * per_solve + sum(a for a, _ in units) * PLAN_UNIT_SECONDS
+        seconds = solves * (seconds + sum(b for _, b in units) * NODE_UNIT_SECONDS)
+        planned = safety_rows(scenario) if scenario.dynamics.kind == "double_integrator" else 0
+        if planned and opts.get("plan_constraints", True):
+            windows = sum(min(horizon, steps - t) for t in range(steps))
+            seconds += planned * (steps * PLAN_ROW_SECONDS + windows * PLAN_ROW_STEP_SECONDS)
+        seconds *= chunks
         # The solver's work budget per start (locsec.control.solver): the fit above is at the
         # default iteration limit; a larger limit allows that much more work per decision.
         budget = solver_budget(int(opts.get("max_iter", DEFAULT_MAX_ITER)))
@@ -259,22 +404,24 @@ def estimate_study(
 ) -> Estimate:
     """Memory and time of ``rollouts`` rollouts of the scenario, ``controlled`` of them by the
     controllers named (with their options): :func:`estimate_rollouts` plus each controller's
-    decisions (:func:`controller_cost`) and the safety filter's least-violation search
-    (:func:`safety_cost`), the largest chunk of each counted once per worker.
+    decisions (:func:`controller_cost`) and the safety filter (:func:`safety_cost`), the
+    largest chunk of each counted once per worker; the process's one-off costs
+    (:func:`one_off_seconds`) once, whatever the rollouts.
+
+    The seconds are CPU seconds of the 2-core development machine, measured with
+    ``benchmarks/estimate_calibration.py``: on a machine whose cores are shared the wall time is
+    longer by about the load per core.
     """
     from locsec.sim.rollout import default_chunk_runs
 
-    runs = int(scenario.monte_carlo.runs)
+    runs, steps = int(scenario.monte_carlo.runs), int(scenario.steps)
+    particles = int(scenario.adversary.particles)
     base = estimate_rollouts(
-        rollouts,
-        runs,
-        scenario.steps,
-        scenario.adversary.particles,
-        len(scenario.network.nodes),
-        what=what,
+        rollouts, runs, steps, particles, len(scenario.network.nodes), what=what
     )
-    chunk = min(runs, default_chunk_runs(runs, int(scenario.adversary.particles)))
-    workers = max(1, min(math.ceil(runs / max(1, chunk)), os.cpu_count() or 1))
+    chunk = min(runs, default_chunk_runs(runs, particles))
+    chunks = max(1, math.ceil(runs / max(1, chunk)))
+    workers = max(1, min(chunks, os.cpu_count() or 1))
     extra_bytes, seconds, phrases = 0, 0.0, []
     for name, options in controlled:
         b, s, phrase = controller_cost(scenario, name, options)
@@ -284,13 +431,22 @@ def estimate_study(
             phrases.append(phrase)
     search, _ = safety_cost(scenario, chunk)
     # Every rollout (the nominal and random ones too) filters every step of every run.
-    seconds += int(rollouts) * int(scenario.steps) * safety_cost(scenario, runs)[1]
+    seconds += int(rollouts) * steps * safety_cost(scenario, runs, chunks)[1]
     if search:
+        m = safety_rows(scenario)
+        worst = int(rollouts) * steps * least_violation_seconds(scenario, runs)
         phrases.append(
-            f"safety: {safety_rows(scenario)} rows, "
-            f"{least_violation_candidates(safety_rows(scenario)):.3g} least-violation candidates"
+            f"safety: {m} rows, {least_violation_candidates(m):.3g} least-violation "
+            f"candidates, up to {duration_text(worst)} more where every run's rows contradict"
         )
+    kernel = filter_kernel(scenario)
     memory = base.memory + workers * max(extra_bytes, search)
+    if kernel != "numba":  # the interpreter without numba, llvmlite and scipy.linalg
+        memory = max(memory - COMPILED_BYTES, base.memory - BASE_BYTES)
+    else:
+        seconds += one_off_seconds(scenario)
+    if kernel == "numpy":
+        seconds += base.particle_steps * NUMPY_PARTICLE_SECONDS
     label = what if not phrases else f"{what} ({'; '.join(phrases)})"
     seconds += int(rollouts) * ROLLOUT_SECONDS
     return Estimate(memory, base.particle_steps, label, base.step_seconds + seconds)

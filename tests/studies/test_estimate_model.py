@@ -1,0 +1,173 @@
+"""The structure of the pre-run time and memory model (:mod:`locsec.studies.estimate`, issues 22
+and 24): what is paid once per process, per rollout, per step of the safety filter and per
+planning solve. The constants themselves are measured by ``benchmarks/estimate_calibration.py``;
+these tests check that each cost is counted where it occurs, and only there."""
+
+from __future__ import annotations
+
+import pytest
+
+from locsec.config.scenario import letter_scenario, load_scenario
+from locsec.studies import estimate
+from locsec.studies.plan import plan_run
+
+
+def _discs(count: int) -> list[dict]:
+    # discs of radius 0.3 m on a 2 m grid over the letter's path (benchmarks/bench_extreme.py)
+    return [
+        {"center": [1.0 + 2 * (k % 10), 1.0 + 2 * (k // 10)], "radius": 0.3} for k in range(count)
+    ]
+
+
+def _keep_out(count: int, steps: int = 10):
+    return load_scenario("scenarios/keep_out.toml").with_updates(
+        {"safety.keep_out": _discs(count), "steps": steps}
+    )
+
+
+@pytest.fixture
+def cached(monkeypatch):
+    """numba's cache taken as present (the compile is tested on its own)."""
+    monkeypatch.setattr(estimate, "compiled_cache_missing", lambda: False)
+
+
+@pytest.mark.parametrize("rollouts", [1, 3, 30])
+def test_the_compiled_filters_first_call_is_counted_once_whatever_the_rollouts(
+    rollouts, cached, monkeypatch
+):
+    letter = letter_scenario()
+    first, per_rollout = estimate.FIRST_CALL_SECONDS, estimate.ROLLOUT_SECONDS
+    assert estimate.filter_kernel(letter) == "numba"
+    controlled = [("taylor", {})] * max(0, rollouts - 2)
+    with_once = estimate.estimate_study(letter, rollouts, controlled).step_seconds
+    monkeypatch.setattr(estimate, "FIRST_CALL_SECONDS", 0.0)
+    without = estimate.estimate_study(letter, rollouts, controlled).step_seconds
+    assert with_once - without == pytest.approx(first, abs=1e-12)
+    assert first > 0 and estimate.one_off_seconds(letter) == 0.0  # patched
+    # ... and each rollout adds its own fixed cost
+    monkeypatch.setattr(estimate, "ROLLOUT_SECONDS", 1.0)
+    more = estimate.estimate_study(letter, rollouts, controlled).step_seconds
+    assert more - without == pytest.approx(rollouts * (1.0 - per_rollout), rel=1e-9)
+
+
+def test_no_first_call_for_the_numpy_kernel_and_its_process_is_smaller(cached):
+    unicycle = load_scenario("scenarios/unicycle.toml")
+    numpy_letter = letter_scenario().with_updates({"adversary.kernel": "numpy"})
+    letter = letter_scenario()
+    for scenario in (unicycle, numpy_letter):
+        assert estimate.filter_kernel(scenario) == "numpy"
+        assert estimate.one_off_seconds(scenario) == 0.0
+    fast = estimate.estimate_study(letter, 3, [("taylor", {})])
+    slow = estimate.estimate_study(numpy_letter, 3, [("taylor", {})])
+    # the same work without numba: its interpreter, and the NumPy kernel's particle rate
+    assert fast.memory - slow.memory == estimate.COMPILED_BYTES
+    assert slow.particle_steps == fast.particle_steps
+    gap = slow.step_seconds - (fast.step_seconds - estimate.FIRST_CALL_SECONDS)
+    assert gap == pytest.approx(fast.particle_steps * estimate.NUMPY_PARTICLE_SECONDS, rel=1e-9)
+
+
+def test_the_compile_is_counted_only_without_numbas_cache(monkeypatch, tmp_path):
+    letter = letter_scenario()
+    monkeypatch.setattr(estimate, "compiled_cache_missing", lambda: True)
+    cold = estimate.one_off_seconds(letter)
+    assert cold == estimate.FIRST_CALL_SECONDS + estimate.COMPILE_SECONDS
+    assert "~26 s" in plan_run(letter, runs=2, particles=50).estimate.describe()
+    monkeypatch.setattr(estimate, "compiled_cache_missing", lambda: False)
+    assert estimate.one_off_seconds(letter) == estimate.FIRST_CALL_SECONDS
+
+
+def test_the_cache_is_looked_up_in_numbas_own_place(monkeypatch, tmp_path):
+    import importlib.util
+
+    fake = tmp_path / "numba_filter.py"
+    fake.write_text("")
+    spec = importlib.util.spec_from_file_location("locsec.adversary.numba_filter", fake)
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: spec)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert estimate.compiled_cache_missing()  # no __pycache__ yet, its folder writable
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    (cache / "numba_filter.other-1.py311.nbi").write_text("")
+    assert not estimate.compiled_cache_missing()
+    (cache / "numba_filter.other-1.py311.nbi").unlink()
+    assert estimate.compiled_cache_missing()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert not estimate.compiled_cache_missing()  # a cache of one's own: not looked into
+
+
+def test_the_safety_filters_time_grows_with_rows_runs_and_steps(cached, monkeypatch):
+    rows = [estimate.safety_rows(_keep_out(k)) for k in (1, 10, 30, 100)]
+    assert rows == [9, 18, 38, 108]  # each disc a row, the 8-gon's sides besides
+    times = [estimate.safety_cost(_keep_out(k), 20)[1] for k in (1, 10, 30, 100)]
+    assert times == sorted(times) and times[-1] > 10 * times[0]
+    # per chunk (its Python work) and per run (its rows and candidates)
+    scenario = _keep_out(30)
+    one, two = estimate.safety_cost(scenario, 20)[1], estimate.safety_cost(scenario, 40)[1]
+    m = 38
+    per_run = m * estimate.SAFETY_RUN_ROW_SECONDS + m * m * estimate.SAFETY_RUN_PAIR_SECONDS
+    assert two - one == pytest.approx(20 * per_run, rel=1e-9)
+    chunked = estimate.safety_cost(scenario, 20, chunks=3)[1]
+    per_chunk = estimate.SAFETY_STEP_SECONDS + m * estimate.SAFETY_STEP_ROW_SECONDS
+    assert chunked - one == pytest.approx(2 * per_chunk, rel=1e-9)
+    # every step of every rollout (nominal, random, taylor) filters
+    short = estimate.estimate_study(_keep_out(30, steps=10), 3, [("taylor", {})])
+    long = estimate.estimate_study(_keep_out(30, steps=20), 3, [("taylor", {})])
+    no_zones = [
+        estimate.estimate_study(
+            letter_scenario().with_updates({"steps": steps}), 3, [("taylor", {})]
+        ).step_seconds
+        for steps in (10, 20)
+    ]
+    safety = [short.step_seconds - no_zones[0], long.step_seconds - no_zones[1]]
+    runs = 100  # the scenario's: 2 chunks of 50
+    assert safety[0] == pytest.approx(3 * 10 * estimate.safety_cost(scenario, runs, 2)[1])
+    assert safety[1] == pytest.approx(2 * safety[0])
+
+
+def test_the_least_violation_search_is_named_at_its_worst_but_not_counted_as_run():
+    # It runs only where a run's rows contradict; the 100 discs of bench_extreme never do
+    # (3.1 s measured against the 105 s once estimated from its worst case).
+    scenario = _keep_out(100)
+    est = plan_run(scenario, runs=2, particles=100).estimate
+    worst = 3 * scenario.steps * estimate.least_violation_seconds(scenario, 2)
+    assert worst > 60
+    assert est.step_seconds < worst / 10
+    from locsec.memory import duration_text
+
+    assert f"up to {duration_text(worst)} more where every run's rows contradict" in est.what
+    # its memory still counts the worst case (a search that cannot fit is refused)
+    search, _ = estimate.safety_cost(scenario, 2)
+    assert search == 2 * estimate.least_violation_candidates(108) * 96
+    assert est.memory >= search
+
+
+def test_planning_solves_count_the_relinearisation_rounds(cached, monkeypatch):
+    letter = letter_scenario()
+    waypoints = load_scenario("scenarios/waypoints.toml")
+    unicycle = load_scenario("scenarios/unicycle.toml")
+    assert estimate.planning_solves(letter, 5) == 1.0  # an open-loop nominal: one solve
+    assert estimate.planning_solves(waypoints, 1) == 1.0  # one step: the feedback not reached
+    assert estimate.planning_solves(waypoints, 5) == estimate.FEEDBACK_SOLVES > 1
+    assert estimate.planning_solves(unicycle, 1) == estimate.ROBOT_SOLVES > 1
+    # the decisions' time is that many solves
+    for scenario, name in ((waypoints, "horizon"), (unicycle, "exact")):
+        before = estimate.controller_cost(scenario, name)[1]
+        monkeypatch.setattr(estimate, "FEEDBACK_SOLVES", 2 * estimate.FEEDBACK_SOLVES)
+        monkeypatch.setattr(estimate, "ROBOT_SOLVES", 2 * estimate.ROBOT_SOLVES)
+        assert estimate.controller_cost(scenario, name)[1] == pytest.approx(2 * before)
+        monkeypatch.undo()
+
+
+def test_a_plan_that_carries_the_safety_rows_costs_more_per_row():
+    letter = letter_scenario().with_updates({"controller.name": "exact"})
+    zones = [_keep_out(k).with_updates({"controller.name": "exact"}) for k in (1, 30)]
+    plain = estimate.controller_cost(letter)[1]
+    planned = [estimate.controller_cost(z)[1] for z in zones]
+    m = [estimate.safety_rows(z) for z in zones]
+    steps, chunks = letter.steps, 2  # exact: a window of 1, 100 runs in 2 chunks
+    per_row = chunks * steps * (estimate.PLAN_ROW_SECONDS + estimate.PLAN_ROW_STEP_SECONDS)
+    assert planned[0] - plain == pytest.approx(m[0] * per_row, rel=1e-9)
+    assert planned[1] - plain == pytest.approx(m[1] * per_row, rel=1e-9)
+    # not planned, not counted
+    off = estimate.controller_cost(zones[0], "exact", {"plan_constraints": False})[1]
+    assert off == pytest.approx(plain, rel=1e-9)
