@@ -11,9 +11,12 @@ controller; the keep-out scenario with a 1e6 m disc
 keep-out scenario with 100 discs over the path (the safety filter's least-violation search).
 Each case is planned as ``locsec run`` plans it (:func:`locsec.studies.plan.plan_run`) in a
 fresh interpreter, which reports the estimate (time: particle-steps / 1e7 + the per-step and
-per-decision seconds) and the wall time of ``plan.run()`` (bounded by ``--timeout``: a case
-that runs longer is stored as timed out). Stored: the ratio measured / estimate (target <= 10),
-the converged fraction of the controller's decisions, or the refusal's message.
+per-decision seconds) and the wall and CPU time of ``plan.run()`` (bounded by ``--timeout``: a
+case that runs longer is stored as timed out). Stored: the ratio measured / estimate (target
+<= 10), the ratio measured / the bound the estimate's message names (every solve spending its
+work budget, :func:`locsec.studies.estimate.budget_seconds`; target <= 1), both for the wall
+and the CPU time, the converged fraction of the controller's decisions, or the refusal's
+message.
 
 The machine is shared: the load average is stored with the results.
 
@@ -85,11 +88,23 @@ def child(case: str, runs: int, particles: int) -> dict[str, Any]:
         plan = plan_run(scenario, runs=runs, particles=particles)
     except LocsecError as exc:
         return {"refused": str(exc)}
+    import resource
+
+    from locsec.studies import estimate
+
     est = plan.estimate
     est_seconds = est.particle_steps / 1e7 + est.step_seconds
+    # the bound the message names: every solve spends its work budget
+    name = plan.scenario.controller.name
+    bound = est_seconds + estimate.budget_seconds(plan.scenario, name)
+    bound -= estimate.controller_cost(plan.scenario, name)[1]
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = usage.ru_utime + usage.ru_stime
     tic = time.perf_counter()
     experiment = plan.run()
     seconds = time.perf_counter() - tic
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = usage.ru_utime + usage.ru_stime - cpu
     fractions = {}
     for alpha, rollout in experiment.secrecy.items():
         conv = getattr(rollout, "converged", None)
@@ -99,6 +114,11 @@ def child(case: str, runs: int, particles: int) -> dict[str, Any]:
         "estimate_seconds": est_seconds,
         "measured_seconds": seconds,
         "ratio_measured_to_estimate": seconds / est_seconds,
+        "measured_cpu_seconds": cpu,
+        "cpu_ratio_measured_to_estimate": cpu / est_seconds,
+        "bound_seconds": bound,
+        "ratio_measured_to_bound": seconds / bound,
+        "cpu_ratio_measured_to_bound": cpu / bound,
         "estimate": est.describe(),
         "converged_fraction": fractions,
     }
@@ -128,6 +148,9 @@ def main() -> None:
             result = {"timed_out_seconds": args.timeout}
         if "ratio_measured_to_estimate" in result:
             result["within_10x"] = result["ratio_measured_to_estimate"] <= 10
+            result["within_10x_cpu"] = result["cpu_ratio_measured_to_estimate"] <= 10
+            result["within_bound"] = result["ratio_measured_to_bound"] <= 1
+            result["within_bound_cpu"] = result["cpu_ratio_measured_to_bound"] <= 1
         cases.append({"case": case, **result})
         print(case, json.dumps(result), flush=True)
     write_results(

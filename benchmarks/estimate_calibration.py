@@ -150,6 +150,9 @@ def child(
             plan.scenario, 3, [(plan.scenario.controller.name, {})], est.what
         )
         out = {"estimate_seconds_before": seconds_of(old), "estimate_bytes_before": old.memory}
+    # first the estimates alone (what a timed-out case keeps)
+    print(json.dumps({"estimate_seconds": est_seconds, "estimate": est.describe(), **out}))
+    sys.stdout.flush()
     cpu = cpu_seconds()
     tic = time.perf_counter()
     plan.run()
@@ -161,6 +164,7 @@ def child(
     warm = time.perf_counter() - tic
     if before:
         out["time_ratio_before"] = out["estimate_seconds_before"] / seconds
+        out["cpu_time_ratio_before"] = out["estimate_seconds_before"] / cpu
         out["memory_ratio_before"] = out["estimate_bytes_before"] / peak
     return {
         "estimate_seconds": est_seconds,
@@ -168,6 +172,7 @@ def child(
         "measured_cpu_seconds": cpu,
         "second_run_seconds": warm,
         "time_ratio": est_seconds / seconds,
+        "cpu_time_ratio": est_seconds / cpu,
         "estimate_bytes": est.memory,
         "measured_peak_bytes": peak,
         "memory_ratio": est.memory / peak,
@@ -185,6 +190,9 @@ def main() -> None:
     parser.add_argument("--controllers", nargs="*", default=None)
     parser.add_argument("--before", default=None, help="git revision of the estimate to compare")
     parser.add_argument("--name", default="estimate_calibration", help="results/<name>.json")
+    parser.add_argument(
+        "--timeout", type=float, default=300.0, help="seconds of a case before it is stopped"
+    )
     parser.add_argument("--log", default=None, help="append each case as a JSON line to this file")
     args = parser.parse_args()
     if args.child:
@@ -204,9 +212,19 @@ def main() -> None:
                 command = [sys.executable, __file__, "--child", path, name, str(runs)]
                 command += [str(particles)] + (["--before", args.before] if args.before else [])
                 load = os.getloadavg()[0]
-                done = subprocess.run(command, capture_output=True, text=True)
-                lines = done.stdout.strip().splitlines()
-                result = json.loads(lines[-1]) if lines else {"failed": done.stderr[-500:]}
+                try:
+                    done = subprocess.run(
+                        command, capture_output=True, text=True, timeout=args.timeout
+                    )
+                    lines = done.stdout.strip().splitlines()
+                    result = json.loads(lines[-1]) if lines else {"failed": done.stderr[-500:]}
+                except subprocess.TimeoutExpired as exc:
+                    text = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout
+                    lines = (text or "").strip().splitlines()
+                    result = {**(json.loads(lines[0]) if lines else {})}
+                    result["timed_out_seconds"] = args.timeout
+                    if "estimate_seconds" in result:  # at most this ratio
+                        result["time_ratio_at_most"] = result["estimate_seconds"] / args.timeout
                 case = {
                     "scenario": Path(path).stem,
                     "controller": "(sweep)" if sweep else name,
@@ -224,13 +242,23 @@ def main() -> None:
     timed = [c for c in measured if c.get("time_ratio") is not None]
     within = {
         "time_ratio": sum(1 / 3 <= c["time_ratio"] <= 3 for c in timed),
+        "cpu_time_ratio": sum(1 / 3 <= c["cpu_time_ratio"] <= 3 for c in timed),
         "memory_ratio": sum(1 / 3 <= c["memory_ratio"] <= 3 for c in measured),
     }
-    summary = {"within_3x": within, "timed_cases": len(timed), "measured_cases": len(measured)}
+    summary = {
+        "within_3x": within,
+        "timed_cases": len(timed),
+        "measured_cases": len(measured),
+        "timed_out": [
+            f"{c['scenario']} {c['controller']} {c['runs']}x{c['particles']}"
+            for c in cases
+            if "timed_out_seconds" in c
+        ],
+    }
     if args.before:
         summary["within_3x_before"] = {
             key: sum(1 / 3 <= c[key] <= 3 for c in timed if key in c)
-            for key in ("time_ratio_before", "memory_ratio_before")
+            for key in ("time_ratio_before", "cpu_time_ratio_before", "memory_ratio_before")
         }
     print(json.dumps(summary))
     write_results(
@@ -249,9 +277,12 @@ def line_of(case: dict[str, Any]) -> str:
     size = f"{case['runs']:4d}x{case['particles']:<5d}"
     head = f"{case['scenario']:16s} {case['controller']:9s} {size}"
     if "memory_ratio" not in case:
-        return f"{head} {json.dumps({k: case[k] for k in ('refused', 'failed') if k in case})}"
+        keys = ("refused", "failed", "timed_out_seconds", "time_ratio_at_most")
+        return f"{head} {json.dumps({k: case[k] for k in keys if k in case})}"
     time = case["time_ratio"]
     text = f"{head} time " + ("  n/a " if time is None else f"{time:6.2f}")
+    if "cpu_time_ratio" in case:
+        text += f" cpu {case['cpu_time_ratio']:6.2f}"
     text += f" ({case.get('estimate_seconds', case.get('estimate_seconds_points', 0)):7.2f} s est"
     text += f" / {case['measured_seconds']:7.2f} s"
     if "second_run_seconds" in case:
@@ -259,7 +290,8 @@ def line_of(case: dict[str, Any]) -> str:
         text += f", again {case['second_run_seconds']:6.2f}"
     text += f") memory {case['memory_ratio']:5.2f}"
     if "time_ratio_before" in case:
-        text += f"  before: time {case['time_ratio_before']:6.2f} memory "
+        text += f"  before: time {case['time_ratio_before']:6.2f} cpu "
+        text += f"{case['cpu_time_ratio_before']:6.2f} memory "
         text += f"{case['memory_ratio_before']:5.2f}"
     return text + f"  load {case['load_average_1min'][0]:.1f}"
 

@@ -166,8 +166,27 @@ def test_a_plan_that_carries_the_safety_rows_costs_more_per_row():
     m = [estimate.safety_rows(z) for z in zones]
     steps, chunks = letter.steps, 2  # exact: a window of 1, 100 runs in 2 chunks
     per_row = chunks * steps * (estimate.PLAN_ROW_SECONDS + estimate.PLAN_ROW_STEP_SECONDS)
+    per_row *= 1 + 5 * 50 / estimate.PLAN_ROW_DOUBLING  # 5 starts x 50 runs of a chunk
     assert planned[0] - plain == pytest.approx(m[0] * per_row, rel=1e-9)
     assert planned[1] - plain == pytest.approx(m[1] * per_row, rel=1e-9)
     # not planned, not counted
     off = estimate.controller_cost(zones[0], "exact", {"plan_constraints": False})[1]
     assert off == pytest.approx(plain, rel=1e-9)
+
+
+def test_the_solvers_work_budget_bounds_the_decisions_time():
+    # the extreme scales of issue 24 spend every solve's budget (bench_extreme.py): the
+    # estimate counts the typical solve and names the budget's bound
+    from locsec.memory import duration_text
+
+    letter = letter_scenario().with_updates({"controller.name": "exact"})
+    typical = estimate.controller_cost(letter)[1]
+    bound = estimate.budget_seconds(letter)
+    ratio = estimate.solver_budget(100) / estimate.TYPICAL_EVALUATIONS
+    assert bound == pytest.approx(typical * ratio, rel=1e-12) and bound > 10 * typical
+    more = estimate.budget_seconds(letter, "exact", {"max_iter": 1000})
+    assert more / bound == pytest.approx(estimate.solver_budget(1000) / estimate.solver_budget(100))
+    est = plan_run(letter, runs=2, particles=50).estimate
+    small = estimate.budget_seconds(plan_run(letter, runs=2, particles=50).scenario)
+    assert f"(up to {duration_text(small)} per rollout if every solve spends them)" in est.what
+    assert est.step_seconds < small  # the bound is named, the typical time counted

@@ -22,6 +22,8 @@ __all__ = [
     "RUN_STEP_BYTES",
     "STEP_SECONDS",
     "SWEEP_POINT_BYTES",
+    "TYPICAL_EVALUATIONS",
+    "budget_seconds",
     "compiled_cache_missing",
     "controller_cost",
     "estimate_film",
@@ -144,6 +146,11 @@ NODE_TERM_BYTES = 80
 #: at 40 steps, 2 runs, 50 particles, H = 5, 10, 20 (0.74, 1.24 and 8.1 s CPU for the run's
 #: 3 rollouts; 17, 30 and 200 ms per decision).
 DECISION_SECONDS = 0.012
+#: Seconds per row (start times run) of a chunk and solve: the exact controller at 100 runs x
+#: 1000 particles (2 chunks of 250 rows, ``benchmarks/estimate_calibration.py``) took 0.145 s CPU
+#: per decision and chunk on the letter, 0.04 s on the bearing scenario, against 0.012 s at 10
+#: rows (the letter's iterations are more).
+ROW_SOLVE_SECONDS = 2e-4
 #: Seconds per unit of a decision's window work ``rows K (2W)^2`` (its typical iterations
 #: included), fitted to the same runs.
 PLAN_UNIT_SECONDS = 1e-6
@@ -156,6 +163,11 @@ NODE_UNIT_SECONDS = 8e-6
 #: the uncertain-nodes scenario (16 draws) at 2 runs x 50 particles, exact controller: 0.1 s
 #: CPU per decision against the letter's 0.012 s.
 NODE_SET_SECONDS = 6e-3
+#: Objective evaluations of a typical solve, which the constants above count: the exact
+#: controller's 9 solves of the letter at 2 runs x 50 particles made 78 evaluations
+#: (cProfile of ``plan.run()``); a solve that spends its budget (:func:`solver_budget`, 481 at
+#: the default limit) takes that many more (:func:`budget_seconds`).
+TYPICAL_EVALUATIONS = 9
 #: Solves of a decision whose nominal is a state feedback (``waypoints``, ``heading``) over a
 #: window of more than one step: the plan is re-linearised along the solution until it is the
 #: closed loop's (:meth:`locsec.control.optimal.OptimalController.decide`, at most 4 more
@@ -168,11 +180,14 @@ FEEDBACK_SOLVES = 6.0
 #: horizon and expected controllers against the letter's 18, 25 and 20 ms.
 ROBOT_SOLVES = 3.5
 #: Seconds per safety row and decision of a plan that carries the safety filter's rows
-#: (``plan_constraints``, the double integrator), and per row, decision and window position:
-#: the keep-out scenario (9 rows) against the letter, exact (W = 1) and horizon (W = 5) at
-#: 2 runs x 50 particles: +0.07 s and +0.12 s CPU per decision.
-PLAN_ROW_SECONDS = 6e-3
-PLAN_ROW_STEP_SECONDS = 1.4e-3
+#: (``plan_constraints``, the double integrator), and per row, decision and window position,
+#: at few rows (starts times runs) of a chunk; they double at :data:`PLAN_ROW_DOUBLING` rows.
+#: The keep-out scenario (9 rows) against the letter (``benchmarks/estimate_calibration.py``),
+#: exact (W = 1) and horizon (W = 5): +0.07 s and +0.12 s CPU per decision at 2 runs x 50
+#: particles (10 rows), +0.18 s and +0.38 s per decision and chunk at 100 runs x 1000 (250).
+PLAN_ROW_SECONDS = 5.9e-3
+PLAN_ROW_STEP_SECONDS = 1.3e-3
+PLAN_ROW_DOUBLING = 120
 #: Seconds per (run, node set, node) of a Taylor decision planned against drawn node sets.
 TAYLOR_NODE_SECONDS = 2e-7
 #: Bytes per (run, candidate) of the safety filter's least-violation search: a run whose rows
@@ -334,6 +349,24 @@ def controller_cost(
     scenario: Any, name: str | None = None, options: Mapping[str, Any] | None = None
 ) -> tuple[int, float, str]:
     """Peak bytes (one chunk of runs), seconds (one rollout) and a phrase of a controller's
+    decisions (:func:`_controller_cost`)."""
+    memory, seconds, _, phrase = _controller_cost(scenario, name, options)
+    return memory, seconds, phrase
+
+
+def budget_seconds(
+    scenario: Any, name: str | None = None, options: Mapping[str, Any] | None = None
+) -> float:
+    """Seconds of one rollout's decisions if every solve spent its whole work budget
+    (:func:`solver_budget` objective evaluations per start instead of the typical
+    :data:`TYPICAL_EVALUATIONS`): the bound the estimate's message names."""
+    return _controller_cost(scenario, name, options)[2]
+
+
+def _controller_cost(
+    scenario: Any, name: str | None = None, options: Mapping[str, Any] | None = None
+) -> tuple[int, float, float, str]:
+    """Peak bytes (one chunk of runs), seconds (one rollout) and a phrase of a controller's
     decisions: the planning window ``W`` (its Hessian over ``K x 2W x 2W`` per start), the
     belief samples ``M``, the nodes times the drawn node sets of ``nodes = "expected"/"worst"``,
     the solves per decision (:func:`planning_solves`) and the safety rows a plan carries.
@@ -371,29 +404,33 @@ def controller_cost(
         k0 = max(1, min(w0, steps - 1))
         memory = rows * k0 * (4 * w0 * w0 * PLAN_ENTRY_BYTES + samples * nodes * NODE_TERM_BYTES)
         solves = planning_solves(scenario, horizon)
-        per_solve = DECISION_SECONDS + (draws - 1) * NODE_SET_SECONDS
+        per_solve = DECISION_SECONDS + rows * ROW_SOLVE_SECONDS + (draws - 1) * NODE_SET_SECONDS
         seconds = steps * per_solve + sum(a for a, _ in units) * PLAN_UNIT_SECONDS
         seconds = solves * (seconds + sum(b for _, b in units) * NODE_UNIT_SECONDS)
         planned = safety_rows(scenario) if scenario.dynamics.kind == "double_integrator" else 0
         if planned and opts.get("plan_constraints", True):
             windows = sum(min(horizon, steps - t) for t in range(steps))
-            seconds += planned * (steps * PLAN_ROW_SECONDS + windows * PLAN_ROW_STEP_SECONDS)
+            per_row = steps * PLAN_ROW_SECONDS + windows * PLAN_ROW_STEP_SECONDS
+            seconds += planned * per_row * (1.0 + rows / PLAN_ROW_DOUBLING)
         seconds *= chunks
         # The solver's work budget per start (locsec.control.solver): the fit above is at the
         # default iteration limit; a larger limit allows that much more work per decision.
         budget = solver_budget(int(opts.get("max_iter", DEFAULT_MAX_ITER)))
+        worst = seconds * budget / TYPICAL_EVALUATIONS
         seconds *= max(1.0, budget / solver_budget(DEFAULT_MAX_ITER))
         phrase = (
             f"{name}: window {min(horizon, steps)} x {steps} decisions, {samples} belief "
             f"samples, {nodes} nodes, {peak:.2g} units per decision, at most {budget} "
-            "objective evaluations per start and solve"
+            f"objective evaluations per start and solve (up to {duration_text(worst)} per "
+            "rollout if every solve spends them)"
         )
-        return memory, seconds, phrase
+        return memory, seconds, max(worst, seconds), phrase
     if name == "taylor" and draws > 1:
         memory = chunk * nodes * NODE_TERM_BYTES
         seconds = runs * steps * nodes * TAYLOR_NODE_SECONDS
-        return memory, seconds, f"taylor: {draws} node sets x {len(scenario.network.nodes)} nodes"
-    return 0, 0.0, ""
+        nodes_phrase = f"taylor: {draws} node sets x {len(scenario.network.nodes)} nodes"
+        return memory, seconds, seconds, nodes_phrase
+    return 0, 0.0, 0.0, ""
 
 
 def estimate_study(
