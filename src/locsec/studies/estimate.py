@@ -155,10 +155,11 @@ ROW_SOLVE_SECONDS = 2e-4
 #: included), fitted to the same runs.
 PLAN_UNIT_SECONDS = 1e-6
 #: Seconds per unit of the node terms' work ``rows M K S`` (belief samples times nodes): the
-#: expected controller on the bearing scenario at 100 runs x 1000 particles (2 chunks of 250
-#: rows, 64 samples, 3 nodes: 4.8e4 units per decision) took 9.1 s CPU, about 0.38 s per
-#: decision and chunk (``benchmarks/estimate_calibration.py``).
-NODE_UNIT_SECONDS = 8e-6
+#: expected controller at 100 runs x 1000 particles (2 chunks of 250 rows, 64 samples;
+#: ``benchmarks/estimate_calibration.py``) took 0.40 s CPU per decision and chunk on the bearing
+#: scenario (3 nodes: 4.8e4 units, 8e-6 s each) and 2.0 s on the uncertain-nodes one (16 drawn
+#: sets of 3 nodes: 7.7e5 units, 2.6e-6 s each); between the two.
+NODE_UNIT_SECONDS = 5e-6
 #: Seconds per solve and drawn node set beyond the first (``nodes = "expected"/"worst"``):
 #: the uncertain-nodes scenario (16 draws) at 2 runs x 50 particles, exact controller: 0.1 s
 #: CPU per decision against the letter's 0.012 s.
@@ -179,6 +180,10 @@ FEEDBACK_SOLVES = 6.0
 #: rounds): the unicycle scenario, same runs, 56, 82 and 75 ms CPU per decision of the exact,
 #: horizon and expected controllers against the letter's 18, 25 and 20 ms.
 ROBOT_SOLVES = 3.5
+#: Share of the rows solved again in each re-linearisation round after the first (only the runs
+#: whose plan is off; an assumption, checked by the unicycle's expected controller at 100 runs x
+#: 1000 particles: 21.6 s CPU, against 67 s estimated with every row in every round).
+RESOLVED_SHARE = 0.5
 #: Seconds per safety row and decision of a plan that carries the safety filter's rows
 #: (``plan_constraints``, the double integrator), and per row, decision and window position,
 #: at few rows (starts times runs) of a chunk; they double at :data:`PLAN_ROW_DOUBLING` rows.
@@ -404,9 +409,13 @@ def _controller_cost(
         k0 = max(1, min(w0, steps - 1))
         memory = rows * k0 * (4 * w0 * w0 * PLAN_ENTRY_BYTES + samples * nodes * NODE_TERM_BYTES)
         solves = planning_solves(scenario, horizon)
-        per_solve = DECISION_SECONDS + rows * ROW_SOLVE_SECONDS + (draws - 1) * NODE_SET_SECONDS
-        seconds = steps * per_solve + sum(a for a, _ in units) * PLAN_UNIT_SECONDS
-        seconds = solves * (seconds + sum(b for _, b in units) * NODE_UNIT_SECONDS)
+        # The rounds after the first solve again only the runs whose plan is off: their rows'
+        # work is counted for RESOLVED_SHARE of the rows, the fixed work of each solve in full.
+        row_solves = 1.0 + (solves - 1.0) * RESOLVED_SHARE
+        fixed = steps * (DECISION_SECONDS + (draws - 1) * NODE_SET_SECONDS)
+        per_rows = steps * rows * ROW_SOLVE_SECONDS + sum(a for a, _ in units) * PLAN_UNIT_SECONDS
+        per_rows += sum(b for _, b in units) * NODE_UNIT_SECONDS
+        seconds = solves * fixed + row_solves * per_rows
         planned = safety_rows(scenario) if scenario.dynamics.kind == "double_integrator" else 0
         if planned and opts.get("plan_constraints", True):
             windows = sum(min(horizon, steps - t) for t in range(steps))
