@@ -334,8 +334,11 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 #: Scenario fields the open-loop bound never reads (no Monte Carlo runs, no particle filter).
-BOUND_UNREAD = ("monte_carlo.", "adversary.particles", "adversary.filter", "adversary.kernel",
-                "adversary.resampling", "adversary.roughening", "adversary.ess_threshold")  # fmt: skip
+BOUND_UNREAD = (
+    "monte_carlo.",
+    *(f"adversary.{k}" for k in ("particles", "filter", "kernel", "resampling")),
+    *(f"adversary.{k}" for k in ("roughening", "ess_threshold")),
+)
 
 
 def _bound_unread(args: argparse.Namespace) -> None:
