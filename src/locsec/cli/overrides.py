@@ -138,8 +138,7 @@ def apply_settings(scenario: Scenario, settings: Sequence[tuple[str, Any]] | Non
     """
     if not settings:
         return scenario
-    exclude = {"network": {"sigma"}} if scenario.network.node is not None else None
-    data = scenario.model_dump(exclude_none=True, exclude=exclude)
+    data = scenario.data()
     known = type(scenario).model_fields
     for field, value in settings:
         top = _parts(field)[0]
