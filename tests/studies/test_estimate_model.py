@@ -199,3 +199,20 @@ def test_the_solvers_work_budget_bounds_the_decisions_time():
     small = estimate.budget_seconds(plan_run(letter, runs=2, particles=50).scenario)
     assert f"(up to {duration_text(small)} per rollout if every solve spends them)" in est.what
     assert est.step_seconds < small  # the bound is named, the typical time counted
+
+
+def test_a_taylor_decision_over_node_sets_costs_a_call_per_set_and_a_term_per_run_and_node():
+    """Each drawn node set is one call per chunk and step (a fixed part and one per node) plus
+    the vectorised terms per run and node: the fit of the constants' comment, term by term."""
+    scenario = load_scenario("scenarios/uncertain_nodes.toml").with_updates(
+        {"controller.nodes": "worst", "controller.node_draws": 64, "monte_carlo.runs": 1}
+    )
+    n, steps = len(scenario.network.nodes), scenario.steps
+    _, seconds, phrase = estimate.controller_cost(scenario, "taylor", {})
+    per_set = estimate.TAYLOR_SET_SECONDS + n * estimate.TAYLOR_SET_NODE_SECONDS
+    expected = steps * 64 * per_set + steps * 64 * n * estimate.TAYLOR_NODE_SECONDS
+    assert seconds == pytest.approx(expected)
+    assert "64 node sets" in phrase
+    more = scenario.with_updates({"monte_carlo.runs": 10})
+    _, seconds_10, _ = estimate.controller_cost(more, "taylor", {})
+    assert seconds_10 - seconds == pytest.approx(9 * steps * 64 * n * estimate.TAYLOR_NODE_SECONDS)

@@ -149,10 +149,9 @@ def _node_sum(terms: FloatArray) -> FloatArray:
     """
     if terms.shape[-1] < 8:
         return terms.sum(axis=-1)
-    out = terms[..., 0].copy()
-    for j in range(1, terms.shape[-1]):
-        out += terms[..., j]
-    return out
+    # A running sum adds left to right, one term at a time: the loop's bits, in one C loop
+    # (a Python loop over the nodes took 1000 steps per sum with 1000 nodes).
+    return np.add.accumulate(terms, axis=-1)[..., -1]
 
 
 def _looped(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple | None:

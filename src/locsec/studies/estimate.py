@@ -193,8 +193,13 @@ RESOLVED_SHARE = 0.5
 PLAN_ROW_SECONDS = 5.9e-3
 PLAN_ROW_STEP_SECONDS = 1.3e-3
 PLAN_ROW_DOUBLING = 120
-#: Seconds per (run, node set, node) of a Taylor decision planned against drawn node sets.
-TAYLOR_NODE_SECONDS = 2e-7
+#: Seconds of a Taylor decision planned against drawn node sets (``nodes = "expected"/"worst"``),
+#: fitted to 1 and 20 runs x 256 draws x 300 and 1000 nodes, 2 steps (0.44 to 2.2 s; 4096 draws
+#: x 1000 nodes: 12.5 s, the fit 13.3 s): per (chunk, step, node set), a fixed cost and one per
+#: node; per (run, step, node set, node), the vectorised terms.
+TAYLOR_SET_SECONDS = 5e-4
+TAYLOR_SET_NODE_SECONDS = 1e-6
+TAYLOR_NODE_SECONDS = 1e-7
 #: Bytes per (run, candidate) of the safety filter's least-violation search: a run whose rows
 #: contradict each other enumerates ``4 + 2m(m-1) + m(m-1)(m-2)/6`` candidate points (box
 #: corners, row pairs on box edges, row triples; :mod:`locsec.core.qp`), about 12 arrays of them.
@@ -436,7 +441,10 @@ def _controller_cost(
         return memory, seconds, max(worst, seconds), phrase
     if name == "taylor" and draws > 1:
         memory = chunk * nodes * NODE_TERM_BYTES
-        seconds = runs * steps * nodes * TAYLOR_NODE_SECONDS
+        # Each node set is one call per chunk and step (a fixed cost and one per node), vectorised
+        # over the chunk's runs (a cost per run and node).
+        per_set = TAYLOR_SET_SECONDS + len(scenario.network.nodes) * TAYLOR_SET_NODE_SECONDS
+        seconds = chunks * steps * draws * per_set + runs * steps * nodes * TAYLOR_NODE_SECONDS
         nodes_phrase = f"taylor: {draws} node sets x {len(scenario.network.nodes)} nodes"
         return memory, seconds, seconds, nodes_phrase
     return 0, 0.0, 0.0, ""
