@@ -317,23 +317,31 @@ def observe(
     )
 
 
+#: What the rollout and observe use of an adversary filter.
+ADVERSARY_INTERFACE = ("init", "step", "filter_input", "network", "dynamics", "input_knowledge")
+
+
 def _require_parts(**parts: Any) -> None:
     """The rollout's objects are locsec's (a name or None is not one): ValidationError naming
     the argument, never an AttributeError deep inside."""
-    kinds = {
-        "plant": (Plant, "a Plant (Scenario.build_plant())"),
-        "adversary": (AdversaryFilter, "a locsec filter (Scenario.build_adversary())"),
-    }
     for name, value in parts.items():
-        if name == "controller":
-            if not callable(getattr(value, "decide", None)) or not hasattr(value, "settings"):
-                raise ValidationError(
-                    name, type(value).__name__, "must be a controller (Scenario.build_controller())"
-                )
-            continue
-        kind, what = kinds[name]
-        if not isinstance(value, kind):
-            raise ValidationError(name, type(value).__name__, f"must be {what}")
+        if name == "plant" and not isinstance(value, Plant):
+            raise ValidationError(name, type(value).__name__, "must be a Plant (build_plant())")
+        if name == "controller" and not (
+            callable(getattr(value, "decide", None)) and hasattr(value, "settings")
+        ):
+            raise ValidationError(
+                name, type(value).__name__, "must be a controller (Scenario.build_controller())"
+            )
+        # A filter by its interface: locsec's, or a bridge's (locsec.interop.stonesoup).
+        if name == "adversary" and not all(hasattr(value, a) for a in ADVERSARY_INTERFACE):
+            raise ValidationError(
+                name,
+                type(value).__name__,
+                "must be an adversary filter (Scenario.build_adversary(), or an object with "
+                + ", ".join(ADVERSARY_INTERFACE)
+                + ")",
+            )
 
 
 def _require_same_world(result: Rollout, plant: Plant, adversary: Any) -> None:
