@@ -142,7 +142,9 @@ def _file_size_limit(limit: int):
 def test_failed_write_leaves_previous_results_as_they_were(previous):
     before = _snapshot(previous)
     proc = cli_subprocess(
-        "reproduce", *SMALL, "--out", str(previous), preexec_fn=_file_size_limit(20_000)
+        # (the NumPy kernel: no numba cache written under the size limit, see below)
+        *("reproduce", *SMALL, "--kernel", "numpy", "--out", str(previous)),
+        preexec_fn=_file_size_limit(20_000),
     )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.startswith("locsec: error: cannot write the results to ")
@@ -314,12 +316,16 @@ def test_failure_without_a_signal_is_not_called_an_interrupt(monkeypatch, cli):
 
 
 def test_report_that_cannot_be_written_is_one_line_exit_2(tmp_path):
-    """Standard output fails at the end (a file at its size limit): one line, exit 2."""
+    """Standard output fails at the end (a file at its size limit): one line, exit 2.
+
+    With the NumPy kernel: the size limit holds for every file the process writes, and on a
+    fresh clone numba would first write its cache of the compiled kernels (over 20 kB), which
+    failed the run before its report (seen in CI on a clean clone)."""
     report = tmp_path / "report.txt"
     report.write_bytes(b"x" * 19_990)
     with open(report, "a") as stdout:
         proc = cli_subprocess(
-            *("reproduce", *SMALL, "--no-figures", "--out", tmp_path / "o"),
+            *("reproduce", *SMALL, "--kernel", "numpy", "--no-figures", "--out", tmp_path / "o"),
             stdout=stdout,
             timeout=120,
             preexec_fn=_file_size_limit(20_000),
