@@ -49,17 +49,17 @@ def origin(
     return {"command": command, "source": source}
 
 
-def command_scenario(args: argparse.Namespace, scenario: Any = None) -> Any:
-    """The scenario a command reads (``args.scenario``, or ``scenario``), with the command
-    line's ``--controller`` and ``--alpha`` (where the command has them) and then every
-    ``--set`` applied, validated as the file is (:func:`locsec.cli.overrides.apply_settings`)."""
-    from locsec.cli.overrides import apply_settings
-    from locsec.config.scenario import load_scenario
+def command_scenario(args: argparse.Namespace, path: str | None = None) -> Any:
+    """The scenario a command reads (``args.scenario``, or the file ``path``), with the command
+    line's ``--controller`` and every ``--set`` applied to the file's settings as written and
+    validated once (:func:`locsec.cli.overrides.scenario_with_settings`), then ``--alpha``
+    (where the command has them)."""
+    from locsec.cli.overrides import scenario_with_settings
 
-    if scenario is None:
-        scenario = load_scenario(args.scenario)
-    scenario = with_controller(scenario, getattr(args, "controller", None), None)
-    scenario = apply_settings(scenario, getattr(args, "settings", None))
+    scenario, notes = scenario_with_settings(
+        path or args.scenario, getattr(args, "settings", None), getattr(args, "controller", None)
+    )
+    warn(notes)
     return with_controller(scenario, None, getattr(args, "alpha", None))
 
 
@@ -116,11 +116,10 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 def _reproduce(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     from locsec import studies as experiments
-    from locsec.config.scenario import letter_scenario
     from locsec.output import report
     from locsec.studies.plan import plan_run
 
-    scenario = command_scenario(args, letter_scenario())
+    scenario = command_scenario(args, "letter")
     plan = plan_run(
         scenario,
         experiments.FIG2_ALPHAS,

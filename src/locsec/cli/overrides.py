@@ -4,15 +4,16 @@
 list elements by index (``safety.keep_out[0].radius``); ``VALUE`` is a TOML value (``2``,
 ``2.5``, ``"posterior"``, ``[1, 2]``, ``{objective = "posterior"}``), a bare word being read as a
 string (``posterior``, ``mypackage.module:MyController``). An inline table sets the keys it names
-and keeps the others of its table. The scenario with every ``--set`` applied is validated once,
-as a file is (:meth:`locsec.config.scenario.Scenario.with_updates`): a bad value is one line
-naming the field.
+and keeps the others of its table. The ``--set`` fields are applied to the file's settings as
+written and validated once, as if the file said so (:func:`scenario_with_settings`): a
+``--set`` can repair a bad file, and every problem is named by its source.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import json
 import re
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -22,7 +23,7 @@ from locsec.errors import ValidationError
 if TYPE_CHECKING:
     from locsec.config.scenario import Scenario
 
-__all__ = ["apply_settings", "setting", "sweep_settings"]
+__all__ = ["apply_settings", "scenario_with_settings", "setting", "sweep_settings"]
 
 #: A dotted field, each part a name with optional list indices: ``safety.keep_out[0].radius``.
 _PART = r"[A-Za-z_][A-Za-z0-9_]*(\[\d{1,6}\])*"
@@ -138,8 +139,69 @@ def apply_settings(scenario: Scenario, settings: Sequence[tuple[str, Any]] | Non
     """
     if not settings:
         return scenario
-    data = scenario.data()
-    known = type(scenario).model_fields
+    return _settled(scenario.data(), settings, {}, None)
+
+
+def scenario_with_settings(
+    path: str,
+    settings: Sequence[tuple[str, Any]] | None,
+    controller: str | None = None,
+) -> tuple[Scenario, list[str]]:
+    """The scenario file ``path`` (or ``"letter"``) with ``--controller`` and every ``--set``
+    applied to its settings *as written*, validated once: ``--set`` can repair a bad file, and a
+    file's problems and the command line's are named together, each by its source.
+
+    Returns
+    -------
+    scenario : Scenario
+    notes : list of str
+        What the command line changed unseen (the file's ``controller.options``, which belong
+        to the file's controller, dropped by another ``--controller``), for a warning.
+
+    Raises
+    ------
+    ValidationError
+        Every problem: the command line's as ``--set FIELD`` (or ``--controller``), the file's
+        with its path.
+    """
+    from locsec.config.scenario import load_scenario, read_scenario_data
+    from locsec.config.schema import ControllerSpec
+    from locsec.control.registry import check_controller_name
+
+    if not settings and controller is None:
+        return load_scenario(path), []
+    data = read_scenario_data(path)
+    sources: dict[str, str] = {}  # field -> the option that set it
+    notes: list[str] = []
+    table = data.get("controller", {})
+    if controller is not None and isinstance(table, dict):
+        check_controller_name(controller, "--controller")
+        current = table.get("name", ControllerSpec.model_fields["name"].default)
+        if controller != current:
+            dropped = table.pop("options", None)
+            data["controller"] = {**table, "name": controller}
+            sources["controller.name"] = "--controller"
+            if dropped:
+                written = ", ".join(f"{k} = {json.dumps(v)}" for k, v in dict(dropped).items())
+                notes.append(
+                    f"{path}: controller.options = {{{written}}} are its {current!r} controller's: "
+                    f"--controller {controller} runs without them (give its own with --set "
+                    "controller.options.NAME=VALUE)"
+                )
+    return _settled(data, settings or (), sources, str(path)), notes
+
+
+def _settled(
+    data: dict[str, Any],
+    settings: Sequence[tuple[str, Any]],
+    sources: dict[str, str],
+    path: str | None,
+) -> Scenario:
+    """``data`` with ``settings`` assigned, validated once; problems named by their source."""
+    from locsec.config.messages import by_source
+    from locsec.config.scenario import Scenario, parse_scenario_data
+
+    known = list(Scenario.model_fields)
     for field, value in settings:
         top = _parts(field)[0]
         if top not in known:
@@ -148,11 +210,12 @@ def apply_settings(scenario: Scenario, settings: Sequence[tuple[str, Any]] | Non
                 value,
                 f"{top!r} is not a scenario field; the tables and fields are: " + ", ".join(known),
             )
-    touched = dict.fromkeys(_assign(data, field, value) for field, value in settings)
+        _assign(data, field, value)
+        sources[field] = f"--set {field}"
     try:
-        return scenario.with_updates({top: data[top] for top in touched})
+        return parse_scenario_data(data)
     except ValidationError as exc:
-        raise exc.prefixed("--set ") from None
+        raise by_source(exc, path, sources) from None
 
 
 def sweep_settings(settings: Sequence[tuple[str, Any]] | None) -> dict[str, Any]:

@@ -17,14 +17,15 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     ``--particles`` are passed to the rollout as they are). ``runs=None``: the blocks of 10 runs
     up to ``--run`` (what :func:`locsec.output.animation.animation_data` rolls out)."""
     from locsec import memory
-    from locsec.cli.overrides import apply_settings
-    from locsec.config.scenario import load_scenario
+    from locsec.cli.common import warn
+    from locsec.cli.overrides import scenario_with_settings
     from locsec.control.registry import NO_ALPHA, check_controller_name
     from locsec.core.streams import RUN_BLOCK
     from locsec.errors import ValidationError
     from locsec.studies import estimate
 
-    scenario = apply_settings(load_scenario(args.scenario), args.settings)
+    scenario, notes = scenario_with_settings(args.scenario, args.settings)
+    warn(notes)
     if runs is None:
         total = scenario.monte_carlo.runs
         if args.run >= total:

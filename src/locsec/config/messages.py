@@ -18,6 +18,7 @@ from locsec.config.schema import controller_option_types
 from locsec.errors import MISSING, ValidationError
 
 __all__ = [
+    "by_source",
     "check_options",
     "check_value",
     "error_path",
@@ -241,3 +242,28 @@ class field_prefix:
             ]
             if any(a is not b for a, b in zip(fixed, exc.problems, strict=True)):
                 raise ValidationError.collect(fixed) from None
+
+
+def by_source(exc: ValidationError, path: str | None, sources: dict[str, str]) -> ValidationError:
+    """``exc``'s problems named by where they come from: a field a change set (the command
+    line's ``--set``, a sweep's ``[set]``), a part of it or the table holding it by the change's
+    label (``sources``: field -> label), the others with the file's ``path`` (named once)."""
+
+    def source(field: str) -> str | None:
+        for set_field, label in sources.items():
+            if field == set_field or field.startswith((set_field + ".", set_field + "[")):
+                return label + field[len(set_field) :]
+            if set_field.startswith((field + ".", field + "[")):
+                return label
+        return None
+
+    mine, theirs = [], []
+    for p in exc.problems:
+        label = source(p.field)
+        if label is None:
+            theirs.append(p)
+        else:
+            mine.append(p.renamed(label))
+    if theirs and path is not None:
+        theirs[0] = theirs[0].renamed(f"{path}: {theirs[0].field}")
+    return ValidationError.collect(mine + theirs)

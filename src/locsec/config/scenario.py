@@ -70,6 +70,7 @@ from locsec.config.fields import bounded_number
 from locsec.config.files import check_input_path, parse_toml, read_input_file
 from locsec.config.letter import letter_text
 from locsec.config.messages import (
+    by_source,
     check_options,
     check_value,
     field_prefix,
@@ -111,8 +112,10 @@ __all__ = [
     "is_idle",
     "letter_scenario",
     "load_scenario",
+    "load_scenario_with",
     "parse_scenario",
     "parse_scenario_data",
+    "read_scenario_data",
 ]
 
 #: None: settings that have no effect are refused (the default); a list: they are collected in
@@ -552,11 +555,45 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         )
     if str(path) == "letter":
         return letter_scenario()
-    check_input_path(path, "scenario")
-    path = Path(path)
-    text = read_input_file(path, "scenario")
+    data = read_scenario_data(path)
     try:
-        return parse_scenario(text)
+        return parse_scenario_data(data)
+    except ValidationError as exc:
+        raise exc.prefixed(f"{path}: ") from None
+
+
+def load_scenario_with(
+    path: str | os.PathLike[str], updates: Mapping[str, Any], label: str
+) -> Scenario:
+    """The scenario file with the dotted ``updates`` applied to its settings as written (a
+    sweep's ``[set]``), validated once: the updates can repair the file, and its problems and
+    theirs are named together (an update's as ``label`` and its field, e.g. ``set: ``).
+    """
+    data = read_scenario_data(path)
+    for key, value in updates.items():
+        _set_path(data, key, copy.deepcopy(value))
+    try:
+        return parse_scenario_data(data)
+    except ValidationError as exc:
+        raise by_source(exc, str(path), {k: label + k for k in updates}) from None
+
+
+def read_scenario_data(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A scenario file's settings as written, parsed but not validated (``"letter"``: the
+    built-in scenario's), so that changes can be made to them before the one validation
+    (the command line's ``--set``: :func:`locsec.cli.overrides.scenario_with_settings`).
+
+    Raises
+    ------
+    ValidationError
+        The file cannot be read or is not TOML, named with its path.
+    """
+    if str(path) == "letter":
+        return parse_toml(letter_text())
+    check_input_path(path, "scenario")
+    text = read_input_file(Path(path), "scenario")  # its errors name the path
+    try:
+        return parse_toml(text)
     except ValidationError as exc:
         raise exc.prefixed(f"{path}: ") from None
 

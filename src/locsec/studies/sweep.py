@@ -64,6 +64,7 @@ from locsec.config.scenario import (
     file_kind,
     letter_scenario,
     load_scenario,
+    load_scenario_with,
     parse_scenario_data,
 )
 from locsec.config.stages import unread_study_fields
@@ -179,7 +180,14 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         base = letter_scenario()
     else:
         path = Path(spec.scenario)
-        base = load_scenario(path if path.is_absolute() or base_dir is None else base_dir / path)
+        path = path if path.is_absolute() or base_dir is None else base_dir / path
+        try:
+            base = load_scenario(path)
+        except ValidationError:
+            if not spec.set:
+                raise
+            with collect_idle_settings():  # [set] may repair the file: applied as if written
+                base = load_scenario_with(path, spec.set, "set: ")
     # Every problem of [set] and of the grid's values at once (as a scenario file's): the grid
     # values are checked on the base scenario when [set] cannot be applied.
     problems: list[ValidationError] = []
