@@ -26,7 +26,7 @@ from locsec.cli.pictures import animate_command, map_command
 from locsec.cli.signals import Signals, say, say_flush, tolerant_streams
 from locsec.errors import LocsecError
 
-__all__ = ["COMMANDS", "EXIT_USAGE", "error_line", "main", "run"]
+__all__ = ["COMMANDS", "EXIT_USAGE", "error_line", "main", "os_error_text", "run"]
 
 #: Exit code of a user error (a bad option, file or setting) and of a failed write.
 EXIT_USAGE = 2
@@ -70,8 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 say("locsec: interrupted")
                 code = Signals.code()
             elif isinstance(exc, OSError):  # files are LocsecErrors (locsec.store): the report
-                where = exc.filename or "standard output"
-                say(f"locsec: error: cannot write to {where}: {exc.strerror or exc}")
+                say(f"locsec: error: {os_error_text(exc)}")
                 code = EXIT_USAGE
             else:
                 raise
@@ -100,6 +99,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = code or EXIT_USAGE
     say_flush()
     os._exit(code)
+
+
+def os_error_text(exc: OSError) -> str:
+    """What an operating-system error that reached the top concerns: its file when it names one;
+    else the library whose code met it (numba writing its cache, say), found as the innermost
+    frame of the traceback outside the standard library; else (locsec's own code, whose files
+    are named by :mod:`locsec.store`) the report on standard output."""
+    import sysconfig
+
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename:
+        return f"cannot write to {exc.filename}: {reason}"
+    stdlib = (sysconfig.get_paths()["stdlib"], sysconfig.get_paths()["platstdlib"])
+    frames = []
+    tb = exc.__traceback__
+    while tb is not None:
+        frames.append(tb.tb_frame)
+        tb = tb.tb_next
+    for frame in reversed(frames):
+        path = frame.f_code.co_filename
+        if path.startswith(stdlib) and "-packages" not in path:
+            continue
+        package = str(frame.f_globals.get("__name__", "")).partition(".")[0]
+        if package and package != "locsec":
+            return (
+                f"{package} met an operating-system error: {reason} (a full disk or a file "
+                "size limit? --debug shows where)"
+            )
+        break
+    return f"cannot write to standard output: {reason}"
 
 
 def error_line(message: str) -> None:

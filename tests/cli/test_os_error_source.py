@@ -1,0 +1,74 @@
+"""An operating-system error that reaches the top is blamed on what it concerns (issue 24,
+item 4): its file when it names one, else the library whose code met it (numba writing its
+cache under a full disk once read "cannot write to standard output"), else the report."""
+
+from __future__ import annotations
+
+import errno
+import sys
+import textwrap
+
+import pytest
+
+from locsec.cli import program
+
+
+@pytest.fixture
+def library(tmp_path, monkeypatch):
+    """A third-party package ``fakelib`` whose ``write()`` fails as a full disk does."""
+    (tmp_path / "fakelib").mkdir()
+    (tmp_path / "fakelib" / "__init__.py").write_text(
+        textwrap.dedent(
+            """
+            import errno, json
+
+            def write():
+                # through a standard-library frame, as a library's own writer would be
+                json.loads("1", object_hook=None, parse_int=_fail)
+
+            def _fail(text):
+                raise OSError(errno.ENOSPC, "No space left on device")
+            """
+        )
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop("fakelib", None)
+    import fakelib
+
+    yield fakelib
+    sys.modules.pop("fakelib", None)
+
+
+def _failing_with(monkeypatch, failure):
+    monkeypatch.setitem(program.COMMANDS, "validate", lambda args: failure())
+
+
+def test_a_librarys_error_names_the_library_not_standard_output(monkeypatch, cli, library):
+    _failing_with(monkeypatch, library.write)
+    code, out, err = cli("validate", "letter")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1
+    assert err.startswith("locsec: error: fakelib met an operating-system error: No space left")
+    assert "standard output" not in err
+
+
+def test_an_error_naming_its_file_names_the_file(monkeypatch, cli, tmp_path):
+    def fail():
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "x.png"))
+
+    _failing_with(monkeypatch, fail)
+    code, _, err = cli("validate", "letter")
+    assert code == 2
+    assert err == f"locsec: error: cannot write to {tmp_path / 'x.png'}: No space left on device\n"
+
+
+def test_locsecs_own_unnamed_write_is_the_report(monkeypatch, cli):
+    # print() to a full standard output raises in locsec's own frame (the real case is
+    # test_reliability's report under a file-size limit): a function of a locsec module.
+    space: dict = {"__name__": "locsec.cli.report_writer", "errno": errno}
+    source = "def fail():\n    raise OSError(errno.ENOSPC, 'No space left on device')\n"
+    exec(compile(source, "locsec/cli/report_writer.py", "exec"), space)
+    _failing_with(monkeypatch, space["fail"])
+    code, _, err = cli("validate", "letter")
+    assert code == 2
+    assert err == "locsec: error: cannot write to standard output: No space left on device\n"
