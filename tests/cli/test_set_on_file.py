@@ -172,3 +172,16 @@ def test_a_sweeps_set_repairs_its_base_or_is_named_beside_it(tmp_path):
     text = str(info.value)
     assert "set: dynamics.dt = -1.0" in text
     assert f"{tmp_path / 'base.toml'}: network.sigma = -1.0" in text
+
+
+def test_a_sweeps_command_line_set_is_named_as_such(tmp_path, capsys):
+    data = copy.deepcopy(BASES["letter"])
+    data["network"]["sigma"] = -1.0
+    path = _sweep(tmp_path, data, {"dynamics.dt": -1.0})
+    assert main(
+        ["sweep", str(path), "--set", "adversary.particles=0", "--out", str(tmp_path / "o")]
+    )
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("locsec: error: --set adversary.particles = 0: must be")
+    assert f"{path}: set: dynamics.dt = -1.0" in err  # the file's [set], the file named once
+    assert f"{tmp_path / 'base.toml'}: network.sigma = -1.0" in err

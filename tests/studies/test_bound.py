@@ -342,6 +342,8 @@ def test_scenarios_it_does_not_bound_are_refused_by_field(name, field):
     with pytest.raises(ValidationError) as err:
         mission_bound(load_scenario(ROOT / "scenarios" / name), [0.0, 1.0])
     assert err.value.field.startswith(field)
+    if name == "keep_out.toml":  # its one disc, counted in words
+        assert err.value.value == "1 zone"
 
 
 def test_cli_writes_the_files_the_same_for_the_same_seed(tmp_path, capsys):

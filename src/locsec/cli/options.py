@@ -79,7 +79,7 @@ def number_list(name: str, kind: str, integer: bool = False) -> Any:
         parts = text.split(",")
         if len(parts) > 1000:
             raise argparse.ArgumentTypeError(f"--{name}: at most 1000 values, not {len(parts)}")
-        values = []
+        values: list[Any] = []
         for k, part in enumerate(parts):
             word = part.strip()
             try:
@@ -92,6 +92,11 @@ def number_list(name: str, kind: str, integer: bool = False) -> Any:
             if math.isnan(value) or not bound.contains(value):
                 raise argparse.ArgumentTypeError(
                     f"--{name}[{k}] = {part[:40]!r}: must be {bound.describe()}"
+                )
+            if value in values:  # a second row or point identical to the first
+                raise argparse.ArgumentTypeError(
+                    f"--{name}[{k}] = {part[:40]!r}: is given twice (also --{name}"
+                    f"[{values.index(value)}]); give each value once"
                 )
             values.append(value)
         return values

@@ -103,6 +103,7 @@ from numpy.typing import NDArray
 
 from locsec.adversary import FilterState, ParticleFilter, RaoBlackwellisedFilter
 from locsec.checks import as_array
+from locsec.config.messages import by_source
 from locsec.config.scenario import Scenario, load_scenario
 from locsec.control.base import Decision
 from locsec.core.information import covariance_recursion, likelihood_information, position_rmse
@@ -236,17 +237,20 @@ def make_setup(
         raise ValidationError("pcrb", pcrb, "must be true for reward='posterior'")
     if emulation is not None and emulation not in EMULATIONS:
         raise ValidationError("emulation", emulation, "must be 'independent' or 'oracle'")
-    updates: dict[str, Any] = {}
-    for path, value in (
-        ("controller.alpha", alpha),
-        ("adversary.particles", n_particles),
-        ("adversary.emulation", emulation),
-        ("monte_carlo.self_localization_std", self_localization_std),
-    ):
-        if value is not None:
-            updates[path] = value
-    # The scenario's own validation (strict types, bounds) checks the overrides once.
-    chosen = base.with_updates(updates) if updates else base
+    arguments = {
+        "controller.alpha": ("alpha", alpha),
+        "adversary.particles": ("n_particles", n_particles),
+        "adversary.emulation": ("emulation", emulation),
+        "monte_carlo.self_localization_std": ("self_localization_std", self_localization_std),
+    }
+    updates = {path: value for path, (_, value) in arguments.items() if value is not None}
+    # The scenario's own validation (strict types, bounds) checks the overrides once; their
+    # problems are named by the argument, the scenario's own by its field.
+    try:
+        chosen = base.with_updates(updates) if updates else base
+    except ValidationError as exc:
+        named = {path: arguments[path][0] for path in updates}
+        raise by_source(exc, None, named) from None
     d_max = chosen.controller.d_max
     if action_bound is not None:
         bad = isinstance(action_bound, bool) or not isinstance(

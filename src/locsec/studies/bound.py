@@ -334,7 +334,8 @@ def _check_scenario(scenario: Any) -> None:
         "[safety] table"
     )
     if safety.keep_out:
-        raise ValidationError("safety.keep_out", f"{len(safety.keep_out)} zones", why)
+        zones = len(safety.keep_out)
+        raise ValidationError("safety.keep_out", f"{zones} zone{'s' * (zones != 1)}", why)
     for name in ("speed_max", "u_max"):
         if math.isfinite(getattr(safety, name)):
             raise ValidationError(f"safety.{name}", getattr(safety, name), why)

@@ -58,6 +58,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from locsec import checks, memory
 from locsec.config.files import check_input_path, parse_toml, read_input_file
+from locsec.config.messages import by_source
 from locsec.config.scenario import (
     Scenario,
     collect_idle_settings,
@@ -267,8 +268,9 @@ def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Swee
         spec = spec.model_copy(update={"set": {**spec.set, **settings}})
     try:
         return build_sweep(spec, path.parent)
-    except ValidationError as exc:
-        raise exc.prefixed(f"{path}: ") from None  # every problem, the file named once
+    except ValidationError as exc:  # every problem, the file named once, the command line's apart
+        given = {f"set: {field}": f"--set {field}" for field in settings or {}}
+        raise by_source(exc, str(path), given) from None
 
 
 def _plain(value: Any) -> Any:
