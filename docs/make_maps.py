@@ -26,9 +26,9 @@ def main(argv: list[str] | None = None) -> list[Path]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gif", action="store_true", help="also write docs/animation.gif")
     args = parser.parse_args(argv)
-    written = [maps.write_map("letter", DOCS / "map.png")]
+    written = [maps.write_map("letter", DOCS / "map.png", force=True)]
     film = animation.animation_data("letter", run=0)
-    written.append(animation.write_frame(film, film.steps // 2, DOCS / "animation_frame.png"))
+    written.append(animation.write_frame(film, film.steps // 2, DOCS / "animation_frame.png", force=True))
     if args.gif:
         written.append(animation.animate(film, DOCS / "animation.gif"))
     for path in written:

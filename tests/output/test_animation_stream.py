@@ -12,6 +12,7 @@ import pytest
 from locsec.config.scenario import letter_scenario
 from locsec.output import animation
 from locsec.output.gif import GifStream
+from locsec.output.picture_files import MARK
 
 
 @pytest.fixture(scope="module")
@@ -25,10 +26,16 @@ def film_frames():
     return data, images
 
 
-def _pillow(images, duration=200):
+def _pillow(images, duration=200, **extra):
     out = io.BytesIO()
     images[0].save(
-        out, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0
+        out,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=duration,
+        loop=0,
+        **extra,
     )
     return out.getvalue()
 
@@ -81,8 +88,9 @@ def test_animate_keeps_only_a_few_frames_alive(film_frames, tmp_path, monkeypatc
     out = animation.animate(data, tmp_path / "run.gif", fps=5, dpi=30)
     assert alive["most"] <= 2
     reference = tmp_path / "reference.gif"
-    reference.write_bytes(_pillow(list(film_frames[1])))
-    assert out.read_bytes() == reference.read_bytes()  # the same file as before the stream
+    # the same file as before the stream, with locsec's mark (locsec.output.picture_files)
+    reference.write_bytes(_pillow(list(film_frames[1]), comment=MARK))
+    assert out.read_bytes() == reference.read_bytes()
 
 
 def test_empty_stream_is_refused():

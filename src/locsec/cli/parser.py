@@ -336,6 +336,11 @@ def build_parser() -> argparse.ArgumentParser:
             default=resolution,
             help=f"det J grid points along the longer side (default {resolution})",
         )
+        p.add_argument(
+            "--force",
+            action="store_true",
+            help="replace an existing --out file that locsec did not write",
+        )
         memory_option(p)
 
     mp = sub.add_parser(

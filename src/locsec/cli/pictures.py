@@ -62,7 +62,8 @@ def map_command(args: argparse.Namespace) -> int:
 
     from locsec.output.maps import MAP_SUFFIXES, check_output_file
 
-    check_output_file(args.out, MAP_SUFFIXES)  # first: a bad --out fails before the slow imports
+    # first: a bad --out fails before the slow imports
+    check_output_file(args.out, MAP_SUFFIXES, force=args.force)
     check_stdout()
     tic = time.perf_counter()
     scenario = _picture_scenario(args, args.runs)
@@ -79,6 +80,7 @@ def map_command(args: argparse.Namespace) -> int:
             args.particles,
             resolution=args.resolution,
             bound=not args.no_bound,
+            force=args.force,
         )
     print(
         f"{scenario.name}: wrote {path} ({_policy_label(scenario, args)}, {args.runs} runs, "
@@ -93,7 +95,7 @@ def animate_command(args: argparse.Namespace) -> int:
     from locsec.output.animation import ANIMATION_SUFFIXES, check_writer
     from locsec.output.maps import check_output_file
 
-    check_output_file(args.out, ANIMATION_SUFFIXES)  # first, before the slow imports
+    check_output_file(args.out, ANIMATION_SUFFIXES, force=args.force)  # first, before the imports
     check_writer(args.out)  # an .mp4 without ffmpeg fails now, not after the rollout
     check_stdout()
     tic = time.perf_counter()
@@ -111,6 +113,7 @@ def animate_command(args: argparse.Namespace) -> int:
             args.seed,
             args.particles,
             resolution=args.resolution,
+            force=args.force,
         )
     print(
         f"{scenario.name}: wrote {path} ({scenario.steps + 1} frames of run {args.run}, "

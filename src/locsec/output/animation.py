@@ -54,6 +54,7 @@ from locsec.output.maps import (
     save_figure,
     zone_outline,
 )
+from locsec.output.picture_files import MARK
 from locsec.store import atomic_path
 
 if TYPE_CHECKING:
@@ -519,7 +520,12 @@ def _movie_writer(fps: int) -> Any:
                 rgba = rgba.resize(tuple(self.frame_size))
             self._proc.stdin.write(rgba.tobytes())  # type: ignore[attr-defined]  # MovieWriter's pipe
 
-    return _FFMpeg(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-f", "mp4"])
+    return _FFMpeg(
+        fps=fps,
+        codec="libx264",
+        extra_args=["-pix_fmt", "yuv420p", "-f", "mp4"],
+        metadata={"comment": MARK},  # locsec's mark (locsec.output.picture_files)
+    )
 
 
 def animate(
@@ -533,6 +539,7 @@ def animate(
     particles: int | None = None,
     resolution: int = DEFAULT_ANIMATION_RESOLUTION,
     dpi: int = 100,
+    force: bool = False,
 ) -> Path:
     """Write the film of one run (one frame per step ``t = 0 .. T``) to ``out``.
 
@@ -549,13 +556,15 @@ def animate(
         Frames per second (1 .. 60).
     dpi : int
         Resolution of the frames (the figure is 11 x 5.6 inches).
+    force : bool
+        Replace a file locsec did not write (:mod:`locsec.output.picture_files`).
 
     Returns
     -------
     Path
         The written file.
     """
-    target = check_output_file(out, ANIMATION_SUFFIXES, "out")
+    target = check_output_file(out, ANIMATION_SUFFIXES, "out", force)
     kind = check_writer(target)
     fps = checked_count("fps", fps, 1, 60)
     dpi = checked_count("dpi", dpi, 10, 600)
@@ -573,7 +582,7 @@ def animate(
                 # one frame at a time, from the drawing to the file: memory does not grow
                 # with the frames (locsec.output.gif)
                 with open(tmp, "wb") as fh:
-                    stream = GifStream(fh, duration=round(1000 / fps), loop=0)
+                    stream = GifStream(fh, duration=round(1000 / fps), loop=0, comment=MARK)
                     for image in _palette(frames(film, data.steps, dpi)):
                         stream.append(image)
                     stream.close()
@@ -588,11 +597,18 @@ def animate(
     return target
 
 
-def write_frame(data: AnimationData, t: int, out: str | os.PathLike[str], dpi: int = 100) -> Path:
-    """Write frame ``t`` of the film as a still image (.png, .pdf or .svg)."""
+def write_frame(
+    data: AnimationData,
+    t: int,
+    out: str | os.PathLike[str],
+    dpi: int = 100,
+    force: bool = False,
+) -> Path:
+    """Write frame ``t`` of the film as a still image (.png, .pdf or .svg); ``force``: replace
+    a file locsec did not write."""
     from locsec.output.maps import MAP_SUFFIXES
 
-    target = check_output_file(out, MAP_SUFFIXES, "out")
+    target = check_output_file(out, MAP_SUFFIXES, "out", force)
     t = checked_count("t", t, 0, data.steps)
     film = animation_figure(data)
     film.show(t)

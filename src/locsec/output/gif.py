@@ -28,12 +28,17 @@ class GifStream:
         Milliseconds per frame.
     loop : int
         Loop count of the GIF's Netscape extension (0: forever).
+    comment : str, optional
+        The file's comment extension (Pillow's ``comment``), e.g. the writing program's name.
     """
 
-    def __init__(self, fp: IO[bytes], duration: int, loop: int = 0) -> None:
+    def __init__(
+        self, fp: IO[bytes], duration: int, loop: int = 0, comment: str | None = None
+    ) -> None:
         self._fp = fp
         self._duration = int(duration)
         self._loop = int(loop)
+        self._comment = comment
         self._first: Any = None  # the first frame (its encoderinfo is the file's)
         self._previous: Any = None  # the last frame kept, the base of the next delta
         self._pending: tuple[Any, Any, dict[str, Any]] | None = None  # (frame, bbox, info)
@@ -49,6 +54,8 @@ class GifStream:
         if self._first is None:
             first = image.copy()
             first.encoderinfo = {"duration": self._duration, "loop": self._loop, "optimize": True}
+            if self._comment:
+                first.encoderinfo["comment"] = self._comment
             self._first = first
         base = self._first
         im_frame = gif._normalize_mode(image.copy())

@@ -25,8 +25,6 @@ inside the drawing functions, so that the command line can check its arguments f
 from __future__ import annotations
 
 import os
-import stat
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,9 +34,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.control.registry import policy_label
-from locsec.errors import LocsecError, ValidationError
+from locsec.errors import ValidationError
 from locsec.models.mission import nominal_path
-from locsec.store import atomic_path, expand_user_path, stat_output
+from locsec.output.picture_files import METADATA, check_output_file
+from locsec.store import atomic_path
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -84,12 +83,6 @@ MAX_RESOLUTION = 2000
 DECADES = 4.0
 #: Markers of the node kinds (:attr:`locsec.models.network.Network.kinds`).
 NODE_MARKERS = {"range": "h", "bearing": "^", "rss": "s", "tdoa": "D"}
-#: No software version in the files: the same figure gives the same bytes.
-METADATA: dict[str, dict[str, None]] = {
-    ".png": {"Software": None},
-    ".pdf": {"CreationDate": None, "Creator": None, "Producer": None},
-    ".svg": {"Date": None, "Creator": None},
-}
 
 
 # -- arguments ---------------------------------------------------------------------------------
@@ -124,71 +117,6 @@ def checked_alpha(alpha: Any) -> float | None:
     if not np.isfinite(alpha) or alpha < 0:
         raise ValidationError("alpha", alpha, "must be a finite number >= 0")
     return float(alpha)
-
-
-def check_output_file(
-    target: str | os.PathLike[str], suffixes: Sequence[str], option: str = "--out"
-) -> Path:
-    """Check, before anything is computed, that a figure can be written to the file ``target``.
-
-    Parameters
-    ----------
-    target : path
-        The output file (it need not exist; an existing file is replaced).
-    suffixes : sequence of str
-        The accepted extensions, lower case with the dot (``".png"``); the case of the file's
-        own extension does not matter.
-    option : str
-        How the messages name the argument.
-
-    Returns
-    -------
-    Path
-        The absolute path of the file (``~`` expanded).
-
-    Raises
-    ------
-    LocsecError
-        One line naming the file and what is wrong: no name, a wrong extension, a folder or a
-        device in its place, a path under a file, a folder that cannot be written.
-    """
-
-    text = os.fspath(target)
-    if not text.strip():
-        raise LocsecError(f"{option}: give a file name")
-    if text.endswith(("/", os.sep)):  # a folder's name, whatever follows the last dot
-        raise LocsecError(f"{option} {text[:200]}: names a folder; give a file name")
-    path = expand_user_path(text, option)
-    if path.suffix.lower() not in suffixes:
-        raise ValidationError(option, text[:200], f"must be a file ending in {', '.join(suffixes)}")
-    where = f"output file {text[:200]}"
-    info = stat_output(path, where)
-    if info is not None and not stat.S_ISREG(info.st_mode):
-        kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file (a device?)"
-        raise LocsecError(f"{where} is {kind}; give a file name")
-    path = Path(os.path.abspath(path))
-    base = path.parent
-    while not os.path.lexists(base) and base != base.parent:
-        base = base.parent
-    if not base.is_dir():
-        raise LocsecError(f"{where}: {base} is a file, not a folder")
-    try:  # can we create entries there? (root ignores permission bits, not read-only mounts)
-        os.rmdir(tempfile.mkdtemp(prefix=".locsec-probe-", dir=base))
-    except OSError as exc:
-        raise LocsecError(f"{where}: cannot write in {base}: {exc.strerror or exc}") from None
-    # locsec.store.atomic_path writes ".<name>.<32 hex>.tmp<suffix>" beside the file first:
-    # a name too long for it fails now, naming the file, not after computing.
-    try:
-        name_max = int(os.pathconf(base, "PC_NAME_MAX"))
-    except (OSError, ValueError):
-        name_max = 255
-    extra = len(os.fsencode(f"..{'0' * 32}.tmp{path.suffix}"))
-    if len(os.fsencode(path.name)) + extra > name_max:
-        raise LocsecError(
-            f"{where}: the file name is too long ({len(os.fsencode(path.name))} bytes; at most "
-            f"{name_max - extra} in {base}, which also holds the temporary file written first)"
-        )
-    return path
 
 
 # -- computing ---------------------------------------------------------------------------------
@@ -676,12 +604,14 @@ def write_map(
     resolution: int = DEFAULT_RESOLUTION,
     bound: bool = True,
     dpi: int = 150,
+    force: bool = False,
 ) -> Path:
     """Compute the map of ``scenario`` and write it to ``out`` (.png, .pdf or .svg).
 
-    Arguments as in :func:`map_figure`; ``dpi`` for PNG. Returns the written path.
+    Arguments as in :func:`map_figure`; ``dpi`` for PNG; ``force``: replace a file locsec did
+    not write (:func:`locsec.output.picture_files.check_output_file`). Returns the written path.
     """
-    target = check_output_file(out, MAP_SUFFIXES, "out")
+    target = check_output_file(out, MAP_SUFFIXES, "out", force)
     dpi = checked_count("dpi", dpi, 10, 1200)
     fig = map_figure(scenario, controller, alpha, runs, seed, particles, resolution, bound)
     return save_figure(fig, target, dpi)
