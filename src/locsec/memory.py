@@ -90,6 +90,8 @@ class Estimate:
         if self.particle_steps == 0 and self.step_seconds == 0:
             return f"about {gib_text(self.memory)}"
         seconds = self.particle_steps / 1e7 + self.step_seconds
+        if self.particle_steps == 0:  # no filter (locsec bound): the time alone
+            return f"about {gib_text(self.memory)} (~{duration_text(seconds)})"
         work = f"{self.particle_steps:.2g} particle-steps (~{duration_text(seconds)})"
         return f"about {gib_text(self.memory)} and {work}"
 

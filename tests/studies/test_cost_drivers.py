@@ -125,9 +125,9 @@ def _toml_controller(path: str) -> str:
 
 
 def test_map_grid_times_nodes_is_refused(tmp_path, capsys, traps):
-    path = _toml(tmp_path, "", nodes=60)
+    path = _toml(tmp_path, "", nodes=300)  # beyond 64 nodes: the engine's node blocks
     gib = _refused(["map", path, "--out", str(tmp_path / "m.png"), "--resolution", "2000"], capsys)
-    assert gib >= 2000**2 * 60 * estimate.GRID_POINT_NODE_BYTES / 2**30
+    assert gib >= 2000**2 * 256 * estimate.GRID_BLOCK_NODE_BYTES / 2**30
     assert not list(tmp_path.glob("*.png"))
 
 

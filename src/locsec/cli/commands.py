@@ -24,6 +24,7 @@ from locsec.cli.signals import Signals, say
 
 __all__ = [
     "bound_command",
+    "bound_estimate",
     "command_scenario",
     "compare_command",
     "reproduce_command",
@@ -354,17 +355,38 @@ def _bound_unread(args: argparse.Namespace) -> None:
             )
 
 
+def bound_estimate(args: argparse.Namespace, scenario: Any = None) -> Any:
+    """The memory and time of ``locsec bound`` with these options
+    (:func:`locsec.studies.bound_estimate.estimate_bound`), before it computes."""
+    from locsec import studies as experiments
+    from locsec.studies.bound_estimate import estimate_bound
+
+    scenario = scenario if scenario is not None else command_scenario(args)
+    return estimate_bound(
+        scenario,
+        experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations,
+        args.arrive_within,
+        args.targets or experiments.TARGETS,
+        args.starts,
+        ipopt=args.ipopt,
+        figures=not args.no_figures,
+        what=f"bound {scenario.name}",
+    )
+
+
 def bound_command(args: argparse.Namespace) -> int:
     _bound_unread(args)
     made = origin("bound", args.scenario, args.settings)
     if args.out is not None:
         check_out(args.out, origin=made, force=args.force)  # first: before the slow imports
     from locsec import studies as experiments
+    from locsec.memory import check_memory
     from locsec.output import report
 
     scenario = command_scenario(args)
     out = out_folder(args, f"bound-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
+    check_memory(bound_estimate(args, scenario))  # refused before anything is computed
     if args.ipopt:
         from locsec.control.nlp import casadi_module
 

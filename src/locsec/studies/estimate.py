@@ -18,8 +18,19 @@ __all__ = [
     "COMPILE_SECONDS",
     "FIRST_CALL_SECONDS",
     "GENERATOR_BYTES",
+    "GRID_BLOCK_NODE_BYTES",
+    "GRID_BLOCK_NODE_SECONDS",
+    "GRID_LOOP_NODES",
+    "GRID_LOOP_NODE_SECONDS",
+    "GRID_NODE_BLOCK",
+    "GRID_POINT_BYTES",
+    "GRID_POINT_SECONDS",
+    "GRID_SENSOR_NODE_SECONDS",
+    "PICTURE_BYTES",
+    "PICTURE_SECONDS",
     "ROLLOUT_SECONDS",
     "RUN_STEP_BYTES",
+    "SENSOR_BLOCK_BYTES",
     "STEP_SECONDS",
     "SWEEP_POINT_BYTES",
     "TYPICAL_EVALUATIONS",
@@ -223,9 +234,45 @@ SAFETY_STEP_ROW_SECONDS = 1.5e-4
 #: row): the same runs' ``b`` = 2.7e-5, 1e-4, 3e-4 and 1.3e-3 s per run and step at 9 .. 108 rows.
 SAFETY_RUN_ROW_SECONDS = 2.2e-6
 SAFETY_RUN_PAIR_SECONDS = 9e-8
-#: Bytes per grid point and node of the ``det J`` field (:func:`locsec.output.maps.det_j_grid`,
-#: one batched call: gaps, ranges and the Fisher entries per node).
-GRID_POINT_NODE_BYTES = 96
+#: Bytes per grid point of a map's ``det J`` field whatever its nodes (the grid's coordinates,
+#: the stacked points, the sums per point, the field and the image drawn from it): peak RSS of
+#: ``locsec map`` of the letter (3 and 30 nodes, the node-by-node path) grew by 122 and 107 bytes
+#: per point from resolution 200 to 1200 (``benchmarks/estimate_pictures.py``).
+GRID_POINT_BYTES = 120
+#: Bytes per grid point and node of a node block of the range engine's broadcast path
+#: (:func:`locsec.core.fisher.det_fim_unchecked` beyond 64 nodes, in blocks of 256 nodes: the
+#: offsets, squared ranges, double angles and running sums of a block, about 8 doubles): 300
+#: nodes at resolution 200 and 600, 48 and 61 bytes per point and node of the block beyond the
+#: letter's peak RSS (same benchmark). Up to 64 nodes the sums run node by node over the points
+#: (no such term).
+GRID_BLOCK_NODE_BYTES = 64
+#: The name of that constant before it was refitted per node block.
+GRID_POINT_NODE_BYTES = GRID_BLOCK_NODE_BYTES
+#: Nodes per block of that path and the most nodes of the node-by-node path
+#: (:mod:`locsec.core.fisher`), and the terms of one block of the sensor models' engine
+#: (:func:`locsec.core.sensor_fim.sensor_fim`: positions in chunks of 2^16 point-node terms,
+#: about 13 MiB of temporaries whatever the grid).
+GRID_NODE_BLOCK = 256
+GRID_LOOP_NODES = 64
+SENSOR_BLOCK_BYTES = 16 * 2**20
+#: CPU seconds per grid point whatever its nodes (the field's per-point work, its colour scale
+#: and the image resampled for the figure): the letter's map went from 2.4 s to 3.2 s CPU
+#: between resolution 200 and 1200 (1.4e6 more points) at 3 nodes.
+GRID_POINT_SECONDS = 5.5e-7
+#: CPU seconds per grid point and node: the range engine node by node (up to 64 nodes; 30
+#: nodes against 3 at resolution 1200, +0.2 s for 3.9e7 point-nodes), broadcast in blocks
+#: (300 nodes: +0.9 s at resolution 200 and +8.4 s at 600 over the 3 nodes' map, 1.2e7 and
+#: 1.1e8 point-nodes, its temporaries' page faults included) and the sensor models' engine
+#: (``det_j_grid`` of 3 to 300 bearing nodes at 200 and 600: 32 to 44 ns beyond 3 nodes).
+GRID_LOOP_NODE_SECONDS = 8e-9
+GRID_BLOCK_NODE_SECONDS = 7.5e-8
+GRID_SENSOR_NODE_SECONDS = 4e-8
+#: CPU seconds of a picture whatever its grid (importing matplotlib, drawing the figure and its
+#: posterior-bound panel, saving it), and the bytes matplotlib adds to the process: the
+#: letter's map at resolution 200 took 2.4 s CPU and 228 MiB peak RSS, against 0.7 s and
+#: 162 MiB for its rollout alone as :func:`estimate_study` counts it.
+PICTURE_SECONDS = 1.5
+PICTURE_BYTES = 60 * 2**20
 #: Bytes per pixel of a film's frame in flight (the canvas RGBA, its RGB copy, the palette frame,
 #: the saved background and the GIF writer's previous frame and delta).
 FRAME_PIXEL_BYTES = 16
@@ -506,13 +553,29 @@ def estimate_study(
     return Estimate(memory, base.particle_steps, label, base.step_seconds + seconds)
 
 
-def estimate_grid(points: int, nodes: int, what: str) -> Estimate:
-    """Memory of the ``det J`` field on ``points`` grid points over ``nodes`` nodes."""
-    return Estimate(
-        BASE_BYTES + int(points) * int(nodes) * GRID_POINT_NODE_BYTES,
-        0,
-        f"{what} ({points} grid points x {nodes} nodes)",
-    )
+def estimate_grid(points: int, nodes: int, what: str, plain: bool = True) -> Estimate:
+    """Memory and time of the ``det J`` field on ``points`` grid points over ``nodes`` nodes
+    (:func:`locsec.output.maps.det_j_grid`) and of its image.
+
+    ``plain``: a range-only network (:attr:`locsec.models.network.Network.plain`), whose engine
+    sums node by node over the points up to :data:`GRID_LOOP_NODES` nodes (and from 2048
+    points) and otherwise broadcasts over blocks of :data:`GRID_NODE_BLOCK` nodes; the sensor
+    models' engine works in blocks of a fixed size (:data:`SENSOR_BLOCK_BYTES`). Every point
+    costs :data:`GRID_POINT_BYTES` and :data:`GRID_POINT_SECONDS`, every point and node the
+    engine's seconds.
+    """
+    points, nodes = int(points), int(nodes)
+    memory = BASE_BYTES + points * GRID_POINT_BYTES
+    if not plain:
+        memory += SENSOR_BLOCK_BYTES
+        per_node = GRID_SENSOR_NODE_SECONDS
+    elif nodes <= GRID_LOOP_NODES and points >= 2048:
+        per_node = GRID_LOOP_NODE_SECONDS
+    else:
+        memory += points * min(nodes, GRID_NODE_BLOCK) * GRID_BLOCK_NODE_BYTES
+        per_node = GRID_BLOCK_NODE_SECONDS
+    seconds = points * (GRID_POINT_SECONDS + nodes * per_node)
+    return Estimate(memory, 0, f"{what} ({points} grid points x {nodes} nodes)", seconds)
 
 
 def estimate_film(steps: int, particles: int, pixels: int, what: str) -> Estimate:
@@ -556,12 +619,12 @@ def estimate_picture(
         [(controller or scenario.controller.name, {})],
         what,
     )
-    nodes = len(scenario.network.nodes)
-    grid = estimate_grid(int(resolution) ** 2, nodes, what)
+    network = scenario.build_network()
+    grid = estimate_grid(int(resolution) ** 2, network.n_nodes, what, network.plain)
     parts = [grid]
     if command == "animate":
         parts.append(estimate_film(scenario.steps, particles, pixels, what))
-    memory = study.memory + sum(p.memory - BASE_BYTES for p in parts)
+    memory = study.memory + PICTURE_BYTES + sum(p.memory - BASE_BYTES for p in parts)
     labels = [study.what] + [p.what.removeprefix(what).strip(" ()") for p in parts]
-    seconds = study.step_seconds + sum(p.step_seconds for p in parts)
+    seconds = study.step_seconds + PICTURE_SECONDS + sum(p.step_seconds for p in parts)
     return Estimate(memory, study.particle_steps, f"{labels[0]} ({'; '.join(labels[1:])})", seconds)
