@@ -99,6 +99,15 @@ def bound_cases() -> list[dict[str, Any]]:
     ]
 
 
+def animate_cases() -> list[dict[str, Any]]:
+    return [{"scenario": LETTER, "steps": steps} for steps in (20, 80)]
+
+
+def animate_argv(case: dict[str, Any], out: str) -> list[str]:
+    argv = ["animate", case["scenario"], "--particles", "100", "--out", out]
+    return [*argv, "--set", f"steps={case['steps']}", "--set", 'controller.name="nominal"']
+
+
 def map_argv(case: dict[str, Any], out: str) -> list[str]:
     if case["scenario"] == "bearing":
         scenario, settings = bearing_file(case["nodes"], str(Path(out).parent)), []
@@ -113,15 +122,19 @@ def bound_argv(case: dict[str, Any], out: str) -> list[str]:
 
 
 def map_estimate(argv: list[str], module: Any) -> Any:
-    """The map's estimate, as ``locsec map`` computes it (``cli.pictures``), by ``module``."""
+    """The estimate of ``locsec map`` or ``animate``, as it computes it (``cli.pictures``), by
+    ``module``."""
     from locsec.cli.overrides import apply_settings
     from locsec.cli.parser import build_parser
     from locsec.config.scenario import load_scenario
+    from locsec.core.streams import RUN_BLOCK
 
     args = build_parser().parse_args(argv)
     scenario = apply_settings(load_scenario(args.scenario), args.settings)
+    runs = args.runs if args.command == "map" else RUN_BLOCK  # run 0: its block of 10 runs
+    what = f"{args.command} {scenario.name}"
     return module.estimate_picture(
-        scenario, "map", args.runs, args.particles, args.resolution, f"map {scenario.name}"
+        scenario, args.command, runs, args.particles, args.resolution, what
     )
 
 
@@ -161,7 +174,7 @@ def row(kind: str, case: dict[str, Any], est: Any, got: dict[str, Any]) -> dict[
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--before", default=None, help="git revision of the estimate to compare")
-    parser.add_argument("--only", choices=("map", "bound"), default=None)
+    parser.add_argument("--only", choices=("map", "animate", "bound"), default=None)
     parser.add_argument("--name", default="estimate_pictures", help="results/<name>.json")
     args = parser.parse_args()
     from locsec.studies import estimate
@@ -172,15 +185,20 @@ def main() -> None:
         jobs = []
         if args.only in (None, "map"):
             jobs += [("map", c, map_argv(c, f"{tmp}/m{k}.png")) for k, c in enumerate(map_cases())]
+        if args.only in (None, "animate"):
+            jobs += [
+                ("animate", c, animate_argv(c, f"{tmp}/a{k}.gif"))
+                for k, c in enumerate(animate_cases())
+            ]
         if args.only in (None, "bound"):
             jobs += [
                 ("bound", c, bound_argv(c, f"{tmp}/b{k}")) for k, c in enumerate(bound_cases())
             ]
         for kind, case, argv in jobs:
-            est = map_estimate(argv, estimate) if kind == "map" else bound_estimate(argv)
+            est = bound_estimate(argv) if kind == "bound" else map_estimate(argv, estimate)
             got = measure(argv)
             out = row(kind, case, est, got)
-            if old is not None and kind == "map":
+            if old is not None and kind != "bound":
                 before = map_estimate(argv, old)
                 out["estimate_seconds_before"] = seconds_of(before)
                 out["estimate_bytes_before"] = before.memory
@@ -209,9 +227,11 @@ def line_of(r: dict[str, Any]) -> str:
     what = f"{r['command']:5s} {r['scenario']:9s}"
     if r["command"] == "map":
         what += f" {r['nodes']:4d} nodes x {r['resolution']:4d}"
+    elif r["command"] == "animate":
+        what += f" {r['steps'] + 1:5d} frames{'':13s}"
     else:
         options = " ".join(
-            o if len(o) < 30 else f"({o.count('[') - 1} nodes)" for o in r["options"]
+            o if len(o) < 30 else "(a list)" for o in r["options"]
         )
         what += f" {options:28s}"
     text = (

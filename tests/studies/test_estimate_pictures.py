@@ -21,8 +21,10 @@ from locsec.studies import bound_problem
 from locsec.studies.bound import mission_bound
 from locsec.studies.bound_estimate import bound_problems, estimate_bound
 from locsec.studies.estimate import (
+    FILM_PARTICLE_BYTES,
     PICTURE_BYTES,
     PICTURE_SECONDS,
+    estimate_film,
     estimate_grid,
     estimate_picture,
     estimate_study,
@@ -183,3 +185,17 @@ def test_bound_terms_grow_as_modelled():
     assert est(ipopt=True).memory == one.memory
     figures = estimate_bound(sc, (10.0,), None, ("final",), 0, figures=True)
     assert figures.step_seconds > one.step_seconds
+
+
+def test_film_terms_follow_frames_and_pixels():
+    """Frames are streamed: their time grows with frames times pixels, their memory only by the
+    particles kept per step."""
+    base = estimate_film(20, 100, 616_000, "animate")
+    assert estimate_film(80, 100, 616_000, "animate").step_seconds == pytest.approx(
+        81 / 21 * base.step_seconds
+    )
+    assert estimate_film(20, 100, 2 * 616_000, "animate").step_seconds == pytest.approx(
+        2 * base.step_seconds
+    )
+    grown = estimate_film(2000, 100, 616_000, "animate").memory - base.memory
+    assert grown == 1980 * 100 * FILM_PARTICLE_BYTES

@@ -276,9 +276,12 @@ PICTURE_BYTES = 60 * 2**20
 #: Bytes per pixel of a film's frame in flight (the canvas RGBA, its RGB copy, the palette frame,
 #: the saved background and the GIF writer's previous frame and delta).
 FRAME_PIXEL_BYTES = 16
-#: Seconds per pixel of a frame (blitting, the RGB copy, quantising, LZW): 550 x 280 frames took
-#: about 0.08 s each in ``benchmarks/animation_memory.py``.
-FRAME_PIXEL_SECONDS = 5e-7
+#: CPU seconds per pixel of a frame (drawing its artists, blitting, the RGB copy, quantising,
+#: LZW): ``locsec animate`` of the letter at its default 1100 x 560 pixels took 3.6 s and 6.5 s
+#: CPU for 21 and 81 frames (``benchmarks/estimate_pictures.py``), 48 ms per frame (it was
+#: 5e-7, from wall times of 550 x 280 frames on a loaded machine: 4.2x the CPU time at 81
+#: frames).
+FRAME_PIXEL_SECONDS = 8e-8
 #: Bytes per particle and step that a film keeps (positions and weight, :class:`AnimationData`).
 FILM_PARTICLE_BYTES = 24
 
