@@ -230,9 +230,7 @@ def line_of(r: dict[str, Any]) -> str:
     elif r["command"] == "animate":
         what += f" {r['steps'] + 1:5d} frames{'':13s}"
     else:
-        options = " ".join(
-            o if len(o) < 30 else "(a list)" for o in r["options"]
-        )
+        options = " ".join(o if len(o) < 30 else "(a list)" for o in r["options"])
         what += f" {options:28s}"
     text = (
         f"{what}  time {r['time_ratio']:5.2f} cpu {r['cpu_time_ratio']:5.2f} "
