@@ -110,7 +110,9 @@ def duration_text(seconds: float) -> str:
     return f"{seconds / 86400:.3g} days"
 
 
-def check_memory(estimate: Estimate, option: str = "--max-memory") -> Estimate:
+def check_memory(
+    estimate: Estimate, option: str = "--max-memory", advice: str = "fewer runs, steps or particles"
+) -> Estimate:
     """Raise :class:`LocsecError` if ``estimate`` needs more memory than :func:`memory_limit`.
 
     Parameters
@@ -119,12 +121,14 @@ def check_memory(estimate: Estimate, option: str = "--max-memory") -> Estimate:
     option : str
         The option that raises the limit, named in the message (``--max-memory``, followed
         by ``GIB``; or a call such as ``locsec.memory.set_memory_limit(gib)``, as it is).
+    advice : str
+        What to use fewer of, named in the message.
     """
     limit = memory_limit()
     if estimate.memory > limit:
         raise LocsecError(
             f"{estimate.what} needs {estimate.describe()}, more than the memory limit "
-            f"{gib_text(limit)}; use fewer runs, steps or particles (or raise the limit with "
+            f"{gib_text(limit)}; use {advice} (or raise the limit with "
             f"{option if '(' in option else option + ' GIB'})"
         )
     return estimate

@@ -63,6 +63,7 @@ def test_bound_10x_beyond_max_memory_is_refused_before_computing(
     gib = float(found.group(3)) / (1 if found.group(4) == "GiB" else 1024)
     assert gib >= 10 * LIMIT_GIB, err
     assert "more than the memory limit 1 GiB" in err
+    assert "use fewer starts, budgets or steps" in err
     assert not out.exists()
     assert seconds < 10, driver  # the promise; nothing is computed (the traps)
 

@@ -199,3 +199,40 @@ def test_film_terms_follow_frames_and_pixels():
     )
     grown = estimate_film(2000, 100, 616_000, "animate").memory - base.memory
     assert grown == 1980 * 100 * FILM_PARTICLE_BYTES
+
+
+@pytest.mark.parametrize("nodes, resolution", [(300, 2000), (100, 1500)])
+def test_map_10x_beyond_max_memory_is_refused_before_computing(
+    nodes, resolution, tmp_path, capsys, monkeypatch
+):
+    """The grid driver: exit code 2, one line with the estimate, nothing computed (traps), in
+    under 10 s (the issue's promise)."""
+    import re
+    import time
+
+    import locsec.output.maps as maps
+    from locsec.cli import main
+
+    def trap(*args, **kwargs):
+        raise AssertionError("computed before the estimate refused the request")
+
+    monkeypatch.setattr(maps, "det_j_grid", trap)
+    monkeypatch.setattr(maps, "controller_rollout", trap)
+    points = [[float(k % 20), float(3 + k // 20)] for k in range(nodes)]
+    out = tmp_path / "m.png"
+    argv = ["map", "letter", "--out", str(out), "--resolution", str(resolution)]
+    argv += ["--set", f"network.nodes={points}", "--set", f"network.sigma={[1.0] * nodes}"]
+    tic = time.perf_counter()
+    code = main([*argv, "--max-memory", "1"])
+    seconds = time.perf_counter() - tic
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1, err
+    found = re.search(
+        rf"{resolution**2} grid points x {nodes} nodes.* needs about ([0-9.]+) GiB", err
+    )
+    assert found, err
+    assert float(found.group(1)) >= 10, err
+    assert "use a lower --resolution" in err
+    assert not out.exists()
+    assert seconds < 10

@@ -386,7 +386,8 @@ def bound_command(args: argparse.Namespace) -> int:
     scenario = command_scenario(args)
     out = out_folder(args, f"bound-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
-    check_memory(bound_estimate(args, scenario))  # refused before anything is computed
+    # refused before anything is computed
+    check_memory(bound_estimate(args, scenario), advice="fewer starts, budgets or steps")
     if args.ipopt:
         from locsec.control.nlp import casadi_module
 

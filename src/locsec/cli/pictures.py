@@ -51,7 +51,8 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
             args.resolution,
             what,
             controller=args.controller,
-        )
+        ),
+        advice="a lower --resolution, fewer runs, steps, particles or nodes",
     )
     return scenario
 
