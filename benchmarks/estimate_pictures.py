@@ -8,7 +8,7 @@ uniformly over the letter's area (``--set network.nodes=...``), at ``--resolutio
 and 1200 (300 nodes at 1200 needs over 20 GB: not run), 20 runs of 200 particles; and of the
 node-table scenario ``bearing`` (sensor models: the general Fisher engine) at 200 and 600.
 ``locsec bound`` of the letter and the waypoints scenarios, with the default budgets, a short
-list, random starts, arrival, 20 and 40 steps and 30 and 300 nodes. Each case runs in a fresh
+list, random starts, arrival, IPOPT, 20 and 40 steps and 30 and 300 nodes. Each case runs in a fresh
 interpreter (``common.run_in_subprocess``: wall and CPU time, peak resident memory
 ``ru_maxrss``), as the command runs. The estimate is
 computed in this process by the functions the command calls before it computes
@@ -90,6 +90,7 @@ def bound_cases() -> list[dict[str, Any]]:
         {"scenario": waypoints, "options": ["--deviations", "5,20"]},
         {"scenario": waypoints, "options": ["--deviations", "5,20", "--targets", "final"]},
         {"scenario": LETTER, "options": ["--deviations", "10", "--set", "steps=20"]},
+        {"scenario": LETTER, "options": ["--deviations", "10,30", "--ipopt"]},
         {"scenario": LETTER, "options": ["--deviations", "10", "--set", "steps=40"]},
         {"scenario": LETTER, "options": ["--deviations", "2.5,10", *node_settings(30)]},
         {
