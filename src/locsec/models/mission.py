@@ -33,13 +33,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from locsec.errors import ValidationError, require_finite
+from locsec.models.dynamics import DoubleIntegrator, JacobianModel
 from locsec.models.policies import policy_jacobian
+
+if TYPE_CHECKING:  # the plant module imports this one's Mission
+    from locsec.models.plant import Plant
 
 __all__ = [
     "MARGIN_SIGMAS",
@@ -113,7 +117,7 @@ class Mission:
         return math.isinf(self.arrive_within)
 
 
-def nominal_path(plant: Any, start: ArrayLike) -> FloatArray:
+def nominal_path(plant: Plant, start: ArrayLike) -> FloatArray:
     """The noise-free closed loop of the nominal policy: states ``(T+1, 4)``.
 
     ``x_0 = start``, ``x_{t+1} = plant.dynamics.step(x_t, pi(t, x_t))``: eq. (2) without the
@@ -128,7 +132,7 @@ def nominal_path(plant: Any, start: ArrayLike) -> FloatArray:
     return np.stack(states)
 
 
-def nominal_inputs(plant: Any, states: FloatArray) -> FloatArray:
+def nominal_inputs(plant: Plant, states: FloatArray) -> FloatArray:
     """The nominal policy's inputs ``(T, 2)`` along its noise-free path ``states``."""
     return np.concatenate([plant.policy(t, states[t : t + 1]) for t in range(plant.steps)])
 
@@ -178,7 +182,7 @@ class TerminalPrediction:
 
 
 def terminal_prediction(
-    plant: Any, t: int, own: FloatArray, nominal: FloatArray, self_std: float = 0.0
+    plant: Plant, t: int, own: FloatArray, nominal: FloatArray, self_std: float = 0.0
 ) -> TerminalPrediction:
     """:class:`TerminalPrediction` of step ``t`` from the agent's own states ``own`` ``(R, 4)``
     and this step's nominal input ``nominal`` ``(R, 2)``.
@@ -189,13 +193,16 @@ def terminal_prediction(
     """
     dyn, steps = plant.dynamics, plant.steps
     runs = own.shape[0]
-    linear = hasattr(dyn, "a")
+    if not isinstance(dyn, DoubleIntegrator | JacobianModel):
+        raise ValidationError(
+            "plant.dynamics", type(dyn).__name__, "gives no Jacobians of its step to predict p_T"
+        )
     x = own
     phis: list[FloatArray] = []
     bees: list[FloatArray] = []
     for k in range(t, steps):
         u = nominal if k == t else plant.policy(k, x)
-        if linear:
+        if isinstance(dyn, DoubleIntegrator):  # eq. (2): constant A and B
             a, b = np.broadcast_to(dyn.a, (runs, 4, 4)), np.broadcast_to(dyn.b, (runs, 4, 2))
         else:
             a, b = dyn.state_jacobian(x, u), dyn.input_jacobian(x, u)
@@ -329,7 +336,7 @@ RELINEARISE = 6
 
 def mission_filter(
     mission: Mission,
-    plant: Any,
+    plant: Plant,
     t: int,
     own: FloatArray,
     nominal: FloatArray,
