@@ -11,6 +11,8 @@ Usage::
 
     python tools/same_results.py --against main      # exit 0: identical; 1: files differ
     python tools/same_results.py --hashes OUT        # only print this checkout's hashes
+    python tools/same_results.py --against fa013d3 --numbers tools/same_as_040.json
+                                   # and the numbers: fields added, largest relative difference
 """
 
 from __future__ import annotations
@@ -107,11 +109,86 @@ def hashes(out: Path, figures: bool) -> dict[str, str]:
     return kept
 
 
+def _flat(value: object, prefix: str = "") -> dict[str, object]:
+    """A JSON value as ``{path: leaf}``."""
+    if isinstance(value, dict):
+        return {
+            k: v for key, item in value.items() for k, v in _flat(item, f"{prefix}.{key}").items()
+        }
+    if isinstance(value, list):
+        return {
+            k: v for i, item in enumerate(value) for k, v in _flat(item, f"{prefix}[{i}]").items()
+        }
+    return {prefix: value}
+
+
+def _table(path: Path) -> dict[str, object]:
+    """A CSV or JSON results file as ``{cell path: value}`` (CSV: ``row[i].column``)."""
+    if path.suffix == ".json":
+        return _flat(json.loads(path.read_text()))
+    rows = list(csv.DictReader(io.StringIO(path.read_text())))
+    return {f"row[{i}].{c}": v for i, row in enumerate(rows) for c, v in row.items()}
+
+
+def _number(value: object) -> float | None:
+    if isinstance(value, bool):
+        return None
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+
+
+def numeric_report(here: Path, there: Path) -> dict[str, dict[str, object]]:
+    """Per CSV/JSON results file: the fields only this checkout writes (``added``), those it
+    no longer writes (``removed``), the largest relative difference of the shared numbers per
+    field (largest first) and shared text that differs. For a revision whose files
+    gained fields on purpose (0.5's per-run effort and arrival), so that "the same numbers" is
+    still shown where "the same bytes" cannot be."""
+    report = {}
+    skipped = {"timing.json", "manifest.json"}
+    for path in sorted(here.rglob("*")):
+        rel = path.relative_to(here)
+        other = there / rel
+        if path.suffix not in (".csv", ".json") or path.name in skipped or not other.exists():
+            continue
+        a, b = _table(path), _table(other)
+        column = lambda key: key.rsplit(".", 1)[-1].split("[")[0]  # noqa: E731
+        by_column: dict[str, float] = {}
+        text = set()
+        for key in a.keys() & b.keys():
+            if column(key) == "decision_us":
+                continue
+            x, y = _number(a[key]), _number(b[key])
+            if x is None or y is None:
+                if a[key] != b[key]:
+                    text.add(column(key))
+                continue
+            if x == y or (x != x and y != y):
+                continue
+            d = abs(x - y) / max(abs(x), abs(y))
+            by_column[column(key)] = max(d, by_column.get(column(key), 0.0))
+        report[str(rel)] = {
+            "added": sorted({column(k) for k in a.keys() - b.keys()}),
+            "removed": sorted({column(k) for k in b.keys() - a.keys()}),
+            "max_relative_difference": dict(sorted(by_column.items(), key=lambda kv: -kv[1])),
+            "text_differs": sorted(text),
+        }
+    return report
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--against", metavar="REV", help="a git revision to compare with")
     parser.add_argument("--hashes", metavar="OUT", type=Path, help="write here and print hashes")
     parser.add_argument("--figures", action="store_true", help="compare PNG/PDF/GIF bytes too")
+    parser.add_argument(
+        "--numbers",
+        metavar="JSON",
+        type=Path,
+        help="also compare the numbers of every CSV/JSON file (fields added or removed, the "
+        "largest relative difference of the shared ones) and write them here",
+    )
     args = parser.parse_args(argv)
     if (args.against is None) == (args.hashes is None):
         parser.error("give one of --against REV or --hashes OUT")
@@ -133,6 +210,17 @@ def main(argv: list[str] | None = None) -> int:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)])
         here = hashes(Path(tmp) / "here", args.figures)
         there = hashes(Path(tmp) / "there", args.figures)
+        if args.numbers is not None:
+            numbers = numeric_report(Path(tmp) / "here", Path(tmp) / "there")
+            report = {"against": args.against, "files": numbers}
+            args.numbers.write_text(json.dumps(report, indent=1) + "\n")
+            for name, row in numbers.items():
+                top = list(row["max_relative_difference"].items())[:4]
+                worst = ", ".join(f"{c} {d:.1e}" for c, d in top) or "none"
+                print(
+                    f"{name}: largest relative differences: {worst}; {len(row['added'])} "
+                    f"fields added; text differs: {', '.join(row['text_differs']) or '-'}"
+                )
     differ = sorted(k for k in here.keys() | there.keys() if here.get(k) != there.get(k))
     for name in differ:
         print(f"differs: {name}")
