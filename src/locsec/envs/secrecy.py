@@ -75,8 +75,10 @@ action is not taken for a plan of the arrival, so the mission is projected at ev
 the episode is still the rollout's; ``info["delta"]`` is the change applied,
 ``info["infeasible"]`` flags a step whose safety constraints could not all hold,
 ``info["unsafe_state"]`` one taken in a true state outside the filter's invariant set
-(:attr:`locsec.sim.results.Rollout.unsafe_state`), and the reward
-counts the applied change. With a mission, ``info`` also carries ``deviation`` (the episode's
+(:attr:`locsec.sim.results.Rollout.unsafe_state`), ``info["looked_ahead"]`` one whose
+one-step answer the filter's look-ahead replaced
+(:attr:`locsec.sim.results.Rollout.looked_ahead`), and the reward counts the applied change.
+With a mission, ``info`` also carries ``deviation`` (the episode's
 largest distance so far from its nominal twin, ``max_{s <= t} ||p_s - p^n_s||``, m: the twin
 is the nominal policy's run on the same disturbance, as :attr:`locsec.sim.results.Rollout.twin`
 and :func:`locsec.sim.metrics.deviation_per_run`) and ``arrived`` (True at the final step when
@@ -469,6 +471,8 @@ class Episodes:
             info["infeasible"] = step.infeasible
         if step.unsafe_state is not None:
             info["unsafe_state"] = step.unsafe_state
+        if step.looked_ahead is not None:
+            info["looked_ahead"] = step.looked_ahead
         return reward, info
 
     # -- what the agent sees, what the evaluator sees ----------------------------------------

@@ -130,6 +130,7 @@ VARIABLES: dict[str, tuple[str, ...]] = {
     "infeasible": ("run", "step"),
     "slack": ("run", "step"),
     "unsafe_state": ("run", "step"),
+    "looked_ahead": ("run", "step"),
     "zone_clearance": ("run", "zone"),
     "segment_clearance": ("run", "zone"),
     "node_clearance": ("run", "node"),
@@ -160,6 +161,8 @@ DESCRIPTIONS: dict[str, str] = {
     "unsafe_state": "the decision was taken in a true state outside the safety filter's "
     "invariant set (the fixed segment p_t -> p_t+1 within a zone's margin; samples only: "
     "h(p_t) < 0 or psi_1(t) < 0)",
+    "looked_ahead": "the safety filter's look-ahead replaced the one-step answer, whose next "
+    "state could no longer have been kept out of the zones under the input limits",
     "zone_clearance": "smallest signed distance of the true positions from each keep-out zone",
     "segment_clearance": "smallest signed distance of the true path's segments between samples "
     "from each keep-out zone",
@@ -174,7 +177,9 @@ DESCRIPTIONS: dict[str, str] = {
     "adversary_error": "adversary position error ||estimate_pos - true_pos||",
 }
 #: Boolean fields (the others are float64).
-BOOL_FIELDS = frozenset({"converged", "stuck", "infeasible", "unsafe_state", "off_mission"})
+BOOL_FIELDS = frozenset(
+    {"converged", "stuck", "infeasible", "unsafe_state", "looked_ahead", "off_mission"}
+)
 #: Fields that are never None on a Rollout.
 REQUIRED_FIELDS = ("states", "nominal", "deltas", "estimates", "det_j", "converged")
 #: Fields that are not arrays: stored as attributes (as ``case`` coordinates in a cases

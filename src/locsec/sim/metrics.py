@@ -264,7 +264,8 @@ SUMMARY_FIELDS = (
     "stuck_fraction",
     "min_plan_clearance (only with plans)",
     "smoothed_rmse (only with a smoothed track)",
-    "infeasible_fraction, unsafe_state_fraction, max_slack (only with safety constraints)",
+    "infeasible_fraction, unsafe_state_fraction, looked_ahead_fraction, max_slack (only with "
+    "safety constraints)",
     "min_zone_clearance, zone_entries, min_segment_clearance, segment_entries (only with "
     "keep-out zones)",
     "smoothed_rmse_se (only with a smoothed track)",
@@ -291,7 +292,9 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
     rollout recorded a smoothed track). With safety constraints: ``infeasible_fraction`` (of
     decisions whose constraints could not all hold), ``unsafe_state_fraction`` (of decisions
     taken in a true state outside the filter's invariant set, ``Rollout.unsafe_state``, where
-    recorded), ``max_slack`` (the infeasible decisions' largest violation, m/s^2),
+    recorded), ``looked_ahead_fraction`` (of decisions whose one-step answer the filter's
+    look-ahead replaced, ``Rollout.looked_ahead``, where recorded), ``max_slack`` (the
+    infeasible decisions' largest violation, m/s^2),
     ``min_zone_clearance`` (the smallest signed distance of any true position from any
     keep-out zone, m) and ``zone_entries`` (runs that entered a zone at a sample), and the
     same over the segments between samples, ``min_segment_clearance`` and ``segment_entries``.
@@ -334,6 +337,8 @@ def summary(result: Rollout, nominal: Rollout | None = None) -> dict[str, float]
         out["infeasible_fraction"] = float(result.infeasible.mean())
         if result.unsafe_state is not None:
             out["unsafe_state_fraction"] = float(result.unsafe_state.mean())
+        if result.looked_ahead is not None:
+            out["looked_ahead_fraction"] = float(result.looked_ahead.mean())
         out["max_slack"] = float(slack.max()) if slack.size else 0.0
         if result.zone_clearance is not None and result.zone_clearance.size:
             out["min_zone_clearance"] = float(result.zone_clearance.min())

@@ -125,6 +125,12 @@ class Rollout:
         ``psi_1(t) < 0``): a disturbance or an infeasible step put it there, and the filter's
         guarantee no longer holds from it. Never set in a noise-free run from an accepted start
         with unbounded inputs.
+    looked_ahead : ndarray of bool, shape (R, T), optional
+        Where the safety filter's look-ahead replaced the one-step answer at a decision: its
+        next state could no longer have been kept out of the zones under the input limits, so
+        the nearest admissible input that keeps it savable was applied instead
+        (:func:`locsec.models.savable.look_ahead`). Not a failure: the filter acting on a
+        state the one-step rows alone would have lost.
     slack : ndarray, shape (R, T), optional
         The smallest achievable largest violation at those decisions (0 where feasible), in the
         units of the change ``delta`` (m/s^2).
@@ -210,6 +216,7 @@ class Rollout:
     infeasible: NDArray[np.bool_] | None = None
     slack: FloatArray | None = None
     unsafe_state: NDArray[np.bool_] | None = None
+    looked_ahead: NDArray[np.bool_] | None = None
     zone_clearance: FloatArray | None = None
     segment_clearance: FloatArray | None = None
     true_nodes: FloatArray | None = None

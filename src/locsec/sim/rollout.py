@@ -508,6 +508,7 @@ def _rollout_chunk(
     plan_clearance = np.full((runs, steps), np.inf)
     infeasible = np.zeros((runs, steps), dtype=bool)
     unsafe = np.zeros((runs, steps), dtype=bool)
+    looked_ahead = np.zeros((runs, steps), dtype=bool)
     slack = np.zeros((runs, steps))
     off_mission = np.zeros((runs, steps), dtype=bool)
     decision_seconds = np.empty(steps)
@@ -554,6 +555,8 @@ def _rollout_chunk(
             infeasible[:, t], slack[:, t] = step.infeasible, step.slack
         if step.unsafe_state is not None:
             unsafe[:, t] = step.unsafe_state
+        if step.looked_ahead is not None:
+            looked_ahead[:, t] = step.looked_ahead
         if step.off_mission is not None:
             off_mission[:, t] = step.off_mission
         nominal[:, t], deltas[:, t], measured[:, t] = step.nominal, step.delta, step.ranges
@@ -566,6 +569,7 @@ def _rollout_chunk(
         safety_fields = {
             "infeasible": infeasible,
             "unsafe_state": unsafe,
+            "looked_ahead": looked_ahead,
             "slack": slack,
             "zone_clearance": safety.signed_distance(states[..., :2]).min(axis=1)
             if safety.keep_out

@@ -352,10 +352,14 @@ def safety_warning(labelled: Mapping[str, Rollout]) -> str | None:
         )
         infeasible = float(result.infeasible.mean())
         unsafe = 0.0 if result.unsafe_state is None else float(result.unsafe_state.mean())
+        # A decision the look-ahead replaced is the filter at work, not a failure: named only
+        # beside one (and only where it happened, so the text is otherwise unchanged).
+        ahead = 0.0 if result.looked_ahead is None else float(result.looked_ahead.mean())
+        replaced = f", {ahead:.1%} replaced by the look-ahead" if ahead > 0 else ""
         if entries or infeasible > 0 or unsafe > 0:
             bad.append(
                 f"{label} ({infeasible:.1%} of decisions infeasible, {unsafe:.1%} taken in an "
-                f"unsafe state, {entries} of {result.runs} runs inside a keep-out zone)"
+                f"unsafe state{replaced}, {entries} of {result.runs} runs inside a keep-out zone)"
             )
     if not bad:
         return None
