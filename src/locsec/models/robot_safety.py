@@ -42,6 +42,7 @@ __all__ = [
     "robot_change_check",
     "robot_safety_filter",
     "robot_unsafe_state",
+    "turn_range",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -64,7 +65,7 @@ def robot_unsafe_state(safety: Safety, model: Unicycle, x: FloatArray) -> NDArra
     return safety.unsafe_state(x, model.dt, first_position(model, x), segments=True)
 
 
-def _turn_range(
+def turn_range(
     model: Unicycle, state: FloatArray, pi: FloatArray, lower: FloatArray, upper: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """The range of the turn change ``delta_1`` searched, ``(R,)`` twice: the box, cut to the
@@ -126,7 +127,7 @@ def robot_safety_filter(
     want = np.asarray(target, dtype=float)
     runs, dt = state.shape[0], model.dt
     lower, upper, _ = safety.input_box(pi, d_max)
-    lo, hi = _turn_range(model, state, pi, lower, upper)
+    lo, hi = turn_range(model, state, pi, lower, upper)
     grid = np.linspace(0.0, 1.0, candidates)
     turns = lo[:, None] + (hi - lo)[:, None] * grid  # (R, K)
     # The target's own turn (in the box), and for the bicycle the changes nearest the target

@@ -45,6 +45,7 @@ from locsec.models import savable
 from locsec.models.mission import Mission, mission_filter, mission_rows, terminal_prediction
 from locsec.models.plant import Plant
 from locsec.models.robot_safety import robot_safety_filter, robot_unsafe_state
+from locsec.models.robot_savable import robot_look_ahead
 from locsec.models.vehicles import Unicycle
 
 __all__ = [
@@ -379,7 +380,10 @@ def _applied(
         )
         return delta, None, None, off, None
     dyn = plant.dynamics
-    delta, infeasible, slack, ahead = filtered_change(safety, own, nominal, dyn, d_max, decision)
+    horizon = (plant.policy, t, plant.steps)  # the robots' look-ahead runs to the mission's end
+    delta, infeasible, slack, ahead = filtered_change(
+        safety, own, nominal, dyn, d_max, decision, horizon=horizon
+    )
     if mission is None:
         return delta, infeasible, slack, None, ahead
     pred = terminal_prediction(plant, t, own, nominal, self_std)
@@ -388,7 +392,7 @@ def _applied(
         capped = Mission(mission.arrive_within, mission.goal, d_max)
     rows = mission_rows(capped, pred, planned)
     joint, bad, short, joint_ahead = filtered_change(
-        safety, own, nominal, dyn, d_max, decision, rows
+        safety, own, nominal, dyn, d_max, decision, rows, horizon=horizon
     )
     both = ~bad & ~infeasible  # safe and kept to the mission: take it
     delta[both], slack[both], ahead[both] = joint[both], short[both], joint_ahead[both]
@@ -430,15 +434,21 @@ def filtered_change(
     extra: tuple[FloatArray, FloatArray] | None = None,
     *,
     look_ahead: bool = True,
+    horizon: tuple[Any, int, int] | None = None,
 ) -> tuple[FloatArray, BoolArray, FloatArray, BoolArray]:
-    """:func:`safety_filter`, and where its look-ahead replaced the one-step answer ``(R,)``
-    (never for the robots, whose filter has its own rows)."""
+    """:func:`safety_filter`, and where its look-ahead replaced the one-step answer ``(R,)``.
+    A robot's look-ahead (:func:`locsec.models.robot_savable.robot_look_ahead`) needs the
+    nominal policy, the step and the mission's steps, ``horizon = (policy, t, T)``: the box
+    ``D`` moves with the nominal (without ``horizon``, none)."""
     if isinstance(dynamics, Unicycle):  # the robots' nonlinear step: exact per turn input
         target = decision.delta if decision.target is None else decision.target
         delta, infeasible, slack = robot_safety_filter(
             safety, dynamics, own, nominal, target, d_max, extra
         )
-        return delta, infeasible, slack, np.zeros(len(delta), bool)
+        if not look_ahead or horizon is None:
+            return delta, infeasible, slack, np.zeros(len(delta), bool)
+        delta, replaced = robot_look_ahead(safety, dynamics, own, nominal, delta, d_max, *horizon)
+        return delta, infeasible, slack, replaced
     delta, infeasible, slack = _projected(safety, own, nominal, dynamics, d_max, decision, extra)
     if not look_ahead:
         return delta, infeasible, slack, np.zeros(len(delta), bool)
