@@ -94,6 +94,19 @@ def unsafe_cell(data: dict[str, Any], row: dict[str, Any]) -> str:
     return f" {row['unsafe_state_fraction']:.2%} |"
 
 
+def ahead_header(data: dict[str, Any], text: str = "decisions replaced by the look-ahead") -> str:
+    """The ``looked_ahead`` column's header, where the stored study recorded it."""
+    return f" {text} |" if all("looked_ahead_fraction" in r for r in data["rows"]) else ""
+
+
+def ahead_cell(data: dict[str, Any], row: dict[str, Any]) -> str:
+    if not ahead_header(data):
+        return ""
+    if row.get("safety") is False:
+        return " – |"
+    return f" {row['looked_ahead_fraction']:.2%} |"
+
+
 def render_segments(data: dict[str, Any]) -> str:
     lines = [
         f"`scenarios/keep_out.toml`, the letter's noise, margin 0.1 m, seed 0 (`python "
@@ -181,6 +194,15 @@ def run_robots() -> dict[str, Any]:
                         "unsafe_state_fraction": (
                             float(r.unsafe_state.mean()) if r.unsafe_state is not None else 0.0
                         ),
+                        "looked_ahead_fraction": (
+                            float(r.looked_ahead.mean()) if r.looked_ahead is not None else 0.0
+                        ),
+                        # entries in runs where no decision was taken in an unsafe state
+                        "entries_without_unsafe_state": int(
+                            np.sum((between < 0) & ~r.unsafe_state.any(axis=1))
+                        )
+                        if r.unsafe_state is not None
+                        else int(np.sum(between < 0)),
                         "final_offset": float(
                             np.linalg.norm(r.states[:, -1, :2] - r.goal, axis=-1).mean()
                         )
@@ -205,8 +227,12 @@ def render_robots(data: dict[str, Any]) -> str:
         "`[safety]` table, on the same runs.",
         "",
         "| robot | [safety] | policy | runs | entries at samples | entries on segments | "
-        "closest approach on segments (m) | infeasible decisions |" + unsafe_header(data),
-        "| --- | --- | --- | --- | --- | --- | --- | --- |" + unsafe_header(data, "---"),
+        "closest approach on segments (m) | infeasible decisions |"
+        + unsafe_header(data)
+        + ahead_header(data),
+        "| --- | --- | --- | --- | --- | --- | --- | --- |"
+        + unsafe_header(data, "---")
+        + ahead_header(data, "---"),
     ]
     for r in data["rows"]:
         lines.append(
@@ -215,7 +241,10 @@ def render_robots(data: dict[str, Any]) -> str:
             f"{r['min_segment_clearance']:.3f} | "
             + (f"{r['infeasible_fraction']:.2%} |" if r["safety"] else "– |")
             + unsafe_cell(data, r)
+            + ahead_cell(data, r)
         )
+    if ahead_header(data):
+        return "\n".join(lines + _robot_entries_with_look_ahead(data))
     entered = [r for r in data["rows"] if r["safety"] and r["segment_entries"]]
     if entered:
         listed = "; ".join(
@@ -234,3 +263,30 @@ def render_robots(data: dict[str, Any]) -> str:
             + ".",
         ]
     return "\n".join(lines)
+
+
+def _robot_entries_with_look_ahead(data: dict[str, Any]) -> list[str]:
+    """What the robots' entries with the filter follow, where the look-ahead is recorded."""
+    entered = [r for r in data["rows"] if r["safety"] and r["segment_entries"]]
+    text = (
+        "The box `d_max` on each input bounds how fast a robot can turn (the bicycle at "
+        "v tan(delta_f) / L, slowly at low speed) and brake (around a nominal that speeds up "
+        "again), so the one-step filter alone can bring it where no admissible input avoids "
+        "the zone. The look-ahead (`locsec.models.robot_savable`) replaces a decision after "
+        "which no escape rule (brake as far as the box allows, turn to either end or straight) "
+        "keeps the noise-free robot out until the mission's end: from a state so certified, it "
+        "never enters."
+    )
+    if not entered:
+        return ["", text + " Entries with the filter: none."]
+    listed = "; ".join(
+        f"{r['robot']} {r['policy']}: {r['segment_entries']} of {r['runs']} runs, "
+        f"{r['entries_without_unsafe_state']} of them without a decision in an unsafe state"
+        for r in entered
+    )
+    return [
+        "",
+        text + f" Entries with the filter ({listed}): the certificate holds for the "
+        "noise-free prediction only, and where a disturbance takes the state out of it and no "
+        "candidate is certified, the one-step answer is kept.",
+    ]
