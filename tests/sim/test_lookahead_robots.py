@@ -208,3 +208,27 @@ def test_without_a_horizon_or_zones_nothing_is_replaced():
     )
     assert not replaced.any()
     np.testing.assert_array_equal(out, got[0])
+
+
+@pytest.mark.parametrize("kind", ["bicycle", "unicycle"])
+def test_from_every_certified_state_some_candidate_is_certified(kind):
+    # The invariance: the escape rule that certifies x_t is a candidate whose next state it
+    # certifies, so a certified state never keeps a lost answer (here: full speed at the zone).
+    plant, d_max = robot(kind)
+    safety, model, policy, steps = plant.safety, plant.dynamics, plant.policy, plant.steps
+    x = starts_near_the_zone(6, 400)
+    t = 8
+    ok = certified_states(safety, model, x, policy, t, steps, d_max)
+    x = x[ok]
+    pi = policy(t, x)
+    _, upper, _ = safety.input_box(pi, d_max)
+    bad = np.column_stack([upper[:, 0], pulling(x, pi)[:, 1]])  # in the box, at the zone
+    out, replaced = robot_look_ahead(safety, model, x, pi, bad, d_max, policy, t, steps)
+    x1 = model.step(x, pi + bad)
+    bad_ok = robot_savable._clear(safety, model, x1)
+    bad_ok[bad_ok] = certified_states(safety, model, x1[bad_ok], policy, t + 1, steps, d_max)
+    assert len(x) > 100 and (~bad_ok).sum() > 20
+    assert replaced[~bad_ok].all()
+    nxt = model.step(x, pi + out)
+    assert robot_savable._clear(safety, model, nxt).all()
+    assert certified_states(safety, model, nxt, policy, t + 1, steps, d_max).all()
