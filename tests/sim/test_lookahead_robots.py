@@ -232,3 +232,28 @@ def test_from_every_certified_state_some_candidate_is_certified(kind):
     nxt = model.step(x, pi + out)
     assert robot_savable._clear(safety, model, nxt).all()
     assert certified_states(safety, model, nxt, policy, t + 1, steps, d_max).all()
+
+
+@pytest.mark.slow
+def test_the_bicycle_example_at_alpha_1_stays_out_noise_free(monkeypatch):
+    # docs/results/robots.json's failing row, noise-free (Q = 0; the adversary's measurements
+    # still vary the runs): 32 of 1000 runs entered with the one-step filter, none with the
+    # look-ahead (measured on 1000 runs; here 200).
+    from locsec.sim import step
+    from locsec.studies.letter import scenario_roller
+
+    scenario = load_scenario(ROBOT).with_updates(
+        {"dynamics.kind": "bicycle", "dynamics.q": [0.0] * 4, "monte_carlo.runs": 200}
+    )
+
+    def entries():
+        result = scenario_roller(scenario)(scenario.build_controller("taylor", 1.0))
+        path = result.states[..., :2]
+        seg = disc_segment_distance(path[:, :-1].reshape(-1, 2), path[:, 1:].reshape(-1, 2))
+        return int((seg.reshape(len(path), -1).min(axis=1) < 0).sum()), result
+
+    with_it, result = entries()
+    assert with_it == 0 and result.looked_ahead.any()
+    monkeypatch.setattr(step, "robot_look_ahead", lambda s, m, x, p, d, *a: (d, d[:, 0] != d[:, 0]))
+    without, _ = entries()
+    assert without >= 1, without
