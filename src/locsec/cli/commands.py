@@ -391,19 +391,28 @@ def bound_command(args: argparse.Namespace) -> int:
         from locsec.control.nlp import casadi_module
 
         casadi_module()  # a missing CasADi fails now, not after the first frontier
+    from locsec.studies.bound import bound_tasks
+
+    deviations = experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations
+    targets = args.targets or experiments.TARGETS
+    tasks = bound_tasks(deviations, args.arrive_within, targets, args.ipopt)
     with extreme_input_named(scenario):
-        result = experiments.mission_bound(
-            scenario,
-            experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations,
-            arrive_within=args.arrive_within,
-            targets=args.targets or experiments.TARGETS,
-            starts=args.starts,
-            seed=0 if args.seed is None else args.seed,
-            ipopt=args.ipopt,
-        )
-        written = report.write_bound(
-            result, scenario, out, figures=not args.no_figures, origin=made, force=args.force
-        )
+        with progress_bar(tasks, not args.no_progress, f"bound {scenario.name}") as bar:
+            bar.unit = "problem"
+            result = experiments.mission_bound(
+                scenario,
+                deviations,
+                arrive_within=args.arrive_within,
+                targets=targets,
+                starts=args.starts,
+                seed=0 if args.seed is None else args.seed,
+                ipopt=args.ipopt,
+                progress=bar.update,
+            )
+        with writing(not args.no_progress, f"bound {scenario.name}", not args.no_figures):
+            written = report.write_bound(
+                result, scenario, out, figures=not args.no_figures, origin=made, force=args.force
+            )
     print(
         f"{scenario.name}: {len(result.points)} problems, {result.wall_seconds:.1f} s, "
         f"nominal bound final {result.nominal_final:.3f} m, mean {result.nominal_mean:.3f} m"

@@ -308,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace an output folder that another command or scenario wrote",
     )
     bnd.add_argument("--no-figures", action="store_true", help="write the data only")
+    bnd.add_argument("--no-progress", action="store_true", help="no progress bar")
     memory_option(bnd)
     set_option(bnd)
 

@@ -105,7 +105,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -138,6 +138,7 @@ __all__ = [
     "TARGETS",
     "BoundPoint",
     "MissionBound",
+    "bound_tasks",
     "mission_bound",
 ]
 
@@ -392,6 +393,15 @@ def _check_targets(targets: Any) -> tuple[str, ...]:
 
 
 # -- the study -------------------------------------------------------------------------------
+def bound_tasks(
+    deviations: Sequence[float], arrive_within: float | None, targets: Sequence[str], ipopt: bool
+) -> int:
+    """The steps :func:`mission_bound` reports to its ``progress``: every problem's first solve
+    (budgets x targets, twice with ``arrive_within``), and with ``ipopt`` each IPOPT solve."""
+    problems = len(deviations) * len(targets) * (1 if arrive_within is None else 2)
+    return problems * (2 if ipopt else 1)
+
+
 def mission_bound(
     scenario: Scenario,
     deviations: Sequence[float] = DEFAULT_DEVIATIONS,
@@ -402,6 +412,7 @@ def mission_bound(
     ipopt: bool = False,
     node_clearance: float = DEFAULT_NODE_CLEARANCE,
     max_iter: int = 500,
+    progress: Callable[[int], object] | None = None,
 ) -> MissionBound:
     """The open-loop optimum of the adversary's posterior bound at each deviation budget.
 
@@ -425,6 +436,9 @@ def mission_bound(
         Smallest distance kept from every node by ``p_2 .. p_T`` (m; 0: none).
     max_iter : int
         SLSQP iterations per start at most.
+    progress : callable, optional
+        Called with 1 after each problem's first solve and each IPOPT solve, out of
+        :func:`bound_tasks` in all (a progress bar's ``update``).
 
     Returns
     -------
@@ -446,6 +460,9 @@ def mission_bound(
     max_iter = _check_count("max_iter", max_iter, 1, 100_000)
     if not isinstance(ipopt, bool):
         raise ValidationError("ipopt", ipopt, "must be true or false")
+    if progress is not None and not callable(progress):
+        raise ValidationError("progress", type(progress).__name__, "must be callable or None")
+    tick = progress or (lambda k: None)
     mission = build_mission(scenario, clearance)
     steps = mission.steps
     if steps < 2:
@@ -504,6 +521,7 @@ def mission_bound(
                 if mode is not None:
                     related["without arrival"] = answers[(target, None, d)].offsets
                 solve((target, mode, d), related)
+                tick(1)
         # Every answer at this budget starts the other problems once more where it does better
         # than their own (an answer with arrival is feasible without; the other target's path
         # is feasible for this one): no frontier ends below another problem's path.
@@ -529,6 +547,8 @@ def mission_bound(
                     ipopt_result = reference_solver.solve(
                         answer.problem, answer.starts, answer.solved.z
                     )
+                if reference_solver is not None:
+                    tick(1)
                 points.append(
                     _point(
                         mission,
