@@ -381,8 +381,10 @@ def bound_command(args: argparse.Namespace) -> int:
     from locsec import studies as experiments
     from locsec.memory import check_memory
     from locsec.output import report
+    from locsec.studies.bound import bound_tasks, check_bound_scenario
 
     scenario = command_scenario(args)
+    check_bound_scenario(scenario)  # zones, robots, uncertain nodes: refused before the bar
     out = out_folder(args, f"bound-{safe_name(scenario.name)}")
     check_out(out, origin=made, force=args.force)
     # refused before anything is computed
@@ -391,8 +393,6 @@ def bound_command(args: argparse.Namespace) -> int:
         from locsec.control.nlp import casadi_module
 
         casadi_module()  # a missing CasADi fails now, not after the first frontier
-    from locsec.studies.bound import bound_tasks
-
     deviations = experiments.DEFAULT_DEVIATIONS if args.deviations is None else args.deviations
     targets = args.targets or experiments.TARGETS
     tasks = bound_tasks(deviations, args.arrive_within, targets, args.ipopt)

@@ -139,6 +139,7 @@ __all__ = [
     "BoundPoint",
     "MissionBound",
     "bound_tasks",
+    "check_bound_scenario",
     "mission_bound",
 ]
 
@@ -320,7 +321,9 @@ class MissionBound:
 
 
 # -- checks ----------------------------------------------------------------------------------
-def _check_scenario(scenario: Any) -> None:
+def check_bound_scenario(scenario: Any) -> None:
+    """Refuse what the mission bound does not model (a ``[safety]`` table, uncertain nodes, a
+    wheeled robot), naming the field: before any solve (or a progress bar) starts."""
     if not isinstance(scenario, Scenario):
         raise ValidationError("scenario", type(scenario).__name__, "must be a locsec Scenario")
     if scenario.dynamics.kind != "double_integrator":
@@ -450,7 +453,7 @@ def mission_bound(
         For a bad argument, a ``[safety]`` table, uncertain nodes or a wheeled robot.
     """
     tic = time.perf_counter()
-    _check_scenario(scenario)
+    check_bound_scenario(scenario)
     budgets = _check_deviations(deviations)
     arrive = None if arrive_within is None else _check_number("arrive_within", arrive_within)
     goals = _check_targets(targets)
