@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import stat
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -16,6 +17,7 @@ from locsec.cli.signals import say
 from locsec.errors import LocsecError
 
 __all__ = [
+    "activity",
     "check_format",
     "check_out",
     "check_stdout",
@@ -91,6 +93,57 @@ def writing(
     finally:
         if pool is not None:
             pool.progress = pool.waiting = None
+        if tty:
+            sys.stderr.write("\r\033[K")
+            sys.stderr.flush()
+
+
+@contextmanager
+def activity(enabled: bool, desc: str, every: float = 1.5) -> Iterator[Callable[[str], None]]:
+    """A status line on stderr saying what a command without a progress bar is doing (``map``,
+    ``animate``): yields ``status(text)``, which says ``desc: text ...`` when it changes, and a
+    heartbeat says it again with the seconds it has lasted every ``every`` seconds, so that no
+    stage is silent (the time is measured, not assumed). On a terminal the line is updated in
+    place and erased when done."""
+    enabled = enabled and sys.stderr is not None
+    tty = enabled and sys.stderr.isatty()
+    lock = threading.Lock()
+    said = ["starting"]  # the stage said last
+    since = [time.perf_counter()]  # when it started
+    shown = [0.0]  # when a line was last written
+    stop = threading.Event()
+
+    def show(lasted: bool) -> None:
+        now = time.perf_counter()
+        text = f"{desc}: {said[0]} ..." + (f" {now - since[0]:.0f} s" if lasted else "")
+        shown[0] = now
+        sys.stderr.write(f"\r\033[K{text}" if tty else text + "\n")
+        sys.stderr.flush()
+
+    def status(text: str) -> None:
+        if not enabled:
+            return
+        with lock:
+            if text != said[0]:
+                said[0], since[0] = text, time.perf_counter()
+                # a log (not a terminal) gets a line a second at most
+                if tty or since[0] - shown[0] >= 1.0:
+                    show(False)
+
+    def beat() -> None:
+        while not stop.wait(every):
+            with lock:
+                show(True)
+
+    thread = threading.Thread(target=beat, name="locsec-activity", daemon=True)
+    if enabled:
+        thread.start()
+    try:
+        yield status
+    finally:
+        stop.set()
+        if enabled:
+            thread.join()
         if tty:
             sys.stderr.write("\r\033[K")
             sys.stderr.flush()

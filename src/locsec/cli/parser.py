@@ -343,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
             action="store_true",
             help="replace an existing --out file that locsec did not write",
         )
+        p.add_argument("--no-progress", action="store_true", help="no status line")
         memory_option(p)
 
     mp = sub.add_parser(

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from locsec.cli.common import check_stdout, extreme_input_named
+from locsec.cli.common import activity, check_stdout, extreme_input_named
 
 __all__ = ["animate_command", "map_command"]
 
@@ -70,7 +70,10 @@ def map_command(args: argparse.Namespace) -> int:
     scenario = _picture_scenario(args, args.runs)
     from locsec.output.maps import write_map
 
-    with extreme_input_named(scenario):
+    with (
+        extreme_input_named(scenario),
+        activity(not args.no_progress, f"{args.command} {scenario.name}") as status,
+    ):
         path = write_map(
             scenario,
             args.out,
@@ -82,6 +85,7 @@ def map_command(args: argparse.Namespace) -> int:
             resolution=args.resolution,
             bound=not args.no_bound,
             force=args.force,
+            status=status,
         )
     print(
         f"{scenario.name}: wrote {path} ({_policy_label(scenario, args)}, {args.runs} runs, "
@@ -103,7 +107,10 @@ def animate_command(args: argparse.Namespace) -> int:
     scenario = _picture_scenario(args, None)
     from locsec.output.animation import animate
 
-    with extreme_input_named(scenario):
+    with (
+        extreme_input_named(scenario),
+        activity(not args.no_progress, f"{args.command} {scenario.name}") as status,
+    ):
         path = animate(
             scenario,
             args.out,
@@ -115,6 +122,7 @@ def animate_command(args: argparse.Namespace) -> int:
             args.particles,
             resolution=args.resolution,
             force=args.force,
+            status=status,
         )
     print(
         f"{scenario.name}: wrote {path} ({scenario.steps + 1} frames of run {args.run}, "

@@ -41,6 +41,7 @@ from locsec.models.mission import nominal_path
 from locsec.output.gif import GifStream
 from locsec.output.maps import (
     DetJGrid,
+    Status,
     check_output_file,
     checked_alpha,
     checked_count,
@@ -166,6 +167,7 @@ def animation_data(
     seed: int | None = None,
     particles: int | None = None,
     resolution: int = DEFAULT_ANIMATION_RESOLUTION,
+    status: Status | None = None,
 ) -> AnimationData:
     """Roll out run ``run`` of a controller and filter its measurements again, keeping the
     adversary's particles at every step.
@@ -183,6 +185,8 @@ def animation_data(
         Override the scenario's seed and the adversary's particle count.
     resolution : int
         Grid points of the ``det J`` background along its longer side.
+    status : callable, optional
+        Told what is being done (:data:`locsec.output.maps.Status`).
 
     Returns
     -------
@@ -203,8 +207,10 @@ def animation_data(
     # The blocks up to run K: the same random streams as the scenario's own study.
     needed = min(total, (int(run) // RUN_BLOCK + 1) * RUN_BLOCK)
     scenario, plant, adversary, result, seed_used = controller_rollout(
-        scenario, controller, checked_alpha(alpha), needed, seed, particles
+        scenario, controller, checked_alpha(alpha), needed, seed, particles, status
     )
+    tell = status or (lambda text: None)
+    tell(f"the adversary's particles of run {run}")
     steps = result.steps
     n = adversary.n_particles
     cloud = np.empty((steps + 1, n, 2))
@@ -232,6 +238,7 @@ def animation_data(
         )
     )
     pcrb = np.full(steps + 1, np.nan) if result.pcrb is None else result.pcrb[run]
+    tell(f"det J on the grid ({resolution} points along the longer side)")
     return AnimationData(
         name=scenario.name,
         run=int(run),
@@ -540,6 +547,7 @@ def animate(
     resolution: int = DEFAULT_ANIMATION_RESOLUTION,
     dpi: int = 100,
     force: bool = False,
+    status: Status | None = None,
 ) -> Path:
     """Write the film of one run (one frame per step ``t = 0 .. T``) to ``out``.
 
@@ -558,6 +566,8 @@ def animate(
         Resolution of the frames (the figure is 11 x 5.6 inches).
     force : bool
         Replace a file locsec did not write (:mod:`locsec.output.picture_files`).
+    status : callable, optional
+        Told what is being done (:data:`locsec.output.maps.Status`: the rollout, each frame).
 
     Returns
     -------
@@ -571,8 +581,11 @@ def animate(
     data = (
         scenario
         if isinstance(scenario, AnimationData)
-        else animation_data(scenario, controller, alpha, run, seed, particles, resolution)
+        else animation_data(
+            scenario, controller, alpha, run, seed, particles, resolution, status=status
+        )
     )
+    tell = status or (lambda text: None)
     import matplotlib.pyplot as plt
 
     film = animation_figure(data)
@@ -583,14 +596,16 @@ def animate(
                 # with the frames (locsec.output.gif)
                 with open(tmp, "wb") as fh:
                     stream = GifStream(fh, duration=round(1000 / fps), loop=0, comment=MARK)
-                    for image in _palette(frames(film, data.steps, dpi)):
+                    for t, image in enumerate(_palette(frames(film, data.steps, dpi))):
+                        tell(f"frame {t + 1} of {data.steps + 1}")
                         stream.append(image)
                     stream.close()
             else:
                 writer = _movie_writer(fps)
                 # setup first: it may round the figure's size to even pixels (H.264)
                 with writer.saving(film.figure, str(tmp), dpi):
-                    for image in frames(film, data.steps, dpi):
+                    for t, image in enumerate(frames(film, data.steps, dpi)):
+                        tell(f"frame {t + 1} of {data.steps + 1}")
                         writer.write_image(image)
     finally:
         plt.close(film.figure)

@@ -25,7 +25,7 @@ inside the drawing functions, so that the command line can check its arguments f
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -53,6 +53,7 @@ __all__ = [
     "ControllerRun",
     "DetJGrid",
     "MapData",
+    "Status",
     "check_output_file",
     "colour_norm",
     "controller_rollout",
@@ -83,6 +84,15 @@ MAX_RESOLUTION = 2000
 DECADES = 4.0
 #: Markers of the node kinds (:attr:`locsec.models.network.Network.kinds`).
 NODE_MARKERS = {"range": "h", "bearing": "^", "rss": "s", "tdoa": "D"}
+
+
+#: What a long map or film computation tells its caller it is doing (a command's status line):
+#: called with a short phrase ("rollout: 10 of 20 runs of taylor", "det J on the grid", ...).
+Status = Callable[[str], object]
+
+
+def _silent(text: str) -> None:
+    """The :data:`Status` of a caller that asked for none."""
 
 
 # -- arguments ---------------------------------------------------------------------------------
@@ -288,10 +298,12 @@ def controller_rollout(
     runs: int = DEFAULT_MAP_RUNS,
     seed: int | None = None,
     particles: int | None = None,
+    status: Status | None = None,
 ) -> ControllerRun:
     """One :func:`~locsec.sim.rollout.rollout` of a controller on the scenario's plant, adversary,
     start and Monte Carlo settings (as ``locsec run`` rolls it out: the same runs for the same
-    seed), with ``runs`` runs, and the seed and particle count replaced where given."""
+    seed), with ``runs`` runs, and the seed and particle count replaced where given;
+    ``status``: told what is being done (:data:`Status`)."""
     from locsec.sim.rollout import rollout
 
     runs = checked_count("runs", runs, 1, 10**9)
@@ -302,6 +314,14 @@ def controller_rollout(
     ctrl = scenario.build_controller(name=controller, alpha=checked_alpha(alpha))
     plant = scenario.build_plant()
     adversary = scenario.build_adversary(plant, particles=particles)
+    tell = status or _silent
+    done = [0]
+
+    def progress(runs_done: int) -> None:
+        done[0] += runs_done
+        tell(f"rollout: {done[0]} of {runs} runs of {ctrl.name}")
+
+    tell(f"rollout: 0 of {runs} runs of {ctrl.name}")
     result = rollout(
         plant,
         ctrl,
@@ -311,6 +331,7 @@ def controller_rollout(
         seed,
         mc.self_localization_std,
         emulation=scenario.adversary.emulation,
+        progress=progress,
     )
     return ControllerRun(scenario, plant, adversary, result, seed)
 
@@ -324,6 +345,7 @@ def map_data(
     particles: int | None = None,
     resolution: int = DEFAULT_RESOLUTION,
     margin: float = 0.15,
+    status: Status | None = None,
 ) -> MapData:
     """Compute a map: ``det J`` on a grid, the nominal path and a controller's runs.
 
@@ -342,6 +364,8 @@ def map_data(
         Grid points along the longer side (:func:`det_j_grid`).
     margin : float
         Margin around the drawn objects, as a fraction of the larger side (>= 0).
+    status : callable, optional
+        Told what is being done (:data:`Status`: the rollout's runs, the grid).
 
     Returns
     -------
@@ -352,7 +376,7 @@ def map_data(
     if isinstance(margin, bool) or not np.isfinite(margin) or margin < 0:
         raise ValidationError("margin", margin, "must be a finite number >= 0")
     scenario, plant, adversary, result, _ = controller_rollout(
-        scenario, controller, alpha, runs, seed, particles
+        scenario, controller, alpha, runs, seed, particles, status
     )
     nominal = nominal_path(plant, scenario.build_start())
     paths = result.states[..., :2]
@@ -367,6 +391,7 @@ def map_data(
     mean_bound = (
         np.full(result.steps + 1, np.nan) if pcrb is None else np.asarray(pcrb).mean(axis=0)
     )
+    (status or _silent)(f"det J on the grid ({resolution} points along the longer side)")
     return MapData(
         name=scenario.name,
         grid=det_j_grid(plant.network, bounds, resolution),
@@ -513,6 +538,7 @@ def map_figure(
     particles: int | None = None,
     resolution: int = DEFAULT_RESOLUTION,
     bound: bool = True,
+    status: Status | None = None,
 ) -> Figure:
     """The map figure: ``det J`` over the plane with the nodes, zones and paths.
 
@@ -526,6 +552,8 @@ def map_figure(
     bound : bool
         Add a panel with the position PCRB against time (nominal path and the controller's
         runs).
+    status : callable, optional
+        Told what is being done (:data:`Status`).
 
     Returns
     -------
@@ -536,8 +564,9 @@ def map_figure(
     data = (
         scenario
         if isinstance(scenario, MapData)
-        else map_data(scenario, controller, alpha, runs, seed, particles, resolution)
+        else map_data(scenario, controller, alpha, runs, seed, particles, resolution, status=status)
     )
+    (status or _silent)("drawing the map")
     import matplotlib.pyplot as plt
     from mpl_toolkits.axes_grid1 import make_axes_locatable
 
@@ -605,6 +634,7 @@ def write_map(
     bound: bool = True,
     dpi: int = 150,
     force: bool = False,
+    status: Status | None = None,
 ) -> Path:
     """Compute the map of ``scenario`` and write it to ``out`` (.png, .pdf or .svg).
 
@@ -613,5 +643,8 @@ def write_map(
     """
     target = check_output_file(out, MAP_SUFFIXES, "out", force)
     dpi = checked_count("dpi", dpi, 10, 1200)
-    fig = map_figure(scenario, controller, alpha, runs, seed, particles, resolution, bound)
+    fig = map_figure(
+        scenario, controller, alpha, runs, seed, particles, resolution, bound, status=status
+    )
+    (status or _silent)(f"writing {target.name}")
     return save_figure(fig, target, dpi)
