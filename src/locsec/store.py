@@ -81,10 +81,11 @@ def atomic_path(target: str | Path, keep_suffix: bool = False) -> Iterator[Path]
         os.replace(tmp, target)
         _fsync_dir(target.parent)
     except OSError as exc:
-        if str(tmp) not in (exc.filename, exc.filename2):
-            raise
-        # Name the file the user asked for, not the hidden temporary one.
-        raise type(exc)(exc.errno, exc.strerror, str(target)) from None
+        # Name the file the user asked for, not the hidden temporary one; and a write into the
+        # open file (no name: a full disk, a size limit) is a write of that file too.
+        if exc.filename is None or str(tmp) in (exc.filename, exc.filename2):
+            raise type(exc)(exc.errno, exc.strerror, str(target)) from None
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -72,3 +72,49 @@ def test_locsecs_own_unnamed_write_is_the_report(monkeypatch, cli):
     code, _, err = cli("validate", "letter")
     assert code == 2
     assert err == "locsec: error: cannot write to standard output: No space left on device\n"
+
+
+def test_a_read_error_naming_its_file_is_not_called_a_write(monkeypatch, cli, tmp_path):
+    def fail():
+        raise FileNotFoundError(errno.ENOENT, "No such file or directory", str(tmp_path / "x"))
+
+    _failing_with(monkeypatch, fail)
+    code, _, err = cli("validate", "letter")
+    assert code == 2
+    assert err == f"locsec: error: {tmp_path / 'x'}: No such file or directory\n"
+
+
+def test_a_write_into_the_open_file_names_the_file(tmp_path):
+    # A full disk or a size limit while writing the temporary file has no file name: the file
+    # the user asked for is named (a GIF streamed frame by frame met it so).
+    from locsec.store import atomic_path
+
+    target = tmp_path / "film.gif"
+    with pytest.raises(OSError) as info, atomic_path(target) as tmp, open(tmp, "wb"):
+        raise OSError(errno.EFBIG, "File too large")
+    assert info.value.filename == str(target)
+    assert program.os_error_text(info.value) == f"cannot write to {target}: File too large"
+
+
+def test_a_film_whose_ffmpeg_dies_is_one_line_naming_the_file(tmp_path):
+    import resource
+    import signal
+
+    from conftest import cli_subprocess
+    from locsec.output import animation
+
+    if animation._ffmpeg_path() is None:
+        pytest.skip("no ffmpeg")
+
+    def limit() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_DFL)  # ffmpeg dies of it, as under ulimit -f
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
+
+    out = tmp_path / "o.mp4"
+    argv = ["animate", "letter", "--particles", "30", "--resolution", "10", "--out", str(out)]
+    # The NumPy kernel: on a fresh clone numba would first write its cache (over 20 kB).
+    argv += ["--set", 'adversary.kernel="numpy"', "--no-progress"]
+    proc = cli_subprocess(*argv, preexec_fn=limit)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr.startswith(f"locsec: error: cannot write to {out}: ")

@@ -185,3 +185,96 @@ def test_a_sweeps_command_line_set_is_named_as_such(tmp_path, capsys):
     assert err.startswith("locsec: error: --set adversary.particles = 0: must be")
     assert f"{path}: set: dynamics.dt = -1.0" in err  # the file's [set], the file named once
     assert f"{tmp_path / 'base.toml'}: network.sigma = -1.0" in err
+
+
+def _bad_sigma(tmp_path: Path, sigma: object = -1.0) -> Path:
+    data = copy.deepcopy(BASES["letter"])
+    data["network"]["sigma"] = sigma
+    return _write(tmp_path, data, "bad.toml")
+
+
+@pytest.mark.parametrize(
+    ("given", "named"),
+    [
+        ([("foo.x", 1)], "--set foo.x = 1: 'foo' is not a scenario field"),
+        ([("network.nodes[5]", 1)], "--set network.nodes[5] = 1: no such element"),
+        ([("network.sigma.x", 1)], "--set network.sigma.x = 1: network.sigma is not a table"),
+    ],
+)
+def test_a_set_that_cannot_be_assigned_is_named_beside_the_files_problems(tmp_path, given, named):
+    path = _bad_sigma(tmp_path)
+    with pytest.raises(ValidationError) as info:
+        scenario_with_settings(str(path), [*given, ("bogus", 2), ("dynamics.dt", -2.0)])
+    text = str(info.value)
+    assert named in text and "--set bogus = 2" in text and "--set dynamics.dt = -2.0" in text
+    assert f"{path}: network.sigma = -1.0" in text
+
+
+def test_an_unknown_controller_is_named_beside_every_other_problem(tmp_path):
+    data = copy.deepcopy(BASES["letter"])
+    data["controller"] = 5  # not a table: the name is still checked
+    path = _write(tmp_path, data)
+    with pytest.raises(ValidationError) as info:
+        scenario_with_settings(str(path), [("network.sigma", -3.0)], controller="nosuch")
+    fields = [p.field for p in info.value.problems]
+    assert fields[0] == "--controller" and "--set network.sigma" in fields
+    assert any(f.startswith(f"{path}: controller") for f in fields)
+
+
+def test_an_inline_table_owns_only_the_keys_it_names(tmp_path):
+    path = _bad_sigma(tmp_path)
+    with pytest.raises(ValidationError) as info:
+        scenario_with_settings(str(path), [("network", {"nodes": [[5.0, 3.0], [5.0, 10.0]]})])
+    assert [p.field for p in info.value.problems] == [f"{path}: network.sigma"]  # the file's
+
+
+def test_a_problem_the_set_made_in_a_valid_file_names_the_set(tmp_path):
+    data = copy.deepcopy(BASES["letter"])
+    data["controller"] = {"name": "horizon", "alpha": 1.0, "options": {"terminal_radius": 1.0}}
+    path = _write(tmp_path, data)
+    scenario_with_settings(str(path), [])  # valid alone
+    with pytest.raises(ValidationError) as info:
+        scenario_with_settings(str(path), [("mission.arrive_within", 2.0)])
+    first = info.value.problems[0].field
+    assert first == f"{path} with --set mission.arrive_within: controller.options.terminal_radius"
+
+
+def test_a_sweep_file_with_a_network_set_is_still_called_a_sweep_file(tmp_path):
+    sweep = _sweep(tmp_path, BASES["letter"], {"monte_carlo.runs": 2})
+    with pytest.raises(ValidationError, match="is a sweep file"):
+        scenario_with_settings(str(sweep), [("network.sigma", 2.0)])
+
+
+def test_an_inline_table_on_a_list_element_keeps_its_other_keys():
+    scenario, _ = scenario_with_settings("letter", [("nominal.schedule[0]", {"start": 0})])
+    assert scenario == scenario_with_settings("letter", [])[0]
+
+
+def test_the_dropped_options_are_written_as_toml(tmp_path):
+    data = copy.deepcopy(BASES["letter"])
+    options = {"horizon": 3, "d_max": float("inf"), "objective": "posterior"}
+    data["controller"] = {"name": "horizon", "alpha": 1.0, "options": options}
+    path = _write(tmp_path, data)
+    _, notes = scenario_with_settings(str(path), [], controller="taylor")
+    assert 'controller.options = {horizon = 3, d_max = inf, objective = "posterior"}' in notes[0]
+
+
+def test_a_set_value_beyond_pythons_integer_digits_is_one_short_line():
+    import argparse
+
+    from locsec.cli.overrides import setting
+
+    with pytest.raises(argparse.ArgumentTypeError) as info:
+        setting("steps=" + "9" * 5000)
+    assert "not a TOML value" in str(info.value) and len(str(info.value)) < 400
+
+
+def test_a_sweeps_set_of_a_list_element_and_the_command_lines_both_swept(tmp_path, capsys):
+    from locsec.studies.sweep import load_sweep
+
+    data = copy.deepcopy(BASES["letter"])
+    path = _sweep(tmp_path, data, {"network.nodes[0]": [1.0, 1.0]})
+    assert [p.network.nodes[0] for p in load_sweep(path).points] == [(1.0, 1.0)] * 2
+    out = str(tmp_path / "o")
+    assert main(["sweep", str(path), "--set", "controller.alpha=3", "--out", out]) == 2
+    assert capsys.readouterr().err.startswith("locsec: error: --set controller.alpha = 3: is also")

@@ -113,3 +113,19 @@ def test_the_mark_is_found_in_a_large_files_trailer(tmp_path):
     assert written_by_locsec(big)
     big.write_bytes(b"%PDF-1.4\n" + b"0" * (3 << 20) + b"<< /Creator (other) >>\n%%EOF\n")
     assert not written_by_locsec(big)
+
+
+def test_a_file_that_only_mentions_the_word_is_not_locsecs(tmp_path):
+    # A talk recording that says locsec, an SVG titled locsec, a PNG by "locsec-lookalike": the
+    # mark is the whole writing-program field, not the word anywhere.
+    talk = tmp_path / "talk.mp4"
+    talk.write_bytes(b"\x00\x00\x00\x18ftypisom" + b"\x00" * 12 + b"this is my locsec talk")
+    fig, _ = plt.subplots(figsize=(1, 1))
+    titled, lookalike = tmp_path / "titled.svg", tmp_path / "lookalike.png"
+    fig.savefig(titled, format="svg", metadata={"Title": "locsec", "Creator": "inkscape"})
+    fig.savefig(lookalike, format="png", metadata={"Software": "locsec-lookalike by someone"})
+    plt.close(fig)
+    for path in (talk, titled, lookalike):
+        assert not written_by_locsec(path), path.name
+        with pytest.raises(LocsecError, match="did not write it"):
+            check_output_file(path, (path.suffix,), "out")

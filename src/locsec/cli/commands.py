@@ -347,11 +347,16 @@ def _bound_unread(args: argparse.Namespace) -> None:
 
     if args.seed is not None and not args.starts:
         raise ValidationError("--seed", args.seed, "has no effect without --starts")
-    for field, value in args.settings or ():
-        if any(field == u or field.startswith(u) for u in BOUND_UNREAD):
-            raise ValidationError(
-                f"--set {field}", value, "has no effect on bound (an open-loop optimum: no runs)"
-            )
+    from locsec.cli.overrides import setting_leaves
+
+    for given, value in args.settings or ():
+        for field in setting_leaves(given, value):  # an inline table: the fields it names
+            if any(field == u or field.startswith(u) for u in BOUND_UNREAD):
+                raise ValidationError(
+                    f"--set {field}",
+                    value,
+                    "has no effect on bound (an open-loop optimum: no runs)",
+                )
 
 
 def bound_estimate(args: argparse.Namespace, scenario: Any = None) -> Any:

@@ -149,7 +149,7 @@ def choices(option: str, known: Sequence[str] | Callable[[], Sequence[str]]) -> 
                 raise argparse.ArgumentTypeError(
                     f"--{option}[{k}] = {name[:40]!r}: must be one of {', '.join(known)}"
                 )
-        return list(dict.fromkeys(names))
+        return _once(option, names)
 
     return parse
 
@@ -191,9 +191,23 @@ def int_in(name: str, low: int, high: int) -> Any:
 
 
 def controller_names(text: str) -> list[str]:
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    if not names:
+    names = [part.strip() for part in text.split(",")]
+    if not any(names):
         raise argparse.ArgumentTypeError("--controllers: give at least one name")
+    for k, name in enumerate(names):
+        if not name:
+            raise argparse.ArgumentTypeError(f"--controllers[{k}]: an empty name")
+    return _once("controllers", names)
+
+
+def _once(option: str, names: list[str]) -> list[str]:
+    """``names`` if each is given once (a second is a second identical row), else refused."""
+    for k, name in enumerate(names):
+        if name in names[:k]:
+            raise argparse.ArgumentTypeError(
+                f"--{option}[{k}] = {name[:40]!r}: is given twice (also --{option}"
+                f"[{names.index(name)}]); give each once"
+            )
     return names
 
 

@@ -23,7 +23,14 @@ from locsec.errors import ValidationError
 if TYPE_CHECKING:
     from locsec.config.scenario import Scenario
 
-__all__ = ["apply_settings", "scenario_with_settings", "setting", "sweep_settings"]
+__all__ = [
+    "apply_settings",
+    "scenario_with_settings",
+    "setting",
+    "setting_leaves",
+    "sweep_settings",
+    "toml_inline",
+]
 
 #: A dotted field, each part a name with optional list indices: ``safety.keep_out[0].radius``.
 _PART = r"[A-Za-z_][A-Za-z0-9_]*(\[\d{1,6}\])*"
@@ -55,10 +62,10 @@ def toml_value(field: str, raw: str) -> Any:
     text = raw.strip()
     try:
         parsed = tomllib.loads(f"value = {text}")
-    except tomllib.TOMLDecodeError as exc:
-        if _WORD.fullmatch(text):
+    except ValueError as exc:  # TOMLDecodeError, or Python's limit on an integer's digits
+        if isinstance(exc, tomllib.TOMLDecodeError) and _WORD.fullmatch(text):
             return text
-        reason = str(exc).split(" (at ")[0]
+        reason = str(exc).split(" (at ")[0].split(";")[0][:120]
         raise argparse.ArgumentTypeError(
             f"--set {field} = {raw[:60]!r}: not a TOML value ({reason}); quote a string: "
             f"--set '{field}=\"...\"'"
@@ -118,7 +125,10 @@ def _assign(data: dict[str, Any], field: str, value: Any) -> str:
             raise ValidationError(
                 f"--set {field}", value, f"no such element: {_shown(parts[:-1])} has {size}"
             )
-        node[leaf] = copy.deepcopy(value)
+        if isinstance(value, dict) and isinstance(node[leaf], dict):
+            _merge(node[leaf], value)  # as for a table: the keys it names, the others kept
+        else:
+            node[leaf] = copy.deepcopy(value)
     elif not isinstance(node, dict):
         raise ValidationError(f"--set {field}", value, f"{_shown(parts[:-1])} is not a table")
     elif isinstance(value, dict) and isinstance(node.get(leaf), dict):
@@ -164,31 +174,54 @@ def scenario_with_settings(
         Every problem: the command line's as ``--set FIELD`` (or ``--controller``), the file's
         with its path.
     """
-    from locsec.config.scenario import load_scenario, read_scenario_data
+    from locsec.config.scenario import file_kind, load_scenario, read_scenario_data
     from locsec.config.schema import ControllerSpec
     from locsec.control.registry import check_controller_name
 
     if not settings and controller is None:
         return load_scenario(path), []
     data = read_scenario_data(path)
+    if file_kind(data) == "sweep":  # before a --set network.* makes it look like a scenario
+        return load_scenario(path), []  # raises: "is a sweep file ..."
+    original = copy.deepcopy(data)
     sources: dict[str, str] = {}  # field -> the option that set it
     notes: list[str] = []
-    table = data.get("controller", {})
-    if controller is not None and isinstance(table, dict):
-        check_controller_name(controller, "--controller")
-        current = table.get("name", ControllerSpec.model_fields["name"].default)
-        if controller != current:
-            dropped = table.pop("options", None)
-            data["controller"] = {**table, "name": controller}
-            sources["controller.name"] = "--controller"
-            if dropped:
-                written = ", ".join(f"{k} = {json.dumps(v)}" for k, v in dict(dropped).items())
-                notes.append(
-                    f"{path}: controller.options = {{{written}}} are its {current!r} controller's: "
-                    f"--controller {controller} runs without them (give its own with --set "
-                    "controller.options.NAME=VALUE)"
-                )
-    return _settled(data, settings or (), sources, str(path)), notes
+    problems: list[ValidationError] = []
+    if controller is not None:
+        try:
+            check_controller_name(controller, "--controller")
+        except ValidationError as exc:
+            problems.append(exc)
+        table = data.get("controller", {})
+        if not problems and isinstance(table, dict):
+            current = table.get("name", ControllerSpec.model_fields["name"].default)
+            if controller != current:
+                dropped = table.pop("options", None)
+                data["controller"] = {**table, "name": controller}
+                sources["controller.name"] = "--controller"
+                if dropped:
+                    notes.append(
+                        f"{path}: controller.options = {toml_inline(dropped)} are its "
+                        f"{current!r} controller's: --controller {controller} runs without "
+                        "them (give its own with --set controller.options.NAME=VALUE)"
+                    )
+    scenario = _settled(data, settings or (), sources, str(path), problems, original)
+    return scenario, notes
+
+
+def toml_inline(value: Any) -> str:
+    """``value`` as written in a TOML file (an inline table for a dict: ``{horizon = 3}``)."""
+    import tomli_w
+
+    if isinstance(value, dict):
+        items = []
+        for key, item in value.items():
+            name = key if re.fullmatch(r"[A-Za-z0-9_-]+", str(key)) else json.dumps(str(key))
+            items.append(f"{name} = {toml_inline(item)}")
+        return "{" + ", ".join(items) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_inline(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value}).strip().removeprefix("v = ")
 
 
 def _settled(
@@ -196,26 +229,68 @@ def _settled(
     settings: Sequence[tuple[str, Any]],
     sources: dict[str, str],
     path: str | None,
+    problems: Sequence[ValidationError] = (),
+    original: dict[str, Any] | None = None,
 ) -> Scenario:
-    """``data`` with ``settings`` assigned, validated once; problems named by their source."""
+    """``data`` with ``settings`` assigned, validated once; every problem named by its source
+    (a ``--set`` that cannot be assigned is one of them: the others are still checked).
+    ``original``: the file's data, to tell a problem a ``--set`` caused in a field the file
+    wrote (the file alone is valid) from the file's own."""
     from locsec.config.messages import by_source
     from locsec.config.scenario import Scenario, parse_scenario_data
 
     known = list(Scenario.model_fields)
+    unassigned = list(problems)
     for field, value in settings:
         top = _parts(field)[0]
         if top not in known:
-            raise ValidationError(
-                f"--set {field}",
-                value,
-                f"{top!r} is not a scenario field; the tables and fields are: " + ", ".join(known),
+            unassigned.append(
+                ValidationError(
+                    f"--set {field}",
+                    value,
+                    f"{top!r} is not a scenario field; the tables and fields are: "
+                    + ", ".join(known),
+                )
             )
-        _assign(data, field, value)
-        sources[field] = f"--set {field}"
+            continue
+        try:
+            _assign(data, field, value)
+        except ValidationError as exc:
+            unassigned.append(exc)
+            continue
+        for leaf in setting_leaves(field, value):  # an inline table sets the keys it names
+            sources[leaf] = f"--set {leaf}"
     try:
-        return parse_scenario_data(data)
+        scenario = parse_scenario_data(data)
     except ValidationError as exc:
-        raise by_source(exc, path, sources) from None
+        caused = original is not None and _valid(original)
+        named = by_source(
+            exc, path, sources, caused_by=[f for f, _ in settings] if caused else None
+        )
+        raise ValidationError.collect([*unassigned, *named.problems]) from None
+    if unassigned:
+        raise ValidationError.collect(unassigned)
+    return scenario
+
+
+def setting_leaves(field: str, value: Any) -> list[str]:
+    """The dotted fields an assignment sets: an inline table's keys, recursively."""
+    if isinstance(value, dict) and value:
+        return [
+            leaf for key, item in value.items() for leaf in setting_leaves(f"{field}.{key}", item)
+        ]
+    return [field]
+
+
+def _valid(data: dict[str, Any]) -> bool:
+    """Whether ``data`` (a file's settings as written) validates on its own."""
+    from locsec.config.scenario import parse_scenario_data
+
+    try:
+        parse_scenario_data(copy.deepcopy(data))
+    except ValidationError:
+        return False
+    return True
 
 
 def sweep_settings(settings: Sequence[tuple[str, Any]] | None) -> dict[str, Any]:

@@ -7,6 +7,7 @@ exit code 130 (SIGINT) or 143 (SIGTERM) (:mod:`locsec.cli.signals`).
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import sys
@@ -110,7 +111,10 @@ def os_error_text(exc: OSError) -> str:
 
     reason = exc.strerror or str(exc) or type(exc).__name__
     if exc.filename:
-        return f"cannot write to {exc.filename}: {reason}"
+        writing = exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS)
+        return (
+            f"cannot write to {exc.filename}: {reason}" if writing else f"{exc.filename}: {reason}"
+        )
     stdlib = (sysconfig.get_paths()["stdlib"], sysconfig.get_paths()["platstdlib"])
     frames = []
     tb = exc.__traceback__

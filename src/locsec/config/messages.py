@@ -244,17 +244,22 @@ class field_prefix:
                 raise ValidationError.collect(fixed) from None
 
 
-def by_source(exc: ValidationError, path: str | None, sources: dict[str, str]) -> ValidationError:
+def by_source(
+    exc: ValidationError,
+    path: str | None,
+    sources: dict[str, str],
+    caused_by: Sequence[str] | None = None,
+) -> ValidationError:
     """``exc``'s problems named by where they come from: a field a change set (the command
-    line's ``--set``, a sweep's ``[set]``), a part of it or the table holding it by the change's
-    label (``sources``: field -> label), the others with the file's ``path`` (named once)."""
+    line's ``--set``, a sweep's ``[set]``; ``sources``: field -> label) or a part of it by the
+    change's label, the others as the file's, its ``path`` named once. ``caused_by``: the
+    changes, when the file alone is valid (its problems are then theirs: a conflict or an unread
+    setting they made), named beside the path."""
 
     def source(field: str) -> str | None:
         for set_field, label in sources.items():
             if field == set_field or field.startswith((set_field + ".", set_field + "[")):
                 return label + field[len(set_field) :]
-            if set_field.startswith((field + ".", field + "[")):
-                return label
         return None
 
     mine, theirs = [], []
@@ -265,5 +270,6 @@ def by_source(exc: ValidationError, path: str | None, sources: dict[str, str]) -
         else:
             mine.append(p.renamed(label))
     if theirs and path is not None:
-        theirs[0] = theirs[0].renamed(f"{path}: {theirs[0].field}")
+        after = f" with --set {', --set '.join(caused_by)}" if caused_by else ""
+        theirs[0] = theirs[0].renamed(f"{path}{after}: {theirs[0].field}")
     return ValidationError.collect(mine + theirs)

@@ -467,7 +467,18 @@ def _set_path(data: dict[str, Any], path: str, value: Any, full: str | None = No
             node = node.setdefault(key, {})
         if not isinstance(node, dict):
             raise ValidationError(full, value, "is not a scenario field")
-    node[leaf] = value
+    name, _, index = leaf.partition("[")
+    if index:  # an entry of an existing list: "nodes[0]"
+        entries = node.get(name)
+        k = index.rstrip("]")
+        if not isinstance(entries, list) or not k.isdigit() or int(k) >= len(entries):
+            count = len(entries) if isinstance(entries, list) else 0
+            raise ValidationError(
+                full, value, f"is not a scenario field ({name} has {count} entries)"
+            )
+        entries[int(k)] = value
+    else:
+        node[leaf] = value
 
 
 def _plain(value: Any) -> Any:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+import subprocess
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -505,6 +506,18 @@ def _ffmpeg_path() -> str | None:
         return None
 
 
+def _ended(code: int) -> str:
+    """How a child process ended: ``exit code 1`` or ``signal SIGXFSZ``."""
+    import signal
+
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit code {code}"
+
+
 def _movie_writer(fps: int) -> Any:
     """matplotlib's ffmpeg writer (H.264 in an MP4 container) fed the blitted frames."""
     from matplotlib import animation
@@ -602,11 +615,17 @@ def animate(
                     stream.close()
             else:
                 writer = _movie_writer(fps)
-                # setup first: it may round the figure's size to even pixels (H.264)
-                with writer.saving(film.figure, str(tmp), dpi):
-                    for t, image in enumerate(frames(film, data.steps, dpi)):
-                        tell(f"frame {t + 1} of {data.steps + 1}")
-                        writer.write_image(image)
+                try:
+                    # setup first: it may round the figure's size to even pixels (H.264)
+                    with writer.saving(film.figure, str(tmp), dpi):
+                        for t, image in enumerate(frames(film, data.steps, dpi)):
+                            tell(f"frame {t + 1} of {data.steps + 1}")
+                            writer.write_image(image)
+                except subprocess.CalledProcessError as exc:  # ffmpeg died (a full disk, say)
+                    raise LocsecError(
+                        f"cannot write to {target}: ffmpeg failed ({_ended(exc.returncode)}; a "
+                        "full disk or a file size limit?)"
+                    ) from None
     finally:
         plt.close(film.figure)
     return target

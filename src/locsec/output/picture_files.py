@@ -28,13 +28,22 @@ METADATA: dict[str, dict[str, str | None]] = {
     ".pdf": {"CreationDate": None, "Creator": MARK, "Producer": None},
     ".svg": {"Date": None, "Creator": MARK},
 }
-#: How the mark reads in each format's bytes (what :func:`written_by_locsec` looks for).
+#: How the mark reads in each format's bytes (what :func:`written_by_locsec` looks for): the
+#: whole field, so that a title or a longer program name that merely contains the word is not it.
+_WORD = MARK.encode()
 _MARK_BYTES = {
-    ".png": b"tEXtSoftware\x00" + MARK.encode(),
-    ".pdf": b"/Creator (" + MARK.encode() + b")",
-    ".svg": b"<dc:title>" + MARK.encode() + b"</dc:title>",
-    ".gif": b"!\xfe" + bytes([len(MARK)]) + MARK.encode() + b"\x00",
-    ".mp4": MARK.encode(),
+    # a tEXt chunk of exactly "Software\0locsec" (its length first)
+    ".png": len(b"Software\x00" + _WORD).to_bytes(4, "big") + b"tEXtSoftware\x00" + _WORD,
+    ".pdf": b"/Creator (" + _WORD + b")",
+    # matplotlib's Creator: the dc:creator agent's title (a document's dc:title is elsewhere)
+    ".svg": b"<dc:creator>\n     <cc:Agent>\n      <dc:title>" + _WORD + b"</dc:title>",
+    ".gif": b"!\xfe" + bytes([len(_WORD)]) + _WORD + b"\x00",
+    # the "\xa9cmt" atom holding exactly one data atom of the word (UTF-8, type 1)
+    ".mp4": (8 + 16 + len(_WORD)).to_bytes(4, "big")
+    + b"\xa9cmt"
+    + (16 + len(_WORD)).to_bytes(4, "big")
+    + b"data\x00\x00\x00\x01\x00\x00\x00\x00"
+    + _WORD,
 }
 #: Bytes read at each end of a file to find the mark (it is in a header or a trailer).
 _ENDS = 1 << 20

@@ -269,7 +269,7 @@ def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Swee
     try:
         return build_sweep(spec, path.parent)
     except ValidationError as exc:  # every problem, the file named once, the command line's apart
-        given = {f"set: {field}": f"--set {field}" for field in settings or {}}
+        given = {f"{s}{f}": f"--set {f}" for f in settings or {} for s in ("set: ", "set.")}
         raise by_source(exc, str(path), given) from None
 
 
