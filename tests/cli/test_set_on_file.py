@@ -278,3 +278,13 @@ def test_a_sweeps_set_of_a_list_element_and_the_command_lines_both_swept(tmp_pat
     out = str(tmp_path / "o")
     assert main(["sweep", str(path), "--set", "controller.alpha=3", "--out", out]) == 2
     assert capsys.readouterr().err.startswith("locsec: error: --set controller.alpha = 3: is also")
+
+
+def test_map_applies_controller_as_run_does(tmp_path, cli):
+    data = copy.deepcopy(BASES["letter"])
+    data["controller"] = {"name": "horizon", "alpha": 1.0, "options": {"horizon": 3}}
+    path = _write(tmp_path, data)
+    argv = ["map", path, "--controller", "taylor", "--out", tmp_path / "m.png", "--runs", "2"]
+    code, out, err = cli(*argv, "--resolution", "12", "--particles", "30", "--no-progress")
+    assert code == 0 and "taylor" in out
+    assert err.startswith("locsec: warning: ") and "controller.options = {horizon = 3}" in err

@@ -24,7 +24,8 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     from locsec.errors import ValidationError
     from locsec.studies import estimate
 
-    scenario, notes = scenario_with_settings(args.scenario, args.settings)
+    # --controller as run applies it: the file's options of another controller dropped (said)
+    scenario, notes = scenario_with_settings(args.scenario, args.settings, args.controller)
     warn(notes)
     if runs is None:
         total = scenario.monte_carlo.runs
