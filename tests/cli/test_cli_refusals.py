@@ -271,7 +271,9 @@ def test_a_controller_named_on_the_command_line_is_checked_on_the_robot(tmp_path
     option = "--controllers" if command == "compare" else "--controller"
     out = tmp_path / ("o" if command == "compare" else "m.png")
     code, _, err = cli(command, scenario, option, "expected", "--out", out)
-    assert code == 2 and "controller.name = 'expected'" in err
+    # map applies --controller to the file as run does, and names it by its source
+    named = "controller.name = 'expected'" if command == "compare" else "--controller = 'expected'"
+    assert code == 2 and named in err and "adversary.motion" in err
 
 
 def test_an_out_path_naming_a_folder_is_refused(tmp_path, cli):
