@@ -82,8 +82,10 @@ def atomic_path(target: str | Path, keep_suffix: bool = False) -> Iterator[Path]
         _fsync_dir(target.parent)
     except OSError as exc:
         # Name the file the user asked for, not the hidden temporary one; and a write into the
-        # open file (no name: a full disk, a size limit) is a write of that file too.
-        if exc.filename is None or str(tmp) in (exc.filename, exc.filename2):
+        # open file (no name: a full disk, a size limit) is a write of that file too. An error
+        # without an errno (a library's own message) is kept as it is: it has nothing to rename.
+        unnamed = exc.filename is None and exc.errno is not None
+        if unnamed or str(tmp) in (exc.filename, exc.filename2):
             raise type(exc)(exc.errno, exc.strerror, str(target)) from None
         raise
     finally:

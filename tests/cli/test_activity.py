@@ -27,14 +27,20 @@ class _Log(io.StringIO):
 def test_a_stage_is_said_once_and_again_with_its_seconds(monkeypatch):
     log = _Log()
     monkeypatch.setattr("sys.stderr", log)
+
+    def again() -> list[str]:
+        lines = log.getvalue().splitlines()[1:]
+        return [line for line in lines if line.startswith("map letter: det J on the grid ... ")]
+
     with activity(True, "map letter", every=0.05) as status:
         status("det J on the grid")
-        time.sleep(0.4)  # a long stage: the heartbeat says it again
+        # A long stage: the heartbeat says it again (waited for, up to 20 s on a loaded machine).
+        deadline = time.monotonic() + 20.0
+        while len(again()) < 3 and time.monotonic() < deadline:
+            time.sleep(0.05)
         status("det J on the grid")  # unchanged: not said again
-    lines = log.getvalue().splitlines()
-    assert lines[0] == "map letter: det J on the grid ..."
-    again = [line for line in lines[1:] if line.startswith("map letter: det J on the grid ... ")]
-    assert len(again) >= 3 and all(line.endswith(" s") for line in again)
+    assert log.getvalue().splitlines()[0] == "map letter: det J on the grid ..."
+    assert len(again()) >= 3 and all(line.endswith(" s") for line in again())
     assert not any(t.name == "locsec-activity" for t in threading.enumerate())  # joined
 
 

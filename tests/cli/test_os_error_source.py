@@ -96,6 +96,17 @@ def test_a_write_into_the_open_file_names_the_file(tmp_path):
     assert program.os_error_text(info.value) == f"cannot write to {target}: File too large"
 
 
+def test_a_library_message_without_errno_is_kept_as_it_is(tmp_path):
+    # An OSError raised with a message only (no errno) has nothing to rename: its text stays.
+    from locsec.store import atomic_path
+
+    target = tmp_path / "picture.png"
+    with pytest.raises(OSError) as info, atomic_path(target) as tmp, open(tmp, "wb"):
+        raise OSError("cannot identify image file")
+    assert str(info.value) == "cannot identify image file"
+    assert not target.exists()
+
+
 def test_a_film_whose_ffmpeg_dies_is_one_line_naming_the_file(tmp_path):
     import resource
     import signal

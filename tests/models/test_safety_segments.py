@@ -44,6 +44,39 @@ def test_segment_distance_against_dense_sampling(zone, rng):
     assert np.any((ends > 0) & (found < -0.1))
 
 
+def test_polygon_segment_distance_is_the_minimum_along_the_segment(rng):
+    """Random convex polygons (3 - 8 vertices): the closed form against a bounded scalar
+    minimisation of the signed distance along each segment (convex in the parameter) and against
+    dense sampling; segments that cross, miss, end inside, lie on an edge or are points."""
+    from scipy.optimize import minimize_scalar
+
+    checked = {"crossing": 0, "apart": 0}
+    for _ in range(12):
+        angles = np.sort(rng.uniform(0.0, 2 * np.pi, rng.integers(3, 9)))
+        stretch = rng.uniform(0.5, 2.0)
+        zone = Polygon(np.column_stack([stretch * np.cos(angles), np.sin(angles)]) * 2.0)
+        a = rng.normal(0.0, 3.0, (30, 2))
+        b = a + rng.normal(0.0, 3.0, (30, 2))
+        b[:3] = a[:3]  # points
+        a[3], b[3] = zone.vertices[0], zone.vertices[1]  # along an edge: 0
+        a[4], b[4] = zone.vertices[0] * 3.0, zone.vertices[0]  # ending at a vertex: 0
+        found = Safety((zone,)).segment_distance(a, b)[:, 0]
+        for k in range(len(a)):
+            start, step = a[k], b[k] - a[k]
+
+            def line(s, start=start, step=step, zone=zone):
+                return float(zone.signed_distance(start + s * step))
+
+            best = minimize_scalar(line, bounds=(0, 1), method="bounded", options={"xatol": 1e-12})
+            least = min(best.fun, line(0.0), line(1.0))
+            assert least - 1e-7 <= found[k] <= least + 1e-9, (found[k], least)
+        np.testing.assert_allclose(found[3:5], 0.0, atol=1e-12)
+        assert np.all(found <= sampled_segment_distance(zone, a, b, n=2001) + 1e-12)
+        checked["crossing"] += int(np.sum(found < 0))
+        checked["apart"] += int(np.sum(found > 0))
+    assert min(checked.values()) > 20, checked  # both branches of the closed form
+
+
 def random_approach(rng, n, zone):
     """States near the zone heading roughly at it, with nominal inputs pushing at it."""
     centre = np.mean(zone.vertices, axis=0) if isinstance(zone, Polygon) else np.array(zone.center)

@@ -509,3 +509,25 @@ def test_scheduler_addresses_are_checked_before_connecting(text):
     assert text not in BAD_SCHEDULERS
     assert value == text
     assert value == "local" or os.path.isfile(value) or re.search(r":\d{1,5}/?$", value)
+
+
+def test_a_sweep_set_table_sets_the_fields_it_names(tmp_path):
+    """A [set] table once replaced the whole base table (`[set.network] sigma = 2` lost the
+    letter's nodes), where `sweep --set 'network={sigma=2}'` sets sigma alone."""
+    path = _write(
+        tmp_path,
+        'scenario = "letter"\n[set.network]\nsigma = 2.0\n[set.monte_carlo]\nruns = 3\n'
+        '[grid]\n"controller.alpha" = [1.0, 2.0]\n',
+    )
+    from_file = load_sweep(path)
+    assert from_file.spec.set == {"network.sigma": 2.0, "monte_carlo.runs": 3}
+    base = from_file.base
+    assert base.network.sigma == 2.0 and base.monte_carlo.runs == 3
+    assert base.network.nodes == load_sweep(_write(tmp_path, SMALL, "b.toml")).base.network.nodes
+    # The command line's inline table and the file's table make the same points.
+    plain = _write(tmp_path, 'scenario = "letter"\n[grid]\n"controller.alpha" = [1.0, 2.0]\n', "c")
+    given = load_sweep(plain, {"network": {"sigma": 2.0}, "monte_carlo": {"runs": 3}})
+    assert [p.data() for p in given.points] == [p.data() for p in from_file.points]
+    # A table beside a swept field of the same table is no conflict: the fields differ.
+    both = '[set.controller]\nname = "exact"\n[grid]\n"controller.alpha" = [1.0]\n'
+    assert load_sweep(_write(tmp_path, both, "d.toml")).points[0].controller.name == "exact"

@@ -296,15 +296,6 @@ def _valid(data: dict[str, Any]) -> bool:
 def sweep_settings(settings: Sequence[tuple[str, Any]] | None) -> dict[str, Any]:
     """The ``--set`` of ``sweep`` as entries of its ``[set]`` table (dotted fields; an inline
     table as the dotted fields it names). List elements by index are not fields there."""
-    out: dict[str, Any] = {}
-
-    def add(field: str, value: Any) -> None:
-        if isinstance(value, dict) and value:
-            for key, item in value.items():
-                add(f"{field}.{key}", item)
-        else:
-            out[field] = value
-
     for field, value in settings or ():
         if "[" in field:
             raise ValidationError(
@@ -313,5 +304,9 @@ def sweep_settings(settings: Sequence[tuple[str, Any]] | None) -> dict[str, Any]
                 "sweep sets whole fields (its [set] table): give the whole list, e.g. "
                 f"--set '{field.split('[')[0]}=[...]'",
             )
-        add(field, value)
+    from locsec.config.scenario import dotted_fields
+
+    out: dict[str, Any] = {}
+    for field, value in settings or ():  # in order: a later --set of a field replaces it
+        out.update(dotted_fields({field: value}))
     return out

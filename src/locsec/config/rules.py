@@ -33,6 +33,7 @@ __all__ = [
     "nominal_problems",
     "option_dependency_problems",
     "robot_controller_problems",
+    "robot_start_problems",
     "safety_setting_problems",
     "start_on_node_problems",
     "start_problems",
@@ -149,6 +150,33 @@ def start_step_problems(scenario: Scenario) -> list[ValidationError]:
         return []
     k, reason = problem
     why = f"with keep-out zone {k} (safety.keep_out[{k}]) " + reason
+    return [ValidationError("start", scenario.start, why)]
+
+
+def robot_start_problems(scenario: Scenario, built: dict[str, Any]) -> list[ValidationError]:
+    """A robot's start whose first segment is clear but from which the look-ahead cannot keep
+    it out (:func:`locsec.models.robot_savable.certified_starts`): under the box ``D`` around
+    the nominal input a fast robot heading at a zone may neither stop nor turn in time. It
+    reads the dynamics, the nominal policy, the mission's steps and the controller's ``D``."""
+    from locsec.models.robot_savable import certified_starts
+    from locsec.models.vehicles import Unicycle
+
+    safety, model = built["safety"], built["dynamics"]
+    if not isinstance(model, Unicycle) or not safety.keep_out or not safety.segments:
+        return []
+    start, d_max = np.array(scenario.start, float), built["controller"].settings.d_max
+    if len(start) != 4 or certified_starts(
+        safety, model, start, built["policy"], scenario.steps, d_max
+    ):
+        return []
+    why = (
+        "cannot be kept out of the keep-out zones: after the first decision no input the "
+        "robots' look-ahead tries (a grid of turns, each with the box's braking and its ends) "
+        "leads to a state from which braking as hard as controller.D allows, turning to either "
+        "end of the turn range or going straight keeps every segment clear of the zones by "
+        f"safety.margin = {safety.margin:g} m until step {scenario.steps}, noise-free: slow the "
+        "start, turn it away, move it out, or widen controller.D"
+    )
     return [ValidationError("start", scenario.start, why)]
 
 
@@ -451,6 +479,11 @@ _NO_EFFECT = (
     # Inside a zone needs only the zone and the start; the first step also the dynamics.
     Stage(("safety", "start"), _rule(start_zone_problems)),
     Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_step_problems)),
+    Stage(
+        ("safety", "start", "dynamics", "nominal", "steps", "controller"),
+        lambda scenario, facts, built: robot_start_problems(scenario, built),
+        needs=("safety", "dynamics", "policy", "controller"),
+    ),
     _unread("safety"),
     _unread("mission"),
     Stage(("mission.arrive_within", _OPTIONS + "terminal_radius"), _rule(terminal_radius_problems)),

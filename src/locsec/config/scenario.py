@@ -108,6 +108,7 @@ from locsec.models.vehicles import KinematicBicycle, Unicycle
 __all__ = [
     "Scenario",
     "collect_idle_settings",
+    "dotted_fields",
     "file_kind",
     "is_idle",
     "letter_scenario",
@@ -444,6 +445,27 @@ class Scenario(SpecModel):
             raise ValidationError.collect(problems) from None
         except RecursionError:
             raise ValidationError(path, MISSING, "is nested too deeply") from None
+
+
+def dotted_fields(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """Settings as dotted fields: a table sets the fields it names, not the whole table.
+
+    ``{"network": {"sigma": 2}}`` becomes ``{"network.sigma": 2}`` (at any depth), so that a
+    sweep's ``[set]`` and the command line's ``--set 'network={sigma=2}'`` keep the base
+    scenario's other network fields alike. An empty table stays a value (the whole table).
+    """
+    out: dict[str, Any] = {}
+
+    def add(field: str, value: Any) -> None:
+        if isinstance(value, Mapping) and value:
+            for key, item in value.items():
+                add(f"{field}.{key}", item)
+        else:
+            out[field] = value
+
+    for field, value in settings.items():
+        add(field, value)
+    return out
 
 
 def _set_path(data: dict[str, Any], path: str, value: Any, full: str | None = None) -> None:

@@ -36,11 +36,13 @@ from numpy.typing import NDArray
 
 from locsec.models.robot_safety import first_position, turn_range
 from locsec.models.safety import UNSAFE_TOL, Safety
+from locsec.models.savable import nearest_passing
 from locsec.models.vehicles import Unicycle
 
 __all__ = [
     "ESCAPE_TURNS",
     "LOOK_AHEAD_TURNS",
+    "certified_starts",
     "certified_states",
     "escape_change",
     "robot_look_ahead",
@@ -54,9 +56,6 @@ Policy = Callable[[int, FloatArray], FloatArray]
 ESCAPE_TURNS = ("low", "high", "straight")
 #: Turns of the look-ahead's candidate grid over the turn range.
 LOOK_AHEAD_TURNS = 33
-#: Candidates searched at once, nearest first (the first batch with a certified one holds the
-#: nearest), then the rest.
-CANDIDATE_BATCHES = (1, 8, 32)
 
 
 def _speed_bounds(
@@ -182,31 +181,17 @@ def robot_look_ahead(
         a <= np.minimum(upper[:, :1], s_hi[:, None]) + 1e-12
     )
     distance = np.where(allowed, np.linalg.norm(cands - want[:, None], axis=-1), np.inf)
-    order = np.argsort(distance, axis=1, kind="stable")
-    rank, open_ = 0, np.arange(len(bad))
-    for edge in (*CANDIDATE_BATCHES, cands.shape[1]):
-        stop = min(max(edge, rank), cands.shape[1])
-        if open_.size == 0 or rank >= stop:
-            break
-        pick = order[open_, rank:stop]  # (O, k) candidate indices, nearest first
-        rows = np.repeat(open_, pick.shape[1])
-        cols = pick.reshape(-1)
-        change = cands[rows, cols]
-        # (an unbounded box's ends are no candidates: their distance is infinite)
-        live = np.flatnonzero(np.isfinite(distance[rows, cols]))
-        nxt = model.step(xb[rows[live]], pib[rows[live]] + change[live])
-        keep = _clear(safety, model, nxt)
-        live, nxt = live[keep], nxt[keep]
-        keep = certified_states(safety, model, nxt, policy, t + 1, steps, d_max)
-        ok = np.zeros(len(rows), bool)
-        ok[live[keep]] = True
-        hit = ok.reshape(pick.shape)
-        found = hit.any(axis=1)
-        first = pick[np.arange(len(pick)), hit.argmax(axis=1)]
-        done = open_[found]
-        out[bad[done]] = cands[done, first[found]]
-        replaced[bad[done]] = True
-        open_, rank = open_[~found], stop
+
+    def saves(rows: NDArray[np.intp], cols: NDArray[np.intp]) -> BoolArray:
+        nxt = model.step(xb[rows], pib[rows] + cands[rows, cols])
+        ok = _clear(safety, model, nxt)
+        ok[ok] = certified_states(safety, model, nxt[ok], policy, t + 1, steps, d_max)
+        return ok
+
+    chosen = nearest_passing(distance, saves)
+    done = np.flatnonzero(chosen >= 0)
+    out[bad[done]] = cands[done, chosen[done]]
+    replaced[bad[done]] = True
     return out, replaced
 
 
@@ -233,3 +218,30 @@ def _candidates(
     w = np.tile(steer, (1, accels.shape[1]))
     grid_cands = np.stack([a, w], axis=-1)
     return np.concatenate([np.stack(rules, axis=1), grid_cands], axis=1)
+
+
+def certified_starts(
+    safety: Safety,
+    model: Unicycle,
+    x0: FloatArray,
+    policy: Policy,
+    steps: int,
+    d_max: float,
+) -> BoolArray:
+    """Whether the look-ahead can keep the robot out from each start ``x0`` ``(R, 4)``, ``(R,)``:
+    the first decision's change it makes from the true start (the nominal input's where that is
+    certified, else the nearest certified candidate, :func:`robot_look_ahead`) leads to a state
+    whose segment is clear and which an escape rule certifies (:func:`certified_states`).
+
+    The scenario check's test of a robot's start (the first segment ``p_0 -> p_1`` is tested
+    before it). From a start where it holds, noise-free runs stay out until ``steps``: each
+    later state is reached by a certified step (the look-ahead's invariance). Where it fails no
+    input the look-ahead tries saves the robot; a sequence outside its candidates might.
+    """
+    x = np.asarray(x0, dtype=float).reshape(-1, 4)
+    pi = np.asarray(policy(0, x), dtype=float)
+    change, _ = robot_look_ahead(safety, model, x, pi, np.zeros_like(pi), d_max, policy, 0, steps)
+    x1 = model.step(x, pi + change)
+    ok = _clear(safety, model, x1)
+    ok[ok] = certified_states(safety, model, x1[ok], policy, 1, steps, d_max)
+    return ok

@@ -325,8 +325,9 @@ class Safety:
         Under eq. (2) the position moves on the straight segment between samples, so a run's
         closest approach to a zone is the minimum of this over its steps, never above the
         samples' (:meth:`signed_distance`). Exact for a disc (the segment's nearest point to the
-        centre); for a polygon the signed distance along the segment is convex in the segment's
-        parameter and is minimised by golden-section search to ``1e-12`` of the segment.
+        centre); exact for a polygon too (:func:`locsec.models.zones.segment_distance`: the
+        deepest point of the edge lines' maximum where the segment meets it, else the distance
+        between the two convex sets, attained at a vertex of one).
         """
         start = as_points("a", a, 2)
         end = as_points("b", b, 2)
@@ -354,7 +355,8 @@ class Safety:
         limit); a speed limit alone never makes a zone unavoidable (``u_0 = -v_0`` stops the
         agent at ``p_1``). ``p1``: the first position when the motion model is not eq. (2) (a
         robot's ``p_0 + dt v_0 e(theta_0)``, :func:`locsec.models.robot_safety.first_position`;
-        its start check covers the first segment only).
+        the scenario check then also asks that the robots' look-ahead certify the start:
+        :func:`locsec.models.robot_savable.certified_starts`).
         """
         state = as_points("x0", x0, 4, ndim=1)
         if not self.keep_out:

@@ -28,6 +28,7 @@ accepts, the noise-free agent never enters (``tests/sim/test_lookahead.py``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,6 +39,7 @@ __all__ = [
     "SAVE_GRID",
     "can_be_kept_out",
     "look_ahead",
+    "nearest_passing",
     "savable_states",
     "within_limits",
 ]
@@ -55,6 +57,48 @@ MAX_NODES = 1 << 17
 #: The look-ahead searches its candidates nearest first, in batches ending at these ranks (then
 #: the rest): the first batch with a saving candidate holds the nearest one.
 CANDIDATE_BATCHES = (1, 8, 32)
+
+
+def nearest_passing(
+    distance: FloatArray, passes: Callable[[NDArray[np.intp], NDArray[np.intp]], BoolArray]
+) -> NDArray[np.intp]:
+    """The nearest candidate of each row that passes a test, searched in batches.
+
+    Parameters
+    ----------
+    distance : ndarray, shape (B, C)
+        Each candidate's distance from the wanted input; ``inf`` marks a candidate not allowed
+        (it is never tested).
+    passes : callable
+        ``passes(rows, cols)`` tells, for candidate ``cols[k]`` of row ``rows[k]``, whether it
+        passes (the look-ahead's saving test).
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        The index of each row's nearest passing candidate (ties: the lower index), ``-1``
+        where none passes. The candidates are tested nearest first, in batches ending at the
+        ranks :data:`CANDIDATE_BATCHES` (then the rest), so a row's search stops at the first
+        batch that holds a passing candidate.
+    """
+    order = np.argsort(distance, axis=1, kind="stable")
+    chosen = np.full(len(distance), -1, np.intp)
+    rank, open_ = 0, np.arange(len(distance))
+    for edge in (*CANDIDATE_BATCHES, distance.shape[1]):
+        stop = min(max(edge, rank), distance.shape[1])
+        if open_.size == 0 or rank >= stop:
+            break
+        pick = order[open_, rank:stop]  # (O, k) candidate indices, nearest first
+        rows = np.repeat(open_, pick.shape[1])
+        cols = pick.reshape(-1)
+        live = np.flatnonzero(np.isfinite(distance[rows, cols]))
+        ok = np.zeros(len(rows), bool)
+        ok[live] = passes(rows[live], cols[live])
+        hit = ok.reshape(pick.shape)
+        found = hit.any(axis=1)
+        chosen[open_[found]] = pick[np.arange(len(pick)), hit.argmax(axis=1)][found]
+        open_, rank = open_[~found], stop
+    return chosen
 
 
 def _admissible(safety: Any, grid: int) -> FloatArray:
@@ -274,24 +318,13 @@ def look_ahead(
         lower, upper = box[0][bad][:, None], box[1][bad][:, None]
         outside = ((change < lower - 1e-12) | (change > upper + 1e-12)).any(axis=-1)
         distance = distance + np.where(outside, distance.max(initial=0.0, where=allowed) + 1.0, 0.0)
-    order = np.argsort(distance, axis=1, kind="stable")
-    rank, open_ = 0, np.arange(len(bad))
-    for edge in (*CANDIDATE_BATCHES, cands.shape[1]):
-        stop = min(max(edge, rank), cands.shape[1])
-        if open_.size == 0 or rank >= stop:
-            break
-        pick = order[open_, rank:stop]  # (O, k) candidate indices, nearest first
-        rows = np.repeat(open_, pick.shape[1])
-        cols = pick.reshape(-1)
-        live = np.isfinite(distance[rows, cols])
+
+    def saves(rows: NDArray[np.intp], cols: NDArray[np.intp]) -> BoolArray:
         states = np.hstack([pb[rows], v_next[rows, cols]])
-        ok = np.zeros(len(rows), bool)
-        ok[live] = savable_states(safety, states[live], dt, max(depth - 1, 0), grid)
-        hit = ok.reshape(pick.shape)
-        found = hit.any(axis=1)
-        first = pick[np.arange(len(pick)), hit.argmax(axis=1)]
-        done = open_[found]
-        out[bad[done]] = change[done, first[found]]
-        replaced[bad[done]] = True
-        open_, rank = open_[~found], stop
+        return savable_states(safety, states, dt, max(depth - 1, 0), grid)
+
+    chosen = nearest_passing(distance, saves)
+    done = np.flatnonzero(chosen >= 0)
+    out[bad[done]] = change[done, chosen[done]]
+    replaced[bad[done]] = True
     return out, replaced

@@ -6,7 +6,6 @@ for a convex zone; :mod:`locsec.models.safety` builds the HO-CBF rows on it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,10 +32,6 @@ def _derivatives_of_distance(gap: FloatArray, dist: FloatArray) -> tuple[FloatAr
     return grad, hess
 
 
-#: Golden-section iterations of a polygon's segment distance (``0.618^60 < 1e-12``).
-_GOLDEN_STEPS = 60
-
-
 def segment_distance(zone: Disc | Polygon, a: FloatArray, b: FloatArray) -> FloatArray:
     """The minimum over ``s`` in [0, 1] of ``sd(a + s (b - a))`` for one zone and segments
     ``a -> b`` (each ``(..., 2)``), ``(...)``: trusted arrays (see
@@ -47,19 +42,37 @@ def segment_distance(zone: Disc | Polygon, a: FloatArray, b: FloatArray) -> Floa
         length2 = np.sum(d * d, axis=-1)
         s = np.clip(np.sum(rel * d, axis=-1) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
         return zone.signed_distance(a + s[..., None] * d)
-    # The signed distance to a convex set is convex, so its restriction to the segment is too:
-    # golden-section search brackets the minimiser, and the ends are compared at the close.
-    ratio = (math.sqrt(5.0) - 1.0) / 2.0
-    lo, hi = np.zeros(a.shape[:-1]), np.ones(a.shape[:-1])
-    for _ in range(_GOLDEN_STEPS):
-        left, right = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
-        f_left = zone.signed_distance(a + left[..., None] * d)
-        f_right = zone.signed_distance(a + right[..., None] * d)
-        lower = f_left <= f_right
-        hi = np.where(lower, right, hi)
-        lo = np.where(lower, lo, left)
-    inner = zone.signed_distance(a + (0.5 * (lo + hi))[..., None] * d)
-    return np.minimum(inner, np.minimum(zone.signed_distance(a), zone.signed_distance(b)))
+    return _polygon_segment_distance(zone, a, b)
+
+
+def _polygon_segment_distance(zone: Polygon, a: FloatArray, b: FloatArray) -> FloatArray:
+    """:func:`segment_distance` of a convex polygon in closed form, segments ``a -> b``.
+
+    Let ``g(s) = max_e n_e . (a + s d) - o_e`` (the largest edge-line value): ``g <= sd``
+    everywhere and ``g = sd`` inside (and on) the polygon. If the segment meets the polygon,
+    ``min sd`` is attained inside, so it is ``min g`` over ``[0, 1]``: ``g`` is convex and
+    piecewise linear, its minimum at an end or where two edge lines cross. Else the two convex
+    sets are apart and their distance is attained at a vertex of one: an end of the segment
+    against the polygon, or a polygon vertex against the segment.
+    """
+    n, o, v, d = zone.normals, zone.offsets, zone.vertices, b - a
+    c = np.einsum("...k,ek->...e", a, n) - o  # g's lines: c_e + s k_e, (..., E)
+    k = np.einsum("...k,ek->...e", d, n)
+    i, j = np.triu_indices(len(o), 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = (c[..., j] - c[..., i]) / (k[..., i] - k[..., j])
+    cross = np.where(np.isfinite(cross), np.clip(cross, 0.0, 1.0), 0.0)
+    ends = np.broadcast_to(np.array([0.0, 1.0]), (*c.shape[:-1], 2))
+    s = np.concatenate([ends, cross], axis=-1)  # (..., P) candidate minimisers of g
+    lowest = np.min(np.max(c[..., None, :] + s[..., :, None] * k[..., None, :], axis=-1), axis=-1)
+    # Apart: the ends against the polygon, the vertices against the segment.
+    ends_sd = np.minimum(zone.signed_distance(a), zone.signed_distance(b))
+    rel = v - a[..., None, :]  # (..., V, 2)
+    length2 = np.sum(d * d, axis=-1)[..., None]
+    t = np.clip(np.einsum("...vk,...k->...v", rel, d) / np.where(length2 > 0, length2, 1.0), 0, 1)
+    gap = rel - t[..., None] * d[..., None, :]
+    vertex = np.min(np.hypot(gap[..., 0], gap[..., 1]), axis=-1)
+    return np.where(lowest <= 0.0, lowest, np.minimum(ends_sd, vertex))
 
 
 @dataclass(frozen=True)
@@ -165,8 +178,16 @@ class Polygon:
         return hash(self.vertices.tobytes())
 
     def signed_distance(self, p: FloatArray) -> FloatArray:
-        """Euclidean signed distance ``(...)`` of points ``(..., 2)`` (negative inside)."""
-        return self.derivatives(p)[0]
+        """Euclidean signed distance ``(...)`` of points ``(..., 2)`` (negative inside): the
+        value of :meth:`derivatives`, bit for bit, without the gradient and Hessian."""
+        v, n = self.vertices, self.normals
+        edge = np.roll(v, -1, axis=0) - v
+        inner = np.max(np.einsum("...k,ek->...e", p, n) - self.offsets, axis=-1)
+        rel = p[..., None, :] - v  # (..., V, 2)
+        tau = np.clip(np.einsum("...ek,ek->...e", rel, edge) / np.sum(edge * edge, axis=1), 0, 1)
+        gap = rel - tau[..., None] * edge
+        d_near = np.min(np.hypot(gap[..., 0], gap[..., 1]), axis=-1)
+        return np.where((inner > 0.0) & (d_near > 0.0), d_near, inner)
 
     def derivatives(self, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Signed distance ``(...)``, a (sub)gradient ``(..., 2)`` and the Hessian

@@ -50,11 +50,11 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import pydantic
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from locsec import checks, memory
 from locsec.config.files import check_input_path, parse_toml, read_input_file
@@ -62,6 +62,7 @@ from locsec.config.messages import by_source
 from locsec.config.scenario import (
     Scenario,
     collect_idle_settings,
+    dotted_fields,
     file_kind,
     letter_scenario,
     load_scenario,
@@ -123,14 +124,14 @@ class SweepSpec(BaseModel):
         The points are the Cartesian product of the lists, e.g. ``"controller.alpha" = [1.0, 2.0]``.
     set : table of dotted field = value
         Fields fixed for every point, applied to the base scenario before the grid, e.g.
-        ``"monte_carlo.runs" = 50``; default: none (the base scenario as it is).
+        ``"monte_carlo.runs" = 50``; a table sets only the fields it names (as ``--set``).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     scenario: str = "letter"
     grid: dict[str, list[Any]] = Field(default_factory=dict)
-    set: dict[str, Any] = Field(default_factory=dict)
+    set: Annotated[dict[str, Any], AfterValidator(dotted_fields)] = Field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -264,8 +265,7 @@ def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Swee
         err = exc.errors()[0]
         field = ".".join(str(p) for p in err["loc"]) or "(file)"
         raise ValidationError(f"{path}: {field}", err.get("input"), err["msg"].lower()) from None
-    if settings:
-        spec = spec.model_copy(update={"set": {**spec.set, **settings}})
+    spec = spec.model_copy(update={"set": {**spec.set, **dotted_fields(settings or {})}})
     try:
         return build_sweep(spec, path.parent)
     except ValidationError as exc:  # every problem, the file named once, the command line's apart
