@@ -547,9 +547,24 @@ def _enumerate(prob: _Problem, violated: BoolArray) -> tuple[FloatArray, FloatAr
         sub = (cx, cy, ax, ay, b, lox, loy, hix, hiy)
         for part in _chunks(idx.size, (v * m) * m):
             piece = _take(sub, np.arange(part.start, part.stop))
-            out = _enumerate_leading(piece, int(v))
-            out_x[idx[part]], out_y[idx[part]], found[idx[part]] = out
+            rest = np.arange(part.stop - part.start)
+            if v > 1:  # the projection onto the violated rows alone (v = 1: _one_active's)
+                out_x[idx[part]], out_y[idx[part]], found[idx[part]] = out = _within(piece, int(v))
+                rest = np.flatnonzero(~out[2])
+            if rest.size:
+                full = _enumerate_leading(_take(piece, rest), int(v))
+                out_x[idx[part][rest]], out_y[idx[part][rest]], found[idx[part][rest]] = full
     return out_x, out_y, found
+
+
+def _within(prob: _Problem, v: int) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """The projection onto the box and the first ``v`` (violated) rows alone, and where it meets
+    every row: the answer there (a superset's projection in ``P``), from ``v(v+1)/2`` candidates."""
+    cx, cy, ax, ay, b, lox, loy, hix, hiy = prob
+    sx, sy, ok = _enumerate_leading((cx, cy, ax[:v], ay[:v], b[:v], lox, loy, hix, hiy), v)
+    gap, tol = _gaps(sx, sy, ax, ay, b)
+    ok &= (gap <= tol).all(axis=0)
+    return sx, sy, ok
 
 
 def _enumerate_leading(prob: _Problem, v: int) -> tuple[FloatArray, FloatArray, BoolArray]:
