@@ -23,8 +23,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "keep_out.toml"
 RUNS = 1000
-#: The horizon controller carries the constraints along its plans: fewer runs.
-HORIZON_RUNS = 200
+#: The horizon controller carries the constraints along its plans (about 0.25 s a run on 2 cores):
+#: as many runs as the others, as issue 21 asks.
+HORIZON_RUNS = 1000
 STARTS = {
     "at rest (0, 0)": [0.0, 0.0, 0.0, 0.0],
     "moving (3, 3) at (0.6, 0.6)": [3.0, 3.0, 0.6, 0.6],
