@@ -78,7 +78,7 @@ def test_the_scenario_check_refuses_such_a_start_naming_it():
         base.with_updates({"start": start})
     assert info.value.field == "start"
     assert "cannot be kept out of the keep-out zones" in info.value.reason
-    assert "controller.D" in info.value.reason
+    assert "controller.d_max" in info.value.reason
 
 
 def test_the_cli_refuses_it_with_one_message(tmp_path, cli):
@@ -107,3 +107,23 @@ def test_no_start_is_accepted_where_no_state_is_certified(monkeypatch):
     )
     ok = certified_starts(plant.safety, plant.dynamics, x, plant.policy, plant.steps, d_max)
     assert not ok.any()
+
+
+BICYCLE_LOST = [10.745462859554584, 3.076989480606136, -0.19559229839786296, 0.23040781668577942]
+
+
+def test_samples_only_rows_do_not_skip_the_check():
+    """An outside attack: with safety.segments = false the check was skipped, and this bicycle
+    start entered the disc 0.64 m deep in noise-free runs (the look-ahead keeps segments
+    either way)."""
+    base = load_scenario(ROBOT).with_updates({"dynamics.kind": "bicycle"})
+    for segments in (True, False):
+        with pytest.raises(ValidationError, match="cannot be kept out"):
+            base.with_updates({"safety.segments": segments, "start": BICYCLE_LOST})
+
+
+def test_a_bad_controller_field_does_not_hide_the_start(cli):
+    """The check reads controller.d_max only: a bad alpha once hid the start's refusal."""
+    start = _refused_start("unicycle")
+    code, _, err = cli("validate", ROBOT, "--set", f"start={start}", "--set", "controller.alpha=-1")
+    assert code == 2 and "cannot be kept out" in err and "controller.alpha" in err, err

@@ -369,3 +369,17 @@ def test_scenario_safety_table_is_validated_strictly(table, message):
     with pytest.raises(ValidationError) as info:
         parse_scenario(text)
     assert message in str(info.value)
+
+
+@pytest.mark.parametrize("offset", [0.0, 12.0, 5e5, 999_999.0])
+@pytest.mark.parametrize("size", [1e-6, 0.5, 3.0])
+def test_a_polygon_is_judged_by_its_own_size_not_its_place(offset, size):
+    """An outside attack: a 0.5 m square at 5e5 and a 1e-6 m square at 12 were refused as
+    "collinear" (the area was compared with the coordinates' magnitude squared)."""
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]) * size + offset
+    zone = Polygon(square)
+    assert zone.signed_distance(np.array([offset + 2 * size, offset]))[()] > 0
+    with pytest.raises(ValidationError, match="no area"):  # three collinear points still are not
+        Polygon(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]) * size + offset)
+    with pytest.raises(ValidationError, match="bends inwards"):
+        Polygon(np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 0.3], [1.0, 2.0]]) * size + offset)

@@ -531,3 +531,35 @@ def test_a_sweep_set_table_sets_the_fields_it_names(tmp_path):
     # A table beside a swept field of the same table is no conflict: the fields differ.
     both = '[set.controller]\nname = "exact"\n[grid]\n"controller.alpha" = [1.0]\n'
     assert load_sweep(_write(tmp_path, both, "d.toml")).points[0].controller.name == "exact"
+
+
+def test_a_set_that_holds_only_with_the_grid_builds_every_point(tmp_path):
+    """An outside attack: a [set] start that only the swept controller.d_max keeps out of the
+    zone was refused on the base alone, where `validate --set` accepted every point."""
+    robot = Path(__file__).resolve().parents[2] / "scenarios" / "unicycle_keep_out.toml"
+    start = [10.994, 2.603, 0.326, 0.185]  # refused at the file's d_max = 0.5
+    body = (
+        f'scenario = "{robot}"\n[set]\nstart = {start}\n[grid]\n"controller.d_max" = [100.0, 2.0]\n'
+    )
+    sweep = load_sweep(_write(tmp_path, body))
+    assert [p.start for p in sweep.points] == [start, start]
+    assert [p.controller.d_max for p in sweep.points] == [100.0, 2.0]
+    # A grid value under which the [set] fails is named, as the point's problem.
+    bad = body.replace("[100.0, 2.0]", "[100.0, 0.5]")
+    with pytest.raises(ValidationError, match=r"grid point 1: start"):
+        load_sweep(_write(tmp_path, bad, "bad.toml"))
+    # With no grid value that repairs it, the [set] itself is named.
+    alone = body.replace('"controller.d_max" = [100.0, 2.0]', '"controller.alpha" = [1.0]')
+    with pytest.raises(ValidationError, match=r"set: start"):
+        load_sweep(_write(tmp_path, alone, "alone.toml"))
+
+
+def test_a_set_field_given_twice_is_named_and_an_empty_table_sets_nothing(tmp_path, cli):
+    grid = '[grid]\n"controller.alpha" = [1.0]\n'
+    twice = '[set]\n"network.sigma" = 2.0\n[set.network]\nsigma = 3.0\n' + grid
+    with pytest.raises(ValidationError, match=r"set\.network\.sigma.*given twice"):
+        load_sweep(_write(tmp_path, twice))
+    empty = load_sweep(_write(tmp_path, "[set.network]\n" + grid, "e.toml"))
+    assert empty.points[0].network == load_sweep(_write(tmp_path, grid, "g.toml")).points[0].network
+    code, _, err = cli("sweep", _write(tmp_path, twice, "t.toml"), "--out", tmp_path / "o")
+    assert code == 2 and err.count("\n") == 1 and "given twice" in err, err

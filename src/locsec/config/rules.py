@@ -157,25 +157,24 @@ def robot_start_problems(scenario: Scenario, built: dict[str, Any]) -> list[Vali
     """A robot's start whose first segment is clear but from which the look-ahead cannot keep
     it out (:func:`locsec.models.robot_savable.certified_starts`): under the box ``D`` around
     the nominal input a fast robot heading at a zone may neither stop nor turn in time. It
-    reads the dynamics, the nominal policy, the mission's steps and the controller's ``D``."""
+    reads the dynamics, the nominal policy, the mission's steps and ``controller.d_max``; with
+    ``segments = false`` too (the look-ahead keeps every segment out either way)."""
     from locsec.models.robot_savable import certified_starts
     from locsec.models.vehicles import Unicycle
 
     safety, model = built["safety"], built["dynamics"]
-    if not isinstance(model, Unicycle) or not safety.keep_out or not safety.segments:
+    if not isinstance(model, Unicycle) or not safety.keep_out or len(scenario.start) != 4:
         return []
-    start, d_max = np.array(scenario.start, float), built["controller"].settings.d_max
-    if len(start) != 4 or certified_starts(
-        safety, model, start, built["policy"], scenario.steps, d_max
-    ):
+    start, d_max = np.array(scenario.start, float), scenario.controller.d_max
+    if certified_starts(safety, model, start, built["policy"], scenario.steps, d_max)[0]:
         return []
     why = (
         "cannot be kept out of the keep-out zones: after the first decision no input the "
         "robots' look-ahead tries (a grid of turns, each with the box's braking and its ends) "
-        "leads to a state from which braking as hard as controller.D allows, turning to either "
-        "end of the turn range or going straight keeps every segment clear of the zones by "
-        f"safety.margin = {safety.margin:g} m until step {scenario.steps}, noise-free: slow the "
-        "start, turn it away, move it out, or widen controller.D"
+        "leads to a state from which braking as hard as controller.d_max allows, turning to "
+        "either end of the turn range or going straight keeps every segment clear of the zones "
+        f"by safety.margin = {safety.margin:g} m until step {scenario.steps}, noise-free: slow "
+        "the start, turn it away, move it out, or widen controller.d_max"
     )
     return [ValidationError("start", scenario.start, why)]
 
@@ -480,9 +479,9 @@ _NO_EFFECT = (
     Stage(("safety", "start"), _rule(start_zone_problems)),
     Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_step_problems)),
     Stage(
-        ("safety", "start", "dynamics", "nominal", "steps", "controller"),
+        ("safety", "start", "dynamics", "nominal", "steps", "controller.d_max"),
         lambda scenario, facts, built: robot_start_problems(scenario, built),
-        needs=("safety", "dynamics", "policy", "controller"),
+        needs=("safety", "dynamics", "policy"),
     ),
     _unread("safety"),
     _unread("mission"),

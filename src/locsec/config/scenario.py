@@ -447,19 +447,22 @@ class Scenario(SpecModel):
             raise ValidationError(path, MISSING, "is nested too deeply") from None
 
 
-def dotted_fields(settings: Mapping[str, Any]) -> dict[str, Any]:
+def dotted_fields(settings: Mapping[str, Any], where: str = "") -> dict[str, Any]:
     """Settings as dotted fields: a table sets the fields it names, not the whole table.
 
     ``{"network": {"sigma": 2}}`` becomes ``{"network.sigma": 2}`` (at any depth), so that a
     sweep's ``[set]`` and the command line's ``--set 'network={sigma=2}'`` keep the base
-    scenario's other network fields alike. An empty table stays a value (the whole table).
+    scenario's other network fields alike; an empty table sets nothing. A field given twice
+    (``"network.sigma"`` and a ``network`` table's ``sigma``) raises, named ``where + field``.
     """
     out: dict[str, Any] = {}
 
     def add(field: str, value: Any) -> None:
-        if isinstance(value, Mapping) and value:
+        if isinstance(value, Mapping):
             for key, item in value.items():
                 add(f"{field}.{key}", item)
+        elif field in out:
+            raise ValidationError(f"{where}{field}", value, f"is given twice (also {out[field]!r})")
         else:
             out[field] = value
 

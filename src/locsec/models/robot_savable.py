@@ -34,6 +34,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from locsec.checks import as_points
 from locsec.models.robot_safety import first_position, turn_range
 from locsec.models.safety import UNSAFE_TOL, Safety
 from locsec.models.savable import nearest_passing
@@ -238,7 +239,7 @@ def certified_starts(
     later state is reached by a certified step (the look-ahead's invariance). Where it fails no
     input the look-ahead tries saves the robot; a sequence outside its candidates might.
     """
-    x = np.asarray(x0, dtype=float).reshape(-1, 4)
+    x = as_points("x0", x0, 4).reshape(-1, 4)
     pi = np.asarray(policy(0, x), dtype=float)
     change, _ = robot_look_ahead(safety, model, x, pi, np.zeros_like(pi), d_max, policy, 0, steps)
     x1 = model.step(x, pi + change)

@@ -133,6 +133,10 @@ class Polygon:
         scale = max(1.0, float(np.abs(v).max()))
         edges = np.roll(v, -1, axis=0) - v
         lengths = np.hypot(edges[:, 0], edges[:, 1])
+        # Areas and turns are measured against the polygon's own size (a 0.5 m square at 1e6 is
+        # a square), plus what rounding the coordinates' magnitude leaves in them.
+        size = float(np.ptp(v, axis=0).max())
+        tol = 1e-12 * size**2 + 1e-13 * scale * size
         if np.any(lengths <= 1e-12 * scale):
             k = int(np.argmax(lengths <= 1e-12 * scale))
             raise ValidationError(
@@ -140,8 +144,9 @@ class Polygon:
                 v[(k + 1) % len(v)].tolist(),
                 f"repeats vertices[{k}]",
             )
-        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-        if abs(area) <= 1e-12 * scale**2:
+        w = v - v[0]  # the shoelace about a vertex: no cancellation of large coordinates
+        area = 0.5 * float(np.sum(w[:, 0] * np.roll(w[:, 1], -1) - np.roll(w[:, 0], -1) * w[:, 1]))
+        if abs(area) <= tol:
             raise ValidationError("vertices", v, "enclose no area (collinear points)")
         given = v.tolist()
         if area < 0:  # clockwise: reverse
@@ -149,7 +154,6 @@ class Polygon:
             edges = np.roll(v, -1, axis=0) - v
             lengths = np.hypot(edges[:, 0], edges[:, 1])
         turn = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
-        tol = 1e-12 * scale**2
         # Convex: no right turn, and the edge directions turn once around (no star polygon).
         heading = np.arctan2(edges[:, 1], edges[:, 0])
         bend = np.mod(np.roll(heading, -1) - heading + np.pi, 2 * np.pi) - np.pi
