@@ -171,3 +171,24 @@ def test_a_too_long_output_name_is_refused_before_computing(
     from locsec.output.maps import check_output_file
 
     assert check_output_file(tmp_path / ok, (suffix,)).name == ok
+
+
+def test_a_robots_look_ahead_is_counted_as_steps_squared_times_zones():
+    """An outside attack: a robot crossing 21 zones over 50 steps was estimated at ~1 s and
+    took 36 s (each decision certifies its next state to the mission's end, zone by zone)."""
+    from pathlib import Path
+
+    from locsec.config.scenario import load_scenario
+
+    robot = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/unicycle_keep_out.toml")
+    far = [{"center": [40.0 + 3 * k, 30.0], "radius": 0.5} for k in range(9)]
+    many = robot.with_updates({"safety.keep_out": [*robot.data()["safety"]["keep_out"], *far]})
+    longer = many.with_updates({"steps": 40, "nominal.arrive_by": [16, 30, 40]})
+    one, ten, long_ten = (estimate.look_ahead_seconds(s) for s in (robot, many, longer))
+    assert ten == pytest.approx(10 * one) and long_ten == pytest.approx(ten * (40 * 41) / (20 * 21))
+    study = estimate.estimate_study(many, 2, [("taylor", {})]).step_seconds
+    assert study - estimate.estimate_study(robot, 2, [("taylor", {})]).step_seconds >= 2 * (
+        ten - one
+    )
+    point_mass = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/keep_out.toml")
+    assert estimate.look_ahead_seconds(point_mass) == 0.0

@@ -46,6 +46,7 @@ __all__ = [
     "filter_kernel",
     "least_violation_candidates",
     "least_violation_seconds",
+    "look_ahead_seconds",
     "one_off_seconds",
     "planning_solves",
     "safety_cost",
@@ -234,6 +235,12 @@ SAFETY_STEP_ROW_SECONDS = 1.5e-4
 #: row): the same runs' ``b`` = 2.7e-5, 1e-4, 3e-4 and 1.3e-3 s per run and step at 9 .. 108 rows.
 SAFETY_RUN_ROW_SECONDS = 2.2e-6
 SAFETY_RUN_PAIR_SECONDS = 9e-8
+#: Seconds of a wheeled robot's look-ahead (:mod:`locsec.models.robot_savable`) per chunk of
+#: runs, decision, later step and zone: each decision certifies its next state by simulating the
+#: escape rules to the mission's end, each step testing every zone's segment distance (the
+#: Python work of small arrays). Fitted to an attack's scene (50 steps, 11 discs and 10
+#: triangles, 2 runs): 9.3 s CPU per rollout, 104 certifications, against 1275 x 21 units.
+LOOK_AHEAD_ZONE_SECONDS = 3.5e-4
 #: Bytes per grid point of a map's ``det J`` field whatever its nodes (the grid's coordinates,
 #: the stacked points, the sums per point, the field and the image drawn from it): peak RSS of
 #: ``locsec map`` of the letter (3 and 30 nodes, the node-by-node path) grew by 122 and 107 bytes
@@ -319,6 +326,17 @@ def least_violation_seconds(scenario: Any, runs: int) -> float:
     if m < 3:
         return 0.0
     return int(runs) * least_violation_candidates(m) * m * LEAST_VIOLATION_SECONDS
+
+
+def look_ahead_seconds(scenario: Any, chunks: int = 1) -> float:
+    """Seconds of one rollout's robot look-ahead (:data:`LOOK_AHEAD_ZONE_SECONDS`: it grows as
+    the steps squared times the zones); 0 for the double integrator, whose look-ahead is a
+    lattice search of a few steps (counted with the safety filter)."""
+    zones = len(scenario.safety.keep_out) if scenario.build_safety_or_none() is not None else 0
+    if scenario.dynamics.kind == "double_integrator" or zones == 0:
+        return 0.0
+    steps = int(scenario.steps)
+    return int(chunks) * zones * steps * (steps + 1) / 2 * LOOK_AHEAD_ZONE_SECONDS
 
 
 def safety_cost(scenario: Any, runs: int, chunks: int = 1) -> tuple[int, float]:
@@ -536,6 +554,7 @@ def estimate_study(
     search, _ = safety_cost(scenario, chunk)
     # Every rollout (the nominal and random ones too) filters every step of every run.
     seconds += int(rollouts) * steps * safety_cost(scenario, runs, chunks)[1]
+    seconds += int(rollouts) * look_ahead_seconds(scenario, chunks)
     if search:
         m = safety_rows(scenario)
         worst = int(rollouts) * steps * least_violation_seconds(scenario, runs)
