@@ -400,3 +400,16 @@ def test_files_that_are_not_regular_or_too_large(tmp_path):
         load_sweep(ROOT / "scenarios" / "letter.toml")
     with pytest.raises(LocsecError, match="not a regular file"):
         load_sweep(fifo)
+
+
+def test_with_updates_names_every_problem_of_its_fields():
+    """An outside attack: a field that cannot be assigned (no such list element) hid the other
+    fields' problems."""
+    from locsec.config.scenario import letter_scenario
+
+    with pytest.raises(ValidationError) as info:
+        letter_scenario().with_updates(
+            {"safety.keep_out[3].radius": 1.0, "network.bogus": 1, "controller.alpha": -1}
+        )
+    fields = [p.field for p in info.value.problems]
+    assert fields == ["safety.keep_out[3].radius", "network.bogus", "controller.alpha"], fields

@@ -47,3 +47,27 @@ def test_every_copy_of_a_node_table_scenario_parses_back():
     assert parse_scenario_data(scenario.data(exclude_none=False)) == scenario
     assert parse_scenario_data(scenario.data()) == scenario
     assert parse_scenario(scenario.to_toml()) == scenario
+
+
+def test_other_node_tables_replace_the_old_positions(tmp_path):
+    """An outside attack: a [set] of other node tables over a node-table base was refused
+    ("nodes differ from the positions of [[network.node]]": the copy carried the old derived
+    positions), where `run --set network.node=[...]` accepted it."""
+    from locsec.config.scenario import load_scenario
+
+    base = load_scenario(ROOT / "scenarios" / "bearing.toml")
+    tables = [
+        {"position": [5.0, 3.0], "kind": "range", "sigma": 1.0},
+        {"position": [6.0, 10.0], "kind": "range", "sigma": 1.0},
+    ]
+    moved = base.with_updates({"network.node": tables})
+    assert moved.network.nodes == [(5.0, 3.0), (6.0, 10.0)]
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(
+        f'scenario = "{ROOT / "scenarios" / "bearing.toml"}"\n'
+        "[[set.network.node]]\nposition = [5.0, 3.0]\nsigma = 1.0\n"
+        "[[set.network.node]]\nposition = [6.0, 10.0]\nsigma = 1.0\n"
+        '[grid]\n"network.node[1].sigma" = [1.0, 2.0]\n'
+    )
+    points = load_sweep(spec).points
+    assert [p.network.nodes for p in points] == [[(5.0, 3.0), (6.0, 10.0)]] * 2

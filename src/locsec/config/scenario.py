@@ -388,11 +388,12 @@ class Scenario(SpecModel):
     def data(self, exclude_none: bool = True) -> dict[str, Any]:
         """The scenario's fields as data that parse back to it (``parse_scenario_data``).
 
-        With a node table the nodes carry their own sigma: the range form's default ``sigma``
-        is left out (given beside a table it is refused). Every copy of a scenario (the TOML
-        text, :meth:`with_updates`, a sweep's points) is made from this.
+        With a node table the nodes carry their own sigma and position: the range form's
+        ``sigma`` and ``nodes`` (derived from the table) are left out, so that a copy with other
+        node tables does not meet the old positions. Every copy of a scenario (the TOML text,
+        :meth:`with_updates`, a sweep's points) is made from this.
         """
-        exclude = {"network": {"sigma"}} if self.network.node is not None else None
+        exclude = {"network": {"sigma", "nodes"}} if self.network.node is not None else None
         return self.model_dump(exclude_none=exclude_none, exclude=exclude)
 
     def to_toml(self) -> str:
@@ -404,11 +405,23 @@ class Scenario(SpecModel):
         data = self.data()
         if not isinstance(updates, Mapping):
             raise ValidationError("updates", updates, "must be a mapping of dotted field paths")
+        unassigned: list[
+            ValidationError
+        ] = []  # (no such element, not a table): named with the rest
         for path, value in updates.items():
             if not isinstance(path, str) or not all(path.split(".")):
                 raise ValidationError("updates", path, "keys must be dotted field paths (str)")
-            _set_path(data, path, value)
-        return parse_scenario_data(data)
+            try:
+                _set_path(data, path, value)
+            except ValidationError as exc:
+                unassigned += exc.problems
+        if not unassigned:
+            return parse_scenario_data(data)
+        try:
+            parse_scenario_data(data)
+        except ValidationError as exc:
+            unassigned += exc.problems
+        raise ValidationError.collect(unassigned)
 
     def check_field(self, path: str, value: Any) -> None:
         """Check one dotted field's value on its own, cheaply (its table's types and bounds).
