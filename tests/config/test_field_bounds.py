@@ -138,3 +138,15 @@ def test_the_sides_bound_is_the_safety_models():
     from locsec.models.safety import MAX_SIDES
 
     assert BOUNDS["sides"].hi == MAX_SIDES
+
+
+@pytest.mark.parametrize("field", ["safety.gains", "network.sigma", "controller.alpha"])
+def test_nan_is_named_as_nan_everywhere(field):
+    """An outside attack: a NaN HO-CBF gain was told "must be in (0, 1]" where every other
+    number says it is NaN."""
+    from locsec.config.scenario import load_scenario
+
+    base = load_scenario(ROOT / "scenarios" / "keep_out.toml")
+    value = [float("nan"), 0.5] if field == "safety.gains" else float("nan")
+    with pytest.raises(ValidationError, match="must be a number, not nan"):
+        base.with_updates({field: value})

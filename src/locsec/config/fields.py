@@ -118,8 +118,8 @@ def strict_gain(value: Any) -> float:
         raise PydanticCustomError(
             "number_type", "must be a number, not {kind}", {"kind": type_name(value)}
         )
-    number = float(value)
-    if not 0.0 < number <= 1.0:  # NaN: False
+    number = _strict_float(value)  # NaN: "must be a number, not nan", as every other number
+    if not 0.0 < number <= 1.0:
         raise PydanticCustomError("value_error", "must be in (0, 1]")
     return number
 
