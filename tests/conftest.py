@@ -16,8 +16,12 @@ from locsec.config.scenario import letter_scenario
 
 # One hypothesis profile for every property test: no per-example deadline (the machines are shared
 # and loaded, so a deadline is noise) and no "too slow" health check (each example runs NumPy
-# batches on purpose). The examples per test stay each test's own choice (max_examples).
-settings.register_profile("locsec", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# batches on purpose). The examples per test stay each test's own choice (max_examples). The
+# default profile draws the same examples every run (derandomize), so that CI cannot fail on a
+# new draw; HYPOTHESIS_PROFILE=explore searches afresh each run (its finds become @example lines).
+_RELAXED = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow]}
+settings.register_profile("locsec", derandomize=True, **_RELAXED)
+settings.register_profile("explore", **_RELAXED)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "locsec"))
 
 #: The repository's root (the tests live in tests/<layer>/, one folder per package layer).

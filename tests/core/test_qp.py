@@ -287,10 +287,11 @@ def strictly(c, a, b, lo, hi):
         (max(lo[k], centre[k] - FALLBACK_RADIUS), min(hi[k], centre[k] + FALLBACK_RADIUS))
         for k in (0, 1)
     ]
+    # Unit rows: HiGHS drops matrix entries below 1e-9, which a short row's small entry can be.
     res = linprog(
         [0.0, 0.0, -1.0],
-        A_ub=np.hstack([a, norm[:, None]]),
-        b_ub=b,
+        A_ub=np.hstack([a / norm[:, None], np.ones((len(a), 1))]),
+        b_ub=b / norm,
         bounds=[*bounds, (None, 10.0)],
         method="highs",
     )
@@ -303,6 +304,8 @@ finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 @settings(max_examples=300)
 # Found by hypothesis: a row whose edge is 1e6 m away, met to rounding at that scale.
 @example(c=(1e-05, 0.0), rows=[(0.0, 1.0, 0.0), (1e-05, 0.0, -10.0)], box=None)
+# Found by hypothesis: a short row with an entry 5e-7 of its length (the reference LP dropped it).
+@example(c=(0.0, 0.0), rows=[(0.0, 1.0, 0.0), (1e-09, -0.001953125, -1e-09)], box=None)
 @given(
     c=st.tuples(finite, finite),
     rows=st.lists(st.tuples(finite, finite, finite), min_size=0, max_size=5),
@@ -313,6 +316,8 @@ def test_output_is_finite_and_feasible_when_the_problem_is(c, rows, box):
     b = np.array([r[2] for r in rows], dtype=float)
     keep = np.linalg.norm(a, axis=1) > 1e-6  # a zero row is a condition on b only
     a, b = a[keep], b[keep]
+    # An entry below 1e-9 of its row's length is below the reference LP's resolution: 0 for both.
+    a = np.where(np.abs(a) < 1e-9 * np.linalg.norm(a, axis=1, keepdims=True), 0.0, a)
     bound = np.inf if box is None else box
     lo, hi = np.full(2, -bound), np.full(2, bound)
     res = solve_qp(np.array([c]), a[None], b[None], lo, hi)
