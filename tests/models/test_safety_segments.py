@@ -202,3 +202,17 @@ def test_scenario_refuses_a_moving_start_whose_first_segment_enters(tmp_path):
         load_scenario(path)
     path.write_text(text.replace("[safety]", "[safety]\nsegments = false"))
     assert load_scenario(path).build_safety_or_none().segments is False
+
+
+def test_every_zone_at_once_is_each_zone_alone_bit_for_bit(rng):
+    """The discs are computed as one block (a robot's look-ahead asks at every step of every
+    escape rule): the same bits as one disc at a time, in the zones' order, polygons between."""
+    from locsec.models.zones import segment_distance, segment_distances
+
+    discs = [Disc((float(x), float(y)), float(r)) for x, y, r in rng.uniform(0, [9, 9, 2], (12, 3))]
+    zones = [*discs[:5], Polygon(PENTAGON), *discs[5:], Polygon(PENTAGON + 2.0)]
+    for shape in [(2,), (7, 2), (5, 9, 2)]:
+        a = rng.normal(5.0, 3.0, shape)
+        b = a + rng.normal(0.0, 2.0, shape)
+        alone = np.stack([segment_distance(zone, a, b) for zone in zones], axis=-1)
+        np.testing.assert_array_equal(segment_distances(zones, a, b), alone)

@@ -181,11 +181,18 @@ def test_a_robots_look_ahead_is_counted_as_steps_squared_times_zones():
     from locsec.config.scenario import load_scenario
 
     robot = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/unicycle_keep_out.toml")
-    far = [{"center": [40.0 + 3 * k, 30.0], "radius": 0.5} for k in range(9)]
-    many = robot.with_updates({"safety.keep_out": [*robot.data()["safety"]["keep_out"], *far]})
+    zone = robot.data()["safety"]["keep_out"]
+    discs = [{"center": [40.0 + 3 * k, 30.0], "radius": 0.5} for k in range(9)]
+    triangles = [{"vertices": [[40.0 + 3 * k, 20.0], [41.0 + 3 * k, 20.0], [40.5 + 3 * k, 21]]}
+                 for k in range(9)]  # fmt: skip
+    more_discs = robot.with_updates({"safety.keep_out": [*zone, *discs]})
+    many = robot.with_updates({"safety.keep_out": [*zone, *triangles]})
     longer = many.with_updates({"steps": 40, "nominal.arrive_by": [16, 30, 40]})
     one, ten, long_ten = (estimate.look_ahead_seconds(s) for s in (robot, many, longer))
-    assert ten == pytest.approx(10 * one) and long_ten == pytest.approx(ten * (40 * 41) / (20 * 21))
+    # The discs are one block (zones.segment_distances), each polygon its own.
+    assert estimate.look_ahead_seconds(more_discs) == one
+    assert ten == pytest.approx(one * (9 + estimate.DISC_BLOCK_UNITS) / estimate.DISC_BLOCK_UNITS)
+    assert long_ten == pytest.approx(ten * (40 * 41) / (20 * 21))
     study = estimate.estimate_study(many, 2, [("taylor", {})]).step_seconds
     assert study - estimate.estimate_study(robot, 2, [("taylor", {})]).step_seconds >= 2 * (
         ten - one

@@ -87,7 +87,7 @@ from numpy.typing import ArrayLike, NDArray
 from locsec.checks import COORD_MAX, as_nonneg_scalar, as_points
 from locsec.errors import ValidationError
 from locsec.models.dynamics import DoubleIntegrator
-from locsec.models.zones import Disc, Polygon, Zone, segment_distance
+from locsec.models.zones import Disc, Polygon, Zone, segment_distances
 
 __all__ = [
     "DEFAULT_GAINS",
@@ -335,7 +335,7 @@ class Safety:
             raise ValidationError("b", end.shape, f"must have the shape of a {start.shape}")
         if not self.keep_out:
             return np.zeros((*start.shape[:-1], 0))
-        return np.stack([segment_distance(zone, start, end) for zone in self.keep_out], axis=-1)
+        return segment_distances(self.keep_out, start, end)
 
     def start_problem(
         self, x0: ArrayLike, dt: float, p1: ArrayLike | None = None

@@ -6,6 +6,7 @@ for a convex zone; :mod:`locsec.models.safety` builds the HO-CBF rows on it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,7 +15,7 @@ from numpy.typing import NDArray
 from locsec.checks import COORD_MAX, as_nonneg_scalar, as_points
 from locsec.errors import ValidationError
 
-__all__ = ["Disc", "Polygon", "Zone", "segment_distance"]
+__all__ = ["Disc", "Polygon", "Zone", "segment_distance", "segment_distances"]
 
 FloatArray = NDArray[np.float64]
 
@@ -43,6 +44,26 @@ def segment_distance(zone: Disc | Polygon, a: FloatArray, b: FloatArray) -> Floa
         s = np.clip(np.sum(rel * d, axis=-1) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
         return zone.signed_distance(a + s[..., None] * d)
     return _polygon_segment_distance(zone, a, b)
+
+
+def segment_distances(zones: Sequence[Disc | Polygon], a: FloatArray, b: FloatArray) -> FloatArray:
+    """:func:`segment_distance` for every zone, ``(..., Z)``, bit for bit: the discs at once (a
+    robot's look-ahead asks this at every step of every escape rule), the polygons one by one."""
+    out = np.empty((*a.shape[:-1], len(zones)))
+    discs = [(k, zone) for k, zone in enumerate(zones) if isinstance(zone, Disc)]
+    if discs:
+        centre = np.array([zone.center for _, zone in discs], dtype=np.float64)  # (D, 2)
+        radius = np.array([zone.radius for _, zone in discs], dtype=np.float64)
+        d = (b - a)[..., None, :]
+        rel = centre - a[..., None, :]
+        length2 = np.sum(d * d, axis=-1)
+        s = np.clip(np.sum(rel * d, axis=-1) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
+        gap = a[..., None, :] + s[..., None] * d - centre
+        out[..., [k for k, _ in discs]] = np.hypot(gap[..., 0], gap[..., 1]) - radius
+    for k, zone in enumerate(zones):
+        if not isinstance(zone, Disc):
+            out[..., k] = segment_distance(zone, a, b)
+    return out
 
 
 def _polygon_segment_distance(zone: Polygon, a: FloatArray, b: FloatArray) -> FloatArray:

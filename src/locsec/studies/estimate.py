@@ -16,6 +16,7 @@ from locsec.memory import BASE_BYTES, PARTICLE_BYTES, Estimate, duration_text
 __all__ = [
     "COMPILED_BYTES",
     "COMPILE_SECONDS",
+    "DISC_BLOCK_UNITS",
     "FIRST_CALL_SECONDS",
     "GENERATOR_BYTES",
     "GRID_BLOCK_NODE_BYTES",
@@ -26,6 +27,7 @@ __all__ = [
     "GRID_POINT_BYTES",
     "GRID_POINT_SECONDS",
     "GRID_SENSOR_NODE_SECONDS",
+    "LOOK_AHEAD_ZONE_SECONDS",
     "PICTURE_BYTES",
     "PICTURE_SECONDS",
     "ROLLOUT_SECONDS",
@@ -236,11 +238,15 @@ SAFETY_STEP_ROW_SECONDS = 1.5e-4
 SAFETY_RUN_ROW_SECONDS = 2.2e-6
 SAFETY_RUN_PAIR_SECONDS = 9e-8
 #: Seconds of a wheeled robot's look-ahead (:mod:`locsec.models.robot_savable`) per chunk of
-#: runs, decision, later step and zone: each decision certifies its next state by simulating the
-#: escape rules to the mission's end, each step testing every zone's segment distance (the
-#: Python work of small arrays). Fitted to an attack's scene (50 steps, 11 discs and 10
-#: triangles, 2 runs): 9.3 s CPU per rollout, 104 certifications, against 1275 x 21 units.
-LOOK_AHEAD_ZONE_SECONDS = 3.5e-4
+#: runs, decision, later step and polygon zone: each decision certifies its next state by
+#: simulating the escape rules to the mission's end, each step testing every zone's segment
+#: distance (the Python work of small arrays: the discs at once, the polygons one by one).
+#: Fitted to an attack's scene (50 steps, 11 discs and 10 triangles, 2 runs): 9.3 s CPU per
+#: rollout against 1275 x 10.2 units. All the discs together count :data:`DISC_BLOCK_UNITS`.
+LOOK_AHEAD_ZONE_SECONDS = 7e-4
+#: The discs' share of a step of the look-ahead, in polygons: 76-118 us for 1-30 discs against
+#: 494 us for one triangle (``locsec.models.zones.segment_distances``, 2 runs, loaded machine).
+DISC_BLOCK_UNITS = 0.2
 #: Bytes per grid point of a map's ``det J`` field whatever its nodes (the grid's coordinates,
 #: the stacked points, the sums per point, the field and the image drawn from it): peak RSS of
 #: ``locsec map`` of the letter (3 and 30 nodes, the node-by-node path) grew by 122 and 107 bytes
@@ -330,13 +336,17 @@ def least_violation_seconds(scenario: Any, runs: int) -> float:
 
 def look_ahead_seconds(scenario: Any, chunks: int = 1) -> float:
     """Seconds of one rollout's robot look-ahead (:data:`LOOK_AHEAD_ZONE_SECONDS`: it grows as
-    the steps squared times the zones); 0 for the double integrator, whose look-ahead is a
+    the steps squared times the polygon zones); 0 for the double integrator, whose look-ahead is a
     lattice search of a few steps (counted with the safety filter)."""
-    zones = len(scenario.safety.keep_out) if scenario.build_safety_or_none() is not None else 0
-    if scenario.dynamics.kind == "double_integrator" or zones == 0:
+    from locsec.models.zones import Disc
+
+    safety = scenario.build_safety_or_none()
+    if scenario.dynamics.kind == "double_integrator" or safety is None or not safety.keep_out:
         return 0.0
+    discs = sum(1 for zone in safety.keep_out if isinstance(zone, Disc))
+    units = len(safety.keep_out) - discs + (DISC_BLOCK_UNITS if discs else 0.0)
     steps = int(scenario.steps)
-    return int(chunks) * zones * steps * (steps + 1) / 2 * LOOK_AHEAD_ZONE_SECONDS
+    return int(chunks) * units * steps * (steps + 1) / 2 * LOOK_AHEAD_ZONE_SECONDS
 
 
 def safety_cost(scenario: Any, runs: int, chunks: int = 1) -> tuple[int, float]:
