@@ -15,6 +15,8 @@ from locsec.cli import options
         (options.alphas, "1,2,1", "--alphas[2] = '1': is given twice (also --alphas[0])"),
         (options.deviations, "5,5.0", "--deviations[1] = '5.0': is given twice"),
         (options.horizons, "3,4,3", "--horizons[2] = '3': is given twice (also --horizons[0])"),
+        (options.controller_names, "taylor,taylor", "--controllers[1] = 'taylor': is given twice"),
+        (options.controller_names, "taylor,,exact", "--controllers[1]: an empty name"),
     ],
 )
 def test_a_value_given_twice_is_refused_naming_both_places(parse, text, where):
@@ -26,19 +28,6 @@ def test_a_value_given_twice_is_refused_naming_both_places(parse, text, where):
 def test_distinct_values_are_kept_in_order():
     assert options.alphas("3,1,2") == [3.0, 1.0, 2.0]
     assert options.horizons("5,1") == [5, 1]
-
-
-@pytest.mark.parametrize(
-    ("parse", "text", "where"),
-    [
-        (options.controller_names, "taylor,taylor", "--controllers[1] = 'taylor': is given twice"),
-        (options.controller_names, "taylor,,exact", "--controllers[1]: an empty name"),
-    ],
-)
-def test_a_controller_list_gives_each_name_once(parse, text, where):
-    with pytest.raises(argparse.ArgumentTypeError) as info:
-        parse(text)
-    assert where in str(info.value)
 
 
 @pytest.mark.parametrize(

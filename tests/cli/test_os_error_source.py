@@ -52,14 +52,23 @@ def test_a_librarys_error_names_the_library_not_standard_output(monkeypatch, cli
     assert "standard output" not in err
 
 
-def test_an_error_naming_its_file_names_the_file(monkeypatch, cli, tmp_path):
+@pytest.mark.parametrize(
+    ("error", "said"),
+    [  # a write error names the file; a read error naming its file is not called a write
+        (OSError(errno.ENOSPC, "No space left on device", "x.png"), "cannot write to {}: {}"),
+        (FileNotFoundError(errno.ENOENT, "No such file or directory", "x"), "{}: {}"),
+    ],
+)
+def test_an_error_naming_its_file_names_the_file(monkeypatch, cli, tmp_path, error, said):
+    path = str(tmp_path / error.filename)
+
     def fail():
-        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "x.png"))
+        raise type(error)(error.errno, error.strerror, path)
 
     _failing_with(monkeypatch, fail)
     code, _, err = cli("validate", "letter")
     assert code == 2
-    assert err == f"locsec: error: cannot write to {tmp_path / 'x.png'}: No space left on device\n"
+    assert err == f"locsec: error: {said.format(path, error.strerror)}\n"
 
 
 def test_locsecs_own_unnamed_write_is_the_report(monkeypatch, cli):
@@ -72,16 +81,6 @@ def test_locsecs_own_unnamed_write_is_the_report(monkeypatch, cli):
     code, _, err = cli("validate", "letter")
     assert code == 2
     assert err == "locsec: error: cannot write to standard output: No space left on device\n"
-
-
-def test_a_read_error_naming_its_file_is_not_called_a_write(monkeypatch, cli, tmp_path):
-    def fail():
-        raise FileNotFoundError(errno.ENOENT, "No such file or directory", str(tmp_path / "x"))
-
-    _failing_with(monkeypatch, fail)
-    code, _, err = cli("validate", "letter")
-    assert code == 2
-    assert err == f"locsec: error: {tmp_path / 'x'}: No such file or directory\n"
 
 
 def test_a_write_into_the_open_file_names_the_file(tmp_path):

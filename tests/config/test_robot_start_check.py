@@ -19,23 +19,20 @@ from locsec.config.scenario import load_scenario
 from locsec.errors import ValidationError
 from locsec.models.robot_savable import certified_starts
 from sim.test_lookahead_robots import (
-    CENTRE,
     ROBOT,
     closed_loop,
     disc_segment_distance,
     nominal,
     pulling,
     robot,
+    starts_near_the_zone,
 )
 
 
 def starts_heading_at_the_zone(seed, n):
     """Random moving states 1.5 - 4 m in front of the disc, heading at it, at 0.6 - 1.4 m/s."""
-    rng = np.random.default_rng(seed)
-    p = CENTRE + rng.uniform([-4.0, -2.5], [-1.5, 2.5], (n, 2))
-    gap = CENTRE - p
-    heading = np.arctan2(gap[:, 1], gap[:, 0]) + rng.uniform(-0.4, 0.4, n)
-    return np.column_stack([p, heading, rng.uniform(0.6, 1.4, n)])
+    box = ((-4.0, -2.5), (-1.5, 2.5))
+    return starts_near_the_zone(seed, n, box=box, spread=0.4, speeds=(0.6, 1.4))
 
 
 def _first_segment_clear(plant, x):

@@ -40,13 +40,14 @@ def disc_segment_distance(a, b):
     return np.linalg.norm(nearest - CENTRE, axis=1) - RADIUS
 
 
-def starts_near_the_zone(seed, n):
-    """Random moving states in front of the disc, heading roughly at it, at 0.2 - 1.4 m/s."""
+def starts_near_the_zone(seed, n, box=((-6.0, -3.0), (-1.5, 3.0)), spread=0.6, speeds=(0.2, 1.4)):
+    """Random moving states in front of the disc (offsets from its centre in ``box``), heading
+    at it within +-``spread`` rad, at ``speeds`` m/s (default 0.2 - 1.4)."""
     rng = np.random.default_rng(seed)
-    p = CENTRE + rng.uniform([-6.0, -3.0], [-1.5, 3.0], (n, 2))
+    p = CENTRE + rng.uniform(*box, (n, 2))
     gap = CENTRE - p
-    heading = np.arctan2(gap[:, 1], gap[:, 0]) + rng.uniform(-0.6, 0.6, n)
-    return np.column_stack([p, heading, rng.uniform(0.2, 1.4, n)])
+    heading = np.arctan2(gap[:, 1], gap[:, 0]) + rng.uniform(-spread, spread, n)
+    return np.column_stack([p, heading, rng.uniform(*speeds, n)])
 
 
 def by_hand(plant, d_max, x, t):
