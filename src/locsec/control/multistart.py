@@ -95,6 +95,7 @@ def solve_from_starts(
     max_rounds: int = 12,
     single: bool = False,
     found: dict[str, Any] | None = None,
+    box: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
     """Solve from every start (all runs at once); keep each run's best feasible point.
 
@@ -103,7 +104,8 @@ def solve_from_starts(
     and whether its line search got stuck. The Newton solver solves every start twice,
     with a trust radius on its first step and without; ``single``: once, without (a warm
     start near its optimum). With constraints, ``found["objective"]`` is set to the
-    problem of the kept points (their multipliers and penalties).
+    problem of the kept points (their multipliers and penalties). ``box``: each run's own
+    bounds ``(R, 2W)`` inside ``[-d_max, d_max]`` (a trust region; default the box alone).
     """
     if solver == "newton" and not single:
         # Every start twice: with a trust radius on the Newton step and without. Neither
@@ -122,6 +124,9 @@ def solve_from_starts(
     if not single and getattr(stacked, "has_targets", False):
         # A cold least-effort problem: each start's first-order target multipliers.
         stacked.estimate_target_multipliers(starts.reshape(-1, window, 2))
+    if box is None:
+        box = (np.full((runs, window * 2), -d_max), np.full((runs, window * 2), d_max))
+    lower, upper = (np.tile(b, (n_starts, 1)) for b in box)
     # Newton: the first half of the (doubled) starts with a trust radius, the second without.
     trust = np.repeat([_TRUST_RADIUS, np.inf], x.shape[0] // 2)
     if single:
@@ -136,15 +141,17 @@ def solve_from_starts(
                 stacked,
                 stacked.hessian,
                 x[rows],
-                -d_max,
-                d_max,
+                lower[rows],
+                upper[rows],
                 max_iter,
                 tol,
                 trust=trust[rows],
                 rows=rows,
             )
         else:
-            result = minimize_box(stacked, x[rows], -d_max, d_max, max_iter, tol, rows=rows)
+            result = minimize_box(
+                stacked, x[rows], lower[rows], upper[rows], max_iter, tol, rows=rows
+            )
         x[rows], converged[rows], stuck[rows] = result.x, result.converged, result.stuck
 
     run(np.arange(x.shape[0]))

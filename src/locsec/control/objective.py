@@ -137,6 +137,12 @@ class WindowObjective:
     speed_multipliers: FloatArray | None = None
     terminal_multipliers: FloatArray | None = None
     clearance_multipliers: FloatArray | None = None
+    #: A wheeled robot's second-order correction (:mod:`locsec.control.sequential`): the
+    #: curvature ``C`` ``(R, 2W, 2W)`` of the secrecy term that the linear prediction lacks,
+    #: about the deltas ``curvature_point`` ``(R, 2W)``; adds ``d^T C d / 2``, ``d = delta -
+    #: point``, to the objective. None: the linear model alone.
+    curvature: FloatArray | None = None
+    curvature_point: FloatArray | None = None
 
     #: The network, when its nodes carry sensor models (:mod:`locsec.core.sensing`): det J and its
     #: derivatives then come from it. None: the range kernels with ``nodes`` and ``rii``.
@@ -281,7 +287,16 @@ class WindowObjective:
 
     def value(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         """The objective without constraint terms, ``(r,)``."""
-        return np.sum(delta * delta, axis=(1, 2)) + self.secrecy(delta, rows)[0]
+        value = np.sum(delta * delta, axis=(1, 2)) + self.secrecy(delta, rows)[0]
+        if self.curvature is not None:
+            value = value + self._curved(delta.reshape(delta.shape[0], -1), rows)[0]
+        return value
+
+    def _curved(self, flat: FloatArray, rows: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
+        """The second-order correction ``d^T C d / 2`` and its gradient ``C d``."""
+        d = flat - given(self.curvature_point)[rows]
+        cd = np.einsum("rij,rj->ri", given(self.curvature)[rows], d)
+        return 0.5 * np.einsum("ri,ri->r", d, cd), cd
 
     def _velocity(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
         return given(self.free_velocities)[rows] + _apply(given(self.velocity_gain)[rows], delta)
@@ -338,6 +353,9 @@ class WindowObjective:
         secrecy, secrecy_grad = self.secrecy(delta, rows)
         value = np.sum(delta * delta, axis=(1, 2)) + secrecy
         grad = 2.0 * delta + secrecy_grad
+        if self.curvature is not None:
+            extra, extra_grad = self._curved(flat, rows)
+            value, grad = value + extra, grad + extra_grad.reshape(grad.shape)
         if self.has_constraints:
             extra, extra_grad = self._lagrangian_terms(delta, rows)
             value = value + extra
@@ -384,7 +402,8 @@ class WindowObjective:
             hess += 4.0 * _sandwich(gain, outer)
             weight = (rho[:, None, None] * hinge).sum(axis=2)
             hess -= 2.0 * _sandwich(gain, weight[..., None, None] * eye2)
-        return hess.reshape(r, 2 * w, 2 * w)
+        hess = hess.reshape(r, 2 * w, 2 * w)
+        return hess if self.curvature is None else hess + given(self.curvature)[rows]
 
     def _lagrangian_terms(
         self, delta: FloatArray, rows: NDArray[np.intp]
@@ -481,6 +500,8 @@ class WindowObjective:
         "speed_multipliers",
         "terminal_multipliers",
         "clearance_multipliers",
+        "curvature",
+        "curvature_point",
     )
 
     def _per_run_arrays(self) -> dict[str, Any]:

@@ -65,6 +65,7 @@ from locsec.control.multistart import (
 from locsec.control.objective import WindowObjective
 from locsec.control.posterior import TARGET_PRICE_MAX, PosteriorObjective
 from locsec.control.prediction import belief_information, belief_samples, closed_loop
+from locsec.control.sequential import refine_plan, relinearise
 from locsec.core.streams import RandomSource
 from locsec.errors import ValidationError, require_finite
 from locsec.models.dynamics import DoubleIntegrator
@@ -85,6 +86,8 @@ _CLEARANCE_SLACK = 2e-6
 _RELINEARISE = 4
 #: The same for a wheeled robot (:mod:`locsec.models.vehicles`), whose prediction is nonlinear.
 _RELINEARISE_ROBOT = 12
+#: Trust-region rounds for a wheeled robot at most (:mod:`locsec.control.sequential`).
+_REFINE_ROBOT = 40
 #: Default clearance from every node of a planned position, metres.
 DEFAULT_NODE_CLEARANCE = 0.25
 #: The posterior objective's initial augmented-Lagrangian penalty (det J's: the objective's
@@ -549,7 +552,7 @@ class OptimalController:
         samples = self._samples(x_ce, belief, rng)
         if self.bound_ratio > 0 and "bound_reference" not in memory:
             memory["bound_reference"] = self.bound_reference(plant, t, x_ce, nominal, rng, belief)
-        reference = memory.get("bound_reference")
+        reference_bounds = memory.get("bound_reference")
         twin_offset = memory.get("twin_offset")
         objective = self.build_objective(
             plant,
@@ -561,7 +564,7 @@ class OptimalController:
             memory.get("goal"),
             samples=samples,
             own=own,
-            bound_reference=reference,
+            bound_reference=reference_bounds,
             twin_offset=twin_offset,
             target_price=memory.get("target_price"),
         )
@@ -594,25 +597,13 @@ class OptimalController:
             held = memory["multipliers"].get("bound_multipliers")
             if self.price_hold > 0 and held is not None:
                 memory["target_price"] = held_prices(memory.get("target_price"), held, self)
+
         # A state-feedback policy with kinks (saturation) makes the prediction piecewise
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
-        # A wheeled robot's prediction is nonlinear everywhere: sequential linearisation, more
-        # rounds, to a plan within 1e-6 m of its linear model (eq. (2): exact up to the kinks).
-        robot = not isinstance(plant.dynamics, DoubleIntegrator)
-        rounds, plan_tol = (_RELINEARISE_ROBOT, 1e-6) if robot else (_RELINEARISE, 1e-9)
-        for attempt in range(rounds + 1):
-            states, sens, trans = self._closed_loop(plant, t, x_ce, nominal, delta)
-            plan = states[:, 2 : objective.n_positions + 2, :2]
-            linear = objective.plan_positions(delta, np.arange(runs))
-            off = np.max(np.abs(plan - linear), axis=(1, 2), initial=0.0) > plan_tol
-            if not off.any():
-                break
-            if attempt == rounds:  # still off: not the closed loop's optimum
-                converged = converged & ~off
-                break
-            sub = np.flatnonzero(off)
-            objective = self.build_objective(
+        # A wheeled robot's is nonlinear everywhere: locsec.control.sequential's trust region.
+        def rebuild(reference: FloatArray) -> Any:
+            return self.build_objective(
                 plant,
                 t,
                 x_ce,
@@ -620,19 +611,32 @@ class OptimalController:
                 rng,
                 belief,
                 memory.get("goal"),
-                delta,
+                reference,
                 samples,
                 own,
-                reference,
+                reference_bounds,
                 twin_offset,
                 memory.get("target_price"),
             )
-            part = objective.take(sub)
-            starts = self._starts(
-                part, None if previous is None else previous[sub], sub.size, window
-            )
-            again = self.solve(part, np.concatenate([delta[sub][None], starts]))
-            delta[sub], converged[sub], stuck[sub] = again[0], again[2], again[3]
+
+        def predict(deltas: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+            return self._closed_loop(plant, t, x_ce, nominal, deltas)
+
+        def restart(part: Any, sub: NDArray[np.intp]) -> FloatArray:
+            before = None if previous is None else previous[sub]
+            return self._starts(part, before, sub.size, window)
+
+        robot = not isinstance(plant.dynamics, DoubleIntegrator)
+        refine = refine_plan if robot and self.solver != "ipopt" else relinearise
+        rounds = _REFINE_ROBOT if refine is refine_plan else _RELINEARISE_ROBOT
+        rounds, plan_tol = (rounds, 1e-6) if robot else (_RELINEARISE, 1e-9)
+        refined = refine(
+            objective, delta, converged, stuck, rebuild, predict, self.solve, restart,
+            self.settings.d_max, rounds, plan_tol,
+        )  # fmt: skip
+        delta, converged, stuck, objective = refined[:4]
+        states, sens, trans = refined.states, refined.sens, refined.trans
+        plan = states[:, 2 : objective.n_positions + 2, :2]
         if self._plans_safety(plant):
             # The independent check: every planned step's exact constraints on the closed loop.
             broken = plan_violation(
@@ -667,6 +671,7 @@ class OptimalController:
         starts: FloatArray,
         single: bool = False,
         found: dict[str, Any] | None = None,
+        box: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
         """Solve from every start (all runs at once) with this controller's solver and limits;
         keep each run's best feasible point (:func:`locsec.control.multistart.solve_from_starts`).
@@ -681,6 +686,7 @@ class OptimalController:
             self.max_rounds,
             single,
             found,
+            box,
         )
 
 

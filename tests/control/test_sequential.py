@@ -1,0 +1,181 @@
+"""The robots' sequential linearisation in a trust region (locsec.control.sequential): a
+converged plan is a stationary point of the true (nonlinear) window problem, checked by
+central differences through the robot's closed loop, and every accepted step lowers the true
+merit."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import nnls
+
+from locsec.config.scenario import load_scenario
+from locsec.control import optimal, sequential
+from locsec.control.prediction import closed_loop
+
+ROOT = Path(__file__).resolve().parents[2]
+D_MAX = 0.5
+#: Rounds within which a smooth, unconstrained plan converges here.
+ROUNDS = 12
+
+
+def first_decision():
+    """A unicycle's first horizon decision for 4 runs, with a wide box (where the linear model
+    is poorest), and the true objective and planned positions of its window."""
+    scenario = load_scenario(ROOT / "scenarios" / "unicycle.toml").with_updates(
+        {"controller.d_max": D_MAX}
+    )
+    plant = scenario.build_plant()
+    ctrl = scenario.build_controller("horizon", 1.0, horizon=10)
+    rng = np.random.default_rng(5)
+    x_ce = np.asarray(scenario.start) + rng.normal(0.0, [0.5, 0.5, 0.05, 0.05], (4, 4))
+    nominal = plant.policy(0, x_ce)
+    decision = ctrl.decide(plant, 0, x_ce, nominal, rng)
+
+    def true_value(delta):
+        """The objective without constraint terms on the true closed loop (the model about
+        ``delta`` is exact there)."""
+        model = ctrl.build_objective(plant, 0, x_ce, nominal, rng, reference=delta)
+        return model.value(delta, np.arange(delta.shape[0]))
+
+    def positions(delta):
+        """The planned positions ``p_{t+2} ..`` of the noise-free closed loop."""
+        states = closed_loop(plant, 0, x_ce, nominal, delta)[0]
+        return states[:, 2 : 2 + delta.shape[1], :2]
+
+    return decision, true_value, positions, np.asarray(plant.network.nodes), ctrl.node_clearance
+
+
+@pytest.fixture(scope="module")
+def problem():
+    """The first decision, its true problem, and the refinement's record of it."""
+    seen, handed = [], []
+
+    def recording(*args):
+        solve = args[6]
+
+        def watched(model, starts, **options):
+            handed.append((model.curvature_point, starts[0].reshape(starts.shape[1], -1)))
+            return solve(model, starts, **options)
+
+        refined = sequential.refine_plan(*args[:6], watched, *args[7:])
+        seen.append(refined)
+        return refined
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(optimal, "refine_plan", recording)
+        found = first_decision()
+    (refined,) = seen
+    return (*found, refined, handed)
+
+
+def central(fun, delta, h=1e-6):
+    """Central differences of ``fun`` ``(R, ...)`` in every delta: ``(R, ..., 2W)``."""
+    runs = delta.shape[0]
+    columns = []
+    for j in range(delta[0].size):
+        e = np.zeros((runs, delta[0].size))
+        e[:, j] = h
+        e = e.reshape(delta.shape)
+        columns.append((fun(delta + e) - fun(delta - e)) / (2 * h))
+    return np.stack(columns, axis=-1)
+
+
+def test_a_converged_robot_plan_is_a_kkt_point_of_the_true_problem(problem):
+    """Every converged run: on its free deltas, the gradient of the true objective is balanced
+    by nonnegative multipliers of its active node clearances (NNLS, through the closed loop);
+    on the deltas at the box, the gradient points outwards."""
+    decision, true_value, positions, nodes, clearance, refined, _ = problem
+    delta, converged = decision.memory["previous"], decision.converged
+    # Two of the runs end on a node's clearance. One of them converges after refused steps (the
+    # region halved); the other sits on a kink of the closed loop (the saturating tracker),
+    # where no smooth model converges: it stops, flagged. The two away from the nodes converge
+    # in a few rounds, as Newton's method does (Gauss-Newton's linear tail took over 30).
+    assert converged.sum() >= 3
+    assert np.abs(delta).max() > 0.1  # the plans moved: the refinement had work
+    grad = central(true_value, delta)  # (R, 2W)
+    gaps = positions(delta)[:, :, None, :] - nodes  # (R, K, S, 2)
+    distance = np.linalg.norm(gaps, axis=-1)
+    assert distance.min() >= clearance - 1e-6  # the true plans keep the clearance
+    free_of_nodes = converged & (distance.min(axis=(1, 2)) > clearance + 1e-3)
+    assert free_of_nodes.sum() >= 2
+    assert refined.finished[free_of_nodes].max() <= ROUNDS, refined.finished
+    rows = central(
+        lambda d: clearance**2 - np.sum((positions(d)[:, :, None, :] - nodes) ** 2, -1), delta
+    )
+    flat = delta.reshape(delta.shape[0], -1)
+    worst = 0.0
+    for r in np.flatnonzero(converged):
+        free = np.abs(flat[r]) < D_MAX - 1e-9
+        active = distance[r] < clearance + 1e-5
+        jac = rows[r][active]  # (A, 2W)
+        if jac.shape[0]:
+            mult, _ = nnls(jac[:, free].T, -grad[r, free])
+            residual = grad[r] + mult @ jac
+        else:
+            residual = grad[r]
+        worst = max(worst, np.abs(residual[free]).max(initial=0.0))
+        # at the box: the descent direction points out of it
+        assert np.all(residual[~free] * np.sign(flat[r, ~free]) <= 1e-6)
+    assert worst < 1e-5, worst  # the plan moved at most STEP_TOL: |H| STEP_TOL
+
+
+def test_every_accepted_step_lowers_the_true_merit(problem):
+    """The true merit of the accepted plan, round after round, never rises, and the rounds
+    improve on the first (multi-start) solve."""
+    merits = problem[-2].merits
+    assert merits.shape[0] > 2
+    rise = np.diff(merits, axis=0)
+    assert rise.max() <= 0.0, rise.max()
+    assert (merits[1] - merits[-1]).max() > 1.0
+
+
+def test_every_model_the_solver_gets_is_about_its_start(problem):
+    """The curvature term is centred on the plan the solve starts from, so the model's
+    gradient there is the true one (a stale centre would move every stationary point)."""
+    handed = problem[-1]
+    assert len(handed) > 2
+    for centre, start in handed:
+        np.testing.assert_array_equal(centre, start)
+
+
+def test_the_curvature_makes_the_model_second_order_exact(problem):
+    """About a plan, along a random direction: the linear model's error in the objective falls
+    as the step squared; the curved model's is a hundredth of it or less (the true closed loop
+    as reference)."""
+    decision, true_value, *_ = problem
+    delta = decision.memory["previous"]
+    scenario = load_scenario(ROOT / "scenarios" / "unicycle.toml").with_updates(
+        {"controller.d_max": D_MAX}
+    )
+    plant = scenario.build_plant()
+    ctrl = scenario.build_controller("horizon", 1.0, horizon=10)
+    rng = np.random.default_rng(5)
+    x_ce = np.asarray(scenario.start) + rng.normal(0.0, [0.5, 0.5, 0.05, 0.05], (4, 4))
+    nominal = plant.policy(0, x_ce)
+
+    def rebuild(reference):
+        return ctrl.build_objective(plant, 0, x_ce, nominal, rng, reference=reference)
+
+    linear = rebuild(delta)
+    curvature = sequential.curvature_at(linear, delta, rebuild)
+    curved = replace(linear, curvature=curvature, curvature_point=delta.reshape(4, -1))
+    direction = np.random.default_rng(1).standard_normal(delta.shape)
+    every = np.arange(4)
+    errors = {}
+    for t in (1e-3, 1e-4):
+        moved = delta + t * direction
+        truth = true_value(moved)
+        errors[t] = (
+            np.abs(linear.value(moved, every) - truth),
+            np.abs(curved.value(moved, every) - truth),
+        )
+    smooth = decision.converged  # (a run on a kink of the closed loop has no curvature)
+    linear_ratio = errors[1e-4][0][smooth] / errors[1e-3][0][smooth]
+    assert np.all((linear_ratio > 5e-3) & (linear_ratio < 2e-2)), linear_ratio  # ~1e-2
+    for t, (linear_error, curved_error) in errors.items():
+        # the curvature removes all but a trace of the second-order error
+        assert np.all(curved_error[smooth] < 1e-2 * linear_error[smooth]), t
