@@ -52,7 +52,7 @@ def first_decision():
 @pytest.fixture(scope="module")
 def problem():
     """The first decision, its true problem, and the refinement's record of it."""
-    seen, handed = [], []
+    seen, handed, rebuilds = [], [], []
 
     def recording(*args):
         solve = args[6]
@@ -63,13 +63,14 @@ def problem():
 
         refined = sequential.refine_plan(*args[:6], watched, *args[7:])
         seen.append(refined)
+        rebuilds.append(args[4])
         return refined
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(optimal, "refine_plan", recording)
         found = first_decision()
     (refined,) = seen
-    return (*found, refined, handed)
+    return (*found, refined, handed, rebuilds[0])
 
 
 def central(fun, delta, h=1e-6):
@@ -88,7 +89,7 @@ def test_a_converged_robot_plan_is_a_kkt_point_of_the_true_problem(problem):
     """Every converged run: on its free deltas, the gradient of the true objective is balanced
     by nonnegative multipliers of its active node clearances (NNLS, through the closed loop);
     on the deltas at the box, the gradient points outwards."""
-    decision, true_value, positions, nodes, clearance, refined, _ = problem
+    decision, true_value, positions, nodes, clearance, refined, *_ = problem
     delta, converged = decision.memory["previous"], decision.converged
     # Two of the runs end on a node's clearance. One of them converges after refused steps (the
     # region halved); the other sits on a kink of the closed loop (the saturating tracker),
@@ -126,7 +127,7 @@ def test_a_converged_robot_plan_is_a_kkt_point_of_the_true_problem(problem):
 def test_every_accepted_step_lowers_the_true_merit(problem):
     """The true merit of the accepted plan, round after round, never rises, and the rounds
     improve on the first (multi-start) solve."""
-    merits = problem[-2].merits
+    merits = problem[5].merits
     assert merits.shape[0] > 2
     rise = np.diff(merits, axis=0)
     assert rise.max() <= 0.0, rise.max()
@@ -136,7 +137,7 @@ def test_every_accepted_step_lowers_the_true_merit(problem):
 def test_every_model_the_solver_gets_is_about_its_start(problem):
     """The curvature term is centred on the plan the solve starts from, so the model's
     gradient there is the true one (a stale centre would move every stationary point)."""
-    handed = problem[-1]
+    handed = problem[6]
     assert len(handed) > 2
     for centre, start in handed:
         np.testing.assert_array_equal(centre, start)
@@ -157,7 +158,8 @@ def test_the_curvature_makes_the_model_second_order_exact(problem):
     x_ce = np.asarray(scenario.start) + rng.normal(0.0, [0.5, 0.5, 0.05, 0.05], (4, 4))
     nominal = plant.policy(0, x_ce)
 
-    def rebuild(reference):
+    def rebuild(reference, rows=None):
+        assert rows is None or np.array_equal(rows, np.arange(4))
         return ctrl.build_objective(plant, 0, x_ce, nominal, rng, reference=reference)
 
     linear = rebuild(delta)
@@ -179,3 +181,22 @@ def test_the_curvature_makes_the_model_second_order_exact(problem):
     for t, (linear_error, curved_error) in errors.items():
         # the curvature removes all but a trace of the second-order error
         assert np.all(curved_error[smooth] < 1e-2 * linear_error[smooth]), t
+
+
+def test_a_model_of_some_runs_is_theirs_in_the_model_of_all(problem):
+    """``rebuild(reference, rows)`` (the curvature's models of the pending runs only) gives
+    those runs' rows of ``rebuild(reference)``."""
+    decision, rebuild = problem[0], problem[7]
+    reference = decision.memory["previous"] + 0.01
+    rows = np.array([3, 1])
+    whole, part = rebuild(reference).take(rows), rebuild(reference[rows], rows)
+    flat = reference[rows].reshape(2, -1)
+    every = np.arange(2)
+    np.testing.assert_allclose(
+        part.plan_positions(reference[rows], every),
+        whole.plan_positions(reference[rows], every),
+        rtol=0,
+        atol=1e-12,
+    )
+    for got, want in zip(part(flat, every), whole(flat, every), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

@@ -63,7 +63,7 @@ from locsec.control.multistart import (
     warm_multipliers,
 )
 from locsec.control.objective import WindowObjective
-from locsec.control.posterior import TARGET_PRICE_MAX, PosteriorObjective
+from locsec.control.posterior import PosteriorObjective, held_prices
 from locsec.control.prediction import belief_information, belief_samples, closed_loop
 from locsec.control.sequential import refine_plan, relinearise
 from locsec.core.streams import RandomSource
@@ -602,22 +602,20 @@ class OptimalController:
         # affine: re-linearise along the solution until the plan is the closed loop's. Only
         # the runs whose plan is off are solved again (so no run depends on the others).
         # A wheeled robot's is nonlinear everywhere: locsec.control.sequential's trust region.
-        def rebuild(reference: FloatArray) -> Any:
+        def rebuild(reference: FloatArray, rows: NDArray[np.intp] | None = None) -> Any:
+            goal = memory.get("goal")
+            if rows is None:
+                return self.build_objective(
+                    plant, t, x_ce, nominal, rng, belief, goal, reference, samples, own,
+                    reference_bounds, twin_offset, memory.get("target_price"),
+                )  # fmt: skip
+            # Some runs only (a robot's curvature): det J's per-run inputs (a robot plans no
+            # posterior, so no belief, bound references, twin offsets or target prices).
+            pick = lambda v: None if v is None else v[rows]  # noqa: E731
             return self.build_objective(
-                plant,
-                t,
-                x_ce,
-                nominal,
-                rng,
-                belief,
-                memory.get("goal"),
-                reference,
-                samples,
-                own,
-                reference_bounds,
-                twin_offset,
-                memory.get("target_price"),
-            )
+                plant, t, x_ce[rows], nominal[rows], rng, None, pick(goal), reference,
+                (samples[0][rows], samples[1][rows]), pick(own),
+            )  # fmt: skip
 
         def predict(deltas: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
             return self._closed_loop(plant, t, x_ce, nominal, deltas)
@@ -688,13 +686,3 @@ class OptimalController:
             found,
             box,
         )
-
-
-def held_prices(previous: FloatArray | None, multipliers: FloatArray, ctrl: Any) -> FloatArray:
-    """The targets' held price caps ``(R, G)`` after a decision (``price_hold``): a run keeps
-    the cap its first paying decision set; a run whose target cost nothing so far (multiplier
-    0) or was priced at the global cap sets none yet (``TARGET_PRICE_MAX``)."""
-    caps = np.full(multipliers.shape, TARGET_PRICE_MAX) if previous is None else previous
-    unset = caps >= TARGET_PRICE_MAX
-    paying = (multipliers > 0) & (multipliers < TARGET_PRICE_MAX)
-    return np.where(unset & paying, ctrl.price_hold * multipliers, caps)

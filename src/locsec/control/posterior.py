@@ -70,7 +70,7 @@ position, inequality constraints ``c_k`` of the same augmented Lagrangian
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -84,6 +84,7 @@ from locsec.core.information import (
 
 __all__ = [
     "PosteriorObjective",
+    "held_prices",
     "range_information",
     "range_information_derivative",
     "range_information_second_derivative",
@@ -635,3 +636,13 @@ class PosteriorObjective(WindowObjective):
         others = self._deviation_violation(delta, WindowObjective.violation(self, delta))
         shortfall = np.where(was & given(self.bound_priced), 0.0, np.maximum(c, 0.0)).max(axis=1)
         return np.maximum(others, shortfall)
+
+
+def held_prices(previous: FloatArray | None, multipliers: FloatArray, ctrl: Any) -> FloatArray:
+    """The targets' held price caps ``(R, G)`` after a decision (``price_hold``): a run keeps
+    the cap its first paying decision set; a run whose target cost nothing so far (multiplier
+    0) or was priced at the global cap sets none yet (``TARGET_PRICE_MAX``)."""
+    caps = np.full(multipliers.shape, TARGET_PRICE_MAX) if previous is None else previous
+    unset = caps >= TARGET_PRICE_MAX
+    paying = (multipliers > 0) & (multipliers < TARGET_PRICE_MAX)
+    return np.where(unset & paying, ctrl.price_hold * multipliers, caps)

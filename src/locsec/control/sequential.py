@@ -94,7 +94,7 @@ def refine_plan(
     delta: FloatArray,
     converged: NDArray[np.bool_],
     stuck: NDArray[np.bool_],
-    rebuild: Callable[[FloatArray], Any],
+    rebuild: Callable[..., Any],
     predict: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
     solve: Callable[..., tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]],
     restart: Callable[[Any, NDArray[np.intp]], FloatArray],
@@ -110,7 +110,8 @@ def refine_plan(
         The model the first (multi-start) solve used; ``delta`` ``(R, W, 2)`` is its solution,
         ``converged`` and ``stuck`` that solve's flags per run.
     rebuild : callable
-        ``rebuild(reference)``: the model linearised about the deltas ``reference``.
+        ``rebuild(reference)``: the model linearised about the deltas ``reference``;
+        ``rebuild(reference, rows)``: of the runs ``rows`` only.
     predict : callable
         ``predict(delta)``: the closed loop's states, sensitivities and transitions.
     solve : callable
@@ -175,7 +176,9 @@ def refine_plan(
         # steps are short; a curvature costs 2W models).
         moved = np.abs(point - curved_at).max(axis=(1, 2), initial=0.0)
         if curvature is None or np.any(pending & (moved > CURVATURE_REUSE)):
-            curvature, curved_at = curvature_at(model, point, rebuild, prices), point.copy()
+            sub = np.flatnonzero(pending)
+            curvature = curvature_at(model, point, rebuild, prices, sub)
+            curved_at = point.copy()
         # About the model's own reference: its gradient there stays the true one.
         model = replace(model, curvature=curvature, curvature_point=point.reshape(runs, -1))
         sub = np.flatnonzero(pending)
@@ -252,25 +255,30 @@ def relinearise(
 def curvature_at(
     model: Any,
     point: FloatArray,
-    rebuild: Callable[[FloatArray], Any],
+    rebuild: Callable[..., Any],
     prices: dict[str, FloatArray] | None = None,
+    rows: NDArray[np.intp] | None = None,
 ) -> FloatArray:
     """The curvature ``(R, 2W, 2W)`` that ``model`` (linearised about ``point`` ``(R, W, 2)``)
     lacks, of the objective and of its constraints at the multipliers ``prices`` (the
     Lagrangian's): ``C e_j = (g(point + h e_j) - m(point + h e_j)) / h``, ``g`` the true
     gradient (the model about the shifted point, exact there), ``m`` the model's, which agree
     at ``point``; symmetrised. With it the model is second-order exact at ``point`` (Newton's,
-    not Gauss-Newton's)."""
+    not Gauss-Newton's). ``rows``: of these runs only (``rebuild(reference, rows)`` builds
+    their models; the other runs' rows are zero)."""
     runs = point.shape[0]
-    every = np.arange(runs)
-    flat = point.reshape(runs, -1)
-    curvature = np.empty((runs, flat.shape[1], flat.shape[1]))
+    rows = np.arange(runs) if rows is None else rows
+    part = model.take(rows)
+    prices = {k: v[rows] for k, v in (prices or {}).items()}
+    every = np.arange(rows.size)
+    flat = point[rows].reshape(rows.size, -1)
+    curvature = np.zeros((runs, flat.shape[1], flat.shape[1]))
     for j in range(flat.shape[1]):
         shifted = flat.copy()
         shifted[:, j] += CURVATURE_STEP
-        true_model = replace(rebuild(shifted.reshape(point.shape)), **(prices or {}))
+        true_model = replace(rebuild(shifted.reshape(-1, *point.shape[1:]), rows), **prices)
         true_grad = true_model(shifted, every)[1]
-        curvature[:, :, j] = (true_grad - model(shifted, every)[1]) / CURVATURE_STEP
+        curvature[rows, :, j] = (true_grad - part(shifted, every)[1]) / CURVATURE_STEP
     return 0.5 * (curvature + curvature.transpose(0, 2, 1))
 
 
