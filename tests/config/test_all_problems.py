@@ -314,6 +314,31 @@ sigma = 5.0
     assert "network.node[0].sigma" in message and "network.node[1].sigma" in message
 
 
+def test_nodes_that_differ_from_the_table_are_named_beside_the_tables_problems():
+    """``nodes`` against the table's positions was a problem of the whole ``[network]``: the
+    table's bad sigma and repeated position went unnamed until it was fixed."""
+    text = """
+[network]
+nodes = [[1.0, 2.0], [3.0, 4.0]]
+[[network.node]]
+position = [5.0, 5.0]
+sigma = -1.0
+[[network.node]]
+position = [5.0, 5.0]
+sigma = 1.0
+"""
+    with pytest.raises(ValidationError) as err:
+        parse_scenario(text)
+    fields = [p.field for p in err.value.problems]
+    assert fields == ["network.nodes", "network.node[0].sigma", "network.node[1].position"]
+    assert "differ from the positions of [[network.node]]" in str(err.value)
+    # The same positions in both: no problem of nodes.
+    same = text.replace("[[1.0, 2.0], [3.0, 4.0]]", "[[5.0, 5.0], [5.0, 5.0]]")
+    with pytest.raises(ValidationError) as err:
+        parse_scenario(same)
+    assert [p.field for p in err.value.problems][0] == "network.node[0].sigma"
+
+
 def _refused(extra: str) -> list[ValidationError]:
     with pytest.raises(ValidationError) as err:
         parse_scenario(LETTER_TEXT + extra)

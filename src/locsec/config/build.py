@@ -267,6 +267,15 @@ def table_network(spec: NetworkSpec) -> Network:
                 kind="conflict",
             )
         )
+    if [tuple(q) for q in spec.nodes] != [tuple(n.position) for n in spec.node]:
+        problems.append(
+            ValidationError(
+                "nodes",
+                spec.nodes,
+                "differ from the positions of [[network.node]]: give one of the two",
+                kind="conflict",
+            )
+        )
     for j, node in enumerate(spec.node):
         found = len(problems)  # this node's problems are the ones added from here
         required, optional = NODE_PARAMETERS[node.kind]

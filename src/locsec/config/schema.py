@@ -162,21 +162,16 @@ class NetworkSpec(SpecModel):
     @model_validator(mode="wrap")
     @classmethod
     def _positions_from_table(cls, data: Any, handler: Any) -> Any:
-        """With a node table and no ``nodes``: ``nodes`` are the table's positions."""
+        """With a node table and no ``nodes``: ``nodes`` are the table's positions. (Both
+        given and different: a problem of ``nodes`` beside the table's own, named where the
+        table is built, :func:`locsec.config.build.table_network`.)"""
         table = isinstance(data, dict) and isinstance(data.get("node"), list)
         filled = table and "nodes" not in data
         if filled:  # distinct placeholders, replaced by the validated positions below
             data = {**data, "nodes": [[float(k), 0.0] for k in range(len(data["node"]))]}
         spec = handler(data)
-        if spec.node is not None:
-            positions = [n.position for n in spec.node]
-            if filled:
-                spec.__dict__["nodes"] = positions
-            elif [tuple(q) for q in spec.nodes] != [tuple(q) for q in positions]:
-                raise PydanticCustomError(
-                    "value_error",
-                    "nodes differ from the positions of [[network.node]]: give one of the two",
-                )
+        if spec.node is not None and filled:
+            spec.__dict__["nodes"] = [n.position for n in spec.node]
         return spec
 
 
