@@ -142,8 +142,8 @@ ROBOT_POLICIES = (
     ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10}),
 )
 #: The horizon planner on a robot plans without the zone rows (the rollout's filter keeps the
-#: applied step safe) and is slow there: fewer runs.
-ROBOT_HORIZON_RUNS = 20
+#: applied step safe); its runs (20 until the robots' trust-region Newton planner).
+ROBOT_HORIZON_RUNS = 1000
 
 
 def run_robots() -> dict[str, Any]:

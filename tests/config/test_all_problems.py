@@ -336,7 +336,7 @@ sigma = 1.0
     same = text.replace("[[1.0, 2.0], [3.0, 4.0]]", "[[5.0, 5.0], [5.0, 5.0]]")
     with pytest.raises(ValidationError) as err:
         parse_scenario(same)
-    assert [p.field for p in err.value.problems][0] == "network.node[0].sigma"
+    assert err.value.problems[0].field == "network.node[0].sigma"
 
 
 def _refused(extra: str) -> list[ValidationError]:

@@ -149,12 +149,14 @@ def test_planning_solves_count_the_relinearisation_rounds(cached, monkeypatch):
     assert estimate.planning_solves(waypoints, 1) == 1.0  # one step: the feedback not reached
     assert estimate.planning_solves(waypoints, 5) == estimate.FEEDBACK_SOLVES > 1
     assert estimate.planning_solves(unicycle, 1) == estimate.ROBOT_SOLVES > 1
+    assert estimate.planning_solves(unicycle, 5) == estimate.ROBOT_WINDOW_SOLVES > 1
     # the decisions' time is that many solves (every row solved again: RESOLVED_SHARE = 1) ...
-    for scenario, name in ((waypoints, "horizon"), (unicycle, "exact")):
+    for scenario, name in ((waypoints, "horizon"), (unicycle, "exact"), (unicycle, "horizon")):
         monkeypatch.setattr(estimate, "RESOLVED_SHARE", 1.0)
         before = estimate.controller_cost(scenario, name)[1]
         monkeypatch.setattr(estimate, "FEEDBACK_SOLVES", 2 * estimate.FEEDBACK_SOLVES)
         monkeypatch.setattr(estimate, "ROBOT_SOLVES", 2 * estimate.ROBOT_SOLVES)
+        monkeypatch.setattr(estimate, "ROBOT_WINDOW_SOLVES", 2 * estimate.ROBOT_WINDOW_SOLVES)
         assert estimate.controller_cost(scenario, name)[1] == pytest.approx(2 * before)
         monkeypatch.undo()
         # ... and the rounds after the first solve a share of the rows again

@@ -190,10 +190,16 @@ TYPICAL_EVALUATIONS = 9
 #: (``benchmarks/estimate_calibration.py``): the horizon controller took 180 ms CPU per decision
 #: against the letter's 25 ms (the exact controller, one step: 21 ms against 18 ms).
 FEEDBACK_SOLVES = 6.0
-#: Solves of a wheeled robot's decision (its prediction is nonlinear everywhere: at most 12 more
-#: rounds): the unicycle scenario, same runs, 56, 82 and 75 ms CPU per decision of the exact,
-#: horizon and expected controllers against the letter's 18, 25 and 20 ms.
+#: Solves of a wheeled robot's decision of one step (the exact and expected controllers; its
+#: prediction is nonlinear everywhere: the trust-region Newton rounds of
+#: :mod:`locsec.control.sequential`): the unicycle scenario, same runs, 56 and 75 ms CPU per
+#: decision against the letter's 18 and 20 ms.
 ROBOT_SOLVES = 3.5
+#: The same over a window of more than one step (the horizon controller: more rounds, each with
+#: the curvature's models). Calibrated (benchmarks/results/robots_2x50.json,
+#: robots_100x1000.json): with 3.5, the horizon's time was estimated at 0.28 and 0.08 of the
+#: measured at 2 runs x 50 particles (unicycle, unicycle_keep_out) and 0.75 at 100 x 1000.
+ROBOT_WINDOW_SOLVES = 10.0
 #: Share of the rows solved again in each re-linearisation round after the first (only the runs
 #: whose plan is off; an assumption, checked by the unicycle's expected controller at 100 runs x
 #: 1000 particles: 21.6 s CPU, against 67 s estimated with every row in every round).
@@ -424,12 +430,12 @@ def _window_units(
 
 
 def planning_solves(scenario: Any, horizon: int = 1) -> float:
-    """Solves per planning decision of a window of ``horizon``: 1, or the typical
-    re-linearisation rounds of a wheeled robot (:data:`ROBOT_SOLVES`) and of a state feedback
-    nominal over a window of more than one step (:data:`FEEDBACK_SOLVES`; one step plans
-    ``p_{t+2}``, which the feedback does not reach)."""
+    """Solves per planning decision of a window of ``horizon``: 1, or the typical rounds of
+    a wheeled robot (:data:`ROBOT_SOLVES`, over a longer window :data:`ROBOT_WINDOW_SOLVES`)
+    and of a state feedback nominal over a window of more than one step
+    (:data:`FEEDBACK_SOLVES`; one step plans ``p_{t+2}``, which the feedback does not reach)."""
     if scenario.dynamics.kind != "double_integrator":
-        return ROBOT_SOLVES
+        return ROBOT_WINDOW_SOLVES if int(horizon) > 1 else ROBOT_SOLVES
     return 1.0 if scenario.nominal.kind == "schedule" or int(horizon) <= 1 else FEEDBACK_SOLVES
 
 
