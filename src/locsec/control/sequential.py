@@ -127,41 +127,43 @@ def refine_plan(
         A plan is converged when its model predicts its positions to this, metres.
     """
     runs = delta.shape[0]
-    every = np.arange(runs)
     radius = np.full(runs, np.inf)
     # The first solve's model is about the zero deltas (the nominal prediction): its step from
     # there is judged like the others.
-    model, point = objective, np.zeros_like(delta)
-    current = merit(model, point)  # the true merit of each run's accepted plan
+    point = np.zeros_like(delta)
+    current = merit(objective, point)  # the true merit of each run's accepted plan
     history = [current.copy()]
-    candidate, done = delta.copy(), np.zeros(runs, bool)
+    done, stopped = np.zeros(runs, bool), np.zeros(runs, bool)
     idle = np.zeros(runs, int)  # rounds since each run's last accepted step
-    stopped = np.zeros(runs, bool)
     prices: dict[str, FloatArray] = {}  # each run's multipliers after its last solve
-    curvature, curved_at = None, point
+    curvature = np.zeros((runs, delta[0].size, delta[0].size))
+    curved_at = np.full_like(delta, np.inf)  # where each run's curvature was taken
     finished = np.full(runs, -1)  # the round at which each run converged
+    # Each round works on the pending runs only (their models built alone): a run that has
+    # converged or stopped costs nothing more.
+    sub, model, candidate = np.arange(runs), objective, delta.copy()
     for attempt in range(rounds + 1):
-        states, sens, trans = predict(candidate)
-        truth = rebuild(candidate)  # exact at the candidates
-        plan_error = truth.plan_positions(candidate, every) - model.plan_positions(candidate, every)
+        rows = np.arange(sub.size)
+        truth = rebuild(candidate, None if sub.size == runs else sub)  # exact at candidates
+        plan_error = truth.plan_positions(candidate, rows) - model.plan_positions(candidate, rows)
         error = np.max(np.abs(plan_error), axis=(1, 2), initial=0.0)
         new = merit(truth, candidate)
-        predicted = merit(model, point) - merit(model, candidate)
-        actual = current - new
+        predicted = merit(model, point[sub]) - merit(model, candidate)
+        actual = current[sub] - new
         accept = actual >= ACCEPT_RATIO * np.maximum(predicted, 0.0)
         # Converged: the accepted candidate solves the model about itself (to tol), in the
         # whole box (its step well inside the trust region, which then held no delta).
-        step = np.max(np.abs(candidate - point), axis=(1, 2), initial=0.0)
-        still = (step < 0.5 * radius) & (step <= STEP_TOL) & (error <= tol)
-        finished = np.where(accept & still & ~done, attempt, finished)
-        done = done | (accept & still)
+        step = np.max(np.abs(candidate - point[sub]), axis=(1, 2), initial=0.0)
+        still = accept & (step < 0.5 * radius[sub]) & (step <= STEP_TOL) & (error <= tol)
+        finished[sub[still]] = attempt
+        done[sub] = still
         good = accept & (actual >= GOOD_RATIO * predicted)
         # A refused step halves the region; a step the model foresaw well may double it.
-        radius = np.where(good, np.maximum(radius, 2.0 * step), radius)
-        radius = np.where(accept, radius, 0.5 * step)
-        idle = np.where(accept, 0, idle + 1)
-        current = np.where(accept, new, current)
-        point = np.where(accept[:, None, None], candidate, point)
+        grown = np.where(good, np.maximum(radius[sub], 2.0 * step), radius[sub])
+        radius[sub] = np.where(accept, grown, 0.5 * step)
+        idle[sub] = np.where(accept, 0, idle[sub] + 1)
+        current[sub] = np.where(accept, new, current[sub])
+        point[sub] = np.where(accept[:, None, None], candidate, point[sub])
         history.append(current.copy())
         # A region shrunk below the solver's tolerance, or refused step after step, moves the
         # plan no more: that run stops, not converged (a plan on a kink of the closed loop,
@@ -170,35 +172,29 @@ def refine_plan(
         pending = ~done & ~stopped
         if not pending.any() or attempt == rounds:
             break
-        model = truth if accept.all() else rebuild(point)
-        model = replace(model, **prices)
+        sub = np.flatnonzero(pending)
+        model = replace(rebuild(point[sub], sub), **{k: v[sub] for k, v in prices.items()})
         # The curvature is kept while the plans stay near where it was taken (the tail's
         # steps are short; a curvature costs 2W models).
-        moved = np.abs(point - curved_at).max(axis=(1, 2), initial=0.0)
-        if curvature is None or np.any(pending & (moved > CURVATURE_REUSE)):
-            sub = np.flatnonzero(pending)
-            curvature = curvature_at(model, point, rebuild, prices, sub)
-            curved_at = point.copy()
+        moved = np.abs(point[sub] - curved_at[sub]).max(axis=(1, 2), initial=0.0)
+        if np.any(moved > CURVATURE_REUSE):
+            curvature[sub] = curvature_at(model, point[sub], rebuild, None, sub)
+            curved_at[sub] = point[sub]
         # About the model's own reference: its gradient there stays the true one.
-        model = replace(model, curvature=curvature, curvature_point=point.reshape(runs, -1))
-        sub = np.flatnonzero(pending)
-        flat = point[sub].reshape(sub.size, -1)
+        centre = point[sub].reshape(sub.size, -1)
+        model = replace(model, curvature=curvature[sub], curvature_point=centre)
         reach = radius[sub][:, None]
-        box = (np.maximum(flat - reach, -d_max), np.minimum(flat + reach, d_max))
+        box = (np.maximum(centre - reach, -d_max), np.minimum(centre + reach, d_max))
         kept: dict[str, Any] = {}
-        found, _, ok, jam = solve(
-            model.take(sub), point[sub][None], single=True, box=box, found=kept
-        )
-        keep_prices(prices, kept.get("objective"), model, sub)
-        candidate = point.copy()
-        candidate[sub], converged[sub], stuck[sub] = found, ok, jam
-    if not np.array_equal(candidate, point):  # the last step was refused somewhere
-        states, sens, trans = predict(point)
-        truth = rebuild(point)
+        candidate, _, ok, jam = solve(model, point[sub][None], single=True, box=box, found=kept)
+        keep_prices(prices, kept.get("objective"), runs, sub)
+        converged[sub], stuck[sub] = ok, jam
+    states, sens, trans = predict(point)
     merits = np.array(history)
     return RefinedPlan(
-        point, converged & done, stuck, truth, states, sens, trans, attempt, merits, finished
-    )
+        point, converged & done, stuck, rebuild(point), states, sens, trans, attempt, merits,
+        finished,
+    )  # fmt: skip
 
 
 def merit(model: Any, delta: FloatArray) -> FloatArray:
@@ -259,26 +255,26 @@ def curvature_at(
     prices: dict[str, FloatArray] | None = None,
     rows: NDArray[np.intp] | None = None,
 ) -> FloatArray:
-    """The curvature ``(R, 2W, 2W)`` that ``model`` (linearised about ``point`` ``(R, W, 2)``)
-    lacks, of the objective and of its constraints at the multipliers ``prices`` (the
+    """The curvature ``(r, 2W, 2W)`` that ``model`` (linearised about ``point`` ``(r, W, 2)``)
+    lacks, of the objective and of its constraints at the model's multipliers (the
     Lagrangian's): ``C e_j = (g(point + h e_j) - m(point + h e_j)) / h``, ``g`` the true
     gradient (the model about the shifted point, exact there), ``m`` the model's, which agree
     at ``point``; symmetrised. With it the model is second-order exact at ``point`` (Newton's,
-    not Gauss-Newton's). ``rows``: of these runs only (``rebuild(reference, rows)`` builds
-    their models; the other runs' rows are zero)."""
-    runs = point.shape[0]
-    rows = np.arange(runs) if rows is None else rows
-    part = model.take(rows)
-    prices = {k: v[rows] for k, v in (prices or {}).items()}
-    every = np.arange(rows.size)
-    flat = point[rows].reshape(rows.size, -1)
-    curvature = np.zeros((runs, flat.shape[1], flat.shape[1]))
+    not Gauss-Newton's). ``model`` and ``point`` are of the runs ``rows`` (default all), whose
+    models ``rebuild(reference, rows)`` builds; ``prices``: multipliers to set on those (default
+    the model's own)."""
+    count = point.shape[0]
+    every = np.arange(count)
+    if prices is None:
+        prices = {k: getattr(model, k) for k in _PRICES if getattr(model, k, None) is not None}
+    flat = point.reshape(count, -1)
+    curvature = np.empty((count, flat.shape[1], flat.shape[1]))
     for j in range(flat.shape[1]):
         shifted = flat.copy()
         shifted[:, j] += CURVATURE_STEP
-        true_model = replace(rebuild(shifted.reshape(-1, *point.shape[1:]), rows), **prices)
+        true_model = replace(rebuild(shifted.reshape(point.shape), rows), **prices)
         true_grad = true_model(shifted, every)[1]
-        curvature[rows, :, j] = (true_grad - part(shifted, every)[1]) / CURVATURE_STEP
+        curvature[:, :, j] = (true_grad - model(shifted, every)[1]) / CURVATURE_STEP
     return 0.5 * (curvature + curvature.transpose(0, 2, 1))
 
 
@@ -293,16 +289,17 @@ _PRICES = (
 
 
 def keep_prices(
-    prices: dict[str, FloatArray], solved: Any, model: Any, runs: NDArray[np.intp]
+    prices: dict[str, FloatArray], solved: Any, runs: int, rows: NDArray[np.intp]
 ) -> None:
-    """Store the multipliers of ``solved`` (the problem of ``runs`` after its solve) in
-    ``prices`` (one row per run of ``model``)."""
+    """Store the multipliers of ``solved`` (the problem of ``rows`` after its solve) in
+    ``prices`` (one row per run of ``runs``)."""
     if solved is None:
         return
     for key in _PRICES:
         value = getattr(solved, key, None)
         if value is None:
             continue
+        value = np.asarray(value, dtype=float)
         if key not in prices:
-            prices[key] = np.zeros_like(np.asarray(getattr(model, key), dtype=float))
-        prices[key][runs] = value
+            prices[key] = np.zeros((runs, *value.shape[1:]))
+        prices[key][rows] = value
