@@ -138,7 +138,7 @@ class WindowObjective:
     terminal_multipliers: FloatArray | None = None
     clearance_multipliers: FloatArray | None = None
     #: A wheeled robot's second-order correction (:mod:`locsec.control.sequential`): the
-    #: curvature ``C`` ``(R, 2W, 2W)`` of the secrecy term that the linear prediction lacks,
+    #: curvature ``C`` ``(R, 2W, 2W)`` that the linear prediction lacks (the Lagrangian's),
     #: about the deltas ``curvature_point`` ``(R, 2W)``; adds ``d^T C d / 2``, ``d = delta -
     #: point``, to the objective. None: the linear model alone.
     curvature: FloatArray | None = None
@@ -286,7 +286,7 @@ class WindowObjective:
         return self.alpha * _sandwich(self.gain[rows], weighted)
 
     def value(self, delta: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        """The objective without constraint terms, ``(r,)``."""
+        """The objective without constraint terms (with the curvature correction), ``(r,)``."""
         value = np.sum(delta * delta, axis=(1, 2)) + self.secrecy(delta, rows)[0]
         if self.curvature is not None:
             value = value + self._curved(delta.reshape(delta.shape[0], -1), rows)[0]
