@@ -198,7 +198,9 @@ ROBOT_SOLVES = 3.5
 #: The same over a window of more than one step (the horizon controller: more rounds, each with
 #: the curvature's models). Calibrated (benchmarks/results/robots_2x50.json,
 #: robots_100x1000.json): with 3.5, the horizon's time was estimated at 0.28 and 0.08 of the
-#: measured at 2 runs x 50 particles (unicycle, unicycle_keep_out) and 0.75 at 100 x 1000.
+#: measured at 2 runs x 50 particles (unicycle, unicycle_keep_out) and 0.75 at 100 x 1000;
+#: with 10 (robots_horizon_after.json), 1.00 and 0.18, and 1.84 and 0.16 at 100 x 1000 (the
+#: keep-out example's runs end on kinks of the closed loop, which take all the rounds).
 ROBOT_WINDOW_SOLVES = 10.0
 #: Share of the rows solved again in each re-linearisation round after the first (only the runs
 #: whose plan is off; an assumption, checked by the unicycle's expected controller at 100 runs x
