@@ -22,9 +22,9 @@ D_MAX = 0.5
 ROUNDS = 12
 
 
-def first_decision():
-    """A unicycle's first horizon decision for 4 runs, with a wide box (where the linear model
-    is poorest), and the true objective and planned positions of its window."""
+def first_setting():
+    """A unicycle's horizon controller with a wide box (where the linear model is poorest),
+    4 runs' first states and nominal inputs, and the random stream."""
     scenario = load_scenario(ROOT / "scenarios" / "unicycle.toml").with_updates(
         {"controller.d_max": D_MAX}
     )
@@ -32,7 +32,13 @@ def first_decision():
     ctrl = scenario.build_controller("horizon", 1.0, horizon=10)
     rng = np.random.default_rng(5)
     x_ce = np.asarray(scenario.start) + rng.normal(0.0, [0.5, 0.5, 0.05, 0.05], (4, 4))
-    nominal = plant.policy(0, x_ce)
+    return plant, ctrl, x_ce, plant.policy(0, x_ce), rng
+
+
+def first_decision():
+    """The first horizon decision of :func:`first_setting`, and the true objective and
+    planned positions of its window."""
+    plant, ctrl, x_ce, nominal, rng = first_setting()
     decision = ctrl.decide(plant, 0, x_ce, nominal, rng)
 
     def true_value(delta):
@@ -149,14 +155,7 @@ def test_the_curvature_makes_the_model_second_order_exact(problem):
     as reference)."""
     decision, true_value, *_ = problem
     delta = decision.memory["previous"]
-    scenario = load_scenario(ROOT / "scenarios" / "unicycle.toml").with_updates(
-        {"controller.d_max": D_MAX}
-    )
-    plant = scenario.build_plant()
-    ctrl = scenario.build_controller("horizon", 1.0, horizon=10)
-    rng = np.random.default_rng(5)
-    x_ce = np.asarray(scenario.start) + rng.normal(0.0, [0.5, 0.5, 0.05, 0.05], (4, 4))
-    nominal = plant.policy(0, x_ce)
+    plant, ctrl, x_ce, nominal, rng = first_setting()
 
     def rebuild(reference, rows=None):
         assert rows is None or np.array_equal(rows, np.arange(4))
