@@ -142,9 +142,9 @@ ROBOT_POLICIES = (
     ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10}),
 )
 #: The horizon planner on a robot plans without the zone rows (the rollout's filter keeps the
-#: applied step safe) and is slow there (about 3 s CPU a run, 100 runs x 1000 particles): fewer
-#: runs.
-ROBOT_HORIZON_RUNS = 20
+#: applied step safe) and is the slow row (about 3 s CPU a run at 1000 particles): as many runs
+#: as the others all the same, as issue 21 asks.
+ROBOT_HORIZON_RUNS = RUNS
 
 
 def run_robots() -> dict[str, Any]:
