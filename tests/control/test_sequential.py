@@ -5,7 +5,7 @@ merit."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -199,3 +199,110 @@ def test_a_model_of_some_runs_is_theirs_in_the_model_of_all(problem):
     )
     for got, want in zip(part(flat, every), whole(flat, every), strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+# A synthetic trust-region problem: each run minimises f(x) = sum((x - a)^4 / 4 + (x - a)^2 / 2)
+# over x in [-1, 1]^2, on models exact to first order at their reference with a curvature of
+# 0.01 only (far too flat: their own minimiser overshoots), solved exactly by L-BFGS-B.
+_FLAT = 0.01
+_TARGET = np.array([[0.3, 0.3], [-0.2, 0.1]])
+
+
+def _true(x, a):
+    """f and its gradient at the flat points ``x`` ``(r, 2)``."""
+    e = x - a
+    return np.sum(e**4 / 4 + e**2 / 2, axis=1), e**3 + e
+
+
+@dataclass(frozen=True)
+class _Quartic:
+    """The model of :data:`_TARGET`'s runs ``rows`` about ``reference`` ``(r, 1, 2)``, with the
+    fields :func:`sequential.refine_plan` replaces (its curvature and the curvature's centre)."""
+
+    reference: np.ndarray
+    rows: np.ndarray
+    curvature: np.ndarray | None = None
+    curvature_point: np.ndarray | None = None
+
+    def __call__(self, flat, rows):
+        ref = self.reference.reshape(self.reference.shape[0], -1)[rows]
+        f0, g0 = _true(ref, _TARGET[self.rows][rows])
+        d = flat - ref
+        value = f0 + np.sum(g0 * d, axis=1) + 0.5 * _FLAT * np.sum(d * d, axis=1)
+        grad = g0 + _FLAT * d
+        if self.curvature is not None:
+            c = flat - self.curvature_point[rows]
+            cc = np.einsum("rij,rj->ri", self.curvature[rows], c)
+            value, grad = value + 0.5 * np.sum(c * cc, axis=1), grad + cc
+        return value, grad
+
+    def value(self, delta, rows):
+        return self(delta.reshape(delta.shape[0], -1), rows)[0]
+
+    def violation(self, delta):
+        return np.zeros(delta.shape[0])
+
+    def plan_positions(self, delta, rows):
+        return delta  # the model predicts its plan exactly: only the objective is curved
+
+
+def test_a_refused_step_halves_the_region_and_newton_rounds_converge():
+    """Run 0's first step (to the box's corner) raises the true merit: it is refused, and the
+    next solve's region is half that step; a step the model foresaw well doubles the region;
+    the merit never rises, and the rounds reach each run's minimiser."""
+    every = np.arange(2)
+    boxes, answers = [], []
+
+    def rebuild(reference, rows=None):
+        return _Quartic(reference, every if rows is None else np.asarray(rows))
+
+    def solve(model, starts, single=True, box=None, found=None):
+        from scipy.optimize import minimize
+
+        boxes.append((box[0].copy(), box[1].copy()))
+        out = np.empty_like(starts[0].reshape(starts.shape[1], -1))
+        for r in range(out.shape[0]):
+            res = minimize(
+                lambda x, r=r: [v[0] for v in model(x[None], np.array([r]))],
+                starts[0][r].ravel(),
+                jac=True,
+                bounds=list(zip(box[0][r], box[1][r], strict=True)),
+                method="L-BFGS-B",
+                options={"ftol": 1e-15, "gtol": 1e-12},
+            )
+            out[r] = res.x
+        answers.append(out.copy())
+        return (
+            out.reshape(-1, 1, 2),
+            None,
+            np.ones(out.shape[0], bool),
+            np.zeros(out.shape[0], bool),
+        )
+
+    first = np.array([[[1.0, 1.0]], [[-0.15, 0.08]]])  # run 0 overshoots, run 1 does not
+    refined = sequential.refine_plan(
+        rebuild(np.zeros((2, 1, 2))),
+        first.copy(),
+        np.ones(2, bool),
+        np.zeros(2, bool),
+        rebuild,
+        lambda d: (None, None, None),
+        solve,
+        None,
+        d_max=1.0,
+        rounds=30,
+        tol=1e-9,
+    )
+    f0 = _true(np.zeros((2, 2)), _TARGET)[0]
+    assert refined.merits[1, 0] == pytest.approx(f0[0])  # refused: the merit is kept
+    assert refined.merits[1, 1] < f0[1]  # accepted
+    lower, upper = boxes[0]
+    np.testing.assert_allclose(upper[0] - lower[0], [1.0, 1.0])  # 2 x (half the step of 1)
+    # Run 0's next step, from 0, matched its model well: the region grows to twice that step.
+    step = np.abs(answers[0][0]).max()
+    assert 0.25 < step < 0.5
+    lower, upper = boxes[1]
+    np.testing.assert_allclose(upper[0] - lower[0], [4 * step, 4 * step])  # 2 x (2 x step)
+    assert np.all(np.diff(refined.merits, axis=0) <= 1e-15)
+    assert refined.converged.all()
+    np.testing.assert_allclose(refined.delta.reshape(2, 2), _TARGET, atol=1e-6)
