@@ -15,9 +15,12 @@ from locsec.core.fisher import (
     det_fim,
     det_fim_bound,
     det_fim_pairwise,
+    det_fim_unchecked,
+    det_grad_fim_unchecked,
     e_criterion,
     fim,
     grad_det_fim,
+    grad_det_fim_unchecked,
     hess_det_fim,
 )
 from locsec.errors import ValidationError
@@ -430,3 +433,30 @@ def test_det_fim_bound_refuses_a_node_count_beyond_floats():
         fisher.det_fim_bound(1.0, 10**400)
     assert err.value.field == "n_nodes"
     assert fisher.det_fim_bound(1.0, 3) == 2.25
+
+
+# -- the objective's combined kernel ---------------------------------------------------------
+@pytest.mark.parametrize(
+    ("positions", "node_count"),
+    [((3, 4), 6), ((1,), 6), ((1, 1), 6), ((2, 3), 300), ((3000,), 6), ((7,), 80)],
+)
+def test_det_and_gradient_together_give_the_separate_kernels_bits(positions, node_count):
+    """det_grad_fim_unchecked equals det_fim_unchecked and grad_det_fim_unchecked bit for bit,
+    on every path (one position, node blocks, the node loop, many nodes), with positions on a
+    node, on the line of three nodes and far away (the last two: recomputed in J's frame)."""
+    rng = np.random.default_rng(node_count)
+    nodes = rng.uniform(-50.0, 50.0, (node_count, 2))
+    nodes[1] = [nodes[0, 0] + 10.0, nodes[0, 1]]  # nodes 0, 1, 2 on one horizontal line
+    nodes[2] = [nodes[0, 0] - 7.0, nodes[0, 1]]
+    p = rng.uniform(-60.0, 60.0, (*positions, 2))
+    flat = p.reshape(-1, 2)
+    flat[0] = nodes[3]  # on a node
+    if flat.shape[0] > 2:
+        flat[1] = [nodes[0, 0] + 3.0, nodes[0, 1]]  # on the line of nodes 0-2
+        flat[2] = [1e7, -3e6]  # far from every node: J nearly singular
+    for count in (3, node_count):  # the three collinear nodes alone, and all
+        for rii in (2.5, rng.uniform(0.1, 3.0, count)):
+            det, grad = det_grad_fim_unchecked(p, nodes[:count], rii)
+            assert np.array_equal(det, det_fim_unchecked(p, nodes[:count], rii))
+            assert np.array_equal(grad, grad_det_fim_unchecked(p, nodes[:count], rii))
+            assert det.shape == positions and grad.shape == (*positions, 2)

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 # Trusted inputs inside the solvers' loops: the unchecked kernels (the network checked its arrays).
 from locsec.core.fisher import det_fim_unchecked as det_fim
-from locsec.core.fisher import grad_det_fim_unchecked as grad_det_fim
+from locsec.core.fisher import det_grad_fim_unchecked as det_grad_fim
 from locsec.core.fisher import hess_det_fim_unchecked as hess_det_fim
 from locsec.errors import ValidationError
 from locsec.models.network import Network
@@ -166,10 +166,11 @@ class WindowObjective:
             return self.network.det_fim_unchecked(pos)
         return det_fim(pos, self.nodes, self.rii)
 
-    def _grad(self, pos: FloatArray) -> FloatArray:
+    def _det_grad(self, pos: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_det` and :meth:`_grad` (range nodes: in one pass, the same bits)."""
         if self.network is not None:
-            return self.network.grad_det_fim_unchecked(pos)
-        return grad_det_fim(pos, self.nodes, self.rii)
+            return self.network.det_fim_unchecked(pos), self.network.grad_det_fim_unchecked(pos)
+        return det_grad_fim(pos, self.nodes, self.rii)
 
     def _hess(self, pos: FloatArray) -> FloatArray:
         if self.network is not None:
@@ -271,9 +272,8 @@ class WindowObjective:
             return self.alpha * value, self.alpha * grad
         pos = self.positions(delta, rows)
         weights = self.sample_weights[rows]
-        det = self._det(pos).sum(axis=-1)
-        value = self.alpha * np.einsum("rm,rm->r", weights, det)
-        grad_pos = self._grad(pos)  # (r, M, K, 2)
+        det, grad_pos = self._det_grad(pos)  # (r, M, K), (r, M, K, 2)
+        value = self.alpha * np.einsum("rm,rm->r", weights, det.sum(axis=-1))
         weighted = np.einsum("rm,rmkc->rkc", weights, grad_pos)
         return value, self.alpha * pull_back(self.gain[rows], weighted)
 

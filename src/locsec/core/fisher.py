@@ -294,6 +294,32 @@ def det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray)
     return det
 
 
+def det_grad_fim_unchecked(
+    p: FloatArray, nodes: FloatArray, rii: float | FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`det_fim_unchecked` and :func:`grad_det_fim_unchecked` together, with the same bits:
+    on the broadcast path (the solvers' small batches) the double-angle sums and the per-node
+    terms are computed once for both (an objective and its gradient at each trial point)."""
+    if p.size == 2 or nodes.shape[0] > _NODE_BLOCK or _looped(p, nodes, rii) is not None:
+        return det_fim_unchecked(p, nodes, rii), grad_det_fim_unchecked(p, nodes, rii)
+    sc = length_scale(p, nodes)
+    total, c_sum, s_sum, (dx, dy, d2, lam, cos2, sin2) = _double_angle_sums(p, nodes, rii, sc)
+    bound = 0.25 * total * total
+    det = np.clip(bound - 0.25 * (c_sum * c_sum + s_sum * s_sum), 0.0, bound)
+    coef = lam * (c_sum[..., None] * sin2 - s_sum[..., None] * cos2) / d2
+    grad = np.zeros((*c_sum.shape, 2))
+    grad[..., 0] += _node_sum(coef * dy)
+    grad[..., 1] -= _node_sum(coef * dx)
+    grad = unscale(grad, sc.mult, 1)
+    bad = _cancelled(total, c_sum, s_sum)
+    if np.any(bad):
+        det = np.array(det, copy=True)
+        principal_det, principal_grad = _principal(p[bad], nodes, rii, True)
+        det[bad] = np.minimum(principal_det, bound[bad])
+        grad[bad] = principal_grad
+    return det, grad
+
+
 def grad_det_fim_unchecked(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> FloatArray:
     """:func:`grad_det_fim` on trusted inputs."""
     if p.size == 2 and nodes.shape[0] <= _LOOP_NODES:
