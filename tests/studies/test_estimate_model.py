@@ -218,3 +218,15 @@ def test_a_taylor_decision_over_node_sets_costs_a_call_per_set_and_a_term_per_ru
     more = scenario.with_updates({"monte_carlo.runs": 10})
     _, seconds_10, _ = estimate.controller_cost(more, "taylor", {})
     assert seconds_10 - seconds == pytest.approx(9 * steps * 64 * n * estimate.TAYLOR_NODE_SECONDS)
+
+
+def test_each_rollout_process_counts_its_own_interpreter_and_work_but_not_the_results():
+    """Rollouts side by side in P processes: every process but the first adds the memory of one
+    (its interpreter, chunk and controller), and the stored results are counted once."""
+    scenario = letter_scenario().with_updates({"monte_carlo.runs": 40})
+    controlled = [("horizon", {"horizon": 5})] * 6
+    one = estimate.estimate_study(scenario, 8, controlled)
+    two = estimate.estimate_study(scenario, 8, controlled, processes=2)
+    stored = 8 * 40 * (scenario.steps + 1) * estimate.RUN_STEP_BYTES
+    assert two.memory == 2 * one.memory - stored
+    assert two.step_seconds == one.step_seconds and two.particle_steps == one.particle_steps

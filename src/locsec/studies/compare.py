@@ -22,9 +22,9 @@ from locsec.studies.letter import (
     Progress,
     convergence_warning,
     safety_warning,
-    scenario_roller,
     with_overrides,
 )
+from locsec.studies.workers import RolloutPool, collect
 
 if TYPE_CHECKING:
     from locsec.adversary import InputKnowledge
@@ -288,12 +288,14 @@ def compare(
     posterior_alphas: Sequence[float] = DEFAULT_POSTERIOR_ALPHAS,
     filter: str | None = None,
     bound: bool = True,
+    workers: int | None = None,
 ) -> Comparison:
     """Every controller at every alpha (the horizon controller at every horizon and box bound,
     and also at the extra ``horizon_alphas``), for each objective, watched by each adversary.
 
-    All rollouts share the scenario's seed: common random numbers. Decisions are timed with one
-    worker thread so that ``decision_us`` is the cost of one decision, not of two sharing a core.
+    All rollouts share the scenario's seed: common random numbers. Each rollout runs in one
+    thread (of one process per core) so that ``decision_us`` is the cost of one decision, not of
+    two sharing a core.
 
     Every controller gets the scenario's shared settings (``alpha`` grid aside: ``d_max``,
     ``certainty_equivalent``); the scenario's ``controller.options`` apply only to the scenario's
@@ -306,7 +308,9 @@ def compare(
     filtered again by each (:func:`locsec.sim.rollout.observe`) on the same measurements and
     filter random numbers; the agent always plans against the scenario's adversary.
     ``bound``: also solve the open-loop frontier the controllers are drawn against
-    (:func:`comparison_bound`, a few seconds).
+    (:func:`comparison_bound`, a few seconds). ``workers``: processes that roll the rows out
+    side by side (default :func:`locsec.studies.workers.default_workers`, 2 on a machine of 2
+    cores; 1: one after the other, here); the results do not depend on it.
     """
     scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
     check_compare_grid(controllers, alphas, horizons, horizon_d_max, horizon_alphas)
@@ -315,11 +319,7 @@ def compare(
     check_node_planning(scenario, objectives)
     check_watchers(scenario, adversaries)
     tic = time.perf_counter()
-    roll = scenario_roller(scenario, progress, workers=1)
-
-    nominal = roll(scenario.build_nominal())
-    random = roll(scenario.build_random())
-    results: dict[tuple[str, int | None, float, str], dict[float, Rollout]] = {}
+    rows: list[tuple[tuple[str, int | None, float, str], float, Any]] = []
     for name, horizon, d_max, objective, grid in compare_settings(
         scenario,
         controllers,
@@ -336,15 +336,33 @@ def compare(
             # det_j row into a posterior one (the row is labelled by what it ran).
             options["objective"] = objective
         variant = compare_variant(scenario, name, d_max)
-        results[(name, horizon, d_max, objective)] = {
-            a: roll(variant.build_controller(name=name, alpha=a, **options)) for a in grid
-        }
-    cmp = Comparison(scenario, nominal, random, results)
+        key = (name, horizon, d_max, objective)
+        rows += [(key, a, variant.build_controller(name=name, alpha=a, **options)) for a in grid]
+    # Side by side in worker processes (the same results: every rollout on the scenario's seed),
+    # the slowest rows first so that no worker is left with one at the end; the bound is
+    # solved here meanwhile.
+    with RolloutPool(scenario, progress, workers) as pool:
+        order = sorted(range(len(rows)), key=lambda k: -_row_weight(rows[k][0]))
+        started = {k: pool.submit(rows[k][2]) for k in order}
+        nominal = pool.submit(scenario.build_nominal())
+        random = pool.submit(scenario.build_random())
+        found = comparison_bound(scenario) if bound else (None, "")
+        results: dict[tuple[str, int | None, float, str], dict[float, Rollout]] = {}
+        for k, (key, a, _) in enumerate(rows):
+            results.setdefault(key, {})[a] = collect(started[k])
+        cmp = Comparison(scenario, collect(nominal), collect(random), results)
     cmp.watch(adversaries)
     if bound:
-        cmp.bound, cmp.bound_note = comparison_bound(scenario)
+        cmp.bound, cmp.bound_note = found
     cmp.wall_seconds = time.perf_counter() - tic
     return cmp
+
+
+def _row_weight(key: tuple[str, int | None, float, str]) -> float:
+    """A row's rough cost, to start the slow ones first: the planning window's length."""
+    name, horizon, _, objective = key
+    window = horizon or (1 if name in ("exact", "expected") else 0)
+    return window * (3.0 if objective != "det_j" else 1.0)
 
 
 def comparison_bound(scenario: Scenario) -> tuple[Any, str]:

@@ -541,12 +541,15 @@ def estimate_study(
     rollouts: int,
     controlled: Sequence[tuple[str, Mapping[str, Any]]] = (),
     what: str = "this run",
+    processes: int = 1,
 ) -> Estimate:
     """Memory and time of ``rollouts`` rollouts of the scenario, ``controlled`` of them by the
     controllers named (with their options): :func:`estimate_rollouts` plus each controller's
     decisions (:func:`controller_cost`) and the safety filter (:func:`safety_cost`), the
     largest chunk of each counted once per worker; the process's one-off costs
-    (:func:`one_off_seconds`) once, whatever the rollouts.
+    (:func:`one_off_seconds`) once, whatever the rollouts. ``processes``: rollouts made side
+    by side in that many processes (:class:`locsec.studies.workers.RolloutPool`), each with its
+    own interpreter and working memory; the stored results are the main process's.
 
     The seconds are CPU seconds of the 2-core development machine, measured with
     ``benchmarks/estimate_calibration.py``: on a machine whose cores are shared the wall time is
@@ -590,6 +593,8 @@ def estimate_study(
         seconds += base.particle_steps * NUMPY_PARTICLE_SECONDS
     label = what if not phrases else f"{what} ({'; '.join(phrases)})"
     seconds += int(rollouts) * ROLLOUT_SECONDS
+    stored = int(rollouts) * runs * (steps + 1) * RUN_STEP_BYTES
+    memory += (max(1, processes) - 1) * (memory - stored)
     return Estimate(memory, base.particle_steps, label, base.step_seconds + seconds)
 
 

@@ -45,6 +45,7 @@ from locsec.studies.letter import (
     run_experiment,
     with_overrides,
 )
+from locsec.studies.workers import default_workers
 
 if TYPE_CHECKING:
     from locsec.config.scenario import Scenario
@@ -350,8 +351,12 @@ def plan_compare(
     total = compare_size(
         names, grid, lengths, resolved.monte_carlo.runs, d_maxes, extra, goals, posterior
     )
-    estimate = estimate_experiment(
-        resolved, total // resolved.monte_carlo.runs, f"compare {resolved.name}", controlled
+    estimate = estimate_study(
+        resolved,
+        total // resolved.monte_carlo.runs,
+        controlled,
+        f"compare {resolved.name}",
+        processes=default_workers(),  # the rows' processes (compare's default)
     )
     memory.check_memory(estimate)
     return ComparePlan(

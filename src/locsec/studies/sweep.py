@@ -32,17 +32,11 @@ cancels the pending points and kills the workers at once; they die with the swee
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import fcntl
 import json
 import logging
 import math
-import multiprocessing
 import os
-import signal
-import sys
-import threading
-import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -70,6 +64,7 @@ from locsec.store import (
 )
 from locsec.studies import scenario_roller
 from locsec.studies.sweep_file import Sweep, SweepSpec, build_sweep, load_sweep
+from locsec.studies.workers import stop_workers, worker_init
 from locsec.version import __version__
 
 __all__ = [
@@ -399,55 +394,11 @@ def run_sweep(
         return write_csv(inside(out, "results.csv"), columns, rows), len(jobs)
 
 
-# -- local worker processes that stop with their parent ----------------------------------------
-_PR_SET_PDEATHSIG = 1
-
-
-def _worker_init(parent: int) -> None:
-    """In each worker: leave Ctrl-C to the parent, and die with it.
-
-    The kernel kills the worker when its parent dies (``prctl(PR_SET_PDEATHSIG)`` on Linux); a
-    thread also watches for the worker being orphaned (any platform, and the start-up race).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers itself
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    ppid = os.getppid()
-    if parent not in (ppid, 0) and multiprocessing.get_start_method() == "fork":
-        os._exit(1)  # the parent died before prctl took effect
-
-    def watch() -> None:
-        while os.getppid() == ppid:
-            time.sleep(0.25)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="locsec-parent-watch", daemon=True).start()
-
-
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop the pool now: pending points cancelled, workers killed (their unfinished points are
-    lost, not corrupt: files are renamed into place only when complete)."""
-    # Taken before shutdown(), which forgets them.
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    manager = getattr(pool, "_executor_manager_thread", None)
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        with contextlib.suppress(Exception):
-            proc.kill()
-    for proc in procs:
-        with contextlib.suppress(Exception):
-            proc.join(timeout=2)
-    if manager is not None:
-        manager.join(timeout=2)
-
-
 def _run_processes(
     jobs: list[tuple[Any, ...]], workers: int, finished: Callable[[dict[str, Any]], None]
 ) -> None:
     pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(jobs)), initializer=_worker_init, initargs=(os.getpid(),)
+        max_workers=min(workers, len(jobs)), initializer=worker_init, initargs=(os.getpid(),)
     )
     try:
         futures = [pool.submit(run_point, *job) for job in jobs]
@@ -456,7 +407,7 @@ def _run_processes(
     except BaseException as exc:
         # The pool's own thread cancels the pending points (cancelling them here races with it
         # and, in Python 3.11, makes it fail); then the workers are killed and the thread ends.
-        _stop_workers(pool)
+        stop_workers(pool)
         if isinstance(exc, BrokenProcessPool):
             raise LocsecError(
                 "a sweep worker process died (killed, or out of memory?); the finished points "
