@@ -117,7 +117,7 @@ def test_pareto_labels_every_point_with_its_alpha_and_joins_none() -> None:
         f"{a:g}" for v in alphas.values() for a in v
     )
     for text in texts:  # each label sits on its point
-        label, xy = text.get_text(), text.xy
+        label, xy = text.get_text(), text.get_position()  # in data units, shifted on screen
         hits = [
             (x, y)
             for name, (xs, ys) in curves.items()

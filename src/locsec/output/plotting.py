@@ -56,6 +56,7 @@ __all__ = [
     "draw_keep_out",
     "error_figure",
     "integer_ticks",
+    "label_points",
     "margin_outline",
     "pareto_figure",
     "policy_style",
@@ -414,15 +415,7 @@ def pareto_figure(
         style = series_style(k)
         ax.scatter(x, y, color=style["color"], marker=style["marker"], s=18, label=label, zorder=3)
         if alphas is not None and label in alphas:
-            for xi, yi, a in zip(x, y, alphas[label], strict=True):
-                ax.annotate(
-                    f"{a:g}",
-                    (xi, yi),
-                    xytext=(2, 2),
-                    textcoords="offset points",
-                    fontsize=5,
-                    color=series_style(k)["color"],
-                )
+            label_points(ax, x, y, [f"{a:g}" for a in alphas[label]], style["color"], 5, 2)
     ref_markers = {"nominal": ("black", "*"), "random": ("grey", "X")}
     for label, (x, y) in points.items():
         color, marker = ref_markers.get(label, ("purple", "D"))
@@ -430,8 +423,41 @@ def pareto_figure(
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, title="numbers: α" if alphas else None, title_fontsize=7)
+    # Beside the axes, not at matplotlib's "best" place: that search over every point and label
+    # took most of the figure's drawing time, and could still cover points.
+    ax.legend(
+        fontsize=7,
+        title="numbers: α" if alphas else None,
+        title_fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+    )
     return fig
+
+
+def label_points(
+    ax: Axes,
+    x: ArrayLike,
+    y: ArrayLike,
+    texts: Sequence[str],
+    color: Any,
+    fontsize: float,
+    offset: float,
+) -> None:
+    """Write ``texts`` next to the points ``(x, y)``, ``offset`` points up and right.
+
+    Plain texts shifted in display space, clipped to the axes and left out of the layout: the
+    same look as ``annotate(..., textcoords="offset points")``, whose per-label layout work made
+    a figure with a few hundred labels take seconds to draw.
+    """
+    from matplotlib.transforms import ScaledTranslation
+
+    shift = ax.transData + ScaledTranslation(offset / 72, offset / 72, ax.figure.dpi_scale_trans)
+    for xi, yi, text in zip(np.asarray(x, float), np.asarray(y, float), texts, strict=True):
+        if np.isfinite(xi) and np.isfinite(yi):
+            label = ax.text(xi, yi, text, fontsize=fontsize, color=color, transform=shift)
+            label.set_clip_on(True)
+            label.set_in_layout(False)
 
 
 #: The two panels of :func:`comparison_figure`: the column of the deviation and its axis label.
@@ -463,7 +489,7 @@ def comparison_figure(
         Two panels (against the per-run deviation and against effort, symmetric-log x axes),
         each point labelled with its alpha.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(13.0, 5.4), layout="constrained")
+    fig, axes = plt.subplots(1, 2, figsize=(15.0, 5.4), layout="constrained")
     for ax, (column, xlabel) in zip(axes, PARETO_PANELS, strict=True):
         curves = {
             k: ([r[column] for r in rows], [r["sum_det_j"] for r in rows])
@@ -512,7 +538,7 @@ def secrecy_figure(
     cols = min(3, n)
     rows_ = -(-n // cols)
     fig, axes = plt.subplots(
-        rows_, cols, figsize=(5.2 * cols + 1.0, 4.6 * rows_), layout="constrained", squeeze=False
+        rows_, cols, figsize=(6.4 * cols + 1.0, 4.6 * rows_), layout="constrained", squeeze=False
     )
     flat = list(axes.ravel())
     for ax in flat[n:]:
@@ -533,9 +559,7 @@ def secrecy_figure(
             for mask, face in ((kept, style["color"]), (~kept, "white")):
                 ax.scatter(x[mask], y[mask], marker=style["marker"], s=26, zorder=4,
                            facecolors=face, edgecolors=style["color"])  # fmt: skip
-            for xi, yi, r in zip(x, y, rows, strict=True):
-                ax.annotate(f"{r['alpha']:g}", (xi, yi), fontsize=6, color=style["color"],
-                            xytext=(3, 3), textcoords="offset points")  # fmt: skip
+            label_points(ax, x, y, [f"{r['alpha']:g}" for r in rows], style["color"], 6, 3)
         if bound is not None:
             draw_bound_frontier(ax, bound, "final", arrive=arrive)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="nominal")
@@ -544,7 +568,7 @@ def secrecy_figure(
         ax.set_ylabel("final-position RMSE / nominal's")
         ax.set_title(f"adversary: {adversary}")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=6, loc="best")
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # not "best": slow
     fig.suptitle(
         f"Final error against each run's deviation\n(numbers: α; hollow: under {arrival:.0%} "
         "of runs arrived)",
