@@ -169,6 +169,23 @@ def test_planning_solves_count_the_relinearisation_rounds(cached, monkeypatch):
         assert shares[1] == pytest.approx((shares[0] + shares[2]) / 2)
 
 
+def test_a_robots_window_solves_grow_with_its_box_up_to_the_rounds_it_has():
+    from locsec.control import optimal
+
+    unicycle = load_scenario("scenarios/unicycle.toml")
+    assert unicycle.controller.d_max == estimate.ROBOT_BOX  # where the constant was measured
+
+    def solves(d_max):
+        return estimate.planning_solves(unicycle.with_updates({"controller.d_max": d_max}), 5)
+
+    assert solves(0.5) == pytest.approx(estimate.ROBOT_WINDOW_SOLVES * 0.5 / 0.15)
+    assert solves(0.01) == estimate.ROBOT_SOLVES  # a round or two, at least one step's
+    assert solves(1e3) == estimate.ROBOT_MAX_SOLVES == optimal._REFINE_ROBOT + 1
+    assert estimate.planning_solves(unicycle.with_updates({"controller.d_max": 0.5}), 1) == (
+        estimate.ROBOT_SOLVES  # one step: the box does not change its rounds (measured)
+    )
+
+
 def test_a_plan_that_carries_the_safety_rows_costs_more_per_row():
     letter = letter_scenario().with_updates({"controller.name": "exact"})
     zones = [_keep_out(k).with_updates({"controller.name": "exact"}) for k in (1, 30)]

@@ -201,7 +201,16 @@ ROBOT_SOLVES = 3.5
 #: measured at 2 runs x 50 particles (unicycle, unicycle_keep_out) and 0.75 at 100 x 1000;
 #: with 10 (robots_horizon_after.json), 1.00 and 0.18, and 1.84 and 0.16 at 100 x 1000 (the
 #: keep-out example's runs end on kinks of the closed loop, which take all the rounds).
+#: That is at the box :data:`ROBOT_BOX`; the rounds grow with the box (:func:`planning_solves`).
 ROBOT_WINDOW_SOLVES = 10.0
+#: The box ``d_max`` of the robots' window solves above. The linear model's error, and the
+#: rounds that correct it, grow with the box: solves per horizon decision (H = 5, 2 runs x 50
+#: particles, one process): unicycle 3.0 at d_max = 0.15 and 9.65 at 0.5; unicycle_keep_out
+#: 3.1 at 0.15 and 12.0 at 0.5: about in proportion to the box (x3.2 and x3.9 for x3.3).
+ROBOT_BOX = 0.15
+#: Rounds of the robots' trust-region refinement at most (the solves of a decision, with the
+#: first): :data:`locsec.control.optimal._REFINE_ROBOT` + 1.
+ROBOT_MAX_SOLVES = 41.0
 #: Share of the rows solved again in each re-linearisation round after the first (only the runs
 #: whose plan is off; an assumption, checked by the unicycle's expected controller at 100 runs x
 #: 1000 particles: 21.6 s CPU, against 67 s estimated with every row in every round).
@@ -433,11 +442,15 @@ def _window_units(
 
 def planning_solves(scenario: Any, horizon: int = 1) -> float:
     """Solves per planning decision of a window of ``horizon``: 1, or the typical rounds of
-    a wheeled robot (:data:`ROBOT_SOLVES`, over a longer window :data:`ROBOT_WINDOW_SOLVES`)
-    and of a state feedback nominal over a window of more than one step
+    a wheeled robot (:data:`ROBOT_SOLVES`, over a longer window :data:`ROBOT_WINDOW_SOLVES` at the
+    box :data:`ROBOT_BOX`, in proportion to the box, at most :data:`ROBOT_MAX_SOLVES`) and of a
+    state feedback nominal over a window of more than one step
     (:data:`FEEDBACK_SOLVES`; one step plans ``p_{t+2}``, which the feedback does not reach)."""
     if scenario.dynamics.kind != "double_integrator":
-        return ROBOT_WINDOW_SOLVES if int(horizon) > 1 else ROBOT_SOLVES
+        if int(horizon) <= 1:
+            return ROBOT_SOLVES
+        box = float(scenario.controller.d_max) / ROBOT_BOX  # inf: every round
+        return min(max(ROBOT_WINDOW_SOLVES * box, ROBOT_SOLVES), ROBOT_MAX_SOLVES)
     return 1.0 if scenario.nominal.kind == "schedule" or int(horizon) <= 1 else FEEDBACK_SOLVES
 
 
