@@ -290,3 +290,55 @@ def test_extreme_case_finishes_with_bounded_work(monkeypatch, name, updates):
         assert np.all(np.isfinite(rollout.deltas))
     # Every solve's rows within their work budget (the estimate's count).
     assert all(used <= solver_budget(limit) for used, limit in spent), max(spent)
+
+
+def _weak_newton(rows=6):
+    """A Newton whose Hessian is 1e6 times too small: every line search halves ~20 times."""
+    centre = np.linspace(-1.0, 1.0, rows * 4).reshape(rows, 4)
+    fun, _ = scaled_quadratic(np.ones(rows), centre, np.zeros(rows))
+
+    def weak_hess(x, r):
+        return 2e-6 * np.broadcast_to(np.eye(4), (len(r), 4, 4)).copy()
+
+    return fun, weak_hess
+
+
+def _row_by_row(fun, hess):
+    """``fun`` evaluated one row at a time: a row's bits cannot depend on the rows beside it (a
+    matrix product of one row takes another BLAS path than of several)."""
+
+    def each(x, rows):
+        parts = [fun(x[k : k + 1], rows[k : k + 1]) for k in range(len(rows))]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    return each, hess
+
+
+@pytest.mark.parametrize("block", [2, 3, 4, 7])
+def test_halvings_evaluated_together_give_the_halvings_one_by_one(rng, monkeypatch, block):
+    """The line search's blocks of halvings (solver.LINE_SEARCH_BLOCK) change the calls, not
+    the iterates: every field of the result, evaluations included, equals one halving per call,
+    on badly scaled rows (the rounding branch), long backtracking and the budget's stop."""
+    import locsec.control.solver as solver
+
+    bad, scale, centre, offset = _mixed_batch(rng)
+    fun, hess = _row_by_row(*scaled_quadratic(scale, centre, offset))
+    weak_fun, weak_hess = _row_by_row(*_weak_newton())
+    cases = [
+        lambda: minimize_box(fun, np.zeros((bad.size, 4)), -5.0, 3e6, max_iter=300),
+        lambda: minimize_box_newton(fun, hess, np.zeros((bad.size, 4)), -5.0, 3e6, max_iter=300),
+        lambda: minimize_box_newton(
+            weak_fun, weak_hess, np.zeros((6, 4)), max_iter=60, trust=np.inf, tol=1e-14
+        ),
+        lambda: minimize_box_newton(
+            weak_fun, weak_hess, np.zeros((6, 4)), max_iter=60, max_halvings=5, tol=1e-14
+        ),
+    ]
+    for case in cases:
+        monkeypatch.setattr(solver, "LINE_SEARCH_BLOCK", 1)
+        one = case()
+        monkeypatch.setattr(solver, "LINE_SEARCH_BLOCK", block)
+        together = case()
+        for name in one._fields:
+            np.testing.assert_array_equal(getattr(together, name), getattr(one, name), name)
+    assert one.evaluations.max() > 20  # the searches did backtrack

@@ -36,6 +36,9 @@ _ROUNDING = 1e-13
 #: Objective evaluations a row may spend per iteration of its limit (its work budget): the
 #: line searches of a badly scaled problem otherwise spend up to ``2 max_halvings`` each.
 EVALS_PER_ITERATION = 4
+#: Halvings of the step evaluated together in one call of the objective after the unit step
+#: (:func:`_descend`); 1 gives the halvings one call each (the same iterates either way).
+LINE_SEARCH_BLOCK = 4
 #: The scale-relative stop, for a row whose tolerance is below its objective's rounding: where
 #: ``_ROUNDING max(1, |f|) / max(1, ||x||_inf)`` (the gradient's rounding noise, for values at
 #: 1e14 and deltas at 1e6 about 1e-5) exceeds ``tol``, a row whose last iteration lowered ``f``
@@ -247,32 +250,42 @@ def _descend(
                 )
             t = np.ones(active.size)
             searching = pending
-            for _ in range(max_halvings):
-                trial = np.clip(
-                    xa[searching] + t[searching, None] * d[searching], la[searching], ha[searching]
-                )
-                ft, gt = fun(trial, index[active[searching]])
-                evaluations[active[searching]] += 1
-                decrease = np.einsum("ij,ij->i", ga[searching], trial - xa[searching])
-                ok = (decrease < 0) & (ft <= fa[searching] + armijo * decrease)
+            tried, block = 0, 1  # the unit step alone first: most searches end there
+            while searching.size and tried < max_halvings:
+                # The next `block` halvings of each searching row, evaluated in one call (a
+                # call's cost is mostly fixed at these batch sizes); each row then takes the
+                # first that passes, as the halvings one by one would (the same bits: a row's
+                # objective does not depend on the rows beside it).
+                k = min(block, max_halvings - tried)
+                s = searching.size
+                rep = np.repeat(searching, k)
+                steps = (t[searching][:, None] * 0.5 ** np.arange(k)).reshape(-1)  # exact
+                trial = np.clip(xa[rep] + steps[:, None] * d[rep], la[rep], ha[rep])
+                ft, gt = fun(trial, index[active[rep]])
+                decrease = np.einsum("ij,ij->i", ga[rep], trial - xa[rep])
+                ok = (decrease < 0) & (ft <= fa[rep] + armijo * decrease)
                 # Near a minimum the decrease falls below the rounding of f: accept a step
                 # that keeps f within rounding and halves the optimality measure (the
                 # approximate Armijo test of Hager and Zhang, 2005).
-                level = _ROUNDING * np.maximum(1.0, np.abs(fa[searching]))
-                pg_trial = np.abs(
-                    _projected_step(trial, gt, 1.0, la[searching], ha[searching])
-                ).max(axis=1)
-                ok |= (ft <= fa[searching] + level) & (pg_trial <= 0.5 * pg[searching])
-                idx = searching[ok]
-                x_new[idx], f_new[idx], g_new[idx] = trial[ok], ft[ok], gt[ok]
-                accepted[idx] = True
+                level = _ROUNDING * np.maximum(1.0, np.abs(fa[rep]))
+                pg_trial = np.abs(_projected_step(trial, gt, 1.0, la[rep], ha[rep])).max(axis=1)
+                ok |= (ft <= fa[rep] + level) & (pg_trial <= 0.5 * pg[rep])
                 # A shorter step cannot pass: its predicted decrease is already below the
                 # rounding of f (a badly scaled objective's noise), so the search gives up.
                 hopeless = ~ok & (np.abs(decrease) < level)
-                searching = searching[~ok & ~hopeless]
-                if searching.size == 0:
-                    break
-                t[searching] *= 0.5
+                ends = (ok | hopeless).reshape(s, k)
+                ended = ends.any(axis=1)
+                first = np.where(ended, ends.argmax(axis=1), k - 1)
+                evaluations[active[searching]] += first + 1  # the halvings one by one's count
+                pick = np.arange(s) * k + first
+                passed = ended & ok[pick]
+                idx = searching[passed]
+                chosen = pick[passed]
+                x_new[idx], f_new[idx], g_new[idx] = trial[chosen], ft[chosen], gt[chosen]
+                accepted[idx] = True
+                searching = searching[~ended]
+                t[searching] *= 0.5**k
+                tried, block = tried + k, LINE_SEARCH_BLOCK
             pending = pending[~accepted[pending]]
         if update is not None:
             update(active, x_new - xa, g_new - ga)
