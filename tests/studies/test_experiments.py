@@ -62,6 +62,38 @@ def test_written_files(small, tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_the_fig2_rollouts_are_handed_over_before_the_other_alphas_run(small, tmp_path):
+    """``early`` gets nominal, random and the Fig. 2 alphas alone, before any other alpha rolls
+    out; queued in a figure pool then, those figures are the bytes drawn at the end."""
+    from locsec.output.figure_pool import FigurePool
+
+    done, seen = [0], []
+
+    def early(partial):
+        seen.append((done[0], list(partial.secrecy), partial.fig3_alphas))
+
+    exp = experiments.run_experiment(
+        small.scenario,
+        (4.5,),
+        (1.0, 4.5, 5.0),
+        progress=lambda n: done.__setitem__(0, done[0] + n),
+        early=early,
+    )
+    assert seen == [(3 * 6, [4.5], ())]  # after 3 rollouts of 6 runs, with no Fig. 3 yet
+    assert list(exp.secrecy) == [4.5, 1.0, 5.0] and done[0] == 5 * 6
+    fig2_only = experiments.Experiment(
+        small.scenario, exp.nominal, exp.random, {4.5: exp.secrecy[4.5]}, (4.5,), ()
+    )
+    with FigurePool(workers=2) as pool:
+        report.early_figures(pool)(fig2_only)
+        assert pool.queued == {"fig2a", "fig2b", "error"}
+        early_files = report.write_experiment(exp, tmp_path / "early", pool=pool)
+    late_files = report.write_experiment(exp, tmp_path / "late", pool=FigurePool(workers=0))
+    assert [p.name for p in early_files] == [p.name for p in late_files]
+    for name in ("fig2a.png", "fig2b.pdf", "error.png", "fig3.png"):
+        assert (tmp_path / "early" / name).read_bytes() == (tmp_path / "late" / name).read_bytes()
+
+
 def test_overrides_are_validated():
     """One ValidationError naming the field (``Exception`` would also pass on a crash)."""
     with pytest.raises(ValidationError, match=r"^adversary\.particles = 0"):

@@ -129,8 +129,9 @@ def _reproduce(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int
         what=f"reproduce {scenario.name}",
     )
     with extreme_input_named(plan.scenario):
+        early = report.early_figures(pool if not args.no_figures else None)
         with progress_bar(plan.total_runs, not args.no_progress, "reproduce") as bar:
-            exp = plan.run(progress=bar.update)
+            exp = plan.run(progress=bar.update, early=early)
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
         with writing(not args.no_progress, "reproduce", not args.no_figures, pool):
@@ -171,8 +172,9 @@ def _run(args: argparse.Namespace, made: dict[str, str], pool: Any) -> int:
     )
     probe_plugins(plan.scenario, list(plan.controllers.values()))
     with extreme_input_named(plan.scenario):
+        early = report.early_figures(pool if not args.no_figures else None, "run")
         with progress_bar(plan.total_runs, not args.no_progress, scenario.name) as bar:
-            exp = plan.run(progress=bar.update)
+            exp = plan.run(progress=bar.update, early=early)
         if args.settings:  # beside the resolved scenario in summary.json
             exp.extra["set"] = recorded_settings(args)
         with writing(not args.no_progress, scenario.name, not args.no_figures, pool):

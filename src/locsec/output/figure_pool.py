@@ -110,6 +110,11 @@ class FigurePool:
             self._executor.submit(warm_up)  # forks every worker now; one of them imports
 
     @property
+    def queued(self) -> set[str]:
+        """The stems of the figures queued and not written yet."""
+        return set(self._jobs)
+
+    @property
     def parallel(self) -> bool:
         """True when the figures are drawn in other processes."""
         return self._executor is not None

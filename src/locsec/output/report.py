@@ -127,7 +127,8 @@ def _write_experiment_files(
     pool: FigurePool | None = None,
 ) -> list[Path]:
     if figures and pool is not None:  # first: the workers draw them while tables are written
-        pool.submit(experiment_figures(exp, names))
+        # (those not queued already: early_figures queues the Fig. 2 ones during the run)
+        pool.submit([j for j in experiment_figures(exp, names) if j.stem not in pool.queued])
     written = [write_csv(inside(out, "fig2.csv"), FIG2_COLUMNS, exp.fig2_rows())]
     if exp.fig3_alphas:
         written.append(write_csv(inside(out, "fig3.csv"), FIG3_COLUMNS, exp.fig3_rows()))
@@ -167,6 +168,19 @@ def _draw(jobs: Sequence[FigureJob], out: Path) -> list[Path]:
 
 def _write_figures(exp: Experiment, out: Path, names: str = "letter") -> list[Path]:
     return _draw(experiment_figures(exp, names), out)
+
+
+def early_figures(pool: FigurePool | None, names: str = "letter") -> Any:
+    """The ``early`` callback of :func:`locsec.studies.letter.run_experiment` that queues the
+    Fig. 2 figures in ``pool``'s workers while the other alphas roll out (None: no workers, or
+    no pool; :func:`write_experiment` then draws them with the rest)."""
+    if pool is None or not pool.parallel:
+        return None
+
+    def queue(partial: Experiment) -> None:
+        pool.submit(experiment_figures(partial, names))
+
+    return queue
 
 
 def experiment_figures(exp: Experiment, names: str = "letter") -> list[FigureJob]:

@@ -262,6 +262,7 @@ def run_experiment(
     progress: Progress | None = None,
     kernel: str | None = None,
     filter: str | None = None,
+    early: Callable[[Experiment], None] | None = None,
 ) -> Experiment:
     """Roll out nominal, random and the scenario's controller at each alpha, on common numbers.
 
@@ -280,6 +281,10 @@ def run_experiment(
         Override the adversary's filter.
     progress : callable, optional
         Called with the number of runs finished (see :func:`experiment_size` for the total).
+    early : callable, optional
+        Called with the experiment of the Fig. 2 rollouts alone (nominal, random and the Fig. 2
+        alphas; no Fig. 3) as soon as they are done, before the other alphas: their figures
+        can be drawn meanwhile.
     """
     scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
     fig2 = tuple(float(a) for a in (fig2_alphas or (scenario.controller.alpha,)))
@@ -292,7 +297,12 @@ def run_experiment(
 
     nominal = roll(scenario.build_nominal())
     random = roll(scenario.build_random())
-    secrecy = {a: roll(scenario.build_controller(alpha=a)) for a in dict.fromkeys((*fig2, *fig3))}
+    secrecy = {a: roll(scenario.build_controller(alpha=a)) for a in dict.fromkeys(fig2)}
+    if early is not None:
+        early(Experiment(scenario, nominal, random, dict(secrecy), fig2, ()))
+    for a in dict.fromkeys(fig3):
+        if a not in secrecy:
+            secrecy[a] = roll(scenario.build_controller(alpha=a))
     return Experiment(
         scenario, nominal, random, secrecy, fig2, fig3, wall_seconds=time.perf_counter() - tic
     )

@@ -13,7 +13,7 @@ The "no effect" checks name the ``locsec`` options they come from (``--alphas``,
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -99,9 +99,14 @@ class RunPlan:
         """Runs the experiment rolls out (for a progress bar)."""
         return experiment_size(self.scenario, self.fig2_alphas, self.fig3_alphas)
 
-    def run(self, progress: Progress | None = None) -> Experiment:
-        """Roll the experiment out on the planned scenario (no override, no validation)."""
-        return run_experiment(self.scenario, self.fig2_alphas, self.fig3_alphas, progress=progress)
+    def run(
+        self, progress: Progress | None = None, early: Callable[[Experiment], None] | None = None
+    ) -> Experiment:
+        """Roll the experiment out on the planned scenario (no override, no validation);
+        ``early``: as in :func:`~locsec.studies.letter.run_experiment`."""
+        return run_experiment(
+            self.scenario, self.fig2_alphas, self.fig3_alphas, progress=progress, early=early
+        )
 
 
 def plan_run(
