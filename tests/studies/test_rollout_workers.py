@@ -79,3 +79,13 @@ def test_an_interrupted_pool_kills_its_workers(scenario):
     for process in processes:
         process.join(timeout=5)
         assert not process.is_alive()
+
+
+@pytest.mark.parametrize("workers", [0, -2, 1.5, "2", True])
+def test_a_bad_worker_count_is_named(scenario, workers):
+    from locsec.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="workers"):
+        RolloutPool(scenario, workers=workers)
+    with pytest.raises(ValidationError, match="workers"):
+        _compare(scenario, workers)

@@ -128,9 +128,11 @@ class RolloutPool:
     """
 
     def __init__(self, scenario: Any, progress: Any = None, workers: int | None = None) -> None:
+        from locsec.checks import require_integer
         from locsec.studies.letter import scenario_roller
 
-        self.workers = default_workers() if workers is None else max(1, int(workers))
+        require_integer("workers", workers, 1, optional=True)  # 0 never means "the default"
+        self.workers = default_workers() if workers is None else int(workers)
         self._here = scenario_roller(scenario, progress, workers=1)
         self._pool: ProcessPoolExecutor | None = None
         self._drain: threading.Thread | None = None
