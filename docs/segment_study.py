@@ -142,9 +142,9 @@ ROBOT_POLICIES = (
     ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10}),
 )
 #: The horizon planner on a robot plans without the zone rows (the rollout's filter keeps the
-#: applied step safe) and is the slow row: at H = 10 and the example's box 0.5, about 15 s CPU a
-#: run (10 runs: 154 s), so 1000 runs would take about 4 h on one core (a try was stopped after
-#: 105 min): 100 runs.
+#: applied step safe) and is the slow row: at H = 10 and the example's box 0.5, its 100 runs took
+#: 680 s on 2 shared cores, so 1000 would take about 2 h (a try was stopped after 105 min):
+#: 100 runs.
 ROBOT_HORIZON_RUNS = 100
 
 
