@@ -24,7 +24,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -172,10 +172,6 @@ class RolloutPool:
         future: Future[Any] = Future()
         future.set_result(self._here(controller))
         return future
-
-    def map(self, controllers: Sequence[Any]) -> list[Any]:
-        """The rollouts of ``controllers``, in order."""
-        return [collect(f) for f in [self.submit(c) for c in controllers]]
 
     def close(self, interrupted: bool = False) -> None:
         """Wait for the workers and stop them (``interrupted``: kill them at once)."""
