@@ -59,3 +59,25 @@ def test_the_time_left_is_the_pace_measured_so_far(monkeypatch, capsys):
         "run: figure 2 of 5 written (det_j), ~12 s left",
         "run: figure 5 of 5 written (error)",
     ]
+
+
+def test_a_bar_whose_count_does_not_move_is_still_redrawn(monkeypatch, capsys):
+    """One decision of an optimising controller can take seconds (a robot's horizon plan:
+    9.7 s without a line before): the bar is redrawn every heartbeat while it is open, and
+    not after it is closed; a disabled bar draws nothing."""
+    import time
+
+    from locsec.cli import common
+
+    monkeypatch.setattr(common, "BAR_HEARTBEAT", 0.01)
+    with common.progress_bar(10, True, "slow") as bar:
+        bar.update(1)
+        capsys.readouterr()
+        time.sleep(0.5)  # about 50 heartbeats; 2 are asked for
+    drawn = capsys.readouterr().err.count("slow:")
+    assert drawn >= 2, drawn
+    time.sleep(0.1)
+    assert capsys.readouterr().err == ""  # the heartbeat stopped with the bar
+    with common.progress_bar(10, False, "off"):
+        time.sleep(0.1)
+    assert capsys.readouterr().err == ""

@@ -30,11 +30,35 @@ __all__ = [
 ]
 
 
-def progress_bar(total: int, enabled: bool, desc: str) -> Any:
+#: Seconds between two redraws of a progress bar whose count has not moved (a decision of an
+#: optimising controller can take longer than that: its elapsed time and rate still show).
+BAR_HEARTBEAT = 1.0
+
+
+@contextmanager
+def progress_bar(total: int, enabled: bool, desc: str) -> Iterator[Any]:
+    """A tqdm bar of ``total`` runs on stderr, redrawn every :data:`BAR_HEARTBEAT` seconds
+    by a thread while it is open, so that no wait is silent (the bar moves with every
+    decision, and one decision can take seconds); closed on exit."""
     from tqdm import tqdm
 
     enabled = enabled and sys.stderr is not None  # stderr closed (`2>&-`): no bar
-    return tqdm(total=total, unit="run", desc=desc, disable=not enabled, leave=False)
+    stopped = threading.Event()
+    with tqdm(total=total, unit="run", desc=desc, disable=not enabled, leave=False) as bar:
+
+        def beat() -> None:
+            while not stopped.wait(BAR_HEARTBEAT):
+                bar.refresh()  # under the bar's lock, as the updates from other threads
+
+        heart = threading.Thread(target=beat, name="progress-heartbeat", daemon=True)
+        if enabled:
+            heart.start()
+        try:
+            yield bar
+        finally:
+            stopped.set()
+            if heart.is_alive():
+                heart.join()
 
 
 @contextmanager
