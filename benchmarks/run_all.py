@@ -1,7 +1,7 @@
 """Run every benchmark and combine their results, with a summary of the headline figures.
 
-Each benchmark (``bench_filter``, ``bench_controllers``, ``bench_fisher``, ``bench_reproduce``,
-``bench_rbpf``)
+Each benchmark (:data:`BENCHMARKS`: the filters, controllers, Fisher kernels, ``reproduce``,
+``compare``, the longest silence of every command, ...)
 runs in a fresh interpreter, one after the other (so that no two compete for the two cores), with
 ``--quick`` passed through; each writes its own ``results/<name>.json``. This script then reads
 them back and writes ``results/all.json``: every benchmark's output under its name, the wall time
@@ -36,6 +36,8 @@ BENCHMARKS = {
     "bench_animate": "animate",
     "bench_stonesoup": "stonesoup",
     "bench_bound": "bound",
+    "bench_compare": "compare_speed",
+    "bench_silence": "silence",
 }
 
 
@@ -406,6 +408,37 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             None if peak is None else peak / 1024.0,
             "GiB",
             peak_target,
+            at_least=False,
+        )
+    )
+    c = results.get("compare_speed", {})
+    rows += [
+        row(
+            "compare_speed",
+            "locsec compare letter --runs 5, wall time (median, figures included)",
+            get(c, "runs_5", "after", "median_wall_seconds"),
+            "s",
+            get(c, "targets", "runs_5_seconds"),
+            at_least=False,
+        ),
+        row(
+            "compare_speed",
+            "locsec compare letter at its defaults (100 runs, every controller), wall time",
+            get(c, "default", "wall_seconds"),
+            "s",
+            get(c, "targets", "default_seconds"),
+            at_least=False,
+        ),
+    ]
+    quiet = results.get("silence", {})
+    rows.append(
+        row(
+            "silence",
+            "longest silence of any command with its progress on "
+            f"({len(get(quiet, 'commands') or {})} commands and cases: bench_silence)",
+            get(quiet, "longest_silence_seconds"),
+            "s",
+            get(quiet, "targets", "longest_silence_seconds"),
             at_least=False,
         )
     )

@@ -65,11 +65,14 @@ def timed(src: str, argv: list[str]) -> dict[str, Any]:
     }
 
 
-def silences(src: str, argv: list[str]) -> dict[str, Any]:
+def silences(src: str, argv: list[str], out: str | None = "out") -> dict[str, Any]:
     """The longest stretch without output (stdout or stderr) of one run with progress on,
-    from the start of the process to its end, and where it ended (the next output's text)."""
+    from the start of the process to its end, and where it ended (the next output's text).
+    ``out``: the name of the ``--out`` path made in a temporary folder (a results folder, or a
+    file such as ``map.png``); None: no ``--out`` (``validate``)."""
     with tempfile.TemporaryDirectory() as tmp:
-        code = CODE.format(argv=[*argv, "--out", os.path.join(tmp, "out")])
+        where = ["--out", os.path.join(tmp, out)] if out is not None else []
+        code = CODE.format(argv=[*argv, *where])
         tic = time.perf_counter()
         child = subprocess.Popen(
             [sys.executable, "-c", code],
@@ -99,6 +102,8 @@ def silences(src: str, argv: list[str]) -> dict[str, Any]:
     longest = max(gaps, key=lambda g: g[0])
     first = gaps[0]
     return {
+        "exit_code": child.returncode,
+        "wall_seconds": time.perf_counter() - tic,
         "longest_silence_seconds": longest[0],
         "ended_by": longest[1],
         "first_output_seconds": first[0],

@@ -699,6 +699,8 @@ def render_performance(data: dict[str, Any]) -> str:
             ("bench_animate", "animate"),
             ("bench_stonesoup", "stonesoup"),
             ("bench_bound", "bound"),
+            ("bench_compare", "compare_speed"),
+            ("bench_silence", "silence"),
         )
         if data.get("runs", {}).get(script, {}).get("reused")
     ]
@@ -775,8 +777,51 @@ def render_bound(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def render_timings(data: dict[str, Any]) -> str:
+    """The README's command timings: ``benchmarks/bench_compare.py`` (``compare_speed.json``,
+    given), ``bench_reproduce.py`` (``reproduce.json``) and ``bench_silence.py``
+    (``silence.json``), from the same results folder."""
+    folder = DOCS.parent / "benchmarks" / "results"
+
+    def stored(name: str) -> dict[str, Any]:
+        path = folder / f"{name}.json"
+        return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+
+    reproduce, silence = stored("reproduce"), stored("silence")
+    runs_5 = data["runs_5"]["after"]
+    loads = [r["load_average_1m"] for r in runs_5["runs"]]
+    parts = [
+        f"`locsec compare letter --runs 5` {runs_5['median_wall_seconds']:.1f} s (median of "
+        f"{len(runs_5['runs'])}, figures included, 1-minute load {min(loads):.1f}–"
+        f"{max(loads):.1f} with its own workers)"
+    ]
+    if "default" in data:
+        parts.append(f"the default `locsec compare` {data['default']['wall_seconds']:.0f} s")
+    if "defaults" in reproduce:
+        parts.append(
+            f"`locsec reproduce` {reproduce['defaults']['median_wall_seconds']:.1f} s "
+            f"({reproduce['defaults_numpy']['median_wall_seconds']:.1f} s with `--kernel numpy`, "
+            "as without the `fast` extra)"
+        )
+    machine = data["machine"]
+    text = (
+        f"Measured on {machine.get('cpus', '?')} cores ({machine.get('date', '?')[:10]}): "
+        f"{'; '.join(parts)}."
+    )
+    if silence:
+        text += (
+            f" No command is silent for more than {silence['longest_silence_seconds']:.1f} s with "
+            f"its progress on ({len(silence['commands'])} commands and cases). "
+        )
+    return text + (
+        "From `benchmarks/bench_compare.py`, `bench_reproduce.py` and `bench_silence.py`; "
+        "[performance](docs/performance.md)."
+    )
+
+
 #: Blocks rendered from files that other scripts write (not run by this one).
 EXTERNAL = {
+    "timings": (DOCS.parent / "benchmarks" / "results" / "compare_speed.json", render_timings),
     "performance": (DOCS.parent / "benchmarks" / "results" / "all.json", render_performance),
     "bound": (DOCS.parent / "benchmarks" / "results" / "bound.json", render_bound),
 }
