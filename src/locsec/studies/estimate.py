@@ -168,12 +168,15 @@ ROW_SOLVE_SECONDS = 2e-4
 #: Seconds per unit of a decision's window work ``rows K (2W)^2`` (its typical iterations
 #: included), fitted to the same runs.
 PLAN_UNIT_SECONDS = 1e-6
-#: Seconds per unit of the node terms' work ``rows M K S`` (belief samples times nodes): the
-#: expected controller at 100 runs x 1000 particles (2 chunks of 250 rows, 64 samples;
-#: ``benchmarks/estimate_calibration.py``) took 0.40 s CPU per decision and chunk on the bearing
-#: scenario (3 nodes: 4.8e4 units, 8e-6 s each) and 2.0 s on the uncertain-nodes one (16 drawn
-#: sets of 3 nodes: 7.7e5 units, 2.6e-6 s each); between the two.
-NODE_UNIT_SECONDS = 5e-6
+#: Seconds per unit of the node terms' work ``rows M K S`` (belief samples times nodes). Fitted
+#: (least squares of the log ratio, everything else of the estimate held) to the 15 planning
+#: cases at 100 runs x 1000 particles of ``benchmarks/results/estimate_subset_100x1000.json``
+#: (letter, waypoints, uncertain_nodes, unicycle, unicycle_keep_out; exact, horizon, expected),
+#: measured after det J and its gradient shared one pass over the nodes and the line search
+#: tried 4 halvings a call: 1.85e-6, where the earlier 5e-6 (the expected controller on the
+#: bearing and uncertain-nodes scenarios before those changes) put the expected controller at
+#: 1.9 to 3.3 times its measured time.
+NODE_UNIT_SECONDS = 1.9e-6
 #: Seconds per solve and drawn node set beyond the first (``nodes = "expected"/"worst"``):
 #: the uncertain-nodes scenario (16 draws) at 2 runs x 50 particles, exact controller: 0.1 s
 #: CPU per decision against the letter's 0.012 s.
