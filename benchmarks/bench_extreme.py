@@ -93,7 +93,7 @@ def child(case: str, runs: int, particles: int) -> dict[str, Any]:
     from locsec.studies import estimate
 
     est = plan.estimate
-    est_seconds = est.particle_steps / 1e7 + est.step_seconds
+    est_seconds = est.seconds
     # the bound the message names: every solve spends its work budget
     name = plan.scenario.controller.name
     bound = est_seconds + estimate.budget_seconds(plan.scenario, name)

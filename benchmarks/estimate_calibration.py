@@ -67,7 +67,7 @@ def before_module(rev: str) -> Any:
 
 def seconds_of(est: Any) -> float:
     """The time an :class:`~locsec.memory.Estimate` shows (``describe``)."""
-    return float(est.particle_steps / 1e7 + est.step_seconds)
+    return float(est.seconds)
 
 
 def cpu_seconds() -> float:

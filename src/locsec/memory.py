@@ -78,18 +78,28 @@ class Estimate:
     step_seconds : float
         Time that does not scale with the particles: the Python work of each time step of each
         chunk of runs (controller, streams, bookkeeping), which dominates with few particles.
+    processes : int
+        Processes the work is shared among side by side (compare's rows): the time shown is
+        the work's over that many.
     """
 
     memory: int
     particle_steps: int
     what: str
     step_seconds: float = 0.0
+    processes: int = 1
+
+    @property
+    def seconds(self) -> float:
+        """The time :meth:`describe` shows: ``particle_steps / 1e7 + step_seconds`` over the
+        :attr:`processes`."""
+        return (self.particle_steps / 1e7 + self.step_seconds) / max(1, self.processes)
 
     def describe(self) -> str:
         """``"about 1.2 GiB and 3.4e+09 particle-steps (~6 min)"`` (memory alone without work)."""
         if self.particle_steps == 0 and self.step_seconds == 0:
             return f"about {gib_text(self.memory)}"
-        seconds = self.particle_steps / 1e7 + self.step_seconds
+        seconds = self.seconds
         if self.particle_steps == 0:  # no filter (locsec bound): the time alone
             return f"about {gib_text(self.memory)} (~{duration_text(seconds)})"
         work = f"{self.particle_steps:.2g} particle-steps (~{duration_text(seconds)})"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import pytest
 
 from locsec.config.scenario import letter_scenario, load_scenario
+from locsec.memory import duration_text
 from locsec.studies import estimate
 from locsec.studies.plan import plan_run
 
@@ -247,3 +248,7 @@ def test_each_rollout_process_counts_its_own_interpreter_and_work_but_not_the_re
     stored = 8 * 40 * (scenario.steps + 1) * estimate.RUN_STEP_BYTES
     assert two.memory == 2 * one.memory - stored
     assert two.step_seconds == one.step_seconds and two.particle_steps == one.particle_steps
+    # The work is the same; the time shown is shared among the processes.
+    assert two.seconds == pytest.approx(one.seconds / 2)
+    assert one.seconds == pytest.approx(one.particle_steps / 1e7 + one.step_seconds)
+    assert duration_text(two.seconds) in two.describe()

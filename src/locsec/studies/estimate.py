@@ -168,14 +168,14 @@ ROW_SOLVE_SECONDS = 2e-4
 #: Seconds per unit of a decision's window work ``rows K (2W)^2`` (its typical iterations
 #: included), fitted to the same runs.
 PLAN_UNIT_SECONDS = 1e-6
-#: Seconds per unit of the node terms' work ``rows M K S`` (belief samples times nodes). Fitted
-#: (least squares of the log ratio, everything else of the estimate held) to the 15 planning
-#: cases at 100 runs x 1000 particles of ``benchmarks/results/estimate_subset_100x1000.json``
-#: (letter, waypoints, uncertain_nodes, unicycle, unicycle_keep_out; exact, horizon, expected),
-#: measured after det J and its gradient shared one pass over the nodes and the line search
-#: tried 4 halvings a call: 1.85e-6, where the earlier 5e-6 (the expected controller on the
-#: bearing and uncertain-nodes scenarios before those changes) put the expected controller at
-#: 1.9 to 3.3 times its measured time.
+#: Seconds per unit of the node terms' work ``rows M K S`` (belief samples times nodes), fitted
+#: by ``benchmarks/fit_node_units.py`` (least squares of the log ratio, the rest of the estimate
+#: held) to the 15 planning cases at 100 runs x 1000 particles of
+#: ``benchmarks/results/estimate_subset_100x1000.json`` (letter, waypoints, uncertain_nodes,
+#: unicycle, unicycle_keep_out; exact, horizon, expected), measured after det J and its gradient
+#: shared one pass over the nodes and the line search tried 4 halvings a call: 1.85e-6. The
+#: earlier 5e-6 (the expected controller on the bearing and uncertain-nodes scenarios before
+#: those changes) put the expected controller at 1.9 to 3.3 times its measured time.
 NODE_UNIT_SECONDS = 1.9e-6
 #: Seconds per solve and drawn node set beyond the first (``nodes = "expected"/"worst"``):
 #: the uncertain-nodes scenario (16 draws) at 2 runs x 50 particles, exact controller: 0.1 s
@@ -565,7 +565,10 @@ def estimate_study(
     largest chunk of each counted once per worker; the process's one-off costs
     (:func:`one_off_seconds`) once, whatever the rollouts. ``processes``: rollouts made side
     by side in that many processes (:class:`locsec.studies.workers.RolloutPool`), each with its
-    own interpreter and working memory; the stored results are the main process's.
+    own interpreter and working memory, the work shared among them (the time shown is the
+    work's over ``processes``: the default ``compare letter`` was estimated at about 5 min of
+    work and took 124 s of wall time on 2 processes, ``--runs 5`` 26 s of work and 14.7 s;
+    ``benchmarks/results/compare_speed.json``); the stored results are the main process's.
 
     The seconds are CPU seconds of the 2-core development machine, measured with
     ``benchmarks/estimate_calibration.py``: on a machine whose cores are shared the wall time is
@@ -611,7 +614,9 @@ def estimate_study(
     seconds += int(rollouts) * ROLLOUT_SECONDS
     stored = int(rollouts) * runs * (steps + 1) * RUN_STEP_BYTES
     memory += (max(1, processes) - 1) * (memory - stored)
-    return Estimate(memory, base.particle_steps, label, base.step_seconds + seconds)
+    return Estimate(
+        memory, base.particle_steps, label, base.step_seconds + seconds, max(1, int(processes))
+    )
 
 
 def estimate_grid(points: int, nodes: int, what: str, plain: bool = True) -> Estimate:
