@@ -73,11 +73,29 @@ def pull_back(gain: FloatArray, g: FloatArray) -> FloatArray:
     return flat.reshape(gain.shape[0], gain.shape[2], 2)
 
 
+#: Entries of the products ``(rows, K, 2W, 2W)`` that :func:`_sandwich` makes at once before
+#: summing over ``K``. A long window's rows are done in blocks within it: the same products and
+#: sums (the same bits), without one call of seconds and gigabytes (H = 80 at 100 rows: 1.6 GB
+#: and about 5 s, through which an interrupt waited).
+SANDWICH_BLOCK_ENTRIES = 1 << 22
+
+
+def sandwich_block_rows(steps: int, width: int) -> int:
+    """Rows of one block of :func:`_sandwich` for ``K = steps`` and ``W = width``."""
+    return max(1, SANDWICH_BLOCK_ENTRIES // max(1, int(steps) * (2 * int(width)) ** 2))
+
+
 def _sandwich(gain: FloatArray, h: FloatArray) -> FloatArray:
-    """``sum_k G[k, i]^T H_k G[k, j]``, shape ``(r, W, 2, W, 2)``."""
+    """``sum_k G[k, i]^T H_k G[k, j]``, shape ``(r, W, 2, W, 2)``, in blocks of rows of
+    :func:`sandwich_block_rows`."""
     flat = flatten_gain(gain)
-    out = np.matmul(flat.transpose(0, 1, 3, 2), np.matmul(h, flat)).sum(axis=1)
-    r, w = gain.shape[0], gain.shape[2]
+    right = np.matmul(h, flat)
+    r, k, w = gain.shape[:3]
+    out = np.empty((r, 2 * w, 2 * w))
+    step = sandwich_block_rows(k, w)
+    for lo in range(0, r, step):
+        rows = slice(lo, lo + step)
+        np.matmul(flat[rows].transpose(0, 1, 3, 2), right[rows]).sum(axis=1, out=out[rows])
     return out.reshape(r, w, 2, w, 2)
 
 

@@ -151,6 +151,9 @@ def estimate_sweep_points(points: int) -> Estimate:
 PLAN_STARTS = 5
 #: Bytes per entry of a planning decision's largest temporaries: the Hessian sandwich
 #: ``(rows, K, 2W, 2W)`` of :func:`locsec.control.objective._sandwich` and its sum (2 x 8 bytes).
+#: The sandwich makes them in blocks of rows beyond ``SANDWICH_BLOCK_ENTRIES``; they are still
+#: counted whole here, an upper bound for the longest windows (the gains and the Hessian, which
+#: are not blocked, are smaller than the whole products for every window of 2 steps or more).
 PLAN_ENTRY_BYTES = 16
 #: Bytes per (row, belief sample, window position, node) of the objective's node terms
 #: (gaps, ranges, gradients and Hessians per node, about 10 doubles).
