@@ -43,22 +43,31 @@ def progress_bar(total: int, enabled: bool, desc: str) -> Iterator[Any]:
     from tqdm import tqdm
 
     enabled = enabled and sys.stderr is not None  # stderr closed (`2>&-`): no bar
-    stopped = threading.Event()
     with tqdm(total=total, unit="run", desc=desc, disable=not enabled, leave=False) as bar:
-
-        def beat() -> None:
-            while not stopped.wait(BAR_HEARTBEAT):
-                bar.refresh()  # under the bar's lock, as the updates from other threads
-
-        heart = threading.Thread(target=beat, name="progress-heartbeat", daemon=True)
-        if enabled:
-            heart.start()
-        try:
+        # bar.refresh takes the bar's lock, as the updates from the rollout's threads do
+        with heartbeat(enabled, BAR_HEARTBEAT, bar.refresh, "progress-heartbeat"):
             yield bar
-        finally:
-            stopped.set()
-            if heart.is_alive():
-                heart.join()
+
+
+@contextmanager
+def heartbeat(enabled: bool, every: float, beat: Callable[[], None], name: str) -> Iterator[None]:
+    """Call ``beat()`` every ``every`` seconds from a thread while the block runs (nothing
+    when not ``enabled``); the thread is stopped and joined on exit."""
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(every):
+            beat()
+
+    thread = threading.Thread(target=loop, name=name, daemon=True)
+    if enabled:
+        thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if enabled:
+            thread.join()
 
 
 @contextmanager
@@ -135,7 +144,6 @@ def activity(enabled: bool, desc: str, every: float = 1.5) -> Iterator[Callable[
     said = ["starting"]  # the stage said last
     since = [time.perf_counter()]  # when it started
     shown = [0.0]  # when a line was last written
-    stop = threading.Event()
 
     def show(lasted: bool) -> None:
         now = time.perf_counter()
@@ -155,19 +163,13 @@ def activity(enabled: bool, desc: str, every: float = 1.5) -> Iterator[Callable[
                     show(False)
 
     def beat() -> None:
-        while not stop.wait(every):
-            with lock:
-                show(True)
+        with lock:
+            show(True)
 
-    thread = threading.Thread(target=beat, name="locsec-activity", daemon=True)
-    if enabled:
-        thread.start()
     try:
-        yield status
+        with heartbeat(enabled, every, beat, "locsec-activity"):
+            yield status
     finally:
-        stop.set()
-        if enabled:
-            thread.join()
         if tty:
             sys.stderr.write("\r\033[K")
             sys.stderr.flush()
