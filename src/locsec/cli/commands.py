@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -457,14 +457,50 @@ def validate_command(args: argparse.Namespace) -> int:
     from locsec.studies.plan import estimate_experiment
 
     scenario = command_scenario(args)
-    estimate = estimate_experiment(scenario, 3)  # nominal, random and the scenario's controller
+    # nominal, random and the scenario's controller
+    run = cost_text(lambda: estimate_experiment(scenario, 3))
     print(
         f"{args.scenario}{' with ' + str(len(args.settings)) + ' --set' if args.settings else ''}"
         f": OK ({scenario.name}: {len(scenario.network.nodes)} nodes, "
         f"{scenario.steps} steps, controller {scenario.controller.name}, "
-        f"{scenario.monte_carlo.runs} runs; `locsec run` needs {estimate.describe()})"
+        f"{scenario.monte_carlo.runs} runs; `locsec run` {run})"
     )
+    for command, cost in default_costs(scenario):
+        print(f"  `locsec {command}` at its defaults: {cost}")
     return 0
+
+
+def cost_text(estimate: Callable[[], Any]) -> str:
+    """``"needs about ..."`` of an estimate that passes the memory limit, or ``"would be
+    refused: ..."`` with the reason (over the limit, or a setting the command does not take)."""
+    from locsec.errors import LocsecError
+    from locsec.memory import check_memory
+
+    try:
+        return f"needs {check_memory(estimate()).describe()}"
+    except LocsecError as exc:
+        return f"would be refused: {exc}"
+
+
+def default_costs(scenario: Any) -> list[tuple[str, str]]:
+    """What ``compare`` and ``bound`` at their defaults would need on ``scenario`` (their own
+    pre-run estimates, :func:`locsec.studies.plan.plan_compare` and
+    :func:`locsec.studies.bound_estimate.estimate_bound`), or why they would refuse it: so that
+    ``validate`` tells the cost of the long commands too, not only ``run``'s."""
+    from locsec import studies as experiments
+    from locsec.studies.bound import check_bound_scenario
+    from locsec.studies.bound_estimate import estimate_bound
+    from locsec.studies.plan import plan_compare
+
+    def bound() -> Any:
+        check_bound_scenario(scenario)
+        return estimate_bound(
+            scenario, experiments.DEFAULT_DEVIATIONS, None, experiments.TARGETS, 0,
+            what=f"bound {scenario.name}",
+        )  # fmt: skip
+
+    compare = ("compare", lambda: plan_compare(scenario).estimate)
+    return [(command, cost_text(estimate)) for command, estimate in (compare, ("bound", bound))]
 
 
 def report_experiment(exp: Any, written: Sequence[Path]) -> None:

@@ -315,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a scenario file and say what is wrong")
     val.add_argument("scenario")
     set_option(val)
+    memory_option(val)  # validate says which commands the limit would refuse
 
     def picture_options(p: argparse.ArgumentParser, resolution: int) -> None:
         p.add_argument("scenario", help="scenario TOML file, or 'letter' for the built-in one")
