@@ -4,7 +4,10 @@ What is measured
 ----------------
 - ``batched``: :func:`locsec.core.qp.solve_qp` (argument checks included) on ``R`` = 1e2,
   1e3, 1e4, 1e5 and 1e6 agents with 4 constraint rows each and the box ``|delta_i| <= 1``:
-  seconds per call, nanoseconds per decision and decisions per second, for two mixes:
+  seconds per call, nanoseconds per decision and decisions per second, at the default kernel
+  (``"auto"``: the compiled kernel from :data:`locsec.core.qp.COMPILED_MIN_RUNS` agents where
+  numba is installed; which one ran is stored per size) and with ``kernel = "numpy"``
+  (``random_numpy``, ``safety_numpy``) side by side, for two mixes:
   ``random`` (unit rows of random direction, offsets uniform in [0, 2]: the rows bind in about
   half of the agents and two rows in about a tenth: the solver's hard case) and ``safety``
   (the rows :meth:`locsec.models.safety.Safety.constraints` builds on the ``keep_out`` scenario: one
@@ -40,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+import locsec.core.qp as qp
 from common import median_seconds, write_results
 from locsec.config.scenario import load_scenario
 from locsec.core.qp import solve_qp
@@ -98,7 +102,9 @@ def safety_problems(runs: int, seed: int = 0, d_max: float | None = None) -> dic
     return {key: np.concatenate([p[key] for p in pooled])[index] for key in pooled[0]}
 
 
-def bench_batched(make: Any, repeats: int, sizes: tuple[int, ...]) -> dict[str, Any]:
+def bench_batched(
+    make: Any, repeats: int, sizes: tuple[int, ...], kernel: str = "auto"
+) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for runs in sizes:
         prob = make(runs)
@@ -107,13 +113,14 @@ def bench_batched(make: Any, repeats: int, sizes: tuple[int, ...]) -> dict[str, 
 
         def call(p: dict[str, np.ndarray] = prob, k: int = inner) -> Any:
             for _ in range(k):
-                res = solve_qp(p["target"], p["A"], p["b"], p["lower"], p["upper"])
+                res = solve_qp(p["target"], p["A"], p["b"], p["lower"], p["upper"], kernel)
             return res
 
         seconds = median_seconds(call, reps) / inner
         res = call()
         out[str(runs)] = {
             "agents": runs,
+            "kernel": "numba" if qp._use_compiled(kernel, runs) is not None else "numpy",
             "rows": int(prob["A"].shape[1]),
             "seconds_per_call": seconds,
             "ns_per_decision": seconds / runs * 1e9,
@@ -245,9 +252,19 @@ def main(argv: list[str] | None = None) -> dict:
     sizes = SIZES[:3] if args.quick else SIZES
     load = os.getloadavg()[0]
     tic = time.perf_counter()
-    batched = {
+    batched = {  # the default kernel ("auto"), and the NumPy path side by side
         "random": bench_batched(random_problems, repeats, sizes),
         "safety": bench_batched(safety_problems, repeats, sizes),
+        "random_numpy": bench_batched(random_problems, repeats, sizes, "numpy"),
+        "safety_numpy": bench_batched(safety_problems, repeats, sizes, "numpy"),
+    }
+    compiled_over_numpy = {
+        mix: {
+            size: batched[mix][size]["decisions_per_second"]
+            / batched[f"{mix}_numpy"][size]["decisions_per_second"]
+            for size in batched[mix]
+        }
+        for mix in ("random", "safety")
     }
     with_d1 = safety_problems(SAFETY_DISTINCT, d_max=1.0)
     d1 = solve_qp(with_d1["target"], with_d1["A"], with_d1["b"], with_d1["lower"], with_d1["upper"])
@@ -269,9 +286,10 @@ def main(argv: list[str] | None = None) -> dict:
         "reference": reference,
         "ratios": ratios,
         "targets": {"batched_decisions_per_second": TARGET_DECISIONS_PER_SECOND},
+        "default_over_numpy_decisions_per_second": compiled_over_numpy,
         "met": {
             mix: bool(batched[mix][largest]["decisions_per_second"] >= TARGET_DECISIONS_PER_SECOND)
-            for mix in batched
+            for mix in ("random", "safety")
         },
         "max_abs_difference_vs_references": max(
             reference[name]["max_abs_difference"]
@@ -283,7 +301,7 @@ def main(argv: list[str] | None = None) -> dict:
     for mix, rows in batched.items():
         for size, row in rows.items():
             print(
-                f"{mix:7s} R={size:>8s}: {row['decisions_per_second']:.3g} decisions/s "
+                f"{mix:12s} R={size:>8s} {row['kernel']}: {row['decisions_per_second']:.3g}/s "
                 f"({row['ns_per_decision']:.0f} ns each; binding {row['binding_fraction']:.2f},"
                 f" two {row['two_binding_fraction']:.2f}, infeasible"
                 f" {row['infeasible_fraction']:.3f})"

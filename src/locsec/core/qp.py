@@ -65,7 +65,9 @@ silently to the nominal input.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import importlib
+import importlib.util
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -74,8 +76,10 @@ from locsec.checks import as_array, as_nonneg_scalar, as_points
 from locsec.errors import ValidationError
 
 __all__ = [
+    "COMPILED_MIN_RUNS",
     "FALLBACK_RADIUS",
     "FEASIBILITY_RTOL",
+    "KERNELS",
     "MAGNITUDE_MAX",
     "QPResult",
     "row_violation",
@@ -97,6 +101,13 @@ FALLBACK_RADIUS = 1e6
 MAGNITUDE_MAX = 1e100
 #: Array entries per temporary of the solver (runs are processed in chunks that fit the cache).
 _CHUNK_ENTRIES = 2**18
+#: ``kernel`` values of :func:`solve_qp`.
+KERNELS = ("auto", "numpy", "numba")
+#: Batches from which ``kernel = "auto"`` runs the compiled kernel where numba is installed (the
+#: same bits, :mod:`locsec.core.qp_numba`); below it a NumPy call costs about a millisecond, less
+#: than importing numba.
+COMPILED_MIN_RUNS = 4096
+_compiled_module: Any = None
 
 
 class QPResult(NamedTuple):
@@ -193,6 +204,7 @@ def solve_qp(
     b: ArrayLike | None = None,
     lower: ArrayLike = -np.inf,
     upper: ArrayLike = np.inf,
+    kernel: str = "auto",
 ) -> QPResult:
     """Project ``target`` onto ``{A delta <= b, lower <= delta <= upper}``, every run at once.
 
@@ -209,6 +221,10 @@ def solve_qp(
         Right-hand sides; ``+inf`` marks an absent row (padding), ``-inf`` is refused.
     lower, upper : float or array_like broadcastable to (R, 2)
         The box, a hard constraint: ``lower <= upper``, ``lower < inf``, ``upper > -inf``.
+    kernel : {"auto", "numpy", "numba"}
+        Who runs the exact method: NumPy, or the compiled kernel (:mod:`locsec.core.qp_numba`,
+        ``pip install 'locsec[fast]'``), which gives the same bits; ``"auto"``: the kernel for
+        batches of at least :data:`COMPILED_MIN_RUNS` runs where numba is installed.
 
     Returns
     -------
@@ -219,11 +235,12 @@ def solve_qp(
     ValidationError
         Naming the argument: wrong shapes, NaN, a target or bound beyond
         :data:`MAGNITUDE_MAX`, ``b = -inf``, a row offset ``|b_i| / ||a_i||`` beyond
-        :data:`MAGNITUDE_MAX`, or an empty box.
+        :data:`MAGNITUDE_MAX`, an empty box, or ``kernel = "numba"`` without numba.
     """
     c = as_points("target", target, 2, ndim=2)
     _check_magnitude("target", c)
     runs = c.shape[0]
+    compiled = _use_compiled(kernel, runs)
     a_arr, b_arr = _as_rows(A, b, runs)
     lo = _as_bound("lower", lower, runs, -np.inf)
     hi = _as_bound("upper", upper, runs, np.inf)
@@ -232,7 +249,28 @@ def solve_qp(
         raise ValidationError(
             f"lower[{r}][{k}]", float(lo[r, k]), f"exceeds upper[{r}][{k}] = {hi[r, k]!r}"
         )
-    return _solve(c, a_arr, b_arr, lo, hi)
+    return _solve(c, a_arr, b_arr, lo, hi, compiled)
+
+
+def _use_compiled(kernel: str, runs: int) -> Any:
+    """The compiled module where ``kernel`` asks for it (``"auto"``: a batch of at least
+    :data:`COMPILED_MIN_RUNS` runs, numba installed), else None."""
+    global _compiled_module
+    if not isinstance(kernel, str) or kernel not in KERNELS:
+        raise ValidationError("kernel", kernel, f"must be one of {', '.join(KERNELS)}")
+    if kernel == "numpy" or (
+        kernel == "auto" and (runs < COMPILED_MIN_RUNS or importlib.util.find_spec("numba") is None)
+    ):
+        return None
+    if _compiled_module is None:
+        try:
+            qp_numba = importlib.import_module("locsec.core.qp_numba")
+        except ImportError as exc:  # numba missing or broken
+            raise ValidationError(
+                "kernel", kernel, f"needs numba: pip install 'locsec[fast]' ({exc})"
+            ) from None
+        _compiled_module = qp_numba
+    return _compiled_module
 
 
 def solve_p2(
@@ -243,6 +281,7 @@ def solve_p2(
     d_max: float = np.inf,
     lower: ArrayLike = -np.inf,
     upper: ArrayLike = np.inf,
+    kernel: str = "auto",
 ) -> QPResult:
     """The constrained P2 (13): ``min ||delta||^2 + alpha z . delta`` s.t. ``A delta <= b``,
     ``|delta_i| <= D`` and ``lower <= delta <= upper``.
@@ -262,6 +301,8 @@ def solve_p2(
     lower, upper : float or array_like broadcastable to (R, 2)
         Further bounds (an input limit); intersected with ``[-D, D]``, and that intersection
         must not be empty.
+    kernel : {"auto", "numpy", "numba"}
+        As in :func:`solve_qp`.
 
     Returns
     -------
@@ -279,7 +320,7 @@ def solve_p2(
     runs = target.shape[0]
     lo = np.maximum(_as_bound("lower", lower, runs, -np.inf), -d_max)
     hi = np.minimum(_as_bound("upper", upper, runs, np.inf), d_max)
-    return solve_qp(target, A, b, lo, hi)
+    return solve_qp(target, A, b, lo, hi, kernel)
 
 
 # -- the solver --------------------------------------------------------------------------------
@@ -303,8 +344,16 @@ def _take(prob: _Problem, idx: NDArray[np.intp]) -> _Problem:
     return tuple(x[..., idx] for x in prob)  # type: ignore[return-value]  # same 9 fields
 
 
-def _solve(c: FloatArray, a: FloatArray, b: FloatArray, lo: FloatArray, hi: FloatArray) -> QPResult:
-    """:func:`solve_qp` on checked inputs, chunk by chunk (rows normalised per chunk)."""
+def _solve(
+    c: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    compiled: Any = None,
+) -> QPResult:
+    """:func:`solve_qp` on checked inputs, chunk by chunk (rows normalised per chunk), by NumPy
+    or by the ``compiled`` module."""
     runs, m = a.shape[:2]
     delta = np.empty((runs, 2))
     infeasible = np.zeros(runs, bool)
@@ -317,7 +366,7 @@ def _solve(c: FloatArray, a: FloatArray, b: FloatArray, lo: FloatArray, hi: Floa
     for part in _chunks(runs, 4 * m + 8):
         ax, ay, b_unit = _unit_rows(a[part], b[part], part.start)
         prob = (c[part, 0], c[part, 1], ax, ay, b_unit, *near_lo[part].T, *near_hi[part].T)
-        dx, dy, bad, s_bad, act = _solve_chunk(prob)  # type: ignore[arg-type]  # a _Problem
+        dx, dy, bad, s_bad, act = _solve_chunk(prob, compiled)  # type: ignore[arg-type]
         delta[part, 0], delta[part, 1] = dx, dy
         infeasible[part], slack[part], active[part] = bad, s_bad, act.T
     bound = np.where(delta <= lo, -1, np.where(delta >= hi, 1, 0)).astype(np.int8)
@@ -353,15 +402,22 @@ def _chunks(n: int, per_run: int) -> list[slice]:
 
 
 def _solve_chunk(
-    prob: _Problem,
+    prob: _Problem, compiled: Any = None
 ) -> tuple[FloatArray, FloatArray, BoolArray, FloatArray, BoolArray]:
-    """Delta ``(r,)`` twice, infeasible, slack ``(r,)`` and the active rows ``(M, r)``."""
+    """Delta ``(r,)`` twice, infeasible, slack ``(r,)`` and the active rows ``(M, r)``; steps 1-3
+    by NumPy or the ``compiled`` module, the least violation by NumPy."""
     ax, ay, b = prob[2], prob[3], prob[4]
     r = ax.shape[1]
     infeasible = np.zeros(r, bool)
     slack = np.zeros(r)
-    dx, dy, found, gap, tol = _project(prob)
-    bad = np.flatnonzero(~found)
+    if compiled is not None:
+        dx, dy, found, active = compiled.solve_chunk(*prob)
+        bad = np.flatnonzero(~found)
+        if bad.size == 0:
+            return dx, dy, infeasible, slack, active
+    else:
+        dx, dy, found, gap, tol = _project(prob)
+        bad = np.flatnonzero(~found)
     if bad.size:
         sx, sy, s_bad, flagged = _least_violation(_take(prob, bad))
         dx[bad], dy[bad] = sx, sy

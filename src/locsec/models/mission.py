@@ -365,7 +365,7 @@ def mission_filter(
             from locsec.core.qp import solve_qp
 
             a, b = mission_rows(mission, pred, planned)
-            step = solve_qp(target - ref, a, b, -d_max - ref, d_max - ref).delta
+            step = solve_qp(target - ref, a, b, -d_max - ref, d_max - ref, kernel="numpy").delta
         else:
             step = project_terminal(mission, pred, target - ref, planned)[0]
         delta = ref + step

@@ -77,6 +77,10 @@ SAFETY_TRIAL_ANGLES = 8
 #: applied, at most this many times, until it moves less than ``FIXED_POINT_TOL`` (m/s^2).
 FIXED_POINT_ITERATIONS = 100
 FIXED_POINT_TOL = 1e-10
+#: The safety filter's QP kernel (:func:`locsec.core.qp.solve_qp`): a rollout's batches are one
+#: chunk's runs and the QP a small share of its step, so NumPy, without the compiled kernel's
+#: one-off compile (the same bits either way).
+QP_KERNEL = "numpy"
 
 
 @dataclass(frozen=True)
@@ -477,7 +481,7 @@ def _projected(
 
     cons = joined(safety.constraints(own, nominal, dynamics, d_max))
     target = decision.delta if decision.target is None else decision.target
-    result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper)
+    result = solve_qp(target, cons.A, cons.b, cons.lower, cons.upper, QP_KERNEL)
     delta, infeasible, slack = result.delta, result.infeasible.copy(), result.slack.copy()
     # A zone's row is its barrier's tangent at the nominal prediction. Where those rows leave no
     # feasible change (e.g. the prediction lies past a disc's centre, so the tangent points
@@ -499,7 +503,7 @@ def _projected(
     ]
     for at in trials:
         rows = joined(safety.constraints(x, pi, dynamics, d_max, at=at), needs)
-        second = solve_qp(goal, rows.A, rows.b, rows.lower, rows.upper)
+        second = solve_qp(goal, rows.A, rows.b, rows.lower, rows.upper, QP_KERNEL)
         distance = np.linalg.norm(second.delta - goal, axis=-1)
         take = ~second.infeasible & (distance < best)
         found[take], best[take] = second.delta[take], distance[take]
@@ -537,7 +541,7 @@ def relinearised(
         rows = joined(
             safety.constraints(own[run], nominal[run], dynamics, d_max, at=target[run]), run
         )
-        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper)
+        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper, QP_KERNEL)
         closer = ~new.infeasible & (
             np.linalg.norm(new.delta - target[run], axis=-1)
             < np.linalg.norm(delta[run] - target[run], axis=-1)
@@ -549,7 +553,7 @@ def relinearised(
         rows = joined(
             safety.constraints(own[run], nominal[run], dynamics, d_max, at=delta[run]), run
         )
-        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper)
+        new = solve_qp(target[run], rows.A, rows.b, rows.lower, rows.upper, QP_KERNEL)
         good = ~new.infeasible
         move = np.linalg.norm(new.delta - delta[run], axis=-1)
         delta[run[good]] = new.delta[good]
