@@ -38,6 +38,7 @@ BENCHMARKS = {
     "bench_bound": "bound",
     "bench_compare": "compare_speed",
     "bench_silence": "silence",
+    "bench_qp": "qp",
 }
 
 
@@ -442,6 +443,28 @@ def summary(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             at_least=False,
         )
     )
+    q = results.get("qp", {})
+    safety = get(q, "batched", "safety") or {}
+    if safety:
+        largest = str(max(int(k) for k in safety))
+        biggest = safety[largest]
+        agents = f"{int(largest):.0e} agents batched"
+        rows += [
+            row(
+                "qp",
+                f"the keep-out QP ({biggest['rows']} rows), {agents}, decisions/s, default kernel "
+                f"({biggest.get('kernel', 'numpy')})",
+                biggest["decisions_per_second"],
+                "1/s",
+                get(q, "targets", "batched_decisions_per_second"),
+            ),
+            row(
+                "qp",
+                f"the keep-out QP, {agents}, decisions/s, NumPy kernel (same run)",
+                get(q, "batched", "safety_numpy", largest, "decisions_per_second"),
+                "1/s",
+            ),
+        ]
     return rows
 
 

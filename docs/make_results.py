@@ -34,6 +34,9 @@ README equals that rendering, so no number in these blocks is typed by hand.
   rows against the samples-only rows (``docs/segment_study.py``).
 - ``robots``: the same on the unicycle and the bicycle keep-out example, with the robots'
   safety filter and without ``[safety]`` (``docs/segment_study.py``).
+- ``robots_horizon``: the robots' horizon row's further seeds (9 × 100 runs, about 7 s of
+  CPU a run on one core; resumable: each finished seed is written at once and kept); the
+  ``robots`` block pools them with its own 100 runs.
 
 The blocks are rewritten wherever their markers are: in ``README.md`` and in every page of the
 docs site (``docs/**/*.md``); each block lives in one file.
@@ -57,7 +60,13 @@ sys.path.insert(0, str(DOCS))
 from mission_study import render_mission, run_mission  # noqa: E402
 from safety_study import jsonable as _jsonable  # noqa: E402
 from safety_study import render_safety, run_safety  # noqa: E402
-from segment_study import render_robots, render_segments, run_robots, run_segments  # noqa: E402
+from segment_study import (  # noqa: E402
+    render_robots,
+    render_segments,
+    run_robots,
+    run_robots_horizon,
+    run_segments,
+)
 from sensing_study import render_sensing, run_sensing  # noqa: E402
 from target_study import render_target, run_target  # noqa: E402
 from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
@@ -78,6 +87,8 @@ STUDIES = (
     "segments",
     "robots",
 )
+#: Studies whose results another study's block renders (``robots_horizon``: in ``robots``).
+POOLED = ("robots_horizon",)
 #: The adversaries of the secrecy study (``locsec compare --adversaries``).
 SECRECY_ADVERSARIES = ("applied", "nominal", "none", "smoother", "bootstrap")
 
@@ -670,6 +681,7 @@ RUN = {
     "safety": run_safety,
     "segments": run_segments,
     "robots": run_robots,
+    "robots_horizon": run_robots_horizon,
 }
 
 
@@ -701,6 +713,7 @@ def render_performance(data: dict[str, Any]) -> str:
             ("bench_bound", "bound"),
             ("bench_compare", "compare_speed"),
             ("bench_silence", "silence"),
+            ("bench_qp", "qp"),
         )
         if data.get("runs", {}).get(script, {}).get("reused")
     ]
@@ -852,15 +865,16 @@ def rendered_readme(text: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("studies", nargs="*", help=f"any of {', '.join(STUDIES)} (default all)")
+    names = STUDIES + POOLED
+    parser.add_argument("studies", nargs="*", help=f"any of {', '.join(names)} (default all)")
     parser.add_argument("--render-only", action="store_true")
     args = parser.parse_args(argv)
-    unknown = sorted(set(args.studies) - set(STUDIES))
+    unknown = sorted(set(args.studies) - set(names))
     if unknown:
-        parser.error(f"unknown studies {unknown}; choose from {', '.join(STUDIES)}")
+        parser.error(f"unknown studies {unknown}; choose from {', '.join(names)}")
     RESULTS.mkdir(exist_ok=True)
     if not args.render_only:
-        for name in args.studies or STUDIES:
+        for name in args.studies or names:
             print(f"running {name} ...", file=sys.stderr)
             data = _jsonable(RUN[name]())
             (RESULTS / f"{name}.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
