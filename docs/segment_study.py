@@ -14,6 +14,7 @@ eq. (2)).
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -146,12 +147,14 @@ ROBOT_POLICIES = (
 #: 680 s on 2 shared cores, so 1000 would take about 2 h (a try was stopped after 105 min):
 #: 100 runs.
 ROBOT_HORIZON_RUNS = 100
+#: Seeds of the horizon row's further runs (``run_robots_horizon``): 1000 runs with seed 0's.
+ROBOT_HORIZON_SEEDS = range(1, 10)
 
 
 def run_robots() -> dict[str, Any]:
     """``scenarios/unicycle_keep_out.toml`` (and the same with a bicycle) with the robots'
     safety filter and without the ``[safety]`` table, on the same runs."""
-    from locsec.config.scenario import load_scenario, parse_scenario
+    from locsec.config.scenario import parse_scenario
     from locsec.studies.letter import scenario_roller
 
     tic = time.perf_counter()
@@ -174,52 +177,112 @@ def run_robots() -> dict[str, Any]:
                 )
                 t0 = time.perf_counter()
                 r = scenario_roller(scenario)(controller)
-                zones = load_scenario(ROBOT_SCENARIO).build_safety_or_none()
-                path = r.states[..., :2]
-                samples = zones.signed_distance(path).min(axis=(1, 2))
-                between = zones.segment_distance(path[:, :-1], path[:, 1:]).min(axis=(1, 2))
-                rows.append(
-                    {
-                        "robot": robot,
-                        "safety": safe,
-                        "policy": label,
-                        "runs": runs,
-                        "sample_entries": int(np.sum(samples < 0)),
-                        "segment_entries": int(np.sum(between < 0)),
-                        # entries in runs where no decision was flagged infeasible
-                        "unflagged_entries": int(np.sum((between < 0) & ~r.infeasible.any(axis=1)))
-                        if r.infeasible is not None
-                        else int(np.sum(between < 0)),
-                        "min_segment_clearance": float(between.min()),
-                        "infeasible_fraction": (
-                            float(r.infeasible.mean()) if r.infeasible is not None else 0.0
-                        ),
-                        "unsafe_state_fraction": (
-                            float(r.unsafe_state.mean()) if r.unsafe_state is not None else 0.0
-                        ),
-                        "looked_ahead_fraction": (
-                            float(r.looked_ahead.mean()) if r.looked_ahead is not None else 0.0
-                        ),
-                        # entries in runs where no decision was taken in an unsafe state
-                        "entries_without_unsafe_state": int(
-                            np.sum((between < 0) & ~r.unsafe_state.any(axis=1))
-                        )
-                        if r.unsafe_state is not None
-                        else int(np.sum(between < 0)),
-                        "final_offset": float(
-                            np.linalg.norm(r.states[:, -1, :2] - r.goal, axis=-1).mean()
-                        )
-                        if r.goal is not None
-                        else None,
-                        "seconds": time.perf_counter() - t0,
-                    }
-                )
+                rows.append(_robot_row(robot, safe, label, runs, r, time.perf_counter() - t0))
                 print(f"  {robot}, safety={safe}, {label}: "
                       f"{rows[-1]['seconds']:.0f} s", flush=True)  # fmt: skip
     return {"wall_seconds": time.perf_counter() - tic, "rows": rows}
 
 
+def _robot_row(
+    robot: str, safe: bool, label: str, runs: int, r: Any, seconds: float
+) -> dict[str, Any]:
+    """One row of the robots' table: zone entries at the samples and on the segments of the
+    true paths of rollout ``r``, its flags and its mean final offset."""
+    from locsec.config.scenario import load_scenario
+
+    zones = load_scenario(ROBOT_SCENARIO).build_safety_or_none()
+    path = r.states[..., :2]
+    samples = zones.signed_distance(path).min(axis=(1, 2))
+    between = zones.segment_distance(path[:, :-1], path[:, 1:]).min(axis=(1, 2))
+    return {
+        "robot": robot,
+        "safety": safe,
+        "policy": label,
+        "runs": runs,
+        "sample_entries": int(np.sum(samples < 0)),
+        "segment_entries": int(np.sum(between < 0)),
+        # entries in runs where no decision was flagged infeasible
+        "unflagged_entries": int(np.sum((between < 0) & ~r.infeasible.any(axis=1)))
+        if r.infeasible is not None
+        else int(np.sum(between < 0)),
+        "min_segment_clearance": float(between.min()),
+        "infeasible_fraction": (float(r.infeasible.mean()) if r.infeasible is not None else 0.0),
+        "unsafe_state_fraction": (
+            float(r.unsafe_state.mean()) if r.unsafe_state is not None else 0.0
+        ),
+        "looked_ahead_fraction": (
+            float(r.looked_ahead.mean()) if r.looked_ahead is not None else 0.0
+        ),
+        # entries in runs where no decision was taken in an unsafe state
+        "entries_without_unsafe_state": int(np.sum((between < 0) & ~r.unsafe_state.any(axis=1)))
+        if r.unsafe_state is not None
+        else int(np.sum(between < 0)),
+        "final_offset": float(np.linalg.norm(r.states[:, -1, :2] - r.goal, axis=-1).mean())
+        if r.goal is not None
+        else None,
+        "seconds": seconds,
+    }
+
+
+def run_robots_horizon() -> dict[str, Any]:
+    """The horizon row's further runs: :data:`ROBOT_HORIZON_SEEDS`, 100 runs each, beside the
+    100 runs of seed 0 in ``robots.json`` (resumable: a seed already in the results file is
+    kept, each finished seed is written at once)."""
+    from locsec.config.scenario import parse_scenario
+    from locsec.store import write_json
+    from locsec.studies.letter import scenario_roller
+
+    path = ROOT / "docs" / "results" / "robots_horizon.json"
+    data = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {"rows": []}
+    done = {row["seed"] for row in data["rows"]}
+    label, name, alpha, options = ROBOT_POLICIES[-1]
+    for seed in ROBOT_HORIZON_SEEDS:
+        if seed in done:
+            continue
+        scenario = parse_scenario(ROBOT_SCENARIO.read_text(encoding="utf-8")).with_updates(
+            {"monte_carlo.runs": ROBOT_HORIZON_RUNS, "monte_carlo.seed": seed}
+        )
+        controller = scenario.build_controller(name, alpha, **options)
+        t0 = time.perf_counter()
+        r = scenario_roller(scenario, workers=1)(controller)
+        row = _robot_row("unicycle", True, label, ROBOT_HORIZON_RUNS, r, time.perf_counter() - t0)
+        data["rows"].append(row | {"seed": seed})
+        write_json(path, data)
+        print(f"  seed {seed}: {row['seconds']:.0f} s", flush=True)
+    return data
+
+
+#: Fields of a robots' row that add up over seeds, that take the worst, and that average.
+_SUMMED = ("runs", "sample_entries", "segment_entries", "unflagged_entries",
+           "entries_without_unsafe_state", "seconds")  # fmt: skip
+_AVERAGED = ("infeasible_fraction", "unsafe_state_fraction", "looked_ahead_fraction",
+             "final_offset")  # fmt: skip
+
+
+def with_horizon_seeds(data: dict[str, Any], seeds: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (``robots.json``) with its horizon row pooled with the rows of the further seeds
+    (``robots_horizon.json``, :func:`run_robots_horizon`): counts and seconds summed, the closest
+    approach the least, the fractions and the final offset weighted by runs."""
+    rows = []
+    for row in data["rows"]:
+        if row["policy"] == ROBOT_POLICIES[-1][0] and seeds.get("rows"):
+            parts = [row, *seeds["rows"]]
+            row = dict(row)
+            for key in _SUMMED:
+                row[key] = sum(part[key] for part in parts)
+            row["min_segment_clearance"] = min(part["min_segment_clearance"] for part in parts)
+            for key in _AVERAGED:
+                row[key] = sum(part[key] * part["runs"] for part in parts) / row["runs"]
+            row["seeds"] = [0, *(part["seed"] for part in seeds["rows"])]
+        rows.append(row)
+    return data | {"rows": rows}
+
+
 def render_robots(data: dict[str, Any]) -> str:
+    further = ROOT / "docs" / "results" / "robots_horizon.json"
+    if further.exists():
+        data = with_horizon_seeds(data, json.loads(further.read_text(encoding="utf-8")))
+    pooled = [r for r in data["rows"] if "seeds" in r]
     lines = [
         "`scenarios/unicycle_keep_out.toml` (a unicycle on a heading tracker, a 1 m disc on its "
         "path at (12.4, 2.4), 1.5 m/s, margin 0.1 m, box 0.5 per input, Q = 1e-4 I) and the "
@@ -227,7 +290,14 @@ def render_robots(data: dict[str, Any]) -> str:
         '`dynamics.kind = "bicycle"`, seed 0 (`python docs/make_results.py robots`, '
         f"{data['wall_seconds'] / 60:.0f} min on 2 cores): runs whose true path enters the disc "
         "at a sample and on a segment, with the robots' safety filter and without the "
-        "`[safety]` table, on the same runs.",
+        "`[safety]` table, on the same runs."
+        + "".join(
+            f" The {r['policy']} row pools seeds {r['seeds'][0]}–{r['seeds'][-1]} of "
+            f"{ROBOT_HORIZON_RUNS} runs each (`python docs/make_results.py robots_horizon` adds "
+            f"the seeds after 0; {r['seconds'] / 3600:.1f} h of rollouts); its first "
+            f"{ROBOT_HORIZON_RUNS} runs are the other rows' first {ROBOT_HORIZON_RUNS}."
+            for r in pooled
+        ),
         "",
         "| robot | [safety] | policy | runs | entries at samples | entries on segments | "
         "closest approach on segments (m) | infeasible decisions |"
