@@ -72,7 +72,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from locsec.checks import as_array, as_nonneg_scalar, as_points
+from locsec.checks import as_nonneg_scalar, as_points
+from locsec.core.qp_checks import MAGNITUDE_MAX, as_bound, as_rows, check_magnitude
 from locsec.errors import ValidationError
 
 __all__ = [
@@ -96,9 +97,6 @@ FEASIBILITY_RTOL = 1e-10
 #: Half-width of the region around ``clip(c, lower, upper)`` in which answers are sought (units
 #: of ``delta``): every answer is finite, and an infeasible run's least violation exists.
 FALLBACK_RADIUS = 1e6
-#: Largest accepted magnitude of a target, a finite bound and a row offset ``|b_i| / ||a_i||``:
-#: every candidate point and product stays far inside the float range.
-MAGNITUDE_MAX = 1e100
 #: Array entries per temporary of the solver (runs are processed in chunks that fit the cache).
 _CHUNK_ENTRIES = 2**18
 #: ``kernel`` values of :func:`solve_qp`.
@@ -134,67 +132,6 @@ class QPResult(NamedTuple):
     slack: FloatArray
     active: BoolArray
     bound: NDArray[np.int8]
-
-
-# -- argument checks -----------------------------------------------------------------------------
-def _check_magnitude(name: str, arr: FloatArray, allow_inf: bool = False) -> None:
-    """Raise naming the first entry that is NaN, infinite (unless allowed) or too large."""
-    if arr.size == 0 or np.max(np.abs(arr)) <= MAGNITUDE_MAX:  # one pass; False for NaN
-        return
-    finite = np.isfinite(arr)
-    bad = np.isnan(arr) | (finite & (np.abs(arr) > MAGNITUDE_MAX))
-    if not allow_inf:
-        bad |= ~finite
-    if bad.any():
-        where = tuple(int(i) for i in np.argwhere(bad)[0])
-        value = float(arr[where])
-        index = "".join(f"[{i}]" for i in where)
-        reason = (
-            "must be a number, not NaN"
-            if np.isnan(value)
-            else "must be finite"
-            if not np.isfinite(value)
-            else f"must be within +-{MAGNITUDE_MAX:g}"
-        )
-        raise ValidationError(f"{name}{index}", value, reason)
-
-
-def _as_rows(a: ArrayLike | None, b: ArrayLike | None, runs: int) -> tuple[FloatArray, FloatArray]:
-    """``A`` as ``(R, M, 2)`` and ``b`` as ``(R, M)`` (broadcast from ``(M, 2)`` / ``(M,)``)."""
-    if a is None and b is None:
-        return np.zeros((runs, 0, 2)), np.zeros((runs, 0))
-    if a is None or b is None:
-        raise ValidationError("A" if a is None else "b", None, "A and b must be given together")
-    arr_a = as_array("A", a)
-    arr_b = as_array("b", b)
-    if arr_a.ndim == 2:
-        arr_a = arr_a[None]
-    if arr_b.ndim == 1:
-        arr_b = arr_b[None]
-    if arr_a.ndim != 3 or arr_a.shape[-1] != 2 or arr_a.shape[0] not in (1, runs):
-        raise ValidationError("A", a, f"must have shape (M, 2) or ({runs}, M, 2)")
-    m = arr_a.shape[1]
-    if arr_b.ndim != 2 or arr_b.shape[1] != m or arr_b.shape[0] not in (1, runs):
-        raise ValidationError("b", b, f"must have shape ({m},) or ({runs}, {m}), like A's rows")
-    _check_magnitude("A", arr_a)
-    if np.any(arr_b == -np.inf):
-        raise ValidationError("b", b, "must not be -inf (a row nothing satisfies)")
-    _check_magnitude("b", arr_b, allow_inf=True)
-    return np.broadcast_to(arr_a, (runs, m, 2)), np.broadcast_to(arr_b, (runs, m))
-
-
-def _as_bound(name: str, value: ArrayLike, runs: int, fill: float) -> FloatArray:
-    arr = as_array(name, value)
-    try:
-        out = np.broadcast_to(arr, (runs, 2))
-    except ValueError:
-        raise ValidationError(
-            name, value, f"must be a number, 2 numbers or shape ({runs}, 2)"
-        ) from None
-    _check_magnitude(name, out, allow_inf=True)
-    if np.any(out == -fill):
-        raise ValidationError(name, value, f"must not be {-fill} (an empty box)")
-    return out
 
 
 # -- the public functions --------------------------------------------------------------------
@@ -238,12 +175,12 @@ def solve_qp(
         :data:`MAGNITUDE_MAX`, an empty box, or ``kernel = "numba"`` without numba.
     """
     c = as_points("target", target, 2, ndim=2)
-    _check_magnitude("target", c)
+    check_magnitude("target", c)
     runs = c.shape[0]
     compiled = _use_compiled(kernel, runs)
-    a_arr, b_arr = _as_rows(A, b, runs)
-    lo = _as_bound("lower", lower, runs, -np.inf)
-    hi = _as_bound("upper", upper, runs, np.inf)
+    a_arr, b_arr = as_rows(A, b, runs)
+    lo = as_bound("lower", lower, runs, -np.inf)
+    hi = as_bound("upper", upper, runs, np.inf)
     if np.any(lo > hi):
         r, k = (int(i) for i in np.argwhere(lo > hi)[0])
         raise ValidationError(
@@ -318,8 +255,8 @@ def solve_p2(
     # Beyond MAGNITUDE_MAX only for absurd alpha z; saturate rather than refuse (as taylor does).
     np.clip(target, -MAGNITUDE_MAX, MAGNITUDE_MAX, out=target)
     runs = target.shape[0]
-    lo = np.maximum(_as_bound("lower", lower, runs, -np.inf), -d_max)
-    hi = np.minimum(_as_bound("upper", upper, runs, np.inf), d_max)
+    lo = np.maximum(as_bound("lower", lower, runs, -np.inf), -d_max)
+    hi = np.minimum(as_bound("upper", upper, runs, np.inf), d_max)
     return solve_qp(target, A, b, lo, hi, kernel)
 
 
@@ -366,7 +303,7 @@ def _solve(
     for part in _chunks(runs, 4 * m + 8):
         ax, ay, b_unit = _unit_rows(a[part], b[part], part.start)
         prob = (c[part, 0], c[part, 1], ax, ay, b_unit, *near_lo[part].T, *near_hi[part].T)
-        dx, dy, bad, s_bad, act = _solve_chunk(prob, compiled)  # type: ignore[arg-type]
+        dx, dy, bad, s_bad, act = _solve_chunk(prob, compiled)  # type: ignore[arg-type]  # _Problem
         delta[part, 0], delta[part, 1] = dx, dy
         infeasible[part], slack[part], active[part] = bad, s_bad, act.T
     bound = np.where(delta <= lo, -1, np.where(delta >= hi, 1, 0)).astype(np.int8)
@@ -750,7 +687,7 @@ def row_violation(delta: ArrayLike, A: ArrayLike, b: ArrayLike) -> FloatArray:
     violation as the distance from ``delta`` to its half-plane (a zero row: ``max(0, -b_i)``).
     """
     d = as_points("delta", delta, 2, ndim=2)
-    a_arr, b_arr = _as_rows(A, b, d.shape[0])
+    a_arr, b_arr = as_rows(A, b, d.shape[0])
     norm = np.hypot(a_arr[..., 0], a_arr[..., 1])
     gap = np.einsum("rmk,rk->rm", a_arr, d) - b_arr
     return np.maximum(gap / np.where(norm == 0.0, 1.0, norm), 0.0)
