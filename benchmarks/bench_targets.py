@@ -22,7 +22,13 @@ and seed (default workers):
   ``locsec.control.posterior.TARGET_PRICE_MAX`` (default 1e4 effort per metre of bound) set to
   3e3 and 1e3: what chasing dear targets late in the mission costs.
 
-Run ``python benchmarks/bench_targets.py`` (``--quick``: 20 runs, 4 bisection steps).
+Each bound also has the alpha that reaches the target's *bound* (``same_bound``: the mean over runs
+of the final PCRB along the true paths, what the plans aim at; a smooth function of alpha), with
+the same paired comparison. ``--price-hold K`` gives the targets ``price_hold = K`` (each run's
+later decisions pay at most ``K`` times its first price).
+
+Run ``python benchmarks/bench_targets.py`` (``--quick``: 20 runs, 4 bisection steps;
+``--price-hold 1 --name targets_price_hold`` for the held price).
 """
 
 from __future__ import annotations
@@ -66,26 +72,50 @@ def measure(controller: Any, scenario: Any, plant: Any, runs: int, seed: int) ->
 
 
 def matching_alpha(
-    scenario: Any, plant: Any, rmse: float, runs: int, seed: int, steps: int
+    scenario: Any,
+    plant: Any,
+    value: float,
+    runs: int,
+    seed: int,
+    steps: int,
+    key: str = "final_rmse",
+    cache: dict[float, dict[str, Any]] | None = None,
 ) -> tuple[float, dict[str, Any], list[tuple[float, float]]]:
-    """The alpha whose final RMSE is ``rmse`` (bisection on log alpha in [1, 1e4])."""
+    """The alpha whose ``key`` (the final RMSE, or the final PCRB) is ``value`` (bisection on
+    log alpha in [1, 1e4]; ``cache``: rollouts by alpha, shared between bisections)."""
     lo, hi = np.log(1.0), np.log(1e4)
     trace = []
     best: tuple[float, dict[str, Any]] | None = None
+    cache = {} if cache is None else cache
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
         alpha = float(np.exp(mid))
-        ctrl = scenario.build_controller(name="horizon", alpha=alpha, **OPTIONS)
-        m = measure(ctrl, scenario, plant, runs, seed)
-        trace.append((alpha, m["final_rmse"]))
-        if best is None or abs(m["final_rmse"] - rmse) < abs(best[1]["final_rmse"] - rmse):
+        if alpha not in cache:
+            ctrl = scenario.build_controller(name="horizon", alpha=alpha, **OPTIONS)
+            cache[alpha] = measure(ctrl, scenario, plant, runs, seed)
+        m = cache[alpha]
+        trace.append((alpha, m[key]))
+        if best is None or abs(m[key] - value) < abs(best[1][key] - value):
             best = (alpha, m)
-        if m["final_rmse"] < rmse:
+        if m[key] < value:
             lo = mid
         else:
             hi = mid
     assert best is not None
     return best[0], best[1], trace
+
+
+def paired(target: dict[str, Any], alpha: dict[str, Any], runs: int) -> dict[str, float]:
+    """The per-run efforts of the target and of an alpha on the same runs, compared."""
+    diff = target["_effort"] - alpha["_effort"]
+    return {
+        "effort_ratio": float(target["_effort"].mean() / alpha["_effort"].mean()),
+        "effort_paired_mean_difference": float(diff.mean()),
+        "effort_paired_difference_se": float(diff.std(ddof=1) / np.sqrt(runs)),
+        "fraction_runs_target_effort_no_more": float(
+            np.mean(target["_effort"] <= alpha["_effort"] + 1e-9)
+        ),
+    }
 
 
 def public(m: dict[str, Any]) -> dict[str, Any]:
@@ -97,7 +127,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--quick", action="store_true", help="20 runs, 4 bisection steps")
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--steps", type=int, default=8, help="bisection steps on log alpha")
+    parser.add_argument(
+        "--price-hold", type=float, default=0.0, help="the targets' price_hold (0: re-bought)"
+    )
+    parser.add_argument("--name", default="targets", help="results/<name>.json")
     args = parser.parse_args(argv)
+    hold = {"price_hold": args.price_hold} if args.price_hold else {}
     runs = 20 if args.quick else args.runs
     steps = 4 if args.quick else args.steps
     seed = 0
@@ -106,11 +141,17 @@ def main(argv: list[str] | None = None) -> dict:
     plant = scenario.build_plant()
     nominal = measure(scenario.build_nominal(), scenario, plant, runs, seed)
     rows = []
+    cache: dict[float, dict[str, Any]] = {}
     for bound in BOUNDS:
-        ctrl = scenario.build_controller(name="horizon", final_bound=bound, **OPTIONS)
+        ctrl = scenario.build_controller(name="horizon", final_bound=bound, **OPTIONS, **hold)
         target = measure(ctrl, scenario, plant, runs, seed)
         alpha, matched, trace = matching_alpha(
-            scenario, plant, target["final_rmse"], runs, seed, steps
+            scenario, plant, target["final_rmse"], runs, seed, steps, cache=cache
+        )
+        # The alpha that reaches the same bound (the mean over runs of the final PCRB): what the
+        # plans aim at, a smooth function of alpha where the RMSE carries the filter's noise.
+        bound_alpha, bound_matched, bound_trace = matching_alpha(
+            scenario, plant, target["final_pcrb"], runs, seed, steps, "final_pcrb", cache
         )
         diff = target["_effort"] - matched["_effort"]
         rows.append(
@@ -127,6 +168,13 @@ def main(argv: list[str] | None = None) -> dict:
                 "fraction_runs_target_effort_no_more": float(
                     np.mean(target["_effort"] <= matched["_effort"] + 1e-9)
                 ),
+                "effort_ratio_at_same_rmse": paired(target, matched, runs)["effort_ratio"],
+                "same_bound": {
+                    "matched_alpha": bound_alpha,
+                    "alpha": public(bound_matched),
+                    "alpha_bisection": bound_trace,
+                    **paired(target, bound_matched, runs),
+                },
             }
         )
         print(
@@ -141,7 +189,7 @@ def main(argv: list[str] | None = None) -> dict:
     for cap in (3e3, 1e3):
         posterior.TARGET_PRICE_MAX = cap
         try:
-            ctrl = scenario.build_controller(name="horizon", final_bound=0.9, **OPTIONS)
+            ctrl = scenario.build_controller(name="horizon", final_bound=0.9, **OPTIONS, **hold)
             caps.append({"price_cap": cap, **public(measure(ctrl, scenario, plant, runs, seed))})
         finally:
             posterior.TARGET_PRICE_MAX = default_cap
@@ -155,6 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
             "runs": runs,
             "seed": seed,
             "bisection_steps": steps,
+            "price_hold": args.price_hold,
         },
         "nominal": public(nominal),
         "bounds": rows,
@@ -164,7 +213,7 @@ def main(argv: list[str] | None = None) -> dict:
         "targets": TARGETS,
         "met": {"mean_relative_error": mean_error <= TARGETS["mean_relative_error"]},
     }
-    path = write_results("targets", data)
+    path = write_results(args.name, data)
     print(json.dumps({"mean_relative_error": mean_error, "met": data["met"]}))
     print(f"wrote {path}")
     return data

@@ -68,7 +68,7 @@ from segment_study import (  # noqa: E402
     run_segments,
 )
 from sensing_study import render_sensing, run_sensing  # noqa: E402
-from target_study import render_target, run_target  # noqa: E402
+from target_study import render_target, render_target_matched, run_target  # noqa: E402
 from uncertain_study import render_uncertain, run_uncertain  # noqa: E402
 
 RESULTS = DOCS / "results"
@@ -837,6 +837,10 @@ EXTERNAL = {
     "timings": (DOCS.parent / "benchmarks" / "results" / "compare_speed.json", render_timings),
     "performance": (DOCS.parent / "benchmarks" / "results" / "all.json", render_performance),
     "bound": (DOCS.parent / "benchmarks" / "results" / "bound.json", render_bound),
+    "target_matched": (
+        DOCS.parent / "benchmarks" / "results" / "targets_price_hold.json",
+        render_target_matched,
+    ),
 }
 
 

@@ -342,9 +342,20 @@ def _held_price_claim() -> str:
     if not ratios:
         return ""
     free, held = ratios[0.0], ratios[1.0]
-    return (
+    text = (
         " Re-bought at every decision, the target costs "
         f"{min(free):.2f}–{max(free):.2f} times the effort of the alpha that reaches the same "
         "bound; held at its first decision's price (`price_hold = 1`), "
-        f"{min(held):.2f}–{max(held):.2f} times ([the target study](docs/results/target.md))."
+        f"{min(held):.2f}–{max(held):.2f} times"
     )
+    bench = path.parents[2] / "benchmarks" / "results" / "targets_price_hold.json"
+    if bench.exists():  # the alpha bisected to the same bound, paired on the same runs
+        from target_study import matched_ratios
+
+        paired = matched_ratios(json.loads(bench.read_text(encoding="utf-8")))["same_bound"]
+        text += (
+            f" between the alpha rows, {min(paired):.2f}–{max(paired):.2f} times against the "
+            "alpha bisected to the same bound on the same runs (at each decision no per-run "
+            "target can plan a bound for less effort than alpha, Everett's theorem)"
+        )
+    return text + " ([the target study](docs/results/target.md))."

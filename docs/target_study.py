@@ -175,3 +175,54 @@ def _claims(rows: list[dict[str, Any]], ladder: list[dict[str, Any]]) -> list[st
             f"{max(misses):.0%} of B (mean {np.mean(misses):.0%})."
         )
     return out
+
+
+def matched_ratios(data: dict[str, Any]) -> dict[str, list[float]]:
+    """``benchmarks/results/targets_price_hold.json``: each target's mean effort over the
+    bisected alpha's, at the same bound and at the same measured RMSE."""
+    return {
+        "same_bound": [r["same_bound"]["effort_ratio"] for r in data["bounds"]],
+        "same_rmse": [r["effort_ratio_at_same_rmse"] for r in data["bounds"]],
+    }
+
+
+def render_target_matched(data: dict[str, Any]) -> str:
+    """The held-price targets against the alpha bisected to the same bound and to the same
+    RMSE, paired on the same runs (``benchmarks/bench_targets.py --price-hold 1``)."""
+    setup = data["setup"]
+    lines = [
+        f"The letter scenario, the posterior horizon planner (H = {setup['controller']['horizon']},"
+        f" `terminal_radius = {setup['controller']['terminal_radius']:g}`), {setup['runs']} runs, "
+        f"seed {setup['seed']}, `price_hold = {setup['price_hold']:g}`; alpha bisected on "
+        f"log alpha ({setup['bisection_steps']} steps) to reach the target row's bound (the mean "
+        "over runs of the final PCRB) and, separately, its measured final RMSE, on the same runs "
+        "(`python benchmarks/bench_targets.py --price-hold 1 --name targets_price_hold`, "
+        f"1-minute load {data['load_average_at_start']:.1f} at the start). Effort: mean over runs "
+        "of Σ‖δ‖²; paired: the mean of the per-run differences, target minus alpha, ± its "
+        "standard error.",
+        "",
+        "| final_bound | target: effort, bound, RMSE | alpha at the same bound | effort ratio, "
+        "paired difference | alpha at the same RMSE | effort ratio, paired difference |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in data["bounds"]:
+        t, same = r["target"], r["same_bound"]
+        lines.append(
+            f"| {r['final_bound']:g} m | {t['effort_mean']:.1f}, {t['final_pcrb']:.3f} m, "
+            f"{t['final_rmse']:.3f} m | α = {same['matched_alpha']:.0f}: "
+            f"{same['alpha']['effort_mean']:.1f}, {same['alpha']['final_pcrb']:.3f} m | "
+            f"×{same['effort_ratio']:.2f}, {same['effort_paired_mean_difference']:+.1f} ± "
+            f"{same['effort_paired_difference_se']:.1f} | α = {r['matched_alpha']:.0f}: "
+            f"{r['alpha']['effort_mean']:.1f}, {r['alpha']['final_rmse']:.3f} m | "
+            f"×{r['effort_ratio_at_same_rmse']:.2f}, "
+            f"{r['effort_paired_mean_difference']:+.1f} ± {r['effort_paired_difference_se']:.1f} |"
+        )
+    ratios = matched_ratios(data)
+    lines += [
+        "",
+        f"At the same bound the held target costs {min(ratios['same_bound']):.2f}–"
+        f"{max(ratios['same_bound']):.2f} times alpha's effort, at the same RMSE "
+        f"{min(ratios['same_rmse']):.2f}–{max(ratios['same_rmse']):.2f} times (the RMSE carries "
+        "the filter's noise, so its bisection lands on alphas farther apart).",
+    ]
+    return "\n".join(lines)
