@@ -30,3 +30,46 @@ def test_det_j_of_a_position_does_not_depend_on_its_batch():
     whole = det_fim(p, nodes, 1.0)
     for k in (0, 17, 4095):
         assert det_fim(p[k : k + 1], nodes, 1.0)[0] == whole[k]
+
+
+def _traced_peak(fn) -> int:
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_sum_over_many_nodes_holds_one_block_at_a_time():
+    # 8 blocks of 256 nodes over 5000 points: one block's (points, 256) terms are 10 MiB each.
+    # The sums once kept a view of each block's running sums alive: 24 such arrays at the end.
+    from locsec.core.fisher import _NODE_BLOCK
+
+    rng = np.random.default_rng(3)
+    nodes = rng.uniform(-50, 50, (8 * _NODE_BLOCK, 2))
+    p = rng.uniform(-50, 50, (5000, 2))
+    block = p.shape[0] * _NODE_BLOCK * 8
+    peak = _traced_peak(lambda: det_fim(p, nodes, 1.0))
+    assert peak < 12 * block, peak / block
+
+
+def test_the_principal_frame_in_blocks_of_positions_gives_the_same_bits(monkeypatch):
+    import locsec.core.fisher as fisher
+
+    rng = np.random.default_rng(11)
+    nodes = rng.uniform(-50, 50, (40, 2))
+    # far from every node the double-angle sums cancel: the principal frame computes det J
+    p = rng.uniform(-1.0, 1.0, (300, 2)) * 1e7
+    total, c_sum, s_sum = fisher._sums(p, nodes, 1.0)
+    assert fisher._cancelled(total, c_sum, s_sum).all()
+    whole = fisher.det_fim_unchecked(p, nodes, 1.0), fisher.grad_det_fim_unchecked(p, nodes, 1.0)
+    whole_peak = _traced_peak(lambda: fisher._principal(p, nodes, 1.0, True))
+    monkeypatch.setattr(fisher, "PRINCIPAL_BLOCK_ENTRIES", 7 * 40)  # blocks of 7 positions
+    blocks = fisher.det_fim_unchecked(p, nodes, 1.0), fisher.grad_det_fim_unchecked(p, nodes, 1.0)
+    for got, want in zip(blocks, whole, strict=True):
+        np.testing.assert_array_equal(got, want)
+    # a block's temporaries at a time, not the 300 positions' (300 / 7: ~40 times fewer)
+    assert _traced_peak(lambda: fisher._principal(p, nodes, 1.0, True)) < whole_peak / 10

@@ -150,8 +150,10 @@ def _node_sum(terms: FloatArray) -> FloatArray:
     if terms.shape[-1] < 8:
         return terms.sum(axis=-1)
     # A running sum adds left to right, one term at a time: the loop's bits, in one C loop
-    # (a Python loop over the nodes took 1000 steps per sum with 1000 nodes).
-    return np.add.accumulate(terms, axis=-1)[..., -1]
+    # (a Python loop over the nodes took 1000 steps per sum with 1000 nodes). The last column is
+    # copied: a view would keep the whole running sum, (positions, nodes), alive (a map of 4e4
+    # points over 3000 nodes held 3 GB of them).
+    return np.add.accumulate(terms, axis=-1)[..., -1].copy()
 
 
 def _looped(p: FloatArray, nodes: FloatArray, rii: float | FloatArray) -> tuple | None:
@@ -245,7 +247,30 @@ def _cancelled(total: FloatArray, c_sum: FloatArray, s_sum: FloatArray) -> NDArr
     return (bound - (c_sum * c_sum + s_sum * s_sum) < _CANCEL * bound) & (bound > 0)
 
 
+#: Position-node terms per block of :func:`_principal` (about ten ``(block, S)`` temporaries of
+#: 8 MiB each): a map whose points lie near nodes of a large network (3000 nodes: most of its
+#: 4e4 points) took 3.2 GB at once. Each position's sums are its own, so blocks give the same bits.
+PRINCIPAL_BLOCK_ENTRIES = 2**20
+
+
 def _principal(
+    p: FloatArray, nodes: FloatArray, rii: float | FloatArray, gradient: bool
+) -> tuple[FloatArray, FloatArray | None]:
+    """:func:`_principal_block` over blocks of positions of at most
+    :data:`PRINCIPAL_BLOCK_ENTRIES` position-node terms each."""
+    rows = max(1, PRINCIPAL_BLOCK_ENTRIES // max(1, nodes.shape[0]))
+    if p.shape[0] <= rows:
+        return _principal_block(p, nodes, rii, gradient)
+    parts = [
+        _principal_block(p[k : k + rows], nodes, rii, gradient) for k in range(0, p.shape[0], rows)
+    ]
+    det = np.concatenate([part[0] for part in parts])
+    if not gradient:
+        return det, None
+    return det, np.concatenate([part[1] for part in parts if part[1] is not None])
+
+
+def _principal_block(
     p: FloatArray, nodes: FloatArray, rii: float | FloatArray, gradient: bool
 ) -> tuple[FloatArray, FloatArray | None]:
     """``det J`` (and its gradient) at positions ``(K, 2)`` in the frame of J's eigenvectors.
