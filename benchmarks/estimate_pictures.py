@@ -12,7 +12,7 @@ list, random starts, arrival, IPOPT, 20 and 40 steps and 30 and 300 nodes. Each 
 interpreter (``common.run_in_subprocess``: wall and CPU time, peak resident memory
 ``ru_maxrss``), as the command runs. The estimate is
 computed in this process by the functions the command calls before it computes
-(:func:`locsec.studies.estimate.estimate_picture`,
+(:func:`locsec.studies.estimate_pictures.estimate_picture`,
 :func:`locsec.studies.bound_estimate.estimate_bound`);
 with ``--before REV`` the map's estimate of ``src/locsec/studies/estimate.py`` at revision ``REV``
 is stored beside it (``bound`` had none). Printed and stored: the ratios estimate / measured
@@ -178,7 +178,7 @@ def main() -> None:
     parser.add_argument("--only", choices=("map", "animate", "bound"), default=None)
     parser.add_argument("--name", default="estimate_pictures", help="results/<name>.json")
     args = parser.parse_args()
-    from locsec.studies import estimate
+    from locsec.studies import estimate_pictures as estimate
 
     old = before_module(args.before) if args.before else None
     rows = []

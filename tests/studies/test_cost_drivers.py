@@ -3,8 +3,9 @@
 nothing is computed (the rollout and the map's grid are replaced by traps).
 
 The drivers: the planning window (``horizon`` H over T steps), belief samples and node draws
-times nodes (``nodes = "expected"``), zones (the safety filter's least-violation search over
-row triples), the map's grid points times nodes, and a film's frames."""
+times nodes (``nodes = "expected"``), the nodes themselves (every run's ranges, the filter's
+likelihood), zones (the safety filter's least-violation search over row triples), the map's
+grid points times nodes, and a film's frames."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import re
 import pytest
 
 from locsec.cli import main
-from locsec.studies import estimate
+from locsec.studies import estimate, estimate_pictures
 
 LIMIT_GIB = 1.0
 
@@ -73,6 +74,8 @@ CASES = {
         body='[controller]\nname = "taylor"\nnodes = "expected"\nnode_draws = 4096',
     ),
     "zones": dict(body="[safety]\nmargin = 0.1\n" + _zones(500)),
+    # the filter's likelihood, the true ranges and their stored noise: per node
+    "nodes": dict(nodes=40_000, runs=500, body=""),
 }
 
 
@@ -127,7 +130,7 @@ def _toml_controller(path: str) -> str:
 def test_map_grid_times_nodes_is_refused(tmp_path, capsys, traps):
     path = _toml(tmp_path, "", nodes=300)  # beyond 64 nodes: the engine's node blocks
     gib = _refused(["map", path, "--out", str(tmp_path / "m.png"), "--resolution", "2000"], capsys)
-    assert gib >= 2000**2 * 256 * estimate.GRID_BLOCK_NODE_BYTES / 2**30
+    assert gib >= 2000**2 * 256 * estimate_pictures.GRID_BLOCK_NODE_BYTES / 2**30
     assert not list(tmp_path.glob("*.png"))
 
 

@@ -245,7 +245,7 @@ def test_each_rollout_process_counts_its_own_interpreter_and_work_but_not_the_re
     controlled = [("horizon", {"horizon": 5})] * 6
     one = estimate.estimate_study(scenario, 8, controlled)
     two = estimate.estimate_study(scenario, 8, controlled, processes=2)
-    stored = 8 * 40 * (scenario.steps + 1) * estimate.RUN_STEP_BYTES
+    stored = estimate.stored_bytes(8, 40, scenario.steps, len(scenario.network.nodes))
     assert two.memory == 2 * one.memory - stored
     assert two.step_seconds == one.step_seconds and two.particle_steps == one.particle_steps
     # The work is the same; the time shown is shared among the processes.

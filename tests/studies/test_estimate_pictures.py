@@ -20,14 +20,14 @@ from locsec.output.maps import det_j_grid
 from locsec.studies import bound_problem
 from locsec.studies.bound import mission_bound
 from locsec.studies.bound_estimate import bound_problems, estimate_bound
-from locsec.studies.estimate import (
+from locsec.studies.estimate import estimate_study
+from locsec.studies.estimate_pictures import (
     FILM_PARTICLE_BYTES,
     PICTURE_BYTES,
     PICTURE_SECONDS,
     estimate_film,
     estimate_grid,
     estimate_picture,
-    estimate_study,
 )
 
 

@@ -175,7 +175,9 @@ def test_the_time_estimate_counts_the_steps_not_only_the_particles():
     from locsec.studies import estimate
 
     long = estimate.estimate_rollouts(3, 2, 100_000, 1, 3, workers=1)
-    assert long.step_seconds == pytest.approx(3 * 100_000 * estimate.STEP_SECONDS)
+    steps = 3 * 100_000
+    nodes = 3 * 2 * 100_000 * 3 * estimate.RUN_NODE_SECONDS  # every run's ranges at every step
+    assert long.step_seconds == pytest.approx(steps * estimate.STEP_SECONDS + nodes)
     assert "~2 min" in long.describe() or "~3 min" in long.describe(), long.describe()
     assert "particle-steps" not in estimate.estimate_sweep_points(4).describe()
 

@@ -11,6 +11,30 @@ from locsec.cli.common import activity, check_stdout, extreme_input_named
 __all__ = ["animate_command", "map_command"]
 
 
+#: ``--set`` fields a picture never reads: the random policy is drawn only as its controller,
+#: and a map rolls out its own ``--runs`` (a film, the scenario's runs up to ``--run``).
+PICTURE_UNREAD = {
+    "map": {"random.": "map draws no random policy", "monte_carlo.runs": "map rolls out --runs"},
+    "animate": {"random.": "animate draws no random policy"},
+}
+
+
+def _picture_unread(args: argparse.Namespace, controller: str) -> None:
+    """``--set`` fields of :data:`PICTURE_UNREAD`, refused naming the field (issue 24, item 5);
+    ``random.*`` is read where the picture's ``controller`` is the random one."""
+    from locsec.cli.overrides import setting_leaves
+    from locsec.errors import ValidationError
+
+    unread = dict(PICTURE_UNREAD[args.command])
+    if controller == "random":
+        unread.pop("random.")
+    for given, value in args.settings or ():
+        for field in setting_leaves(given, value):  # an inline table: the fields it names
+            for prefix, why in unread.items():
+                if field == prefix or field.startswith(prefix):
+                    raise ValidationError(f"--set {field}", value, f"has no effect ({why})")
+
+
 def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     """The scenario of ``map``/``animate``, its controller (and ``--run``) checked and the
     memory of a rollout of ``runs`` runs estimated, before anything is computed (``--seed`` and
@@ -22,10 +46,11 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     from locsec.control.registry import NO_ALPHA, check_controller_name
     from locsec.core.streams import RUN_BLOCK
     from locsec.errors import ValidationError
-    from locsec.studies import estimate
+    from locsec.studies import estimate_pictures
 
     # --controller as run applies it: the file's options of another controller dropped (said)
     scenario, notes = scenario_with_settings(args.scenario, args.settings, args.controller)
+    _picture_unread(args, args.controller or scenario.controller.name)
     warn(notes)
     if runs is None:
         total = scenario.monte_carlo.runs
@@ -45,7 +70,7 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     what = f"{args.command} {scenario.name}"
     particles = args.particles or scenario.adversary.particles
     memory.check_memory(
-        estimate.estimate_picture(
+        estimate_pictures.estimate_picture(
             scenario,
             args.command,
             runs,

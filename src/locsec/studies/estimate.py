@@ -14,34 +14,25 @@ from typing import Any
 from locsec.memory import BASE_BYTES, PARTICLE_BYTES, Estimate, duration_text
 
 __all__ = [
+    "CALIBRATED_NODES",
     "COMPILED_BYTES",
     "COMPILE_SECONDS",
     "DISC_BLOCK_UNITS",
+    "FILTER_NODE_SECONDS",
     "FIRST_CALL_SECONDS",
     "GENERATOR_BYTES",
-    "GRID_BLOCK_NODE_BYTES",
-    "GRID_BLOCK_NODE_SECONDS",
-    "GRID_LOOP_NODES",
-    "GRID_LOOP_NODE_SECONDS",
-    "GRID_NODE_BLOCK",
-    "GRID_POINT_BYTES",
-    "GRID_POINT_SECONDS",
-    "GRID_SENSOR_NODE_SECONDS",
     "LOOK_AHEAD_ZONE_SECONDS",
-    "PICTURE_BYTES",
-    "PICTURE_SECONDS",
+    "NUMPY_FILTER_NODE_SECONDS",
     "ROLLOUT_SECONDS",
+    "RUN_NODE_SECONDS",
     "RUN_STEP_BYTES",
-    "SENSOR_BLOCK_BYTES",
     "STEP_SECONDS",
+    "STORED_NODE_BYTES",
     "SWEEP_POINT_BYTES",
     "TYPICAL_EVALUATIONS",
     "budget_seconds",
     "compiled_cache_missing",
     "controller_cost",
-    "estimate_film",
-    "estimate_grid",
-    "estimate_picture",
     "estimate_rollouts",
     "estimate_study",
     "estimate_sweep_points",
@@ -54,6 +45,7 @@ __all__ = [
     "safety_cost",
     "safety_rows",
     "solver_budget",
+    "stored_bytes",
 ]
 
 #: Bytes per run and step of a stored rollout (states, estimates, inputs, det J) and of a
@@ -90,6 +82,21 @@ COMPILE_SECONDS = 25.0
 #: bootstrap filter at 100 runs x 2000 particles, 20 steps, took 3.8 s for 1.2e7 particle-steps
 #: (3.1e-7 s each; the compiled Rao-Blackwellised letter, 6e6 in 0.35 s).
 NUMPY_PARTICLE_SECONDS = 2e-7
+#: The nodes of the scenarios the per-particle-step constants were measured on (the letter's 3):
+#: the filter's likelihood costs more per particle-step with every node beyond them.
+CALIBRATED_NODES = 3
+#: CPU seconds per particle-step and node beyond :data:`CALIBRATED_NODES`, of the compiled kernel
+#: and of the NumPy kernel: `locsec run` of the letter with 3000 nodes drawn over 2 km
+#: (20 runs, 2000 particles) took 2.5 s (compiled) and 16.4 s (NumPy) CPU more than with its 3
+#: nodes, for 1.2e6 particle-steps (loaded machine; 20000 nodes at 200 particles alike).
+FILTER_NODE_SECONDS = 7e-10
+NUMPY_FILTER_NODE_SECONDS = 4.7e-9
+#: CPU seconds per rollout, run, step and node outside the filter (the true ranges and their
+#: noise, the controllers' det J over the nodes): 20000 nodes, 200 particles, 10 to 40 runs.
+RUN_NODE_SECONDS = 1.6e-7
+#: Bytes per rollout, run, step and node of a stored rollout (its ranges and the measurement
+#: noise): peak RSS grew by 15.4 MiB a run with 20000 nodes (3 rollouts of 10 steps).
+STORED_NODE_BYTES = 24
 #: Bytes the compiled kernel's process holds beyond one that never loads it (numba, llvmlite,
 #: scipy.linalg and the kernels), counted in :data:`~locsec.memory.BASE_BYTES`: peak RSS 176 MiB
 #: for the letter's run at 2 runs x 50 particles, 52 MiB for the unicycle's
@@ -135,10 +142,23 @@ def estimate_rollouts(
         + chunk * steps * (RUN_STEP_BYTES + 8 * nodes)
         + blocks * (steps + 1) * GENERATOR_BYTES
     )
-    stored = rollouts * runs * (steps + 1) * RUN_STEP_BYTES
+    stored = stored_bytes(rollouts, runs, steps, nodes)
     memory = BASE_BYTES + stored + workers * per_chunk
     overhead = rollouts * steps * chunks * STEP_SECONDS  # Python work: one thread (the GIL)
-    return Estimate(memory, rollouts * runs * steps * particles, what, overhead)
+    overhead += rollouts * runs * steps * nodes * RUN_NODE_SECONDS
+    particle_steps = rollouts * runs * steps * particles
+    overhead += particle_steps * max(0, nodes - CALIBRATED_NODES) * FILTER_NODE_SECONDS
+    return Estimate(memory, particle_steps, what, overhead)
+
+
+def stored_bytes(rollouts: int, runs: int, steps: int, nodes: int) -> int:
+    """Bytes of ``rollouts`` stored rollouts of ``runs`` runs, ``steps`` steps and ``nodes``
+    nodes (:data:`RUN_STEP_BYTES` per run and step, :data:`STORED_NODE_BYTES` per node)."""
+    return (
+        int(rollouts)
+        * int(runs)
+        * ((int(steps) + 1) * RUN_STEP_BYTES + int(steps) * int(nodes) * STORED_NODE_BYTES)
+    )
 
 
 def estimate_sweep_points(points: int) -> Estimate:
@@ -270,56 +290,6 @@ LOOK_AHEAD_ZONE_SECONDS = 7e-4
 #: The discs' share of a step of the look-ahead, in polygons: 76-118 us for 1-30 discs against
 #: 494 us for one triangle (``locsec.models.zones.segment_distances``, 2 runs, loaded machine).
 DISC_BLOCK_UNITS = 0.2
-#: Bytes per grid point of a map's ``det J`` field whatever its nodes (the grid's coordinates,
-#: the stacked points, the sums per point, the field and the image drawn from it): peak RSS of
-#: ``locsec map`` of the letter (3 and 30 nodes, the node-by-node path) grew by 122 and 107 bytes
-#: per point from resolution 200 to 1200 (``benchmarks/estimate_pictures.py``).
-GRID_POINT_BYTES = 120
-#: Bytes per grid point and node of a node block of the range engine's broadcast path
-#: (:func:`locsec.core.fisher.det_fim_unchecked` beyond 64 nodes, in blocks of 256 nodes: the
-#: offsets, squared ranges, double angles and running sums of a block, about 8 doubles): 300
-#: nodes at resolution 200 and 600, 48 and 61 bytes per point and node of the block beyond the
-#: letter's peak RSS (same benchmark). Up to 64 nodes the sums run node by node over the points
-#: (no such term).
-GRID_BLOCK_NODE_BYTES = 64
-#: The name of that constant before it was refitted per node block.
-GRID_POINT_NODE_BYTES = GRID_BLOCK_NODE_BYTES
-#: Nodes per block of that path and the most nodes of the node-by-node path
-#: (:mod:`locsec.core.fisher`), and the terms of one block of the sensor models' engine
-#: (:func:`locsec.core.sensor_fim.sensor_fim`: positions in chunks of 2^16 point-node terms,
-#: about 13 MiB of temporaries whatever the grid).
-GRID_NODE_BLOCK = 256
-GRID_LOOP_NODES = 64
-SENSOR_BLOCK_BYTES = 16 * 2**20
-#: CPU seconds per grid point whatever its nodes (the field's per-point work, its colour scale
-#: and the image resampled for the figure): the letter's map went from 2.4 s to 3.2 s CPU
-#: between resolution 200 and 1200 (1.4e6 more points) at 3 nodes.
-GRID_POINT_SECONDS = 5.5e-7
-#: CPU seconds per grid point and node: the range engine node by node (up to 64 nodes; 30
-#: nodes against 3 at resolution 1200, +0.2 s for 3.9e7 point-nodes), broadcast in blocks
-#: (300 nodes: +0.9 s at resolution 200 and +8.4 s at 600 over the 3 nodes' map, 1.2e7 and
-#: 1.1e8 point-nodes, its temporaries' page faults included) and the sensor models' engine
-#: (``det_j_grid`` of 3 to 300 bearing nodes at 200 and 600: 32 to 44 ns beyond 3 nodes).
-GRID_LOOP_NODE_SECONDS = 8e-9
-GRID_BLOCK_NODE_SECONDS = 7.5e-8
-GRID_SENSOR_NODE_SECONDS = 4e-8
-#: CPU seconds of a picture whatever its grid (importing matplotlib, drawing the figure and its
-#: posterior-bound panel, saving it), and the bytes matplotlib adds to the process: the
-#: letter's map at resolution 200 took 2.4 s CPU and 228 MiB peak RSS, against 0.7 s and
-#: 162 MiB for its rollout alone as :func:`estimate_study` counts it.
-PICTURE_SECONDS = 1.5
-PICTURE_BYTES = 60 * 2**20
-#: Bytes per pixel of a film's frame in flight (the canvas RGBA, its RGB copy, the palette frame,
-#: the saved background and the GIF writer's previous frame and delta).
-FRAME_PIXEL_BYTES = 16
-#: CPU seconds per pixel of a frame (drawing its artists, blitting, the RGB copy, quantising,
-#: LZW): ``locsec animate`` of the letter at its default 1100 x 560 pixels took 3.6 s and 6.5 s
-#: CPU for 21 and 81 frames (``benchmarks/estimate_pictures.py``), 48 ms per frame (it was
-#: 5e-7, from wall times of 550 x 280 frames on a loaded machine: 4.2x the CPU time at 81
-#: frames).
-FRAME_PIXEL_SECONDS = 8e-8
-#: Bytes per particle and step that a film keeps (positions and weight, :class:`AnimationData`).
-FILM_PARTICLE_BYTES = 24
 
 
 #: The planning controllers' default iteration limit
@@ -612,88 +582,15 @@ def estimate_study(
     else:
         seconds += one_off_seconds(scenario)
     if kernel == "numpy":
+        extra_nodes = max(0, len(scenario.network.nodes) - CALIBRATED_NODES)
         seconds += base.particle_steps * NUMPY_PARTICLE_SECONDS
+        seconds += (
+            base.particle_steps * extra_nodes * (NUMPY_FILTER_NODE_SECONDS - FILTER_NODE_SECONDS)
+        )
     label = what if not phrases else f"{what} ({'; '.join(phrases)})"
     seconds += int(rollouts) * ROLLOUT_SECONDS
-    stored = int(rollouts) * runs * (steps + 1) * RUN_STEP_BYTES
+    stored = stored_bytes(rollouts, runs, steps, len(scenario.network.nodes))
     memory += (max(1, processes) - 1) * (memory - stored)
     return Estimate(
         memory, base.particle_steps, label, base.step_seconds + seconds, max(1, int(processes))
     )
-
-
-def estimate_grid(points: int, nodes: int, what: str, plain: bool = True) -> Estimate:
-    """Memory and time of the ``det J`` field on ``points`` grid points over ``nodes`` nodes
-    (:func:`locsec.output.maps.det_j_grid`) and of its image.
-
-    ``plain``: a range-only network (:attr:`locsec.models.network.Network.plain`), whose engine
-    sums node by node over the points up to :data:`GRID_LOOP_NODES` nodes (and from 2048
-    points) and otherwise broadcasts over blocks of :data:`GRID_NODE_BLOCK` nodes; the sensor
-    models' engine works in blocks of a fixed size (:data:`SENSOR_BLOCK_BYTES`). Every point
-    costs :data:`GRID_POINT_BYTES` and :data:`GRID_POINT_SECONDS`, every point and node the
-    engine's seconds.
-    """
-    points, nodes = int(points), int(nodes)
-    memory = BASE_BYTES + points * GRID_POINT_BYTES
-    if not plain:
-        memory += SENSOR_BLOCK_BYTES
-        per_node = GRID_SENSOR_NODE_SECONDS
-    elif nodes <= GRID_LOOP_NODES and points >= 2048:
-        per_node = GRID_LOOP_NODE_SECONDS
-    else:
-        memory += points * min(nodes, GRID_NODE_BLOCK) * GRID_BLOCK_NODE_BYTES
-        per_node = GRID_BLOCK_NODE_SECONDS
-    seconds = points * (GRID_POINT_SECONDS + nodes * per_node)
-    return Estimate(memory, 0, f"{what} ({points} grid points x {nodes} nodes)", seconds)
-
-
-def estimate_film(steps: int, particles: int, pixels: int, what: str) -> Estimate:
-    """Memory and time of a film of ``steps + 1`` frames of ``pixels`` pixels: the frames are
-    streamed (:mod:`locsec.output.gif`), so only the particles of every step grow with them."""
-    frames = int(steps) + 1
-    memory = BASE_BYTES + frames * int(particles) * FILM_PARTICLE_BYTES
-    memory += int(pixels) * FRAME_PIXEL_BYTES
-    return Estimate(
-        memory,
-        0,
-        f"{what} ({frames} frames x {pixels} pixels)",
-        frames * int(pixels) * FRAME_PIXEL_SECONDS,
-    )
-
-
-#: Pixels of a film's frame at the default 100 dpi (11 x 5.6 inches).
-FILM_PIXELS = 1100 * 560
-
-
-def estimate_picture(
-    scenario: Any,
-    command: str,
-    runs: int,
-    particles: int,
-    resolution: int,
-    what: str,
-    pixels: int = FILM_PIXELS,
-    controller: str | None = None,
-) -> Estimate:
-    """Memory and time of ``locsec map`` (``command = "map"``) or ``animate``: the rollout of
-    ``runs`` runs with the scenario's controller (:func:`estimate_study`), the ``det J`` grid of
-    up to ``resolution^2`` points over the nodes (:func:`estimate_grid`) and, for a film, its
-    ``T + 1`` frames of ``pixels`` pixels (:func:`estimate_film`), the largest part counted on
-    top of the rollout's."""
-    study = estimate_study(
-        scenario.with_updates(
-            {"monte_carlo.runs": int(runs), "adversary.particles": int(particles)}
-        ),
-        1,
-        [(controller or scenario.controller.name, {})],
-        what,
-    )
-    network = scenario.build_network()
-    grid = estimate_grid(int(resolution) ** 2, network.n_nodes, what, network.plain)
-    parts = [grid]
-    if command == "animate":
-        parts.append(estimate_film(scenario.steps, particles, pixels, what))
-    memory = study.memory + PICTURE_BYTES + sum(p.memory - BASE_BYTES for p in parts)
-    labels = [study.what] + [p.what.removeprefix(what).strip(" ()") for p in parts]
-    seconds = study.step_seconds + PICTURE_SECONDS + sum(p.step_seconds for p in parts)
-    return Estimate(memory, study.particle_steps, f"{labels[0]} ({'; '.join(labels[1:])})", seconds)
