@@ -258,6 +258,13 @@ def as_nonneg_scalar(name: str, value: object, *, allow_inf: bool = False) -> fl
     raise ValidationError(name, x, "must be finite")
 
 
+def require_bool(name: str, value: object) -> None:
+    """Raise :class:`ValidationError` unless ``value`` is ``True`` or ``False`` (a string such as
+    ``"no"`` is truthy: taken as a flag it would mean yes)."""
+    if not isinstance(value, bool | np.bool_):
+        raise ValidationError(name, value, "must be True or False")
+
+
 def require_positive_integer(name: str, value: object) -> None:
     """Raise :class:`ValidationError` unless ``value`` is an integer ``>= 1`` (not a boolean)."""
     require_integer(name, value, 1)

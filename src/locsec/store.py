@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from locsec.errors import LocsecError, os_reason
+from locsec.errors import LocsecError, ValidationError, os_reason
 
 __all__ = [
     "INFINITE_OK",
@@ -314,6 +314,18 @@ def _refuse_foreign(where: str, foreign: Sequence[str], what: str) -> None:
         raise LocsecError(f"{where} holds files that are not {what}: {shown}; choose another --out")
 
 
+def path_text(target: object, option: str) -> str:
+    """``os.fspath(target)`` of a file or folder name given as ``str`` or ``os.PathLike`` of
+    ``str``; anything else (a number, bytes, None) and a name with a NUL character are refused as
+    one line naming ``option``."""
+    text = os.fspath(target) if isinstance(target, str | os.PathLike) else None
+    if not isinstance(text, str):
+        raise ValidationError(option, target, "must be a file or folder name (str or a path)")
+    if "\0" in text:
+        raise ValidationError(option, text[:200], "has a NUL character: not a file name")
+    return text
+
+
 def expand_user_path(text: str, option: str) -> Path:
     """``Path(text).expanduser()``, with an unknown user (``~nobody_zz/x``) or no home folder as
     one line naming ``option`` and the value."""
@@ -339,6 +351,12 @@ def _describe(origin: dict[str, str] | None) -> str:
     if not origin:
         return "a run that recorded no command (an older locsec, or the Python API)"
     return f"`locsec {origin.get('command')}` on {origin.get('source')}"
+
+
+def _require_flag(name: str, value: object) -> None:
+    """``force`` and the like are True or False: ``"no"`` is truthy and would mean yes."""
+    if not isinstance(value, bool | np.bool_):
+        raise ValidationError(name, value, "must be True or False")
 
 
 def check_output_folder(
@@ -377,7 +395,9 @@ def check_output_folder(
         One line naming the folder and what is wrong: a file or a device, a path under a file, a
         name too long, a folder that cannot be written (read-only, permissions), a full disk.
     """
-    text = os.fspath(target)
+    _require_flag("replace", replace)
+    _require_flag("force", force)
+    text = path_text(target, "--out")
     if not text.strip():
         raise LocsecError("--out: give a folder name")
     where = f"output folder {text}"
@@ -508,6 +528,7 @@ def output_folder(
         If the folder fails :func:`check_output_folder`, or a write fails (full disk, file-size
         limit, ...): one line, and ``target`` left as it was.
     """
+    _require_flag("force", force)
     real = check_output_folder(target, origin=origin, force=force)
     where = os.fspath(target)
     parent = real.parent

@@ -16,12 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from locsec.errors import LocsecError, ValidationError, os_reason
+from locsec.store import path_text
 
 __all__ = ["check_input_path", "parse_toml", "read_input_file"]
 
 
 def check_input_path(path: str | os.PathLike[str], what: str) -> None:
-    """Refuse an empty file name (``''`` would read as the working folder ``.``)."""
+    """Refuse what is not a file name (a number, bytes, a NUL character) and an empty one
+    (``''`` would read as the working folder ``.``)."""
+    path_text(path, f"the {what} file")
     if not os.fspath(path).strip():
         raise LocsecError(f"{os.fspath(path)!r}: the {what} file name is empty; give a {what} file")
 

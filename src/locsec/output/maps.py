@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from locsec.checks import as_nonneg_scalar
 from locsec.control.registry import policy_label
 from locsec.errors import ValidationError
 from locsec.models.mission import nominal_path
@@ -306,6 +307,8 @@ def controller_rollout(
     ``status``: told what is being done (:data:`Status`)."""
     from locsec.sim.rollout import rollout
 
+    if status is not None and not callable(status):
+        raise ValidationError("status", status, "must be a callable (or None)")
     runs = checked_count("runs", runs, 1, 10**9)
     mc = scenario.monte_carlo
     seed = mc.seed if seed is None else checked_count("seed", seed, 0, 2**63 - 1)
@@ -373,8 +376,7 @@ def map_data(
     """
     scenario = resolve_scenario(scenario)
     resolution = checked_count("resolution", resolution, 2, MAX_RESOLUTION)
-    if isinstance(margin, bool) or not np.isfinite(margin) or margin < 0:
-        raise ValidationError("margin", margin, "must be a finite number >= 0")
+    margin = as_nonneg_scalar("margin", margin)  # a finite number >= 0
     scenario, plant, adversary, result, _ = controller_rollout(
         scenario, controller, alpha, runs, seed, particles, status
     )

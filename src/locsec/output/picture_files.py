@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from locsec.errors import LocsecError, ValidationError
-from locsec.store import expand_user_path, stat_output
+from locsec.store import expand_user_path, path_text, stat_output
 
 __all__ = ["MARK", "METADATA", "check_output_file", "written_by_locsec"]
 
@@ -100,7 +100,9 @@ def check_output_file(
         file, a folder that cannot be written.
     """
 
-    text = os.fspath(target)
+    text = path_text(target, option)
+    if not isinstance(force, bool):
+        raise ValidationError("force", force, "must be True or False")
     if not text.strip():
         raise LocsecError(f"{option}: give a file name")
     if text.endswith(("/", os.sep)):  # a folder's name, whatever follows the last dot

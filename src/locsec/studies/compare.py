@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from locsec.checks import require_bool
 from locsec.config.scenario import Scenario
 from locsec.errors import ValidationError
 from locsec.sim import metrics
@@ -312,6 +313,9 @@ def compare(
     side by side (default :func:`locsec.studies.workers.default_workers`, 2 on a machine of 2
     cores; 1: one after the other, here); the results do not depend on it.
     """
+    if not isinstance(scenario, Scenario):
+        raise ValidationError("scenario", type(scenario).__name__, "must be a locsec Scenario")
+    require_bool("bound", bound)
     scenario = with_overrides(scenario, runs, seed, particles, kernel, filter)
     check_compare_grid(controllers, alphas, horizons, horizon_d_max, horizon_alphas)
     check_compare_watch(objectives, adversaries, posterior_alphas)
@@ -391,6 +395,11 @@ def check_compare_grid(
     """Raise :class:`~locsec.errors.ValidationError` for a bad comparison grid."""
     from locsec.control.registry import check_controller_name
 
+    _listed("controllers", controllers, str, empty=False)
+    _listed("alphas", alphas, float, empty=False)
+    _listed("horizons", horizons, int)
+    _listed("horizon_d_max", horizon_d_max, float)
+    _listed("horizon_alphas", horizon_alphas, float)
     for k, name in enumerate(controllers):
         check_controller_name(name, f"controllers[{k}]")  # built in, or a plugin
     for field_name, values in (("alphas", alphas), ("horizon_alphas", horizon_alphas)):
@@ -403,6 +412,23 @@ def check_compare_grid(
     for k, d in enumerate(horizon_d_max):
         if np.isnan(d) or d <= 0:
             raise ValidationError(f"d_max[{k}]", d, "must be > 0 (inf for none)")
+
+
+def _listed(name: str, values: Any, kind: type, empty: bool = True) -> None:
+    """``values`` is a list or tuple (not a string, not one number) of ``kind`` entries (numbers
+    for ``float``, never booleans), with at least one entry unless ``empty``."""
+    if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
+        raise ValidationError(name, values, "must be a list (or tuple) of values")
+    if not empty and len(values) == 0:
+        raise ValidationError(name, list(values), "needs at least one entry")
+    number = (int, float, np.integer, np.floating) if kind is float else (int, np.integer)
+    for k, value in enumerate(values):
+        bad = isinstance(value, bool | np.bool_) or not isinstance(
+            value, str if kind is str else number
+        )
+        if bad:
+            what = {str: "a name", int: "an integer", float: "a number"}[kind]
+            raise ValidationError(f"{name}[{k}]", value, f"must be {what}")
 
 
 def check_compare_watch(
@@ -420,6 +446,7 @@ def check_compare_watch(
                 raise ValidationError(
                     f"{field_name}[{k}]", value, f"must be one of {', '.join(known)}"
                 )
+    _listed("posterior_alphas", posterior_alphas, float)
     for k, a in enumerate(posterior_alphas):
         if not np.isfinite(a) or a < 0:
             raise ValidationError(f"posterior_alphas[{k}]", a, "must be a finite number >= 0")

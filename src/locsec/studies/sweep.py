@@ -45,11 +45,12 @@ from typing import Any
 
 import numpy as np
 
+from locsec.checks import require_integer
 from locsec.config.scenario import (
     collect_idle_settings,
     parse_scenario_data,
 )
-from locsec.errors import LocsecError
+from locsec.errors import LocsecError, ValidationError
 from locsec.sim import metrics
 from locsec.store import (
     NAN_OK,
@@ -356,6 +357,14 @@ def run_sweep(
         Another sweep runs in the folder; the folder holds a sweep of other settings; a path
         leaves the folder; a worker died.
     """
+    if not isinstance(sweep, Sweep):
+        raise ValidationError("sweep", type(sweep).__name__, "must be a Sweep (load_sweep)")
+    require_integer("workers", workers, 1)  # 0 never means "the default"
+    for name, fn in (("progress", progress), ("notice", notice)):
+        if fn is not None and not callable(fn):
+            raise ValidationError(name, fn, "must be a callable (or None)")
+    if scheduler is not None and not isinstance(scheduler, str):
+        raise ValidationError("scheduler", scheduler, "must be an address, 'local' or None")
     notice = notice or (lambda line: None)
     out = _prepare(out_dir)
     with _locked(out):

@@ -183,6 +183,8 @@ def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Swee
     """Read and validate a sweep file; ``settings``: dotted fields added to its ``[set]`` (the
     command's ``--set`` and ``--runs``), replacing the file's own."""
     check_input_path(path, "sweep")
+    if settings is not None and not isinstance(settings, dict):
+        raise ValidationError("settings", settings, "must be a dict of dotted fields (or None)")
     path = Path(path)
     try:  # a regular file of at most 1 MiB, TOML nested at most 32 levels (locsec.studies.estimate)
         data = parse_toml(read_input_file(path, "sweep"))
