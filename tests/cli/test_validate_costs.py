@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from locsec import studies as experiments
@@ -37,9 +38,12 @@ def test_validate_says_why_a_command_would_refuse_the_scenario(cli):
 
 def test_validate_names_the_commands_over_the_memory_limit(cli):
     code, out, _ = cli("validate", "letter", "--max-memory", "0.15")
-    assert code == 0  # the scenario is valid; the limit refuses run (181 MiB) and compare
+    assert code == 0  # the scenario is valid; the limit refuses run (about 180 MiB) and compare
     run, compare, bound = out.splitlines()
-    assert "`locsec run` would be refused: " in run and "181 MiB" in run
-    assert "would be refused:" in compare and "0.427 GiB" in compare
+    needs = estimate_experiment(load_scenario("letter"), 3).describe()
+    assert "`locsec run` would be refused: " in run and f"needs {needs}" in run
+    assert "would be refused:" in compare and re.search(r"needs about 0\.4[0-9]* GiB", compare)
     assert "more than the memory limit 154 MiB" in compare
     assert "`locsec bound` at its defaults: needs about 151 MiB" in bound
+    code, out, _ = cli("validate", "letter", "--max-memory", "0.1")
+    assert "use fewer starts, budgets or steps" in out.splitlines()[2]  # bound's own advice

@@ -112,7 +112,7 @@ COMMON = [
         ("safety.keep_out[0].radius",),
     ),
     Mistake(  # a start inside a zone
-        {"safety.keep_out": _zone([0.0, 0.0])}, ("start",), ("start", "safety")
+        {"safety.keep_out": _zone([0.0, 0.0])}, ("start",), ("start", "safety.margin")
     ),
     # [mission]
     Mistake({"mission.arrive_within": 0.0}, ("mission.arrive_within",)),
@@ -251,6 +251,7 @@ def test_the_known_hidden_cases_are_named_together():
         ["network.sigma", "controller.options.bogus"],
         ["controller.alpha", "network.nodes[1]"],
         ["dynamics.dt", "start"],  # a start in a zone needs no dynamics to be refused
+        ["safety.speed_max", "start"],  # nor a readable speed limit
     ]
     for fields in cases:
         assert sorted(_named("letter", [letter[f] for f in fields])) == sorted(fields)

@@ -19,6 +19,9 @@ from locsec.studies.sweep import SweepSpec, build_sweep
 #: where read), as UNREAD of test_settings.
 STUDY_UNREAD = {
     "controller.alpha": (2.0, {"controller.name": "nominal"}, {"controller.name": "taylor"}),
+    # a sweep point rolls out no random baseline: only the random controller reads these
+    "random.mean": ([1.0, 0.0], {"controller.name": "taylor"}, {"controller.name": "random"}),
+    "random.variance": ([1.0, 1.0], {"controller.name": "taylor"}, {"controller.name": "random"}),
 }
 
 

@@ -335,11 +335,16 @@ def sweep_command(args: argparse.Namespace) -> int:
     return 0
 
 
-#: Scenario fields the open-loop bound never reads (no Monte Carlo runs, no particle filter).
+#: Scenario fields the open-loop bound never reads (no Monte Carlo runs, no particle filter, no
+#: controller: its plans are the optimiser's own; of the adversary only ``prior_std``).
 BOUND_UNREAD = (
     "monte_carlo.",
+    "controller.",
+    "random.",
     *(f"adversary.{k}" for k in ("particles", "filter", "kernel", "resampling")),
     *(f"adversary.{k}" for k in ("roughening", "ess_threshold")),
+    *(f"adversary.{k}" for k in ("input_knowledge", "unknown_input_std", "emulation", "motion")),
+    *(f"adversary.{k}" for k in ("prior_mean", "prior_center")),
 )
 
 
@@ -357,7 +362,7 @@ def _bound_unread(args: argparse.Namespace) -> None:
                 raise ValidationError(
                     f"--set {field}",
                     value,
-                    "has no effect on bound (an open-loop optimum: no runs)",
+                    "has no effect on bound (an open-loop optimum: no runs, filter or controller)",
                 )
 
 
@@ -470,14 +475,15 @@ def validate_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def cost_text(estimate: Callable[[], Any]) -> str:
+def cost_text(estimate: Callable[[], Any], advice: str = "fewer runs, steps or particles") -> str:
     """``"needs about ..."`` of an estimate that passes the memory limit, or ``"would be
-    refused: ..."`` with the reason (over the limit, or a setting the command does not take)."""
+    refused: ..."`` with the reason (over the limit, with the command's ``advice``, or a setting
+    the command does not take)."""
     from locsec.errors import LocsecError
     from locsec.memory import check_memory
 
     try:
-        return f"needs {check_memory(estimate()).describe()}"
+        return f"needs {check_memory(estimate(), advice=advice).describe()}"
     except LocsecError as exc:
         return f"would be refused: {exc}"
 
@@ -499,8 +505,10 @@ def default_costs(scenario: Any) -> list[tuple[str, str]]:
             what=f"bound {scenario.name}",
         )  # fmt: skip
 
-    compare = ("compare", lambda: plan_compare(scenario).estimate)
-    return [(command, cost_text(estimate)) for command, estimate in (compare, ("bound", bound))]
+    return [
+        ("compare", cost_text(lambda: plan_compare(scenario).estimate)),
+        ("bound", cost_text(bound, advice="fewer starts, budgets or steps")),
+    ]
 
 
 def report_experiment(exp: Any, written: Sequence[Path]) -> None:

@@ -176,14 +176,15 @@ def one_alpha(text: str) -> float:
     return value
 
 
-def int_in(name: str, low: int, high: int) -> Any:
-    """An option type: an integer in ``[low, high]``."""
+def int_in(name: str, low: int, high: int, bound: str | None = None) -> Any:
+    """An option type: an integer in ``[low, high]`` (``bound``: how the message states the
+    range, where the real upper end depends on the scenario and is checked with it)."""
 
     def parse(text: str) -> int:
         cleaned = text.strip().replace("_", "")
         if not re.fullmatch(r"[+-]?\d{1,30}", cleaned) or not low <= int(cleaned) <= high:
             raise argparse.ArgumentTypeError(
-                f"--{name} = {text[:40]!r}: must be an integer in [{low}, {high}]"
+                f"--{name} = {text[:40]!r}: must be an integer in {bound or f'[{low}, {high}]'}"
             )
         return int(cleaned)
 

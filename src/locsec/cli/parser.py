@@ -367,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--out", required=True, help="film file: .gif (Pillow) or .mp4 (ffmpeg)")
     an.add_argument(
         "--run",
-        type=options.int_in("run", 0, 10**9),
+        type=options.int_in("run", 0, 10**9, "0..R-1 (R: the scenario's Monte Carlo runs)"),
         default=0,
         help="which Monte Carlo run of the scenario (default 0)",
     )

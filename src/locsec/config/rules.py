@@ -475,8 +475,9 @@ _NO_EFFECT = (
         _rule(_plan_constraints_problems),
     ),
     _unread(("adversary.resampling", "adversary.roughening")),
-    # Inside a zone needs only the zone and the start; the first step also the dynamics.
-    Stage(("safety", "start"), _rule(start_zone_problems)),
+    # Inside a zone needs only the zones, the margin and the start (a bad speed or input limit
+    # does not hide it); the first step also the limits and the dynamics.
+    Stage(("safety.keep_out", "safety.margin", "start"), _rule(start_zone_problems)),
     Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_step_problems)),
     Stage(
         ("safety", "start", "dynamics", "nominal", "steps", "controller.d_max"),

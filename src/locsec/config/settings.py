@@ -84,6 +84,14 @@ def no_effect(why: str) -> str:
     return "has no effect" + ("" if why.startswith(":") else " ") + why
 
 
+#: A sweep's point rolls out the nominal policy and its controller (not ``run``'s random
+#: baseline): the random policy's settings are read there only by the random controller.
+_RANDOM_IN_STUDIES = Unread(
+    lambda f: f.scenario.controller.name == "random",
+    no_effect("unless controller.name is 'random' (a sweep point draws no random baseline)"),
+)
+
+
 @dataclass(frozen=True)
 class Setting:
     """One setting of a scenario file, declared once.
@@ -517,12 +525,14 @@ _DECLARATIONS = (
         "Mean of the change in x and y (the letter: ``(-0.5, 0)``).",
         RANDOM_MEAN,
         type=tuple[Input, Input],
+        study_unread=_RANDOM_IN_STUDIES,
     ),
     Setting(
         "random.variance",
         "Variances of the change in x and y (the letter: ``(0.25, 0.01)``).",
         RANDOM_VARIANCE,
         type=tuple[_VARIANCE, _VARIANCE],
+        study_unread=_RANDOM_IN_STUDIES,
     ),
     # [monte_carlo]
     Setting(
