@@ -202,3 +202,12 @@ def test_a_robots_look_ahead_is_counted_as_steps_squared_times_zones():
     )
     point_mass = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/keep_out.toml")
     assert estimate.look_ahead_seconds(point_mass) == 0.0
+
+
+def test_a_window_refusal_advises_a_shorter_horizon(tmp_path, capsys, traps):
+    path = _toml(tmp_path, **CASES["window"])
+    assert main(["run", path, "--out", str(tmp_path / "out"), "--max-memory", "1"]) == 2
+    assert "use a shorter horizon (controller.options.horizon)" in capsys.readouterr().err
+    path = _toml(tmp_path, **CASES["nodes"])  # no window: the runs, steps or particles
+    assert main(["run", path, "--out", str(tmp_path / "out"), "--max-memory", "1"]) == 2
+    assert "; use fewer runs, steps or particles" in capsys.readouterr().err

@@ -13,6 +13,7 @@ The "no effect" checks name the ``locsec`` options they come from (``--alphas``,
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -158,8 +159,17 @@ def plan_run(
     controllers = {a: resolved.build_controller(alpha=float(a)) for a in alphas}
     what = f"run {resolved.name}" if what is None else what
     estimate = estimate_experiment(resolved, 2 + len(alphas), what)
-    memory.check_memory(estimate)
+    memory.check_memory(estimate, advice=advice_for(estimate))
     return RunPlan(resolved, fig2, fig3, controllers, estimate)
+
+
+def advice_for(estimate: Any) -> str:
+    """What to use fewer of when ``estimate`` is refused: the planning window first where a
+    controller plans one (its Hessians dominate), else runs, steps or particles."""
+    windows = [int(w) for w in re.findall(r"window (\d+) x", estimate.what)]
+    if any(w > 1 for w in windows):
+        return "a shorter horizon (controller.options.horizon), or fewer runs, steps or particles"
+    return "fewer runs, steps or particles"
 
 
 @dataclass(frozen=True)
@@ -363,7 +373,7 @@ def plan_compare(
         f"compare {resolved.name}",
         processes=default_workers(),  # the rows' processes (compare's default)
     )
-    memory.check_memory(estimate)
+    memory.check_memory(estimate, advice=advice_for(estimate))
     return ComparePlan(
         resolved, names, grid, lengths, d_maxes, extra, goals, watchers, posterior, estimate
     )

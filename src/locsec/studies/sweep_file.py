@@ -156,7 +156,8 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
     never_read = set.intersection(*(set(d) for d in idle)) if idle else set()
     if never_read:
         first = idle[0][sorted(never_read)[0]]
-        raise ValidationError(f"every grid point: {first.field}", first.value, first.reason)
+        value = spec.set.get(first.field, first.value)  # as written (2, not the model's 2.0)
+        raise ValidationError(f"every grid point: {first.field}", value, first.reason)
     unread_study_fields({"grid": spec.grid, "set": spec.set}, points)
     # The largest point (nominal and the point's controller), before anything runs.
     if points:
@@ -207,3 +208,6 @@ def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Swee
     except ValidationError as exc:  # every problem, the file named once, the command line's apart
         given = {f"{s}{f}": f"--set {f}" for f in settings or {} for s in ("set: ", "set.")}
         raise by_source(exc, str(path), given) from None
+    except LocsecError as exc:  # the scenario file it names (too big, missing, unreadable)
+        text = str(exc)
+        raise LocsecError(text if text.startswith(f"{path}: ") else f"{path}: {text}") from None
