@@ -22,6 +22,11 @@ STUDY_UNREAD = {
     # a sweep point rolls out no random baseline: only the random controller reads these
     "random.mean": ([1.0, 0.0], {"controller.name": "taylor"}, {"controller.name": "random"}),
     "random.variance": ([1.0, 1.0], {"controller.name": "taylor"}, {"controller.name": "random"}),
+    "adversary.unknown_input_std": (
+        0.3,
+        {"adversary.input_knowledge": "applied"},
+        {"adversary.input_knowledge": "none"},
+    ),
 }
 
 

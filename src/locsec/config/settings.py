@@ -354,6 +354,12 @@ _DECLARATIONS = (
         '``"nominal"`` (the input the adversary does not know).',
         0.5,
         type=Std,
+        # kept in a file (compare's none and nominal watchers read it); a sweep point's only
+        # adversary is the scenario's own
+        study_unread=Unread(
+            lambda f: f.scenario.adversary.input_knowledge != "applied",
+            no_effect("with adversary.input_knowledge = 'applied' (the adversary knows the input)"),
+        ),
     ),
     Setting(
         "adversary.resampling",
