@@ -36,3 +36,31 @@ def test_a_setting_no_point_reads_is_echoed_as_written(tmp_path):
     with pytest.raises(LocsecError) as info:
         load_sweep(sweep)
     assert "controller.worst_power = 2: has no effect" in str(info.value), str(info.value)
+
+
+def _bad_sigma_base(tmp_path, grid: str) -> object:
+    (tmp_path / "base.toml").write_text(
+        "[network]\nnodes = [[5.0, 3.0], [5.0, 10.0], [10.0, 10.0]]\n"
+        "sigma = [1.0, 0.0, 1.0]\n[monte_carlo]\nruns = 2\n[adversary]\nparticles = 10\n"
+    )
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'scenario = "base.toml"\n[grid]\n{grid}\n')
+    return sweep
+
+
+def test_a_field_every_point_sets_is_not_the_base_file_s_problem(tmp_path):
+    sweep = load_sweep(_bad_sigma_base(tmp_path, '"network.sigma" = [1.0, 2.0]'))
+    assert [p.network.sigma for p in sweep.points] == [1.0, 2.0]
+
+
+def test_a_bad_grid_value_is_named_and_the_base_file_s_value_is_not(tmp_path):
+    with pytest.raises(LocsecError) as info:
+        load_sweep(_bad_sigma_base(tmp_path, '"network.sigma" = [-2.0, 2.0]'))
+    text = str(info.value)
+    assert "grid.network.sigma[0]" in text and "-2.0" in text and "= 0.0" not in text, text
+
+
+def test_a_bad_base_value_no_point_sets_is_still_the_file_s(tmp_path):
+    with pytest.raises(LocsecError) as info:
+        load_sweep(_bad_sigma_base(tmp_path, '"controller.alpha" = [1.0, 2.0]'))
+    assert "base.toml: network.sigma[1] = 0.0" in str(info.value), str(info.value)

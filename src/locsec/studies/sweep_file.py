@@ -113,11 +113,8 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         path = path if path.is_absolute() or base_dir is None else base_dir / path
         try:
             base = load_scenario(path)
-        except ValidationError:
-            if not spec.set:
-                raise
-            with collect_idle_settings():  # [set] may repair the file: applied as if written
-                base = load_scenario_with(path, spec.set, "set: ")
+        except ValidationError as exc:
+            base = _repaired_base(path, spec, exc)
     # Every problem of [set] and of the grid's values at once (as a scenario file's): the grid
     # values are checked on the base scenario when [set] cannot be applied.
     problems: list[ValidationError] = []
@@ -178,6 +175,27 @@ def build_sweep(spec: SweepSpec, base_dir: Path | None = None) -> Sweep:
         )
         memory.check_memory(biggest)
     return Sweep(spec, base, tuple(points), tuple(values))
+
+
+def _repaired_base(path: Path, spec: SweepSpec, error: ValidationError) -> Any:
+    """The scenario file that did not validate (``error``), repaired by ``[set]`` and, where
+    that is not enough, by one of the grid's first points too: a field every point sets is not
+    the file's problem (applied as if written; each point then sets its own values). Otherwise
+    ``[set]``'s problems with the file's (or the file's alone, without ``[set]``)."""
+    tries = [dict(spec.set)] if spec.set else []
+    # a few points, in order: a bad value of the grid's own is named by the grid's checks
+    tries += [{**spec.set, **point} for point in itertools.islice(_grid_points(spec.grid), 8)]
+    if not tries:
+        raise error
+    failed = error
+    for k, updates in enumerate(tries):
+        try:
+            with collect_idle_settings():
+                return load_scenario_with(path, updates, "set: ")
+        except ValidationError as exc:
+            if k == 0:
+                failed = exc if spec.set else error
+    raise failed
 
 
 def load_sweep(path: str | Path, settings: dict[str, Any] | None = None) -> Sweep:
