@@ -144,8 +144,8 @@ ROBOT_POLICIES = (
 )
 #: The horizon planner on a robot plans without the zone rows (the rollout's filter keeps the
 #: applied step safe) and is the slow row: at H = 10 and the example's box 0.5, its 100 runs took
-#: 680 s on 2 shared cores, so 1000 would take about 2 h (a try was stopped after 105 min):
-#: 100 runs.
+#: 680 s on 2 shared cores. So the robots study runs 100 (seed 0, the other rows' first 100) and
+#: ``robots_horizon`` 9 seeds more of 100 each, resumable, pooled into 1000 runs (1.8 h).
 ROBOT_HORIZON_RUNS = 100
 #: Seeds of the horizon row's further runs (``run_robots_horizon``): 1000 runs with seed 0's.
 ROBOT_HORIZON_SEEDS = range(1, 10)
