@@ -88,6 +88,19 @@ def scenario_file(tmp_path):
     return write
 
 
+def traced_peak(fn) -> int:
+    """The peak of the memory NumPy and Python allocate while ``fn()`` runs (tracemalloc):
+    what a computation holds at once, independent of the process's other memory."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
 def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
     """Run ``locsec argv`` in this process: (exit code, stdout, stderr); a ``SystemExit``
     (argparse's

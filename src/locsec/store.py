@@ -354,7 +354,8 @@ def _describe(origin: dict[str, str] | None) -> str:
 
 
 def _require_flag(name: str, value: object) -> None:
-    """``force`` and the like are True or False: ``"no"`` is truthy and would mean yes."""
+    """``force`` and the like are True or False: ``"no"`` is truthy and would mean yes
+    (:func:`locsec.checks.require_bool`, which this layer of the house cannot import)."""
     if not isinstance(value, bool | np.bool_):
         raise ValidationError(name, value, "must be True or False")
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import traced_peak
 from locsec.core.fisher import _node_sum, det_fim
 
 
@@ -32,17 +33,6 @@ def test_det_j_of_a_position_does_not_depend_on_its_batch():
         assert det_fim(p[k : k + 1], nodes, 1.0)[0] == whole[k]
 
 
-def _traced_peak(fn) -> int:
-    import tracemalloc
-
-    tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-
-
 def test_a_sum_over_many_nodes_holds_one_block_at_a_time():
     # 8 blocks of 256 nodes over 5000 points: one block's (points, 256) terms are 10 MiB each.
     # The sums once kept a view of each block's running sums alive: 24 such arrays at the end.
@@ -52,7 +42,7 @@ def test_a_sum_over_many_nodes_holds_one_block_at_a_time():
     nodes = rng.uniform(-50, 50, (8 * _NODE_BLOCK, 2))
     p = rng.uniform(-50, 50, (5000, 2))
     block = p.shape[0] * _NODE_BLOCK * 8
-    peak = _traced_peak(lambda: det_fim(p, nodes, 1.0))
+    peak = traced_peak(lambda: det_fim(p, nodes, 1.0))
     assert peak < 12 * block, peak / block
 
 
@@ -66,10 +56,10 @@ def test_the_principal_frame_in_blocks_of_positions_gives_the_same_bits(monkeypa
     total, c_sum, s_sum = fisher._sums(p, nodes, 1.0)
     assert fisher._cancelled(total, c_sum, s_sum).all()
     whole = fisher.det_fim_unchecked(p, nodes, 1.0), fisher.grad_det_fim_unchecked(p, nodes, 1.0)
-    whole_peak = _traced_peak(lambda: fisher._principal(p, nodes, 1.0, True))
+    whole_peak = traced_peak(lambda: fisher._principal(p, nodes, 1.0, True))
     monkeypatch.setattr(fisher, "PRINCIPAL_BLOCK_ENTRIES", 7 * 40)  # blocks of 7 positions
     blocks = fisher.det_fim_unchecked(p, nodes, 1.0), fisher.grad_det_fim_unchecked(p, nodes, 1.0)
     for got, want in zip(blocks, whole, strict=True):
         np.testing.assert_array_equal(got, want)
     # a block's temporaries at a time, not the 300 positions' (300 / 7: ~40 times fewer)
-    assert _traced_peak(lambda: fisher._principal(p, nodes, 1.0, True)) < whole_peak / 10
+    assert traced_peak(lambda: fisher._principal(p, nodes, 1.0, True)) < whole_peak / 10

@@ -9,11 +9,10 @@ arrival, steps, nodes and IPOPT."""
 
 from __future__ import annotations
 
-import tracemalloc
-
 import numpy as np
 import pytest
 
+from conftest import traced_peak
 from locsec.config.scenario import load_scenario, parse_scenario_data
 from locsec.memory import BASE_BYTES
 from locsec.output.maps import det_j_grid
@@ -51,15 +50,6 @@ def _bearing(nodes: int):
     return parse_scenario_data(data)
 
 
-def _traced(fn):
-    tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-
-
 # -- the grid ------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "scenario, resolution",
@@ -77,7 +67,7 @@ def test_grid_memory_is_what_the_engine_allocates(scenario, resolution):
     sc = _letter(int(count)) if kind == "range" else _bearing(int(count))
     network = sc.build_network()
     box = (-1.0, 13.0, -1.0, 13.0)  # square: resolution^2 points
-    peak = _traced(lambda: det_j_grid(network, box, resolution))
+    peak = traced_peak(lambda: det_j_grid(network, box, resolution))
     est = estimate_grid(resolution**2, network.n_nodes, "map", network.plain)
     assert 1 / 3 <= (est.memory - BASE_BYTES) / peak <= 3, (est.memory - BASE_BYTES, peak)
 
@@ -147,7 +137,7 @@ def test_bound_estimate_is_what_the_solver_evaluates(steps, starts, monkeypatch)
 
     monkeypatch.setattr(bound_problem.BoundMission, "evaluate", counted)
     est = estimate_bound(scenario, [10.0], None, ["final"], starts, figures=False)
-    peak = _traced(lambda: mission_bound(scenario, [10.0], targets=["final"], starts=starts))
+    peak = traced_peak(lambda: mission_bound(scenario, [10.0], targets=["final"], starts=starts))
     paths = (starts + 1 + 3) * (2 * (steps - 1) + 1)  # R (2n + 1), R = swept + warm
     assert f"{paths} paths per Hessian" in est.what
     assert paths / 3 <= max(rows) <= paths

@@ -15,6 +15,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from locsec.checks import require_bool
 from locsec.errors import LocsecError, ValidationError
 from locsec.store import expand_user_path, path_text, stat_output
 
@@ -101,8 +102,7 @@ def check_output_file(
     """
 
     text = path_text(target, option)
-    if not isinstance(force, bool):
-        raise ValidationError("force", force, "must be True or False")
+    require_bool("force", force)
     if not text.strip():
         raise LocsecError(f"{option}: give a file name")
     if text.endswith(("/", os.sep)):  # a folder's name, whatever follows the last dot

@@ -22,7 +22,6 @@ __all__ = [
     "GRID_LOOP_NODE_SECONDS",
     "GRID_NODE_BLOCK",
     "GRID_POINT_BYTES",
-    "GRID_POINT_NODE_BYTES",
     "GRID_POINT_SECONDS",
     "GRID_SENSOR_NODE_SECONDS",
     "PICTURE_BYTES",
@@ -45,8 +44,6 @@ GRID_POINT_BYTES = 120
 #: letter's peak RSS (same benchmark). Up to 64 nodes the sums run node by node over the points
 #: (no such term).
 GRID_BLOCK_NODE_BYTES = 64
-#: The name of that constant before it was refitted per node block.
-GRID_POINT_NODE_BYTES = GRID_BLOCK_NODE_BYTES
 #: Nodes per block of that path and the most nodes of the node-by-node path
 #: (:mod:`locsec.core.fisher`), and the terms of one block of the sensor models' engine
 #: (:func:`locsec.core.sensor_fim.sensor_fim`: positions in chunks of 2^16 point-node terms,
