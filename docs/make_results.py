@@ -37,6 +37,8 @@ README equals that rendering, so no number in these blocks is typed by hand.
 - ``robots_horizon``: the robots' horizon row's further seeds (9 × 100 runs, about 7 s of
   CPU a run on one core; resumable: each finished seed is written at once and kept); the
   ``robots`` block pools them with its own 100 runs.
+- ``robots_planned``: the robots' horizon row with and without the zone and speed rows carried
+  along its plan, on the same 100 runs (``docs/segment_study.py``, about 20 min on one core).
 
 The blocks are rewritten wherever their markers are: in ``README.md`` and in every page of the
 docs site (``docs/**/*.md``); each block lives in one file.
@@ -62,9 +64,11 @@ from safety_study import jsonable as _jsonable  # noqa: E402
 from safety_study import render_safety, run_safety  # noqa: E402
 from segment_study import (  # noqa: E402
     render_robots,
+    render_robots_planned,
     render_segments,
     run_robots,
     run_robots_horizon,
+    run_robots_planned,
     run_segments,
 )
 from sensing_study import render_sensing, run_sensing  # noqa: E402
@@ -86,6 +90,7 @@ STUDIES = (
     "safety",
     "segments",
     "robots",
+    "robots_planned",
 )
 #: Studies whose results another study's block renders (``robots_horizon``: in ``robots``).
 POOLED = ("robots_horizon",)
@@ -667,6 +672,7 @@ RENDER = {
     "safety": render_safety,
     "segments": render_segments,
     "robots": render_robots,
+    "robots_planned": render_robots_planned,
 }
 RUN = {
     "mission": run_mission,
@@ -682,6 +688,7 @@ RUN = {
     "segments": run_segments,
     "robots": run_robots,
     "robots_horizon": run_robots_horizon,
+    "robots_planned": run_robots_planned,
 }
 
 

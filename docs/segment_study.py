@@ -140,10 +140,11 @@ ROBOT_POLICIES = (
     ("taylor α = 1", "taylor", 1.0, {}),
     ("taylor α = 2 (the example's)", "taylor", 2.0, {}),
     ("taylor α = 4.5", "taylor", 4.5, {}),
-    ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10}),
+    ("horizon H=10 α = 1", "horizon", 1.0, {"horizon": 10, "plan_constraints": False}),
 )
-#: The horizon planner on a robot plans without the zone rows (the rollout's filter keeps the
-#: applied step safe) and is the slow row: at H = 10 and the example's box 0.5, its 100 runs took
+#: The horizon row plans without the zone rows (``plan_constraints = false``: the rollout's
+#: filter alone keeps the applied step safe; :func:`run_robots_planned` sets the planned rows
+#: beside it) and is the slow row: at H = 10 and the example's box 0.5, its 100 runs took
 #: 680 s on 2 shared cores. So the robots study runs 100 (seed 0, the other rows' first 100) and
 #: ``robots_horizon`` 9 seeds more of 100 each, resumable, pooled into 1000 runs (1.8 h).
 ROBOT_HORIZON_RUNS = 100
@@ -252,6 +253,75 @@ def run_robots_horizon() -> dict[str, Any]:
     return data
 
 
+def run_robots_planned() -> dict[str, Any]:
+    """The unicycle keep-out example's horizon row (H = 10, alpha 1, 100 runs of seed 0) with
+    the planner carrying the zone and speed rows along its plan (``plan_constraints``, the
+    default) and without them (the filter alone), on the same runs: entries, the share of
+    converged decisions, the adversary's final error and det J, and the final offset."""
+    from locsec.config.scenario import parse_scenario
+    from locsec.studies.letter import scenario_roller
+
+    label, name, alpha, options = ROBOT_POLICIES[-1]
+    scenario = parse_scenario(ROBOT_SCENARIO.read_text(encoding="utf-8")).with_updates(
+        {"monte_carlo.runs": ROBOT_HORIZON_RUNS}
+    )
+    rows = []
+    for planned in (True, False):
+        chosen = options | {"plan_constraints": planned}
+        controller = scenario.build_controller(name, alpha, **chosen)
+        t0 = time.perf_counter()
+        r = scenario_roller(scenario, workers=1)(controller)
+        row = _robot_row("unicycle", True, label, ROBOT_HORIZON_RUNS, r, time.perf_counter() - t0)
+        error = np.linalg.norm(r.estimates[:, -1, :2] - r.states[:, -1, :2], axis=-1)
+        rows.append(
+            row
+            | {
+                "plan_constraints": planned,
+                "converged_fraction": float(np.mean(r.converged)),
+                "final_rmse": float(np.sqrt(np.mean(error**2))),
+                "mean_det_j": float(np.mean(r.det_j[:, 1:])),
+            }
+        )
+        print(f"  plan_constraints={planned}: {row['seconds']:.0f} s", flush=True)
+    return {"rows": rows}
+
+
+def render_robots_planned(data: dict[str, Any]) -> str:
+    """The planned rows' table (:func:`run_robots_planned`)."""
+    lines = [
+        "The horizon row (H = 10, α = 1, seed 0, 100 runs) with the planner carrying the "
+        "zone and speed rows along its plan (`plan_constraints`, the default with a "
+        "`[safety]` table) and without them, the filter alone (`python docs/make_results.py "
+        "robots_planned`): both through the robots' safety filter, on the same runs.",
+        "",
+        "| plan rows | entries on segments | closest approach on segments (m) | "
+        "converged decisions | adversary's final RMSE (m) | mean det J | final offset (m) "
+        "| seconds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in data["rows"]:
+        lines.append(
+            f"| {'yes' if r['plan_constraints'] else 'no'} | {r['segment_entries']} | "
+            f"{r['min_segment_clearance']:.3f} | {r['converged_fraction']:.1%} | "
+            f"{r['final_rmse']:.3f} | {r['mean_det_j']:.4g} | {r['final_offset']:.2f} | "
+            f"{r['seconds']:.0f} |"
+        )
+    by = {r["plan_constraints"]: r for r in data["rows"]}
+    if True in by and False in by:
+        lines += [
+            "",
+            f"With the rows {by[True]['converged_fraction']:.0%} of the decisions converge, "
+            f"against {by[False]['converged_fraction']:.0%} without: the plans that turn "
+            "around the disc meet the heading tracker's saturation and its heading error "
+            "(kinks of the closed loop, where the trust region's linear model is off by "
+            "metres) and the curved zone row, where a step along it is refused for the "
+            "second-order violation it brings; such a decision is flagged not converged "
+            "(its plan still goes through the filter). The filter keeps both rows out of "
+            "the disc.",
+        ]
+    return "\n".join(lines)
+
+
 #: Fields of a robots' row that add up over seeds, that take the worst, and that average.
 _SUMMED = ("runs", "sample_entries", "segment_entries", "unflagged_entries",
            "entries_without_unsafe_state", "seconds")  # fmt: skip
@@ -295,7 +365,9 @@ def render_robots(data: dict[str, Any]) -> str:
             f" The {r['policy']} row pools seeds {r['seeds'][0]}–{r['seeds'][-1]} of "
             f"{ROBOT_HORIZON_RUNS} runs each (`python docs/make_results.py robots_horizon` adds "
             f"the seeds after 0; {r['seconds'] / 3600:.1f} h of rollouts); its first "
-            f"{ROBOT_HORIZON_RUNS} runs are the other rows' first {ROBOT_HORIZON_RUNS}."
+            f"{ROBOT_HORIZON_RUNS} runs are the other rows' first {ROBOT_HORIZON_RUNS}. It "
+            "plans without the zone rows (`plan_constraints = false`): the filter alone keeps "
+            "it out (with the rows, the table below)."
             for r in pooled
         ),
         "",

@@ -72,10 +72,17 @@ from numpy.typing import NDArray
 
 from locsec.control.objective import WindowObjective, given
 from locsec.errors import ValidationError
+from locsec.models.dynamics import DoubleIntegrator
 from locsec.models.policies import policy_jacobian
 from locsec.models.safety import Safety
 
-__all__ = ["PLAN_TOL", "PlanConstrainedObjective", "constrain_plan", "plan_violation"]
+__all__ = [
+    "PLAN_TOL",
+    "PlanConstrainedObjective",
+    "constrain_plan",
+    "plan_violation",
+    "with_fields",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -278,6 +285,14 @@ class PlanConstrainedObjective:
         self.multipliers = np.maximum(0.0, given(self.multipliers) + self._rho(rows) * c)
         return np.maximum(base_violation, c.max(axis=1, initial=0.0))
 
+    def with_fields(self, **fields: Any) -> PlanConstrainedObjective:
+        """A copy with ``fields`` set: this problem's own (``multipliers``, ``fixed``...) here,
+        the rest (the base's multipliers, its curvature) on ``base``, as
+        :func:`dataclasses.replace` would on a plain window objective."""
+        own = {k: v for k, v in fields.items() if k in self.PER_RUN}
+        rest = {k: v for k, v in fields.items() if k not in own}
+        return replace(self, base=with_fields(self.base, **rest), **own)
+
     def take(self, runs: NDArray[np.intp]) -> PlanConstrainedObjective:
         """The problem of the given runs only."""
         fields = {k: getattr(self, k)[runs] for k in self.PER_RUN}
@@ -289,6 +304,16 @@ class PlanConstrainedObjective:
             k: np.concatenate([getattr(self, k)] * copies) for k in self.PER_RUN
         }
         return replace(self, base=self.base.tile(copies), **fields)
+
+
+def with_fields(model: Any, **fields: Any) -> Any:
+    """``model`` with ``fields`` set: :meth:`PlanConstrainedObjective.with_fields`, or
+    :func:`dataclasses.replace` of a window objective (no fields: ``model`` itself)."""
+    if not fields:
+        return model
+    if isinstance(model, PlanConstrainedObjective):
+        return model.with_fields(**fields)
+    return replace(model, **fields)
 
 
 def _closed_loop_inputs(
@@ -335,6 +360,8 @@ def constrain_plan(
     if not isinstance(safety, Safety):
         raise ValidationError("safety", safety, "must be a locsec.models.safety.Safety")
     runs, window = reference.shape[:2]
+    if not isinstance(plant.dynamics, DoubleIntegrator):
+        return _robot_plan(objective, safety, states, sens, reference)
     # Velocities v_{t+1} .. v_{t+W}, linearised like the window's positions.
     vgain = sens[:, 1 : window + 1, :, 2:, :]
     vfree = states[:, 1 : window + 1, 2:] - np.einsum("rkicd,rid->rkc", vgain, reference)
@@ -358,6 +385,31 @@ def constrain_plan(
         axis=1,
     )
     return PlanConstrainedObjective(objective, safety, states[:, :2, :2].copy(), offset, jacobian)
+
+
+def _robot_plan(
+    objective: WindowObjective,
+    safety: Safety,
+    states: FloatArray,
+    sens: FloatArray,
+    reference: FloatArray,
+) -> PlanConstrainedObjective:
+    """:func:`constrain_plan` for a wheeled robot (state ``x, y, heading, speed``): the zone
+    rows of the planned positions as for eq. (2) (the window objective's linearised closed loop,
+    which :mod:`locsec.control.sequential` re-linearises about each plan), and the speed rows
+    ``+-v_{t+k+1} <= speed_max`` of the speed state, linearised alike (``safety.u_max`` is the
+    double integrator's and is refused with a robot)."""
+    runs, window = reference.shape[:2]
+    offset = np.zeros((runs, 0))
+    jacobian = np.zeros((runs, 0, 2 * window))
+    if np.isfinite(safety.speed_max):
+        vgain = sens[:, 1 : window + 1, :, 3, :]  # (R, W, W, 2): d v_{t+k+1} / d delta_{t+i}
+        vfree = states[:, 1 : window + 1, 3] - np.einsum("rkid,rid->rk", vgain, reference)
+        flat = vgain.reshape(runs, window, 2 * window)
+        offset = np.concatenate([vfree - safety.speed_max, -vfree - safety.speed_max], axis=1)
+        jacobian = np.concatenate([flat, -flat], axis=1)
+    fixed = states[:, :2, :2].copy()
+    return PlanConstrainedObjective(objective, safety, fixed, offset, jacobian)
 
 
 def plan_violation(
@@ -401,7 +453,11 @@ def plan_violation(
         need = safety.hocbf_bound(h[:, :-2], h[:, 1:-1])
         out = np.maximum(out, (need - h[:, 2:]).max(axis=(1, 2)))
     if np.isfinite(safety.speed_max):
-        out = np.maximum(out, safety.speed_excess(states[:, 1 : window + 1, 2:]).max(axis=1))
+        if isinstance(plant.dynamics, DoubleIntegrator):
+            excess = safety.speed_excess(states[:, 1 : window + 1, 2:])
+        else:  # a robot's speed state
+            excess = np.abs(states[:, 1 : window + 1, 3]) - safety.speed_max
+        out = np.maximum(out, excess.max(axis=1))
     if np.isfinite(safety.u_max):
         inputs = _closed_loop_inputs(plant, t, nominal, states, delta)
         out = np.maximum(out, safety.input_excess(inputs).max(axis=1))

@@ -506,12 +506,10 @@ class OptimalController:
         return float(ARRIVAL_SIGMAS * np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0)))
 
     def _plans_safety(self, plant: Plant) -> bool:
-        """Whether the plan carries ``plant.safety``'s constraints (``plan_constraints``): the
-        double integrator's rows only; a robot's plan is made safe step by step by the
-        rollout's filter (:mod:`locsec.models.robot_safety`)."""
+        """Whether the plan carries ``plant.safety``'s constraints (``plan_constraints``), on
+        the double integrator and on the robots alike (:func:`constrain_plan`)."""
         safety = plant.safety
-        planned = self.plan_constraints and isinstance(plant.dynamics, DoubleIntegrator)
-        return bool(planned and safety is not None and not safety.is_empty)
+        return bool(self.plan_constraints and safety is not None and not safety.is_empty)
 
     # -- the controller --------------------------------------------------------------------
     def decide(

@@ -27,12 +27,12 @@ model holds), or whose region falls below :data:`RADIUS_MIN`, stops, not converg
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from locsec.control.constrained import with_fields
 from locsec.control.multistart import FEASIBLE
 
 __all__ = [
@@ -173,7 +173,7 @@ def refine_plan(
         if not pending.any() or attempt == rounds:
             break
         sub = np.flatnonzero(pending)
-        model = replace(rebuild(point[sub], sub), **{k: v[sub] for k, v in prices.items()})
+        model = with_fields(rebuild(point[sub], sub), **{k: v[sub] for k, v in prices.items()})
         # The curvature is kept while the plans stay near where it was taken (the tail's
         # steps are short; a curvature costs 2W models).
         moved = np.abs(point[sub] - curved_at[sub]).max(axis=(1, 2), initial=0.0)
@@ -182,7 +182,7 @@ def refine_plan(
             curved_at[sub] = point[sub]
         # About the model's own reference: its gradient there stays the true one.
         centre = point[sub].reshape(sub.size, -1)
-        model = replace(model, curvature=curvature[sub], curvature_point=centre)
+        model = with_fields(model, curvature=curvature[sub], curvature_point=centre)
         reach = radius[sub][:, None]
         box = (np.maximum(centre - reach, -d_max), np.minimum(centre + reach, d_max))
         kept: dict[str, Any] = {}
@@ -272,7 +272,7 @@ def curvature_at(
     for j in range(flat.shape[1]):
         shifted = flat.copy()
         shifted[:, j] += CURVATURE_STEP
-        true_model = replace(rebuild(shifted.reshape(point.shape), rows), **prices)
+        true_model = with_fields(rebuild(shifted.reshape(point.shape), rows), **prices)
         true_grad = true_model(shifted, every)[1]
         curvature[:, :, j] = (true_grad - model(shifted, every)[1]) / CURVATURE_STEP
     return 0.5 * (curvature + curvature.transpose(0, 2, 1))
@@ -285,6 +285,7 @@ _PRICES = (
     "clearance_multipliers",
     "bound_multipliers",
     "deviation_multipliers",
+    "multipliers",  # the planned steps' safety rows (locsec.control.constrained)
 )
 
 

@@ -242,7 +242,9 @@ ROBOT_MAX_SOLVES = 41.0
 #: 1000 particles: 21.6 s CPU, against 67 s estimated with every row in every round).
 RESOLVED_SHARE = 0.5
 #: Seconds per safety row and decision of a plan that carries the safety filter's rows
-#: (``plan_constraints``, the double integrator), and per row, decision and window position,
+#: (``plan_constraints``, the double integrator; a robot's rows are not counted: on the unicycle
+#: keep-out example its trust-region rounds dominate, docs/results/robots_planned.json),
+#: and per row, decision and window position,
 #: at few rows (starts times runs) of a chunk; they double at :data:`PLAN_ROW_DOUBLING` rows.
 #: The keep-out scenario (9 rows) against the letter (``benchmarks/estimate_calibration.py``),
 #: exact (W = 1) and horizon (W = 5): +0.07 s and +0.12 s CPU per decision at 2 runs x 50
