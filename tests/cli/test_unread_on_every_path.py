@@ -68,3 +68,52 @@ def test_a_sweep_over_the_random_policy_needs_the_random_controller(cli, tmp_pat
     path.write_text(body.replace("[grid]", '"controller.name" = "random"\n[grid]'))
     code, _, err = cli("sweep", path, "--out", tmp_path / "o2", "--no-progress")
     assert code == 0, err
+
+
+@pytest.mark.parametrize(
+    "command, args",
+    [
+        ("run", ("letter", "--runs", "2", "--no-figures")),
+        ("reproduce", ("--runs", "2", "--no-figures")),
+        ("compare", ("letter", "--runs", "2", "--controllers", "taylor", "--alphas", "1")),
+        ("compare", ("letter", "--runs", "2", "--adversaries", "applied")),
+        ("map", ("letter", "--runs", "2")),
+        ("animate", ("letter",)),
+    ],
+)
+def test_an_unknown_input_no_adversary_reads_is_refused(cli, tmp_path, command, args):
+    """``unknown_input_std`` is read only by an adversary that does not know the input: with the
+    applied knowledge and no such watcher, ``--set`` of it is refused before computing (a file
+    keeps it: compare's watchers read it)."""
+    out = tmp_path / {"map": "m.png", "animate": "a.gif"}.get(command, "o")
+    setting = "adversary.unknown_input_std=1.0"
+    code, stdout, err = cli(command, *args, "--set", setting, "--out", out)
+    assert code == 2 and stdout == "", err
+    assert "--set adversary.unknown_input_std = 1.0: has no effect" in err
+    assert "'none' or 'nominal'" in err
+    assert not out.exists()
+
+
+def test_an_unknown_input_a_watcher_or_the_adversary_reads_is_kept(cli, tmp_path):
+    setting = "adversary.unknown_input_std=1.0"
+    code, _, err = cli(
+        "compare", "letter", "--runs", "2", "--controllers", "taylor", "--alphas", "1",
+        "--adversaries", "applied,none", "--no-figures", "--no-progress", "--set", setting,
+        "--out", tmp_path / "c",
+    )  # fmt: skip
+    assert code == 0, err
+    code, _, err = cli(
+        "run", "letter", "--runs", "2", "--no-figures", "--no-progress", "--set", setting,
+        "--set", "adversary.input_knowledge=nominal", "--out", tmp_path / "r",
+    )  # fmt: skip
+    assert code == 0, err
+    code, out, err = cli("validate", "letter", "--set", setting)  # as a file would: kept
+    assert code == 0 and "OK" in out, err
+
+
+def test_an_inline_table_is_refused_with_its_own_value(cli, tmp_path):
+    code, _, err = cli(
+        "run", "letter", "--runs", "2", "--set", "adversary={unknown_input_std=1.5, particles=90}",
+        "--out", tmp_path / "r",
+    )  # fmt: skip
+    assert code == 2 and "--set adversary.unknown_input_std = 1.5: has no effect" in err, err

@@ -9,6 +9,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -426,3 +427,73 @@ def test_each_problem_is_said_once_and_no_removed_field_is_called_missing(text, 
     with pytest.raises(ValidationError) as info:
         parse_scenario_data(tomllib.loads(head + text))
     assert [p.field for p in info.value.problems] == fields
+
+
+#: Ways a keep-out zone can be refused: by the schema (its entry is removed alone) or when it
+#: is built (a polygon that bends inwards), and the field each is named by.
+_BAD_ZONES = {
+    "negative radius": ({"center": [0.0, 0.0], "radius": -1.0}, "radius"),
+    "no radius": ({"center": [0.0, 0.0]}, "radius"),
+    "bends inwards": (
+        {"vertices": [[0.0, 0.0], [2.0, 0.0], [0.5, 0.5], [0.0, 2.0]]},
+        "vertices",
+    ),
+}
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 6).flatmap(
+        lambda n: st.tuples(
+            st.just(n),
+            st.integers(0, n - 1),
+            st.lists(st.sampled_from([None, *sorted(_BAD_ZONES)]), min_size=n, max_size=n),
+            st.booleans(),
+            st.booleans(),
+        )
+    )
+)
+def test_a_bad_zone_hides_no_other_zone_from_the_start_checks(case):
+    """A start inside zone ``s`` (or moving into it) is refused naming zone ``s`` by its
+    number in the file, whichever other zones are refused (each named by its own number),
+    and with a refused margin too (inside a zone, or moving into it, needs no margin)."""
+    _, s, kinds, moving, bad_margin = case
+    kinds[s] = None
+    zones = []
+    for k, kind in enumerate(kinds):
+        if kind is None:
+            zones.append({"center": [30.0 + 10.0 * k, 30.0], "radius": 1.0})
+        else:
+            bad = copy.deepcopy(_BAD_ZONES[kind][0])
+            for key in ("center", "vertices"):  # far from the start and the other zones
+                if key in bad:
+                    shift = np.array([30.0 + 10.0 * k, 60.0])
+                    bad[key] = (np.asarray(bad[key]) + shift).tolist()
+            zones.append(bad)
+    data = copy.deepcopy(BASES["letter"])
+    centre = zones[s]["center"]
+    # moving: two metres short of the centre, at 2 m/s towards it (p_1 inside, dt = 1)
+    data["start"] = [centre[0] - 2.0, centre[1], 2.0, 0.0] if moving else [*centre, 0.0, 0.0]
+    data["safety"] = {"keep_out": zones} | ({"margin": -0.1} if bad_margin else {})
+    with pytest.raises(ValidationError) as info:
+        parse_scenario_data(data)
+    problems = {p.field: p for p in info.value.problems}
+    expected = {
+        f"safety.keep_out[{k}].{_BAD_ZONES[kind][1]}"
+        for k, kind in enumerate(kinds)
+        if kind is not None
+    } | ({"safety.margin"} if bad_margin else set())
+    assert set(problems) == expected | {"start"}, str(info.value)
+    assert f"keep-out zone {s} (safety.keep_out[{s}])" in problems["start"].reason
+
+
+def test_a_refused_margin_is_not_replaced_by_the_default_in_the_start_checks():
+    """0.05 m from a zone with a refused margin: the start checks take the margin 0 (what
+    every margin needs), not the default 0.1 m, so the start is not called within it."""
+    data = copy.deepcopy(BASES["letter"])
+    data["safety"] = {"margin": -0.1, "keep_out": [{"center": [0.0, 1.05], "radius": 1.0}]}
+    for start in ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.5, 0.0]):  # at rest, and moving along
+        data["start"] = start
+        with pytest.raises(ValidationError) as info:
+            parse_scenario_data(data)
+        assert [p.field for p in info.value.problems] == ["safety.margin"], str(info.value)

@@ -124,3 +124,16 @@ def test_a_bad_controller_field_does_not_hide_the_start(cli):
     start = _refused_start("unicycle")
     code, _, err = cli("validate", ROBOT, "--set", f"start={start}", "--set", "controller.alpha=-1")
     assert code == 2 and "cannot be kept out" in err and "controller.alpha" in err, err
+
+
+def test_a_start_the_speed_limit_cannot_hold_is_named_for_the_speed_limit():
+    """A zone far out of reach and a start faster than a speed limit the box cannot brake to:
+    refused for the speed limit, not called a zone that cannot be avoided."""
+    far = {"safety.keep_out": [{"center": [100.0, 100.0], "radius": 1.0}]}
+    base = load_scenario(ROBOT).with_updates(far)
+    with pytest.raises(ValidationError) as info:
+        base.with_updates({"safety.speed_max": 0.3})
+    assert info.value.field == "start"
+    assert "safety.speed_max = 0.3 m/s" in info.value.reason
+    assert "cannot be kept out of the keep-out zones" not in info.value.reason
+    base.with_updates({"safety.speed_max": 0.3, "start": [0.0, 0.0, 0.0, 0.2]})  # slow: kept

@@ -55,11 +55,14 @@ def command_scenario(args: argparse.Namespace, path: str | None = None) -> Any:
     line's ``--controller`` and every ``--set`` applied to the file's settings as written and
     validated once (:func:`locsec.cli.overrides.scenario_with_settings`), then ``--alpha``
     (where the command has them)."""
-    from locsec.cli.overrides import scenario_with_settings
+    from locsec.cli.overrides import refuse_unwatched, scenario_with_settings
 
+    settings = getattr(args, "settings", None)
     scenario, notes = scenario_with_settings(
-        path or args.scenario, getattr(args, "settings", None), getattr(args, "controller", None)
+        path or args.scenario, settings, getattr(args, "controller", None)
     )
+    if getattr(args, "command", None) != "validate":  # validate checks it as a file would
+        refuse_unwatched(scenario, settings, getattr(args, "adversaries", None) or ())
     warn(notes)
     return with_controller(scenario, None, getattr(args, "alpha", None))
 

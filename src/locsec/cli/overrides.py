@@ -24,7 +24,9 @@ if TYPE_CHECKING:
     from locsec.config.scenario import Scenario
 
 __all__ = [
+    "WATCHER_FIELDS",
     "apply_settings",
+    "refuse_unwatched",
     "scenario_with_settings",
     "setting",
     "setting_leaves",
@@ -280,6 +282,36 @@ def setting_leaves(field: str, value: Any) -> list[str]:
             leaf for key, item in value.items() for leaf in setting_leaves(f"{field}.{key}", item)
         ]
     return [field]
+
+
+#: ``--set`` fields that only an adversary not knowing the input reads (a scenario file may
+#: set them for ``compare``'s watchers), and the input knowledge of the adversaries that do.
+WATCHER_FIELDS = {"adversary.unknown_input_std": ("none", "nominal")}
+
+
+def refuse_unwatched(
+    scenario: Scenario, settings: Sequence[tuple[str, Any]] | None, watchers: Sequence[str] = ()
+) -> None:
+    """Refuse a ``--set`` field of :data:`WATCHER_FIELDS` that none of the command's adversaries
+    reads: the scenario's own and ``watchers`` (``compare --adversaries``; every other command
+    has the scenario's one adversary). A file keeps such a field; the command line sets it for
+    this command only (issue 24, item 5)."""
+    knowledge = {scenario.adversary.input_knowledge, *watchers}
+    for given, value in settings or ():
+        for field in setting_leaves(given, value):
+            readers = WATCHER_FIELDS.get(field)
+            if readers is not None and not knowledge & set(readers):
+                leaf = value
+                for key in field[len(given) :].split(".")[1:]:  # an inline table's own value
+                    leaf = leaf[key]
+                raise ValidationError(
+                    f"--set {field}",
+                    leaf,
+                    "has no effect: every adversary of this command knows the input "
+                    f"(input_knowledge {', '.join(repr(k) for k in sorted(knowledge))}); it is "
+                    f"read with {' or '.join(repr(r) for r in readers)} (adversary."
+                    "input_knowledge, or compare --adversaries)",
+                )
 
 
 def _valid(data: dict[str, Any]) -> bool:

@@ -42,7 +42,7 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
     up to ``--run`` (what :func:`locsec.output.animation.animation_data` rolls out)."""
     from locsec import memory
     from locsec.cli.common import warn
-    from locsec.cli.overrides import scenario_with_settings
+    from locsec.cli.overrides import refuse_unwatched, scenario_with_settings
     from locsec.control.registry import NO_ALPHA, check_controller_name
     from locsec.core.streams import RUN_BLOCK
     from locsec.errors import ValidationError
@@ -50,6 +50,7 @@ def _picture_scenario(args: argparse.Namespace, runs: int | None) -> Any:
 
     # --controller as run applies it: the file's options of another controller dropped (said)
     scenario, notes = scenario_with_settings(args.scenario, args.settings, args.controller)
+    refuse_unwatched(scenario, args.settings)
     _picture_unread(args, args.controller or scenario.controller.name)
     warn(notes)
     if runs is None:

@@ -8,6 +8,7 @@ path in the file (the table's name before the field, :class:`~locsec.config.mess
 
 from __future__ import annotations
 
+import contextvars
 import math
 import re
 
@@ -25,6 +26,7 @@ from locsec.config.schema import (
     NominalSpec,
     RandomSpec,
     SafetySpec,
+    ZoneSpec,
 )
 from locsec.control.baselines import RandomController
 from locsec.errors import MISSING, ValidationError
@@ -38,6 +40,7 @@ from locsec.models.uncertain import NodeUncertainty
 from locsec.models.vehicles import HeadingTracker, KinematicBicycle, Unicycle, to_cartesian
 
 __all__ = [
+    "ZONE_NUMBERS",
     "adversary",
     "declares_uncertainty",
     "dynamics",
@@ -46,9 +49,13 @@ __all__ = [
     "node_uncertainty",
     "policy",
     "random_baseline",
+    "readable_safety",
+    "readable_zones",
     "safety",
     "start",
     "table_network",
+    "zone",
+    "zone_number",
 ]
 
 
@@ -223,22 +230,69 @@ def random_baseline(spec: RandomSpec) -> RandomController:
         return RandomController(spec.mean, spec.variance)
 
 
-def safety(spec: SafetySpec) -> Safety:
+#: The numbers in the file of a scenario's ``[[safety.keep_out]]`` entries, where the file's
+#: readable part lost some (:func:`locsec.config.stages.readable_part` removes a refused entry
+#: alone, so that the other zones are still checked); None: the entries as numbered.
+ZONE_NUMBERS: contextvars.ContextVar[tuple[int, ...] | None] = contextvars.ContextVar(
+    "zone_numbers", default=None
+)
+
+
+def zone_number(k: int) -> int:
+    """The number in the file of the scenario's ``k``-th keep-out zone (:data:`ZONE_NUMBERS`)."""
+    numbers = ZONE_NUMBERS.get()
+    return k if numbers is None or k >= len(numbers) else numbers[k]
+
+
+def zone(spec: ZoneSpec) -> Disc | Polygon:
+    """One ``[[safety.keep_out]]`` entry: a convex polygon of ``vertices`` or a disc."""
+    if spec.vertices is not None:
+        return Polygon(np.array(spec.vertices, dtype=float))
+    # (a ZoneSpec without vertices has both; Disc refuses a None itself)
+    return Disc(spec.center, spec.radius)  # type: ignore[arg-type]
+
+
+def readable_zones(spec: SafetySpec) -> list[tuple[int, Disc | Polygon]]:
+    """The ``[[safety.keep_out]]`` zones that build alone, with their numbers in the file."""
+    found = []
+    for k, entry in enumerate(spec.keep_out):
+        try:
+            found.append((zone_number(k), zone(entry)))
+        except ValidationError:
+            continue
+    return found
+
+
+def readable_safety(
+    spec: SafetySpec, no_margin: bool = False
+) -> tuple[Safety, tuple[int, ...]] | None:
+    """The ``[safety]`` constraints of the zones that build alone, without the speed limit,
+    and those zones' numbers in the file: what the start's checks read (every zone they can:
+    a bad zone, named by the safety stage, does not hide the others; a speed limit never
+    makes a zone unavoidable; ``no_margin``: the margin 0, which every margin's checks imply).
+    None where the rest of the table is refused."""
+    numbers, zones = zip(*readable_zones(spec), strict=True) if spec.keep_out else ((), ())
+    try:
+        rest = spec.model_copy(
+            update={"keep_out": [], "speed_max": math.inf} | ({"margin": 0.0} if no_margin else {})
+        )
+        return safety(rest, tuple(zones)), tuple(numbers)
+    except ValidationError:
+        return None
+
+
+def safety(spec: SafetySpec, zones: tuple[Disc | Polygon, ...] | None = None) -> Safety:
     """The ``[safety]`` constraints (:class:`locsec.models.safety.Safety`; empty without the
-    table: :attr:`~locsec.models.safety.Safety.is_empty`)."""
+    table: :attr:`~locsec.models.safety.Safety.is_empty`); ``zones``: instead of the table's."""
     with field_prefix("safety"):
-        zones: list[Disc | Polygon] = []
-        for k, zone in enumerate(spec.keep_out):
+        built: list[Disc | Polygon] = list(zones or ())
+        for k, entry in enumerate(spec.keep_out):
             try:
-                if zone.vertices is not None:
-                    zones.append(Polygon(np.array(zone.vertices, dtype=float)))
-                else:
-                    # (a ZoneSpec without vertices has both; Disc refuses a None itself)
-                    zones.append(Disc(zone.center, zone.radius))  # type: ignore[arg-type]
+                built.append(zone(entry))
             except ValidationError as exc:
-                raise exc.prefixed(f"keep_out[{k}].") from None
+                raise exc.prefixed(f"keep_out[{zone_number(k)}].") from None
         return Safety(
-            tuple(zones),
+            tuple(built),
             speed_max=spec.speed_max,
             u_max=spec.u_max,
             u_norm=spec.u_norm,

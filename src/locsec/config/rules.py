@@ -8,15 +8,17 @@ empty list: none); :meth:`~locsec.config.scenario.Scenario.problems` runs them a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from locsec.config.schema import letter_nominal
+from locsec.config import build
+from locsec.config.schema import SafetySpec, letter_nominal
 from locsec.config.settings import Facts, no_effect, unread_settings
-from locsec.config.stages import UNCERTAINTY_FIELDS, Stage
+from locsec.config.stages import UNCERTAINTY_FIELDS, Stage, unreadable
 from locsec.errors import MISSING, ValidationError
 
 if TYPE_CHECKING:
@@ -35,6 +37,7 @@ __all__ = [
     "robot_controller_problems",
     "robot_start_problems",
     "safety_setting_problems",
+    "start_inside_problems",
     "start_on_node_problems",
     "start_problems",
     "start_step_problems",
@@ -114,19 +117,39 @@ def start_problems(scenario: Scenario) -> list[ValidationError]:
     return start_zone_problems(scenario) or start_step_problems(scenario)
 
 
-def start_zone_problems(scenario: Scenario) -> list[ValidationError]:
-    """A start inside a keep-out zone or its margin (needs only ``safety`` and ``start``)."""
-    safety = scenario.build_safety_or_none()
-    if safety is None or not safety.keep_out or len(scenario.start) != 4:
+def _zone_name(number: int) -> str:
+    return f"keep-out zone {number} (safety.keep_out[{number}])"
+
+
+def start_inside_problems(scenario: Scenario) -> list[ValidationError]:
+    """A start inside a keep-out zone (needs only the zones and ``start``: every zone that can
+    be read, :func:`locsec.config.build.readable_zones`; a bad margin does not hide it)."""
+    zones = build.readable_zones(scenario.safety)
+    if not zones or len(scenario.start) != 4:
         return []
+    p0 = np.array(scenario.start[:2], dtype=float)
+    for number, zone in zones:
+        if float(zone.signed_distance(p0)) < 0:
+            why = f"is inside {_zone_name(number)}: no safe path starts there"
+            return [ValidationError("start", scenario.start, why)]
+    return []
+
+
+def start_zone_problems(scenario: Scenario) -> list[ValidationError]:
+    """A start inside a keep-out zone (:func:`start_inside_problems`) or its margin (needs
+    only the zones, the margin and ``start``; every zone that can be read,
+    :func:`locsec.config.build.readable_safety`)."""
+    inside = start_inside_problems(scenario)
+    readable = build.readable_safety(scenario.safety)
+    if inside or readable is None or not readable[0].keep_out or len(scenario.start) != 4:
+        return inside
+    (safety, numbers) = readable
     distance = safety.signed_distance(np.array(scenario.start[:2], dtype=float))
-    k = int(np.argmin(distance))
-    if distance[k] < 0:
-        why = f"is inside keep-out zone {k} (safety.keep_out[{k}]): no safe path starts there"
-        return [ValidationError("start", scenario.start, why)]
-    if distance[k] < safety.margin:  # h(p_0) < 0: the barrier's guarantee needs h >= 0
+    nearest = int(np.argmin(distance))
+    k = numbers[nearest]
+    if distance[nearest] < safety.margin:  # h(p_0) < 0: the barrier's guarantee needs h >= 0
         why = (
-            f"is {distance[k]:.6g} m from keep-out zone {k} (safety.keep_out[{k}]), "
+            f"is {distance[nearest]:.6g} m from {_zone_name(k)}, "
             f"within safety.margin = {safety.margin:g} m: the safe set starts at "
             "the margin; move the start out or lower the margin"
         )
@@ -138,9 +161,11 @@ def start_step_problems(scenario: Scenario) -> list[ValidationError]:
     """A start outside every zone whose first step cannot be kept safe (it also reads the
     dynamics: ``p_1`` is fixed by the start, ``p_0 + dt v_0`` by eq. (2), a robot's
     ``p_0 + dt v e(theta)``)."""
-    safety = scenario.build_safety_or_none()
-    if safety is None or not safety.keep_out or len(scenario.start) != 4:
+    # A refused margin: the fixed segment checked with the margin 0 (what every margin needs).
+    readable = build.readable_safety(scenario.safety, unreadable("safety.margin"))
+    if readable is None or not readable[0].keep_out or len(scenario.start) != 4:
         return []
+    safety, numbers = readable
     start, dt = np.array(scenario.start, float), scenario.dynamics.dt
     p1 = None
     if scenario.dynamics.kind != "double_integrator":
@@ -149,7 +174,7 @@ def start_step_problems(scenario: Scenario) -> list[ValidationError]:
     if problem is None:
         return []
     k, reason = problem
-    why = f"with keep-out zone {k} (safety.keep_out[{k}]) " + reason
+    why = f"with {_zone_name(numbers[k])} " + reason
     return [ValidationError("start", scenario.start, why)]
 
 
@@ -168,6 +193,21 @@ def robot_start_problems(scenario: Scenario, built: dict[str, Any]) -> list[Vali
     start, d_max = np.array(scenario.start, float), scenario.controller.d_max
     if certified_starts(safety, model, start, built["policy"], scenario.steps, d_max)[0]:
         return []
+    unlimited = dataclasses.replace(safety, speed_max=math.inf)
+    if (
+        math.isfinite(safety.speed_max)
+        and certified_starts(unlimited, model, start, built["policy"], scenario.steps, d_max)[0]
+    ):
+        # The zones alone are avoidable: the speed limit is what no escape keeps.
+        why = (
+            f"moves at {abs(start[3]):g} m/s, and the robots' look-ahead finds no first input "
+            "after which braking as hard as controller.d_max allows, turning to either end of "
+            f"the turn range or going straight keeps the speed within safety.speed_max = "
+            f"{safety.speed_max:g} m/s (and every segment clear of the zones) until step "
+            f"{scenario.steps}, noise-free: slow the start, widen controller.d_max or raise "
+            "safety.speed_max"
+        )
+        return [ValidationError("start", scenario.start, why)]
     why = (
         "cannot be kept out of the keep-out zones: after the first decision no input the "
         "robots' look-ahead tries (a grid of turns, each with the box's braking and its ends) "
@@ -468,6 +508,14 @@ def _unread(where: str | tuple[str, ...]) -> Stage:
 
 
 _OPTIONS = "controller.options."
+#: The ``[safety]`` fields the start's first step reads: all but the zones (each zone that
+#: can be read is checked), the speed limit (which never makes a zone unavoidable) and the
+#: margin (where it is refused, the check takes 0).
+_FIRST_STEP_SAFETY = tuple(
+    f"safety.{name}"
+    for name in SafetySpec.model_fields
+    if name not in ("keep_out", "speed_max", "margin")
+)
 _NO_EFFECT = (
     _unread("controller"),  # nodes, node_draws, worst_power
     Stage(
@@ -477,8 +525,13 @@ _NO_EFFECT = (
     _unread(("adversary.resampling", "adversary.roughening")),
     # Inside a zone needs only the zones, the margin and the start (a bad speed or input limit
     # does not hide it); the first step also the limits and the dynamics.
-    Stage(("safety.keep_out", "safety.margin", "start"), _rule(start_zone_problems)),
-    Stage(("safety", "start", "dynamics.kind", "dynamics.dt"), _rule(start_step_problems)),
+    # Every zone that can be read is checked (a bad zone does not hide the others); inside a
+    # zone needs no margin.
+    Stage(("start",), _rule(start_inside_problems)),
+    Stage(("safety.margin", "start"), _rule(start_zone_problems)),
+    Stage(
+        (*_FIRST_STEP_SAFETY, "start", "dynamics.kind", "dynamics.dt"), _rule(start_step_problems)
+    ),
     Stage(
         ("safety", "start", "dynamics", "nominal", "steps", "controller.d_max"),
         lambda scenario, facts, built: robot_start_problems(scenario, built),

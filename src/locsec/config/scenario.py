@@ -91,7 +91,7 @@ from locsec.config.schema import (
     letter_nominal,
 )
 from locsec.config.settings import Facts, declared
-from locsec.config.stages import as_written, readable_part, run_stages
+from locsec.config.stages import as_written, readable_part, run_stages, zone_numbers
 from locsec.control.base import Controller, ControllerSettings
 from locsec.control.baselines import NominalController, RandomController
 from locsec.control.registry import PLANNING_CONTROLLERS, make_controller
@@ -564,10 +564,15 @@ def parse_scenario_data(data: Any) -> Scenario:
         readable, unreadable = readable_part(data, exc.errors(), Scenario.model_validate)
         if readable is not None:
             # A field the schema refused was removed to read the rest: a later check that
-            # finds it missing says nothing new.
+            # finds it missing says nothing new. The zones kept keep their numbers.
+            token = build.ZONE_NUMBERS.set(zone_numbers(data, unreadable))
+            try:
+                later = readable.problems(unreadable)
+            finally:
+                build.ZONE_NUMBERS.reset(token)
             problems += [
                 p
-                for p in as_written(readable.problems(unreadable), data)
+                for p in as_written(later, data)
                 if not any(p.field == u or p.field.startswith(u + ".") for u in unreadable)
             ]
         raise ValidationError.collect(problems) from None

@@ -21,6 +21,7 @@ A field whose check fails in a stage is unreadable for the stages after it.
 
 from __future__ import annotations
 
+import contextvars
 import copy
 import json
 import re
@@ -36,7 +37,16 @@ from locsec.config.messages import error_path, path_text
 from locsec.config.settings import SETTINGS, Facts, study_conditions
 from locsec.errors import MISSING, ValidationError
 
-__all__ = ["Stage", "as_written", "overlaps", "readable_part", "run_stages", "skipped"]
+__all__ = [
+    "Stage",
+    "as_written",
+    "overlaps",
+    "readable_part",
+    "run_stages",
+    "skipped",
+    "unreadable",
+    "zone_numbers",
+]
 
 #: Fields whose value gives the other fields of their table their meaning.
 _SWITCHES = ("kind", "name")
@@ -81,12 +91,18 @@ def readable_part(
     and those fields' paths; ``(None, paths)`` when a required table could not be read.
 
     A refused field is removed (its default applies); a refused field that is required, or an
-    entry of a list, takes its table with it, up to the first key that can be removed.
+    entry of a list, takes its table with it, up to the first key that can be removed; but a
+    refused ``[[safety.keep_out]]`` zone goes alone (:func:`zone_numbers`: the file's numbers of
+    the zones kept).
     """
     data = copy.deepcopy(data)
     removed: list[str] = []
+    zones = _zone_entries(data)
+    numbers = list(range(len(zones or ())))  # the file's numbers of the zones still in data
     for _ in range(8):  # each round removes at least one key; few files need more than two
-        targets = [_removable(data, error_path(error, data)) for error in errors]
+        paths = [error_path(error, data) for error in errors]
+        entries = {int(p[2]) for p in paths if _in_zone_entry(p, zones)}
+        targets = [_removable(data, p) for p in paths if not _in_zone_entry(p, zones)]
         if any(target is None for target in targets):
             return None, removed
         for target in targets:  # (found before any is removed: two errors may share one)
@@ -96,6 +112,12 @@ def readable_part(
                 container.pop(target[-1], None)
             if path_text(target) not in removed:
                 removed.append(path_text(target))
+        # A refused zone goes alone (the others are still checked under their own numbers,
+        # build.ZONE_NUMBERS), last first so that the indices still to remove hold.
+        for index in sorted(entries, reverse=True):
+            assert zones is not None
+            del zones[index]
+            removed.append(f"safety.keep_out[{numbers.pop(index)}]")
         try:
             return validate(data), removed
         except pydantic.ValidationError as exc:
@@ -103,6 +125,35 @@ def readable_part(
         except ValidationError:
             return None, removed
     return None, removed
+
+
+def _zone_entries(data: dict[str, Any]) -> list[Any] | None:
+    """The ``[[safety.keep_out]]`` list of ``data`` (None where it is not a list)."""
+    safety = data.get("safety")
+    zones = safety.get("keep_out") if isinstance(safety, dict) else None
+    return zones if isinstance(zones, list) else None
+
+
+def _in_zone_entry(parts: list[str | int], zones: list[Any] | None) -> bool:
+    """Whether an error's path lies in an entry of the zone list (a table of it, not the list
+    itself)."""
+    return (
+        zones is not None
+        and len(parts) > 2
+        and parts[:2] == ["safety", "keep_out"]
+        and isinstance(parts[2], int)
+        and 0 <= parts[2] < len(zones)
+    )
+
+
+def zone_numbers(data: Any, removed: Collection[str]) -> tuple[int, ...] | None:
+    """The file's numbers of the zones :func:`readable_part` kept (for
+    :data:`locsec.config.build.ZONE_NUMBERS`); None where it removed none alone."""
+    zones = _zone_entries(data) if isinstance(data, dict) else None
+    if zones is None:
+        return None
+    numbers = tuple(k for k in range(len(zones)) if f"safety.keep_out[{k}]" not in removed)
+    return None if len(numbers) == len(zones) else numbers
 
 
 def _walk(data: Any, parts: list[str | int]) -> Any:
@@ -137,6 +188,17 @@ class Stage:
     needs: tuple[str, ...] = ()
 
 
+#: The fields the stages before the running one could not read (:func:`unreadable`).
+_GONE: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar("gone", default=())
+
+
+def unreadable(field: str) -> bool:
+    """Whether ``field`` could not be read by the stages before the running one (a check that
+    does not need a field may still run without it, e.g. a start's first segment with the
+    margin 0 where the margin was refused)."""
+    return any(overlaps(field, u) for u in _GONE.get())
+
+
 def run_stages(
     scenario: Any, stages: Iterable[Stage], facts: Facts, unreadable: Collection[str] = ()
 ) -> list[ValidationError]:
@@ -150,9 +212,14 @@ def run_stages(
             continue
         if any(built.get(name) is None for name in stage.needs):
             continue
+        token = _GONE.set(tuple(gone))
+        try:
+            problems = stage.run(scenario, facts, built)
+        finally:
+            _GONE.reset(token)
         kept = [
             p
-            for problem in stage.run(scenario, facts, built)
+            for problem in problems
             for p in problem.problems
             if not skipped(p.field, gone) and not _condition_unreadable(p, facts, gone)
         ]
