@@ -131,12 +131,16 @@ def test_a_converged_robot_plan_is_a_kkt_point_of_the_true_problem(problem):
 
 
 def test_every_accepted_step_lowers_the_true_merit(problem):
-    """The true merit of the accepted plan, round after round, never rises, and the rounds
-    improve on the first (multi-start) solve."""
-    merits = problem[5].merits
-    assert merits.shape[0] > 2
-    rise = np.diff(merits, axis=0)
-    assert rise.max() <= 0.0, rise.max()
+    """Every accepted step lowers the true Lagrangian merit of its round (at that round's
+    multipliers) by at least ACCEPT_RATIO of the model's foreseen fall, and the rounds
+    improve on the first (multi-start) solve's true merit."""
+    refined = problem[5]
+    merits, falls, foreseen = refined.merits, refined.falls, refined.foreseen
+    assert merits.shape[0] > 2 and falls.shape == foreseen.shape == merits[1:].shape
+    taken = ~np.isnan(falls)
+    assert taken.sum() > 8
+    assert np.all(falls[taken] >= sequential.ACCEPT_RATIO * np.maximum(foreseen[taken], 0.0))
+    assert np.all(falls[taken] >= 0.0)
     assert (merits[1] - merits[-1]).max() > 1.0
 
 

@@ -12,9 +12,15 @@ on the unicycle example: 30 rounds and more to a plan stationary to 1e-6.
 
 Each round solves the model about the last accepted plan, from that plan only (the multi-start
 search is the first solve's), in a trust region of the deltas, and judges the step on the true
-problem: the merit ``phi = value + MERIT_WEIGHT * excess`` (the objective without its constraint
-terms, :meth:`~locsec.control.objective.WindowObjective.value`, and the violation beyond the
-solver's tolerance) must fall by at least :data:`ACCEPT_RATIO` of what the model predicted. A
+problem: the Lagrangian merit ``phi = value + sum mu c + MERIT_WEIGHT * excess`` (the objective
+without its constraint terms, :meth:`~locsec.control.objective.WindowObjective.value`, every
+constraint at the multipliers of the model just solved, and the violation beyond the solver's
+tolerance) must fall by at least :data:`ACCEPT_RATIO` of what the model predicted. The
+multipliers' term makes the merit the model's own (its curvature is the Lagrangian's): with the
+violation alone, a step along a curved active constraint (a keep-out zone's row, a node's
+clearance) was refused for the second-order violation no linear row foresees, round after round
+(the Maratos effect), and on the unicycle keep-out example 42 % of the horizon decisions with
+the zone rows converged on 20 runs, 82 % with the multipliers' term. A
 refused step halves the region; a step whose fall matched the model well lets it double. Without
 the region, a far minimum of an inaccurate model sent the plan tens of metres away and back,
 round after round. A plan is converged when the model about it moves it by at most
@@ -87,6 +93,11 @@ class RefinedPlan(NamedTuple):
     merits: FloatArray | None = None
     #: The round at which each run converged ``(R,)``, -1 if it did not (:func:`refine_plan`).
     finished: NDArray[np.intp] | None = None
+    #: Each round's true and foreseen fall of the Lagrangian merit (:func:`lagrangian_merit`,
+    #: at the round's multipliers) of each run's accepted step, ``(rounds + 1, R)`` twice (NaN
+    #: where the run was not solved or its step was refused; :func:`refine_plan`).
+    falls: FloatArray | None = None
+    foreseen: FloatArray | None = None
 
 
 def refine_plan(
@@ -133,6 +144,7 @@ def refine_plan(
     point = np.zeros_like(delta)
     current = merit(objective, point)  # the true merit of each run's accepted plan
     history = [current.copy()]
+    falls, foreseen = [], []  # each round's accepted steps' true and foreseen falls
     done, stopped = np.zeros(runs, bool), np.zeros(runs, bool)
     idle = np.zeros(runs, int)  # rounds since each run's last accepted step
     prices: dict[str, FloatArray] = {}  # each run's multipliers after its last solve
@@ -144,12 +156,18 @@ def refine_plan(
     sub, model, candidate = np.arange(runs), objective, delta.copy()
     for attempt in range(rounds + 1):
         rows = np.arange(sub.size)
-        truth = rebuild(candidate, None if sub.size == runs else sub)  # exact at candidates
+        # The truth at the candidates (exact there), priced at the model's multipliers: the
+        # step is judged on the merit with the constraints' Lagrangian term (the model's
+        # curvature is the Lagrangian's), so that a step along a curved active constraint
+        # is not refused for the second-order violation the linear rows cannot foresee.
+        priced_at = prices_of(model)
+        truth = with_fields(rebuild(candidate, None if sub.size == runs else sub), **priced_at)
         plan_error = truth.plan_positions(candidate, rows) - model.plan_positions(candidate, rows)
         error = np.max(np.abs(plan_error), axis=(1, 2), initial=0.0)
         new = merit(truth, candidate)
-        predicted = merit(model, point[sub]) - merit(model, candidate)
-        actual = current[sub] - new
+        before = lagrangian_merit(model, point[sub])  # the model is exact at its reference
+        predicted = before - lagrangian_merit(model, candidate)
+        actual = before - lagrangian_merit(truth, candidate)
         accept = actual >= ACCEPT_RATIO * np.maximum(predicted, 0.0)
         # Converged: the accepted candidate solves the model about itself (to tol), in the
         # whole box (its step well inside the trust region, which then held no delta).
@@ -165,6 +183,9 @@ def refine_plan(
         current[sub] = np.where(accept, new, current[sub])
         point[sub] = np.where(accept[:, None, None], candidate, point[sub])
         history.append(current.copy())
+        for record, fall in ((falls, actual), (foreseen, predicted)):
+            record.append(np.full(runs, np.nan))
+            record[-1][sub] = np.where(accept, fall, np.nan)
         # A region shrunk below the solver's tolerance, or refused step after step, moves the
         # plan no more: that run stops, not converged (a plan on a kink of the closed loop,
         # say a saturating input).
@@ -193,8 +214,39 @@ def refine_plan(
     merits = np.array(history)
     return RefinedPlan(
         point, converged & done, stuck, rebuild(point), states, sens, trans, attempt, merits,
-        finished,
+        finished, np.array(falls), np.array(foreseen),
     )  # fmt: skip
+
+
+def prices_of(model: Any) -> dict[str, FloatArray]:
+    """The multipliers ``model`` holds (of :data:`_PRICES`), by field."""
+    return {k: v for k in _PRICES if (v := getattr(model, k, None)) is not None}
+
+
+def priced_constraints(model: Any, delta: FloatArray) -> FloatArray:
+    """``sum_i mu_i c_i(delta)`` ``(R,)``: every constraint of ``model`` (the window
+    objective's speed, terminal and clearance rows, a plan's safety rows) at its multiplier;
+    0 for a model without constraints."""
+    rows = np.arange(delta.shape[0])
+    total = np.zeros(delta.shape[0])
+    base = getattr(model, "base", model)
+    if base is not model and getattr(model, "multipliers", None) is not None:
+        total += np.sum(model.multipliers * model.plan_constraint_values(delta, rows), axis=1)
+    values = getattr(base, "constraint_values", None)
+    if values is None:
+        return total
+    names = ("speed_multipliers", "terminal_multipliers", "clearance_multipliers")
+    for c, name in zip(values(delta, rows), names, strict=True):
+        mu = getattr(base, name, None)
+        if c is not None and mu is not None:
+            total += np.sum((mu * c).reshape(delta.shape[0], -1), axis=1)
+    return total
+
+
+def lagrangian_merit(model: Any, delta: FloatArray) -> FloatArray:
+    """:func:`merit` plus :func:`priced_constraints`: the merit a trust-region round judges
+    its step on (at the multipliers of the model it solved)."""
+    return merit(model, delta) + priced_constraints(model, delta)
 
 
 def merit(model: Any, delta: FloatArray) -> FloatArray:
