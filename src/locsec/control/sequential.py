@@ -144,7 +144,9 @@ def refine_plan(
     point = np.zeros_like(delta)
     current = merit(objective, point)  # the true merit of each run's accepted plan
     history = [current.copy()]
-    falls, foreseen = [], []  # each round's accepted steps' true and foreseen falls
+    # each round's accepted steps' true and foreseen falls
+    falls: list[FloatArray] = []
+    foreseen: list[FloatArray] = []
     done, stopped = np.zeros(runs, bool), np.zeros(runs, bool)
     idle = np.zeros(runs, int)  # rounds since each run's last accepted step
     prices: dict[str, FloatArray] = {}  # each run's multipliers after its last solve
