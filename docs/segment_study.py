@@ -311,13 +311,16 @@ def render_robots_planned(data: dict[str, Any]) -> str:
         lines += [
             "",
             f"With the rows {by[True]['converged_fraction']:.0%} of the decisions converge, "
-            f"against {by[False]['converged_fraction']:.0%} without: the plans that turn "
-            "around the disc meet the heading tracker's saturation and its heading error "
-            "(kinks of the closed loop, where the trust region's linear model is off by "
-            "metres) and the curved zone row, where a step along it is refused for the "
-            "second-order violation it brings; such a decision is flagged not converged "
-            "(its plan still goes through the filter). The filter keeps both rows out of "
-            "the disc.",
+            f"against {by[False]['converged_fraction']:.0%} without. The trust region judges "
+            "each step on the augmented Lagrangian the solver minimises, at the multipliers "
+            "the model holds (judged on the objective and the violation alone, steps along "
+            "the curved zone row were refused round after round: "
+            "41% of the decisions converged with the rows: this study's file at commit "
+            "796e195). The rest "
+            "are plans that meet the heading tracker's saturation and its heading error, kinks "
+            "of the closed loop where the linear model is off by metres: flagged not converged "
+            "(the plan still goes through the filter). The filter keeps both rows out of the "
+            "disc.",
         ]
     return "\n".join(lines)
 

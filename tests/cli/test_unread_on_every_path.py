@@ -117,3 +117,10 @@ def test_an_inline_table_is_refused_with_its_own_value(cli, tmp_path):
         "--out", tmp_path / "r",
     )  # fmt: skip
     assert code == 2 and "--set adversary.unknown_input_std = 1.5: has no effect" in err, err
+
+
+def test_the_watcher_fields_name_the_adversary_s_own_knowledge():
+    from locsec.adversary.base import UNKNOWN_INPUT
+    from locsec.cli.overrides import WATCHER_FIELDS
+
+    assert set(WATCHER_FIELDS["adversary.unknown_input_std"]) == set(UNKNOWN_INPUT)

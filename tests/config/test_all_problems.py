@@ -429,8 +429,8 @@ def test_each_problem_is_said_once_and_no_removed_field_is_called_missing(text, 
     assert [p.field for p in info.value.problems] == fields
 
 
-#: Ways a keep-out zone can be refused: by the schema (its entry is removed alone) or when it
-#: is built (a polygon that bends inwards), and the field each is named by.
+#: Ways a keep-out zone can be refused by the schema (its entry is removed alone), and the
+#: field each is named by.
 _BAD_ZONES = {
     "negative radius": ({"center": [0.0, 0.0], "radius": -1.0}, "radius"),
     "no radius": ({"center": [0.0, 0.0]}, "radius"),

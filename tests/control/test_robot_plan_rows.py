@@ -151,3 +151,94 @@ def test_the_independent_check_reads_a_robot_speed_state(approach):
     far[0, 3, 3] = -1.9  # backwards, 0.4 m/s over the 1.5 m/s limit
     got = plan_violation(plant.safety, plant, 0, nominal, far, delta, 4)[0]
     assert got == pytest.approx(0.4)
+
+
+#: Decision steps of the KKT check, and the converged runs (of 4) and the converged plans
+#: with an active zone row each must show. At step 4, judged on the violation alone (without
+#: the multipliers' term of the merit), 2 of the 4 runs converged; at step 8 two plans run
+#: along the disc's row.
+KKT_STEPS = {4: (3, 0), 8: (2, 1)}
+
+
+@pytest.fixture(scope="module", params=sorted(KKT_STEPS))
+def planned(request):
+    """The horizon decision (H = 10, alpha 1, the zone rows) of 4 unicycles at a step of the
+    nominal's approach, its true objective and the true closed loop."""
+    step = request.param
+    scenario = load_scenario(ROBOT)
+    plant = scenario.build_plant()
+    rng = np.random.default_rng(5)
+    x = np.asarray(scenario.start, float) + rng.normal(0.0, [0.3, 0.3, 0.05, 0.05], (4, 4))
+    for t in range(step):
+        x = plant.dynamics.step(x, plant.policy(t, x))
+    ctrl = scenario.build_controller("horizon", 1.0, horizon=10)
+    pi = plant.policy(step, x)
+    decision = ctrl.decide(plant, step, x, pi, np.random.default_rng(1))
+
+    def true_value(delta):
+        model = ctrl.build_objective(plant, step, x, pi, np.random.default_rng(1), reference=delta)
+        return model.value(delta, np.arange(delta.shape[0]))
+
+    def states(delta):
+        return closed_loop(plant, step, x, pi, delta)[0]
+
+    return step, plant, ctrl, decision, true_value, states
+
+
+def _central(fun, delta, h=1e-6):
+    columns = []
+    for j in range(delta[0].size):
+        e = np.zeros((delta.shape[0], delta[0].size))
+        e[:, j] = h
+        e = e.reshape(delta.shape)
+        columns.append((fun(delta + e) - fun(delta - e)) / (2 * h))
+    return np.stack(columns, axis=-1)
+
+
+def test_a_converged_robot_plan_with_zone_rows_is_a_kkt_point(planned):
+    """Every converged plan: the true objective's gradient (central differences through the
+    robot's closed loop) is balanced on the free deltas by nonnegative multipliers of its active
+    constraints, the zone and speed rows of the plan and the nodes' clearance (NNLS), and points
+    out of the box where a delta is at it (:data:`KKT_STEPS`)."""
+    from scipy.optimize import nnls
+
+    step, plant, ctrl, decision, true_value, states = planned
+    delta, converged = decision.memory["previous"], decision.converged
+    least_converged, least_on_a_zone = KKT_STEPS[step]
+    assert converged.sum() >= least_converged, converged
+    k = delta.shape[1]
+    d_max = ctrl.settings.d_max
+    nodes = np.asarray(plant.network.nodes)
+    clearance = ctrl.node_clearance
+
+    def rows(d):
+        """Every constraint as ``c >= 0`` (met), ``(R, C)``: zone rows, speed rows (+-v),
+        then node gaps."""
+        s = states(d)
+        zone = _hocbf_gap(plant.safety, s, k)
+        speed = s[:, 1 : k + 1, 3]
+        limit = plant.safety.speed_max
+        gaps = np.linalg.norm(s[:, 2 : k + 2, None, :2] - nodes, axis=-1) ** 2 - clearance**2
+        parts = [zone, limit - speed, limit + speed, gaps.reshape(d.shape[0], -1)]
+        return np.concatenate(parts, axis=1)
+
+    grad = _central(true_value, delta)
+    jac = _central(rows, delta)  # (R, C, 2W)
+    values = rows(delta)
+    flat = delta.reshape(delta.shape[0], -1)
+    assert np.all(values[converged] >= -PLAN_TOL)
+    on_a_zone = 0
+    for r in np.flatnonzero(converged):
+        free = np.abs(flat[r]) < d_max - 1e-9
+        active = values[r] < 1e-5
+        on_a_zone += int(active[:k].any())
+        a = jac[r][active]  # grad c_i, c_i >= 0: grad f = sum mu_i grad c_i
+        if a.shape[0]:
+            mult, _ = nnls(a[:, free].T, grad[r, free])
+            residual = grad[r] - mult @ a
+        else:
+            residual = grad[r]
+        assert np.abs(residual[free]).max(initial=0.0) < 1e-5, (r, residual[free])
+        # at the box: the descent direction points out of it
+        assert np.all(residual[~free] * np.sign(flat[r, ~free]) <= 1e-6)
+    assert on_a_zone >= least_on_a_zone

@@ -286,6 +286,8 @@ def setting_leaves(field: str, value: Any) -> list[str]:
 
 #: ``--set`` fields that only an adversary not knowing the input reads (a scenario file may
 #: set them for ``compare``'s watchers), and the input knowledge of the adversaries that do.
+#: (the knowledge is locsec.adversary.base.UNKNOWN_INPUT, not imported: the command line starts
+#: light; tests/cli/test_unread_on_every_path.py checks the two agree)
 WATCHER_FIELDS = {"adversary.unknown_input_std": ("none", "nominal")}
 
 

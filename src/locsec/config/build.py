@@ -271,7 +271,9 @@ def readable_safety(
     a bad zone, named by the safety stage, does not hide the others; a speed limit never
     makes a zone unavoidable; ``no_margin``: the margin 0, which every margin's checks imply).
     None where the rest of the table is refused."""
-    numbers, zones = zip(*readable_zones(spec), strict=True) if spec.keep_out else ((), ())
+    found = readable_zones(spec)
+    numbers = tuple(number for number, _ in found)
+    zones = tuple(z for _, z in found)
     try:
         rest = spec.model_copy(
             update={"keep_out": [], "speed_max": math.inf} | ({"margin": 0.0} if no_margin else {})

@@ -200,7 +200,7 @@ def robot_start_problems(scenario: Scenario, built: dict[str, Any]) -> list[Vali
     ):
         # The zones alone are avoidable: the speed limit is what no escape keeps.
         why = (
-            f"moves at {abs(start[3]):g} m/s, and the robots' look-ahead finds no first input "
+            f"(speed {abs(start[3]):g} m/s): the robots' look-ahead finds no first input "
             "after which braking as hard as controller.d_max allows, turning to either end of "
             f"the turn range or going straight keeps the speed within safety.speed_max = "
             f"{safety.speed_max:g} m/s (and every segment clear of the zones) until step "
@@ -523,10 +523,9 @@ _NO_EFFECT = (
         _rule(_plan_constraints_problems),
     ),
     _unread(("adversary.resampling", "adversary.roughening")),
-    # Inside a zone needs only the zones, the margin and the start (a bad speed or input limit
-    # does not hide it); the first step also the limits and the dynamics.
-    # Every zone that can be read is checked (a bad zone does not hide the others); inside a
-    # zone needs no margin.
+    # Every zone that can be read is checked (a bad zone does not hide the others). Inside a
+    # zone needs only the start; within its margin the margin too; the first step also the
+    # input limit and the dynamics (a bad speed limit hides none of them).
     Stage(("start",), _rule(start_inside_problems)),
     Stage(("safety.margin", "start"), _rule(start_zone_problems)),
     Stage(

@@ -13,8 +13,9 @@ then skips
   depends on it, e.g. ``nominal.kind``, ``controller.name``, ``network.node[j].kind``);
 - a "read only when" refusal (:class:`~locsec.config.settings.Unread`) whose condition reads an
   unreadable field (the fields a condition reads are recorded while it runs);
-- a check (:class:`Stage`) that reads an unreadable field, e.g. the start's clearance of the
-  keep-out zones when a zone could not be read.
+- a check (:class:`Stage`) that reads an unreadable field, e.g. the start's first segment when
+  the dynamics could not be read (a refused keep-out zone leaves the readable part alone, so the
+  start is still checked against every other zone: :func:`readable_part`).
 
 A field whose check fails in a stage is unreadable for the stages after it.
 """

@@ -20,12 +20,15 @@ The constraints of planned step ``k`` (``delta_{t+k}``, ``k = 0 .. W-1``)
   prediction ``p = p^free + G delta`` (exact for an open-loop schedule). The barrier is the
   signed distance less the margin, so ``c`` is *nonlinear* in the deltas, and not convex (a
   zone's ``-h`` is concave, the term in ``h(p_{t+k+1})`` convex).
-- *Speed*: the inscribed-polygon rows ``n_i . v_{t+k+1} <= speed_max cos(pi / sides)``.
+- *Speed*: the inscribed-polygon rows ``n_i . v_{t+k+1} <= speed_max cos(pi / sides)`` (a wheeled
+  robot's: ``+-v_{t+k+1} <= speed_max`` of its speed state, :func:`constrain_plan`).
 - *Input*: ``|u_{t+k, c}| <= u_max`` (``u_norm = "inf"``) or the inscribed polygon
   (``"2"``), with ``u_{t+k} = pi(x_{t+k}) + delta_{t+k}``.
 
 The velocities and inputs are affine in the deltas for the double integrator (the velocity sums
-the inputs), linearised through the policy's reaction for a state-feedback nominal.
+the inputs), linearised through the policy's reaction for a state-feedback nominal; a robot's
+positions and speeds are linearised along the plan, and :mod:`locsec.control.sequential`
+builds the rows again about each round's plan.
 
 How they are solved: an augmented Lagrangian
 --------------------------------------------
@@ -122,7 +125,8 @@ class PlanConstrainedObjective:
         The speed and input rows of every planned step at ``delta = 0`` (speed rows of
         ``v_{t+1} .. v_{t+W}``, then input rows of ``u_t .. u_{t+W-1}``).
     linear_jacobian : ndarray, shape (R, M, 2W)
-        Their gradients in the flat deltas (constant: the rows are affine in the deltas).
+        Their gradients in the flat deltas (constant: the rows are affine in the deltas; a
+        robot's are its linearisation's, built again about each plan).
     multipliers : ndarray, shape (R, C), optional
         One multiplier per constraint (the ``K Z`` zone rows, then the ``M`` linear rows);
         default zero.

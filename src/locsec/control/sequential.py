@@ -12,15 +12,17 @@ on the unicycle example: 30 rounds and more to a plan stationary to 1e-6.
 
 Each round solves the model about the last accepted plan, from that plan only (the multi-start
 search is the first solve's), in a trust region of the deltas, and judges the step on the true
-problem: the Lagrangian merit ``phi = value + sum mu c + MERIT_WEIGHT * excess`` (the objective
-without its constraint terms, :meth:`~locsec.control.objective.WindowObjective.value`, every
-constraint at the multipliers of the model just solved, and the violation beyond the solver's
-tolerance) must fall by at least :data:`ACCEPT_RATIO` of what the model predicted. The
-multipliers' term makes the merit the model's own (its curvature is the Lagrangian's): with the
-violation alone, a step along a curved active constraint (a keep-out zone's row, a node's
-clearance) was refused for the second-order violation no linear row foresees, round after round
-(the Maratos effect), and on the unicycle keep-out example 42 % of the horizon decisions with
-the zone rows converged on 20 runs, 82 % with the multipliers' term. A
+problem: the merit :func:`lagrangian_merit` (the augmented Lagrangian the solver minimises, at
+the multipliers and penalty the model holds: the previous round's solve's, none in the first
+round; plus ``MERIT_WEIGHT`` times the violation beyond the solver's tolerance) must fall by at
+least :data:`ACCEPT_RATIO` of what the model predicted. The multipliers' terms make the merit the
+model's own (its curvature is the Lagrangian's): judged on the objective and the violation
+alone, a step along a curved active constraint (a keep-out zone's row, a node's clearance) was
+refused for the second-order violation no linear row foresees, round after round (the Maratos
+effect: the unicycle keep-out example's horizon decisions with the zone rows,
+``docs/results/robots_planned.json``, and ``tests/control/test_robot_plan_rows.py``). The merit
+changes with the multipliers from round to round, so no single function is proven to fall;
+convergence is claimed only where the model's own solution stops moving (below). A
 refused step halves the region; a step whose fall matched the model well lets it double. Without
 the region, a far minimum of an inaccurate model sent the plan tens of metres away and back,
 round after round. A plan is converged when the model about it moves it by at most
@@ -49,7 +51,9 @@ __all__ = [
     "STEP_TOL",
     "RefinedPlan",
     "curvature_at",
+    "lagrangian_merit",
     "merit",
+    "prices_of",
     "refine_plan",
     "relinearise",
 ]
@@ -88,14 +92,14 @@ class RefinedPlan(NamedTuple):
     sens: FloatArray
     trans: FloatArray
     rounds: int
-    #: The true merit of each run's accepted plan after each round ``(rounds + 1, R)``
-    #: (:func:`refine_plan`; None from :func:`relinearise`).
+    #: The true merit (:func:`merit`) of each run's accepted plan before the rounds and after
+    #: each, ``(rounds + 2, R)`` (:func:`refine_plan`; None from :func:`relinearise`).
     merits: FloatArray | None = None
     #: The round at which each run converged ``(R,)``, -1 if it did not (:func:`refine_plan`).
     finished: NDArray[np.intp] | None = None
-    #: Each round's true and foreseen fall of the Lagrangian merit (:func:`lagrangian_merit`,
-    #: at the round's multipliers) of each run's accepted step, ``(rounds + 1, R)`` twice (NaN
-    #: where the run was not solved or its step was refused; :func:`refine_plan`).
+    #: Each round's true and foreseen fall of :func:`lagrangian_merit` (at the round's
+    #: multipliers) of each run's accepted step, ``(rounds + 1, R)`` twice (NaN where the run
+    #: was not solved or its step was refused; :func:`refine_plan`).
     falls: FloatArray | None = None
     foreseen: FloatArray | None = None
 
@@ -158,10 +162,10 @@ def refine_plan(
     sub, model, candidate = np.arange(runs), objective, delta.copy()
     for attempt in range(rounds + 1):
         rows = np.arange(sub.size)
-        # The truth at the candidates (exact there), priced at the model's multipliers: the
-        # step is judged on the merit with the constraints' Lagrangian term (the model's
-        # curvature is the Lagrangian's), so that a step along a curved active constraint
-        # is not refused for the second-order violation the linear rows cannot foresee.
+        # The truth at the candidates (exact there) at the multipliers the model holds (the
+        # last solve's): the step is judged on the augmented Lagrangian the solver minimises
+        # (the model's curvature is the Lagrangian's), so that a step along a curved active
+        # constraint is not refused for the second-order violation no linear row foresees.
         priced_at = prices_of(model)
         truth = with_fields(rebuild(candidate, None if sub.size == runs else sub), **priced_at)
         plan_error = truth.plan_positions(candidate, rows) - model.plan_positions(candidate, rows)
@@ -225,30 +229,16 @@ def prices_of(model: Any) -> dict[str, FloatArray]:
     return {k: v for k in _PRICES if (v := getattr(model, k, None)) is not None}
 
 
-def priced_constraints(model: Any, delta: FloatArray) -> FloatArray:
-    """``sum_i mu_i c_i(delta)`` ``(R,)``: every constraint of ``model`` (the window
-    objective's speed, terminal and clearance rows, a plan's safety rows) at its multiplier;
-    0 for a model without constraints."""
-    rows = np.arange(delta.shape[0])
-    total = np.zeros(delta.shape[0])
-    base = getattr(model, "base", model)
-    if base is not model and getattr(model, "multipliers", None) is not None:
-        total += np.sum(model.multipliers * model.plan_constraint_values(delta, rows), axis=1)
-    values = getattr(base, "constraint_values", None)
-    if values is None:
-        return total
-    names = ("speed_multipliers", "terminal_multipliers", "clearance_multipliers")
-    for c, name in zip(values(delta, rows), names, strict=True):
-        mu = getattr(base, name, None)
-        if c is not None and mu is not None:
-            total += np.sum((mu * c).reshape(delta.shape[0], -1), axis=1)
-    return total
-
-
 def lagrangian_merit(model: Any, delta: FloatArray) -> FloatArray:
-    """:func:`merit` plus :func:`priced_constraints`: the merit a trust-region round judges
-    its step on (at the multipliers of the model it solved)."""
-    return merit(model, delta) + priced_constraints(model, delta)
+    """The merit a trust-region round judges its step on, ``(R,)``: ``model``'s augmented
+    Lagrangian (the value the solver minimises: the objective and every constraint's
+    Powell-Hestenes-Rockafellar term at the multipliers and penalty ``model`` holds), plus
+    ``MERIT_WEIGHT`` times the violation beyond :data:`~locsec.control.multistart.FEASIBLE`.
+    A row's term is bounded below (by ``-mu^2 / 2 rho``): moving deep inside a row earns
+    nothing beyond it."""
+    rows = np.arange(delta.shape[0])
+    excess = np.maximum(model.violation(delta) - FEASIBLE, 0.0)
+    return model(delta.reshape(delta.shape[0], -1), rows)[0] + MERIT_WEIGHT * excess
 
 
 def merit(model: Any, delta: FloatArray) -> FloatArray:
