@@ -379,7 +379,10 @@ def test_a_polygon_is_judged_by_its_own_size_not_its_place(offset, size):
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]) * size + offset
     zone = Polygon(square)
     assert zone.signed_distance(np.array([offset + 2 * size, offset]))[()] > 0
-    with pytest.raises(ValidationError, match="no area"):  # three collinear points still are not
+    with pytest.raises(ValidationError, match=r"no area \(collinear points\)"):  # still not
         Polygon(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]) * size + offset)
+    # A bow tie's two loops cancel: no area, for its crossing edges (it was called collinear).
+    with pytest.raises(ValidationError, match=r"no area \(its edges cross each other\)"):
+        Polygon(np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [2.0, 2.0]]) * size + offset)
     with pytest.raises(ValidationError, match="bends inwards"):
         Polygon(np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 0.3], [1.0, 2.0]]) * size + offset)

@@ -168,7 +168,13 @@ class Polygon:
         w = v - v[0]  # the shoelace about a vertex: no cancellation of large coordinates
         area = 0.5 * float(np.sum(w[:, 0] * np.roll(w[:, 1], -1) - np.roll(w[:, 0], -1) * w[:, 1]))
         if abs(area) <= tol:
-            raise ValidationError("vertices", v, "enclose no area (collinear points)")
+            turns = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+            # No net area: collinear points (no turn anywhere), or an outline whose edges cross
+            # and whose loops cancel (a bow tie).
+            why = (
+                "collinear points" if np.all(np.abs(turns) <= tol) else "its edges cross each other"
+            )
+            raise ValidationError("vertices", v, f"enclose no area ({why})")
         given = v.tolist()
         if area < 0:  # clockwise: reverse
             v = v[::-1].copy()
