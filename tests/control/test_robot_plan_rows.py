@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from control.test_sequential import central
 from locsec.config.scenario import load_scenario
 from locsec.control.constrained import PLAN_TOL, PlanConstrainedObjective, with_fields
 from locsec.control.prediction import closed_loop
@@ -25,17 +26,22 @@ ROBOT = Path(__file__).resolve().parents[2] / "scenarios" / "unicycle_keep_out.t
 STEP = 7
 
 
-@pytest.fixture(scope="module")
-def approach():
+def _approached(step):
     """4 unicycles driven by the nominal towards the disc (starts spread by 0.3 m), at
-    :data:`STEP`, with the scenario and its plant."""
+    ``step``, with the scenario and its plant."""
     scenario = load_scenario(ROBOT)
     plant = scenario.build_plant()
     rng = np.random.default_rng(5)
     x = np.asarray(scenario.start, float) + rng.normal(0.0, [0.3, 0.3, 0.05, 0.05], (4, 4))
-    for t in range(STEP):
+    for t in range(step):
         x = plant.dynamics.step(x, plant.policy(t, x))
     return scenario, plant, x
+
+
+@pytest.fixture(scope="module")
+def approach():
+    """:func:`_approached` at :data:`STEP`."""
+    return _approached(STEP)
 
 
 def _plan(scenario, plant, x, **options):
@@ -165,12 +171,7 @@ def planned(request):
     """The horizon decision (H = 10, alpha 1, the zone rows) of 4 unicycles at a step of the
     nominal's approach, its true objective and the true closed loop."""
     step = request.param
-    scenario = load_scenario(ROBOT)
-    plant = scenario.build_plant()
-    rng = np.random.default_rng(5)
-    x = np.asarray(scenario.start, float) + rng.normal(0.0, [0.3, 0.3, 0.05, 0.05], (4, 4))
-    for t in range(step):
-        x = plant.dynamics.step(x, plant.policy(t, x))
+    scenario, plant, x = _approached(step)
     ctrl = scenario.build_controller("horizon", 1.0, horizon=10)
     pi = plant.policy(step, x)
     decision = ctrl.decide(plant, step, x, pi, np.random.default_rng(1))
@@ -183,16 +184,6 @@ def planned(request):
         return closed_loop(plant, step, x, pi, delta)[0]
 
     return step, plant, ctrl, decision, true_value, states
-
-
-def _central(fun, delta, h=1e-6):
-    columns = []
-    for j in range(delta[0].size):
-        e = np.zeros((delta.shape[0], delta[0].size))
-        e[:, j] = h
-        e = e.reshape(delta.shape)
-        columns.append((fun(delta + e) - fun(delta - e)) / (2 * h))
-    return np.stack(columns, axis=-1)
 
 
 def test_a_converged_robot_plan_with_zone_rows_is_a_kkt_point(planned):
@@ -222,8 +213,8 @@ def test_a_converged_robot_plan_with_zone_rows_is_a_kkt_point(planned):
         parts = [zone, limit - speed, limit + speed, gaps.reshape(d.shape[0], -1)]
         return np.concatenate(parts, axis=1)
 
-    grad = _central(true_value, delta)
-    jac = _central(rows, delta)  # (R, C, 2W)
+    grad = central(true_value, delta)
+    jac = central(rows, delta)  # (R, C, 2W)
     values = rows(delta)
     flat = delta.reshape(delta.shape[0], -1)
     assert np.all(values[converged] >= -PLAN_TOL)
